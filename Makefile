@@ -1,0 +1,36 @@
+# Two commands set up everything: `make run` and `make test`. Each builds .venv when it is
+# missing or older than pyproject.toml. torch is pinned first: on this kind of machine pip takes
+# that exact release from a local CPU wheel, while a looser spec would pull a multi-GB CUDA build.
+PY := .venv/bin/python
+STAMP := .venv/.installed
+DATA_DIR ?= data
+
+.PHONY: run test test-all lint format bench example-data
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || python3 -m venv .venv
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+run: $(STAMP)
+	.venv/bin/teachbench serve --example --data-dir $(DATA_DIR)
+
+test: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -m slow
+
+lint: $(STAMP)
+	.venv/bin/ruff check .
+	.venv/bin/ruff format --check .
+
+format: $(STAMP)
+	.venv/bin/ruff check --fix .
+	.venv/bin/ruff format .
+
+bench: $(STAMP)
+	$(PY) -m bench
+
+example-data: $(STAMP)
+	.venv/bin/teachbench example-data --out storage/example_data

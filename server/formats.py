@@ -1,0 +1,312 @@
+"""The plain file formats of demonstrations and target records (see README, "Data formats").
+
+Readers validate everything they return and raise ``FormatError`` naming the file, the field and
+the problem, so that importers can turn any bad file into a clear 4xx answer.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from server.robot.kinematics import ARMS, Arm, arm_joint_names, arm_limits, head_limits
+
+DEMO_FORMAT = "teachbench-demo/1"
+TARGET_FORMAT = "teachbench-target/1"
+LIMIT_TOLERANCE = 0.02  # rad: encoders read slightly past the nominal limits
+
+
+class FormatError(ValueError):
+    """A file that does not follow the format; the message names the field and the problem."""
+
+
+@dataclass
+class Demo:
+    arm: Arm
+    rate_hz: float
+    samples: np.ndarray  # (T,5) radians, joint order of kinematics.ARM_JOINTS
+    task: str = "grasp-cube"
+    source: str = "upload"
+    notes: str = ""
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class ObservationRecord:
+    cx: float
+    cy: float
+    head_pitch: float
+    head_yaw: float
+    image: str | None = None  # path relative to the target file
+    detected: bool = True
+
+
+@dataclass
+class Target:
+    arm: Arm
+    joints: np.ndarray  # (5,) J_T
+    observations: list[ObservationRecord]
+    notes: str = ""
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+def validate_arm(value: Any, where: str) -> Arm:
+    if value not in ARMS:
+        raise FormatError(f"{where}: arm must be 'left' or 'right', got {value!r}")
+    return value
+
+
+def validate_joint_array(arm: Arm, values: Any, where: str) -> np.ndarray:
+    """Joint values → float array ``(T,5)``: finite and inside the arm's limits (small tolerance)."""
+    try:
+        array = np.atleast_2d(np.asarray(values, dtype=np.float64))
+    except (TypeError, ValueError) as exc:
+        raise FormatError(f"{where}: joint values are not numbers ({exc})") from None
+    if array.ndim != 2 or array.shape[1] != 5:
+        raise FormatError(f"{where}: each sample needs exactly 5 joint values, got shape {array.shape}")
+    bad = ~np.isfinite(array)
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise FormatError(f"{where}: sample {row}, {arm_joint_names(arm)[col]} is not finite ({array[row, col]})")
+    check_joint_limits(arm, array, where)
+    return array
+
+
+def validate_samples(arm: Arm, samples: Any, where: str) -> np.ndarray:
+    """A demonstration's samples → ``(T,5)`` with T ≥ 2, validated as ``validate_joint_array``."""
+    array = validate_joint_array(arm, samples, where)
+    if len(array) < 2:
+        raise FormatError(f"{where}: a demonstration needs at least 2 samples, got {len(array)}")
+    return array
+
+
+def check_joint_limits(arm: Arm, q: np.ndarray, where: str) -> None:
+    lower, upper = arm_limits(arm)
+    outside = (q < lower - LIMIT_TOLERANCE) | (q > upper + LIMIT_TOLERANCE)
+    if outside.any():
+        row, col = np.argwhere(outside)[0]
+        name = arm_joint_names(arm)[col]
+        raise FormatError(
+            f"{where}: {name} = {q[row, col]:.4f} rad at sample {row} is outside its limits "
+            f"[{lower[col]:.4f}, {upper[col]:.4f}]"
+        )
+
+
+def validate_rate(value: Any, where: str) -> float:
+    try:
+        rate = float(value)
+    except (TypeError, ValueError):
+        raise FormatError(f"{where}: rate_hz must be a number, got {value!r}") from None
+    if not np.isfinite(rate) or rate <= 0:
+        raise FormatError(f"{where}: rate_hz must be > 0, got {value!r}")
+    return rate
+
+
+def validate_observation(obs: dict[str, Any], where: str) -> ObservationRecord:
+    values = {}
+    for key in ("cx", "cy", "head_pitch", "head_yaw"):
+        try:
+            values[key] = float(obs[key])
+        except KeyError:
+            raise FormatError(f"{where}: missing {key}") from None
+        except (TypeError, ValueError):
+            raise FormatError(f"{where}: {key} must be a number, got {obs[key]!r}") from None
+        if not np.isfinite(values[key]):
+            raise FormatError(f"{where}: {key} is not finite")
+    for key in ("cx", "cy"):
+        if not 0.0 <= values[key] <= 1.0:
+            raise FormatError(f"{where}: {key} = {values[key]} must lie in 0..1 (pixel / image size)")
+    lower, upper = head_limits()
+    for i, key in enumerate(("head_pitch", "head_yaw")):
+        if not lower[i] - LIMIT_TOLERANCE <= values[key] <= upper[i] + LIMIT_TOLERANCE:
+            raise FormatError(f"{where}: {key} = {values[key]} is outside [{lower[i]:.4f}, {upper[i]:.4f}]")
+    return ObservationRecord(**values, image=obs.get("image"), detected=bool(obs.get("detected", True)))
+
+
+# --- demos -------------------------------------------------------------------------------------
+
+
+def demo_to_csv(demo: Demo) -> str:
+    out = io.StringIO()
+    out.write(f"# {DEMO_FORMAT}\n# arm: {demo.arm}\n# rate_hz: {demo.rate_hz:g}\n# task: {demo.task}\n")
+    for key, value in demo.meta.items():
+        out.write(f"# {key}: {json.dumps(value)}\n")
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["time_s", *arm_joint_names(demo.arm)])
+    for i, row in enumerate(demo.samples):
+        writer.writerow([f"{i / demo.rate_hz:.4f}", *(f"{v:.6f}" for v in row)])
+    return out.getvalue()
+
+
+def demo_to_json(demo: Demo) -> str:
+    return json.dumps(
+        {
+            "format": DEMO_FORMAT,
+            "arm": demo.arm,
+            "rate_hz": demo.rate_hz,
+            "task": demo.task,
+            "notes": demo.notes,
+            "joints": arm_joint_names(demo.arm),
+            "samples": np.round(demo.samples, 6).tolist(),
+            "meta": demo.meta,
+        }
+    )
+
+
+def _demo_from_fields(fields: dict[str, Any], samples: Any, joints: list[str] | None, where: str) -> Demo:
+    arm = validate_arm(fields.get("arm"), where)
+    if joints is not None and list(joints) != arm_joint_names(arm):
+        raise FormatError(f"{where}: joint columns must be {arm_joint_names(arm)}, got {list(joints)}")
+    return Demo(
+        arm=arm,
+        rate_hz=validate_rate(fields.get("rate_hz"), where),
+        samples=validate_samples(arm, samples, where),
+        task=str(fields.get("task") or "grasp-cube"),
+        notes=str(fields.get("notes") or ""),
+        meta=dict(fields.get("meta") or {}),
+    )
+
+
+def parse_demo_csv(text: str, where: str) -> Demo:
+    header: dict[str, Any] = {}
+    meta: dict[str, Any] = {}
+    body = []
+    for line in text.splitlines():
+        if line.startswith("#"):
+            key, sep, value = line[1:].partition(":")
+            if sep:
+                key, value = key.strip(), value.strip()
+                if key in ("arm", "rate_hz", "task", "notes"):
+                    header[key] = value
+                else:
+                    try:
+                        meta[key] = json.loads(value)
+                    except json.JSONDecodeError:
+                        meta[key] = value
+        elif line.strip():
+            body.append(line)
+    rows = list(csv.reader(body))
+    if not rows:
+        raise FormatError(f"{where}: no column header and no samples")
+    columns, data = rows[0], rows[1:]
+    joints = columns[1:] if columns and columns[0] == "time_s" else columns
+    try:
+        samples = [[float(v) for v in (row[1:] if columns[0] == "time_s" else row)] for row in data]
+    except ValueError as exc:
+        raise FormatError(f"{where}: a sample is not a number ({exc})") from None
+    header["meta"] = meta
+    return _demo_from_fields(header, samples, joints, where)
+
+
+def parse_demo_json(text: str, where: str) -> Demo:
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise FormatError(f"{where}: not valid JSON ({exc})") from None
+    if not isinstance(doc, dict) or "samples" not in doc:
+        raise FormatError(f"{where}: expected an object with 'arm', 'rate_hz' and 'samples'")
+    return _demo_from_fields(doc, doc["samples"], doc.get("joints"), where)
+
+
+def parse_demo_npz(data: bytes, where: str) -> Demo:
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
+            fields = {k: npz[k].item() for k in ("arm", "rate_hz", "task") if k in npz}
+            samples = npz["samples"] if "samples" in npz else None
+    except (ValueError, OSError, KeyError) as exc:
+        raise FormatError(f"{where}: not a readable NPZ archive ({exc})") from None
+    if samples is None:
+        raise FormatError(f"{where}: the NPZ archive has no 'samples' array")
+    return _demo_from_fields(fields, samples, None, where)
+
+
+def parse_demo(name: str, data: bytes) -> Demo:
+    """A demo file's bytes → Demo, by its extension (.csv, .json, .npz)."""
+    suffix = Path(name).suffix.lower()
+    if suffix == ".npz":
+        return parse_demo_npz(data, name)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise FormatError(f"{name}: not UTF-8 text") from None
+    if suffix == ".csv":
+        return parse_demo_csv(text, name)
+    if suffix == ".json":
+        return parse_demo_json(text, name)
+    raise FormatError(f"{name}: unknown demo format {suffix!r} (expected .csv, .json or .npz)")
+
+
+# --- targets -----------------------------------------------------------------------------------
+
+
+def target_to_json(target: Target) -> str:
+    return json.dumps(
+        {
+            "format": TARGET_FORMAT,
+            "arm": target.arm,
+            "joints": arm_joint_names(target.arm),
+            "joint_values": np.round(target.joints, 6).tolist(),
+            "notes": target.notes,
+            "observations": [
+                {
+                    "cx": round(o.cx, 6),
+                    "cy": round(o.cy, 6),
+                    "head_pitch": round(o.head_pitch, 6),
+                    "head_yaw": round(o.head_yaw, 6),
+                    "image": o.image,
+                    "detected": o.detected,
+                }
+                for o in target.observations
+            ],
+            "meta": target.meta,
+        },
+        indent=1,
+    )
+
+
+def parse_target(text: str, where: str) -> Target:
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise FormatError(f"{where}: not valid JSON ({exc})") from None
+    if not isinstance(doc, dict):
+        raise FormatError(f"{where}: expected a JSON object")
+    arm = validate_arm(doc.get("arm"), where)
+    joints = validate_joint_array(arm, doc.get("joint_values"), f"{where}: joint_values")
+    if joints.shape[0] != 1:
+        raise FormatError(f"{where}: joint_values must be one posture of 5 values")
+    joints = joints[0]
+    observations = doc.get("observations") or []
+    if not isinstance(observations, list):
+        raise FormatError(f"{where}: observations must be a list")
+    return Target(
+        arm=arm,
+        joints=joints,
+        observations=[validate_observation(o, f"{where}: observation {i}") for i, o in enumerate(observations)],
+        notes=str(doc.get("notes") or ""),
+        meta=dict(doc.get("meta") or {}),
+    )
+
+
+@dataclass
+class DataDir:
+    demos: list[Demo]
+    targets: list[Target]
+
+
+def load_data_dir(root: Path) -> DataDir:
+    """Every demo (``demos/*.csv|json|npz``) and target (``targets/*.json``) under ``root``."""
+    demo_files = sorted(p for p in (root / "demos").glob("*") if p.suffix.lower() in (".csv", ".json", ".npz"))
+    target_files = sorted((root / "targets").glob("*.json"))
+    if not demo_files and not target_files:
+        raise FormatError(f"{root}: no demos/ or targets/ files found")
+    return DataDir(
+        demos=[parse_demo(p.name, p.read_bytes()) for p in demo_files],
+        targets=[parse_target(p.read_text(), p.name) for p in target_files],
+    )

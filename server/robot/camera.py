@@ -1,0 +1,87 @@
+"""Pinhole model of Pepper's mouth camera (CameraBottom), whose pose follows the head joints.
+
+Image coordinates are continuous: pixel (i, j) covers u ∈ [i, i+1), v ∈ [j, j+1), u to the right
+and v down from the top-left corner. Normalised coordinates (the thesis's Cx, Cy) are u / width
+and v / height.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from server.robot.kinematics import chain_fk, head_chain
+
+RESOLUTIONS = {"320x240": (320, 240), "640x480": (640, 480)}
+VERTICAL_FOV_DEG = 43.7  # spec sheet; with square pixels at 4:3 the horizontal FOV is 56.25°
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    width: int = 320
+    height: int = 240
+    vertical_fov_deg: float = VERTICAL_FOV_DEG
+
+    @property
+    def focal_px(self) -> float:
+        """Focal length in pixels, the same along both axes (square pixels, like the renderer)."""
+        return (self.height / 2) / np.tan(np.radians(self.vertical_fov_deg) / 2)
+
+    @property
+    def horizontal_fov_deg(self) -> float:
+        return float(np.degrees(2 * np.arctan((self.width / 2) / self.focal_px)))
+
+    @property
+    def intrinsics(self) -> np.ndarray:
+        """The 3×3 matrix K mapping optical-frame rays to continuous pixel coordinates."""
+        f = self.focal_px
+        return np.array([[f, 0.0, self.width / 2], [0.0, f, self.height / 2], [0.0, 0.0, 1.0]])
+
+
+def camera_pose(head_pitch: np.ndarray, head_yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Optical-frame origin ``(N,3)`` and rotation ``(N,3,3)`` in the torso frame.
+
+    head_pitch, head_yaw: ``(N,)`` or scalars, radians. The optical frame has z forward along the
+    viewing ray, x to the image's right and y down.
+    """
+    pitch, yaw = np.broadcast_arrays(np.atleast_1d(head_pitch), np.atleast_1d(head_yaw))
+    return chain_fk(head_chain(), np.stack([yaw, pitch], axis=1))
+
+
+def project(
+    model: CameraModel, points: np.ndarray, head_pitch: np.ndarray, head_yaw: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Torso-frame points ``(N,3)`` → normalised image coordinates ``(N,2)`` and depth ``(N,)``.
+
+    A point behind the camera gets depth ≤ 0; its coordinates are meaningless.
+    """
+    origin, rot = camera_pose(head_pitch, head_yaw)
+    local = np.einsum("nji,nj->ni", rot, np.atleast_2d(points) - origin)
+    depth = local[:, 2]
+    f = model.focal_px
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = model.width / 2 + f * local[:, 0] / depth
+        v = model.height / 2 + f * local[:, 1] / depth
+    return np.stack([u / model.width, v / model.height], axis=1), depth
+
+
+def pixel_to_plane(
+    model: CameraModel, uv: np.ndarray, head_pitch: np.ndarray, head_yaw: np.ndarray, plane_z: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised image coordinates ``(N,2)`` → torso-frame points ``(N,3)`` on the plane z = plane_z.
+
+    Returns the points and a mask ``(N,)`` of rays that meet the plane in front of the camera.
+    """
+    uv = np.atleast_2d(uv)
+    origin, rot = camera_pose(head_pitch, head_yaw)
+    f = model.focal_px
+    ray_local = np.stack(
+        [(uv[:, 0] * model.width - model.width / 2) / f, (uv[:, 1] * model.height - model.height / 2) / f, np.ones(len(uv))],
+        axis=1,
+    )
+    ray = np.einsum("nij,nj->ni", rot, ray_local)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (plane_z - origin[:, 2]) / ray[:, 2]
+    valid = np.isfinite(t) & (t > 0)
+    return origin + np.where(valid, t, np.nan)[:, None] * ray, valid

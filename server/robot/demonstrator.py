@@ -1,0 +1,167 @@
+"""A synthetic demonstrator: stands in for a human guiding Pepper's compliant arm.
+
+It produces what the thesis collected by hand: for each placement of the cube, the final grasp
+posture J_T (taught once, with one grasp style), observations of the mark from several head
+orientations, and several kinesthetic demonstrations from varied rest postures to J_T.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from server.robot import workbench as wb
+from server.robot.camera import CameraModel, project
+from server.robot.kinematics import ARMS, Arm, arm_limits, head_limits, rest_posture, solve_grasp_ik
+from server.robot.sim import Scene
+from server.robot.vision import detect_mark
+
+DEMO_RATE_HZ = 50.0
+SENSOR_NOISE_RAD = 0.0015  # joint encoder noise, about 0.1°
+# Grasp styles are held within this of the wanted approach; wider spans of the bench need the
+# hand to turn a little, as a human's does.
+APPROACH_TOL = 0.6
+
+
+@dataclass(frozen=True)
+class Observation:
+    cx: float
+    cy: float
+    head_pitch: float
+    head_yaw: float
+    image: np.ndarray  # (H,W,3) uint8 mouth-camera image the centroid was detected in
+
+
+@dataclass(frozen=True)
+class TargetRecord:
+    arm: Arm
+    placement: int
+    cube_xy: np.ndarray  # (2,)
+    joints: np.ndarray  # (5,) J_T
+    observations: list[Observation]
+
+
+def solve_grasp_postures(arm: Arm, placements: list[int]) -> dict[int, np.ndarray]:
+    """J_T ``(5,)`` for each placement index, with one grasp style and continuous postures.
+
+    The first posture is the best of several restarts at the placement nearest the middle of the
+    arm's block; each further one is seeded from an already solved neighbour (breadth first), so
+    the postures vary smoothly across the bench instead of jumping between IK branches.
+    """
+    approach, hand_up = grasp_style(arm)
+    xy = wb.PLACEMENTS[placements]
+    start = placements[int(np.argmin(np.linalg.norm(xy - xy.mean(axis=0), axis=1)))]
+    lower, upper = arm_limits(arm)
+    seeds = np.random.default_rng(0).uniform(lower, upper, (40, 5))
+    candidates = [solve_grasp_ik(arm, wb.mark_centre(wb.PLACEMENTS[start]), approach, hand_up, s, approach_tol=APPROACH_TOL) for s in seeds]
+    reached = [c for c in candidates if c.success]
+    if not reached:
+        raise RuntimeError(f"{arm} arm cannot reach placement {start}")
+    solved = {start: min(reached, key=lambda c: c.approach_error).q}
+    queue = deque([start])
+    while queue:
+        here = queue.popleft()
+        for p in placements:
+            if p not in solved and np.linalg.norm(wb.PLACEMENTS[p] - wb.PLACEMENTS[here]) < wb.GRID_SPACING * 1.01:
+                result = solve_grasp_ik(arm, wb.mark_centre(wb.PLACEMENTS[p]), approach, hand_up, solved[here], approach_tol=APPROACH_TOL)
+                if not result.success:
+                    raise RuntimeError(f"{arm} arm, placement {p}: {result.reason}")
+                solved[p] = result.q
+                queue.append(p)
+    return solved
+
+
+def grasp_style(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+    return wb.grasp_style(arm)
+
+
+def sample_head_angles(rng: np.random.Generator, cube_xy: np.ndarray, model: CameraModel) -> tuple[float, float]:
+    """Head pitch and yaw at which the whole mark is inside the image, with a margin."""
+    lower, upper = head_limits()
+    aim_yaw = float(np.arctan2(cube_xy[1], cube_xy[0] + 0.038))
+    corners = np.array([[cube_xy[0] + a, cube_xy[1] + b, wb.CUBE_TOP_Z] for a in (-0.01, 0.01) for b in (-0.01, 0.01)])
+    for _ in range(1000):
+        pitch = float(rng.uniform(-0.1, 0.45))
+        yaw = float(np.clip(aim_yaw + rng.uniform(-0.35, 0.35), lower[1], upper[1]))
+        uv, depth = project(model, corners, pitch, yaw)
+        if np.all(depth > 0) and np.all((uv > 0.05) & (uv < 0.95)):
+            return pitch, yaw
+    raise RuntimeError(f"no head orientation shows the mark at {cube_xy}")
+
+
+def observe(scene: Scene, rng: np.random.Generator, cube_xy: np.ndarray, count: int, model: CameraModel) -> list[Observation]:
+    """``count`` observations of the cube at ``cube_xy`` from random head orientations."""
+    scene.place_cube(cube_xy)
+    observations = []
+    while len(observations) < count:
+        pitch, yaw = sample_head_angles(rng, cube_xy, model)
+        image = scene.render_camera(pitch, yaw, model)
+        found = detect_mark(image)
+        if found.found:
+            observations.append(Observation(found.cx, found.cy, pitch, yaw, image))
+    return observations
+
+
+def varied_rest(rng: np.random.Generator, arm: Arm) -> np.ndarray:
+    """A rest posture ``(5,)`` as a human leaves the arm: the nominal one ± 0.15 rad per joint."""
+    lower, upper = arm_limits(arm)
+    return np.clip(rest_posture(arm) + rng.uniform(-0.15, 0.15, 5), lower, upper)
+
+
+def kinesthetic_demo(rng: np.random.Generator, arm: Arm, start: np.ndarray, target: np.ndarray, rate_hz: float = DEMO_RATE_HZ) -> np.ndarray:
+    """A human-looking guided motion ``(T,5)`` from ``start`` to ``target``, sampled at ``rate_hz``.
+
+    2-4 s of motion with a bell-shaped speed profile (minimum-jerk progress, skewed per demo),
+    short holds before and after, an arc that lifts the hand (shoulder raised, elbow bent) before
+    it comes down onto the cube, demo-to-demo variation in timing and path, and encoder noise.
+    """
+    duration = rng.uniform(2.0, 4.0)
+    hold_before, hold_after = rng.uniform(0.1, 0.35, 2)
+    t = np.arange(0.0, hold_before + duration + hold_after + 1e-9, 1.0 / rate_hz)
+    tau = np.clip((t - hold_before) / duration, 0.0, 1.0)
+    tau = tau ** rng.uniform(0.8, 1.25)  # where the speed peaks: humans are rarely symmetric
+    progress = 10 * tau**3 - 15 * tau**4 + 6 * tau**5  # (T,) minimum-jerk: bell-shaped speed
+    # A teacher lifts the arm out sideways (shoulder rolled out, elbow opened) so that the hand
+    # clears the bench's edge, sweeps it in above the bench, and sets it down onto the cube.
+    sign = 1.0 if arm == "left" else -1.0
+    lower, upper = arm_limits(arm)
+    out = start.copy()
+    out[0] -= rng.uniform(0.0, 0.2)
+    out[1] = sign * rng.uniform(1.3, 1.45)
+    out[3] = -sign * rng.uniform(0.2, 0.4)
+    above = target + np.array([-rng.uniform(0.2, 0.35), sign * rng.uniform(0.3, 0.45), 0.0, sign * rng.uniform(0.1, 0.25), 0.0])
+    knots = [0.0, rng.uniform(0.3, 0.38), rng.uniform(0.62, 0.7), 1.0]
+    postures = np.clip(np.stack([start, out, above, target]), lower, upper)
+    path = CubicSpline(knots, postures, bc_type="clamped")(progress)
+    noisy = path + rng.normal(0.0, SENSOR_NOISE_RAD, path.shape)
+    return np.clip(noisy, lower, upper)
+
+
+@dataclass(frozen=True)
+class ExampleData:
+    demos: list[tuple[Arm, int, np.ndarray]]  # (arm, placement, samples (T,5)) at DEMO_RATE_HZ
+    targets: list[TargetRecord]
+
+
+def generate_example_data(
+    seed: int = 0, demos_per_grasp: int = 4, observations_per_target: int = 5, model: CameraModel | None = None
+) -> ExampleData:
+    """The example data set: every placement's J_T, observations and demonstrations."""
+    model = model or CameraModel()
+    rng = np.random.default_rng(seed)
+    demos: list[tuple[Arm, int, np.ndarray]] = []
+    targets: list[TargetRecord] = []
+    with Scene() as scene:
+        for arm in ARMS:
+            mine = [p for p in range(len(wb.PLACEMENTS)) if wb.arm_for_side(wb.PLACEMENTS[p][1]) == arm]
+            postures = solve_grasp_postures(arm, mine)
+            for p in mine:
+                cube_xy = wb.PLACEMENTS[p]
+                observations = observe(scene, rng, cube_xy, observations_per_target, model)
+                targets.append(TargetRecord(arm, p, cube_xy, postures[p], observations))
+                for _ in range(demos_per_grasp):
+                    demos.append((arm, p, kinesthetic_demo(rng, arm, varied_rest(rng, arm), postures[p])))
+    return ExampleData(demos, targets)

@@ -1,0 +1,283 @@
+"""Batch forward kinematics and damped-least-squares IK for Pepper's arms and head.
+
+Chain parameters (joint origins, axes, limits) are read from our own ``pepper.urdf``, so the
+URDF is the only place the robot's geometry is written down. All poses are in the ``torso``
+frame unless a function says otherwise.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+URDF_PATH = Path(__file__).parent / "assets" / "pepper.urdf"
+
+Arm = Literal["left", "right"]
+ARMS: tuple[Arm, Arm] = ("left", "right")
+ARM_JOINTS = ("ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll", "WristYaw")
+HEAD_JOINTS = ("HeadPitch", "HeadYaw")
+TORSO_HEIGHT = 0.820  # torso frame above the floor at zero leg posture (PEPPER.md)
+
+
+# NAOqi's rest posture: arms hanging beside the body (left arm; mirror_arm gives the right one).
+LEFT_REST = np.array([1.56, 0.14, -1.22, -0.52, -0.86])
+
+
+def mirror_arm(q: np.ndarray) -> np.ndarray:
+    """Left-arm joint angles ``(..., 5)`` → the mirror-image right-arm angles (and back)."""
+    return np.asarray(q) * np.array([1.0, -1.0, -1.0, -1.0, -1.0])
+
+
+def rest_posture(arm: Arm) -> np.ndarray:
+    return LEFT_REST.copy() if arm == "left" else mirror_arm(LEFT_REST)
+
+
+def arm_joint_names(arm: Arm) -> list[str]:
+    """NAOqi joint names of one arm, in the trajectory order of the thesis."""
+    prefix = "L" if arm == "left" else "R"
+    return [prefix + name for name in ARM_JOINTS]
+
+
+def grasp_frame(arm: Arm) -> str:
+    return "l_gripper" if arm == "left" else "r_gripper"
+
+
+CAMERA_OPTICAL_FRAME = "CameraBottom_optical_frame"
+
+
+def rpy_to_matrix(rpy: np.ndarray) -> np.ndarray:
+    """URDF fixed-axis roll/pitch/yaw ``(3,)`` → rotation ``(3,3)``: ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+@dataclass(frozen=True)
+class ChainJoint:
+    name: str
+    origin_xyz: np.ndarray  # (3,)
+    origin_rot: np.ndarray  # (3,3)
+    axis: int | None  # 0/1/2 for a revolute joint about x/y/z; None for a fixed joint
+    lower: float
+    upper: float
+    velocity: float
+
+
+@dataclass(frozen=True)
+class Chain:
+    """A serial chain from ``torso`` to one frame; ``joints`` include fixed ones."""
+
+    tip: str
+    joints: tuple[ChainJoint, ...]
+
+    @property
+    def revolute(self) -> tuple[ChainJoint, ...]:
+        return tuple(j for j in self.joints if j.axis is not None)
+
+    @property
+    def lower(self) -> np.ndarray:
+        return np.array([j.lower for j in self.revolute])
+
+    @property
+    def upper(self) -> np.ndarray:
+        return np.array([j.upper for j in self.revolute])
+
+    @property
+    def max_velocity(self) -> np.ndarray:
+        return np.array([j.velocity for j in self.revolute])
+
+
+def _parse_joint(el: ET.Element) -> tuple[str, str, ChainJoint]:
+    origin = el.find("origin")
+    xyz = np.array([float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()])
+    rpy = np.array([float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()])
+    axis_index = None
+    lower = upper = velocity = 0.0
+    if el.get("type") == "revolute":
+        axis = np.array([float(v) for v in el.find("axis").get("xyz").split()])
+        (nonzero,) = np.nonzero(axis)
+        if len(nonzero) != 1 or axis[nonzero[0]] != 1.0:
+            raise ValueError(f"joint {el.get('name')}: only unit x/y/z axes are supported, got {axis}")
+        axis_index = int(nonzero[0])
+        limit = el.find("limit")
+        lower, upper, velocity = (float(limit.get(k)) for k in ("lower", "upper", "velocity"))
+    joint = ChainJoint(el.get("name"), xyz, rpy_to_matrix(rpy), axis_index, lower, upper, velocity)
+    return el.find("parent").get("link"), el.find("child").get("link"), joint
+
+
+@cache
+def load_chain(tip: str, urdf_path: Path = URDF_PATH) -> Chain:
+    """The chain of joints from the URDF's root (``torso``) to the link ``tip``."""
+    by_child = {}
+    for el in ET.parse(urdf_path).getroot().iter("joint"):
+        parent, child, joint = _parse_joint(el)
+        by_child[child] = (parent, joint)
+    joints = []
+    link = tip
+    while link in by_child:
+        link, joint = by_child[link]
+        joints.append(joint)
+    if link != "torso":
+        raise ValueError(f"{tip} does not hang from torso in {urdf_path}")
+    return Chain(tip, tuple(reversed(joints)))
+
+
+def arm_chain(arm: Arm) -> Chain:
+    return load_chain(grasp_frame(arm))
+
+
+def head_chain() -> Chain:
+    """Torso → mouth camera optical frame; revolute joints in the order HeadYaw, HeadPitch."""
+    return load_chain(CAMERA_OPTICAL_FRAME)
+
+
+_FK_CHUNK = 1 << 14  # configurations per pass: keeps the working arrays in cache
+
+
+def chain_fk(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forward kinematics of a chain for a batch of configurations.
+
+    q: ``(N, n_revolute)`` joint angles in the chain's order.
+    Returns positions ``(N,3)`` and rotations ``(N,3,3)`` of the tip in the torso frame.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    pos = np.empty((q.shape[0], 3))
+    rot = np.empty((q.shape[0], 3, 3))
+    for start in range(0, q.shape[0], _FK_CHUNK):
+        stop = start + _FK_CHUNK
+        pos[start:stop], rot[start:stop] = _chain_fk_chunk(chain, q[start:stop])
+    return pos, rot
+
+
+def _chain_fk_chunk(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    # The rotation is kept as three column vectors, each (3, n): a revolute joint about a
+    # principal axis then only mixes two columns, far fewer flops than stacked 4x4 products.
+    n = q.shape[0]
+    cols = [np.zeros((3, n)) for _ in range(3)]
+    for i in range(3):
+        cols[i][i] = 1.0
+    pos = np.zeros((3, n))
+    angles = q.T
+    k = 0
+    for joint in chain.joints:
+        for i in range(3):
+            if joint.origin_xyz[i] != 0.0:
+                pos += cols[i] * joint.origin_xyz[i]
+        if not np.allclose(joint.origin_rot, np.eye(3)):
+            r = joint.origin_rot
+            cols = [sum(cols[i] * r[i, j] for i in range(3) if r[i, j] != 0.0) for j in range(3)]
+        if joint.axis is not None:
+            c, s = np.cos(angles[k]), np.sin(angles[k])
+            a, b = [(1, 2), (2, 0), (0, 1)][joint.axis]
+            cols[a], cols[b] = c * cols[a] + s * cols[b], c * cols[b] - s * cols[a]
+            k += 1
+    return pos.T, np.stack(cols, axis=-1).transpose(1, 0, 2)
+
+
+def arm_fk(arm: Arm, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Grasp-point positions ``(N,3)`` and poses ``(N,4,4)`` in the torso frame for ``q`` ``(N,5)``."""
+    pos, rot = chain_fk(arm_chain(arm), q)
+    poses = np.zeros((len(pos), 4, 4))
+    poses[:, :3, :3] = rot
+    poses[:, :3, 3] = pos
+    poses[:, 3, 3] = 1.0
+    return pos, poses
+
+
+def arm_limits(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper joint limits ``(5,)`` of one arm."""
+    chain = arm_chain(arm)
+    return chain.lower, chain.upper
+
+
+def head_limits() -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper limits ``(2,)`` in the order (HeadPitch, HeadYaw)."""
+    chain = head_chain()
+    return chain.lower[::-1], chain.upper[::-1]
+
+
+@dataclass(frozen=True)
+class IKResult:
+    q: np.ndarray  # (5,)
+    success: bool
+    position_error: float  # metres
+    approach_error: float  # radians between the hand's x axis and the wanted approach
+    reason: str
+
+
+def _grasp_residual(arm: Arm, q: np.ndarray, target: np.ndarray, approach: np.ndarray, roll_ref: np.ndarray):
+    """Position residual ``(M,3)`` and orientation residual ``(M,6)`` for configurations ``(M,5)``."""
+    pos, rot = chain_fk(arm_chain(arm), q)
+    pos_res = target - pos
+    # The hand's x axis is the approach; its z axis pinned near roll_ref fixes the wrist roll, so
+    # one grasp style holds everywhere. Roll is weighted lower: the approach matters more.
+    orient_res = np.concatenate([approach - rot[:, :, 0], 0.3 * (roll_ref - rot[:, :, 2])], axis=1)
+    return pos_res, orient_res
+
+
+def solve_grasp_ik(
+    arm: Arm,
+    target: np.ndarray,
+    approach: np.ndarray,
+    roll_ref: np.ndarray,
+    seed: np.ndarray,
+    *,
+    position_tol: float = 1e-3,
+    approach_tol: float = 0.35,
+    damping: float = 0.02,
+    max_iter: int = 300,
+) -> IKResult:
+    """Grasp IK: reach ``target`` ``(3,)`` (torso frame) with the hand's x axis along ``approach``.
+
+    Task-priority damped least squares: the position is the primary task; the orientation (approach
+    direction first, wrist roll toward ``roll_ref``) is solved in the null space of the position
+    task, so the hand reaches the point exactly when it can and orients itself as well as the five
+    joints allow. Each step is clipped to the joint limits. Starting from ``seed`` ``(5,)`` makes
+    solutions vary continuously between neighbouring targets.
+    """
+    approach = np.asarray(approach, float) / np.linalg.norm(approach)
+    roll_ref = np.asarray(roll_ref, float) / np.linalg.norm(roll_ref)
+    target = np.asarray(target, float)
+    lower, upper = arm_limits(arm)
+    q = np.clip(np.asarray(seed, float), lower, upper)
+    eps = 1e-6
+    for iteration in range(max_iter):
+        batch = np.vstack([q, q + eps * np.eye(5)])
+        pos_res, orient_res = _grasp_residual(arm, batch, target, approach, roll_ref)
+        jac_p = -(pos_res[1:] - pos_res[0]).T / eps  # (3,5)
+        jac_o = -(orient_res[1:] - orient_res[0]).T / eps  # (6,5)
+        e_p, e_o = pos_res[0], orient_res[0]
+        jp_dls = jac_p.T @ np.linalg.inv(jac_p @ jac_p.T + damping**2 * np.eye(3))
+        dq = jp_dls @ e_p
+        # The last iterations polish the position alone, so the answer reaches the point exactly.
+        if iteration < max_iter - 30:
+            # An exact projector: a damped one lets the orientation task drag the position off.
+            null = np.eye(5) - np.linalg.pinv(jac_p, rcond=1e-6) @ jac_p
+            jo_null = jac_o @ null
+            jo_dls = jo_null.T @ np.linalg.inv(jo_null @ jo_null.T + damping**2 * np.eye(6))
+            dq = dq + null @ jo_dls @ (e_o - jac_o @ dq)
+        step = np.linalg.norm(dq)
+        if step > 0.2:  # keep steps inside the linear regime
+            dq *= 0.2 / step
+        q = np.clip(q + dq, lower, upper)
+    pos, rot = chain_fk(arm_chain(arm), q[None])
+    position_error = float(np.linalg.norm(target - pos[0]))
+    approach_error = float(np.arccos(np.clip(rot[0, :, 0] @ approach, -1.0, 1.0)))
+    if position_error > position_tol:
+        reason = f"out of reach: the grasp point stays {position_error * 1000:.1f} mm from the target"
+    elif approach_error > approach_tol:
+        reason = f"reachable, but only {np.degrees(approach_error):.0f}° off the wanted approach"
+    else:
+        reason = "ok"
+    return IKResult(q, reason == "ok", position_error, approach_error, reason)
