@@ -30,7 +30,10 @@ def example_data(
     if width not in (320, 640):
         raise typer.BadParameter("width must be 320 or 640")
     manifest = write_example_data(out, seed, demo_format, demos_per_grasp, observations, (width, width * 3 // 4))
-    typer.echo(f"wrote {manifest['demos']} demos, {manifest['targets']} targets, {manifest['observations']} observations to {out}")
+    typer.echo(
+        f"wrote {manifest['demos']} demos, {manifest['targets']} targets, "
+        f"{manifest['observations']} observations to {out}"
+    )
 
 
 def main() -> None:

@@ -14,7 +14,14 @@ from server.robot.workbench import PLACEMENTS
 BUNDLED_EXAMPLE_DIR = Path(__file__).resolve().parent.parent / "storage" / "example_data"
 
 
-def write_example_data(out: Path, seed: int = 0, demo_format: str = "csv", demos_per_grasp: int = 4, observations_per_target: int = 5, resolution: tuple[int, int] = (320, 240)) -> dict:
+def write_example_data(
+    out: Path,
+    seed: int = 0,
+    demo_format: str = "csv",
+    demos_per_grasp: int = 4,
+    observations_per_target: int = 5,
+    resolution: tuple[int, int] = (320, 240),
+) -> dict:
     """Generate the example set and write it under ``out``; returns the manifest written."""
     if demo_format not in ("csv", "json"):
         raise ValueError(f"demo format must be csv or json, got {demo_format!r}")

@@ -218,7 +218,7 @@ def parse_demo_npz(data: bytes, where: str) -> Demo:
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as npz:
             fields = {k: npz[k].item() for k in ("arm", "rate_hz", "task") if k in npz}
-            samples = npz["samples"] if "samples" in npz else None
+            samples = npz.get("samples")
     except (ValueError, OSError, KeyError) as exc:
         raise FormatError(f"{where}: not a readable NPZ archive ({exc})") from None
     if samples is None:

@@ -77,7 +77,11 @@ def pixel_to_plane(
     origin, rot = camera_pose(head_pitch, head_yaw)
     f = model.focal_px
     ray_local = np.stack(
-        [(uv[:, 0] * model.width - model.width / 2) / f, (uv[:, 1] * model.height - model.height / 2) / f, np.ones(len(uv))],
+        [
+            (uv[:, 0] * model.width - model.width / 2) / f,
+            (uv[:, 1] * model.height - model.height / 2) / f,
+            np.ones(len(uv)),
+        ],
         axis=1,
     )
     ray = np.einsum("nij,nj->ni", rot, ray_local)

@@ -15,7 +15,17 @@ from scipy.interpolate import CubicSpline
 
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, project
-from server.robot.kinematics import ARMS, Arm, arm_limits, head_limits, rest_posture, solve_grasp_ik
+from server.robot.kinematics import (
+    ARMS,
+    Arm,
+    arm_limits,
+    chain_fk,
+    grasp_frame,
+    head_limits,
+    load_chain,
+    rest_posture,
+    solve_grasp_ik,
+)
 from server.robot.sim import Scene
 from server.robot.vision import detect_mark
 
@@ -56,7 +66,10 @@ def solve_grasp_postures(arm: Arm, placements: list[int]) -> dict[int, np.ndarra
     start = placements[int(np.argmin(np.linalg.norm(xy - xy.mean(axis=0), axis=1)))]
     lower, upper = arm_limits(arm)
     seeds = np.random.default_rng(0).uniform(lower, upper, (40, 5))
-    candidates = [solve_grasp_ik(arm, wb.mark_centre(wb.PLACEMENTS[start]), approach, hand_up, s, approach_tol=APPROACH_TOL) for s in seeds]
+    candidates = [
+        solve_grasp_ik(arm, wb.mark_centre(wb.PLACEMENTS[start]), approach, hand_up, s, approach_tol=APPROACH_TOL)
+        for s in seeds
+    ]
     reached = [c for c in candidates if c.success]
     if not reached:
         raise RuntimeError(f"{arm} arm cannot reach placement {start}")
@@ -66,7 +79,9 @@ def solve_grasp_postures(arm: Arm, placements: list[int]) -> dict[int, np.ndarra
         here = queue.popleft()
         for p in placements:
             if p not in solved and np.linalg.norm(wb.PLACEMENTS[p] - wb.PLACEMENTS[here]) < wb.GRID_SPACING * 1.01:
-                result = solve_grasp_ik(arm, wb.mark_centre(wb.PLACEMENTS[p]), approach, hand_up, solved[here], approach_tol=APPROACH_TOL)
+                result = solve_grasp_ik(
+                    arm, wb.mark_centre(wb.PLACEMENTS[p]), approach, hand_up, solved[here], approach_tol=APPROACH_TOL
+                )
                 if not result.success:
                     raise RuntimeError(f"{arm} arm, placement {p}: {result.reason}")
                 solved[p] = result.q
@@ -92,7 +107,9 @@ def sample_head_angles(rng: np.random.Generator, cube_xy: np.ndarray, model: Cam
     raise RuntimeError(f"no head orientation shows the mark at {cube_xy}")
 
 
-def observe(scene: Scene, rng: np.random.Generator, cube_xy: np.ndarray, count: int, model: CameraModel) -> list[Observation]:
+def observe(
+    scene: Scene, rng: np.random.Generator, cube_xy: np.ndarray, count: int, model: CameraModel
+) -> list[Observation]:
     """``count`` observations of the cube at ``cube_xy`` from random head orientations."""
     scene.place_cube(cube_xy)
     observations = []
@@ -111,7 +128,33 @@ def varied_rest(rng: np.random.Generator, arm: Arm) -> np.ndarray:
     return np.clip(rest_posture(arm) + rng.uniform(-0.15, 0.15, 5), lower, upper)
 
 
-def kinesthetic_demo(rng: np.random.Generator, arm: Arm, start: np.ndarray, target: np.ndarray, rate_hz: float = DEMO_RATE_HZ) -> np.ndarray:
+def clears_bench(arm: Arm, path: np.ndarray, margin: float = 0.005) -> bool:
+    """Whether the wrist and the grasp point stay above the bench top wherever they are over it."""
+    wrist = "l_wrist" if arm == "left" else "r_wrist"
+    for frame in (grasp_frame(arm), wrist):
+        positions, _ = chain_fk(load_chain(frame), path)
+        over = (positions[:, 0] > wb.BENCH_X_RANGE[0] - margin) & (
+            np.abs(positions[:, 1]) < wb.BENCH_Y_RANGE[1] + margin
+        )
+        if np.any(positions[over, 2] < wb.BENCH_TOP_Z + margin):
+            return False
+    return True
+
+
+def kinesthetic_demo(
+    rng: np.random.Generator, arm: Arm, start: np.ndarray, target: np.ndarray, rate_hz: float = DEMO_RATE_HZ
+) -> np.ndarray:
+    """A demonstration from ``start`` to ``target`` ``(T,5)``; paths through the bench are redrawn."""
+    for _ in range(100):
+        demo = _guided_motion(rng, arm, start, target, rate_hz)
+        if clears_bench(arm, demo):
+            return demo
+    raise RuntimeError(f"no demonstration path from {start} to {target} clears the bench")
+
+
+def _guided_motion(
+    rng: np.random.Generator, arm: Arm, start: np.ndarray, target: np.ndarray, rate_hz: float
+) -> np.ndarray:
     """A human-looking guided motion ``(T,5)`` from ``start`` to ``target``, sampled at ``rate_hz``.
 
     2-4 s of motion with a bell-shaped speed profile (minimum-jerk progress, skewed per demo),
@@ -132,7 +175,9 @@ def kinesthetic_demo(rng: np.random.Generator, arm: Arm, start: np.ndarray, targ
     out[0] -= rng.uniform(0.0, 0.2)
     out[1] = sign * rng.uniform(1.3, 1.45)
     out[3] = -sign * rng.uniform(0.2, 0.4)
-    above = target + np.array([-rng.uniform(0.2, 0.35), sign * rng.uniform(0.3, 0.45), 0.0, sign * rng.uniform(0.1, 0.25), 0.0])
+    above = target + np.array(
+        [-rng.uniform(0.2, 0.35), sign * rng.uniform(0.3, 0.45), 0.0, sign * rng.uniform(0.1, 0.25), 0.0]
+    )
     knots = [0.0, rng.uniform(0.3, 0.38), rng.uniform(0.62, 0.7), 1.0]
     postures = np.clip(np.stack([start, out, above, target]), lower, upper)
     path = CubicSpline(knots, postures, bc_type="clamped")(progress)

@@ -53,8 +53,7 @@ class Scene:
         self.bench = self._make_bench()
         self.cube = self._make_cube()
         self.cube_xy = np.array(AWAY)
-        for arm in ARMS:
-            self.set_arm(arm, rest_posture(arm))
+        self.rest_arms()
         for i in self.link_name:
             # The hand closes around the cube: we judge a grasp by distance, not by contact forces.
             pb.setCollisionFilterPair(self.robot, self.cube, i, -1, 0, **self._pb)
@@ -141,6 +140,11 @@ class Scene:
     def set_arm(self, arm: Arm, q: np.ndarray) -> None:
         self.set_joints(arm_joint_names(arm), q)
 
+    def rest_arms(self) -> None:
+        """Both arms to the rest posture, out of the mouth camera's view."""
+        for arm in ARMS:
+            self.set_arm(arm, rest_posture(arm))
+
     def render_camera(self, head_pitch: float, head_yaw: float, model: CameraModel | None = None) -> np.ndarray:
         """The mouth camera's RGB image ``(H,W,3)`` uint8 at the given head angles."""
         model = model or CameraModel()
@@ -187,8 +191,13 @@ class Scene:
         contacts: set[str] = set()
         for target in targets:
             pb.setJointMotorControlArray(
-                self.robot, indices, pb.POSITION_CONTROL, targetPositions=target.tolist(),
-                forces=[40.0] * 5, positionGains=[0.3] * 5, **self._pb,
+                self.robot,
+                indices,
+                pb.POSITION_CONTROL,
+                targetPositions=target.tolist(),
+                forces=[40.0] * 5,
+                positionGains=[0.3] * 5,
+                **self._pb,
             )
             for _ in range(steps_per_sample):
                 pb.stepSimulation(**self._pb)
@@ -200,7 +209,9 @@ class Scene:
 
     def _arm_contacts(self, arm: Arm) -> set[str]:
         prefix = "L" if arm == "left" else "R"
-        own = {i for i, name in self.link_name.items() if name.startswith(prefix) or name.startswith(prefix.lower() + "_")}
+        own = {
+            i for i, name in self.link_name.items() if name.startswith(prefix) or name.startswith(prefix.lower() + "_")
+        }
         arm_links = {i for i in own if self.link_name[i].endswith(ARM_LINK_SUFFIXES)}
         found = set()
         for point in pb.getContactPoints(self.robot, self.bench, **self._pb):

@@ -1,0 +1,99 @@
+import numpy as np
+import pybullet as pb
+import pytest
+import yourdfpy
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from server.robot import workbench as wb
+from server.robot.kinematics import (
+    ARMS,
+    TORSO_HEIGHT,
+    URDF_PATH,
+    arm_fk,
+    arm_joint_names,
+    arm_limits,
+    grasp_frame,
+    mirror_arm,
+    rest_posture,
+    solve_grasp_ik,
+)
+
+_URDF = yourdfpy.URDF.load(str(URDF_PATH))
+
+
+def in_limit_configs(arm: str):
+    lower, upper = arm_limits(arm)
+    return st.tuples(*(st.floats(float(lo), float(hi)) for lo, hi in zip(lower, upper, strict=True))).map(np.array)
+
+
+@pytest.mark.parametrize("arm", ARMS)
+@settings(max_examples=60, deadline=None)
+@given(data=st.data())
+def test_fk_matches_yourdfpy(arm, data):
+    q = data.draw(in_limit_configs(arm))
+    positions, poses = arm_fk(arm, q[None])
+    _URDF.update_cfg(dict(zip(arm_joint_names(arm), q, strict=True)))
+    expected = _URDF.get_transform(grasp_frame(arm), "torso")
+    np.testing.assert_allclose(poses[0], expected, atol=1e-9)
+    np.testing.assert_allclose(positions[0], expected[:3, 3], atol=1e-9)
+
+
+@pytest.mark.parametrize("arm", ARMS)
+def test_fk_matches_pybullet(arm):
+    client = pb.connect(pb.DIRECT)
+    try:
+        robot = pb.loadURDF(str(URDF_PATH), [0, 0, TORSO_HEIGHT], useFixedBase=True, physicsClientId=client)
+        index = {
+            pb.getJointInfo(robot, i, physicsClientId=client)[1].decode(): i
+            for i in range(pb.getNumJoints(robot, physicsClientId=client))
+        }
+        tip = next(
+            i
+            for i in range(pb.getNumJoints(robot, physicsClientId=client))
+            if pb.getJointInfo(robot, i, physicsClientId=client)[12].decode() == grasp_frame(arm)
+        )
+        lower, upper = arm_limits(arm)
+        qs = np.random.default_rng(7).uniform(lower, upper, (50, 5))
+        positions, _ = arm_fk(arm, qs)
+        for q, expected in zip(qs, positions, strict=True):
+            for name, value in zip(arm_joint_names(arm), q, strict=True):
+                pb.resetJointState(robot, index[name], value, physicsClientId=client)
+            state = pb.getLinkState(robot, tip, computeForwardKinematics=True, physicsClientId=client)
+            np.testing.assert_allclose(np.array(state[4]) - [0, 0, TORSO_HEIGHT], expected, atol=1e-6)
+    finally:
+        pb.disconnect(client)
+
+
+def test_fk_shapes_and_mirror_symmetry():
+    q = np.random.default_rng(0).uniform(*arm_limits("left"), (100, 5))
+    left, poses = arm_fk("left", q)
+    right, _ = arm_fk("right", mirror_arm(q))
+    assert left.shape == (100, 3) and poses.shape == (100, 4, 4)
+    np.testing.assert_allclose(right, left * [1, -1, 1], atol=1e-12)
+    np.testing.assert_allclose(poses[:, 3], np.tile([0, 0, 0, 1], (100, 1)))
+
+
+def test_ik_reaches_every_placement_within_2mm(grasp_postures):
+    for p, xy in enumerate(wb.PLACEMENTS):
+        errors = []
+        for arm in ARMS:
+            if p in grasp_postures[arm]:
+                reached, _ = arm_fk(arm, grasp_postures[arm][p][None])
+                errors.append(np.linalg.norm(reached[0] - wb.mark_centre(xy)))
+        assert min(errors) < 0.002, f"placement {p}"
+
+
+def test_ik_respects_limits_and_reports_out_of_reach():
+    approach, up = wb.grasp_style("left")
+    far = solve_grasp_ik("left", np.array([0.9, 0.2, 0.0]), approach, up, rest_posture("left"))
+    assert not far.success and "out of reach" in far.reason
+    lower, upper = arm_limits("left")
+    assert np.all(far.q >= lower) and np.all(far.q <= upper)
+
+
+def test_ik_recovers_a_known_pose():
+    q_true = np.array([0.4, 0.4, -0.6, -1.0, 0.2])
+    positions, poses = arm_fk("left", q_true[None])
+    result = solve_grasp_ik("left", positions[0], poses[0, :3, 0], poses[0, :3, 2], q_true + 0.1)
+    assert result.success and result.position_error < 1e-4 and result.approach_error < 0.01

@@ -1,0 +1,102 @@
+import io
+import json
+
+import numpy as np
+import pytest
+
+from server.formats import (
+    Demo,
+    FormatError,
+    ObservationRecord,
+    Target,
+    demo_to_csv,
+    demo_to_json,
+    load_data_dir,
+    parse_demo,
+    parse_target,
+    target_to_json,
+)
+from server.robot.kinematics import rest_posture
+
+
+def make_demo(arm="left", n=20) -> Demo:
+    start = rest_posture(arm)
+    samples = start + np.linspace(0, 1, n)[:, None] * np.array([-0.5, 0.2, 0.1, -0.2, 0.1]) * (
+        1 if arm == "left" else -1
+    )
+    return Demo(arm, 50.0, samples, meta={"placement": 3})
+
+
+@pytest.mark.parametrize("arm", ["left", "right"])
+def test_demo_round_trips_through_csv_json_and_npz(arm):
+    demo = make_demo(arm)
+    buf = io.BytesIO()
+    np.savez(buf, arm=arm, rate_hz=50.0, samples=demo.samples)
+    for name, data in (
+        ("d.csv", demo_to_csv(demo).encode()),
+        ("d.json", demo_to_json(demo).encode()),
+        ("d.npz", buf.getvalue()),
+    ):
+        back = parse_demo(name, data)
+        assert back.arm == arm and back.rate_hz == 50.0
+        np.testing.assert_allclose(back.samples, demo.samples, atol=1e-6)
+    assert parse_demo("d.csv", demo_to_csv(demo).encode()).meta == {"placement": 3}
+
+
+@pytest.mark.parametrize(
+    ("mutate", "message"),
+    [
+        (lambda d: d.update(samples=[[0.1] * 4] * 3), "exactly 5 joint values"),
+        (lambda d: d["samples"][2].__setitem__(1, float("nan")), "not finite"),
+        (lambda d: d["samples"][1].__setitem__(0, 3.0), "LShoulderPitch = 3.0000 rad at sample 1 is outside"),
+        (lambda d: d.update(rate_hz=0), "rate_hz must be > 0"),
+        (lambda d: d.update(arm="middle"), "arm must be 'left' or 'right'"),
+        (lambda d: d.update(samples=d["samples"][:1]), "at least 2 samples"),
+        (lambda d: d.update(joints=["a", "b", "c", "d", "e"]), "joint columns must be"),
+    ],
+)
+def test_bad_demo_files_name_the_problem(mutate, message):
+    doc = json.loads(demo_to_json(make_demo()))
+    mutate(doc)
+    with pytest.raises(FormatError, match=message):
+        parse_demo("bad.json", json.dumps(doc).encode())
+
+
+def test_unknown_extension_and_garbage_are_refused():
+    with pytest.raises(FormatError, match="unknown demo format"):
+        parse_demo("demo.txt", b"1,2,3")
+    with pytest.raises(FormatError, match="not valid JSON"):
+        parse_demo("demo.json", b"{oops")
+    with pytest.raises(FormatError, match="not a number"):
+        parse_demo(
+            "demo.csv",
+            b"# arm: left\n# rate_hz: 50\n"
+            b"time_s,LShoulderPitch,LShoulderRoll,LElbowYaw,LElbowRoll,LWristYaw\n0,a,b,c,d,e\n",
+        )
+
+
+def test_target_round_trip_and_validation():
+    target = Target("right", rest_posture("right"), [ObservationRecord(0.4, 0.6, 0.2, -0.3, "img.png")])
+    back = parse_target(target_to_json(target), "t.json")
+    np.testing.assert_allclose(back.joints, target.joints, atol=1e-6)
+    assert back.observations[0].cx == 0.4
+    doc = json.loads(target_to_json(target))
+    doc["observations"][0]["cx"] = 1.5
+    with pytest.raises(FormatError, match="cx = 1.5 must lie in 0..1"):
+        parse_target(json.dumps(doc), "t.json")
+    doc["observations"][0]["cx"] = 0.5
+    doc["observations"][0]["head_pitch"] = 2.0
+    with pytest.raises(FormatError, match="head_pitch"):
+        parse_target(json.dumps(doc), "t.json")
+
+
+def test_the_bundled_example_data_loads():
+    from server.example_data import BUNDLED_EXAMPLE_DIR
+
+    data = load_data_dir(BUNDLED_EXAMPLE_DIR)
+    for arm in ("left", "right"):
+        targets = [t for t in data.targets if t.arm == arm]
+        assert len(targets) >= 12 and sum(len(t.observations) for t in targets) >= 49
+        assert sum(d.arm == arm for d in data.demos) >= 24
+    assert all(d.rate_hz == 50 for d in data.demos)
+    assert (BUNDLED_EXAMPLE_DIR / "targets" / data.targets[0].observations[0].image).resolve().is_file()
