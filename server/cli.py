@@ -36,6 +36,26 @@ def example_data(
     )
 
 
+@app.command()
+def serve(
+    data_dir: Annotated[
+        Path | None, typer.Option(help="Where teachbench keeps its data [env TEACHBENCH_DATA_DIR; data].")
+    ] = None,
+    host: Annotated[str | None, typer.Option(help="Address to listen on [TEACHBENCH_HOST; 127.0.0.1].")] = None,
+    port: Annotated[int | None, typer.Option(help="HTTP port of the API and web UI [TEACHBENCH_PORT; 8000].")] = None,
+    example: Annotated[bool, typer.Option(help="Serve the bundled example data set.")] = False,
+) -> None:
+    """Run the web app: API and browser UI (http://HOST:PORT/)."""
+    import uvicorn
+
+    from server.app import create_app
+    from server.config import Settings
+
+    given = {"data_dir": data_dir, "host": host, "port": port, "example": example or None}
+    settings = Settings(**{k: v for k, v in given.items() if v is not None})
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port)
+
+
 def main() -> None:
     app()
 

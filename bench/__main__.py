@@ -1,0 +1,20 @@
+"""Run every benchmark and print its figures as a table: ``python -m bench``."""
+
+from __future__ import annotations
+
+import os
+
+from bench import robot
+
+
+def print_table(title: str, rows: list[tuple[str, str]]) -> None:
+    width = max(len(name) for name, _ in rows)
+    print(f"\n{title}")
+    for name, value in rows:
+        print(f"  {name:<{width}}  {value}")
+
+
+if __name__ == "__main__":
+    print(f"cores: {os.cpu_count()}")
+    print_table("Forward kinematics", robot.fk_throughput())
+    print_table("Mouth camera: render + detect (median per observation)", robot.render_and_detect())

@@ -1,0 +1,98 @@
+"""The simulated robot: its kinematic facts, mouth-camera renders, and red-mark detection."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, HTTPException, Query, Response, UploadFile
+from pydantic import BaseModel
+
+from server.api.deps import SceneDep, SettingsDep
+from server.robot import workbench as wb
+from server.robot.camera import RESOLUTIONS, CameraModel
+from server.robot.kinematics import ARMS, arm_joint_names, arm_limits, head_limits
+from server.robot.vision import decode_image, detect_mark, encode_png
+
+router = APIRouter(prefix="/api/robot", tags=["robot"])
+
+
+class ArmPublic(BaseModel):
+    joints: list[str]
+    lower: list[float]
+    upper: list[float]
+
+
+class RobotPublic(BaseModel):
+    arms: dict[str, ArmPublic]
+    head: ArmPublic
+    placements: list[list[float]]
+    bench_top_z: float
+    cube_size: float
+    camera: dict[str, float]
+
+
+class MarkPublic(BaseModel):
+    found: bool
+    cx: float | None
+    cy: float | None
+    area_px: int
+    reason: str
+
+
+@router.get("", response_model=RobotPublic)
+def robot_facts() -> RobotPublic:
+    arms = {}
+    for arm in ARMS:
+        lower, upper = arm_limits(arm)
+        arms[arm] = ArmPublic(joints=arm_joint_names(arm), lower=lower.tolist(), upper=upper.tolist())
+    head_lo, head_hi = head_limits()
+    model = CameraModel()
+    return RobotPublic(
+        arms=arms,
+        head=ArmPublic(joints=["HeadPitch", "HeadYaw"], lower=head_lo.tolist(), upper=head_hi.tolist()),
+        placements=wb.PLACEMENTS.tolist(),
+        bench_top_z=wb.BENCH_TOP_Z,
+        cube_size=wb.CUBE_SIZE,
+        camera={"width": model.width, "height": model.height, "focal_px": model.focal_px},
+    )
+
+
+@router.get("/camera.png", responses={200: {"content": {"image/png": {}}}})
+def render_camera(
+    scene: SceneDep,
+    head_pitch: Annotated[float, Query()] = 0.2,
+    head_yaw: Annotated[float, Query()] = 0.0,
+    placement: Annotated[int | None, Query(ge=0, lt=len(wb.PLACEMENTS))] = None,
+    resolution: Annotated[str, Query(pattern="^(320x240|640x480)$")] = "320x240",
+) -> Response:
+    """The mouth camera's image with the cube at a placement (or no cube), as PNG."""
+    lower, upper = head_limits()
+    for name, value, lo, hi in (
+        ("head_pitch", head_pitch, lower[0], upper[0]),
+        ("head_yaw", head_yaw, lower[1], upper[1]),
+    ):
+        if not lo <= value <= hi:
+            raise HTTPException(422, f"{name} = {value} is outside [{lo:.4f}, {hi:.4f}]")
+    scene.rest_arms()
+    if placement is None:
+        scene.place_cube((5.0, 5.0))
+    else:
+        scene.place_cube_at(placement)
+    image = scene.render_camera(head_pitch, head_yaw, CameraModel(*RESOLUTIONS[resolution]))
+    return Response(encode_png(image), media_type="image/png")
+
+
+@router.post("/detect", response_model=MarkPublic)
+async def detect(image: UploadFile, settings: SettingsDep) -> MarkPublic:
+    """Detect the red mark in an uploaded PNG/JPEG; 422 with the reason if there is none."""
+    limit = int(settings.max_upload_mb * 1024 * 1024)
+    data = await image.read(limit + 1)
+    if len(data) > limit:
+        raise HTTPException(413, f"image: larger than the {settings.max_upload_mb:g} MB upload limit")
+    try:
+        found = detect_mark(decode_image(data))
+    except ValueError as exc:
+        raise HTTPException(422, f"image: {exc}") from None
+    if not found.found:
+        raise HTTPException(422, f"image: no mark ({found.reason})")
+    return MarkPublic(**found.__dict__)

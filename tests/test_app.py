@@ -1,0 +1,56 @@
+import io
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from server.app import create_app
+from server.config import Settings
+from server.robot.vision import decode_image
+
+
+@pytest.fixture
+def client(tmp_path):
+    with TestClient(create_app(Settings(data_dir=tmp_path / "data", example=True))) as c:
+        yield c
+
+
+def test_health_and_robot_facts(client):
+    assert client.get("/api/health").json()["status"] == "ok"
+    facts = client.get("/api/robot").json()
+    assert facts["arms"]["left"]["joints"][0] == "LShoulderPitch" and len(facts["placements"]) == 24
+
+
+def test_render_then_detect_round_trip(client):
+    response = client.get("/api/robot/camera.png", params={"head_pitch": 0.137, "head_yaw": 0.397, "placement": 20})
+    assert response.status_code == 200 and response.headers["content-type"] == "image/png"
+    assert decode_image(response.content).shape == (240, 320, 3)
+    mark = client.post("/api/robot/detect", files={"image": ("r.png", response.content, "image/png")}).json()
+    assert abs(mark["cx"] - 0.5003) < 0.01 and abs(mark["cy"] - 0.2816) < 0.01  # as in the example target p20
+
+
+def test_bad_requests_name_the_problem(client):
+    response = client.get("/api/robot/camera.png", params={"head_pitch": 2.0})
+    assert response.status_code == 422 and "head_pitch" in response.json()["detail"]
+    no_cube = client.get("/api/robot/camera.png", params={"head_pitch": 0.2})
+    response = client.post("/api/robot/detect", files={"image": ("n.png", no_cube.content, "image/png")})
+    assert response.status_code == 422 and "no mark" in response.json()["detail"]
+    response = client.post("/api/robot/detect", files={"image": ("x.png", b"garbage", "image/png")})
+    assert response.status_code == 422 and "PNG or JPEG" in response.json()["detail"]
+
+
+def test_upload_limit(tmp_path):
+    settings = Settings(data_dir=tmp_path, max_upload_mb=0.001)
+    with TestClient(create_app(settings)) as c:
+        big = io.BytesIO(np.zeros(5000, np.uint8).tobytes())
+        response = c.post("/api/robot/detect", files={"image": ("big.png", big, "image/png")})
+    assert response.status_code == 413
+
+
+def test_examples_and_web_ui_are_served(client):
+    examples = client.get("/api/examples").json()
+    assert examples["demos"] == {"left": 48, "right": 48} and len(examples["targets"]) == 24
+    image = examples["targets"][0]["observations"][0]["image"].split("/")[-1]
+    assert client.get(f"/api/examples/images/{image}").status_code == 200
+    assert client.get("/api/examples/images/..%2Fmanifest.json").status_code == 404
+    assert "teachbench" in client.get("/").text
