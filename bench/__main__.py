@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from bench import robot
+from bench import learning, robot
 
 
 def print_table(title: str, rows: list[tuple[str, str]]) -> None:
@@ -18,3 +18,4 @@ if __name__ == "__main__":
     print(f"cores: {os.cpu_count()}")
     print_table("Forward kinematics", robot.fk_throughput())
     print_table("Mouth camera: render + detect (median per observation)", robot.render_and_detect())
+    print_table("Transform-model augmentation (thesis size)", learning.augmentation())

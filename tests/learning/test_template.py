@@ -1,0 +1,24 @@
+import numpy as np
+
+from server.learning.template import average_template, motion_span, resample
+from server.robot.demonstrator import DEMO_RATE_HZ, kinesthetic_demo, varied_rest
+
+
+def test_resample_keeps_endpoints_and_shape():
+    samples = np.cumsum(np.random.default_rng(0).normal(size=(137, 5)), axis=0)
+    out = resample(samples, 25)
+    assert out.shape == (25, 5)
+    np.testing.assert_allclose(out[[0, -1]], samples[[0, -1]])
+
+
+def test_template_from_demos_of_one_grasp(grasp_postures):
+    rng = np.random.default_rng(4)
+    target = grasp_postures["left"][8]
+    demos = [kinesthetic_demo(rng, "left", varied_rest(rng, "left"), target) for _ in range(5)]
+    first, last = motion_span(demos[0], DEMO_RATE_HZ)
+    assert first > 0 and last < len(demos[0]) - 1  # the holds are trimmed
+    template = average_template(demos, DEMO_RATE_HZ)
+    assert template.mean.shape == (25, 5) and template.demo_count == 5
+    np.testing.assert_allclose(template.mean[-1], target, atol=0.01)
+    # Demos agree at the grasp and differ at their varied starts.
+    assert template.spread[-1].max() < 0.01 < template.spread[0].max()
