@@ -1,0 +1,31 @@
+import numpy as np
+
+from server.example_data import BUNDLED_EXAMPLE_DIR
+from server.formats import load_data_dir
+from server.learning.hand_selector import ARM_LABEL, decision_grid, fit_hand_selector
+
+
+def example_features():
+    data = load_data_dir(BUNDLED_EXAMPLE_DIR)
+    rows = [(o.cx, o.cy, o.head_pitch, o.head_yaw, ARM_LABEL[t.arm]) for t in data.targets for o in t.observations]
+    array = np.array(rows)
+    return array[:, :4], array[:, 4].astype(int)
+
+
+def test_grid_search_fills_the_whole_table_and_separates_the_arms():
+    features, labels = example_features()
+    selector = fit_hand_selector(features, labels, c_values=(1.0, 100.0), gamma_values=(0.01, 0.1, 1.0))
+    assert selector.cv_accuracy.shape == (2, 3)
+    assert np.all((selector.cv_accuracy > 0) & (selector.cv_accuracy <= 1))
+    assert selector.best_accuracy == selector.cv_accuracy.max()
+    assert selector.best_accuracy >= 0.97
+    assert np.mean(selector.predict(features) == labels) >= 0.97
+
+
+def test_decision_grid_over_cx_and_head_pitch():
+    features, labels = example_features()
+    selector = fit_hand_selector(features, labels, c_values=(100.0,), gamma_values=(0.1,))
+    fixed = features.mean(axis=0)
+    xs, ys, values = decision_grid(selector, 0, 2, (0.0, 1.0), (-0.1, 0.45), fixed, resolution=30)
+    assert values.shape == (30, 30) and xs.shape == ys.shape == (30,)
+    np.testing.assert_allclose(values[3, 7], selector.model.decision_function([[xs[7], fixed[1], ys[3], fixed[3]]])[0])
