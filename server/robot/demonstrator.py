@@ -61,7 +61,7 @@ def solve_grasp_postures(arm: Arm, placements: list[int]) -> dict[int, np.ndarra
     arm's block; each further one is seeded from an already solved neighbour (breadth first), so
     the postures vary smoothly across the bench instead of jumping between IK branches.
     """
-    approach, hand_up = grasp_style(arm)
+    approach, hand_up = wb.grasp_style(arm)
     xy = wb.PLACEMENTS[placements]
     start = placements[int(np.argmin(np.linalg.norm(xy - xy.mean(axis=0), axis=1)))]
     lower, upper = arm_limits(arm)
@@ -87,10 +87,6 @@ def solve_grasp_postures(arm: Arm, placements: list[int]) -> dict[int, np.ndarra
                 solved[p] = result.q
                 queue.append(p)
     return solved
-
-
-def grasp_style(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
-    return wb.grasp_style(arm)
 
 
 def sample_head_angles(rng: np.random.Generator, cube_xy: np.ndarray, model: CameraModel) -> tuple[float, float]:

@@ -75,10 +75,11 @@ class Scene:
         top_vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=[0.06, 0.06, 0.07, 1], **self._pb)
         leg_half = [0.02, 0.02, (wb.BENCH_HEIGHT - wb.BENCH_THICKNESS) / 2]
         leg_vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=leg_half, rgbaColor=[0.1, 0.1, 0.1, 1], **self._pb)
-        # Legs sit under the far half only, away from Pepper's base.
-        legs = [[x1 - 0.03, y, leg_half[2] - centre[2]] for y in (y0 + 0.03, y1 - 0.03)]
-        legs += [[x0 + 0.2 - centre[0] + centre[0], y, leg_half[2] - centre[2]] for y in (y0 + 0.03, y1 - 0.03)]
-        legs = [[lx - centre[0], ly - centre[1], lz] for lx, ly, lz in legs]
+        # Four legs, set back from the front edge so that Pepper's base fits under the bench.
+        leg_z = leg_half[2] - centre[2]
+        legs = [
+            [lx - centre[0], ly - centre[1], leg_z] for lx in (x0 + 0.2, x1 - 0.03) for ly in (y0 + 0.03, y1 - 0.03)
+        ]
         n = len(legs)
         return pb.createMultiBody(
             baseMass=0,
