@@ -11,6 +11,7 @@ from server.api.deps import SceneDep, SettingsDep
 from server.robot import workbench as wb
 from server.robot.camera import RESOLUTIONS, CameraModel
 from server.robot.kinematics import ARMS, arm_joint_names, arm_limits, head_limits
+from server.robot.sim import AWAY
 from server.robot.vision import decode_image, detect_mark, encode_png
 
 router = APIRouter(prefix="/api/robot", tags=["robot"])
@@ -75,7 +76,7 @@ def render_camera(
             raise HTTPException(422, f"{name} = {value} is outside [{lo:.4f}, {hi:.4f}]")
     scene.rest_arms()
     if placement is None:
-        scene.place_cube((5.0, 5.0))
+        scene.place_cube(AWAY)
     else:
         scene.place_cube_at(placement)
     image = scene.render_camera(head_pitch, head_yaw, CameraModel(*RESOLUTIONS[resolution]))

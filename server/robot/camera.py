@@ -32,12 +32,6 @@ class CameraModel:
     def horizontal_fov_deg(self) -> float:
         return float(np.degrees(2 * np.arctan((self.width / 2) / self.focal_px)))
 
-    @property
-    def intrinsics(self) -> np.ndarray:
-        """The 3×3 matrix K mapping optical-frame rays to continuous pixel coordinates."""
-        f = self.focal_px
-        return np.array([[f, 0.0, self.width / 2], [0.0, f, self.height / 2], [0.0, 0.0, 1.0]])
-
 
 def camera_pose(head_pitch: np.ndarray, head_yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Optical-frame origin ``(N,3)`` and rotation ``(N,3,3)`` in the torso frame.

@@ -20,7 +20,6 @@ URDF_PATH = Path(__file__).parent / "assets" / "pepper.urdf"
 Arm = Literal["left", "right"]
 ARMS: tuple[Arm, Arm] = ("left", "right")
 ARM_JOINTS = ("ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll", "WristYaw")
-HEAD_JOINTS = ("HeadPitch", "HeadYaw")
 TORSO_HEIGHT = 0.820  # torso frame above the floor at zero leg posture (PEPPER.md)
 
 
@@ -92,10 +91,6 @@ class Chain:
     @property
     def upper(self) -> np.ndarray:
         return np.array([j.upper for j in self.revolute])
-
-    @property
-    def max_velocity(self) -> np.ndarray:
-        return np.array([j.velocity for j in self.revolute])
 
 
 def _parse_joint(el: ET.Element) -> tuple[str, str, ChainJoint]:

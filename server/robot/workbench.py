@@ -50,10 +50,3 @@ def grasp_style(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
 def mark_centre(cube_xy: np.ndarray) -> np.ndarray:
     """Centre of the red mark ``(3,)`` for a cube at ``cube_xy`` ``(2,)``: the grasp target."""
     return np.array([cube_xy[0], cube_xy[1], CUBE_TOP_Z])
-
-
-def grid_hull_contains(xy: np.ndarray) -> np.ndarray:
-    """Whether points ``(N,2)`` lie inside the rectangle spanned by the 24 placements."""
-    xy = np.atleast_2d(xy)
-    lo, hi = PLACEMENTS.min(axis=0), PLACEMENTS.max(axis=0)
-    return np.all((xy >= lo) & (xy <= hi), axis=1)
