@@ -1,18 +1,30 @@
-"""Learning-pipeline benchmarks: building an augmented data set of the thesis's size."""
+"""Learning-pipeline benchmarks: augmentation at the thesis's size, and the chapter-5 study."""
 
 from __future__ import annotations
 
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 from server.example_data import BUNDLED_EXAMPLE_DIR
 from server.formats import load_data_dir
+from server.learning.checkpoint import load_generator, save_generator, save_hand_selector
+from server.learning.dataset import arm_data
+from server.learning.evaluate import rate_table
+from server.learning.pipeline import (
+    THESIS_ROWS_PER_ARM,
+    GeneratorJob,
+    evaluate_model,
+    train_arm_generator,
+    train_selector,
+)
+from server.learning.study import SELECTOR_FILE, evaluate_directory
 from server.learning.template import average_template
+from server.learning.train import TrainConfig
 from server.learning.transform import augment
 from server.robot.kinematics import arm_limits
-
-THESIS_ROWS_PER_ARM = 150_528  # 49 observations × 3,072 starts
 
 
 def augmentation() -> list[tuple[str, str]]:
@@ -41,3 +53,90 @@ def augmentation() -> list[tuple[str, str]]:
             )
         )
     return rows
+
+
+def _trained(datas, job, config, out: Path) -> dict[str, float]:
+    """Train ``job`` for both arms into ``out``; returns the training seconds per arm."""
+    seconds = {}
+    for arm, data in datas.items():
+        start = time.perf_counter()
+        generator, meta = train_arm_generator(data, job, config)
+        seconds[arm] = time.perf_counter() - start
+        job_name = f"{job.kind}-{job.source}-{job.input_mode}-fold{job.fold}"
+        save_generator(out / f"{arm}-{job_name}.pt", generator, meta)
+    return seconds
+
+
+def pipeline_study(rows: int = 30_000, epochs: int = 25, folds: int = 3) -> list[tuple[str, str]]:
+    """The chapter-5 comparisons on the example data, trained and evaluated from scratch.
+
+    The thesis's GRU on pixel inputs is trained on the full thesis-size set; the comparison models
+    use ``rows`` rows per arm to keep the study to minutes on two cores.
+    """
+    data = load_data_dir(BUNDLED_EXAMPLE_DIR)
+    datas = {arm: arm_data(data, arm) for arm in ("left", "right")}
+    config = TrainConfig(max_epochs=epochs, batch_size=256, patience=6)
+    out_rows: list[tuple[str, str]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        thesis = _trained(
+            datas, GeneratorJob(rows=THESIS_ROWS_PER_ARM), TrainConfig(max_epochs=12, batch_size=256), out
+        )
+        for arm, seconds in thesis.items():
+            out_rows.append((f"train gru pixel {arm} ({THESIS_ROWS_PER_ARM:,} rows)", f"{seconds:.0f} s"))
+        variants = [
+            GeneratorJob(input_mode="bench", rows=rows),
+            GeneratorJob(source="original", rows=rows),
+            GeneratorJob(kind="gru-m2m", rows=rows),
+            GeneratorJob(kind="lstm", rows=rows),
+        ]
+        for job in variants:
+            _trained(datas, job, config, out)
+        selector, _ = train_selector(list(datas.values()))
+        save_hand_selector(out / SELECTOR_FILE, selector, {})
+        report = evaluate_directory(out, datas, run_closed_loop=True, off_grid=24)
+        for m in report.models:
+            s = m.evaluation.summary()
+            e = s["end_effector_mm"]
+            out_rows.append(
+                (
+                    f"{m.arm} {m.label}",
+                    f"held-out median {e['median']:.1f} mm, p90 {e['p90']:.1f}, max {e['max']:.1f}; "
+                    f"last-step {m.evaluation.per_step_rad[-1]:.4f} rad; robustness growth "
+                    f"{s['robustness']['median_growth_mm']:+.1f} mm; jerk ×{s['jerk_ratio']:.2f}; "
+                    f"limit violations {s['limit_violations']['trajectories']}/{s['limit_violations']['of']}",
+                )
+            )
+        out_rows.append(
+            (
+                "SVM 10-fold accuracy",
+                f"{100 * selector.best_accuracy:.1f}% (C={selector.best_c:g}, γ={selector.best_gamma:g})",
+            )
+        )
+        rates = rate_table(report.trials)
+        for where in ("on_grid", "off_grid"):
+            row = rates[where]
+            out_rows.append(
+                (
+                    f"closed loop {where.replace('_', ' ')}",
+                    ", ".join(
+                        f"{arm} {row[arm]['successes']}/{row[arm]['trials']}" for arm in ("left", "right", "overall")
+                    ),
+                )
+            )
+        for fold in range(1, folds):
+            _trained(datas, GeneratorJob(input_mode="bench", rows=rows, fold=fold), config, out / f"fold{fold}")
+        medians: dict[str, list[float]] = {"left": [], "right": []}
+        for path in sorted(out.rglob("*-gru-augmented-bench-fold*.pt")):
+            generator, meta = load_generator(path)
+            errors = evaluate_model(generator, meta, datas[meta["arm"]]).errors_mm
+            medians[meta["arm"]].append(float(np.median(errors)))
+        for arm, values in medians.items():
+            out_rows.append(
+                (
+                    f"{arm} gru bench over {len(values)} held-out folds",
+                    f"median error {np.mean(values):.1f} ± {np.std(values):.1f} mm "
+                    f"({', '.join(f'{v:.1f}' for v in values)})",
+                )
+            )
+    return out_rows

@@ -56,6 +56,171 @@ def serve(
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port)
 
 
+DataDirOption = Annotated[
+    Path | None, typer.Option(help="A data directory in the example-data layout [the bundled example data].")
+]
+ArmOption = Annotated[str, typer.Option(help="left, right or both.")]
+SeedOption = Annotated[int, typer.Option(help="Random seed (splits, starts, initial weights).")]
+
+
+def _arm_datas(data_dir: Path | None, arm: str) -> dict:
+    from server.example_data import BUNDLED_EXAMPLE_DIR
+    from server.formats import FormatError, load_data_dir
+    from server.learning.dataset import arm_data
+    from server.robot.kinematics import ARMS
+
+    arms = ARMS if arm == "both" else (arm,)
+    if any(a not in ARMS for a in arms):
+        raise typer.BadParameter(f"arm must be left, right or both, not {arm!r}")
+    try:
+        data = load_data_dir(data_dir or BUNDLED_EXAMPLE_DIR)
+        return {a: arm_data(data, a) for a in arms}
+    except (FormatError, ValueError) as error:
+        raise typer.BadParameter(str(error)) from error
+
+
+def _choice(value: str, allowed: tuple[str, ...], name: str) -> str:
+    if value not in allowed:
+        raise typer.BadParameter(f"{name} must be one of {', '.join(allowed)}, not {value!r}")
+    return value
+
+
+@app.command()
+def augment(
+    out: Annotated[Path, typer.Option(help="The .npz file to write (inputs, trajectories, target_index per arm).")],
+    data_dir: DataDirOption = None,
+    arm: ArmOption = "both",
+    rows: Annotated[int, typer.Option(help="Trajectory sets per arm (thesis: 150,528).")] = 150_528,
+    template: Annotated[str, typer.Option(help="Template: mean (resample + average) or dtw (align first).")] = "mean",
+    inputs: Annotated[str, typer.Option(help="Observation inputs: pixel (Cx, Cy, Hp, Hy) or bench (x, y).")] = "pixel",
+    seed: SeedOption = 0,
+) -> None:
+    """Build the transform-model training set: random starts (±0.2 rad) × every (J_T, observation)."""
+    import io
+
+    import numpy as np
+
+    from server.fileio import atomic_write
+    from server.learning.dataset import INPUT_MODES, training_set
+    from server.learning.template import TEMPLATE_METHODS, average_template
+
+    _choice(template, TEMPLATE_METHODS, "--template")
+    _choice(inputs, INPUT_MODES, "--inputs")
+    arrays = {}
+    for name, data in _arm_datas(data_dir, arm).items():
+        mean = average_template(data.demos, data.rate_hz, method=template).mean  # type: ignore[arg-type]
+        per_observation = -(-rows // len(data.observations))
+        built = training_set(
+            data,
+            mean,
+            inputs,
+            "augmented",
+            np.array([], int),
+            per_observation,
+            np.random.default_rng(seed),  # type: ignore[arg-type]
+        )
+        arrays |= {f"{name}_inputs": built.inputs, f"{name}_trajectories": built.trajectories}
+        arrays[f"{name}_target_index"] = built.target_index
+        arrays[f"{name}_template"] = mean
+        typer.echo(f"{name}: {len(built.inputs):,} trajectory sets from {len(data.observations)} observations")
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    atomic_write(out, buffer.getvalue())
+    typer.echo(f"wrote {out}")
+
+
+@app.command()
+def train(
+    out: Annotated[Path, typer.Option(help="Directory for the model files ({arm}-{model}-{source}-{inputs}.pt).")],
+    model: Annotated[
+        str, typer.Option(help="gru (one-to-many), gru-m2m (many-to-many), lstm (3 layers) or svm.")
+    ] = "gru",
+    data_dir: DataDirOption = None,
+    arm: ArmOption = "both",
+    source: Annotated[
+        str, typer.Option(help="augmented (transform model) or original (the demos only).")
+    ] = "augmented",
+    inputs: Annotated[str, typer.Option(help="Observation inputs: pixel (Cx, Cy, Hp, Hy) or bench (x, y).")] = "pixel",
+    template: Annotated[str, typer.Option(help="Template: mean or dtw.")] = "mean",
+    rows: Annotated[int, typer.Option(help="Augmented trajectory sets per arm (thesis: 150,528).")] = 150_528,
+    fold: Annotated[int, typer.Option(help="Which rotating 10% of the targets to hold out for testing.")] = 0,
+    epochs: Annotated[int, typer.Option(help="Most epochs (early stopping may end sooner).")] = 60,
+    batch_size: Annotated[int, typer.Option(help="Mini-batch size.")] = 512,
+    learning_rate: Annotated[float, typer.Option(help="Adam's learning rate (thesis: 1e-3).")] = 1e-3,
+    patience: Annotated[int, typer.Option(help="Epochs without validation improvement before stopping.")] = 8,
+    max_minutes: Annotated[float, typer.Option(help="Stop after this long, keeping the best epoch.")] = 10.0,
+    seed: SeedOption = 0,
+) -> None:
+    """Train the trajectory generator per arm, or the hand selector (SVM, 10-fold CV over C and γ)."""
+    from tqdm import tqdm
+
+    from server.learning.checkpoint import save_generator, save_hand_selector
+    from server.learning.dataset import INPUT_MODES
+    from server.learning.generators import GENERATOR_KINDS
+    from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
+    from server.learning.template import TEMPLATE_METHODS
+    from server.learning.train import TrainConfig
+
+    _choice(model, (*GENERATOR_KINDS, "svm"), "--model")
+    _choice(source, ("augmented", "original"), "--source")
+    _choice(inputs, INPUT_MODES, "--inputs")
+    _choice(template, TEMPLATE_METHODS, "--template")
+    datas = _arm_datas(data_dir, "both" if model == "svm" else arm)
+    if model == "svm":
+        selector, meta = train_selector(list(datas.values()), seed=seed)
+        save_hand_selector(out / "hand-selector.pkl", selector, meta)
+        typer.echo(
+            f"hand selector: {100 * selector.best_accuracy:.1f}% at C={selector.best_c:g}, γ={selector.best_gamma:g}"
+        )
+        return
+    config = TrainConfig(learning_rate, batch_size, epochs, patience, max_seconds=60 * max_minutes, seed=seed)
+    job = GeneratorJob(model, source, inputs, template, rows, fold=fold, seed=seed)  # type: ignore[arg-type]
+    for name, data in datas.items():
+        with tqdm(total=epochs, desc=f"{name} {model}", unit="epoch") as bar:
+
+            def show(report, bar=bar) -> None:
+                bar.update(1)
+                bar.set_postfix(train=f"{report.train_loss:.4f}", val=f"{report.validation_loss:.4f}")
+
+            generator, meta = train_arm_generator(data, job, config, show)
+        path = out / f"{name}-{model}-{source}-{inputs}.pt"
+        save_generator(path, generator, meta)
+        typer.echo(f"{name}: {meta['training_rows']:,} rows, {len(meta['history'])} epochs → {path}")
+
+
+@app.command()
+def evaluate(
+    models: Annotated[Path, typer.Option(help="Directory of model files written by `teachbench train`.")],
+    out: Annotated[Path, typer.Option(help="Directory for report.json and the figures (PNG).")],
+    data_dir: DataDirOption = None,
+    off_grid: Annotated[
+        int, typer.Option(help="Closed-loop trials off the grid (every grid placement runs once).")
+    ] = 24,
+    closed_loop: Annotated[bool, typer.Option(help="Run the closed loop in simulation (needs the SVM).")] = True,
+    seed: SeedOption = 0,
+) -> None:
+    """Held-out errors, robustness, smoothness, limits, model comparisons and the simulated closed loop."""
+    from tqdm import tqdm
+
+    from server.learning.report import write_report
+    from server.learning.study import evaluate_directory
+
+    datas = _arm_datas(data_dir, "both")
+    with tqdm(desc="evaluate", unit="step") as bar:
+
+        def show(done: int, total: int) -> None:
+            bar.total = total
+            bar.n = done
+            bar.refresh()
+
+        try:
+            report = evaluate_directory(models, datas, closed_loop, off_grid, seed, show)
+        except ValueError as error:
+            raise typer.BadParameter(str(error)) from error
+    write_report(report, out)
+    typer.echo(f"wrote {out / 'report.json'} and {len(list(out.glob('*.png')))} figures")
+
+
 def main() -> None:
     app()
 

@@ -1,5 +1,6 @@
 import json
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -34,3 +35,28 @@ def test_example_data_is_deterministic(tmp_path):
     assert manifest["demos"] == 24 and manifest["targets"] == 24 and manifest["observations"] == 48
     for path in sorted((tmp_path / "a").rglob("*.*")):
         assert path.read_bytes() == (tmp_path / "b" / path.relative_to(tmp_path / "a")).read_bytes(), path.name
+
+
+def test_augment_train_evaluate_from_the_command_line(tmp_path):
+    runner = CliRunner()
+    result = runner.invoke(app, ["augment", "--out", str(tmp_path / "set.npz"), "--rows", "600", "--arm", "left"])
+    assert result.exit_code == 0, result.output
+    with np.load(tmp_path / "set.npz") as arrays:
+        assert arrays["left_inputs"].shape == (600, 9) and arrays["left_trajectories"].shape == (600, 25, 5)
+    models = tmp_path / "models"
+    result = runner.invoke(app, ["train", "--out", str(models), "--rows", "500", "--epochs", "1", "--inputs", "bench"])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in models.iterdir()) == ["left-gru-augmented-bench.pt", "right-gru-augmented-bench.pt"]
+    result = runner.invoke(
+        app, ["evaluate", "--models", str(models), "--out", str(tmp_path / "report"), "--no-closed-loop"]
+    )
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "report" / "report.json").exists()
+
+
+def test_bad_options_are_named(tmp_path):
+    runner = CliRunner(env={"COLUMNS": "400"})  # keep the error box from wrapping the message
+    result = runner.invoke(app, ["train", "--out", str(tmp_path), "--model", "transformer"])
+    assert result.exit_code == 2 and "--model must be one of" in result.output
+    result = runner.invoke(app, ["evaluate", "--models", str(tmp_path), "--out", str(tmp_path / "r")])
+    assert result.exit_code == 2 and "no model files" in result.output

@@ -27,6 +27,17 @@ class HandSelector:
     best_gamma: float
     best_accuracy: float
 
+    def summary(self) -> dict:
+        """The CV table and the chosen parameters, as plain data (the thesis's Fig. 5.6 comparison)."""
+        return {
+            "c_values": list(self.c_values),
+            "gamma_values": list(self.gamma_values),
+            "cv_accuracy": self.cv_accuracy.tolist(),
+            "best_c": self.best_c,
+            "best_gamma": self.best_gamma,
+            "best_accuracy": self.best_accuracy,
+        }
+
     def predict(self, features: np.ndarray) -> np.ndarray:
         """Arm labels ``(N,)`` (0 left, 1 right) for feature rows ``(N,4)``."""
         return self.model.predict(np.atleast_2d(features))

@@ -5,9 +5,16 @@ The thesis gives two situations — keep the start and scale to a new end,
 ``j'ᵢ = α(jᵢ − j_t) + j_t`` with ``α = (j⁰ − j_t)/(j₁ − j_t)`` — and applies one after the other
 when both change. Each is an affine map of the joint value, so their composition is the one
 affine map that sends j₁ → j⁰ and j_t → jᵀ: ``j'ᵢ = j⁰ + (jᵢ − j₁)(jᵀ − j⁰)/(j_t − j₁)``. That
-form covers all three situations and is undefined only where the template joint barely moves
+form covers all three situations and is undefined where the template joint barely moves
 (|j_t − j₁| tiny); there the template is shifted by a linear ramp of the endpoint offsets instead,
 which also passes exactly through both new endpoints and keeps the template's shape.
+
+The scale is also ill-conditioned where a joint swings far beyond its endpoints on the way, for
+example a shoulder lifted sideways to clear the bench and lowered again (net motion small, swing
+large): multiplying that swing by (jᵀ − j⁰)/(j_t − j₁) can throw it past the joint limits, or flip
+it, so the arm sweeps through the bench. We therefore treat a joint as degenerate when its
+peak-to-peak range in the template exceeds ``MAX_SWING_RATIO`` × its net motion; a monotonic joint
+(ratio 1) is always scaled, as in the thesis.
 """
 
 from __future__ import annotations
@@ -17,7 +24,15 @@ from dataclasses import dataclass
 import numpy as np
 
 DEGENERATE_MOTION = 1e-3  # rad: below this net motion a joint's scale is meaningless
+MAX_SWING_RATIO = 2.0  # peak-to-peak / net motion above which a joint is shifted, not scaled
 START_SPREAD = 0.2  # rad: thesis, random starts within ±0.2 rad of the template's start
+
+
+def scaled_joints(template: np.ndarray) -> np.ndarray:
+    """``(J,)`` True where the affine scale is used for ``template`` ``(S,J)``, False for the ramp."""
+    motion = np.abs(template[-1] - template[0])
+    swing = template.max(axis=0) - template.min(axis=0)
+    return (motion >= DEGENERATE_MOTION) & (swing <= MAX_SWING_RATIO * motion)
 
 
 def transform_to_endpoints(template: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
@@ -31,7 +46,7 @@ def transform_to_endpoints(template: np.ndarray, start: np.ndarray, end: np.ndar
     start, end = np.atleast_2d(start), np.atleast_2d(end)
     first, last = template[0], template[-1]
     motion = last - first  # (J,)
-    degenerate = np.abs(motion) < DEGENERATE_MOTION
+    degenerate = ~scaled_joints(template)
     scale = (end - start) / np.where(degenerate, 1.0, motion)  # (N,J)
     out = (template - first)[None] * scale[:, None, :]
     out += start[:, None, :]
@@ -70,7 +85,8 @@ def augment(
 
     template: ``(S,5)``; targets: ``(K,5)`` J_T; observations: ``(M,4)`` rows (Cx, Cy, Hp, Hy);
     observation_target: ``(M,)`` index into ``targets``; lower/upper: ``(5,)`` joint limits.
-    Starts are uniform within ±start_spread of the template's start, clipped to the limits.
+    Starts are uniform within ±start_spread of the template's start, clipped to the limits, and
+    so are the trajectories (their endpoints are inside the limits already, so they stay exact).
     Returns ``M × starts_per_observation`` rows.
     """
     m = len(observations)
@@ -83,5 +99,6 @@ def augment(
     trajectories = transform_to_endpoints(
         template.astype(np.float32), starts.astype(np.float32), targets[row_target].astype(np.float32)
     )
+    np.clip(trajectories, lower.astype(np.float32), upper.astype(np.float32), out=trajectories)
     inputs = np.concatenate([observations[row_observation], starts], axis=1).astype(np.float32)
     return AugmentedSet(inputs, trajectories, row_target)

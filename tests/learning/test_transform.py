@@ -3,7 +3,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from server.learning.transform import DEGENERATE_MOTION, augment, transform_to_endpoints
+from server.learning.transform import augment, scaled_joints, transform_to_endpoints
 from server.robot.kinematics import arm_limits
 
 angles = st.floats(-1.5, 1.5)
@@ -26,7 +26,7 @@ def test_transform_passes_through_its_new_endpoints_and_keeps_shape(template, st
 def test_transform_keeps_the_templates_shape_up_to_scale(template, start, end):
     motion = template[-1] - template[0]
     out = transform_to_endpoints(template, start, end)
-    moving = np.abs(motion) >= DEGENERATE_MOTION
+    moving = scaled_joints(template)
     # Normalised progress along each moving joint is the template's.
     progress = (template[:, moving] - template[0, moving]) / motion[moving]
     new_motion = end[moving] - start[moving]
@@ -45,6 +45,18 @@ def test_the_thesis_situations_are_special_cases():
     new_start = j1 - 0.2
     alpha = (new_start - jt) / (j1 - jt)  # thesis eq. 3.4 / 3.5: keep the end
     np.testing.assert_allclose(transform_to_endpoints(template, new_start, jt), alpha * (template - jt) + jt)
+
+
+def test_a_joint_that_swings_far_beyond_its_endpoints_is_shifted_not_scaled():
+    template = np.zeros((25, 5))
+    template[:, :] = np.linspace(0, 1, 25)[:, None]
+    template[:, 1] = 0.1 + 0.1 * np.linspace(0, 1, 25) + 1.2 * np.sin(np.linspace(0, np.pi, 25))  # lift and lower
+    assert scaled_joints(template).tolist() == [True, False, True, True, True]
+    start, end = np.array([0.0, 0.1, 0, 0, 0]), np.array([1.0, 0.6, 1, 1, 1])
+    out = transform_to_endpoints(template, start, end)
+    # Scaling by (0.6 - 0.1) / 0.1 = 5 would lift the shoulder by 6 rad; the ramp keeps the 1.2 rad swing.
+    assert abs((out[:, 1] - np.linspace(0.1, 0.6, 25)).max() - 1.2) < 0.01
+    assert out[-1, 1] == 0.6
 
 
 def test_a_joint_that_barely_moves_gets_a_smooth_ramp():
@@ -71,3 +83,4 @@ def test_augmentation_shapes_limits_and_spread():
     assert np.all(starts >= lower - 1e-6) and np.all(starts <= upper + 1e-6)
     assert np.abs(starts - template[0]).max() <= 0.2 + 1e-6
     assert starts[:, 1].min() >= lower[1] - 1e-7  # ShoulderRoll 0.1 - 0.2 is clipped to its limit
+    assert np.all(data.trajectories >= lower - 1e-6) and np.all(data.trajectories <= upper + 1e-6)

@@ -1,0 +1,181 @@
+"""Per-arm training data: what the learning stages consume, and the splits of it by grasp.
+
+Everything here is arrays; where they come from (files, the database) is the caller's business.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from server.formats import DataDir
+from server.learning.template import motion_span, resample
+from server.learning.transform import START_SPREAD, AugmentedSet, augment
+from server.robot import workbench as wb
+from server.robot.camera import CameraModel, pixel_to_plane
+from server.robot.kinematics import Arm, arm_limits
+
+InputMode = Literal["pixel", "bench"]
+INPUT_MODES: tuple[InputMode, ...] = ("pixel", "bench")
+INPUT_NAMES: dict[InputMode, tuple[str, ...]] = {
+    "pixel": ("cx", "cy", "head_pitch", "head_yaw"),
+    "bench": ("bench_x", "bench_y"),
+}
+
+
+@dataclass(frozen=True)
+class ArmData:
+    """One arm's demonstrations and target records."""
+
+    arm: Arm
+    rate_hz: float
+    demos: list[np.ndarray]  # each (T_i,5)
+    targets: np.ndarray  # (K,5) the taught final postures J_T
+    observations: np.ndarray  # (M,4) rows (Cx, Cy, Hp, Hy), Cx/Cy in 0..1 of the image
+    observation_target: np.ndarray  # (M,) index into targets
+    camera: CameraModel = field(default_factory=CameraModel)
+
+    def __post_init__(self) -> None:
+        if not self.demos:
+            raise ValueError(f"{self.arm} arm: no demonstrations")
+        if len(self.targets) == 0 or len(self.observations) == 0:
+            raise ValueError(f"{self.arm} arm: no target records with observations")
+
+    def demo_target(self) -> np.ndarray:
+        """``(D,)`` the target each demo grasps: the J_T nearest to where it ends."""
+        ends = np.stack([d[-1] for d in self.demos])
+        return np.argmin(np.linalg.norm(ends[:, None] - self.targets[None], axis=2), axis=1)
+
+
+def observation_features(observations: np.ndarray, mode: InputMode, camera: CameraModel) -> np.ndarray:
+    """The network's observation inputs for rows ``(M,4)`` (Cx, Cy, Hp, Hy).
+
+    ``pixel``: the thesis's raw inputs, unchanged ``(M,4)``. ``bench``: the point on the cube's top
+    plane that the pixel's viewing ray meets, given the head angles and the camera model ``(M,2)``
+    (x, y in metres, torso frame): the same information with the head's geometry already undone.
+    """
+    observations = np.asarray(observations, float)
+    if mode == "pixel":
+        return observations
+    points, valid = pixel_to_plane(camera, observations[:, :2], observations[:, 2], observations[:, 3], wb.CUBE_TOP_Z)
+    if not valid.all():
+        raise ValueError(f"{int((~valid).sum())} observations look above the horizon: no point on the bench")
+    return points[:, :2]
+
+
+def target_folds(target_count: int, test_fraction: float, rng: np.random.Generator) -> list[np.ndarray]:
+    """Held-out target indices per fold: every target is held out in exactly one fold.
+
+    With ``test_fraction`` 0.1 and 12 targets that is ten folds of one or two targets.
+    """
+    folds = max(2, min(target_count, round(1.0 / test_fraction)))
+    return [np.sort(f) for f in np.array_split(rng.permutation(target_count), folds)]
+
+
+def arm_data(data: DataDir, arm: Arm, camera: CameraModel | None = None) -> ArmData:
+    """One arm's share of a loaded data directory (accepted and new demos; rejected ones are not)."""
+    demos = [d for d in data.demos if d.arm == arm and d.meta.get("status") != "rejected"]
+    targets = [t for t in data.targets if t.arm == arm and t.observations]
+    if not demos:
+        raise ValueError(f"no {arm}-arm demonstrations")
+    if not targets:
+        raise ValueError(f"no {arm}-arm targets with observations")
+    rates = {d.rate_hz for d in demos}
+    if len(rates) > 1:
+        raise ValueError(f"{arm}-arm demos have different rates {sorted(rates)}; a template needs one rate")
+    return ArmData(
+        arm=arm,
+        rate_hz=rates.pop(),
+        demos=[d.samples for d in demos],
+        targets=np.stack([t.joints for t in targets]),
+        observations=np.array([[o.cx, o.cy, o.head_pitch, o.head_yaw] for t in targets for o in t.observations]),
+        observation_target=np.array([i for i, t in enumerate(targets) for _ in t.observations]),
+        camera=camera or CameraModel(),
+    )
+
+
+TrainingSource = Literal["augmented", "original"]
+
+
+def training_set(
+    data: ArmData,
+    template: np.ndarray,
+    mode: InputMode,
+    source: TrainingSource,
+    held_out: np.ndarray,
+    starts_per_observation: int,
+    rng: np.random.Generator,
+) -> AugmentedSet:
+    """Rows for the targets not in ``held_out``: inputs ``(N,F)``, trajectories ``(N,S,5)``.
+
+    ``augmented``: the transform model re-targets ``template`` ``(S,5)`` to every (J_T,
+    observation) × random start. ``original``: the demos themselves (trimmed and resampled to S
+    steps), each paired with every observation of the target it grasps — the thesis's baseline.
+    """
+    features = observation_features(data.observations, mode, data.camera)
+    keep = ~np.isin(data.observation_target, held_out)
+    if not keep.any():
+        raise ValueError("every target is held out: nothing left to train on")
+    if source == "augmented":
+        lower, upper = arm_limits(data.arm)
+        return augment(
+            template,
+            data.targets,
+            features[keep],
+            data.observation_target[keep],
+            starts_per_observation,
+            lower,
+            upper,
+            rng,
+        )
+    steps = len(template)
+    demo_target = data.demo_target()
+    inputs, trajectories, owners = [], [], []
+    for demo, target in zip(data.demos, demo_target, strict=True):
+        if target in held_out:
+            continue
+        first, last = motion_span(demo, data.rate_hz)
+        path = resample(demo[first : last + 1], steps)
+        for row in np.flatnonzero(keep & (data.observation_target == target)):
+            inputs.append(np.concatenate([features[row], path[0]]))
+            trajectories.append(path)
+            owners.append(target)
+    if not inputs:
+        raise ValueError("no demonstration grasps a training target")
+    return AugmentedSet(
+        np.asarray(inputs, np.float32), np.asarray(trajectories, np.float32), np.asarray(owners, np.int64)
+    )
+
+
+@dataclass(frozen=True)
+class HeldOutCases:
+    """Held-out grasps: inputs ``(N,F)`` and the taught J_T ``(N,5)`` each row should end at."""
+
+    inputs: np.ndarray
+    taught: np.ndarray
+    target_index: np.ndarray  # (N,)
+
+
+def held_out_cases(
+    data: ArmData,
+    template: np.ndarray,
+    mode: InputMode,
+    held_out: np.ndarray,
+    starts_per_observation: int,
+    rng: np.random.Generator,
+    start_spread: float = START_SPREAD,
+) -> HeldOutCases:
+    """Every observation of the held-out targets × random starts within ±start_spread of the template's."""
+    rows = np.flatnonzero(np.isin(data.observation_target, held_out))
+    features = observation_features(data.observations[rows], mode, data.camera)
+    lower, upper = arm_limits(data.arm)
+    starts = np.clip(
+        template[0] + rng.uniform(-start_spread, start_spread, (len(rows) * starts_per_observation, 5)), lower, upper
+    )
+    repeated = np.repeat(np.arange(len(rows)), starts_per_observation)
+    owner = data.observation_target[rows][repeated]
+    return HeldOutCases(
+        np.concatenate([features[repeated], starts], axis=1).astype(np.float32), data.targets[owner], owner
+    )

@@ -1,0 +1,251 @@
+"""Evaluation of trained models (thesis chapter 5): errors, robustness, smoothness, closed loop.
+
+Pure functions compute each measure from arrays; ``closed_loop`` drives the pybullet scene;
+``report.py`` puts them together into the JSON report and its plots.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from server.learning.dataset import ArmData, InputMode, observation_features
+from server.learning.generators import Generator
+from server.learning.hand_selector import HandSelector
+from server.learning.safety import check_trajectory, timed
+from server.learning.transform import START_SPREAD, transform_to_endpoints
+from server.robot import workbench as wb
+from server.robot.camera import CameraModel
+from server.robot.demonstrator import sample_head_angles, varied_rest
+from server.robot.kinematics import ARMS, Arm, arm_fk, arm_limits
+from server.robot.sim import Scene
+from server.robot.vision import detect_mark
+
+SUCCESS_DISTANCE_M = 0.02  # a grasp is reached when the grasp point ends within 2 cm of the mark
+EXECUTION_RATE_HZ = 50.0
+
+
+def end_effector_errors_mm(arm: Arm, final: np.ndarray, taught: np.ndarray) -> np.ndarray:
+    """Distance ``(N,)`` in mm between the grasp points of postures ``final`` and ``taught`` ``(N,5)``."""
+    reached, _ = arm_fk(arm, np.asarray(final, float))
+    wanted, _ = arm_fk(arm, np.asarray(taught, float))
+    return 1000.0 * np.linalg.norm(reached - wanted, axis=1)
+
+
+def summarise(errors: np.ndarray, bins: int = 20) -> dict:
+    """Mean, median, p90, max and a histogram of ``errors`` ``(N,)``."""
+    errors = np.asarray(errors, float)
+    counts, edges = np.histogram(errors, bins=bins)
+    return {
+        "count": int(len(errors)),
+        "mean": float(errors.mean()),
+        "median": float(np.median(errors)),
+        "p90": float(np.percentile(errors, 90)),
+        "max": float(errors.max()),
+        "histogram": {"counts": counts.tolist(), "edges": edges.tolist()},
+    }
+
+
+def per_step_error(generated: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Root-mean-square joint error ``(S,)`` in rad per step, over rows and joints of ``(N,S,5)``."""
+    return np.sqrt(((generated - reference) ** 2).mean(axis=(0, 2)))
+
+
+def mean_squared_jerk(trajectories: np.ndarray) -> np.ndarray:
+    """Mean squared third difference ``(N,)`` of ``(N,S,5)`` (per step; the same S throughout)."""
+    third = np.diff(np.atleast_3d(trajectories), n=3, axis=-2)
+    return (third**2).mean(axis=(-2, -1))
+
+
+def limit_violations(arm: Arm, trajectories: np.ndarray) -> dict:
+    """How many trajectories ``(N,S,5)`` leave the joint limits anywhere, and by how much at most."""
+    lower, upper = arm_limits(arm)
+    excess = np.maximum(lower - trajectories, trajectories - upper).max(axis=(1, 2))
+    return {
+        "trajectories": int((excess > 0).sum()),
+        "of": int(len(trajectories)),
+        "max_rad": float(max(0, excess.max())),
+    }
+
+
+def perturbed_inputs(
+    features: np.ndarray, start: np.ndarray, count: int, rng: np.random.Generator, spread: float = START_SPREAD
+) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` inputs ``(count,F)`` for one observation's features with starts ``start ± spread``."""
+    starts = start + rng.uniform(-spread, spread, (count, len(start)))
+    return np.concatenate([np.tile(features, (count, 1)), starts], axis=1).astype(np.float32), starts
+
+
+@dataclass
+class ModelEvaluation:
+    """Measures of one generator on its held-out grasps; the arrays feed the report's plots."""
+
+    errors_mm: np.ndarray  # (N,) last step vs J_T on the held-out cases
+    per_step_rad: np.ndarray  # (S,) against the transform model's trajectory for the same endpoints
+    jerk_ratio: float  # median jerk of generated trajectories / the template's
+    limits: dict
+    robust_errors_mm: np.ndarray  # (cases × starts,) with perturbed starts
+    robust_baseline_mm: np.ndarray  # (cases,) the same cases from the template's own start
+    example: np.ndarray  # (20,S,5) generated from perturbed starts for one held-out case (Fig. 5.3)
+    example_taught: np.ndarray  # (5,)
+
+    def summary(self) -> dict:
+        robust, base = summarise(self.robust_errors_mm), summarise(self.robust_baseline_mm)
+        return {
+            "end_effector_mm": summarise(self.errors_mm),
+            "per_step_rad": self.per_step_rad.tolist(),
+            "jerk_ratio": self.jerk_ratio,
+            "limit_violations": self.limits,
+            "robustness": {
+                "perturbed_mm": robust,
+                "unperturbed_mm": base,
+                "median_growth_mm": robust["median"] - base["median"],
+            },
+        }
+
+
+def evaluate_generator(
+    generator: Generator,
+    data: ArmData,
+    template: np.ndarray,
+    mode: InputMode,
+    held_out: np.ndarray,
+    rng: np.random.Generator,
+    starts_per_observation: int = 20,
+    robustness_cases: int = 5,
+    robustness_starts: int = 1000,
+) -> ModelEvaluation:
+    """Every measure of chapter 5 for ``generator`` on the observations of the ``held_out`` targets."""
+    rows = np.flatnonzero(np.isin(data.observation_target, held_out))
+    if len(rows) == 0:
+        raise ValueError("no observations of the held-out targets")
+    features = observation_features(data.observations[rows], mode, data.camera)
+    taught = data.targets[data.observation_target[rows]]
+    lower, upper = arm_limits(data.arm)
+    inputs, starts, owners = [], [], []
+    for i in range(len(rows)):
+        x, s = perturbed_inputs(features[i], template[0], starts_per_observation, rng)
+        inputs.append(x)
+        starts.append(np.clip(s, lower, upper))
+        owners.append(np.full(len(x), i))
+    inputs_all = np.concatenate(inputs)
+    inputs_all[:, -5:] = np.concatenate(starts)
+    owner = np.concatenate(owners)
+    generated = generator.generate(inputs_all)
+    reference = transform_to_endpoints(template, inputs_all[:, -5:].astype(float), taught[owner])
+
+    cases = rng.choice(len(rows), size=min(robustness_cases, len(rows)), replace=False)
+    robust, baseline = [], []
+    for i in cases:
+        x, _ = perturbed_inputs(features[i], template[0], robustness_starts, rng)
+        x[:, -5:] = np.clip(x[:, -5:], lower, upper)
+        robust.append(end_effector_errors_mm(data.arm, generator.generate(x)[:, -1], np.tile(taught[i], (len(x), 1))))
+        own = np.concatenate([features[i], template[0]])[None].astype(np.float32)
+        baseline.append(end_effector_errors_mm(data.arm, generator.generate(own)[:, -1], taught[i][None])[0])
+    example_inputs, _ = perturbed_inputs(features[cases[0]], template[0], 20, rng)
+    example_inputs[:, -5:] = np.clip(example_inputs[:, -5:], lower, upper)
+    return ModelEvaluation(
+        errors_mm=end_effector_errors_mm(data.arm, generated[:, -1], taught[owner]),
+        per_step_rad=per_step_error(generated, reference),
+        jerk_ratio=float(np.median(mean_squared_jerk(generated)) / mean_squared_jerk(template[None])[0]),
+        limits=limit_violations(data.arm, generated),
+        robust_errors_mm=np.concatenate(robust),
+        robust_baseline_mm=np.array(baseline),
+        example=generator.generate(example_inputs),
+        example_taught=taught[cases[0]],
+    )
+
+
+@dataclass
+class GraspTrial:
+    cube_xy: list[float]
+    on_grid: bool
+    expected_arm: str  # the arm whose side of the bench the cube is on
+    chosen_arm: str | None
+    detected: bool
+    distance_mm: float | None
+    hit_bench: bool
+    success: bool
+    note: str = ""
+
+
+@dataclass
+class ArmPolicy:
+    """What the closed loop needs per arm: the generator, its input mode and the template's timing."""
+
+    generator: Generator
+    mode: InputMode
+    duration_s: float
+
+
+def grasp_once(
+    scene: Scene,
+    camera: CameraModel,
+    selector: HandSelector,
+    policies: dict[str, ArmPolicy],
+    cube_xy: np.ndarray,
+    on_grid: bool,
+    rng: np.random.Generator,
+) -> GraspTrial:
+    """One closed-loop attempt: place → render → detect → choose arm → generate → filter → execute."""
+    cube_xy = np.asarray(cube_xy, float)
+    expected = wb.arm_for_side(cube_xy[1])
+    trial = GraspTrial(cube_xy.tolist(), on_grid, expected, None, False, None, False, False)
+    scene.place_cube(cube_xy)
+    scene.rest_arms()
+    pitch, yaw = sample_head_angles(rng, cube_xy, camera)
+    found = detect_mark(scene.render_camera(pitch, yaw, camera))
+    if not found.found:
+        trial.note = f"mark not detected: {found.reason}"
+        return trial
+    trial.detected = True
+    observation = np.array([[found.cx, found.cy, pitch, yaw]])
+    arm: Arm = ARMS[int(selector.predict(observation)[0])]
+    trial.chosen_arm = arm
+    if arm not in policies:
+        trial.note = f"no generator for the {arm} arm"
+        return trial
+    policy = policies[arm]
+    start = varied_rest(rng, arm)
+    inputs = np.concatenate([observation_features(observation, policy.mode, camera)[0], start])
+    waypoints = policy.generator.generate(inputs[None])[0]
+    waypoints[0] = start  # the robot is where it is: play from the measured posture
+    safe, report = check_trajectory(arm, waypoints, policy.duration_s)
+    if not report.accepted:
+        trial.note = "refused by the safety filter: " + "; ".join(report.reasons)
+        return trial
+    result = scene.execute(arm, timed(safe, report.duration_s, EXECUTION_RATE_HZ), EXECUTION_RATE_HZ)
+    trial.distance_mm = result.distance_to_target * 1000.0
+    trial.hit_bench = result.hit_bench
+    trial.success = result.distance_to_target <= SUCCESS_DISTANCE_M and not result.hit_bench
+    return trial
+
+
+def off_grid_placements(count: int, rng: np.random.Generator, min_gap: float = 0.01) -> np.ndarray:
+    """``(count,2)`` cube positions inside the grid's hull, at least ``min_gap`` from every grid point."""
+    xs, ys = wb.PLACEMENTS[:, 0], wb.PLACEMENTS[:, 1]
+    out: list[np.ndarray] = []
+    while len(out) < count:
+        xy = np.array([rng.uniform(xs.min(), xs.max()), rng.uniform(ys.min(), ys.max())])
+        if np.linalg.norm(wb.PLACEMENTS - xy, axis=1).min() >= min_gap:
+            out.append(xy)
+    return np.array(out)
+
+
+def rate_table(trials: list[GraspTrial]) -> dict:
+    """Success counts and rates per expected arm and overall, on and off the grid."""
+    table: dict = {}
+    for where, on in (("on_grid", True), ("off_grid", False)):
+        group = [t for t in trials if t.on_grid == on]
+        row = {}
+        for arm in (*ARMS, "overall"):
+            mine = [t for t in group if arm in ("overall", t.expected_arm)]
+            hits = sum(t.success for t in mine)
+            row[arm] = {"trials": len(mine), "successes": hits, "rate": hits / len(mine) if mine else None}
+        table[where] = row
+    return table
+
+
+def trial_dicts(trials: list[GraspTrial]) -> list[dict]:
+    return [asdict(t) for t in trials]

@@ -1,0 +1,147 @@
+"""Trajectory generators (thesis §3.3, §4.3): recurrent networks, input (observation, J₀) → (S,5).
+
+The networks map normalised inputs ``(B,F)`` to normalised trajectories ``(B,S,5)``;
+``Generator`` pairs one with its ``Normaliser`` and works in radians. Training is in ``train.py``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import numpy as np
+import torch
+from torch import nn
+
+GeneratorKind = Literal["gru", "gru-m2m", "lstm"]
+GENERATOR_KINDS: tuple[GeneratorKind, ...] = ("gru", "gru-m2m", "lstm")
+JOINTS = 5
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """Architecture of a generator; the thesis's GRU is 2 layers × 40 units, its LSTM 3 layers."""
+
+    kind: GeneratorKind = "gru"
+    input_size: int = 9
+    steps: int = 25
+    hidden: int = 40
+    layers: int = 2
+
+
+def default_config(kind: GeneratorKind, input_size: int, steps: int) -> GeneratorConfig:
+    return GeneratorConfig(kind=kind, input_size=input_size, steps=steps, layers=3 if kind == "lstm" else 2)
+
+
+class OneToMany(nn.Module):
+    """The input is given once (repeated at every step); the recurrent stack emits the trajectory."""
+
+    def __init__(self, config: GeneratorConfig) -> None:
+        super().__init__()
+        self.steps = config.steps
+        rnn = nn.LSTM if config.kind == "lstm" else nn.GRU
+        self.rnn = rnn(config.input_size, config.hidden, config.layers, batch_first=True)
+        self.head = nn.Linear(config.hidden, JOINTS)  # no output activation: joint values are unbounded
+
+    def forward(self, inputs: torch.Tensor, first: torch.Tensor, teacher: torch.Tensor | None = None) -> torch.Tensor:
+        """``(B,F)`` → ``(B,S,5)``; ``first`` and ``teacher`` are unused (one signature for all)."""
+        hidden, _ = self.rnn(inputs[:, None, :].expand(-1, self.steps, -1))
+        return self.head(hidden)
+
+
+class ManyToMany(nn.Module):
+    """Each step sees the input and the previous step's joints (the sequence shifted by one).
+
+    Trained with teacher forcing (the previous step is the true one); at inference its own output
+    is fed back, so errors can build up towards the last steps — why the thesis prefers
+    one-to-many.
+    """
+
+    def __init__(self, config: GeneratorConfig) -> None:
+        super().__init__()
+        self.steps = config.steps
+        self.rnn = nn.GRU(config.input_size + JOINTS, config.hidden, config.layers, batch_first=True)
+        self.head = nn.Linear(config.hidden, JOINTS)
+
+    def forward(self, inputs: torch.Tensor, first: torch.Tensor, teacher: torch.Tensor | None = None) -> torch.Tensor:
+        """``(B,F)`` → ``(B,S,5)``. ``first`` ``(B,5)`` is step 0's "previous" (J₀ in output units);
+        ``teacher`` ``(B,S,5)`` the true trajectory when teacher forcing, else a free rollout."""
+        if teacher is not None:
+            previous = torch.cat([first[:, None], teacher[:, :-1]], dim=1)
+            hidden, _ = self.rnn(torch.cat([inputs[:, None, :].expand(-1, self.steps, -1), previous], dim=2))
+            return self.head(hidden)
+        state = None
+        previous_step = first
+        outputs = []
+        for _ in range(self.steps):
+            hidden, state = self.rnn(torch.cat([inputs, previous_step], dim=1)[:, None], state)
+            previous_step = self.head(hidden[:, 0])
+            outputs.append(previous_step)
+        return torch.stack(outputs, dim=1)
+
+
+def build_network(config: GeneratorConfig) -> nn.Module:
+    return ManyToMany(config) if config.kind == "gru-m2m" else OneToMany(config)
+
+
+@dataclass(frozen=True)
+class Normaliser:
+    """Zero-mean, unit-spread scaling of inputs ``(F,)`` and of outputs per step and joint ``(S,5)``."""
+
+    input_mean: np.ndarray
+    input_std: np.ndarray
+    output_mean: np.ndarray
+    output_std: np.ndarray
+
+    @classmethod
+    def fit(cls, inputs: np.ndarray, trajectories: np.ndarray) -> Normaliser:
+        """From training inputs ``(N,F)`` and trajectories ``(N,S,5)``."""
+        floor = 1e-6  # a constant column (e.g. one observation) must not divide by zero
+        return cls(
+            inputs.mean(axis=0),
+            np.maximum(inputs.std(axis=0), floor),
+            trajectories.mean(axis=0),
+            np.maximum(trajectories.std(axis=0), floor),
+        )
+
+    def as_dict(self) -> dict[str, list]:
+        return {k: np.asarray(v, float).tolist() for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, list]) -> Normaliser:
+        return cls(**{k: np.asarray(v, np.float32) for k, v in data.items()})
+
+    def inputs(self, raw: np.ndarray) -> np.ndarray:
+        return ((raw - self.input_mean) / self.input_std).astype(np.float32)
+
+    def outputs(self, raw: np.ndarray) -> np.ndarray:
+        return ((raw - self.output_mean) / self.output_std).astype(np.float32)
+
+    def first_step(self, starts: np.ndarray) -> np.ndarray:
+        """J₀ ``(N,5)`` in the units of output step 0 (what a many-to-many net is started from)."""
+        return ((starts - self.output_mean[0]) / self.output_std[0]).astype(np.float32)
+
+    def restore(self, normalised: np.ndarray) -> np.ndarray:
+        return normalised * self.output_std + self.output_mean
+
+
+@dataclass
+class Generator:
+    """A trained network with its normalisation: raw inputs (observation features, J₀) → radians."""
+
+    config: GeneratorConfig
+    network: nn.Module
+    normaliser: Normaliser
+
+    @torch.no_grad()
+    def generate(self, inputs: np.ndarray, batch: int = 8192) -> np.ndarray:
+        """Inputs ``(N,F)`` (J₀ in the last five columns) → trajectories ``(N,S,5)`` in radians."""
+        inputs = np.atleast_2d(np.asarray(inputs, np.float32))
+        self.network.eval()
+        out = []
+        for i in range(0, len(inputs), batch):
+            chunk = inputs[i : i + batch]
+            x = torch.from_numpy(self.normaliser.inputs(chunk))
+            first = torch.from_numpy(self.normaliser.first_step(chunk[:, -JOINTS:]))
+            out.append(self.network(x, first).numpy())
+        return self.normaliser.restore(np.concatenate(out)) if out else np.zeros((0, self.config.steps, JOINTS))

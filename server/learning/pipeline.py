@@ -1,0 +1,156 @@
+"""The stages put together: template → training set → generator / hand selector → evaluation.
+
+These are the functions the CLI and the background jobs call; each takes arrays (``ArmData``)
+and returns models with self-describing metadata.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from server.learning.dataset import (
+    INPUT_NAMES,
+    ArmData,
+    InputMode,
+    TrainingSource,
+    target_folds,
+    training_set,
+)
+from server.learning.evaluate import (
+    ArmPolicy,
+    GraspTrial,
+    ModelEvaluation,
+    evaluate_generator,
+    grasp_once,
+    off_grid_placements,
+)
+from server.learning.generators import Generator, GeneratorKind, default_config
+from server.learning.hand_selector import ARM_LABEL, HandSelector, fit_hand_selector
+from server.learning.template import Template, TemplateMethod, average_template
+from server.learning.train import Progress, TrainConfig, train_generator
+from server.robot import workbench as wb
+from server.robot.camera import CameraModel
+from server.robot.sim import Scene
+
+THESIS_ROWS_PER_ARM = 150_528  # the thesis's augmented set: 49 observations × 3,072 starts
+
+
+@dataclass(frozen=True)
+class GeneratorJob:
+    """What to train for one arm; the defaults are the thesis's."""
+
+    kind: GeneratorKind = "gru"
+    source: TrainingSource = "augmented"
+    input_mode: InputMode = "pixel"
+    template_method: TemplateMethod = "mean"
+    rows: int = THESIS_ROWS_PER_ARM  # augmented rows to build (rounded up to whole observations)
+    test_fraction: float = 0.1
+    fold: int = 0  # which of the rotating held-out target folds to hold out
+    seed: int = 0
+
+
+def held_out_targets(data: ArmData, job: GeneratorJob) -> np.ndarray:
+    folds = target_folds(len(data.targets), job.test_fraction, np.random.default_rng(job.seed))
+    if not 0 <= job.fold < len(folds):
+        raise ValueError(f"fold {job.fold} out of range: {len(folds)} folds for {len(data.targets)} targets")
+    return folds[job.fold]
+
+
+def train_arm_generator(
+    data: ArmData, job: GeneratorJob, config: TrainConfig | None = None, progress: Progress | None = None
+) -> tuple[Generator, dict]:
+    """Train one arm's generator with ``job``'s split; returns it and its checkpoint metadata."""
+    template = average_template(data.demos, data.rate_hz, method=job.template_method)
+    held_out = held_out_targets(data, job)
+    training_observations = int(np.isin(data.observation_target, held_out, invert=True).sum())
+    per_observation = max(1, -(-job.rows // max(1, training_observations)))
+    rows = training_set(
+        data, template.mean, job.input_mode, job.source, held_out, per_observation, np.random.default_rng(job.seed)
+    )
+    architecture = default_config(job.kind, rows.inputs.shape[1], len(template.mean))
+    config = config or TrainConfig()
+    generator, history = train_generator(architecture, rows.inputs, rows.trajectories, config, progress)
+    meta = {
+        "arm": data.arm,
+        "job": asdict(job),
+        "train": asdict(config),
+        "inputs": [*INPUT_NAMES[job.input_mode], *(f"start_{j}" for j in range(5))],
+        "template": template_meta(template),
+        "held_out": held_out.tolist(),
+        "held_out_joints": data.targets[held_out].tolist(),
+        "training_rows": int(len(rows.inputs)),
+        "history": [asdict(h) for h in history],
+    }
+    return generator, meta
+
+
+def template_meta(template: Template) -> dict:
+    return {
+        "mean": template.mean.tolist(),
+        "spread": template.spread.tolist(),
+        "demo_count": template.demo_count,
+        "duration_s": template.duration_s,
+        "method": template.method,
+    }
+
+
+def selector_rows(datas: list[ArmData]) -> tuple[np.ndarray, np.ndarray]:
+    """Features ``(N,4)`` (Cx, Cy, Hp, Hy) and arm labels ``(N,)`` from both arms' observations."""
+    features = np.concatenate([d.observations for d in datas])
+    labels = np.concatenate([np.full(len(d.observations), ARM_LABEL[d.arm]) for d in datas])
+    if len(set(labels.tolist())) < 2:
+        raise ValueError("the hand selector needs observations of both arms' targets")
+    return features, labels
+
+
+def train_selector(datas: list[ArmData], folds: int = 10, seed: int = 0) -> tuple[HandSelector, dict]:
+    features, labels = selector_rows(datas)
+    selector = fit_hand_selector(features, labels, folds=folds, seed=seed)
+    return selector, {"rows": int(len(labels)), "folds": folds, "seed": seed, **selector.summary()}
+
+
+def held_out_indices(data: ArmData, meta: dict) -> np.ndarray:
+    """The held-out targets of a checkpoint, found in ``data`` by their joint values."""
+    wanted = np.asarray(meta["held_out_joints"], float)
+    distance = np.linalg.norm(wanted[:, None] - data.targets[None], axis=2)
+    if len(wanted) == 0 or distance.min(axis=1).max() > 1e-4:
+        raise ValueError(f"the {data.arm}-arm model's held-out targets are not in this data set")
+    return distance.argmin(axis=1)
+
+
+def evaluate_model(generator: Generator, meta: dict, data: ArmData, seed: int = 0) -> ModelEvaluation:
+    return evaluate_generator(
+        generator,
+        data,
+        np.asarray(meta["template"]["mean"]),
+        meta["job"]["input_mode"],
+        held_out_indices(data, meta),
+        np.random.default_rng(seed),
+    )
+
+
+def closed_loop(
+    selector: HandSelector,
+    policies: dict[str, ArmPolicy],
+    camera: CameraModel,
+    off_grid: int,
+    seed: int = 0,
+    on_each: Callable[[int, int], None] | None = None,
+) -> list[GraspTrial]:
+    """Every grid placement once, then ``off_grid`` random placements inside the grid's hull."""
+    rng = np.random.default_rng(seed)
+    placements = [(xy, True) for xy in wb.PLACEMENTS] + [(xy, False) for xy in off_grid_placements(off_grid, rng)]
+    trials = []
+    with Scene() as scene:
+        for i, (xy, on_grid) in enumerate(placements):
+            trials.append(grasp_once(scene, camera, selector, policies, xy, on_grid, rng))
+            if on_each is not None:
+                on_each(i + 1, len(placements))
+    return trials
+
+
+def policy_from_meta(generator: Generator, meta: dict) -> ArmPolicy:
+    return ArmPolicy(generator, meta["job"]["input_mode"], float(meta["template"]["duration_s"]))

@@ -1,0 +1,236 @@
+"""The evaluation report: one JSON document and one PNG per figure of the thesis's chapter 5."""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: workers and CI have no display
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from server.fileio import atomic_write  # noqa: E402
+from server.learning.evaluate import GraspTrial, ModelEvaluation, rate_table, trial_dicts  # noqa: E402
+from server.learning.hand_selector import FEATURES, HandSelector, decision_grid  # noqa: E402
+from server.robot import workbench as wb  # noqa: E402
+
+REPORT_SECTIONS = ("models", "comparisons", "hand_selector", "closed_loop")
+FIGURES = (
+    "error_histograms",
+    "augmented_vs_original",
+    "robustness",
+    "one_to_many_vs_many_to_many",
+    "generated_trajectories",
+    "svm_cv_grid",
+    "svm_regions",
+    "closed_loop",
+)
+
+
+@dataclass
+class EvaluatedModel:
+    name: str
+    meta: dict
+    evaluation: ModelEvaluation
+
+    @property
+    def arm(self) -> str:
+        return self.meta["arm"]
+
+    @property
+    def label(self) -> str:
+        job = self.meta["job"]
+        return f"{job['kind']} {job['source']} {job['input_mode']}"
+
+
+@dataclass
+class Report:
+    models: list[EvaluatedModel]
+    selector: HandSelector | None
+    selector_points: tuple[np.ndarray, np.ndarray] | None  # features (N,4), labels (N,)
+    trials: list[GraspTrial] = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {
+            "models": [
+                {"name": m.name, "arm": m.arm, "label": m.label, "job": m.meta["job"], **m.evaluation.summary()}
+                for m in self.models
+            ],
+            "comparisons": comparisons(self.models),
+            "hand_selector": None if self.selector is None else self.selector.summary(),
+            "closed_loop": {"rates": rate_table(self.trials), "trials": trial_dicts(self.trials)}
+            if self.trials
+            else None,
+        }
+
+
+def comparisons(models: list[EvaluatedModel]) -> dict:
+    """Median held-out error and last-step joint error per (arm, model label), side by side."""
+    out: dict = {}
+    for m in models:
+        out.setdefault(m.arm, {})[m.label] = {
+            "median_mm": float(np.median(m.evaluation.errors_mm)),
+            "p90_mm": float(np.percentile(m.evaluation.errors_mm, 90)),
+            "last_step_rad": float(m.evaluation.per_step_rad[-1]),
+        }
+    return out
+
+
+def write_report(report: Report, out_dir: Path) -> dict[str, str]:
+    """``report.json`` and the figures into ``out_dir``; returns file name → sha256."""
+    written = {"report.json": atomic_write(out_dir / "report.json", json.dumps(report.as_dict(), indent=1).encode())}
+    for name in FIGURES:
+        figure = _FIGURE_MAKERS[name](report)
+        if figure is None:
+            continue
+        buffer = io.BytesIO()
+        figure.savefig(buffer, format="png", dpi=90, bbox_inches="tight")
+        plt.close(figure)
+        written[f"{name}.png"] = atomic_write(out_dir / f"{name}.png", buffer.getvalue())
+    return written
+
+
+def _by_arm(models: list[EvaluatedModel]) -> dict[str, list[EvaluatedModel]]:
+    grouped: dict[str, list[EvaluatedModel]] = {}
+    for m in models:
+        grouped.setdefault(m.arm, []).append(m)
+    return grouped
+
+
+def _per_arm(grouped: dict[str, list[EvaluatedModel]], draw, title: str, **labels):
+    """One panel per arm: ``draw(ax, models)`` then a title and axis labels; None if no models."""
+    if not grouped:
+        return None
+    fig, axes = plt.subplots(1, len(grouped), figsize=(5 * len(grouped), 3.5), squeeze=False)
+    for ax, (arm, models) in zip(axes[0], grouped.items(), strict=True):
+        draw(ax, models)
+        ax.set(title=f"{arm} arm: {title}", **labels)
+        ax.tick_params(axis="x", labelsize=7)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    return fig
+
+
+def _figure_error_histograms(report: Report):
+    def draw(ax, models):
+        for m in models:
+            median = np.median(m.evaluation.errors_mm)
+            ax.hist(m.evaluation.errors_mm, bins=30, alpha=0.6, label=f"{m.label} (median {median:.1f})")
+
+    return _per_arm(_by_arm(report.models), draw, "error on held-out grasps", xlabel="mm", ylabel="cases")
+
+
+def _figure_box(report: Report, keep, title: str):
+    grouped = {arm: [m for m in ms if keep(m)] for arm, ms in _by_arm(report.models).items()}
+
+    def draw(ax, models):
+        ax.boxplot([m.evaluation.errors_mm for m in models], tick_labels=[m.label for m in models], showfliers=False)
+
+    return _per_arm(
+        {arm: ms for arm, ms in grouped.items() if len(ms) > 1}, draw, title, ylabel="end-effector error (mm)"
+    )
+
+
+def _figure_augmented_vs_original(report: Report):
+    return _figure_box(report, lambda m: m.meta["job"]["kind"] == "gru", "augmented vs original data")
+
+
+def _figure_robustness(report: Report):
+    def draw(ax, models):
+        for m in models:
+            ax.hist(m.evaluation.robust_errors_mm, bins=40, alpha=0.5, label=m.label)
+
+    return _per_arm(_by_arm(report.models), draw, "starts perturbed ±0.2 rad", xlabel="mm", ylabel="starts")
+
+
+def _figure_one_vs_many(report: Report):
+    def draw(ax, models):
+        for m in models:
+            ax.plot(np.arange(1, len(m.evaluation.per_step_rad) + 1), m.evaluation.per_step_rad, label=m.label)
+
+    return _per_arm(_by_arm(report.models), draw, "joint error per step", xlabel="step", ylabel="RMS error (rad)")
+
+
+def _figure_generated_trajectories(report: Report):
+    firsts = list({m.arm: m for m in reversed(report.models)}.values())
+    if not firsts:
+        return None
+    fig, axes = plt.subplots(len(firsts), 5, figsize=(15, 2.6 * len(firsts)), squeeze=False)
+    for row, m in zip(axes, firsts, strict=True):
+        steps = np.arange(m.evaluation.example.shape[1])
+        for j, ax in enumerate(row):
+            ax.plot(steps, m.evaluation.example[:, :, j].T, color="tab:blue", alpha=0.5, lw=0.8)
+            ax.axhline(m.evaluation.example_taught[j], color="tab:red", ls="--", lw=1)
+            ax.set_title(f"{m.arm} joint {j + 1}", fontsize=8)
+    fig.suptitle("20 trajectories from perturbed starts converging on the taught J_T (red)")
+    return fig
+
+
+def _figure_svm_cv_grid(report: Report):
+    s = report.selector
+    if s is None:
+        return None
+    fig, ax = plt.subplots(figsize=(5, 4))
+    image = ax.imshow(s.cv_accuracy, cmap="viridis", vmin=0.5, vmax=1.0)
+    ax.set_xticks(range(len(s.gamma_values)), [f"{g:g}" for g in s.gamma_values])
+    ax.set_yticks(range(len(s.c_values)), [f"{c:g}" for c in s.c_values])
+    for (i, j), value in np.ndenumerate(s.cv_accuracy):
+        ax.text(j, i, f"{100 * value:.1f}", ha="center", va="center", fontsize=7, color="w" if value < 0.8 else "k")
+    ax.set(xlabel="γ", ylabel="C", title="SVM 10-fold accuracy (%)")
+    fig.colorbar(image)
+    return fig
+
+
+def _figure_svm_regions(report: Report):
+    if report.selector is None or report.selector_points is None:
+        return None
+    features, labels = report.selector_points
+    fixed = np.median(features, axis=0)
+    xs, ys, values = decision_grid(
+        report.selector, 0, 2, (0.0, 1.0), (features[:, 2].min() - 0.05, features[:, 2].max() + 0.05), fixed
+    )
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.contourf(xs, ys, values > 0, levels=[-0.5, 0.5, 1.5], colors=["#9ecae1", "#fdae6b"], alpha=0.6)
+    ax.contour(xs, ys, values, levels=[0.0], colors="k")
+    for label, colour, name in ((0, "tab:blue", "left"), (1, "tab:orange", "right")):
+        chosen = labels == label
+        ax.scatter(features[chosen, 0], features[chosen, 2], s=10, c=colour, label=name)
+    ax.set(xlabel=FEATURES[0], ylabel=FEATURES[2], title="hand selector over [Cx, Hp] (others at median)")
+    ax.legend(fontsize=7)
+    return fig
+
+
+def _figure_closed_loop(report: Report):
+    if not report.trials:
+        return None
+    fig, ax = plt.subplots(figsize=(7, 3))
+    for t in report.trials:
+        ax.scatter(
+            t.cube_xy[1], t.cube_xy[0], marker="o" if t.on_grid else "^", c="tab:green" if t.success else "tab:red"
+        )
+    ax.scatter(wb.PLACEMENTS[:, 1], wb.PLACEMENTS[:, 0], marker="+", c="k", s=15, lw=0.5)
+    ax.invert_xaxis()
+    on, off = (rate_table(report.trials)[where]["overall"] for where in ("on_grid", "off_grid"))
+    ax.set(
+        xlabel="bench y (m, left is +)",
+        ylabel="bench x (m)",
+        title=f"closed loop: {on['successes']}/{on['trials']} on grid, {off['successes']}/{off['trials']} off "
+        "(● grid, ▲ off)",
+    )
+    return fig
+
+
+_FIGURE_MAKERS = {
+    "error_histograms": _figure_error_histograms,
+    "augmented_vs_original": _figure_augmented_vs_original,
+    "robustness": _figure_robustness,
+    "one_to_many_vs_many_to_many": _figure_one_vs_many,
+    "generated_trajectories": _figure_generated_trajectories,
+    "svm_cv_grid": _figure_svm_cv_grid,
+    "svm_regions": _figure_svm_regions,
+    "closed_loop": _figure_closed_loop,
+}

@@ -1,0 +1,25 @@
+"""Small learning-stage objects for tests, built from the bundled example data."""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+
+from server.example_data import BUNDLED_EXAMPLE_DIR
+from server.formats import load_data_dir
+from server.learning.dataset import ArmData, arm_data
+
+
+@cache
+def example_arm(arm: str) -> ArmData:
+    return arm_data(load_data_dir(BUNDLED_EXAMPLE_DIR), arm)
+
+
+def tiny_regression(rows: int = 64, steps: int = 6, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Inputs ``(rows,9)`` and smooth trajectories ``(rows,steps,5)`` that depend on them."""
+    rng = np.random.default_rng(seed)
+    inputs = rng.uniform(-1, 1, (rows, 9)).astype(np.float32)
+    ramp = np.linspace(0, 1, steps)[None, :, None]
+    trajectories = inputs[:, None, 4:] * (1 - ramp) + inputs[:, None, :5] * ramp
+    return inputs, trajectories.astype(np.float32)

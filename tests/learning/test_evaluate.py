@@ -1,0 +1,119 @@
+import json
+
+import numpy as np
+import pytest
+
+from server.learning.checkpoint import save_generator, save_hand_selector
+from server.learning.evaluate import (
+    ArmPolicy,
+    end_effector_errors_mm,
+    grasp_once,
+    mean_squared_jerk,
+    off_grid_placements,
+    rate_table,
+)
+from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
+from server.learning.report import FIGURES, REPORT_SECTIONS, write_report
+from server.learning.study import SELECTOR_FILE, evaluate_directory
+from server.learning.template import average_template
+from server.learning.train import TrainConfig
+from server.learning.transform import transform_to_endpoints
+from server.robot import workbench as wb
+from server.robot.kinematics import rest_posture
+from tests.conftest import side_placements
+from tests.learning.factories import example_arm
+
+
+def test_end_effector_error_is_zero_for_the_taught_posture_and_grows_with_distance():
+    q = np.tile(rest_posture("left"), (3, 1))
+    moved = q.copy()
+    moved[1, 0] += 0.01
+    moved[2, 0] += 0.1
+    errors = end_effector_errors_mm("left", moved, q)
+    assert errors[0] == 0 and 0 < errors[1] < errors[2]
+
+
+def test_jerk_of_a_straight_line_is_zero():
+    line = np.linspace(np.zeros(5), np.ones(5), 25)[None]
+    assert mean_squared_jerk(line)[0] < 1e-20
+
+
+def test_off_grid_placements_stay_inside_the_hull_and_off_the_grid():
+    points = off_grid_placements(50, np.random.default_rng(0))
+    assert points[:, 0].min() >= wb.PLACEMENTS[:, 0].min() and points[:, 0].max() <= wb.PLACEMENTS[:, 0].max()
+    assert np.linalg.norm(points[:, None] - wb.PLACEMENTS[None], axis=2).min() >= 0.01
+
+
+class TaughtPosture:
+    """A stand-in generator that knows the answer: the template re-targeted to the cube's J_T."""
+
+    def __init__(self, arm, postures):
+        data = example_arm(arm)
+        self.template = average_template(data.demos, data.rate_hz)
+        self.postures = postures
+        self.config = None
+
+    def generate(self, inputs):
+        bench_xy = inputs[:, :2]
+        placement = [int(np.argmin(np.linalg.norm(wb.PLACEMENTS - xy, axis=1))) for xy in bench_xy]
+        ends = np.stack([self.postures[p] for p in placement])
+        return transform_to_endpoints(self.template.mean, inputs[:, -5:].astype(float), ends)
+
+
+def test_closed_loop_perceives_chooses_the_arm_and_reaches_the_cube(grasp_postures, scene):
+    selector, _ = train_selector([example_arm("left"), example_arm("right")])
+    policies = {
+        arm: ArmPolicy(TaughtPosture(arm, grasp_postures[arm]), "bench", 3.0)  # type: ignore[arg-type]
+        for arm in ("left", "right")
+    }
+    rng = np.random.default_rng(0)
+    outer = [side_placements("left")[-1], side_placements("right")[0], side_placements("left")[3]]
+    trials = [
+        grasp_once(scene, example_arm("left").camera, selector, policies, wb.PLACEMENTS[p], True, rng) for p in outer
+    ]
+    assert [t.chosen_arm for t in trials] == [t.expected_arm for t in trials] == ["left", "right", "left"]
+    assert all(t.detected and t.distance_mm is not None for t in trials)
+    assert all(t.success for t in trials), trials
+    table = rate_table(trials)
+    assert table["on_grid"]["overall"] == {"trials": 3, "successes": 3, "rate": 1.0}
+
+
+@pytest.fixture(scope="module")
+def small_models(tmp_path_factory):
+    out = tmp_path_factory.mktemp("models")
+    config = TrainConfig(max_epochs=2, batch_size=256)
+    for arm in ("left", "right"):
+        for job in (GeneratorJob(rows=600), GeneratorJob(rows=600, source="original")):
+            generator, meta = train_arm_generator(example_arm(arm), job, config)
+            save_generator(out / f"{arm}-{job.kind}-{job.source}.pt", generator, meta)
+    selector, meta = train_selector([example_arm("left"), example_arm("right")])
+    save_hand_selector(out / SELECTOR_FILE, selector, meta)
+    return out
+
+
+def test_the_report_has_every_section_and_figure(small_models, tmp_path):
+    datas = {arm: example_arm(arm) for arm in ("left", "right")}
+    report = evaluate_directory(small_models, datas, run_closed_loop=True, off_grid=2)
+    written = write_report(report, tmp_path)
+    assert set(written) == {"report.json", *(f"{name}.png" for name in FIGURES)}
+    data = json.loads((tmp_path / "report.json").read_text())
+    assert set(data) == set(REPORT_SECTIONS)
+    assert len(data["models"]) == 4
+    for model in data["models"]:
+        assert set(model["end_effector_mm"]) >= {"mean", "median", "p90", "max", "histogram"}
+        assert model["robustness"]["perturbed_mm"]["count"] == 5 * 1000
+        assert len(model["per_step_rad"]) == 25
+    assert set(data["comparisons"]["left"]) == {"gru augmented pixel", "gru original pixel"}
+    assert np.array(data["hand_selector"]["cv_accuracy"]).shape == (5, 5)
+    assert data["closed_loop"]["rates"]["on_grid"]["overall"]["trials"] == 24
+    assert data["closed_loop"]["rates"]["off_grid"]["overall"]["trials"] == 2
+    assert (tmp_path / "svm_regions.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_models_whose_held_out_targets_are_missing_are_an_error(small_models):
+    other = example_arm("left")
+    moved = type(other)(
+        other.arm, other.rate_hz, other.demos, other.targets + 0.01, other.observations, other.observation_target
+    )
+    with pytest.raises(ValueError, match="held-out targets are not in this data set"):
+        evaluate_directory(small_models, {"left": moved, "right": example_arm("right")}, run_closed_loop=False)

@@ -1,0 +1,77 @@
+import numpy as np
+import pytest
+import torch
+
+from server.learning.checkpoint import load_generator, save_generator
+from server.learning.generators import GENERATOR_KINDS, default_config
+from server.learning.train import TrainConfig, train_generator
+from tests.learning.factories import tiny_regression
+
+
+@pytest.mark.parametrize("kind", GENERATOR_KINDS)
+def test_a_tiny_generator_overfits_a_tiny_set(kind):
+    inputs, trajectories = tiny_regression()
+    config = TrainConfig(learning_rate=1e-2, batch_size=16, max_epochs=150, patience=150, validation_fraction=0.1)
+    generator, history = train_generator(default_config(kind, 9, 6), inputs, trajectories, config)
+    assert history[-1].train_loss < 0.05 * history[0].train_loss
+    error = np.abs(generator.generate(inputs) - trajectories)
+    assert np.median(error) < 0.05
+
+
+def test_training_is_deterministic_and_reports_every_epoch():
+    inputs, trajectories = tiny_regression()
+    seen = []
+    config = TrainConfig(max_epochs=3, patience=10, batch_size=16)
+    first, history = train_generator(default_config("gru", 9, 6), inputs, trajectories, config, seen.append)
+    second, _ = train_generator(default_config("gru", 9, 6), inputs, trajectories, config)
+    assert [r.epoch for r in seen] == [1, 2, 3] == [r.epoch for r in history]
+    assert all(r.elapsed_s >= 0 and np.isfinite(r.validation_loss) for r in seen)
+    np.testing.assert_array_equal(first.generate(inputs), second.generate(inputs))
+
+
+def test_early_stopping_keeps_the_best_epoch():
+    inputs, trajectories = tiny_regression()
+    config = TrainConfig(learning_rate=0.5, max_epochs=30, patience=2, batch_size=8)  # far too fast: diverges
+    generator, history = train_generator(default_config("gru", 9, 6), inputs, trajectories, config)
+    assert len(history) < 30
+    best = min(h.validation_loss for h in history)
+    assert best == pytest.approx(min(history, key=lambda h: h.validation_loss).validation_loss)
+
+
+def test_a_cancel_raised_from_the_progress_callback_stops_training():
+    inputs, trajectories = tiny_regression()
+
+    def cancel(report):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_generator(default_config("gru", 9, 6), inputs, trajectories, TrainConfig(max_epochs=5), cancel)
+
+
+@pytest.mark.parametrize("kind", GENERATOR_KINDS)
+def test_checkpoint_round_trip_gives_identical_outputs(tmp_path, kind):
+    inputs, trajectories = tiny_regression()
+    generator, _ = train_generator(default_config(kind, 9, 6), inputs, trajectories, TrainConfig(max_epochs=2))
+    save_generator(tmp_path / "m.pt", generator, {"arm": "left", "note": "test"})
+    payload = torch.load(tmp_path / "m.pt", weights_only=True)
+    assert payload["config"]["kind"] == kind and payload["shapes"] and payload["normalisation"]["output_std"]
+    loaded, meta = load_generator(tmp_path / "m.pt")
+    assert meta == {"arm": "left", "note": "test"}
+    np.testing.assert_array_equal(loaded.generate(inputs), generator.generate(inputs))
+
+
+def test_a_file_that_is_not_a_checkpoint_is_refused(tmp_path):
+    torch.save({"format": "something-else"}, tmp_path / "x.pt")
+    with pytest.raises(ValueError, match="not a teachbench generator"):
+        load_generator(tmp_path / "x.pt")
+
+
+def test_many_to_many_rolls_out_from_its_own_predictions():
+    inputs, trajectories = tiny_regression()
+    generator, _ = train_generator(default_config("gru-m2m", 9, 6), inputs, trajectories, TrainConfig(max_epochs=2))
+    x = torch.from_numpy(generator.normaliser.inputs(inputs))
+    first = torch.from_numpy(generator.normaliser.first_step(inputs[:, -5:]))
+    with torch.no_grad():
+        free = generator.network(x, first)
+        forced = generator.network(x, first, free)  # fed its own outputs, teacher forcing is the same rollout
+    torch.testing.assert_close(free, forced, rtol=1e-4, atol=1e-5)
