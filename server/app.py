@@ -7,12 +7,17 @@ from pathlib import Path
 
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy import func, select
 
-from server.api import examples, robot
+from server.api import demos, examples, jobs, models, recordings, robot, targets, templates
 from server.api.deps import SceneHolder
 from server.config import Settings
-from server.example_data import BUNDLED_EXAMPLE_DIR
+from server.example_data import BUNDLED_EXAMPLE_DIR, import_data_dir
 from server.formats import load_data_dir
+from server.jobs.runner import JobRunner, mark_interrupted
+from storage.artifacts import ArtifactStore
+from storage.db import make_engine, session_factory, upgrade
+from storage.models import Demo, Target
 
 WEBUI_DIR = Path(__file__).resolve().parent.parent / "webui"
 
@@ -23,10 +28,25 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         settings.data_dir.mkdir(parents=True, exist_ok=True)
+        engine = make_engine(settings.db_url)
+        upgrade(engine)
+        app.state.sessions = session_factory(engine)
+        app.state.artifacts = ArtifactStore(settings.artifacts_dir)
+        with app.state.sessions() as session:
+            mark_interrupted(session, app.state.artifacts)
+            empty = not session.scalar(select(func.count()).select_from(Demo)) and not session.scalar(
+                select(func.count()).select_from(Target)
+            )
+            if settings.example and empty:
+                import_data_dir(session, app.state.artifacts, BUNDLED_EXAMPLE_DIR)
         app.state.scene = SceneHolder()
         app.state.examples = load_data_dir(BUNDLED_EXAMPLE_DIR) if settings.example else None
+        runner = JobRunner(settings.db_url, str(settings.artifacts_dir), settings.workers)
+        runner.start()
         yield
+        runner.stop()
         app.state.scene.scene.close()
+        engine.dispose()
 
     app = FastAPI(title="teachbench", version="0.1.0", lifespan=lifespan)
     app.state.settings = settings
@@ -35,7 +55,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def health() -> dict:
         return {"status": "ok", "example_data": settings.example}
 
-    app.include_router(robot.router)
-    app.include_router(examples.router)
+    for module in (robot, examples, demos, recordings, targets, templates, jobs, models):
+        app.include_router(module.router)
+    app.include_router(models.predict_router)
     app.mount("/", StaticFiles(directory=WEBUI_DIR, html=True), name="webui")
     return app

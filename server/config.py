@@ -14,4 +14,15 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = 8000
     max_upload_mb: float = 20.0
-    example: bool = False  # serve the bundled example data set
+    example: bool = False  # load the bundled example data set into an empty database
+    database_url: str | None = None  # default: sqlite:///<data_dir>/teachbench.db
+    token: str | None = None  # when set, every write needs "Authorization: Bearer <token>"
+    workers: int = 1  # job worker processes
+
+    @property
+    def db_url(self) -> str:
+        return self.database_url or f"sqlite:///{(self.data_dir / 'teachbench.db').resolve()}"
+
+    @property
+    def artifacts_dir(self) -> Path:
+        return self.data_dir / "artifacts"

@@ -7,12 +7,12 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query, Response, UploadFile
 from pydantic import BaseModel
 
-from server.api.deps import SceneDep, SettingsDep
+from server.api.deps import SceneDep, SettingsDep, read_upload
 from server.robot import workbench as wb
 from server.robot.camera import RESOLUTIONS, CameraModel
 from server.robot.kinematics import ARMS, arm_joint_names, arm_limits, head_limits
 from server.robot.sim import AWAY
-from server.robot.vision import decode_image, detect_mark, encode_png
+from server.robot.vision import MarkDetection, decode_image, detect_mark, encode_png
 
 router = APIRouter(prefix="/api/robot", tags=["robot"])
 
@@ -86,14 +86,16 @@ def render_camera(
 @router.post("/detect", response_model=MarkPublic)
 async def detect(image: UploadFile, settings: SettingsDep) -> MarkPublic:
     """Detect the red mark in an uploaded PNG/JPEG; 422 with the reason if there is none."""
-    limit = int(settings.max_upload_mb * 1024 * 1024)
-    data = await image.read(limit + 1)
-    if len(data) > limit:
-        raise HTTPException(413, f"image: larger than the {settings.max_upload_mb:g} MB upload limit")
+    found = mark_in_image(await read_upload(image, settings, "image"))
+    return MarkPublic(**found.__dict__)
+
+
+def mark_in_image(data: bytes) -> MarkDetection:
+    """The mark detected in PNG/JPEG bytes; 422 naming the reason if unreadable or not found."""
     try:
         found = detect_mark(decode_image(data))
     except ValueError as exc:
         raise HTTPException(422, f"image: {exc}") from None
     if not found.found:
         raise HTTPException(422, f"image: no mark ({found.reason})")
-    return MarkPublic(**found.__dict__)
+    return found

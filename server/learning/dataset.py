@@ -74,25 +74,46 @@ def target_folds(target_count: int, test_fraction: float, rng: np.random.Generat
     return [np.sort(f) for f in np.array_split(rng.permutation(target_count), folds)]
 
 
-def arm_data(data: DataDir, arm: Arm, camera: CameraModel | None = None) -> ArmData:
-    """One arm's share of a loaded data directory (accepted and new demos; rejected ones are not)."""
-    demos = [d for d in data.demos if d.arm == arm and d.meta.get("status") != "rejected"]
-    targets = [t for t in data.targets if t.arm == arm and t.observations]
+def arm_data_from_records(
+    arm: Arm,
+    demos: list[tuple[np.ndarray, float]],
+    targets: list[tuple[np.ndarray, np.ndarray]],
+    camera: CameraModel | None = None,
+) -> ArmData:
+    """ArmData from demos ``[(samples (T,5), rate_hz)]`` and targets ``[(J_T (5,), observations (M,4))]``.
+
+    Targets without observations are skipped; ValueError says what is missing.
+    """
+    targets = [(joints, obs) for joints, obs in targets if len(obs)]
     if not demos:
         raise ValueError(f"no {arm}-arm demonstrations")
     if not targets:
         raise ValueError(f"no {arm}-arm targets with observations")
-    rates = {d.rate_hz for d in demos}
+    rates = {rate for _, rate in demos}
     if len(rates) > 1:
         raise ValueError(f"{arm}-arm demos have different rates {sorted(rates)}; a template needs one rate")
     return ArmData(
         arm=arm,
         rate_hz=rates.pop(),
-        demos=[d.samples for d in demos],
-        targets=np.stack([t.joints for t in targets]),
-        observations=np.array([[o.cx, o.cy, o.head_pitch, o.head_yaw] for t in targets for o in t.observations]),
-        observation_target=np.array([i for i, t in enumerate(targets) for _ in t.observations]),
+        demos=[samples for samples, _ in demos],
+        targets=np.stack([joints for joints, _ in targets]),
+        observations=np.concatenate([np.asarray(obs, float) for _, obs in targets]),
+        observation_target=np.concatenate([np.full(len(obs), i) for i, (_, obs) in enumerate(targets)]),
         camera=camera or CameraModel(),
+    )
+
+
+def arm_data(data: DataDir, arm: Arm, camera: CameraModel | None = None) -> ArmData:
+    """One arm's share of a loaded data directory (rejected demos left out)."""
+    return arm_data_from_records(
+        arm,
+        [(d.samples, d.rate_hz) for d in data.demos if d.arm == arm and d.meta.get("status") != "rejected"],
+        [
+            (t.joints, [[o.cx, o.cy, o.head_pitch, o.head_yaw] for o in t.observations])
+            for t in data.targets
+            if t.arm == arm
+        ],
+        camera,
     )
 
 

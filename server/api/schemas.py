@@ -1,0 +1,215 @@
+"""Request and response bodies per resource (apart from the ORM tables in ``storage.models``)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+ArmName = Literal["left", "right"]
+DemoStatus = Literal["new", "accepted", "rejected"]
+DemoSource = Literal["sim", "robot", "upload"]
+
+
+class Segment(BaseModel):
+    name: str = Field(min_length=1, max_length=64)
+    start_s: float = Field(ge=0)
+    end_s: float = Field(ge=0)
+
+    @field_validator("end_s")
+    @classmethod
+    def _ordered(cls, end: float, info) -> float:
+        if end <= info.data.get("start_s", 0.0):
+            raise ValueError("a segment must end after it starts")
+        return end
+
+
+class DemoCreate(BaseModel):
+    arm: ArmName
+    rate_hz: float = 50.0
+    samples: list[list[float]]
+    task: str = "grasp-cube"
+    source: DemoSource = "upload"
+    notes: str = ""
+    tags: list[str] = []
+
+
+class DemoUpdate(BaseModel):
+    status: DemoStatus | None = None
+    arm: ArmName | None = None
+    task: str | None = Field(None, min_length=1, max_length=64)
+    tags: list[str] | None = None
+    notes: str | None = None
+    segments: list[Segment] | None = None
+
+
+class DemoPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    arm: str
+    rate_hz: float
+    source: str
+    status: str
+    task: str
+    tags: list[str]
+    notes: str
+    segments: list[dict[str, Any]]
+    created_at: datetime
+    sample_count: int
+    duration_s: float
+
+
+class DemoDetail(DemoPublic):
+    samples: list[list[float]]
+
+
+class DemosPublic(BaseModel):
+    data: list[DemoPublic]
+    count: int
+
+
+class RecordingCreate(BaseModel):
+    arm: ArmName
+    rate_hz: float = 50.0
+    source: DemoSource = "robot"
+    task: str = "grasp-cube"
+
+
+class RecordingChunkIn(BaseModel):
+    seq: int = Field(ge=0)
+    samples: list[list[float]]
+
+
+class RecordingPublic(BaseModel):
+    id: int
+    arm: str
+    rate_hz: float
+    source: str
+    status: str
+    chunks: int
+    samples: int
+    demo_id: int | None
+
+
+class ObservationCreate(BaseModel):
+    cx: float
+    cy: float
+    head_pitch: float
+    head_yaw: float
+
+
+class ObservationPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    cx: float
+    cy: float
+    head_pitch: float
+    head_yaw: float
+    detected: bool
+    image: str | None
+
+
+class TargetCreate(BaseModel):
+    arm: ArmName
+    joints: list[float]
+    notes: str = ""
+    observations: list[ObservationCreate] = []
+
+
+class TargetUpdate(BaseModel):
+    notes: str | None = None
+
+
+class TargetPublic(BaseModel):
+    id: int
+    arm: str
+    joints: list[float]
+    notes: str
+    observations: list[ObservationPublic]
+
+
+class TargetsPublic(BaseModel):
+    data: list[TargetPublic]
+    count: int
+
+
+class TemplateCreate(BaseModel):
+    demo_ids: list[int] = Field(min_length=1)
+    method: Literal["mean", "dtw"] = "mean"
+
+
+class TemplatePublic(BaseModel):
+    id: int
+    arm: str
+    method: str
+    steps: int
+    demo_ids: list[int]
+    duration_s: float
+    samples: list[list[float]]
+    spread: list[list[float]]
+
+
+class JobCreate(BaseModel):
+    kind: Literal["augment", "train", "evaluate", "pipeline"]
+    params: dict[str, Any] = {}
+
+
+class JobPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    kind: str
+    params: dict[str, Any]
+    status: str
+    progress: float
+    message: str
+    metrics: list[Any]
+    result: dict[str, Any]
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+
+
+class JobDetail(JobPublic):
+    log: list[Any]
+
+
+class JobsPublic(BaseModel):
+    data: list[JobPublic]
+    count: int
+
+
+class ModelPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    kind: str
+    arm: str | None
+    params: dict[str, Any]
+    metrics: dict[str, Any]
+    sha256: str
+    report: str | None
+    job_id: int | None
+    created_at: datetime
+
+
+class ModelsPublic(BaseModel):
+    data: list[ModelPublic]
+    count: int
+
+
+class PredictRequest(BaseModel):
+    cx: float
+    cy: float
+    head_pitch: float
+    head_yaw: float
+    left_joints: list[float]
+    right_joints: list[float]
+
+
+class PredictResponse(BaseModel):
+    arm: str
+    trajectory: list[list[float]]
+    duration_s: float
+    safety: dict[str, Any]
+    generator_id: int
+    selector_id: int

@@ -1,0 +1,128 @@
+"""Target records: the taught grasp posture J_T and its observations of the mark."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Form, HTTPException, UploadFile
+from fastapi.responses import FileResponse
+from sqlalchemy import func, select
+
+from server.api.deps import ArtifactsDep, SessionDep, SettingsDep, get_or_404, read_upload, require_token
+from server.api.robot import mark_in_image
+from server.api.schemas import (
+    ObservationPublic,
+    TargetCreate,
+    TargetPublic,
+    TargetsPublic,
+    TargetUpdate,
+)
+from server.formats import FormatError, validate_joint_array, validate_observation
+from storage.models import Observation, Target
+
+router = APIRouter(prefix="/api/targets", tags=["targets"], dependencies=[Depends(require_token)])
+
+
+def target_public(target: Target) -> TargetPublic:
+    return TargetPublic(
+        id=target.id,
+        arm=target.arm,
+        joints=target.array.tolist(),
+        notes=target.notes,
+        observations=[ObservationPublic.model_validate(o) for o in target.observations],
+    )
+
+
+def new_observation(values: dict, where: str, **extra) -> Observation:
+    try:
+        record = validate_observation(values, where)
+    except FormatError as error:
+        raise HTTPException(422, str(error)) from None
+    return Observation(cx=record.cx, cy=record.cy, head_pitch=record.head_pitch, head_yaw=record.head_yaw, **extra)
+
+
+@router.post("", response_model=TargetPublic, status_code=201)
+def create_target(body: TargetCreate, session: SessionDep) -> TargetPublic:
+    try:
+        joints = validate_joint_array(body.arm, [body.joints], "joints")[0]
+    except FormatError as error:
+        raise HTTPException(422, str(error)) from None
+    target = Target(arm=body.arm, notes=body.notes)
+    target.array = joints
+    target.observations = [
+        new_observation(o.model_dump(), f"observations[{i}]", detected=False) for i, o in enumerate(body.observations)
+    ]
+    session.add(target)
+    session.commit()
+    return target_public(target)
+
+
+@router.get("", response_model=TargetsPublic)
+def list_targets(session: SessionDep, arm: str | None = None, offset: int = 0, limit: int = 100) -> TargetsPublic:
+    query = select(Target) if arm is None else select(Target).where(Target.arm == arm)
+    count = session.scalar(select(func.count()).select_from(query.subquery())) or 0
+    rows = session.scalars(query.order_by(Target.id).offset(offset).limit(limit)).all()
+    return TargetsPublic(data=[target_public(t) for t in rows], count=count)
+
+
+@router.get("/{target_id}", response_model=TargetPublic)
+def get_target(target_id: int, session: SessionDep) -> TargetPublic:
+    return target_public(get_or_404(session, Target, target_id))
+
+
+@router.patch("/{target_id}", response_model=TargetPublic)
+def update_target(target_id: int, body: TargetUpdate, session: SessionDep) -> TargetPublic:
+    target = get_or_404(session, Target, target_id)
+    if body.notes is not None:
+        target.notes = body.notes
+    session.commit()
+    return target_public(target)
+
+
+@router.delete("/{target_id}", status_code=204)
+def delete_target(target_id: int, session: SessionDep, artifacts: ArtifactsDep) -> None:
+    target = get_or_404(session, Target, target_id)
+    images = [o.image for o in target.observations if o.image]
+    session.delete(target)
+    session.commit()
+    for image in images:
+        artifacts.remove(image)
+
+
+@router.post("/{target_id}/observations", response_model=ObservationPublic, status_code=201)
+async def add_observation(
+    target_id: int,
+    session: SessionDep,
+    settings: SettingsDep,
+    artifacts: ArtifactsDep,
+    head_pitch: float = Form(),
+    head_yaw: float = Form(),
+    cx: float | None = Form(None),
+    cy: float | None = Form(None),
+    image: UploadFile | None = None,
+) -> ObservationPublic:
+    """Numbers (cx, cy, head angles), or an image from which the mark is detected (422 if none)."""
+    target = get_or_404(session, Target, target_id)
+    if image is None:
+        if cx is None or cy is None:
+            raise HTTPException(422, "give cx and cy, or an image to detect the mark in")
+        observation = new_observation(
+            {"cx": cx, "cy": cy, "head_pitch": head_pitch, "head_yaw": head_yaw}, "observation"
+        )
+    else:
+        data = await read_upload(image, settings, "image")
+        found = mark_in_image(data)
+        values = {"cx": found.cx, "cy": found.cy, "head_pitch": head_pitch, "head_yaw": head_yaw}
+        observation = new_observation(values, "observation", detected=True)
+        suffix = ".png" if data[:4] == b"\x89PNG" else ".jpg"
+        observation.image = f"images/target{target.id}-{artifacts.new_dir('obs').split('/')[1]}{suffix}"
+        observation.image_sha256 = artifacts.write(observation.image, data)
+    target.observations.append(observation)
+    session.commit()
+    return ObservationPublic.model_validate(observation)
+
+
+@router.get("/{target_id}/observations/{observation_id}/image")
+def observation_image(target_id: int, observation_id: int, session: SessionDep, artifacts: ArtifactsDep):
+    observation = get_or_404(session, Observation, observation_id)
+    if observation.target_id != target_id or not observation.image:
+        raise HTTPException(404, f"observation {observation_id} of target {target_id} has no image")
+    return FileResponse(artifacts.path(observation.image))

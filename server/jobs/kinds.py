@@ -1,0 +1,286 @@
+"""What each job kind does: the learning library's functions on the database's data.
+
+Every kind writes its files into a fresh artefact directory and adds its rows in one final
+transaction; a failure or a cancel removes the directory, so nothing half-written remains.
+"""
+
+from __future__ import annotations
+
+import io
+import shutil
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.learning.checkpoint import save_generator, save_hand_selector
+from server.learning.dataset import ArmData, arm_data_from_records, training_set
+from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
+from server.learning.report import write_report
+from server.learning.study import SELECTOR_FILE, evaluate_directory
+from server.learning.template import average_template
+from server.learning.train import EpochReport, TrainConfig
+from server.robot.kinematics import ARMS
+from storage.artifacts import ArtifactStore
+from storage.models import Dataset, Demo, Model, Target
+
+# Defaults are the thesis's; a job's params override them.
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "augment": {"arm": "both", "rows": 150_528, "template": "mean", "input_mode": "pixel", "seed": 0},
+    "train": {
+        "model": "gru",
+        "arm": "both",
+        "source": "augmented",
+        "input_mode": "pixel",
+        "template": "mean",
+        "rows": 150_528,
+        "fold": 0,
+        "epochs": 60,
+        "batch_size": 512,
+        "learning_rate": 1e-3,
+        "patience": 8,
+        "max_minutes": 10.0,
+        "seed": 0,
+    },
+    "evaluate": {"model_ids": [], "off_grid": 24, "closed_loop": True, "seed": 0},
+    "pipeline": {
+        "input_mode": "pixel",
+        "template": "mean",
+        "rows": 150_528,
+        "epochs": 60,
+        "batch_size": 512,
+        "max_minutes": 5.0,
+        "off_grid": 24,
+        "seed": 0,
+    },
+}
+CHOICES = {
+    "arm": ("both", *ARMS),
+    "model": ("gru", "gru-m2m", "lstm", "svm"),
+    "source": ("augmented", "original"),
+    "input_mode": ("pixel", "bench"),
+    "template": ("mean", "dtw"),
+}
+
+
+def validate_params(kind: str, params: dict[str, Any]) -> dict[str, Any]:
+    """The job's parameters with defaults filled in; ValueError names a bad one."""
+    defaults = DEFAULTS[kind]
+    unknown = set(params) - set(defaults)
+    if unknown:
+        raise ValueError(f"params: unknown {sorted(unknown)} for a {kind} job (known: {sorted(defaults)})")
+    merged = {**defaults, **params}
+    for key, value in merged.items():
+        if key in CHOICES and value not in CHOICES[key]:
+            raise ValueError(f"params.{key}: {value!r} is not one of {CHOICES[key]}")
+        default = defaults[key]
+        if isinstance(default, bool) and not isinstance(value, bool):
+            raise ValueError(f"params.{key}: must be true or false")
+        if isinstance(default, int | float) and not isinstance(default, bool):
+            if not isinstance(value, int | float) or isinstance(value, bool) or not np.isfinite(value) or value < 0:
+                raise ValueError(f"params.{key}: must be a non-negative number, got {value!r}")
+            merged[key] = type(default)(value)
+    for key in ("rows", "epochs", "batch_size"):
+        if key in merged and merged[key] < 1:
+            raise ValueError(f"params.{key}: must be at least 1")
+    return merged
+
+
+Report = Callable[[float, str, EpochReport | None], None]  # progress 0..1, message, epoch metrics
+
+
+def arm_data_from_db(session: Session, arm: str) -> ArmData:
+    """One arm's usable data: demos not rejected, targets with at least one observation."""
+    demos = session.scalars(select(Demo).where(Demo.arm == arm, Demo.status != "rejected").order_by(Demo.id))
+    targets = session.scalars(select(Target).where(Target.arm == arm).order_by(Target.id))
+    return arm_data_from_records(
+        arm,  # type: ignore[arg-type]
+        [(d.array, d.rate_hz) for d in demos],
+        [(t.array, [[o.cx, o.cy, o.head_pitch, o.head_yaw] for o in t.observations]) for t in targets],
+    )
+
+
+def _arms(params: dict) -> tuple[str, ...]:
+    return ARMS if params.get("arm", "both") == "both" else (params["arm"],)
+
+
+class Workspace:
+    """A job's artefact directory: kept when the job succeeds, removed otherwise."""
+
+    def __init__(self, artifacts: ArtifactStore, kind: str) -> None:
+        self.artifacts = artifacts
+        self.relative = artifacts.new_dir(kind)
+        self.path = artifacts.path(self.relative)
+        self.path.mkdir(parents=True)
+
+    def discard(self) -> None:
+        shutil.rmtree(self.path, ignore_errors=True)
+
+
+def run_augment(session: Session, work: Workspace, params: dict, report: Report) -> dict:
+    made = []
+    for i, arm in enumerate(_arms(params)):
+        data = arm_data_from_db(session, arm)
+        template = average_template(data.demos, data.rate_hz, method=params["template"])
+        rows = training_set(
+            data,
+            template.mean,
+            params["input_mode"],
+            "augmented",
+            np.array([], int),
+            -(-params["rows"] // len(data.observations)),
+            np.random.default_rng(params["seed"]),
+        )
+        buffer = io.BytesIO()
+        np.savez(
+            buffer,
+            inputs=rows.inputs,
+            trajectories=rows.trajectories,
+            target_index=rows.target_index,
+            template=template.mean,
+        )
+        relative = f"{work.relative}/{arm}.npz"
+        sha = work.artifacts.write(relative, buffer.getvalue())
+        made.append(Dataset(arm=arm, params=params, rows=len(rows.inputs), artifact=relative, sha256=sha))
+        report((i + 1) / len(_arms(params)), f"{arm}: {len(rows.inputs):,} trajectory sets", None)
+    session.add_all(made)
+    session.flush()
+    return {"dataset_ids": [d.id for d in made]}
+
+
+def _train_models(session: Session, work: Workspace, params: dict, report: Report, span=(0.0, 1.0)) -> list[Model]:
+    made: list[Model] = []
+    lo, hi = span
+    if params["model"] == "svm":
+        selector, meta = train_selector([arm_data_from_db(session, arm) for arm in ARMS], seed=params["seed"])
+        relative = f"{work.relative}/{SELECTOR_FILE}"
+        sha = save_hand_selector(work.artifacts.path(relative), selector, meta)
+        made.append(
+            Model(
+                kind="svm",
+                arm=None,
+                params=params,
+                metrics={
+                    "cv_accuracy": selector.best_accuracy,
+                    "best_c": selector.best_c,
+                    "best_gamma": selector.best_gamma,
+                },
+                artifact=relative,
+                sha256=sha,
+            )
+        )
+        report(hi, f"hand selector: {100 * selector.best_accuracy:.1f}% 10-fold accuracy", None)
+        return made
+    job = GeneratorJob(
+        params["model"],
+        params["source"],
+        params["input_mode"],
+        params["template"],
+        params["rows"],
+        fold=params["fold"],
+        seed=params["seed"],
+    )
+    config = TrainConfig(
+        params["learning_rate"],
+        params["batch_size"],
+        params["epochs"],
+        params["patience"],
+        max_seconds=60 * params["max_minutes"],
+        seed=params["seed"],
+    )
+    arms = _arms(params)
+    for i, arm in enumerate(arms):
+
+        def on_epoch(epoch: EpochReport, i=i, arm=arm) -> None:
+            share = (i + epoch.epoch / epoch.max_epochs) / len(arms)
+            report(
+                lo + (hi - lo) * share, f"{arm} {job.kind}: epoch {epoch.epoch}, val {epoch.validation_loss:.4f}", epoch
+            )
+
+        generator, meta = train_arm_generator(arm_data_from_db(session, arm), job, config, on_epoch)
+        relative = f"{work.relative}/{arm}-{job.kind}-{job.source}-{job.input_mode}.pt"
+        sha = save_generator(work.artifacts.path(relative), generator, meta)
+        last = meta["history"][-1]
+        made.append(
+            Model(
+                kind=job.kind,
+                arm=arm,
+                params=params,
+                artifact=relative,
+                sha256=sha,
+                metrics={
+                    "epochs": len(meta["history"]),
+                    "validation_loss": last["validation_loss"],
+                    "train_seconds": last["elapsed_s"],
+                    "training_rows": meta["training_rows"],
+                },
+            )
+        )
+    return made
+
+
+def run_train(session: Session, work: Workspace, params: dict, report: Report) -> dict:
+    made = _train_models(session, work, params, report)
+    session.add_all(made)
+    session.flush()
+    return {"model_ids": [m.id for m in made]}
+
+
+def _evaluate(session: Session, work: Workspace, models: list[Model], params: dict, report: Report, span) -> dict:
+    """Evaluate ``models`` together (generators on held-out grasps, SVM, closed loop) into one report."""
+    staging = work.path / "models"
+    staging.mkdir()
+    for m in models:
+        source = work.artifacts.path(m.artifact)
+        (staging / source.name).write_bytes(source.read_bytes())
+    arms = sorted({m.arm for m in models if m.arm} or set(ARMS))
+    datas = {arm: arm_data_from_db(session, arm) for arm in arms}
+    lo, hi = span
+
+    def step(done: int, total: int) -> None:
+        report(lo + (hi - lo) * done / total, f"evaluating: step {done} of {total}", None)
+
+    result = evaluate_directory(
+        staging, datas, params.get("closed_loop", True), params["off_grid"], params["seed"], step
+    )
+    shutil.rmtree(staging)
+    write_report(result, work.path)
+    summary = result.as_dict()
+    for m in models:
+        m.report = work.relative
+        mine = [x for x in summary["models"] if m.artifact.endswith(x["name"] + ".pt")]
+        if mine:
+            m.metrics = {
+                **m.metrics,
+                "end_effector_mm": {k: v for k, v in mine[0]["end_effector_mm"].items() if k != "histogram"},
+            }
+        if summary["closed_loop"]:
+            m.metrics = {**m.metrics, "closed_loop": summary["closed_loop"]["rates"]}
+    return {"report": work.relative}
+
+
+def run_evaluate(session: Session, work: Workspace, params: dict, report: Report) -> dict:
+    models = [session.get(Model, i) for i in params["model_ids"]]
+    missing = [i for i, m in zip(params["model_ids"], models, strict=True) if m is None]
+    if missing or not models:
+        raise ValueError(f"params.model_ids: unknown models {missing}" if missing else "params.model_ids: empty")
+    return _evaluate(session, work, models, params, report, (0.0, 1.0))  # type: ignore[arg-type]
+
+
+def run_pipeline(session: Session, work: Workspace, params: dict, report: Report) -> dict:
+    """Template → augment → GRU per arm + SVM → evaluation, as one job."""
+    train = validate_params(
+        "train",
+        {k: params[k] for k in ("input_mode", "template", "rows", "epochs", "batch_size", "max_minutes", "seed")},
+    )
+    models = _train_models(session, work, train, report, (0.0, 0.75))
+    models += _train_models(session, work, {**train, "model": "svm"}, report, (0.75, 0.8))
+    session.add_all(models)
+    session.flush()
+    result = _evaluate(session, work, models, params, report, (0.8, 1.0))
+    return {"model_ids": [m.id for m in models], **result}
+
+
+RUNNERS = {"augment": run_augment, "train": run_train, "evaluate": run_evaluate, "pipeline": run_pipeline}

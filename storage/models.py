@@ -1,0 +1,157 @@
+"""ORM tables (SQLAlchemy 2). Arrays live in rows as float32 blobs; big files are artefacts."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Any
+
+import numpy as np
+from sqlalchemy import JSON, ForeignKey, LargeBinary, String, Text
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
+
+from storage.arrays import decode_array, encode_array
+
+
+def now() -> datetime:
+    return datetime.now(UTC)
+
+
+class Base(DeclarativeBase):
+    type_annotation_map = {dict[str, Any]: JSON, list[Any]: JSON}
+
+
+class ArrayColumns:
+    """A row holding one array in ``data`` + ``shape``."""
+
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+    shape: Mapped[str] = mapped_column(String(64))
+
+    @property
+    def array(self) -> np.ndarray:
+        return decode_array(self.data, self.shape)
+
+    @array.setter
+    def array(self, values: np.ndarray) -> None:
+        self.data, self.shape = encode_array(values)
+
+
+class Demo(ArrayColumns, Base):
+    __tablename__ = "demo"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    arm: Mapped[str] = mapped_column(String(8), index=True)
+    rate_hz: Mapped[float]
+    source: Mapped[str] = mapped_column(String(16), index=True, default="upload")  # sim|robot|upload
+    status: Mapped[str] = mapped_column(String(16), index=True, default="new")  # new|accepted|rejected
+    task: Mapped[str] = mapped_column(String(64), index=True, default="grasp-cube")
+    tags: Mapped[list[Any]] = mapped_column(default=list)
+    notes: Mapped[str] = mapped_column(Text, default="")
+    segments: Mapped[list[Any]] = mapped_column(default=list)  # [{name, start_s, end_s}]
+    meta: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    created_at: Mapped[datetime] = mapped_column(default=now)
+
+
+class Recording(Base):
+    """A live capture in progress; samples arrive in numbered chunks."""
+
+    __tablename__ = "recording"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    arm: Mapped[str] = mapped_column(String(8))
+    rate_hz: Mapped[float]
+    source: Mapped[str] = mapped_column(String(16), default="robot")
+    task: Mapped[str] = mapped_column(String(64), default="grasp-cube")
+    status: Mapped[str] = mapped_column(String(16), default="open")  # open|finished|discarded
+    demo_id: Mapped[int | None] = mapped_column(ForeignKey("demo.id", ondelete="SET NULL"))
+    created_at: Mapped[datetime] = mapped_column(default=now)
+    chunks: Mapped[list[RecordingChunk]] = relationship(
+        back_populates="recording", cascade="all, delete-orphan", order_by="RecordingChunk.seq"
+    )
+
+
+class RecordingChunk(ArrayColumns, Base):
+    __tablename__ = "recording_chunk"
+    recording_id: Mapped[int] = mapped_column(ForeignKey("recording.id", ondelete="CASCADE"), primary_key=True)
+    seq: Mapped[int] = mapped_column(primary_key=True)
+    recording: Mapped[Recording] = relationship(back_populates="chunks")
+
+
+class Target(ArrayColumns, Base):
+    __tablename__ = "target"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    arm: Mapped[str] = mapped_column(String(8), index=True)
+    notes: Mapped[str] = mapped_column(Text, default="")
+    meta: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    created_at: Mapped[datetime] = mapped_column(default=now)
+    observations: Mapped[list[Observation]] = relationship(
+        back_populates="target", cascade="all, delete-orphan", order_by="Observation.id"
+    )
+
+
+class Observation(Base):
+    __tablename__ = "observation"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    target_id: Mapped[int] = mapped_column(ForeignKey("target.id", ondelete="CASCADE"), index=True)
+    cx: Mapped[float]
+    cy: Mapped[float]
+    head_pitch: Mapped[float]
+    head_yaw: Mapped[float]
+    detected: Mapped[bool] = mapped_column(default=False)
+    image: Mapped[str | None] = mapped_column(String(255))  # artefact path
+    image_sha256: Mapped[str | None] = mapped_column(String(64))
+    target: Mapped[Target] = relationship(back_populates="observations")
+
+
+class Template(ArrayColumns, Base):
+    __tablename__ = "template"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    arm: Mapped[str] = mapped_column(String(8))
+    method: Mapped[str] = mapped_column(String(8))
+    steps: Mapped[int]
+    demo_ids: Mapped[list[Any]] = mapped_column()
+    spread: Mapped[list[Any]] = mapped_column()
+    duration_s: Mapped[float]
+    created_at: Mapped[datetime] = mapped_column(default=now)
+
+
+class Job(Base):
+    __tablename__ = "job"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    kind: Mapped[str] = mapped_column(String(16))  # augment|train|evaluate|pipeline
+    params: Mapped[dict[str, Any]] = mapped_column()
+    status: Mapped[str] = mapped_column(String(16), index=True, default="queued")
+    progress: Mapped[float] = mapped_column(default=0.0)
+    message: Mapped[str] = mapped_column(Text, default="")
+    metrics: Mapped[list[Any]] = mapped_column(default=list)  # per-epoch reports
+    log: Mapped[list[Any]] = mapped_column(default=list)
+    result: Mapped[dict[str, Any]] = mapped_column(default=dict)  # ids of what it made
+    cancel_requested: Mapped[bool] = mapped_column(default=False)
+    worker_pid: Mapped[int | None]
+    created_at: Mapped[datetime] = mapped_column(default=now)
+    started_at: Mapped[datetime | None]
+    finished_at: Mapped[datetime | None]
+
+
+class Dataset(Base):
+    __tablename__ = "dataset"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    arm: Mapped[str] = mapped_column(String(8))
+    template_id: Mapped[int | None] = mapped_column(ForeignKey("template.id", ondelete="SET NULL"))
+    params: Mapped[dict[str, Any]] = mapped_column()
+    rows: Mapped[int]
+    artifact: Mapped[str] = mapped_column(String(255))
+    sha256: Mapped[str] = mapped_column(String(64))
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("job.id", ondelete="SET NULL"))
+    created_at: Mapped[datetime] = mapped_column(default=now)
+
+
+class Model(Base):
+    __tablename__ = "model"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    kind: Mapped[str] = mapped_column(String(16))  # gru|gru-m2m|lstm|svm
+    arm: Mapped[str | None] = mapped_column(String(8))  # None for the hand selector
+    params: Mapped[dict[str, Any]] = mapped_column()
+    metrics: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    artifact: Mapped[str] = mapped_column(String(255))
+    sha256: Mapped[str] = mapped_column(String(64))
+    report: Mapped[str | None] = mapped_column(String(255))  # artefact directory of its evaluation
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("job.id", ondelete="SET NULL"))
+    created_at: Mapped[datetime] = mapped_column(default=now)

@@ -1,0 +1,15 @@
+import pytest
+from fastapi.testclient import TestClient
+
+from server.app import create_app
+from server.config import Settings
+
+
+def make_client(tmp_path, **settings):
+    return TestClient(create_app(Settings(data_dir=tmp_path / "data", **settings)))
+
+
+@pytest.fixture
+def client(tmp_path):
+    with make_client(tmp_path, workers=0) as c:
+        yield c

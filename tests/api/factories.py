@@ -1,0 +1,9 @@
+import numpy as np
+
+from server.robot.kinematics import rest_posture
+
+
+def demo_body(arm="left", samples=50, **extra):
+    start = rest_posture(arm)
+    path = np.linspace(start, start + np.array([-0.5, 0.3, 0.2, 0.1, 0.3]) * (1 if arm == "left" else -1), samples)
+    return {"arm": arm, "rate_hz": 50, "samples": path.tolist(), **extra}

@@ -1,0 +1,84 @@
+import json
+
+from server.formats import Demo, demo_to_csv, demo_to_json
+from tests.api.factories import demo_body
+
+
+def test_create_list_label_delete(client):
+    created = client.post("/api/demos", json=demo_body(tags=["first"])).json()
+    assert created["sample_count"] == 50 and created["status"] == "new" and abs(created["duration_s"] - 0.98) < 1e-9
+    client.post("/api/demos", json=demo_body("right"))
+    listed = client.get("/api/demos", params={"arm": "left"}).json()
+    assert listed["count"] == 1 and listed["data"][0]["id"] == created["id"]
+    patch = {
+        "status": "accepted",
+        "notes": "clean",
+        "tags": ["a", "b"],
+        "segments": [{"name": "approach", "start_s": 0, "end_s": 0.5}],
+    }
+    updated = client.patch(f"/api/demos/{created['id']}", json=patch).json()
+    assert updated["status"] == "accepted" and updated["segments"][0]["name"] == "approach"
+    assert client.get("/api/demos", params={"tag": "b"}).json()["count"] == 1
+    assert client.get("/api/demos", params={"status": "accepted"}).json()["count"] == 1
+    assert client.get("/api/demos", params={"sort": "-id", "limit": 1}).json()["data"][0]["arm"] == "right"
+    detail = client.get(f"/api/demos/{created['id']}").json()
+    assert len(detail["samples"]) == 50 and len(detail["samples"][0]) == 5
+    assert client.delete(f"/api/demos/{created['id']}").status_code == 204
+    assert client.get(f"/api/demos/{created['id']}").status_code == 404
+
+
+def test_bad_demos_are_refused_by_name_and_change_nothing(client):
+    body = demo_body()
+    body["samples"][3] = body["samples"][3][:4]
+    assert client.post("/api/demos", json=body).status_code == 422
+    body = demo_body()
+    body["samples"][7][1] = 3.0
+    response = client.post("/api/demos", json=body)
+    assert response.status_code == 422 and "LShoulderRoll" in response.json()["detail"]
+    assert client.post("/api/demos", json={**demo_body(), "rate_hz": 0}).status_code == 422
+    assert client.get("/api/demos").json()["count"] == 0
+    assert client.patch("/api/demos/99", json={"notes": "x"}).status_code == 404
+    created = client.post("/api/demos", json=demo_body()).json()
+    late = {"segments": [{"name": "grasp", "start_s": 0.5, "end_s": 5.0}]}
+    assert "ends after the demo" in client.patch(f"/api/demos/{created['id']}", json=late).json()["detail"]
+    assert client.get("/api/demos", params={"sort": "colour"}).status_code == 422
+
+
+def test_import_many_files_all_or_nothing(client):
+    body = demo_body()
+    import numpy as np
+
+    demo = Demo("left", 50.0, np.array(body["samples"]))
+    files = [
+        ("files", ("a.csv", demo_to_csv(demo), "text/csv")),
+        ("files", ("b.json", demo_to_json(demo), "application/json")),
+    ]
+    imported = client.post("/api/demos/import", files=files).json()
+    assert imported["count"] == 2
+    broken = json.loads(demo_to_json(demo))
+    broken["samples"][2] = [0, 0, 0]
+    files = [
+        ("files", ("c.csv", demo_to_csv(demo), "text/csv")),
+        ("files", ("d.json", json.dumps(broken), "application/json")),
+    ]
+    response = client.post("/api/demos/import", files=files)
+    assert response.status_code == 422 and "d.json" in response.json()["detail"]
+    assert client.get("/api/demos").json()["count"] == 2
+
+
+def test_uploads_over_the_limit_are_413(tmp_path):
+    from tests.api.conftest import make_client
+
+    with make_client(tmp_path, workers=0, max_upload_mb=0.001) as client:
+        response = client.post("/api/demos/import", files=[("files", ("big.csv", b"x" * 5000, "text/csv"))])
+        assert response.status_code == 413
+
+
+def test_writes_need_the_token_when_one_is_set(tmp_path):
+    from tests.api.conftest import make_client
+
+    with make_client(tmp_path, workers=0, token="s3cret") as client:
+        assert client.post("/api/demos", json=demo_body()).status_code == 401
+        assert client.get("/api/demos").status_code == 200
+        ok = client.post("/api/demos", json=demo_body(), headers={"Authorization": "Bearer s3cret"})
+        assert ok.status_code == 201

@@ -1,0 +1,83 @@
+import time
+
+from tests.api.conftest import make_client
+
+
+def wait_for(client, job_id, timeout=240):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        job = client.get(f"/api/jobs/{job_id}").json()
+        if job["status"] in ("succeeded", "failed", "cancelled", "interrupted"):
+            return job
+        time.sleep(0.5)
+    raise AssertionError(f"job {job_id} still {job['status']}")
+
+
+def test_job_params_are_validated_at_submission(client):
+    assert client.post("/api/jobs", json={"kind": "train", "params": {"model": "transformer"}}).status_code == 422
+    assert "unknown" in client.post("/api/jobs", json={"kind": "train", "params": {"colour": 1}}).json()["detail"]
+    assert client.post("/api/jobs", json={"kind": "train", "params": {"epochs": -3}}).status_code == 422
+    job = client.post("/api/jobs", json={"kind": "train", "params": {"epochs": 3}}).json()
+    assert job["params"]["rows"] == 150_528 and job["params"]["learning_rate"] == 1e-3 and job["status"] == "queued"
+    cancelled = client.post(f"/api/jobs/{job['id']}/cancel").json()
+    assert cancelled["status"] == "cancelled"
+    assert client.post(f"/api/jobs/{job['id']}/retry").json()["status"] == "queued"
+
+
+def test_train_evaluate_predict_through_the_worker(tmp_path):
+    with make_client(tmp_path, workers=1, example=True) as client:
+        train = client.post(
+            "/api/jobs", json={"kind": "train", "params": {"rows": 600, "epochs": 2, "input_mode": "bench"}}
+        ).json()
+        svm = client.post("/api/jobs", json={"kind": "train", "params": {"model": "svm"}}).json()
+        done = wait_for(client, train["id"])
+        assert done["status"] == "succeeded", done["log"]
+        assert [m["epoch"] for m in done["metrics"]] == [1, 2, 1, 2]
+        assert wait_for(client, svm["id"])["status"] == "succeeded"
+        ids = done["result"]["model_ids"] + wait_for(client, svm["id"])["result"]["model_ids"]
+        events = client.get(f"/api/jobs/{train['id']}/events").text
+        assert events.startswith("event: job") and '"status": "succeeded"' in events
+        evaluate = client.post(
+            "/api/jobs", json={"kind": "evaluate", "params": {"model_ids": ids, "off_grid": 1}}
+        ).json()
+        assert wait_for(client, evaluate["id"])["status"] == "succeeded"
+        model = client.get(f"/api/models/{ids[0]}").json()
+        assert model["report_data"]["closed_loop"]["rates"]["on_grid"]["overall"]["trials"] == 24
+        assert "svm_regions.png" in model["figures"]
+        assert client.get(f"/api/models/{ids[0]}/report/svm_regions.png").content[:4] == b"\x89PNG"
+        assert client.get(f"/api/models/{ids[0]}/download").status_code == 200
+        predict = client.post(
+            "/api/predict",
+            json={
+                "cx": 0.5,
+                "cy": 0.28,
+                "head_pitch": 0.137,
+                "head_yaw": 0.397,
+                "left_joints": [1.56, 0.14, -1.22, -0.52, -0.86],
+                "right_joints": [1.56, -0.14, 1.22, 0.52, 0.86],
+            },
+        ).json()
+        assert predict["arm"] == "left" and len(predict["trajectory"]) == 25 and "accepted" in predict["safety"]
+
+
+def test_a_failed_job_leaves_no_artefacts(tmp_path):
+    with make_client(tmp_path, workers=1) as client:  # empty database: nothing to train on
+        job = client.post("/api/jobs", json={"kind": "train", "params": {"rows": 100, "epochs": 1}}).json()
+        done = wait_for(client, job["id"])
+        assert done["status"] == "failed" and "no left-arm demonstrations" in done["message"]
+        assert not any((tmp_path / "data" / "artifacts" / "train").glob("*"))
+        assert client.get("/api/models").json()["count"] == 0
+
+
+def test_a_job_running_when_the_server_died_is_interrupted_and_retryable(tmp_path):
+    from storage.models import Job
+
+    with make_client(tmp_path, workers=0) as client, client.app.state.sessions() as session:
+        work = client.app.state.artifacts.new_dir("train")
+        client.app.state.artifacts.write(f"{work}/half.pt", b"partial")
+        session.add(Job(kind="train", params={}, status="running", result={"workspace": work}))
+        session.commit()
+    with make_client(tmp_path, workers=0) as client:
+        job = client.get("/api/jobs/1").json()
+        assert job["status"] == "interrupted" and not (tmp_path / "data" / "artifacts" / work).exists()
+        assert client.post("/api/jobs/1/retry").status_code == 201

@@ -1,0 +1,49 @@
+from server.robot.kinematics import rest_posture
+
+
+def test_targets_with_numeric_and_image_observations(client):
+    target = client.post(
+        "/api/targets",
+        json={
+            "arm": "left",
+            "joints": rest_posture("left").tolist(),
+            "observations": [{"cx": 0.5, "cy": 0.4, "head_pitch": 0.1, "head_yaw": 0.2}],
+        },
+    ).json()
+    assert len(target["observations"]) == 1
+    image = client.get(
+        "/api/robot/camera.png", params={"head_pitch": 0.137, "head_yaw": 0.397, "placement": 20}
+    ).content
+    obs = client.post(
+        f"/api/targets/{target['id']}/observations",
+        data={"head_pitch": 0.137, "head_yaw": 0.397},
+        files={"image": ("cam.png", image, "image/png")},
+    ).json()
+    assert obs["detected"] and abs(obs["cx"] - 0.5003) < 0.01
+    assert client.get(f"/api/targets/{target['id']}/observations/{obs['id']}/image").content == image
+    blank = client.get("/api/robot/camera.png", params={"head_pitch": 0.3, "head_yaw": 0.0}).content
+    refused = client.post(
+        f"/api/targets/{target['id']}/observations",
+        data={"head_pitch": 0, "head_yaw": 0},
+        files={"image": ("b.png", blank, "image/png")},
+    )
+    assert refused.status_code == 422 and "no mark" in refused.json()["detail"]
+    assert len(client.get(f"/api/targets/{target['id']}").json()["observations"]) == 2
+
+
+def test_bad_targets_are_named(client):
+    assert client.post("/api/targets", json={"arm": "left", "joints": [0, 0, 0, 0]}).status_code == 422
+    bad_obs = {
+        "arm": "left",
+        "joints": rest_posture("left").tolist(),
+        "observations": [{"cx": 1.5, "cy": 0.4, "head_pitch": 0, "head_yaw": 0}],
+    }
+    response = client.post("/api/targets", json=bad_obs)
+    assert response.status_code == 422 and "cx" in response.json()["detail"]
+    assert client.get("/api/targets").json()["count"] == 0
+    assert (
+        client.post(
+            "/api/targets/5/observations", data={"head_pitch": 0, "head_yaw": 0, "cx": 0.5, "cy": 0.5}
+        ).status_code
+        == 404
+    )
