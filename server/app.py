@@ -5,21 +5,33 @@ from __future__ import annotations
 from contextlib import asynccontextmanager
 from pathlib import Path
 
+import viser
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import func, select
 
-from server.api import demos, examples, jobs, models, recordings, robot, targets, templates
+from server.api import datasets, demos, examples, jobs, models, recordings, robot, targets, templates, view
 from server.api.deps import SceneHolder
 from server.config import Settings
 from server.example_data import BUNDLED_EXAMPLE_DIR, import_data_dir
 from server.formats import load_data_dir
 from server.jobs.runner import JobRunner, mark_interrupted
+from server.view.actions import add_teaching_gui
+from server.view.view import TeachView
 from storage.artifacts import ArtifactStore
 from storage.db import make_engine, session_factory, upgrade
 from storage.models import Demo, Target
 
 WEBUI_DIR = Path(__file__).resolve().parent.parent / "webui"
+
+
+def start_view(settings: Settings, sessions, artifacts, holder) -> TeachView | None:
+    if not settings.view:
+        return None
+    server = viser.ViserServer(host=settings.host, port=settings.viser_port, label="teachbench", verbose=False)
+    view = TeachView(server)
+    add_teaching_gui(view, sessions, artifacts, holder)
+    return view
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -43,7 +55,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.examples = load_data_dir(BUNDLED_EXAMPLE_DIR) if settings.example else None
         runner = JobRunner(settings.db_url, str(settings.artifacts_dir), settings.workers)
         runner.start()
+        app.state.view = start_view(settings, app.state.sessions, app.state.artifacts, app.state.scene)
         yield
+        if app.state.view is not None:
+            app.state.view.close()
+            app.state.view.server.stop()
         runner.stop()
         app.state.scene.scene.close()
         engine.dispose()
@@ -55,7 +71,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     def health() -> dict:
         return {"status": "ok", "example_data": settings.example}
 
-    for module in (robot, examples, demos, recordings, targets, templates, jobs, models):
+    for module in (robot, examples, demos, recordings, targets, templates, datasets, jobs, models, view):
         app.include_router(module.router)
     app.include_router(models.predict_router)
     app.mount("/", StaticFiles(directory=WEBUI_DIR, html=True), name="webui")

@@ -18,6 +18,8 @@ class Settings(BaseSettings):
     database_url: str | None = None  # default: sqlite:///<data_dir>/teachbench.db
     token: str | None = None  # when set, every write needs "Authorization: Bearer <token>"
     workers: int = 1  # job worker processes
+    view: bool = True  # run the viser 3D view
+    viser_port: int = 8080
 
     @property
     def db_url(self) -> str:

@@ -11,7 +11,7 @@ from server.robot.vision import decode_image
 
 @pytest.fixture
 def client(tmp_path):
-    with TestClient(create_app(Settings(data_dir=tmp_path / "data", example=True))) as c:
+    with TestClient(create_app(Settings(data_dir=tmp_path / "data", example=True, workers=0, view=False))) as c:
         yield c
 
 
@@ -40,7 +40,7 @@ def test_bad_requests_name_the_problem(client):
 
 
 def test_upload_limit(tmp_path):
-    settings = Settings(data_dir=tmp_path, max_upload_mb=0.001)
+    settings = Settings(data_dir=tmp_path, max_upload_mb=0.001, workers=0, view=False)
     with TestClient(create_app(settings)) as c:
         big = io.BytesIO(np.zeros(5000, np.uint8).tobytes())
         response = c.post("/api/robot/detect", files={"image": ("big.png", big, "image/png")})

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 from fastapi import APIRouter, Depends, HTTPException
@@ -14,11 +12,11 @@ from sqlalchemy import func, select
 from server.api.deps import ArtifactsDep, SessionDep, get_or_404, require_token
 from server.api.schemas import ModelPublic, ModelsPublic, PredictRequest, PredictResponse
 from server.formats import FormatError, validate_joint_array, validate_observation
-from server.learning.checkpoint import load_generator, load_hand_selector
 from server.learning.dataset import observation_features
 from server.learning.safety import check_trajectory
 from server.robot.camera import CameraModel
 from server.robot.kinematics import ARMS
+from server.trained import NoModel, latest_policy, latest_selector
 from storage.models import Model
 
 router = APIRouter(prefix="/api/models", tags=["models"], dependencies=[Depends(require_token)])
@@ -72,25 +70,6 @@ def delete_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep) ->
     artifacts.remove(artifact)
 
 
-@lru_cache(maxsize=16)
-def _generator(path: Path, sha256: str):
-    return load_generator(path)
-
-
-@lru_cache(maxsize=4)
-def _selector(path: Path, sha256: str):
-    return load_hand_selector(path)[0]
-
-
-def latest(session, kind: str, arm: str | None) -> Model:
-    query = select(Model).where(Model.kind == kind, Model.arm == arm if arm else Model.arm.is_(None))
-    model = session.scalars(query.order_by(Model.id.desc()).limit(1)).first()
-    if model is None:
-        what = f"{arm}-arm {kind} generator" if arm else "hand selector (svm)"
-        raise HTTPException(409, f"no trained {what} yet: run a train or pipeline job")
-    return model
-
-
 @predict_router.post("", response_model=PredictResponse)
 def predict(body: PredictRequest, session: SessionDep, artifacts: ArtifactsDep) -> PredictResponse:
     """SVM chooses the arm; that arm's newest GRU makes the trajectory; the safety filter checks it."""
@@ -100,14 +79,16 @@ def predict(body: PredictRequest, session: SessionDep, artifacts: ArtifactsDep) 
     except FormatError as error:
         raise HTTPException(422, str(error)) from None
     row = np.array([[observation.cx, observation.cy, observation.head_pitch, observation.head_yaw]])
-    selector_row = latest(session, "svm", None)
-    arm = ARMS[int(_selector(artifacts.path(selector_row.artifact), selector_row.sha256).predict(row)[0])]
-    generator_row = latest(session, "gru", arm)
-    generator, meta = _generator(artifacts.path(generator_row.artifact), generator_row.sha256)
-    features = observation_features(row, meta["job"]["input_mode"], CameraModel())[0]
-    waypoints = generator.generate(np.concatenate([features, joints[arm]])[None])[0]
+    try:
+        selector, selector_row = latest_selector(session, artifacts)
+        arm = ARMS[int(selector.predict(row)[0])]
+        policy, generator_row = latest_policy(session, artifacts, arm)
+    except NoModel as error:
+        raise HTTPException(409, str(error)) from None
+    features = observation_features(row, policy.mode, CameraModel())[0]
+    waypoints = policy.generator.generate(np.concatenate([features, joints[arm]])[None])[0]
     waypoints[0] = joints[arm]
-    safe, report = check_trajectory(arm, waypoints, float(meta["template"]["duration_s"]))
+    safe, report = check_trajectory(arm, waypoints, policy.duration_s)
     return PredictResponse(
         arm=arm,
         trajectory=safe.tolist(),

@@ -213,3 +213,15 @@ class PredictResponse(BaseModel):
     safety: dict[str, Any]
     generator_id: int
     selector_id: int
+
+
+class DatasetPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    arm: str
+    template_id: int | None
+    params: dict[str, Any]
+    rows: int
+    sha256: str
+    job_id: int | None
+    created_at: datetime

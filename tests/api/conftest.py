@@ -6,7 +6,8 @@ from server.config import Settings
 
 
 def make_client(tmp_path, **settings):
-    return TestClient(create_app(Settings(data_dir=tmp_path / "data", **settings)))
+    """A client on a fresh data dir; no 3D view unless a test asks for one (it needs a free port)."""
+    return TestClient(create_app(Settings(data_dir=tmp_path / "data", **{"view": False, **settings})))
 
 
 @pytest.fixture

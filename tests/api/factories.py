@@ -7,3 +7,23 @@ def demo_body(arm="left", samples=50, **extra):
     start = rest_posture(arm)
     path = np.linspace(start, start + np.array([-0.5, 0.3, 0.2, 0.1, 0.3]) * (1 if arm == "left" else -1), samples)
     return {"arm": arm, "rate_hz": 50, "samples": path.tolist(), **extra}
+
+
+def prediction_body():
+    """The mark of example target p20 (left side of the bench), both arms at rest."""
+    return {
+        "cx": 0.5,
+        "cy": 0.28,
+        "head_pitch": 0.137,
+        "head_yaw": 0.397,
+        "left_joints": rest_posture("left").tolist(),
+        "right_joints": rest_posture("right").tolist(),
+    }
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

@@ -1,6 +1,7 @@
 import time
 
 from tests.api.conftest import make_client
+from tests.api.factories import prediction_body
 
 
 def wait_for(client, job_id, timeout=240):
@@ -48,14 +49,7 @@ def test_train_evaluate_predict_through_the_worker(tmp_path):
         assert client.get(f"/api/models/{ids[0]}/download").status_code == 200
         predict = client.post(
             "/api/predict",
-            json={
-                "cx": 0.5,
-                "cy": 0.28,
-                "head_pitch": 0.137,
-                "head_yaw": 0.397,
-                "left_joints": [1.56, 0.14, -1.22, -0.52, -0.86],
-                "right_joints": [1.56, -0.14, 1.22, 0.52, 0.86],
-            },
+            json=prediction_body(),
         ).json()
         assert predict["arm"] == "left" and len(predict["trajectory"]) == 25 and "accepted" in predict["safety"]
 
@@ -81,3 +75,20 @@ def test_a_job_running_when_the_server_died_is_interrupted_and_retryable(tmp_pat
         job = client.get("/api/jobs/1").json()
         assert job["status"] == "interrupted" and not (tmp_path / "data" / "artifacts" / work).exists()
         assert client.post("/api/jobs/1/retry").status_code == 201
+
+
+def test_an_augment_job_makes_downloadable_datasets(tmp_path):
+    import io
+
+    import numpy as np
+
+    with make_client(tmp_path, workers=1, example=True) as client:
+        job = client.post("/api/jobs", json={"kind": "augment", "params": {"rows": 300, "arm": "right"}}).json()
+        done = wait_for(client, job["id"])
+        assert done["status"] == "succeeded", done["log"]
+        (dataset,) = client.get("/api/datasets").json()
+        assert (
+            dataset["arm"] == "right" and dataset["rows"] == 300 and dataset["id"] == done["result"]["dataset_ids"][0]
+        )
+        arrays = np.load(io.BytesIO(client.get(f"/api/datasets/{dataset['id']}/download").content))
+        assert arrays["trajectories"].shape == (300, 25, 5)

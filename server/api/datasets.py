@@ -1,0 +1,28 @@
+"""Augmented data sets made by ``augment`` jobs: list, detail, download."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends
+from fastapi.responses import FileResponse
+
+from server.api.deps import ArtifactsDep, SessionDep, get_or_404, require_token
+from server.api.schemas import DatasetPublic
+from storage.models import Dataset
+
+router = APIRouter(prefix="/api/datasets", tags=["datasets"], dependencies=[Depends(require_token)])
+
+
+@router.get("", response_model=list[DatasetPublic])
+def list_datasets(session: SessionDep) -> list[Dataset]:
+    return list(session.query(Dataset).order_by(Dataset.id.desc()))
+
+
+@router.get("/{dataset_id}", response_model=DatasetPublic)
+def get_dataset(dataset_id: int, session: SessionDep) -> Dataset:
+    return get_or_404(session, Dataset, dataset_id)
+
+
+@router.get("/{dataset_id}/download")
+def download_dataset(dataset_id: int, session: SessionDep, artifacts: ArtifactsDep) -> FileResponse:
+    dataset = get_or_404(session, Dataset, dataset_id)
+    return FileResponse(artifacts.path(dataset.artifact), filename=f"dataset{dataset.id}-{dataset.arm}.npz")

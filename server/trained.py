@@ -1,0 +1,54 @@
+"""The newest trained models in the database, loaded once per file (by sha256)."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.learning.checkpoint import load_generator, load_hand_selector
+from server.learning.evaluate import ArmPolicy
+from server.learning.hand_selector import HandSelector
+from server.learning.pipeline import policy_from_meta
+from storage.artifacts import ArtifactStore
+from storage.models import Model
+
+
+class NoModel(LookupError):
+    """No model of a wanted kind has been trained yet."""
+
+
+@lru_cache(maxsize=16)
+def _generator(path: Path, sha256: str):
+    return load_generator(path)
+
+
+@lru_cache(maxsize=4)
+def _selector(path: Path, sha256: str) -> HandSelector:
+    return load_hand_selector(path)[0]
+
+
+def latest_row(session: Session, kind: str, arm: str | None) -> Model:
+    query = select(Model).where(Model.kind == kind, Model.arm == arm if arm else Model.arm.is_(None))
+    model = session.scalars(query.order_by(Model.id.desc()).limit(1)).first()
+    if model is None:
+        what = f"{arm}-arm {kind} generator" if arm else "hand selector (svm)"
+        raise NoModel(f"no trained {what} yet: run a train or pipeline job")
+    return model
+
+
+def latest_selector(session: Session, artifacts: ArtifactStore) -> tuple[HandSelector, Model]:
+    row = latest_row(session, "svm", None)
+    return _selector(artifacts.path(row.artifact), row.sha256), row
+
+
+def latest_policy(session: Session, artifacts: ArtifactStore, arm: str) -> tuple[ArmPolicy, Model]:
+    row = latest_row(session, "gru", arm)
+    generator, meta = _generator(artifacts.path(row.artifact), row.sha256)
+    return policy_from_meta(generator, meta), row
+
+
+def generator_of(row: Model, artifacts: ArtifactStore):
+    return _generator(artifacts.path(row.artifact), row.sha256)

@@ -1,0 +1,250 @@
+"""What the 3D view does with the rest of the program: the database, the simulator, the models.
+
+Each function is what a GUI button or ``POST /api/view/show`` runs; they go through the same
+storage code as the HTTP API (recordings → demo, targets + observations).
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from server.api.deps import SceneHolder
+from server.api.recordings import append_samples, finish_recording, start_recording
+from server.api.schemas import RecordingChunkIn, RecordingCreate
+from server.learning.dataset import observation_features
+from server.learning.evaluate import EXECUTION_RATE_HZ, grasp_once, off_grid_placements
+from server.learning.pipeline import held_out_indices
+from server.learning.safety import timed
+from server.learning.template import motion_span, resample
+from server.robot import workbench as wb
+from server.robot.demonstrator import APPROACH_TOL
+from server.robot.kinematics import ARMS, Arm, solve_grasp_ik
+from server.robot.vision import detect_mark, encode_png
+from server.trained import generator_of, latest_policy, latest_selector
+from server.view.scene import TORSO, place_cube
+from server.view.view import PALETTE, Shown, TeachView, Track, grasp_path
+from storage.artifacts import ArtifactStore
+from storage.models import Dataset, Demo, Model, Observation, Target, Template
+
+CHUNK = 50  # samples per recording chunk: one second at 50 Hz
+
+
+def save_recording(session: Session, arm: Arm, samples: np.ndarray, rate_hz: float) -> int:
+    """Store samples ``(T,5)`` captured in the view as a demo (source ``sim``); returns its id."""
+    recording = start_recording(RecordingCreate(arm=arm, rate_hz=rate_hz, source="sim"), session)
+    for seq, start in enumerate(range(0, len(samples), CHUNK)):
+        append_samples(
+            recording.id, RecordingChunkIn(seq=seq, samples=samples[start : start + CHUNK].tolist()), session
+        )
+    return finish_recording(recording.id, session).id
+
+
+def capture_target(view: TeachView, session: Session, artifacts: ArtifactStore, holder: SceneHolder, arm: Arm) -> int:
+    """The arm's current posture as J_T, with the mouth camera's view of the mark as an observation."""
+    pitch, yaw = view.head
+    with holder.lock:
+        holder.scene.place_cube(view.cube_xy)
+        image = holder.scene.render_camera(pitch, yaw, view.camera)
+    found = detect_mark(image)
+    if not found.found:
+        raise ValueError(f"the mouth camera does not see the mark: {found.reason}; turn the head towards the cube")
+    target = Target(arm=arm, notes="captured in the 3D view", meta={"cube_xy": view.cube_xy.tolist()})
+    target.array = view.arm_posture(arm)
+    observation = Observation(cx=found.cx, cy=found.cy, head_pitch=pitch, head_yaw=yaw, detected=True)
+    session.add(target)
+    session.flush()
+    observation.image = f"images/target{target.id}-view.png"
+    observation.image_sha256 = artifacts.write(observation.image, encode_png(image))
+    target.observations.append(observation)
+    session.commit()
+    return target.id
+
+
+def grasp(view: TeachView, session: Session, artifacts: ArtifactStore, holder: SceneHolder, rng) -> dict:
+    """The closed loop on the cube where the view has it; the executed motion is then replayed."""
+    selector, _ = latest_selector(session, artifacts)
+    policies = {arm: latest_policy(session, artifacts, arm)[0] for arm in ARMS}
+    with holder.lock:
+        trial = grasp_once(holder.scene, view.camera, selector, policies, view.cube_xy, False, rng)
+        holder.scene.rest_arms()
+    if trial.waypoints is not None and trial.chosen_arm is not None:
+        motion = timed(np.array(trial.waypoints), trial.duration_s or 3.0, EXECUTION_RATE_HZ)
+        verdict = "reached" if trial.success else "missed"
+        view.show(
+            Shown(
+                f"grasp: {verdict}, {trial.distance_mm:.1f} mm from the mark",
+                EXECUTION_RATE_HZ,
+                [Track(trial.chosen_arm, motion, "grasp")],
+            )
+        )  # type: ignore[arg-type]
+        view.playback.playing = True
+    return {k: v for k, v in trial.__dict__.items() if k not in ("waypoints", "arm_start")}
+
+
+def demo_shown(session: Session, demo_id: int) -> Shown:
+    demo = _get(session, Demo, demo_id)
+    return Shown(
+        f"demo {demo.id} ({demo.arm}, {demo.status})", demo.rate_hz, [Track(demo.arm, demo.array, f"demo {demo.id}")]
+    )  # type: ignore[arg-type]
+
+
+def template_shown(session: Session, template_id: int) -> Shown:
+    template = _get(session, Template, template_id)
+    rate = (template.steps - 1) / template.duration_s
+    tracks = [Track(template.arm, template.array, f"template {template.id}")]  # type: ignore[arg-type]
+    for i, demo_id in enumerate(template.demo_ids[:5]):
+        demo = session.get(Demo, demo_id)
+        if demo is not None:
+            first, last = motion_span(demo.array, demo.rate_hz)
+            resampled = resample(demo.array[first : last + 1], template.steps)
+            tracks.append(Track(template.arm, resampled, f"demo {demo_id}", PALETTE[(i + 1) % len(PALETTE)]))  # type: ignore[arg-type]
+    return Shown(f"template {template.id} ({template.method}) over its demos", rate, tracks)
+
+
+def dataset_shown(session: Session, artifacts: ArtifactStore, dataset_id: int, rows: list[int]) -> Shown:
+    dataset = _get(session, Dataset, dataset_id)
+    with np.load(io.BytesIO(artifacts.path(dataset.artifact).read_bytes())) as arrays:
+        trajectories = arrays["trajectories"]
+    if any(not 0 <= r < len(trajectories) for r in rows):
+        raise ValueError(f"rows: dataset {dataset_id} has rows 0..{len(trajectories) - 1}")
+    tracks = [
+        Track(dataset.arm, trajectories[r].astype(float), f"row {r}", PALETTE[i % len(PALETTE)])  # type: ignore[arg-type]
+        for i, r in enumerate(rows)
+    ]
+    return Shown(f"dataset {dataset.id}: rows {rows}", 25 / 3.0, tracks)
+
+
+def model_shown(session: Session, artifacts: ArtifactStore, model_id: int, count: int, rng) -> Shown:
+    """A held-out grasp of a generator: ``count`` trajectories from perturbed starts (Fig. 5.3)."""
+    from server.jobs.kinds import arm_data_from_db
+
+    model = _get(session, Model, model_id)
+    if model.arm is None:
+        raise ValueError(f"model {model_id} is a hand selector: show it with the decision regions")
+    generator, meta = generator_of(model, artifacts)
+    data = arm_data_from_db(session, model.arm)
+    held_out = held_out_indices(data, meta)
+    row = int(np.flatnonzero(np.isin(data.observation_target, held_out))[0])
+    template = np.asarray(meta["template"]["mean"])
+    features = observation_features(data.observations[row : row + 1], meta["job"]["input_mode"], data.camera)[0]
+    starts = template[0] + rng.uniform(-0.2, 0.2, (count, 5))
+    generated = generator.generate(np.column_stack([np.tile(features, (count, 1)), starts]))
+    rate = (len(template) - 1) / float(meta["template"]["duration_s"])
+    tracks = [Track(model.arm, g, f"start {i}", PALETTE[i % len(PALETTE)]) for i, g in enumerate(generated)]  # type: ignore[arg-type]
+    taught = data.targets[data.observation_target[row]]
+    return Shown(
+        f"model {model.id}: {count} starts for held-out target {int(data.observation_target[row])}",
+        rate,
+        tracks,
+        {model.arm: taught},
+    )
+
+
+def _get(session: Session, table, item_id: int):
+    row = session.get(table, item_id)
+    if row is None:
+        raise LookupError(f"no {table.__tablename__} with id {item_id}")
+    return row
+
+
+def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder: SceneHolder) -> None:
+    """Teach in simulation: drag the hand, record at 50 Hz, capture targets, place the cube, grasp."""
+    gui = view.server.gui
+    rng = np.random.default_rng()
+    with gui.add_folder("Teach"):
+        gui_arm = gui.add_dropdown("Arm", list(ARMS), initial_value="left")
+        gui_record = gui.add_checkbox("Record (50 Hz)", False)
+        gui_capture = gui.add_button("Capture target")
+        gui_cube = gui.add_button("Cube at random")
+        gui_grasp = gui.add_button("Grasp (closed loop)")
+        gui_regions = gui.add_button("Decision regions")
+        gui_status = gui.add_markdown("")
+    gizmo = view.server.scene.add_transform_controls("/hand_gizmo", scale=0.12, disable_rotations=True)
+
+    def place_gizmo() -> None:
+        arm = gui_arm.value
+        gizmo.position = grasp_path(arm, view.arm_posture(arm)[None])[0]
+
+    def say(text: str) -> None:
+        gui_status.content = text
+
+    @gizmo.on_update
+    def _(_) -> None:
+        arm = gui_arm.value
+        approach, hand_up = wb.grasp_style(arm)
+        target = np.asarray(gizmo.position) - TORSO
+        result = solve_grasp_ik(arm, target, approach, hand_up, view.arm_posture(arm), approach_tol=APPROACH_TOL)
+        if result.position_error < 0.02:  # follow as far as the arm reaches; limits are kept by the IK
+            view.set_arm(arm, result.q)
+        else:
+            say(f"out of reach: {1000 * result.position_error:.0f} mm short")
+
+    @gui_arm.on_update
+    def _(_) -> None:
+        place_gizmo()
+
+    @gui_record.on_update
+    def _(_) -> None:
+        with view.lock:
+            if gui_record.value:
+                view.record_arm, view.recording = gui_arm.value, []
+                say("recording…")
+                return
+            samples, view.recording = view.recording or [], None
+        if len(samples) < 2:
+            say("too short to save")
+            return
+        with sessions() as session:
+            demo_id = save_recording(session, view.record_arm, np.array(samples), 50.0)
+        say(f"saved demo {demo_id} ({len(samples)} samples at 50 Hz)")
+
+    @gui_capture.on_click
+    def _(_) -> None:
+        try:
+            with sessions() as session:
+                say(f"saved target {capture_target(view, session, artifacts, holder, gui_arm.value)}")
+        except ValueError as error:
+            say(str(error))
+
+    @gui_cube.on_click
+    def _(_) -> None:
+        view.cube_xy = off_grid_placements(1, rng)[0]
+        place_cube(view.server, view.cube_xy)
+
+    @gui_grasp.on_click
+    def _(_) -> None:
+        try:
+            with sessions() as session:
+                result = grasp(view, session, artifacts, holder, rng)
+            say(
+                f"{'reached' if result['success'] else 'missed'} with the {result['chosen_arm']} arm: "
+                f"{result['distance_mm'] or float('nan'):.1f} mm {result['note']}"
+            )
+        except LookupError as error:
+            say(str(error))
+
+    @gui_regions.on_click
+    def _(_) -> None:
+        try:
+            with sessions() as session:
+                say(str(show_regions(view, session, artifacts)))
+        except (LookupError, ValueError) as error:
+            say(str(error))
+
+    place_gizmo()
+
+
+def show_regions(view: TeachView, session: Session, artifacts: ArtifactStore) -> dict:
+    """The newest SVM's regions on the bench for the current head angles, with its training points."""
+    from server.jobs.kinds import arm_data_from_db
+
+    selector, _ = latest_selector(session, artifacts)
+    counts = view.show_decision_regions(selector)
+    datas = [arm_data_from_db(session, arm) for arm in ARMS]
+    points = np.concatenate([observation_features(d.observations, "bench", d.camera) for d in datas])
+    labels = np.concatenate([np.full(len(d.observations), i) for i, d in enumerate(datas)])
+    view.show_training_points(points, labels)
+    return counts

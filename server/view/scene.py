@@ -1,0 +1,71 @@
+"""The static 3D scene: Pepper from our URDF, the bench, the cube and the placement grid.
+
+Scene names are path-style; the world frame is pybullet's (floor at z = 0, torso at 0.82 m).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import viser
+import viser.transforms as vtf
+from viser.extras import ViserUrdf
+
+from server.robot import workbench as wb
+from server.robot.camera import CameraModel, camera_pose
+from server.robot.kinematics import TORSO_HEIGHT, URDF_PATH
+
+TORSO = np.array([0.0, 0.0, TORSO_HEIGHT])
+BENCH_COLOUR = (176, 132, 92)
+MARK_COLOUR = (220, 30, 30)
+
+
+def add_robot(server: viser.ViserServer, name: str = "/robot") -> ViserUrdf:
+    server.scene.add_frame(name, position=TORSO, show_axes=False)
+    return ViserUrdf(server, URDF_PATH, root_node_name=name)
+
+
+def add_ghost(server: viser.ViserServer, name: str, colour: tuple[int, int, int]) -> ViserUrdf:
+    """A translucent copy of the robot, for start/end postures and the taught J_T."""
+    server.scene.add_frame(name, position=TORSO, show_axes=False)
+    return ViserUrdf(server, URDF_PATH, root_node_name=name, mesh_color_override=(*[c / 255 for c in colour], 0.35))
+
+
+def add_workbench(server: viser.ViserServer) -> None:
+    top = TORSO[2] + wb.BENCH_TOP_Z
+    size = np.array([wb.BENCH_X_RANGE[1] - wb.BENCH_X_RANGE[0], 2 * wb.BENCH_Y_RANGE[1], 0.03])
+    centre = np.array([(wb.BENCH_X_RANGE[0] + wb.BENCH_X_RANGE[1]) / 2, 0.0, top - size[2] / 2])
+    server.scene.add_box("/bench/top", BENCH_COLOUR, tuple(size), position=centre)
+    markers = np.column_stack([wb.PLACEMENTS, np.full(len(wb.PLACEMENTS), top + 0.001)])
+    server.scene.add_point_cloud("/bench/placements", markers, (40, 40, 40), point_size=0.008, point_shape="circle")
+    server.scene.add_grid("/floor", width=4.0, height=4.0, cell_size=0.25)
+    server.scene.add_light_hemisphere("/lights/sky", intensity=1.2)
+    server.scene.add_light_directional("/lights/sun", intensity=1.5, position=(1.0, 1.0, 3.0))
+
+
+def place_cube(server: viser.ViserServer, xy: np.ndarray) -> None:
+    top = TORSO[2] + wb.BENCH_TOP_Z
+    with server.atomic():
+        server.scene.add_box(
+            "/cube", (240, 240, 240), (wb.CUBE_SIZE,) * 3, position=(xy[0], xy[1], top + wb.CUBE_SIZE / 2)
+        )
+        server.scene.add_box(
+            "/cube/mark", MARK_COLOUR, (wb.MARK_SIZE, wb.MARK_SIZE, 0.001), position=(0, 0, wb.CUBE_SIZE / 2 + 0.0005)
+        )
+
+
+def place_camera_frustum(server: viser.ViserServer, head_pitch: float, head_yaw: float, model: CameraModel) -> None:
+    origin, rot = camera_pose(head_pitch, head_yaw)
+    server.scene.add_camera_frustum(
+        "/camera",
+        fov=np.radians(model.vertical_fov_deg),
+        aspect=model.width / model.height,
+        scale=0.05,
+        color=(30, 120, 220),
+        wxyz=vtf.SO3.from_matrix(rot[0]).wxyz,
+        position=origin[0] + TORSO,
+    )
+
+
+def set_initial_camera(server: viser.ViserServer) -> None:
+    server.initial_camera.position = (1.25, 0.85, 1.35)
+    server.initial_camera.look_at = (0.22, 0.0, 0.85)

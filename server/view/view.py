@@ -1,0 +1,274 @@
+"""The 3D view: replays, overlays, decision regions and teaching in simulation (viser)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import viser
+
+from server.learning.evaluate import end_effector_errors_mm
+from server.learning.hand_selector import HandSelector
+from server.robot import workbench as wb
+from server.robot.camera import CameraModel, project
+from server.robot.kinematics import ARMS, Arm, arm_fk, arm_joint_names, arm_limits, head_limits, rest_posture
+from server.view.playback import SPEEDS, Playback
+from server.view.scene import (
+    TORSO,
+    add_robot,
+    add_workbench,
+    place_camera_frustum,
+    place_cube,
+    set_initial_camera,
+)
+
+PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
+FRAME_S = 1 / 30
+
+
+@dataclass
+class Track:
+    arm: Arm
+    samples: np.ndarray  # (T,5)
+    label: str
+    colour: tuple[int, int, int] = PALETTE[0]
+
+
+@dataclass
+class Shown:
+    title: str
+    rate_hz: float
+    tracks: list[Track]
+    taught: dict[str, np.ndarray] = field(default_factory=dict)  # arm → J_T (5,) shown as a ghost
+
+    def summary(self) -> dict:
+        return {
+            "title": self.title,
+            "rate_hz": self.rate_hz,
+            "tracks": [{"arm": t.arm, "label": t.label, "samples": len(t.samples)} for t in self.tracks],
+        }
+
+
+def grasp_path(arm: Arm, samples: np.ndarray) -> np.ndarray:
+    """World-frame grasp-point positions ``(T,3)`` along joint samples ``(T,5)``."""
+    return arm_fk(arm, samples)[0] + TORSO
+
+
+def polyline_segments(points: np.ndarray) -> np.ndarray:
+    """Points ``(T,3)`` → line segments ``(T-1,2,3)``."""
+    return np.stack([points[:-1], points[1:]], axis=1)
+
+
+class TeachView:
+    """One viser server showing Pepper; every scene change goes through these methods."""
+
+    def __init__(self, server: viser.ViserServer, camera: CameraModel | None = None) -> None:
+        self.server = server
+        self.camera = camera or CameraModel()
+        self.lock = threading.RLock()
+        add_workbench(server)
+        set_initial_camera(server)
+        self.robot = add_robot(server)
+        self.joint_names = list(self.robot.get_actuated_joint_names())
+        self.posture = dict.fromkeys(self.joint_names, 0.0)
+        for arm in ARMS:
+            self.posture.update(zip(arm_joint_names(arm), rest_posture(arm), strict=True))
+        self.head = (0.2, 0.0)
+        self.cube_xy = wb.PLACEMENTS[20].copy()
+        self.shown: Shown | None = None
+        self.playback = Playback(1, 50.0)
+        self.recording: list[np.ndarray] | None = None
+        self.record_arm: Arm = "left"
+        place_cube(server, self.cube_xy)
+        self._build_gui()
+        self._apply()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
+
+    # --- robot state -------------------------------------------------------------------------
+
+    def arm_posture(self, arm: Arm) -> np.ndarray:
+        return np.array([self.posture[n] for n in arm_joint_names(arm)])
+
+    def set_arm(self, arm: Arm, q: np.ndarray) -> None:
+        lower, upper = arm_limits(arm)
+        with self.lock:
+            self.posture.update(zip(arm_joint_names(arm), np.clip(q, lower, upper), strict=True))
+            self._apply()
+
+    def set_head(self, pitch: float, yaw: float) -> None:
+        with self.lock:
+            self.head = (pitch, yaw)
+            self.posture["HeadPitch"], self.posture["HeadYaw"] = pitch, yaw
+            self._apply()
+
+    def _apply(self) -> None:
+        with self.server.atomic():
+            self.robot.update_cfg(np.array([self.posture[n] for n in self.joint_names]))
+            place_camera_frustum(self.server, *self.head, self.camera)
+            for name, value in self.posture.items():
+                if name in self.gui_joints:
+                    self.gui_joints[name].value = float(value)
+
+    # --- replay --------------------------------------------------------------------------------
+
+    def show(self, shown: Shown) -> dict:
+        """Replace what is replayed: traces, ghosts at start and end, the taught J_T and its error."""
+        if not shown.tracks:
+            raise ValueError("nothing to show")
+        with self.lock, self.server.atomic():
+            if self.shown is not None:
+                self.server.scene.remove_by_name("/replay")
+            self.shown = shown
+            for i, track in enumerate(shown.tracks):
+                path = grasp_path(track.arm, track.samples)
+                self.server.scene.add_line_segments(
+                    f"/replay/{i}/trace", polyline_segments(path), track.colour, thickness=0.003
+                )
+            first = shown.tracks[0]
+            for arm, taught in shown.taught.items():
+                target_point = grasp_path(arm, taught[None])[0]  # type: ignore[arg-type]
+                mine = [t for t in shown.tracks if t.arm == arm]
+                end_point = grasp_path(arm, mine[0].samples[-1:])[0] if mine else target_point  # type: ignore[arg-type]
+                error = end_effector_errors_mm(arm, mine[0].samples[-1:], taught[None])[0] if mine else 0.0  # type: ignore[arg-type]
+                self.server.scene.add_line_segments(
+                    f"/replay/error_{arm}", np.array([[end_point, target_point]]), (200, 0, 0), thickness=0.002
+                )
+                self.server.scene.add_label(f"/replay/error_{arm}/label", f"{error:.1f} mm", position=target_point)
+                self.server.scene.add_icosphere(
+                    f"/replay/taught_{arm}", radius=0.008, color=(220, 0, 0), position=target_point, opacity=0.5
+                )
+            start_point, end_point = grasp_path(first.arm, first.samples[[0, -1]])
+            self.server.scene.add_icosphere("/replay/start", radius=0.01, color=(0, 160, 0), position=start_point)
+            self.server.scene.add_icosphere("/replay/end", radius=0.01, color=(0, 0, 200), position=end_point)
+            self.playback = Playback(max(len(t.samples) for t in shown.tracks), shown.rate_hz)
+            self.gui_time.max = max(self.playback.duration_s, 0.01)
+            self.gui_title.content = f"**Showing:** {shown.title}"
+            self._show_sample(0)
+        return shown.summary()
+
+    def _show_sample(self, index: int) -> None:
+        if self.shown is None:
+            return
+        for track in (
+            self.shown.tracks[:1] + [t for t in self.shown.tracks[1:] if t.arm != self.shown.tracks[0].arm][:1]
+        ):
+            sample = track.samples[min(index, len(track.samples) - 1)]
+            self.posture.update(zip(arm_joint_names(track.arm), sample, strict=True))
+        self._apply()
+
+    def _loop(self) -> None:
+        last = time.perf_counter()
+        next_record = last
+        while not self._stop.is_set():
+            now = time.perf_counter()
+            with self.lock:
+                if self.shown is not None and self.playback.playing:
+                    self._show_sample(self.playback.advance(now - last))
+                    self.gui_time.value = self.playback.time_s
+                if self.recording is not None and now >= next_record:
+                    self.recording.append(self.arm_posture(self.record_arm))
+                    next_record += 1 / 50.0  # the thesis's 50 Hz, on a fixed clock
+            last = now
+            time.sleep(min(FRAME_S, 1 / 50.0))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2)
+
+    # --- decision regions ------------------------------------------------------------------------
+
+    def show_decision_regions(self, selector: HandSelector, resolution: int = 60) -> dict:
+        """Colour the bench by the SVM's arm for the current head orientation; the boundary in black."""
+        pitch, yaw = self.head
+        xs = np.linspace(*wb.BENCH_X_RANGE, resolution)
+        ys = np.linspace(*wb.BENCH_Y_RANGE, resolution)
+        gx, gy = np.meshgrid(xs, ys, indexing="ij")
+        points = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, wb.CUBE_TOP_Z)])
+        uv, depth = project(self.camera, points, pitch, yaw)
+        visible = (depth > 0) & np.all((uv >= 0) & (uv <= 1), axis=1)
+        if not visible.any():
+            raise ValueError("the camera sees none of the bench at these head angles")
+        features = np.column_stack([uv, np.full(len(uv), pitch), np.full(len(uv), yaw)])
+        labels = np.full(len(points), -1)
+        labels[visible] = selector.predict(features[visible])
+        grid = labels.reshape(gx.shape)
+        boundary = np.zeros_like(grid, bool)
+        boundary[:-1] |= (grid[:-1] != grid[1:]) & (grid[:-1] >= 0) & (grid[1:] >= 0)
+        boundary[:, :-1] |= (grid[:, :-1] != grid[:, 1:]) & (grid[:, :-1] >= 0) & (grid[:, 1:] >= 0)
+        colours = np.array([(120, 160, 230), (250, 170, 90)])[np.clip(labels, 0, 1)]
+        colours[boundary.ravel()] = (0, 0, 0)
+        world = points + TORSO + np.array([0, 0, 0.002 - wb.CUBE_TOP_Z + wb.BENCH_TOP_Z])
+        with self.server.atomic():
+            self.server.scene.add_point_cloud(
+                "/regions", world[visible], colours[visible].astype(np.uint8), point_size=0.006, point_shape="square"
+            )
+        return {
+            "visible_points": int(visible.sum()),
+            "left": int((labels == 0).sum()),
+            "right": int((labels == 1).sum()),
+        }
+
+    def show_training_points(self, bench_points: np.ndarray, labels: np.ndarray) -> None:
+        """Training observations' bench points ``(N,2)`` coloured by arm label ``(N,)``."""
+        world = np.column_stack([bench_points, np.full(len(bench_points), TORSO[2] + wb.CUBE_TOP_Z + 0.01)])
+        colours = np.array([(20, 60, 200), (220, 100, 0)], np.uint8)[labels]
+        self.server.scene.add_point_cloud(
+            "/regions/observations", world, colours, point_size=0.012, point_shape="diamond"
+        )
+
+    # --- GUI ---------------------------------------------------------------------------------------
+
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        self.gui_title = gui.add_markdown("**Showing:** nothing yet: press *show in 3D* in the web UI")
+        with gui.add_folder("Replay"):
+            self.gui_play = gui.add_checkbox("Play", False)
+            self.gui_loop = gui.add_checkbox("Loop", True)
+            self.gui_speed = gui.add_dropdown("Speed", [f"{s:g}x" for s in SPEEDS], initial_value="1x")
+            self.gui_time = gui.add_slider("Time (s)", 0.0, 1.0, 0.01, 0.0)
+
+        @self.gui_play.on_update
+        def _(_) -> None:
+            with self.lock:
+                self.playback.playing = self.gui_play.value
+
+        @self.gui_loop.on_update
+        def _(_) -> None:
+            self.playback.loop = self.gui_loop.value
+
+        @self.gui_speed.on_update
+        def _(_) -> None:
+            self.playback.set_speed(float(self.gui_speed.value.rstrip("x")))
+
+        @self.gui_time.on_update
+        def _(_) -> None:
+            with self.lock:
+                if not self.playback.playing:
+                    self.playback.seek(self.gui_time.value)
+                    self._show_sample(self.playback.index)
+
+        self.gui_joints: dict[str, viser.GuiInputHandle] = {}
+        with gui.add_folder("Joints", expand_by_default=False):
+            lower_h, upper_h = head_limits()
+            for name, lo, hi in (("HeadPitch", lower_h[0], upper_h[0]), ("HeadYaw", lower_h[1], upper_h[1])):
+                self.gui_joints[name] = gui.add_slider(name, float(lo), float(hi), 0.01, float(self.posture[name]))
+            for arm in ARMS:
+                lower, upper = arm_limits(arm)
+                for name, lo, hi in zip(arm_joint_names(arm), lower, upper, strict=True):
+                    self.gui_joints[name] = gui.add_slider(name, float(lo), float(hi), 0.01, float(self.posture[name]))
+        for name, handle in self.gui_joints.items():
+            handle.on_update(lambda _, name=name: self._slider_moved(name))
+
+    def _slider_moved(self, name: str) -> None:
+        with self.lock:
+            value = float(self.gui_joints[name].value)
+            if abs(self.posture[name] - value) < 1e-9:
+                return
+            self.posture[name] = value
+            if name in ("HeadPitch", "HeadYaw"):
+                self.head = (self.posture["HeadPitch"], self.posture["HeadYaw"])
+            self._apply()
