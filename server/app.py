@@ -10,11 +10,10 @@ from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import func, select
 
-from server.api import datasets, demos, examples, jobs, models, recordings, robot, targets, templates, view
+from server.api import datasets, demos, jobs, models, recordings, robot, targets, templates, view
 from server.api.deps import SceneHolder
 from server.config import Settings
 from server.example_data import BUNDLED_EXAMPLE_DIR, import_data_dir
-from server.formats import load_data_dir
 from server.jobs.runner import JobRunner, mark_interrupted
 from server.view.actions import add_teaching_gui
 from server.view.view import TeachView
@@ -52,7 +51,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if settings.example and empty:
                 import_data_dir(session, app.state.artifacts, BUNDLED_EXAMPLE_DIR)
         app.state.scene = SceneHolder()
-        app.state.examples = load_data_dir(BUNDLED_EXAMPLE_DIR) if settings.example else None
         runner = JobRunner(settings.db_url, str(settings.artifacts_dir), settings.workers)
         runner.start()
         app.state.view = start_view(settings, app.state.sessions, app.state.artifacts, app.state.scene)
@@ -69,9 +67,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.get("/api/health", tags=["health"])
     def health() -> dict:
-        return {"status": "ok", "example_data": settings.example}
+        return {
+            "status": "ok",
+            "example_data": settings.example,
+            "viser_port": settings.viser_port if settings.view else None,
+            "token_required": bool(settings.token),
+        }
 
-    for module in (robot, examples, demos, recordings, targets, templates, datasets, jobs, models, view):
+    for module in (robot, demos, recordings, targets, templates, datasets, jobs, models, view):
         app.include_router(module.router)
     app.include_router(models.predict_router)
     app.mount("/", StaticFiles(directory=WEBUI_DIR, html=True), name="webui")

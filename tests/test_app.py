@@ -47,10 +47,13 @@ def test_upload_limit(tmp_path):
     assert response.status_code == 413
 
 
-def test_examples_and_web_ui_are_served(client):
-    examples = client.get("/api/examples").json()
-    assert examples["demos"] == {"left": 48, "right": 48} and len(examples["targets"]) == 24
-    image = examples["targets"][0]["observations"][0]["image"].split("/")[-1]
-    assert client.get(f"/api/examples/images/{image}").status_code == 200
-    assert client.get("/api/examples/images/..%2Fmanifest.json").status_code == 404
+def test_the_example_data_is_loaded_once_and_the_web_ui_served(tmp_path, client):
+    assert client.get("/api/demos").json()["count"] == 96
+    targets = client.get("/api/targets", params={"limit": 500}).json()
+    assert targets["count"] == 24 and sum(len(t["observations"]) for t in targets["data"]) == 120
+    first = targets["data"][0]
+    image = client.get(f"/api/targets/{first['id']}/observations/{first['observations'][0]['id']}/image")
+    assert image.status_code == 200 and image.content[:4] == b"\x89PNG"
+    with TestClient(create_app(Settings(data_dir=tmp_path / "data", example=True, workers=0, view=False))) as again:
+        assert again.get("/api/demos").json()["count"] == 96  # not loaded twice
     assert "teachbench" in client.get("/").text

@@ -277,9 +277,11 @@ def run_pipeline(session: Session, work: Workspace, params: dict, report: Report
     )
     models = _train_models(session, work, train, report, (0.0, 0.75))
     models += _train_models(session, work, {**train, "model": "svm"}, report, (0.75, 0.8))
+    # Rows are added only after the evaluation: a write transaction held open during a long
+    # computation would lock SQLite against the job's own progress updates.
+    result = _evaluate(session, work, models, params, report, (0.8, 1.0))
     session.add_all(models)
     session.flush()
-    result = _evaluate(session, work, models, params, report, (0.8, 1.0))
     return {"model_ids": [m.id for m in models], **result}
 
 

@@ -1,0 +1,74 @@
+"""A new user's session in a real browser: label, bulk-reject, train, read the report, show in 3D."""
+
+import time
+
+from playwright.sync_api import expect
+
+from tests.e2e.browser import browser_page
+
+
+def test_a_researchers_first_session(live_server, tmp_path):
+    base, viser_port = live_server
+    with browser_page(webgl=True) as page:
+        page.on("dialog", lambda dialog: dialog.accept())  # confirm bulk actions
+        page.goto(f"{base}/#/demos")
+        expect(page.locator("#demos tbody tr[data-id]").first).to_be_visible(timeout=20_000)
+        page.screenshot(path=tmp_path / "demos.png")
+
+        # Label demo 3 and reload: the label is kept.
+        page.locator('#demos tr[data-id="3"]').click()
+        expect(page.locator("#detail h2")).to_contain_text("Demo 3")
+        page.select_option("#labels select[name=status]", "accepted")
+        page.fill("#labels input[name=tags]", "smooth, first-pass")
+        page.fill("#labels textarea[name=notes]", "clean approach")
+        page.click("#labels button[type=submit]")
+        expect(page.locator("#save-msg")).to_have_text("saved")
+        page.reload()
+        page.locator('#demos tr[data-id="3"]').click()
+        expect(page.locator("#labels select[name=status]")).to_have_value("accepted")
+        expect(page.locator("#labels textarea[name=notes]")).to_have_value("clean approach")
+
+        # Bulk-reject two demos.
+        page.locator('#demos tr[data-id="5"] .pick').check()
+        page.locator('#demos tr[data-id="6"] .pick').check()
+        page.click("#bulk-reject")
+        expect(page.locator('#demos tr[data-id="5"] .status')).to_have_text("rejected")
+        expect(page.locator('#demos tr[data-id="6"] .status')).to_have_text("rejected")
+
+        # Keyboard review: j moves on, r rejects the current one.
+        page.locator('#demos tr[data-id="1"]').click()
+        expect(page.locator("#detail h2")).to_contain_text("Demo 1 ")
+        page.keyboard.press("j")
+        expect(page.locator("#detail h2")).to_contain_text("Demo 2")
+
+        # Launch a short pipeline and watch it finish.
+        page.goto(f"{base}/#/pipeline")
+        form = page.locator('form.job[data-kind="pipeline"]')
+        form.locator("input[name=rows]").fill("600")
+        form.locator("input[name=epochs]").fill("2")
+        form.locator("input[name=off_grid]").fill("1")
+        form.locator("select[name=input_mode]").select_option("bench")
+        form.locator("button").click()
+        page.wait_for_url("**/#/jobs/*")
+        expect(page.locator("#job-detail .status")).to_have_text("succeeded", timeout=240_000)
+        expect(page.locator("#loss svg polyline").first).to_be_visible()
+        page.screenshot(path=tmp_path / "jobs.png")
+
+        # Open the first model's report and see its figures rendered.
+        page.locator("#job-detail a", has_text="model").first.click()
+        figure = page.locator("img.figure").first
+        expect(figure).to_be_visible(timeout=20_000)
+        page.wait_for_function(
+            "() => [...document.querySelectorAll('img.figure')].every(i => i.complete && i.naturalWidth > 100)"
+        )
+        assert page.locator("img.figure").count() >= 6
+        page.screenshot(path=tmp_path / "models.png", full_page=True)
+
+        # Show the model's test set in 3D: the viewer opens with it loaded.
+        page.click("button.show3d")
+        page.wait_for_url("**/#/3d")
+        frame = page.frame_locator("#viewer")
+        expect(frame.locator("canvas").first).to_be_visible(timeout=60_000)
+        expect(frame.get_by_text("held-out target")).to_be_visible(timeout=30_000)
+        time.sleep(3)
+        page.screenshot(path=tmp_path / "view3d.png")

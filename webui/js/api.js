@@ -1,0 +1,73 @@
+// The API client: JSON in and out, errors as plain-language messages, the token asked for once.
+const TOKEN_KEY = "teachbench.token";
+
+export class ApiError extends Error {}
+
+export async function api(path, { method = "GET", body, form } = {}) {
+  const headers = {};
+  const token = localStorage.getItem(TOKEN_KEY);
+  if (token) headers.Authorization = `Bearer ${token}`;
+  let payload;
+  if (form) payload = form;
+  else if (body !== undefined) {
+    headers["Content-Type"] = "application/json";
+    payload = JSON.stringify(body);
+  }
+  const response = await fetch(path, { method, headers, body: payload });
+  if (response.status === 401 && method !== "GET") {
+    const given = prompt("This server needs an access token for changes. Token:");
+    if (given) {
+      localStorage.setItem(TOKEN_KEY, given);
+      return api(path, { method, body, form });
+    }
+  }
+  if (response.status === 204) return null;
+  const type = response.headers.get("content-type") ?? "";
+  const data = type.includes("json") ? await response.json() : await response.text();
+  if (!response.ok) throw new ApiError(describe(data, response));
+  return data;
+}
+
+function describe(data, response) {
+  const detail = data?.detail;
+  if (Array.isArray(detail)) {
+    // FastAPI's validation errors: name each field and what is wrong with it.
+    return detail.map((d) => `${d.loc.filter((l) => l !== "body").join(".")}: ${d.msg}`).join("; ");
+  }
+  return detail ?? `${response.status} ${response.statusText}`;
+}
+
+export const $ = (selector, root = document) => root.querySelector(selector);
+export const $$ = (selector, root = document) => [...root.querySelectorAll(selector)];
+
+export function html(strings, ...values) {
+  return strings.reduce((out, s, i) => out + s + (i < values.length ? escape(values[i]) : ""), "");
+}
+
+export function raw(text) {
+  return { raw: text };
+}
+
+function escape(value) {
+  if (value && typeof value === "object" && "raw" in value) return value.raw;
+  return String(value ?? "").replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
+}
+
+export function toast(message, kind = "ok") {
+  const box = $("#toast");
+  box.textContent = message;
+  box.className = kind;
+  box.hidden = false;
+  clearTimeout(toast.timer);
+  toast.timer = setTimeout(() => (box.hidden = true), kind === "error" ? 8000 : 3000);
+}
+
+export function showError(where, error) {
+  where.textContent = error.message;
+  where.className = "error";
+}
+
+export async function showIn3d(request) {
+  await api("/api/view/show", { method: "POST", body: request });
+  location.hash = "#/3d";
+}

@@ -1,0 +1,214 @@
+// Demos: filter, sort, page; a detail pane with joint curves and speed; labels, segments; bulk
+// actions; import by drag-and-drop; keyboard review (j/k next/previous, a accept, r reject).
+import { $, $$, api, html, raw, showError, showIn3d, toast } from "../api.js";
+import { linePlot, segmentEditor } from "../plot.js";
+
+const JOINTS = ["ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll", "WristYaw"];
+const PAGE = 25;
+const state = { filters: {}, sort: "id", offset: 0, rows: [], count: 0, current: null, selected: new Set() };
+
+export async function render(root) {
+  root.innerHTML = html`
+    <section class="wide">
+      <div class="toolbar">
+        <select id="f-arm" aria-label="arm"><option value="">any arm</option><option>left</option><option>right</option></select>
+        <select id="f-status" aria-label="status"><option value="">any status</option><option>new</option><option>accepted</option><option>rejected</option></select>
+        <select id="f-source" aria-label="source"><option value="">any source</option><option>sim</option><option>robot</option><option>upload</option></select>
+        <input id="f-task" placeholder="task" size="10"><input id="f-tag" placeholder="tag" size="8">
+        <select id="f-sort" aria-label="sort"><option value="id">oldest first</option><option value="-id">newest first</option><option value="arm">arm</option><option value="status">status</option><option value="task">task</option></select>
+        <span class="grow"></span>
+        <span id="bulk" hidden><b id="bulk-count"></b> selected:
+          <button id="bulk-accept">accept</button><button id="bulk-reject">reject</button>
+          <input id="bulk-tag" placeholder="tag" size="8"><button id="bulk-tag-go">tag</button>
+          <button id="bulk-delete" class="danger">delete</button></span>
+      </div>
+      <div id="drop" class="drop">Drop demo files (CSV, JSON, NPZ) here to import them, or <label class="link">choose files<input id="files" type="file" multiple hidden accept=".csv,.json,.npz"></label>.</div>
+      <div class="split">
+        <div><table id="demos"><thead><tr><th><input type="checkbox" id="all" aria-label="select all"></th><th>#</th><th>arm</th><th>status</th><th>task</th><th>source</th><th>samples</th><th>tags</th></tr></thead><tbody></tbody></table>
+          <div class="pager"><button id="prev">‹ previous</button><span id="range"></span><button id="next">next ›</button></div>
+          <p class="hint">Keys: <kbd>j</kbd>/<kbd>k</kbd> next/previous · <kbd>a</kbd> accept · <kbd>r</kbd> reject</p>
+        </div>
+        <div id="detail" class="detail"><p class="empty">Select a demo to see its joint curves and labels.</p></div>
+      </div>
+    </section>`;
+  for (const id of ["f-arm", "f-status", "f-source", "f-task", "f-tag", "f-sort"]) $(`#${id}`).addEventListener("change", () => {
+    state.filters = { arm: $("#f-arm").value, status: $("#f-status").value, source: $("#f-source").value, task: $("#f-task").value, tag: $("#f-tag").value };
+    state.sort = $("#f-sort").value;
+    state.offset = 0;
+    load();
+  });
+  $("#prev").onclick = () => { state.offset = Math.max(0, state.offset - PAGE); load(); };
+  $("#next").onclick = () => { if (state.offset + PAGE < state.count) { state.offset += PAGE; load(); } };
+  $("#all").onchange = (e) => { for (const d of state.rows) e.target.checked ? state.selected.add(d.id) : state.selected.delete(d.id); drawTable(); };
+  $("#bulk-accept").onclick = () => bulk({ status: "accepted" });
+  $("#bulk-reject").onclick = () => bulk({ status: "rejected" });
+  $("#bulk-tag-go").onclick = () => $("#bulk-tag").value && bulk({ addTag: $("#bulk-tag").value });
+  $("#bulk-delete").onclick = () => bulkDelete();
+  setUpImport();
+  document.onkeydown = keys;
+  await load();
+}
+
+async function load() {
+  const params = new URLSearchParams({ sort: state.sort, offset: state.offset, limit: PAGE });
+  for (const [k, v] of Object.entries(state.filters)) if (v) params.set(k, v);
+  try {
+    const page = await api(`/api/demos?${params}`);
+    state.rows = page.data;
+    state.count = page.count;
+    drawTable();
+    if (!state.current && state.rows.length) select(state.rows[0].id);
+  } catch (error) {
+    toast(error.message, "error");
+  }
+}
+
+function drawTable() {
+  const body = $("#demos tbody");
+  if (!state.rows.length) {
+    body.innerHTML = `<tr><td colspan="8" class="empty">No demos yet: import files, record in 3D, or start the server with the example data (make run).</td></tr>`;
+  } else {
+    body.innerHTML = state.rows.map((d) => html`<tr data-id="${d.id}" class="${d.id === state.current?.id ? "current" : ""}">
+      <td><input type="checkbox" class="pick" ${raw(state.selected.has(d.id) ? "checked" : "")} aria-label="select demo ${d.id}"></td>
+      <td>${d.id}</td><td>${d.arm}</td><td><span class="status ${d.status}">${d.status}</span></td><td>${d.task}</td><td>${d.source}</td>
+      <td>${d.sample_count}</td><td>${d.tags.join(", ")}</td></tr>`).join("");
+  }
+  $$("#demos tbody tr[data-id]").forEach((tr) => {
+    tr.onclick = (e) => { if (!e.target.classList.contains("pick")) select(Number(tr.dataset.id)); };
+    $(".pick", tr).onchange = (e) => { const id = Number(tr.dataset.id); e.target.checked ? state.selected.add(id) : state.selected.delete(id); drawBulk(); };
+  });
+  $("#range").textContent = state.count ? `${state.offset + 1}–${Math.min(state.count, state.offset + PAGE)} of ${state.count}` : "";
+  drawBulk();
+}
+
+function drawBulk() {
+  $("#bulk").hidden = state.selected.size === 0;
+  $("#bulk-count").textContent = state.selected.size;
+}
+
+async function select(id) {
+  try {
+    const demo = await api(`/api/demos/${id}`);
+    state.current = demo;
+    drawTable();
+    drawDetail(demo);
+  } catch (error) {
+    toast(error.message, "error");
+  }
+}
+
+function drawDetail(demo) {
+  const pane = $("#detail");
+  const t = demo.samples.map((_, i) => i / demo.rate_hz);
+  const speed = demo.samples.map((q, i) => (i === 0 ? 0 : Math.hypot(...q.map((v, j) => v - demo.samples[i - 1][j])) * demo.rate_hz));
+  pane.innerHTML = html`
+    <h2>Demo ${demo.id} <small>${demo.arm} arm · ${demo.sample_count} samples at ${demo.rate_hz} Hz · ${demo.duration_s.toFixed(2)} s</small></h2>
+    <div id="joints-plot"></div><div id="speed-plot"></div>
+    <form id="labels" class="labels">
+      <label>Status <select name="status"><option>new</option><option>accepted</option><option>rejected</option></select></label>
+      <label>Arm <select name="arm"><option>left</option><option>right</option></select></label>
+      <label>Task <input name="task" required></label>
+      <label>Tags <input name="tags" placeholder="comma separated"></label>
+      <label class="full">Notes <textarea name="notes" rows="2"></textarea></label>
+      <div class="full">Segments: drag on the joint plot to add a span named <select id="seg-name"><option>approach</option><option>grasp</option><option>retract</option><option value="">custom…</option></select>; click a span to remove it. <span id="seg-list"></span></div>
+      <div class="full buttons"><button type="submit" class="primary">Save labels</button><button type="button" id="show3d">Show in 3D</button><span id="save-msg"></span></div>
+    </form>`;
+  const form = $("#labels");
+  form.status.value = demo.status;
+  form.arm.value = demo.arm;
+  form.task.value = demo.task;
+  form.tags.value = demo.tags.join(", ");
+  form.notes.value = demo.notes;
+  const segments = structuredClone(demo.segments);
+  const plot = linePlot($("#joints-plot"), { x: t, series: JOINTS.map((name, j) => ({ label: name, values: demo.samples.map((q) => q[j]) })), xLabel: "time (s)", yLabel: "rad" });
+  const listSegments = () => ($("#seg-list").textContent = segments.map((s) => `${s.name} ${s.start_s}–${s.end_s} s`).join(", "));
+  segmentEditor(plot, segments, () => $("#seg-name").value || prompt("Segment name:") || "segment", listSegments);
+  listSegments();
+  linePlot($("#speed-plot"), { x: t, series: [{ label: "joint speed (rad/s)", values: speed, colour: "#555" }], height: 110, xLabel: "time (s)" });
+  form.onsubmit = async (e) => {
+    e.preventDefault();
+    const body = { status: form.status.value, arm: form.arm.value, task: form.task.value, notes: form.notes.value,
+      tags: form.tags.value.split(",").map((s) => s.trim()).filter(Boolean), segments };
+    try {
+      await api(`/api/demos/${demo.id}`, { method: "PATCH", body });
+      $("#save-msg").textContent = "saved";
+      $("#save-msg").className = "ok";
+      await load();
+    } catch (error) {
+      showError($("#save-msg"), error); // the form keeps what was typed
+    }
+  };
+  $("#show3d").onclick = () => showIn3d({ what: "demo", id: demo.id }).catch((error) => toast(error.message, "error"));
+}
+
+async function label(status) {
+  if (!state.current) return;
+  try {
+    await api(`/api/demos/${state.current.id}`, { method: "PATCH", body: { status } });
+    toast(`demo ${state.current.id} ${status}`);
+    const index = state.rows.findIndex((d) => d.id === state.current.id);
+    await load();
+    const next = state.rows[Math.min(index + 1, state.rows.length - 1)];
+    if (next) select(next.id);
+  } catch (error) {
+    toast(error.message, "error");
+  }
+}
+
+function keys(e) {
+  if (["INPUT", "TEXTAREA", "SELECT"].includes(e.target.tagName) || !location.hash.startsWith("#/demos")) return;
+  const index = state.rows.findIndex((d) => d.id === state.current?.id);
+  if (e.key === "j" && index < state.rows.length - 1) select(state.rows[index + 1].id);
+  else if (e.key === "k" && index > 0) select(state.rows[index - 1].id);
+  else if (e.key === "a") label("accepted");
+  else if (e.key === "r") label("rejected");
+}
+
+async function bulk({ status, addTag }) {
+  const ids = [...state.selected];
+  if (!confirm(`${status ? `Mark ${ids.length} demos ${status}` : `Tag ${ids.length} demos '${addTag}'`}?`)) return;
+  try {
+    for (const id of ids) {
+      const body = status ? { status } : { tags: [...new Set([...(state.rows.find((d) => d.id === id)?.tags ?? []), addTag])] };
+      await api(`/api/demos/${id}`, { method: "PATCH", body });
+    }
+    toast(`${ids.length} demos updated`);
+    state.selected.clear();
+    await load();
+  } catch (error) {
+    toast(error.message, "error");
+  }
+}
+
+async function bulkDelete() {
+  const ids = [...state.selected];
+  if (!confirm(`Delete ${ids.length} demos? This cannot be undone.`)) return;
+  try {
+    for (const id of ids) await api(`/api/demos/${id}`, { method: "DELETE" });
+    toast(`${ids.length} demos deleted`);
+    state.selected.clear();
+    if (ids.includes(state.current?.id)) state.current = null;
+    await load();
+  } catch (error) {
+    toast(error.message, "error");
+  }
+}
+
+function setUpImport() {
+  const drop = $("#drop");
+  const send = async (files) => {
+    const form = new FormData();
+    for (const f of files) form.append("files", f);
+    try {
+      const result = await api("/api/demos/import", { method: "POST", form });
+      toast(`imported ${result.count} demos`);
+      await load();
+    } catch (error) {
+      toast(`import refused, nothing was added: ${error.message}`, "error");
+    }
+  };
+  drop.ondragover = (e) => { e.preventDefault(); drop.classList.add("over"); };
+  drop.ondragleave = () => drop.classList.remove("over");
+  drop.ondrop = (e) => { e.preventDefault(); drop.classList.remove("over"); send(e.dataTransfer.files); };
+  $("#files").onchange = (e) => send(e.target.files);
+}

@@ -1,0 +1,88 @@
+// Jobs: a live list (SSE per running job) with progress bars; detail with log and loss curves.
+import { $, $$, api, html, raw, toast } from "../api.js";
+import { linePlot } from "../plot.js";
+
+const streams = new Map();
+
+export async function render(root, jobId) {
+  root.innerHTML = html`<section class="wide"><div class="split"><div><h2>Jobs</h2><table id="jobs"><thead><tr><th>#</th><th>kind</th><th>status</th><th>progress</th><th>duration</th></tr></thead><tbody></tbody></table></div>
+    <div id="job-detail" class="detail"><p class="empty">Select a job to see its log and loss curves.</p></div></div></section>`;
+  await loadList();
+  if (jobId) await showJob(Number(jobId));
+}
+
+// The server stores UTC; SQLite hands it back without a zone.
+const utc = (text) => new Date(/[zZ]|[+-]\d\d:\d\d$/.test(text) ? text : `${text}Z`);
+
+function duration(job) {
+  if (!job.started_at) return "";
+  const end = job.finished_at ? utc(job.finished_at) : new Date();
+  return `${Math.max(0, (end - utc(job.started_at)) / 1000).toFixed(0)} s`;
+}
+
+function row(job) {
+  return html`<tr data-id="${job.id}"><td>${job.id}</td><td>${job.kind}</td><td><span class="status ${job.status}">${job.status}</span></td>
+    <td><progress max="1" value="${job.progress}"></progress> ${(job.progress * 100).toFixed(0)}%</td><td>${duration(job)}</td></tr>`;
+}
+
+async function loadList() {
+  const body = $("#jobs tbody");
+  if (!body) return;
+  try {
+    const jobs = (await api("/api/jobs?limit=100")).data;
+    body.innerHTML = jobs.length ? jobs.map(row).join("") : `<tr><td colspan="5" class="empty">No jobs yet: launch one from the Pipeline page.</td></tr>`;
+    $$("#jobs tbody tr[data-id]").forEach((tr) => (tr.onclick = () => (location.hash = `#/jobs/${tr.dataset.id}`)));
+    for (const job of jobs) if (["queued", "running"].includes(job.status)) follow(job.id);
+  } catch (error) {
+    toast(error.message, "error");
+  }
+}
+
+function follow(id) {
+  if (streams.has(id)) return;
+  const source = new EventSource(`/api/jobs/${id}/events`);
+  streams.set(id, source);
+  source.addEventListener("job", (e) => {
+    const job = JSON.parse(e.data);
+    const tr = $(`#jobs tr[data-id="${id}"]`);
+    if (tr) tr.outerHTML = row(job);
+    $$("#jobs tbody tr[data-id]").forEach((r) => (r.onclick = () => (location.hash = `#/jobs/${r.dataset.id}`)));
+    if ($("#job-detail")?.dataset.id === String(id)) drawJob(job);
+    if (!["queued", "running"].includes(job.status)) {
+      source.close();
+      streams.delete(id);
+    }
+  });
+  source.onerror = () => { source.close(); streams.delete(id); };
+}
+
+async function showJob(id) {
+  try {
+    const job = await api(`/api/jobs/${id}`);
+    $("#job-detail").dataset.id = String(id);
+    drawJob(job);
+    if (["queued", "running"].includes(job.status)) follow(id);
+  } catch (error) {
+    toast(error.message, "error");
+  }
+}
+
+function drawJob(job) {
+  const pane = $("#job-detail");
+  const models = job.result?.model_ids ?? [];
+  pane.innerHTML = html`<h2>Job ${job.id} <small>${job.kind} · <span class="status ${job.status}">${job.status}</span></small></h2>
+    <p><progress max="1" value="${job.progress}"></progress> ${(job.progress * 100).toFixed(0)}% ${job.message}</p>
+    <div class="buttons">${raw(["queued", "running"].includes(job.status) ? `<button id="cancel" class="danger">Cancel</button>` : "")}
+      ${raw(["failed", "cancelled", "interrupted"].includes(job.status) ? `<button id="retry">Retry</button>` : "")}
+      ${raw(models.map((m) => `<a href="#/models/${m}">model ${m}</a>`).join(" "))}</div>
+    <div id="loss"></div><details open><summary>parameters</summary><pre class="mono">${JSON.stringify(job.params, null, 1)}</pre></details>
+    <h3>Log</h3><pre class="log mono">${(job.log ?? []).join("\n")}</pre>`;
+  const metrics = job.metrics ?? [];
+  if (metrics.length) {
+    const x = metrics.map((_, i) => i + 1);
+    linePlot($("#loss"), { x, xLabel: "epoch (all arms in order)", yLabel: "MSE", series: [
+      { label: "train loss", values: metrics.map((m) => m.train_loss) }, { label: "validation loss", values: metrics.map((m) => m.validation_loss) }] });
+  }
+  $("#cancel")?.addEventListener("click", async () => { try { drawJob(await api(`/api/jobs/${job.id}/cancel`, { method: "POST" })); } catch (error) { toast(error.message, "error"); } });
+  $("#retry")?.addEventListener("click", async () => { try { const j = await api(`/api/jobs/${job.id}/retry`, { method: "POST" }); location.hash = `#/jobs/${j.id}`; } catch (error) { toast(error.message, "error"); } });
+}

@@ -1,0 +1,76 @@
+// Models: metrics table, the evaluation report's figures, side-by-side comparison, download, 3D.
+import { $, $$, api, html, raw, showIn3d, toast } from "../api.js";
+
+const FIGURES = [
+  ["error_histograms", "End-effector error on held-out grasps"],
+  ["augmented_vs_original", "Augmented vs original data"],
+  ["robustness", "Robustness to perturbed starts"],
+  ["one_to_many_vs_many_to_many", "One-to-many vs many-to-many (per step)"],
+  ["generated_trajectories", "Generated trajectories from perturbed starts"],
+  ["svm_cv_grid", "SVM cross-validation grid"],
+  ["svm_regions", "SVM decision regions over [Cx, Hp]"],
+  ["closed_loop", "Closed loop in simulation"],
+];
+
+export async function render(root, modelId) {
+  root.innerHTML = html`<section class="wide"><h2>Models</h2>
+    <table id="models"><thead><tr><th>compare</th><th>#</th><th>kind</th><th>arm</th><th>inputs</th><th>median mm</th><th>p90 mm</th><th>epochs</th><th>SVM CV</th><th>closed loop (grid / off)</th><th></th></tr></thead><tbody></tbody></table>
+    <div class="buttons"><button id="compare">Compare the two ticked</button></div>
+    <div id="model-detail"></div></section>`;
+  await loadList();
+  $("#compare").onclick = compare;
+  if (modelId) await showModel(Number(modelId), $("#model-detail"));
+}
+
+function loop(m) {
+  const rates = m.metrics.closed_loop;
+  if (!rates) return "";
+  const pct = (r) => (r.rate === null ? "–" : `${Math.round(100 * r.rate)}%`);
+  return `${pct(rates.on_grid.overall)} / ${pct(rates.off_grid.overall)}`;
+}
+
+async function loadList() {
+  try {
+    const models = (await api("/api/models")).data;
+    $("#models tbody").innerHTML = models.length ? models.map((m) => {
+      const e = m.metrics.end_effector_mm ?? {};
+      return html`<tr data-id="${m.id}"><td><input type="checkbox" class="pick" aria-label="compare model ${m.id}"></td><td>${m.id}</td><td>${m.kind}</td><td>${m.arm ?? "both"}</td><td>${m.params.input_mode ?? ""}</td>
+        <td>${e.median?.toFixed(1) ?? ""}</td><td>${e.p90?.toFixed(1) ?? ""}</td><td>${m.metrics.epochs ?? ""}</td>
+        <td>${m.metrics.cv_accuracy ? `${(100 * m.metrics.cv_accuracy).toFixed(1)}%` : ""}</td><td>${loop(m)}</td>
+        <td><a href="#/models/${m.id}">report</a> · <a href="/api/models/${m.id}/download">download</a></td></tr>`;
+    }).join("") : `<tr><td colspan="11" class="empty">No models yet: launch the pipeline from the Pipeline page.</td></tr>`;
+  } catch (error) {
+    toast(error.message, "error");
+  }
+}
+
+async function showModel(id, pane) {
+  try {
+    const m = await api(`/api/models/${id}`);
+    const figures = FIGURES.filter(([name]) => m.figures.includes(`${name}.png`));
+    pane.innerHTML = html`<article class="report"><h2>Model ${m.id} <small>${m.kind} · ${m.arm ?? "hand selector"}</small>
+      ${raw(m.arm ? `<button class="show3d" data-id="${m.id}">Show test set in 3D</button>` : "")}</h2>
+      <table class="metrics">${raw(flatten(m.metrics).map(([k, v]) => html`<tr><th>${k}</th><td>${v}</td></tr>`).join(""))}</table>
+      ${raw(figures.length ? figures.map(([name, title]) => html`<figure><figcaption>${title}</figcaption><img class="figure" src="/api/models/${m.id}/report/${name}.png" alt="${title}"></figure>`).join("") : `<p class="empty">No report yet: run an evaluate job (or the pipeline) for this model.</p>`)}</article>`;
+    $$(".show3d", pane).forEach((b) => (b.onclick = () => showIn3d({ what: "model", id: Number(b.dataset.id), count: 20 }).catch((error) => toast(error.message, "error"))));
+  } catch (error) {
+    pane.innerHTML = html`<p class="error">${error.message}</p>`;
+  }
+}
+
+// Nested metrics as "a / b / c" rows; rates as percentages.
+function flatten(value, prefix = "") {
+  if (value === null || typeof value !== "object") {
+    const shown = typeof value === "number" ? (prefix.endsWith("rate") ? `${(100 * value).toFixed(0)}%` : +value.toFixed(4)) : value;
+    return [[prefix, shown ?? "–"]];
+  }
+  return Object.entries(value).flatMap(([k, v]) => flatten(v, prefix ? `${prefix} / ${k}` : k));
+}
+
+async function compare() {
+  const ids = $$("#models .pick").filter((c) => c.checked).map((c) => Number(c.closest("tr").dataset.id));
+  if (ids.length !== 2) return toast("tick exactly two models to compare", "error");
+  const pane = $("#model-detail");
+  pane.innerHTML = `<div class="compare"><div id="cmp-a"></div><div id="cmp-b"></div></div>`;
+  await Promise.all([showModel(ids[0], $("#cmp-a")), showModel(ids[1], $("#cmp-b"))]);
+}

@@ -1,0 +1,90 @@
+// Small SVG line plots: several series over a shared x, optional labelled spans (draggable).
+const COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2"];
+const NS = "http://www.w3.org/2000/svg";
+
+function el(name, attrs, parent) {
+  const node = document.createElementNS(NS, name);
+  for (const [k, v] of Object.entries(attrs)) node.setAttribute(k, v);
+  if (parent) parent.appendChild(node);
+  return node;
+}
+
+export function linePlot(container, { x, series, xLabel = "", yLabel = "", width = 640, height = 220, bands = [] }) {
+  container.innerHTML = "";
+  const pad = { l: 48, r: 10, t: 10, b: 30 };
+  const svg = el("svg", { viewBox: `0 0 ${width} ${height}`, class: "plot", role: "img" }, container);
+  const all = series.flatMap((s) => [...s.values, ...(s.lower ?? []), ...(s.upper ?? [])]).filter(Number.isFinite);
+  const [yMin, yMax] = all.length ? [Math.min(...all), Math.max(...all)] : [0, 1];
+  const span = yMax - yMin || 1;
+  const [x0, x1] = [x[0], x[x.length - 1] || 1];
+  const px = (v) => pad.l + ((v - x0) / (x1 - x0 || 1)) * (width - pad.l - pad.r);
+  const py = (v) => height - pad.b - ((v - yMin) / span) * (height - pad.t - pad.b);
+  for (const t of [0, 0.5, 1]) {
+    const v = yMin + t * span;
+    el("line", { x1: pad.l, x2: width - pad.r, y1: py(v), y2: py(v), class: "grid" }, svg);
+    el("text", { x: pad.l - 4, y: py(v) + 4, "text-anchor": "end", class: "tick" }, svg).textContent = v.toFixed(2);
+  }
+  el("text", { x: width / 2, y: height - 4, "text-anchor": "middle", class: "tick" }, svg).textContent = xLabel;
+  el("text", { x: 10, y: pad.t + 8, class: "tick" }, svg).textContent = yLabel;
+  series.forEach((s, i) => {
+    const colour = s.colour ?? COLOURS[i % COLOURS.length];
+    if (s.lower && s.upper) {
+      const upper = x.map((v, j) => `${px(v)},${py(s.upper[j])}`);
+      const lower = x.map((v, j) => `${px(v)},${py(s.lower[j])}`).reverse();
+      el("polygon", { points: [...upper, ...lower].join(" "), fill: colour, opacity: 0.15 }, svg);
+    }
+    const points = x.map((v, j) => `${px(v)},${py(s.values[j])}`).join(" ");
+    el("polyline", { points, fill: "none", stroke: colour, "stroke-width": 1.5 }, svg).appendChild(
+      Object.assign(document.createElementNS(NS, "title"), { textContent: s.label }),
+    );
+  });
+  const legend = document.createElement("div");
+  legend.className = "legend";
+  legend.innerHTML = series
+    .map((s, i) => `<span><i style="background:${s.colour ?? COLOURS[i % COLOURS.length]}"></i>${s.label}</span>`)
+    .join("");
+  container.appendChild(legend);
+  return { svg, px, py, x0, x1, pad, width, height, toX: (clientX) => toDataX(svg, clientX, pad, width, x0, x1) };
+}
+
+function toDataX(svg, clientX, pad, width, x0, x1) {
+  const box = svg.getBoundingClientRect();
+  const local = ((clientX - box.left) / box.width) * width;
+  return Math.min(x1, Math.max(x0, x0 + ((local - pad.l) / (width - pad.l - pad.r)) * (x1 - x0)));
+}
+
+// Segments as shaded spans; drag on the plot to add one with the chosen name.
+export function segmentEditor(plot, segments, nameOf, onChange) {
+  const group = el("g", {}, plot.svg);
+  const draw = () => {
+    group.innerHTML = "";
+    segments.forEach((s, i) => {
+      const x = plot.px(s.start_s);
+      const w = Math.max(1, plot.px(s.end_s) - x);
+      const rect = el("rect", { x, y: plot.pad.t, width: w, height: plot.height - plot.pad.t - plot.pad.b, class: `span span-${i % 4}` }, group);
+      rect.appendChild(Object.assign(document.createElementNS(NS, "title"), { textContent: `${s.name} (click to remove)` }));
+      rect.addEventListener("click", () => {
+        segments.splice(i, 1);
+        draw();
+        onChange(segments);
+      });
+      el("text", { x: x + 3, y: plot.pad.t + 12, class: "span-label" }, group).textContent = s.name;
+    });
+  };
+  let start = null;
+  plot.svg.addEventListener("pointerdown", (e) => {
+    if (e.target.tagName === "rect") return;
+    start = plot.toX(e.clientX);
+  });
+  plot.svg.addEventListener("pointerup", (e) => {
+    if (start === null) return;
+    const end = plot.toX(e.clientX);
+    const [a, b] = [Math.min(start, end), Math.max(start, end)];
+    start = null;
+    if (b - a < 0.05) return;
+    segments.push({ name: nameOf(), start_s: Number(a.toFixed(3)), end_s: Number(b.toFixed(3)) });
+    draw();
+    onChange(segments);
+  });
+  draw();
+}
