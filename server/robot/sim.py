@@ -215,10 +215,13 @@ class Scene:
         }
         arm_links = {i for i in own if self.link_name[i].endswith(ARM_LINK_SUFFIXES)}
         found = set()
+        # pybullet keeps manifold points up to a few mm apart; only touching or penetrating counts.
         for point in pb.getContactPoints(self.robot, self.bench, **self._pb):
-            if point[3] in arm_links:
+            if point[3] in arm_links and point[8] <= 0.0:
                 found.add(f"{self.link_name[point[3]]}-bench")
         for point in pb.getContactPoints(self.robot, self.robot, **self._pb):
+            if point[8] > 0.0:
+                continue
             a, b = point[3], point[4]
             for mine, other in ((a, b), (b, a)):
                 if mine in arm_links and other not in own:
