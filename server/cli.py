@@ -221,6 +221,127 @@ def evaluate(
     typer.echo(f"wrote {out / 'report.json'} and {len(list(out.glob('*.png')))} figures")
 
 
+@app.command("virtual-pepper")
+def virtual_pepper(
+    listen: Annotated[str, typer.Option(help="libqi endpoint to serve NAOqi on.")] = "tcp://127.0.0.1:9559",
+    teacher: Annotated[bool, typer.Option(help="Guide an arm whenever it is made compliant (scripted hand).")] = True,
+) -> None:
+    """A simulated Pepper serving ALMotion, ALMemory and ALVideoDevice over libqi (for the bridge)."""
+    import threading
+
+    from server.robot.virtual_pepper import guide_when_compliant, serve
+
+    session, state, hand = serve(listen)
+    stop = threading.Event()
+    if teacher:
+        threading.Thread(target=guide_when_compliant, args=(state, hand, stop), daemon=True).start()
+    typer.echo(f"virtual Pepper on {listen} (Ctrl-C to stop)")
+    try:
+        while True:
+            stop.wait(1.0)
+    except KeyboardInterrupt:
+        stop.set()
+        session.close()
+
+
+BRIDGE_KEYS = """keys: [a] switch arm  [c] compliant on/off  [r] record start/stop  [t] capture target
+      [p] predict + replay (asks first)  [s] stop replay  [q] quit"""
+
+
+@app.command()
+def bridge(
+    robot: Annotated[str, typer.Option(help="The robot's NAOqi endpoint, e.g. tcp://192.168.1.10:9559.")],
+    server: Annotated[str, typer.Option(help="The teachbench server.")] = "http://127.0.0.1:8000",
+    token: Annotated[str | None, typer.Option(help="Bearer token, if the server needs one [TEACHBENCH_TOKEN].")] = None,
+    arm: Annotated[str, typer.Option(help="Arm to teach: left or right.")] = "left",
+    outbox: Annotated[Path, typer.Option(help="Where unsent samples wait while the server is away.")] = Path(
+        "bridge-outbox"
+    ),
+    record: Annotated[float | None, typer.Option(help="Record one demo of this many seconds, then exit.")] = None,
+    capture: Annotated[bool, typer.Option(help="Capture one target record, then exit.")] = False,
+) -> None:
+    """Record demos and targets on a Pepper and stream them to the server; replay predictions safely."""
+    import os
+    import threading
+    import time
+
+    import numpy as np
+
+    from server.robot.bridge import Bridge, BridgeError, connect_robot
+
+    _choice(arm, ("left", "right"), "--arm")
+    link = Bridge(connect_robot(robot), server, token or os.environ.get("TEACHBENCH_TOKEN"), outbox)
+    try:
+        if record is not None:
+            link.set_compliant(arm, True)  # type: ignore[arg-type]
+            link.start_recording(arm)  # type: ignore[arg-type]
+            time.sleep(record)
+            stats = link.stop_recording()
+            link.set_compliant(arm, False)  # type: ignore[arg-type]
+            typer.echo(
+                f"demo {stats.demo_id}: {stats.samples} samples at {stats.achieved_hz:.2f} Hz, {stats.gaps} gaps"
+            )
+            return
+        if capture:
+            typer.echo(f"target {link.capture_target(arm)['target']}")  # type: ignore[arg-type]
+            return
+        typer.echo(BRIDGE_KEYS)
+        compliant, stop_replay = False, threading.Event()
+        for key in _keys():
+            try:
+                if key == "q":
+                    break
+                if key == "a":
+                    arm = "right" if arm == "left" else "left"
+                elif key == "c":
+                    compliant = not compliant
+                    link.set_compliant(arm, compliant)  # type: ignore[arg-type]
+                elif key == "r" and not link.recording:
+                    link.start_recording(arm)  # type: ignore[arg-type]
+                elif key == "r":
+                    stats = link.stop_recording()
+                    typer.echo(
+                        f"demo {stats.demo_id}: {stats.samples} samples, {stats.achieved_hz:.2f} Hz, {stats.gaps} gaps"
+                    )
+                elif key == "t":
+                    typer.echo(f"target {link.capture_target(arm)['target']}")  # type: ignore[arg-type]
+                elif key == "p":
+                    plan = link.predict()
+                    typer.echo(f"{plan['arm']} arm, {plan['duration_s']:.1f} s, safety {plan['safety']}")
+                    if typer.confirm("replay it on the robot?"):
+                        stop_replay.clear()
+                        args = (plan["arm"], np.array(plan["trajectory"]), plan["duration_s"], stop_replay)
+                        threading.Thread(target=link.replay, args=args, daemon=True).start()
+                elif key == "s":
+                    stop_replay.set()
+                typer.echo(f"[{arm} arm{', compliant' if compliant else ''}{', recording' if link.recording else ''}]")
+            except BridgeError as error:
+                typer.echo(f"refused: {error}", err=True)
+    finally:
+        link.close()
+
+
+def _keys():
+    """Single key presses from the terminal (lines when stdin is not a terminal)."""
+    import sys
+
+    if not sys.stdin.isatty():
+        for line in sys.stdin:
+            yield line.strip()[:1]
+        return
+    import termios
+    import tty
+
+    fd = sys.stdin.fileno()
+    saved = termios.tcgetattr(fd)
+    try:
+        tty.setcbreak(fd)
+        while True:
+            yield sys.stdin.read(1)
+    finally:
+        termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+
+
 def main() -> None:
     app()
 

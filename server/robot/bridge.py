@@ -1,0 +1,307 @@
+"""The NAOqi bridge: records kinesthetic demos and target records on a Pepper (real or virtual)
+and streams them into a teachbench server; replays generated trajectories after the safety filter.
+
+Recording samples the arm at 50 Hz on a fixed clock. Samples go out in numbered chunks; a chunk
+the server does not take (unreachable, restarting) waits in a bounded on-disk buffer and is resent
+with back-off, so nothing is lost and nothing is recorded twice (the server ignores a resent
+sequence number). A sampling tick that comes late is a gap: it is counted, warned about, and the
+demo is tagged ``gaps`` with the achieved rate in its notes; samples are never resampled.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import httpx
+import numpy as np
+import qi
+
+from server.learning.safety import check_trajectory
+from server.robot.kinematics import Arm, arm_joint_names
+from server.robot.vision import encode_png
+
+RATE_HZ = 50.0
+CHUNK_SAMPLES = 25  # half a second per request
+MAX_BUFFERED_CHUNKS = 20_000  # about 2.8 hours of recording at 50 Hz
+CAMERA_ARGS = (1, 1, 11, 5)  # bottom camera, kQVGA, kRGBColorSpace, 5 fps
+HEAD_KEYS = {j: f"Device/SubDeviceList/{j}/Position/Sensor/Value" for j in ("HeadPitch", "HeadYaw")}
+CHAIN = {"left": "LArm", "right": "RArm"}
+
+
+class BridgeError(RuntimeError):
+    """A refusal or failure the operator should read."""
+
+
+def connect_robot(url: str, attempts: int = 10, first_wait_s: float = 0.5) -> qi.Session:
+    """A libqi session to the robot, retried with exponential back-off."""
+    wait = first_wait_s
+    for attempt in range(attempts):
+        session = qi.Session()
+        try:
+            session.connect(url)
+            return session
+        except RuntimeError as error:
+            if attempt == attempts - 1:
+                raise BridgeError(f"cannot reach the robot at {url}: {error}") from None
+            time.sleep(wait)
+            wait = min(wait * 2, 10.0)
+    raise AssertionError("unreachable")
+
+
+@dataclass
+class RecordingStats:
+    recording_id: int
+    samples: int = 0
+    gaps: int = 0
+    started: float = 0.0
+    last_sample: float = 0.0
+    demo_id: int | None = None
+
+    @property
+    def achieved_hz(self) -> float:
+        span = self.last_sample - self.started
+        return (self.samples - 1) / span if self.samples > 1 and span > 0 else 0.0
+
+
+class ChunkOutbox:
+    """Numbered chunks on disk until the server has them; sent in order, with back-off."""
+
+    def __init__(self, directory: Path, post) -> None:
+        self.directory = directory
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.post = post  # (recording_id, seq, samples) -> None, raises on failure
+        self.wake = threading.Event()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def put(self, recording_id: int, seq: int, samples: list[list[float]]) -> None:
+        if len(list(self.directory.glob("*.json"))) >= MAX_BUFFERED_CHUNKS:
+            raise BridgeError(f"the outbox holds {MAX_BUFFERED_CHUNKS} unsent chunks: is the server down?")
+        path = self.directory / f"{recording_id:08d}-{seq:08d}.json"
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"recording_id": recording_id, "seq": seq, "samples": samples}))
+        tmp.replace(path)
+        self.wake.set()
+
+    def pending(self) -> int:
+        return len(list(self.directory.glob("*.json")))
+
+    def flush(self, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while self.pending() and time.monotonic() < deadline:
+            self.wake.set()
+            time.sleep(0.05)
+        return self.pending() == 0
+
+    def _run(self) -> None:
+        wait = 0.2
+        while not self.stop.is_set():
+            files = sorted(self.directory.glob("*.json"))
+            if not files:
+                self.wake.wait(0.5)
+                self.wake.clear()
+                continue
+            chunk = json.loads(files[0].read_text())
+            try:
+                self.post(chunk["recording_id"], chunk["seq"], chunk["samples"])
+                files[0].unlink()
+                wait = 0.2
+            except (httpx.HTTPError, BridgeError):
+                time.sleep(wait)
+                wait = min(wait * 2, 5.0)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.wake.set()
+        self.thread.join(timeout=2)
+
+
+class Bridge:
+    """One robot, one teachbench server."""
+
+    def __init__(self, robot: qi.Session, server_url: str, token: str | None, outbox_dir: Path) -> None:
+        self.robot = robot  # the services live only as long as their session
+        self.motion = robot.service("ALMotion")
+        self.memory = robot.service("ALMemory")
+        self.video = robot.service("ALVideoDevice")
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self.http = httpx.Client(base_url=server_url, headers=headers, timeout=10.0)
+        self.outbox = ChunkOutbox(outbox_dir, self._post_chunk)
+        self._recording: threading.Thread | None = None
+        self._stop_recording = threading.Event()
+        self.stats: RecordingStats | None = None
+
+    # --- server ------------------------------------------------------------------------------------
+
+    def _request(self, method: str, path: str, **kwargs) -> dict:
+        response = self.http.request(method, path, **kwargs)
+        if response.status_code >= 400:
+            detail = (
+                response.json().get("detail") if "json" in response.headers.get("content-type", "") else response.text
+            )
+            raise BridgeError(f"{method} {path}: {response.status_code} {detail}")
+        return response.json() if response.content else {}
+
+    def _post_chunk(self, recording_id: int, seq: int, samples: list[list[float]]) -> None:
+        self._request("POST", f"/api/recordings/{recording_id}/samples", json={"seq": seq, "samples": samples})
+
+    def _with_retry(self, method: str, path: str, attempts: int = 30, **kwargs) -> dict:
+        wait = 0.2
+        for attempt in range(attempts):
+            try:
+                return self._request(method, path, **kwargs)
+            except httpx.HTTPError:
+                if attempt == attempts - 1:
+                    raise
+                time.sleep(wait)
+                wait = min(wait * 2, 5.0)
+        raise AssertionError("unreachable")
+
+    # --- robot ---------------------------------------------------------------------------------------
+
+    def set_compliant(self, arm: Arm, compliant: bool) -> None:
+        self.motion.setStiffnesses(CHAIN[arm], 0.0 if compliant else 1.0)
+
+    def arm_angles(self, arm: Arm) -> np.ndarray:
+        return np.array(self.motion.getAngles(arm_joint_names(arm), True))
+
+    def head_angles(self) -> tuple[float, float]:
+        return float(self.memory.getData(HEAD_KEYS["HeadPitch"])), float(self.memory.getData(HEAD_KEYS["HeadYaw"]))
+
+    def camera_image(self) -> np.ndarray:
+        handle = self.video.subscribeCamera("teachbench", *CAMERA_ARGS)
+        try:
+            frame = self.video.getImageRemote(handle)
+        finally:
+            self.video.unsubscribe(handle)
+        width, height, layers = frame[0], frame[1], frame[2]
+        return np.frombuffer(bytes(frame[6]), np.uint8).reshape(height, width, layers)
+
+    # --- record ----------------------------------------------------------------------------------------
+
+    @property
+    def recording(self) -> bool:
+        return self._recording is not None
+
+    def start_recording(self, arm: Arm, task: str = "grasp-cube") -> RecordingStats:
+        if self._recording is not None:
+            raise BridgeError("already recording")
+        created = self._with_retry(
+            "POST", "/api/recordings", json={"arm": arm, "rate_hz": RATE_HZ, "source": "robot", "task": task}
+        )
+        self.stats = RecordingStats(created["id"])
+        self._stop_recording.clear()
+        self._recording = threading.Thread(target=self._sample, args=(arm, self.stats), daemon=True)
+        self._recording.start()
+        return self.stats
+
+    def _sample(self, arm: Arm, stats: RecordingStats) -> None:
+        names = arm_joint_names(arm)
+        period = 1.0 / RATE_HZ
+        chunk: list[list[float]] = []
+        seq = 0
+        stats.started = next_tick = time.monotonic()
+        while not self._stop_recording.is_set():
+            now = time.monotonic()
+            if now - next_tick > period:  # late by more than one period: a sample is missing
+                missed = int((now - next_tick) / period)
+                stats.gaps += missed
+                next_tick += missed * period
+            chunk.append([float(v) for v in self.motion.getAngles(names, True)])
+            stats.samples += 1
+            stats.last_sample = time.monotonic()
+            if len(chunk) == CHUNK_SAMPLES:
+                self.outbox.put(stats.recording_id, seq, chunk)
+                seq, chunk = seq + 1, []
+            next_tick += period
+            time.sleep(max(0.0, next_tick - time.monotonic()))
+        if chunk:
+            self.outbox.put(stats.recording_id, seq, chunk)
+
+    def stop_recording(self, flush_timeout_s: float = 120.0) -> RecordingStats:
+        """Stop sampling, send what is buffered, finish the recording into a demo."""
+        if self._recording is None or self.stats is None:
+            raise BridgeError("not recording")
+        self._stop_recording.set()
+        self._recording.join()
+        self._recording = None
+        stats = self.stats
+        if not self.outbox.flush(flush_timeout_s):
+            raise BridgeError(f"{self.outbox.pending()} chunks still unsent; they stay in the outbox")
+        demo = self._with_retry("POST", f"/api/recordings/{stats.recording_id}/finish")
+        stats.demo_id = demo["id"]
+        if stats.gaps:
+            note = f"{stats.gaps} samples missed; achieved {stats.achieved_hz:.2f} Hz (not resampled)"
+            self._with_retry("PATCH", f"/api/demos/{demo['id']}", json={"tags": ["gaps"], "notes": note})
+        return stats
+
+    # --- targets ---------------------------------------------------------------------------------------
+
+    def capture_target(self, arm: Arm) -> dict:
+        """J_T, head angles and a mouth-camera image → a target with one detected observation."""
+        joints = self.arm_angles(arm).tolist()
+        pitch, yaw = self.head_angles()
+        png = encode_png(self.camera_image())
+        target = self._with_retry(
+            "POST", "/api/targets", json={"arm": arm, "joints": joints, "notes": "captured on the robot"}
+        )
+        try:
+            observation = self._request(
+                "POST",
+                f"/api/targets/{target['id']}/observations",
+                data={"head_pitch": str(pitch), "head_yaw": str(yaw)},
+                files={"image": ("mouth.png", io.BytesIO(png), "image/png")},
+            )
+        except BridgeError:
+            self._request("DELETE", f"/api/targets/{target['id']}")  # no target without its observation
+            raise
+        return {"target": target["id"], "observation": observation}
+
+    # --- replay ----------------------------------------------------------------------------------------
+
+    def predict(self) -> dict:
+        """Ask the server for a trajectory from what the robot sees now."""
+        image = encode_png(self.camera_image())
+        mark = self._request(
+            "POST", "/api/robot/detect", files={"image": ("mouth.png", io.BytesIO(image), "image/png")}
+        )
+        pitch, yaw = self.head_angles()
+        body = {
+            "cx": mark["cx"],
+            "cy": mark["cy"],
+            "head_pitch": pitch,
+            "head_yaw": yaw,
+            "left_joints": self.arm_angles("left").tolist(),
+            "right_joints": self.arm_angles("right").tolist(),
+        }
+        return self._request("POST", "/api/predict", json=body)
+
+    def replay(self, arm: Arm, waypoints: np.ndarray, duration_s: float, stop: threading.Event | None = None) -> dict:
+        """Play ``waypoints`` ``(S,5)`` only if the safety filter accepts them; stiffness first."""
+        safe, report = check_trajectory(arm, waypoints, duration_s)
+        if not report.accepted:
+            raise BridgeError("replay refused by the safety filter: " + "; ".join(report.reasons))
+        start_error = np.abs(self.arm_angles(arm) - safe[0]).max()
+        if start_error > 0.2:
+            raise BridgeError(f"the arm is {start_error:.2f} rad away from the trajectory's start; move it there first")
+        self.set_compliant(arm, False)
+        names = arm_joint_names(arm)
+        times = np.linspace(0.0, report.duration_s, len(safe))[1:]
+        future = self.motion.angleInterpolation(names, safe[1:].T.tolist(), [times.tolist()] * 5, True, _async=True)
+        while not future.isFinished():
+            if stop is not None and stop.is_set():
+                self.motion.killTasksUsingResources(names)
+                break
+            time.sleep(0.02)
+        return report.as_dict()
+
+    def close(self) -> None:
+        self.outbox.close()
+        self.http.close()
+        self.robot.close()

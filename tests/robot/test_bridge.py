@@ -1,0 +1,99 @@
+"""Bridge ↔ virtual Pepper over real libqi on loopback, ↔ a live teachbench server."""
+
+import threading
+import time
+
+import httpx
+import numpy as np
+import pytest
+
+from server.robot import workbench as wb
+from server.robot.bridge import Bridge, BridgeError, connect_robot
+from server.robot.camera import CameraModel, project
+from server.robot.kinematics import arm_limits
+from server.robot.virtual_pepper import serve
+from tests.api.factories import free_port
+from tests.live import LiveServer
+
+
+@pytest.fixture
+def rig(tmp_path):
+    url = f"tcp://127.0.0.1:{free_port()}"
+    robot_session, state, _ = serve(url)
+    server = LiveServer(tmp_path / "data", workers=0, view=False).start()
+    bridge = Bridge(connect_robot(url), server.url, None, tmp_path / "outbox")
+    hand_session = connect_robot(url)
+    hand = hand_session.service("VirtualPepperHand")
+    yield bridge, hand, server, state
+    hand_session.close()
+    bridge.close()
+    server.stop()
+    robot_session.close()
+    state.scene.close()
+
+
+def test_a_guided_demo_lands_at_50_hz_without_gaps(rig):
+    bridge, hand, server, _ = rig
+    bridge.set_compliant("left", True)
+    stats = bridge.start_recording("left")
+    seconds = hand.guide("left", 20)
+    stats = bridge.stop_recording()
+    assert stats.gaps == 0 and abs(stats.achieved_hz - 50.0) / 50.0 < 0.02
+    demo = httpx.get(f"{server.url}/api/demos/{stats.demo_id}").json()
+    assert demo["source"] == "robot" and demo["rate_hz"] == 50 and demo["tags"] == []
+    assert demo["sample_count"] == stats.samples and demo["duration_s"] >= seconds * 0.95
+    samples = np.array(demo["samples"])
+    assert np.ptp(samples[:, 0]) > 0.3  # the hand really moved the arm
+
+
+def test_target_capture_detects_the_rendered_cube(rig):
+    bridge, hand, server, state = rig
+    hand.turnHead(0.137, 0.397)
+    captured = bridge.capture_target("left")
+    observation = captured["observation"]
+    (uv,), _ = project(CameraModel(), np.array([wb.mark_centre(state.cube_xy)]), 0.137, 0.397)
+    assert observation["detected"] and abs(observation["cx"] - uv[0]) < 0.01 and abs(observation["cy"] - uv[1]) < 0.01
+    target = httpx.get(f"{server.url}/api/targets/{captured['target']}").json()
+    np.testing.assert_allclose(target["joints"], bridge.arm_angles("left"), atol=1e-5)
+    hand.turnHead(0.4, -1.5)  # looking away: no mark, so no target is left behind
+    with pytest.raises(BridgeError, match="no mark"):
+        bridge.capture_target("left")
+    assert httpx.get(f"{server.url}/api/targets").json()["count"] == 1
+
+
+def test_the_server_going_away_mid_recording_loses_no_samples(rig):
+    bridge, hand, server, _ = rig
+    bridge.set_compliant("right", True)
+    stats = bridge.start_recording("right")
+    guiding = threading.Thread(target=hand.guide, args=("right", 3))
+    guiding.start()
+    time.sleep(0.6)
+    server.stop()  # the server dies for a few seconds while the arm is being guided
+    time.sleep(2.5)
+    server.start()
+    guiding.join()
+    stats = bridge.stop_recording()
+    demo = httpx.get(f"{server.url}/api/demos/{stats.demo_id}").json()
+    assert demo["sample_count"] == stats.samples and stats.gaps == 0
+    assert bridge.outbox.pending() == 0
+
+
+def test_a_replay_that_violates_limits_is_refused_before_anything_moves(rig):
+    bridge, _, _, state = rig
+    before = bridge.arm_angles("left")
+    lower, _ = arm_limits("left")
+    waypoints = np.linspace(before, before, 25)
+    waypoints[12, 1] = lower[1] - 0.5
+    with pytest.raises(BridgeError, match="LShoulderRoll"):
+        bridge.replay("left", waypoints, 3.0)
+    np.testing.assert_array_equal(bridge.arm_angles("left"), before)
+    assert state.stiffness["LShoulderPitch"] == 1.0
+
+
+def test_a_safe_replay_moves_the_arm(rig):
+    bridge, _, _, _ = rig
+    start = bridge.arm_angles("left")
+    end = start + np.array([-0.3, 0.2, 0.1, -0.1, 0.2])
+    report = bridge.replay("left", np.linspace(start, end, 25), 1.0)
+    assert report["accepted"]
+    np.testing.assert_allclose(bridge.arm_angles("left"), end, atol=1e-4)
