@@ -37,6 +37,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "template": "mean",
         "rows": 150_528,
         "fold": 0,
+        "interpolate": 0,
         "epochs": 60,
         "batch_size": 512,
         "learning_rate": 1e-3,
@@ -49,6 +50,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "input_mode": "pixel",
         "template": "mean",
         "rows": 150_528,
+        "interpolate": 0,
         "epochs": 60,
         "batch_size": 512,
         "max_minutes": 5.0,
@@ -181,6 +183,7 @@ def _train_models(session: Session, work: Workspace, params: dict, report: Repor
         params["rows"],
         fold=params["fold"],
         seed=params["seed"],
+        interpolate=params["interpolate"],
     )
     config = TrainConfig(
         params["learning_rate"],
@@ -273,7 +276,10 @@ def run_pipeline(session: Session, work: Workspace, params: dict, report: Report
     """Template → augment → GRU per arm + SVM → evaluation, as one job."""
     train = validate_params(
         "train",
-        {k: params[k] for k in ("input_mode", "template", "rows", "epochs", "batch_size", "max_minutes", "seed")},
+        {
+            k: params[k]
+            for k in ("input_mode", "template", "rows", "interpolate", "epochs", "batch_size", "max_minutes", "seed")
+        },
     )
     models = _train_models(session, work, train, report, (0.0, 0.75))
     models += _train_models(session, work, {**train, "model": "svm"}, report, (0.75, 0.8))

@@ -18,6 +18,7 @@ from server.learning.dataset import (
     TrainingSource,
     target_folds,
     training_set,
+    with_interpolated_targets,
 )
 from server.learning.evaluate import (
     ArmPolicy,
@@ -50,6 +51,7 @@ class GeneratorJob:
     test_fraction: float = 0.1
     fold: int = 0  # which of the rotating held-out target folds to hold out
     seed: int = 0
+    interpolate: int = 0  # grasps blended between neighbouring targets (0: the thesis's data only)
 
 
 def held_out_targets(data: ArmData, job: GeneratorJob) -> np.ndarray:
@@ -65,10 +67,11 @@ def train_arm_generator(
     """Train one arm's generator with ``job``'s split; returns it and its checkpoint metadata."""
     template = average_template(data.demos, data.rate_hz, method=job.template_method)
     held_out = held_out_targets(data, job)
-    training_observations = int(np.isin(data.observation_target, held_out, invert=True).sum())
+    widened = with_interpolated_targets(data, held_out, job.interpolate) if job.source == "augmented" else data
+    training_observations = int(np.isin(widened.observation_target, held_out, invert=True).sum())
     per_observation = max(1, -(-job.rows // max(1, training_observations)))
     rows = training_set(
-        data, template.mean, job.input_mode, job.source, held_out, per_observation, np.random.default_rng(job.seed)
+        widened, template.mean, job.input_mode, job.source, held_out, per_observation, np.random.default_rng(job.seed)
     )
     architecture = default_config(job.kind, rows.inputs.shape[1], len(template.mean))
     config = config or TrainConfig()

@@ -63,3 +63,23 @@ def test_every_target_held_out_is_an_error():
     template = average_template(data.demos, data.rate_hz).mean
     with pytest.raises(ValueError, match="nothing left to train on"):
         training_set(data, template, "pixel", "augmented", np.arange(12), 10, np.random.default_rng(0))
+
+
+def test_interpolated_targets_blend_neighbouring_training_grasps_only():
+    from server.learning.dataset import with_interpolated_targets
+
+    data = example_arm("left")
+    held = np.array([4])
+    widened = with_interpolated_targets(data, held, 3)
+    added = np.arange(len(data.targets), len(widened.targets))
+    assert len(added) > 0 and widened.demos is data.demos
+    np.testing.assert_array_equal(widened.targets[: len(data.targets)], data.targets)
+    marks = observation_features(widened.observations, "bench", data.camera)
+    own_marks = np.stack([marks[widened.observation_target == k].mean(axis=0) for k in range(len(data.targets))])
+    for k in added:
+        blended = marks[widened.observation_target == k]
+        assert np.ptp(blended, axis=0).max() < 1e-6  # every view of it sees the same blended mark
+        # The blended mark lies on the segment between two training marks, never the held-out one's.
+        d = np.linalg.norm(own_marks - blended[0], axis=1)
+        assert d[held[0]] > 0.01
+    assert with_interpolated_targets(data, held, 0) is data

@@ -4,8 +4,8 @@ import { linePlot } from "../plot.js";
 
 const JOINTS = ["ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll", "WristYaw"];
 const FORMS = {
-  pipeline: { label: "Whole pipeline (template → augment → GRU per arm + SVM → evaluate)", fields: { input_mode: ["pixel", "bench"], template: ["mean", "dtw"], rows: 150528, epochs: 60, batch_size: 512, max_minutes: 5, off_grid: 24, seed: 0 } },
-  train: { label: "Train", fields: { model: ["gru", "gru-m2m", "lstm", "svm"], arm: ["both", "left", "right"], source: ["augmented", "original"], input_mode: ["pixel", "bench"], template: ["mean", "dtw"], rows: 150528, fold: 0, epochs: 60, batch_size: 512, learning_rate: 0.001, patience: 8, max_minutes: 10, seed: 0 } },
+  pipeline: { label: "Whole pipeline (template → augment → GRU per arm + SVM → evaluate)", fields: { input_mode: ["pixel", "bench"], template: ["mean", "dtw"], rows: 150528, interpolate: 0, epochs: 60, batch_size: 512, max_minutes: 5, off_grid: 24, seed: 0 } },
+  train: { label: "Train", fields: { model: ["gru", "gru-m2m", "lstm", "svm"], arm: ["both", "left", "right"], source: ["augmented", "original"], input_mode: ["pixel", "bench"], template: ["mean", "dtw"], rows: 150528, fold: 0, interpolate: 0, epochs: 60, batch_size: 512, learning_rate: 0.001, patience: 8, max_minutes: 10, seed: 0 } },
   augment: { label: "Augment", fields: { arm: ["both", "left", "right"], rows: 150528, template: ["mean", "dtw"], input_mode: ["pixel", "bench"], seed: 0 } },
 };
 
