@@ -10,7 +10,7 @@ import numpy as np
 
 from server.example_data import BUNDLED_EXAMPLE_DIR
 from server.formats import load_data_dir
-from server.learning.checkpoint import load_generator, save_generator, save_hand_selector
+from server.learning.checkpoint import save_generator, save_hand_selector
 from server.learning.dataset import arm_data
 from server.learning.evaluate import rate_table
 from server.learning.pipeline import (
@@ -62,9 +62,41 @@ def _trained(datas, job, config, out: Path) -> dict[str, float]:
         start = time.perf_counter()
         generator, meta = train_arm_generator(data, job, config)
         seconds[arm] = time.perf_counter() - start
-        job_name = f"{job.kind}-{job.source}-{job.input_mode}-fold{job.fold}"
-        save_generator(out / f"{arm}-{job_name}.pt", generator, meta)
+        name = f"{job.kind}-{job.source}-{job.input_mode}-interp{job.interpolate}-fold{job.fold}"
+        save_generator(out / f"{arm}-{name}.pt", generator, meta)
     return seconds
+
+
+def _model_rows(report) -> list[tuple[str, str]]:
+    rows = []
+    for m in report.models:
+        s = m.evaluation.summary()
+        e = s["end_effector_mm"]
+        interp = m.meta["job"]["interpolate"]
+        rows.append(
+            (
+                f"{m.arm} {m.label}{f' +{interp} blended' if interp else ''}",
+                f"held-out median {e['median']:.1f} mm, p90 {e['p90']:.1f}, max {e['max']:.1f}; "
+                f"last-step {m.evaluation.per_step_rad[-1]:.4f} rad; robustness growth "
+                f"{s['robustness']['median_growth_mm']:+.1f} mm; jerk ×{s['jerk_ratio']:.2f}; "
+                f"limit violations {s['limit_violations']['trajectories']}/{s['limit_violations']['of']}",
+            )
+        )
+    return rows
+
+
+def _loop_rows(title: str, report) -> list[tuple[str, str]]:
+    rates = rate_table(report.trials)
+    return [
+        (
+            f"closed loop, {title}, {where.replace('_', ' ')}",
+            ", ".join(
+                f"{arm} {rates[where][arm]['successes']}/{rates[where][arm]['trials']}"
+                for arm in ("left", "right", "overall")
+            ),
+        )
+        for where in ("on_grid", "off_grid")
+    ]
 
 
 def pipeline_study(rows: int = 30_000, epochs: int = 25, folds: int = 3) -> list[tuple[str, str]]:
@@ -78,59 +110,40 @@ def pipeline_study(rows: int = 30_000, epochs: int = 25, folds: int = 3) -> list
     config = TrainConfig(max_epochs=epochs, batch_size=256, patience=6)
     out_rows: list[tuple[str, str]] = []
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp)
+        thesis_dir, blended_dir = Path(tmp) / "thesis", Path(tmp) / "blended"
         thesis = _trained(
-            datas, GeneratorJob(rows=THESIS_ROWS_PER_ARM), TrainConfig(max_epochs=12, batch_size=256), out
+            datas, GeneratorJob(rows=THESIS_ROWS_PER_ARM), TrainConfig(max_epochs=12, batch_size=256), thesis_dir
         )
         for arm, seconds in thesis.items():
-            out_rows.append((f"train gru pixel {arm} ({THESIS_ROWS_PER_ARM:,} rows)", f"{seconds:.0f} s"))
-        variants = [
+            out_rows.append((f"train gru pixel {arm} ({THESIS_ROWS_PER_ARM:,} rows, 12 epochs)", f"{seconds:.0f} s"))
+        for job in (
             GeneratorJob(input_mode="bench", rows=rows),
             GeneratorJob(source="original", rows=rows),
             GeneratorJob(kind="gru-m2m", rows=rows),
             GeneratorJob(kind="lstm", rows=rows),
-        ]
-        for job in variants:
-            _trained(datas, job, config, out)
+        ):
+            _trained(datas, job, config, thesis_dir)
+        _trained(datas, GeneratorJob(rows=rows, interpolate=3), config, blended_dir)
         selector, _ = train_selector(list(datas.values()))
-        save_hand_selector(out / SELECTOR_FILE, selector, {})
-        report = evaluate_directory(out, datas, run_closed_loop=True, off_grid=24)
-        for m in report.models:
-            s = m.evaluation.summary()
-            e = s["end_effector_mm"]
-            out_rows.append(
-                (
-                    f"{m.arm} {m.label}",
-                    f"held-out median {e['median']:.1f} mm, p90 {e['p90']:.1f}, max {e['max']:.1f}; "
-                    f"last-step {m.evaluation.per_step_rad[-1]:.4f} rad; robustness growth "
-                    f"{s['robustness']['median_growth_mm']:+.1f} mm; jerk ×{s['jerk_ratio']:.2f}; "
-                    f"limit violations {s['limit_violations']['trajectories']}/{s['limit_violations']['of']}",
-                )
-            )
+        for directory in (thesis_dir, blended_dir):
+            save_hand_selector(directory / SELECTOR_FILE, selector, {})
+        thesis_report = evaluate_directory(thesis_dir, datas, run_closed_loop=True, off_grid=24)
+        blended_report = evaluate_directory(blended_dir, datas, run_closed_loop=True, off_grid=24)
+        out_rows += _model_rows(thesis_report) + _model_rows(blended_report)
         out_rows.append(
             (
                 "SVM 10-fold accuracy",
                 f"{100 * selector.best_accuracy:.1f}% (C={selector.best_c:g}, γ={selector.best_gamma:g})",
             )
         )
-        rates = rate_table(report.trials)
-        for where in ("on_grid", "off_grid"):
-            row = rates[where]
-            out_rows.append(
-                (
-                    f"closed loop {where.replace('_', ' ')}",
-                    ", ".join(
-                        f"{arm} {row[arm]['successes']}/{row[arm]['trials']}" for arm in ("left", "right", "overall")
-                    ),
-                )
-            )
-        for fold in range(1, folds):
-            _trained(datas, GeneratorJob(input_mode="bench", rows=rows, fold=fold), config, out / f"fold{fold}")
+        out_rows += _loop_rows("thesis GRU (pixel)", thesis_report) + _loop_rows("GRU + blended grasps", blended_report)
         medians: dict[str, list[float]] = {"left": [], "right": []}
-        for path in sorted(out.rglob("*-gru-augmented-bench-fold*.pt")):
-            generator, meta = load_generator(path)
-            errors = evaluate_model(generator, meta, datas[meta["arm"]]).errors_mm
-            medians[meta["arm"]].append(float(np.median(errors)))
+        for fold in range(folds):
+            for arm, data_arm in datas.items():
+                generator, meta = train_arm_generator(
+                    data_arm, GeneratorJob(input_mode="bench", rows=rows, fold=fold), config
+                )
+                medians[arm].append(float(np.median(evaluate_model(generator, meta, data_arm).errors_mm)))
         for arm, values in medians.items():
             out_rows.append(
                 (

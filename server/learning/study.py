@@ -16,11 +16,15 @@ SELECTOR_FILE = "hand-selector.pkl"
 
 
 def primary_policies(models: list[tuple[EvaluatedModel, object]]) -> dict[str, ArmPolicy]:
-    """Per arm, the model the closed loop uses: the thesis's (one-to-many GRU, augmented), else any."""
+    """Per arm, the model the closed loop uses: the thesis's one-to-many GRU on augmented data,
+    preferring its raw pixel inputs; failing that, whatever there is."""
     chosen: dict[str, ArmPolicy] = {}
-    ranked = sorted(
-        models, key=lambda m: (m[0].meta["job"]["kind"] != "gru", m[0].meta["job"]["source"] != "augmented")
-    )
+
+    def rank(model: tuple[EvaluatedModel, object]) -> tuple[bool, bool, bool]:
+        job = model[0].meta["job"]
+        return job["kind"] != "gru", job["source"] != "augmented", job["input_mode"] != "pixel"
+
+    ranked = sorted(models, key=rank)
     for evaluated, generator in ranked:
         chosen.setdefault(evaluated.arm, policy_from_meta(generator, evaluated.meta))  # type: ignore[arg-type]
     return chosen
