@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import io
 import shutil
-from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from sqlalchemy import select
@@ -90,7 +89,12 @@ def validate_params(kind: str, params: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
-Report = Callable[[float, str, EpochReport | None], None]  # progress 0..1, message, epoch metrics
+class Report(Protocol):
+    """Progress 0..1, a message and (for training) an epoch's metrics; ``check`` raises on cancel."""
+
+    def __call__(self, fraction: float, message: str, epoch: EpochReport | None) -> None: ...
+
+    def check(self) -> None: ...
 
 
 def arm_data_from_db(session: Session, arm: str) -> ArmData:
@@ -202,7 +206,7 @@ def _train_models(session: Session, work: Workspace, params: dict, report: Repor
                 lo + (hi - lo) * share, f"{arm} {job.kind}: epoch {epoch.epoch}, val {epoch.validation_loss:.4f}", epoch
             )
 
-        generator, meta = train_arm_generator(arm_data_from_db(session, arm), job, config, on_epoch)
+        generator, meta = train_arm_generator(arm_data_from_db(session, arm), job, config, on_epoch, report.check)
         relative = f"{work.relative}/{arm}-{job.kind}-{job.source}-{job.input_mode}.pt"
         sha = save_generator(work.artifacts.path(relative), generator, meta)
         last = meta["history"][-1]

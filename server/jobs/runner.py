@@ -57,6 +57,36 @@ def claim_next(session: Session) -> Job | None:
     return session.get(Job, queued) if claimed.rowcount else None
 
 
+class JobReporter:
+    """What a job kind reports through: progress, per-epoch metrics and log lines into the job's
+    row; ``check`` (also run at every report) raises JobCancelled once a cancel was asked for."""
+
+    def __init__(self, session: Session, job: Job) -> None:
+        self.session, self.job = session, job
+
+    def check(self) -> None:
+        self.session.refresh(self.job, ["cancel_requested"])
+        if self.job.cancel_requested:
+            raise JobCancelled
+
+    def __call__(self, fraction: float, message: str, epoch) -> None:
+        self.check()
+        job = self.job
+        job.progress, job.message = float(min(1.0, max(0.0, fraction))), message
+        if epoch is not None:
+            job.metrics = [
+                *job.metrics,
+                {
+                    "epoch": epoch.epoch,
+                    "train_loss": epoch.train_loss,
+                    "validation_loss": epoch.validation_loss,
+                    "elapsed_s": epoch.elapsed_s,
+                },
+            ]
+        job.log = [*job.log, f"{datetime.now(UTC):%H:%M:%S} {message}"][-500:]
+        self.session.commit()
+
+
 def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
     """Run one claimed job to its end state."""
     with sessions() as progress_session, sessions() as work_session:
@@ -65,23 +95,7 @@ def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
         job.result = {"workspace": workspace.relative}  # so a kill mid-job can be cleaned up
         progress_session.commit()
 
-        def report(fraction: float, message: str, epoch) -> None:
-            progress_session.refresh(job)
-            if job.cancel_requested:
-                raise JobCancelled
-            job.progress, job.message = float(min(1.0, max(0.0, fraction))), message
-            if epoch is not None:
-                job.metrics = [
-                    *job.metrics,
-                    {
-                        "epoch": epoch.epoch,
-                        "train_loss": epoch.train_loss,
-                        "validation_loss": epoch.validation_loss,
-                        "elapsed_s": epoch.elapsed_s,
-                    },
-                ]
-            job.log = [*job.log, f"{datetime.now(UTC):%H:%M:%S} {message}"][-500:]
-            progress_session.commit()
+        report = JobReporter(progress_session, job)
 
         try:
             result = RUNNERS[job.kind](work_session, workspace, dict(job.params), report)

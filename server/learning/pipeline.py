@@ -31,7 +31,7 @@ from server.learning.evaluate import (
 from server.learning.generators import Generator, GeneratorKind, default_config
 from server.learning.hand_selector import ARM_LABEL, HandSelector, fit_hand_selector
 from server.learning.template import Template, TemplateMethod, average_template
-from server.learning.train import Progress, TrainConfig, train_generator
+from server.learning.train import Heartbeat, Progress, TrainConfig, train_generator
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel
 from server.robot.sim import Scene
@@ -62,7 +62,11 @@ def held_out_targets(data: ArmData, job: GeneratorJob) -> np.ndarray:
 
 
 def train_arm_generator(
-    data: ArmData, job: GeneratorJob, config: TrainConfig | None = None, progress: Progress | None = None
+    data: ArmData,
+    job: GeneratorJob,
+    config: TrainConfig | None = None,
+    progress: Progress | None = None,
+    heartbeat: Heartbeat | None = None,
 ) -> tuple[Generator, dict]:
     """Train one arm's generator with ``job``'s split; returns it and its checkpoint metadata."""
     template = average_template(data.demos, data.rate_hz, method=job.template_method)
@@ -75,7 +79,7 @@ def train_arm_generator(
     )
     architecture = default_config(job.kind, rows.inputs.shape[1], len(template.mean))
     config = config or TrainConfig()
-    generator, history = train_generator(architecture, rows.inputs, rows.trajectories, config, progress)
+    generator, history = train_generator(architecture, rows.inputs, rows.trajectories, config, progress, heartbeat)
     meta = {
         "arm": data.arm,
         "job": asdict(job),

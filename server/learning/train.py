@@ -37,6 +37,8 @@ class EpochReport:
 
 
 Progress = Callable[[EpochReport], None]
+Heartbeat = Callable[[], None]  # called every HEARTBEAT_BATCHES; raise from it to stop at once
+HEARTBEAT_BATCHES = 20
 
 
 def train_generator(
@@ -45,11 +47,14 @@ def train_generator(
     trajectories: np.ndarray,
     config: TrainConfig | None = None,
     progress: Progress | None = None,
+    heartbeat: Heartbeat | None = None,
 ) -> tuple[Generator, list[EpochReport]]:
     """Fit a generator to inputs ``(N,F)`` → trajectories ``(N,S,5)``; returns the best epoch's net.
 
     Losses are mean squared errors in normalised units. ``progress`` is called after every epoch;
-    an exception raised from it (a cancelled job) stops training and propagates.
+    an exception raised from it (a cancelled job) stops training and propagates; ``heartbeat`` is
+    called every few mini-batches for the same purpose, so a cancel takes effect within seconds
+    even when an epoch is long.
     """
     config = config or TrainConfig()
     if len(inputs) < 2:
@@ -78,7 +83,9 @@ def train_generator(
         network.train()
         total = 0.0
         shuffled = train_index[torch.randperm(len(train_index))]
-        for batch in shuffled.split(config.batch_size):
+        for step, batch in enumerate(shuffled.split(config.batch_size)):
+            if heartbeat is not None and step % HEARTBEAT_BATCHES == 0:
+                heartbeat()
             target = y[batch]
             predicted = network(x[batch], first[batch], target if teacher_forced else None)
             loss = torch.nn.functional.mse_loss(predicted, target)

@@ -24,10 +24,13 @@ def add_robot(server: viser.ViserServer, name: str = "/robot") -> ViserUrdf:
     return ViserUrdf(server, URDF_PATH, root_node_name=name)
 
 
-def add_ghost(server: viser.ViserServer, name: str, colour: tuple[int, int, int]) -> ViserUrdf:
-    """A translucent copy of the robot, for start/end postures and the taught J_T."""
-    server.scene.add_frame(name, position=TORSO, show_axes=False)
-    return ViserUrdf(server, URDF_PATH, root_node_name=name, mesh_color_override=(*[c / 255 for c in colour], 0.35))
+def add_ghost(
+    server: viser.ViserServer, name: str, colour: tuple[int, int, int]
+) -> tuple[viser.FrameHandle, ViserUrdf]:
+    """A translucent copy of the robot (hidden until used), for start/end postures and the taught J_T."""
+    frame = server.scene.add_frame(name, position=TORSO, show_axes=False, visible=False)
+    urdf = ViserUrdf(server, URDF_PATH, root_node_name=name, mesh_color_override=(*[c / 255 for c in colour], 0.3))
+    return frame, urdf
 
 
 def add_workbench(server: viser.ViserServer) -> None:

@@ -92,3 +92,18 @@ def test_an_augment_job_makes_downloadable_datasets(tmp_path):
         )
         arrays = np.load(io.BytesIO(client.get(f"/api/datasets/{dataset['id']}/download").content))
         assert arrays["trajectories"].shape == (300, 25, 5)
+
+
+def test_cancel_stops_a_running_job_within_seconds_and_leaves_nothing(tmp_path):
+    with make_client(tmp_path, workers=1, example=True) as client:
+        job = client.post("/api/jobs", json={"kind": "train", "params": {"epochs": 60, "patience": 60}}).json()
+        deadline = time.time() + 120
+        while client.get(f"/api/jobs/{job['id']}").json()["status"] != "running" and time.time() < deadline:
+            time.sleep(0.2)
+        time.sleep(2.0)  # inside the first (long: thesis-size) epoch
+        asked = time.time()
+        client.post(f"/api/jobs/{job['id']}/cancel")
+        done = wait_for(client, job["id"], timeout=60)
+        assert done["status"] == "cancelled" and time.time() - asked < 10
+        assert not any((tmp_path / "data" / "artifacts" / "train").glob("*"))
+        assert client.get("/api/models").json()["count"] == 0
