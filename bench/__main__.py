@@ -19,4 +19,5 @@ if __name__ == "__main__":
     print_table("Forward kinematics", robot.fk_throughput())
     print_table("Mouth camera: render + detect (median per observation)", robot.render_and_detect())
     print_table("Transform-model augmentation (thesis size)", learning.augmentation())
+    print_table("Generator training speed", learning.training_throughput())
     print_table("Learning pipeline on the example data (train, evaluate, closed loop)", learning.pipeline_study())

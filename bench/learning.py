@@ -11,8 +11,9 @@ import numpy as np
 from server.example_data import BUNDLED_EXAMPLE_DIR
 from server.formats import load_data_dir
 from server.learning.checkpoint import save_generator, save_hand_selector
-from server.learning.dataset import arm_data
+from server.learning.dataset import arm_data, training_set
 from server.learning.evaluate import rate_table
+from server.learning.generators import default_config
 from server.learning.pipeline import (
     THESIS_ROWS_PER_ARM,
     GeneratorJob,
@@ -22,7 +23,7 @@ from server.learning.pipeline import (
 )
 from server.learning.study import SELECTOR_FILE, evaluate_directory
 from server.learning.template import average_template
-from server.learning.train import TrainConfig
+from server.learning.train import TrainConfig, train_generator
 from server.learning.transform import augment
 from server.robot.kinematics import arm_limits
 
@@ -153,3 +154,22 @@ def pipeline_study(rows: int = 30_000, epochs: int = 25, folds: int = 3) -> list
                 )
             )
     return out_rows
+
+
+def training_throughput(rows: int = 20_000) -> list[tuple[str, str]]:
+    """Training speed of the thesis's GRU (rows per second, one epoch) by batch size and threads."""
+    data = arm_data(load_data_dir(BUNDLED_EXAMPLE_DIR), "left")
+    job = GeneratorJob(rows=rows)
+    template = average_template(data.demos, data.rate_hz).mean
+    built = training_set(
+        data, template, "pixel", "augmented", np.array([], int), -(-rows // 60), np.random.default_rng(0)
+    )
+    out = []
+    for threads in (1, 2):
+        for batch in (128, 256, 512, 1024):
+            config = TrainConfig(batch_size=batch, max_epochs=1, threads=threads)
+            start = time.perf_counter()
+            train_generator(default_config(job.kind, 9, 25), built.inputs, built.trajectories, config)
+            seconds = time.perf_counter() - start
+            out.append((f"GRU 2×40, batch {batch}, {threads} thread(s)", f"{len(built.inputs) / seconds:,.0f} rows/s"))
+    return out

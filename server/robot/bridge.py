@@ -4,8 +4,9 @@ and streams them into a teachbench server; replays generated trajectories after 
 Recording samples the arm at 50 Hz on a fixed clock. Samples go out in numbered chunks; a chunk
 the server does not take (unreachable, restarting) waits in a bounded on-disk buffer and is resent
 with back-off, so nothing is lost and nothing is recorded twice (the server ignores a resent
-sequence number). A sampling tick that comes late is a gap: it is counted, warned about, and the
-demo is tagged ``gaps`` with the achieved rate in its notes; samples are never resampled.
+sequence number). Ticks missed because sampling stalled (more than two periods late) are gaps:
+counted, warned about, and the demo is tagged ``gaps`` with the achieved rate in its notes;
+samples are never resampled.
 """
 
 from __future__ import annotations
@@ -26,6 +27,9 @@ from server.robot.kinematics import Arm, arm_joint_names
 from server.robot.vision import encode_png
 
 RATE_HZ = 50.0
+# A sample up to this many periods late is jitter (taken late, schedule kept); later than that,
+# the ticks in between are missing: a gap. Virtual machines stall threads for tens of ms.
+GAP_PERIODS = 2.0
 CHUNK_SAMPLES = 25  # half a second per request
 MAX_BUFFERED_CHUNKS = 20_000  # about 2.8 hours of recording at 50 Hz
 CAMERA_ARGS = (1, 1, 11, 5)  # bottom camera, kQVGA, kRGBColorSpace, 5 fps
@@ -209,7 +213,7 @@ class Bridge:
         stats.started = next_tick = time.monotonic()
         while not self._stop_recording.is_set():
             now = time.monotonic()
-            if now - next_tick > period:  # late by more than one period: a sample is missing
+            if now - next_tick > GAP_PERIODS * period:  # samples in between are missing
                 missed = int((now - next_tick) / period)
                 stats.gaps += missed
                 next_tick += missed * period

@@ -188,23 +188,41 @@ class ALVideoDevice:
 
 
 class VirtualPepperHand:
-    """The teacher's hand: guides a compliant arm through a synthetic demonstration."""
+    """The teacher's hand: guides a compliant arm through a synthetic demonstration.
+
+    The demonstrations are planned when the robot starts, so that guiding costs the robot's process
+    no computing while a recording samples it (a busy process answers getAngles late).
+    """
 
     def __init__(self, state: RobotState) -> None:
         self.state = state
-        self.postures = {arm: solve_grasp_postures(arm, _side(arm)) for arm in ARMS}
-        self.rng = np.random.default_rng(0)
+        rng = np.random.default_rng(0)
+        self.paths = {
+            arm: {
+                p: kinesthetic_demo(rng, arm, rest_posture(arm), q)
+                for p, q in solve_grasp_postures(arm, _side(arm)).items()
+            }
+            for arm in ARMS
+        }
+
+    @qi.bind(qi.Void, (qi.Int32,))
+    def placeCube(self, placement):  # noqa: N802
+        """Put the cube on one of the bench's placements."""
+        with self.state.lock:
+            self.state.cube_xy = wb.PLACEMENTS[placement].copy()
+            self.state.scene.place_cube(self.state.cube_xy)
 
     @qi.bind(qi.Float, (qi.String, qi.Int32))
     def guide(self, arm, placement):
         """Move the (compliant) ``arm`` to its grasp of ``placement`` in real time; returns seconds."""
-        if placement not in self.postures[arm]:
+        if placement not in self.paths[arm]:
             raise RuntimeError(f"the {arm} arm does not grasp placement {placement}")
         names = arm_joint_names(arm)
-        with self.state.lock:
-            self.state.cube_xy = wb.PLACEMENTS[placement].copy()
-            self.state.scene.place_cube(self.state.cube_xy)
-        path = kinesthetic_demo(self.rng, arm, np.array(self.state.get(names)), self.postures[arm][placement])
+        self.placeCube(placement)
+        planned = self.paths[arm][placement]
+        # The hand takes the arm where it is and joins the planned motion within 0.4 s.
+        join = np.linspace(np.array(self.state.get(names)), planned[0], int(0.4 * DEMO_RATE_HZ))
+        path = np.concatenate([join, planned])
         began = time.monotonic()
         for k, sample in enumerate(path):
             self.state.set(names, sample, guided=True)
