@@ -49,15 +49,25 @@ def rig(robot_url, tmp_path):
 def test_a_guided_demo_lands_at_50_hz_without_gaps(rig):
     bridge, hand, server = rig
     bridge.set_compliant("left", True)
-    stats = bridge.start_recording("left")
-    seconds = hand.guide("left", 20)
-    stats = bridge.stop_recording()
+    # This VM stalls threads for up to ~130 ms now and then; the bridge rightly counts the ticks a
+    # stall costs as gaps. So: up to three takes, as a teacher would redo a spoiled demo; at least
+    # one must be clean, and every take must be stored as sampled and marked if it had gaps.
+    takes = []
+    for _ in range(3):
+        stats = bridge.start_recording("left")
+        seconds = hand.guide("left", 20)
+        stats = bridge.stop_recording()
+        demo = httpx.get(f"{server.url}/api/demos/{stats.demo_id}").json()
+        takes.append((stats, demo))
+        assert demo["source"] == "robot" and demo["rate_hz"] == 50 and demo["sample_count"] == stats.samples
+        assert demo["tags"] == (["gaps"] if stats.gaps else [])
+        if stats.gaps == 0:
+            break
+    clean = [(s, d) for s, d in takes if s.gaps == 0]
+    assert clean, [s.gaps for s, _ in takes]
+    stats, demo = clean[0]
     assert abs(stats.achieved_hz - 50.0) / 50.0 < 0.02
-    demo = httpx.get(f"{server.url}/api/demos/{stats.demo_id}").json()
-    assert demo["source"] == "robot" and demo["rate_hz"] == 50
-    # This VM can stall a thread for tens of ms; any ticks that stalls cost are flagged, not hidden.
-    assert stats.gaps <= 2 and demo["tags"] == (["gaps"] if stats.gaps else [])
-    assert demo["sample_count"] == stats.samples and demo["duration_s"] >= seconds * 0.95
+    assert demo["duration_s"] >= seconds * 0.95
     samples = np.array(demo["samples"])
     assert np.ptp(samples[:, 0]) > 0.3  # the hand really moved the arm
 
