@@ -12,7 +12,7 @@ import numpy as np
 
 from server.formats import DataDir
 from server.learning.template import motion_span, resample
-from server.learning.transform import START_SPREAD, AugmentedSet, augment
+from server.learning.transform import AugmentedSet, augment
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, pixel_to_plane, project
 from server.robot.kinematics import Arm, arm_limits
@@ -215,36 +215,4 @@ def training_set(
         raise ValueError("no demonstration grasps a training target")
     return AugmentedSet(
         np.asarray(inputs, np.float32), np.asarray(trajectories, np.float32), np.asarray(owners, np.int64)
-    )
-
-
-@dataclass(frozen=True)
-class HeldOutCases:
-    """Held-out grasps: inputs ``(N,F)`` and the taught J_T ``(N,5)`` each row should end at."""
-
-    inputs: np.ndarray
-    taught: np.ndarray
-    target_index: np.ndarray  # (N,)
-
-
-def held_out_cases(
-    data: ArmData,
-    template: np.ndarray,
-    mode: InputMode,
-    held_out: np.ndarray,
-    starts_per_observation: int,
-    rng: np.random.Generator,
-    start_spread: float = START_SPREAD,
-) -> HeldOutCases:
-    """Every observation of the held-out targets × random starts within ±start_spread of the template's."""
-    rows = np.flatnonzero(np.isin(data.observation_target, held_out))
-    features = observation_features(data.observations[rows], mode, data.camera)
-    lower, upper = arm_limits(data.arm)
-    starts = np.clip(
-        template[0] + rng.uniform(-start_spread, start_spread, (len(rows) * starts_per_observation, 5)), lower, upper
-    )
-    repeated = np.repeat(np.arange(len(rows)), starts_per_observation)
-    owner = data.observation_target[rows][repeated]
-    return HeldOutCases(
-        np.concatenate([features[repeated], starts], axis=1).astype(np.float32), data.targets[owner], owner
     )

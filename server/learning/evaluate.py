@@ -168,7 +168,6 @@ class GraspTrial:
     hit_bench: bool
     success: bool
     note: str = ""
-    arm_start: list[float] | None = None  # (5,) where the chosen arm began
     waypoints: list[list[float]] | None = None  # (S,5) what was executed, after the safety filter
     duration_s: float | None = None
 
@@ -218,7 +217,7 @@ def grasp_once(
     if not report.accepted:
         trial.note = "refused by the safety filter: " + "; ".join(report.reasons)
         return trial
-    trial.arm_start, trial.waypoints, trial.duration_s = start.tolist(), safe.tolist(), report.duration_s
+    trial.waypoints, trial.duration_s = safe.tolist(), report.duration_s
     result = scene.execute(arm, timed(safe, report.duration_s, EXECUTION_RATE_HZ), EXECUTION_RATE_HZ)
     trial.distance_mm = result.distance_to_target * 1000.0
     trial.hit_bench = result.hit_bench

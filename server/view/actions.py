@@ -81,7 +81,7 @@ def grasp(view: TeachView, session: Session, artifacts: ArtifactStore, holder: S
             )
         )  # type: ignore[arg-type]
         view.playback.playing = True
-    return {k: v for k, v in trial.__dict__.items() if k not in ("waypoints", "arm_start")}
+    return {k: v for k, v in trial.__dict__.items() if k != "waypoints"}
 
 
 def demo_shown(session: Session, demo_id: int) -> Shown:

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from server.learning.dataset import held_out_cases, observation_features, target_folds, training_set
+from server.learning.dataset import observation_features, target_folds, training_set
 from server.learning.template import average_template
 from server.robot import workbench as wb
 from tests.learning.factories import example_arm
@@ -47,15 +47,6 @@ def test_training_sets_leave_the_held_out_targets_out(source):
         np.testing.assert_allclose(rows.trajectories[:, -1], data.targets[rows.target_index], atol=0.01)
     else:
         np.testing.assert_allclose(rows.trajectories[:, -1], data.targets[rows.target_index], atol=1e-6)
-
-
-def test_held_out_cases_are_only_the_held_out_grasps():
-    data = example_arm("left")
-    template = average_template(data.demos, data.rate_hz).mean
-    cases = held_out_cases(data, template, "bench", np.array([5]), 3, np.random.default_rng(0))
-    assert cases.inputs.shape == (5 * 3, 7)
-    assert set(cases.target_index.tolist()) == {5}
-    np.testing.assert_array_equal(cases.taught, np.tile(data.targets[5], (15, 1)))
 
 
 def test_every_target_held_out_is_an_error():
