@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from bench import learning, robot
+from bench import api, learning, robot
 
 
 def print_table(title: str, rows: list[tuple[str, str]]) -> None:
@@ -19,5 +19,6 @@ if __name__ == "__main__":
     print_table("Forward kinematics", robot.fk_throughput())
     print_table("Mouth camera: render + detect (median per observation)", robot.render_and_detect())
     print_table("Transform-model augmentation (thesis size)", learning.augmentation())
+    print_table("HTTP API (live server, this machine)", api.api_figures())
     print_table("Generator training speed", learning.training_throughput())
     print_table("Learning pipeline on the example data (train, evaluate, closed loop)", learning.pipeline_study())

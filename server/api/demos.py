@@ -96,7 +96,7 @@ def list_demos(
     source: Literal["sim", "robot", "upload"] | None = None,
     tag: str | None = None,
     sort: str = Query("id", description="id, created_at, arm, status or task; prefix - for descending"),
-    offset: int = Query(0, ge=0),
+    offset: int = Query(0, ge=0, le=10**9),
     limit: int = Query(50, ge=1, le=500),
 ) -> DemosPublic:
     query = select(Demo)
@@ -125,7 +125,7 @@ def get_demo(demo_id: int, session: SessionDep) -> DemoDetail:
 @router.patch("/{demo_id}", response_model=DemoPublic)
 def update_demo(demo_id: int, body: DemoUpdate, session: SessionDep) -> DemoPublic:
     demo = get_or_404(session, Demo, demo_id)
-    changes = body.model_dump(exclude_unset=True)
+    changes = body.model_dump(exclude_unset=True, exclude_none=True)  # null means "leave as is"
     if changes.get("arm") and changes["arm"] != demo.arm:
         try:
             validate_samples(changes["arm"], demo.array, "samples")

@@ -62,6 +62,8 @@ SceneDep = Annotated[Scene, Depends(get_scene)]
 
 
 def get_or_404(session: Session, table: type, item_id: int):
+    if not 0 < item_id < 2**63:  # beyond the database's integers: cannot exist
+        raise HTTPException(404, f"no {table.__tablename__} with id {item_id}")
     row = session.get(table, item_id)
     if row is None:
         raise HTTPException(404, f"no {table.__tablename__} with id {item_id}")

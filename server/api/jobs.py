@@ -6,7 +6,7 @@ import asyncio
 import json
 from datetime import UTC, datetime
 
-from fastapi import APIRouter, Depends, HTTPException, Request
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
 from sqlalchemy import func, select
 
@@ -32,7 +32,12 @@ def submit_job(body: JobCreate, session: SessionDep) -> Job:
 
 
 @router.get("", response_model=JobsPublic)
-def list_jobs(session: SessionDep, status: str | None = None, offset: int = 0, limit: int = 50) -> JobsPublic:
+def list_jobs(
+    session: SessionDep,
+    status: str | None = None,
+    offset: int = Query(0, ge=0, le=10**9),
+    limit: int = Query(50, ge=1, le=500),
+) -> JobsPublic:
     query = select(Job) if status is None else select(Job).where(Job.status == status)
     count = session.scalar(select(func.count()).select_from(query.subquery())) or 0
     rows = session.scalars(query.order_by(Job.id.desc()).offset(offset).limit(limit)).all()

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Form, HTTPException, UploadFile
+from fastapi import APIRouter, Depends, Form, HTTPException, Query, UploadFile
 from fastapi.responses import FileResponse
 from sqlalchemy import func, select
 
@@ -56,7 +56,12 @@ def create_target(body: TargetCreate, session: SessionDep) -> TargetPublic:
 
 
 @router.get("", response_model=TargetsPublic)
-def list_targets(session: SessionDep, arm: str | None = None, offset: int = 0, limit: int = 100) -> TargetsPublic:
+def list_targets(
+    session: SessionDep,
+    arm: str | None = None,
+    offset: int = Query(0, ge=0, le=10**9),
+    limit: int = Query(100, ge=1, le=1000),
+) -> TargetsPublic:
     query = select(Target) if arm is None else select(Target).where(Target.arm == arm)
     count = session.scalar(select(func.count()).select_from(query.subquery())) or 0
     rows = session.scalars(query.order_by(Target.id).offset(offset).limit(limit)).all()

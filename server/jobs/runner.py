@@ -22,7 +22,7 @@ from sqlalchemy.orm import Session
 from server.jobs.kinds import RUNNERS, Workspace
 from storage.artifacts import ArtifactStore
 from storage.db import make_engine, session_factory
-from storage.models import Job
+from storage.models import Dataset, Job, Model
 
 POLL_S = 0.5
 TERMINAL = ("succeeded", "failed", "cancelled", "interrupted")
@@ -65,6 +65,9 @@ class JobReporter:
         self.session, self.job = session, job
 
     def check(self) -> None:
+        # End the session's transaction first: in WAL mode a read transaction keeps seeing the
+        # snapshot it began with, so a cancel committed since would stay invisible.
+        self.session.commit()
         self.session.refresh(self.job, ["cancel_requested"])
         if self.job.cancel_requested:
             raise JobCancelled
@@ -99,22 +102,26 @@ def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
 
         try:
             result = RUNNERS[job.kind](work_session, workspace, dict(job.params), report)
+            for table, key in ((Model, "model_ids"), (Dataset, "dataset_ids")):
+                for row_id in result.get(key, []):
+                    work_session.get(table, row_id).job_id = job.id
             work_session.commit()
             status, message = "succeeded", "done"
+            trace = ""
         except JobCancelled:
             work_session.rollback()
             workspace.discard()
-            status, message, result = "cancelled", "cancelled", {}
+            status, message, result, trace = "cancelled", "cancelled", {}, ""
         except Exception as error:  # a failed job must never take the worker down
             work_session.rollback()
             workspace.discard()
             status, message, result = "failed", f"{type(error).__name__}: {error}", {}
-            job.log = [*job.log, traceback.format_exc(limit=5)]
+            trace = traceback.format_exc(limit=5)
         progress_session.refresh(job)
         job.status, job.message, job.result = status, message, result
         job.progress = 1.0 if status == "succeeded" else job.progress
         job.finished_at = datetime.now(UTC)
-        job.log = [*job.log, f"{datetime.now(UTC):%H:%M:%S} {status}: {message}"]
+        job.log = [*job.log, *([trace] if trace else []), f"{datetime.now(UTC):%H:%M:%S} {status}: {message}"]
         progress_session.commit()
 
 

@@ -59,7 +59,8 @@ class Scene:
             pb.setCollisionFilterPair(self.robot, self.cube, i, -1, 0, **self._pb)
 
     def close(self) -> None:
-        pb.disconnect(self.client)
+        if pb.isConnected(self.client):
+            pb.disconnect(self.client)
 
     def __enter__(self) -> Scene:
         return self

@@ -19,11 +19,3 @@ def prediction_body():
         "left_joints": rest_posture("left").tolist(),
         "right_joints": rest_posture("right").tolist(),
     }
-
-
-def free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]

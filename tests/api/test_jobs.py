@@ -59,8 +59,10 @@ def test_a_failed_job_leaves_no_artefacts(tmp_path):
         job = client.post("/api/jobs", json={"kind": "train", "params": {"rows": 100, "epochs": 1}}).json()
         done = wait_for(client, job["id"])
         assert done["status"] == "failed" and "no left-arm demonstrations" in done["message"]
+        assert any("Traceback" in line for line in done["log"])  # the error and its log are kept
         assert not any((tmp_path / "data" / "artifacts" / "train").glob("*"))
         assert client.get("/api/models").json()["count"] == 0
+    assert integrity_ok(tmp_path)
 
 
 def test_a_job_running_when_the_server_died_is_interrupted_and_retryable(tmp_path):
@@ -107,3 +109,57 @@ def test_cancel_stops_a_running_job_within_seconds_and_leaves_nothing(tmp_path):
         assert done["status"] == "cancelled" and time.time() - asked < 10
         assert not any((tmp_path / "data" / "artifacts" / "train").glob("*"))
         assert client.get("/api/models").json()["count"] == 0
+    assert integrity_ok(tmp_path)
+
+
+def integrity_ok(tmp_path) -> bool:
+    import sqlite3
+
+    with sqlite3.connect(tmp_path / "data" / "teachbench.db") as db:
+        return db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+
+
+def test_a_pipeline_job_runs_to_success_with_progress_and_links_its_results(tmp_path):
+    params = {"rows": 400, "epochs": 2, "input_mode": "bench", "off_grid": 1}
+    with make_client(tmp_path, workers=1, example=True) as client:
+        job = client.post("/api/jobs", json={"kind": "pipeline", "params": params}).json()
+        seen = set()
+        deadline = time.time() + 240
+        while time.time() < deadline:
+            state = client.get(f"/api/jobs/{job['id']}").json()
+            seen.add(round(state["progress"], 1))
+            if state["status"] in ("succeeded", "failed"):
+                break
+            time.sleep(0.3)
+        assert state["status"] == "succeeded", state["log"]
+        assert len(seen) >= 3 and state["progress"] == 1.0  # progress was observed moving
+        models = client.get("/api/models").json()["data"]
+        assert sorted(m["kind"] for m in models) == ["gru", "gru", "svm"]
+        assert all(m["job_id"] == job["id"] and m["report"] for m in models)
+    assert integrity_ok(tmp_path)
+
+
+def test_a_worker_killed_mid_job_leaves_it_interrupted_and_a_retry_succeeds(tmp_path):
+    import os
+    import signal
+
+    from storage.models import Job
+
+    with make_client(tmp_path, workers=1, example=True) as client:
+        job = client.post("/api/jobs", json={"kind": "train", "params": {"epochs": 60, "patience": 60}}).json()
+        deadline = time.time() + 120
+        while client.get(f"/api/jobs/{job['id']}").json()["status"] != "running" and time.time() < deadline:
+            time.sleep(0.2)
+        with client.app.state.sessions() as session:
+            pid = session.get(Job, job["id"]).worker_pid
+        os.kill(pid, signal.SIGKILL)  # the worker dies mid-job, as in a crash
+        time.sleep(0.5)
+    with make_client(tmp_path, workers=1, example=True) as client:
+        assert client.get(f"/api/jobs/{job['id']}").json()["status"] == "interrupted"
+        assert not any((tmp_path / "data" / "artifacts" / "train").glob("*"))
+        retry = client.post(f"/api/jobs/{job['id']}/retry", json={}).json()
+        with client.app.state.sessions() as session:  # a small retry: the point is that it runs
+            session.get(Job, retry["id"]).params = {**retry["params"], "rows": 300, "epochs": 1, "arm": "left"}
+            session.commit()
+        assert wait_for(client, retry["id"])["status"] == "succeeded"
+    assert integrity_ok(tmp_path)

@@ -1,7 +1,6 @@
 import pytest
 
-from tests.api.factories import free_port
-from tests.live import LiveServer
+from server.live import LiveServer, free_port
 
 
 @pytest.fixture

@@ -9,12 +9,11 @@ import httpx
 import numpy as np
 import pytest
 
+from server.live import LiveServer, free_port
 from server.robot import workbench as wb
 from server.robot.bridge import Bridge, BridgeError, connect_robot
 from server.robot.camera import CameraModel, project
 from server.robot.kinematics import arm_joint_names, arm_limits, rest_posture
-from tests.api.factories import free_port
-from tests.live import LiveServer
 
 CHAIN_NAMES = {arm: arm_joint_names(arm) for arm in ("left", "right")}
 

@@ -3,9 +3,10 @@ import time
 import numpy as np
 import pytest
 
+from server.live import free_port
 from server.view.actions import save_recording
 from tests.api.conftest import make_client
-from tests.api.factories import free_port, prediction_body
+from tests.api.factories import prediction_body
 from tests.api.test_jobs import wait_for
 
 
