@@ -85,6 +85,15 @@ def api_figures() -> list[tuple[str, str]]:
     return rows
 
 
+def _observed_request(client: httpx.Client) -> dict:
+    """A predict request from a real render: the cube at placement 20 seen by the mouth camera."""
+    pitch, yaw = 0.137, 0.397
+    image = client.get("/api/robot/camera.png", params={"head_pitch": pitch, "head_yaw": yaw, "placement": 20})
+    mark = client.post("/api/robot/detect", files={"image": ("r.png", image.content, "image/png")}).json()
+    arms = {f"{arm}_joints": rest_posture(arm).tolist() for arm in ("left", "right")}
+    return {"cx": mark["cx"], "cy": mark["cy"], "head_pitch": pitch, "head_yaw": yaw, **arms}
+
+
 def _recorders(client: httpx.Client, tmp: Path, robots: int, seconds: float) -> str:
     """Each robot samples at 50 Hz and sends chunks through the bridge's outbox; count losses."""
     sent, recordings = [0] * robots, []

@@ -14,6 +14,12 @@ def wait_for(client, job_id, timeout=240):
     raise AssertionError(f"job {job_id} still {job['status']}")
 
 
+def wait_running(client, job_id, timeout=120):
+    deadline = time.time() + timeout
+    while client.get(f"/api/jobs/{job_id}").json()["status"] != "running" and time.time() < deadline:
+        time.sleep(0.2)
+
+
 def test_job_params_are_validated_at_submission(client):
     assert client.post("/api/jobs", json={"kind": "train", "params": {"model": "transformer"}}).status_code == 422
     assert "unknown" in client.post("/api/jobs", json={"kind": "train", "params": {"colour": 1}}).json()["detail"]
@@ -99,9 +105,7 @@ def test_an_augment_job_makes_downloadable_datasets(tmp_path):
 def test_cancel_stops_a_running_job_within_seconds_and_leaves_nothing(tmp_path):
     with make_client(tmp_path, workers=1, example=True) as client:
         job = client.post("/api/jobs", json={"kind": "train", "params": {"epochs": 60, "patience": 60}}).json()
-        deadline = time.time() + 120
-        while client.get(f"/api/jobs/{job['id']}").json()["status"] != "running" and time.time() < deadline:
-            time.sleep(0.2)
+        wait_running(client, job["id"])
         time.sleep(2.0)  # inside the first (long: thesis-size) epoch
         asked = time.time()
         client.post(f"/api/jobs/{job['id']}/cancel")
@@ -147,9 +151,7 @@ def test_a_worker_killed_mid_job_leaves_it_interrupted_and_a_retry_succeeds(tmp_
 
     with make_client(tmp_path, workers=1, example=True) as client:
         job = client.post("/api/jobs", json={"kind": "train", "params": {"epochs": 60, "patience": 60}}).json()
-        deadline = time.time() + 120
-        while client.get(f"/api/jobs/{job['id']}").json()["status"] != "running" and time.time() < deadline:
-            time.sleep(0.2)
+        wait_running(client, job["id"])
         with client.app.state.sessions() as session:
             pid = session.get(Job, job["id"]).worker_pid
         os.kill(pid, signal.SIGKILL)  # the worker dies mid-job, as in a crash
