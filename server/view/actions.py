@@ -154,6 +154,11 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
     """Teach in simulation: drag the hand, record at 50 Hz, capture targets, place the cube, grasp."""
     gui = view.server.gui
     rng = np.random.default_rng()
+    with gui.add_folder("Show"):
+        gui_kind = gui.add_dropdown("What", ["demo", "template", "model"], initial_value="demo")
+        gui_item = gui.add_dropdown("Item", ["(none yet)"])
+        gui_refresh = gui.add_button("Refresh list")
+        gui_show = gui.add_button("Show")
     with gui.add_folder("Teach"):
         gui_arm = gui.add_dropdown("Arm", list(ARMS), initial_value="left")
         gui_record = gui.add_checkbox("Record (50 Hz)", False)
@@ -234,7 +239,46 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
         except (LookupError, ValueError) as error:
             say(str(error))
 
+    def refresh_items() -> None:
+        with sessions() as session:
+            gui_item.options = tuple(item_labels(session, gui_kind.value)) or ("(none yet)",)
+
+    gui_kind.on_update(lambda _: refresh_items())
+    gui_refresh.on_click(lambda _: refresh_items())
+
+    @gui_show.on_click
+    def _(_) -> None:
+        label = gui_item.value
+        if not label.startswith("#"):
+            say("nothing to show yet")
+            return
+        item_id = int(label[1:].split(" ")[0])
+        try:
+            with sessions() as session:
+                if gui_kind.value == "demo":
+                    shown = demo_shown(session, item_id)
+                elif gui_kind.value == "template":
+                    shown = template_shown(session, item_id)
+                else:
+                    shown = model_shown(session, artifacts, item_id, 20, rng)
+            view.show(shown)
+        except (LookupError, ValueError) as error:
+            say(str(error))
+
+    refresh_items()
     place_gizmo()
+
+
+def item_labels(session: Session, kind: str, limit: int = 200) -> list[str]:
+    """Dropdown labels "#id …" for the newest demos, templates or generator models."""
+    if kind == "demo":
+        rows = session.query(Demo).order_by(Demo.id.desc()).limit(limit)
+        return [f"#{d.id} {d.arm} {d.status} {d.source}" for d in rows]
+    if kind == "template":
+        rows = session.query(Template).order_by(Template.id.desc()).limit(limit)
+        return [f"#{t.id} {t.arm} {t.method}" for t in rows]
+    rows = session.query(Model).filter(Model.arm.is_not(None)).order_by(Model.id.desc()).limit(limit)
+    return [f"#{m.id} {m.kind} {m.arm}" for m in rows]
 
 
 def show_regions(view: TeachView, session: Session, artifacts: ArtifactStore) -> dict:

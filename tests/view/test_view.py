@@ -86,3 +86,14 @@ def test_recording_in_the_view_lands_as_a_demo_at_50_hz(trained):
         demo_id = save_recording(session, "left", samples, 50.0)
     demo = client.get(f"/api/demos/{demo_id}").json()
     assert demo["source"] == "sim" and demo["rate_hz"] == 50 and demo["sample_count"] == len(samples)
+
+
+def test_the_show_dropdowns_are_fed_from_the_database(trained):
+    from server.view.actions import item_labels
+
+    client, _ = trained
+    with client.app.state.sessions() as session:
+        demos = item_labels(session, "demo")
+        models = item_labels(session, "model")
+    assert len(demos) >= 96  # the example demos (and any recorded by other tests)
+    assert demos[0].startswith("#") and all(" gru " in m for m in models)
