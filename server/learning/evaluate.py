@@ -77,11 +77,25 @@ def perturbed_inputs(
     return np.concatenate([np.tile(features, (count, 1)), starts], axis=1).astype(np.float32), starts
 
 
+def _cases(
+    features: np.ndarray, start: np.ndarray, per_row: int, lower: np.ndarray, upper: np.ndarray, rng
+) -> tuple[np.ndarray, np.ndarray]:
+    """Inputs ``(R·per_row, F)`` for feature rows ``(R,F')`` with starts ``start ± 0.2`` (clipped),
+    and the feature row ``(R·per_row,)`` each came from."""
+    inputs = []
+    for row in features:
+        x, starts = perturbed_inputs(row, start, per_row, rng)
+        x[:, -5:] = np.clip(starts, lower, upper)
+        inputs.append(x)
+    return np.concatenate(inputs), np.repeat(np.arange(len(features)), per_row)
+
+
 @dataclass
 class ModelEvaluation:
     """Measures of one generator on its held-out grasps; the arrays feed the report's plots."""
 
     errors_mm: np.ndarray  # (N,) last step vs J_T on the held-out cases
+    seen_errors_mm: np.ndarray  # (M,) the same on the training grasps from new starts (random split)
     per_step_rad: np.ndarray  # (S,) against the transform model's trajectory for the same endpoints
     jerk_ratio: float  # median jerk of generated trajectories / the template's
     limits: dict
@@ -94,6 +108,7 @@ class ModelEvaluation:
         robust, base = summarise(self.robust_errors_mm), summarise(self.robust_baseline_mm)
         return {
             "end_effector_mm": summarise(self.errors_mm),
+            "seen_grasps_mm": summarise(self.seen_errors_mm),
             "per_step_rad": self.per_step_rad.tolist(),
             "jerk_ratio": self.jerk_ratio,
             "limit_violations": self.limits,
@@ -123,16 +138,14 @@ def evaluate_generator(
     features = observation_features(data.observations[rows], mode, data.camera)
     taught = data.targets[data.observation_target[rows]]
     lower, upper = arm_limits(data.arm)
-    inputs, starts, owners = [], [], []
-    for i in range(len(rows)):
-        x, s = perturbed_inputs(features[i], template[0], starts_per_observation, rng)
-        inputs.append(x)
-        starts.append(np.clip(s, lower, upper))
-        owners.append(np.full(len(x), i))
-    inputs_all = np.concatenate(inputs)
-    inputs_all[:, -5:] = np.concatenate(starts)
-    owner = np.concatenate(owners)
+    inputs_all, owner = _cases(features, template[0], starts_per_observation, lower, upper, rng)
     generated = generator.generate(inputs_all)
+    # The thesis's random split: test rows share their grasps with training (new starts only).
+    seen_rows = np.flatnonzero(~np.isin(data.observation_target, held_out))
+    seen_inputs, seen_owner = _cases(
+        observation_features(data.observations[seen_rows], mode, data.camera), template[0], 5, lower, upper, rng
+    )
+    seen_taught = data.targets[data.observation_target[seen_rows]][seen_owner]
     reference = transform_to_endpoints(template, inputs_all[:, -5:].astype(float), taught[owner])
 
     cases = rng.choice(len(rows), size=min(robustness_cases, len(rows)), replace=False)
@@ -147,6 +160,7 @@ def evaluate_generator(
     example_inputs[:, -5:] = np.clip(example_inputs[:, -5:], lower, upper)
     return ModelEvaluation(
         errors_mm=end_effector_errors_mm(data.arm, generated[:, -1], taught[owner]),
+        seen_errors_mm=end_effector_errors_mm(data.arm, generator.generate(seen_inputs)[:, -1], seen_taught),
         per_step_rad=per_step_error(generated, reference),
         jerk_ratio=float(np.median(mean_squared_jerk(generated)) / mean_squared_jerk(template[None])[0]),
         limits=limit_violations(data.arm, generated),

@@ -74,6 +74,7 @@ def comparisons(models: list[EvaluatedModel]) -> dict:
     for m in models:
         out.setdefault(m.arm, {})[m.label] = {
             "median_mm": float(np.median(m.evaluation.errors_mm)),
+            "seen_grasps_median_mm": float(np.median(m.evaluation.seen_errors_mm)),
             "p90_mm": float(np.percentile(m.evaluation.errors_mm, 90)),
             "last_step_rad": float(m.evaluation.per_step_rad[-1]),
         }

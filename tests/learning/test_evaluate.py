@@ -101,6 +101,7 @@ def test_the_report_has_every_section_and_figure(small_models, tmp_path):
     assert len(data["models"]) == 4
     for model in data["models"]:
         assert set(model["end_effector_mm"]) >= {"mean", "median", "p90", "max", "histogram"}
+        assert model["seen_grasps_mm"]["count"] == 10 * 5 * 5  # training grasps × observations × starts
         assert model["robustness"]["perturbed_mm"]["count"] == 5 * 1000
         assert len(model["per_step_rad"]) == 25
     assert set(data["comparisons"]["left"]) == {"gru augmented pixel", "gru original pixel"}
