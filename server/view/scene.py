@@ -12,7 +12,7 @@ from viser.extras import ViserUrdf
 
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, camera_pose
-from server.robot.kinematics import TORSO_HEIGHT, URDF_PATH
+from server.robot.kinematics import TORSO_HEIGHT, URDF_PATH, chain_fk, load_chain
 
 TORSO = np.array([0.0, 0.0, TORSO_HEIGHT])
 BENCH_COLOUR = (176, 132, 92)
@@ -24,13 +24,21 @@ def add_robot(server: viser.ViserServer, name: str = "/robot") -> ViserUrdf:
     return ViserUrdf(server, URDF_PATH, root_node_name=name)
 
 
-def add_ghost(
-    server: viser.ViserServer, name: str, colour: tuple[int, int, int]
-) -> tuple[viser.FrameHandle, ViserUrdf]:
-    """A translucent copy of the robot (hidden until used), for start/end postures and the taught J_T."""
-    frame = server.scene.add_frame(name, position=TORSO, show_axes=False, visible=False)
-    urdf = ViserUrdf(server, URDF_PATH, root_node_name=name, mesh_color_override=(*[c / 255 for c in colour], 0.3))
-    return frame, urdf
+def arm_skeleton(arm: str, q: np.ndarray) -> np.ndarray:
+    """World-frame points ``(4,3)`` shoulder → elbow → wrist → grasp point for joints ``(5,)``."""
+    side = "L" if arm == "left" else "R"
+    frames = [f"{side}Shoulder", f"{side}Elbow", f"{side.lower()}_wrist", f"{side.lower()}_gripper"]
+    return np.stack([chain_fk(load_chain(f), q[None, : len(load_chain(f).revolute)])[0][0] for f in frames]) + TORSO
+
+
+def draw_ghost_arm(server: viser.ViserServer, name: str, arm: str, q: np.ndarray, colour: tuple[int, int, int]) -> None:
+    """A translucent stick figure of one arm: for start/end postures and the taught J_T."""
+    points = arm_skeleton(arm, q)
+    server.scene.add_line_segments(
+        f"{name}/links", np.stack([points[:-1], points[1:]], axis=1), colour, thickness=0.012
+    )
+    for k, point in enumerate(points):
+        server.scene.add_icosphere(f"{name}/joint{k}", radius=0.014, color=colour, position=point, opacity=0.5)
 
 
 def add_workbench(server: viser.ViserServer) -> None:

@@ -17,9 +17,9 @@ from server.robot.kinematics import ARMS, Arm, arm_fk, arm_joint_names, arm_limi
 from server.view.playback import SPEEDS, Playback
 from server.view.scene import (
     TORSO,
-    add_ghost,
     add_robot,
     add_workbench,
+    draw_ghost_arm,
     place_camera_frustum,
     place_cube,
     set_initial_camera,
@@ -72,11 +72,6 @@ class TeachView:
         add_workbench(server)
         set_initial_camera(server)
         self.robot = add_robot(server)
-        self.ghosts = {
-            "start": add_ghost(server, "/ghosts/start", (40, 170, 40)),
-            "end": add_ghost(server, "/ghosts/end", (40, 40, 210)),
-            "taught": add_ghost(server, "/ghosts/taught", (220, 30, 30)),
-        }
         self.joint_names = list(self.robot.get_actuated_joint_names())
         self.posture = dict.fromkeys(self.joint_names, 0.0)
         for arm in ARMS:
@@ -147,12 +142,10 @@ class TeachView:
                 self.server.scene.add_icosphere(
                     f"/replay/taught_{arm}", radius=0.008, color=(220, 0, 0), position=target_point, opacity=0.5
                 )
-            self._pose_ghost("start", first.arm, first.samples[0])
-            self._pose_ghost("end", first.arm, first.samples[-1])
-            taught_arms = list(shown.taught.items())[:1]
-            self.ghosts["taught"][0].visible = bool(taught_arms)
-            for arm, taught in taught_arms:
-                self._pose_ghost("taught", arm, taught)  # type: ignore[arg-type]
+            draw_ghost_arm(self.server, "/replay/ghost_start", first.arm, first.samples[0], (40, 170, 40))
+            draw_ghost_arm(self.server, "/replay/ghost_end", first.arm, first.samples[-1], (40, 40, 210))
+            for arm, taught in shown.taught.items():
+                draw_ghost_arm(self.server, f"/replay/ghost_taught_{arm}", arm, taught, (220, 30, 30))
             start_point, end_point = grasp_path(first.arm, first.samples[[0, -1]])
             self.server.scene.add_icosphere("/replay/start", radius=0.01, color=(0, 160, 0), position=start_point)
             self.server.scene.add_icosphere("/replay/end", radius=0.01, color=(0, 0, 200), position=end_point)
@@ -161,13 +154,6 @@ class TeachView:
             self.gui_title.content = f"**Showing:** {shown.title}"
             self._show_sample(0)
         return shown.summary()
-
-    def _pose_ghost(self, name: str, arm: Arm, q: np.ndarray) -> None:
-        """A ghost in the current posture, with ``arm`` at ``q``."""
-        posture = {**self.posture, **dict(zip(arm_joint_names(arm), q, strict=True))}
-        frame, urdf = self.ghosts[name]
-        urdf.update_cfg(np.array([posture[n] for n in self.joint_names]))
-        frame.visible = True
 
     def _show_sample(self, index: int) -> None:
         if self.shown is None:
