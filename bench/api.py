@@ -40,14 +40,7 @@ def api_figures() -> list[tuple[str, str]]:
         try:
             for params in ({"rows": 600, "epochs": 1, "input_mode": "pixel"}, {"model": "svm"}):
                 _wait(client, client.post("/api/jobs", json={"kind": "train", "params": params}).json()["id"])
-            body = {
-                "cx": 0.5,
-                "cy": 0.28,
-                "head_pitch": 0.137,
-                "head_yaw": 0.397,
-                "left_joints": rest_posture("left").tolist(),
-                "right_joints": rest_posture("right").tolist(),
-            }
+            body = _observed_request(client)
             times = []
             for _ in range(1000):
                 began = time.perf_counter()
