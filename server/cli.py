@@ -158,14 +158,14 @@ def train(
     from tqdm import tqdm
 
     from server.learning.checkpoint import save_generator, save_hand_selector
-    from server.learning.dataset import INPUT_MODES
+    from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES
     from server.learning.generators import GENERATOR_KINDS
     from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
     from server.learning.template import TEMPLATE_METHODS
     from server.learning.train import TrainConfig
 
     _choice(model, (*GENERATOR_KINDS, "svm"), "--model")
-    _choice(source, ("augmented", "original"), "--source")
+    _choice(source, TRAINING_SOURCES, "--source")
     _choice(inputs, INPUT_MODES, "--inputs")
     _choice(template, TEMPLATE_METHODS, "--template")
     datas = _arm_datas(data_dir, "both" if model == "svm" else arm)

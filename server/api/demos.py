@@ -131,7 +131,7 @@ def update_demo(demo_id: int, body: DemoUpdate, session: SessionDep) -> DemoPubl
             validate_samples(changes["arm"], demo.array, "samples")
         except FormatError as error:
             raise HTTPException(422, f"arm: the samples do not fit the {changes['arm']} arm ({error})") from None
-    duration = (demo.array.shape[0] - 1) / demo.rate_hz
+    duration = demo_public(demo).duration_s
     for segment in changes.get("segments") or []:
         if segment["end_s"] > duration + 1e-6:
             raise HTTPException(422, f"segments: {segment['name']!r} ends after the demo ({duration:.2f} s)")

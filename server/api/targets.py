@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import uuid
+
 from fastapi import APIRouter, Depends, Form, HTTPException, Query, UploadFile
 from fastapi.responses import FileResponse
 from sqlalchemy import func, select
@@ -118,7 +120,7 @@ async def add_observation(
         values = {"cx": found.cx, "cy": found.cy, "head_pitch": head_pitch, "head_yaw": head_yaw}
         observation = new_observation(values, "observation", detected=True)
         suffix = ".png" if data[:4] == b"\x89PNG" else ".jpg"
-        observation.image = f"images/target{target.id}-{artifacts.new_dir('obs').split('/')[1]}{suffix}"
+        observation.image = f"images/target{target.id}-{uuid.uuid4().hex}{suffix}"
         observation.image_sha256 = artifacts.write(observation.image, data)
     target.observations.append(observation)
     session.commit()

@@ -15,11 +15,12 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.learning.checkpoint import save_generator, save_hand_selector
-from server.learning.dataset import ArmData, arm_data_from_records, training_set
+from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES, ArmData, arm_data_from_records, training_set
+from server.learning.generators import GENERATOR_KINDS
 from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
 from server.learning.report import write_report
 from server.learning.study import SELECTOR_FILE, evaluate_directory
-from server.learning.template import average_template
+from server.learning.template import TEMPLATE_METHODS, average_template
 from server.learning.train import EpochReport, TrainConfig
 from server.robot.kinematics import ARMS
 from storage.artifacts import ArtifactStore
@@ -59,10 +60,10 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 }
 CHOICES = {
     "arm": ("both", *ARMS),
-    "model": ("gru", "gru-m2m", "lstm", "svm"),
-    "source": ("augmented", "original"),
-    "input_mode": ("pixel", "bench"),
-    "template": ("mean", "dtw"),
+    "model": (*GENERATOR_KINDS, "svm"),
+    "source": TRAINING_SOURCES,
+    "input_mode": INPUT_MODES,
+    "template": TEMPLATE_METHODS,
 }
 
 

@@ -166,6 +166,7 @@ def with_interpolated_targets(data: ArmData, held_out: np.ndarray, steps: int) -
 
 
 TrainingSource = Literal["augmented", "original"]
+TRAINING_SOURCES: tuple[TrainingSource, ...] = ("augmented", "original")
 
 
 def training_set(

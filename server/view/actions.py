@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session
 from server.api.deps import SceneHolder
 from server.api.recordings import append_samples, finish_recording, start_recording
 from server.api.schemas import RecordingChunkIn, RecordingCreate
+from server.jobs.kinds import arm_data_from_db
 from server.learning.dataset import observation_features
 from server.learning.evaluate import EXECUTION_RATE_HZ, grasp_once, off_grid_placements
 from server.learning.pipeline import held_out_indices
@@ -119,8 +120,6 @@ def dataset_shown(session: Session, artifacts: ArtifactStore, dataset_id: int, r
 
 def model_shown(session: Session, artifacts: ArtifactStore, model_id: int, count: int, rng) -> Shown:
     """A held-out grasp of a generator: ``count`` trajectories from perturbed starts (Fig. 5.3)."""
-    from server.jobs.kinds import arm_data_from_db
-
     model = _get(session, Model, model_id)
     if model.arm is None:
         raise ValueError(f"model {model_id} is a hand selector: show it with the decision regions")
@@ -283,8 +282,6 @@ def item_labels(session: Session, kind: str, limit: int = 200) -> list[str]:
 
 def show_regions(view: TeachView, session: Session, artifacts: ArtifactStore) -> dict:
     """The newest SVM's regions on the bench for the current head angles, with its training points."""
-    from server.jobs.kinds import arm_data_from_db
-
     selector, _ = latest_selector(session, artifacts)
     counts = view.show_decision_regions(selector)
     datas = [arm_data_from_db(session, arm) for arm in ARMS]

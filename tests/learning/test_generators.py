@@ -34,8 +34,14 @@ def test_early_stopping_keeps_the_best_epoch():
     config = TrainConfig(learning_rate=0.5, max_epochs=30, patience=2, batch_size=8)  # far too fast: diverges
     generator, history = train_generator(default_config("gru", 9, 6), inputs, trajectories, config)
     assert len(history) < 30
-    best = min(h.validation_loss for h in history)
-    assert best == pytest.approx(min(history, key=lambda h: h.validation_loss).validation_loss)
+    best, last = min(h.validation_loss for h in history), history[-1].validation_loss
+    assert last > 1.5 * best  # it got worse before it stopped …
+    # … and what comes back is the best epoch's network: its loss on the validation rows (the
+    # trainer's seeded split) is the best loss, not the last one.
+    validation = np.random.default_rng(config.seed).permutation(len(inputs))[: round(0.1 * len(inputs))]
+    n = generator.normaliser
+    error = ((n.outputs(generator.generate(inputs[validation])) - n.outputs(trajectories[validation])) ** 2).mean()
+    assert error == pytest.approx(best, rel=1e-4)
 
 
 def test_a_cancel_raised_from_the_progress_callback_stops_training():
