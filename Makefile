@@ -1,11 +1,15 @@
-# Two commands set up everything: `make run` and `make test`. Each builds .venv when it is
-# missing or older than pyproject.toml. torch is pinned first: on this kind of machine pip takes
-# that exact release from a local CPU wheel, while a looser spec would pull a multi-GB CUDA build.
+# Two commands set up everything: `make run` and `make test`. Each first installs the Debian
+# packages the app and its tests need (only those missing, with sudo only when not root), then
+# builds .venv when it is missing or older than pyproject.toml. torch is pinned first: on this kind
+# of machine pip takes that exact release from a local CPU wheel, while a looser spec would pull a
+# multi-GB CUDA build.
 PY := .venv/bin/python
 STAMP := .venv/.installed
 DATA_DIR ?= data
+# Debian package -> a file it installs (checked each time: a package removed later is reinstalled).
+SYSTEM_PACKAGES := chromium:/usr/bin/chromium
 
-.PHONY: run test test-all lint format bench example-data
+.PHONY: run test test-all lint format bench example-data system-packages
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv .venv
@@ -14,10 +18,20 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-run: $(STAMP)
+system-packages:
+	@missing=""; for entry in $(SYSTEM_PACKAGES); do \
+	    [ -e "$${entry#*:}" ] || missing="$$missing $${entry%%:*}"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	    sudo=$$([ "$$(id -u)" -eq 0 ] || echo sudo); \
+	    echo "system packages missing:$$missing; installing them with apt-get"; \
+	    $$sudo apt-get update -qq && $$sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing; \
+	fi
+
+run: system-packages $(STAMP)
 	.venv/bin/teachbench serve --example --data-dir $(DATA_DIR)
 
-test: $(STAMP)
+test: system-packages $(STAMP)
 	$(PY) -m pytest -q -m "not slow"
 	$(PY) -m pytest -q -m slow || [ $$? -eq 5 ]
 

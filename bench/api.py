@@ -72,10 +72,23 @@ def api_figures() -> list[tuple[str, str]]:
                 ("import 1,000 demo files (CSV, 150 samples each, 10 requests)", f"{time.perf_counter() - began:.1f} s")
             )
             rows.append(("sustained recording, 10 robots at 50 Hz for 20 s", _recorders(client, Path(tmp), 10, 20.0)))
+            rows.append(("cancel a running thesis-size training job: until cancelled", _cancel_latency(client)))
         finally:
             client.close()
             server.stop()
     return rows
+
+
+def _cancel_latency(client: httpx.Client) -> str:
+    job = client.post("/api/jobs", json={"kind": "train", "params": {"epochs": 60, "patience": 60}}).json()
+    while client.get(f"/api/jobs/{job['id']}").json()["status"] != "running":
+        time.sleep(0.05)
+    time.sleep(2.0)  # inside the first epoch
+    began = time.perf_counter()
+    client.post(f"/api/jobs/{job['id']}/cancel")
+    while client.get(f"/api/jobs/{job['id']}").json()["status"] != "cancelled":
+        time.sleep(0.05)
+    return f"{time.perf_counter() - began:.2f} s"
 
 
 def _observed_request(client: httpx.Client) -> dict:

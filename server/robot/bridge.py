@@ -17,6 +17,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
 import httpx
 import numpy as np
@@ -35,6 +36,22 @@ MAX_BUFFERED_CHUNKS = 20_000  # about 2.8 hours of recording at 50 Hz
 CAMERA_ARGS = (1, 1, 11, 5)  # bottom camera, kQVGA, kRGBColorSpace, 5 fps
 HEAD_KEYS = {j: f"Device/SubDeviceList/{j}/Position/Sensor/Value" for j in ("HeadPitch", "HeadYaw")}
 CHAIN = {"left": "LArm", "right": "RArm"}
+
+
+class Clock(Protocol):
+    """What the sampler's schedule runs on: the monotonic clock, or a test's stepped one."""
+
+    def now(self) -> float: ...
+
+    def sleep(self, seconds: float) -> None: ...
+
+
+class MonotonicClock:
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep(self, seconds: float) -> None:
+        time.sleep(seconds)
 
 
 class BridgeError(RuntimeError):
@@ -63,7 +80,7 @@ class RecordingStats:
     samples: int = 0
     gaps: int = 0
     started: float = 0.0
-    last_sample: float = 0.0
+    last_sample: float = 0.0  # the tick time of the last sample, on the sampler's clock
     demo_id: int | None = None
 
     @property
@@ -129,7 +146,9 @@ class ChunkOutbox:
 class Bridge:
     """One robot, one teachbench server."""
 
-    def __init__(self, robot: qi.Session, server_url: str, token: str | None, outbox_dir: Path) -> None:
+    def __init__(
+        self, robot: qi.Session, server_url: str, token: str | None, outbox_dir: Path, clock: Clock | None = None
+    ) -> None:
         self.robot = robot  # the services live only as long as their session
         self.motion = robot.service("ALMotion")
         self.memory = robot.service("ALMemory")
@@ -140,6 +159,7 @@ class Bridge:
         self._recording: threading.Thread | None = None
         self._stop_recording = threading.Event()
         self.stats: RecordingStats | None = None
+        self.clock = clock or MonotonicClock()
 
     # --- server ------------------------------------------------------------------------------------
 
@@ -210,21 +230,21 @@ class Bridge:
         period = 1.0 / RATE_HZ
         chunk: list[list[float]] = []
         seq = 0
-        stats.started = next_tick = time.monotonic()
+        stats.started = next_tick = self.clock.now()
         while not self._stop_recording.is_set():
-            now = time.monotonic()
+            now = self.clock.now()
             if now - next_tick > GAP_PERIODS * period:  # samples in between are missing
                 missed = int((now - next_tick) / period)
                 stats.gaps += missed
                 next_tick += missed * period
             chunk.append([float(v) for v in self.motion.getAngles(names, True)])
             stats.samples += 1
-            stats.last_sample = time.monotonic()
+            stats.last_sample = now
             if len(chunk) == CHUNK_SAMPLES:
                 self.outbox.put(stats.recording_id, seq, chunk)
                 seq, chunk = seq + 1, []
             next_tick += period
-            time.sleep(max(0.0, next_tick - time.monotonic()))
+            self.clock.sleep(max(0.0, next_tick - self.clock.now()))
         if chunk:
             self.outbox.put(stats.recording_id, seq, chunk)
 

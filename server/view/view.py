@@ -27,6 +27,7 @@ from server.view.scene import (
 
 PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
 FRAME_S = 1 / 30
+RECORD_PERIOD_S = 1 / 50.0  # the thesis's 50 Hz, on a fixed clock
 
 
 @dataclass
@@ -65,7 +66,8 @@ def polyline_segments(points: np.ndarray) -> np.ndarray:
 class TeachView:
     """One viser server showing Pepper; every scene change goes through these methods."""
 
-    def __init__(self, server: viser.ViserServer, camera: CameraModel | None = None) -> None:
+    def __init__(self, server: viser.ViserServer, camera: CameraModel | None = None, run_clock: bool = True) -> None:
+        """``run_clock=False`` leaves time to the caller: nothing moves until ``step`` is called."""
         self.server = server
         self.camera = camera or CameraModel()
         self.lock = threading.RLock()
@@ -82,12 +84,15 @@ class TeachView:
         self.playback = Playback(1, 50.0)
         self.recording: list[np.ndarray] | None = None
         self.record_arm: Arm = "left"
+        self._last_step: float | None = None
+        self._next_record = 0.0
         place_cube(server, self.cube_xy)
         self._build_gui()
         self._apply()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, daemon=True)
-        self._thread.start()
+        if run_clock:
+            self._thread.start()
 
     # --- robot state -------------------------------------------------------------------------
 
@@ -165,24 +170,31 @@ class TeachView:
             self.posture.update(zip(arm_joint_names(track.arm), sample, strict=True))
         self._apply()
 
+    def step(self, now: float) -> None:
+        """Advance replay and recording to time ``now`` (seconds, any monotonic origin)."""
+        with self.lock:
+            dt = 0.0 if self._last_step is None else now - self._last_step
+            self._last_step = now
+            if self.shown is not None and self.playback.playing:
+                self._show_sample(self.playback.advance(dt))
+                self.gui_time.value = self.playback.time_s
+            if self.recording is None:
+                return
+            if not self.recording or now - self._next_record > RECORD_PERIOD_S:
+                self._next_record = now  # first sample, or resynchronise after a stall (no burst)
+            if now >= self._next_record:
+                self.recording.append(self.arm_posture(self.record_arm))
+                self._next_record += RECORD_PERIOD_S
+
     def _loop(self) -> None:
-        last = time.perf_counter()
-        next_record = last
         while not self._stop.is_set():
-            now = time.perf_counter()
-            with self.lock:
-                if self.shown is not None and self.playback.playing:
-                    self._show_sample(self.playback.advance(now - last))
-                    self.gui_time.value = self.playback.time_s
-                if self.recording is not None and now >= next_record:
-                    self.recording.append(self.arm_posture(self.record_arm))
-                    next_record += 1 / 50.0  # the thesis's 50 Hz, on a fixed clock
-            last = now
-            time.sleep(min(FRAME_S, 1 / 50.0))
+            self.step(time.perf_counter())
+            time.sleep(min(FRAME_S, RECORD_PERIOD_S))
 
     def close(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=2)
+        if self._thread.is_alive():
+            self._thread.join(timeout=2)
 
     # --- decision regions ------------------------------------------------------------------------
 

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import torch
 
+from server.learning import train
 from server.learning.checkpoint import load_generator, save_generator
 from server.learning.generators import GENERATOR_KINDS, default_config
 from server.learning.train import TrainConfig, train_generator
@@ -29,19 +30,25 @@ def test_training_is_deterministic_and_reports_every_epoch():
     np.testing.assert_array_equal(first.generate(inputs), second.generate(inputs))
 
 
-def test_early_stopping_keeps_the_best_epoch():
+def test_early_stopping_keeps_the_best_epoch(monkeypatch):
+    """A validation-loss sequence we script: best at epoch 3, patience 2 → stop after epoch 5, with
+    epoch 3's weights (compared exactly with the state the network had when epoch 3 was scored)."""
+    scripted = iter([3.0, 2.0, 1.0, 1.5, 1.2, 0.5, 0.1])
+    states = []
+
+    def scored(network, *args):
+        states.append({k: v.clone() for k, v in network.state_dict().items()})
+        return next(scripted)
+
+    monkeypatch.setattr(train, "_validation_loss", scored)
     inputs, trajectories = tiny_regression()
-    config = TrainConfig(learning_rate=0.5, max_epochs=30, patience=2, batch_size=8)  # far too fast: diverges
+    config = TrainConfig(learning_rate=1e-2, max_epochs=30, patience=2, batch_size=8)
     generator, history = train_generator(default_config("gru", 9, 6), inputs, trajectories, config)
-    assert len(history) < 30
-    best, last = min(h.validation_loss for h in history), history[-1].validation_loss
-    assert last > 1.5 * best  # it got worse before it stopped …
-    # … and what comes back is the best epoch's network: its loss on the validation rows (the
-    # trainer's seeded split) is the best loss, not the last one.
-    validation = np.random.default_rng(config.seed).permutation(len(inputs))[: round(0.1 * len(inputs))]
-    n = generator.normaliser
-    error = ((n.outputs(generator.generate(inputs[validation])) - n.outputs(trajectories[validation])) ** 2).mean()
-    assert error == pytest.approx(best, rel=1e-4)
+    assert [h.validation_loss for h in history] == [3.0, 2.0, 1.0, 1.5, 1.2]
+    returned = generator.network.state_dict()
+    assert any(not torch.equal(states[2][k], states[4][k]) for k in returned)  # training did move the weights
+    for name, value in returned.items():
+        assert torch.equal(value, states[2][name]), name
 
 
 def test_a_cancel_raised_from_the_progress_callback_stops_training():

@@ -1,10 +1,10 @@
-import time
-
 import numpy as np
 import pytest
+import viser
 
 from server.live import free_port
-from server.view.actions import save_recording
+from server.view.actions import demo_shown, save_recording
+from server.view.view import TeachView
 from tests.api.conftest import make_client
 from tests.api.factories import prediction_body
 from tests.api.test_jobs import wait_for
@@ -59,29 +59,45 @@ def test_show_every_kind(trained):
     assert regions["visible_points"] > 0 and regions["left"] > 0 and regions["right"] > 0
 
 
-def test_the_view_replays_at_the_trajectorys_rate(trained):
+@pytest.fixture
+def stepped_view():
+    """A view of its own whose time moves only when the test steps it."""
+    view = TeachView(viser.ViserServer(port=free_port(), verbose=False), run_clock=False)
+    yield view
+    view.server.stop()
+
+
+STEPS = [k / 64 for k in range(65)]  # 1 s in steps exact in binary floating point
+
+
+def test_the_view_replays_at_the_trajectorys_rate(trained, stepped_view):
     client, _ = trained
-    view = client.app.state.view
     demo = client.get("/api/demos", params={"limit": 1}).json()["data"][0]
-    client.post("/api/view/show", json={"what": "demo", "id": demo["id"]})
-    view.playback.playing = True
-    time.sleep(1.0)
-    view.playback.playing = False
-    assert 35 <= view.playback.index <= 60  # ~1 s at 50 Hz (the loop ticks at 30-50 Hz)
+    with client.app.state.sessions() as session:
+        stepped_view.show(demo_shown(session, demo["id"]))
+    stepped_view.playback.playing = True
+    for now in STEPS:
+        stepped_view.step(now)
+    assert stepped_view.playback.time_s == 1.0 and stepped_view.playback.index == 50  # 1 s at 50 Hz
+    np.testing.assert_array_equal(stepped_view.arm_posture("left"), np.array(demo_samples(client, demo))[50])
 
 
-def test_recording_in_the_view_lands_as_a_demo_at_50_hz(trained):
+def demo_samples(client, demo) -> list:
+    return client.get(f"/api/demos/{demo['id']}").json()["samples"]
+
+
+def test_recording_in_the_view_lands_as_a_demo_at_50_hz(trained, stepped_view):
     client, _ = trained
-    view = client.app.state.view
+    view = stepped_view
     with view.lock:
         view.record_arm, view.recording = "left", []
     start = view.arm_posture("left")
-    for step in range(20):
-        view.set_arm("left", start + 0.01 * step)
-        time.sleep(0.05)
+    for k, now in enumerate(STEPS[:64]):  # offset so that no step falls on a 20 ms tick
+        view.set_arm("left", start + 0.001 * k)
+        view.step(0.003 + now)  # 0.003 … 0.987 s: ticks at 0.003 + 0.02 m, m = 0 … 49
     with view.lock:
         samples, view.recording = np.array(view.recording), None
-    assert 40 <= len(samples) <= 60  # ~1 s at 50 Hz
+    assert len(samples) == 50
     with client.app.state.sessions() as session:
         demo_id = save_recording(session, "left", samples, 50.0)
     demo = client.get(f"/api/demos/{demo_id}").json()
