@@ -2,24 +2,36 @@
 
 from __future__ import annotations
 
+import asyncio
 from contextlib import asynccontextmanager
 from pathlib import Path
 
 import viser
-from fastapi import FastAPI
+from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
+from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import func, select
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match, Mount
 
 from server.api import datasets, demos, jobs, models, recordings, robot, targets, templates, view
-from server.api.deps import SceneHolder
+from server.api.guard import Guard
+from server.api.job_events import JobWatcher
 from server.config import Settings
+from server.domain.errors import Conflict, NotFound
 from server.example_data import BUNDLED_EXAMPLE_DIR, import_data_dir
+from server.formats import FormatError
 from server.jobs.runner import JobRunner, mark_interrupted
+from server.robot.sim import SceneHolder
+from server.trained import NoModel
 from server.view.actions import add_teaching_gui
 from server.view.view import TeachView
 from storage.artifacts import ArtifactStore
-from storage.db import make_engine, session_factory, upgrade
+from storage.db import compact, make_engine, session_factory, upgrade
 from storage.models import Demo, Target
+
+COMPACT_EVERY_S = 15 * 60  # WAL checkpoint, and a VACUUM when much of the file is free pages
 
 WEBUI_DIR = Path(__file__).resolve().parent.parent / "webui"
 
@@ -27,10 +39,47 @@ WEBUI_DIR = Path(__file__).resolve().parent.parent / "webui"
 def start_view(settings: Settings, sessions, artifacts, holder) -> TeachView | None:
     if not settings.view:
         return None
-    server = viser.ViserServer(host=settings.host, port=settings.viser_port, label="teachbench", verbose=False)
+    server = viser.ViserServer(host=settings.viser_host, port=settings.viser_port, label="teachbench", verbose=False)
     view = TeachView(server)
-    add_teaching_gui(view, sessions, artifacts, holder)
+    add_teaching_gui(view, sessions, artifacts, holder, settings.token)
     return view
+
+
+async def keep_compact(engine) -> None:
+    while True:
+        await asyncio.to_thread(compact, engine)
+        await asyncio.sleep(COMPACT_EVERY_S)
+
+
+def allowed_methods(app: FastAPI, scope: dict) -> list[str]:
+    """The methods some API route takes at this scope's path (the static files' mount left out)."""
+    return [
+        method
+        for method in ("GET", "POST", "PUT", "PATCH", "DELETE")
+        if any(r.matches({**scope, "method": method})[0] == Match.FULL for r in app.routes if not isinstance(r, Mount))
+    ]
+
+
+def add_error_handlers(app: FastAPI) -> None:
+    """Domain refusals → 404/409/422 with the message as ``detail``; a 405 names every method
+    the path takes (Starlette's names only those of the first route that matched)."""
+    for error, status in ((NotFound, 404), (NoModel, 409), (Conflict, 409), (FormatError, 422)):
+
+        def handler(request: Request, exc: Exception, status: int = status) -> JSONResponse:
+            return JSONResponse({"detail": str(exc)}, status)
+
+        app.add_exception_handler(error, handler)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _(request: Request, exc: StarletteHTTPException):
+        if exc.status_code != 405:
+            return await http_exception_handler(request, exc)
+        methods = allowed_methods(app, request.scope)
+        if not methods and request.url.path.startswith("/api/"):
+            return JSONResponse({"detail": f"no API route {request.url.path}"}, 404)
+        methods = methods or ["GET", "HEAD"]  # the web UI's static files
+        detail = f"{request.method} is not allowed here (allowed: {', '.join(methods)})"
+        return JSONResponse({"detail": detail}, 405, headers={"Allow": ", ".join(methods)})
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -54,7 +103,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         runner = JobRunner(settings.db_url, str(settings.artifacts_dir), settings.workers)
         runner.start()
         app.state.view = start_view(settings, app.state.sessions, app.state.artifacts, app.state.scene)
+        app.state.job_watcher = JobWatcher(app.state.sessions)
+        app.state.job_watcher.start()
+        compacting = asyncio.create_task(keep_compact(engine))
         yield
+        compacting.cancel()
+        await app.state.job_watcher.close()
         if app.state.view is not None:
             app.state.view.close()
             app.state.view.server.stop()
@@ -64,9 +118,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app = FastAPI(title="teachbench", version="0.1.0", lifespan=lifespan)
     app.state.settings = settings
+    app.add_middleware(Guard, settings=settings)
+    add_error_handlers(app)
 
     @app.get("/api/health", tags=["health"])
-    def health() -> dict:
+    async def health() -> dict:  # on the event loop: answers even when every worker thread is busy
         return {
             "status": "ok",
             "example_data": settings.example,

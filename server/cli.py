@@ -44,6 +44,9 @@ def serve(
     host: Annotated[str | None, typer.Option(help="Address to listen on [TEACHBENCH_HOST; 127.0.0.1].")] = None,
     port: Annotated[int | None, typer.Option(help="HTTP port of the API and web UI [TEACHBENCH_PORT; 8000].")] = None,
     example: Annotated[bool, typer.Option(help="Serve the bundled example data set.")] = False,
+    view_host: Annotated[
+        str | None, typer.Option(help="Address of the 3D view [TEACHBENCH_VISER_HOST; 127.0.0.1], apart from --host.")
+    ] = None,
 ) -> None:
     """Run the web app: API and browser UI (http://HOST:PORT/)."""
     import uvicorn
@@ -51,9 +54,10 @@ def serve(
     from server.app import create_app
     from server.config import Settings
 
-    given = {"data_dir": data_dir, "host": host, "port": port, "example": example or None}
+    given = {"data_dir": data_dir, "host": host, "port": port, "example": example or None, "viser_host": view_host}
     settings = Settings(**{k: v for k, v in given.items() if v is not None})
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port)
+    # Open event streams would hold a graceful shutdown forever; after this many seconds they are cut.
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, timeout_graceful_shutdown=3)
 
 
 DataDirOption = Annotated[

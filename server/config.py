@@ -13,12 +13,15 @@ class Settings(BaseSettings):
     data_dir: Path = Path("data")
     host: str = "127.0.0.1"
     port: int = 8000
-    max_upload_mb: float = 20.0
+    max_upload_mb: float = 20.0  # per uploaded file, and for any body that is not multipart
+    max_request_mb: float = 200.0  # a whole multipart request (many files at once)
+    allowed_hosts: list[str] = ["127.0.0.1", "localhost", "::1"]  # Host names answered (plus `host`)
     example: bool = False  # load the bundled example data set into an empty database
     database_url: str | None = None  # default: sqlite:///<data_dir>/teachbench.db
     token: str | None = None  # when set, every write needs "Authorization: Bearer <token>"
     workers: int = 1  # job worker processes
     view: bool = True  # run the viser 3D view
+    viser_host: str = "127.0.0.1"  # the view's own address: loopback unless asked otherwise
     viser_port: int = 8080
 
     @property

@@ -9,6 +9,8 @@ from __future__ import annotations
 import csv
 import io
 import json
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +22,9 @@ from server.robot.kinematics import ARMS, Arm, arm_joint_names, arm_limits, head
 DEMO_FORMAT = "teachbench-demo/1"
 TARGET_FORMAT = "teachbench-target/1"
 LIMIT_TOLERANCE = 0.02  # rad: encoders read slightly past the nominal limits
+MIN_RATE_HZ, MAX_RATE_HZ = 1.0, 500.0  # NAOqi samples joints at up to 100 Hz
+MAX_DEMO_SECONDS = 30 * 60.0  # a demonstration (or recording) is at most 30 minutes long
+MAX_SAMPLES = int(MAX_DEMO_SECONDS * MAX_RATE_HZ)
 
 
 class FormatError(ValueError):
@@ -64,9 +69,11 @@ def validate_arm(value: Any, where: str) -> Arm:
 
 def validate_joint_array(arm: Arm, values: Any, where: str) -> np.ndarray:
     """Joint values → float array ``(T,5)``: finite and inside the arm's limits (small tolerance)."""
+    if isinstance(values, list | tuple) and len(values) > MAX_SAMPLES:
+        raise FormatError(f"{where}: {len(values)} samples is more than the {MAX_SAMPLES} accepted")
     try:
         array = np.atleast_2d(np.asarray(values, dtype=np.float64))
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise FormatError(f"{where}: joint values are not numbers ({exc})") from None
     if array.ndim != 2 or array.shape[1] != 5:
         raise FormatError(f"{where}: each sample needs exactly 5 joint values, got shape {array.shape}")
@@ -78,12 +85,24 @@ def validate_joint_array(arm: Arm, values: Any, where: str) -> np.ndarray:
     return array
 
 
-def validate_samples(arm: Arm, samples: Any, where: str) -> np.ndarray:
-    """A demonstration's samples → ``(T,5)`` with T ≥ 2, validated as ``validate_joint_array``."""
+def validate_samples(arm: Arm, samples: Any, where: str, rate_hz: float) -> np.ndarray:
+    """A demonstration's samples → ``(T,5)`` with 2 ≤ T ≤ 30 min at ``rate_hz``, validated as
+    ``validate_joint_array``."""
+    check_sample_count(len(samples) if isinstance(samples, list | tuple | np.ndarray) else 0, rate_hz, where)
     array = validate_joint_array(arm, samples, where)
     if len(array) < 2:
         raise FormatError(f"{where}: a demonstration needs at least 2 samples, got {len(array)}")
+    check_sample_count(len(array), rate_hz, where)
     return array
+
+
+def check_sample_count(count: int, rate_hz: float, where: str) -> None:
+    limit = int(MAX_DEMO_SECONDS * rate_hz)
+    if count > limit:
+        raise FormatError(
+            f"{where}: {count} samples at {rate_hz:g} Hz is longer than {MAX_DEMO_SECONDS / 60:g} minutes "
+            f"(at most {limit} samples)"
+        )
 
 
 def check_joint_limits(arm: Arm, q: np.ndarray, where: str) -> None:
@@ -103,8 +122,8 @@ def validate_rate(value: Any, where: str) -> float:
         rate = float(value)
     except (TypeError, ValueError):
         raise FormatError(f"{where}: rate_hz must be a number, got {value!r}") from None
-    if not np.isfinite(rate) or rate <= 0:
-        raise FormatError(f"{where}: rate_hz must be > 0, got {value!r}")
+    if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:  # also refuses NaN
+        raise FormatError(f"{where}: rate_hz must lie in {MIN_RATE_HZ:g}..{MAX_RATE_HZ:g} Hz, got {value!r}")
     return rate
 
 
@@ -159,18 +178,36 @@ def demo_to_json(demo: Demo) -> str:
     )
 
 
-def _demo_from_fields(fields: dict[str, Any], samples: Any, joints: list[str] | None, where: str) -> Demo:
+def _demo_from_fields(fields: dict[str, Any], samples: Any, joints: Any, where: str) -> Demo:
     arm = validate_arm(fields.get("arm"), where)
-    if joints is not None and list(joints) != arm_joint_names(arm):
-        raise FormatError(f"{where}: joint columns must be {arm_joint_names(arm)}, got {list(joints)}")
+    if joints is not None and (not isinstance(joints, list) or joints != arm_joint_names(arm)):
+        raise FormatError(f"{where}: joints must be the list {arm_joint_names(arm)}, got {joints!r:.200}")
+    rate = validate_rate(fields.get("rate_hz"), where)
     return Demo(
         arm=arm,
-        rate_hz=validate_rate(fields.get("rate_hz"), where),
-        samples=validate_samples(arm, samples, where),
+        rate_hz=rate,
+        samples=validate_samples(arm, samples, where, rate),
         task=str(fields.get("task") or "grasp-cube"),
         notes=str(fields.get("notes") or ""),
-        meta=dict(fields.get("meta") or {}),
+        meta=validate_meta(fields.get("meta"), where),
     )
+
+
+def validate_meta(value: Any, where: str) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise FormatError(f"{where}: meta must be an object, got {type(value).__name__}")
+    return value
+
+
+def _load_json(text: str, where: str) -> Any:
+    try:
+        return json.loads(text)
+    except RecursionError:
+        raise FormatError(f"{where}: JSON nested too deeply") from None
+    except ValueError as exc:  # JSONDecodeError, or an integer of thousands of digits
+        raise FormatError(f"{where}: not valid JSON ({exc})") from None
 
 
 def parse_demo_csv(text: str, where: str) -> Demo:
@@ -191,7 +228,12 @@ def parse_demo_csv(text: str, where: str) -> Demo:
                         meta[key] = value
         elif line.strip():
             body.append(line)
-    rows = list(csv.reader(body))
+    if len(body) > MAX_SAMPLES + 1:
+        raise FormatError(f"{where}: {len(body) - 1} samples is more than the {MAX_SAMPLES} accepted")
+    try:
+        rows = list(csv.reader(body))
+    except csv.Error as exc:  # e.g. a field longer than the csv module's limit
+        raise FormatError(f"{where}: not readable CSV ({exc})") from None
     if not rows:
         raise FormatError(f"{where}: no column header and no samples")
     columns, data = rows[0], rows[1:]
@@ -205,25 +247,62 @@ def parse_demo_csv(text: str, where: str) -> Demo:
 
 
 def parse_demo_json(text: str, where: str) -> Demo:
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise FormatError(f"{where}: not valid JSON ({exc})") from None
+    doc = _load_json(text, where)
     if not isinstance(doc, dict) or "samples" not in doc:
         raise FormatError(f"{where}: expected an object with 'arm', 'rate_hz' and 'samples'")
     return _demo_from_fields(doc, doc["samples"], doc.get("joints"), where)
 
 
-def parse_demo_npz(data: bytes, where: str) -> Demo:
+NPZ_SCALARS = ("arm", "rate_hz", "task")
+
+
+def _npz_members(data: bytes, where: str) -> dict[str, np.ndarray]:
+    """The demo's arrays from NPZ bytes, each member's declared dtype and shape checked before it
+    is inflated: a small archive cannot make us allocate gigabytes, and pickles are refused."""
     try:
-        with np.load(io.BytesIO(data), allow_pickle=False) as npz:
-            fields = {k: npz[k].item() for k in ("arm", "rate_hz", "task") if k in npz}
-            samples = npz.get("samples")
-    except (ValueError, OSError, KeyError) as exc:
-        raise FormatError(f"{where}: not a readable NPZ archive ({exc})") from None
-    if samples is None:
+        archive = zipfile.ZipFile(io.BytesIO(data))
+    except zipfile.BadZipFile:
+        raise FormatError(f"{where}: not an NPZ archive (an .npz file is a zip of .npy arrays)") from None
+    arrays = {}
+    with archive:
+        for info in archive.infolist():
+            name = info.filename.removesuffix(".npy")
+            if name not in (*NPZ_SCALARS, "samples"):
+                continue
+            try:
+                with archive.open(info) as member:
+                    version = np.lib.format.read_magic(member)
+                    if version == (1, 0):
+                        shape, _, dtype = np.lib.format.read_array_header_1_0(member)
+                    elif version == (2, 0):
+                        shape, _, dtype = np.lib.format.read_array_header_2_0(member)
+                    else:
+                        raise FormatError(f"{where}: {name}: .npy format version {version} is not supported")
+                    if dtype.hasobject:
+                        raise FormatError(f"{where}: {name}: object arrays (pickles) are refused")
+                    size = int(np.prod(shape, dtype=np.int64)) if shape else 1
+                    if name == "samples":
+                        if dtype.kind not in "fiu" or len(shape) != 2 or shape[1] != 5:
+                            raise FormatError(f"{where}: samples must be numbers of shape (T, 5), got {dtype} {shape}")
+                        if shape[0] > MAX_SAMPLES:
+                            raise FormatError(f"{where}: {shape[0]} samples is more than the {MAX_SAMPLES} accepted")
+                    elif size != 1 or dtype.itemsize > 1024:
+                        raise FormatError(f"{where}: {name} must be a single short value, got {dtype} {shape}")
+                with archive.open(info) as member:
+                    arrays[name] = np.lib.format.read_array(member, allow_pickle=False)
+            except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, NotImplementedError) as exc:
+                if isinstance(exc, FormatError):
+                    raise
+                raise FormatError(f"{where}: {name}: unreadable ({exc})") from None
+    return arrays
+
+
+def parse_demo_npz(data: bytes, where: str) -> Demo:
+    arrays = _npz_members(data, where)
+    if "samples" not in arrays:
         raise FormatError(f"{where}: the NPZ archive has no 'samples' array")
-    return _demo_from_fields(fields, samples, None, where)
+    fields = {k: arrays[k].item() for k in NPZ_SCALARS if k in arrays}
+    return _demo_from_fields(fields, arrays["samples"], None, where)
 
 
 def parse_demo(name: str, data: bytes) -> Demo:
@@ -271,10 +350,7 @@ def target_to_json(target: Target) -> str:
 
 
 def parse_target(text: str, where: str) -> Target:
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise FormatError(f"{where}: not valid JSON ({exc})") from None
+    doc = _load_json(text, where)
     if not isinstance(doc, dict):
         raise FormatError(f"{where}: expected a JSON object")
     arm = validate_arm(doc.get("arm"), where)
@@ -290,7 +366,7 @@ def parse_target(text: str, where: str) -> Target:
         joints=joints,
         observations=[validate_observation(o, f"{where}: observation {i}") for i, o in enumerate(observations)],
         notes=str(doc.get("notes") or ""),
-        meta=dict(doc.get("meta") or {}),
+        meta=validate_meta(doc.get("meta"), where),
     )
 
 

@@ -32,10 +32,37 @@ def make_engine(url: str) -> Engine:
 def upgrade(engine: Engine) -> None:
     config = Config()
     config.set_main_option("script_location", str(MIGRATIONS))
-    with engine.begin() as connection:
-        config.attributes["connection"] = connection
-        command.upgrade(config, "head")
+    sqlite = engine.dialect.name == "sqlite"
+    with engine.connect() as connection:
+        if sqlite:
+            # Migrations rebuild tables; with foreign keys on, dropping the old copy would cascade
+            # deletes and null links. SQLite only changes this pragma outside a transaction.
+            connection.exec_driver_sql("PRAGMA foreign_keys=OFF")
+            connection.commit()
+        with connection.begin():
+            config.attributes["connection"] = connection
+            command.upgrade(config, "head")
+            if sqlite and connection.exec_driver_sql("PRAGMA foreign_key_check").first() is not None:
+                raise RuntimeError("the migrated database has dangling references; nothing was changed")
+        if sqlite:
+            connection.exec_driver_sql("PRAGMA foreign_keys=ON")
+            connection.commit()
 
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(engine, expire_on_commit=False)
+
+
+def compact(engine: Engine, free_fraction: float = 0.25) -> dict[str, int]:
+    """Give space back on SQLite: fold the WAL into the file and truncate it; VACUUM when more than
+    ``free_fraction`` of the file is free pages (after deletes). Returns the page counts seen."""
+    if engine.dialect.name != "sqlite":
+        return {}
+    with engine.connect() as connection:
+        connection.exec_driver_sql("PRAGMA wal_checkpoint(TRUNCATE)")
+        pages = connection.exec_driver_sql("PRAGMA page_count").scalar() or 0
+        free = connection.exec_driver_sql("PRAGMA freelist_count").scalar() or 0
+        if pages and free / pages > free_fraction:
+            connection.exec_driver_sql("VACUUM")
+            connection.exec_driver_sql("PRAGMA wal_checkpoint(TRUNCATE)")
+        return {"pages": int(pages), "free_pages": int(free)}

@@ -6,7 +6,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import JSON, ForeignKey, LargeBinary, String, Text
+from sqlalchemy import JSON, DateTime, ForeignKey, LargeBinary, String, Text, TypeDecorator
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 from storage.arrays import decode_array, encode_array
@@ -16,8 +16,25 @@ def now() -> datetime:
     return datetime.now(UTC)
 
 
+class UTCDateTime(TypeDecorator):
+    """Timestamps stored in UTC and always read back timezone-aware (SQLite drops the zone)."""
+
+    impl = DateTime
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect) -> datetime | None:
+        if value is not None and value.tzinfo is not None:
+            value = value.astimezone(UTC).replace(tzinfo=None)
+        return value
+
+    def process_result_value(self, value: datetime | None, dialect) -> datetime | None:
+        return value.replace(tzinfo=UTC) if value is not None and value.tzinfo is None else value
+
+
 class Base(DeclarativeBase):
-    type_annotation_map = {dict[str, Any]: JSON, list[Any]: JSON}
+    type_annotation_map = {dict[str, Any]: JSON, list[Any]: JSON, datetime: UTCDateTime}
+    # SQLite reuses the largest rowid after a delete without AUTOINCREMENT; ids must never come back.
+    __table_args__ = {"sqlite_autoincrement": True}
 
 
 class ArrayColumns:
@@ -48,6 +65,15 @@ class Demo(ArrayColumns, Base):
     segments: Mapped[list[Any]] = mapped_column(default=list)  # [{name, start_s, end_s}]
     meta: Mapped[dict[str, Any]] = mapped_column(default=dict)
     created_at: Mapped[datetime] = mapped_column(default=now)
+    # Kept beside the samples so that listing never decodes them.
+    sample_count: Mapped[int] = mapped_column(default=0)
+    duration_s: Mapped[float] = mapped_column(default=0.0)
+
+    @ArrayColumns.array.setter  # type: ignore[attr-defined]
+    def array(self, values: np.ndarray) -> None:
+        self.data, self.shape = encode_array(values)
+        self.sample_count = int(np.shape(values)[0])
+        self.duration_s = (self.sample_count - 1) / self.rate_hz
 
 
 class Recording(Base):
@@ -62,16 +88,16 @@ class Recording(Base):
     status: Mapped[str] = mapped_column(String(16), default="open")  # open|finished|discarded
     demo_id: Mapped[int | None] = mapped_column(ForeignKey("demo.id", ondelete="SET NULL"))
     created_at: Mapped[datetime] = mapped_column(default=now)
-    chunks: Mapped[list[RecordingChunk]] = relationship(
-        back_populates="recording", cascade="all, delete-orphan", order_by="RecordingChunk.seq"
-    )
+    # Counted as chunks arrive, so an append or a listing never loads the chunks themselves.
+    chunk_count: Mapped[int] = mapped_column(default=0)
+    sample_count: Mapped[int] = mapped_column(default=0)
 
 
 class RecordingChunk(ArrayColumns, Base):
     __tablename__ = "recording_chunk"
+    __table_args__ = {}  # a composite key: no rowid alias to protect
     recording_id: Mapped[int] = mapped_column(ForeignKey("recording.id", ondelete="CASCADE"), primary_key=True)
     seq: Mapped[int] = mapped_column(primary_key=True)
-    recording: Mapped[Recording] = relationship(back_populates="chunks")
 
 
 class Target(ArrayColumns, Base):

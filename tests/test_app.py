@@ -8,10 +8,14 @@ from server.app import create_app
 from server.config import Settings
 from server.robot.vision import decode_image
 
+BASE = "http://127.0.0.1"  # a Host the server answers
+
 
 @pytest.fixture
 def client(tmp_path):
-    with TestClient(create_app(Settings(data_dir=tmp_path / "data", example=True, workers=0, view=False))) as c:
+    with TestClient(
+        create_app(Settings(data_dir=tmp_path / "data", example=True, workers=0, view=False)), base_url=BASE
+    ) as c:
         yield c
 
 
@@ -41,7 +45,7 @@ def test_bad_requests_name_the_problem(client):
 
 def test_upload_limit(tmp_path):
     settings = Settings(data_dir=tmp_path, max_upload_mb=0.001, workers=0, view=False)
-    with TestClient(create_app(settings)) as c:
+    with TestClient(create_app(settings), base_url=BASE) as c:
         big = io.BytesIO(np.zeros(5000, np.uint8).tobytes())
         response = c.post("/api/robot/detect", files={"image": ("big.png", big, "image/png")})
     assert response.status_code == 413
@@ -54,6 +58,8 @@ def test_the_example_data_is_loaded_once_and_the_web_ui_served(tmp_path, client)
     first = targets["data"][0]
     image = client.get(f"/api/targets/{first['id']}/observations/{first['observations'][0]['id']}/image")
     assert image.status_code == 200 and image.content[:4] == b"\x89PNG"
-    with TestClient(create_app(Settings(data_dir=tmp_path / "data", example=True, workers=0, view=False))) as again:
+    with TestClient(
+        create_app(Settings(data_dir=tmp_path / "data", example=True, workers=0, view=False)), base_url=BASE
+    ) as again:
         assert again.get("/api/demos").json()["count"] == 96  # not loaded twice
     assert "teachbench" in client.get("/").text

@@ -49,10 +49,10 @@ def test_demo_round_trips_through_csv_json_and_npz(arm):
         (lambda d: d.update(samples=[[0.1] * 4] * 3), "exactly 5 joint values"),
         (lambda d: d["samples"][2].__setitem__(1, float("nan")), "not finite"),
         (lambda d: d["samples"][1].__setitem__(0, 3.0), "LShoulderPitch = 3.0000 rad at sample 1 is outside"),
-        (lambda d: d.update(rate_hz=0), "rate_hz must be > 0"),
+        (lambda d: d.update(rate_hz=0), "rate_hz must lie in 1..500 Hz"),
         (lambda d: d.update(arm="middle"), "arm must be 'left' or 'right'"),
         (lambda d: d.update(samples=d["samples"][:1]), "at least 2 samples"),
-        (lambda d: d.update(joints=["a", "b", "c", "d", "e"]), "joint columns must be"),
+        (lambda d: d.update(joints=["a", "b", "c", "d", "e"]), "joints must be the list"),
     ],
 )
 def test_bad_demo_files_name_the_problem(mutate, message):

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter
 from fastapi.responses import FileResponse
 
-from server.api.deps import ArtifactsDep, SessionDep, get_or_404, require_token
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep, get_or_404
 from server.api.schemas import DatasetPublic
 from storage.models import Dataset
 
-router = APIRouter(prefix="/api/datasets", tags=["datasets"], dependencies=[Depends(require_token)])
+router = APIRouter(prefix="/api/datasets", tags=["datasets"], responses=ERRORS)
 
 
 @router.get("", response_model=list[DatasetPublic])

@@ -1,29 +1,43 @@
-"""Shared request dependencies: settings, the database session, artefacts, the scene, the token.
+"""Shared request dependencies: settings, the database session, artefacts, the scene; the error
+responses every route can give.
 
-``SessionDep`` is the only place a request gets a database session from.
+``SessionDep`` is the only place a request gets a database session from. The token, the Host and
+the Origin are checked before any route runs (``server.api.guard``).
 """
 
 from __future__ import annotations
 
-import hmac
-import threading
 from collections.abc import Iterator
-from typing import Annotated
+from typing import Annotated, Any
 
-from fastapi import Depends, HTTPException, Request
+from fastapi import Depends, HTTPException, Request, UploadFile
+from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
 from server.config import Settings
-from server.robot.sim import Scene
+from server.domain.errors import get_or_raise
+from server.robot.sim import Scene, SceneHolder
 from storage.artifacts import ArtifactStore
 
 
-class SceneHolder:
-    """One pybullet scene per app; pybullet clients are not thread-safe, so requests take turns."""
+class ErrorPublic(BaseModel):
+    """Every 4xx: ``detail`` names the problem (a list of field errors when the body's shape is wrong)."""
 
-    def __init__(self) -> None:
-        self.scene = Scene()
-        self.lock = threading.Lock()
+    detail: str | list[dict[str, Any]]
+
+
+ERRORS: dict[int | str, dict[str, Any]] = {
+    code: {"model": ErrorPublic, "description": text}
+    for code, text in (
+        (400, "Bad request"),
+        (401, "A write without the configured bearer token"),
+        (403, "A write from another origin, or a request for another host"),
+        (404, "No such item"),
+        (409, "Conflicts with the stored state"),
+        (413, "Too large"),
+        (422, "Invalid input; detail names the field and the problem"),
+    )
+}
 
 
 def get_settings(request: Request) -> Settings:
@@ -45,35 +59,19 @@ def get_scene(request: Request) -> Iterator[Scene]:
         yield holder.scene
 
 
-def require_token(request: Request) -> None:
-    """Writes need the bearer token when one is configured; reads never do."""
-    token = request.app.state.settings.token
-    if not token or request.method in ("GET", "HEAD", "OPTIONS"):
-        return
-    given = request.headers.get("authorization", "")
-    if not hmac.compare_digest(given.encode(), f"Bearer {token}".encode()):
-        raise HTTPException(401, "this server needs 'Authorization: Bearer <token>' for writes")
-
-
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 SessionDep = Annotated[Session, Depends(get_db)]
 ArtifactsDep = Annotated[ArtifactStore, Depends(get_artifacts)]
 SceneDep = Annotated[Scene, Depends(get_scene)]
 
-
-def get_or_404(session: Session, table: type, item_id: int):
-    if not 0 < item_id < 2**63:  # beyond the database's integers: cannot exist
-        raise HTTPException(404, f"no {table.__tablename__} with id {item_id}")
-    row = session.get(table, item_id)
-    if row is None:
-        raise HTTPException(404, f"no {table.__tablename__} with id {item_id}")
-    return row
+get_or_404 = get_or_raise  # NotFound is answered with 404
 
 
-async def read_upload(upload, settings: Settings, field: str) -> bytes:
-    """An uploaded file's bytes; 413 naming ``field`` if it is over the upload limit."""
+def read_upload(upload: UploadFile, settings: Settings, field: str) -> bytes:
+    """An uploaded file's bytes (call from a sync route: it reads the spooled file); 413 naming
+    ``field`` if it is over the upload limit."""
     limit = int(settings.max_upload_mb * 1024 * 1024)
-    data = await upload.read(limit + 1)
+    data = upload.file.read(limit + 1)
     if len(data) > limit:
         raise HTTPException(413, f"{field}: larger than the {settings.max_upload_mb:g} MB upload limit")
     return data

@@ -1,30 +1,27 @@
-"""Background jobs: submit (validated), list, detail, cancel, retry, live events (SSE)."""
+"""Background jobs: submit (validated), list, detail, cancel, retry, delete, live events (SSE)."""
 
 from __future__ import annotations
 
-import asyncio
-import json
 from datetime import UTC, datetime
+from typing import Literal
 
-from fastapi import APIRouter, Depends, HTTPException, Query, Request
+from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
 from sqlalchemy import func, select
 
-from server.api.deps import SessionDep, get_or_404, require_token
+from server.api.deps import ERRORS, SessionDep, get_or_404
 from server.api.schemas import JobCreate, JobDetail, JobPublic, JobsPublic
 from server.jobs.kinds import validate_params
 from server.jobs.runner import TERMINAL
 from storage.models import Job
 
-router = APIRouter(prefix="/api/jobs", tags=["jobs"], dependencies=[Depends(require_token)])
+router = APIRouter(prefix="/api/jobs", tags=["jobs"], responses=ERRORS)
+JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled", "interrupted"]
 
 
 @router.post("", response_model=JobDetail, status_code=201)
 def submit_job(body: JobCreate, session: SessionDep) -> Job:
-    try:
-        params = validate_params(body.kind, body.params)
-    except ValueError as error:
-        raise HTTPException(422, str(error)) from None
+    params = validate_params(body.kind, body.params)
     job = Job(kind=body.kind, params=params, log=[f"queued {body.kind}"])
     session.add(job)
     session.commit()
@@ -34,7 +31,7 @@ def submit_job(body: JobCreate, session: SessionDep) -> Job:
 @router.get("", response_model=JobsPublic)
 def list_jobs(
     session: SessionDep,
-    status: str | None = None,
+    status: JobStatus | None = None,
     offset: int = Query(0, ge=0, le=10**9),
     limit: int = Query(50, ge=1, le=500),
 ) -> JobsPublic:
@@ -73,23 +70,24 @@ def retry_job(job_id: int, session: SessionDep) -> Job:
     return job
 
 
-@router.get("/{job_id}/events")
-async def job_events(job_id: int, request: Request, session: SessionDep) -> StreamingResponse:
+@router.delete("/{job_id}", status_code=204)
+def delete_job(job_id: int, session: SessionDep) -> None:
+    """Forget a job that is not running (what it made stays: models and datasets keep no link)."""
+    job = get_or_404(session, Job, job_id)
+    if job.status == "running":
+        raise HTTPException(409, f"job {job_id} is running: cancel it first")
+    session.delete(job)
+    session.commit()
+
+
+@router.get(
+    "/{job_id}/events",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"text/event-stream": {}}, "description": "the job's state at each change"}},
+)
+async def job_events(job_id: int, request: Request) -> StreamingResponse:
     """Server-Sent Events: the job's state whenever it changes, until it ends."""
-    get_or_404(session, Job, job_id)
-    sessions = request.app.state.sessions
-
-    async def stream():
-        last = None
-        while not await request.is_disconnected():
-            with sessions() as s:
-                job = JobDetail.model_validate(s.get(Job, job_id)).model_dump(mode="json")
-            state = json.dumps(job)
-            if state != last:
-                last = state
-                yield f"event: job\ndata: {state}\n\n"
-            if job["status"] in TERMINAL:
-                return
-            await asyncio.sleep(0.5)
-
-    return StreamingResponse(stream(), media_type="text/event-stream")
+    watcher = request.app.state.job_watcher
+    if not 0 < job_id < 2**63 or not await watcher.exists(job_id):
+        raise HTTPException(404, f"no job with id {job_id}")
+    return StreamingResponse(watcher.events(job_id), media_type="text/event-stream")

@@ -4,23 +4,17 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
-from fastapi import APIRouter, Depends, HTTPException
+from fastapi import APIRouter, HTTPException
 from fastapi.responses import FileResponse
 from sqlalchemy import func, select
 
-from server.api.deps import ArtifactsDep, SessionDep, get_or_404, require_token
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep, get_or_404
 from server.api.schemas import ModelPublic, ModelsPublic, PredictRequest, PredictResponse
-from server.formats import FormatError, validate_joint_array, validate_observation
-from server.learning.dataset import observation_features
-from server.learning.safety import check_trajectory
-from server.robot.camera import CameraModel
-from server.robot.kinematics import ARMS
-from server.trained import NoModel, latest_policy, latest_selector
+from server.domain import predict as prediction
 from storage.models import Model
 
-router = APIRouter(prefix="/api/models", tags=["models"], dependencies=[Depends(require_token)])
-predict_router = APIRouter(prefix="/api/predict", tags=["predict"], dependencies=[Depends(require_token)])
+router = APIRouter(prefix="/api/models", tags=["models"], responses=ERRORS)
+predict_router = APIRouter(prefix="/api/predict", tags=["predict"], responses=ERRORS)
 
 
 @router.get("", response_model=ModelsPublic)
@@ -73,27 +67,6 @@ def delete_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep) ->
 @predict_router.post("", response_model=PredictResponse)
 def predict(body: PredictRequest, session: SessionDep, artifacts: ArtifactsDep) -> PredictResponse:
     """SVM chooses the arm; that arm's newest GRU makes the trajectory; the safety filter checks it."""
-    try:
-        observation = validate_observation(body.model_dump(), "observation")
-        joints = {arm: validate_joint_array(arm, [getattr(body, f"{arm}_joints")], f"{arm}_joints")[0] for arm in ARMS}
-    except FormatError as error:
-        raise HTTPException(422, str(error)) from None
-    row = np.array([[observation.cx, observation.cy, observation.head_pitch, observation.head_yaw]])
-    try:
-        selector, selector_row = latest_selector(session, artifacts)
-        arm = ARMS[int(selector.predict(row)[0])]
-        policy, generator_row = latest_policy(session, artifacts, arm)
-    except NoModel as error:
-        raise HTTPException(409, str(error)) from None
-    features = observation_features(row, policy.mode, CameraModel())[0]
-    waypoints = policy.generator.generate(np.concatenate([features, joints[arm]])[None])[0]
-    waypoints[0] = joints[arm]
-    safe, report = check_trajectory(arm, waypoints, policy.duration_s)
-    return PredictResponse(
-        arm=arm,
-        trajectory=safe.tolist(),
-        duration_s=report.duration_s,
-        safety=report.as_dict(),
-        generator_id=generator_row.id,
-        selector_id=selector_row.id,
-    )
+    observation = body.model_dump(include={"cx", "cy", "head_pitch", "head_yaw"})
+    made = prediction.predict(session, artifacts, observation, {"left": body.left_joints, "right": body.right_joints})
+    return PredictResponse(**{**made.__dict__, "trajectory": made.trajectory.tolist()})

@@ -7,14 +7,14 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query, Response, UploadFile
 from pydantic import BaseModel
 
-from server.api.deps import SceneDep, SettingsDep, read_upload
+from server.api.deps import ERRORS, SceneDep, SettingsDep, read_upload
 from server.robot import workbench as wb
 from server.robot.camera import RESOLUTIONS, CameraModel
 from server.robot.kinematics import ARMS, arm_joint_names, arm_limits, head_limits
 from server.robot.sim import AWAY
 from server.robot.vision import MarkDetection, decode_image, detect_mark, encode_png
 
-router = APIRouter(prefix="/api/robot", tags=["robot"])
+router = APIRouter(prefix="/api/robot", tags=["robot"], responses=ERRORS)
 
 
 class ArmPublic(BaseModel):
@@ -84,9 +84,9 @@ def render_camera(
 
 
 @router.post("/detect", response_model=MarkPublic)
-async def detect(image: UploadFile, settings: SettingsDep) -> MarkPublic:
+def detect(image: UploadFile, settings: SettingsDep) -> MarkPublic:
     """Detect the red mark in an uploaded PNG/JPEG; 422 with the reason if there is none."""
-    found = mark_in_image(await read_upload(image, settings, "image"))
+    found = mark_in_image(read_upload(image, settings, "image"))
     return MarkPublic(**found.__dict__)
 
 

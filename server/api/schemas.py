@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator
 
 ArmName = Literal["left", "right"]
 DemoStatus = Literal["new", "accepted", "rejected"]
@@ -82,13 +82,14 @@ class RecordingChunkIn(BaseModel):
 
 
 class RecordingPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
     id: int
     arm: str
     rate_hz: float
     source: str
     status: str
-    chunks: int
-    samples: int
+    chunks: int = Field(validation_alias=AliasChoices("chunks", "chunk_count"))
+    samples: int = Field(validation_alias=AliasChoices("samples", "sample_count"))
     demo_id: int | None
 
 
@@ -135,7 +136,7 @@ class TargetsPublic(BaseModel):
 
 
 class TemplateCreate(BaseModel):
-    demo_ids: list[int] = Field(min_length=1)
+    demo_ids: list[Annotated[int, Field(gt=0, lt=2**63)]] = Field(min_length=1, max_length=10_000)
     method: Literal["mean", "dtw"] = "mean"
 
 

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import uuid
 
-from fastapi import APIRouter, Depends, Form, HTTPException, Query, UploadFile
+from fastapi import APIRouter, Form, HTTPException, Query, UploadFile
 from fastapi.responses import FileResponse
 from sqlalchemy import func, select
 
-from server.api.deps import ArtifactsDep, SessionDep, SettingsDep, get_or_404, read_upload, require_token
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SettingsDep, get_or_404, read_upload
 from server.api.robot import mark_in_image
 from server.api.schemas import (
     ObservationPublic,
@@ -20,7 +20,7 @@ from server.api.schemas import (
 from server.formats import FormatError, validate_joint_array, validate_observation
 from storage.models import Observation, Target
 
-router = APIRouter(prefix="/api/targets", tags=["targets"], dependencies=[Depends(require_token)])
+router = APIRouter(prefix="/api/targets", tags=["targets"], responses=ERRORS)
 
 
 def target_public(target: Target) -> TargetPublic:
@@ -95,7 +95,7 @@ def delete_target(target_id: int, session: SessionDep, artifacts: ArtifactsDep) 
 
 
 @router.post("/{target_id}/observations", response_model=ObservationPublic, status_code=201)
-async def add_observation(
+def add_observation(
     target_id: int,
     session: SessionDep,
     settings: SettingsDep,
@@ -115,7 +115,7 @@ async def add_observation(
             {"cx": cx, "cy": cy, "head_pitch": head_pitch, "head_yaw": head_yaw}, "observation"
         )
     else:
-        data = await read_upload(image, settings, "image")
+        data = read_upload(image, settings, "image")
         found = mark_in_image(data)
         values = {"cx": found.cx, "cy": found.cy, "head_pitch": head_pitch, "head_yaw": head_yaw}
         observation = new_observation(values, "observation", detected=True)
@@ -127,9 +127,26 @@ async def add_observation(
     return ObservationPublic.model_validate(observation)
 
 
+@router.delete("/{target_id}/observations/{observation_id}", status_code=204)
+def delete_observation(target_id: int, observation_id: int, session: SessionDep, artifacts: ArtifactsDep) -> None:
+    observation = _observation_of(session, target_id, observation_id)
+    image = observation.image
+    session.delete(observation)
+    session.commit()
+    if image:
+        artifacts.remove(image)
+
+
+def _observation_of(session, target_id: int, observation_id: int) -> Observation:
+    observation = get_or_404(session, Observation, observation_id)
+    if observation.target_id != target_id:
+        raise HTTPException(404, f"target {target_id} has no observation {observation_id}")
+    return observation
+
+
 @router.get("/{target_id}/observations/{observation_id}/image")
 def observation_image(target_id: int, observation_id: int, session: SessionDep, artifacts: ArtifactsDep):
-    observation = get_or_404(session, Observation, observation_id)
-    if observation.target_id != target_id or not observation.image:
+    observation = _observation_of(session, target_id, observation_id)
+    if not observation.image:
         raise HTTPException(404, f"observation {observation_id} of target {target_id} has no image")
     return FileResponse(artifacts.path(observation.image))

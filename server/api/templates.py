@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, HTTPException
+from fastapi import APIRouter, HTTPException
 
-from server.api.deps import SessionDep, get_or_404, require_token
+from server.api.deps import ERRORS, SessionDep, get_or_404
 from server.api.schemas import TemplateCreate, TemplatePublic
 from server.learning.template import average_template
 from storage.models import Demo, Template
 
-router = APIRouter(prefix="/api/templates", tags=["templates"], dependencies=[Depends(require_token)])
+router = APIRouter(prefix="/api/templates", tags=["templates"], responses=ERRORS)
 
 
 def template_public(t: Template) -> TemplatePublic:

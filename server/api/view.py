@@ -5,17 +5,16 @@ from __future__ import annotations
 from typing import Literal
 
 import numpy as np
-from fastapi import APIRouter, Depends, HTTPException, Request
+from fastapi import APIRouter, HTTPException, Request
 from pydantic import BaseModel, Field
 
-from server.api.deps import ArtifactsDep, SessionDep, require_token
-from server.api.models import predict
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep
 from server.api.schemas import PredictRequest
-from server.trained import NoModel
+from server.domain.predict import predict
 from server.view import actions
 from server.view.view import Shown, TeachView, Track
 
-router = APIRouter(prefix="/api/view", tags=["view"], dependencies=[Depends(require_token)])
+router = APIRouter(prefix="/api/view", tags=["view"], responses=ERRORS)
 
 
 class ShowRequest(BaseModel):
@@ -38,36 +37,25 @@ def show(body: ShowRequest, request: Request, session: SessionDep, artifacts: Ar
     view = _view(request)
     if body.what != "prediction" and body.id is None:
         raise HTTPException(422, f"id: showing a {body.what} needs its id")
-    try:
-        if body.what == "demo":
-            shown = actions.demo_shown(session, body.id)  # type: ignore[arg-type]
-        elif body.what == "template":
-            shown = actions.template_shown(session, body.id)  # type: ignore[arg-type]
-        elif body.what == "dataset":
-            shown = actions.dataset_shown(session, artifacts, body.id, body.rows)  # type: ignore[arg-type]
-        elif body.what == "model":
-            shown = actions.model_shown(session, artifacts, body.id, body.count, np.random.default_rng(0))  # type: ignore[arg-type]
-        else:
-            if body.prediction is None:
-                raise HTTPException(422, "prediction: give the observation and both arms' joints")
-            result = predict(body.prediction, session, artifacts)
-            rate = (len(result.trajectory) - 1) / result.duration_s
-            shown = Shown(
-                f"prediction ({result.arm} arm)", rate, [Track(result.arm, np.array(result.trajectory), "prediction")]
-            )  # type: ignore[arg-type]
-    except LookupError as error:
-        raise HTTPException(409 if isinstance(error, NoModel) else 404, str(error)) from None
-    except ValueError as error:
-        raise HTTPException(422, str(error)) from None
+    if body.what == "demo":
+        shown = actions.demo_shown(session, body.id)  # type: ignore[arg-type]
+    elif body.what == "template":
+        shown = actions.template_shown(session, body.id)  # type: ignore[arg-type]
+    elif body.what == "dataset":
+        shown = actions.dataset_shown(session, artifacts, body.id, body.rows)  # type: ignore[arg-type]
+    elif body.what == "model":
+        shown = actions.model_shown(session, artifacts, body.id, body.count, np.random.default_rng(0))  # type: ignore[arg-type]
+    else:
+        if body.prediction is None:
+            raise HTTPException(422, "prediction: give the observation and both arms' joints")
+        asked = body.prediction
+        observation = asked.model_dump(include={"cx", "cy", "head_pitch", "head_yaw"})
+        result = predict(session, artifacts, observation, {"left": asked.left_joints, "right": asked.right_joints})
+        rate = (len(result.trajectory) - 1) / result.duration_s
+        shown = Shown(f"prediction ({result.arm} arm)", rate, [Track(result.arm, result.trajectory, "prediction")])
     return view.show(shown)
 
 
 @router.post("/regions")
 def regions(request: Request, session: SessionDep, artifacts: ArtifactsDep) -> dict:
-    view = _view(request)
-    try:
-        return actions.show_regions(view, session, artifacts)
-    except LookupError as error:
-        raise HTTPException(409, str(error)) from None
-    except ValueError as error:
-        raise HTTPException(422, str(error)) from None
+    return actions.show_regions(_view(request), session, artifacts)

@@ -14,6 +14,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.formats import FormatError
 from server.learning.checkpoint import save_generator, save_hand_selector
 from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES, ArmData, arm_data_from_records, training_set
 from server.learning.generators import GENERATOR_KINDS
@@ -67,26 +68,51 @@ CHOICES = {
 }
 
 
+# Inclusive bounds of every number a job takes: far beyond sensible values, short of absurd ones.
+BOUNDS: dict[str, tuple[float, float]] = {
+    "rows": (1, 2_000_000),
+    "epochs": (1, 10_000),
+    "batch_size": (1, 65_536),
+    "learning_rate": (1e-7, 1.0),
+    "patience": (1, 10_000),
+    "max_minutes": (0.05, 24 * 60),
+    "fold": (0, 99),
+    "interpolate": (0, 1_000_000),
+    "off_grid": (0, 1_000),
+    "seed": (0, 2**32 - 1),
+}
+MAX_MODEL_IDS = 100
+
+
 def validate_params(kind: str, params: dict[str, Any]) -> dict[str, Any]:
-    """The job's parameters with defaults filled in; ValueError names a bad one."""
+    """The job's parameters with defaults filled in, every value's type and range checked;
+    FormatError (a ValueError) names a bad one."""
     defaults = DEFAULTS[kind]
     unknown = set(params) - set(defaults)
     if unknown:
-        raise ValueError(f"params: unknown {sorted(unknown)} for a {kind} job (known: {sorted(defaults)})")
+        raise FormatError(f"params: unknown {sorted(unknown)[:10]} for a {kind} job (known: {sorted(defaults)})")
     merged = {**defaults, **params}
     for key, value in merged.items():
-        if key in CHOICES and value not in CHOICES[key]:
-            raise ValueError(f"params.{key}: {value!r} is not one of {CHOICES[key]}")
         default = defaults[key]
-        if isinstance(default, bool) and not isinstance(value, bool):
-            raise ValueError(f"params.{key}: must be true or false")
-        if isinstance(default, int | float) and not isinstance(default, bool):
-            if not isinstance(value, int | float) or isinstance(value, bool) or not np.isfinite(value) or value < 0:
-                raise ValueError(f"params.{key}: must be a non-negative number, got {value!r}")
+        if key in CHOICES:
+            if not isinstance(value, str) or value not in CHOICES[key]:
+                raise FormatError(f"params.{key}: {value!r:.100} is not one of {CHOICES[key]}")
+        elif isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise FormatError(f"params.{key}: must be true or false")
+        elif isinstance(default, int | float):
+            lo, hi = BOUNDS[key]
+            if not isinstance(value, int | float) or isinstance(value, bool) or not lo <= value <= hi:
+                raise FormatError(f"params.{key}: must be a number in {lo:g}..{hi:g}, got {value!r:.100}")
+            if isinstance(default, int) and value != int(value):
+                raise FormatError(f"params.{key}: must be a whole number, got {value!r}")
             merged[key] = type(default)(value)
-    for key in ("rows", "epochs", "batch_size"):
-        if key in merged and merged[key] < 1:
-            raise ValueError(f"params.{key}: must be at least 1")
+        elif key == "model_ids" and (
+            not isinstance(value, list)
+            or len(value) > MAX_MODEL_IDS
+            or not all(isinstance(i, int) and not isinstance(i, bool) and 0 < i < 2**63 for i in value)
+        ):
+            raise FormatError(f"params.model_ids: must be a list of at most {MAX_MODEL_IDS} model ids")
     return merged
 
 

@@ -6,6 +6,7 @@ Its public API takes torso-frame positions like the rest of ``server.robot``.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -228,3 +229,11 @@ class Scene:
                 if mine in arm_links and other not in own:
                     found.add(f"{self.link_name[mine]}-{self.link_name[other]}")
         return found
+
+
+class SceneHolder:
+    """One pybullet scene per app; pybullet clients are not thread-safe, so callers take turns."""
+
+    def __init__(self) -> None:
+        self.scene = Scene()
+        self.lock = threading.Lock()

@@ -57,8 +57,36 @@ def detect_mark(image_rgb: np.ndarray) -> MarkDetection:
     return MarkDetection(True, float((u + 0.5) / width), float((v + 0.5) / height), area, "ok")
 
 
+# Pepper's cameras give at most 2560×1920; four times that is still a plausible upload.
+MAX_IMAGE_PIXELS = 4 * 2560 * 1920
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+JPEG_FRAME_MARKERS = set(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}  # SOFn; C4/C8/CC are not frames
+
+
+def image_size(data: bytes) -> tuple[int, int]:
+    """(width, height) declared by a PNG's IHDR or a JPEG's frame header, read without decoding."""
+    if data.startswith(PNG_SIGNATURE) and len(data) >= 24 and data[12:16] == b"IHDR":
+        return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    if data.startswith(b"\xff\xd8"):
+        at = 2
+        while at + 9 <= len(data):
+            if data[at] != 0xFF:
+                break
+            marker, length = data[at + 1], int.from_bytes(data[at + 2 : at + 4], "big")
+            if marker in JPEG_FRAME_MARKERS:
+                return int.from_bytes(data[at + 7 : at + 9], "big"), int.from_bytes(data[at + 5 : at + 7], "big")
+            at += 2 + length
+        raise ValueError("a JPEG without a readable frame header")
+    raise ValueError("the file is not a PNG or JPEG image")
+
+
 def decode_image(data: bytes) -> np.ndarray:
-    """PNG/JPEG bytes → RGB uint8 ``(H,W,3)``; raises ValueError naming the problem."""
+    """PNG/JPEG bytes → RGB uint8 ``(H,W,3)``; raises ValueError naming the problem.
+
+    The declared size is checked before decoding, so a small file cannot claim gigabytes."""
+    width, height = image_size(data)
+    if width * height > MAX_IMAGE_PIXELS:
+        raise ValueError(f"{width}×{height} pixels is more than the {MAX_IMAGE_PIXELS:,} accepted")
     array = np.frombuffer(data, np.uint8)
     bgr = cv2.imdecode(array, cv2.IMREAD_COLOR) if array.size else None
     if bgr is None:

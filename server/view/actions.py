@@ -6,14 +6,16 @@ storage code as the HTTP API (recordings → demo, targets + observations).
 
 from __future__ import annotations
 
+import hmac
 import io
 
 import numpy as np
+import viser
 from sqlalchemy.orm import Session
 
-from server.api.deps import SceneHolder
-from server.api.recordings import append_samples, finish_recording, start_recording
-from server.api.schemas import RecordingChunkIn, RecordingCreate
+from server.domain.errors import Conflict, get_or_raise
+from server.domain.recordings import save_samples_as_demo
+from server.formats import FormatError
 from server.jobs.kinds import arm_data_from_db
 from server.learning.dataset import observation_features
 from server.learning.evaluate import EXECUTION_RATE_HZ, grasp_once, off_grid_placements
@@ -23,24 +25,55 @@ from server.learning.template import motion_span, resample
 from server.robot import workbench as wb
 from server.robot.demonstrator import APPROACH_TOL
 from server.robot.kinematics import ARMS, Arm, solve_grasp_ik
+from server.robot.sim import SceneHolder
 from server.robot.vision import detect_mark, encode_png
-from server.trained import generator_of, latest_policy, latest_selector
+from server.trained import NoModel, generator_of, latest_policy, latest_selector
 from server.view.scene import TORSO, place_cube
 from server.view.view import PALETTE, Shown, TeachView, Track, grasp_path
 from storage.artifacts import ArtifactStore
 from storage.models import Dataset, Demo, Model, Observation, Target, Template
 
-CHUNK = 50  # samples per recording chunk: one second at 50 Hz
-
 
 def save_recording(session: Session, arm: Arm, samples: np.ndarray, rate_hz: float) -> int:
     """Store samples ``(T,5)`` captured in the view as a demo (source ``sim``); returns its id."""
-    recording = start_recording(RecordingCreate(arm=arm, rate_hz=rate_hz, source="sim"), session)
-    for seq, start in enumerate(range(0, len(samples), CHUNK)):
-        append_samples(
-            recording.id, RecordingChunkIn(seq=seq, samples=samples[start : start + CHUNK].tolist()), session
+    return save_samples_as_demo(session, arm, samples, rate_hz, "sim").id
+
+
+class WriteAccess:
+    """Who may write from the view: every client when no token is configured; otherwise only the
+    clients that typed the token into their own Access panel (each browser tab sees only its own)."""
+
+    def __init__(self, server: viser.ViserServer, token: str | None) -> None:
+        self.token = token
+        self.allowed: set[int] = set()
+        if token:
+            server.on_client_connect(self._ask_for_token)
+            server.on_client_disconnect(lambda client: self.allowed.discard(client.client_id))
+
+    def may_write(self, client_id: int | None) -> bool:
+        # client_id is None for changes the server makes itself (putting a control back).
+        return not self.token or client_id is None or client_id in self.allowed
+
+    def _ask_for_token(self, client: viser.ClientHandle) -> None:
+        with client.gui.add_folder("Access", order=-1):
+            gui_token = client.gui.add_text("Token", "", hint="the server's TEACHBENCH_TOKEN: needed to save anything")
+            gui_unlock = client.gui.add_button("Unlock saving")
+
+        @gui_unlock.on_click
+        def _(_) -> None:
+            if self.token and hmac.compare_digest(gui_token.value.encode(), self.token.encode()):
+                self.allowed.add(client.client_id)
+                gui_token.value = ""
+                client.add_notification("Saving unlocked", "records and targets are saved", auto_close_seconds=4)
+            else:
+                client.add_notification("Wrong token", "nothing is saved from this view", color="red")
+
+
+def refuse_write(event) -> None:
+    if event.client is not None:
+        event.client.add_notification(
+            "Token needed", "type the server's token in the Access panel to save", color="red", auto_close_seconds=6
         )
-    return finish_recording(recording.id, session).id
 
 
 def capture_target(view: TeachView, session: Session, artifacts: ArtifactStore, holder: SceneHolder, arm: Arm) -> int:
@@ -51,7 +84,7 @@ def capture_target(view: TeachView, session: Session, artifacts: ArtifactStore, 
         image = holder.scene.render_camera(pitch, yaw, view.camera)
     found = detect_mark(image)
     if not found.found:
-        raise ValueError(f"the mouth camera does not see the mark: {found.reason}; turn the head towards the cube")
+        raise FormatError(f"the mouth camera does not see the mark: {found.reason}; turn the head towards the cube")
     target = Target(arm=arm, notes="captured in the 3D view", meta={"cube_xy": view.cube_xy.tolist()})
     target.array = view.arm_posture(arm)
     observation = Observation(cx=found.cx, cy=found.cy, head_pitch=pitch, head_yaw=yaw, detected=True)
@@ -86,14 +119,14 @@ def grasp(view: TeachView, session: Session, artifacts: ArtifactStore, holder: S
 
 
 def demo_shown(session: Session, demo_id: int) -> Shown:
-    demo = _get(session, Demo, demo_id)
+    demo = get_or_raise(session, Demo, demo_id)
     return Shown(
         f"demo {demo.id} ({demo.arm}, {demo.status})", demo.rate_hz, [Track(demo.arm, demo.array, f"demo {demo.id}")]
     )  # type: ignore[arg-type]
 
 
 def template_shown(session: Session, template_id: int) -> Shown:
-    template = _get(session, Template, template_id)
+    template = get_or_raise(session, Template, template_id)
     rate = (template.steps - 1) / template.duration_s
     tracks = [Track(template.arm, template.array, f"template {template.id}")]  # type: ignore[arg-type]
     for i, demo_id in enumerate(template.demo_ids[:5]):
@@ -106,11 +139,11 @@ def template_shown(session: Session, template_id: int) -> Shown:
 
 
 def dataset_shown(session: Session, artifacts: ArtifactStore, dataset_id: int, rows: list[int]) -> Shown:
-    dataset = _get(session, Dataset, dataset_id)
+    dataset = get_or_raise(session, Dataset, dataset_id)
     with np.load(io.BytesIO(artifacts.path(dataset.artifact).read_bytes())) as arrays:
         trajectories = arrays["trajectories"]
     if any(not 0 <= r < len(trajectories) for r in rows):
-        raise ValueError(f"rows: dataset {dataset_id} has rows 0..{len(trajectories) - 1}")
+        raise FormatError(f"rows: dataset {dataset_id} has rows 0..{len(trajectories) - 1}")
     tracks = [
         Track(dataset.arm, trajectories[r].astype(float), f"row {r}", PALETTE[i % len(PALETTE)])  # type: ignore[arg-type]
         for i, r in enumerate(rows)
@@ -120,9 +153,9 @@ def dataset_shown(session: Session, artifacts: ArtifactStore, dataset_id: int, r
 
 def model_shown(session: Session, artifacts: ArtifactStore, model_id: int, count: int, rng) -> Shown:
     """A held-out grasp of a generator: ``count`` trajectories from perturbed starts (Fig. 5.3)."""
-    model = _get(session, Model, model_id)
+    model = get_or_raise(session, Model, model_id)
     if model.arm is None:
-        raise ValueError(f"model {model_id} is a hand selector: show it with the decision regions")
+        raise Conflict(f"model {model_id} is a hand selector: show it with the decision regions")
     generator, meta = generator_of(model, artifacts)
     data = arm_data_from_db(session, model.arm)
     held_out = held_out_indices(data, meta)
@@ -142,16 +175,13 @@ def model_shown(session: Session, artifacts: ArtifactStore, model_id: int, count
     )
 
 
-def _get(session: Session, table, item_id: int):
-    row = session.get(table, item_id)
-    if row is None:
-        raise LookupError(f"no {table.__tablename__} with id {item_id}")
-    return row
-
-
-def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder: SceneHolder) -> None:
-    """Teach in simulation: drag the hand, record at 50 Hz, capture targets, place the cube, grasp."""
+def add_teaching_gui(
+    view: TeachView, sessions, artifacts: ArtifactStore, holder: SceneHolder, token: str | None
+) -> None:
+    """Teach in simulation: drag the hand, record at 50 Hz, capture targets, place the cube, grasp.
+    With a token configured, only clients that gave it may save records and targets."""
     gui = view.server.gui
+    access = WriteAccess(view.server, token)
     rng = np.random.default_rng()
     with gui.add_folder("Show"):
         gui_kind = gui.add_dropdown("What", ["demo", "template", "model"], initial_value="demo")
@@ -191,7 +221,15 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
         place_gizmo()
 
     @gui_record.on_update
-    def _(_) -> None:
+    def _(event) -> None:
+        with view.lock:
+            recording_now = view.recording is not None
+        if gui_record.value == recording_now:  # the control was put back: nothing to do
+            return
+        if not access.may_write(event.client_id):
+            refuse_write(event)
+            gui_record.value = recording_now
+            return
         with view.lock:
             if gui_record.value:
                 view.record_arm, view.recording = gui_arm.value, []
@@ -206,7 +244,10 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
         say(f"saved demo {demo_id} ({len(samples)} samples at 50 Hz)")
 
     @gui_capture.on_click
-    def _(_) -> None:
+    def _(event) -> None:
+        if not access.may_write(event.client_id):
+            refuse_write(event)
+            return
         try:
             with sessions() as session:
                 say(f"saved target {capture_target(view, session, artifacts, holder, gui_arm.value)}")
@@ -227,7 +268,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
                 f"{'reached' if result['success'] else 'missed'} with the {result['chosen_arm']} arm: "
                 f"{result['distance_mm'] or float('nan'):.1f} mm {result['note']}"
             )
-        except LookupError as error:
+        except NoModel as error:
             say(str(error))
 
     @gui_regions.on_click
@@ -235,7 +276,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
         try:
             with sessions() as session:
                 say(str(show_regions(view, session, artifacts)))
-        except (LookupError, ValueError) as error:
+        except (NoModel, ValueError) as error:
             say(str(error))
 
     def refresh_items() -> None:
@@ -261,7 +302,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
                 else:
                     shown = model_shown(session, artifacts, item_id, 20, rng)
             view.show(shown)
-        except (LookupError, ValueError) as error:
+        except (LookupError, Conflict, ValueError) as error:
             say(str(error))
 
     refresh_items()

@@ -7,7 +7,8 @@ from server.config import Settings
 
 def make_client(tmp_path, **settings):
     """A client on a fresh data dir; no 3D view unless a test asks for one (it needs a free port)."""
-    return TestClient(create_app(Settings(data_dir=tmp_path / "data", **{"view": False, **settings})))
+    app = create_app(Settings(data_dir=tmp_path / "data", **{"view": False, **settings}))
+    return TestClient(app, base_url="http://127.0.0.1")  # a Host the server answers
 
 
 @pytest.fixture

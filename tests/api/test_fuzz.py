@@ -10,7 +10,9 @@ SKIP = {("GET", "/api/jobs/{job_id}/events")}  # a stream that stays open while 
 
 
 def test_no_request_makes_the_server_fail(tmp_path):
-    with make_client(tmp_path, workers=0, example=True, view=True, viser_port=free_port()) as client:
+    with make_client(
+        tmp_path, workers=0, example=True, view=True, viser_port=free_port(), allowed_hosts=["testserver"]
+    ) as client:
         schema = schemathesis.openapi.from_asgi("/openapi.json", client.app)
         checked = 0
         for result in schema.get_all_operations():

@@ -1,3 +1,4 @@
+import json
 import time
 
 from tests.api.conftest import make_client
@@ -43,7 +44,8 @@ def test_train_evaluate_predict_through_the_worker(tmp_path):
         assert wait_for(client, svm["id"])["status"] == "succeeded"
         ids = done["result"]["model_ids"] + wait_for(client, svm["id"])["result"]["model_ids"]
         events = client.get(f"/api/jobs/{train['id']}/events").text
-        assert events.startswith("event: job") and '"status": "succeeded"' in events
+        states = [json.loads(line.removeprefix("data: ")) for line in events.splitlines() if line.startswith("data: ")]
+        assert events.startswith("event: job") and states[-1]["status"] == "succeeded"
         evaluate = client.post(
             "/api/jobs", json={"kind": "evaluate", "params": {"model_ids": ids, "off_grid": 1}}
         ).json()

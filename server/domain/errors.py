@@ -1,0 +1,21 @@
+"""The refusals a domain operation can answer with (the API maps each to one status code)."""
+
+from __future__ import annotations
+
+from sqlalchemy.orm import Session
+
+
+class NotFound(LookupError):
+    """No row with that id (404)."""
+
+
+class Conflict(RuntimeError):
+    """The request is well-formed but clashes with the stored state (409)."""
+
+
+def get_or_raise(session: Session, table: type, item_id: int):
+    """The row of ``table`` with ``item_id``, or NotFound naming both."""
+    row = session.get(table, item_id) if 0 < item_id < 2**63 else None  # beyond the database's integers
+    if row is None:
+        raise NotFound(f"no {table.__tablename__} with id {item_id}")
+    return row

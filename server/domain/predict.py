@@ -1,0 +1,47 @@
+"""Predict: the hand selector picks the arm, that arm's newest generator makes the trajectory from
+the observation and the arm's current joints, and the safety filter checks it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from server.formats import validate_joint_array, validate_observation
+from server.learning.dataset import observation_features
+from server.learning.safety import check_trajectory
+from server.robot.camera import CameraModel
+from server.robot.kinematics import ARMS, Arm
+from server.trained import latest_policy, latest_selector
+from storage.artifacts import ArtifactStore
+
+
+@dataclass
+class Prediction:
+    arm: Arm
+    trajectory: np.ndarray  # (S,5), after the safety filter
+    duration_s: float
+    safety: dict[str, Any]
+    generator_id: int
+    selector_id: int
+
+
+def predict(
+    session: Session, artifacts: ArtifactStore, observation: dict[str, float], joints: dict[str, Any]
+) -> Prediction:
+    """``observation`` {cx, cy, head_pitch, head_yaw}, ``joints`` {left, right: (5,)} → Prediction.
+
+    FormatError for a bad observation or posture; ``server.trained.NoModel`` before training."""
+    seen = validate_observation(observation, "observation")
+    current = {arm: validate_joint_array(arm, [joints[arm]], f"{arm}_joints")[0] for arm in ARMS}
+    row = np.array([[seen.cx, seen.cy, seen.head_pitch, seen.head_yaw]])
+    selector, selector_row = latest_selector(session, artifacts)
+    arm: Arm = ARMS[int(selector.predict(row)[0])]
+    policy, generator_row = latest_policy(session, artifacts, arm)
+    features = observation_features(row, policy.mode, CameraModel())[0]
+    waypoints = policy.generator.generate(np.concatenate([features, current[arm]])[None])[0]
+    waypoints[0] = current[arm]
+    safe, report = check_trajectory(arm, waypoints, policy.duration_s)
+    return Prediction(arm, safe, report.duration_s, report.as_dict(), generator_row.id, selector_row.id)

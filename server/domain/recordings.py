@@ -1,0 +1,99 @@
+"""Live capture (robot bridge, 3D view): start → numbered sample chunks → finish → a demo.
+
+Chunks are stored as they arrive, so an unfinished recording survives a restart. A resent chunk
+(same sequence number, same samples) is taken once and acknowledged again; a gap is a Conflict.
+The recording keeps its chunk and sample counts, so appending or listing never loads the chunks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from sqlalchemy import delete, select
+from sqlalchemy.orm import Session
+
+from server.domain.demos import new_demo
+from server.domain.errors import Conflict, get_or_raise
+from server.formats import MAX_DEMO_SECONDS, FormatError, validate_joint_array, validate_rate
+from storage.models import Demo, Recording, RecordingChunk
+
+
+def start_recording(session: Session, arm: str, rate_hz: float, source: str, task: str = "grasp-cube") -> Recording:
+    recording = Recording(arm=arm, rate_hz=validate_rate(rate_hz, "rate_hz"), source=source, task=task)
+    session.add(recording)
+    session.commit()
+    return recording
+
+
+def _open(session: Session, recording_id: int) -> Recording:
+    recording = get_or_raise(session, Recording, recording_id)
+    if recording.status != "open":
+        raise Conflict(f"recording {recording_id} is {recording.status}")
+    return recording
+
+
+def append_samples(session: Session, recording_id: int, seq: int, samples) -> Recording:
+    recording = _open(session, recording_id)
+    array = validate_joint_array(recording.arm, samples, f"chunk {seq}")  # type: ignore[arg-type]
+    if seq < recording.chunk_count:
+        stored = session.get(RecordingChunk, (recording_id, seq))
+        if stored is None or stored.array.shape != array.shape or not np.allclose(stored.array, array, atol=1e-6):
+            raise Conflict(f"chunk {seq} was already received with different samples")
+        return recording
+    if seq > recording.chunk_count:
+        raise Conflict(f"chunk {seq} leaves a gap: the next expected chunk is {recording.chunk_count}")
+    limit = int(MAX_DEMO_SECONDS * recording.rate_hz)
+    if recording.sample_count + len(array) > limit:
+        raise FormatError(f"chunk {seq}: the recording would pass {limit} samples ({MAX_DEMO_SECONDS / 60:g} min)")
+    chunk = RecordingChunk(recording_id=recording_id, seq=seq)
+    chunk.array = array
+    session.add(chunk)
+    recording.chunk_count += 1
+    recording.sample_count += len(array)
+    session.commit()
+    return recording
+
+
+def finish_recording(session: Session, recording_id: int) -> Demo:
+    recording = _open(session, recording_id)
+    if not recording.chunk_count:
+        raise Conflict(f"recording {recording_id} has no samples")
+    chunks = session.scalars(
+        select(RecordingChunk).where(RecordingChunk.recording_id == recording_id).order_by(RecordingChunk.seq)
+    )
+    samples = np.concatenate([c.array for c in chunks])
+    demo = new_demo(
+        recording.arm,
+        recording.rate_hz,
+        samples,
+        "samples",
+        source=recording.source,
+        task=recording.task,
+        meta={"recording_id": recording.id},
+    )
+    session.add(demo)
+    session.flush()
+    recording.status, recording.demo_id = "finished", demo.id
+    _drop_chunks(session, recording)
+    session.commit()
+    return demo
+
+
+def discard_recording(session: Session, recording_id: int) -> Recording:
+    recording = _open(session, recording_id)
+    recording.status = "discarded"
+    _drop_chunks(session, recording)
+    session.commit()
+    return recording
+
+
+def _drop_chunks(session: Session, recording: Recording) -> None:
+    session.execute(delete(RecordingChunk).where(RecordingChunk.recording_id == recording.id))
+
+
+def save_samples_as_demo(session: Session, arm: str, samples: np.ndarray, rate_hz: float, source: str) -> Demo:
+    """Samples ``(T,5)`` captured in one go (the 3D view) through the same path as a live recording."""
+    recording = start_recording(session, arm, rate_hz, source)
+    chunk = max(1, round(rate_hz))  # one second per chunk
+    for seq, start in enumerate(range(0, len(samples), chunk)):
+        append_samples(session, recording.id, seq, samples[start : start + chunk])
+    return finish_recording(session, recording.id)
