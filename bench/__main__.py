@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from bench import api, learning, robot
+from bench import api, hardening, learning, robot
 
 
 def print_table(title: str, rows: list[tuple[str, str]]) -> None:
@@ -20,5 +20,8 @@ if __name__ == "__main__":
     print_table("Mouth camera: render + detect (median per observation)", robot.render_and_detect())
     print_table("Transform-model augmentation (thesis size)", learning.augmentation())
     print_table("HTTP API (live server, this machine)", api.api_figures())
+    print_table("Hostile uploads (server process, from outside)", hardening.hostile_uploads())
+    print_table("Long recordings and huge demos", hardening.recording_and_listing())
+    print_table("Job event streams", hardening.event_streams())
     print_table("Generator training speed", learning.training_throughput())
     print_table("Learning pipeline on the example data (train, evaluate, closed loop)", learning.pipeline_study())

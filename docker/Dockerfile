@@ -13,7 +13,8 @@ RUN pip install --no-cache-dir torch==2.13.0 --index-url https://download.pytorc
     && pip install --no-cache-dir ".[postgres]"
 RUN mkdir /data && chown teachbench /data
 USER teachbench
-ENV TEACHBENCH_HOST=0.0.0.0 TEACHBENCH_DATA_DIR=/data
+# Inside the container every address is the container's own; compose publishes the ports on loopback only.
+ENV TEACHBENCH_HOST=0.0.0.0 TEACHBENCH_VISER_HOST=0.0.0.0 TEACHBENCH_DATA_DIR=/data
 VOLUME /data
 EXPOSE 8000 8080
 HEALTHCHECK --interval=30s --timeout=5s --start-period=60s CMD curl -fsS http://127.0.0.1:8000/api/health || exit 1

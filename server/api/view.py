@@ -8,13 +8,15 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Request
 from pydantic import BaseModel, Field
 
-from server.api.deps import ERRORS, ArtifactsDep, SessionDep
+from server.api.deps import ERRORS, ArtifactsDep, ErrorPublic, SessionDep
 from server.api.schemas import PredictRequest
 from server.domain.predict import predict
 from server.view import actions
 from server.view.view import Shown, TeachView, Track
 
-router = APIRouter(prefix="/api/view", tags=["view"], responses=ERRORS)
+router = APIRouter(
+    prefix="/api/view", tags=["view"], responses={**ERRORS, 503: {"model": ErrorPublic, "description": "No 3D view"}}
+)
 
 
 class ShowRequest(BaseModel):

@@ -54,6 +54,13 @@ class WriteAccess:
         # client_id is None for changes the server makes itself (putting a control back).
         return not self.token or client_id is None or client_id in self.allowed
 
+    def unlock(self, client_id: int, given: str) -> bool:
+        """Let ``client_id`` write if ``given`` is the token."""
+        if self.token and hmac.compare_digest(given.encode(), self.token.encode()):
+            self.allowed.add(client_id)
+            return True
+        return False
+
     def _ask_for_token(self, client: viser.ClientHandle) -> None:
         with client.gui.add_folder("Access", order=-1):
             gui_token = client.gui.add_text("Token", "", hint="the server's TEACHBENCH_TOKEN: needed to save anything")
@@ -61,8 +68,7 @@ class WriteAccess:
 
         @gui_unlock.on_click
         def _(_) -> None:
-            if self.token and hmac.compare_digest(gui_token.value.encode(), self.token.encode()):
-                self.allowed.add(client.client_id)
+            if self.unlock(client.client_id, gui_token.value):
                 gui_token.value = ""
                 client.add_notification("Saving unlocked", "records and targets are saved", auto_close_seconds=4)
             else:

@@ -1,3 +1,6 @@
+import struct
+import zlib
+
 import numpy as np
 
 from server.robot.kinematics import rest_posture
@@ -19,3 +22,9 @@ def prediction_body():
         "left_joints": rest_posture("left").tolist(),
         "right_joints": rest_posture("right").tolist(),
     }
+
+
+def png_declaring(width: int, height: int) -> bytes:
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    chunk = b"IHDR" + ihdr
+    return b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + chunk + struct.pack(">I", zlib.crc32(chunk)) + b"\0" * 64

@@ -1,35 +1,52 @@
-"""Property-based fuzzing from the OpenAPI schema: no request makes the server fail (5xx)."""
+"""Property-based fuzzing from the OpenAPI schema: no request makes the server fail (5xx), and every
+answer is one the schema declares (status code, content type, headers, body)."""
 
 import schemathesis
 from hypothesis import HealthCheck, given, settings
+from schemathesis import GenerationMode
+from schemathesis.checks import not_a_server_error
+from schemathesis.specs.openapi.checks import (
+    content_type_conformance,
+    response_headers_conformance,
+    response_schema_conformance,
+    status_code_conformance,
+)
 
 from server.live import free_port
 from tests.api.conftest import make_client
 
 SKIP = {("GET", "/api/jobs/{job_id}/events")}  # a stream that stays open while its job runs
+CHECKS = [
+    not_a_server_error,
+    status_code_conformance,
+    content_type_conformance,
+    response_headers_conformance,
+    response_schema_conformance,
+]
 
 
-def test_no_request_makes_the_server_fail(tmp_path):
+def test_no_request_makes_the_server_fail_or_answer_off_schema(tmp_path):
     with make_client(
         tmp_path, workers=0, example=True, view=True, viser_port=free_port(), allowed_hosts=["testserver"]
     ) as client:
         schema = schemathesis.openapi.from_asgi("/openapi.json", client.app)
-        checked = 0
+        checked, failures = 0, []
         for result in schema.get_all_operations():
             operation = result.ok()
             if (operation.method.upper(), operation.path) in SKIP:
                 continue
 
-            @given(case=operation.as_strategy())
+            @given(case=operation.as_strategy() | operation.as_strategy(GenerationMode.NEGATIVE))
             @settings(
                 max_examples=8, deadline=None, derandomize=True, database=None, suppress_health_check=list(HealthCheck)
             )
-            def no_server_error(case):
-                response = case.call()
-                assert response.status_code < 500, (
-                    f"{case.method} {case.path}: {response.status_code} {response.text[:300]}"
-                )
+            def conforms(case):
+                case.call_and_validate(checks=CHECKS)
 
-            no_server_error()
+            try:
+                conforms()
+            except (Exception, BaseExceptionGroup) as failure:  # gather every failure, then report them all
+                failures.append(f"{operation.method.upper()} {operation.path}: {str(failure)[:600]}")
             checked += 1
+        assert not failures, "\n\n".join(failures)
         assert checked >= 30

@@ -4,9 +4,7 @@ writes, tokens, stable ids, listing without decoding (issue: hardening)."""
 import io
 import json
 import sqlite3
-import struct
 import zipfile
-import zlib
 
 import numpy as np
 import pytest
@@ -14,7 +12,7 @@ import pytest
 from server.formats import MAX_SAMPLES, Demo, demo_to_csv
 from server.robot.kinematics import rest_posture
 from tests.api.conftest import make_client
-from tests.api.factories import demo_body
+from tests.api.factories import demo_body, png_declaring
 
 
 def npz_bytes(compress: bool = True, **arrays) -> bytes:
@@ -28,12 +26,6 @@ def npy_header_only(shape: tuple[int, ...]) -> bytes:
     out = io.BytesIO()
     np.lib.format.write_array_header_1_0(out, {"descr": "<f8", "fortran_order": False, "shape": shape})
     return out.getvalue()
-
-
-def png_declaring(width: int, height: int) -> bytes:
-    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
-    chunk = b"IHDR" + ihdr
-    return b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + chunk + struct.pack(">I", zlib.crc32(chunk)) + b"\0" * 64
 
 
 def good_npz() -> bytes:

@@ -3,6 +3,8 @@
 import { $, $$, api, html, raw, showError, showIn3d, toast } from "../api.js";
 import { linePlot, segmentEditor } from "../plot.js";
 
+const PLOT_POINTS = 2000; // enough for a plot; a 30-minute demo would be 90,000 samples
+
 const JOINTS = ["ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll", "WristYaw"];
 const PAGE = 25;
 const state = { filters: {}, sort: "id", offset: 0, rows: [], count: 0, current: null, selected: new Set() };
@@ -88,7 +90,7 @@ function drawBulk() {
 
 async function select(id) {
   try {
-    const demo = await api(`/api/demos/${id}`);
+    const demo = await api(`/api/demos/${id}?max_points=${PLOT_POINTS}`);
     state.current = demo;
     drawTable();
     drawDetail(demo);
@@ -99,8 +101,10 @@ async function select(id) {
 
 function drawDetail(demo) {
   const pane = $("#detail");
-  const t = demo.samples.map((_, i) => i / demo.rate_hz);
-  const speed = demo.samples.map((q, i) => (i === 0 ? 0 : Math.hypot(...q.map((v, j) => v - demo.samples[i - 1][j])) * demo.rate_hz));
+  // A long demo comes evenly downsampled (first and last sample kept): time from the real duration.
+  const step = demo.duration_s / Math.max(1, demo.samples.length - 1);
+  const t = demo.samples.map((_, i) => i * step);
+  const speed = demo.samples.map((q, i) => (i === 0 ? 0 : Math.hypot(...q.map((v, j) => v - demo.samples[i - 1][j])) / step));
   pane.innerHTML = html`
     <h2>Demo ${demo.id} <small>${demo.arm} arm · ${demo.sample_count} samples at ${demo.rate_hz} Hz · ${demo.duration_s.toFixed(2)} s</small></h2>
     <div id="joints-plot"></div><div id="speed-plot"></div>

@@ -11,13 +11,10 @@ export async function render(root, jobId) {
   if (jobId) await showJob(Number(jobId));
 }
 
-// The server stores UTC; SQLite hands it back without a zone.
-const utc = (text) => new Date(/[zZ]|[+-]\d\d:\d\d$/.test(text) ? text : `${text}Z`);
-
 function duration(job) {
   if (!job.started_at) return "";
-  const end = job.finished_at ? utc(job.finished_at) : new Date();
-  return `${Math.max(0, (end - utc(job.started_at)) / 1000).toFixed(0)} s`;
+  const end = job.finished_at ? new Date(job.finished_at) : new Date();
+  return `${Math.max(0, (end - new Date(job.started_at)) / 1000).toFixed(0)} s`;
 }
 
 function row(job) {
@@ -74,6 +71,7 @@ function drawJob(job) {
     <p><progress max="1" value="${job.progress}"></progress> ${(job.progress * 100).toFixed(0)}% ${job.message}</p>
     <div class="buttons">${raw(["queued", "running"].includes(job.status) ? `<button id="cancel" class="danger">Cancel</button>` : "")}
       ${raw(["failed", "cancelled", "interrupted"].includes(job.status) ? `<button id="retry">Retry</button>` : "")}
+      ${raw(job.status !== "running" ? `<button id="delete-job" class="danger">Delete job</button>` : "")}
       ${raw(models.map((m) => `<a href="#/models/${m}">model ${m}</a>`).join(" "))}</div>
     <div id="loss"></div><details open><summary>parameters</summary><pre class="mono">${JSON.stringify(job.params, null, 1)}</pre></details>
     <h3>Log</h3><pre class="log mono">${(job.log ?? []).join("\n")}</pre>`;
@@ -84,5 +82,9 @@ function drawJob(job) {
       { label: "train loss", values: metrics.map((m) => m.train_loss) }, { label: "validation loss", values: metrics.map((m) => m.validation_loss) }] });
   }
   $("#cancel")?.addEventListener("click", async () => { try { drawJob(await api(`/api/jobs/${job.id}/cancel`, { method: "POST" })); } catch (error) { toast(error.message, "error"); } });
+  $("#delete-job")?.addEventListener("click", async () => {
+    if (!confirm(`Delete job ${job.id}? What it made (models, datasets) is kept.`)) return;
+    try { await api(`/api/jobs/${job.id}`, { method: "DELETE" }); location.hash = "#/jobs"; await loadList(); } catch (error) { toast(error.message, "error"); }
+  });
   $("#retry")?.addEventListener("click", async () => { try { const j = await api(`/api/jobs/${job.id}/retry`, { method: "POST" }); location.hash = `#/jobs/${j.id}`; } catch (error) { toast(error.message, "error"); } });
 }

@@ -1,0 +1,253 @@
+"""What one client can cost the server, measured on a real server process from outside: many open
+event streams, oversized and bomb-shaped uploads, long recordings, listings of huge demos."""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from bench.api import _percentiles, _sweep
+from server.live import free_port
+from tests.api.factories import png_declaring
+
+
+@contextmanager
+def server_process(data_dir: Path):
+    port = free_port()
+    env = {**os.environ, "TEACHBENCH_WORKERS": "0", "TEACHBENCH_VIEW": "false", "TEACHBENCH_EXAMPLE": "true"}
+    command = [sys.executable, "-m", "server.cli", "serve", "--data-dir", str(data_dir), "--port", str(port)]
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    url = f"http://127.0.0.1:{port}"
+    while True:
+        try:
+            httpx.get(f"{url}/api/health", timeout=1).raise_for_status()
+            break
+        except httpx.HTTPError:
+            time.sleep(0.2)
+    try:
+        yield process, url
+    finally:
+        if process.poll() is None:
+            process.kill()
+        process.wait()
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return 0.0
+
+
+def threads_and_fds(pid: int) -> tuple[int, int]:
+    return len(os.listdir(f"/proc/{pid}/task")), len(os.listdir(f"/proc/{pid}/fd"))
+
+
+class PeakRss:
+    """The largest resident size a process reaches while the block runs, above where it began."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid, self.stop = pid, threading.Event()
+        self.base = self.peak = rss_mb(pid)
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        while not self.stop.is_set():
+            self.peak = max(self.peak, rss_mb(self.pid))
+            time.sleep(0.01)
+
+    @property
+    def increase_mb(self) -> float:
+        return self.peak - self.base
+
+    def __enter__(self) -> PeakRss:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        self.thread.join()
+
+
+class HealthProbe:
+    """/api/health every 50 ms in a thread while something else goes on; its latencies."""
+
+    def __init__(self, url: str) -> None:
+        self.url, self.times, self.stop = url, [], threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self) -> None:
+        with httpx.Client(timeout=60) as client:
+            while not self.stop.is_set():
+                began = time.perf_counter()
+                client.get(f"{self.url}/api/health")
+                self.times.append(time.perf_counter() - began)
+                time.sleep(0.05)
+
+    def __enter__(self) -> HealthProbe:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        self.thread.join()
+
+
+def event_streams(streams: int = 200, seconds: float = 60.0) -> list[tuple[str, str]]:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp, server_process(Path(tmp)) as (process, url):
+        job = httpx.post(f"{url}/api/jobs", json={"kind": "train", "params": {"epochs": 3}}).json()  # stays queued
+        before = threads_and_fds(process.pid)
+
+        async def hold() -> tuple[int, int]:
+            async with httpx.AsyncClient(timeout=120, limits=httpx.Limits(max_connections=streams + 10)) as client:
+                opened = [client.stream("GET", f"{url}/api/jobs/{job['id']}/events") for _ in range(streams)]
+                # Keep each line iterator: a dropped one is closed when collected, closing its stream.
+                lines = [(await s.__aenter__()).aiter_lines() for s in opened]
+                for line in lines:
+                    await anext(line)
+                with HealthProbe(url) as probe:
+                    other = [await client.get(f"{url}/api/demos", params={"limit": 50}) for _ in range(20)]
+                    await asyncio.sleep(seconds)
+                during = threads_and_fds(process.pid)
+                rows.append(
+                    (f"/api/health with {streams} event streams open for {seconds:g} s", _percentiles(probe.times))
+                )
+                rows.append(("other requests meanwhile", f"{sum(r.status_code == 200 for r in other)}/20 answered 200"))
+                for s in opened:
+                    await s.__aexit__(None, None, None)
+                return during
+
+        during = asyncio.run(hold())
+        time.sleep(3)
+        after = threads_and_fds(process.pid)
+        rows.append(("threads / fds: before, with streams, after", f"{before} → {during} → {after}"))
+
+        async def terminate() -> float:
+            async with httpx.AsyncClient(timeout=120, limits=httpx.Limits(max_connections=streams + 10)) as client:
+                opened = [client.stream("GET", f"{url}/api/jobs/{job['id']}/events") for _ in range(streams)]
+                for s in opened:
+                    await s.__aenter__()
+                began = time.perf_counter()
+                process.send_signal(signal.SIGTERM)
+                await asyncio.to_thread(process.wait)
+                return time.perf_counter() - began
+
+        rows.append((f"SIGTERM with {streams} streams open: stopped after", f"{asyncio.run(terminate()):.1f} s"))
+    return rows
+
+
+def _npz(**arrays) -> bytes:
+    out = io.BytesIO()
+    np.savez_compressed(out, **arrays)
+    return out.getvalue()
+
+
+def hostile_uploads() -> list[tuple[str, str]]:
+    scalars = {"arm": np.array("left"), "rate_hz": np.array(50.0)}
+    attacks = {
+        "NPZ inflating to 2.16 GB": ("files", "bomb.npz", _npz(samples=np.zeros((54_000_000, 5)), **scalars)),
+        "NPZ of 10 M samples": ("files", "long.npz", _npz(samples=np.zeros((10_000_000, 5)), **scalars)),
+        "JSON demo of 120 MB": (
+            "json",
+            "",
+            b'{"arm": "left", "samples": [' + b"[0.1,0.2,0.3,0.4,0.5]," * 5_000_000 + b"[0,0,0,0,0]]}",
+        ),
+        "PNG declaring 20000×20000": ("image", "big.png", png_declaring(20_000, 20_000)),
+    }
+    rows = []
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        server_process(Path(tmp)) as (process, url),
+        httpx.Client(timeout=300) as client,
+    ):
+        for name, (kind, filename, data) in attacks.items():
+            with PeakRss(process.pid) as memory, HealthProbe(url) as probe:
+                began = time.perf_counter()
+                if kind == "files":
+                    response = client.post(f"{url}/api/demos/import", files=[("files", (filename, data))])
+                elif kind == "json":
+                    response = client.post(
+                        f"{url}/api/demos", content=data, headers={"content-type": "application/json"}
+                    )
+                else:
+                    response = client.post(f"{url}/api/robot/detect", files={"image": (filename, data, "image/png")})
+                took = time.perf_counter() - began
+            detail = json.loads(response.text).get("detail", "")[:60]
+            rows.append(
+                (
+                    f"{name} ({len(data) / 2**20:.1f} MB sent)",
+                    f"{response.status_code} in {took:.2f} s, +{memory.increase_mb:.0f} MB, "
+                    f"health max {1000 * max(probe.times or [0]):.0f} ms: {detail}",
+                )
+            )
+    return rows
+
+
+def recording_and_listing(chunks: int = 3000) -> list[tuple[str, str]]:
+    rows = []
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        server_process(Path(tmp)) as (_, url),
+        httpx.Client(base_url=url, timeout=60) as client,
+    ):
+        recording = client.post("/api/recordings", json={"arm": "left"}).json()["id"]
+        samples = _sweep("left", 25).tolist()
+        times = []
+        for seq in range(chunks):
+            began = time.perf_counter()
+            client.post(
+                f"/api/recordings/{recording}/samples", json={"seq": seq, "samples": samples}
+            ).raise_for_status()
+            times.append(time.perf_counter() - began)
+        rows.append(("append chunks 1-100 (25 samples each)", _percentiles(times[:100])))
+        rows.append((f"append chunks {chunks - 100}-{chunks}", _percentiles(times[-100:])))
+        listing = []
+        for _ in range(50):
+            began = time.perf_counter()
+            client.get("/api/recordings").raise_for_status()
+            listing.append(time.perf_counter() - began)
+        rows.append((f"list recordings (one open with {chunks} chunks)", _percentiles(listing)))
+        client.post(f"/api/recordings/{recording}/finish").raise_for_status()  # a demo of 75,000 samples
+        big = client.post(
+            "/api/demos/import",
+            files=[
+                (
+                    "files",
+                    (
+                        "big.npz",
+                        _npz(
+                            samples=_sweep("left", 900_000).astype(np.float32),
+                            arm=np.array("left"),
+                            rate_hz=np.array(500.0),
+                        ),
+                    ),
+                )
+            ],
+        ).json()
+        big_id = big["data"][0]["id"]
+        for label, path, params in (
+            ("list demos (page holding a 900,000-sample demo)", "/api/demos", {"sort": "-id", "limit": 50}),
+            ("demo detail, 900,000 samples, max_points=2000", f"/api/demos/{big_id}", {"max_points": 2000}),
+            ("demo detail, 900,000 samples, all of them", f"/api/demos/{big_id}", {}),
+        ):
+            times = []
+            for _ in range(5 if not params.get("max_points") and "limit" not in params else 30):
+                began = time.perf_counter()
+                client.get(path, params=params).raise_for_status()
+                times.append(time.perf_counter() - began)
+            rows.append((label, _percentiles(times)))
+    return rows

@@ -1,0 +1,66 @@
+"""Migrations carry a database forward without losing rows or links."""
+
+import json
+
+import numpy as np
+import sqlalchemy as sa
+from alembic import command
+from alembic.config import Config
+
+from storage.db import MIGRATIONS, make_engine, session_factory, upgrade
+from storage.models import Demo, Observation, Recording, Target
+
+
+def test_an_old_database_gains_counts_and_keeps_every_row_and_link(tmp_path):
+    engine = make_engine(f"sqlite:///{tmp_path / 'old.db'}")
+    config = Config()
+    config.set_main_option("script_location", str(MIGRATIONS))
+    with engine.begin() as connection:
+        config.attributes["connection"] = connection
+        command.upgrade(config, "0001")
+        samples = np.zeros((120, 5), "<f4")
+        connection.execute(
+            sa.text(
+                "INSERT INTO demo (id, arm, rate_hz, source, status, task, tags, notes, segments, meta, created_at,"
+                " data, shape) VALUES (7, 'left', 50, 'robot', 'new', 'grasp-cube', '[]', '', '[]', '{}',"
+                " '2026-01-01 00:00:00', :data, :shape)"
+            ),
+            {"data": samples.tobytes(), "shape": json.dumps([120, 5])},
+        )
+        connection.execute(
+            sa.text(
+                "INSERT INTO recording (id, arm, rate_hz, source, task, status, demo_id, created_at)"
+                " VALUES (3, 'left', 50, 'robot', 'grasp-cube', 'finished', 7, '2026-01-01 00:00:00')"
+            )
+        )
+        connection.execute(
+            sa.text(
+                "INSERT INTO target (id, arm, notes, meta, created_at, data, shape)"
+                " VALUES (4, 'left', '', '{}', '2026-01-01 00:00:00', :data, '[5]')"
+            ),
+            {"data": np.zeros(5, "<f4").tobytes()},
+        )
+        connection.execute(
+            sa.text(
+                "INSERT INTO observation (id, target_id, cx, cy, head_pitch, head_yaw, detected)"
+                " VALUES (9, 4, 0.5, 0.3, 0.2, 0.1, 1)"
+            )
+        )
+    upgrade(engine)
+    with session_factory(engine)() as session:
+        demo = session.get(Demo, 7)
+        assert demo.sample_count == 120 and abs(demo.duration_s - 119 / 50) < 1e-12
+        assert demo.created_at.tzinfo is not None
+        assert session.get(Recording, 3).demo_id == 7  # links survive the table rebuilds
+        assert session.get(Observation, 9).target_id == 4 and session.get(Target, 4) is not None
+        session.delete(demo)
+        session.commit()
+        again = Demo(arm="left", rate_hz=50.0)
+        again.array = np.zeros((3, 5))
+        session.add(again)
+        session.commit()
+        assert again.id == 8  # the deleted id 7 is not handed out again
+    with engine.connect() as connection:
+        ddl = connection.exec_driver_sql("SELECT sql FROM sqlite_master WHERE name = 'demo'").scalar()
+        assert "AUTOINCREMENT" in ddl
+    engine.dispose()
