@@ -56,54 +56,50 @@ def threads_and_fds(pid: int) -> tuple[int, int]:
     return len(os.listdir(f"/proc/{pid}/task")), len(os.listdir(f"/proc/{pid}/fd"))
 
 
+@contextmanager
+def sampling(sample, period_s: float):
+    """Call ``sample()`` every ``period_s`` in a thread while the block runs."""
+    stop = threading.Event()
+
+    def run() -> None:
+        while not stop.is_set():
+            sample()
+            time.sleep(period_s)
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+
+
 class PeakRss:
-    """The largest resident size a process reaches while the block runs, above where it began."""
+    """The largest resident size a process reaches, above where it began."""
 
     def __init__(self, pid: int) -> None:
-        self.pid, self.stop = pid, threading.Event()
+        self.pid = pid
         self.base = self.peak = rss_mb(pid)
-        self.thread = threading.Thread(target=self._run, daemon=True)
 
-    def _run(self) -> None:
-        while not self.stop.is_set():
-            self.peak = max(self.peak, rss_mb(self.pid))
-            time.sleep(0.01)
+    def sample(self) -> None:
+        self.peak = max(self.peak, rss_mb(self.pid))
 
     @property
     def increase_mb(self) -> float:
         return self.peak - self.base
 
-    def __enter__(self) -> PeakRss:
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop.set()
-        self.thread.join()
-
 
 class HealthProbe:
-    """/api/health every 50 ms in a thread while something else goes on; its latencies."""
+    """Latencies of /api/health, one call per sample."""
 
-    def __init__(self, url: str) -> None:
-        self.url, self.times, self.stop = url, [], threading.Event()
-        self.thread = threading.Thread(target=self._run, daemon=True)
+    def __init__(self, url: str, client: httpx.Client) -> None:
+        self.url, self.client, self.times = url, client, []
 
-    def _run(self) -> None:
-        with httpx.Client(timeout=60) as client:
-            while not self.stop.is_set():
-                began = time.perf_counter()
-                client.get(f"{self.url}/api/health")
-                self.times.append(time.perf_counter() - began)
-                time.sleep(0.05)
-
-    def __enter__(self) -> HealthProbe:
-        self.thread.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop.set()
-        self.thread.join()
+    def sample(self) -> None:
+        began = time.perf_counter()
+        self.client.get(f"{self.url}/api/health")
+        self.times.append(time.perf_counter() - began)
 
 
 def event_streams(streams: int = 200, seconds: float = 60.0) -> list[tuple[str, str]]:
@@ -119,7 +115,8 @@ def event_streams(streams: int = 200, seconds: float = 60.0) -> list[tuple[str, 
                 lines = [(await s.__aenter__()).aiter_lines() for s in opened]
                 for line in lines:
                     await anext(line)
-                with HealthProbe(url) as probe:
+                probe = HealthProbe(url, httpx.Client(timeout=60))
+                with sampling(probe.sample, 0.05):
                     other = [await client.get(f"{url}/api/demos", params={"limit": 50}) for _ in range(20)]
                     await asyncio.sleep(seconds)
                 during = threads_and_fds(process.pid)
@@ -175,7 +172,8 @@ def hostile_uploads() -> list[tuple[str, str]]:
         httpx.Client(timeout=300) as client,
     ):
         for name, (kind, filename, data) in attacks.items():
-            with PeakRss(process.pid) as memory, HealthProbe(url) as probe:
+            memory, probe = PeakRss(process.pid), HealthProbe(url, httpx.Client(timeout=60))
+            with sampling(memory.sample, 0.01), sampling(probe.sample, 0.05):
                 began = time.perf_counter()
                 if kind == "files":
                     response = client.post(f"{url}/api/demos/import", files=[("files", (filename, data))])
