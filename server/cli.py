@@ -266,6 +266,9 @@ def bridge(
     ),
     record: Annotated[float | None, typer.Option(help="Record one demo of this many seconds, then exit.")] = None,
     capture: Annotated[bool, typer.Option(help="Capture one target record, then exit.")] = False,
+    touch: Annotated[
+        bool, typer.Option(help="Touching a hand's back starts/stops recording that arm (made compliant).")
+    ] = True,
 ) -> None:
     """Record demos and targets on a Pepper and stream them to the server; replay predictions safely."""
     import os
@@ -292,6 +295,8 @@ def bridge(
         if capture:
             typer.echo(f"target {link.capture_target(arm)['target']}")  # type: ignore[arg-type]
             return
+        if touch:
+            link.record_on_touch(typer.echo)
         typer.echo(BRIDGE_KEYS)
         compliant, stop_replay = False, threading.Event()
         for key in _keys():

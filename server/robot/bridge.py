@@ -15,6 +15,7 @@ import io
 import json
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -36,6 +37,7 @@ MAX_BUFFERED_CHUNKS = 20_000  # about 2.8 hours of recording at 50 Hz
 CAMERA_ARGS = (1, 1, 11, 5)  # bottom camera, kQVGA, kRGBColorSpace, 5 fps
 HEAD_KEYS = {j: f"Device/SubDeviceList/{j}/Position/Sensor/Value" for j in ("HeadPitch", "HeadYaw")}
 CHAIN = {"left": "LArm", "right": "RArm"}
+TOUCH_EVENTS = {"left": "HandLeftBackTouched", "right": "HandRightBackTouched"}  # 1.0 on touch
 
 
 class Clock(Protocol):
@@ -159,7 +161,10 @@ class Bridge:
         self._recording: threading.Thread | None = None
         self._stop_recording = threading.Event()
         self.stats: RecordingStats | None = None
+        self.recording_arm: Arm | None = None
         self.clock = clock or MonotonicClock()
+        self._touch_subscribers: list = []  # libqi drops a subscription whose object is collected
+        self._touch_lock = threading.Lock()
 
     # --- server ------------------------------------------------------------------------------------
 
@@ -220,6 +225,7 @@ class Bridge:
             "POST", "/api/recordings", json={"arm": arm, "rate_hz": RATE_HZ, "source": "robot", "task": task}
         )
         self.stats = RecordingStats(created["id"])
+        self.recording_arm = arm
         self._stop_recording.clear()
         self._recording = threading.Thread(target=self._sample, args=(arm, self.stats), daemon=True)
         self._recording.start()
@@ -254,7 +260,7 @@ class Bridge:
             raise BridgeError("not recording")
         self._stop_recording.set()
         self._recording.join()
-        self._recording = None
+        self._recording = self.recording_arm = None
         stats = self.stats
         if not self.outbox.flush(flush_timeout_s):
             raise BridgeError(f"{self.outbox.pending()} chunks still unsent; they stay in the outbox")
@@ -264,6 +270,37 @@ class Bridge:
             note = f"{stats.gaps} samples missed; achieved {stats.achieved_hz:.2f} Hz (not resampled)"
             self._with_retry("PATCH", f"/api/demos/{demo['id']}", json={"tags": ["gaps"], "notes": note})
         return stats
+
+    def record_on_touch(self, notify: Callable[[str], None] = print) -> None:
+        """Touching the back of a hand starts recording that arm, made compliant for the teacher;
+        touching a hand's back again stops it and stiffens the arm (as Choregraphe's animation mode
+        uses the touch sensors). ``notify`` hears what happened."""
+        for arm, event in TOUCH_EVENTS.items():
+            subscriber = self.memory.subscriber(event)
+            subscriber.signal.connect(lambda value, arm=arm: self._touched(arm, notify) if value else None)
+            self._touch_subscribers.append(subscriber)
+
+    def _touched(self, arm: Arm, notify: Callable[[str], None]) -> None:
+        # libqi calls back on its own thread; stopping waits on the server, so it runs apart.
+        def toggle() -> None:
+            if not self._touch_lock.acquire(blocking=False):
+                return  # a touch while the last one is handled is the same touch
+            try:
+                if self.recording_arm is None:
+                    self.set_compliant(arm, True)
+                    self.start_recording(arm)
+                    notify(f"touch: recording the {arm} arm")
+                else:
+                    recorded = self.recording_arm
+                    stats = self.stop_recording()
+                    self.set_compliant(recorded, False)
+                    notify(f"touch: demo {stats.demo_id}, {stats.samples} samples, {stats.gaps} gaps")
+            except BridgeError as error:
+                notify(f"touch: refused: {error}")
+            finally:
+                self._touch_lock.release()
+
+        threading.Thread(target=toggle, daemon=True).start()
 
     # --- targets ---------------------------------------------------------------------------------------
 

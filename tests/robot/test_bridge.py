@@ -37,7 +37,7 @@ def rig(robot_url, tmp_path):
     hand = hand_session.service("VirtualPepperHand")
     for arm in ("left", "right"):
         bridge.set_compliant(arm, False)
-        bridge.motion.setAngles(CHAIN_NAMES[arm], rest_posture(arm).tolist(), 1.0)
+        bridge.motion.angleInterpolationWithSpeed(CHAIN_NAMES[arm], rest_posture(arm).tolist(), 1.0)  # blocks
     hand.turnHead(0.2, 0.0)
     yield bridge, hand, server
     hand_session.close()
@@ -105,7 +105,7 @@ def test_a_replay_that_violates_limits_is_refused_before_anything_moves(rig):
     with pytest.raises(BridgeError, match="LShoulderRoll"):
         bridge.replay("left", waypoints, 3.0)
     np.testing.assert_array_equal(bridge.arm_angles("left"), before)
-    assert bridge.motion.getStiffnesses("LArm") == [1.0] * 5
+    assert bridge.motion.getStiffnesses("LArm") == [1.0] * 6  # the chain includes the hand
 
 
 def test_a_safe_replay_moves_the_arm(rig):
@@ -159,3 +159,23 @@ def test_a_stall_is_reported_as_gaps_and_marked_never_resampled(rig):
     demo = httpx.get(f"{server.url}/api/demos/{stats.demo_id}").json()
     assert "gaps" in demo["tags"] and "6 samples missed" in demo["notes"]
     assert demo["sample_count"] == stats.samples  # what was sampled, as sampled
+
+
+def test_touching_a_hand_s_back_starts_and_stops_a_recording(rig):
+    bridge, hand, server = rig
+    heard = []
+    bridge.record_on_touch(heard.append)
+    hand.touchHandBack("right")
+    deadline = time.monotonic() + 30
+    while bridge.recording_arm != "right" and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert bridge.recording_arm == "right" and bridge.motion.getStiffnesses("RArm") == [0.0] * 6
+    hand.guide("right", 3)
+    hand.touchHandBack("right")
+    deadline = time.monotonic() + 60
+    while not any("demo" in line for line in heard) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert bridge.recording_arm is None and bridge.motion.getStiffnesses("RArm") == [1.0] * 6
+    (demo,) = httpx.get(f"{server.url}/api/demos").json()["data"]
+    assert demo["arm"] == "right" and demo["source"] == "robot" and demo["sample_count"] > 100
+    assert heard[0] == "touch: recording the right arm" and heard[1].startswith(f"touch: demo {demo['id']}")
