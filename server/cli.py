@@ -148,9 +148,10 @@ def train(
     template: Annotated[str, typer.Option(help="Template: mean or dtw.")] = "mean",
     rows: Annotated[int, typer.Option(help="Augmented trajectory sets per arm (thesis: 150,528).")] = 150_528,
     fold: Annotated[int, typer.Option(help="Which rotating 10% of the targets to hold out for testing.")] = 0,
-    interpolate: Annotated[
-        int, typer.Option(help="Grasps blended between neighbouring targets per pair (0: the thesis's data only).")
-    ] = 0,
+    synthesise: Annotated[
+        float, typer.Option(help="Grid spacing (mm) of grasps synthesised between the taught ones (0: thesis).")
+    ] = 0.0,
+    refine: Annotated[bool, typer.Option(help="Refine the final posture onto the seen mark.")] = False,
     epochs: Annotated[int, typer.Option(help="Most epochs (early stopping may end sooner).")] = 60,
     batch_size: Annotated[int, typer.Option(help="Mini-batch size.")] = 512,
     learning_rate: Annotated[float, typer.Option(help="Adam's learning rate (thesis: 1e-3).")] = 1e-3,
@@ -181,7 +182,17 @@ def train(
         )
         return
     config = TrainConfig(learning_rate, batch_size, epochs, patience, max_seconds=60 * max_minutes, seed=seed)
-    job = GeneratorJob(model, source, inputs, template, rows, fold=fold, seed=seed, interpolate=interpolate)  # type: ignore[arg-type]
+    job = GeneratorJob(
+        model,  # type: ignore[arg-type]
+        source,  # type: ignore[arg-type]
+        inputs,  # type: ignore[arg-type]
+        template,  # type: ignore[arg-type]
+        rows,
+        fold=fold,
+        seed=seed,
+        synthesise_mm=synthesise,
+        refine=refine,
+    )
     for name, data in datas.items():
         with tqdm(total=epochs, desc=f"{name} {model}", unit="epoch") as bar:
 

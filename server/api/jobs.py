@@ -11,7 +11,7 @@ from sqlalchemy import func, select
 
 from server.api.deps import ERRORS, SessionDep, get_or_404
 from server.api.schemas import JobCreate, JobDetail, JobPublic, JobsPublic
-from server.jobs.kinds import validate_params
+from server.jobs.kinds import CHOICES, DEFAULTS, PRESETS, validate_params
 from server.jobs.runner import TERMINAL
 from storage.models import Job
 
@@ -26,6 +26,20 @@ def submit_job(body: JobCreate, session: SessionDep) -> Job:
     session.add(job)
     session.commit()
     return job
+
+
+@router.get("/kinds")
+def job_kinds() -> dict:
+    """Each job kind's parameters with their defaults, the choices for those that have them, and
+    the presets (values that replace the defaults when a job names the preset)."""
+    return {
+        kind: {
+            "defaults": defaults,
+            "choices": {k: list(v) for k, v in CHOICES.items() if k in defaults},
+            "presets": PRESETS if "preset" in defaults else {},
+        }
+        for kind, defaults in DEFAULTS.items()
+    }
 
 
 @router.get("", response_model=JobsPublic)

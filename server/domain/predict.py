@@ -1,5 +1,6 @@
 """Predict: the hand selector picks the arm, that arm's newest generator makes the trajectory from
-the observation and the arm's current joints, and the safety filter checks it."""
+the observation and the arm's current joints (its final posture refined onto the seen mark when the
+model was trained to be), and the safety filter checks it."""
 
 from __future__ import annotations
 
@@ -10,7 +11,6 @@ import numpy as np
 from sqlalchemy.orm import Session
 
 from server.formats import validate_joint_array, validate_observation
-from server.learning.dataset import observation_features
 from server.learning.safety import check_trajectory
 from server.robot.camera import CameraModel
 from server.robot.kinematics import ARMS, Arm
@@ -40,8 +40,6 @@ def predict(
     selector, selector_row = latest_selector(session, artifacts)
     arm: Arm = ARMS[int(selector.predict(row)[0])]
     policy, generator_row = latest_policy(session, artifacts, arm)
-    features = observation_features(row, policy.mode, CameraModel())[0]
-    waypoints = policy.generator.generate(np.concatenate([features, current[arm]])[None])[0]
-    waypoints[0] = current[arm]
+    waypoints = policy.plan(row, current[arm][None], CameraModel())[0]
     safe, report = check_trajectory(arm, waypoints, policy.duration_s)
     return Prediction(arm, safe, report.duration_s, report.as_dict(), generator_row.id, selector_row.id)

@@ -27,39 +27,35 @@ from server.robot.kinematics import ARMS
 from storage.artifacts import ArtifactStore
 from storage.models import Dataset, Demo, Model, Target
 
-# Defaults are the thesis's; a job's params override them.
+# What a job does unless its params say otherwise: the preset's values over the kind's defaults.
+# ``teachbench`` generalises over the bench (bench-point inputs, grasps synthesised on a 1 cm grid
+# between the taught ones, the final posture refined onto the seen mark) with a fixed epoch budget,
+# so the same seed gives the same model on a busy or an idle machine; ``thesis`` is Gao's method as
+# published (pixel inputs, the thesis-size augmented set, nothing synthesised or refined).
+# ``max_minutes`` is a safety net only: training ends on its epoch budget or patience.
+PRESETS: dict[str, dict[str, Any]] = {
+    "teachbench": {"input_mode": "bench", "rows": 30_000, "synthesise": 10.0, "refine": True},
+    "thesis": {"input_mode": "pixel", "rows": 150_528, "synthesise": 0.0, "refine": False},
+}
+_TRAINING = {"template": "mean", "epochs": 12, "batch_size": 512, "max_minutes": 30.0, "seed": 0}
 DEFAULTS: dict[str, dict[str, Any]] = {
     "augment": {"arm": "both", "rows": 150_528, "template": "mean", "input_mode": "pixel", "seed": 0},
     "train": {
+        "preset": "teachbench",
+        **PRESETS["teachbench"],
+        **_TRAINING,
         "model": "gru",
         "arm": "both",
         "source": "augmented",
-        "input_mode": "pixel",
-        "template": "mean",
-        "rows": 150_528,
         "fold": 0,
-        "interpolate": 0,
-        "epochs": 60,
-        "batch_size": 512,
         "learning_rate": 1e-3,
-        "patience": 8,
-        "max_minutes": 10.0,
-        "seed": 0,
+        "patience": 4,
     },
     "evaluate": {"model_ids": [], "off_grid": 24, "closed_loop": True, "seed": 0},
-    "pipeline": {
-        "input_mode": "pixel",
-        "template": "mean",
-        "rows": 150_528,
-        "interpolate": 0,
-        "epochs": 60,
-        "batch_size": 512,
-        "max_minutes": 5.0,
-        "off_grid": 24,
-        "seed": 0,
-    },
+    "pipeline": {"preset": "teachbench", **PRESETS["teachbench"], **_TRAINING, "off_grid": 24},
 }
 CHOICES = {
+    "preset": tuple(PRESETS),
     "arm": ("both", *ARMS),
     "model": (*GENERATOR_KINDS, "svm"),
     "source": TRAINING_SOURCES,
@@ -77,7 +73,7 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "patience": (1, 10_000),
     "max_minutes": (0.05, 24 * 60),
     "fold": (0, 99),
-    "interpolate": (0, 1_000_000),
+    "synthesise": (0.0, 100.0),
     "off_grid": (0, 1_000),
     "seed": (0, 2**32 - 1),
 }
@@ -91,7 +87,10 @@ def validate_params(kind: str, params: dict[str, Any]) -> dict[str, Any]:
     unknown = set(params) - set(defaults)
     if unknown:
         raise FormatError(f"params: unknown {sorted(unknown)[:10]} for a {kind} job (known: {sorted(defaults)})")
-    merged = {**defaults, **params}
+    preset = params.get("preset", defaults.get("preset"))
+    if "preset" in defaults and preset not in PRESETS:
+        raise FormatError(f"params.preset: {preset!r:.100} is not one of {tuple(PRESETS)}")
+    merged = {**defaults, **(PRESETS[preset] if "preset" in defaults else {}), **params}
     for key, value in merged.items():
         default = defaults[key]
         if key in CHOICES:
@@ -214,7 +213,8 @@ def _train_models(session: Session, work: Workspace, params: dict, report: Repor
         params["rows"],
         fold=params["fold"],
         seed=params["seed"],
-        interpolate=params["interpolate"],
+        synthesise_mm=params["synthesise"],
+        refine=params["refine"],
     )
     config = TrainConfig(
         params["learning_rate"],
@@ -309,7 +309,18 @@ def run_pipeline(session: Session, work: Workspace, params: dict, report: Report
         "train",
         {
             k: params[k]
-            for k in ("input_mode", "template", "rows", "interpolate", "epochs", "batch_size", "max_minutes", "seed")
+            for k in (
+                "preset",
+                "input_mode",
+                "template",
+                "rows",
+                "synthesise",
+                "refine",
+                "epochs",
+                "batch_size",
+                "max_minutes",
+                "seed",
+            )
         },
     )
     models = _train_models(session, work, train, report, (0.0, 0.75))

@@ -9,13 +9,17 @@ from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
+from scipy.spatial import Delaunay
 
 from server.formats import DataDir
 from server.learning.template import motion_span, resample
 from server.learning.transform import AugmentedSet, augment
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, pixel_to_plane, project
-from server.robot.kinematics import Arm, arm_limits
+from server.robot.kinematics import Arm, arm_fk, arm_limits, solve_grasp_ik
+
+# A synthesised grasp may turn the hand this far (rad) from the blend of the taught ones nearby.
+SYNTHESIS_APPROACH_TOL = 0.3
 
 InputMode = Literal["pixel", "bench"]
 INPUT_MODES: tuple[InputMode, ...] = ("pixel", "bench")
@@ -117,46 +121,79 @@ def arm_data(data: DataDir, arm: Arm, camera: CameraModel | None = None) -> ArmD
     )
 
 
-def with_interpolated_targets(data: ArmData, held_out: np.ndarray, steps: int) -> ArmData:
-    """``data`` plus grasps interpolated between neighbouring training targets (not the held-out).
+def target_marks(data: ArmData) -> np.ndarray:
+    """``(K,3)`` where each target's mark is, from its observations through the camera model (the
+    mean of their bench points, at the cube top's height)."""
+    marks = [
+        observation_features(data.observations[data.observation_target == k], "bench", data.camera).mean(axis=0)
+        for k in range(len(data.targets))
+    ]
+    return np.column_stack([np.stack(marks), np.full(len(marks), wb.CUBE_TOP_Z)])
 
-    Neighbours are targets whose marks lie within 1.5 × the typical spacing on the bench (rows,
-    columns and diagonals of a grid). For t = 1/(steps+1) … steps/(steps+1) the new J_T is
-    (1−t)·J_a + t·J_b and its mark the same blend of the two marks; each observation of target a
-    sees the blended mark at its own head angles, through the camera model. On the example grid
-    (5 cm spacing) joint-space blending lands the grasp point 1.2 mm (median) from the blended mark.
-    This goes beyond the thesis: it teaches the network that grasps vary smoothly between the taught
-    ones, instead of leaving that to chance.
+
+def grasp_offsets(arm: Arm, targets: np.ndarray, marks: np.ndarray) -> np.ndarray:
+    """``(K,3)`` from each mark ``(K,3)`` to the grasp point of its taught posture ``(K,5)``: where
+    the teacher puts the hand relative to the mark (ideally nothing)."""
+    return arm_fk(arm, targets)[0] - marks
+
+
+def synthesised_placements(marks: np.ndarray, spacing_m: float) -> np.ndarray:
+    """``(P,2)`` points ``spacing_m`` apart inside the hull of the marks ``(K,2+)``, none within
+    half a spacing of a mark (those are taught)."""
+    xy = marks[:, :2]
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    grid = np.stack(
+        np.meshgrid(*(np.arange(lo[i], hi[i] + 1e-9, spacing_m) for i in range(2)), indexing="ij"), axis=-1
+    ).reshape(-1, 2)
+    inside = Delaunay(xy).find_simplex(grid, tol=1e-9) >= 0 if np.linalg.matrix_rank(xy - xy.mean(0)) == 2 else []
+    grid = grid[inside] if len(inside) else grid[:0]
+    far = np.linalg.norm(grid[:, None] - xy[None], axis=2).min(axis=1) > spacing_m / 2
+    return grid[far]
+
+
+def with_synthesised_targets(data: ArmData, held_out: np.ndarray, spacing_m: float) -> ArmData:
+    """``data`` plus grasps synthesised on a grid between the training targets (never from the
+    held-out ones), so that the generator learns the bench, not a dozen endpoints.
+
+    For each grid point inside the hull of the training marks: J_T by grasp IK, seeded from the
+    nearest taught J_T, reaching the point plus the teacher's grasp offset and holding the hand as
+    the taught postures nearby hold it (their approach and roll axes, blended by inverse distance),
+    so the demonstrations' grasp style is kept; its observations are the nearest taught target's
+    head angles looking at the new mark through the camera model. Points the arm cannot reach in that
+    style, or that no head angle sees, are left out.
     """
-    if steps < 1:
+    if spacing_m <= 0:
         return data
-    marks = np.stack(
-        [
-            observation_features(data.observations[data.observation_target == k], "bench", data.camera).mean(axis=0)
-            for k in range(len(data.targets))
-        ]
-    )
-    training = [k for k in range(len(data.targets)) if k not in set(held_out.tolist())]
-    distance = np.linalg.norm(marks[:, None] - marks[None], axis=2)
-    np.fill_diagonal(distance, np.inf)
-    spacing = np.median(distance[training][:, training].min(axis=1))
+    training = np.setdiff1d(np.arange(len(data.targets)), held_out)
+    if len(training) < 3:
+        return data
+    marks = target_marks(data)[training]
+    taught = data.targets[training]
+    offsets = grasp_offsets(data.arm, taught, marks)
+    _, poses = arm_fk(data.arm, taught)  # (K,4,4): the hand's axes are the rotation's columns
     targets, observations, owners = [data.targets], [data.observations], [data.observation_target]
     next_index = len(data.targets)
-    for a in training:
-        for b in training:
-            if b <= a or distance[a, b] > 1.5 * spacing:
-                continue
-            for t in np.arange(1, steps + 1) / (steps + 1):
-                mark = np.array([*((1 - t) * marks[a] + t * marks[b]), wb.CUBE_TOP_Z])
-                heads = data.observations[data.observation_target == a][:, 2:]
-                uv, depth = project(data.camera, np.tile(mark, (len(heads), 1)), heads[:, 0], heads[:, 1])
-                seen = (depth > 0) & np.all((uv > 0) & (uv < 1), axis=1)
-                if not seen.any():
-                    continue
-                targets.append(((1 - t) * data.targets[a] + t * data.targets[b])[None])
-                observations.append(np.column_stack([uv[seen], heads[seen]]))
-                owners.append(np.full(int(seen.sum()), next_index))
-                next_index += 1
+    for xy in synthesised_placements(marks, spacing_m):
+        distance = np.linalg.norm(marks[:, :2] - xy, axis=1)
+        weight = 1.0 / np.maximum(distance, 1e-6) ** 2
+        weight /= weight.sum()
+        nearest = int(np.argmin(distance))
+        mark = np.array([*xy, wb.CUBE_TOP_Z])
+        approach = weight @ poses[:, :3, 0]
+        roll = weight @ poses[:, :3, 2]
+        goal = mark + weight @ offsets
+        result = solve_grasp_ik(data.arm, goal, approach, roll, taught[nearest], approach_tol=SYNTHESIS_APPROACH_TOL)
+        if not result.success:
+            continue
+        heads = data.observations[data.observation_target == training[nearest]][:, 2:]
+        uv, depth = project(data.camera, np.tile(mark, (len(heads), 1)), heads[:, 0], heads[:, 1])
+        seen = (depth > 0) & np.all((uv > 0.02) & (uv < 0.98), axis=1)
+        if not seen.any():
+            continue
+        targets.append(result.q[None])
+        observations.append(np.column_stack([uv[seen], heads[seen]]))
+        owners.append(np.full(int(seen.sum()), next_index))
+        next_index += 1
     return replace(
         data,
         targets=np.concatenate(targets),

@@ -6,17 +6,18 @@ Pure functions compute each measure from arrays; ``closed_loop`` drives the pybu
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
 from server.learning.dataset import ArmData, InputMode, observation_features
 from server.learning.generators import Generator
 from server.learning.hand_selector import HandSelector
+from server.learning.refine import refine_trajectory
 from server.learning.safety import check_trajectory, timed
 from server.learning.transform import START_SPREAD, transform_to_endpoints
 from server.robot import workbench as wb
-from server.robot.camera import CameraModel
+from server.robot.camera import CameraModel, project
 from server.robot.demonstrator import sample_head_angles, varied_rest
 from server.robot.kinematics import ARMS, Arm, arm_fk, arm_limits
 from server.robot.sim import Scene
@@ -103,10 +104,18 @@ class ModelEvaluation:
     robust_baseline_mm: np.ndarray  # (cases,) the same cases from the template's own start
     example: np.ndarray  # (20,S,5) generated from perturbed starts for one held-out case (Fig. 5.3)
     example_taught: np.ndarray  # (5,)
+    bench: BenchErrors  # the generator alone, over the bench
+    refined_errors_mm: np.ndarray | None = None  # held-out cases with the final posture refined
+    refined_bench: BenchErrors | None = None
 
     def summary(self) -> dict:
         robust, base = summarise(self.robust_errors_mm), summarise(self.robust_baseline_mm)
+        refined = None
+        if self.refined_errors_mm is not None and self.refined_bench is not None:
+            refined = {"end_effector_mm": summarise(self.refined_errors_mm), "bench": self.refined_bench.summary()}
         return {
+            "bench": self.bench.summary(),
+            "refined": refined,
             "end_effector_mm": summarise(self.errors_mm),
             "seen_grasps_mm": summarise(self.seen_errors_mm),
             "per_step_rad": self.per_step_rad.tolist(),
@@ -121,17 +130,20 @@ class ModelEvaluation:
 
 
 def evaluate_generator(
-    generator: Generator,
+    policy: ArmPolicy,
     data: ArmData,
     template: np.ndarray,
-    mode: InputMode,
     held_out: np.ndarray,
     rng: np.random.Generator,
+    grasp_offset: np.ndarray | None = None,
     starts_per_observation: int = 20,
     robustness_cases: int = 5,
     robustness_starts: int = 1000,
 ) -> ModelEvaluation:
-    """Every measure of chapter 5 for ``generator`` on the observations of the ``held_out`` targets."""
+    """Every measure of chapter 5 for the policy's generator on the observations of the
+    ``held_out`` targets, and its errors over the bench; with ``grasp_offset``, the held-out and
+    bench errors again with the final posture refined onto the seen mark."""
+    generator, mode = policy.generator, policy.mode
     rows = np.flatnonzero(np.isin(data.observation_target, held_out))
     if len(rows) == 0:
         raise ValueError("no observations of the held-out targets")
@@ -158,6 +170,12 @@ def evaluate_generator(
         baseline.append(end_effector_errors_mm(data.arm, generator.generate(own)[:, -1], taught[i][None])[0])
     example_inputs, _ = perturbed_inputs(features[cases[0]], template[0], 20, rng)
     example_inputs[:, -5:] = np.clip(example_inputs[:, -5:], lower, upper)
+    refined_errors = refined_bench = None
+    if grasp_offset is not None:
+        refining = replace(policy, grasp_offset=np.asarray(grasp_offset, float))
+        final = refining.plan(data.observations[rows][owner], inputs_all[:, -5:], data.camera)[:, -1]
+        refined_errors = end_effector_errors_mm(data.arm, final, taught[owner])
+        refined_bench = bench_errors(refining, data.camera, np.random.default_rng(1))
     return ModelEvaluation(
         errors_mm=end_effector_errors_mm(data.arm, generated[:, -1], taught[owner]),
         seen_errors_mm=end_effector_errors_mm(data.arm, generator.generate(seen_inputs)[:, -1], seen_taught),
@@ -168,7 +186,52 @@ def evaluate_generator(
         robust_baseline_mm=np.array(baseline),
         example=generator.generate(example_inputs),
         example_taught=taught[cases[0]],
+        bench=bench_errors(policy, data.camera, np.random.default_rng(1)),
+        refined_errors_mm=refined_errors,
+        refined_bench=refined_bench,
     )
+
+
+@dataclass
+class BenchErrors:
+    """Grasp-point error against the mark's centre over the bench (simulated workbench): on the grid
+    placements of the arm's side and between them, fresh head angles, starts within ±0.15 rad."""
+
+    grid_xy: np.ndarray  # (G,2)
+    grid_mm: np.ndarray  # (G,)
+    between_xy: np.ndarray  # (B,2)
+    between_mm: np.ndarray  # (B,)
+
+    def summary(self) -> dict:
+        return {
+            "grid_mm": summarise(self.grid_mm),
+            "between_mm": summarise(self.between_mm),
+            "between": {"xy": self.between_xy.tolist(), "mm": self.between_mm.tolist()},
+        }
+
+
+def bench_errors(
+    policy: ArmPolicy, camera: CameraModel, rng: np.random.Generator, between: int = 60, repeats: int = 3
+) -> BenchErrors:
+    """What the policy reaches for cubes it may never have seen: each of its side's grid placements
+    ``repeats`` times, and ``between`` random placements inside their hull at least 1 cm from any of
+    them; the mark seen through the camera model from head angles that keep it in view."""
+    grid = wb.PLACEMENTS[[wb.arm_for_side(y) == policy.arm for y in wb.PLACEMENTS[:, 1]]]
+    inside = off_grid_placements(len(wb.PLACEMENTS) * 20, rng)
+    inside = inside[[wb.arm_for_side(y) == policy.arm for y in inside[:, 1]]]
+    lo, hi = grid.min(axis=0), grid.max(axis=0)
+    inside = inside[np.all((inside >= lo) & (inside <= hi), axis=1)][:between]
+
+    def errors(placements: np.ndarray) -> np.ndarray:
+        marks = np.column_stack([placements, np.full(len(placements), wb.CUBE_TOP_Z)])
+        heads = np.array([sample_head_angles(rng, xy, camera) for xy in placements])
+        uv, _ = project(camera, marks, heads[:, 0], heads[:, 1])
+        starts = np.stack([varied_rest(rng, policy.arm) for _ in placements])
+        final = policy.plan(np.column_stack([uv, heads]), starts, camera)[:, -1]
+        return 1000.0 * np.linalg.norm(arm_fk(policy.arm, final)[0] - marks, axis=1)
+
+    repeated = np.repeat(grid, repeats, axis=0)
+    return BenchErrors(repeated, errors(repeated), inside, errors(inside))
 
 
 @dataclass
@@ -188,11 +251,28 @@ class GraspTrial:
 
 @dataclass
 class ArmPolicy:
-    """What the closed loop needs per arm: the generator, its input mode and the template's timing."""
+    """What acting needs per arm: the generator, its input mode, the template's timing and, when
+    the final posture is refined onto the seen mark, the teacher's grasp offset ``(3,)``."""
 
+    arm: Arm
     generator: Generator
     mode: InputMode
     duration_s: float
+    grasp_offset: np.ndarray | None = None
+
+    def plan(self, observations: np.ndarray, starts: np.ndarray, camera: CameraModel) -> np.ndarray:
+        """Trajectories ``(N,S,5)`` for observations ``(N,4)`` (Cx, Cy, Hp, Hy) from ``starts``
+        ``(N,5)``: generated, started where the arm is, refined when the policy says so."""
+        observations, starts = np.atleast_2d(observations), np.atleast_2d(starts)
+        inputs = np.concatenate([observation_features(observations, self.mode, camera), starts], axis=1)
+        planned = self.generator.generate(inputs.astype(np.float32)).astype(float)
+        planned[:, 0] = starts  # the robot is where it is: play from the measured posture
+        if self.grasp_offset is None:
+            return planned
+        seen = observation_features(observations, "bench", camera)
+        return np.stack(
+            [refine_trajectory(self.arm, p, xy, self.grasp_offset) for p, xy in zip(planned, seen, strict=True)]
+        )
 
 
 def grasp_once(
@@ -223,10 +303,7 @@ def grasp_once(
         trial.note = f"no generator for the {arm} arm"
         return trial
     policy = policies[arm]
-    start = varied_rest(rng, arm)
-    inputs = np.concatenate([observation_features(observation, policy.mode, camera)[0], start])
-    waypoints = policy.generator.generate(inputs[None])[0]
-    waypoints[0] = start  # the robot is where it is: play from the measured posture
+    waypoints = policy.plan(observation, varied_rest(rng, arm)[None], camera)[0]
     safe, report = check_trajectory(arm, waypoints, policy.duration_s)
     if not report.accepted:
         trial.note = "refused by the safety filter: " + "; ".join(report.reasons)

@@ -16,9 +16,11 @@ from server.learning.dataset import (
     ArmData,
     InputMode,
     TrainingSource,
+    grasp_offsets,
     target_folds,
+    target_marks,
     training_set,
-    with_interpolated_targets,
+    with_synthesised_targets,
 )
 from server.learning.evaluate import (
     ArmPolicy,
@@ -51,7 +53,8 @@ class GeneratorJob:
     test_fraction: float = 0.1
     fold: int = 0  # which of the rotating held-out target folds to hold out
     seed: int = 0
-    interpolate: int = 0  # grasps blended between neighbouring targets (0: the thesis's data only)
+    synthesise_mm: float = 0.0  # grid spacing of grasps synthesised between the taught (0: the thesis's data only)
+    refine: bool = False  # pull the final posture onto the seen mark (not in the thesis)
 
 
 def held_out_targets(data: ArmData, job: GeneratorJob) -> np.ndarray:
@@ -71,7 +74,8 @@ def train_arm_generator(
     """Train one arm's generator with ``job``'s split; returns it and its checkpoint metadata."""
     template = average_template(data.demos, data.rate_hz, method=job.template_method)
     held_out = held_out_targets(data, job)
-    widened = with_interpolated_targets(data, held_out, job.interpolate) if job.source == "augmented" else data
+    synthesis = job.synthesise_mm / 1000 if job.source == "augmented" else 0.0
+    widened = with_synthesised_targets(data, held_out, synthesis)
     training_observations = int(np.isin(widened.observation_target, held_out, invert=True).sum())
     per_observation = max(1, -(-job.rows // max(1, training_observations)))
     rows = training_set(
@@ -88,10 +92,18 @@ def train_arm_generator(
         "template": template_meta(template),
         "held_out": held_out.tolist(),
         "held_out_joints": data.targets[held_out].tolist(),
+        "grasp_offset": training_grasp_offset(data, held_out).tolist(),
+        "synthesised_targets": int(len(widened.targets) - len(data.targets)),
         "training_rows": int(len(rows.inputs)),
         "history": [asdict(h) for h in history],
     }
     return generator, meta
+
+
+def training_grasp_offset(data: ArmData, held_out: np.ndarray) -> np.ndarray:
+    """``(3,)`` the median offset from mark to taught grasp point over the training targets."""
+    training = np.setdiff1d(np.arange(len(data.targets)), held_out)
+    return np.median(grasp_offsets(data.arm, data.targets[training], target_marks(data)[training]), axis=0)
 
 
 def template_meta(template: Template) -> dict:
@@ -130,12 +142,12 @@ def held_out_indices(data: ArmData, meta: dict) -> np.ndarray:
 
 def evaluate_model(generator: Generator, meta: dict, data: ArmData, seed: int = 0) -> ModelEvaluation:
     return evaluate_generator(
-        generator,
+        policy_from_meta(generator, meta, refine=False),
         data,
         np.asarray(meta["template"]["mean"]),
-        meta["job"]["input_mode"],
         held_out_indices(data, meta),
         np.random.default_rng(seed),
+        meta.get("grasp_offset"),
     )
 
 
@@ -159,5 +171,8 @@ def closed_loop(
     return trials
 
 
-def policy_from_meta(generator: Generator, meta: dict) -> ArmPolicy:
-    return ArmPolicy(generator, meta["job"]["input_mode"], float(meta["template"]["duration_s"]))
+def policy_from_meta(generator: Generator, meta: dict, refine: bool | None = None) -> ArmPolicy:
+    """How a checkpoint acts; ``refine`` overrides its job's choice (to measure it both ways)."""
+    refine = meta["job"].get("refine", False) if refine is None else refine
+    offset = np.asarray(meta["grasp_offset"]) if refine and "grasp_offset" in meta else None
+    return ArmPolicy(meta["arm"], generator, meta["job"]["input_mode"], float(meta["template"]["duration_s"]), offset)

@@ -26,7 +26,16 @@ def test_job_params_are_validated_at_submission(client):
     assert "unknown" in client.post("/api/jobs", json={"kind": "train", "params": {"colour": 1}}).json()["detail"]
     assert client.post("/api/jobs", json={"kind": "train", "params": {"epochs": -3}}).status_code == 422
     job = client.post("/api/jobs", json={"kind": "train", "params": {"epochs": 3}}).json()
-    assert job["params"]["rows"] == 150_528 and job["params"]["learning_rate"] == 1e-3 and job["status"] == "queued"
+    params = job["params"]
+    assert params["preset"] == "teachbench" and params["rows"] == 30_000 and params["refine"] is True
+    assert params["learning_rate"] == 1e-3 and job["status"] == "queued"
+    thesis = client.post("/api/jobs", json={"kind": "train", "params": {"preset": "thesis", "epochs": 3}}).json()
+    assert thesis["params"]["rows"] == 150_528 and thesis["params"]["input_mode"] == "pixel"
+    assert thesis["params"]["synthesise"] == 0 and thesis["params"]["refine"] is False
+    assert client.post("/api/jobs", json={"kind": "train", "params": {"preset": "magic"}}).status_code == 422
+    kinds = client.get("/api/jobs/kinds").json()
+    assert kinds["pipeline"]["presets"]["thesis"]["rows"] == 150_528 and "preset" in kinds["train"]["choices"]
+    client.post(f"/api/jobs/{thesis['id']}/cancel")
     cancelled = client.post(f"/api/jobs/{job['id']}/cancel").json()
     assert cancelled["status"] == "cancelled"
     assert client.post(f"/api/jobs/{job['id']}/retry").json()["status"] == "queued"

@@ -56,21 +56,27 @@ def test_every_target_held_out_is_an_error():
         training_set(data, template, "pixel", "augmented", np.arange(12), 10, np.random.default_rng(0))
 
 
-def test_interpolated_targets_blend_neighbouring_training_grasps_only():
-    from server.learning.dataset import with_interpolated_targets
+def test_synthesised_grasps_fill_the_training_hull_in_the_taught_style():
+    from server.learning.dataset import grasp_offsets, target_marks, with_synthesised_targets
+    from server.robot.kinematics import arm_fk
 
     data = example_arm("left")
     held = np.array([4])
-    widened = with_interpolated_targets(data, held, 3)
+    widened = with_synthesised_targets(data, held, 0.02)
     added = np.arange(len(data.targets), len(widened.targets))
-    assert len(added) > 0 and widened.demos is data.demos
+    assert len(added) > 10 and widened.demos is data.demos
     np.testing.assert_array_equal(widened.targets[: len(data.targets)], data.targets)
-    marks = observation_features(widened.observations, "bench", data.camera)
-    own_marks = np.stack([marks[widened.observation_target == k].mean(axis=0) for k in range(len(data.targets))])
-    for k in added:
-        blended = marks[widened.observation_target == k]
-        assert np.ptp(blended, axis=0).max() < 1e-6  # every view of it sees the same blended mark
-        # The blended mark lies on the segment between two training marks, never the held-out one's.
-        d = np.linalg.norm(own_marks - blended[0], axis=1)
-        assert d[held[0]] > 0.01
-    assert with_interpolated_targets(data, held, 0) is data
+    marks = target_marks(widened)
+    training = np.setdiff1d(np.arange(len(data.targets)), held)
+    offset = np.median(grasp_offsets("left", data.targets[training], marks[training]), axis=0)
+    # Each new J_T puts the grasp point on its mark (plus the teacher's offset), every view of the
+    # new mark agrees, and the hand is held as the taught grasps nearby hold it.
+    reached, poses = arm_fk("left", widened.targets[added])
+    assert np.linalg.norm(reached - marks[added] - offset, axis=1).max() < 0.003
+    _, taught_poses = arm_fk("left", data.targets[training])
+    nearest = np.linalg.norm(marks[added, None, :2] - marks[None, training, :2], axis=2).argmin(axis=1)
+    approach_gap = np.arccos(np.clip((poses[:, :3, 0] * taught_poses[nearest, :3, 0]).sum(axis=1), -1, 1))
+    assert approach_gap.max() < 0.45
+    lo, hi = marks[training, :2].min(axis=0), marks[training, :2].max(axis=0)
+    assert np.all((marks[added, :2] >= lo - 1e-6) & (marks[added, :2] <= hi + 1e-6))
+    assert with_synthesised_targets(data, held, 0.0) is data

@@ -63,7 +63,7 @@ class TaughtPosture:
 def test_closed_loop_perceives_chooses_the_arm_and_reaches_the_cube(grasp_postures, scene):
     selector, _ = train_selector([example_arm("left"), example_arm("right")])
     policies = {
-        arm: ArmPolicy(TaughtPosture(arm, grasp_postures[arm]), "bench", 3.0)  # type: ignore[arg-type]
+        arm: ArmPolicy(arm, TaughtPosture(arm, grasp_postures[arm]), "bench", 3.0)  # type: ignore[arg-type]
         for arm in ("left", "right")
     }
     rng = np.random.default_rng(0)

@@ -1,13 +1,14 @@
-// Pipeline: build a template from chosen demos (curves with spread), launch jobs with the thesis's defaults.
+// Pipeline: build a template from chosen demos (curves with spread), launch jobs with the server's defaults and presets.
 import { $, $$, api, html, raw, showIn3d, toast } from "../api.js";
 import { linePlot } from "../plot.js";
 
 const JOINTS = ["ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll", "WristYaw"];
-const FORMS = {
-  pipeline: { label: "Whole pipeline (template → augment → GRU per arm + SVM → evaluate)", fields: { input_mode: ["pixel", "bench"], template: ["mean", "dtw"], rows: 150528, interpolate: 0, epochs: 60, batch_size: 512, max_minutes: 5, off_grid: 24, seed: 0 } },
-  train: { label: "Train", fields: { model: ["gru", "gru-m2m", "lstm", "svm"], arm: ["both", "left", "right"], source: ["augmented", "original"], input_mode: ["pixel", "bench"], template: ["mean", "dtw"], rows: 150528, fold: 0, interpolate: 0, epochs: 60, batch_size: 512, learning_rate: 0.001, patience: 8, max_minutes: 10, seed: 0 } },
-  augment: { label: "Augment", fields: { arm: ["both", "left", "right"], rows: 150528, template: ["mean", "dtw"], input_mode: ["pixel", "bench"], seed: 0 } },
+const LABELS = {
+  pipeline: "Whole pipeline (template → augment → GRU per arm + SVM → evaluate)",
+  train: "Train",
+  augment: "Augment",
 };
+const HIDDEN = new Set(["model_ids"]); // chosen elsewhere (the Models page evaluates)
 
 export async function render(root) {
   root.innerHTML = html`<section class="wide">
@@ -17,24 +18,43 @@ export async function render(root) {
       <label>Method <select id="t-method"><option>mean</option><option>dtw</option></select></label>
       <button id="t-build" class="primary">Build template</button><span id="t-msg"></span></div>
     <div id="t-plot"></div>
-    <h2>Jobs</h2><div class="forms">${raw(Object.entries(FORMS).map(([kind, spec]) => jobForm(kind, spec)).join(""))}</div>
+    <h2>Jobs</h2><div class="forms"></div>
     </section>`;
   $("#t-build").onclick = buildTemplate;
-  $$("form.job").forEach((form) => (form.onsubmit = (e) => submit(e, form)));
+  // The forms come from the server's own job definitions: defaults, choices and presets.
+  const kinds = await api("/api/jobs/kinds");
+  $(".forms").innerHTML = Object.keys(LABELS).map((kind) => jobForm(kind, kinds[kind])).join("");
+  $$("form.job").forEach((form) => {
+    const spec = kinds[form.dataset.kind];
+    form.onsubmit = (e) => submit(e, form);
+    form.preset?.addEventListener("change", () => fill(form, { ...spec.defaults, ...spec.presets[form.preset.value] }));
+  });
+}
+
+function field(name, value, choices) {
+  if (choices) return html`<label>${name} <select name="${name}">${raw(choices.map((v) => html`<option ${v === value ? "selected" : ""}>${v}</option>`).join(""))}</select></label>`;
+  if (typeof value === "boolean") return html`<label>${name} <select name="${name}" data-type="boolean"><option ${value ? "selected" : ""}>true</option><option ${value ? "" : "selected"}>false</option></select></label>`;
+  return html`<label>${name} <input name="${name}" type="number" step="any" min="0" value="${value}" required></label>`;
 }
 
 function jobForm(kind, spec) {
-  const inputs = Object.entries(spec.fields).map(([name, value]) => Array.isArray(value)
-    ? html`<label>${name} <select name="${name}">${raw(value.map((v) => html`<option>${v}</option>`).join(""))}</select></label>`
-    : html`<label>${name} <input name="${name}" type="number" step="any" min="0" value="${value}" required></label>`);
-  return html`<form class="job" data-kind="${kind}"><h3>${spec.label}</h3>${raw(inputs.join(""))}
+  const names = Object.keys(spec.defaults).filter((name) => !HIDDEN.has(name));
+  const inputs = names.map((name) => field(name, spec.defaults[name], spec.choices[name]));
+  return html`<form class="job" data-kind="${kind}"><h3>${LABELS[kind]}</h3>${raw(inputs.join(""))}
     <div class="buttons"><button class="primary">Launch ${kind}</button><span class="msg"></span></div></form>`;
+}
+
+function fill(form, values) {
+  for (const [name, value] of Object.entries(values)) if (form[name] && name !== "preset") form[name].value = String(value);
 }
 
 async function submit(e, form) {
   e.preventDefault();
   const params = {};
-  for (const [name, value] of new FormData(form)) params[name] = form[name].type === "number" ? Number(value) : value;
+  for (const [name, value] of new FormData(form)) {
+    const input = form[name];
+    params[name] = input.type === "number" ? Number(value) : input.dataset.type === "boolean" ? value === "true" : value;
+  }
   try {
     const job = await api("/api/jobs", { method: "POST", body: { kind: form.dataset.kind, params } });
     toast(`job ${job.id} queued`);
