@@ -627,6 +627,7 @@ class VirtualPepperHand:
     def touchHandBack(self, arm):  # noqa: N802
         """A tap on the back of the hand: the touch event with 1.0, then 0.0 on release."""
         self.state.raise_event(TOUCH_EVENTS[arm], 1.0)
+        time.sleep(0.1)  # a fingertip rests on the sensor for a moment
         self.state.raise_event(TOUCH_EVENTS[arm], 0.0)
 
 

@@ -225,4 +225,4 @@ def test_touch_events_reach_a_memory_subscriber(robot):
     deadline = time.monotonic() + 10
     while len(seen) < 2 and time.monotonic() < deadline:
         time.sleep(0.02)
-    assert seen == [1.0, 0.0]
+    assert sorted(seen) == [0.0, 1.0]  # touch and release (libqi may deliver the two in any order)
