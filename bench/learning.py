@@ -160,7 +160,7 @@ def training_throughput(rows: int = 20_000) -> list[tuple[str, str]]:
     """Training speed of the thesis's GRU (rows per second, one epoch) by batch size and threads."""
     data = arm_data(load_data_dir(BUNDLED_EXAMPLE_DIR), "left")
     job = GeneratorJob(rows=rows)
-    template = average_template(data.demos, data.rate_hz).mean
+    template = average_template(data.demos, data.rates_hz).mean
     built = training_set(
         data, template, "pixel", "augmented", np.array([], int), -(-rows // 60), np.random.default_rng(0)
     )

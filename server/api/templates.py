@@ -28,12 +28,10 @@ def template_public(t: Template) -> TemplatePublic:
 @router.post("", response_model=TemplatePublic, status_code=201)
 def create_template(body: TemplateCreate, session: SessionDep) -> TemplatePublic:
     demos = [get_or_404(session, Demo, i) for i in body.demo_ids]
-    arms, rates = {d.arm for d in demos}, {d.rate_hz for d in demos}
+    arms = {d.arm for d in demos}
     if len(arms) > 1:
         raise HTTPException(422, "demo_ids: a template's demos must all be of one arm")
-    if len(rates) > 1:
-        raise HTTPException(422, f"demo_ids: the demos have different rates {sorted(rates)}")
-    built = average_template([d.array for d in demos], rates.pop(), method=body.method)
+    built = average_template([d.array for d in demos], [d.rate_hz for d in demos], method=body.method)
     template = Template(
         arm=arms.pop(),
         method=body.method,

@@ -155,7 +155,7 @@ def run_augment(session: Session, work: Workspace, params: dict, report: Report)
     made = []
     for i, arm in enumerate(_arms(params)):
         data = arm_data_from_db(session, arm)
-        template = average_template(data.demos, data.rate_hz, method=params["template"])
+        template = average_template(data.demos, data.rates_hz, method=params["template"])
         rows = training_set(
             data,
             template.mean,

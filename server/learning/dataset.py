@@ -34,7 +34,7 @@ class ArmData:
     """One arm's demonstrations and target records."""
 
     arm: Arm
-    rate_hz: float
+    rates_hz: tuple[float, ...]  # each demo's sampling rate
     demos: list[np.ndarray]  # each (T_i,5)
     targets: np.ndarray  # (K,5) the taught final postures J_T
     observations: np.ndarray  # (M,4) rows (Cx, Cy, Hp, Hy), Cx/Cy in 0..1 of the image
@@ -93,12 +93,9 @@ def arm_data_from_records(
         raise ValueError(f"no {arm}-arm demonstrations")
     if not targets:
         raise ValueError(f"no {arm}-arm targets with observations")
-    rates = {rate for _, rate in demos}
-    if len(rates) > 1:
-        raise ValueError(f"{arm}-arm demos have different rates {sorted(rates)}; a template needs one rate")
     return ArmData(
         arm=arm,
-        rate_hz=rates.pop(),
+        rates_hz=tuple(float(rate) for _, rate in demos),
         demos=[samples for samples, _ in demos],
         targets=np.stack([joints for joints, _ in targets]),
         observations=np.concatenate([np.asarray(obs, float) for _, obs in targets]),
@@ -240,10 +237,10 @@ def training_set(
     steps = len(template)
     demo_target = data.demo_target()
     inputs, trajectories, owners = [], [], []
-    for demo, target in zip(data.demos, demo_target, strict=True):
+    for demo, rate, target in zip(data.demos, data.rates_hz, demo_target, strict=True):
         if target in held_out:
             continue
-        first, last = motion_span(demo, data.rate_hz)
+        first, last = motion_span(demo, rate)
         path = resample(demo[first : last + 1], steps)
         for row in np.flatnonzero(keep & (data.observation_target == target)):
             inputs.append(np.concatenate([features[row], path[0]]))

@@ -72,7 +72,7 @@ def train_arm_generator(
     heartbeat: Heartbeat | None = None,
 ) -> tuple[Generator, dict]:
     """Train one arm's generator with ``job``'s split; returns it and its checkpoint metadata."""
-    template = average_template(data.demos, data.rate_hz, method=job.template_method)
+    template = average_template(data.demos, data.rates_hz, method=job.template_method)
     held_out = held_out_targets(data, job)
     synthesis = job.synthesise_mm / 1000 if job.source == "augmented" else 0.0
     widened = with_synthesised_targets(data, held_out, synthesis)

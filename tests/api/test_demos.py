@@ -82,3 +82,11 @@ def test_writes_need_the_token_when_one_is_set(tmp_path):
         assert client.get("/api/demos").status_code == 200
         ok = client.post("/api/demos", json=demo_body(), headers={"Authorization": "Bearer s3cret"})
         assert ok.status_code == 201
+
+
+def test_a_template_takes_demos_recorded_at_different_rates(client):
+    fast = client.post("/api/demos", json=demo_body(samples=100)).json()
+    slow = client.post("/api/demos", json={**demo_body(samples=50), "rate_hz": 25}).json()
+    template = client.post("/api/templates", json={"demo_ids": [fast["id"], slow["id"]]})
+    assert template.status_code == 201, template.text
+    assert abs(template.json()["duration_s"] - 99 / 50) < 0.1  # both demos last ~2 s

@@ -35,7 +35,7 @@ def test_bench_points_match_the_placement_grid():
 @pytest.mark.parametrize("source", ["augmented", "original"])
 def test_training_sets_leave_the_held_out_targets_out(source):
     data = example_arm("left")
-    template = average_template(data.demos, data.rate_hz).mean
+    template = average_template(data.demos, data.rates_hz).mean
     held = np.array([3, 7])
     rows = training_set(data, template, "pixel", source, held, 10, np.random.default_rng(0))
     assert not np.isin(rows.target_index, held).any()
@@ -51,7 +51,7 @@ def test_training_sets_leave_the_held_out_targets_out(source):
 
 def test_every_target_held_out_is_an_error():
     data = example_arm("left")
-    template = average_template(data.demos, data.rate_hz).mean
+    template = average_template(data.demos, data.rates_hz).mean
     with pytest.raises(ValueError, match="nothing left to train on"):
         training_set(data, template, "pixel", "augmented", np.arange(12), 10, np.random.default_rng(0))
 

@@ -49,7 +49,7 @@ class TaughtPosture:
 
     def __init__(self, arm, postures):
         data = example_arm(arm)
-        self.template = average_template(data.demos, data.rate_hz)
+        self.template = average_template(data.demos, data.rates_hz)
         self.postures = postures
         self.config = None
 
@@ -114,7 +114,7 @@ def test_the_report_has_every_section_and_figure(small_models, tmp_path):
 def test_models_whose_held_out_targets_are_missing_are_an_error(small_models):
     other = example_arm("left")
     moved = type(other)(
-        other.arm, other.rate_hz, other.demos, other.targets + 0.01, other.observations, other.observation_target
+        other.arm, other.rates_hz, other.demos, other.targets + 0.01, other.observations, other.observation_target
     )
     with pytest.raises(ValueError, match="held-out targets are not in this data set"):
         evaluate_directory(small_models, {"left": moved, "right": example_arm("right")}, run_closed_loop=False)

@@ -1,7 +1,9 @@
 import numpy as np
+import pytest
 
 from server.learning.template import average_template, motion_span, resample
 from server.robot.demonstrator import DEMO_RATE_HZ, kinesthetic_demo, varied_rest
+from tests.learning.factories import example_arm
 
 
 def test_resample_keeps_endpoints_and_shape():
@@ -22,3 +24,17 @@ def test_template_from_demos_of_one_grasp(grasp_postures):
     np.testing.assert_allclose(template.mean[-1], target, atol=0.01)
     # Demos agree at the grasp and differ at their varied starts.
     assert template.spread[-1].max() < 0.01 < template.spread[0].max()
+
+
+@pytest.mark.parametrize("method", ["mean", "dtw"])
+def test_demos_at_different_rates_make_one_template_in_seconds(method):
+    demos = example_arm("left").demos[:8]
+    # Half of them as a 25 Hz recorder would have taken them: every other sample.
+    mixed = [d[::2] if i % 2 else d for i, d in enumerate(demos)]
+    rates = [25.0 if i % 2 else 50.0 for i in range(len(demos))]
+    same = average_template(demos, 50.0, method=method)
+    both = average_template(mixed, rates, method=method)
+    assert abs(both.duration_s - same.duration_s) < 0.05
+    assert np.abs(both.mean - same.mean).max() < 0.02
+    with pytest.raises(ValueError, match="8 demos but 3 rates"):
+        average_template(demos, [50.0, 25.0, 50.0])
