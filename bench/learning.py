@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from server.learning.pipeline import (
     THESIS_ROWS_PER_ARM,
     GeneratorJob,
     evaluate_model,
+    held_out_folds,
     train_arm_generator,
     train_selector,
 )
@@ -56,6 +58,10 @@ def augmentation() -> list[tuple[str, str]]:
     return rows
 
 
+TEACHBENCH = GeneratorJob(input_mode="bench", rows=30_000, synthesise_mm=10.0, refine=True)  # the preset
+THESIS = GeneratorJob(rows=THESIS_ROWS_PER_ARM)
+
+
 def _trained(datas, job, config, out: Path) -> dict[str, float]:
     """Train ``job`` for both arms into ``out``; returns the training seconds per arm."""
     seconds = {}
@@ -63,31 +69,45 @@ def _trained(datas, job, config, out: Path) -> dict[str, float]:
         start = time.perf_counter()
         generator, meta = train_arm_generator(data, job, config)
         seconds[arm] = time.perf_counter() - start
-        name = f"{job.kind}-{job.source}-{job.input_mode}-interp{job.interpolate}-fold{job.fold}"
+        name = f"{job.kind}-{job.source}-{job.input_mode}-synth{job.synthesise_mm:g}-fold{job.fold}"
         save_generator(out / f"{arm}-{name}.pt", generator, meta)
     return seconds
+
+
+def _mm(summary: dict) -> str:
+    return f"{summary['median']:.1f} / {summary['p90']:.1f}"
 
 
 def _model_rows(report) -> list[tuple[str, str]]:
     rows = []
     for m in report.models:
         s = m.evaluation.summary()
-        e = s["end_effector_mm"]
-        interp = m.meta["job"]["interpolate"]
+        synth = m.meta["job"]["synthesise_mm"]
+        name = f"{m.arm} {m.label}{f' +grasps every {synth:g} mm' if synth else ''}"
         rows.append(
             (
-                f"{m.arm} {m.label}{f' +{interp} blended' if interp else ''}",
-                f"held-out median {e['median']:.1f} mm, p90 {e['p90']:.1f}, max {e['max']:.1f}; "
-                f"last-step {m.evaluation.per_step_rad[-1]:.4f} rad; robustness growth "
-                f"{s['robustness']['median_growth_mm']:+.1f} mm; jerk ×{s['jerk_ratio']:.2f}; "
+                name,
+                f"held-out median / p90 {_mm(s['end_effector_mm'])} mm; bench: grid {_mm(s['bench']['grid_mm'])}, "
+                f"between {_mm(s['bench']['between_mm'])} mm; last-step {m.evaluation.per_step_rad[-1]:.4f} rad; "
+                f"robustness growth {s['robustness']['median_growth_mm']:+.1f} mm; jerk ×{s['jerk_ratio']:.2f}; "
                 f"limit violations {s['limit_violations']['trajectories']}/{s['limit_violations']['of']}",
             )
         )
+        if m.meta["job"].get("refine") and s["refined"]:
+            r = s["refined"]
+            rows.append(
+                (
+                    f"{name}, final posture refined",
+                    f"held-out {_mm(r['end_effector_mm'])} mm; bench: grid {_mm(r['bench']['grid_mm'])}, "
+                    f"between {_mm(r['bench']['between_mm'])} mm",
+                )
+            )
     return rows
 
 
 def _loop_rows(title: str, report) -> list[tuple[str, str]]:
     rates = rate_table(report.trials)
+    contacts = sum(t.hit_bench for t in report.trials)
     return [
         (
             f"closed loop, {title}, {where.replace('_', ' ')}",
@@ -97,63 +117,69 @@ def _loop_rows(title: str, report) -> list[tuple[str, str]]:
             ),
         )
         for where in ("on_grid", "off_grid")
-    ]
+    ] + [(f"closed loop, {title}: trials touching the bench", f"{contacts}/{len(report.trials)}")]
 
 
-def pipeline_study(rows: int = 30_000, epochs: int = 25, folds: int = 3) -> list[tuple[str, str]]:
-    """The chapter-5 comparisons on the example data, trained and evaluated from scratch.
-
-    The thesis's GRU on pixel inputs is trained on the full thesis-size set; the comparison models
-    use ``rows`` rows per arm to keep the study to minutes on two cores.
-    """
+def pipeline_study(epochs: int = 12, comparison_rows: int = 30_000) -> list[tuple[str, str]]:
+    """The thesis's method and teachbench's preset on the example data, trained and evaluated from
+    scratch: held-out grasps, errors over the bench (grid and between), all rotating folds, the closed
+    loop (24 grid + 48 random placements). Other generator kinds on ``comparison_rows`` rows."""
     data = load_data_dir(BUNDLED_EXAMPLE_DIR)
     datas = {arm: arm_data(data, arm) for arm in ("left", "right")}
-    config = TrainConfig(max_epochs=epochs, batch_size=256, patience=6)
+    config = TrainConfig(max_epochs=epochs, patience=4)
     out_rows: list[tuple[str, str]] = []
     with tempfile.TemporaryDirectory() as tmp:
-        thesis_dir, blended_dir = Path(tmp) / "thesis", Path(tmp) / "blended"
-        thesis = _trained(
-            datas, GeneratorJob(rows=THESIS_ROWS_PER_ARM), TrainConfig(max_epochs=12, batch_size=256), thesis_dir
-        )
-        for arm, seconds in thesis.items():
-            out_rows.append((f"train gru pixel {arm} ({THESIS_ROWS_PER_ARM:,} rows, 12 epochs)", f"{seconds:.0f} s"))
-        for job in (
-            GeneratorJob(input_mode="bench", rows=rows),
-            GeneratorJob(source="original", rows=rows),
-            GeneratorJob(kind="gru-m2m", rows=rows),
-            GeneratorJob(kind="lstm", rows=rows),
-        ):
-            _trained(datas, job, config, thesis_dir)
-        _trained(datas, GeneratorJob(rows=rows, interpolate=3), config, blended_dir)
         selector, _ = train_selector(list(datas.values()))
-        for directory in (thesis_dir, blended_dir):
+        reports = {}
+        for title, job in (("thesis", THESIS), ("teachbench", TEACHBENCH)):
+            directory = Path(tmp) / title
+            for arm, seconds in _trained(datas, job, config, directory).items():
+                out_rows.append(
+                    (f"train {title} preset, {arm} arm ({job.rows:,} rows, ≤ {epochs} epochs)", f"{seconds:.0f} s")
+                )
             save_hand_selector(directory / SELECTOR_FILE, selector, {})
-        thesis_report = evaluate_directory(thesis_dir, datas, run_closed_loop=True, off_grid=24)
-        blended_report = evaluate_directory(blended_dir, datas, run_closed_loop=True, off_grid=24)
-        out_rows += _model_rows(thesis_report) + _model_rows(blended_report)
+            reports[title] = evaluate_directory(directory, datas, run_closed_loop=True, off_grid=48)
+            out_rows += _model_rows(reports[title])
+        others = Path(tmp) / "others"
+        for job in (
+            GeneratorJob(source="original", rows=comparison_rows),
+            GeneratorJob(kind="gru-m2m", rows=comparison_rows),
+            GeneratorJob(kind="lstm", rows=comparison_rows),
+        ):
+            _trained(datas, job, config, others)
+        out_rows += _model_rows(evaluate_directory(others, datas, run_closed_loop=False))
         out_rows.append(
             (
                 "SVM 10-fold accuracy",
                 f"{100 * selector.best_accuracy:.1f}% (C={selector.best_c:g}, γ={selector.best_gamma:g})",
             )
         )
-        out_rows += _loop_rows("thesis GRU (pixel)", thesis_report) + _loop_rows("GRU + blended grasps", blended_report)
-        medians: dict[str, list[float]] = {"left": [], "right": []}
+        for title, report in reports.items():
+            out_rows += _loop_rows(f"{title} preset", report)
+        out_rows += _all_folds(datas, config)
+    return out_rows
+
+
+def _all_folds(datas, config) -> list[tuple[str, str]]:
+    """Every rotating held-out fold of the teachbench preset: the mean of the per-fold medians."""
+    rows = []
+    for arm, data_arm in datas.items():
+        alone, refined = [], []
+        folds = len(held_out_folds(data_arm))
         for fold in range(folds):
-            for arm, data_arm in datas.items():
-                generator, meta = train_arm_generator(
-                    data_arm, GeneratorJob(input_mode="bench", rows=rows, fold=fold), config
-                )
-                medians[arm].append(float(np.median(evaluate_model(generator, meta, data_arm).errors_mm)))
-        for arm, values in medians.items():
-            out_rows.append(
+            generator, meta = train_arm_generator(data_arm, replace(TEACHBENCH, fold=fold), config)
+            summary = evaluate_model(generator, meta, data_arm).summary()
+            alone.append(summary["end_effector_mm"]["median"])
+            refined.append(summary["refined"]["end_effector_mm"]["median"])
+        for title, values in (("generator", alone), ("refined", refined)):
+            rows.append(
                 (
-                    f"{arm} gru bench over {len(values)} held-out folds",
-                    f"median error {np.mean(values):.1f} ± {np.std(values):.1f} mm "
-                    f"({', '.join(f'{v:.1f}' for v in values)})",
+                    f"{arm} teachbench preset over all {folds} held-out folds, {title}",
+                    f"mean of per-fold medians {np.mean(values):.1f} mm (max {np.max(values):.1f}; "
+                    f"{', '.join(f'{v:.1f}' for v in values)})",
                 )
             )
-    return out_rows
+    return rows
 
 
 def training_throughput(rows: int = 20_000) -> list[tuple[str, str]]:

@@ -112,7 +112,7 @@ def augment(
     _choice(inputs, INPUT_MODES, "--inputs")
     arrays = {}
     for name, data in _arm_datas(data_dir, arm).items():
-        mean = average_template(data.demos, data.rate_hz, method=template).mean  # type: ignore[arg-type]
+        mean = average_template(data.demos, data.rates_hz, method=template).mean  # type: ignore[arg-type]
         per_observation = -(-rows // len(data.observations))
         built = training_set(
             data,

@@ -57,8 +57,13 @@ class GeneratorJob:
     refine: bool = False  # pull the final posture onto the seen mark (not in the thesis)
 
 
+def held_out_folds(data: ArmData, test_fraction: float = 0.1, seed: int = 0) -> list[np.ndarray]:
+    """The rotating held-out target folds of ``data`` (each target held out in exactly one)."""
+    return target_folds(len(data.targets), test_fraction, np.random.default_rng(seed))
+
+
 def held_out_targets(data: ArmData, job: GeneratorJob) -> np.ndarray:
-    folds = target_folds(len(data.targets), job.test_fraction, np.random.default_rng(job.seed))
+    folds = held_out_folds(data, job.test_fraction, job.seed)
     if not 0 <= job.fold < len(folds):
         raise ValueError(f"fold {job.fold} out of range: {len(folds)} folds for {len(data.targets)} targets")
     return folds[job.fold]

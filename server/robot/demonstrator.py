@@ -19,10 +19,7 @@ from server.robot.kinematics import (
     ARMS,
     Arm,
     arm_limits,
-    chain_fk,
-    grasp_frame,
     head_limits,
-    load_chain,
     rest_posture,
     solve_grasp_ik,
 )
@@ -30,6 +27,7 @@ from server.robot.sim import Scene
 from server.robot.vision import detect_mark
 
 DEMO_RATE_HZ = 50.0
+BENCH_CLEARANCE_M = 0.01  # every arm link stays this far above the bench along every demo
 SENSOR_NOISE_RAD = 0.0015  # joint encoder noise, about 0.1°
 # Grasp styles are held within this of the wanted approach; wider spans of the bench need the
 # hand to turn a little, as a human's does.
@@ -124,28 +122,22 @@ def varied_rest(rng: np.random.Generator, arm: Arm) -> np.ndarray:
     return np.clip(rest_posture(arm) + rng.uniform(-0.15, 0.15, 5), lower, upper)
 
 
-def clears_bench(arm: Arm, path: np.ndarray, margin: float = 0.005) -> bool:
-    """Whether the wrist and the grasp point stay above the bench top wherever they are over it."""
-    wrist = "l_wrist" if arm == "left" else "r_wrist"
-    for frame in (grasp_frame(arm), wrist):
-        positions, _ = chain_fk(load_chain(frame), path)
-        over = (positions[:, 0] > wb.BENCH_X_RANGE[0] - margin) & (
-            np.abs(positions[:, 1]) < wb.BENCH_Y_RANGE[1] + margin
-        )
-        if np.any(positions[over, 2] < wb.BENCH_TOP_Z + margin):
-            return False
-    return True
-
-
 def kinesthetic_demo(
-    rng: np.random.Generator, arm: Arm, start: np.ndarray, target: np.ndarray, rate_hz: float = DEMO_RATE_HZ
+    rng: np.random.Generator,
+    arm: Arm,
+    start: np.ndarray,
+    target: np.ndarray,
+    scene: Scene,
+    rate_hz: float = DEMO_RATE_HZ,
 ) -> np.ndarray:
-    """A demonstration from ``start`` to ``target`` ``(T,5)``; paths through the bench are redrawn."""
-    for _ in range(100):
+    """A demonstration from ``start`` to ``target`` ``(T,5)``, as a careful teacher guides it: a
+    path on which any arm link comes nearer the bench than ``BENCH_CLEARANCE_M`` (every sample
+    posed in the pybullet ``scene``) is redrawn."""
+    for _ in range(200):
         demo = _guided_motion(rng, arm, start, target, rate_hz)
-        if clears_bench(arm, demo):
+        if scene.bench_clearance(arm, demo) >= BENCH_CLEARANCE_M:
             return demo
-    raise RuntimeError(f"no demonstration path from {start} to {target} clears the bench")
+    raise RuntimeError(f"no demonstration path from {start} to {target} clears the bench by {BENCH_CLEARANCE_M} m")
 
 
 def _guided_motion(
@@ -204,5 +196,6 @@ def generate_example_data(
                 observations = observe(scene, rng, cube_xy, observations_per_target, model)
                 targets.append(TargetRecord(arm, p, cube_xy, postures[p], observations))
                 for _ in range(demos_per_grasp):
-                    demos.append((arm, p, kinesthetic_demo(rng, arm, varied_rest(rng, arm), postures[p])))
+                    demo = kinesthetic_demo(rng, arm, varied_rest(rng, arm), postures[p], scene)
+                    demos.append((arm, p, demo))
     return ExampleData(demos, targets)

@@ -210,6 +210,30 @@ class Scene:
         distance = float(np.linalg.norm(grasp_point - wb.mark_centre(self.cube_xy)))
         return ExecutionResult(final_q, grasp_point, distance, sorted(contacts))
 
+    def bench_clearance(self, arm: Arm, path: np.ndarray, reach: float = 0.05) -> float:
+        """The smallest distance (m) between any of the arm's links and the bench along ``path``
+        ``(T,5)``, posed kinematically sample by sample; ``reach`` when nothing comes nearer."""
+        links = self._arm_links(arm)
+        indices = [self.joint_index[n] for n in arm_joint_names(arm)]
+        before = np.array([pb.getJointState(self.robot, i, **self._pb)[0] for i in indices])
+        nearest = reach
+        for q in np.atleast_2d(path):
+            self.set_arm(arm, q)
+            for link in links:
+                points = pb.getClosestPoints(self.robot, self.bench, reach, linkIndexA=link, **self._pb)
+                if points:
+                    nearest = min(nearest, min(p[8] for p in points))
+        self.set_arm(arm, before)  # leave the scene as it was (the camera may be looking past the arm)
+        return float(nearest)
+
+    def _arm_links(self, arm: Arm) -> set[int]:
+        prefix = "L" if arm == "left" else "R"
+        return {
+            i
+            for i, name in self.link_name.items()
+            if (name.startswith(prefix) or name.startswith(prefix.lower() + "_")) and name.endswith(ARM_LINK_SUFFIXES)
+        }
+
     def _arm_contacts(self, arm: Arm) -> set[str]:
         prefix = "L" if arm == "left" else "R"
         own = {

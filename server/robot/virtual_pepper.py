@@ -163,6 +163,7 @@ class RobotState:
         self.angles["HeadPitch"] = 0.2
         self.commands = dict(self.angles)
         self.speeds = {name: LIMITS[name][2] for name in BODY}  # rad/s toward the command
+        self.started = dict.fromkeys(BODY, 0.0)  # when a joint at rest was last set moving
         self.stiffness = dict.fromkeys(BODY, 1.0)
         self.tasks: dict[int, Task] = {}
         self.ids = itertools.count(1)
@@ -181,8 +182,11 @@ class RobotState:
 
     def command(self, names: list[str], angles: list[float], speeds: list[float]) -> None:
         """Stiff joints head for ``angles`` (clamped) at ``speeds`` (capped at their maximum)."""
+        now = time.monotonic()
         with self.lock:
             for name, angle, speed in zip(names, angles, speeds, strict=True):
+                if self.angles[name] == self.commands[name]:
+                    self.started[name] = now  # a joint at rest moves from now, not from the last tick
                 self.commands[name] = clamp(name, angle)
                 self.speeds[name] = min(max(speed, 0.0), LIMITS[name][2])
 
@@ -236,17 +240,18 @@ class RobotState:
         last = time.monotonic()
         while not self.stop.is_set():
             time.sleep(TICK_S)
-            now = time.monotonic()
-            dt, last = now - last, now
             with self.lock:
+                now = time.monotonic()
                 for name in BODY:
                     if self.stiffness[name] == 0.0:
                         continue
                     gap = self.commands[name] - self.angles[name]
-                    step = self.speeds[name] * dt
+                    # Never faster than allowed: a joint covers at most speed × the time it has moved.
+                    step = self.speeds[name] * (now - max(last, self.started[name]))
                     self.angles[name] = (
                         self.commands[name] if abs(gap) <= step else self.angles[name] + step * np.sign(gap)
                     )
+                last = now
 
 
 # libqi runs one call at a time per object unless told otherwise; NAOqi's modules take calls
@@ -586,7 +591,7 @@ class VirtualPepperHand:
         rng = np.random.default_rng(0)
         self.paths = {
             arm: {
-                p: kinesthetic_demo(rng, arm, rest_posture(arm), q)
+                p: kinesthetic_demo(rng, arm, rest_posture(arm), q, state.scene)
                 for p, q in solve_grasp_postures(arm, _side(arm)).items()
             }
             for arm in ARMS

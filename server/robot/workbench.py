@@ -32,7 +32,7 @@ PLACEMENTS = np.array([(x, y) for x in GRID_ROWS_X for y in GRID_COLUMNS_Y])  # 
 
 # One grasp style everywhere, as a human teacher keeps it: the hand held level, pointing forward
 # and about 36° toward the body's midline, palm down (its z axis up). Mirrored for the right arm.
-LEFT_APPROACH = np.array([0.8, -0.58, 0.15]) / np.linalg.norm([0.8, -0.58, 0.15])
+LEFT_APPROACH = np.array([0.8, -0.58, 0.0]) / np.linalg.norm([0.8, -0.58, 0.0])
 HAND_UP = np.array([0.0, 0.0, 1.0])
 
 

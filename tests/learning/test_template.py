@@ -13,10 +13,10 @@ def test_resample_keeps_endpoints_and_shape():
     np.testing.assert_allclose(out[[0, -1]], samples[[0, -1]])
 
 
-def test_template_from_demos_of_one_grasp(grasp_postures):
+def test_template_from_demos_of_one_grasp(grasp_postures, scene):
     rng = np.random.default_rng(4)
     target = grasp_postures["left"][8]
-    demos = [kinesthetic_demo(rng, "left", varied_rest(rng, "left"), target) for _ in range(5)]
+    demos = [kinesthetic_demo(rng, "left", varied_rest(rng, "left"), target, scene) for _ in range(5)]
     first, last = motion_span(demos[0], DEMO_RATE_HZ)
     assert first > 0 and last < len(demos[0]) - 1  # the holds are trimmed
     template = average_template(demos, DEMO_RATE_HZ)
@@ -34,7 +34,8 @@ def test_demos_at_different_rates_make_one_template_in_seconds(method):
     rates = [25.0 if i % 2 else 50.0 for i in range(len(demos))]
     same = average_template(demos, 50.0, method=method)
     both = average_template(mixed, rates, method=method)
+    # Trimming at 25 Hz can land one sample (40 ms) from where it lands at 50 Hz: that much apart.
     assert abs(both.duration_s - same.duration_s) < 0.05
-    assert np.abs(both.mean - same.mean).max() < 0.02
+    assert np.abs(both.mean - same.mean).max() < 0.04
     with pytest.raises(ValueError, match="8 demos but 3 rates"):
         average_template(demos, [50.0, 25.0, 50.0])

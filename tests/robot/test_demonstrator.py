@@ -3,19 +3,19 @@ import pytest
 
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel
-from server.robot.demonstrator import DEMO_RATE_HZ, kinesthetic_demo, observe, varied_rest
-from server.robot.kinematics import ARMS, arm_fk, arm_limits
+from server.robot.demonstrator import BENCH_CLEARANCE_M, DEMO_RATE_HZ, kinesthetic_demo, observe, varied_rest
+from server.robot.kinematics import ARMS, arm_limits
 from tests.conftest import side_placements
 
 
 @pytest.mark.parametrize("arm", ARMS)
-def test_demos_are_human_like_and_end_at_the_grasp(arm, grasp_postures):
+def test_demos_are_human_like_and_end_at_the_grasp(arm, grasp_postures, scene):
     rng = np.random.default_rng(11)
     lower, upper = arm_limits(arm)
     durations = []
     for placement in side_placements(arm)[::3]:
         target = grasp_postures[arm][placement]
-        demo = kinesthetic_demo(rng, arm, varied_rest(rng, arm), target)
+        demo = kinesthetic_demo(rng, arm, varied_rest(rng, arm), target, scene)
         assert demo.shape[1] == 5 and np.all(demo >= lower) and np.all(demo <= upper)
         np.testing.assert_allclose(demo[-1], target, atol=0.01)
         durations.append(len(demo) / DEMO_RATE_HZ)
@@ -28,10 +28,8 @@ def test_demos_are_human_like_and_end_at_the_grasp(arm, grasp_postures):
         assert speed[:5].max() < 0.1 * speed.max() and speed[-5:].max() < 0.1 * speed.max()
         # Smooth: no sample-to-sample jumps beyond what noise and speed explain.
         assert np.abs(np.diff(demo, axis=0)).max() < 0.1
-        # The hand is lifted above the bench before it gets over it.
-        positions, _ = arm_fk(arm, demo)
-        over_bench = (positions[:, 0] > wb.BENCH_X_RANGE[0] + 0.01) & (np.abs(positions[:, 1]) < wb.BENCH_Y_RANGE[1])
-        assert positions[over_bench, 2].min() > wb.BENCH_TOP_Z
+        # A careful teacher's demo: every arm link at least 1 cm above the bench throughout.
+        assert scene.bench_clearance(arm, demo) >= BENCH_CLEARANCE_M
     assert np.ptp(durations) > 0.3  # timing varies demo to demo
     assert min(durations) >= 2.0 and max(durations) <= 4.8  # 2-4 s of motion plus short holds
 
@@ -51,3 +49,16 @@ def test_observations_see_the_mark(scene):
     for obs in observations:
         assert 0 < obs.cx < 1 and 0 < obs.cy < 1 and obs.image.shape == (240, 320, 3)
     assert len({round(o.head_yaw, 4) for o in observations}) == 3
+
+
+def test_every_bundled_demo_and_grasp_clears_the_bench_by_a_centimetre(scene):
+    """The example data as a careful teacher gives it: executed pose by pose in pybullet, no arm
+    link comes within 1 cm of the bench, at the grasps (the inner columns too) or on the way."""
+    from server.example_data import BUNDLED_EXAMPLE_DIR
+    from server.formats import load_data_dir
+
+    data = load_data_dir(BUNDLED_EXAMPLE_DIR)
+    for demo in data.demos:
+        assert scene.bench_clearance(demo.arm, demo.samples) >= BENCH_CLEARANCE_M, demo.meta
+    for target in data.targets:
+        assert scene.bench_clearance(target.arm, target.joints[None]) >= BENCH_CLEARANCE_M, target.meta
