@@ -58,7 +58,9 @@ def augmentation() -> list[tuple[str, str]]:
     return rows
 
 
-TEACHBENCH = GeneratorJob(input_mode="bench", rows=30_000, synthesise_mm=10.0, refine=True)  # the preset
+TEACHBENCH = GeneratorJob(  # the preset
+    input_mode="bench", rows=30_000, synthesise_mm=10.0, refine=True, local_templates=True
+)
 THESIS = GeneratorJob(rows=THESIS_ROWS_PER_ARM)
 
 

@@ -152,6 +152,9 @@ def train(
         float, typer.Option(help="Grid spacing (mm) of grasps synthesised between the taught ones (0: thesis).")
     ] = 0.0,
     refine: Annotated[bool, typer.Option(help="Refine the final posture onto the seen mark.")] = False,
+    local_templates: Annotated[
+        bool, typer.Option(help="Shape each grasp's trajectories by its own demos (thesis: one template).")
+    ] = False,
     epochs: Annotated[int, typer.Option(help="Most epochs (early stopping may end sooner).")] = 60,
     batch_size: Annotated[int, typer.Option(help="Mini-batch size.")] = 512,
     learning_rate: Annotated[float, typer.Option(help="Adam's learning rate (thesis: 1e-3).")] = 1e-3,
@@ -192,6 +195,7 @@ def train(
         seed=seed,
         synthesise_mm=synthesise,
         refine=refine,
+        local_templates=local_templates,
     )
     for name, data in datas.items():
         with tqdm(total=epochs, desc=f"{name} {model}", unit="epoch") as bar:

@@ -34,8 +34,8 @@ from storage.models import Dataset, Demo, Model, Target
 # published (pixel inputs, the thesis-size augmented set, nothing synthesised or refined).
 # ``max_minutes`` is a safety net only: training ends on its epoch budget or patience.
 PRESETS: dict[str, dict[str, Any]] = {
-    "teachbench": {"input_mode": "bench", "rows": 30_000, "synthesise": 10.0, "refine": True},
-    "thesis": {"input_mode": "pixel", "rows": 150_528, "synthesise": 0.0, "refine": False},
+    "teachbench": {"input_mode": "bench", "rows": 30_000, "synthesise": 10.0, "refine": True, "local_templates": True},
+    "thesis": {"input_mode": "pixel", "rows": 150_528, "synthesise": 0.0, "refine": False, "local_templates": False},
 }
 _TRAINING = {"template": "mean", "epochs": 12, "batch_size": 512, "max_minutes": 30.0, "seed": 0}
 DEFAULTS: dict[str, dict[str, Any]] = {
@@ -52,7 +52,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "patience": 4,
     },
     "evaluate": {"model_ids": [], "off_grid": 24, "closed_loop": True, "seed": 0},
-    "pipeline": {"preset": "teachbench", **PRESETS["teachbench"], **_TRAINING, "off_grid": 24},
+    "pipeline": {"preset": "teachbench", **PRESETS["teachbench"], **_TRAINING, "off_grid": 48},
 }
 CHOICES = {
     "preset": tuple(PRESETS),
@@ -215,6 +215,7 @@ def _train_models(session: Session, work: Workspace, params: dict, report: Repor
         seed=params["seed"],
         synthesise_mm=params["synthesise"],
         refine=params["refine"],
+        local_templates=params["local_templates"],
     )
     config = TrainConfig(
         params["learning_rate"],
@@ -316,6 +317,7 @@ def run_pipeline(session: Session, work: Workspace, params: dict, report: Report
                 "rows",
                 "synthesise",
                 "refine",
+                "local_templates",
                 "epochs",
                 "batch_size",
                 "max_minutes",

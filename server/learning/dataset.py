@@ -12,7 +12,7 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from server.formats import DataDir
-from server.learning.template import motion_span, resample
+from server.learning.template import TemplateMethod, average_template, motion_span, resample
 from server.learning.transform import AugmentedSet, augment
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, pixel_to_plane, project
@@ -199,6 +199,25 @@ def with_synthesised_targets(data: ArmData, held_out: np.ndarray, spacing_m: flo
     )
 
 
+def local_templates(data: ArmData, method: TemplateMethod = "mean") -> np.ndarray:
+    """``(K,S,5)`` a template per target from its own demonstrations; a target without any (a
+    synthesised grasp) borrows the nearest taught one's (nearest J_T). Re-targeting a grasp's own
+    template moves it a little; re-targeting one template for the whole bench bends it through the
+    bench at the inner columns (the transform scales each joint independently)."""
+    owners = data.demo_target()
+    own = {
+        k: average_template(
+            [d for d, o in zip(data.demos, owners, strict=True) if o == k],
+            [r for r, o in zip(data.rates_hz, owners, strict=True) if o == k],
+            method=method,
+        ).mean
+        for k in np.unique(owners)
+    }
+    taught = np.array(sorted(own))
+    nearest = taught[np.linalg.norm(data.targets[:, None] - data.targets[taught][None], axis=2).argmin(axis=1)]
+    return np.stack([own[int(k)] for k in nearest])
+
+
 TrainingSource = Literal["augmented", "original"]
 TRAINING_SOURCES: tuple[TrainingSource, ...] = ("augmented", "original")
 
@@ -214,7 +233,8 @@ def training_set(
 ) -> AugmentedSet:
     """Rows for the targets not in ``held_out``: inputs ``(N,F)``, trajectories ``(N,S,5)``.
 
-    ``augmented``: the transform model re-targets ``template`` ``(S,5)`` to every (J_T,
+    ``augmented``: the transform model re-targets ``template`` (``(S,5)``, or ``(K,S,5)`` one per
+    target) to every (J_T,
     observation) × random start. ``original``: the demos themselves (trimmed and resampled to S
     steps), each paired with every observation of the target it grasps — the thesis's baseline.
     """
@@ -234,7 +254,7 @@ def training_set(
             upper,
             rng,
         )
-    steps = len(template)
+    steps = template.shape[-2]
     demo_target = data.demo_target()
     inputs, trajectories, owners = [], [], []
     for demo, rate, target in zip(data.demos, data.rates_hz, demo_target, strict=True):

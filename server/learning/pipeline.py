@@ -17,6 +17,7 @@ from server.learning.dataset import (
     InputMode,
     TrainingSource,
     grasp_offsets,
+    local_templates,
     target_folds,
     target_marks,
     training_set,
@@ -55,6 +56,7 @@ class GeneratorJob:
     seed: int = 0
     synthesise_mm: float = 0.0  # grid spacing of grasps synthesised between the taught (0: the thesis's data only)
     refine: bool = False  # pull the final posture onto the seen mark (not in the thesis)
+    local_templates: bool = False  # each grasp's trajectories shaped by its own demos (thesis: one template)
 
 
 def held_out_folds(data: ArmData, test_fraction: float = 0.1, seed: int = 0) -> list[np.ndarray]:
@@ -83,8 +85,9 @@ def train_arm_generator(
     widened = with_synthesised_targets(data, held_out, synthesis)
     training_observations = int(np.isin(widened.observation_target, held_out, invert=True).sum())
     per_observation = max(1, -(-job.rows // max(1, training_observations)))
+    shapes = local_templates(widened, job.template_method) if job.local_templates else template.mean
     rows = training_set(
-        widened, template.mean, job.input_mode, job.source, held_out, per_observation, np.random.default_rng(job.seed)
+        widened, shapes, job.input_mode, job.source, held_out, per_observation, np.random.default_rng(job.seed)
     )
     architecture = default_config(job.kind, rows.inputs.shape[1], len(template.mean))
     config = config or TrainConfig()
@@ -152,7 +155,7 @@ def evaluate_model(generator: Generator, meta: dict, data: ArmData, seed: int = 
         np.asarray(meta["template"]["mean"]),
         held_out_indices(data, meta),
         np.random.default_rng(seed),
-        meta.get("grasp_offset"),
+        meta.get("grasp_offset") if meta["job"].get("refine") else None,  # refined rows for refining models
     )
 
 

@@ -28,6 +28,7 @@ FIGURES = (
     "svm_cv_grid",
     "svm_regions",
     "closed_loop",
+    "bench_error_map",
 )
 
 
@@ -77,7 +78,15 @@ def comparisons(models: list[EvaluatedModel]) -> dict:
             "seen_grasps_median_mm": float(np.median(m.evaluation.seen_errors_mm)),
             "p90_mm": float(np.percentile(m.evaluation.errors_mm, 90)),
             "last_step_rad": float(m.evaluation.per_step_rad[-1]),
+            "bench_between_median_mm": float(np.median(m.evaluation.bench.between_mm)),
+            "bench_between_p90_mm": float(np.percentile(m.evaluation.bench.between_mm, 90)),
         }
+        if m.evaluation.refined_bench is not None:
+            out[m.arm][f"{m.label} refined"] = {
+                "median_mm": float(np.median(m.evaluation.refined_errors_mm)),
+                "bench_between_median_mm": float(np.median(m.evaluation.refined_bench.between_mm)),
+                "bench_between_p90_mm": float(np.percentile(m.evaluation.refined_bench.between_mm, 90)),
+            }
     return out
 
 
@@ -171,6 +180,31 @@ def _figure_generated_trajectories(report: Report):
     return fig
 
 
+def _figure_bench_error_map(report: Report):
+    """Where on the bench each arm's model is good: grasp-point error at the placements between the
+    taught ones (colour), the grid placements marked; the generator alone and, where the model
+    refines its final posture, refined."""
+    firsts = list({m.arm: m for m in reversed(report.models)}.values())
+    if not firsts:
+        return None
+    panels = [(m, m.evaluation.bench, "generator alone") for m in firsts]
+    panels += [(m, m.evaluation.refined_bench, "refined") for m in firsts if m.evaluation.refined_bench is not None]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.6), squeeze=False)
+    for ax, (m, bench, title) in zip(axes[0], panels, strict=True):
+        points = ax.scatter(
+            bench.between_xy[:, 1], bench.between_xy[:, 0], c=bench.between_mm, cmap="viridis_r", vmin=0, vmax=20, s=30
+        )
+        grid = wb.PLACEMENTS[[wb.arm_for_side(y) == m.arm for y in wb.PLACEMENTS[:, 1]]]
+        ax.scatter(grid[:, 1], grid[:, 0], marker="s", facecolors="none", edgecolors="tab:red", s=60, label="grid")
+        ax.set(
+            title=f"{m.arm} arm, {title}: median {np.median(bench.between_mm):.1f} mm", xlabel="y (m)", ylabel="x (m)"
+        )
+        ax.invert_xaxis()  # as the robot sees the bench: its left on the right of the page
+        ax.legend(fontsize=7)
+        fig.colorbar(points, ax=ax, label="grasp-point error (mm)")
+    return fig
+
+
 def _figure_svm_cv_grid(report: Report):
     s = report.selector
     if s is None:
@@ -226,6 +260,7 @@ def _figure_closed_loop(report: Report):
 
 
 _FIGURE_MAKERS = {
+    "bench_error_map": _figure_bench_error_map,
     "error_histograms": _figure_error_histograms,
     "augmented_vs_original": _figure_augmented_vs_original,
     "robustness": _figure_robustness,

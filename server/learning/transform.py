@@ -83,7 +83,8 @@ def augment(
 ) -> AugmentedSet:
     """Training rows for every (J_T, observation) × random start.
 
-    template: ``(S,5)``; targets: ``(K,5)`` J_T; observations: ``(M,4)`` rows (Cx, Cy, Hp, Hy);
+    template: ``(S,5)``, or ``(K,S,5)``: one per target (each grasp shaped by its own demos);
+    targets: ``(K,5)`` J_T; observations: ``(M,4)`` rows (Cx, Cy, Hp, Hy);
     observation_target: ``(M,)`` index into ``targets``; lower/upper: ``(5,)`` joint limits.
     Starts are uniform within ±start_spread of the template's start, clipped to the limits, and
     so are the trajectories (their endpoints are inside the limits already, so they stay exact).
@@ -91,14 +92,18 @@ def augment(
     """
     m = len(observations)
     n = m * starts_per_observation
-    starts = template[0] + rng.uniform(-start_spread, start_spread, (n, 5))
-    np.clip(starts, lower, upper, out=starts)
     row_observation = np.repeat(np.arange(m), starts_per_observation)
     row_target = np.asarray(observation_target)[row_observation]
+    templates = np.broadcast_to(template, (len(targets), *template.shape[-2:])).astype(np.float32)
+    starts = templates[row_target, 0] + rng.uniform(-start_spread, start_spread, (n, 5))
+    np.clip(starts, lower, upper, out=starts)
     # float32 throughout: half the memory traffic, and what the networks train on anyway.
-    trajectories = transform_to_endpoints(
-        template.astype(np.float32), starts.astype(np.float32), targets[row_target].astype(np.float32)
-    )
+    trajectories = np.empty((n, templates.shape[1], 5), np.float32)
+    for k in np.unique(row_target):
+        rows = row_target == k
+        trajectories[rows] = transform_to_endpoints(
+            templates[k], starts[rows].astype(np.float32), np.tile(targets[k].astype(np.float32), (int(rows.sum()), 1))
+        )
     np.clip(trajectories, lower.astype(np.float32), upper.astype(np.float32), out=trajectories)
     inputs = np.concatenate([observations[row_observation], starts], axis=1).astype(np.float32)
     return AugmentedSet(inputs, trajectories, row_target)

@@ -80,3 +80,24 @@ def test_synthesised_grasps_fill_the_training_hull_in_the_taught_style():
     lo, hi = marks[training, :2].min(axis=0), marks[training, :2].max(axis=0)
     assert np.all((marks[added, :2] >= lo - 1e-6) & (marks[added, :2] <= hi + 1e-6))
     assert with_synthesised_targets(data, held, 0.0) is data
+
+
+def test_local_templates_come_from_each_grasp_s_own_demos_and_clear_the_bench(scene):
+    from server.learning.dataset import local_templates
+    from server.learning.safety import timed
+    from server.learning.template import average_template
+    from server.learning.transform import transform_to_endpoints
+    from server.robot.demonstrator import BENCH_CLEARANCE_M, varied_rest
+
+    data = example_arm("left")
+    templates = local_templates(data)
+    assert templates.shape == (len(data.targets), 25, 5)
+    owners = data.demo_target()
+    mine = [d for d, o in zip(data.demos, owners, strict=True) if o == 3]
+    np.testing.assert_allclose(templates[3], average_template(mine, 50.0).mean)
+    # Re-targeted to its own grasp from a varied start, no grasp's template dips below the bench
+    # by more than the demos' own margin allows (the one shared template does, at the inner columns).
+    rng = np.random.default_rng(0)
+    for k, target in enumerate(data.targets):
+        path = transform_to_endpoints(templates[k], varied_rest(rng, "left"), target)
+        assert scene.bench_clearance("left", timed(path, 2.5, 50.0)) > BENCH_CLEARANCE_M / 4, k

@@ -84,3 +84,18 @@ def test_augmentation_shapes_limits_and_spread():
     assert np.abs(starts - template[0]).max() <= 0.2 + 1e-6
     assert starts[:, 1].min() >= lower[1] - 1e-7  # ShoulderRoll 0.1 - 0.2 is clipped to its limit
     assert np.all(data.trajectories >= lower - 1e-6) and np.all(data.trajectories <= upper + 1e-6)
+
+
+def test_augmentation_with_a_template_per_target_uses_each_target_s_own():
+    lower, upper = arm_limits("left")
+    first = np.linspace([1.5, 0.1, -1.2, -0.5, -0.8], [0.6, 0.2, -0.6, -1.35, 0.27], 25)
+    second = first.copy()
+    second[5:20, 1] += 0.3  # the second grasp's own demos lift the shoulder on the way
+    targets = np.array([[0.6, 0.2, -0.6, -1.35, 0.27], [0.55, 0.25, -0.55, -1.3, 0.3]])
+    observations = np.array([[0.4, 0.5, 0.1, 0.2], [0.6, 0.3, 0.2, 0.3]])
+    templates = np.stack([first, second])
+    data = augment(templates, targets, observations, np.array([0, 1]), 50, lower, upper, np.random.default_rng(1))
+    np.testing.assert_array_equal(data.inputs[:, 4:], data.trajectories[:, 0])
+    np.testing.assert_allclose(data.trajectories[:, -1], targets[data.target_index], atol=1e-6)
+    lifted = data.trajectories[:, 12, 1] - data.trajectories[:, 0, 1]
+    assert lifted[data.target_index == 1].min() > lifted[data.target_index == 0].max()
