@@ -15,8 +15,7 @@ from server.robot.kinematics import arm_fk, arm_limits, rest_posture
 )
 def test_refinement_lands_on_the_mark_and_keeps_the_start(grasp_postures, placement, miss, offset_mm):
     """Whatever the generator's miss (to 0.06 rad a joint), the refined end puts the grasp point at
-    mark + offset, the
-    start is untouched and the result stays inside the limits."""
+    mark + offset, the start is untouched and the result stays inside the limits."""
     generated = np.linspace(rest_posture("left"), grasp_postures["left"][placement] + np.array(miss), 25)
     offset = np.array(offset_mm) / 1000
     refined = refine_trajectory("left", generated, wb.PLACEMENTS[placement], offset)
