@@ -5,8 +5,9 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import FileResponse
 
-from server.api.deps import ERRORS, ArtifactsDep, SessionDep, get_or_404
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep
 from server.api.schemas import DatasetPublic
+from server.domain.errors import get_or_raise
 from storage.models import Dataset
 
 router = APIRouter(prefix="/api/datasets", tags=["datasets"], responses=ERRORS)
@@ -19,10 +20,10 @@ def list_datasets(session: SessionDep) -> list[Dataset]:
 
 @router.get("/{dataset_id}", response_model=DatasetPublic)
 def get_dataset(dataset_id: int, session: SessionDep) -> Dataset:
-    return get_or_404(session, Dataset, dataset_id)
+    return get_or_raise(session, Dataset, dataset_id)
 
 
 @router.get("/{dataset_id}/download")
 def download_dataset(dataset_id: int, session: SessionDep, artifacts: ArtifactsDep) -> FileResponse:
-    dataset = get_or_404(session, Dataset, dataset_id)
+    dataset = get_or_raise(session, Dataset, dataset_id)
     return FileResponse(artifacts.path(dataset.artifact), filename=f"dataset{dataset.id}-{dataset.arm}.npz")

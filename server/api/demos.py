@@ -7,9 +7,10 @@ from typing import Literal
 from fastapi import APIRouter, HTTPException, Query, UploadFile
 from sqlalchemy import func, select
 
-from server.api.deps import ERRORS, SessionDep, SettingsDep, get_or_404, read_upload
+from server.api.deps import ERRORS, SessionDep, SettingsDep, read_upload
 from server.api.schemas import DemoCreate, DemoDetail, DemoPublic, DemosPublic, DemoUpdate
 from server.domain.demos import downsampled, import_demo_files, new_demo
+from server.domain.errors import get_or_raise
 from server.formats import FormatError, validate_samples
 from storage.models import Demo
 
@@ -80,14 +81,14 @@ def get_demo(
     session: SessionDep,
     max_points: int | None = Query(None, ge=2, le=100_000, description="downsample evenly for plotting"),
 ) -> DemoDetail:
-    demo = get_or_404(session, Demo, demo_id)
+    demo = get_or_raise(session, Demo, demo_id)
     samples = downsampled(demo.array, max_points)
     return DemoDetail(**DemoPublic.model_validate(demo).model_dump(), samples=samples.tolist())
 
 
 @router.patch("/{demo_id}", response_model=DemoPublic)
 def update_demo(demo_id: int, body: DemoUpdate, session: SessionDep) -> Demo:
-    demo = get_or_404(session, Demo, demo_id)
+    demo = get_or_raise(session, Demo, demo_id)
     changes = body.model_dump(exclude_unset=True, exclude_none=True)  # null means "leave as is"
     if changes.get("arm") and changes["arm"] != demo.arm:
         try:
@@ -105,5 +106,5 @@ def update_demo(demo_id: int, body: DemoUpdate, session: SessionDep) -> Demo:
 
 @router.delete("/{demo_id}", status_code=204)
 def delete_demo(demo_id: int, session: SessionDep) -> None:
-    session.delete(get_or_404(session, Demo, demo_id))
+    session.delete(get_or_raise(session, Demo, demo_id))
     session.commit()

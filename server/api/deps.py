@@ -15,7 +15,6 @@ from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
 from server.config import Settings
-from server.domain.errors import get_or_raise
 from server.robot.sim import Scene, SceneHolder
 from storage.artifacts import ArtifactStore
 
@@ -63,8 +62,6 @@ SettingsDep = Annotated[Settings, Depends(get_settings)]
 SessionDep = Annotated[Session, Depends(get_db)]
 ArtifactsDep = Annotated[ArtifactStore, Depends(get_artifacts)]
 SceneDep = Annotated[Scene, Depends(get_scene)]
-
-get_or_404 = get_or_raise  # NotFound is answered with 404
 
 
 def read_upload(upload: UploadFile, settings: Settings, field: str) -> bytes:

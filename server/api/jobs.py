@@ -9,8 +9,9 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
 from sqlalchemy import func, select
 
-from server.api.deps import ERRORS, SessionDep, get_or_404
+from server.api.deps import ERRORS, SessionDep
 from server.api.schemas import JobCreate, JobDetail, JobPublic, JobsPublic
+from server.domain.errors import get_or_raise
 from server.jobs.kinds import CHOICES, DEFAULTS, PRESETS, validate_params
 from server.jobs.runner import TERMINAL
 from storage.models import Job
@@ -57,12 +58,12 @@ def list_jobs(
 
 @router.get("/{job_id}", response_model=JobDetail)
 def get_job(job_id: int, session: SessionDep) -> Job:
-    return get_or_404(session, Job, job_id)
+    return get_or_raise(session, Job, job_id)
 
 
 @router.post("/{job_id}/cancel", response_model=JobDetail)
 def cancel_job(job_id: int, session: SessionDep) -> Job:
-    job = get_or_404(session, Job, job_id)
+    job = get_or_raise(session, Job, job_id)
     if job.status in TERMINAL:
         raise HTTPException(409, f"job {job_id} already {job.status}")
     if job.status == "queued":
@@ -75,7 +76,7 @@ def cancel_job(job_id: int, session: SessionDep) -> Job:
 
 @router.post("/{job_id}/retry", response_model=JobDetail, status_code=201)
 def retry_job(job_id: int, session: SessionDep) -> Job:
-    old = get_or_404(session, Job, job_id)
+    old = get_or_raise(session, Job, job_id)
     if old.status not in ("failed", "cancelled", "interrupted"):
         raise HTTPException(409, f"job {job_id} is {old.status}: only failed, cancelled or interrupted jobs retry")
     job = Job(kind=old.kind, params=old.params, log=[f"retry of job {old.id}"])
@@ -87,7 +88,7 @@ def retry_job(job_id: int, session: SessionDep) -> Job:
 @router.delete("/{job_id}", status_code=204)
 def delete_job(job_id: int, session: SessionDep) -> None:
     """Forget a job that is not running (what it made stays: models and datasets keep no link)."""
-    job = get_or_404(session, Job, job_id)
+    job = get_or_raise(session, Job, job_id)
     if job.status == "running":
         raise HTTPException(409, f"job {job_id} is running: cancel it first")
     session.delete(job)

@@ -8,9 +8,10 @@ from fastapi import APIRouter, HTTPException
 from fastapi.responses import FileResponse
 from sqlalchemy import func, select
 
-from server.api.deps import ERRORS, ArtifactsDep, SessionDep, get_or_404
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep
 from server.api.schemas import ModelPublic, ModelsPublic, PredictRequest, PredictResponse
 from server.domain import predict as prediction
+from server.domain.errors import get_or_raise
 from storage.models import Model
 
 router = APIRouter(prefix="/api/models", tags=["models"], responses=ERRORS)
@@ -31,7 +32,7 @@ def list_models(session: SessionDep, kind: str | None = None, arm: str | None = 
 
 @router.get("/{model_id}")
 def get_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep) -> dict:
-    model = get_or_404(session, Model, model_id)
+    model = get_or_raise(session, Model, model_id)
     report = None
     if model.report:
         report_file = artifacts.path(model.report) / "report.json"
@@ -42,14 +43,14 @@ def get_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep) -> di
 
 @router.get("/{model_id}/download")
 def download_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep) -> FileResponse:
-    model = get_or_404(session, Model, model_id)
+    model = get_or_raise(session, Model, model_id)
     path = artifacts.path(model.artifact)
     return FileResponse(path, filename=f"model{model.id}-{path.name}")
 
 
 @router.get("/{model_id}/report/{name}")
 def report_file(model_id: int, name: str, session: SessionDep, artifacts: ArtifactsDep) -> FileResponse:
-    model = get_or_404(session, Model, model_id)
+    model = get_or_raise(session, Model, model_id)
     if not model.report or "/" in name or not (artifacts.path(model.report) / name).is_file():
         raise HTTPException(404, f"model {model_id} has no report file {name!r}")
     return FileResponse(artifacts.path(model.report) / name)
@@ -57,7 +58,7 @@ def report_file(model_id: int, name: str, session: SessionDep, artifacts: Artifa
 
 @router.delete("/{model_id}", status_code=204)
 def delete_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep) -> None:
-    model = get_or_404(session, Model, model_id)
+    model = get_or_raise(session, Model, model_id)
     artifact = model.artifact
     session.delete(model)
     session.commit()

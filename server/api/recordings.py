@@ -10,9 +10,10 @@ from typing import Literal
 from fastapi import APIRouter
 from sqlalchemy import select
 
-from server.api.deps import ERRORS, SessionDep, get_or_404
+from server.api.deps import ERRORS, SessionDep
 from server.api.schemas import DemoPublic, RecordingChunkIn, RecordingCreate, RecordingPublic
 from server.domain import recordings
+from server.domain.errors import get_or_raise
 from storage.models import Demo, Recording
 
 router = APIRouter(prefix="/api/recordings", tags=["recordings"], responses=ERRORS)
@@ -33,7 +34,7 @@ def list_recordings(
 
 @router.get("/{recording_id}", response_model=RecordingPublic)
 def get_recording(recording_id: int, session: SessionDep) -> Recording:
-    return get_or_404(session, Recording, recording_id)
+    return get_or_raise(session, Recording, recording_id)
 
 
 @router.post("/{recording_id}/samples", response_model=RecordingPublic)

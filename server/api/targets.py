@@ -8,7 +8,7 @@ from fastapi import APIRouter, Form, HTTPException, Query, UploadFile
 from fastapi.responses import FileResponse
 from sqlalchemy import func, select
 
-from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SettingsDep, get_or_404, read_upload
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SettingsDep, read_upload
 from server.api.robot import mark_in_image
 from server.api.schemas import (
     ObservationPublic,
@@ -17,6 +17,7 @@ from server.api.schemas import (
     TargetsPublic,
     TargetUpdate,
 )
+from server.domain.errors import get_or_raise
 from server.formats import FormatError, validate_joint_array, validate_observation
 from storage.models import Observation, Target
 
@@ -72,12 +73,12 @@ def list_targets(
 
 @router.get("/{target_id}", response_model=TargetPublic)
 def get_target(target_id: int, session: SessionDep) -> TargetPublic:
-    return target_public(get_or_404(session, Target, target_id))
+    return target_public(get_or_raise(session, Target, target_id))
 
 
 @router.patch("/{target_id}", response_model=TargetPublic)
 def update_target(target_id: int, body: TargetUpdate, session: SessionDep) -> TargetPublic:
-    target = get_or_404(session, Target, target_id)
+    target = get_or_raise(session, Target, target_id)
     if body.notes is not None:
         target.notes = body.notes
     session.commit()
@@ -86,7 +87,7 @@ def update_target(target_id: int, body: TargetUpdate, session: SessionDep) -> Ta
 
 @router.delete("/{target_id}", status_code=204)
 def delete_target(target_id: int, session: SessionDep, artifacts: ArtifactsDep) -> None:
-    target = get_or_404(session, Target, target_id)
+    target = get_or_raise(session, Target, target_id)
     images = [o.image for o in target.observations if o.image]
     session.delete(target)
     session.commit()
@@ -107,7 +108,7 @@ def add_observation(
     image: UploadFile | None = None,
 ) -> ObservationPublic:
     """Numbers (cx, cy, head angles), or an image from which the mark is detected (422 if none)."""
-    target = get_or_404(session, Target, target_id)
+    target = get_or_raise(session, Target, target_id)
     if image is None:
         if cx is None or cy is None:
             raise HTTPException(422, "give cx and cy, or an image to detect the mark in")
@@ -138,7 +139,7 @@ def delete_observation(target_id: int, observation_id: int, session: SessionDep,
 
 
 def _observation_of(session, target_id: int, observation_id: int) -> Observation:
-    observation = get_or_404(session, Observation, observation_id)
+    observation = get_or_raise(session, Observation, observation_id)
     if observation.target_id != target_id:
         raise HTTPException(404, f"target {target_id} has no observation {observation_id}")
     return observation

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException
 
-from server.api.deps import ERRORS, SessionDep, get_or_404
+from server.api.deps import ERRORS, SessionDep
 from server.api.schemas import TemplateCreate, TemplatePublic
+from server.domain.errors import get_or_raise
 from server.learning.template import average_template
 from storage.models import Demo, Template
 
@@ -27,7 +28,7 @@ def template_public(t: Template) -> TemplatePublic:
 
 @router.post("", response_model=TemplatePublic, status_code=201)
 def create_template(body: TemplateCreate, session: SessionDep) -> TemplatePublic:
-    demos = [get_or_404(session, Demo, i) for i in body.demo_ids]
+    demos = [get_or_raise(session, Demo, i) for i in body.demo_ids]
     arms = {d.arm for d in demos}
     if len(arms) > 1:
         raise HTTPException(422, "demo_ids: a template's demos must all be of one arm")
@@ -53,4 +54,4 @@ def list_templates(session: SessionDep) -> list[TemplatePublic]:
 
 @router.get("/{template_id}", response_model=TemplatePublic)
 def get_template(template_id: int, session: SessionDep) -> TemplatePublic:
-    return template_public(get_or_404(session, Template, template_id))
+    return template_public(get_or_raise(session, Template, template_id))
