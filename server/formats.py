@@ -290,9 +290,10 @@ def _npz_members(data: bytes, where: str) -> dict[str, np.ndarray]:
                         raise FormatError(f"{where}: {name} must be a single short value, got {dtype} {shape}")
                 with archive.open(info) as member:
                     arrays[name] = np.lib.format.read_array(member, allow_pickle=False)
+            except FormatError:
+                raise
+            # NotImplementedError is zipfile's answer to a compression method it cannot inflate.
             except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, NotImplementedError) as exc:
-                if isinstance(exc, FormatError):
-                    raise
                 raise FormatError(f"{where}: {name}: unreadable ({exc})") from None
     return arrays
 

@@ -21,7 +21,7 @@ READ_METHODS = ("GET", "HEAD", "OPTIONS")
 
 
 class BodyTooLarge(Exception):
-    pass
+    """Raised from ``receive`` once the streamed body passes the limit; answered with 413."""
 
 
 def host_name(host_header: str) -> str:
