@@ -139,13 +139,14 @@ def _arms(params: dict) -> tuple[str, ...]:
 
 
 class Workspace:
-    """A job's artefact directory: kept when the job succeeds, removed otherwise."""
+    """A job's artefact directory: kept when the job succeeds, removed otherwise. ``relative`` must
+    already be recorded on the job's row, so a worker killed right after the directory appears
+    still leaves a name to clean up."""
 
-    def __init__(self, artifacts: ArtifactStore, kind: str) -> None:
-        self.artifacts = artifacts
-        self.relative = artifacts.new_dir(kind)
-        self.path = artifacts.path(self.relative)
-        self.path.mkdir(parents=True)
+    def __init__(self, artifacts: ArtifactStore, relative: str) -> None:
+        self.artifacts, self.relative = artifacts, relative
+        self.path = artifacts.path(relative)
+        self.path.mkdir(parents=True, exist_ok=True)
 
     def discard(self) -> None:
         shutil.rmtree(self.path, ignore_errors=True)

@@ -94,9 +94,10 @@ def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
     """Run one claimed job to its end state."""
     with sessions() as progress_session, sessions() as work_session:
         job = progress_session.get(Job, job_id)
-        workspace = Workspace(artifacts, job.kind)
-        job.result = {"workspace": workspace.relative}  # so a kill mid-job can be cleaned up
-        progress_session.commit()
+        relative = artifacts.new_dir(job.kind)
+        job.result = {"workspace": relative}  # committed before the directory exists: a kill
+        progress_session.commit()  # at any point after this leaves a name to clean up
+        workspace = Workspace(artifacts, relative)
 
         report = JobReporter(progress_session, job)
 
