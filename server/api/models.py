@@ -3,13 +3,22 @@
 from __future__ import annotations
 
 import json
+from typing import Annotated, Literal
 
-from fastapi import APIRouter, HTTPException
+from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import FileResponse
 from sqlalchemy import func, select
 
 from server.api.deps import ERRORS, ArtifactsDep, SessionDep
-from server.api.schemas import ModelPublic, ModelsPublic, PredictRequest, PredictResponse
+from server.api.schemas import (
+    BenchMapPublic,
+    ModelPublic,
+    ModelsPublic,
+    PredictRequest,
+    PredictResponse,
+    SuggestionsPublic,
+)
+from server.domain import coverage
 from server.domain import predict as prediction
 from server.domain.errors import get_or_raise
 from storage.models import Model
@@ -28,6 +37,33 @@ def list_models(session: SessionDep, kind: str | None = None, arm: str | None = 
     count = session.scalar(select(func.count()).select_from(query.subquery())) or 0
     rows = session.scalars(query.order_by(Model.id.desc())).all()
     return ModelsPublic(data=[ModelPublic.model_validate(m) for m in rows], count=count)
+
+
+Count = Annotated[int, Query(ge=1, le=20, description="how many placements to suggest")]
+
+
+@router.get("/teach-next", response_model=SuggestionsPublic)
+def teach_next_for_arm(
+    session: SessionDep, artifacts: ArtifactsDep, arm: Literal["left", "right"], count: Count = 1
+) -> SuggestionsPublic:
+    """Where to put the cube for the next taught grasp: where the arm's newest generator (the one
+    predict serves) is worst on its bench map, spread apart."""
+    model, suggestions = coverage.suggest_for_arm(session, artifacts, arm, count)
+    return SuggestionsPublic(model_id=model.id, arm=arm, data=suggestions, count=len(suggestions))
+
+
+@router.get("/{model_id}/teach-next", response_model=SuggestionsPublic)
+def teach_next(model_id: int, session: SessionDep, artifacts: ArtifactsDep, count: Count = 1) -> SuggestionsPublic:
+    model = get_or_raise(session, Model, model_id)
+    suggestions = coverage.suggest_for_model(artifacts, model, count)
+    return SuggestionsPublic(model_id=model.id, arm=model.arm, data=suggestions, count=len(suggestions))
+
+
+@router.get("/{model_id}/bench-map", response_model=BenchMapPublic)
+def bench_map(model_id: int, session: SessionDep, artifacts: ArtifactsDep) -> BenchMapPublic:
+    """The generator's grasp-point error over the reachable bench, measured when it was evaluated."""
+    model = get_or_raise(session, Model, model_id)
+    return BenchMapPublic(model_id=model.id, **coverage.bench_map_of(artifacts, model).as_dict())
 
 
 @router.get("/{model_id}")

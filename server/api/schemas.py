@@ -198,6 +198,29 @@ class ModelsPublic(BaseModel):
     count: int
 
 
+class Suggestion(BaseModel):
+    x: float  # cube centre on the bench, torso frame (m)
+    y: float
+    error_mm: float  # the generator's grasp-point error there, from its bench map
+    spread_mm: float  # how much its generated grasp points there disagree across views and starts
+
+
+class SuggestionsPublic(BaseModel):
+    model_id: int
+    arm: str
+    data: list[Suggestion]
+    count: int
+
+
+class BenchMapPublic(BaseModel):
+    model_id: int
+    arm: str
+    xy: list[list[float]]
+    error_mm: list[float]
+    spread_mm: list[float]
+    taught_xy: list[list[float]]
+
+
 class PredictRequest(BaseModel):
     cx: float
     cy: float

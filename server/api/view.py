@@ -61,3 +61,24 @@ def show(body: ShowRequest, request: Request, session: SessionDep, artifacts: Ar
 @router.post("/regions")
 def regions(request: Request, session: SessionDep, artifacts: ArtifactsDep) -> dict:
     return actions.show_regions(_view(request), session, artifacts)
+
+
+class BenchMapRequest(BaseModel):
+    arm: Literal["left", "right"]
+
+
+@router.post("/bench-map")
+def bench_map(body: BenchMapRequest, request: Request, session: SessionDep, artifacts: ArtifactsDep) -> dict:
+    """The arm's newest generator's bench map on the 3D bench, with its "teach here next" flags."""
+    return {"message": actions.show_bench_map(_view(request), session, artifacts, body.arm)}
+
+
+class CubeRequest(BaseModel):
+    x: float = Field(allow_inf_nan=False)
+    y: float = Field(allow_inf_nan=False)
+
+
+@router.post("/cube")
+def cube(body: CubeRequest, request: Request) -> dict:
+    """Put the simulated cube somewhere on the bench, e.g. at a "teach here next" placement."""
+    return actions.move_cube(_view(request), body.x, body.y)

@@ -16,7 +16,7 @@ from server.learning.template import TemplateMethod, average_template, motion_sp
 from server.learning.transform import AugmentedSet, augment
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, pixel_to_plane, project
-from server.robot.kinematics import Arm, arm_fk, arm_limits, solve_grasp_ik
+from server.robot.kinematics import Arm, IKResult, arm_fk, arm_limits, solve_grasp_ik
 
 # A synthesised grasp may turn the hand this far (rad) from the blend of the taught ones nearby.
 SYNTHESIS_APPROACH_TOL = 0.3
@@ -148,48 +148,67 @@ def synthesised_placements(marks: np.ndarray, spacing_m: float) -> np.ndarray:
     return grid[far]
 
 
+@dataclass(frozen=True)
+class TaughtStyle:
+    """How the teacher grasps, from the taught targets: their marks ``(K,3)``, postures ``(K,5)``,
+    grasp offsets ``(K,3)`` and hand poses ``(K,4,4)``."""
+
+    arm: Arm
+    marks: np.ndarray
+    joints: np.ndarray
+    offsets: np.ndarray
+    poses: np.ndarray
+
+    @classmethod
+    def of(cls, data: ArmData, targets: np.ndarray) -> TaughtStyle:
+        marks = target_marks(data)[targets]
+        joints = data.targets[targets]
+        return cls(data.arm, marks, joints, grasp_offsets(data.arm, joints, marks), arm_fk(data.arm, joints)[1])
+
+    def nearest(self, xy: np.ndarray) -> int:
+        return int(np.argmin(np.linalg.norm(self.marks[:, :2] - xy, axis=1)))
+
+    def grasp(self, xy: np.ndarray) -> IKResult:
+        """Grasp IK for a cube at ``xy`` ``(2,)`` in this style: seeded from the nearest taught J_T,
+        reaching the mark plus the teacher's grasp offset and holding the hand as the taught
+        postures nearby hold it (their approach and roll axes, blended by inverse distance)."""
+        distance = np.linalg.norm(self.marks[:, :2] - xy, axis=1)
+        weight = 1.0 / np.maximum(distance, 1e-6) ** 2
+        weight /= weight.sum()
+        goal = np.array([*xy, wb.CUBE_TOP_Z]) + weight @ self.offsets
+        approach, roll = weight @ self.poses[:, :3, 0], weight @ self.poses[:, :3, 2]
+        seed = self.joints[self.nearest(xy)]
+        return solve_grasp_ik(self.arm, goal, approach, roll, seed, approach_tol=SYNTHESIS_APPROACH_TOL)
+
+
 def with_synthesised_targets(data: ArmData, held_out: np.ndarray, spacing_m: float) -> ArmData:
     """``data`` plus grasps synthesised on a grid between the training targets (never from the
     held-out ones), so that the generator learns the bench, not a dozen endpoints.
 
-    For each grid point inside the hull of the training marks: J_T by grasp IK, seeded from the
-    nearest taught J_T, reaching the point plus the teacher's grasp offset and holding the hand as
-    the taught postures nearby hold it (their approach and roll axes, blended by inverse distance),
-    so the demonstrations' grasp style is kept; its observations are the nearest taught target's
-    head angles looking at the new mark through the camera model. Points the arm cannot reach in that
-    style, or that no head angle sees, are left out.
+    For each grid point inside the hull of the training marks: J_T by the taught style's grasp IK
+    (``TaughtStyle.grasp``), so the demonstrations' grasp style is kept; its observations are the
+    nearest taught target's head angles looking at the new mark through the camera model. Points the
+    arm cannot reach in that style, or that no head angle sees, are left out.
     """
     if spacing_m <= 0:
         return data
     training = np.setdiff1d(np.arange(len(data.targets)), held_out)
     if len(training) < 3:
         return data
-    marks = target_marks(data)[training]
-    taught = data.targets[training]
-    offsets = grasp_offsets(data.arm, taught, marks)
-    _, poses = arm_fk(data.arm, taught)  # (K,4,4): the hand's axes are the rotation's columns
+    style = TaughtStyle.of(data, training)
     targets, observations, owners = [data.targets], [data.observations], [data.observation_target]
     next_index = len(data.targets)
-    for xy in synthesised_placements(marks, spacing_m):
-        distance = np.linalg.norm(marks[:, :2] - xy, axis=1)
-        weight = 1.0 / np.maximum(distance, 1e-6) ** 2
-        weight /= weight.sum()
-        nearest = int(np.argmin(distance))
-        mark = np.array([*xy, wb.CUBE_TOP_Z])
-        approach = weight @ poses[:, :3, 0]
-        roll = weight @ poses[:, :3, 2]
-        goal = mark + weight @ offsets
-        result = solve_grasp_ik(data.arm, goal, approach, roll, taught[nearest], approach_tol=SYNTHESIS_APPROACH_TOL)
+    for xy in synthesised_placements(style.marks, spacing_m):
+        result = style.grasp(xy)
         if not result.success:
             continue
-        heads = data.observations[data.observation_target == training[nearest]][:, 2:]
-        uv, depth = project(data.camera, np.tile(mark, (len(heads), 1)), heads[:, 0], heads[:, 1])
-        seen = (depth > 0) & np.all((uv > 0.02) & (uv < 0.98), axis=1)
-        if not seen.any():
+        heads = data.observations[data.observation_target == training[style.nearest(xy)]][:, 2:]
+        seen = views_of_mark(data.camera, xy, heads)
+        if not len(seen):
             continue
         targets.append(result.q[None])
-        observations.append(np.column_stack([uv[seen], heads[seen]]))
-        owners.append(np.full(int(seen.sum()), next_index))
+        observations.append(seen)
+        owners.append(np.full(len(seen), next_index))
         next_index += 1
     return replace(
         data,
@@ -197,6 +216,15 @@ def with_synthesised_targets(data: ArmData, held_out: np.ndarray, spacing_m: flo
         observations=np.concatenate(observations),
         observation_target=np.concatenate(owners),
     )
+
+
+def views_of_mark(camera: CameraModel, xy: np.ndarray, heads: np.ndarray) -> np.ndarray:
+    """Observations ``(M',4)`` (Cx, Cy, Hp, Hy) of a mark at ``xy`` ``(2,)`` from head angles
+    ``(M,2)``, keeping those that see it inside the image."""
+    mark = np.array([*xy, wb.CUBE_TOP_Z])
+    uv, depth = project(camera, np.tile(mark, (len(heads), 1)), heads[:, 0], heads[:, 1])
+    seen = (depth > 0) & np.all((uv > 0.02) & (uv < 0.98), axis=1)
+    return np.column_stack([uv[seen], heads[seen]])
 
 
 def local_templates(data: ArmData, method: TemplateMethod = "mean") -> np.ndarray:

@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from server.learning.coverage import BenchMap, measure_bench_map, teach_next
 from server.learning.dataset import ArmData, InputMode, observation_features
 from server.learning.generators import Generator
 from server.learning.hand_selector import HandSelector
@@ -105,6 +106,7 @@ class ModelEvaluation:
     example: np.ndarray  # (20,S,5) generated from perturbed starts for one held-out case (Fig. 5.3)
     example_taught: np.ndarray  # (5,)
     bench: BenchErrors  # the generator alone, over the bench
+    bench_map: BenchMap  # the generator alone over the reachable bench, on a grid
     refined_errors_mm: np.ndarray | None = None  # held-out cases with the final posture refined
     refined_bench: BenchErrors | None = None
 
@@ -115,6 +117,8 @@ class ModelEvaluation:
             refined = {"end_effector_mm": summarise(self.refined_errors_mm), "bench": self.refined_bench.summary()}
         return {
             "bench": self.bench.summary(),
+            "bench_map": self.bench_map.as_dict(),
+            "teach_next": teach_next(self.bench_map, 3),
             "refined": refined,
             "end_effector_mm": summarise(self.errors_mm),
             "seen_grasps_mm": summarise(self.seen_errors_mm),
@@ -187,6 +191,7 @@ def evaluate_generator(
         example=generator.generate(example_inputs),
         example_taught=taught[cases[0]],
         bench=bench_errors(policy, data.camera, np.random.default_rng(1)),
+        bench_map=measure_bench_map(policy, data, np.setdiff1d(np.arange(len(data.targets)), held_out), rng),
         refined_errors_mm=refined_errors,
         refined_bench=refined_bench,
     )

@@ -77,10 +77,12 @@ def train_arm_generator(
     config: TrainConfig | None = None,
     progress: Progress | None = None,
     heartbeat: Heartbeat | None = None,
+    held_out: np.ndarray | None = None,
 ) -> tuple[Generator, dict]:
-    """Train one arm's generator with ``job``'s split; returns it and its checkpoint metadata."""
+    """Train one arm's generator holding out ``held_out`` targets (default: ``job``'s fold); returns
+    it and its checkpoint metadata."""
     template = average_template(data.demos, data.rates_hz, method=job.template_method)
-    held_out = held_out_targets(data, job)
+    held_out = held_out_targets(data, job) if held_out is None else np.asarray(held_out, int)
     synthesis = job.synthesise_mm / 1000 if job.source == "augmented" else 0.0
     widened = with_synthesised_targets(data, held_out, synthesis)
     training_observations = int(np.isin(widened.observation_target, held_out, invert=True).sum())

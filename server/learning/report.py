@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from server.fileio import atomic_write  # noqa: E402
+from server.learning.coverage import teach_next  # noqa: E402
 from server.learning.evaluate import GraspTrial, ModelEvaluation, rate_table, trial_dicts  # noqa: E402
 from server.learning.hand_selector import FEATURES, HandSelector, decision_grid  # noqa: E402
 from server.robot import workbench as wb  # noqa: E402
@@ -181,24 +182,32 @@ def _figure_generated_trajectories(report: Report):
 
 
 def _figure_bench_error_map(report: Report):
-    """Where on the bench each arm's model is good: grasp-point error at the placements between the
-    taught ones (colour), the grid placements marked; the generator alone and, where the model
-    refines its final posture, refined."""
+    """Where on the bench each arm's model is good: the generator alone on a grid over the reachable
+    bench (colour), with the placements it was taught and the three it asks to be taught next; and,
+    where the model refines its final posture, the refined errors between the taught placements."""
     firsts = list({m.arm: m for m in reversed(report.models)}.values())
     if not firsts:
         return None
-    panels = [(m, m.evaluation.bench, "generator alone") for m in firsts]
-    panels += [(m, m.evaluation.refined_bench, "refined") for m in firsts if m.evaluation.refined_bench is not None]
+    panels = [(m, None) for m in firsts]
+    panels += [(m, m.evaluation.refined_bench) for m in firsts if m.evaluation.refined_bench]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.6), squeeze=False)
-    for ax, (m, bench, title) in zip(axes[0], panels, strict=True):
-        points = ax.scatter(
-            bench.between_xy[:, 1], bench.between_xy[:, 0], c=bench.between_mm, cmap="viridis_r", vmin=0, vmax=20, s=30
-        )
-        grid = wb.PLACEMENTS[[wb.arm_for_side(y) == m.arm for y in wb.PLACEMENTS[:, 1]]]
-        ax.scatter(grid[:, 1], grid[:, 0], marker="s", facecolors="none", edgecolors="tab:red", s=60, label="grid")
-        ax.set(
-            title=f"{m.arm} arm, {title}: median {np.median(bench.between_mm):.1f} mm", xlabel="y (m)", ylabel="x (m)"
-        )
+    for ax, (m, refined) in zip(axes[0], panels, strict=True):
+        if refined is None:
+            bench_map = m.evaluation.bench_map
+            xy, mm = bench_map.xy, bench_map.error_mm
+            title = f"{m.arm} arm, generator alone: median {np.median(mm):.1f} mm"
+            points = ax.scatter(xy[:, 1], xy[:, 0], c=mm, cmap="viridis_r", vmin=0, vmax=20, s=70, marker="s")
+            taught = bench_map.taught_xy
+            ax.scatter(taught[:, 1], taught[:, 0], marker="x", color="black", s=40, label="taught")
+            nxt = np.array([[s["x"], s["y"]] for s in teach_next(bench_map, 3)]).reshape(-1, 2)
+            ax.scatter(nxt[:, 1], nxt[:, 0], marker="*", color="tab:red", s=160, label="teach here next")
+        else:
+            xy, mm = refined.between_xy, refined.between_mm
+            title = f"{m.arm} arm, refined: median {np.median(mm):.1f} mm"
+            points = ax.scatter(xy[:, 1], xy[:, 0], c=mm, cmap="viridis_r", vmin=0, vmax=20, s=30)
+            grid = wb.PLACEMENTS[[wb.arm_for_side(y) == m.arm for y in wb.PLACEMENTS[:, 1]]]
+            ax.scatter(grid[:, 1], grid[:, 0], marker="s", facecolors="none", edgecolors="tab:red", s=60, label="grid")
+        ax.set(title=title, xlabel="y (m)", ylabel="x (m)")
         ax.invert_xaxis()  # as the robot sees the bench: its left on the right of the page
         ax.legend(fontsize=7)
         fig.colorbar(points, ax=ax, label="grasp-point error (mm)")

@@ -13,10 +13,12 @@ import numpy as np
 import viser
 from sqlalchemy.orm import Session
 
+from server.domain import coverage
 from server.domain.errors import Conflict, get_or_raise
 from server.domain.recordings import save_samples_as_demo
 from server.formats import FormatError
 from server.jobs.kinds import arm_data_from_db
+from server.learning.coverage import teach_next
 from server.learning.dataset import observation_features
 from server.learning.evaluate import EXECUTION_RATE_HZ, grasp_once, off_grid_placements
 from server.learning.pipeline import held_out_indices
@@ -27,7 +29,7 @@ from server.robot.demonstrator import APPROACH_TOL
 from server.robot.kinematics import ARMS, Arm, solve_grasp_ik
 from server.robot.sim import SceneHolder
 from server.robot.vision import detect_mark, encode_png
-from server.trained import NoModel, generator_of, latest_policy, latest_selector
+from server.trained import NoModel, generator_of, latest_policy, latest_row, latest_selector
 from server.view.scene import TORSO, place_cube
 from server.view.view import PALETTE, Shown, TeachView, Track, grasp_path
 from storage.artifacts import ArtifactStore
@@ -201,6 +203,8 @@ def add_teaching_gui(
         gui_cube = gui.add_button("Cube at random")
         gui_grasp = gui.add_button("Grasp (closed loop)")
         gui_regions = gui.add_button("Decision regions")
+        gui_map = gui.add_button("Bench map + teach here next")
+        gui_cube_next = gui.add_button("Cube at suggestion")
         gui_status = gui.add_markdown("")
     gizmo = view.server.scene.add_transform_controls("/hand_gizmo", scale=0.12, disable_rotations=True)
 
@@ -285,6 +289,28 @@ def add_teaching_gui(
         except (NoModel, ValueError) as error:
             say(str(error))
 
+    @gui_map.on_click
+    def _(_) -> None:
+        try:
+            with sessions() as session:
+                say(show_bench_map(view, session, artifacts, gui_arm.value))
+        except (NoModel, Conflict) as error:
+            say(str(error))
+
+    @gui_cube_next.on_click
+    def _(_) -> None:
+        try:
+            with sessions() as session:
+                _, suggestions = coverage.suggest_for_arm(session, artifacts, gui_arm.value, 1)
+        except (NoModel, Conflict) as error:
+            say(str(error))
+            return
+        if not suggestions:
+            say("no placement to suggest: the map is all taught")
+            return
+        move_cube(view, suggestions[0]["x"], suggestions[0]["y"])
+        say(f"cube at ({view.cube_xy[0]:.3f}, {view.cube_xy[1]:.3f}) m: teach a grasp here")
+
     def refresh_items() -> None:
         with sessions() as session:
             gui_item.options = tuple(item_labels(session, gui_kind.value)) or ("(none yet)",)
@@ -325,6 +351,32 @@ def item_labels(session: Session, kind: str, limit: int = 200) -> list[str]:
         return [f"#{t.id} {t.arm} {t.method}" for t in rows]
     rows = session.query(Model).filter(Model.arm.is_not(None)).order_by(Model.id.desc()).limit(limit)
     return [f"#{m.id} {m.kind} {m.arm}" for m in rows]
+
+
+def move_cube(view: TeachView, x: float, y: float) -> dict:
+    """Put the cube at ``(x, y)`` on the bench (torso frame, metres); FormatError off the bench."""
+    half = wb.CUBE_SIZE / 2
+    if not (wb.BENCH_X_RANGE[0] + half <= x <= wb.BENCH_X_RANGE[1] - half) or not (
+        wb.BENCH_Y_RANGE[0] + half <= y <= wb.BENCH_Y_RANGE[1] - half
+    ):
+        raise FormatError(
+            f"cube at ({x:.3f}, {y:.3f}) m is off the bench: x in {wb.BENCH_X_RANGE}, y in {wb.BENCH_Y_RANGE}"
+        )
+    view.cube_xy = np.array([x, y], float)
+    place_cube(view.server, view.cube_xy)
+    return {"x": x, "y": y}
+
+
+def show_bench_map(view: TeachView, session: Session, artifacts: ArtifactStore, arm: Arm) -> str:
+    """The arm's newest generator's bench map on the bench, with its three "teach here next" flags."""
+    model = latest_row(session, "gru", arm)
+    bench_map = coverage.bench_map_of(artifacts, model)
+    suggestions = teach_next(bench_map, 3)
+    view.show_bench_map(bench_map, suggestions)
+    return (
+        f"model {model.id} ({arm}): median {np.median(bench_map.error_mm):.1f} mm over "
+        f"{len(bench_map.xy)} placements; red flags: teach here next"
+    )
 
 
 def show_regions(view: TeachView, session: Session, artifacts: ArtifactStore) -> dict:

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import viser
 
+from server.learning.coverage import BenchMap
 from server.learning.evaluate import end_effector_errors_mm
 from server.learning.hand_selector import HandSelector
 from server.robot import workbench as wb
@@ -56,6 +57,14 @@ class Shown:
 def grasp_path(arm: Arm, samples: np.ndarray) -> np.ndarray:
     """World-frame grasp-point positions ``(T,3)`` along joint samples ``(T,5)``."""
     return arm_fk(arm, samples)[0] + TORSO
+
+
+def error_colours(error_mm: np.ndarray, good_mm: float = 5.0, bad_mm: float = 20.0) -> np.ndarray:
+    """RGB ``(N,3)`` uint8 for errors ``(N,)``: green up to ``good_mm``, yellow between, red from ``bad_mm``."""
+    t = np.clip((np.asarray(error_mm, float) - good_mm) / (bad_mm - good_mm), 0.0, 1.0)
+    red = np.where(t < 0.5, 2 * t, 1.0)
+    green = np.where(t < 0.5, 1.0, 2 * (1 - t))
+    return (np.column_stack([red, green, np.zeros_like(t)]) * 210 + 30).astype(np.uint8)
 
 
 def polyline_segments(points: np.ndarray) -> np.ndarray:
@@ -228,6 +237,33 @@ class TeachView:
             "left": int((labels == 0).sum()),
             "right": int((labels == 1).sum()),
         }
+
+    def show_bench_map(self, bench_map: BenchMap, suggestions: list[dict]) -> None:
+        """A generator's bench map as coloured squares on the bench (green under 5 mm, through
+        yellow to red at 20 mm and beyond) and a red flag at each "teach here next" placement."""
+        top = TORSO[2] + wb.BENCH_TOP_Z + 0.003
+        world = np.column_stack([bench_map.xy, np.full(len(bench_map.xy), top)])
+        with self.server.atomic():
+            self.server.scene.add_point_cloud(
+                f"/bench_map/{bench_map.arm}",
+                world,
+                error_colours(bench_map.error_mm),
+                point_size=0.018,
+                point_shape="square",
+            )
+            for i, s in enumerate(suggestions):
+                self.server.scene.add_icosphere(
+                    f"/bench_map/{bench_map.arm}/teach_next/{i}",
+                    radius=0.012,
+                    color=(220, 20, 60),
+                    position=(s["x"], s["y"], top + 0.06),
+                )
+                self.server.scene.add_line_segments(
+                    f"/bench_map/{bench_map.arm}/teach_next/{i}/pole",
+                    np.array([[[s["x"], s["y"], top], [s["x"], s["y"], top + 0.06]]]),
+                    (220, 20, 60),
+                    thickness=3.0,
+                )
 
     def show_training_points(self, bench_points: np.ndarray, labels: np.ndarray) -> None:
         """Training observations' bench points ``(N,2)`` coloured by arm label ``(N,)``."""

@@ -1,4 +1,5 @@
 import json
+import math
 import time
 
 from tests.api.conftest import make_client
@@ -64,6 +65,20 @@ def test_train_evaluate_predict_through_the_worker(tmp_path):
         assert "svm_regions.png" in model["figures"]
         assert client.get(f"/api/models/{ids[0]}/report/svm_regions.png").content[:4] == b"\x89PNG"
         assert client.get(f"/api/models/{ids[0]}/download").status_code == 200
+        assert "bench_error_map.png" in model["figures"]
+        bench_map = client.get(f"/api/models/{ids[0]}/bench-map").json()
+        assert bench_map["arm"] == model["arm"] and len(bench_map["xy"]) == len(bench_map["error_mm"]) > 20
+        worst_far = max(  # the first suggestion: the map's worst placement 3 cm from every taught one
+            (e, xy)
+            for xy, e in zip(bench_map["xy"], bench_map["error_mm"], strict=True)
+            if min(math.dist(xy, t) for t in bench_map["taught_xy"]) >= 0.03
+        )
+        newest = client.get("/api/models/teach-next", params={"arm": model["arm"], "count": 3}).json()
+        assert newest["model_id"] == ids[0] and newest["count"] == 3
+        assert [newest["data"][0]["x"], newest["data"][0]["y"]] == worst_far[1]
+        assert newest["data"][0]["error_mm"] == worst_far[0]
+        assert client.get(f"/api/models/{ids[-1]}/teach-next").status_code == 409  # the hand selector
+        assert client.get("/api/models/teach-next", params={"arm": "left", "count": 0}).status_code == 422
         predict = client.post(
             "/api/predict",
             json=prediction_body(),

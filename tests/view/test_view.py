@@ -134,3 +134,28 @@ def test_the_view_listens_on_loopback_unless_told_otherwise(tmp_path):
     assert Settings(data_dir=tmp_path, host="0.0.0.0").viser_host == "127.0.0.1"
     with make_client(tmp_path, workers=0, view=True, viser_port=free_port(), host="0.0.0.0") as client:
         assert client.app.state.view.server.get_host() == "127.0.0.1"
+
+
+def test_the_bench_map_and_teach_here_next_in_the_view(trained):
+    client, _ = trained
+    assert client.post("/api/view/bench-map", json={"arm": "left"}).status_code == 409  # not evaluated yet
+    gru = client.get("/api/models", params={"kind": "gru", "arm": "left"}).json()["data"][0]
+    evaluate = client.post(
+        "/api/jobs", json={"kind": "evaluate", "params": {"model_ids": [gru["id"]], "closed_loop": False}}
+    ).json()
+    assert wait_for(client, evaluate["id"])["status"] == "succeeded"
+    shown = client.post("/api/view/bench-map", json={"arm": "left"}).json()
+    assert f"model {gru['id']} (left)" in shown["message"]
+    nodes = client.app.state.view.server.scene._handle_from_node_name
+    bench_map = client.get(f"/api/models/{gru['id']}/bench-map").json()
+    assert len(nodes["/bench_map/left"].points) == len(bench_map["xy"])
+    assert {f"/bench_map/left/teach_next/{i}" for i in range(3)} <= set(nodes)
+    (first,) = client.get(f"/api/models/{gru['id']}/teach-next").json()["data"]
+    assert client.post("/api/view/cube", json={"x": first["x"], "y": first["y"]}).json() == {
+        "x": first["x"],
+        "y": first["y"],
+    }
+    assert client.app.state.view.cube_xy.tolist() == [first["x"], first["y"]]
+    refused = client.post("/api/view/cube", json={"x": 2.0, "y": 0.0})
+    assert refused.status_code == 422 and "off the bench" in refused.json()["detail"]
+    assert client.app.state.view.cube_xy.tolist() == [first["x"], first["y"]]  # unchanged

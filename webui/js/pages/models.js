@@ -10,6 +10,7 @@ const FIGURES = [
   ["svm_cv_grid", "SVM cross-validation grid"],
   ["svm_regions", "SVM decision regions over [Cx, Hp]"],
   ["closed_loop", "Closed loop in simulation"],
+  ["bench_error_map", "Where on the bench the model is good (★ teach here next)"],
 ];
 
 export async function render(root, modelId) {
@@ -50,12 +51,39 @@ async function showModel(id, pane) {
     const figures = FIGURES.filter(([name]) => m.figures.includes(`${name}.png`));
     pane.innerHTML = html`<article class="report"><h2>Model ${m.id} <small>${m.kind} · ${m.arm ?? "hand selector"}</small>
       ${raw(m.arm ? `<button class="show3d" data-id="${m.id}">Show test set in 3D</button>` : "")}</h2>
+      <div class="teach-next"></div>
       <table class="metrics">${raw(flatten(m.metrics).map(([k, v]) => html`<tr><th>${k}</th><td>${v}</td></tr>`).join(""))}</table>
       ${raw(figures.length ? figures.map(([name, title]) => html`<figure><figcaption>${title}</figcaption><img class="figure" src="/api/models/${m.id}/report/${name}.png" alt="${title}"></figure>`).join("") : `<p class="empty">No report yet: run an evaluate job (or the pipeline) for this model.</p>`)}</article>`;
     $$(".show3d", pane).forEach((b) => (b.onclick = () => showIn3d({ what: "model", id: Number(b.dataset.id), count: 20 }).catch((error) => toast(error.message, "error"))));
+    if (m.arm && m.report) await showTeachNext(m, $(".teach-next", pane));
   } catch (error) {
     pane.innerHTML = html`<p class="error">${error.message}</p>`;
   }
+}
+
+// "Teach here next": where this generator's bench map is worst, with buttons for the 3D view.
+async function showTeachNext(m, box) {
+  let next;
+  try {
+    next = await api(`/api/models/${m.id}/teach-next?count=3`);
+  } catch (error) {
+    box.innerHTML = html`<p class="empty">${error.message}</p>`;
+    return;
+  }
+  const toMm = (v) => (1000 * v).toFixed(0);
+  box.innerHTML = html`<h3>Teach here next</h3>
+    <p class="hint">The placements where this generator misses most (before the final-posture refinement), each 3 cm from taught ones: a grasp taught there should help most.</p>
+    <ol>${raw(next.data.map((s, i) => html`<li>x ${toMm(s.x)} mm, y ${toMm(s.y)} mm: ${s.error_mm.toFixed(1)} mm error, ${s.spread_mm.toFixed(1)} mm spread
+      <button class="cube-here" data-i="${i}">Put the cube here in 3D</button></li>`).join(""))}</ol>
+    <button class="map3d">Show the bench map in 3D</button>`;
+  $(".map3d", box).onclick = () => api("/api/view/bench-map", { method: "POST", body: { arm: m.arm } })
+    .then(() => (location.hash = "#/3d")).catch((error) => toast(error.message, "error"));
+  $$(".cube-here", box).forEach((b) => (b.onclick = () => {
+    const s = next.data[Number(b.dataset.i)];
+    api("/api/view/cube", { method: "POST", body: { x: s.x, y: s.y } })
+      .then(() => api("/api/view/bench-map", { method: "POST", body: { arm: m.arm } }))
+      .then(() => (location.hash = "#/3d")).catch((error) => toast(error.message, "error"));
+  }));
 }
 
 // Nested metrics as "a / b / c" rows; rates as percentages.

@@ -9,5 +9,5 @@ export async function render(root) {
   }
   const url = `${location.protocol}//${location.hostname}:${health.viser_port}/`;
   root.innerHTML = html`<section class="wide viewer"><iframe id="viewer" title="3D view" src="${url}"></iframe>
-    <p class="hint">Replay, teaching (drag the hand gizmo, record at 50 Hz, capture targets), the closed-loop grasp and the SVM's decision regions are in the panel on the right. <a href="${url}" target="_blank">Open in its own tab</a>.</p></section>`;
+    <p class="hint">Replay, teaching (drag the hand gizmo, record at 50 Hz, capture targets), the closed-loop grasp, the SVM's decision regions and the bench map with its "teach here next" flags (and a button that puts the cube there) are in the panel on the right. <a href="${url}" target="_blank">Open in its own tab</a>.</p></section>`;
 }

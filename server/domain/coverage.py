@@ -1,0 +1,40 @@
+"""A generator's bench map and its "teach here next" suggestions, from the model's evaluation
+report (the map is measured when the model is evaluated; suggesting reads it)."""
+
+from __future__ import annotations
+
+import json
+
+from sqlalchemy.orm import Session
+
+from server.domain.errors import Conflict
+from server.learning.coverage import BenchMap, teach_next
+from server.robot.kinematics import Arm
+from server.trained import latest_row
+from storage.artifacts import ArtifactStore
+from storage.models import Model
+
+
+def bench_map_of(artifacts: ArtifactStore, model: Model) -> BenchMap:
+    """The map in ``model``'s evaluation report; Conflict when it has none (not evaluated yet, or
+    not a generator)."""
+    if model.arm is None:
+        raise Conflict(f"model {model.id} is a hand selector: bench maps belong to generators")
+    report_file = artifacts.path(model.report) / "report.json" if model.report else None
+    if report_file is None or not report_file.exists():
+        raise Conflict(f"model {model.id} has no evaluation report yet: run an evaluate job on it")
+    entries = json.loads(report_file.read_text())["models"]
+    mine = [e for e in entries if model.artifact.endswith(e["name"] + ".pt") and e.get("bench_map")]
+    if not mine:
+        raise Conflict(f"model {model.id}'s report has no bench map: evaluate it again")
+    return BenchMap.from_dict(mine[0]["bench_map"])
+
+
+def suggest_for_model(artifacts: ArtifactStore, model: Model, count: int) -> list[dict]:
+    return teach_next(bench_map_of(artifacts, model), count)
+
+
+def suggest_for_arm(session: Session, artifacts: ArtifactStore, arm: Arm, count: int) -> tuple[Model, list[dict]]:
+    """Suggestions from the arm's newest generator (the one predict serves); NoModel before training."""
+    model = latest_row(session, "gru", arm)
+    return model, suggest_for_model(artifacts, model, count)
