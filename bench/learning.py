@@ -264,3 +264,43 @@ def _error_after_teaching(
     trained_on = np.setdiff1d(np.arange(len(grown.targets)), held_out)
     found = measure_bench_map(policy, grown, trained_on, np.random.default_rng(7), placements=placements)
     return float(np.mean(found.error_mm)), found
+
+
+def _burn(stop) -> None:
+    while not stop.is_set():
+        sum(i * i for i in range(10_000))
+
+
+def determinism_under_load(busy_processes: int = 2) -> list[tuple[str, str]]:
+    """The teachbench preset's left-arm generator trained twice with one seed, on an idle machine
+    and with ``busy_processes`` processes spinning on every core: are the weights identical?"""
+    import multiprocessing
+
+    data = arm_data(load_data_dir(BUNDLED_EXAMPLE_DIR), "left")
+    job = replace(TEACHBENCH, rows=6_000)
+    config = TrainConfig(max_epochs=4, patience=4)
+    start = time.perf_counter()
+    idle, _ = train_arm_generator(data, job, config)
+    idle_s = time.perf_counter() - start
+    stop = multiprocessing.Event()
+    burners = [multiprocessing.Process(target=_burn, args=(stop,)) for _ in range(busy_processes)]
+    for p in burners:
+        p.start()
+    try:
+        start = time.perf_counter()
+        busy, _ = train_arm_generator(data, job, config)
+        busy_s = time.perf_counter() - start
+    finally:
+        stop.set()
+        for p in burners:
+            p.join()
+    same = all(
+        np.array_equal(a.detach().numpy(), b.detach().numpy())
+        for a, b in zip(idle.network.state_dict().values(), busy.network.state_dict().values(), strict=True)
+    )
+    return [
+        (
+            f"same seed, idle ({idle_s:.0f} s) vs {busy_processes} busy processes ({busy_s:.0f} s)",
+            "identical weights" if same else "DIFFERENT weights",
+        )
+    ]
