@@ -167,12 +167,12 @@ def train(
 
     from server.learning.checkpoint import save_generator, save_hand_selector
     from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES
-    from server.learning.generators import GENERATOR_KINDS
+    from server.learning.methods import METHODS
     from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
     from server.learning.template import TEMPLATE_METHODS
     from server.learning.train import TrainConfig
 
-    _choice(model, (*GENERATOR_KINDS, "svm"), "--model")
+    _choice(model, (*METHODS, "svm"), "--model")
     _choice(source, TRAINING_SOURCES, "--source")
     _choice(inputs, INPUT_MODES, "--inputs")
     _choice(template, TEMPLATE_METHODS, "--template")
@@ -186,7 +186,7 @@ def train(
         return
     config = TrainConfig(learning_rate, batch_size, epochs, patience, max_seconds=60 * max_minutes, seed=seed)
     job = GeneratorJob(
-        model,  # type: ignore[arg-type]
+        model,
         source,  # type: ignore[arg-type]
         inputs,  # type: ignore[arg-type]
         template,  # type: ignore[arg-type]

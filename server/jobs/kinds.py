@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 from server.formats import FormatError
 from server.learning.checkpoint import save_generator, save_hand_selector
 from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES, ArmData, arm_data_from_records, training_set
-from server.learning.generators import GENERATOR_KINDS
+from server.learning.methods import METHODS
 from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
 from server.learning.report import write_report
 from server.learning.study import SELECTOR_FILE, evaluate_directory
@@ -57,7 +57,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 CHOICES = {
     "preset": tuple(PRESETS),
     "arm": ("both", *ARMS),
-    "model": (*GENERATOR_KINDS, "svm"),
+    "model": (*METHODS, "svm"),
     "source": TRAINING_SOURCES,
     "input_mode": INPUT_MODES,
     "template": TEMPLATE_METHODS,

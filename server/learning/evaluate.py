@@ -12,8 +12,8 @@ import numpy as np
 
 from server.learning.coverage import BenchMap, measure_bench_map, teach_next
 from server.learning.dataset import ArmData, InputMode, observation_features
-from server.learning.generators import Generator
 from server.learning.hand_selector import HandSelector
+from server.learning.methods import TrajectoryGenerator
 from server.learning.refine import refine_trajectory
 from server.learning.safety import check_trajectory, timed
 from server.learning.transform import START_SPREAD, transform_to_endpoints
@@ -260,7 +260,7 @@ class ArmPolicy:
     the final posture is refined onto the seen mark, the teacher's grasp offset ``(3,)``."""
 
     arm: Arm
-    generator: Generator
+    generator: TrajectoryGenerator
     mode: InputMode
     duration_s: float
     grasp_offset: np.ndarray | None = None

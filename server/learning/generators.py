@@ -13,8 +13,8 @@ import numpy as np
 import torch
 from torch import nn
 
-GeneratorKind = Literal["gru", "gru-m2m", "lstm"]
-GENERATOR_KINDS: tuple[GeneratorKind, ...] = ("gru", "gru-m2m", "lstm")
+RecurrentKind = Literal["gru", "gru-m2m", "lstm"]
+RECURRENT_KINDS: tuple[RecurrentKind, ...] = ("gru", "gru-m2m", "lstm")
 JOINTS = 5
 
 
@@ -22,14 +22,14 @@ JOINTS = 5
 class GeneratorConfig:
     """Architecture of a generator; the thesis's GRU is 2 layers × 40 units, its LSTM 3 layers."""
 
-    kind: GeneratorKind = "gru"
+    kind: RecurrentKind = "gru"
     input_size: int = 9
     steps: int = 25
     hidden: int = 40
     layers: int = 2
 
 
-def default_config(kind: GeneratorKind, input_size: int, steps: int) -> GeneratorConfig:
+def default_config(kind: RecurrentKind, input_size: int, steps: int) -> GeneratorConfig:
     return GeneratorConfig(kind=kind, input_size=input_size, steps=steps, layers=3 if kind == "lstm" else 2)
 
 
@@ -132,6 +132,27 @@ class Generator:
     config: GeneratorConfig
     network: nn.Module
     normaliser: Normaliser
+
+    @property
+    def kind(self) -> str:
+        return self.config.kind
+
+    def state(self) -> dict:
+        weights = {k: v.detach().cpu() for k, v in self.network.state_dict().items()}
+        return {
+            "config": asdict(self.config),
+            "shapes": {k: list(v.shape) for k, v in weights.items()},
+            "normalisation": self.normaliser.as_dict(),
+            "state_dict": weights,
+        }
+
+    @classmethod
+    def from_state(cls, state: dict) -> Generator:
+        config = GeneratorConfig(**state["config"])
+        network = build_network(config)
+        network.load_state_dict(state["state_dict"])
+        network.eval()
+        return cls(config, network, Normaliser.from_dict(state["normalisation"]))
 
     @torch.no_grad()
     def generate(self, inputs: np.ndarray, batch: int = 8192) -> np.ndarray:

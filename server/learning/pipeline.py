@@ -31,10 +31,10 @@ from server.learning.evaluate import (
     grasp_once,
     off_grid_placements,
 )
-from server.learning.generators import Generator, GeneratorKind, default_config
 from server.learning.hand_selector import ARM_LABEL, HandSelector, fit_hand_selector
+from server.learning.methods import METHODS, FitContext, TrajectoryGenerator
 from server.learning.template import Template, TemplateMethod, average_template
-from server.learning.train import Heartbeat, Progress, TrainConfig, train_generator
+from server.learning.train import Heartbeat, Progress, TrainConfig
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel
 from server.robot.sim import Scene
@@ -46,7 +46,7 @@ THESIS_ROWS_PER_ARM = 150_528  # the thesis's augmented set: 49 observations × 
 class GeneratorJob:
     """What to train for one arm; the defaults are the thesis's."""
 
-    kind: GeneratorKind = "gru"
+    kind: str = "gru"  # a method in server.learning.methods.METHODS
     source: TrainingSource = "augmented"
     input_mode: InputMode = "pixel"
     template_method: TemplateMethod = "mean"
@@ -78,7 +78,7 @@ def train_arm_generator(
     progress: Progress | None = None,
     heartbeat: Heartbeat | None = None,
     held_out: np.ndarray | None = None,
-) -> tuple[Generator, dict]:
+) -> tuple[TrajectoryGenerator, dict]:
     """Train one arm's generator holding out ``held_out`` targets (default: ``job``'s fold); returns
     it and its checkpoint metadata."""
     template = average_template(data.demos, data.rates_hz, method=job.template_method)
@@ -91,9 +91,11 @@ def train_arm_generator(
     rows = training_set(
         widened, shapes, job.input_mode, job.source, held_out, per_observation, np.random.default_rng(job.seed)
     )
-    architecture = default_config(job.kind, rows.inputs.shape[1], len(template.mean))
+    if job.kind not in METHODS:
+        raise ValueError(f"unknown generator method {job.kind!r}: one of {', '.join(METHODS)}")
     config = config or TrainConfig()
-    generator, history = train_generator(architecture, rows.inputs, rows.trajectories, config, progress, heartbeat)
+    context = FitContext(template, config, progress, heartbeat)
+    generator, history = METHODS[job.kind].fit(rows.inputs, rows.trajectories, context)
     meta = {
         "arm": data.arm,
         "job": asdict(job),
@@ -150,7 +152,7 @@ def held_out_indices(data: ArmData, meta: dict) -> np.ndarray:
     return distance.argmin(axis=1)
 
 
-def evaluate_model(generator: Generator, meta: dict, data: ArmData, seed: int = 0) -> ModelEvaluation:
+def evaluate_model(generator: TrajectoryGenerator, meta: dict, data: ArmData, seed: int = 0) -> ModelEvaluation:
     return evaluate_generator(
         policy_from_meta(generator, meta, refine=False),
         data,
@@ -181,7 +183,7 @@ def closed_loop(
     return trials
 
 
-def policy_from_meta(generator: Generator, meta: dict, refine: bool | None = None) -> ArmPolicy:
+def policy_from_meta(generator: TrajectoryGenerator, meta: dict, refine: bool | None = None) -> ArmPolicy:
     """How a checkpoint acts; ``refine`` overrides its job's choice (to measure it both ways)."""
     refine = meta["job"].get("refine", False) if refine is None else refine
     offset = np.asarray(meta["grasp_offset"]) if refine and "grasp_offset" in meta else None

@@ -41,6 +41,13 @@ Heartbeat = Callable[[], None]  # called every HEARTBEAT_BATCHES; raise from it 
 HEARTBEAT_BATCHES = 20
 
 
+def validation_split(rows: int, config: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Training and validation row indices: a seeded shuffle, ``validation_fraction`` held back."""
+    order = np.random.default_rng(config.seed).permutation(rows)
+    n_val = max(1, round(config.validation_fraction * rows))
+    return order[n_val:], order[:n_val]
+
+
 def train_generator(
     architecture: GeneratorConfig,
     inputs: np.ndarray,
@@ -61,10 +68,7 @@ def train_generator(
         raise ValueError("training needs at least two rows")
     torch.manual_seed(config.seed)
     torch.set_num_threads(config.threads)
-    rng = np.random.default_rng(config.seed)
-    order = rng.permutation(len(inputs))
-    n_val = max(1, round(config.validation_fraction * len(inputs)))
-    val_rows, train_rows = order[:n_val], order[n_val:]
+    train_rows, val_rows = validation_split(len(inputs), config)
     normaliser = Normaliser.fit(inputs[train_rows], trajectories[train_rows])
     # Everything is converted once; an epoch only indexes these tensors.
     x = torch.from_numpy(normaliser.inputs(inputs))

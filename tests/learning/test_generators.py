@@ -4,12 +4,12 @@ import torch
 
 from server.learning import train
 from server.learning.checkpoint import load_generator, save_generator
-from server.learning.generators import GENERATOR_KINDS, default_config
+from server.learning.generators import RECURRENT_KINDS, default_config
 from server.learning.train import TrainConfig, train_generator
 from tests.learning.factories import tiny_regression
 
 
-@pytest.mark.parametrize("kind", GENERATOR_KINDS)
+@pytest.mark.parametrize("kind", RECURRENT_KINDS)
 def test_a_tiny_generator_overfits_a_tiny_set(kind):
     inputs, trajectories = tiny_regression()
     config = TrainConfig(learning_rate=1e-2, batch_size=16, max_epochs=150, patience=150, validation_fraction=0.1)
@@ -61,13 +61,15 @@ def test_a_cancel_raised_from_the_progress_callback_stops_training():
         train_generator(default_config("gru", 9, 6), inputs, trajectories, TrainConfig(max_epochs=5), cancel)
 
 
-@pytest.mark.parametrize("kind", GENERATOR_KINDS)
+@pytest.mark.parametrize("kind", RECURRENT_KINDS)
 def test_checkpoint_round_trip_gives_identical_outputs(tmp_path, kind):
     inputs, trajectories = tiny_regression()
     generator, _ = train_generator(default_config(kind, 9, 6), inputs, trajectories, TrainConfig(max_epochs=2))
     save_generator(tmp_path / "m.pt", generator, {"arm": "left", "note": "test"})
     payload = torch.load(tmp_path / "m.pt", weights_only=True)
-    assert payload["config"]["kind"] == kind and payload["shapes"] and payload["normalisation"]["output_std"]
+    state = payload["state"]
+    assert payload["kind"] == state["config"]["kind"] == kind
+    assert state["shapes"] and state["normalisation"]["output_std"]
     loaded, meta = load_generator(tmp_path / "m.pt")
     assert meta == {"arm": "left", "note": "test"}
     np.testing.assert_array_equal(loaded.generate(inputs), generator.generate(inputs))

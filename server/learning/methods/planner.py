@@ -1,0 +1,121 @@
+"""Skoglund, Iliev & Palm's next-state planner (NSP), in joint space.
+
+    q̈ = α(−q̇ + β(q_g − q) + γ(t)(q_d(t) − q))
+
+drives the arm from where it is along the demonstration q_d (the template re-targeted by the
+transform model to this start and the goal), the tracking gain γ set per joint and step from the
+demonstrations' spread: tight where the demos agree (near the grasp), loose where they differ.
+The goal posture q_g comes from the shared observation → final-posture regressor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from server.learning.methods.base import JOINTS, FitContext, Method, as_array, fit_in_one_pass, register
+from server.learning.methods.final_posture import FinalPostureRegressor
+from server.learning.template import resample
+from server.learning.transform import transform_to_endpoints
+
+
+@dataclass(frozen=True)
+class NSPConfig:
+    alpha: float = 8.0  # paper: α_pos = 8
+    beta: float = 0.0  # paper: β = 0, the demonstration already ends at the goal
+    gamma_scale: float = 0.3  # paper: γ_pos = 0.3 / √Var
+    dt: float = 0.01  # paper: dt = 0.01
+    # Our choices: the paper runs the planner until the hand reaches the target.
+    settle_tolerance: float = 1e-3  # rad from the goal, every joint
+    max_settle_s: float = 20.0
+
+
+def tracking_gains(spread: np.ndarray, config: NSPConfig) -> np.ndarray:
+    """``(S,5)`` γ from the demos' per-step standard deviation ``(S,5)``, capped at α/4 so that the
+    planner stays critically damped or slower (the paper's stability condition α ≥ 4γ)."""
+    return np.minimum(config.gamma_scale / np.maximum(spread, 1e-6), config.alpha / 4)
+
+
+def plan(desired: np.ndarray, goal: np.ndarray, gains: np.ndarray, duration_s: float, config: NSPConfig) -> np.ndarray:
+    """Integrate the NSP from rest at ``desired[:, 0]`` until every case has settled at its goal.
+
+    desired: ``(N,S,5)`` demonstrations for each case, played over ``duration_s`` (then held at
+    their end); goal ``(N,5)``; gains: ``(S,5)``. Returns the planned paths ``(N,S,5)``: the motion
+    until the slowest case is within ``settle_tolerance`` of its goal (at most ``max_settle_s``
+    after the demonstration ends), resampled to S steps.
+    """
+    steps = desired.shape[1]
+    demo_ticks = int(round(duration_s / config.dt))
+    last_tick = demo_ticks + int(round(config.max_settle_s / config.dt))
+    q, velocity = desired[:, 0].copy(), np.zeros_like(goal)
+    path = [q.copy()]
+    for tick in range(1, last_tick + 1):
+        phase = min(tick / demo_ticks, 1.0) * (steps - 1)
+        low = min(int(phase), steps - 2)
+        frac = phase - low
+        target = desired[:, low] * (1 - frac) + desired[:, low + 1] * frac
+        gain = gains[low] * (1 - frac) + gains[low + 1] * frac
+        velocity = velocity + config.dt * config.alpha * (-velocity + config.beta * (goal - q) + gain * (target - q))
+        q = q + config.dt * velocity
+        path.append(q.copy())
+        if tick >= demo_ticks and np.abs(q - goal).max() < config.settle_tolerance:
+            break
+    return np.stack([resample(p, steps) for p in np.stack(path, axis=1)])
+
+
+@dataclass
+class NextStatePlanner:
+    config: NSPConfig
+    template: np.ndarray  # (S,5) the demonstrations' average
+    gains: np.ndarray  # (S,5) γ
+    duration_s: float
+    goals: FinalPostureRegressor
+    kind: str = "nsp"
+
+    def generate(self, inputs: np.ndarray) -> np.ndarray:
+        inputs = np.atleast_2d(np.asarray(inputs, float))
+        starts, goal = inputs[:, -JOINTS:], self.goals.predict(inputs[:, :-JOINTS])
+        desired = transform_to_endpoints(self.template, starts, goal).reshape(len(inputs), -1, JOINTS)
+        return plan(desired, goal, self.gains, self.duration_s, self.config)
+
+    def state(self) -> dict:
+        return {
+            "config": asdict(self.config),
+            "template": self.template,
+            "gains": self.gains,
+            "duration_s": self.duration_s,
+            "goals": self.goals.state(),
+        }
+
+    @classmethod
+    def from_state(cls, state: dict) -> NextStatePlanner:
+        return cls(
+            NSPConfig(**state["config"]),
+            as_array(state["template"]),
+            as_array(state["gains"]),
+            float(state["duration_s"]),
+            FinalPostureRegressor.from_state(state["goals"]),
+        )
+
+
+def build(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: NSPConfig = NSPConfig()):
+    template = context.template
+    return NextStatePlanner(
+        config,
+        template.mean.astype(float),
+        tracking_gains(template.spread, config),
+        template.duration_s,
+        FinalPostureRegressor.fit(inputs, trajectories),
+    )
+
+
+register(
+    Method(
+        "nsp",
+        "next-state planner: VITE-like dynamics tracking the re-targeted demonstration, gains from its variance",
+        "Skoglund, Iliev & Palm, §1.3.3",
+        lambda inputs, trajectories, context: fit_in_one_pass(build, inputs, trajectories, context),
+        NextStatePlanner.from_state,
+    )
+)

@@ -1,0 +1,152 @@
+"""Movement-primitive baselines from ``movement-primitives``: a ProMP conditioned on the start and
+the final posture, and a DMP configured with them. The final posture for a new observation comes
+from the shared observation → final-posture regressor."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from movement_primitives.dmp import DMP
+from movement_primitives.promp import ProMP
+
+from server.learning.methods.base import JOINTS, FitContext, Method, as_array, fit_in_one_pass, register, subsample
+from server.learning.methods.final_posture import FinalPostureRegressor
+from server.learning.template import resample
+
+WEIGHTS_PER_JOINT = 10  # the library's default basis size
+
+
+@dataclass(frozen=True)
+class ProMPConfig:
+    weights_per_joint: int = WEIGHTS_PER_JOINT
+    max_rows: int = 600  # trajectories the weight distribution is fitted on (our choice)
+    via_point_variance: float = 1e-6  # rad²: how hard the start and end are pinned
+
+
+@dataclass
+class ConditionedProMP:
+    config: ProMPConfig
+    weight_mean: np.ndarray  # (5·W,)
+    weight_cov: np.ndarray  # (5·W, 5·W)
+    steps: int
+    goals: FinalPostureRegressor
+    kind: str = "promp"
+
+    def __post_init__(self) -> None:
+        self.promp = ProMP(JOINTS, self.config.weights_per_joint)
+        self.promp.from_weight_distribution(self.weight_mean, self.weight_cov)
+
+    def generate(self, inputs: np.ndarray) -> np.ndarray:
+        inputs = np.atleast_2d(np.asarray(inputs, float))
+        goals = self.goals.predict(inputs[:, :-JOINTS])
+        pinned = self.config.via_point_variance * np.eye(JOINTS)
+        times = np.linspace(0.0, 1.0, self.steps)
+        out = np.empty((len(inputs), self.steps, JOINTS))
+        for i, (start, goal) in enumerate(zip(inputs[:, -JOINTS:], goals, strict=True)):
+            conditioned = self.promp.condition_position(start, pinned, t=0.0).condition_position(goal, pinned, t=1.0)
+            out[i] = conditioned.mean_trajectory(times)
+        return out
+
+    def state(self) -> dict:
+        return {
+            "config": asdict(self.config),
+            "weight_mean": self.weight_mean,
+            "weight_cov": self.weight_cov,
+            "steps": self.steps,
+            "goals": self.goals.state(),
+        }
+
+    @classmethod
+    def from_state(cls, state: dict) -> ConditionedProMP:
+        return cls(
+            ProMPConfig(**state["config"]),
+            as_array(state["weight_mean"]),
+            as_array(state["weight_cov"]),
+            int(state["steps"]),
+            FinalPostureRegressor.from_state(state["goals"]),
+        )
+
+
+def build_promp(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: ProMPConfig = ProMPConfig()):
+    rows = subsample(len(inputs), config.max_rows, context.config.seed)
+    steps = trajectories.shape[1]
+    promp = ProMP(JOINTS, config.weights_per_joint)
+    promp.imitate(np.tile(np.linspace(0.0, 1.0, steps), (len(rows), 1)), trajectories[rows].astype(float))
+    return ConditionedProMP(
+        config, promp.weight_mean, promp.weight_cov, steps, FinalPostureRegressor.fit(inputs, trajectories)
+    )
+
+
+@dataclass(frozen=True)
+class DMPConfig:
+    weights_per_joint: int = WEIGHTS_PER_JOINT
+    integration_steps: int = 100  # steps of the open-loop rollout over the template's duration
+
+
+@dataclass
+class GoalDMP:
+    config: DMPConfig
+    template: np.ndarray  # (S,5) the demonstrations' average, imitated once
+    duration_s: float
+    goals: FinalPostureRegressor
+    kind: str = "dmp"
+
+    def __post_init__(self) -> None:
+        dt = self.duration_s / self.config.integration_steps
+        self.dmp = DMP(JOINTS, execution_time=self.duration_s, dt=dt, n_weights_per_dim=self.config.weights_per_joint)
+        self.dmp.imitate(np.linspace(0.0, self.duration_s, len(self.template)), self.template)
+
+    def generate(self, inputs: np.ndarray) -> np.ndarray:
+        inputs = np.atleast_2d(np.asarray(inputs, float))
+        goals = self.goals.predict(inputs[:, :-JOINTS])
+        out = np.empty((len(inputs), len(self.template), JOINTS))
+        for i, (start, goal) in enumerate(zip(inputs[:, -JOINTS:], goals, strict=True)):
+            self.dmp.configure(start_y=start, goal_y=goal)
+            _, path = self.dmp.open_loop()
+            out[i] = resample(path, len(self.template))
+        return out
+
+    def state(self) -> dict:
+        return {
+            "config": asdict(self.config),
+            "template": self.template,
+            "duration_s": self.duration_s,
+            "goals": self.goals.state(),
+        }
+
+    @classmethod
+    def from_state(cls, state: dict) -> GoalDMP:
+        return cls(
+            DMPConfig(**state["config"]),
+            as_array(state["template"]),
+            float(state["duration_s"]),
+            FinalPostureRegressor.from_state(state["goals"]),
+        )
+
+
+def build_dmp(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: DMPConfig = DMPConfig()):
+    template = context.template
+    return GoalDMP(
+        config, template.mean.astype(float), template.duration_s, FinalPostureRegressor.fit(inputs, trajectories)
+    )
+
+
+register(
+    Method(
+        "promp",
+        "probabilistic movement primitive conditioned on the start and the regressed final posture",
+        "movement-primitives (Paraschos et al. 2013)",
+        lambda inputs, trajectories, context: fit_in_one_pass(build_promp, inputs, trajectories, context),
+        ConditionedProMP.from_state,
+    )
+)
+register(
+    Method(
+        "dmp",
+        "dynamic movement primitive of the template, configured with the start and the regressed final posture",
+        "movement-primitives (Ijspeert et al. 2013)",
+        lambda inputs, trajectories, context: fit_in_one_pass(build_dmp, inputs, trajectories, context),
+        GoalDMP.from_state,
+    )
+)
