@@ -1,4 +1,4 @@
-"""The newest trained models in the database, loaded once per file (by sha256)."""
+"""The models predict serves (accepted, else newest not rejected), loaded once per file (by sha256)."""
 
 from __future__ import annotations
 
@@ -30,22 +30,29 @@ def _selector(path: Path, sha256: str) -> HandSelector:
     return load_hand_selector(path)[0]
 
 
-def latest_row(session: Session, kind: str, arm: str | None) -> Model:
-    query = select(Model).where(Model.kind == kind, Model.arm == arm if arm else Model.arm.is_(None))
-    model = session.scalars(query.order_by(Model.id.desc()).limit(1)).first()
+def serving_row(session: Session, arm: str | None) -> Model:
+    """The model predict uses: for an arm, its generator (any method); for ``None``, the hand
+    selector. The one the user accepted if any, else the newest one not rejected."""
+    query = select(Model).where(Model.arm == arm if arm else Model.arm.is_(None))
+    query = query.where(Model.kind != "svm") if arm else query.where(Model.kind == "svm")
+    accepted = session.scalars(query.where(Model.decision == "accepted").order_by(Model.id.desc()).limit(1)).first()
+    newest = session.scalars(
+        query.where(Model.decision.is_(None) | (Model.decision != "rejected")).order_by(Model.id.desc()).limit(1)
+    ).first()
+    model = accepted or newest
     if model is None:
-        what = f"{arm}-arm {kind} generator" if arm else "hand selector (svm)"
-        raise NoModel(f"no trained {what} yet: run a train or pipeline job")
+        what = f"{arm}-arm generator" if arm else "hand selector (svm)"
+        raise NoModel(f"no trained {what} that is not rejected: run a train or pipeline job")
     return model
 
 
-def latest_selector(session: Session, artifacts: ArtifactStore) -> tuple[HandSelector, Model]:
-    row = latest_row(session, "svm", None)
+def serving_selector(session: Session, artifacts: ArtifactStore) -> tuple[HandSelector, Model]:
+    row = serving_row(session, None)
     return _selector(artifacts.path(row.artifact), row.sha256), row
 
 
-def latest_policy(session: Session, artifacts: ArtifactStore, arm: str) -> tuple[ArmPolicy, Model]:
-    row = latest_row(session, "gru", arm)
+def serving_policy(session: Session, artifacts: ArtifactStore, arm: str) -> tuple[ArmPolicy, Model]:
+    row = serving_row(session, arm)
     generator, meta = _generator(artifacts.path(row.artifact), row.sha256)
     return policy_from_meta(generator, meta), row
 

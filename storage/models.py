@@ -172,7 +172,7 @@ class Dataset(Base):
 class Model(Base):
     __tablename__ = "model"
     id: Mapped[int] = mapped_column(primary_key=True)
-    kind: Mapped[str] = mapped_column(String(16))  # gru|gru-m2m|lstm|svm
+    kind: Mapped[str] = mapped_column(String(16))  # a generator method (gru, gmr, …) or svm
     arm: Mapped[str | None] = mapped_column(String(8))  # None for the hand selector
     params: Mapped[dict[str, Any]] = mapped_column()
     metrics: Mapped[dict[str, Any]] = mapped_column(default=dict)
@@ -181,3 +181,8 @@ class Model(Base):
     report: Mapped[str | None] = mapped_column(String(255))  # artefact directory of its evaluation
     job_id: Mapped[int | None] = mapped_column(ForeignKey("job.id", ondelete="SET NULL"))
     created_at: Mapped[datetime] = mapped_column(default=now)
+    # The user's verdict after trying it (Skoglund & Duckett's train → recall → decide): predict
+    # serves the arm's accepted generator, else its newest one not rejected.
+    decision: Mapped[str | None] = mapped_column(String(16))  # accepted|rejected
+    decision_note: Mapped[str] = mapped_column(Text, default="")
+    decided_at: Mapped[datetime | None] = mapped_column()

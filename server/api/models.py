@@ -1,4 +1,5 @@
-"""Trained models: list, detail (metrics, report), download, report files, delete; and predict."""
+"""Trained models: list, detail (metrics, report), accept/reject, bench map, teach here next,
+download, report files, delete; and predict."""
 
 from __future__ import annotations
 
@@ -14,11 +15,12 @@ from server.api.schemas import (
     BenchMapPublic,
     ModelPublic,
     ModelsPublic,
+    ModelUpdate,
     PredictRequest,
     PredictResponse,
     SuggestionsPublic,
 )
-from server.domain import coverage
+from server.domain import coverage, decisions
 from server.domain import predict as prediction
 from server.domain.errors import get_or_raise
 from storage.models import Model
@@ -36,7 +38,20 @@ def list_models(session: SessionDep, kind: str | None = None, arm: str | None = 
         query = query.where(Model.arm == arm)
     count = session.scalar(select(func.count()).select_from(query.subquery())) or 0
     rows = session.scalars(query.order_by(Model.id.desc())).all()
-    return ModelsPublic(data=[ModelPublic.model_validate(m) for m in rows], count=count)
+    serving = decisions.serving_ids(session)
+    return ModelsPublic(data=[public(m, serving) for m in rows], count=count)
+
+
+def public(model: Model, serving: set[int]) -> ModelPublic:
+    return ModelPublic.model_validate(model).model_copy(update={"serving": model.id in serving})
+
+
+@router.patch("/{model_id}", response_model=ModelPublic)
+def update_model(model_id: int, body: ModelUpdate, session: SessionDep) -> ModelPublic:
+    """Accept a model (predict and the 3D view's closed loop then use it for its arm) or reject it
+    with a note; ``decision: null`` withdraws the verdict."""
+    model = decisions.decide(session, model_id, body.decision, body.decision_note)
+    return public(model, decisions.serving_ids(session))
 
 
 Count = Annotated[int, Query(ge=1, le=20, description="how many placements to suggest")]
@@ -46,8 +61,8 @@ Count = Annotated[int, Query(ge=1, le=20, description="how many placements to su
 def teach_next_for_arm(
     session: SessionDep, artifacts: ArtifactsDep, arm: Literal["left", "right"], count: Count = 1
 ) -> SuggestionsPublic:
-    """Where to put the cube for the next taught grasp: where the arm's newest generator (the one
-    predict serves) is worst on its bench map, spread apart."""
+    """Where to put the cube for the next taught grasp: where the generator predict serves for the
+    arm (accepted, else newest) is worst on its bench map, spread apart."""
     model, suggestions = coverage.suggest_for_arm(session, artifacts, arm, count)
     return SuggestionsPublic(model_id=model.id, arm=arm, data=suggestions, count=len(suggestions))
 
@@ -74,7 +89,9 @@ def get_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep) -> di
         report_file = artifacts.path(model.report) / "report.json"
         report = json.loads(report_file.read_text()) if report_file.exists() else None
     figures = sorted(p.name for p in artifacts.path(model.report).glob("*.png")) if model.report else []
-    return {**ModelPublic.model_validate(model).model_dump(mode="json"), "report_data": report, "figures": figures}
+    summary = public(model, decisions.serving_ids(session)).model_dump(mode="json")
+    evaluation = coverage.report_entry(artifacts, model)
+    return {**summary, "report_data": report, "evaluation": evaluation, "figures": figures}
 
 
 @router.get("/{model_id}/download")
@@ -103,7 +120,8 @@ def delete_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep) ->
 
 @predict_router.post("", response_model=PredictResponse)
 def predict(body: PredictRequest, session: SessionDep, artifacts: ArtifactsDep) -> PredictResponse:
-    """SVM chooses the arm; that arm's newest GRU makes the trajectory; the safety filter checks it."""
+    """The serving SVM chooses the arm; that arm's serving generator makes the trajectory; the
+    safety filter checks it."""
     observation = body.model_dump(include={"cx", "cy", "head_pitch", "head_yaw"})
     made = prediction.predict(session, artifacts, observation, {"left": body.left_joints, "right": body.right_joints})
     return PredictResponse(**{**made.__dict__, "trajectory": made.trajectory.tolist()})

@@ -191,6 +191,15 @@ class ModelPublic(BaseModel):
     report: str | None
     job_id: int | None
     created_at: datetime
+    decision: str | None
+    decision_note: str
+    decided_at: datetime | None
+    serving: bool = False  # what predict uses now for its arm (or as the hand selector)
+
+
+class ModelUpdate(BaseModel):
+    decision: Literal["accepted", "rejected"] | None  # None withdraws the verdict
+    decision_note: str = Field("", max_length=2000)
 
 
 class ModelsPublic(BaseModel):

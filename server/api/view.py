@@ -69,7 +69,7 @@ class BenchMapRequest(BaseModel):
 
 @router.post("/bench-map")
 def bench_map(body: BenchMapRequest, request: Request, session: SessionDep, artifacts: ArtifactsDep) -> dict:
-    """The arm's newest generator's bench map on the 3D bench, with its "teach here next" flags."""
+    """The bench map of the generator predict serves for the arm on the 3D bench, with its "teach here next" flags."""
     return {"message": actions.show_bench_map(_view(request), session, artifacts, body.arm)}
 
 

@@ -1,6 +1,7 @@
-"""Predict: the hand selector picks the arm, that arm's newest generator makes the trajectory from
-the observation and the arm's current joints (its final posture refined onto the seen mark when the
-model was trained to be), and the safety filter checks it."""
+"""Predict: the hand selector picks the arm, that arm's serving generator (the accepted one, else
+the newest not rejected) makes the trajectory from the observation and the arm's current joints
+(its final posture refined onto the seen mark when the model was trained to be), and the safety
+filter checks it."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from server.formats import validate_joint_array, validate_observation
 from server.learning.safety import check_trajectory
 from server.robot.camera import CameraModel
 from server.robot.kinematics import ARMS, Arm
-from server.trained import latest_policy, latest_selector
+from server.trained import serving_policy, serving_selector
 from storage.artifacts import ArtifactStore
 
 
@@ -37,9 +38,9 @@ def predict(
     seen = validate_observation(observation, "observation")
     current = {arm: validate_joint_array(arm, [joints[arm]], f"{arm}_joints")[0] for arm in ARMS}
     row = np.array([[seen.cx, seen.cy, seen.head_pitch, seen.head_yaw]])
-    selector, selector_row = latest_selector(session, artifacts)
+    selector, selector_row = serving_selector(session, artifacts)
     arm: Arm = ARMS[int(selector.predict(row)[0])]
-    policy, generator_row = latest_policy(session, artifacts, arm)
+    policy, generator_row = serving_policy(session, artifacts, arm)
     waypoints = policy.plan(row, current[arm][None], CameraModel())[0]
     safe, report = check_trajectory(arm, waypoints, policy.duration_s)
     return Prediction(arm, safe, report.duration_s, report.as_dict(), generator_row.id, selector_row.id)

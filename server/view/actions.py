@@ -29,7 +29,7 @@ from server.robot.demonstrator import APPROACH_TOL
 from server.robot.kinematics import ARMS, Arm, solve_grasp_ik
 from server.robot.sim import SceneHolder
 from server.robot.vision import detect_mark, encode_png
-from server.trained import NoModel, generator_of, latest_policy, latest_row, latest_selector
+from server.trained import NoModel, generator_of, serving_policy, serving_row, serving_selector
 from server.view.scene import TORSO, place_cube
 from server.view.view import PALETTE, Shown, TeachView, Track, grasp_path
 from storage.artifacts import ArtifactStore
@@ -107,8 +107,8 @@ def capture_target(view: TeachView, session: Session, artifacts: ArtifactStore, 
 
 def grasp(view: TeachView, session: Session, artifacts: ArtifactStore, holder: SceneHolder, rng) -> dict:
     """The closed loop on the cube where the view has it; the executed motion is then replayed."""
-    selector, _ = latest_selector(session, artifacts)
-    policies = {arm: latest_policy(session, artifacts, arm)[0] for arm in ARMS}
+    selector, _ = serving_selector(session, artifacts)
+    policies = {arm: serving_policy(session, artifacts, arm)[0] for arm in ARMS}
     with holder.lock:
         trial = grasp_once(holder.scene, view.camera, selector, policies, view.cube_xy, False, rng)
         holder.scene.rest_arms()
@@ -368,8 +368,9 @@ def move_cube(view: TeachView, x: float, y: float) -> dict:
 
 
 def show_bench_map(view: TeachView, session: Session, artifacts: ArtifactStore, arm: Arm) -> str:
-    """The arm's newest generator's bench map on the bench, with its three "teach here next" flags."""
-    model = latest_row(session, "gru", arm)
+    """The bench map of the generator predict serves for the arm, on the bench, with its three
+    "teach here next" flags."""
+    model = serving_row(session, arm)
     bench_map = coverage.bench_map_of(artifacts, model)
     suggestions = teach_next(bench_map, 3)
     view.show_bench_map(bench_map, suggestions)
@@ -380,8 +381,8 @@ def show_bench_map(view: TeachView, session: Session, artifacts: ArtifactStore, 
 
 
 def show_regions(view: TeachView, session: Session, artifacts: ArtifactStore) -> dict:
-    """The newest SVM's regions on the bench for the current head angles, with its training points."""
-    selector, _ = latest_selector(session, artifacts)
+    """The serving SVM's regions on the bench for the current head angles, with its training points."""
+    selector, _ = serving_selector(session, artifacts)
     counts = view.show_decision_regions(selector)
     datas = [arm_data_from_db(session, arm) for arm in ARMS]
     points = np.concatenate([observation_features(d.observations, "bench", d.camera) for d in datas])

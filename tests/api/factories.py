@@ -28,3 +28,14 @@ def png_declaring(width: int, height: int) -> bytes:
     ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
     chunk = b"IHDR" + ihdr
     return b"\x89PNG\r\n\x1a\n" + struct.pack(">I", 13) + chunk + struct.pack(">I", zlib.crc32(chunk)) + b"\0" * 64
+
+
+def add_model(client, kind="gru", arm="left", **columns) -> int:
+    """A model row (its file is never read by the tests that use this)."""
+    from storage.models import Model
+
+    with client.app.state.sessions() as session:
+        model = Model(kind=kind, arm=arm, params={}, artifact=f"train/x/{kind}.pt", sha256="0" * 64, **columns)
+        session.add(model)
+        session.commit()
+        return model.id

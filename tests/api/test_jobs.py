@@ -66,6 +66,7 @@ def test_train_evaluate_predict_through_the_worker(tmp_path):
         assert client.get(f"/api/models/{ids[0]}/report/svm_regions.png").content[:4] == b"\x89PNG"
         assert client.get(f"/api/models/{ids[0]}/download").status_code == 200
         assert "bench_error_map.png" in model["figures"]
+        assert model["evaluation"]["arm"] == model["arm"] and model["evaluation"]["end_effector_mm"]["median"] > 0
         bench_map = client.get(f"/api/models/{ids[0]}/bench-map").json()
         assert bench_map["arm"] == model["arm"] and len(bench_map["xy"]) == len(bench_map["error_mm"]) > 20
         worst_far = max(  # the first suggestion: the map's worst placement 3 cm from every taught one

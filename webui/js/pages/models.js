@@ -15,12 +15,17 @@ const FIGURES = [
 
 export async function render(root, modelId) {
   root.innerHTML = html`<section class="wide"><h2>Models</h2>
-    <table id="models"><thead><tr><th>compare</th><th>#</th><th>kind</th><th>arm</th><th>inputs</th><th>median mm</th><th>p90 mm</th><th>epochs</th><th>SVM CV</th><th>closed loop (grid / off)</th><th></th></tr></thead><tbody></tbody></table>
-    <div class="buttons"><button id="compare">Compare the two ticked</button></div>
+    <table id="models"><thead><tr><th>compare</th><th>#</th><th>kind</th><th>arm</th><th>inputs</th><th>median mm</th><th>p90 mm</th><th>epochs</th><th>SVM CV</th><th>closed loop (grid / off)</th><th>decision</th><th></th></tr></thead><tbody></tbody></table>
+    <div class="buttons"><button id="compare">Compare the ticked models</button></div>
     <div id="model-detail"></div></section>`;
   await loadList();
   $("#compare").onclick = compare;
   if (modelId) await showModel(Number(modelId), $("#model-detail"));
+}
+
+function verdict(m) {
+  const label = { accepted: "✓ accepted", rejected: "✗ rejected" }[m.decision] ?? "";
+  return [label, m.serving ? "serving" : ""].filter(Boolean).join(" · ");
 }
 
 function loop(m) {
@@ -38,8 +43,8 @@ async function loadList() {
       return html`<tr data-id="${m.id}"><td><input type="checkbox" class="pick" aria-label="compare model ${m.id}"></td><td>${m.id}</td><td>${m.kind}</td><td>${m.arm ?? "both"}</td><td>${m.params.input_mode ?? ""}</td>
         <td>${e.median?.toFixed(1) ?? ""}</td><td>${e.p90?.toFixed(1) ?? ""}</td><td>${m.metrics.epochs ?? ""}</td>
         <td>${m.metrics.cv_accuracy ? `${(100 * m.metrics.cv_accuracy).toFixed(1)}%` : ""}</td><td>${loop(m)}</td>
-        <td><a href="#/models/${m.id}">report</a> · <a href="/api/models/${m.id}/download">download</a></td></tr>`;
-    }).join("") : `<tr><td colspan="11" class="empty">No models yet: launch the pipeline from the Pipeline page.</td></tr>`;
+        <td>${verdict(m)}</td><td><a href="#/models/${m.id}">report</a> · <a href="/api/models/${m.id}/download">download</a></td></tr>`;
+    }).join("") : `<tr><td colspan="12" class="empty">No models yet: launch the pipeline from the Pipeline page.</td></tr>`;
   } catch (error) {
     toast(error.message, "error");
   }
@@ -51,10 +56,18 @@ async function showModel(id, pane) {
     const figures = FIGURES.filter(([name]) => m.figures.includes(`${name}.png`));
     pane.innerHTML = html`<article class="report"><h2>Model ${m.id} <small>${m.kind} · ${m.arm ?? "hand selector"}</small>
       ${raw(m.arm ? `<button class="show3d" data-id="${m.id}">Show test set in 3D</button>` : "")}</h2>
+      <div class="decide"><p>Decision: <strong class="verdict">${verdict(m) || "none yet"}</strong>${m.decision_note ? ` — ${m.decision_note}` : ""}</p>
+        <input class="note" placeholder="note (why)" aria-label="decision note" value="${m.decision_note}">
+        <button class="accept">Accept (predict uses it)</button> <button class="reject">Reject</button> <button class="withdraw">Withdraw verdict</button></div>
       <div class="teach-next"></div>
       <table class="metrics">${raw(flatten(m.metrics).map(([k, v]) => html`<tr><th>${k}</th><td>${v}</td></tr>`).join(""))}</table>
       ${raw(figures.length ? figures.map(([name, title]) => html`<figure><figcaption>${title}</figcaption><img class="figure" src="/api/models/${m.id}/report/${name}.png" alt="${title}"></figure>`).join("") : `<p class="empty">No report yet: run an evaluate job (or the pipeline) for this model.</p>`)}</article>`;
     $$(".show3d", pane).forEach((b) => (b.onclick = () => showIn3d({ what: "model", id: Number(b.dataset.id), count: 20 }).catch((error) => toast(error.message, "error"))));
+    const decide = (decision) => api(`/api/models/${m.id}`, { method: "PATCH", body: { decision, decision_note: $(".note", pane).value } })
+      .then(() => Promise.all([loadList(), showModel(id, pane)])).catch((error) => toast(error.message, "error"));
+    $(".accept", pane).onclick = () => decide("accepted");
+    $(".reject", pane).onclick = () => decide("rejected");
+    $(".withdraw", pane).onclick = () => decide(null);
     if (m.arm && m.report) await showTeachNext(m, $(".teach-next", pane));
   } catch (error) {
     pane.innerHTML = html`<p class="error">${error.message}</p>`;
@@ -95,10 +108,37 @@ function flatten(value, prefix = "") {
   return Object.entries(value).flatMap(([k, v]) => flatten(v, prefix ? `${prefix} / ${k}` : k));
 }
 
+// What the report measured, one row per measure, for models compared side by side.
+const MEASURES = [
+  ["held-out median mm", (e) => e?.end_effector_mm?.median],
+  ["held-out p90 mm", (e) => e?.end_effector_mm?.p90],
+  ["between taught, median mm", (e) => e?.bench?.between_mm?.median],
+  ["between taught, p90 mm", (e) => e?.bench?.between_mm?.p90],
+  ["refined, between median mm", (e) => e?.refined?.bench?.between_mm?.median],
+  ["robustness growth mm", (e) => e?.robustness?.median_growth_mm],
+  ["jerk ratio", (e) => e?.jerk_ratio],
+  ["limit violations", (e) => e?.limit_violations?.trajectories],
+];
+
 async function compare() {
   const ids = $$("#models .pick").filter((c) => c.checked).map((c) => Number(c.closest("tr").dataset.id));
-  if (ids.length !== 2) return toast("tick exactly two models to compare", "error");
+  if (ids.length < 2) return toast("tick two or more models to compare", "error");
   const pane = $("#model-detail");
-  pane.innerHTML = `<div class="compare"><div id="cmp-a"></div><div id="cmp-b"></div></div>`;
-  await Promise.all([showModel(ids[0], $("#cmp-a")), showModel(ids[1], $("#cmp-b"))]);
+  try {
+    const models = await Promise.all(ids.map((id) => api(`/api/models/${id}`)));
+    const cell = (v) => (typeof v === "number" ? +v.toFixed(2) : v ?? "–");
+    const rows = [
+      ["arm", ...models.map((m) => m.arm ?? "hand selector")],
+      ...MEASURES.map(([name, pick]) => [name, ...models.map((m) => cell(pick(m.evaluation)))]),
+      ["closed loop (grid / off)", ...models.map((m) => loop(m) || "–")],
+      ["training s", ...models.map((m) => cell(m.metrics.train_seconds))],
+      ["decision", ...models.map((m) => verdict(m) || "–")],
+    ];
+    pane.innerHTML = html`<article class="report"><h2>Comparison</h2>
+      <table class="metrics compare-table"><thead><tr><th></th>${raw(models.map((m) => html`<th>#${m.id} ${m.kind}</th>`).join(""))}</tr></thead>
+      <tbody>${raw(rows.map(([name, ...values]) => html`<tr><th>${name}</th>${raw(values.map((v) => html`<td>${v}</td>`).join(""))}</tr>`).join(""))}</tbody></table>
+      <div class="compare">${raw(models.filter((m) => m.figures.includes("bench_error_map.png")).map((m) => html`<figure><figcaption>#${m.id} ${m.kind}: bench map</figcaption><img class="figure" src="/api/models/${m.id}/report/bench_error_map.png" alt="bench map of model ${m.id}"></figure>`).join(""))}</div></article>`;
+  } catch (error) {
+    pane.innerHTML = html`<p class="error">${error.message}</p>`;
+  }
 }
