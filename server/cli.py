@@ -243,6 +243,36 @@ def evaluate(
     typer.echo(f"wrote {out / 'report.json'} and {len(list(out.glob('*.png')))} figures")
 
 
+@app.command()
+def study(
+    data_dir: DataDirOption = None,
+    kinds: Annotated[str, typer.Option(help="Comma-separated generator methods, or 'all'.")] = "all",
+    folds: Annotated[int, typer.Option(help="How many of the rotating held-out folds (0: every fold).")] = 3,
+    preset: Annotated[str, typer.Option(help="teachbench or thesis: the data and input settings for all.")] = (
+        "teachbench"
+    ),
+    off_grid: Annotated[int, typer.Option(help="Closed-loop trials off the grid per method (-1: no loop).")] = 24,
+    seed: SeedOption = 0,
+) -> None:
+    """Every generator method on the same data and held-out folds, evaluated by the same report:
+    one table per arm (held-out error, between placements, robustness, jerk, closed loop, time)."""
+    from server.jobs.kinds import PRESETS, training_settings, validate_params
+    from server.learning.methods import METHODS
+    from server.learning.pipeline import held_out_folds
+    from server.learning.study import compare_methods, method_table
+
+    _choice(preset, tuple(PRESETS), "--preset")
+    chosen = list(METHODS) if kinds == "all" else [k.strip() for k in kinds.split(",")]
+    for kind in chosen:
+        _choice(kind, tuple(METHODS), "--kinds")
+    job, config = training_settings(validate_params("train", {"preset": preset, "seed": seed}))
+    datas = _arm_datas(data_dir, "both")
+    available = min(len(held_out_folds(d, job.test_fraction, job.seed)) for d in datas.values())
+    fold_ids = list(range(available if folds <= 0 else min(folds, available)))
+    results = compare_methods(datas, chosen, fold_ids, job, config, off_grid, say=typer.echo)
+    typer.echo("\n".join(method_table(results)))
+
+
 @app.command("virtual-pepper")
 def virtual_pepper(
     listen: Annotated[str, typer.Option(help="libqi endpoint to serve NAOqi on.")] = "tcp://127.0.0.1:9559",

@@ -52,7 +52,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "patience": 4,
     },
     "evaluate": {"model_ids": [], "off_grid": 24, "closed_loop": True, "seed": 0},
-    "pipeline": {"preset": "teachbench", **PRESETS["teachbench"], **_TRAINING, "off_grid": 48},
+    "pipeline": {"preset": "teachbench", **PRESETS["teachbench"], **_TRAINING, "model": "gru", "off_grid": 48},
 }
 CHOICES = {
     "preset": tuple(PRESETS),
@@ -112,6 +112,8 @@ def validate_params(kind: str, params: dict[str, Any]) -> dict[str, Any]:
             or not all(isinstance(i, int) and not isinstance(i, bool) and 0 < i < 2**63 for i in value)
         ):
             raise FormatError(f"params.model_ids: must be a list of at most {MAX_MODEL_IDS} model ids")
+    if kind == "pipeline" and merged["model"] == "svm":
+        raise FormatError(f"params.model: a pipeline trains a generator ({', '.join(METHODS)}) and always the SVM")
     return merged
 
 
@@ -132,6 +134,31 @@ def arm_data_from_db(session: Session, arm: str) -> ArmData:
         [(d.array, d.rate_hz) for d in demos],
         [(t.array, [[o.cx, o.cy, o.head_pitch, o.head_yaw] for o in t.observations]) for t in targets],
     )
+
+
+def training_settings(params: dict) -> tuple[GeneratorJob, TrainConfig]:
+    """A validated train job's params as the learning library's job and optimiser settings."""
+    job = GeneratorJob(
+        params["model"],
+        params["source"],
+        params["input_mode"],
+        params["template"],
+        params["rows"],
+        fold=params["fold"],
+        seed=params["seed"],
+        synthesise_mm=params["synthesise"],
+        refine=params["refine"],
+        local_templates=params["local_templates"],
+    )
+    config = TrainConfig(
+        params["learning_rate"],
+        params["batch_size"],
+        params["epochs"],
+        params["patience"],
+        max_seconds=60 * params["max_minutes"],
+        seed=params["seed"],
+    )
+    return job, config
 
 
 def _arms(params: dict) -> tuple[str, ...]:
@@ -206,26 +233,7 @@ def _train_models(session: Session, work: Workspace, params: dict, report: Repor
         )
         report(hi, f"hand selector: {100 * selector.best_accuracy:.1f}% 10-fold accuracy", None)
         return made
-    job = GeneratorJob(
-        params["model"],
-        params["source"],
-        params["input_mode"],
-        params["template"],
-        params["rows"],
-        fold=params["fold"],
-        seed=params["seed"],
-        synthesise_mm=params["synthesise"],
-        refine=params["refine"],
-        local_templates=params["local_templates"],
-    )
-    config = TrainConfig(
-        params["learning_rate"],
-        params["batch_size"],
-        params["epochs"],
-        params["patience"],
-        max_seconds=60 * params["max_minutes"],
-        seed=params["seed"],
-    )
+    job, config = training_settings(params)
     arms = _arms(params)
     for i, arm in enumerate(arms):
 
@@ -306,13 +314,15 @@ def run_evaluate(session: Session, work: Workspace, params: dict, report: Report
 
 
 def run_pipeline(session: Session, work: Workspace, params: dict, report: Report) -> dict:
-    """Template → augment → GRU per arm + SVM → evaluation, as one job."""
+    """Template → augment → a generator per arm (the thesis's GRU unless ``model`` says another
+    method) + SVM → evaluation, as one job."""
     train = validate_params(
         "train",
         {
             k: params[k]
             for k in (
                 "preset",
+                "model",
                 "input_mode",
                 "template",
                 "rows",

@@ -33,6 +33,7 @@ from server.learning.evaluate import (
 )
 from server.learning.hand_selector import ARM_LABEL, HandSelector, fit_hand_selector
 from server.learning.methods import METHODS, FitContext, TrajectoryGenerator
+from server.learning.methods.base import play_duration_s
 from server.learning.template import Template, TemplateMethod, average_template
 from server.learning.train import Heartbeat, Progress, TrainConfig
 from server.robot import workbench as wb
@@ -187,4 +188,5 @@ def policy_from_meta(generator: TrajectoryGenerator, meta: dict, refine: bool | 
     """How a checkpoint acts; ``refine`` overrides its job's choice (to measure it both ways)."""
     refine = meta["job"].get("refine", False) if refine is None else refine
     offset = np.asarray(meta["grasp_offset"]) if refine and "grasp_offset" in meta else None
-    return ArmPolicy(meta["arm"], generator, meta["job"]["input_mode"], float(meta["template"]["duration_s"]), offset)
+    duration = play_duration_s(generator, meta["template"]["duration_s"])
+    return ArmPolicy(meta["arm"], generator, meta["job"]["input_mode"], duration, offset)

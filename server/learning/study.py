@@ -1,16 +1,31 @@
-"""Evaluating a directory of trained models against a data set: the report behind ``evaluate``."""
+"""Evaluating a directory of trained models (the report behind ``evaluate``), and comparing
+methods over held-out folds (``teachbench study``)."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
+
+import numpy as np
 
 from server.learning.checkpoint import load_generator, load_hand_selector
 from server.learning.dataset import ArmData
-from server.learning.evaluate import ArmPolicy
-from server.learning.pipeline import closed_loop, evaluate_model, policy_from_meta, selector_rows
+from server.learning.evaluate import ArmPolicy, rate_table
+from server.learning.pipeline import (
+    GeneratorJob,
+    closed_loop,
+    evaluate_model,
+    policy_from_meta,
+    selector_rows,
+    train_arm_generator,
+    train_selector,
+)
 from server.learning.report import EvaluatedModel, Report
+from server.learning.train import TrainConfig
 from server.robot import workbench as wb
+from server.robot.kinematics import ARMS
 
 SELECTOR_FILE = "hand-selector.pkl"
 
@@ -66,3 +81,83 @@ def evaluate_directory(
 
         report.trials = closed_loop(selector, primary_policies(evaluated), camera, off_grid, seed, step)
     return report
+
+
+@dataclass
+class MethodResult:
+    """One method on one arm over the folds of a comparison study."""
+
+    arm: str
+    kind: str
+    held_out_median_mm: list[float]  # per fold, the generator alone
+    held_out_p90_mm: list[float]
+    between_median_mm: list[float]  # placements between the taught ones, the generator alone
+    robustness_growth_mm: list[float]
+    jerk_ratio: list[float]
+    train_seconds: list[float]
+    closed_loop: dict | None = None  # rate_table row for this arm, from the first fold's models
+
+
+def compare_methods(
+    datas: dict[str, ArmData],
+    kinds: list[str],
+    folds: list[int],
+    job: GeneratorJob,
+    config: TrainConfig,
+    off_grid: int = 24,
+    say: Callable[[str], None] = print,
+) -> list[MethodResult]:
+    """Every method in ``kinds`` trained with ``job``'s settings on each held-out fold, evaluated by
+    the same report; the closed loop (one hand selector for all) with each method's first-fold
+    generators."""
+    selector, _ = train_selector(list(datas.values()), seed=job.seed)
+    results = []
+    for kind in kinds:
+        policies, mine = {}, {}
+        for arm, data in datas.items():
+            result = MethodResult(arm, kind, [], [], [], [], [], [])
+            for fold in folds:
+                started = time.perf_counter()
+                generator, meta = train_arm_generator(data, replace(job, kind=kind, fold=fold), config)
+                result.train_seconds.append(time.perf_counter() - started)
+                summary = evaluate_model(generator, meta, data, job.seed).summary()
+                result.held_out_median_mm.append(summary["end_effector_mm"]["median"])
+                result.held_out_p90_mm.append(summary["end_effector_mm"]["p90"])
+                result.between_median_mm.append(summary["bench"]["between_mm"]["median"])
+                result.robustness_growth_mm.append(summary["robustness"]["median_growth_mm"])
+                result.jerk_ratio.append(summary["jerk_ratio"])
+                policies.setdefault(arm, policy_from_meta(generator, meta))
+                say(f"{kind} {arm} fold {fold}: held-out median {result.held_out_median_mm[-1]:.1f} mm")
+            mine[arm] = result
+        if off_grid >= 0 and len(datas) == len(ARMS):
+            camera = next(iter(datas.values())).camera
+            rates = rate_table(closed_loop(selector, policies, camera, off_grid, job.seed))
+            for arm, result in mine.items():
+                result.closed_loop = {where: rates[where][arm] for where in ("on_grid", "off_grid")}
+        results += mine.values()
+    return results
+
+
+def method_table(results: list[MethodResult]) -> list[str]:
+    """The study as text lines: one block per arm, one row per method (means over the folds)."""
+    lines = []
+    for arm in dict.fromkeys(r.arm for r in results):
+        lines.append(f"{arm} arm ({len(results[0].held_out_median_mm)} folds; generator alone, mm)")
+        lines.append(
+            f"  {'method':<8} {'held-out med':>12} {'p90':>6} {'between':>8} {'robust +':>9} {'jerk ×':>7} "
+            f"{'loop grid':>10} {'loop off':>9} {'train s':>8}"
+        )
+        for r in (r for r in results if r.arm == arm):
+            loop = r.closed_loop or {}
+
+            def rate(where: str, loop=loop) -> str:
+                row = loop.get(where)
+                return f"{row['successes']}/{row['trials']}" if row else "–"
+
+            lines.append(
+                f"  {r.kind:<8} {np.mean(r.held_out_median_mm):>12.1f} {np.mean(r.held_out_p90_mm):>6.1f} "
+                f"{np.mean(r.between_median_mm):>8.1f} {np.mean(r.robustness_growth_mm):>+9.1f} "
+                f"{np.mean(r.jerk_ratio):>7.2f} {rate('on_grid'):>10} {rate('off_grid'):>9} "
+                f"{np.mean(r.train_seconds):>8.0f}"
+            )
+    return lines

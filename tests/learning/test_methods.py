@@ -80,7 +80,7 @@ def test_the_next_state_planner_reaches_the_goal_from_any_start_within_limits(se
     config = NSPConfig()
     path = plan(desired, goal, tracking_gains(spread, config), 2.0, config)
     np.testing.assert_allclose(path[0, 0], start[0], atol=1e-12)
-    assert np.abs(path[0, -1] - goal[0]).max() < NSPConfig().settle_tolerance
+    assert np.abs(path[0, -1] - goal[0]).max() < 0.01 * max(1.0, np.abs(goal - start).max())
     assert np.all(tracking_gains(spread, config) <= config.alpha / 4)  # critically damped or slower
 
 

@@ -33,6 +33,12 @@ class TrajectoryGenerator(Protocol):
         ...
 
 
+def play_duration_s(generator: TrajectoryGenerator, template_duration_s: float) -> float:
+    """How long a generated trajectory is played for: the template's duration, unless the method
+    plans its own timing (a ``play_duration_s`` attribute, e.g. the next-state planner's)."""
+    return float(getattr(generator, "play_duration_s", template_duration_s))
+
+
 @dataclass(frozen=True)
 class FitContext:
     """What a method may use besides the training rows."""

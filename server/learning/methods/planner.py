@@ -4,7 +4,8 @@
 
 drives the arm from where it is along the demonstration q_d (the template re-targeted by the
 transform model to this start and the goal), the tracking gain γ set per joint and step from the
-demonstrations' spread: tight where the demos agree (near the grasp), loose where they differ.
+spread of the demonstrated paths (re-targeted to common endpoints, as the paper's hand states are
+relative to the object): tight where the demos agree (near the grasp), loose where they differ.
 The goal posture q_g comes from the shared observation → final-posture regressor.
 """
 
@@ -14,10 +15,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from server.learning.methods.base import JOINTS, FitContext, Method, as_array, fit_in_one_pass, register
+from server.learning.methods.base import JOINTS, FitContext, Method, as_array, fit_in_one_pass, register, subsample
 from server.learning.methods.final_posture import FinalPostureRegressor
 from server.learning.template import resample
 from server.learning.transform import transform_to_endpoints
+
+SPREAD_ROWS = 2000  # trajectories the demonstrations' spread is measured on
 
 
 @dataclass(frozen=True)
@@ -26,9 +29,9 @@ class NSPConfig:
     beta: float = 0.0  # paper: β = 0, the demonstration already ends at the goal
     gamma_scale: float = 0.3  # paper: γ_pos = 0.3 / √Var
     dt: float = 0.01  # paper: dt = 0.01
-    # Our choices: the paper runs the planner until the hand reaches the target.
-    settle_tolerance: float = 1e-3  # rad from the goal, every joint
-    max_settle_s: float = 20.0
+    # Our choice: the paper runs the planner until the hand is at the target; we run it, after the
+    # demonstration's end, until the slowest joint's remaining lag has decayed to this fraction.
+    settle_fraction: float = 1e-3
 
 
 def tracking_gains(spread: np.ndarray, config: NSPConfig) -> np.ndarray:
@@ -37,20 +40,28 @@ def tracking_gains(spread: np.ndarray, config: NSPConfig) -> np.ndarray:
     return np.minimum(config.gamma_scale / np.maximum(spread, 1e-6), config.alpha / 4)
 
 
-def plan(desired: np.ndarray, goal: np.ndarray, gains: np.ndarray, duration_s: float, config: NSPConfig) -> np.ndarray:
-    """Integrate the NSP from rest at ``desired[:, 0]`` until every case has settled at its goal.
+def settle_time(gains: np.ndarray, config: NSPConfig) -> float:
+    """Seconds after the demonstration's end for the planner to close all but ``settle_fraction``
+    of the lag, from the slowest pole of its dynamics at the final gains ``(5,)``."""
+    discriminant = np.maximum(config.alpha**2 / 4 - config.alpha * gains, 0.0)
+    slowest = float(np.min(config.alpha / 2 - np.sqrt(discriminant)))
+    # 1.5×: margin for the (1 + pt) factor of a critically damped double pole
+    return 1.5 * np.log(1 / config.settle_fraction) / slowest
 
-    desired: ``(N,S,5)`` demonstrations for each case, played over ``duration_s`` (then held at
-    their end); goal ``(N,5)``; gains: ``(S,5)``. Returns the planned paths ``(N,S,5)``: the motion
-    until the slowest case is within ``settle_tolerance`` of its goal (at most ``max_settle_s``
-    after the demonstration ends), resampled to S steps.
+
+def plan(desired: np.ndarray, goal: np.ndarray, gains: np.ndarray, duration_s: float, config: NSPConfig) -> np.ndarray:
+    """Integrate the NSP from rest at ``desired[:, 0]``.
+
+    desired: ``(N,S,5)`` demonstrations for each case, played over ``duration_s`` then held at
+    their end; goal ``(N,5)``; gains: ``(S,5)``. Returns the paths ``(N,S,5)`` over ``duration_s``
+    plus the settling time, sampled evenly in time.
     """
     steps = desired.shape[1]
-    demo_ticks = int(round(duration_s / config.dt))
-    last_tick = demo_ticks + int(round(config.max_settle_s / config.dt))
+    demo_ticks = max(1, int(round(duration_s / config.dt)))
+    ticks = demo_ticks + int(round(settle_time(gains[-1], config) / config.dt))
     q, velocity = desired[:, 0].copy(), np.zeros_like(goal)
     path = [q.copy()]
-    for tick in range(1, last_tick + 1):
+    for tick in range(1, ticks + 1):
         phase = min(tick / demo_ticks, 1.0) * (steps - 1)
         low = min(int(phase), steps - 2)
         frac = phase - low
@@ -59,8 +70,6 @@ def plan(desired: np.ndarray, goal: np.ndarray, gains: np.ndarray, duration_s: f
         velocity = velocity + config.dt * config.alpha * (-velocity + config.beta * (goal - q) + gain * (target - q))
         q = q + config.dt * velocity
         path.append(q.copy())
-        if tick >= demo_ticks and np.abs(q - goal).max() < config.settle_tolerance:
-            break
     return np.stack([resample(p, steps) for p in np.stack(path, axis=1)])
 
 
@@ -72,6 +81,11 @@ class NextStatePlanner:
     duration_s: float
     goals: FinalPostureRegressor
     kind: str = "nsp"
+
+    @property
+    def play_duration_s(self) -> float:
+        """The planned motion lasts the demonstration plus the settling time."""
+        return self.duration_s + settle_time(self.gains[-1], self.config)
 
     def generate(self, inputs: np.ndarray) -> np.ndarray:
         inputs = np.atleast_2d(np.asarray(inputs, float))
@@ -99,13 +113,22 @@ class NextStatePlanner:
         )
 
 
+def shape_spread(trajectories: np.ndarray, template: np.ndarray) -> np.ndarray:
+    """``(S,5)`` per-step standard deviation of the trajectories ``(N,S,5)`` once each is re-targeted
+    to the template's endpoints: how much the demonstrated paths disagree, as the paper's
+    object-relative hand states do, without the spread of the grasps themselves."""
+    aligned = np.stack([transform_to_endpoints(t, template[0], template[-1]) for t in trajectories])
+    return aligned.std(axis=0)
+
+
 def build(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: NSPConfig = NSPConfig()):
-    template = context.template
+    template = context.template.mean.astype(float)
+    rows = subsample(len(trajectories), SPREAD_ROWS, context.config.seed)
     return NextStatePlanner(
         config,
-        template.mean.astype(float),
-        tracking_gains(template.spread, config),
-        template.duration_s,
+        template,
+        tracking_gains(shape_spread(trajectories[rows].astype(float), template), config),
+        context.template.duration_s,
         FinalPostureRegressor.fit(inputs, trajectories),
     )
 
