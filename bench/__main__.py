@@ -25,5 +25,6 @@ if __name__ == "__main__":
     print_table("Job event streams", hardening.event_streams())
     print_table("Generator training speed", learning.training_throughput())
     print_table("Learning pipeline on the example data (train, evaluate, closed loop)", learning.pipeline_study())
+    print_table("Every generator method, same data and folds (teachbench study)", learning.method_study())
     print_table("Training under load (one seed)", learning.determinism_under_load())
     print_table("Teach here next: suggested vs random new grasps (generator alone)", learning.teach_next_study())

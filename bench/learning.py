@@ -12,6 +12,7 @@ import numpy as np
 
 from server.example_data import BUNDLED_EXAMPLE_DIR
 from server.formats import load_data_dir
+from server.jobs.kinds import training_settings, validate_params
 from server.learning.checkpoint import save_generator, save_hand_selector
 from server.learning.coverage import (
     BenchMap,
@@ -23,6 +24,7 @@ from server.learning.coverage import (
 from server.learning.dataset import TaughtStyle, arm_data, training_set
 from server.learning.evaluate import rate_table
 from server.learning.generators import default_config
+from server.learning.methods import METHODS
 from server.learning.pipeline import (
     THESIS_ROWS_PER_ARM,
     GeneratorJob,
@@ -33,7 +35,7 @@ from server.learning.pipeline import (
     train_arm_generator,
     train_selector,
 )
-from server.learning.study import SELECTOR_FILE, evaluate_directory
+from server.learning.study import SELECTOR_FILE, compare_methods, evaluate_directory, method_table
 from server.learning.template import average_template
 from server.learning.train import TrainConfig, train_generator
 from server.learning.transform import augment
@@ -68,10 +70,8 @@ def augmentation() -> list[tuple[str, str]]:
     return rows
 
 
-TEACHBENCH = GeneratorJob(  # the preset
-    input_mode="bench", rows=30_000, synthesise_mm=10.0, refine=True, local_templates=True
-)
-THESIS = GeneratorJob(rows=THESIS_ROWS_PER_ARM)
+TEACHBENCH, _ = training_settings(validate_params("train", {"preset": "teachbench"}))  # what a train job runs
+THESIS, _ = training_settings(validate_params("train", {"preset": "thesis"}))
 
 
 def _trained(datas, job, config, out: Path) -> dict[str, float]:
@@ -304,3 +304,15 @@ def determinism_under_load(busy_processes: int = 2) -> list[tuple[str, str]]:
             "identical weights" if same else "DIFFERENT weights",
         )
     ]
+
+
+def method_study(folds: int = 2, off_grid: int = 24) -> list[tuple[str, str]]:
+    """Every generator method with the teachbench preset's data on the first ``folds`` held-out
+    folds: the table ``teachbench study`` prints."""
+    data = load_data_dir(BUNDLED_EXAMPLE_DIR)
+    datas = {arm: arm_data(data, arm) for arm in ("left", "right")}
+    config = TrainConfig(max_epochs=12, patience=4)
+    results = compare_methods(
+        datas, list(METHODS), list(range(folds)), TEACHBENCH, config, off_grid, say=lambda _: None
+    )
+    return [(line, "") for line in method_table(results)]

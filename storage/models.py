@@ -63,6 +63,7 @@ class Demo(ArrayColumns, Base):
     tags: Mapped[list[Any]] = mapped_column(default=list)
     notes: Mapped[str] = mapped_column(Text, default="")
     segments: Mapped[list[Any]] = mapped_column(default=list)  # [{name, start_s, end_s}]
+    proposed_segments: Mapped[list[Any]] = mapped_column(default=list)  # the segmenter's, until accepted
     meta: Mapped[dict[str, Any]] = mapped_column(default=dict)
     created_at: Mapped[datetime] = mapped_column(default=now)
     # Kept beside the samples so that listing never decodes them.

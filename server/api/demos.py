@@ -1,4 +1,4 @@
-"""Demonstrations: create, import files, list/filter/sort/page, label, delete."""
+"""Demonstrations: create, import files, list/filter/sort/page, label, propose segments, delete."""
 
 from __future__ import annotations
 
@@ -8,7 +8,16 @@ from fastapi import APIRouter, HTTPException, Query, UploadFile
 from sqlalchemy import func, select
 
 from server.api.deps import ERRORS, SessionDep, SettingsDep, read_upload
-from server.api.schemas import DemoCreate, DemoDetail, DemoPublic, DemosPublic, DemoUpdate
+from server.api.schemas import (
+    DemoCreate,
+    DemoDetail,
+    DemoPublic,
+    DemosPublic,
+    DemoUpdate,
+    SegmentProposalsPublic,
+    SegmentProposalsRequest,
+)
+from server.domain import segments
 from server.domain.demos import downsampled, import_demo_files, new_demo
 from server.domain.errors import get_or_raise
 from server.formats import FormatError, validate_samples
@@ -34,6 +43,14 @@ def create_demo(body: DemoCreate, session: SessionDep) -> Demo:
     session.add(demo)
     session.commit()
     return demo
+
+
+@router.post("/segment-proposals", response_model=SegmentProposalsPublic)
+def propose_segments(body: SegmentProposalsRequest, session: SessionDep) -> SegmentProposalsPublic:
+    """Train the segmenter (an SVM over sliding windows, Lin et al.) on every demo with labelled
+    segments and store its proposals on the others (or on ``demo_ids``) for the user to accept,
+    edit or reject; also says how well it does on the labelled demos, each left out in turn."""
+    return SegmentProposalsPublic(**segments.propose(session, body.demo_ids))
 
 
 @router.post("/import", response_model=DemosPublic, status_code=201)
@@ -95,9 +112,10 @@ def update_demo(demo_id: int, body: DemoUpdate, session: SessionDep) -> Demo:
             validate_samples(changes["arm"], demo.array, "samples", demo.rate_hz)
         except FormatError as error:
             raise HTTPException(422, f"arm: the samples do not fit the {changes['arm']} arm ({error})") from None
-    for segment in changes.get("segments") or []:
-        if segment["end_s"] > demo.duration_s + 1e-6:
-            raise HTTPException(422, f"segments: {segment['name']!r} ends after the demo ({demo.duration_s:.2f} s)")
+    for field in ("segments", "proposed_segments"):
+        for segment in changes.get(field) or []:
+            if segment["end_s"] > demo.duration_s + 1e-6:
+                raise HTTPException(422, f"{field}: {segment['name']!r} ends after the demo ({demo.duration_s:.2f} s)")
     for key, value in changes.items():
         setattr(demo, key, value)
     session.commit()

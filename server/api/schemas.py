@@ -42,6 +42,18 @@ class DemoUpdate(BaseModel):
     tags: list[str] | None = None
     notes: str | None = None
     segments: list[Segment] | None = None
+    proposed_segments: list[Segment] | None = None  # [] clears the segmenter's proposal
+
+
+class SegmentProposalsRequest(BaseModel):
+    demo_ids: list[int] | None = Field(None, max_length=2000)  # default: every demo without segments
+
+
+class SegmentProposalsPublic(BaseModel):
+    trained_on: int  # labelled demos the SVM learned from
+    order: list[str]  # the segments in the order the labelled demos go through them
+    proposed: int  # demos that got a proposal
+    held_out: dict[str, Any]  # leave-one-demo-out boundary error (s) and window accuracy
 
 
 class DemoPublic(BaseModel):
@@ -55,6 +67,7 @@ class DemoPublic(BaseModel):
     tags: list[str]
     notes: str
     segments: list[dict[str, Any]]
+    proposed_segments: list[dict[str, Any]]
     created_at: datetime
     sample_count: int
     duration_s: float

@@ -90,3 +90,33 @@ def test_a_template_takes_demos_recorded_at_different_rates(client):
     template = client.post("/api/templates", json={"demo_ids": [fast["id"], slow["id"]]})
     assert template.status_code == 201, template.text
     assert abs(template.json()["duration_s"] - 99 / 50) < 0.1  # both demos last ~2 s
+
+
+def test_segment_proposals_learn_from_labelled_demos_and_wait_to_be_accepted(tmp_path):
+    import numpy as np
+
+    from tests.api.conftest import make_client
+    from tests.learning.test_segmentation import rule_segments
+
+    with make_client(tmp_path, workers=0, example=True) as client:
+        demos = client.get("/api/demos", params={"arm": "left", "limit": 6}).json()["data"]
+        refused = client.post("/api/demos/segment-proposals", json={})
+        assert refused.status_code == 409 and "label the segments of a few demos" in refused.json()["detail"]
+        for demo in demos[:3]:  # the user labels three
+            samples = np.array(client.get(f"/api/demos/{demo['id']}").json()["samples"])
+            segments = rule_segments(samples, demo["rate_hz"])
+            assert client.patch(f"/api/demos/{demo['id']}", json={"segments": segments}).status_code == 200
+        made = client.post("/api/demos/segment-proposals", json={"demo_ids": [demos[4]["id"]]}).json()
+        assert made["trained_on"] == 3 and made["order"] == ["reach", "grasp"] and made["proposed"] == 1
+        assert made["held_out"]["demos"] == 3 and made["held_out"]["window_accuracy"] > 0.5
+        proposed = client.get(f"/api/demos/{demos[4]['id']}").json()
+        assert [s["name"] for s in proposed["proposed_segments"]] == ["reach", "grasp"]
+        assert proposed["segments"] == []  # a proposal is not a label until accepted
+        assert client.get(f"/api/demos/{demos[5]['id']}").json()["proposed_segments"] == []  # not asked for
+        accepted = client.patch(
+            f"/api/demos/{demos[4]['id']}",
+            json={"segments": proposed["proposed_segments"], "proposed_segments": []},
+        ).json()
+        assert accepted["segments"] == proposed["proposed_segments"] and accepted["proposed_segments"] == []
+        missing = client.post("/api/demos/segment-proposals", json={"demo_ids": [99999]})
+        assert missing.status_code == 404 and "99999" in missing.json()["detail"]

@@ -74,6 +74,9 @@ export function segmentEditor(plot, segments, nameOf, onChange) {
   let start = null;
   plot.svg.addEventListener("pointerdown", (e) => {
     if (e.target.tagName === "rect") return;
+    // No text selection or native drag may start: either would cancel the pointer events.
+    e.preventDefault();
+    plot.svg.setPointerCapture(e.pointerId);
     start = plot.toX(e.clientX);
   });
   plot.svg.addEventListener("pointerup", (e) => {
@@ -87,4 +90,5 @@ export function segmentEditor(plot, segments, nameOf, onChange) {
     onChange(segments);
   });
   draw();
+  return draw; // to redraw after the caller changed ``segments``
 }

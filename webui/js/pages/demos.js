@@ -18,6 +18,7 @@ export async function render(root) {
         <select id="f-source" aria-label="source"><option value="">any source</option><option>sim</option><option>robot</option><option>upload</option></select>
         <input id="f-task" placeholder="task" size="10"><input id="f-tag" placeholder="tag" size="8">
         <select id="f-sort" aria-label="sort"><option value="id">oldest first</option><option value="-id">newest first</option><option value="arm">arm</option><option value="status">status</option><option value="task">task</option></select>
+        <button id="propose" title="an SVM over sliding windows learns from the demos you segmented (Lin et al.)">Propose segments</button>
         <span class="grow"></span>
         <span id="bulk" hidden><b id="bulk-count"></b> selected:
           <button id="bulk-accept">accept</button><button id="bulk-reject">reject</button>
@@ -46,6 +47,7 @@ export async function render(root) {
   $("#bulk-reject").onclick = () => bulk({ status: "rejected" });
   $("#bulk-tag-go").onclick = () => $("#bulk-tag").value && bulk({ addTag: $("#bulk-tag").value });
   $("#bulk-delete").onclick = () => bulkDelete();
+  $("#propose").onclick = proposeSegments;
   setUpImport();
   document.onkeydown = keys;
   await load();
@@ -114,6 +116,8 @@ function drawDetail(demo) {
       <label>Task <input name="task" required></label>
       <label>Tags <input name="tags" placeholder="comma separated"></label>
       <label class="full">Notes <textarea name="notes" rows="2"></textarea></label>
+      ${raw(demo.proposed_segments.length ? html`<div class="full proposal">Proposed segments: <span id="proposal-list">${describe(demo.proposed_segments)}</span>
+        <button type="button" id="proposal-accept">Accept</button><button type="button" id="proposal-edit">Edit</button><button type="button" id="proposal-reject">Reject</button></div>` : "")}
       <div class="full">Segments: drag on the joint plot to add a span named <select id="seg-name"><option>approach</option><option>grasp</option><option>retract</option><option value="">custom…</option></select>; click a span to remove it. <span id="seg-list"></span></div>
       <div class="full buttons"><button type="submit" class="primary">Save labels</button><button type="button" id="show3d">Show in 3D</button><span id="save-msg"></span></div>
     </form>`;
@@ -125,8 +129,8 @@ function drawDetail(demo) {
   form.notes.value = demo.notes;
   const segments = structuredClone(demo.segments);
   const plot = linePlot($("#joints-plot"), { x: t, series: JOINTS.map((name, j) => ({ label: name, values: demo.samples.map((q) => q[j]) })), xLabel: "time (s)", yLabel: "rad" });
-  const listSegments = () => ($("#seg-list").textContent = segments.map((s) => `${s.name} ${s.start_s}–${s.end_s} s`).join(", "));
-  segmentEditor(plot, segments, () => $("#seg-name").value || prompt("Segment name:") || "segment", listSegments);
+  const listSegments = () => ($("#seg-list").textContent = describe(segments));
+  const redraw = segmentEditor(plot, segments, () => $("#seg-name").value || prompt("Segment name:") || "segment", listSegments);
   listSegments();
   linePlot($("#speed-plot"), { x: t, series: [{ label: "joint speed (rad/s)", values: speed, colour: "#555" }], height: 110, xLabel: "time (s)" });
   form.onsubmit = async (e) => {
@@ -142,7 +146,36 @@ function drawDetail(demo) {
       showError($("#save-msg"), error); // the form keeps what was typed
     }
   };
+  if (demo.proposed_segments.length) {
+    const settle = (body, message) => api(`/api/demos/${demo.id}`, { method: "PATCH", body })
+      .then(() => { toast(message); return load(); }).then(() => select(demo.id)).catch((error) => toast(error.message, "error"));
+    $("#proposal-accept").onclick = () => settle({ segments: demo.proposed_segments, proposed_segments: [] }, `demo ${demo.id}: proposal accepted`);
+    $("#proposal-reject").onclick = () => settle({ proposed_segments: [] }, `demo ${demo.id}: proposal rejected`);
+    $("#proposal-edit").onclick = () => {
+      // Into the editor: drag to add, click to remove, then "Save labels" keeps the result.
+      segments.splice(0, segments.length, ...structuredClone(demo.proposed_segments));
+      redraw();
+      listSegments();
+      $(".proposal").hidden = true;
+      demo.proposed_segments = [];
+    };
+  }
   $("#show3d").onclick = () => showIn3d({ what: "demo", id: demo.id }).catch((error) => toast(error.message, "error"));
+}
+
+function describe(segments) {
+  return segments.map((s) => `${s.name} ${s.start_s}–${s.end_s} s`).join(", ");
+}
+
+async function proposeSegments() {
+  try {
+    const made = await api("/api/demos/segment-proposals", { method: "POST", body: {} });
+    const scores = made.held_out.boundary_error_s === null ? "" : `; on the labelled ones, left out in turn: boundaries ±${made.held_out.boundary_error_s.toFixed(2)} s, ${(100 * made.held_out.window_accuracy).toFixed(0)}% of windows right`;
+    toast(`proposed segments (${made.order.join(" → ")}) for ${made.proposed} demos, learnt from ${made.trained_on}${scores}`);
+    await load();
+  } catch (error) {
+    toast(error.message, "error");
+  }
 }
 
 async function label(status) {

@@ -1,0 +1,40 @@
+"""Segment proposals: the segmenter learns from the demos the user segmented and proposes the
+segments of the others; a proposal stays apart from the user's segments until accepted."""
+
+from __future__ import annotations
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.domain.errors import Conflict, NotFound
+from server.learning.segmentation import SegmentedDemo, fit_segmenter, held_out_scores
+from storage.models import Demo
+
+MAX_PROPOSALS = 2000  # demos proposed for in one request: a few seconds of work
+
+
+def propose(session: Session, demo_ids: list[int] | None) -> dict:
+    """Fit on every non-rejected demo with segments; propose for ``demo_ids`` (default: every demo
+    without segments, at most MAX_PROPOSALS). Conflict with fewer than two labelled demos."""
+    labelled_rows = session.scalars(select(Demo).where(Demo.status != "rejected").order_by(Demo.id)).all()
+    labelled = [SegmentedDemo(d.array, d.rate_hz, d.segments) for d in labelled_rows if d.segments]
+    try:
+        segmenter = fit_segmenter(labelled)
+    except ValueError as error:
+        raise Conflict(f"{error}: label the segments of a few demos first") from None
+    if demo_ids is None:
+        targets = [d for d in session.scalars(select(Demo).order_by(Demo.id)) if not d.segments][:MAX_PROPOSALS]
+    else:
+        targets = [session.get(Demo, i) for i in dict.fromkeys(demo_ids)]
+        missing = [i for i, d in zip(dict.fromkeys(demo_ids), targets, strict=True) if d is None]
+        if missing:
+            raise NotFound(f"no demo with id {missing[0]}")
+    for demo in targets:
+        demo.proposed_segments = segmenter.propose(demo.array, demo.rate_hz)
+    session.commit()
+    return {
+        "trained_on": len(labelled),
+        "order": segmenter.order,
+        "proposed": len(targets),
+        "held_out": held_out_scores(labelled),
+    }

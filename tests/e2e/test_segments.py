@@ -1,0 +1,48 @@
+"""Segments in a real browser: drag spans on three demos, ask for proposals, accept one."""
+
+import httpx
+from playwright.sync_api import expect
+
+from tests.e2e.browser import browser_page
+
+
+def drag_span(page, name: str, start: float, end: float) -> None:
+    """Drag across the joint plot from ``start`` to ``end`` (fractions of its width)."""
+    page.select_option("#seg-name", name)
+    box = page.locator("#joints-plot svg").bounding_box()
+    y = box["y"] + box["height"] / 2
+    left, width = box["x"] + 48 * box["width"] / 640, box["width"] * (1 - 58 / 640)  # the plot's padding
+    page.mouse.move(left + start * width, y)
+    page.mouse.down()
+    page.mouse.move(left + (start + end) / 2 * width, y, steps=4)
+    page.mouse.move(left + end * width, y, steps=4)
+    page.mouse.up()
+
+
+def test_label_three_demos_propose_and_accept_one(live_server):
+    base, _ = live_server
+    with browser_page() as page:
+        page.goto(f"{base}/#/demos")
+        for demo_id in (1, 2, 3):
+            page.locator(f'#demos tr[data-id="{demo_id}"]').click()
+            expect(page.locator("#detail h2")).to_contain_text(f"Demo {demo_id} ")
+            drag_span(page, "approach", 0.15, 0.6)
+            drag_span(page, "grasp", 0.62, 0.9)
+            expect(page.locator("#seg-list")).to_contain_text("approach")
+            expect(page.locator("#seg-list")).to_contain_text("grasp")
+            page.click("#labels button[type=submit]")
+            expect(page.locator("#save-msg")).to_have_text("saved")
+
+        page.click("#propose")
+        expect(page.locator("#toast")).to_contain_text("proposed segments (approach → grasp)", timeout=30_000)
+
+        page.locator('#demos tr[data-id="4"]').click()
+        expect(page.locator("#proposal-list")).to_contain_text("approach")
+        page.click("#proposal-accept")
+        expect(page.locator("#seg-list")).to_contain_text("approach", timeout=10_000)
+        expect(page.locator(".proposal")).to_have_count(0)
+
+    demo = httpx.get(f"{base}/api/demos/4").json()
+    assert [s["name"] for s in demo["segments"]] == ["approach", "grasp"] and demo["proposed_segments"] == []
+    labelled = httpx.get(f"{base}/api/demos/1").json()["segments"]
+    assert [s["name"] for s in labelled] == ["approach", "grasp"]
