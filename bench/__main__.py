@@ -26,5 +26,6 @@ if __name__ == "__main__":
     print_table("Generator training speed", learning.training_throughput())
     print_table("Learning pipeline on the example data (train, evaluate, closed loop)", learning.pipeline_study())
     print_table("Every generator method, same data and folds (teachbench study)", learning.method_study())
+    print_table("Automatic segmentation (Lin et al.): SVM over sliding windows", learning.segmentation_study())
     print_table("Training under load (one seed)", learning.determinism_under_load())
     print_table("Teach here next: suggested vs random new grasps (generator alone)", learning.teach_next_study())

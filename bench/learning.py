@@ -35,6 +35,7 @@ from server.learning.pipeline import (
     train_arm_generator,
     train_selector,
 )
+from server.learning.segmentation import SegmentedDemo, boundaries, fit_segmenter, teacher_segments, window_labels
 from server.learning.study import SELECTOR_FILE, compare_methods, evaluate_directory, method_table
 from server.learning.template import average_template
 from server.learning.train import TrainConfig, train_generator
@@ -316,3 +317,35 @@ def method_study(folds: int = 2, off_grid: int = 24) -> list[tuple[str, str]]:
         datas, list(METHODS), list(range(folds)), TEACHBENCH, config, off_grid, say=lambda _: None
     )
     return [(line, "") for line in method_table(results)]
+
+
+def segmentation_study(labelled: int = 3) -> list[tuple[str, str]]:
+    """Lin's segmenter on the example data: the teacher segments ``labelled`` demos per arm, the SVM
+    proposes segments for the rest; boundary error against the teacher's own and window accuracy."""
+    data = load_data_dir(BUNDLED_EXAMPLE_DIR)
+    rows = []
+    for arm in ("left", "right"):
+        demos = [
+            SegmentedDemo(d.samples, d.rate_hz, teacher_segments(arm, d.samples, d.rate_hz))
+            for d in data.demos
+            if d.arm == arm
+        ]
+        start = time.perf_counter()
+        segmenter = fit_segmenter(demos[:labelled])
+        errors, hits, windows = [], 0, 0
+        for demo in demos[labelled:]:
+            proposal = segmenter.propose(demo.samples, demo.rate_hz)
+            proposed = boundaries(proposal)
+            errors += [min(abs(t - p) for p in proposed) for t in boundaries(demo.segments)]
+            truth = window_labels(demo)
+            hits += int((window_labels(SegmentedDemo(demo.samples, demo.rate_hz, proposal)) == truth).sum())
+            windows += len(truth)
+        seconds = time.perf_counter() - start
+        rows.append(
+            (
+                f"{arm}: {labelled} demos labelled, {len(demos) - labelled} proposed",
+                f"boundary error median {np.median(errors):.2f} s, p90 {np.percentile(errors, 90):.2f} s; "
+                f"windows right {100 * hits / windows:.0f}%; {seconds:.1f} s",
+            )
+        )
+    return rows

@@ -137,7 +137,11 @@ def augment(
 def train(
     out: Annotated[Path, typer.Option(help="Directory for the model files ({arm}-{model}-{source}-{inputs}.pt).")],
     model: Annotated[
-        str, typer.Option(help="gru (one-to-many), gru-m2m (many-to-many), lstm (3 layers) or svm.")
+        str,
+        typer.Option(
+            help="A generator method (gru: the thesis's one-to-many GRU; gru-m2m, lstm, mdc, mlff, gmr, nsp, "
+            "promp, dmp: see `teachbench study`) or svm (the hand selector)."
+        ),
     ] = "gru",
     data_dir: DataDirOption = None,
     arm: ArmOption = "both",

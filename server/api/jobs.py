@@ -12,7 +12,7 @@ from sqlalchemy import func, select
 from server.api.deps import ERRORS, SessionDep
 from server.api.schemas import JobCreate, JobDetail, JobPublic, JobsPublic
 from server.domain.errors import get_or_raise
-from server.jobs.kinds import CHOICES, DEFAULTS, PRESETS, validate_params
+from server.jobs.kinds import DEFAULTS, PRESETS, choices_for, validate_params
 from server.jobs.runner import TERMINAL
 from storage.models import Job
 
@@ -36,7 +36,7 @@ def job_kinds() -> dict:
     return {
         kind: {
             "defaults": defaults,
-            "choices": {k: list(v) for k, v in CHOICES.items() if k in defaults},
+            "choices": {k: list(v) for k, v in choices_for(kind).items()},
             "presets": PRESETS if "preset" in defaults else {},
         }
         for kind, defaults in DEFAULTS.items()

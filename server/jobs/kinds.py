@@ -80,6 +80,15 @@ BOUNDS: dict[str, tuple[float, float]] = {
 MAX_MODEL_IDS = 100
 
 
+def choices_for(kind: str) -> dict[str, tuple[str, ...]]:
+    """The allowed values of a job kind's choice parameters (a pipeline's ``model`` is a generator
+    method: the pipeline always trains the SVM as well)."""
+    allowed = {k: v for k, v in CHOICES.items() if k in DEFAULTS[kind]}
+    if kind == "pipeline":
+        allowed["model"] = tuple(METHODS)
+    return allowed
+
+
 def validate_params(kind: str, params: dict[str, Any]) -> dict[str, Any]:
     """The job's parameters with defaults filled in, every value's type and range checked;
     FormatError (a ValueError) names a bad one."""
@@ -91,11 +100,12 @@ def validate_params(kind: str, params: dict[str, Any]) -> dict[str, Any]:
     if "preset" in defaults and preset not in PRESETS:
         raise FormatError(f"params.preset: {preset!r:.100} is not one of {tuple(PRESETS)}")
     merged = {**defaults, **(PRESETS[preset] if "preset" in defaults else {}), **params}
+    allowed = choices_for(kind)
     for key, value in merged.items():
         default = defaults[key]
-        if key in CHOICES:
-            if not isinstance(value, str) or value not in CHOICES[key]:
-                raise FormatError(f"params.{key}: {value!r:.100} is not one of {CHOICES[key]}")
+        if key in allowed:
+            if not isinstance(value, str) or value not in allowed[key]:
+                raise FormatError(f"params.{key}: {value!r:.100} is not one of {allowed[key]}")
         elif isinstance(default, bool):
             if not isinstance(value, bool):
                 raise FormatError(f"params.{key}: must be true or false")
@@ -112,8 +122,6 @@ def validate_params(kind: str, params: dict[str, Any]) -> dict[str, Any]:
             or not all(isinstance(i, int) and not isinstance(i, bool) and 0 < i < 2**63 for i in value)
         ):
             raise FormatError(f"params.model_ids: must be a list of at most {MAX_MODEL_IDS} model ids")
-    if kind == "pipeline" and merged["model"] == "svm":
-        raise FormatError(f"params.model: a pipeline trains a generator ({', '.join(METHODS)}) and always the SVM")
     return merged
 
 

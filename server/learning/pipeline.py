@@ -100,6 +100,7 @@ def train_arm_generator(
     meta = {
         "arm": data.arm,
         "job": asdict(job),
+        "method": METHODS[job.kind].describe(),
         "train": asdict(config),
         "inputs": [*INPUT_NAMES[job.input_mode], *(f"start_{j}" for j in range(5))],
         "template": template_meta(template),

@@ -59,7 +59,14 @@ class Report:
     def as_dict(self) -> dict:
         return {
             "models": [
-                {"name": m.name, "arm": m.arm, "label": m.label, "job": m.meta["job"], **m.evaluation.summary()}
+                {
+                    "name": m.name,
+                    "arm": m.arm,
+                    "label": m.label,
+                    "job": m.meta["job"],
+                    "method": m.meta.get("method"),
+                    **m.evaluation.summary(),
+                }
                 for m in self.models
             ],
             "comparisons": comparisons(self.models),

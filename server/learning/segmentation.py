@@ -18,7 +18,8 @@ from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
 
-from server.learning.template import resample
+from server.learning.template import motion_span, resample
+from server.robot.kinematics import Arm, arm_fk
 
 WINDOW_S = 0.4  # our choice: the paper leaves the width to the user
 HOP_S = 0.1
@@ -168,3 +169,17 @@ def held_out_scores(demos: list[SegmentedDemo], most: int = 12) -> dict:
         "boundary_error_p90_s": float(np.percentile(errors, 90)),
         "window_accuracy": hits / total,
     }
+
+
+def teacher_segments(arm: Arm, samples: np.ndarray, rate_hz: float) -> list[dict]:
+    """How a careful teacher segments a grasp demo: "reach" while the hand travels, "grasp" from
+    where it comes within 4 cm of where it ends until it stops (the simulated teacher's labels, for
+    benchmarks and tests of the segmenter)."""
+    start, end = motion_span(samples, rate_hz)
+    hand = arm_fk(arm, samples)[0]
+    near = np.flatnonzero(np.linalg.norm(hand - hand[-1], axis=1) < 0.04)
+    close = int(near[near >= start][0])
+    return [
+        {"name": "reach", "start_s": round(start / rate_hz, 3), "end_s": round(close / rate_hz, 3)},
+        {"name": "grasp", "start_s": round(close / rate_hz, 3), "end_s": round(end / rate_hz, 3)},
+    ]

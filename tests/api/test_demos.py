@@ -95,8 +95,8 @@ def test_a_template_takes_demos_recorded_at_different_rates(client):
 def test_segment_proposals_learn_from_labelled_demos_and_wait_to_be_accepted(tmp_path):
     import numpy as np
 
+    from server.learning.segmentation import teacher_segments
     from tests.api.conftest import make_client
-    from tests.learning.test_segmentation import rule_segments
 
     with make_client(tmp_path, workers=0, example=True) as client:
         demos = client.get("/api/demos", params={"arm": "left", "limit": 6}).json()["data"]
@@ -104,7 +104,7 @@ def test_segment_proposals_learn_from_labelled_demos_and_wait_to_be_accepted(tmp
         assert refused.status_code == 409 and "label the segments of a few demos" in refused.json()["detail"]
         for demo in demos[:3]:  # the user labels three
             samples = np.array(client.get(f"/api/demos/{demo['id']}").json()["samples"])
-            segments = rule_segments(samples, demo["rate_hz"])
+            segments = teacher_segments("left", samples, demo["rate_hz"])
             assert client.patch(f"/api/demos/{demo['id']}", json={"segments": segments}).status_code == 200
         made = client.post("/api/demos/segment-proposals", json={"demo_ids": [demos[4]["id"]]}).json()
         assert made["trained_on"] == 3 and made["order"] == ["reach", "grasp"] and made["proposed"] == 1

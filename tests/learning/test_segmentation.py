@@ -6,29 +6,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from server.learning.segmentation import SegmentedDemo, fit_segmenter, held_out_scores, monotone_path
-from server.learning.template import motion_span
-from server.robot.kinematics import arm_fk
+from server.learning.segmentation import SegmentedDemo, fit_segmenter, held_out_scores, monotone_path, teacher_segments
 from tests.learning.factories import example_arm
-
-
-def rule_segments(samples: np.ndarray, rate: float) -> list[dict]:
-    """A demo segmented as a careful user would: "reach" while the hand travels, "grasp" from where
-    it is within 4 cm of where it ends until it stops."""
-    start, end = motion_span(samples, rate)
-    hand = arm_fk("left", samples)[0]
-    near = np.flatnonzero(np.linalg.norm(hand - hand[-1], axis=1) < 0.04)
-    close = int(near[near >= start][0])
-    return [
-        {"name": "reach", "start_s": round(start / rate, 3), "end_s": round(close / rate, 3)},
-        {"name": "grasp", "start_s": round(close / rate, 3), "end_s": round(end / rate, 3)},
-    ]
 
 
 def rule_labelled(count: int) -> list[SegmentedDemo]:
     data = example_arm("left")
     pairs = list(zip(data.demos, data.rates_hz, strict=True))[:count]
-    return [SegmentedDemo(samples, rate, rule_segments(samples, rate)) for samples, rate in pairs]
+    return [SegmentedDemo(samples, rate, teacher_segments("left", samples, rate)) for samples, rate in pairs]
 
 
 def test_proposals_for_held_out_demos_find_the_users_boundaries():

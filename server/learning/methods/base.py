@@ -59,6 +59,10 @@ class Method:
     source: str  # the paper (or library) it follows
     fit: Fit  # training rows inputs (N,F+5), trajectories (N,S,5) → generator, per-epoch history
     load: Callable[[dict[str, Any]], TrajectoryGenerator]
+    goal_from: str | None = None  # what supplies its final posture for a new observation, if anything
+
+    def describe(self) -> dict[str, str | None]:
+        return {"name": self.name, "summary": self.summary, "source": self.source, "goal_from": self.goal_from}
 
 
 METHODS: dict[str, Method] = {}

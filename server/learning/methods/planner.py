@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from server.learning.methods import final_posture
 from server.learning.methods.base import JOINTS, FitContext, Method, as_array, fit_in_one_pass, register, subsample
 from server.learning.methods.final_posture import FinalPostureRegressor
 from server.learning.template import resample
@@ -140,5 +141,6 @@ register(
         "Skoglund, Iliev & Palm, §1.3.3",
         lambda inputs, trajectories, context: fit_in_one_pass(build, inputs, trajectories, context),
         NextStatePlanner.from_state,
+        goal_from=final_posture.NAME,
     )
 )

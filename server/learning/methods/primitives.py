@@ -10,6 +10,7 @@ import numpy as np
 from movement_primitives.dmp import DMP
 from movement_primitives.promp import ProMP
 
+from server.learning.methods import final_posture
 from server.learning.methods.base import JOINTS, FitContext, Method, as_array, fit_in_one_pass, register, subsample
 from server.learning.methods.final_posture import FinalPostureRegressor
 from server.learning.template import resample
@@ -139,6 +140,7 @@ register(
         "movement-primitives (Paraschos et al. 2013)",
         lambda inputs, trajectories, context: fit_in_one_pass(build_promp, inputs, trajectories, context),
         ConditionedProMP.from_state,
+        goal_from=final_posture.NAME,
     )
 )
 register(
@@ -148,5 +150,6 @@ register(
         "movement-primitives (Ijspeert et al. 2013)",
         lambda inputs, trajectories, context: fit_in_one_pass(build_dmp, inputs, trajectories, context),
         GoalDMP.from_state,
+        goal_from=final_posture.NAME,
     )
 )

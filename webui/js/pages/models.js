@@ -129,6 +129,8 @@ async function compare() {
     const cell = (v) => (typeof v === "number" ? +v.toFixed(2) : v ?? "–");
     const rows = [
       ["arm", ...models.map((m) => m.arm ?? "hand selector")],
+      ["method", ...models.map((m) => m.evaluation?.method ? `${m.evaluation.method.summary} (${m.evaluation.method.source})` : m.kind)],
+      ["final posture from", ...models.map((m) => m.evaluation?.method?.goal_from ?? "the model itself")],
       ...MEASURES.map(([name, pick]) => [name, ...models.map((m) => cell(pick(m.evaluation)))]),
       ["closed loop (grid / off)", ...models.map((m) => loop(m) || "–")],
       ["training s", ...models.map((m) => cell(m.metrics.train_seconds))],
