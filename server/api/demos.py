@@ -12,13 +12,15 @@ from server.api.schemas import (
     DemoCreate,
     DemoDetail,
     DemoPublic,
+    DemosBulkResult,
+    DemosBulkUpdate,
     DemosPublic,
     DemoUpdate,
     SegmentProposalsPublic,
     SegmentProposalsRequest,
 )
 from server.domain import segments
-from server.domain.demos import downsampled, import_demo_files, new_demo
+from server.domain.demos import bulk_update, downsampled, import_demo_files, new_demo
 from server.domain.errors import get_or_raise
 from server.formats import FormatError, validate_samples
 from storage.models import Demo
@@ -43,6 +45,13 @@ def create_demo(body: DemoCreate, session: SessionDep) -> Demo:
     session.add(demo)
     session.commit()
     return demo
+
+
+@router.post("/bulk", response_model=DemosBulkResult)
+def bulk_update_demos(body: DemosBulkUpdate, session: SessionDep) -> DemosBulkResult:
+    """Status and tags for many demos at once (tags added and removed, never replaced); all or nothing."""
+    updated = bulk_update(session, body.ids, body.status, body.add_tags, body.remove_tags)
+    return DemosBulkResult(updated=updated)
 
 
 @router.post("/segment-proposals", response_model=SegmentProposalsPublic)

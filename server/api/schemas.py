@@ -45,6 +45,23 @@ class DemoUpdate(BaseModel):
     proposed_segments: list[Segment] | None = None  # [] clears the segmenter's proposal
 
 
+Tag = Annotated[str, Field(min_length=1, max_length=64)]
+
+
+class DemosBulkUpdate(BaseModel):
+    """One change to many demos at once, all or nothing: tags are added and removed (never
+    replaced), so demos on other pages keep the tags they had."""
+
+    ids: list[int] = Field(min_length=1, max_length=10_000)
+    status: DemoStatus | None = None
+    add_tags: list[Tag] = Field(default_factory=list, max_length=50)
+    remove_tags: list[Tag] = Field(default_factory=list, max_length=50)
+
+
+class DemosBulkResult(BaseModel):
+    updated: int
+
+
 class SegmentProposalsRequest(BaseModel):
     demo_ids: list[int] | None = Field(None, max_length=2000)  # default: every demo without segments
 

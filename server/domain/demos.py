@@ -1,12 +1,15 @@
-"""Demonstrations: validated creation, all-or-nothing import of files, plotting-sized samples."""
+"""Demonstrations: validated creation, all-or-nothing import of files and bulk changes,
+plotting-sized samples."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 
 import numpy as np
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.domain.errors import NotFound
 from server.formats import parse_demo, validate_rate, validate_samples
 from storage.models import Demo
 
@@ -38,6 +41,27 @@ def import_demo_files(session: Session, files: Iterable[tuple[str, bytes]]) -> l
     session.add_all(rows)
     session.commit()
     return rows
+
+
+def bulk_update(
+    session: Session, ids: list[int], status: str | None, add_tags: list[str], remove_tags: list[str]
+) -> int:
+    """Set ``status`` and add / remove tags on every demo in ``ids`` in one transaction; NotFound
+    for an unknown id, and then nothing changes."""
+    wanted = list(dict.fromkeys(ids))
+    demos = {d.id: d for d in session.scalars(select(Demo).where(Demo.id.in_(wanted)))}
+    missing = [i for i in wanted if i not in demos]
+    if missing:
+        raise NotFound(
+            f"no demo with id {missing[0]}" + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
+        )
+    for demo in demos.values():
+        if status is not None:
+            demo.status = status
+        kept = [t for t in demo.tags if t not in remove_tags]
+        demo.tags = kept + [t for t in dict.fromkeys(add_tags) if t not in kept]
+    session.commit()
+    return len(demos)
 
 
 def downsampled(samples: np.ndarray, max_points: int | None) -> np.ndarray:

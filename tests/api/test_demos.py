@@ -120,3 +120,17 @@ def test_segment_proposals_learn_from_labelled_demos_and_wait_to_be_accepted(tmp
         assert accepted["segments"] == proposed["proposed_segments"] and accepted["proposed_segments"] == []
         missing = client.post("/api/demos/segment-proposals", json={"demo_ids": [99999]})
         assert missing.status_code == 404 and "99999" in missing.json()["detail"]
+
+
+def test_bulk_changes_add_and_remove_tags_all_or_nothing(client):
+    ids = [client.post("/api/demos", json=demo_body(tags=tags)).json()["id"] for tags in (["good", "smooth"], [])]
+    done = client.post("/api/demos/bulk", json={"ids": ids, "add_tags": ["recheck"], "status": "accepted"}).json()
+    assert done == {"updated": 2}
+    assert [client.get(f"/api/demos/{i}").json()["tags"] for i in ids] == [["good", "smooth", "recheck"], ["recheck"]]
+    client.post("/api/demos/bulk", json={"ids": ids, "remove_tags": ["smooth", "nothing"]})
+    assert [client.get(f"/api/demos/{i}").json()["tags"] for i in ids] == [["good", "recheck"], ["recheck"]]
+    refused = client.post("/api/demos/bulk", json={"ids": [*ids, 999], "status": "rejected"})
+    assert refused.status_code == 404 and "999" in refused.json()["detail"]
+    assert {client.get(f"/api/demos/{i}").json()["status"] for i in ids} == {"accepted"}  # nothing changed
+    assert client.post("/api/demos/bulk", json={"ids": [], "status": "rejected"}).status_code == 422
+    assert client.post("/api/demos/bulk", json={"ids": ids, "add_tags": [""]}).status_code == 422

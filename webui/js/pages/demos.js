@@ -7,7 +7,8 @@ const PLOT_POINTS = 2000; // enough for a plot; a 30-minute demo would be 90,000
 
 const JOINTS = ["ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll", "WristYaw"];
 const PAGE = 25;
-const state = { filters: {}, sort: "id", offset: 0, rows: [], count: 0, current: null, selected: new Set() };
+// selected: demo id → the page offset it was ticked on, so the selection can say where it is.
+const state = { filters: {}, sort: "id", offset: 0, rows: [], count: 0, current: null, selected: new Map() };
 
 export async function render(root) {
   root.innerHTML = html`
@@ -20,10 +21,10 @@ export async function render(root) {
         <select id="f-sort" aria-label="sort"><option value="id">oldest first</option><option value="-id">newest first</option><option value="arm">arm</option><option value="status">status</option><option value="task">task</option></select>
         <button id="propose" title="an SVM over sliding windows learns from the demos you segmented (Lin et al.)">Propose segments</button>
         <span class="grow"></span>
-        <span id="bulk" hidden><b id="bulk-count"></b> selected:
+        <span id="bulk" hidden><b id="bulk-count"></b>:
           <button id="bulk-accept">accept</button><button id="bulk-reject">reject</button>
-          <input id="bulk-tag" placeholder="tag" size="8"><button id="bulk-tag-go">tag</button>
-          <button id="bulk-delete" class="danger">delete</button></span>
+          <input id="bulk-tag" placeholder="tag" size="8" aria-label="tag for the selected demos"><button id="bulk-tag-go">add tag</button><button id="bulk-untag-go">remove tag</button>
+          <button id="bulk-delete" class="danger">delete</button><button id="bulk-clear">clear selection</button></span>
       </div>
       <div id="drop" class="drop">Drop demo files (CSV, JSON, NPZ) here to import them, or <label class="link">choose files<input id="files" type="file" multiple hidden accept=".csv,.json,.npz"></label>.</div>
       <div class="split">
@@ -42,10 +43,12 @@ export async function render(root) {
   });
   $("#prev").onclick = () => { state.offset = Math.max(0, state.offset - PAGE); load(); };
   $("#next").onclick = () => { if (state.offset + PAGE < state.count) { state.offset += PAGE; load(); } };
-  $("#all").onchange = (e) => { for (const d of state.rows) e.target.checked ? state.selected.add(d.id) : state.selected.delete(d.id); drawTable(); };
+  $("#all").onchange = (e) => { for (const d of state.rows) e.target.checked ? state.selected.set(d.id, state.offset) : state.selected.delete(d.id); drawTable(); };
   $("#bulk-accept").onclick = () => bulk({ status: "accepted" });
   $("#bulk-reject").onclick = () => bulk({ status: "rejected" });
-  $("#bulk-tag-go").onclick = () => $("#bulk-tag").value && bulk({ addTag: $("#bulk-tag").value });
+  $("#bulk-tag-go").onclick = () => $("#bulk-tag").value && bulk({ addTag: $("#bulk-tag").value.trim() });
+  $("#bulk-untag-go").onclick = () => $("#bulk-tag").value && bulk({ removeTag: $("#bulk-tag").value.trim() });
+  $("#bulk-clear").onclick = () => { state.selected.clear(); drawTable(); };
   $("#bulk-delete").onclick = () => bulkDelete();
   $("#propose").onclick = proposeSegments;
   setUpImport();
@@ -79,15 +82,20 @@ function drawTable() {
   }
   $$("#demos tbody tr[data-id]").forEach((tr) => {
     tr.onclick = (e) => { if (!e.target.classList.contains("pick")) select(Number(tr.dataset.id)); };
-    $(".pick", tr).onchange = (e) => { const id = Number(tr.dataset.id); e.target.checked ? state.selected.add(id) : state.selected.delete(id); drawBulk(); };
+    $(".pick", tr).onchange = (e) => { const id = Number(tr.dataset.id); e.target.checked ? state.selected.set(id, state.offset) : state.selected.delete(id); drawBulk(); };
   });
   $("#range").textContent = state.count ? `${state.offset + 1}–${Math.min(state.count, state.offset + PAGE)} of ${state.count}` : "";
   drawBulk();
 }
 
+function selectionText() {
+  const pages = new Set(state.selected.values()).size;
+  return `${state.selected.size} selected on ${pages} page${pages === 1 ? "" : "s"}`;
+}
+
 function drawBulk() {
   $("#bulk").hidden = state.selected.size === 0;
-  $("#bulk-count").textContent = state.selected.size;
+  $("#bulk-count").textContent = selectionText();
 }
 
 async function select(id) {
@@ -201,15 +209,15 @@ function keys(e) {
   else if (e.key === "r") label("rejected");
 }
 
-async function bulk({ status, addTag }) {
-  const ids = [...state.selected];
-  if (!confirm(`${status ? `Mark ${ids.length} demos ${status}` : `Tag ${ids.length} demos '${addTag}'`}?`)) return;
+async function bulk({ status, addTag, removeTag }) {
+  const ids = [...state.selected.keys()];
+  const what = status ? `Mark ${ids.length} demos ${status}` : addTag ? `Add tag '${addTag}' to ${ids.length} demos` : `Remove tag '${removeTag}' from ${ids.length} demos`;
+  if (!confirm(`${what} (${selectionText()})?`)) return;
   try {
-    for (const id of ids) {
-      const body = status ? { status } : { tags: [...new Set([...(state.rows.find((d) => d.id === id)?.tags ?? []), addTag])] };
-      await api(`/api/demos/${id}`, { method: "PATCH", body });
-    }
-    toast(`${ids.length} demos updated`);
+    // One request, all or nothing; tags are added or removed on the server, never replaced.
+    const body = { ids, ...(status ? { status } : {}), add_tags: addTag ? [addTag] : [], remove_tags: removeTag ? [removeTag] : [] };
+    const done = await api("/api/demos/bulk", { method: "POST", body });
+    toast(`${done.updated} demos updated`);
     state.selected.clear();
     await load();
   } catch (error) {
@@ -218,8 +226,8 @@ async function bulk({ status, addTag }) {
 }
 
 async function bulkDelete() {
-  const ids = [...state.selected];
-  if (!confirm(`Delete ${ids.length} demos? This cannot be undone.`)) return;
+  const ids = [...state.selected.keys()];
+  if (!confirm(`Delete ${ids.length} demos (${selectionText()})? This cannot be undone.`)) return;
   try {
     for (const id of ids) await api(`/api/demos/${id}`, { method: "DELETE" });
     toast(`${ids.length} demos deleted`);
