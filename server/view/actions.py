@@ -26,7 +26,7 @@ from server.learning.safety import timed
 from server.learning.template import motion_span, resample
 from server.robot import workbench as wb
 from server.robot.demonstrator import APPROACH_TOL
-from server.robot.kinematics import ARMS, Arm, solve_grasp_ik
+from server.robot.kinematics import ARMS, Arm, arm_fk, solve_grasp_ik
 from server.robot.sim import SceneHolder
 from server.robot.vision import detect_mark, encode_png
 from server.trained import NoModel, generator_of, serving_policy, serving_row, serving_selector
@@ -84,8 +84,21 @@ def refuse_write(event) -> None:
         )
 
 
+CAPTURE_TOLERANCE_M = 0.005  # a target is a grasp: the hand on the mark, within this
+
+
 def capture_target(view: TeachView, session: Session, artifacts: ArtifactStore, holder: SceneHolder, arm: Arm) -> int:
-    """The arm's current posture as J_T, with the mouth camera's view of the mark as an observation."""
+    """The arm's current posture as J_T, with the mouth camera's view of the mark as an observation.
+    A running replay stops first; FormatError (nothing stored) unless the hand's grasp point is
+    within CAPTURE_TOLERANCE_M of the mark and the camera sees the mark from the head angles stored."""
+    view.set_playing(False)
+    posture = view.arm_posture(arm)
+    miss = float(np.linalg.norm(arm_fk(arm, posture[None])[0][0] - wb.mark_centre(view.cube_xy)))
+    if miss > CAPTURE_TOLERANCE_M:
+        raise FormatError(
+            f"the {arm} hand's grasp point is {1000 * miss:.0f} mm from the mark (at most "
+            f"{1000 * CAPTURE_TOLERANCE_M:.0f} mm): move the hand onto the cube, or press 'Hand to the cube'"
+        )
     pitch, yaw = view.head
     with holder.lock:
         holder.scene.place_cube(view.cube_xy)
@@ -94,7 +107,7 @@ def capture_target(view: TeachView, session: Session, artifacts: ArtifactStore, 
     if not found.found:
         raise FormatError(f"the mouth camera does not see the mark: {found.reason}; turn the head towards the cube")
     target = Target(arm=arm, notes="captured in the 3D view", meta={"cube_xy": view.cube_xy.tolist()})
-    target.array = view.arm_posture(arm)
+    target.array = posture
     observation = Observation(cx=found.cx, cy=found.cy, head_pitch=pitch, head_yaw=yaw, detected=True)
     session.add(target)
     session.flush()
@@ -103,6 +116,18 @@ def capture_target(view: TeachView, session: Session, artifacts: ArtifactStore, 
     target.observations.append(observation)
     session.commit()
     return target.id
+
+
+def hand_to_cube(view: TeachView, arm: Arm) -> float:
+    """Put the arm's hand on the mark in the teacher's grasp style (grasp IK from where it is);
+    returns how far from the mark it got (m)."""
+    view.set_playing(False)
+    approach, hand_up = wb.grasp_style(arm)
+    result = solve_grasp_ik(
+        arm, wb.mark_centre(view.cube_xy), approach, hand_up, view.arm_posture(arm), approach_tol=APPROACH_TOL
+    )
+    view.set_arm(arm, result.q)
+    return result.position_error
 
 
 def grasp(view: TeachView, session: Session, artifacts: ArtifactStore, holder: SceneHolder, rng) -> dict:
@@ -122,7 +147,7 @@ def grasp(view: TeachView, session: Session, artifacts: ArtifactStore, holder: S
                 [Track(trial.chosen_arm, motion, "grasp")],
             )
         )  # type: ignore[arg-type]
-        view.playback.playing = True
+        view.set_playing(True)
     return {k: v for k, v in trial.__dict__.items() if k != "waypoints"}
 
 
@@ -199,6 +224,7 @@ def add_teaching_gui(
     with gui.add_folder("Teach"):
         gui_arm = gui.add_dropdown("Arm", list(ARMS), initial_value="left")
         gui_record = gui.add_checkbox("Record (50 Hz)", False)
+        gui_hand = gui.add_button("Hand to the cube")
         gui_capture = gui.add_button("Capture target")
         gui_cube = gui.add_button("Cube at random")
         gui_grasp = gui.add_button("Grasp (closed loop)")
@@ -217,6 +243,7 @@ def add_teaching_gui(
 
     @gizmo.on_update
     def _(_) -> None:
+        view.set_playing(False)
         arm = gui_arm.value
         approach, hand_up = wb.grasp_style(arm)
         target = np.asarray(gizmo.position) - TORSO
@@ -242,6 +269,7 @@ def add_teaching_gui(
             return
         with view.lock:
             if gui_record.value:
+                view.set_playing(False)
                 view.record_arm, view.recording = gui_arm.value, []
                 say("recording…")
                 return
@@ -252,6 +280,12 @@ def add_teaching_gui(
         with sessions() as session:
             demo_id = save_recording(session, view.record_arm, np.array(samples), 50.0)
         say(f"saved demo {demo_id} ({len(samples)} samples at 50 Hz)")
+
+    @gui_hand.on_click
+    def _(_) -> None:
+        miss = hand_to_cube(view, gui_arm.value)
+        place_gizmo()
+        say(f"the {gui_arm.value} hand is {1000 * miss:.1f} mm from the mark: capture the target, or adjust")
 
     @gui_capture.on_click
     def _(event) -> None:

@@ -163,11 +163,23 @@ class TeachView:
             start_point, end_point = grasp_path(first.arm, first.samples[[0, -1]])
             self.server.scene.add_icosphere("/replay/start", radius=0.01, color=(0, 160, 0), position=start_point)
             self.server.scene.add_icosphere("/replay/end", radius=0.01, color=(0, 0, 200), position=end_point)
-            self.playback = Playback(max(len(t.samples) for t in shown.tracks), shown.rate_hz)
+            self.playback = Playback(
+                max(len(t.samples) for t in shown.tracks),
+                shown.rate_hz,
+                speed=self.playback.speed,
+                loop=self.gui_loop.value,
+            )
+            self.gui_play.value = False  # a new replay starts paused, and the panel says so
             self.gui_time.max = max(self.playback.duration_s, 0.01)
             self.gui_title.content = f"**Showing:** {shown.title}"
             self._show_sample(0)
         return shown.summary()
+
+    def set_playing(self, playing: bool) -> None:
+        """Play or pause the replay; the panel's Play box is the one truth of which it is."""
+        with self.lock:
+            self.playback.playing = playing and self.shown is not None
+            self.gui_play.value = self.playback.playing
 
     def _show_sample(self, index: int) -> None:
         if self.shown is None:
@@ -187,6 +199,8 @@ class TeachView:
             if self.shown is not None and self.playback.playing:
                 self._show_sample(self.playback.advance(dt))
                 self.gui_time.value = self.playback.time_s
+                if not self.playback.playing:  # the end, without Loop: untick Play
+                    self.gui_play.value = False
             if self.recording is None:
                 return
             if not self.recording or now - self._next_record > RECORD_PERIOD_S:
@@ -321,6 +335,7 @@ class TeachView:
             value = float(self.gui_joints[name].value)
             if abs(self.posture[name] - value) < 1e-9:
                 return
+            self.set_playing(False)  # the user took the robot over: the replay must not fight them
             self.posture[name] = value
             if name in ("HeadPitch", "HeadYaw"):
                 self.head = (self.posture["HeadPitch"], self.posture["HeadYaw"])

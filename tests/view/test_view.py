@@ -75,7 +75,8 @@ def test_the_view_replays_at_the_trajectorys_rate(trained, stepped_view):
     demo = client.get("/api/demos", params={"limit": 1}).json()["data"][0]
     with client.app.state.sessions() as session:
         stepped_view.show(demo_shown(session, demo["id"]))
-    stepped_view.playback.playing = True
+    stepped_view.set_playing(True)
+    assert stepped_view.gui_play.value  # the panel shows what plays
     for now in STEPS:
         stepped_view.step(now)
     assert stepped_view.playback.time_s == 1.0 and stepped_view.playback.index == 50  # 1 s at 50 Hz
@@ -159,3 +160,49 @@ def test_the_bench_map_and_teach_here_next_in_the_view(trained):
     refused = client.post("/api/view/cube", json={"x": 2.0, "y": 0.0})
     assert refused.status_code == 422 and "off the bench" in refused.json()["detail"]
     assert client.app.state.view.cube_xy.tolist() == [first["x"], first["y"]]  # unchanged
+
+
+def test_without_loop_the_replay_stops_at_its_end_and_play_unticks(trained, stepped_view):
+    client, _ = trained
+    demo = client.get("/api/demos", params={"limit": 1}).json()["data"][0]
+    with client.app.state.sessions() as session:
+        stepped_view.show(demo_shown(session, demo["id"]))
+    stepped_view.gui_loop.value = False
+    stepped_view.gui_play.value = True  # as a click on Play does
+    assert stepped_view.playback.playing
+    duration = stepped_view.playback.duration_s
+    for now in (0.0, duration / 2, duration + 1.0):
+        stepped_view.step(now)
+    assert not stepped_view.playback.playing and not stepped_view.gui_play.value
+    stepped_view.set_playing(True)
+    stepped_view.gui_joints["LShoulderPitch"].value = 0.3  # the user moves a joint: the replay yields
+    assert not stepped_view.playback.playing and not stepped_view.gui_play.value
+
+
+def test_capture_target_needs_the_hand_on_the_mark_and_stores_the_head_the_sliders_show(trained, stepped_view):
+    from server.formats import FormatError
+    from server.robot import workbench as wb
+    from server.view.actions import capture_target, hand_to_cube
+
+    client, _ = trained
+    state = client.app.state
+    view = stepped_view
+    view.cube_xy = wb.PLACEMENTS[8].copy()  # the left arm's side
+    demo = client.get("/api/demos", params={"limit": 1}).json()["data"][0]
+    with state.sessions() as session:
+        view.show(demo_shown(session, demo["id"]))
+    view.set_playing(True)
+    targets_before = client.get("/api/targets").json()["count"]
+    with state.sessions() as session, pytest.raises(FormatError, match="mm from the mark"):
+        capture_target(view, session, state.artifacts, state.scene, "left")  # the arm at rest
+    assert not view.playback.playing and client.get("/api/targets").json()["count"] == targets_before
+
+    assert hand_to_cube(view, "left") < 0.001
+    view.gui_joints["HeadPitch"].value = 0.4
+    view.gui_joints["HeadYaw"].value = 0.3
+    with state.sessions() as session:
+        target_id = capture_target(view, session, state.artifacts, state.scene, "left")
+    target = client.get(f"/api/targets/{target_id}").json()
+    (observation,) = target["observations"]
+    assert (observation["head_pitch"], observation["head_yaw"]) == (0.4, 0.3)
+    np.testing.assert_allclose(target["joints"], view.arm_posture("left"))
