@@ -35,6 +35,11 @@ class SafetyReport:
         }
 
 
+def speed_limits(arm: Arm) -> np.ndarray:
+    """``(5,)`` rad/s: the fraction of the motors' velocity limits a motion may use."""
+    return np.array([j.velocity for j in arm_chain(arm).revolute]) * SPEED_FRACTION
+
+
 def check_trajectory(arm: Arm, waypoints: np.ndarray, duration_s: float) -> tuple[np.ndarray, SafetyReport]:
     """Filter ``waypoints`` ``(S,5)`` to be played evenly over ``duration_s``.
 
@@ -56,7 +61,7 @@ def check_trajectory(arm: Arm, waypoints: np.ndarray, duration_s: float) -> tupl
         return waypoints, SafetyReport(False, duration_s, reasons=reasons)
     clipped = {names[j]: float(excess[j]) for j in np.flatnonzero(excess > 0)}
     safe = np.clip(waypoints, lower, upper)
-    speed_limit = np.array([j.velocity for j in arm_chain(arm).revolute]) * SPEED_FRACTION
+    speed_limit = speed_limits(arm)
     needed = (np.abs(np.diff(safe, axis=0)) / speed_limit).max() * (len(safe) - 1)
     if needed > duration_s:
         return safe, SafetyReport(True, float(needed), clipped, stretched_from_s=duration_s)

@@ -22,11 +22,11 @@ from server.learning.coverage import teach_next
 from server.learning.dataset import observation_features
 from server.learning.evaluate import EXECUTION_RATE_HZ, grasp_once, off_grid_placements
 from server.learning.pipeline import held_out_indices
-from server.learning.safety import timed
+from server.learning.safety import speed_limits, timed
 from server.learning.template import motion_span, resample
 from server.robot import workbench as wb
 from server.robot.demonstrator import APPROACH_TOL
-from server.robot.kinematics import ARMS, Arm, arm_fk, solve_grasp_ik
+from server.robot.kinematics import ARMS, Arm, arm_fk, arm_joint_names, solve_grasp_ik
 from server.robot.sim import SceneHolder
 from server.robot.vision import detect_mark, encode_png
 from server.trained import NoModel, generator_of, serving_policy, serving_row, serving_selector
@@ -35,10 +35,29 @@ from server.view.view import PALETTE, Shown, TeachView, Track, grasp_path
 from storage.artifacts import ArtifactStore
 from storage.models import Dataset, Demo, Model, Observation, Target, Template
 
+HOLD_KEPT_S = 0.2  # of the stillness before and after the motion, kept when a recording is saved
+
 
 def save_recording(session: Session, arm: Arm, samples: np.ndarray, rate_hz: float) -> int:
-    """Store samples ``(T,5)`` captured in the view as a demo (source ``sim``); returns its id."""
-    return save_samples_as_demo(session, arm, samples, rate_hz, "sim").id
+    """Store samples ``(T,5)`` captured in the view as a demo (source ``sim``); returns its id.
+
+    The holds before the arm starts and after it stops are trimmed to HOLD_KEPT_S; a motion faster
+    than the safety filter's joint speeds is kept but tagged ``too-fast``, with the joint named.
+    FormatError when the arm never moved."""
+    if len(samples) < 2 or np.ptp(samples, axis=0).max() < 1e-3:
+        raise FormatError("nothing to save: the arm did not move while recording")
+    start, end = motion_span(samples, rate_hz)
+    margin = round(HOLD_KEPT_S * rate_hz)
+    samples = samples[max(0, start - margin) : min(len(samples), end + margin + 1)]
+    speeds = np.abs(np.diff(samples, axis=0)).max(axis=0) * rate_hz
+    over = np.flatnonzero(speeds > speed_limits(arm) * 1.001)
+    demo = save_samples_as_demo(session, arm, samples, rate_hz, "sim")
+    if len(over):
+        joint = arm_joint_names(arm)[over[0]]
+        demo.tags = [*demo.tags, "too-fast"]
+        demo.notes = f"{joint} reached {speeds[over[0]]:.2f} rad/s (limit {speed_limits(arm)[over[0]]:.2f})"
+        session.commit()
+    return demo.id
 
 
 class WriteAccess:
@@ -249,7 +268,7 @@ def add_teaching_gui(
         target = np.asarray(gizmo.position) - TORSO
         result = solve_grasp_ik(arm, target, approach, hand_up, view.arm_posture(arm), approach_tol=APPROACH_TOL)
         if result.position_error < 0.02:  # follow as far as the arm reaches; limits are kept by the IK
-            view.set_arm(arm, result.q)
+            view.move_arm_towards(arm, result.q)
         else:
             say(f"out of reach: {1000 * result.position_error:.0f} mm short")
 
@@ -274,12 +293,13 @@ def add_teaching_gui(
                 say("recording…")
                 return
             samples, view.recording = view.recording or [], None
-        if len(samples) < 2:
-            say("too short to save")
-            return
-        with sessions() as session:
-            demo_id = save_recording(session, view.record_arm, np.array(samples), 50.0)
-        say(f"saved demo {demo_id} ({len(samples)} samples at 50 Hz)")
+        try:
+            with sessions() as session:
+                demo_id = save_recording(session, view.record_arm, np.array(samples), 50.0)
+                demo = session.get(Demo, demo_id)
+                say(f"saved demo {demo_id} ({demo.sample_count} samples at 50 Hz, holds trimmed) {demo.notes}")
+        except FormatError as error:
+            say(str(error))
 
     @gui_hand.on_click
     def _(_) -> None:

@@ -12,6 +12,7 @@ import viser
 from server.learning.coverage import BenchMap
 from server.learning.evaluate import end_effector_errors_mm
 from server.learning.hand_selector import HandSelector
+from server.learning.safety import speed_limits
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, project
 from server.robot.kinematics import ARMS, Arm, arm_fk, arm_joint_names, arm_limits, head_limits, rest_posture
@@ -92,6 +93,9 @@ class TeachView:
         self.shown: Shown | None = None
         self.playback = Playback(1, 50.0)
         self.recording: list[np.ndarray] | None = None
+        # Where dragging the hand asks each arm to go; the clock moves it there at a safe speed, so
+        # a gizmo that updates a few times a second still records a smooth 50 Hz motion.
+        self.arm_goal: dict[str, np.ndarray] = {}
         self.record_arm: Arm = "left"
         self._last_step: float | None = None
         self._next_record = 0.0
@@ -109,9 +113,27 @@ class TeachView:
         return np.array([self.posture[n] for n in arm_joint_names(arm)])
 
     def set_arm(self, arm: Arm, q: np.ndarray) -> None:
+        """Put the arm at ``q`` ``(5,)`` at once (clipped to its limits)."""
         lower, upper = arm_limits(arm)
         with self.lock:
+            self.arm_goal.pop(arm, None)
             self.posture.update(zip(arm_joint_names(arm), np.clip(q, lower, upper), strict=True))
+            self._apply()
+
+    def move_arm_towards(self, arm: Arm, q: np.ndarray) -> None:
+        """Ask the arm to go to ``q`` ``(5,)``; each ``step`` moves it there at most at the safety
+        filter's joint speeds."""
+        lower, upper = arm_limits(arm)
+        with self.lock:
+            self.arm_goal[arm] = np.clip(np.asarray(q, float), lower, upper)
+
+    def _approach_goals(self, dt: float) -> None:
+        for arm, goal in list(self.arm_goal.items()):
+            here = self.arm_posture(arm)
+            step = np.clip(goal - here, -speed_limits(arm) * dt, speed_limits(arm) * dt)
+            self.posture.update(zip(arm_joint_names(arm), here + step, strict=True))
+            if np.array_equal(here + step, goal):
+                del self.arm_goal[arm]
             self._apply()
 
     def set_head(self, pitch: float, yaw: float) -> None:
@@ -196,6 +218,7 @@ class TeachView:
         with self.lock:
             dt = 0.0 if self._last_step is None else now - self._last_step
             self._last_step = now
+            self._approach_goals(dt)
             if self.shown is not None and self.playback.playing:
                 self._show_sample(self.playback.advance(dt))
                 self.gui_time.value = self.playback.time_s

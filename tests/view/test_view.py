@@ -3,6 +3,7 @@ import pytest
 import viser
 
 from server.live import free_port
+from server.robot.kinematics import arm_limits
 from server.view.actions import demo_shown, save_recording
 from server.view.view import TeachView
 from tests.api.conftest import make_client
@@ -206,3 +207,42 @@ def test_capture_target_needs_the_hand_on_the_mark_and_stores_the_head_the_slide
     (observation,) = target["observations"]
     assert (observation["head_pitch"], observation["head_yaw"]) == (0.4, 0.3)
     np.testing.assert_allclose(target["joints"], view.arm_posture("left"))
+
+
+def test_dragging_the_hand_records_a_smooth_motion_with_its_holds_trimmed(trained, stepped_view):
+    from server.learning.safety import speed_limits
+
+    client, _ = trained
+    view = stepped_view
+    rest = view.arm_posture("left")
+    far = rest + np.array([-0.6, 0.3, 0.0, -0.4, 0.2])
+    with view.lock:
+        view.record_arm, view.recording = "left", []
+    ticks = [k / 50 for k in range(251)]  # 5 s of the 50 Hz clock
+    for now in ticks:
+        if now == 1.0:
+            view.move_arm_towards("left", far)  # a gizmo update far away: one jump of the IK target
+        view.step(now + 0.001)
+    with view.lock:
+        samples, view.recording = np.array(view.recording), None
+    speeds = np.abs(np.diff(samples, axis=0)) * 50
+    assert np.all(speeds <= speed_limits("left") * (1 + 1e-9))  # no spike: at most the safe speed
+    np.testing.assert_allclose(samples[-1], np.clip(far, *arm_limits("left")))
+    with client.app.state.sessions() as session:
+        demo_id = save_recording(session, "left", samples, 50.0)
+    demo = client.get(f"/api/demos/{demo_id}").json()
+    assert "too-fast" not in demo["tags"]
+    # 1 s of stillness before the drag and ~2 s after it: 0.2 s of each kept
+    assert demo["sample_count"] < len(samples) - 100
+    kept = np.array(demo_samples(client, demo))
+    assert np.ptp(kept[:5], axis=0).max() < 1e-9 and np.ptp(kept[-5:], axis=0).max() < 1e-9
+
+
+def test_a_jump_in_a_recording_is_kept_but_tagged_too_fast(trained):
+    client, _ = trained
+    samples = np.tile(np.array([1.5, 0.15, -1.2, -0.5, 0.0]), (100, 1))
+    samples[50:] += np.array([0.0, 0.0, 0.0, 0.4, 0.0])  # a slider dragged: 0.4 rad in one tick
+    with client.app.state.sessions() as session:
+        demo_id = save_recording(session, "left", samples, 50.0)
+    demo = client.get(f"/api/demos/{demo_id}").json()
+    assert "too-fast" in demo["tags"] and "LElbowRoll" in demo["notes"]
