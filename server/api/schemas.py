@@ -46,13 +46,14 @@ class DemoUpdate(BaseModel):
 
 
 Tag = Annotated[str, Field(min_length=1, max_length=64)]
+RowId = Annotated[int, Field(ge=1, le=2**63 - 1)]  # what the database's integer ids can hold
 
 
 class DemosBulkUpdate(BaseModel):
     """One change to many demos at once, all or nothing: tags are added and removed (never
     replaced), so demos on other pages keep the tags they had."""
 
-    ids: list[int] = Field(min_length=1, max_length=10_000)
+    ids: list[RowId] = Field(min_length=1, max_length=10_000)
     status: DemoStatus | None = None
     add_tags: list[Tag] = Field(default_factory=list, max_length=50)
     remove_tags: list[Tag] = Field(default_factory=list, max_length=50)
@@ -63,7 +64,7 @@ class DemosBulkResult(BaseModel):
 
 
 class SegmentProposalsRequest(BaseModel):
-    demo_ids: list[int] | None = Field(None, max_length=2000)  # default: every demo without segments
+    demo_ids: list[RowId] | None = Field(None, max_length=2000)  # default: every demo without segments
 
 
 class SegmentProposalsPublic(BaseModel):

@@ -128,7 +128,8 @@ def validate_params(kind: str, params: dict[str, Any]) -> dict[str, Any]:
 class Report(Protocol):
     """Progress 0..1, a message and (for training) an epoch's metrics; ``check`` raises on cancel."""
 
-    def __call__(self, fraction: float, message: str, epoch: EpochReport | None) -> None: ...
+    def __call__(self, fraction: float, message: str, epoch: EpochReport | None, series: str = "") -> None:
+        """``series`` names the curve an epoch belongs to (one per trained model)."""
 
     def check(self) -> None: ...
 
@@ -247,10 +248,11 @@ def _train_models(session: Session, work: Workspace, params: dict, report: Repor
 
         def on_epoch(epoch: EpochReport, i=i, arm=arm) -> None:
             share = (i + epoch.epoch / epoch.max_epochs) / len(arms)
-            report(
-                lo + (hi - lo) * share, f"{arm} {job.kind}: epoch {epoch.epoch}, val {epoch.validation_loss:.4f}", epoch
-            )
+            message = f"{arm} {job.kind}: epoch {epoch.epoch}, val {epoch.validation_loss:.4f}"
+            report(lo + (hi - lo) * share, message, epoch, series=f"{arm} {job.kind}")
 
+        what = f"grasps synthesised every {job.synthesise_mm:g} mm, " if job.synthesise_mm else ""
+        report(lo + (hi - lo) * i / len(arms), f"{arm}: template and training set ({what}{job.rows:,} rows)", None)
         generator, meta = train_arm_generator(arm_data_from_db(session, arm), job, config, on_epoch, report.check)
         relative = f"{work.relative}/{arm}-{job.kind}-{job.source}-{job.input_mode}.pt"
         sha = save_generator(work.artifacts.path(relative), generator, meta)

@@ -72,7 +72,7 @@ class JobReporter:
         if self.job.cancel_requested:
             raise JobCancelled
 
-    def __call__(self, fraction: float, message: str, epoch) -> None:
+    def __call__(self, fraction: float, message: str, epoch, series: str = "") -> None:
         self.check()
         job = self.job
         job.progress, job.message = float(min(1.0, max(0.0, fraction))), message
@@ -80,6 +80,7 @@ class JobReporter:
             job.metrics = [
                 *job.metrics,
                 {
+                    "series": series,
                     "epoch": epoch.epoch,
                     "train_loss": epoch.train_loss,
                     "validation_loss": epoch.validation_loss,

@@ -151,8 +151,16 @@ def hand_to_cube(view: TeachView, arm: Arm) -> float:
 
 def grasp(view: TeachView, session: Session, artifacts: ArtifactStore, holder: SceneHolder, rng) -> dict:
     """The closed loop on the cube where the view has it; the executed motion is then replayed."""
-    selector, _ = serving_selector(session, artifacts)
-    policies = {arm: serving_policy(session, artifacts, arm)[0] for arm in ARMS}
+    selector, selector_row = serving_selector(session, artifacts)
+    served = {arm: serving_policy(session, artifacts, arm) for arm in ARMS}
+    policies = {arm: policy for arm, (policy, _) in served.items()}
+    models = ", ".join(
+        [f"SVM #{selector_row.id}"]
+        + [
+            f"{arm} {row.kind} #{row.id}{' (accepted)' if row.decision == 'accepted' else ''}"
+            for arm, (_, row) in served.items()
+        ]
+    )
     with holder.lock:
         trial = grasp_once(holder.scene, view.camera, selector, policies, view.cube_xy, False, rng)
         holder.scene.rest_arms()
@@ -167,7 +175,7 @@ def grasp(view: TeachView, session: Session, artifacts: ArtifactStore, holder: S
             )
         )  # type: ignore[arg-type]
         view.set_playing(True)
-    return {k: v for k, v in trial.__dict__.items() if k != "waypoints"}
+    return {**{k: v for k, v in trial.__dict__.items() if k != "waypoints"}, "models": models}
 
 
 def demo_shown(session: Session, demo_id: int) -> Shown:
@@ -241,6 +249,7 @@ def add_teaching_gui(
         gui_refresh = gui.add_button("Refresh list")
         gui_show = gui.add_button("Show")
     with gui.add_folder("Teach"):
+        gui_status = gui.add_markdown("")  # first, so what a button says is never below the fold
         gui_arm = gui.add_dropdown("Arm", list(ARMS), initial_value="left")
         gui_record = gui.add_checkbox("Record (50 Hz)", False)
         gui_hand = gui.add_button("Hand to the cube")
@@ -250,8 +259,12 @@ def add_teaching_gui(
         gui_regions = gui.add_button("Decision regions")
         gui_map = gui.add_button("Bench map + teach here next")
         gui_cube_next = gui.add_button("Cube at suggestion")
-        gui_status = gui.add_markdown("")
-    gizmo = view.server.scene.add_transform_controls("/hand_gizmo", scale=0.12, disable_rotations=True)
+    gizmo = view.server.scene.add_transform_controls(
+        "/hand_gizmo",
+        scale=0.12,
+        disable_rotations=True,
+        position=grasp_path("left", view.arm_posture("left")[None])[0],  # on the hand from the start
+    )
 
     def place_gizmo() -> None:
         arm = gui_arm.value
@@ -320,8 +333,9 @@ def add_teaching_gui(
 
     @gui_cube.on_click
     def _(_) -> None:
-        view.cube_xy = off_grid_placements(1, rng)[0]
-        place_cube(view.server, view.cube_xy)
+        x, y = off_grid_placements(1, rng)[0]
+        move_cube(view, float(x), float(y))
+        say(f"cube at x {1000 * x:.0f} mm, y {1000 * y:.0f} mm ({wb.arm_for_side(y)} side), marked in red")
 
     @gui_grasp.on_click
     def _(_) -> None:
@@ -330,7 +344,7 @@ def add_teaching_gui(
                 result = grasp(view, session, artifacts, holder, rng)
             say(
                 f"{'reached' if result['success'] else 'missed'} with the {result['chosen_arm']} arm: "
-                f"{result['distance_mm'] or float('nan'):.1f} mm {result['note']}"
+                f"{result['distance_mm'] or float('nan'):.1f} mm {result['note']} ({result['models']})"
             )
         except NoModel as error:
             say(str(error))
@@ -339,7 +353,11 @@ def add_teaching_gui(
     def _(_) -> None:
         try:
             with sessions() as session:
-                say(str(show_regions(view, session, artifacts)))
+                counts = show_regions(view, session, artifacts)
+            say(
+                f"SVM #{counts['model_id']} for these head angles: blue = left arm ({counts['left']} points), "
+                f"orange = right arm ({counts['right']}); diamonds: its training observations"
+            )
         except (NoModel, ValueError) as error:
             say(str(error))
 
@@ -436,10 +454,10 @@ def show_bench_map(view: TeachView, session: Session, artifacts: ArtifactStore, 
 
 def show_regions(view: TeachView, session: Session, artifacts: ArtifactStore) -> dict:
     """The serving SVM's regions on the bench for the current head angles, with its training points."""
-    selector, _ = serving_selector(session, artifacts)
+    selector, row = serving_selector(session, artifacts)
     counts = view.show_decision_regions(selector)
     datas = [arm_data_from_db(session, arm) for arm in ARMS]
     points = np.concatenate([observation_features(d.observations, "bench", d.camera) for d in datas])
     labels = np.concatenate([np.full(len(d.observations), i) for i, d in enumerate(datas)])
     view.show_training_points(points, labels)
-    return counts
+    return {**counts, "model_id": row.id}

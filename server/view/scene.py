@@ -78,5 +78,5 @@ def place_camera_frustum(server: viser.ViserServer, head_pitch: float, head_yaw:
 
 
 def set_initial_camera(server: viser.ViserServer) -> None:
-    server.initial_camera.position = (1.25, 0.85, 1.35)
+    server.initial_camera.position = (0.95, 0.6, 1.25)  # close enough to see the hand and the mark
     server.initial_camera.look_at = (0.22, 0.0, 0.85)

@@ -30,6 +30,7 @@ from server.view.scene import (
 PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
 FRAME_S = 1 / 30
 RECORD_PERIOD_S = 1 / 50.0  # the thesis's 50 Hz, on a fixed clock
+SLIDER_DECIMALS = 3  # what the joint sliders show: a milliradian
 
 
 @dataclass
@@ -148,7 +149,7 @@ class TeachView:
             place_camera_frustum(self.server, *self.head, self.camera)
             for name, value in self.posture.items():
                 if name in self.gui_joints:
-                    self.gui_joints[name].value = float(value)
+                    self.gui_joints[name].value = round(float(value), SLIDER_DECIMALS)
 
     # --- replay --------------------------------------------------------------------------------
 
@@ -159,6 +160,7 @@ class TeachView:
         with self.lock, self.server.atomic():
             if self.shown is not None:
                 self.server.scene.remove_by_name("/replay")
+            self.server.scene.remove_by_name("/regions")  # a new Show starts from a clean bench
             self.shown = shown
             for i, track in enumerate(shown.tracks):
                 path = grasp_path(track.arm, track.samples)
@@ -269,6 +271,9 @@ class TeachView:
             self.server.scene.add_point_cloud(
                 "/regions", world[visible], colours[visible].astype(np.uint8), point_size=0.006, point_shape="square"
             )
+            edge = np.array([wb.BENCH_X_RANGE[1], 0.0, world[0, 2] + 0.02])
+            self.server.scene.add_label("/regions/legend_left", "blue: left arm", position=edge + (0, 0.3, 0))
+            self.server.scene.add_label("/regions/legend_right", "orange: right arm", position=edge - (0, 0.3, 0))
         return {
             "visible_points": int(visible.sum()),
             "left": int((labels == 0).sum()),
@@ -342,21 +347,23 @@ class TeachView:
                     self._show_sample(self.playback.index)
 
         self.gui_joints: dict[str, viser.GuiInputHandle] = {}
-        with gui.add_folder("Joints", expand_by_default=False):
+        step = 10**-SLIDER_DECIMALS
+        with gui.add_folder("Head (what the mouth camera sees)"):  # open: capturing a target needs it
             lower_h, upper_h = head_limits()
             for name, lo, hi in (("HeadPitch", lower_h[0], upper_h[0]), ("HeadYaw", lower_h[1], upper_h[1])):
-                self.gui_joints[name] = gui.add_slider(name, float(lo), float(hi), 0.01, float(self.posture[name]))
+                self.gui_joints[name] = gui.add_slider(name, float(lo), float(hi), step, float(self.posture[name]))
+        with gui.add_folder("Arm joints", expand_by_default=False):
             for arm in ARMS:
                 lower, upper = arm_limits(arm)
                 for name, lo, hi in zip(arm_joint_names(arm), lower, upper, strict=True):
-                    self.gui_joints[name] = gui.add_slider(name, float(lo), float(hi), 0.01, float(self.posture[name]))
+                    self.gui_joints[name] = gui.add_slider(name, float(lo), float(hi), step, float(self.posture[name]))
         for name, handle in self.gui_joints.items():
             handle.on_update(lambda _, name=name: self._slider_moved(name))
 
     def _slider_moved(self, name: str) -> None:
         with self.lock:
             value = float(self.gui_joints[name].value)
-            if abs(self.posture[name] - value) < 1e-9:
+            if abs(self.posture[name] - value) <= 0.5 * 10**-SLIDER_DECIMALS:  # our own rounded echo
                 return
             self.set_playing(False)  # the user took the robot over: the replay must not fight them
             self.posture[name] = value

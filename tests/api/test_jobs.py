@@ -51,6 +51,8 @@ def test_train_evaluate_predict_through_the_worker(tmp_path):
         done = wait_for(client, train["id"])
         assert done["status"] == "succeeded", done["log"]
         assert [m["epoch"] for m in done["metrics"]] == [1, 2, 1, 2]
+        assert [m["series"] for m in done["metrics"]] == ["left gru"] * 2 + ["right gru"] * 2  # a curve per arm
+        assert any("left: template and training set" in line for line in done["log"])
         assert wait_for(client, svm["id"])["status"] == "succeeded"
         ids = done["result"]["model_ids"] + wait_for(client, svm["id"])["result"]["model_ids"]
         events = client.get(f"/api/jobs/{train['id']}/events").text

@@ -33,10 +33,13 @@ export function linePlot(container, { x, series, xLabel = "", yLabel = "", width
       const lower = x.map((v, j) => `${px(v)},${py(s.lower[j])}`).reverse();
       el("polygon", { points: [...upper, ...lower].join(" "), fill: colour, opacity: 0.15 }, svg);
     }
-    const points = x.map((v, j) => `${px(v)},${py(s.values[j])}`).join(" ");
+    // Missing values (NaN) are left out: series of different lengths share one x axis.
+    const shown = x.map((v, j) => [v, s.values[j]]).filter(([, value]) => Number.isFinite(value));
+    const points = shown.map(([v, value]) => `${px(v)},${py(value)}`).join(" ");
     el("polyline", { points, fill: "none", stroke: colour, "stroke-width": 1.5 }, svg).appendChild(
       Object.assign(document.createElementNS(NS, "title"), { textContent: s.label }),
     );
+    if (shown.length < 3) for (const [v, value] of shown) el("circle", { cx: px(v), cy: py(value), r: 3, fill: colour }, svg);
   });
   const legend = document.createElement("div");
   legend.className = "legend";

@@ -77,9 +77,13 @@ function drawJob(job) {
     <h3>Log</h3><pre class="log mono">${(job.log ?? []).join("\n")}</pre>`;
   const metrics = job.metrics ?? [];
   if (metrics.length) {
-    const x = metrics.map((_, i) => i + 1);
-    linePlot($("#loss"), { x, xLabel: "epoch (all arms in order)", yLabel: "MSE", series: [
-      { label: "train loss", values: metrics.map((m) => m.train_loss) }, { label: "validation loss", values: metrics.map((m) => m.validation_loss) }] });
+    // One curve per trained model (each arm's), on one epoch axis.
+    const names = [...new Set(metrics.map((m) => m.series ?? "model"))];
+    const epochs = Math.max(...metrics.map((m) => m.epoch));
+    const x = Array.from({ length: epochs }, (_, i) => i + 1);
+    const curve = (name, key) => x.map((e) => metrics.find((m) => (m.series ?? "model") === name && m.epoch === e)?.[key] ?? NaN);
+    linePlot($("#loss"), { x, xLabel: "epoch", yLabel: "MSE", series: names.flatMap((name) => [
+      { label: `${name}: train`, values: curve(name, "train_loss") }, { label: `${name}: validation`, values: curve(name, "validation_loss") }]) });
   }
   $("#cancel")?.addEventListener("click", async () => { try { drawJob(await api(`/api/jobs/${job.id}/cancel`, { method: "POST" })); } catch (error) { toast(error.message, "error"); } });
   $("#delete-job")?.addEventListener("click", async () => {
