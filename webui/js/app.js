@@ -10,13 +10,28 @@ import * as view3d from "./pages/view3d.js";
 
 const PAGES = { demos, targets, pipeline, jobs, models, "3d": view3d, camera };
 
+const TITLES = { demos: "Demos", targets: "Targets", pipeline: "Pipeline", jobs: "Jobs", models: "Models", "3d": "3D view", camera: "Camera" };
+let current = { page: null, hash: "" };
+let routes = 0; // which navigation is the latest: a slower, older page must not report over it
+
 async function route() {
-  const [name, id] = (location.hash.replace(/^#\//, "") || "demos").split("/");
-  const page = PAGES[name] ?? demos;
+  const [path, query] = (location.hash.replace(/^#\//, "") || "demos").split("?");
+  const [asked, id] = path.split("/");
+  const name = asked in PAGES ? asked : "demos"; // an unknown route shows Demos, and says so in the nav
+  const page = PAGES[name];
+  // A page with unsaved edits may keep the user: then the address goes back to where they were.
+  if (current.page?.leave && current.page !== page && !current.page.leave()) {
+    history.replaceState(null, "", current.hash);
+    return;
+  }
+  current = { page, hash: location.hash };
+  const mine = ++routes;
+  document.title = `${TITLES[name]} · teachbench`;
   $$("#nav a").forEach((a) => a.classList.toggle("active", a.dataset.page === name));
   try {
-    await page.render($("#page"), id);
+    await page.render($("#page"), id, new URLSearchParams(query ?? ""));
   } catch (error) {
+    if (mine !== routes) return; // the user has moved on; this page's half-finished render is moot
     $("#page").innerHTML = "";
     const p = document.createElement("p");
     p.className = "error";

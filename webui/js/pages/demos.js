@@ -10,7 +10,16 @@ const PAGE = 25;
 // selected: demo id → the page offset it was ticked on, so the selection can say where it is.
 const state = { filters: {}, sort: "id", offset: 0, rows: [], count: 0, current: null, selected: new Map() };
 
-export async function render(root) {
+const FILTERS = ["arm", "status", "source", "task", "tag"];
+
+export async function render(root, _id, query = new URLSearchParams()) {
+  // The address holds the filters, sort, page and open demo: back, reload and links keep them.
+  state.filters = Object.fromEntries(FILTERS.map((k) => [k, query.get(k) ?? ""]));
+  state.sort = query.get("sort") ?? "id";
+  state.offset = Math.max(0, Number(query.get("offset")) || 0);
+  state.current = null;
+  state.dirty = false;
+  const wanted = Number(query.get("demo")) || null;
   root.innerHTML = html`
     <section class="wide">
       <div class="toolbar">
@@ -35,14 +44,16 @@ export async function render(root) {
         <div id="detail" class="detail"><p class="empty">Select a demo to see its joint curves and labels.</p></div>
       </div>
     </section>`;
-  for (const id of ["f-arm", "f-status", "f-source", "f-task", "f-tag", "f-sort"]) $(`#${id}`).addEventListener("change", () => {
-    state.filters = { arm: $("#f-arm").value, status: $("#f-status").value, source: $("#f-source").value, task: $("#f-task").value, tag: $("#f-tag").value };
+  for (const k of FILTERS) $(`#f-${k}`).value = state.filters[k];
+  $("#f-sort").value = state.sort;
+  for (const id of [...FILTERS.map((k) => `f-${k}`), "f-sort"]) $(`#${id}`).addEventListener("change", () => {
+    state.filters = Object.fromEntries(FILTERS.map((k) => [k, $(`#f-${k}`).value]));
     state.sort = $("#f-sort").value;
     state.offset = 0;
-    load();
+    load().then(followList);
   });
-  $("#prev").onclick = () => { state.offset = Math.max(0, state.offset - PAGE); load(); };
-  $("#next").onclick = () => { if (state.offset + PAGE < state.count) { state.offset += PAGE; load(); } };
+  $("#prev").onclick = () => { state.offset = Math.max(0, state.offset - PAGE); load().then(followList); };
+  $("#next").onclick = () => { if (state.offset + PAGE < state.count) { state.offset += PAGE; load().then(followList); } };
   $("#all").onchange = (e) => { for (const d of state.rows) e.target.checked ? state.selected.set(d.id, state.offset) : state.selected.delete(d.id); drawTable(); };
   $("#bulk-accept").onclick = () => bulk({ status: "accepted" });
   $("#bulk-reject").onclick = () => bulk({ status: "rejected" });
@@ -53,7 +64,32 @@ export async function render(root) {
   $("#propose").onclick = proposeSegments;
   setUpImport();
   document.onkeydown = keys;
+  window.onbeforeunload = (e) => (state.dirty ? e.preventDefault() : undefined);
   await load();
+  if (wanted) await select(wanted);
+  else await followList();
+}
+
+// The detail pane shows a demo of the list: the first one when the open one is not on this page.
+async function followList() {
+  if (state.rows.length && !state.rows.some((d) => d.id === state.current?.id)) await select(state.rows[0].id);
+}
+
+// Asked by the router before it leaves the page: unsaved label edits are not dropped silently.
+export function leave() {
+  if (!state.dirty) return true;
+  if (!confirm(`Demo ${state.current?.id} has unsaved label edits. Leave without saving them?`)) return false;
+  state.dirty = false;
+  return true;
+}
+
+function remember() {
+  const query = new URLSearchParams();
+  for (const [k, v] of Object.entries(state.filters)) if (v) query.set(k, v);
+  if (state.sort !== "id") query.set("sort", state.sort);
+  if (state.offset) query.set("offset", state.offset);
+  if (state.current) query.set("demo", state.current.id);
+  history.replaceState(null, "", `#/demos${query.size ? `?${query}` : ""}`);
 }
 
 async function load() {
@@ -64,7 +100,7 @@ async function load() {
     state.rows = page.data;
     state.count = page.count;
     drawTable();
-    if (!state.current && state.rows.length) select(state.rows[0].id);
+    remember();
   } catch (error) {
     toast(error.message, "error");
   }
@@ -99,9 +135,14 @@ function drawBulk() {
 }
 
 async function select(id) {
+  if (state.current?.id !== id && !leave()) return;
+  state.selecting = id;
   try {
     const demo = await api(`/api/demos/${id}?max_points=${PLOT_POINTS}`);
+    if (state.selecting !== id) return; // a later click won: an answer that comes late must not undo it
     state.current = demo;
+    state.dirty = false;
+    remember();
     drawTable();
     drawDetail(demo);
   } catch (error) {
@@ -137,16 +178,21 @@ function drawDetail(demo) {
   form.notes.value = demo.notes;
   const segments = structuredClone(demo.segments);
   const plot = linePlot($("#joints-plot"), { x: t, series: JOINTS.map((name, j) => ({ label: name, values: demo.samples.map((q) => q[j]) })), xLabel: "time (s)", yLabel: "rad" });
-  const listSegments = () => ($("#seg-list").textContent = describe(segments));
+  const listSegments = (changed) => { // the editor passes the segments when the user changed them
+    $("#seg-list").textContent = describe(segments);
+    if (changed) state.dirty = true;
+  };
   const redraw = segmentEditor(plot, segments, () => $("#seg-name").value || prompt("Segment name:") || "segment", listSegments);
   listSegments();
   linePlot($("#speed-plot"), { x: t, series: [{ label: "joint speed (rad/s)", values: speed, colour: "#555" }], height: 110, xLabel: "time (s)" });
+  form.addEventListener("input", () => (state.dirty = true));
   form.onsubmit = async (e) => {
     e.preventDefault();
     const body = { status: form.status.value, arm: form.arm.value, task: form.task.value, notes: form.notes.value,
       tags: form.tags.value.split(",").map((s) => s.trim()).filter(Boolean), segments };
     try {
       await api(`/api/demos/${demo.id}`, { method: "PATCH", body });
+      state.dirty = false;
       $("#save-msg").textContent = "saved";
       $("#save-msg").className = "ok";
       await load();
@@ -163,7 +209,7 @@ function drawDetail(demo) {
       // Into the editor: drag to add, click to remove, then "Save labels" keeps the result.
       segments.splice(0, segments.length, ...structuredClone(demo.proposed_segments));
       redraw();
-      listSegments();
+      listSegments(segments);
       $(".proposal").hidden = true;
       demo.proposed_segments = [];
     };
