@@ -12,7 +12,7 @@ from sqlalchemy import func, select
 from server.api.deps import ERRORS, SessionDep
 from server.api.schemas import JobCreate, JobDetail, JobPublic, JobsPublic
 from server.domain.errors import get_or_raise
-from server.jobs.kinds import DEFAULTS, PRESETS, choices_for, validate_params
+from server.jobs.kinds import BOUNDS, DEFAULTS, PRESETS, choices_for, estimate_seconds, validate_params
 from server.jobs.runner import TERMINAL
 from storage.models import Job
 
@@ -29,6 +29,13 @@ def submit_job(body: JobCreate, session: SessionDep) -> Job:
     return job
 
 
+@router.post("/estimate")
+def estimate_job(body: JobCreate) -> dict:
+    """How long the job would take on this kind of machine (seconds per stage and in total),
+    without starting it: for the UI to warn before a long one."""
+    return estimate_seconds(body.kind, validate_params(body.kind, body.params))
+
+
 @router.get("/kinds")
 def job_kinds() -> dict:
     """Each job kind's parameters with their defaults, the choices for those that have them, and
@@ -38,6 +45,7 @@ def job_kinds() -> dict:
             "defaults": defaults,
             "choices": {k: list(v) for k, v in choices_for(kind).items()},
             "presets": PRESETS if "preset" in defaults else {},
+            "bounds": {k: list(BOUNDS[k]) for k in defaults if k in BOUNDS},
         }
         for kind, defaults in DEFAULTS.items()
     }

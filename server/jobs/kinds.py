@@ -66,7 +66,7 @@ CHOICES = {
 
 # Inclusive bounds of every number a job takes: far beyond sensible values, short of absurd ones.
 BOUNDS: dict[str, tuple[float, float]] = {
-    "rows": (1, 2_000_000),
+    "rows": (100, 2_000_000),  # fewer rows than observations would leave grasps out
     "epochs": (1, 10_000),
     "batch_size": (1, 65_536),
     "learning_rate": (1e-7, 1.0),
@@ -80,6 +80,33 @@ BOUNDS: dict[str, tuple[float, float]] = {
 MAX_MODEL_IDS = 100
 
 
+# Rough costs on a 2-core machine like the one the bench ran on (``make bench``): the GRU trains
+# at ~20,000 rows per second per epoch (batch 512, 2 threads); the one-pass methods take 10-50 s
+# per arm; evaluating one generator ~25 s; one closed-loop trial ~0.3 s.
+RECURRENT_ROWS_PER_S = 20_000
+ONE_PASS_S = 45.0
+EVALUATION_S = 25.0
+TRIAL_S = 0.3
+
+
+def estimate_seconds(kind: str, params: dict[str, Any]) -> dict[str, float]:
+    """A validated job's rough duration on this kind of machine, by stage, and in total."""
+    arms = 1 if params.get("arm", "both") != "both" else 2
+    stages: dict[str, float] = {}
+    if kind in ("train", "pipeline") and params.get("model") != "svm":
+        recurrent = params["model"] in ("gru", "gru-m2m", "lstm")
+        per_arm = params["rows"] * params["epochs"] / RECURRENT_ROWS_PER_S if recurrent else ONE_PASS_S
+        stages["training"] = arms * per_arm
+    if kind == "augment":
+        stages["augmentation"] = arms * params["rows"] / 500_000
+    if kind in ("evaluate", "pipeline"):
+        generators = len(params.get("model_ids", [])) or arms
+        stages["evaluation"] = generators * EVALUATION_S
+        if params.get("closed_loop", True):
+            stages["closed loop"] = (24 + params["off_grid"]) * TRIAL_S
+    return {**stages, "total": sum(stages.values())}
+
+
 def choices_for(kind: str) -> dict[str, tuple[str, ...]]:
     """The allowed values of a job kind's choice parameters (a pipeline's ``model`` is a generator
     method: the pipeline always trains the SVM as well)."""
@@ -91,7 +118,7 @@ def choices_for(kind: str) -> dict[str, tuple[str, ...]]:
 
 def validate_params(kind: str, params: dict[str, Any]) -> dict[str, Any]:
     """The job's parameters with defaults filled in, every value's type and range checked;
-    FormatError (a ValueError) names a bad one."""
+    FormatError (a ValueError) names every bad one, "; "-separated."""
     defaults = DEFAULTS[kind]
     unknown = set(params) - set(defaults)
     if unknown:
@@ -101,28 +128,40 @@ def validate_params(kind: str, params: dict[str, Any]) -> dict[str, Any]:
         raise FormatError(f"params.preset: {preset!r:.100} is not one of {tuple(PRESETS)}")
     merged = {**defaults, **(PRESETS[preset] if "preset" in defaults else {}), **params}
     allowed = choices_for(kind)
+    problems = []
     for key, value in merged.items():
-        default = defaults[key]
-        if key in allowed:
-            if not isinstance(value, str) or value not in allowed[key]:
-                raise FormatError(f"params.{key}: {value!r:.100} is not one of {allowed[key]}")
-        elif isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise FormatError(f"params.{key}: must be true or false")
-        elif isinstance(default, int | float):
-            lo, hi = BOUNDS[key]
-            if not isinstance(value, int | float) or isinstance(value, bool) or not lo <= value <= hi:
-                raise FormatError(f"params.{key}: must be a number in {lo:g}..{hi:g}, got {value!r:.100}")
-            if isinstance(default, int) and value != int(value):
-                raise FormatError(f"params.{key}: must be a whole number, got {value!r}")
-            merged[key] = type(default)(value)
-        elif key == "model_ids" and (
-            not isinstance(value, list)
-            or len(value) > MAX_MODEL_IDS
-            or not all(isinstance(i, int) and not isinstance(i, bool) and 0 < i < 2**63 for i in value)
-        ):
-            raise FormatError(f"params.model_ids: must be a list of at most {MAX_MODEL_IDS} model ids")
+        problem = _problem(key, value, defaults[key], allowed)
+        if problem:
+            problems.append(f"params.{key}: {problem}")
+        elif isinstance(defaults[key], int | float) and not isinstance(defaults[key], bool):
+            merged[key] = type(defaults[key])(value)
+    if problems:
+        raise FormatError("; ".join(problems))
     return merged
+
+
+def _problem(key: str, value: Any, default: Any, allowed: dict[str, tuple[str, ...]]) -> str | None:
+    """What is wrong with one parameter's value, or None."""
+    if key in allowed:
+        return (
+            None if isinstance(value, str) and value in allowed[key] else f"{value!r:.100} is not one of {allowed[key]}"
+        )
+    if isinstance(default, bool):
+        return None if isinstance(value, bool) else "must be true or false"
+    if isinstance(default, int | float):
+        lo, hi = BOUNDS[key]
+        if not isinstance(value, int | float) or isinstance(value, bool) or not lo <= value <= hi:
+            return f"must be a number in {lo:g}..{hi:g}, got {value!r:.100}"
+        if isinstance(default, int) and value != int(value):
+            return f"must be a whole number, got {value!r}"
+        return None
+    if key == "model_ids" and (
+        not isinstance(value, list)
+        or len(value) > MAX_MODEL_IDS
+        or not all(isinstance(i, int) and not isinstance(i, bool) and 0 < i < 2**63 for i in value)
+    ):
+        return f"must be a list of at most {MAX_MODEL_IDS} model ids"
+    return None
 
 
 class Report(Protocol):

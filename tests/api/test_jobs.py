@@ -36,10 +36,29 @@ def test_job_params_are_validated_at_submission(client):
     assert client.post("/api/jobs", json={"kind": "train", "params": {"preset": "magic"}}).status_code == 422
     kinds = client.get("/api/jobs/kinds").json()
     assert kinds["pipeline"]["presets"]["thesis"]["rows"] == 150_528 and "preset" in kinds["train"]["choices"]
+    assert "svm" not in kinds["pipeline"]["choices"]["model"] and "gmr" in kinds["pipeline"]["choices"]["model"]
+    assert kinds["train"]["bounds"]["epochs"] == [1, 10_000]
     client.post(f"/api/jobs/{thesis['id']}/cancel")
     cancelled = client.post(f"/api/jobs/{job['id']}/cancel").json()
     assert cancelled["status"] == "cancelled"
     assert client.post(f"/api/jobs/{job['id']}/retry").json()["status"] == "queued"
+
+
+def test_every_bad_param_is_named_at_once_and_a_job_can_be_estimated_first(client):
+    refused = client.post(
+        "/api/jobs", json={"kind": "pipeline", "params": {"epochs": 2.5, "rows": 5, "off_grid": -1}}
+    )
+    detail = refused.json()["detail"]
+    assert refused.status_code == 422
+    assert "params.epochs: must be a whole number" in detail and "params.rows: must be a number in 100" in detail
+    assert "params.off_grid: must be a number in 0" in detail
+    assert "params.model" not in detail  # only the bad ones
+    assert client.get("/api/jobs").json()["count"] == 0  # nothing queued
+    quick = client.post("/api/jobs/estimate", json={"kind": "pipeline", "params": {"rows": 600, "epochs": 2}}).json()
+    thesis = client.post("/api/jobs/estimate", json={"kind": "pipeline", "params": {"preset": "thesis"}}).json()
+    assert quick["total"] < 180 < thesis["total"]  # the UI asks before starting the long one
+    assert thesis["training"] == 2 * 150_528 * 12 / 20_000 and set(thesis) >= {"evaluation", "closed loop", "total"}
+    assert client.get("/api/jobs").json()["count"] == 0  # estimating starts nothing
 
 
 def test_train_evaluate_predict_through_the_worker(tmp_path):

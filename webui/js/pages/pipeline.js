@@ -31,15 +31,20 @@ export async function render(root) {
   });
 }
 
-function field(name, value, choices) {
+const LONG_JOB_S = 180; // warn before starting a job the bench figures put above three minutes
+const FRACTIONAL = new Set(["synthesise", "max_minutes", "learning_rate"]); // whole-valued defaults that may take fractions
+
+function field(name, value, choices, bounds) {
   if (choices) return html`<label>${name} <select name="${name}">${raw(choices.map((v) => html`<option ${v === value ? "selected" : ""}>${v}</option>`).join(""))}</select></label>`;
   if (typeof value === "boolean") return html`<label>${name} <select name="${name}" data-type="boolean"><option ${value ? "selected" : ""}>true</option><option ${value ? "" : "selected"}>false</option></select></label>`;
-  return html`<label>${name} <input name="${name}" type="number" step="any" min="0" value="${value}" required></label>`;
+  const [lo, hi] = bounds ?? [0, ""];
+  const step = Number.isInteger(value) && !FRACTIONAL.has(name) ? 1 : "any";
+  return html`<label>${name} <input name="${name}" type="number" step="${step}" min="${lo}" max="${hi}" value="${value}" required><span class="field-error" data-for="${name}"></span></label>`;
 }
 
 function jobForm(kind, spec) {
   const names = Object.keys(spec.defaults).filter((name) => !HIDDEN.has(name));
-  const inputs = names.map((name) => field(name, spec.defaults[name], spec.choices[name]));
+  const inputs = names.map((name) => field(name, spec.defaults[name], spec.choices[name], spec.bounds?.[name]));
   return html`<form class="job" data-kind="${kind}"><h3>${LABELS[kind]}</h3>${raw(inputs.join(""))}
     <div class="buttons"><button class="primary">Launch ${kind}</button><span class="msg"></span></div></form>`;
 }
@@ -55,12 +60,27 @@ async function submit(e, form) {
     const input = form[name];
     params[name] = input.type === "number" ? Number(value) : input.dataset.type === "boolean" ? value === "true" : value;
   }
+  $$(".field-error", form).forEach((span) => (span.textContent = ""));
   try {
-    const job = await api("/api/jobs", { method: "POST", body: { kind: form.dataset.kind, params } });
+    const body = { kind: form.dataset.kind, params };
+    const estimate = await api("/api/jobs/estimate", { method: "POST", body });
+    if (estimate.total > LONG_JOB_S) {
+      const stages = Object.entries(estimate).filter(([k]) => k !== "total").map(([k, v]) => `${k} ${Math.round(v)} s`).join(", ");
+      if (!confirm(`This job should take about ${Math.round(estimate.total / 60)} min on this machine (${stages}). Start it?`)) return;
+    }
+    const job = await api("/api/jobs", { method: "POST", body });
     toast(`job ${job.id} queued`);
     location.hash = `#/jobs/${job.id}`;
   } catch (error) {
-    $(".msg", form).textContent = error.message; // the form keeps its values
+    // Every problem next to its field ("params.rows: …; params.epochs: …"); the form keeps its values.
+    const rest = [];
+    for (const part of error.message.split("; ")) {
+      const match = part.match(/^params\.(\w+): (.*)$/);
+      const span = match && $(`.field-error[data-for="${match[1]}"]`, form);
+      if (span) span.textContent = match[2];
+      else rest.push(part);
+    }
+    $(".msg", form).textContent = rest.join("; ") || "fix the fields marked in red";
     $(".msg", form).className = "msg error";
   }
 }
