@@ -18,6 +18,7 @@ from server.learning.coverage import teach_next  # noqa: E402
 from server.learning.evaluate import GraspTrial, ModelEvaluation, rate_table, trial_dicts  # noqa: E402
 from server.learning.hand_selector import FEATURES, HandSelector, decision_grid  # noqa: E402
 from server.robot import workbench as wb  # noqa: E402
+from server.robot.kinematics import arm_joint_names  # noqa: E402
 
 REPORT_SECTIONS = ("models", "comparisons", "hand_selector", "closed_loop")
 FIGURES = (
@@ -183,7 +184,8 @@ def _figure_generated_trajectories(report: Report):
         for j, ax in enumerate(row):
             ax.plot(steps, m.evaluation.example[:, :, j].T, color="tab:blue", alpha=0.5, lw=0.8)
             ax.axhline(m.evaluation.example_taught[j], color="tab:red", ls="--", lw=1)
-            ax.set_title(f"{m.arm} joint {j + 1}", fontsize=8)
+            ax.set_title(arm_joint_names(m.arm)[j], fontsize=8)
+            ax.set(xlabel="step", ylabel="rad" if j == 0 else None)
     fig.suptitle("20 trajectories from perturbed starts converging on the taught J_T (red)")
     return fig
 
@@ -259,18 +261,19 @@ def _figure_closed_loop(report: Report):
     if not report.trials:
         return None
     fig, ax = plt.subplots(figsize=(7, 3))
-    for t in report.trials:
-        ax.scatter(
-            t.cube_xy[1], t.cube_xy[0], marker="o" if t.on_grid else "^", c="tab:green" if t.success else "tab:red"
-        )
-    ax.scatter(wb.PLACEMENTS[:, 1], wb.PLACEMENTS[:, 0], marker="+", c="k", s=15, lw=0.5)
+    for on_grid, marker, where in ((True, "o", "grid"), (False, "^", "between")):
+        for success, colour, outcome in ((True, "tab:green", "reached"), (False, "tab:red", "missed")):
+            xy = np.array([t.cube_xy for t in report.trials if t.on_grid == on_grid and t.success == success])
+            if len(xy):
+                ax.scatter(xy[:, 1], xy[:, 0], marker=marker, c=colour, label=f"{where}, {outcome}")
+    ax.scatter(wb.PLACEMENTS[:, 1], wb.PLACEMENTS[:, 0], marker="+", c="k", s=15, lw=0.5, label="taught grid")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.invert_xaxis()
     on, off = (rate_table(report.trials)[where]["overall"] for where in ("on_grid", "off_grid"))
     ax.set(
         xlabel="bench y (m, left is +)",
         ylabel="bench x (m)",
-        title=f"closed loop: {on['successes']}/{on['trials']} on grid, {off['successes']}/{off['trials']} off "
-        "(● grid, ▲ off)",
+        title=f"closed loop: {on['successes']}/{on['trials']} on grid, {off['successes']}/{off['trials']} off",
     )
     return fig
 

@@ -62,7 +62,16 @@ def test_a_researchers_first_session(live_server, tmp_path):
             "() => [...document.querySelectorAll('img.figure')].every(i => i.complete && i.naturalWidth > 100)"
         )
         assert page.locator("img.figure").count() >= 6
+        expect(page.locator(".card h4").first).to_have_text("Trained on")
+        expect(page.locator(".card", has_text="Held-out grasps")).to_contain_text(" mm")
+        expect(page.locator(".teach-next li").first).to_contain_text("mm error")
         page.screenshot(path=tmp_path / "models.png", full_page=True)
+
+        # Accept this model with a note: the list marks it as the one predict serves.
+        page.fill(".decide .note", "first try")
+        page.click(".decide .accept")
+        expect(page.locator(".decide .verdict")).to_contain_text("accepted")
+        expect(page.locator("#models tbody")).to_contain_text("✓ accepted · serving")
 
         # Show the model's test set in 3D: the viewer opens with it loaded.
         page.click("button.show3d")

@@ -15,7 +15,7 @@ const FIGURES = [
 
 export async function render(root, modelId) {
   root.innerHTML = html`<section class="wide"><h2>Models</h2>
-    <table id="models"><thead><tr><th>compare</th><th>#</th><th>kind</th><th>arm</th><th>inputs</th><th>median mm</th><th>p90 mm</th><th>epochs</th><th>SVM CV</th><th>closed loop (grid / off)</th><th>decision</th><th></th></tr></thead><tbody></tbody></table>
+    <table id="models"><thead><tr><th>compare</th><th>#</th><th>kind</th><th>arm</th><th>inputs</th><th>rows</th><th>median mm</th><th>p90 mm</th><th>epochs</th><th>SVM CV</th><th>closed loop (grid / off)</th><th>decision</th><th></th></tr></thead><tbody></tbody></table>
     <div class="buttons"><button id="compare">Compare the ticked models</button></div>
     <div id="model-detail"></div></section>`;
   await loadList();
@@ -28,11 +28,46 @@ function verdict(m) {
   return [label, m.serving ? "serving" : ""].filter(Boolean).join(" · ");
 }
 
+// The closed loop as this model saw it: its own arm's trials (the selector: all of them).
 function loop(m) {
   const rates = m.metrics.closed_loop;
   if (!rates) return "";
-  const pct = (r) => (r.rate === null ? "–" : `${Math.round(100 * r.rate)}%`);
-  return `${pct(rates.on_grid.overall)} / ${pct(rates.off_grid.overall)}`;
+  const who = m.arm ?? "overall";
+  const count = (r) => (r.trials ? `${r.successes}/${r.trials}` : "–");
+  return `${count(rates.on_grid[who])} / ${count(rates.off_grid[who])}`;
+}
+
+const mm = (v) => (typeof v === "number" ? `${v.toFixed(1)} mm` : "–");
+
+// What a researcher reads first, per model: what it learnt from and how well it does, with units.
+function cards(m) {
+  const e = m.evaluation ?? {};
+  const p = m.params ?? {};
+  const x = m.metrics ?? {};
+  const card = (title, rows) => html`<div class="card"><h4>${title}</h4><table>${raw(rows.map(([k, v]) => html`<tr><th>${k}</th><td>${v ?? "–"}</td></tr>`).join(""))}</table></div>`;
+  if (!m.arm) {
+    return card("Hand selector (RBF SVM)", [["10-fold accuracy", x.cv_accuracy ? `${(100 * x.cv_accuracy).toFixed(1)}%` : null], ["C", x.best_c], ["γ", x.best_gamma], ["closed loop (grid / between)", loop(m)]]);
+  }
+  return [
+    card("Trained on", [
+      ["method", e.method ? `${e.method.summary} (${e.method.source})` : m.kind],
+      ["inputs", p.input_mode], ["preset", p.preset], ["rows", x.training_rows?.toLocaleString()],
+      ["grasps synthesised", p.synthesise ? `every ${p.synthesise} mm` : "none"], ["local templates", p.local_templates ? "yes" : "no"],
+      ["template", p.template], ["epochs", x.epochs], ["training time", x.train_seconds ? `${Math.round(x.train_seconds)} s` : null],
+      ["job", m.job_id ? html`#${m.job_id}` : null],
+    ]),
+    card("Held-out grasps (generator alone)", [["median", mm(e.end_effector_mm?.median)], ["p90", mm(e.end_effector_mm?.p90)], ["refined median", mm(e.refined?.end_effector_mm?.median)]]),
+    card("Over the bench", [
+      ["between taught: median / p90", `${mm(e.bench?.between_mm?.median)} / ${mm(e.bench?.between_mm?.p90)}`],
+      ["on the grid: median / p90", `${mm(e.bench?.grid_mm?.median)} / ${mm(e.bench?.grid_mm?.p90)}`],
+      ["refined, between: median / p90", `${mm(e.refined?.bench?.between_mm?.median)} / ${mm(e.refined?.bench?.between_mm?.p90)}`],
+    ]),
+    card("Robustness and smoothness", [
+      ["error growth, perturbed starts", mm(e.robustness?.median_growth_mm)], ["jerk vs the template", e.jerk_ratio ? `×${e.jerk_ratio.toFixed(2)}` : null],
+      ["limit violations", e.limit_violations ? `${e.limit_violations.trajectories} of ${e.limit_violations.of}` : null],
+    ]),
+    card(`Closed loop, ${m.arm} arm`, [["grid / between placements", loop(m) || "not run"]]),
+  ].join("");
 }
 
 async function loadList() {
@@ -40,11 +75,11 @@ async function loadList() {
     const models = (await api("/api/models")).data;
     $("#models tbody").innerHTML = models.length ? models.map((m) => {
       const e = m.metrics.end_effector_mm ?? {};
-      return html`<tr data-id="${m.id}"><td><input type="checkbox" class="pick" aria-label="compare model ${m.id}"></td><td>${m.id}</td><td>${m.kind}</td><td>${m.arm ?? "both"}</td><td>${m.params.input_mode ?? ""}</td>
+      return html`<tr data-id="${m.id}"><td><input type="checkbox" class="pick" aria-label="compare model ${m.id}"></td><td>${m.id}</td><td>${m.kind}</td><td>${m.arm ?? "both"}</td><td>${m.params.input_mode ?? ""}</td><td>${m.metrics.training_rows?.toLocaleString() ?? ""}</td>
         <td>${e.median?.toFixed(1) ?? ""}</td><td>${e.p90?.toFixed(1) ?? ""}</td><td>${m.metrics.epochs ?? ""}</td>
         <td>${m.metrics.cv_accuracy ? `${(100 * m.metrics.cv_accuracy).toFixed(1)}%` : ""}</td><td>${loop(m)}</td>
         <td>${verdict(m)}</td><td><a href="#/models/${m.id}">report</a> · <a href="/api/models/${m.id}/download">download</a></td></tr>`;
-    }).join("") : `<tr><td colspan="12" class="empty">No models yet: launch the pipeline from the Pipeline page.</td></tr>`;
+    }).join("") : `<tr><td colspan="13" class="empty">No models yet: launch the pipeline from the Pipeline page.</td></tr>`;
   } catch (error) {
     toast(error.message, "error");
   }
@@ -60,7 +95,8 @@ async function showModel(id, pane) {
         <input class="note" placeholder="note (why)" aria-label="decision note" value="${m.decision_note}">
         <button class="accept">Accept (predict uses it)</button> <button class="reject">Reject</button> <button class="withdraw">Withdraw verdict</button></div>
       <div class="teach-next"></div>
-      <table class="metrics">${raw(flatten(m.metrics).map(([k, v]) => html`<tr><th>${k}</th><td>${v}</td></tr>`).join(""))}</table>
+      <div class="cards">${raw(cards(m))}</div>
+      <details><summary>every stored metric</summary><table class="metrics">${raw(flatten(m.metrics).map(([k, v]) => html`<tr><th>${k}</th><td>${v}</td></tr>`).join(""))}</table></details>
       ${raw(figures.length ? figures.map(([name, title]) => html`<figure><figcaption>${title}</figcaption><img class="figure" src="/api/models/${m.id}/report/${name}.png" alt="${title}"></figure>`).join("") : `<p class="empty">No report yet: run an evaluate job (or the pipeline) for this model.</p>`)}</article>`;
     $$(".show3d", pane).forEach((b) => (b.onclick = () => showIn3d({ what: "model", id: Number(b.dataset.id), count: 20 }).catch((error) => toast(error.message, "error"))));
     const decide = (decision) => api(`/api/models/${m.id}`, { method: "PATCH", body: { decision, decision_note: $(".note", pane).value } })
@@ -138,7 +174,13 @@ async function compare() {
     ];
     pane.innerHTML = html`<article class="report"><h2>Comparison</h2>
       <table class="metrics compare-table"><thead><tr><th></th>${raw(models.map((m) => html`<th>#${m.id} ${m.kind}</th>`).join(""))}</tr></thead>
-      <tbody>${raw(rows.map(([name, ...values]) => html`<tr><th>${name}</th>${raw(values.map((v) => html`<td>${v}</td>`).join(""))}</tr>`).join(""))}</tbody></table>
+      <tbody>${raw(rows.map(([name, ...values]) => {
+        // The best of a measure (lowest: errors, growth, jerk, violations) in bold; a difference is what a comparison is for.
+        const numbers = values.filter((v) => typeof v === "number");
+        const lowerIsBetter = name.includes("mm") || name === "limit violations";
+        const best = lowerIsBetter && numbers.length > 1 ? Math.min(...numbers) : null;
+        return html`<tr><th>${name}</th>${raw(values.map((v) => (v === best ? html`<td><strong>${v}</strong></td>` : html`<td>${v}</td>`)).join(""))}</tr>`;
+      }).join(""))}</tbody></table>
       <div class="compare">${raw(models.filter((m) => m.figures.includes("bench_error_map.png")).map((m) => html`<figure><figcaption>#${m.id} ${m.kind}: bench map</figcaption><img class="figure" src="/api/models/${m.id}/report/bench_error_map.png" alt="bench map of model ${m.id}"></figure>`).join(""))}</div></article>`;
   } catch (error) {
     pane.innerHTML = html`<p class="error">${error.message}</p>`;
