@@ -109,7 +109,10 @@ async function load() {
 function drawTable() {
   const body = $("#demos tbody");
   if (!state.rows.length) {
-    body.innerHTML = `<tr><td colspan="8" class="empty">No demos yet: import files, record in 3D, or start the server with the example data (make run).</td></tr>`;
+    const filtered = Object.values(state.filters).some(Boolean);
+    body.innerHTML = filtered
+      ? `<tr><td colspan="8" class="empty">No demos match these filters.</td></tr>`
+      : `<tr><td colspan="8" class="empty">No demos yet: import files, record in 3D, or start the server with the example data (make run).</td></tr>`;
   } else {
     body.innerHTML = state.rows.map((d) => html`<tr data-id="${d.id}" class="${d.id === state.current?.id ? "current" : ""}">
       <td><input type="checkbox" class="pick" ${raw(state.selected.has(d.id) ? "checked" : "")} aria-label="select demo ${d.id}"></td>
@@ -130,6 +133,7 @@ function selectionText() {
 }
 
 function drawBulk() {
+  $("#all").checked = state.rows.length > 0 && state.rows.every((d) => state.selected.has(d.id)); // this page's rows
   $("#bulk").hidden = state.selected.size === 0;
   $("#bulk-count").textContent = selectionText();
 }
@@ -250,7 +254,14 @@ function keys(e) {
   if (["INPUT", "TEXTAREA", "SELECT"].includes(e.target.tagName) || !location.hash.startsWith("#/demos")) return;
   const index = state.rows.findIndex((d) => d.id === state.current?.id);
   if (e.key === "j" && index < state.rows.length - 1) select(state.rows[index + 1].id);
-  else if (e.key === "k" && index > 0) select(state.rows[index - 1].id);
+  else if (e.key === "j" && state.offset + PAGE < state.count) { // the last row: on to the next page
+    state.offset += PAGE;
+    load().then(() => state.rows.length && select(state.rows[0].id));
+  } else if (e.key === "k" && index > 0) select(state.rows[index - 1].id);
+  else if (e.key === "k" && state.offset > 0) {
+    state.offset = Math.max(0, state.offset - PAGE);
+    load().then(() => state.rows.length && select(state.rows[state.rows.length - 1].id));
+  }
   else if (e.key === "a") label("accepted");
   else if (e.key === "r") label("rejected");
 }
