@@ -71,6 +71,12 @@ def validate_joint_array(arm: Arm, values: Any, where: str) -> np.ndarray:
     """Joint values → float array ``(T,5)``: finite and inside the arm's limits (small tolerance)."""
     if isinstance(values, list | tuple) and len(values) > MAX_SAMPLES:
         raise FormatError(f"{where}: {len(values)} samples is more than the {MAX_SAMPLES} accepted")
+    if isinstance(values, list | tuple):  # name the first ragged row rather than numpy's complaint
+        for i, row in enumerate(values):
+            if isinstance(row, list | tuple) and len(row) != 5:
+                raise FormatError(
+                    f"{where}: sample {i} has {len(row)} joint values, expected 5 ({', '.join(arm_joint_names(arm))})"
+                )
     try:
         array = np.atleast_2d(np.asarray(values, dtype=np.float64))
     except (TypeError, ValueError, OverflowError) as exc:

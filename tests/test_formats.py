@@ -46,7 +46,7 @@ def test_demo_round_trips_through_csv_json_and_npz(arm):
 @pytest.mark.parametrize(
     ("mutate", "message"),
     [
-        (lambda d: d.update(samples=[[0.1] * 4] * 3), "exactly 5 joint values"),
+        (lambda d: d.update(samples=[[0.1] * 4] * 3), "has 4 joint values, expected 5"),
         (lambda d: d["samples"][2].__setitem__(1, float("nan")), "not finite"),
         (lambda d: d["samples"][1].__setitem__(0, 3.0), "LShoulderPitch = 3.0000 rad at sample 1 is outside"),
         (lambda d: d.update(rate_hz=0), "rate_hz must lie in 1..500 Hz"),
@@ -100,3 +100,14 @@ def test_the_bundled_example_data_loads():
         assert sum(d.arm == arm for d in data.demos) >= 24
     assert all(d.rate_hz == 50 for d in data.demos)
     assert (BUNDLED_EXAMPLE_DIR / "targets" / data.targets[0].observations[0].image).resolve().is_file()
+
+
+def test_a_short_csv_row_is_named_not_reported_as_a_numpy_error():
+    import pytest
+
+    from server.formats import FormatError, parse_demo
+
+    text = b"# teachbench-demo/1\n# arm: left\n# rate_hz: 50\n"
+    text += b"LShoulderPitch,LShoulderRoll,LElbowYaw,LElbowRoll,LWristYaw\n1,0.1,-1,-0.5,0\n1,0.1,-1\n"
+    with pytest.raises(FormatError, match="sample 1 has 3 joint values, expected 5"):
+        parse_demo("short.csv", text)
