@@ -62,14 +62,18 @@ def api_figures() -> list[tuple[str, str]]:
             rows.append(("list demos (10,000 rows; filter, sort, page of 50)", _percentiles(times)))
 
             files = [
-                ("files", (f"d{i}.csv", demo_to_csv(Demo("left", 50.0, _sweep("left", 150))), "text/csv"))
+                # lengths differ so that no file repeats another's motion (that would be refused)
+                ("files", (f"d{i}.csv", demo_to_csv(Demo("left", 50.0, _sweep("left", 150 + i % 100))), "text/csv"))
                 for i in range(1000)
             ]
             began = time.perf_counter()
             for batch in range(0, 1000, 100):
                 client.post("/api/demos/import", files=files[batch : batch + 100]).raise_for_status()
             rows.append(
-                ("import 1,000 demo files (CSV, 150 samples each, 10 requests)", f"{time.perf_counter() - began:.1f} s")
+                (
+                    "import 1,000 demo files (CSV, 150–249 samples each, 10 requests)",
+                    f"{time.perf_counter() - began:.1f} s",
+                )
             )
             rows.append(("sustained recording, 10 robots at 50 Hz for 20 s", _recorders(client, Path(tmp), 10, 20.0)))
             rows.append(("cancel a running thesis-size training job: until cancelled", _cancel_latency(client)))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from datetime import UTC, datetime
 from typing import Any
 
@@ -69,12 +70,19 @@ class Demo(ArrayColumns, Base):
     # Kept beside the samples so that listing never decodes them.
     sample_count: Mapped[int] = mapped_column(default=0)
     duration_s: Mapped[float] = mapped_column(default=0.0)
+    # The same motion imported twice is found by this (arm, rate and samples), not by file name.
+    content_sha256: Mapped[str] = mapped_column(String(64), index=True, default="")
 
     @ArrayColumns.array.setter  # type: ignore[attr-defined]
     def array(self, values: np.ndarray) -> None:
         self.data, self.shape = encode_array(values)
         self.sample_count = int(np.shape(values)[0])
         self.duration_s = (self.sample_count - 1) / self.rate_hz
+        self.content_sha256 = demo_content_sha256(self.arm, self.rate_hz, self.data)
+
+
+def demo_content_sha256(arm: str, rate_hz: float, data: bytes) -> str:
+    return hashlib.sha256(f"{arm}|{float(rate_hz)!r}|".encode() + data).hexdigest()
 
 
 class Recording(Base):

@@ -63,11 +63,15 @@ def propose_segments(body: SegmentProposalsRequest, session: SessionDep) -> Segm
 
 
 @router.post("/import", response_model=DemosPublic, status_code=201)
-def import_demos(files: list[UploadFile], session: SessionDep, settings: SettingsDep) -> DemosPublic:
-    """CSV / JSON / NPZ files as written by ``teachbench example-data``; all or nothing."""
+def import_demos(
+    files: list[UploadFile], session: SessionDep, settings: SettingsDep, allow_duplicates: bool = False
+) -> DemosPublic:
+    """CSV / JSON / NPZ files as written by ``teachbench example-data``; all or nothing. A file whose
+    motion is already stored (same arm, rate and samples) is refused with 409 naming the demo,
+    unless ``allow_duplicates``."""
     names = [upload.filename or "upload" for upload in files]
     uploads = [(name, read_upload(upload, settings, name)) for name, upload in zip(names, files, strict=True)]
-    rows = import_demo_files(session, uploads)
+    rows = import_demo_files(session, uploads, allow_duplicates)
     return DemosPublic(data=[DemoPublic.model_validate(d) for d in rows], count=len(rows))
 
 

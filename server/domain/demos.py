@@ -9,7 +9,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.domain.errors import NotFound
+from server.domain.errors import Conflict, NotFound
 from server.formats import parse_demo, validate_rate, validate_samples
 from storage.models import Demo
 
@@ -23,8 +23,11 @@ def new_demo(arm: str, rate_hz: float, samples, where: str, **fields) -> Demo:
     return demo
 
 
-def import_demo_files(session: Session, files: Iterable[tuple[str, bytes]]) -> list[Demo]:
-    """Demo files (name, bytes) → stored demos; the first bad file refuses them all."""
+def import_demo_files(
+    session: Session, files: Iterable[tuple[str, bytes]], allow_duplicates: bool = False
+) -> list[Demo]:
+    """Demo files (name, bytes) → stored demos; the first bad file refuses them all, and so does a
+    motion already stored or given twice (Conflict naming both), unless ``allow_duplicates``."""
     rows = []
     for name, data in files:
         parsed = parse_demo(name, data)
@@ -38,9 +41,28 @@ def import_demo_files(session: Session, files: Iterable[tuple[str, bytes]]) -> l
         )
         demo.array = parsed.samples
         rows.append(demo)
+    if not allow_duplicates:
+        refuse_duplicates(session, rows)
     session.add_all(rows)
     session.commit()
     return rows
+
+
+def refuse_duplicates(session: Session, rows: list[Demo]) -> None:
+    """Conflict when a new demo's motion is already stored, or comes twice in one import."""
+    hashes = [d.content_sha256 for d in rows]
+    stored = dict(session.execute(select(Demo.content_sha256, Demo.id).where(Demo.content_sha256.in_(hashes))).all())
+    seen: dict[str, str] = {}
+    for demo in rows:
+        name = demo.meta.get("file", "a file")
+        if demo.content_sha256 in stored:
+            raise Conflict(
+                f"{name} is the same motion as demo {stored[demo.content_sha256]} (already imported); "
+                "import with allow_duplicates=true to keep both"
+            )
+        if demo.content_sha256 in seen:
+            raise Conflict(f"{name} and {seen[demo.content_sha256]} are the same motion")
+        seen[demo.content_sha256] = name
 
 
 def bulk_update(

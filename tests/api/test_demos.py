@@ -49,16 +49,17 @@ def test_import_many_files_all_or_nothing(client):
     import numpy as np
 
     demo = Demo("left", 50.0, np.array(body["samples"]))
+    other = Demo("left", 50.0, np.array(demo_body(samples=60)["samples"]))
     files = [
         ("files", ("a.csv", demo_to_csv(demo), "text/csv")),
-        ("files", ("b.json", demo_to_json(demo), "application/json")),
+        ("files", ("b.json", demo_to_json(other), "application/json")),
     ]
     imported = client.post("/api/demos/import", files=files).json()
     assert imported["count"] == 2
     broken = json.loads(demo_to_json(demo))
     broken["samples"][2] = [0, 0, 0]
     files = [
-        ("files", ("c.csv", demo_to_csv(demo), "text/csv")),
+        ("files", ("c.csv", demo_to_csv(Demo("left", 50.0, np.array(demo_body(samples=70)["samples"]))), "text/csv")),
         ("files", ("d.json", json.dumps(broken), "application/json")),
     ]
     response = client.post("/api/demos/import", files=files)
@@ -134,3 +135,25 @@ def test_bulk_changes_add_and_remove_tags_all_or_nothing(client):
     assert {client.get(f"/api/demos/{i}").json()["status"] for i in ids} == {"accepted"}  # nothing changed
     assert client.post("/api/demos/bulk", json={"ids": [], "status": "rejected"}).status_code == 422
     assert client.post("/api/demos/bulk", json={"ids": ids, "add_tags": [""]}).status_code == 422
+
+
+def test_the_same_motion_imported_again_is_refused_unless_asked_for(client):
+    import numpy as np
+
+    demo = Demo("left", 50.0, np.array(demo_body()["samples"]))
+    first = client.post("/api/demos/import", files=[("files", ("a.csv", demo_to_csv(demo), "text/csv"))]).json()
+    again = client.post("/api/demos/import", files=[("files", ("copy.json", demo_to_json(demo), "application/json"))])
+    assert again.status_code == 409
+    assert f"copy.json is the same motion as demo {first['data'][0]['id']}" in again.json()["detail"]
+    twice = [
+        ("files", (f"{n}.csv", demo_to_csv(Demo("left", 50.0, np.array(demo_body(samples=40)["samples"])))))
+        for n in "xy"
+    ]
+    assert "are the same motion" in client.post("/api/demos/import", files=twice).json()["detail"]
+    assert client.get("/api/demos").json()["count"] == 1  # nothing added by either
+    kept = client.post(
+        "/api/demos/import",
+        params={"allow_duplicates": "true"},
+        files=[("files", ("copy.json", demo_to_json(demo), "application/json"))],
+    )
+    assert kept.status_code == 201 and client.get("/api/demos").json()["count"] == 2

@@ -45,9 +45,7 @@ def test_job_params_are_validated_at_submission(client):
 
 
 def test_every_bad_param_is_named_at_once_and_a_job_can_be_estimated_first(client):
-    refused = client.post(
-        "/api/jobs", json={"kind": "pipeline", "params": {"epochs": 2.5, "rows": 5, "off_grid": -1}}
-    )
+    refused = client.post("/api/jobs", json={"kind": "pipeline", "params": {"epochs": 2.5, "rows": 5, "off_grid": -1}})
     detail = refused.json()["detail"]
     assert refused.status_code == 422
     assert "params.epochs: must be a whole number" in detail and "params.rows: must be a number in 100" in detail

@@ -1,9 +1,12 @@
 """a user's decision on a model (accepted / rejected, with a note): what predict serves; segments
-the segmenter proposes for a demo, kept apart from the user's own until accepted
+the segmenter proposes for a demo, kept apart from the user's own until accepted; a demo's content
+hash, to find the same motion imported twice
 
 Revision ID: 0003
 Revises: 0002
 """
+
+import hashlib
 
 import sqlalchemy as sa
 from alembic import op
@@ -17,6 +20,13 @@ depends_on = None
 def upgrade() -> None:
     with op.batch_alter_table("demo") as batch:
         batch.add_column(sa.Column("proposed_segments", sa.JSON(), nullable=False, server_default="[]"))
+        batch.add_column(sa.Column("content_sha256", sa.String(64), nullable=False, server_default=""))
+        batch.create_index("ix_demo_content_sha256", ["content_sha256"])
+    connection = op.get_bind()
+    rows = connection.execute(sa.text("SELECT id, arm, rate_hz, data FROM demo")).all()
+    for demo_id, arm, rate, data in rows:
+        digest = hashlib.sha256(f"{arm}|{float(rate)!r}|".encode() + bytes(data)).hexdigest()
+        connection.execute(sa.text("UPDATE demo SET content_sha256 = :h WHERE id = :id"), {"h": digest, "id": demo_id})
     with op.batch_alter_table("model") as batch:
         batch.add_column(sa.Column("decision", sa.String(16), nullable=True))
         batch.add_column(sa.Column("decision_note", sa.Text(), nullable=False, server_default=""))
@@ -29,4 +39,6 @@ def downgrade() -> None:
         batch.drop_column("decision_note")
         batch.drop_column("decision")
     with op.batch_alter_table("demo") as batch:
+        batch.drop_index("ix_demo_content_sha256")
+        batch.drop_column("content_sha256")
         batch.drop_column("proposed_segments")

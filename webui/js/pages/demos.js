@@ -298,19 +298,23 @@ async function bulkDelete() {
 
 function setUpImport() {
   const drop = $("#drop");
-  const send = async (files) => {
+  const send = async (files, allowDuplicates = false) => {
     const form = new FormData();
     for (const f of files) form.append("files", f);
     try {
-      const result = await api("/api/demos/import", { method: "POST", form });
+      const result = await api(`/api/demos/import${allowDuplicates ? "?allow_duplicates=true" : ""}`, { method: "POST", form });
       toast(`imported ${result.count} demos`);
       await load();
     } catch (error) {
+      if (!allowDuplicates && error.message.includes("already imported") && confirm(`${error.message}. Import anyway?`)) return send(files, true);
       toast(`import refused, nothing was added: ${error.message}`, "error");
     }
   };
   drop.ondragover = (e) => { e.preventDefault(); drop.classList.add("over"); };
   drop.ondragleave = () => drop.classList.remove("over");
   drop.ondrop = (e) => { e.preventDefault(); drop.classList.remove("over"); send(e.dataTransfer.files); };
-  $("#files").onchange = (e) => send(e.target.files);
+  $("#files").onchange = async (e) => {
+    await send([...e.target.files]);
+    e.target.value = ""; // so that choosing the same file again (after a fix, or a refusal) sends it again
+  };
 }
