@@ -84,18 +84,27 @@ def render_camera(
 
 
 @router.post("/detect", response_model=MarkPublic)
-def detect(image: UploadFile, settings: SettingsDep) -> MarkPublic:
-    """Detect the red mark in an uploaded PNG/JPEG; 422 with the reason if there is none."""
-    found = mark_in_image(read_upload(image, settings, "image"))
-    return MarkPublic(**found.__dict__)
+def detect(image: UploadFile, settings: SettingsDep, missing_ok: bool = False) -> MarkPublic:
+    """Detect the red mark in an uploaded PNG/JPEG; 422 with the reason if there is none, or
+    (``missing_ok``, for live previews where no mark is an ordinary answer) 200 with
+    ``found: false`` and the reason. An unreadable image is 422 either way."""
+    data = read_upload(image, settings, "image")
+    if missing_ok:
+        return MarkPublic(**decoded_detection(data).__dict__)
+    return MarkPublic(**mark_in_image(data).__dict__)
+
+
+def decoded_detection(data: bytes) -> MarkDetection:
+    """Detection in PNG/JPEG bytes, found or not; 422 if they are not a readable image."""
+    try:
+        return detect_mark(decode_image(data))
+    except ValueError as exc:
+        raise HTTPException(422, f"image: {exc}") from None
 
 
 def mark_in_image(data: bytes) -> MarkDetection:
     """The mark detected in PNG/JPEG bytes; 422 naming the reason if unreadable or not found."""
-    try:
-        found = detect_mark(decode_image(data))
-    except ValueError as exc:
-        raise HTTPException(422, f"image: {exc}") from None
+    found = decoded_detection(data)
     if not found.found:
         raise HTTPException(422, f"image: no mark ({found.reason})")
     return found

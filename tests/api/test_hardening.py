@@ -228,3 +228,13 @@ def test_the_database_gives_space_back_after_large_deletes(tmp_path):
             (tmp_path / "data" / "teachbench.db-wal").stat().st_size == 0
         )
         engine.dispose()
+
+
+def test_detect_can_answer_no_mark_as_an_answer_for_live_previews(client):
+    render = client.get("/api/robot/camera.png", params={"head_pitch": 0.0, "head_yaw": 0.45})  # no cube
+    files = {"image": ("render.png", render.content, "image/png")}
+    assert client.post("/api/robot/detect", files=files).status_code == 422
+    lenient = client.post("/api/robot/detect", params={"missing_ok": "true"}, files=files).json()
+    assert lenient["found"] is False and lenient["reason"]
+    junk = {"image": ("x.png", b"not an image", "image/png")}
+    assert client.post("/api/robot/detect", params={"missing_ok": "true"}, files=junk).status_code == 422
