@@ -157,6 +157,9 @@ class TargetPublic(BaseModel):
     id: int
     arm: str
     joints: list[float]
+    joint_names: list[str]
+    grasp_point: list[float]  # where J_T puts the grasp point, torso frame (m)
+    cube_xy: list[float] | None  # where the cube was, when the target was captured in the 3D view
     notes: str
     observations: list[ObservationPublic]
 

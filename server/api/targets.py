@@ -19,16 +19,21 @@ from server.api.schemas import (
 )
 from server.domain.errors import get_or_raise
 from server.formats import FormatError, validate_joint_array, validate_observation
+from server.robot.kinematics import arm_fk, arm_joint_names
 from storage.models import Observation, Target
 
 router = APIRouter(prefix="/api/targets", tags=["targets"], responses=ERRORS)
 
 
 def target_public(target: Target) -> TargetPublic:
+    joints = target.array
     return TargetPublic(
         id=target.id,
         arm=target.arm,
-        joints=target.array.tolist(),
+        joints=joints.tolist(),
+        joint_names=arm_joint_names(target.arm),  # type: ignore[arg-type]
+        grasp_point=arm_fk(target.arm, joints[None])[0][0].round(4).tolist(),  # type: ignore[arg-type]
+        cube_xy=target.meta.get("cube_xy"),
         notes=target.notes,
         observations=[ObservationPublic.model_validate(o) for o in target.observations],
     )

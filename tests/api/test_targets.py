@@ -1,4 +1,6 @@
-from server.robot.kinematics import rest_posture
+import numpy as np
+
+from server.robot.kinematics import arm_fk, rest_posture
 
 
 def test_targets_with_numeric_and_image_observations(client):
@@ -11,6 +13,8 @@ def test_targets_with_numeric_and_image_observations(client):
         },
     ).json()
     assert len(target["observations"]) == 1
+    assert target["joint_names"][0] == "LShoulderPitch" and target["cube_xy"] is None
+    np.testing.assert_allclose(target["grasp_point"], arm_fk("left", rest_posture("left")[None])[0][0], atol=1e-4)
     image = client.get(
         "/api/robot/camera.png", params={"head_pitch": 0.137, "head_yaw": 0.397, "placement": 20}
     ).content

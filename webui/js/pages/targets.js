@@ -29,11 +29,16 @@ function card(t) {
     const image = o.image ? html`<img src="/api/targets/${t.id}/observations/${o.id}/image" alt="observation ${o.id}">` : `<div class="noimg">no image</div>`;
     return html`<figure class="obs"><div class="thumb">${raw(image)}${raw(mark)}</div><figcaption>Cx ${o.cx.toFixed(3)} Cy ${o.cy.toFixed(3)}<br>Hp ${o.head_pitch.toFixed(2)} Hy ${o.head_yaw.toFixed(2)} ${o.detected ? "· detected" : ""}</figcaption></figure>`;
   });
-  return html`<article class="target"><h3>Target ${t.id} <small>${t.arm} arm</small></h3>
-    <p class="mono">J<sub>T</sub> = [${t.joints.map((v) => v.toFixed(3)).join(", ")}] ${t.notes}</p>
+  const mm = (v) => (1000 * v).toFixed(0);
+  const where = t.cube_xy ? ` · cube at x ${mm(t.cube_xy[0])}, y ${mm(t.cube_xy[1])} mm` : "";
+  return html`<article class="target"><h3>Target ${t.id} <small>${t.arm} arm · grasp point x ${mm(t.grasp_point[0])}, y ${mm(t.grasp_point[1])}, z ${mm(t.grasp_point[2])} mm${where}</small></h3>
+    <table class="joints"><tr><th>J<sub>T</sub></th>${raw(t.joint_names.map((n) => html`<th>${n}</th>`).join(""))}</tr>
+      <tr><td>rad</td>${raw(t.joints.map((v) => html`<td class="mono">${v.toFixed(3)}</td>`).join(""))}</tr></table>
+    ${raw(t.notes ? html`<p>${t.notes}</p>` : "")}
     <div class="obs-row">${raw(observations.join(""))}</div>
-    <form class="add-obs" data-id="${t.id}">Add an observation from a photo: <input type="file" name="image" accept="image/png,image/jpeg" required>
-      head pitch <input name="head_pitch" type="number" step="0.001" value="0.2" required> yaw <input name="head_yaw" type="number" step="0.001" value="0" required>
+    <form class="add-obs" data-id="${t.id}"><label>Add an observation from a photo <input type="file" name="image" accept="image/png,image/jpeg" required></label>
+      <label>head pitch (rad, when the photo was taken) <input name="head_pitch" type="number" step="0.001" required></label>
+      <label>head yaw (rad) <input name="head_yaw" type="number" step="0.001" required></label>
       <button>upload</button> <span class="msg"></span></form></article>`;
 }
 
