@@ -65,6 +65,8 @@ class Demo(ArrayColumns, Base):
     notes: Mapped[str] = mapped_column(Text, default="")
     segments: Mapped[list[Any]] = mapped_column(default=list)  # [{name, start_s, end_s}]
     proposed_segments: Mapped[list[Any]] = mapped_column(default=list)  # the segmenter's, until accepted
+    suspicion: Mapped[float] = mapped_column(default=0.0, index=True)  # how unlike its arm's others it is
+    suspicion_reasons: Mapped[list[Any]] = mapped_column(default=list)
     meta: Mapped[dict[str, Any]] = mapped_column(default=dict)
     created_at: Mapped[datetime] = mapped_column(default=now)
     # Kept beside the samples so that listing never decodes them.

@@ -18,16 +18,24 @@ from server.api.schemas import (
     DemoUpdate,
     SegmentProposalsPublic,
     SegmentProposalsRequest,
+    SuspicionsPublic,
 )
 from server.domain import segments
-from server.domain.demos import bulk_update, downsampled, import_demo_files, new_demo
+from server.domain.demos import bulk_update, downsampled, import_demo_files, new_demo, score_suspicions
 from server.domain.errors import get_or_raise
 from server.formats import FormatError, validate_samples
 from storage.models import Demo
 
 router = APIRouter(prefix="/api/demos", tags=["demos"], responses=ERRORS)
 
-SORTABLE = {"id": Demo.id, "created_at": Demo.created_at, "arm": Demo.arm, "status": Demo.status, "task": Demo.task}
+SORTABLE = {
+    "id": Demo.id,
+    "created_at": Demo.created_at,
+    "arm": Demo.arm,
+    "status": Demo.status,
+    "task": Demo.task,
+    "suspicion": Demo.suspicion,
+}
 
 
 @router.post("", response_model=DemoPublic, status_code=201)
@@ -52,6 +60,14 @@ def bulk_update_demos(body: DemosBulkUpdate, session: SessionDep) -> DemosBulkRe
     """Status and tags for many demos at once (tags added and removed, never replaced); all or nothing."""
     updated = bulk_update(session, body.ids, body.status, body.add_tags, body.remove_tags)
     return DemosBulkResult(updated=updated)
+
+
+@router.post("/suspicions", response_model=SuspicionsPublic)
+def score_demo_suspicions(session: SessionDep) -> SuspicionsPublic:
+    """Score every non-rejected demo against its arm's others (path by DTW to its grasp's other
+    demos, duration, peak speed, start posture); list with ``sort=-suspicion`` to review the odd
+    ones first."""
+    return SuspicionsPublic(**score_suspicions(session))
 
 
 @router.post("/segment-proposals", response_model=SegmentProposalsPublic)
@@ -83,7 +99,7 @@ def list_demos(
     task: str | None = None,
     source: Literal["sim", "robot", "upload"] | None = None,
     tag: str | None = None,
-    sort: str = Query("id", description="id, created_at, arm, status or task; prefix - for descending"),
+    sort: str = Query("id", description="id, created_at, arm, status, task or suspicion; prefix - for descending"),
     offset: int = Query(0, ge=0, le=10**9),
     limit: int = Query(50, ge=1, le=500),
 ) -> DemosPublic:

@@ -63,6 +63,11 @@ class DemosBulkResult(BaseModel):
     updated: int
 
 
+class SuspicionsPublic(BaseModel):
+    scored: int
+    flagged: int  # demos with at least one measure far from their arm's others
+
+
 class SegmentProposalsRequest(BaseModel):
     demo_ids: list[RowId] | None = Field(None, max_length=2000)  # default: every demo without segments
 
@@ -86,6 +91,8 @@ class DemoPublic(BaseModel):
     notes: str
     segments: list[dict[str, Any]]
     proposed_segments: list[dict[str, Any]]
+    suspicion: float
+    suspicion_reasons: list[str]
     created_at: datetime
     sample_count: int
     duration_s: float

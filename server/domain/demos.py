@@ -11,7 +11,9 @@ from sqlalchemy.orm import Session
 
 from server.domain.errors import Conflict, NotFound
 from server.formats import parse_demo, validate_rate, validate_samples
-from storage.models import Demo
+from server.learning.outliers import suspicions
+from server.robot.kinematics import ARMS
+from storage.models import Demo, Target
 
 
 def new_demo(arm: str, rate_hz: float, samples, where: str, **fields) -> Demo:
@@ -91,3 +93,27 @@ def downsampled(samples: np.ndarray, max_points: int | None) -> np.ndarray:
     if max_points is None or len(samples) <= max_points:
         return samples
     return samples[np.unique(np.linspace(0, len(samples) - 1, max_points).round().astype(int))]
+
+
+def score_suspicions(session: Session) -> dict:
+    """Every non-rejected demo scored against its arm's others (``server.learning.outliers``); the
+    scores and reasons stored on the demos. Returns how many were scored and flagged."""
+    scored = flagged = 0
+    for arm in ARMS:
+        demos = session.scalars(select(Demo).where(Demo.arm == arm, Demo.status != "rejected").order_by(Demo.id)).all()
+        if len(demos) < 3:
+            continue
+        arrays = [d.array for d in demos]
+        targets = session.scalars(select(Target).where(Target.arm == arm)).all()
+        if targets:
+            finals = np.stack([a[-1] for a in arrays])
+            joints = np.stack([t.array for t in targets])
+            grasp = np.argmin(np.linalg.norm(finals[:, None] - joints[None], axis=2), axis=1)
+        else:
+            grasp = np.zeros(len(demos), int)
+        for demo, found in zip(demos, suspicions(arrays, [d.rate_hz for d in demos], grasp), strict=True):
+            demo.suspicion, demo.suspicion_reasons = round(found.score, 2), found.reasons
+            flagged += bool(found.reasons)
+        scored += len(demos)
+    session.commit()
+    return {"scored": scored, "flagged": flagged}

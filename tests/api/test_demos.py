@@ -157,3 +157,20 @@ def test_the_same_motion_imported_again_is_refused_unless_asked_for(client):
         files=[("files", ("copy.json", demo_to_json(demo), "application/json"))],
     )
     assert kept.status_code == 201 and client.get("/api/demos").json()["count"] == 2
+
+
+def test_an_odd_demo_is_flagged_and_listed_first_by_suspicion(tmp_path):
+    import numpy as np
+
+    from tests.api.conftest import make_client
+
+    with make_client(tmp_path, workers=0, example=True) as client:
+        first = client.get("/api/demos", params={"arm": "left", "limit": 1}).json()["data"][0]
+        samples = np.array(client.get(f"/api/demos/{first['id']}").json()["samples"])
+        slow = np.repeat(samples, 4, axis=0)  # the same path at a quarter of the speed: 4× as long
+        odd = client.post("/api/demos", json={"arm": "left", "rate_hz": 50, "samples": slow.tolist()}).json()
+        result = client.post("/api/demos/suspicions").json()
+        assert result["scored"] == 97 and result["flagged"] >= 1
+        listed = client.get("/api/demos", params={"sort": "-suspicion", "limit": 1}).json()["data"][0]
+        assert listed["id"] == odd["id"]
+        assert any("it lasts" in reason for reason in listed["suspicion_reasons"])

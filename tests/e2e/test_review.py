@@ -1,9 +1,13 @@
 """Review flows that change data, in a real browser (issue: labelling and review a researcher can trust)."""
 
+import re
+
 import httpx
 from playwright.sync_api import expect
 
 from tests.e2e.browser import browser_page
+
+TAGS = 7  # the tags column of the demo table
 
 
 def test_bulk_tagging_across_pages_adds_and_removes_tags(live_server):
@@ -18,7 +22,7 @@ def test_bulk_tagging_across_pages_adds_and_removes_tags(live_server):
         expect(page.locator("#bulk-count")).to_have_text("2 selected on 2 pages")
         page.fill("#bulk-tag", "recheck")
         page.click("#bulk-tag-go")
-        expect(page.locator('#demos tr[data-id="30"] td').last).to_have_text("recheck")
+        expect(page.locator('#demos tr[data-id="30"] td').nth(TAGS)).to_have_text("recheck")
         assert httpx.get(f"{base}/api/demos/3").json()["tags"] == ["good", "smooth", "recheck"]
 
         page.locator('#demos tr[data-id="30"] .pick').check()
@@ -26,7 +30,7 @@ def test_bulk_tagging_across_pages_adds_and_removes_tags(live_server):
         page.locator('#demos tr[data-id="3"] .pick').check()
         page.fill("#bulk-tag", "smooth")
         page.click("#bulk-untag-go")
-        expect(page.locator('#demos tr[data-id="3"] td').last).to_have_text("good, recheck")
+        expect(page.locator('#demos tr[data-id="3"] td').nth(TAGS)).to_have_text("good, recheck")
     assert httpx.get(f"{base}/api/demos/30").json()["tags"] == ["recheck"]  # it had no "smooth" to lose
 
 
@@ -56,3 +60,18 @@ def test_the_address_keeps_filters_page_and_demo_and_unsaved_edits_are_not_dropp
         other = page.locator("#demos tbody tr[data-id]").nth(1)
         other.click()
         expect(page.locator("#detail h2")).to_contain_text(f"Demo {first_right} ")  # stayed on the edited one
+
+
+def test_find_odd_demos_puts_the_odd_one_first_with_its_reason(live_server):
+    base, _ = live_server
+    samples = httpx.get(f"{base}/api/demos/1").json()["samples"]
+    slow = [q for q in samples for _ in range(4)]  # the same path at a quarter of the speed
+    odd = httpx.post(f"{base}/api/demos", json={"arm": "left", "rate_hz": 50, "samples": slow}).json()
+    with browser_page() as page:
+        page.goto(f"{base}/#/demos")
+        page.click("#suspicions")
+        expect(page.locator("#f-sort")).to_have_value("-suspicion")
+        first = page.locator("#demos tbody tr[data-id]").first
+        expect(first).to_have_attribute("data-id", str(odd["id"]))
+        expect(first.locator(".badge.warn")).to_have_attribute("title", re.compile("it lasts"))
+        expect(page.locator("#detail h2")).to_contain_text(f"Demo {odd['id']} ")  # review starts there

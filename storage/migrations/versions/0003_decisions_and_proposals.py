@@ -1,6 +1,6 @@
 """a user's decision on a model (accepted / rejected, with a note): what predict serves; segments
 the segmenter proposes for a demo, kept apart from the user's own until accepted; a demo's content
-hash, to find the same motion imported twice
+hash, to find the same motion imported twice; its suspicion score, to find the odd ones out
 
 Revision ID: 0003
 Revises: 0002
@@ -21,6 +21,9 @@ def upgrade() -> None:
     with op.batch_alter_table("demo") as batch:
         batch.add_column(sa.Column("proposed_segments", sa.JSON(), nullable=False, server_default="[]"))
         batch.add_column(sa.Column("content_sha256", sa.String(64), nullable=False, server_default=""))
+        batch.add_column(sa.Column("suspicion", sa.Double(), nullable=False, server_default="0"))
+        batch.add_column(sa.Column("suspicion_reasons", sa.JSON(), nullable=False, server_default="[]"))
+        batch.create_index("ix_demo_suspicion", ["suspicion"])
         batch.create_index("ix_demo_content_sha256", ["content_sha256"])
     connection = op.get_bind()
     rows = connection.execute(sa.text("SELECT id, arm, rate_hz, data FROM demo")).all()
@@ -39,6 +42,9 @@ def downgrade() -> None:
         batch.drop_column("decision_note")
         batch.drop_column("decision")
     with op.batch_alter_table("demo") as batch:
+        batch.drop_index("ix_demo_suspicion")
+        batch.drop_column("suspicion_reasons")
+        batch.drop_column("suspicion")
         batch.drop_index("ix_demo_content_sha256")
         batch.drop_column("content_sha256")
         batch.drop_column("proposed_segments")

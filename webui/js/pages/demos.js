@@ -27,7 +27,8 @@ export async function render(root, _id, query = new URLSearchParams()) {
         <select id="f-status" aria-label="status"><option value="">any status</option><option>new</option><option>accepted</option><option>rejected</option></select>
         <select id="f-source" aria-label="source"><option value="">any source</option><option>sim</option><option>robot</option><option>upload</option></select>
         <input id="f-task" placeholder="task" size="10"><input id="f-tag" placeholder="tag" size="8">
-        <select id="f-sort" aria-label="sort"><option value="id">oldest first</option><option value="-id">newest first</option><option value="arm">arm</option><option value="status">status</option><option value="task">task</option></select>
+        <select id="f-sort" aria-label="sort"><option value="id">oldest first</option><option value="-id">newest first</option><option value="arm">arm</option><option value="status">status</option><option value="task">task</option><option value="-suspicion">most suspicious first</option></select>
+        <button id="suspicions" title="path (DTW to its grasp's other demos), duration, peak speed and start, against the arm's other demos">Find odd demos</button>
         <button id="propose" title="an SVM over sliding windows learns from the demos you segmented (Lin et al.)">Propose segments</button>
         <span class="grow"></span>
         <span id="bulk" hidden><b id="bulk-count"></b>:
@@ -37,7 +38,7 @@ export async function render(root, _id, query = new URLSearchParams()) {
       </div>
       <div id="drop" class="drop">Drop demo files (CSV, JSON, NPZ) here to import them, or <label class="link">choose files<input id="files" type="file" multiple hidden accept=".csv,.json,.npz"></label>.</div>
       <div class="split">
-        <div><table id="demos"><thead><tr><th><input type="checkbox" id="all" aria-label="select all"></th><th>#</th><th>arm</th><th>status</th><th>task</th><th>source</th><th>samples</th><th>tags</th></tr></thead><tbody></tbody></table>
+        <div><table id="demos"><thead><tr><th><input type="checkbox" id="all" aria-label="select all"></th><th>#</th><th>arm</th><th>status</th><th>task</th><th>source</th><th>samples</th><th>tags</th><th>odd?</th></tr></thead><tbody></tbody></table>
           <div class="pager"><button id="prev">‹ previous</button><span id="range"></span><button id="next">next ›</button></div>
           <p class="hint">Keys: <kbd>j</kbd>/<kbd>k</kbd> next/previous · <kbd>a</kbd> accept · <kbd>r</kbd> reject</p>
         </div>
@@ -62,6 +63,7 @@ export async function render(root, _id, query = new URLSearchParams()) {
   $("#bulk-clear").onclick = () => { state.selected.clear(); drawTable(); };
   $("#bulk-delete").onclick = () => bulkDelete();
   $("#propose").onclick = proposeSegments;
+  $("#suspicions").onclick = findOddDemos;
   setUpImport();
   document.onkeydown = keys;
   window.onbeforeunload = (e) => (state.dirty ? e.preventDefault() : undefined);
@@ -111,13 +113,14 @@ function drawTable() {
   if (!state.rows.length) {
     const filtered = Object.values(state.filters).some(Boolean);
     body.innerHTML = filtered
-      ? `<tr><td colspan="8" class="empty">No demos match these filters.</td></tr>`
-      : `<tr><td colspan="8" class="empty">No demos yet: import files, record in 3D, or start the server with the example data (make run).</td></tr>`;
+      ? `<tr><td colspan="9" class="empty">No demos match these filters.</td></tr>`
+      : `<tr><td colspan="9" class="empty">No demos yet: import files, record in 3D, or start the server with the example data (make run).</td></tr>`;
   } else {
     body.innerHTML = state.rows.map((d) => html`<tr data-id="${d.id}" class="${d.id === state.current?.id ? "current" : ""}">
       <td><input type="checkbox" class="pick" ${raw(state.selected.has(d.id) ? "checked" : "")} aria-label="select demo ${d.id}"></td>
       <td>${d.id}</td><td>${d.arm}</td><td><span class="status ${d.status}">${d.status}</span></td><td>${d.task}</td><td>${d.source}</td>
-      <td>${d.sample_count}</td><td>${d.tags.join(", ")}</td></tr>`).join("");
+      <td>${d.sample_count}</td><td>${d.tags.join(", ")}</td>
+      <td>${raw(d.suspicion_reasons.length ? html`<span class="badge warn" title="${d.suspicion_reasons.join("; ")}">⚠ ${d.suspicion.toFixed(1)}</span>` : "")}</td></tr>`).join("");
   }
   $$("#demos tbody tr[data-id]").forEach((tr) => {
     tr.onclick = (e) => { if (!e.target.classList.contains("pick")) select(Number(tr.dataset.id)); };
@@ -223,6 +226,20 @@ function drawDetail(demo) {
 
 function describe(segments) {
   return segments.map((s) => `${s.name} ${s.start_s}–${s.end_s} s`).join(", ");
+}
+
+async function findOddDemos() {
+  try {
+    const found = await api("/api/demos/suspicions", { method: "POST", body: {} });
+    toast(`${found.flagged} of ${found.scored} demos look odd (⚠, reasons on hover); sorted most suspicious first`);
+    state.sort = "-suspicion";
+    $("#f-sort").value = state.sort;
+    state.offset = 0;
+    await load();
+    await followList();
+  } catch (error) {
+    toast(error.message, "error");
+  }
 }
 
 async function proposeSegments() {
