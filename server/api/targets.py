@@ -11,12 +11,15 @@ from sqlalchemy import func, select
 from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SettingsDep, read_upload
 from server.api.robot import mark_in_image
 from server.api.schemas import (
+    DemoPublic,
+    DemosPublic,
     ObservationPublic,
     TargetCreate,
     TargetPublic,
     TargetsPublic,
     TargetUpdate,
 )
+from server.domain.demos import demos_of_target
 from server.domain.errors import get_or_raise
 from server.formats import FormatError, validate_joint_array, validate_observation
 from server.robot.kinematics import arm_fk, arm_joint_names
@@ -79,6 +82,13 @@ def list_targets(
 @router.get("/{target_id}", response_model=TargetPublic)
 def get_target(target_id: int, session: SessionDep) -> TargetPublic:
     return target_public(get_or_raise(session, Target, target_id))
+
+
+@router.get("/{target_id}/demos", response_model=DemosPublic)
+def target_demos(target_id: int, session: SessionDep) -> DemosPublic:
+    """Every (non-rejected) demo that grasps this target: its final posture is nearest this J_T."""
+    rows = demos_of_target(session, get_or_raise(session, Target, target_id))
+    return DemosPublic(data=[DemoPublic.model_validate(d) for d in rows], count=len(rows))
 
 
 @router.patch("/{target_id}", response_model=TargetPublic)

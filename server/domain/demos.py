@@ -117,3 +117,19 @@ def score_suspicions(session: Session) -> dict:
         scored += len(demos)
     session.commit()
     return {"scored": scored, "flagged": flagged}
+
+
+def demos_of_target(session: Session, target: Target) -> list[Demo]:
+    """The arm's non-rejected demos that grasp ``target``: those whose final posture is nearer its
+    J_T than any other target's of the arm."""
+    targets = session.scalars(select(Target).where(Target.arm == target.arm).order_by(Target.id)).all()
+    demos = session.scalars(
+        select(Demo).where(Demo.arm == target.arm, Demo.status != "rejected").order_by(Demo.id)
+    ).all()
+    if not demos:
+        return []
+    joints = np.stack([t.array for t in targets])
+    finals = np.stack([d.array[-1] for d in demos])
+    nearest = np.argmin(np.linalg.norm(finals[:, None] - joints[None], axis=2), axis=1)
+    mine = [t.id for t in targets].index(target.id)
+    return [d for d, k in zip(demos, nearest, strict=True) if k == mine]

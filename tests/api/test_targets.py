@@ -51,3 +51,18 @@ def test_bad_targets_are_named(client):
         ).status_code
         == 404
     )
+
+
+def test_the_demos_of_a_grasp_are_those_ending_nearest_its_posture(tmp_path):
+    from tests.api.conftest import make_client
+
+    with make_client(tmp_path, workers=0, example=True) as client:
+        targets = client.get("/api/targets", params={"limit": 500}).json()["data"]
+        left = [t for t in targets if t["arm"] == "left"]
+        mine = client.get(f"/api/targets/{left[0]['id']}/demos").json()
+        assert mine["count"] == 4  # the example data: 4 demos per grasp
+        joints = np.array([t["joints"] for t in left])
+        for demo in mine["data"]:
+            final = np.array(client.get(f"/api/demos/{demo['id']}").json()["samples"][-1])
+            assert np.argmin(np.linalg.norm(joints - final, axis=1)) == 0
+        assert client.get("/api/targets/99999/demos").status_code == 404

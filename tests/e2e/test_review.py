@@ -75,3 +75,16 @@ def test_find_odd_demos_puts_the_odd_one_first_with_its_reason(live_server):
         expect(first).to_have_attribute("data-id", str(odd["id"]))
         expect(first.locator(".badge.warn")).to_have_attribute("title", re.compile("it lasts"))
         expect(page.locator("#detail h2")).to_contain_text(f"Demo {odd['id']} ")  # review starts there
+
+
+def test_all_demos_of_a_grasp_on_one_plot_and_one_click_away(live_server):
+    base, _ = live_server
+    with browser_page() as page:
+        page.goto(f"{base}/#/targets")
+        page.locator("button.grasp-demos").first.click()
+        plot = page.locator(".grasp-panel .grasp-plot svg").first
+        expect(plot.locator("polyline")).to_have_count(5)  # 4 demos and their template
+        expect(page.locator(".grasp-panel .hint").first).to_contain_text("4 demos")
+        plot.locator("polyline").first.dispatch_event("click")  # a curve is a thin stroke: its handler is what counts
+        page.wait_for_url("**/#/demos?demo=*")
+        expect(page.locator("#detail h2")).to_contain_text("Demo ")

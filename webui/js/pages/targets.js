@@ -1,5 +1,8 @@
 // Targets: J_T with its observations (camera thumbnails with the detected mark drawn on them).
-import { $, $$, api, html, raw, toast } from "../api.js";
+import { $, $$, api, html, raw, showIn3d, toast } from "../api.js";
+import { linePlot } from "../plot.js";
+
+const STEPS = 50; // every demo of a grasp drawn on one normalised time axis
 
 export async function render(root) {
   root.innerHTML = html`<section class="wide"><h2>Target records</h2>
@@ -18,6 +21,7 @@ async function load() {
     }
     list.innerHTML = page.data.map(card).join("");
     $$("form.add-obs", list).forEach((form) => (form.onsubmit = (e) => addObservation(e, form)));
+    $$("button.grasp-demos", list).forEach((b) => (b.onclick = () => showGraspDemos(page.data.find((t) => t.id === Number(b.dataset.id)), b.nextElementSibling)));
   } catch (error) {
     list.innerHTML = html`<p class="error">${error.message}</p>`;
   }
@@ -36,6 +40,7 @@ function card(t) {
       <tr><td>rad</td>${raw(t.joints.map((v) => html`<td class="mono">${v.toFixed(3)}</td>`).join(""))}</tr></table>
     ${raw(t.notes ? html`<p>${t.notes}</p>` : "")}
     <div class="obs-row">${raw(observations.join(""))}</div>
+    <button class="grasp-demos" data-id="${t.id}">All demos of this grasp</button><div class="grasp-panel"></div>
     <form class="add-obs" data-id="${t.id}"><label>Add an observation from a photo <input type="file" name="image" accept="image/png,image/jpeg" required></label>
       <label>head pitch (rad, when the photo was taken) <input name="head_pitch" type="number" step="0.001" required></label>
       <label>head yaw (rad) <input name="head_yaw" type="number" step="0.001" required></label>
@@ -51,5 +56,46 @@ async function addObservation(e, form) {
   } catch (error) {
     $(".msg", form).textContent = error.message;
     $(".msg", form).className = "msg error";
+  }
+}
+
+
+// Every demo of one grasp on one plot with their template and its spread; click a curve to open it.
+async function showGraspDemos(target, panel) {
+  try {
+    const demos = (await api(`/api/targets/${target.id}/demos`)).data;
+    if (!demos.length) {
+      panel.innerHTML = `<p class="empty">No demos end at this grasp.</p>`;
+      return;
+    }
+    const template = await api("/api/templates", { method: "POST", body: { demo_ids: demos.map((d) => d.id) } });
+    const full = await Promise.all(demos.map((d) => api(`/api/demos/${d.id}?max_points=400`)));
+    panel.innerHTML = html`<label>Joint <select class="joint">${raw(target.joint_names.map((n, j) => html`<option value="${j}">${n}</option>`).join(""))}</select></label>
+      <button class="template3d">Show them in 3D</button><div class="grasp-plot"></div>
+      <p class="hint">${demos.length} demos (template ${template.id}); click a curve to open that demo.</p>`;
+    const draw = () => {
+      const j = Number($(".joint", panel).value);
+      const x = Array.from({ length: STEPS }, (_, i) => i / (STEPS - 1));
+      const curve = (samples) => x.map((u) => {
+        const at = u * (samples.length - 1);
+        const i = Math.min(Math.floor(at), samples.length - 2);
+        return samples[i][j] + (samples[i + 1][j] - samples[i][j]) * (at - i);
+      });
+      const mean = curve(template.samples);
+      const spread = curve(template.spread);
+      const plot = linePlot($(".grasp-plot", panel), { x, xLabel: "normalised time", yLabel: "rad", series: [
+        ...full.map((d) => ({ label: `demo ${d.id}`, values: curve(d.samples) })),
+        { label: "template ± spread", values: mean, lower: mean.map((v, i) => v - spread[i]), upper: mean.map((v, i) => v + spread[i]), colour: "#000" },
+      ] });
+      $$("polyline", plot.svg).slice(0, full.length).forEach((line, i) => {
+        line.style.cursor = "pointer";
+        line.onclick = () => (location.hash = `#/demos?demo=${full[i].id}`);
+      });
+    };
+    $(".joint", panel).onchange = draw;
+    $(".template3d", panel).onclick = () => showIn3d({ what: "template", id: template.id }).catch((error) => toast(error.message, "error"));
+    draw();
+  } catch (error) {
+    panel.innerHTML = html`<p class="error">${error.message}</p>`;
   }
 }
