@@ -66,6 +66,9 @@ class Demo(ArrayColumns, Base):
     segments: Mapped[list[Any]] = mapped_column(default=list)  # [{name, start_s, end_s}]
     proposed_segments: Mapped[list[Any]] = mapped_column(default=list)  # the segmenter's, until accepted
     suspicion: Mapped[float] = mapped_column(default=0.0, index=True)  # how unlike its arm's others it is
+    # A trim keeps the samples and says which span templates, training and demos of a grasp use.
+    trim_start_s: Mapped[float | None] = mapped_column()
+    trim_end_s: Mapped[float | None] = mapped_column()
     suspicion_reasons: Mapped[list[Any]] = mapped_column(default=list)
     meta: Mapped[dict[str, Any]] = mapped_column(default=dict)
     created_at: Mapped[datetime] = mapped_column(default=now)
@@ -74,6 +77,15 @@ class Demo(ArrayColumns, Base):
     duration_s: Mapped[float] = mapped_column(default=0.0)
     # The same motion imported twice is found by this (arm, rate and samples), not by file name.
     content_sha256: Mapped[str] = mapped_column(String(64), index=True, default="")
+
+    @property
+    def used(self) -> np.ndarray:
+        """The samples ``(T',5)`` inside the trim (all of them when untrimmed)."""
+        samples = self.array
+        if self.trim_start_s is None or self.trim_end_s is None:
+            return samples
+        first = max(0, round(self.trim_start_s * self.rate_hz))
+        return samples[first : round(self.trim_end_s * self.rate_hz) + 1]
 
     @ArrayColumns.array.setter  # type: ignore[attr-defined]
     def array(self, values: np.ndarray) -> None:

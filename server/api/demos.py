@@ -145,6 +145,11 @@ def update_demo(demo_id: int, body: DemoUpdate, session: SessionDep) -> Demo:
         for segment in changes.get(field) or []:
             if segment["end_s"] > demo.duration_s + 1e-6:
                 raise HTTPException(422, f"{field}: {segment['name']!r} ends after the demo ({demo.duration_s:.2f} s)")
+    trim = changes.pop("trim", None)
+    if trim is not None:
+        if trim and (len(trim) != 2 or not trim[0] < trim[1] <= demo.duration_s + 1e-6):
+            raise HTTPException(422, f"trim: [start_s, end_s] with start < end ≤ {demo.duration_s:.2f} s, got {trim}")
+        demo.trim_start_s, demo.trim_end_s = (trim[0], trim[1]) if trim else (None, None)
     for key, value in changes.items():
         setattr(demo, key, value)
     session.commit()

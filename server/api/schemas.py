@@ -43,6 +43,9 @@ class DemoUpdate(BaseModel):
     notes: str | None = None
     segments: list[Segment] | None = None
     proposed_segments: list[Segment] | None = None  # [] clears the segmenter's proposal
+    trim: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]] | None = Field(
+        None, max_length=2, description="[start_s, end_s] to use only that span (samples kept); [] removes the trim"
+    )
 
 
 Tag = Annotated[str, Field(min_length=1, max_length=64)]
@@ -93,6 +96,8 @@ class DemoPublic(BaseModel):
     proposed_segments: list[dict[str, Any]]
     suspicion: float
     suspicion_reasons: list[str]
+    trim_start_s: float | None
+    trim_end_s: float | None
     created_at: datetime
     sample_count: int
     duration_s: float

@@ -32,7 +32,7 @@ def create_template(body: TemplateCreate, session: SessionDep) -> TemplatePublic
     arms = {d.arm for d in demos}
     if len(arms) > 1:
         raise HTTPException(422, "demo_ids: a template's demos must all be of one arm")
-    built = average_template([d.array for d in demos], [d.rate_hz for d in demos], method=body.method)
+    built = average_template([d.used for d in demos], [d.rate_hz for d in demos], method=body.method)
     template = Template(
         arm=arms.pop(),
         method=body.method,

@@ -129,7 +129,7 @@ def demos_of_target(session: Session, target: Target) -> list[Demo]:
     if not demos:
         return []
     joints = np.stack([t.array for t in targets])
-    finals = np.stack([d.array[-1] for d in demos])
+    finals = np.stack([d.used[-1] for d in demos])
     nearest = np.argmin(np.linalg.norm(finals[:, None] - joints[None], axis=2), axis=1)
     mine = [t.id for t in targets].index(target.id)
     return [d for d, k in zip(demos, nearest, strict=True) if k == mine]

@@ -179,7 +179,7 @@ def arm_data_from_db(session: Session, arm: str) -> ArmData:
     targets = session.scalars(select(Target).where(Target.arm == arm).order_by(Target.id))
     return arm_data_from_records(
         arm,  # type: ignore[arg-type]
-        [(d.array, d.rate_hz) for d in demos],
+        [(d.used, d.rate_hz) for d in demos],
         [(t.array, [[o.cx, o.cy, o.head_pitch, o.head_yaw] for o in t.observations]) for t in targets],
     )
 

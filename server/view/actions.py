@@ -192,8 +192,8 @@ def template_shown(session: Session, template_id: int) -> Shown:
     for i, demo_id in enumerate(template.demo_ids[:5]):
         demo = session.get(Demo, demo_id)
         if demo is not None:
-            first, last = motion_span(demo.array, demo.rate_hz)
-            resampled = resample(demo.array[first : last + 1], template.steps)
+            first, last = motion_span(demo.used, demo.rate_hz)
+            resampled = resample(demo.used[first : last + 1], template.steps)
             tracks.append(Track(template.arm, resampled, f"demo {demo_id}", PALETTE[(i + 1) % len(PALETTE)]))  # type: ignore[arg-type]
     return Shown(f"template {template.id} ({template.method}) over its demos", rate, tracks)
 

@@ -174,3 +174,22 @@ def test_an_odd_demo_is_flagged_and_listed_first_by_suspicion(tmp_path):
         listed = client.get("/api/demos", params={"sort": "-suspicion", "limit": 1}).json()["data"][0]
         assert listed["id"] == odd["id"]
         assert any("it lasts" in reason for reason in listed["suspicion_reasons"])
+
+
+def test_a_trim_keeps_the_samples_and_is_what_templates_use(client):
+    body = demo_body(samples=100)
+    import numpy as np
+
+    demo = client.post("/api/demos", json=body).json()
+    whole = client.post("/api/templates", json={"demo_ids": [demo["id"]]}).json()
+    trimmed = client.patch(f"/api/demos/{demo['id']}", json={"trim": [0.2, 1.0]}).json()
+    assert (trimmed["trim_start_s"], trimmed["trim_end_s"]) == (0.2, 1.0) and trimmed["sample_count"] == 100
+    stored = np.array(client.get(f"/api/demos/{demo['id']}").json()["samples"])
+    np.testing.assert_allclose(stored, body["samples"], atol=1e-6)  # nothing lost
+    template = client.post("/api/templates", json={"demo_ids": [demo["id"]]}).json()
+    assert template["duration_s"] <= 0.8 + 1e-9 < whole["duration_s"]  # the span only
+    for bad in ([1.0, 0.2], [0.1, 99.0], [0.5]):
+        refused = client.patch(f"/api/demos/{demo['id']}", json={"trim": bad})
+        assert refused.status_code == 422 and "trim" in str(refused.json()["detail"])
+    undone = client.patch(f"/api/demos/{demo['id']}", json={"trim": []}).json()
+    assert undone["trim_start_s"] is None and undone["trim_end_s"] is None

@@ -88,3 +88,22 @@ def test_all_demos_of_a_grasp_on_one_plot_and_one_click_away(live_server):
         plot.locator("polyline").first.dispatch_event("click")  # a curve is a thin stroke: its handler is what counts
         page.wait_for_url("**/#/demos?demo=*")
         expect(page.locator("#detail h2")).to_contain_text("Demo ")
+
+
+def test_a_demo_is_trimmed_on_its_page_and_the_trim_can_be_removed(live_server):
+    base, _ = live_server
+    with browser_page() as page:
+        page.goto(f"{base}/#/demos?demo=2")
+        expect(page.locator("#detail h2")).to_contain_text("Demo 2 ")
+        page.fill("#labels input[name=trim_start]", "0.3")
+        page.fill("#labels input[name=trim_end]", "1.5")
+        page.click("#labels button[type=submit]")
+        expect(page.locator("#save-msg")).to_have_text("saved")
+        expect(page.locator("#joints-plot rect.band")).to_have_count(2)  # what the trim leaves out, shaded
+        demo = httpx.get(f"{base}/api/demos/2").json()
+        assert (demo["trim_start_s"], demo["trim_end_s"]) == (0.3, 1.5)
+        page.click("#trim-reset")
+        page.click("#labels button[type=submit]")
+        expect(page.locator("#save-msg")).to_have_text("saved")
+        expect(page.locator("#joints-plot rect.band")).to_have_count(0)
+    assert httpx.get(f"{base}/api/demos/2").json()["trim_start_s"] is None

@@ -26,6 +26,11 @@ export function linePlot(container, { x, series, xLabel = "", yLabel = "", width
   }
   el("text", { x: width / 2, y: height - 4, "text-anchor": "middle", class: "tick" }, svg).textContent = xLabel;
   el("text", { x: 10, y: pad.t + 8, class: "tick" }, svg).textContent = yLabel;
+  // Shaded x spans ({from, to, label}), e.g. the parts of a demo its trim leaves out.
+  for (const band of bands) {
+    const rect = el("rect", { x: px(band.from), y: pad.t, width: Math.max(0, px(band.to) - px(band.from)), height: height - pad.t - pad.b, class: "band" }, svg);
+    rect.appendChild(Object.assign(document.createElementNS(NS, "title"), { textContent: band.label ?? "" }));
+  }
   series.forEach((s, i) => {
     const colour = s.colour ?? COLOURS[i % COLOURS.length];
     if (s.lower && s.upper) {

@@ -1,6 +1,6 @@
 """a user's decision on a model (accepted / rejected, with a note): what predict serves; segments
 the segmenter proposes for a demo, kept apart from the user's own until accepted; a demo's content
-hash, to find the same motion imported twice; its suspicion score, to find the odd ones out
+hash, to find the same motion imported twice; its suspicion score, to find the odd ones out; a non-destructive trim
 
 Revision ID: 0003
 Revises: 0002
@@ -24,6 +24,8 @@ def upgrade() -> None:
         batch.add_column(sa.Column("suspicion", sa.Double(), nullable=False, server_default="0"))
         batch.add_column(sa.Column("suspicion_reasons", sa.JSON(), nullable=False, server_default="[]"))
         batch.create_index("ix_demo_suspicion", ["suspicion"])
+        batch.add_column(sa.Column("trim_start_s", sa.Double(), nullable=True))
+        batch.add_column(sa.Column("trim_end_s", sa.Double(), nullable=True))
         batch.create_index("ix_demo_content_sha256", ["content_sha256"])
     connection = op.get_bind()
     rows = connection.execute(sa.text("SELECT id, arm, rate_hz, data FROM demo")).all()
@@ -42,6 +44,8 @@ def downgrade() -> None:
         batch.drop_column("decision_note")
         batch.drop_column("decision")
     with op.batch_alter_table("demo") as batch:
+        batch.drop_column("trim_end_s")
+        batch.drop_column("trim_start_s")
         batch.drop_index("ix_demo_suspicion")
         batch.drop_column("suspicion_reasons")
         batch.drop_column("suspicion")

@@ -174,6 +174,8 @@ function drawDetail(demo) {
       <label class="full">Notes <textarea name="notes" rows="2"></textarea></label>
       ${raw(demo.proposed_segments.length ? html`<div class="full proposal">Proposed segments: <span id="proposal-list">${describe(demo.proposed_segments)}</span>
         <button type="button" id="proposal-accept">Accept</button><button type="button" id="proposal-edit">Edit</button><button type="button" id="proposal-reject">Reject</button></div>` : "")}
+      <div class="full">Trim (the samples are kept; templates and training use the span): keep from <input name="trim_start" type="number" step="0.01" min="0" size="6" aria-label="trim start (s)"> to <input name="trim_end" type="number" step="0.01" min="0" size="6" aria-label="trim end (s)"> s
+        <button type="button" id="trim-reset">Remove the trim</button></div>
       <div class="full">Segments: drag on the joint plot to add a span named <select id="seg-name"><option>approach</option><option>grasp</option><option>retract</option><option value="">custom…</option></select>; click a span to remove it. <span id="seg-list"></span></div>
       <div class="full buttons"><button type="submit" class="primary">Save labels</button><button type="button" id="show3d">Show in 3D</button><span id="save-msg"></span></div>
     </form>`;
@@ -183,8 +185,13 @@ function drawDetail(demo) {
   form.task.value = demo.task;
   form.tags.value = demo.tags.join(", ");
   form.notes.value = demo.notes;
+  form.trim_start.value = demo.trim_start_s ?? "";
+  form.trim_end.value = demo.trim_end_s ?? "";
+  $("#trim-reset").onclick = () => { form.trim_start.value = ""; form.trim_end.value = ""; state.dirty = true; };
   const segments = structuredClone(demo.segments);
-  const plot = linePlot($("#joints-plot"), { x: t, series: JOINTS.map((name, j) => ({ label: name, values: demo.samples.map((q) => q[j]) })), xLabel: "time (s)", yLabel: "rad" });
+  const bands = demo.trim_start_s === null ? [] : [
+    { from: 0, to: demo.trim_start_s, label: "trimmed off" }, { from: demo.trim_end_s, to: demo.duration_s, label: "trimmed off" }];
+  const plot = linePlot($("#joints-plot"), { bands, x: t, series: JOINTS.map((name, j) => ({ label: name, values: demo.samples.map((q) => q[j]) })), xLabel: "time (s)", yLabel: "rad" });
   const listSegments = (changed) => { // the editor passes the segments when the user changed them
     $("#seg-list").textContent = describe(segments);
     if (changed) state.dirty = true;
@@ -196,13 +203,15 @@ function drawDetail(demo) {
   form.onsubmit = async (e) => {
     e.preventDefault();
     const body = { status: form.status.value, arm: form.arm.value, task: form.task.value, notes: form.notes.value,
-      tags: form.tags.value.split(",").map((s) => s.trim()).filter(Boolean), segments };
+      tags: form.tags.value.split(",").map((s) => s.trim()).filter(Boolean), segments,
+      trim: form.trim_start.value !== "" && form.trim_end.value !== "" ? [Number(form.trim_start.value), Number(form.trim_end.value)] : [] };
     try {
       await api(`/api/demos/${demo.id}`, { method: "PATCH", body });
       state.dirty = false;
+      await load();
+      await select(demo.id); // redrawn from what was stored (the trim shaded)
       $("#save-msg").textContent = "saved";
       $("#save-msg").className = "ok";
-      await load();
     } catch (error) {
       showError($("#save-msg"), error); // the form keeps what was typed
     }
