@@ -18,6 +18,7 @@ from server.learning.coverage import teach_next  # noqa: E402
 from server.learning.evaluate import GraspTrial, ModelEvaluation, rate_table, trial_dicts  # noqa: E402
 from server.learning.hand_selector import FEATURES, HandSelector, decision_grid  # noqa: E402
 from server.robot import workbench as wb  # noqa: E402
+from server.robot.camera import CameraModel, pixel_to_plane, project  # noqa: E402
 from server.robot.kinematics import arm_joint_names  # noqa: E402
 
 REPORT_SECTIONS = ("models", "comparisons", "hand_selector", "closed_loop")
@@ -246,15 +247,48 @@ def _figure_svm_regions(report: Report):
     xs, ys, values = decision_grid(
         report.selector, 0, 2, (0.0, 1.0), (features[:, 2].min() - 0.05, features[:, 2].max() + 0.05), fixed
     )
-    fig, ax = plt.subplots(figsize=(5, 4))
+    fig, (ax, bench) = plt.subplots(1, 2, figsize=(10, 4))
     ax.contourf(xs, ys, values > 0, levels=[-0.5, 0.5, 1.5], colors=["#9ecae1", "#fdae6b"], alpha=0.6)
     ax.contour(xs, ys, values, levels=[0.0], colors="k")
     for label, colour, name in ((0, "tab:blue", "left"), (1, "tab:orange", "right")):
         chosen = labels == label
         ax.scatter(features[chosen, 0], features[chosen, 2], s=10, c=colour, label=name)
-    ax.set(xlabel=FEATURES[0], ylabel=FEATURES[2], title="hand selector over [Cx, Hp] (others at median)")
+    ax.set(xlabel=FEATURES[0], ylabel=FEATURES[2], title="[Cx, Hp], the others at median")
     ax.legend(fontsize=7)
+    _draw_regions_on_bench(bench, report.selector, features, labels)
     return fig
+
+
+def _draw_regions_on_bench(ax, selector: HandSelector, features: np.ndarray, labels: np.ndarray) -> None:
+    """The selector's arm for a cube anywhere on the bench, seen from the median head angles (where
+    the arms separate: left and right of the body), with the training observations' bench points."""
+    camera = CameraModel()
+    pitch, yaw = np.median(features[:, 2]), np.median(features[:, 3])
+    gx, gy = np.meshgrid(np.linspace(*wb.BENCH_X_RANGE, 80), np.linspace(*wb.BENCH_Y_RANGE, 120), indexing="ij")
+    marks = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, wb.CUBE_TOP_Z)])
+    uv, depth = project(camera, marks, pitch, yaw)
+    seen = (depth > 0) & np.all((uv >= 0) & (uv <= 1), axis=1)
+    arm = np.full(len(marks), np.nan)
+    arm[seen] = selector.predict(np.column_stack([uv[seen], np.full((seen.sum(), 2), [pitch, yaw])]))
+    ax.imshow(
+        arm.reshape(gx.shape),
+        origin="lower",
+        aspect="auto",
+        cmap="coolwarm",
+        alpha=0.5,
+        extent=(wb.BENCH_Y_RANGE[0], wb.BENCH_Y_RANGE[1], wb.BENCH_X_RANGE[0], wb.BENCH_X_RANGE[1]),
+    )
+    points, valid = pixel_to_plane(camera, features[:, :2], features[:, 2], features[:, 3], wb.CUBE_TOP_Z)
+    for label, colour, name in ((0, "tab:blue", "left"), (1, "tab:orange", "right")):
+        chosen = (labels == label) & valid
+        ax.scatter(points[chosen, 1], points[chosen, 0], s=8, c=colour, label=f"{name} (training, own head angles)")
+    ax.invert_xaxis()  # as the robot sees the bench
+    ax.set(
+        xlabel="bench y (m)",
+        ylabel="bench x (m)",
+        title=f"on the bench, head at pitch {pitch:.2f}, yaw {yaw:.2f} (blank: out of view)",
+    )
+    ax.legend(fontsize=7)
 
 
 def _figure_closed_loop(report: Report):

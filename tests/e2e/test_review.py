@@ -107,3 +107,20 @@ def test_a_demo_is_trimmed_on_its_page_and_the_trim_can_be_removed(live_server):
         expect(page.locator("#save-msg")).to_have_text("saved")
         expect(page.locator("#joints-plot rect.band")).to_have_count(0)
     assert httpx.get(f"{base}/api/demos/2").json()["trim_start_s"] is None
+
+
+def test_at_800_px_the_pages_fit_and_the_import_is_reachable_by_keyboard(live_server):
+    base, _ = live_server
+    with browser_page(width=800, height=700) as page:
+        for route in ("demos", "jobs", "targets", "models"):
+            page.goto(f"{base}/#/{route}")
+            expect(page.locator("#nav a.active")).to_have_attribute("data-page", route)
+            expect(page.locator("#page section").first).to_be_visible()
+            page.wait_for_load_state("networkidle")  # the lists are filled in
+            assert page.evaluate("document.documentElement.scrollWidth") <= 800, route
+        page.goto(f"{base}/#/demos")
+        expect(page.locator("#demos tbody tr[data-id]").first).to_be_visible()
+        page.evaluate("document.querySelector('#files').addEventListener('click', () => (window.opened = true))")
+        page.locator("#choose").focus()
+        page.keyboard.press("Enter")  # a button: Tab reaches it, Enter opens the file picker
+        page.wait_for_function("window.opened === true")

@@ -26,7 +26,7 @@ export async function render(root, _id, query = new URLSearchParams()) {
         <select id="f-arm" aria-label="arm"><option value="">any arm</option><option>left</option><option>right</option></select>
         <select id="f-status" aria-label="status"><option value="">any status</option><option>new</option><option>accepted</option><option>rejected</option></select>
         <select id="f-source" aria-label="source"><option value="">any source</option><option>sim</option><option>robot</option><option>upload</option></select>
-        <input id="f-task" placeholder="task" size="10"><input id="f-tag" placeholder="tag" size="8">
+        <input id="f-task" placeholder="task" size="10" aria-label="task"><input id="f-tag" placeholder="tag" size="8" aria-label="tag">
         <select id="f-sort" aria-label="sort"><option value="id">oldest first</option><option value="-id">newest first</option><option value="arm">arm</option><option value="status">status</option><option value="task">task</option><option value="-suspicion">most suspicious first</option></select>
         <button id="suspicions" title="path (DTW to its grasp's other demos), duration, peak speed and start, against the arm's other demos">Find odd demos</button>
         <button id="propose" title="an SVM over sliding windows learns from the demos you segmented (Lin et al.)">Propose segments</button>
@@ -36,7 +36,7 @@ export async function render(root, _id, query = new URLSearchParams()) {
           <input id="bulk-tag" placeholder="tag" size="8" aria-label="tag for the selected demos"><button id="bulk-tag-go">add tag</button><button id="bulk-untag-go">remove tag</button>
           <button id="bulk-delete" class="danger">delete</button><button id="bulk-clear">clear selection</button></span>
       </div>
-      <div id="drop" class="drop">Drop demo files (CSV, JSON, NPZ) here to import them, or <label class="link">choose files<input id="files" type="file" multiple hidden accept=".csv,.json,.npz"></label>.</div>
+      <div id="drop" class="drop">Drop demo files (CSV, JSON, NPZ) here to import them, or <button type="button" id="choose" class="link">choose files</button><input id="files" type="file" multiple hidden accept=".csv,.json,.npz" aria-label="demo files">.</div>
       <div class="split">
         <div><table id="demos"><thead><tr><th><input type="checkbox" id="all" aria-label="select all"></th><th>#</th><th>arm</th><th>status</th><th>task</th><th>source</th><th>samples</th><th>tags</th><th>odd?</th></tr></thead><tbody></tbody></table>
           <div class="pager"><button id="prev">‹ previous</button><span id="range"></span><button id="next">next ›</button></div>
@@ -116,7 +116,7 @@ function drawTable() {
       ? `<tr><td colspan="9" class="empty">No demos match these filters.</td></tr>`
       : `<tr><td colspan="9" class="empty">No demos yet: import files, record in 3D, or start the server with the example data (make run).</td></tr>`;
   } else {
-    body.innerHTML = state.rows.map((d) => html`<tr data-id="${d.id}" class="${d.id === state.current?.id ? "current" : ""}">
+    body.innerHTML = state.rows.map((d) => html`<tr data-id="${d.id}" tabindex="0" class="${d.id === state.current?.id ? "current" : ""}">
       <td><input type="checkbox" class="pick" ${raw(state.selected.has(d.id) ? "checked" : "")} aria-label="select demo ${d.id}"></td>
       <td>${d.id}</td><td>${d.arm}</td><td><span class="status ${d.status}">${d.status}</span></td><td>${d.task}</td><td>${d.source}</td>
       <td>${d.sample_count}</td><td>${d.tags.join(", ")}</td>
@@ -124,6 +124,7 @@ function drawTable() {
   }
   $$("#demos tbody tr[data-id]").forEach((tr) => {
     tr.onclick = (e) => { if (!e.target.classList.contains("pick")) select(Number(tr.dataset.id)); };
+    tr.onkeydown = (e) => { if (e.key === "Enter") select(Number(tr.dataset.id)); };
     $(".pick", tr).onchange = (e) => { const id = Number(tr.dataset.id); e.target.checked ? state.selected.set(id, state.offset) : state.selected.delete(id); drawBulk(); };
   });
   $("#range").textContent = state.count ? `${state.offset + 1}–${Math.min(state.count, state.offset + PAGE)} of ${state.count}` : "";
@@ -339,6 +340,7 @@ function setUpImport() {
   drop.ondragover = (e) => { e.preventDefault(); drop.classList.add("over"); };
   drop.ondragleave = () => drop.classList.remove("over");
   drop.ondrop = (e) => { e.preventDefault(); drop.classList.remove("over"); send(e.dataTransfer.files); };
+  $("#choose").onclick = () => $("#files").click(); // a button: reachable by keyboard
   $("#files").onchange = async (e) => {
     await send([...e.target.files]);
     e.target.value = ""; // so that choosing the same file again (after a fix, or a refusal) sends it again

@@ -8,7 +8,7 @@ const FIGURES = [
   ["one_to_many_vs_many_to_many", "One-to-many vs many-to-many (per step)"],
   ["generated_trajectories", "Generated trajectories from perturbed starts"],
   ["svm_cv_grid", "SVM cross-validation grid"],
-  ["svm_regions", "SVM decision regions over [Cx, Hp]"],
+  ["svm_regions", "SVM decision regions: the thesis's [Cx, Hp] view, and on the bench plane"],
   ["closed_loop", "Closed loop in simulation"],
   ["bench_error_map", "Where on the bench the model is good (★ teach here next)"],
 ];
