@@ -11,7 +11,7 @@ function el(name, attrs, parent) {
 
 export function linePlot(container, { x, series, xLabel = "", yLabel = "", width = 640, height = 220, bands = [] }) {
   container.innerHTML = "";
-  const pad = { l: 48, r: 10, t: 10, b: 30 };
+  const pad = { l: 48, r: 10, t: 16, b: 30 };
   const svg = el("svg", { viewBox: `0 0 ${width} ${height}`, class: "plot", role: "img" }, container);
   const all = series.flatMap((s) => [...s.values, ...(s.lower ?? []), ...(s.upper ?? [])]).filter(Number.isFinite);
   const [yMin, yMax] = all.length ? [Math.min(...all), Math.max(...all)] : [0, 1];
@@ -19,13 +19,19 @@ export function linePlot(container, { x, series, xLabel = "", yLabel = "", width
   const [x0, x1] = [x[0], x[x.length - 1] || 1];
   const px = (v) => pad.l + ((v - x0) / (x1 - x0 || 1)) * (width - pad.l - pad.r);
   const py = (v) => height - pad.b - ((v - yMin) / span) * (height - pad.t - pad.b);
+  const number = (v) => (Math.abs(v) < 5e-3 ? "0" : v.toFixed(2)); // never "-0.00"
   for (const t of [0, 0.5, 1]) {
     const v = yMin + t * span;
     el("line", { x1: pad.l, x2: width - pad.r, y1: py(v), y2: py(v), class: "grid" }, svg);
-    el("text", { x: pad.l - 4, y: py(v) + 4, "text-anchor": "end", class: "tick" }, svg).textContent = v.toFixed(2);
+    el("text", { x: pad.l - 4, y: py(v) + 4, "text-anchor": "end", class: "tick" }, svg).textContent = number(v);
+  }
+  for (const t of [0, 0.25, 0.5, 0.75, 1]) {
+    const v = x0 + t * (x1 - x0);
+    el("text", { x: px(v), y: height - pad.b + 12, "text-anchor": "middle", class: "tick" }, svg).textContent = number(v);
   }
   el("text", { x: width / 2, y: height - 4, "text-anchor": "middle", class: "tick" }, svg).textContent = xLabel;
-  el("text", { x: 10, y: pad.t + 8, class: "tick" }, svg).textContent = yLabel;
+  // The unit sits above the axis, clear of the top tick's label.
+  el("text", { x: 4, y: pad.t - 2, class: "tick" }, svg).textContent = yLabel;
   // Shaded x spans ({from, to, label}), e.g. the parts of a demo its trim leaves out.
   for (const band of bands) {
     const rect = el("rect", { x: px(band.from), y: pad.t, width: Math.max(0, px(band.to) - px(band.from)), height: height - pad.t - pad.b, class: "band" }, svg);

@@ -18,9 +18,15 @@ function duration(job) {
 }
 
 function row(job) {
+  const live = job.started_at && !job.finished_at ? html` data-started="${job.started_at}"` : "";
   return html`<tr data-id="${job.id}"><td>${job.id}</td><td>${job.kind}</td><td><span class="status ${job.status}">${job.status}</span></td>
-    <td><progress max="1" value="${job.progress}"></progress> ${(job.progress * 100).toFixed(0)}%</td><td>${duration(job)}</td></tr>`;
+    <td><progress max="1" value="${job.progress}"></progress> ${(job.progress * 100).toFixed(0)}%</td><td class="duration"${raw(live)}>${duration(job)}</td></tr>`;
 }
+
+// Running jobs' durations count up every second, between the stream's events.
+setInterval(() => {
+  for (const cell of $$("#jobs td.duration[data-started]")) cell.textContent = duration({ started_at: cell.dataset.started });
+}, 1000);
 
 async function loadList() {
   const body = $("#jobs tbody");
