@@ -26,6 +26,7 @@ MAP_SPACING_M = 0.02
 MAP_MARGIN_M = 0.04  # how far past the taught placements the map reaches
 MAP_VIEWS = 3  # observations (head angles and starts) per placement
 SUGGESTION_GAP_M = 0.03  # a suggestion keeps this far from taught placements and other suggestions
+GAP_SLACK_M = 1e-9  # grid points exactly a gap apart must not depend on the last bit of a norm
 
 
 @dataclass
@@ -105,7 +106,7 @@ def teach_next(bench_map: BenchMap, count: int = 1, gap_m: float = SUGGESTION_GA
         if len(chosen) == count:
             break
         xy = bench_map.xy[i]
-        if taken and np.linalg.norm(np.asarray(taken) - xy, axis=1).min() < gap_m:
+        if taken and np.linalg.norm(np.asarray(taken) - xy, axis=1).min() < gap_m - GAP_SLACK_M:
             continue
         taken.append(xy)
         chosen.append(

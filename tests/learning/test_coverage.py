@@ -4,6 +4,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from server.learning.coverage import (
+    GAP_SLACK_M,
     SUGGESTION_GAP_M,
     BenchMap,
     reachable_placements,
@@ -15,6 +16,7 @@ from server.robot import workbench as wb
 from server.robot.kinematics import arm_fk
 from tests.learning.factories import example_arm
 
+ALLOWED_M = SUGGESTION_GAP_M - GAP_SLACK_M
 coordinates = arrays(float, st.tuples(st.integers(1, 40), st.just(2)), elements=st.floats(0.0, 0.3))
 
 
@@ -34,15 +36,15 @@ def test_suggestions_are_the_worst_placements_kept_apart(xy, taught, count, seed
     assert [s["error_mm"] for s in chosen] == sorted((s["error_mm"] for s in chosen), reverse=True)
     for i, p in enumerate(picked):
         others = np.concatenate([taught, picked[:i]])
-        assert len(others) == 0 or np.linalg.norm(others - p, axis=1).min() >= SUGGESTION_GAP_M
+        assert len(others) == 0 or np.linalg.norm(others - p, axis=1).min() >= ALLOWED_M
     # Nothing allowed was passed over: every placement left out is near a taught or chosen one,
     # or no worse than the last one chosen.
     for p, e in zip(xy, errors, strict=True):
         near = np.concatenate([taught, picked])
-        if len(chosen) < count and (len(near) == 0 or np.linalg.norm(near - p, axis=1).min() >= SUGGESTION_GAP_M):
+        if len(chosen) < count and (len(near) == 0 or np.linalg.norm(near - p, axis=1).min() >= ALLOWED_M):
             raise AssertionError(f"{p} was allowed but not suggested")
         if len(chosen) == count and e > chosen[-1]["error_mm"]:
-            assert np.linalg.norm(near - p, axis=1).min() < SUGGESTION_GAP_M
+            assert np.linalg.norm(near - p, axis=1).min() < ALLOWED_M
 
 
 def test_reachable_placements_are_on_the_arms_side_and_graspable_in_the_taught_style():
