@@ -277,6 +277,80 @@ def study(
     typer.echo("\n".join(method_table(results)))
 
 
+ServerDataOption = Annotated[
+    Path, typer.Option(help="The server's data directory (its database, TEACHBENCH_DATABASE_URL if set).")
+]
+
+
+def _server_sessions(data_dir: Path):
+    from server.config import Settings
+    from storage.db import make_engine, session_factory, upgrade
+
+    data_dir.mkdir(parents=True, exist_ok=True)
+    engine = make_engine(Settings(data_dir=data_dir).db_url)
+    upgrade(engine)
+    return session_factory(engine)
+
+
+@app.command("export")
+def export_command(
+    out: Annotated[Path, typer.Option(help="The .zip to write.")],
+    format: Annotated[str, typer.Option(help="lerobot (a LeRobot v3.0 dataset), csv or json (a file per demo).")],
+    data_dir: ServerDataOption = Path("data"),
+    arm: Annotated[str | None, typer.Option(help="Only this arm's demos.")] = None,
+    status: Annotated[str | None, typer.Option(help="Only demos with this status.")] = None,
+    tag: Annotated[str | None, typer.Option(help="Only demos with this tag.")] = None,
+) -> None:
+    """Demos from the server's database as one zip in the field's formats."""
+    from server.domain.demos import export_demos
+    from server.exchange.archives import EXPORT_FORMATS
+    from server.fileio import atomic_write
+    from server.formats import FormatError
+
+    _choice(format, EXPORT_FORMATS, "--format")
+    with _server_sessions(data_dir)() as session:
+        try:
+            data = export_demos(session, format, None, arm=arm, status=status, tag=tag)
+        except FormatError as error:
+            raise typer.BadParameter(str(error)) from error
+    atomic_write(out, data)
+    typer.echo(f"wrote {out} ({len(data) / 1e6:.1f} MB)")
+
+
+@app.command("import")
+def import_command(
+    path: Annotated[
+        Path, typer.Argument(help="A demo file (.csv, .json, .npz), a zipped or unzipped LeRobot dataset.")
+    ],
+    data_dir: ServerDataOption = Path("data"),
+    allow_duplicates: Annotated[bool, typer.Option(help="Keep a motion that is already stored.")] = False,
+) -> None:
+    """Demos into the server's database; the format is told by the file (a directory with
+    meta/info.json is a LeRobot dataset). All or nothing."""
+    import io
+    import zipfile
+
+    from server.domain.demos import import_demo_files
+    from server.domain.errors import Conflict
+    from server.formats import FormatError
+
+    if path.is_dir():
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w") as archive:
+            for member in sorted(path.rglob("*")):
+                if member.is_file():
+                    archive.write(member, member.relative_to(path).as_posix())
+        name, data = f"{path.name}.zip", buffer.getvalue()
+    else:
+        name, data = path.name, path.read_bytes()
+    with _server_sessions(data_dir)() as session:
+        try:
+            rows = import_demo_files(session, [(name, data)], allow_duplicates)
+        except (FormatError, Conflict) as error:
+            raise typer.BadParameter(str(error)) from error
+    typer.echo(f"imported {len(rows)} demos (ids {rows[0].id}–{rows[-1].id})")
+
+
 @app.command("virtual-pepper")
 def virtual_pepper(
     listen: Annotated[str, typer.Option(help="libqi endpoint to serve NAOqi on.")] = "tcp://127.0.0.1:9559",

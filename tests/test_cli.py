@@ -60,3 +60,25 @@ def test_bad_options_are_named(tmp_path):
     assert result.exit_code == 2 and "--model must be one of" in result.output
     result = runner.invoke(app, ["evaluate", "--models", str(tmp_path), "--out", str(tmp_path / "r")])
     assert result.exit_code == 2 and "no model files" in result.output
+
+
+def test_import_a_lerobot_dataset_and_export_it_again(tmp_path):
+    from tests.exchange.test_lerobot import FIXTURE
+
+    runner = CliRunner()
+    data = tmp_path / "server"
+    imported = runner.invoke(app, ["import", str(FIXTURE), "--data-dir", str(data)])
+    assert imported.exit_code == 0 and "imported 3 demos" in imported.output
+    again = runner.invoke(app, ["import", str(FIXTURE), "--data-dir", str(data)])
+    assert again.exit_code != 0 and "same motion" in again.output
+    out = tmp_path / "left.zip"
+    exported = runner.invoke(app, ["export", "--format", "lerobot", "--out", str(out), "--data-dir", str(data)])
+    assert exported.exit_code == 0 and out.exists()
+    import io
+    import json
+    import zipfile
+
+    info = json.loads(zipfile.ZipFile(io.BytesIO(out.read_bytes())).read("meta/info.json"))
+    assert (info["total_episodes"], info["total_frames"], info["total_tasks"]) == (3, 501, 2)
+    bad = runner.invoke(app, ["export", "--format", "mcap", "--out", str(out), "--data-dir", str(data)])
+    assert bad.exit_code != 0 and "--format" in bad.output

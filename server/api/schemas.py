@@ -66,6 +66,14 @@ class DemosBulkResult(BaseModel):
     updated: int
 
 
+class ExportCreate(BaseModel):
+    format: Literal["lerobot", "csv", "json"]
+    ids: list[RowId] | None = Field(None, max_length=100_000)  # default: every demo matching the filters
+    arm: ArmName | None = None
+    status: DemoStatus | None = None
+    tag: str | None = Field(None, max_length=64)
+
+
 class SuspicionsPublic(BaseModel):
     scored: int
     flagged: int  # demos with at least one measure far from their arm's others

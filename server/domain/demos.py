@@ -10,7 +10,9 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.domain.errors import Conflict, NotFound
-from server.formats import parse_demo, validate_rate, validate_samples
+from server.exchange.archives import export_zip, lerobot_demos, read_lerobot_zip
+from server.formats import Demo as DemoFile
+from server.formats import FormatError, parse_demo, validate_rate, validate_samples
 from server.learning.outliers import suspicions
 from server.robot.kinematics import ARMS
 from storage.models import Demo, Target
@@ -25,29 +27,64 @@ def new_demo(arm: str, rate_hz: float, samples, where: str, **fields) -> Demo:
     return demo
 
 
+LABELS = ("status", "tags", "segments")  # what an export carries besides the motion, and an import restores
+
+
 def import_demo_files(
     session: Session, files: Iterable[tuple[str, bytes]], allow_duplicates: bool = False
 ) -> list[Demo]:
-    """Demo files (name, bytes) → stored demos; the first bad file refuses them all, and so does a
-    motion already stored or given twice (Conflict naming both), unless ``allow_duplicates``."""
+    """Demo files (name, bytes: teachbench CSV/JSON/NPZ, or a zipped LeRobot dataset) → stored
+    demos; the first bad file refuses them all, and so does a motion already stored or given twice
+    (Conflict naming both), unless ``allow_duplicates``."""
     rows = []
     for name, data in files:
-        parsed = parse_demo(name, data)
-        demo = Demo(
-            arm=parsed.arm,
-            rate_hz=parsed.rate_hz,
-            task=parsed.task,
-            source="upload",
-            notes=parsed.notes,
-            meta={"file": name, **parsed.meta},
-        )
-        demo.array = parsed.samples
-        rows.append(demo)
+        if name.lower().endswith(".zip"):
+            fps, episodes = read_lerobot_zip(data, name)
+            parsed = lerobot_demos(episodes, fps, name)
+        else:
+            parsed = [(parse_demo(name, data), {})]
+        for demo_file, labels in parsed:
+            demo = Demo(
+                arm=demo_file.arm,
+                rate_hz=demo_file.rate_hz,
+                task=demo_file.task,
+                source="upload",
+                notes=demo_file.notes,
+                meta={"file": name, **demo_file.meta},
+                **{k: labels[k] for k in LABELS if k in labels},
+            )
+            demo.array = demo_file.samples
+            rows.append(demo)
     if not allow_duplicates:
         refuse_duplicates(session, rows)
     session.add_all(rows)
     session.commit()
     return rows
+
+
+def export_demos(session: Session, format: str, ids: list[int] | None, **filters: str | None) -> bytes:
+    """The demos with ``ids`` (or matching ``filters``: arm, status, tag) as one zip in ``format``;
+    FormatError when there are none or they cannot go into one file of that format."""
+    query = select(Demo).order_by(Demo.id)
+    if ids is not None:
+        query = query.where(Demo.id.in_(ids))
+    for key in ("arm", "status"):
+        if filters.get(key):
+            query = query.where(getattr(Demo, key) == filters[key])
+    demos = [d for d in session.scalars(query) if not filters.get("tag") or filters["tag"] in d.tags]
+    try:
+        return export_zip(
+            format,
+            [
+                (
+                    DemoFile(d.arm, d.rate_hz, d.used, d.task, d.source, d.notes, d.meta),  # type: ignore[arg-type]
+                    {"demo_id": d.id, "notes": d.notes, **{k: getattr(d, k) for k in LABELS}},
+                )
+                for d in demos
+            ],
+        )
+    except ValueError as error:  # "nothing matches", "one arm / one fps per dataset"
+        raise FormatError(f"export: {error}") from None
 
 
 def refuse_duplicates(session: Session, rows: list[Demo]) -> None:

@@ -1,6 +1,7 @@
 """Review flows that change data, in a real browser (issue: labelling and review a researcher can trust)."""
 
 import re
+from pathlib import Path
 
 import httpx
 from playwright.sync_api import expect
@@ -124,3 +125,21 @@ def test_at_800_px_the_pages_fit_and_the_import_is_reachable_by_keyboard(live_se
         page.locator("#choose").focus()
         page.keyboard.press("Enter")  # a button: Tab reaches it, Enter opens the file picker
         page.wait_for_function("window.opened === true")
+
+
+def test_export_the_ticked_demos_as_a_lerobot_dataset(live_server):
+    import io
+    import json
+    import zipfile
+
+    base, _ = live_server
+    with browser_page() as page:
+        page.goto(f"{base}/#/demos")
+        for demo_id in (1, 2):
+            page.locator(f'#demos tr[data-id="{demo_id}"] .pick').check()
+        page.select_option("#export-format", "lerobot")
+        with page.expect_download() as download:
+            page.click("#export")
+        data = Path(download.value.path()).read_bytes()
+    info = json.loads(zipfile.ZipFile(io.BytesIO(data)).read("meta/info.json"))
+    assert info["total_episodes"] == 2 and info["robot_type"] == "pepper"

@@ -3,7 +3,7 @@ const TOKEN_KEY = "teachbench.token";
 
 export class ApiError extends Error {}
 
-export async function api(path, { method = "GET", body, form } = {}) {
+export async function api(path, { method = "GET", body, form, blob = false } = {}) {
   const headers = {};
   const token = localStorage.getItem(TOKEN_KEY);
   if (token) headers.Authorization = `Bearer ${token}`;
@@ -18,10 +18,11 @@ export async function api(path, { method = "GET", body, form } = {}) {
     const given = prompt("This server needs an access token for changes. Token:");
     if (given) {
       localStorage.setItem(TOKEN_KEY, given);
-      return api(path, { method, body, form });
+      return api(path, { method, body, form, blob });
     }
   }
   if (response.status === 204) return null;
+  if (blob && response.ok) return response.blob(); // a file to save, e.g. an export
   const type = response.headers.get("content-type") ?? "";
   const data = type.includes("json") ? await response.json() : await response.text();
   if (!response.ok) throw new ApiError(describe(data, response));

@@ -1,0 +1,1 @@
+"""Demos in and out in the field's formats."""

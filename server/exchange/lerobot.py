@@ -1,0 +1,204 @@
+"""LeRobot datasets (codebase v3.0), written and read with pyarrow in the layout ``lerobot`` itself
+writes (``meta/info.json``, ``meta/stats.json``, ``meta/tasks.parquet``,
+``meta/episodes/chunk-000/file-000.parquet``, ``data/chunk-000/file-000.parquet``).
+
+One episode per demo: ``observation.state`` = the arm's five joint angles (float32, NAOqi's names),
+``action`` = the next sample's angles (the last sample's own at the end), ``fps`` = the demos'
+rate. What LeRobot has no field for (arm, status, tags, notes, segments, the demo's id) goes into
+``meta/teachbench.json`` beside LeRobot's files, which its loader ignores, so a round trip through
+the format loses nothing.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from server.formats import FormatError, validate_joint_array
+from server.robot.kinematics import ARMS, Arm, arm_joint_names
+
+CODEBASE_VERSION = "v3.0"
+DATA_FILE = "data/chunk-000/file-000.parquet"
+EPISODES_FILE = "meta/episodes/chunk-000/file-000.parquet"
+OURS = "meta/teachbench.json"
+QUANTILES = (0.01, 0.10, 0.50, 0.90, 0.99)
+INDEX_COLUMNS = ("frame_index", "episode_index", "index", "task_index")
+
+
+@dataclass
+class Episode:
+    """One demo as LeRobot sees it, plus what only teachbench keeps."""
+
+    arm: Arm
+    samples: np.ndarray  # (T,5) rad
+    task: str
+    extra: dict = field(default_factory=dict)  # status, tags, notes, segments, demo_id…
+
+
+def _stats(values: np.ndarray) -> dict[str, list]:
+    """LeRobot's per-feature statistics of ``values`` ``(N,)`` or ``(N,D)``."""
+    values = values.reshape(len(values), -1)
+    integer = np.issubdtype(values.dtype, np.integer)
+    as_float = values.astype(np.float64)
+    out: dict[str, list] = {
+        "min": (values.min(axis=0) if integer else as_float.min(axis=0)).tolist(),
+        "max": (values.max(axis=0) if integer else as_float.max(axis=0)).tolist(),
+        "mean": as_float.mean(axis=0).tolist(),
+        "std": as_float.std(axis=0).tolist(),
+        "count": [len(values)],
+    }
+    for q in QUANTILES:
+        out[f"q{round(q * 100):02d}"] = np.quantile(as_float, q, axis=0).tolist()
+    return out
+
+
+def _columns(episodes: list[Episode], task_index: dict[str, int], fps: float) -> dict[str, np.ndarray]:
+    state = np.concatenate([e.samples for e in episodes]).astype(np.float32)
+    action = np.concatenate([np.vstack([e.samples[1:], e.samples[-1:]]) for e in episodes]).astype(np.float32)
+    frame = np.concatenate([np.arange(len(e.samples)) for e in episodes]).astype(np.int64)
+    return {
+        "observation.state": state,
+        "action": action,
+        "timestamp": (frame / fps).astype(np.float32),
+        "frame_index": frame,
+        "episode_index": np.concatenate([np.full(len(e.samples), i) for i, e in enumerate(episodes)]).astype(np.int64),
+        "index": np.arange(len(state), dtype=np.int64),
+        "task_index": np.concatenate([np.full(len(e.samples), task_index[e.task]) for e in episodes]).astype(np.int64),
+    }
+
+
+def _table(columns: dict[str, np.ndarray]) -> pa.Table:
+    arrays = {}
+    for name, values in columns.items():
+        if values.ndim == 2:
+            arrays[name] = pa.FixedSizeListArray.from_arrays(pa.array(values.ravel()), values.shape[1])
+        else:
+            arrays[name] = pa.array(values)
+    return pa.table(arrays)
+
+
+def write_lerobot(out_dir: Path, episodes: list[Episode], fps: float) -> None:
+    """A LeRobot v3.0 dataset of ``episodes`` (one arm, one rate) in ``out_dir``; ValueError when
+    they mix arms (the state's joint names differ) or are empty."""
+    if not episodes:
+        raise ValueError("nothing to export: no demos match")
+    arms = sorted({e.arm for e in episodes})
+    if len(arms) > 1:
+        raise ValueError("a LeRobot dataset has one joint list: export the left and right arms separately")
+    names = arm_joint_names(arms[0])
+    tasks = list(dict.fromkeys(e.task for e in episodes))
+    task_index = {task: i for i, task in enumerate(tasks)}
+    columns = _columns(episodes, task_index, fps)
+    (out_dir / "data/chunk-000").mkdir(parents=True, exist_ok=True)
+    (out_dir / "meta/episodes/chunk-000").mkdir(parents=True, exist_ok=True)
+    pq.write_table(_table(columns), out_dir / DATA_FILE)
+
+    vector = {"dtype": "float32", "shape": [5], "names": names}
+    scalar = {"shape": [1], "names": None}
+    info = {
+        "codebase_version": CODEBASE_VERSION,
+        "robot_type": "pepper",
+        "total_episodes": len(episodes),
+        "total_frames": len(columns["index"]),
+        "total_tasks": len(tasks),
+        "chunks_size": 1000,
+        "data_files_size_in_mb": 100,
+        "video_files_size_in_mb": 200,
+        "fps": int(fps) if float(fps).is_integer() else fps,
+        "splits": {"train": f"0:{len(episodes)}"},
+        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+        "video_path": None,
+        "features": {
+            "observation.state": vector,
+            "action": dict(vector),
+            "timestamp": {"dtype": "float32", **scalar},
+            **{name: {"dtype": "int64", **scalar} for name in INDEX_COLUMNS},
+        },
+    }
+    (out_dir / "meta/info.json").write_text(json.dumps(info, indent=4))
+    (out_dir / "meta/stats.json").write_text(json.dumps({k: _stats(v) for k, v in columns.items()}, indent=4))
+
+    # LeRobot reads tasks with pandas: the task string is the frame's index.
+    tasks_table = pa.table(
+        {"task_index": pa.array(range(len(tasks)), pa.int64()), "__index_level_0__": pa.array(tasks, pa.large_string())}
+    )
+    pandas_meta = {
+        "index_columns": ["__index_level_0__"],
+        "column_indexes": [],
+        "columns": [
+            {"name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64"},
+            {"name": None, "field_name": "__index_level_0__", "pandas_type": "unicode", "numpy_type": "object"},
+        ],
+    }
+    pq.write_table(
+        tasks_table.replace_schema_metadata({"pandas": json.dumps(pandas_meta)}), out_dir / "meta/tasks.parquet"
+    )
+
+    rows: dict[str, list] = {
+        "episode_index": [],
+        "tasks": [],
+        "length": [],
+        "data/chunk_index": [],
+        "data/file_index": [],
+        "dataset_from_index": [],
+        "dataset_to_index": [],
+    }
+    start = 0
+    for i, episode in enumerate(episodes):
+        end = start + len(episode.samples)
+        for key, value in (
+            ("episode_index", i),
+            ("tasks", [episode.task]),
+            ("length", len(episode.samples)),
+            ("data/chunk_index", 0),
+            ("data/file_index", 0),
+            ("dataset_from_index", start),
+            ("dataset_to_index", end),
+        ):
+            rows[key].append(value)
+        for feature, values in columns.items():
+            for stat, value in _stats(values[start:end]).items():
+                rows.setdefault(f"stats/{feature}/{stat}", []).append(value)
+        start = end
+    rows["meta/episodes/chunk_index"] = [0] * len(episodes)
+    rows["meta/episodes/file_index"] = [0] * len(episodes)
+    pq.write_table(pa.table(rows), out_dir / EPISODES_FILE)
+    ours = {"format": "teachbench-lerobot-extra/1", "episodes": [{"arm": e.arm, **e.extra} for e in episodes]}
+    (out_dir / OURS).write_text(json.dumps(ours, indent=1))
+
+
+def read_lerobot(directory: Path) -> tuple[float, list[Episode]]:
+    """The fps and the episodes of a LeRobot v3.0 dataset (ours or anyone's with a Pepper arm's
+    five joints as ``observation.state``); FormatError naming what does not fit."""
+    try:
+        info = json.loads((directory / "meta/info.json").read_text())
+    except (OSError, ValueError) as error:
+        raise FormatError(f"{directory}: not a LeRobot dataset (meta/info.json: {error})") from None
+    if info.get("codebase_version") != CODEBASE_VERSION:
+        raise FormatError(f"{directory}: LeRobot codebase_version {info.get('codebase_version')!r}, expected v3.0")
+    names = info.get("features", {}).get("observation.state", {}).get("names") or []
+    arm = next((a for a in ARMS if list(names) == arm_joint_names(a)), None)
+    if arm is None:
+        raise FormatError(f"{directory}: observation.state is {names}, not a Pepper arm's five joints")
+    fps = float(info["fps"])
+    tasks = pq.read_table(directory / "meta/tasks.parquet").to_pydict()
+    task_of = dict(zip(tasks["task_index"], tasks["__index_level_0__"], strict=True))
+    ours_file = directory / OURS
+    extras = json.loads(ours_file.read_text())["episodes"] if ours_file.exists() else []
+    data = pq.read_table(directory / DATA_FILE, columns=["observation.state", "episode_index", "task_index"])
+    state = np.asarray(data.column("observation.state").combine_chunks().flatten(), np.float64).reshape(-1, 5)
+    episode = np.asarray(data.column("episode_index"))
+    task = np.asarray(data.column("task_index"))
+    out = []
+    for i in np.unique(episode):
+        rows = np.flatnonzero(episode == i)
+        samples = validate_joint_array(arm, state[rows], f"episode {i}")
+        extra = dict(extras[i]) if i < len(extras) else {}
+        extra.pop("arm", None)
+        out.append(Episode(arm, samples, task_of[int(task[rows[0]])], extra))
+    return fps, out
