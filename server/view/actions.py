@@ -137,14 +137,17 @@ def capture_target(view: TeachView, session: Session, artifacts: ArtifactStore, 
     return target.id
 
 
-def hand_to_cube(view: TeachView, arm: Arm) -> float:
-    """Put the arm's hand on the mark in the teacher's grasp style (grasp IK from where it is);
-    returns how far from the mark it got (m)."""
+def styled_reach(view: TeachView, arm: Arm, point: np.ndarray):
+    """Grasp IK in the teacher's grasp style from where the arm is, to ``point`` ``(3,)`` (torso
+    frame); the replay pauses first, since the user is taking the robot over."""
     view.set_playing(False)
     approach, hand_up = wb.grasp_style(arm)
-    result = solve_grasp_ik(
-        arm, wb.mark_centre(view.cube_xy), approach, hand_up, view.arm_posture(arm), approach_tol=APPROACH_TOL
-    )
+    return solve_grasp_ik(arm, point, approach, hand_up, view.arm_posture(arm), approach_tol=APPROACH_TOL)
+
+
+def hand_to_cube(view: TeachView, arm: Arm) -> float:
+    """Put the arm's hand on the mark; returns how far from the mark it got (m)."""
+    result = styled_reach(view, arm, wb.mark_centre(view.cube_xy))
     view.set_arm(arm, result.q)
     return result.position_error
 
@@ -275,11 +278,8 @@ def add_teaching_gui(
 
     @gizmo.on_update
     def _(_) -> None:
-        view.set_playing(False)
         arm = gui_arm.value
-        approach, hand_up = wb.grasp_style(arm)
-        target = np.asarray(gizmo.position) - TORSO
-        result = solve_grasp_ik(arm, target, approach, hand_up, view.arm_posture(arm), approach_tol=APPROACH_TOL)
+        result = styled_reach(view, arm, np.asarray(gizmo.position) - TORSO)
         if result.position_error < 0.02:  # follow as far as the arm reaches; limits are kept by the IK
             view.move_arm_towards(arm, result.q)
         else:

@@ -17,7 +17,6 @@ import numpy as np
 from server.learning.template import Template
 from server.learning.train import EpochReport, Heartbeat, Progress, TrainConfig, validation_split
 
-JOINTS = 5
 SCORED_ROWS = 1000
 
 

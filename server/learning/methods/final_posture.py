@@ -11,7 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 from sklearn.neighbors import KNeighborsRegressor
 
-from server.learning.methods.base import JOINTS, as_array
+from server.learning.generators import JOINTS
+from server.learning.methods.base import as_array
 
 NEIGHBOURS = 4
 NAME = f"{NEIGHBOURS}-nearest-neighbour regression (distance-weighted) on the observation features"

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from server.learning.methods.base import JOINTS, FitContext, Method, as_array, fit_in_one_pass, register
+from server.learning.generators import JOINTS
+from server.learning.methods.base import FitContext, Method, as_array, fit_in_one_pass, register
 from server.learning.transform import transform_to_endpoints
 
 

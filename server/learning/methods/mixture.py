@@ -13,7 +13,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from gmr import GMM
 
-from server.learning.methods.base import JOINTS, FitContext, Method, as_array, fit_in_one_pass, register, subsample
+from server.learning.generators import JOINTS
+from server.learning.methods.base import FitContext, Method, as_array, fit_in_one_pass, register, subsample
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,8 @@ import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.neural_network import MLPRegressor
 
-from server.learning.methods.base import JOINTS, FitContext, Method, as_array, fit_in_one_pass, register, subsample
+from server.learning.generators import JOINTS
+from server.learning.methods.base import FitContext, Method, as_array, fit_in_one_pass, register, subsample
 
 
 @dataclass(frozen=True)

@@ -15,8 +15,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from server.learning.generators import JOINTS
 from server.learning.methods import final_posture
-from server.learning.methods.base import JOINTS, FitContext, Method, as_array, fit_in_one_pass, register, subsample
+from server.learning.methods.base import FitContext, Method, as_array, fit_in_one_pass, register, subsample
 from server.learning.methods.final_posture import FinalPostureRegressor
 from server.learning.template import resample
 from server.learning.transform import transform_to_endpoints

@@ -10,8 +10,9 @@ import numpy as np
 from movement_primitives.dmp import DMP
 from movement_primitives.promp import ProMP
 
+from server.learning.generators import JOINTS
 from server.learning.methods import final_posture
-from server.learning.methods.base import JOINTS, FitContext, Method, as_array, fit_in_one_pass, register, subsample
+from server.learning.methods.base import FitContext, Method, as_array, fit_in_one_pass, register, subsample
 from server.learning.methods.final_posture import FinalPostureRegressor
 from server.learning.template import resample
 
