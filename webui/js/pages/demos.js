@@ -100,8 +100,10 @@ function remember() {
 async function load() {
   const params = new URLSearchParams({ sort: state.sort, offset: state.offset, limit: PAGE });
   for (const [k, v] of Object.entries(state.filters)) if (v) params.set(k, v);
+  const mine = (state.loads = (state.loads ?? 0) + 1);
   try {
     const page = await api(`/api/demos?${params}`);
+    if (mine !== state.loads) return; // a newer filter or page was asked for meanwhile: it wins
     state.rows = page.data;
     state.count = page.count;
     drawTable();
