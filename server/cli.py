@@ -294,16 +294,22 @@ def _server_sessions(data_dir: Path):
 
 @app.command("export")
 def export_command(
-    out: Annotated[Path, typer.Option(help="The .zip to write.")],
-    format: Annotated[str, typer.Option(help="lerobot (a LeRobot v3.0 dataset), csv or json (a file per demo).")],
+    out: Annotated[Path, typer.Option(help="The file to write (.zip, or .hdf5 for robomimic, .mcap for MCAP).")],
+    format: Annotated[
+        str,
+        typer.Option(
+            help="lerobot (a zipped LeRobot v3.0 dataset), robomimic (HDF5), mcap (for Foxglove), "
+            "csv, json or npz (a zip of one teachbench file per demo)."
+        ),
+    ],
     data_dir: ServerDataOption = Path("data"),
     arm: Annotated[str | None, typer.Option(help="Only this arm's demos.")] = None,
     status: Annotated[str | None, typer.Option(help="Only demos with this status.")] = None,
     tag: Annotated[str | None, typer.Option(help="Only demos with this tag.")] = None,
 ) -> None:
-    """Demos from the server's database as one zip in the field's formats."""
+    """Demos from the server's database as one file in the field's formats."""
     from server.domain.demos import export_demos
-    from server.exchange.archives import EXPORT_FORMATS
+    from server.exchange.files import EXPORT_FORMATS
     from server.fileio import atomic_write
     from server.formats import FormatError
 
@@ -320,13 +326,17 @@ def export_command(
 @app.command("import")
 def import_command(
     path: Annotated[
-        Path, typer.Argument(help="A demo file (.csv, .json, .npz), a zipped or unzipped LeRobot dataset.")
+        Path,
+        typer.Argument(
+            help="A demo file (.csv, .json, .npz), a robomimic .hdf5, an .mcap log, a zip of those "
+            "or a zipped or unzipped LeRobot dataset."
+        ),
     ],
     data_dir: ServerDataOption = Path("data"),
     allow_duplicates: Annotated[bool, typer.Option(help="Keep a motion that is already stored.")] = False,
 ) -> None:
-    """Demos into the server's database; the format is told by the file (a directory with
-    meta/info.json is a LeRobot dataset). All or nothing."""
+    """Demos into the server's database; the format is told by the file's content (a directory
+    with meta/info.json is a LeRobot dataset). All or nothing."""
     import io
     import zipfile
 

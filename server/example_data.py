@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from server.formats import Demo, ObservationRecord, Target, demo_to_csv, demo_to_json, target_to_json
 from server.robot.camera import CameraModel
 from server.robot.demonstrator import DEMO_RATE_HZ, generate_example_data
@@ -30,7 +32,9 @@ def write_example_data(
     for sub in ("demos", "targets", "images"):
         (out / sub).mkdir(parents=True, exist_ok=True)
     for i, (arm, placement, samples) in enumerate(data.demos):
-        demo = Demo(arm, DEMO_RATE_HZ, samples, source="sim", meta={"placement": placement, "synthetic": True})
+        # µrad is far below what the arm can hold; the shipped files stay small.
+        rounded = np.round(samples, 6)
+        demo = Demo(arm, DEMO_RATE_HZ, rounded, source="sim", meta={"placement": placement, "synthetic": True})
         text = demo_to_csv(demo) if demo_format == "csv" else demo_to_json(demo)
         (out / "demos" / f"demo-{i:03d}-{arm}-p{placement:02d}.{demo_format}").write_text(text)
     for record in data.targets:

@@ -42,6 +42,10 @@ class Demo:
     meta: dict[str, Any] = field(default_factory=dict)
 
 
+# A demo with what only teachbench keeps (status, tags, segments, demo_id…), as exports carry it.
+LabelledDemo = tuple[Demo, dict[str, Any]]
+
+
 @dataclass
 class ObservationRecord:
     cx: float
@@ -159,13 +163,16 @@ def validate_observation(obs: dict[str, Any], where: str) -> ObservationRecord:
 
 def demo_to_csv(demo: Demo) -> str:
     out = io.StringIO()
-    out.write(f"# {DEMO_FORMAT}\n# arm: {demo.arm}\n# rate_hz: {demo.rate_hz:g}\n# task: {demo.task}\n")
+    out.write(f"# {DEMO_FORMAT}\n# arm: {demo.arm}\n# rate_hz: {float(demo.rate_hz)!r}\n# task: {demo.task}\n")
+    if demo.notes:
+        out.write(f"# notes: {json.dumps(demo.notes)}\n")  # one line whatever the notes hold
     for key, value in demo.meta.items():
         out.write(f"# {key}: {json.dumps(value)}\n")
     writer = csv.writer(out, lineterminator="\n")
     writer.writerow(["time_s", *arm_joint_names(demo.arm)])
     for i, row in enumerate(demo.samples):
-        writer.writerow([f"{i / demo.rate_hz:.4f}", *(f"{v:.6f}" for v in row)])
+        # repr: the shortest text that reads back as the same float, so a round trip is exact.
+        writer.writerow([f"{i / demo.rate_hz:.4f}", *(repr(float(v)) for v in row)])
     return out.getvalue()
 
 
@@ -178,7 +185,7 @@ def demo_to_json(demo: Demo) -> str:
             "task": demo.task,
             "notes": demo.notes,
             "joints": arm_joint_names(demo.arm),
-            "samples": np.round(demo.samples, 6).tolist(),
+            "samples": demo.samples.tolist(),  # exact: json writes each float's repr
             "meta": demo.meta,
         }
     )
@@ -216,6 +223,13 @@ def _load_json(text: str, where: str) -> Any:
         raise FormatError(f"{where}: not valid JSON ({exc})") from None
 
 
+def _json_or_text(value: str) -> Any:
+    try:
+        return json.loads(value)
+    except (json.JSONDecodeError, RecursionError):
+        return value
+
+
 def parse_demo_csv(text: str, where: str) -> Demo:
     header: dict[str, Any] = {}
     meta: dict[str, Any] = {}
@@ -225,13 +239,12 @@ def parse_demo_csv(text: str, where: str) -> Demo:
             key, sep, value = line[1:].partition(":")
             if sep:
                 key, value = key.strip(), value.strip()
-                if key in ("arm", "rate_hz", "task", "notes"):
+                if key in ("arm", "rate_hz", "task"):
                     header[key] = value
+                elif key == "notes":
+                    header[key] = _json_or_text(value)
                 else:
-                    try:
-                        meta[key] = json.loads(value)
-                    except json.JSONDecodeError:
-                        meta[key] = value
+                    meta[key] = _json_or_text(value)
         elif line.strip():
             body.append(line)
     if len(body) > MAX_SAMPLES + 1:
@@ -260,6 +273,22 @@ def parse_demo_json(text: str, where: str) -> Demo:
 
 
 NPZ_SCALARS = ("arm", "rate_hz", "task")
+NPZ_TEXTS = ("notes", "meta")  # JSON text, longer than a scalar
+MAX_NPZ_TEXT_BYTES = 256 * 1024
+
+
+def demo_to_npz(demo: Demo) -> bytes:
+    buffer = io.BytesIO()
+    np.savez_compressed(
+        buffer,
+        samples=np.asarray(demo.samples, np.float64),
+        arm=np.array(demo.arm),
+        rate_hz=np.array(float(demo.rate_hz)),
+        task=np.array(demo.task),
+        notes=np.array(demo.notes),
+        meta=np.array(json.dumps(demo.meta)),
+    )
+    return buffer.getvalue()
 
 
 def _npz_members(data: bytes, where: str) -> dict[str, np.ndarray]:
@@ -273,7 +302,7 @@ def _npz_members(data: bytes, where: str) -> dict[str, np.ndarray]:
     with archive:
         for info in archive.infolist():
             name = info.filename.removesuffix(".npy")
-            if name not in (*NPZ_SCALARS, "samples"):
+            if name not in (*NPZ_SCALARS, *NPZ_TEXTS, "samples"):
                 continue
             try:
                 with archive.open(info) as member:
@@ -292,7 +321,7 @@ def _npz_members(data: bytes, where: str) -> dict[str, np.ndarray]:
                             raise FormatError(f"{where}: samples must be numbers of shape (T, 5), got {dtype} {shape}")
                         if shape[0] > MAX_SAMPLES:
                             raise FormatError(f"{where}: {shape[0]} samples is more than the {MAX_SAMPLES} accepted")
-                    elif size != 1 or dtype.itemsize > 1024:
+                    elif size != 1 or dtype.itemsize > (MAX_NPZ_TEXT_BYTES if name in NPZ_TEXTS else 1024):
                         raise FormatError(f"{where}: {name} must be a single short value, got {dtype} {shape}")
                 with archive.open(info) as member:
                     arrays[name] = np.lib.format.read_array(member, allow_pickle=False)
@@ -308,7 +337,9 @@ def parse_demo_npz(data: bytes, where: str) -> Demo:
     arrays = _npz_members(data, where)
     if "samples" not in arrays:
         raise FormatError(f"{where}: the NPZ archive has no 'samples' array")
-    fields = {k: arrays[k].item() for k in NPZ_SCALARS if k in arrays}
+    fields = {k: arrays[k].item() for k in (*NPZ_SCALARS, "notes") if k in arrays}
+    if "meta" in arrays:
+        fields["meta"] = _load_json(str(arrays["meta"].item()), f"{where}: meta")
     return _demo_from_fields(fields, arrays["samples"], None, where)
 
 

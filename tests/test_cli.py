@@ -80,5 +80,11 @@ def test_import_a_lerobot_dataset_and_export_it_again(tmp_path):
 
     info = json.loads(zipfile.ZipFile(io.BytesIO(out.read_bytes())).read("meta/info.json"))
     assert (info["total_episodes"], info["total_frames"], info["total_tasks"]) == (3, 501, 2)
-    bad = runner.invoke(app, ["export", "--format", "mcap", "--out", str(out), "--data-dir", str(data)])
+    bad = runner.invoke(app, ["export", "--format", "bag", "--out", str(out), "--data-dir", str(data)])
     assert bad.exit_code != 0 and "--format" in bad.output
+    log = tmp_path / "left.mcap"
+    exported = runner.invoke(app, ["export", "--format", "mcap", "--out", str(log), "--data-dir", str(data)])
+    assert exported.exit_code == 0
+    fresh = tmp_path / "fresh"
+    back = runner.invoke(app, ["import", str(log), "--data-dir", str(fresh)])
+    assert back.exit_code == 0 and "imported 3 demos" in back.output

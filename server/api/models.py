@@ -7,7 +7,7 @@ import json
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, HTTPException, Query
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, Response
 from sqlalchemy import func, select
 
 from server.api.deps import ERRORS, ArtifactsDep, SessionDep
@@ -23,6 +23,7 @@ from server.api.schemas import (
 from server.domain import coverage, decisions
 from server.domain import predict as prediction
 from server.domain.errors import get_or_raise
+from server.exchange.mcap_log import write_mcap
 from storage.models import Model
 
 router = APIRouter(prefix="/api/models", tags=["models"], responses=ERRORS)
@@ -99,6 +100,22 @@ def download_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep) 
     model = get_or_raise(session, Model, model_id)
     path = artifacts.path(model.artifact)
     return FileResponse(path, filename=f"model{model.id}-{path.name}")
+
+
+@router.get(
+    "/{model_id}/trajectories.mcap",
+    response_class=Response,
+    responses={200: {"content": {"application/octet-stream": {}}}},
+)
+def trajectories_mcap(model_id: int, session: SessionDep, artifacts: ArtifactsDep) -> Response:
+    """An MCAP log (for Foxglove) of what the generator makes for each camera sighting of its arm's
+    targets: ``/joint_states`` per trajectory, with the target and the sighting it was made for."""
+    model = get_or_raise(session, Model, model_id)
+    data = write_mcap(prediction.generated_trajectories(session, artifacts, model))
+    name = f"model{model.id}-trajectories.mcap"
+    return Response(
+        data, media_type="application/octet-stream", headers={"Content-Disposition": f'attachment; filename="{name}"'}
+    )
 
 
 @router.get("/{model_id}/report/{name}")

@@ -67,7 +67,7 @@ class DemosBulkResult(BaseModel):
 
 
 class ExportCreate(BaseModel):
-    format: Literal["lerobot", "csv", "json"]
+    format: Literal["lerobot", "robomimic", "mcap", "csv", "json", "npz"]
     ids: list[RowId] | None = Field(None, max_length=100_000)  # default: every demo matching the filters
     arm: ArmName | None = None
     status: DemoStatus | None = None

@@ -10,12 +10,12 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.domain.errors import Conflict, NotFound
-from server.exchange.archives import export_zip, lerobot_demos, read_lerobot_zip
+from server.exchange.files import export_file, read_demo_file
 from server.formats import Demo as DemoFile
-from server.formats import FormatError, parse_demo, validate_rate, validate_samples
+from server.formats import FormatError, validate_rate, validate_samples
 from server.learning.outliers import suspicions
 from server.robot.kinematics import ARMS
-from storage.models import Demo, Target
+from storage.models import Demo, Observation, Target
 
 
 def new_demo(arm: str, rate_hz: float, samples, where: str, **fields) -> Demo:
@@ -33,24 +33,21 @@ LABELS = ("status", "tags", "segments")  # what an export carries besides the mo
 def import_demo_files(
     session: Session, files: Iterable[tuple[str, bytes]], allow_duplicates: bool = False
 ) -> list[Demo]:
-    """Demo files (name, bytes: teachbench CSV/JSON/NPZ, or a zipped LeRobot dataset) → stored
-    demos; the first bad file refuses them all, and so does a motion already stored or given twice
-    (Conflict naming both), unless ``allow_duplicates``."""
+    """Demo files (name, bytes: teachbench CSV/JSON/NPZ, robomimic HDF5, MCAP, or a zip of a LeRobot
+    dataset or of such files) → stored demos with the labels they carry; the first bad file refuses
+    them all, and so does a motion already stored or given twice (Conflict naming both), unless
+    ``allow_duplicates``."""
     rows = []
     for name, data in files:
-        if name.lower().endswith(".zip"):
-            fps, episodes = read_lerobot_zip(data, name)
-            parsed = lerobot_demos(episodes, fps, name)
-        else:
-            parsed = [(parse_demo(name, data), {})]
-        for demo_file, labels in parsed:
+        parsed = read_demo_file(name, data)
+        for i, (demo_file, labels) in enumerate(parsed):
             demo = Demo(
                 arm=demo_file.arm,
                 rate_hz=demo_file.rate_hz,
                 task=demo_file.task,
                 source="upload",
                 notes=demo_file.notes,
-                meta={"file": name, **demo_file.meta},
+                meta={"file": name if len(parsed) == 1 else f"{name}#{i}", **demo_file.meta},
                 **{k: labels[k] for k in LABELS if k in labels},
             )
             demo.array = demo_file.samples
@@ -63,8 +60,9 @@ def import_demo_files(
 
 
 def export_demos(session: Session, format: str, ids: list[int] | None, **filters: str | None) -> bytes:
-    """The demos with ``ids`` (or matching ``filters``: arm, status, tag) as one zip in ``format``;
-    FormatError when there are none or they cannot go into one file of that format."""
+    """The demos with ``ids`` (or matching ``filters``: arm, status, tag) as one file in ``format``
+    (``server.exchange.files``), each with its labels and the target it grasps; FormatError when
+    there are none or they cannot go into one file of that format."""
     query = select(Demo).order_by(Demo.id)
     if ids is not None:
         query = query.where(Demo.id.in_(ids))
@@ -72,19 +70,43 @@ def export_demos(session: Session, format: str, ids: list[int] | None, **filters
         if filters.get(key):
             query = query.where(getattr(Demo, key) == filters[key])
     demos = [d for d in session.scalars(query) if not filters.get("tag") or filters["tag"] in d.tags]
+    labelled = []
+    for demo, target in zip(demos, grasped_targets(session, demos), strict=True):
+        labels = {"demo_id": demo.id, "notes": demo.notes, **{k: getattr(demo, k) for k in LABELS}}
+        if target is not None:
+            labels["target"] = target_label(target, target.observations)
+        file = DemoFile(demo.arm, demo.rate_hz, demo.used, demo.task, demo.source, demo.notes, demo.meta)  # type: ignore[arg-type]
+        labelled.append((file, labels))
     try:
-        return export_zip(
-            format,
-            [
-                (
-                    DemoFile(d.arm, d.rate_hz, d.used, d.task, d.source, d.notes, d.meta),  # type: ignore[arg-type]
-                    {"demo_id": d.id, "notes": d.notes, **{k: getattr(d, k) for k in LABELS}},
-                )
-                for d in demos
-            ],
-        )
+        return export_file(format, labelled)
     except ValueError as error:  # "nothing matches", "one arm / one fps per dataset"
         raise FormatError(f"export: {error}") from None
+
+
+def target_label(target: Target, observations: list[Observation]) -> dict:
+    """A target and camera sightings of it as an export carries them."""
+    return {
+        "id": target.id,
+        "joints": target.array.tolist(),
+        "observations": [
+            {"cx": o.cx, "cy": o.cy, "head_pitch": o.head_pitch, "head_yaw": o.head_yaw, "detected": o.detected}
+            for o in observations
+        ],
+    }
+
+
+def grasped_targets(session: Session, demos: list[Demo]) -> list[Target | None]:
+    """For each demo, the target of its arm whose J_T is nearest its final posture (None when its
+    arm has no targets)."""
+    out: list[Target | None] = []
+    by_arm = {arm: session.scalars(select(Target).where(Target.arm == arm).order_by(Target.id)).all() for arm in ARMS}
+    joints = {arm: np.stack([t.array for t in targets]) for arm, targets in by_arm.items() if targets}
+    for demo in demos:
+        if demo.arm not in joints:
+            out.append(None)
+            continue
+        out.append(by_arm[demo.arm][int(np.argmin(np.linalg.norm(joints[demo.arm] - demo.used[-1], axis=1)))])
+    return out
 
 
 def refuse_duplicates(session: Session, rows: list[Demo]) -> None:
@@ -159,14 +181,11 @@ def score_suspicions(session: Session) -> dict:
 def demos_of_target(session: Session, target: Target) -> list[Demo]:
     """The arm's non-rejected demos that grasp ``target``: those whose final posture is nearer its
     J_T than any other target's of the arm."""
-    targets = session.scalars(select(Target).where(Target.arm == target.arm).order_by(Target.id)).all()
     demos = session.scalars(
         select(Demo).where(Demo.arm == target.arm, Demo.status != "rejected").order_by(Demo.id)
     ).all()
-    if not demos:
-        return []
-    joints = np.stack([t.array for t in targets])
-    finals = np.stack([d.used[-1] for d in demos])
-    nearest = np.argmin(np.linalg.norm(finals[:, None] - joints[None], axis=2), axis=1)
-    mine = [t.id for t in targets].index(target.id)
-    return [d for d, k in zip(demos, nearest, strict=True) if k == mine]
+    return [
+        d
+        for d, grasped in zip(demos, grasped_targets(session, list(demos)), strict=True)
+        if grasped is not None and grasped.id == target.id
+    ]

@@ -52,8 +52,8 @@ def _stats(values: np.ndarray) -> dict[str, list]:
         "std": as_float.std(axis=0).tolist(),
         "count": [len(values)],
     }
-    for q in QUANTILES:
-        out[f"q{round(q * 100):02d}"] = np.quantile(as_float, q, axis=0).tolist()
+    for q, values_at in zip(QUANTILES, np.quantile(as_float, QUANTILES, axis=0), strict=True):
+        out[f"q{round(q * 100):02d}"] = values_at.tolist()
     return out
 
 

@@ -2,6 +2,8 @@ import io
 import zipfile
 from pathlib import Path
 
+import pytest
+
 from tests.api.conftest import make_client
 from tests.exchange.test_lerobot import FIXTURE
 
@@ -63,3 +65,47 @@ def test_exports_that_cannot_be_made_say_why_and_bad_zips_are_refused(tmp_path):
         refused = client.post("/api/demos/import", files=[("files", ("bomb.zip", bomb.getvalue()))])
         assert refused.status_code == 422 and "MB unpacked" in refused.json()["detail"]
         assert client.get("/api/demos").json()["count"] == 96  # nothing added
+
+
+def stored(client, ids) -> list[dict]:
+    """What a round trip must keep of each demo."""
+    keys = ("arm", "rate_hz", "task", "notes", "status", "tags", "segments", "sample_count")
+    out = []
+    for i in ids:
+        demo = client.get(f"/api/demos/{i}").json()
+        out.append({**{k: demo[k] for k in keys}, "samples": demo["samples"]})
+    return out
+
+
+@pytest.mark.parametrize(
+    ("format", "suffix"), [("robomimic", "hdf5"), ("mcap", "mcap"), ("npz", "zip"), ("csv", "zip"), ("json", "zip")]
+)
+def test_every_format_out_and_back_in_gives_the_same_demos(tmp_path, format, suffix):
+    with make_client(tmp_path, workers=0, example=True) as client:
+        ids = [d["id"] for d in client.get("/api/demos", params={"arm": "right", "limit": 4}).json()["data"]]
+        client.patch(f"/api/demos/{ids[1]}", json={"status": "rejected", "tags": ["jerky"], "notes": "slipped\nonce"})
+        before = stored(client, ids)
+        response = client.post("/api/exports", json={"format": format, "ids": ids})
+        assert response.status_code == 200
+        assert response.headers["content-disposition"].endswith(f'.{suffix}"')
+        for i in ids:
+            client.delete(f"/api/demos/{i}")
+        files = [("files", (f"export.{suffix}", response.content, "application/octet-stream"))]
+        back = client.post("/api/demos/import", files=files)
+        assert back.status_code == 201, back.text
+        assert stored(client, [d["id"] for d in back.json()["data"]]) == before
+
+
+def test_an_import_with_one_bad_file_stores_nothing_and_names_it(tmp_path):
+    with make_client(tmp_path, workers=0, example=True) as client:
+        ids = [d["id"] for d in client.get("/api/demos", params={"arm": "left", "limit": 2}).json()["data"]]
+        good = client.post("/api/exports", json={"format": "mcap", "ids": ids}).content
+        for i in ids:
+            client.delete(f"/api/demos/{i}")
+        bad = client.post("/api/exports", json={"format": "robomimic", "arm": "right"}).content
+        bad = bad.replace(b"RShoulderPitch", b"XShoulderPitch")  # env_args' joint names: another robot's
+        files = [("files", ("good.mcap", good, "application/octet-stream")), ("files", ("other.hdf5", bad, "x"))]
+        refused = client.post("/api/demos/import", files=files)
+        assert refused.status_code == 422, refused.text
+        assert refused.json()["detail"].startswith("other.hdf5: ")
+        assert client.get("/api/demos").json()["count"] == 94  # the good file was not kept either

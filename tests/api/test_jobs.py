@@ -2,6 +2,7 @@ import json
 import math
 import time
 
+from server.exchange.files import read_demo_file
 from tests.api.conftest import make_client
 from tests.api.factories import prediction_body
 
@@ -105,6 +106,17 @@ def test_train_evaluate_predict_through_the_worker(tmp_path):
             json=prediction_body(),
         ).json()
         assert predict["arm"] == "left" and len(predict["trajectory"]) == 25 and "accepted" in predict["safety"]
+        log = client.get(f"/api/models/{ids[0]}/trajectories.mcap")
+        generated = read_demo_file("model.mcap", log.content)  # one trajectory per sighting of a target
+        sightings = sum(
+            len(t["observations"])
+            for t in client.get("/api/targets", params={"limit": 1000}).json()["data"]
+            if t["arm"] == model["arm"]
+        )
+        assert len(generated) == sightings > 0
+        assert all(len(d.samples) == 25 and d.arm == model["arm"] for d, _ in generated)
+        assert {labels["model_id"] for _, labels in generated} == {ids[0]}
+        assert client.get(f"/api/models/{ids[-1]}/trajectories.mcap").status_code == 409  # the hand selector
 
 
 def test_a_failed_job_leaves_no_artefacts(tmp_path):

@@ -6,6 +6,7 @@ from pathlib import Path
 import httpx
 from playwright.sync_api import expect
 
+from server.exchange.files import read_demo_file
 from tests.e2e.browser import browser_page
 
 TAGS = 7  # the tags column of the demo table
@@ -127,19 +128,27 @@ def test_at_800_px_the_pages_fit_and_the_import_is_reachable_by_keyboard(live_se
         page.wait_for_function("window.opened === true")
 
 
-def test_export_the_ticked_demos_as_a_lerobot_dataset(live_server):
+def export_ticked(base: str, demo_ids: tuple[int, ...], format: str) -> tuple[str, bytes]:
+    """Tick demos on the Demos page, export them in ``format``: the download's name and bytes."""
+    with browser_page() as page:
+        page.goto(f"{base}/#/demos")
+        for demo_id in demo_ids:
+            page.locator(f'#demos tr[data-id="{demo_id}"] .pick').check()
+        page.select_option("#export-format", format)
+        with page.expect_download() as download:
+            page.click("#export")
+        return download.value.suggested_filename, Path(download.value.path()).read_bytes()
+
+
+def test_export_the_ticked_demos_as_a_lerobot_dataset_and_an_mcap_log(live_server):
     import io
     import json
     import zipfile
 
     base, _ = live_server
-    with browser_page() as page:
-        page.goto(f"{base}/#/demos")
-        for demo_id in (1, 2):
-            page.locator(f'#demos tr[data-id="{demo_id}"] .pick').check()
-        page.select_option("#export-format", "lerobot")
-        with page.expect_download() as download:
-            page.click("#export")
-        data = Path(download.value.path()).read_bytes()
+    name, data = export_ticked(base, (1, 2), "lerobot")
     info = json.loads(zipfile.ZipFile(io.BytesIO(data)).read("meta/info.json"))
-    assert info["total_episodes"] == 2 and info["robot_type"] == "pepper"
+    assert name == "teachbench-lerobot.zip" and info["total_episodes"] == 2 and info["robot_type"] == "pepper"
+    name, log = export_ticked(base, (1, 2), "mcap")  # for Foxglove
+    assert name == "teachbench-mcap.mcap"
+    assert [labels["demo_id"] for _, labels in read_demo_file("log.mcap", log)] == [1, 2]

@@ -29,7 +29,7 @@ export async function render(root, _id, query = new URLSearchParams()) {
         <input id="f-task" placeholder="task" size="10" aria-label="task"><input id="f-tag" placeholder="tag" size="8" aria-label="tag">
         <select id="f-sort" aria-label="sort"><option value="id">oldest first</option><option value="-id">newest first</option><option value="arm">arm</option><option value="status">status</option><option value="task">task</option><option value="-suspicion">most suspicious first</option></select>
         <button id="suspicions" title="path (DTW to its grasp's other demos), duration, peak speed and start, against the arm's other demos">Find odd demos</button>
-        <select id="export-format" aria-label="export format"><option value="lerobot">LeRobot v3</option><option value="csv">CSV</option><option value="json">JSON</option></select>
+        <select id="export-format" aria-label="export format"><option value="lerobot">LeRobot v3</option><option value="robomimic">robomimic HDF5</option><option value="mcap">MCAP (Foxglove)</option><option value="csv">CSV</option><option value="json">JSON</option><option value="npz">NPZ</option></select>
         <button id="export" title="the ticked demos, or every demo the filters show">Export</button>
         <button id="propose" title="an SVM over sliding windows learns from the demos you segmented (Lin et al.)">Propose segments</button>
         <span class="grow"></span>
@@ -38,7 +38,7 @@ export async function render(root, _id, query = new URLSearchParams()) {
           <input id="bulk-tag" placeholder="tag" size="8" aria-label="tag for the selected demos"><button id="bulk-tag-go">add tag</button><button id="bulk-untag-go">remove tag</button>
           <button id="bulk-delete" class="danger">delete</button><button id="bulk-clear">clear selection</button></span>
       </div>
-      <div id="drop" class="drop">Drop demo files (CSV, JSON, NPZ) or a zipped LeRobot dataset here to import them, or <button type="button" id="choose" class="link">choose files</button><input id="files" type="file" multiple hidden accept=".csv,.json,.npz,.zip" aria-label="demo files">.</div>
+      <div id="drop" class="drop">Drop demo files (CSV, JSON, NPZ, robomimic HDF5, MCAP, or a zip of them or of a LeRobot dataset) here to import them, or <button type="button" id="choose" class="link">choose files</button><input id="files" type="file" multiple hidden accept=".csv,.json,.npz,.zip,.hdf5,.h5,.mcap" aria-label="demo files">.</div>
       <div class="split">
         <div><table id="demos"><thead><tr><th><input type="checkbox" id="all" aria-label="select all"></th><th>#</th><th>arm</th><th>status</th><th>task</th><th>source</th><th>samples</th><th>tags</th><th>odd?</th></tr></thead><tbody></tbody></table>
           <div class="pager"><button id="prev">‹ previous</button><span id="range"></span><button id="next">next ›</button></div>
@@ -243,12 +243,14 @@ function describe(segments) {
   return segments.map((s) => `${s.name} ${s.start_s}–${s.end_s} s`).join(", ");
 }
 
+const SUFFIXES = { robomimic: "hdf5", mcap: "mcap" }; // the others come as a zip
+
 async function exportDemos() {
   const format = $("#export-format").value;
   const body = state.selected.size ? { format, ids: [...state.selected.keys()] } : { format, ...Object.fromEntries(Object.entries(state.filters).filter(([k, v]) => v && k !== "task" && k !== "source")) };
   try {
     const file = await api("/api/exports", { method: "POST", body, blob: true });
-    const link = Object.assign(document.createElement("a"), { href: URL.createObjectURL(file), download: `teachbench-${format}.zip` });
+    const link = Object.assign(document.createElement("a"), { href: URL.createObjectURL(file), download: `teachbench-${format}.${SUFFIXES[format] ?? "zip"}` });
     link.click();
     toast(`exported ${state.selected.size ? selectionText() : "the filtered demos"} as ${format}`);
   } catch (error) {

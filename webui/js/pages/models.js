@@ -78,7 +78,7 @@ async function loadList() {
       return html`<tr data-id="${m.id}"><td><input type="checkbox" class="pick" aria-label="compare model ${m.id}"></td><td>${m.id}</td><td>${m.kind}</td><td>${m.arm ?? "both"}</td><td>${m.params.input_mode ?? ""}</td><td>${m.metrics.training_rows?.toLocaleString() ?? ""}</td>
         <td>${e.median?.toFixed(1) ?? ""}</td><td>${e.p90?.toFixed(1) ?? ""}</td><td>${m.metrics.epochs ?? ""}</td>
         <td>${m.metrics.cv_accuracy ? `${(100 * m.metrics.cv_accuracy).toFixed(1)}%` : ""}</td><td>${loop(m)}</td>
-        <td>${verdict(m)}</td><td><a href="#/models/${m.id}">report</a> · <a href="/api/models/${m.id}/download">download</a></td></tr>`;
+        <td>${verdict(m)}</td><td><a href="#/models/${m.id}">report</a> · <a href="/api/models/${m.id}/download">download</a>${raw(m.arm ? html` · <a href="/api/models/${m.id}/trajectories.mcap" title="its trajectories for every target sighting, for Foxglove">MCAP</a>` : "")}</td></tr>`;
     }).join("") : `<tr><td colspan="13" class="empty">No models yet: launch the pipeline from the Pipeline page.</td></tr>`;
   } catch (error) {
     toast(error.message, "error");

@@ -1,0 +1,131 @@
+"""Demos out as one file of a chosen format, and any supported file in, told by its content.
+
+Out: a LeRobot v3.0 dataset (zipped), one robomimic HDF5 file, one MCAP log, or a zip of one
+teachbench CSV/JSON/NPZ file per demo. In: those, or a single teachbench file; zips are unpacked with
+limits and never trusted."""
+
+from __future__ import annotations
+
+import io
+import tempfile
+import zipfile
+from pathlib import Path, PurePosixPath
+
+from server.exchange.lerobot import Episode, read_lerobot, write_lerobot
+from server.exchange.mcap_log import read_mcap, write_mcap
+from server.exchange.robomimic import read_robomimic, write_robomimic
+from server.formats import Demo as DemoFile
+from server.formats import FormatError, LabelledDemo, demo_to_csv, demo_to_json, demo_to_npz, parse_demo
+
+# format → the exported file's suffix
+EXPORT_FORMATS = {"lerobot": "zip", "robomimic": "hdf5", "mcap": "mcap", "csv": "zip", "json": "zip", "npz": "zip"}
+PER_DEMO_WRITERS = {"csv": demo_to_csv, "json": demo_to_json, "npz": demo_to_npz}
+LABELS_KEY = "labels"  # where a teachbench CSV/JSON/NPZ file keeps status, tags and segments: in its meta
+MAX_UNPACKED_BYTES = 500 * 2**20  # a zip may inflate to this, in all
+MAX_MEMBERS = 10_000
+HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
+MCAP_MAGIC = b"\x89MCAP"
+ZIP_MAGIC = b"PK\x03\x04"
+
+
+def export_file(format: str, demos: list[LabelledDemo]) -> bytes:
+    """``demos`` (each with its labels: status, tags, segments, demo_id…) as one file in ``format``
+    (see ``EXPORT_FORMATS`` for its suffix). ValueError when they cannot go together."""
+    if not demos:
+        raise ValueError("nothing to export: no demos match")
+    if format == "robomimic":
+        return write_robomimic(demos)
+    if format == "mcap":
+        return write_mcap(demos)
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
+        if format == "lerobot":
+            rates = sorted({d.rate_hz for d, _ in demos})
+            if len(rates) > 1:
+                raise ValueError(
+                    f"a LeRobot dataset has one fps; these demos are at {rates} Hz: export each rate apart"
+                )
+            with tempfile.TemporaryDirectory() as tmp:
+                episodes = [Episode(d.arm, d.samples, d.task, {**labels, "notes": d.notes}) for d, labels in demos]
+                write_lerobot(Path(tmp), episodes, rates[0])
+                for path in sorted(Path(tmp).rglob("*")):
+                    if path.is_file():
+                        archive.write(path, path.relative_to(tmp).as_posix())
+        else:
+            write = PER_DEMO_WRITERS[format]
+            for i, (demo, labels) in enumerate(demos):
+                kept = {k: v for k, v in labels.items() if k != "notes"}  # notes are the file's own field
+                labelled = DemoFile(
+                    demo.arm,
+                    demo.rate_hz,
+                    demo.samples,
+                    demo.task,
+                    demo.source,
+                    demo.notes,
+                    {
+                        **demo.meta,
+                        LABELS_KEY: kept,
+                    },
+                )
+                archive.writestr(f"demo-{labels.get('demo_id', i):06d}.{format}", write(labelled))
+    return buffer.getvalue()
+
+
+def read_demo_file(name: str, data: bytes) -> list[LabelledDemo]:
+    """The demos in one file (teachbench CSV/JSON/NPZ, robomimic HDF5, MCAP, or a zip holding a
+    LeRobot dataset or such files), the format told by its first bytes; FormatError naming the file
+    and the problem."""
+    if name.lower().endswith(".npz"):  # an NPZ is a zip too: its suffix decides
+        return [_with_labels(parse_demo(name, data))]
+    if data.startswith(HDF5_MAGIC):
+        return read_robomimic(data, name)
+    if data.startswith(MCAP_MAGIC):
+        return read_mcap(data, name)
+    if data.startswith(ZIP_MAGIC) or name.lower().endswith(".zip"):
+        return _read_zip(data, name)
+    return [_with_labels(parse_demo(name, data))]
+
+
+def _with_labels(demo: DemoFile) -> LabelledDemo:
+    labels = demo.meta.pop(LABELS_KEY, {})
+    return demo, labels if isinstance(labels, dict) else {}
+
+
+def _read_zip(data: bytes, where: str) -> list[LabelledDemo]:
+    """A zipped LeRobot dataset (at the top or in one folder), or a zip of demo files; checked on its
+    directory before anything is inflated."""
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(data))
+    except zipfile.BadZipFile:
+        raise FormatError(f"{where}: not a zip archive") from None
+    with archive:
+        members = [m for m in archive.infolist() if not m.is_dir()]
+        if len(members) > MAX_MEMBERS or sum(m.file_size for m in members) > MAX_UNPACKED_BYTES:
+            raise FormatError(f"{where}: more than {MAX_MEMBERS} files or {MAX_UNPACKED_BYTES >> 20} MB unpacked")
+        for member in members:
+            path = PurePosixPath(member.filename)
+            if path.is_absolute() or ".." in path.parts:
+                raise FormatError(f"{where}: {member.filename!r} would land outside the dataset")
+        roots = {str(PurePosixPath(m.filename).parent.parent) for m in members if m.filename.endswith("meta/info.json")}
+        if len(roots) > 1:
+            raise FormatError(f"{where}: expected one LeRobot dataset (meta/info.json), found {len(roots)}")
+        if roots:
+            with tempfile.TemporaryDirectory() as tmp:
+                archive.extractall(tmp, members)
+                fps, episodes = read_lerobot(Path(tmp) / roots.pop())
+            return [
+                (DemoFile(e.arm, fps, e.samples, e.task, "upload", e.extra.pop("notes", "")), e.extra) for e in episodes
+            ]
+        out = []
+        for member in sorted(members, key=lambda m: m.filename):
+            inner = f"{where}/{member.filename}"
+            if member.filename.lower().endswith(".zip"):
+                raise FormatError(f"{inner}: a zip inside a zip is not read; unpack it first")
+            try:
+                content = archive.read(member)
+            except (zipfile.BadZipFile, OSError, ValueError, NotImplementedError) as error:
+                raise FormatError(f"{inner}: unreadable ({error})") from None
+            out.extend(read_demo_file(inner, content))
+        if not out:
+            raise FormatError(f"{where}: the zip holds no demo files")
+        return out

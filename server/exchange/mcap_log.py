@@ -1,0 +1,224 @@
+"""MCAP logs for Foxglove and the ROS tools: demos (or a model's generated trajectories) as
+``sensor_msgs/JointState``-shaped JSON messages on ``/joint_states``.
+
+Episodes follow one another in log time (a second apart), each at its own rate. Per episode a
+``teachbench.episode`` metadata record holds its span and what only teachbench keeps (arm, rate,
+task, notes, status, tags, segments, the demo's id), so a round trip loses nothing; its grasp target
+(J_T) goes on ``/teachbench/target`` and the mouth camera's sightings of the mark on
+``/teachbench/observation`` at the episode's start. A foreign log with one arm's five joints on
+``/joint_states`` and no teachbench records reads as one demo at its median message rate.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from typing import Any
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from server.formats import (
+    MAX_SAMPLES,
+    FormatError,
+    LabelledDemo,
+    validate_arm,
+    validate_meta,
+    validate_rate,
+    validate_samples,
+)
+from server.formats import Demo as DemoFile
+from server.robot.kinematics import ARMS, arm_joint_names
+
+JOINT_STATES = "/joint_states"
+TARGET_TOPIC = "/teachbench/target"
+OBSERVATION_TOPIC = "/teachbench/observation"
+EPISODE_RECORD = "teachbench.episode"
+GAP_NS = 1_000_000_000
+MAX_UNCOMPRESSED_BYTES = 500 * 2**20
+
+JOINT_STATE_SCHEMA = {
+    "title": "sensor_msgs/JointState",
+    "type": "object",
+    "properties": {
+        "header": {
+            "type": "object",
+            "properties": {
+                "stamp": {
+                    "type": "object",
+                    "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+                },
+                "frame_id": {"type": "string"},
+            },
+        },
+        "name": {"type": "array", "items": {"type": "string"}},
+        "position": {"type": "array", "items": {"type": "number"}},
+        "velocity": {"type": "array", "items": {"type": "number"}},
+        "effort": {"type": "array", "items": {"type": "number"}},
+    },
+}
+TARGET_SCHEMA = {
+    "title": "teachbench/GraspTarget",
+    "type": "object",
+    "properties": {
+        "arm": {"type": "string"},
+        "target_id": {"type": ["integer", "null"]},
+        "name": {"type": "array", "items": {"type": "string"}},
+        "position": {"type": "array", "items": {"type": "number"}},
+    },
+}
+OBSERVATION_SCHEMA = {
+    "title": "teachbench/MarkObservation",
+    "type": "object",
+    "properties": {
+        "cx": {"type": "number", "description": "the mark's centre in the mouth camera, pixels"},
+        "cy": {"type": "number"},
+        "head_pitch": {"type": "number", "description": "rad"},
+        "head_yaw": {"type": "number"},
+        "detected": {"type": "boolean"},
+    },
+}
+
+
+def _stamp(ns: int) -> dict[str, int]:
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def write_mcap(demos: list[LabelledDemo]) -> bytes:
+    """One MCAP log of ``demos`` in turn. A label ``target`` ({id, joints (5,), observations:
+    [{cx, cy, head_pitch, head_yaw, detected}]}) is published on the target and observation topics."""
+    if not demos:
+        raise ValueError("nothing to export: no demos match")
+    buffer = io.BytesIO()
+    writer = Writer(buffer, compression=CompressionType.ZSTD)
+    writer.start(profile="", library="teachbench")
+    channels = {}
+    for topic, schema in (
+        (JOINT_STATES, JOINT_STATE_SCHEMA),
+        (TARGET_TOPIC, TARGET_SCHEMA),
+        (OBSERVATION_TOPIC, OBSERVATION_SCHEMA),
+    ):
+        schema_id = writer.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+        channels[topic] = writer.register_channel(topic, "json", schema_id)
+    sequence = 0
+
+    def publish(topic: str, ns: int, message: dict[str, Any]) -> None:
+        nonlocal sequence
+        writer.add_message(channels[topic], ns, json.dumps(message).encode(), ns, sequence)
+        sequence += 1
+
+    start = 0
+    for index, (demo, labels) in enumerate(demos):
+        names = arm_joint_names(demo.arm)
+        times = start + np.round(np.arange(len(demo.samples)) * 1e9 / demo.rate_hz).astype(np.int64)
+        target = labels.get("target")
+        if target:
+            publish(
+                TARGET_TOPIC,
+                start,
+                {"arm": demo.arm, "target_id": target.get("id"), "name": names, "position": target["joints"]},
+            )
+            for observation in target.get("observations", []):
+                publish(OBSERVATION_TOPIC, start, observation)
+        for ns, row in zip(times.tolist(), demo.samples.tolist(), strict=True):
+            header = {"stamp": _stamp(ns), "frame_id": ""}
+            publish(JOINT_STATES, ns, {"header": header, "name": names, "position": row, "velocity": [], "effort": []})
+        episode = {
+            "index": str(index),
+            "start_ns": str(start),
+            "end_ns": str(int(times[-1])),
+            "arm": demo.arm,
+            "rate_hz": repr(float(demo.rate_hz)),
+            "task": demo.task,
+            "notes": demo.notes,
+            "meta": json.dumps(demo.meta),
+            "labels": json.dumps({k: v for k, v in labels.items() if k != "target"}),
+        }
+        writer.add_metadata(EPISODE_RECORD, episode)
+        start = int(times[-1]) + GAP_NS
+    writer.finish()
+    return buffer.getvalue()
+
+
+def _positions(messages: list[tuple[int, dict]], arm: str, where: str) -> list[list[Any]]:
+    """The arm's five joints, by name, from JointState messages."""
+    names = arm_joint_names(arm)
+    rows = []
+    for i, (_, message) in enumerate(messages):
+        try:
+            by_name = dict(zip(message["name"], message["position"], strict=True))
+            rows.append([by_name[n] for n in names])
+        except (KeyError, TypeError, ValueError):
+            raise FormatError(
+                f"{where}: {JOINT_STATES} message {i} lacks the {arm} arm's joints {names} "
+                "(name and position lists of equal length)"
+            ) from None
+    return rows
+
+
+def _foreign_episode(messages: list[tuple[int, dict]], where: str) -> dict[str, str]:
+    """What a log without teachbench records says of its one demo: the arm whose joints it carries,
+    the median rate."""
+    present = set(messages[0][1].get("name") or []) if messages else set()
+    arms = [a for a in ARMS if set(arm_joint_names(a)) <= present]
+    if len(arms) != 1:
+        found = "both arms'" if arms else "neither arm's"
+        raise FormatError(f"{where}: {JOINT_STATES} carries {found} five joints; teachbench takes one arm per demo")
+    steps = np.diff([ns for ns, _ in messages])
+    if len(steps) == 0 or np.median(steps) <= 0:
+        raise FormatError(f"{where}: {JOINT_STATES} needs at least 2 messages at increasing log times")
+    rate = round(1e9 / float(np.median(steps)), 3)
+    return {"arm": arms[0], "rate_hz": repr(rate), "start_ns": "0", "end_ns": str(messages[-1][0])}
+
+
+def read_mcap(data: bytes, where: str) -> list[LabelledDemo]:
+    """The demos of an MCAP log (see the module's docstring); FormatError naming what does not fit.
+    Sizes are checked on the log's summary before any chunk is inflated."""
+    try:
+        reader = make_reader(io.BytesIO(data))
+        summary = reader.get_summary()
+    except (McapError, ValueError, EOFError, KeyError) as error:
+        raise FormatError(f"{where}: not a readable MCAP log ({error})") from None
+    if summary is None or summary.statistics is None:
+        raise FormatError(f"{where}: the MCAP log has no summary; re-index it (mcap recover) first")
+    if sum(c.uncompressed_size for c in summary.chunk_indexes) > MAX_UNCOMPRESSED_BYTES:
+        raise FormatError(f"{where}: more than {MAX_UNCOMPRESSED_BYTES >> 20} MB of messages unpacked")
+    if summary.statistics.message_count > MAX_SAMPLES * 4:
+        raise FormatError(f"{where}: {summary.statistics.message_count} messages is more than accepted")
+    try:
+        episodes = [dict(m.metadata) for m in reader.iter_metadata() if m.name == EPISODE_RECORD]
+        messages = []
+        # File order, then one stable sort: the reader's own log-time merge costs more than the parsing.
+        for _, channel, message in reader.iter_messages(topics=[JOINT_STATES], log_time_order=False):
+            if channel.message_encoding != "json":
+                raise FormatError(f"{where}: {JOINT_STATES} is {channel.message_encoding!r}-encoded, not JSON")
+            messages.append((message.log_time, json.loads(message.data)))
+    except FormatError:
+        raise
+    except (McapError, ValueError, EOFError, KeyError, RecursionError) as error:
+        raise FormatError(f"{where}: unreadable MCAP messages ({error})") from None
+    order = np.argsort(np.array([ns for ns, _ in messages], dtype=np.int64), kind="stable")
+    messages = [messages[k] for k in order]
+    times = np.array([ns for ns, _ in messages], dtype=np.int64)
+    if not episodes:
+        episodes = [_foreign_episode(messages, where)]
+    out = []
+    for i, episode in enumerate(sorted(episodes, key=lambda e: int(e.get("start_ns", 0)))):
+        here = f"{where}: episode {i}"
+        try:
+            first, last = int(episode["start_ns"]), int(episode["end_ns"])
+            labels = json.loads(episode.get("labels", "{}"))
+            meta = validate_meta(json.loads(episode.get("meta", "{}")), here)
+        except (KeyError, ValueError, RecursionError):
+            raise FormatError(f"{here}: its {EPISODE_RECORD} record is malformed") from None
+        arm = validate_arm(episode.get("arm"), here)
+        rate = validate_rate(episode.get("rate_hz"), here)
+        span = messages[np.searchsorted(times, first, "left") : np.searchsorted(times, last, "right")]
+        samples = validate_samples(arm, _positions(span, arm, here), here, rate)
+        demo = DemoFile(
+            arm, rate, samples, episode.get("task") or "grasp-cube", "upload", episode.get("notes", ""), meta
+        )
+        out.append((demo, labels if isinstance(labels, dict) else {}))
+    return out
