@@ -7,7 +7,9 @@ PY := .venv/bin/python
 STAMP := .venv/.installed
 DATA_DIR ?= data
 # Debian package -> a file it installs (checked each time: a package removed later is reinstalled).
+# The tests also start a throwaway PostgreSQL server.
 SYSTEM_PACKAGES := chromium:/usr/bin/chromium
+test: SYSTEM_PACKAGES += postgresql:/usr/lib/postgresql
 
 .PHONY: run test test-all lint format bench example-data system-packages
 
@@ -15,7 +17,7 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv .venv
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -e '.[dev,postgres,cluster]'
 	touch $(STAMP)
 
 system-packages:

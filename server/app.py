@@ -27,7 +27,7 @@ from server.robot.sim import SceneHolder
 from server.trained import NoModel
 from server.view.actions import add_teaching_gui
 from server.view.view import TeachView
-from storage.artifacts import ArtifactStore
+from storage.artifacts import open_artifacts
 from storage.db import compact, make_engine, session_factory, upgrade
 from storage.models import Demo, Target
 
@@ -91,7 +91,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         engine = make_engine(settings.db_url)
         upgrade(engine)
         app.state.sessions = session_factory(engine)
-        app.state.artifacts = ArtifactStore(settings.artifacts_dir)
+        app.state.artifacts = open_artifacts(
+            settings.artifact_store, settings.db_url, settings.artifacts_dir, app.state.sessions
+        )
         with app.state.sessions() as session:
             mark_interrupted(session, app.state.artifacts)
             empty = not session.scalar(select(func.count()).select_from(Demo)) and not session.scalar(
@@ -100,7 +102,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if settings.example and empty:
                 import_data_dir(session, app.state.artifacts, BUNDLED_EXAMPLE_DIR)
         app.state.scene = SceneHolder()
-        runner = JobRunner(settings.db_url, str(settings.artifacts_dir), settings.workers)
+        runner = JobRunner(settings.db_url, str(settings.artifacts_dir), settings.artifact_store, settings.workers)
         runner.start()
         app.state.view = start_view(settings, app.state.sessions, app.state.artifacts, app.state.scene)
         app.state.job_watcher = JobWatcher(app.state.sessions)

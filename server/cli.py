@@ -60,6 +60,29 @@ def serve(
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port, timeout_graceful_shutdown=3)
 
 
+@app.command()
+def worker(
+    database_url: Annotated[
+        str | None, typer.Option(help="The shared database [TEACHBENCH_DATABASE_URL], e.g. postgresql+psycopg://…")
+    ] = None,
+    data_dir: Annotated[
+        Path | None, typer.Option(help="This machine's artefact cache and scratch [TEACHBENCH_DATA_DIR; data].")
+    ] = None,
+    processes: Annotated[int, typer.Option(min=1, help="Worker processes on this machine.")] = 1,
+) -> None:
+    """Run job workers against the server's database, on this or another machine (the GPU box):
+    they claim queued jobs and store what they make in the database, for the server to serve."""
+    from server.config import Settings
+    from server.jobs.runner import run_workers
+
+    given = {"database_url": database_url, "data_dir": data_dir}
+    settings = Settings(**{k: v for k, v in given.items() if v is not None})
+    if settings.database_url is None:
+        raise typer.BadParameter("give the server's database: --database-url or TEACHBENCH_DATABASE_URL")
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    run_workers(settings.db_url, str(settings.artifacts_dir), settings.artifact_store, processes)
+
+
 DataDirOption = Annotated[
     Path | None, typer.Option(help="A data directory in the example-data layout [the bundled example data].")
 ]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
@@ -18,6 +19,9 @@ class Settings(BaseSettings):
     allowed_hosts: list[str] = ["127.0.0.1", "localhost", "::1"]  # Host names answered (plus `host`)
     example: bool = False  # load the bundled example data set into an empty database
     database_url: str | None = None  # default: sqlite:///<data_dir>/teachbench.db
+    # Where artefacts live: "database" lets workers on other machines share them without a shared
+    # disk; "auto" is "database" on PostgreSQL and "directory" (<data_dir>/artifacts) on SQLite.
+    artifact_store: Literal["auto", "directory", "database"] = "auto"
     token: str | None = None  # when set, every write needs "Authorization: Bearer <token>"
     workers: int = 1  # job worker processes
     view: bool = True  # run the viser 3D view

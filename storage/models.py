@@ -7,10 +7,12 @@ from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import JSON, DateTime, ForeignKey, LargeBinary, String, Text, TypeDecorator
+from sqlalchemy import JSON, BigInteger, DateTime, ForeignKey, LargeBinary, String, Text, TypeDecorator
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 from storage.arrays import decode_array, encode_array
+
+MAX_ID = 2**31 - 1  # the largest id every database holds: PostgreSQL's INTEGER is 32-bit
 
 
 def now() -> datetime:
@@ -174,6 +176,7 @@ class Job(Base):
     result: Mapped[dict[str, Any]] = mapped_column(default=dict)  # ids of what it made
     cancel_requested: Mapped[bool] = mapped_column(default=False)
     worker_pid: Mapped[int | None]
+    worker_host: Mapped[str | None] = mapped_column(String(255))  # workers may run on other machines
     created_at: Mapped[datetime] = mapped_column(default=now)
     started_at: Mapped[datetime | None]
     finished_at: Mapped[datetime | None]
@@ -209,3 +212,15 @@ class Model(Base):
     decision: Mapped[str | None] = mapped_column(String(16))  # accepted|rejected
     decision_note: Mapped[str] = mapped_column(Text, default="")
     decided_at: Mapped[datetime | None] = mapped_column()
+
+
+class Artifact(Base):
+    """An artefact's bytes, for a database shared by machines without a shared disk
+    (``storage.artifacts.DatabaseArtifacts``)."""
+
+    __tablename__ = "artifact"
+    path: Mapped[str] = mapped_column(String(255), primary_key=True)
+    data: Mapped[bytes] = mapped_column(LargeBinary)
+    sha256: Mapped[str] = mapped_column(String(64))
+    size: Mapped[int] = mapped_column(BigInteger)
+    created_at: Mapped[datetime] = mapped_column(default=now)

@@ -25,3 +25,31 @@ def grasp_postures() -> dict[str, dict[int, np.ndarray]]:
 def scene():
     with Scene() as s:
         yield s
+
+
+@pytest.fixture(scope="session")
+def postgres():
+    """One throwaway PostgreSQL server for the whole run (``tests.postgres``)."""
+    from tests.postgres import start_postgres, stop_postgres
+
+    server, home = start_postgres()
+    yield server
+    stop_postgres(home)
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def database(request, monkeypatch):
+    """The database a test's server uses: its data dir's SQLite file, or a fresh PostgreSQL
+    database (through TEACHBENCH_DATABASE_URL, which servers and workers the test starts inherit).
+    A test marked ``sqlite_only`` checks what only SQLite has and runs once."""
+    if request.param == "sqlite":
+        yield None
+        return
+    marker = request.node.get_closest_marker("sqlite_only")
+    if marker:
+        pytest.skip(f"SQLite only: {marker.args[0]}")
+    server = request.getfixturevalue("postgres")
+    url = server.create_database()
+    monkeypatch.setenv("TEACHBENCH_DATABASE_URL", url)
+    yield url
+    server.drop_database(url)

@@ -7,6 +7,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator
 
+from storage.models import MAX_ID
+
 ArmName = Literal["left", "right"]
 DemoStatus = Literal["new", "accepted", "rejected"]
 DemoSource = Literal["sim", "robot", "upload"]
@@ -49,7 +51,7 @@ class DemoUpdate(BaseModel):
 
 
 Tag = Annotated[str, Field(min_length=1, max_length=64)]
-RowId = Annotated[int, Field(ge=1, le=2**63 - 1)]  # what the database's integer ids can hold
+RowId = Annotated[int, Field(ge=1, le=MAX_ID)]  # what the database's integer ids can hold
 
 
 class DemosBulkUpdate(BaseModel):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from sqlalchemy.orm import Session
 
+from storage.models import MAX_ID
+
 
 class NotFound(LookupError):
     """No row with that id (404)."""
@@ -15,7 +17,7 @@ class Conflict(RuntimeError):
 
 def get_or_raise(session: Session, table: type, item_id: int):
     """The row of ``table`` with ``item_id``, or NotFound naming both."""
-    row = session.get(table, item_id) if 0 < item_id < 2**63 else None  # beyond the database's integers
+    row = session.get(table, item_id) if 0 < item_id <= MAX_ID else None  # beyond the database's integers
     if row is None:
         raise NotFound(f"no {table.__tablename__} with id {item_id}")
     return row

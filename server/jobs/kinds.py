@@ -14,6 +14,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.fileio import atomic_write
 from server.formats import FormatError
 from server.learning.checkpoint import save_generator, save_hand_selector
 from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES, ArmData, arm_data_from_records, training_set
@@ -250,7 +251,7 @@ def run_augment(session: Session, work: Workspace, params: dict, report: Report)
             template=template.mean,
         )
         relative = f"{work.relative}/{arm}.npz"
-        sha = work.artifacts.write(relative, buffer.getvalue())
+        sha = atomic_write(work.path / f"{arm}.npz", buffer.getvalue())  # an artefact once published
         made.append(Dataset(arm=arm, params=params, rows=len(rows.inputs), artifact=relative, sha256=sha))
         report((i + 1) / len(_arms(params)), f"{arm}: {len(rows.inputs):,} trajectory sets", None)
     session.add_all(made)

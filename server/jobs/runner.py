@@ -5,12 +5,18 @@ same one), runs it, and writes progress, per-epoch metrics and log lines to the 
 goes. Cancelling sets a flag the worker sees at its next progress report (every epoch or step);
 the job's artefact directory is then removed. Jobs found ``running`` when the server starts were
 cut off by a crash or a kill: they are marked ``interrupted`` and can be retried.
+
+Workers may run on other machines against the same database (``teachbench worker``): a claim takes
+the row ``FOR UPDATE SKIP LOCKED`` on PostgreSQL, so concurrent workers pass over each other's
+claims instead of queueing behind them, and each job records its worker's host and pid, so a start
+interrupts only the jobs of this host's workers that are gone.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import socket
 import time
 import traceback
 from datetime import UTC, datetime
@@ -20,7 +26,7 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from server.jobs.kinds import RUNNERS, Workspace
-from storage.artifacts import ArtifactStore
+from storage.artifacts import ArtifactStore, open_artifacts
 from storage.db import make_engine, session_factory
 from storage.models import Dataset, Job, Model
 
@@ -32,9 +38,29 @@ class JobCancelled(Exception):
     pass
 
 
+HOST = socket.gethostname()
+
+
+def _worker_gone(job: Job) -> bool:
+    """Whether the worker that ran ``job`` is known to be gone: on this host and not alive (a job
+    from before hosts were recorded counts as this host's)."""
+    if job.worker_host not in (None, HOST):
+        return False  # another machine's worker: its own restart decides
+    if job.worker_pid is None or job.worker_host is None:
+        return True
+    try:
+        os.kill(job.worker_pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # alive, another user's
+        return False
+    return False
+
+
 def mark_interrupted(session: Session, artifacts: ArtifactStore) -> int:
-    """Jobs left ``running`` by a previous process: ``interrupted``, their partial files removed."""
-    stale = session.scalars(select(Job).where(Job.status == "running")).all()
+    """Jobs left ``running`` by workers of this host that are gone: ``interrupted``, their partial
+    files removed."""
+    stale = [j for j in session.scalars(select(Job).where(Job.status == "running")) if _worker_gone(j)]
     for job in stale:
         if job.result.get("workspace"):
             artifacts.remove(job.result["workspace"])
@@ -45,13 +71,17 @@ def mark_interrupted(session: Session, artifacts: ArtifactStore) -> int:
 
 
 def claim_next(session: Session) -> Job | None:
-    queued = session.scalar(select(Job.id).where(Job.status == "queued").order_by(Job.id).limit(1))
+    """The oldest queued job, now ``running`` for this worker; None when there is none. (SQLite
+    has no row locks: there the conditional update alone keeps a job to one worker.)"""
+    oldest = select(Job.id).where(Job.status == "queued").order_by(Job.id).limit(1)
+    queued = session.scalar(oldest.with_for_update(skip_locked=True))
     if queued is None:
+        session.commit()
         return None
     claimed = session.execute(
         update(Job)
         .where(Job.id == queued, Job.status == "queued")
-        .values(status="running", started_at=datetime.now(UTC), worker_pid=os.getpid())
+        .values(status="running", started_at=datetime.now(UTC), worker_pid=os.getpid(), worker_host=HOST)
     )
     session.commit()
     return session.get(Job, queued) if claimed.rowcount else None
@@ -107,6 +137,7 @@ def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
             for table, key in ((Model, "model_ids"), (Dataset, "dataset_ids")):
                 for row_id in result.get(key, []):
                     work_session.get(table, row_id).job_id = job.id
+            artifacts.publish(work_session, relative)  # the files become artefacts with the rows
             work_session.commit()
             status, message = "succeeded", "done"
             trace = ""
@@ -127,13 +158,15 @@ def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
         progress_session.commit()
 
 
-def worker_main(db_url: str, artifacts_dir: str) -> None:
+def worker_main(db_url: str, artifacts_dir: str, store: str = "auto") -> None:
+    """Claim and run jobs until killed."""
     import torch
 
     torch.set_num_threads(max(1, (os.cpu_count() or 2)))
     engine = make_engine(db_url)
     sessions = session_factory(engine)
-    artifacts = ArtifactStore(Path(artifacts_dir))
+    artifacts = open_artifacts(store, db_url, Path(artifacts_dir), sessions)
+    print(f"worker {os.getpid()} on {HOST}: ready", flush=True)
     while True:
         with sessions() as session:
             job = claim_next(session)
@@ -146,14 +179,16 @@ def worker_main(db_url: str, artifacts_dir: str) -> None:
 class JobRunner:
     """Starts and stops the worker processes of one server."""
 
-    def __init__(self, db_url: str, artifacts_dir: str, workers: int) -> None:
-        self.db_url, self.artifacts_dir, self.workers = db_url, artifacts_dir, workers
+    def __init__(self, db_url: str, artifacts_dir: str, store: str, workers: int) -> None:
+        self.db_url, self.artifacts_dir, self.store, self.workers = db_url, artifacts_dir, store, workers
         self.processes: list[multiprocessing.Process] = []
 
     def start(self) -> None:
         context = multiprocessing.get_context("spawn")  # no forked copies of the server's threads
         for _ in range(self.workers):
-            process = context.Process(target=worker_main, args=(self.db_url, self.artifacts_dir), daemon=True)
+            process = context.Process(
+                target=worker_main, args=(self.db_url, self.artifacts_dir, self.store), daemon=True
+            )
             process.start()
             self.processes.append(process)
 
@@ -163,3 +198,33 @@ class JobRunner:
         for process in self.processes:
             process.join(timeout=5)
         self.processes.clear()
+
+
+def run_workers(db_url: str, artifacts_dir: str, store: str, count: int) -> None:
+    """``teachbench worker``: wait for the server to have made the schema, interrupt the jobs of
+    this host's workers that are gone, then run ``count`` workers until SIGTERM or Ctrl-C."""
+    import signal
+
+    from sqlalchemy import inspect
+
+    engine = make_engine(db_url)
+    while not inspect(engine).has_table("artifact"):  # the newest migration's table
+        print("waiting for the server to create the database schema…", flush=True)
+        time.sleep(2)
+    sessions = session_factory(engine)
+    with sessions() as session:
+        mark_interrupted(session, open_artifacts(store, db_url, Path(artifacts_dir), sessions))
+    engine.dispose()
+    runner = JobRunner(db_url, artifacts_dir, store, count)
+
+    def stop(*_) -> None:
+        raise SystemExit(0)
+
+    signal.signal(signal.SIGTERM, stop)
+    runner.start()
+    print(f"{count} worker(s) on {HOST} taking jobs from the database", flush=True)
+    try:
+        for process in runner.processes:
+            process.join()
+    finally:
+        runner.stop()

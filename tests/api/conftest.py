@@ -11,6 +11,11 @@ def make_client(tmp_path, **settings):
     return TestClient(app, base_url="http://127.0.0.1")  # a Host the server answers
 
 
+@pytest.fixture(autouse=True)
+def _on_both_databases(database):
+    """Every API and job test runs on SQLite and on PostgreSQL."""
+
+
 @pytest.fixture
 def client(tmp_path):
     with make_client(tmp_path, workers=0) as c:

@@ -3,11 +3,11 @@ writes, tokens, stable ids, listing without decoding (issue: hardening)."""
 
 import io
 import json
-import sqlite3
 import zipfile
 
 import numpy as np
 import pytest
+from sqlalchemy import text
 
 from server.formats import MAX_SAMPLES, Demo, demo_to_csv
 from server.robot.kinematics import rest_posture
@@ -144,9 +144,10 @@ def test_listing_reads_counts_from_columns_not_samples(tmp_path):
         demo = client.post("/api/demos", json=demo_body(samples=120)).json()
         recording = client.post("/api/recordings", json={"arm": "left"}).json()
         client.post(f"/api/recordings/{recording['id']}/samples", json={"seq": 0, "samples": demo_body()["samples"]})
-        with sqlite3.connect(tmp_path / "data" / "teachbench.db") as db:  # blobs no decoder could read
-            db.execute("UPDATE demo SET data = x'00'")
-            db.execute("UPDATE recording_chunk SET data = x'00'")
+        with client.app.state.sessions() as session:  # blobs no decoder could read
+            session.execute(text("UPDATE demo SET data = :junk"), {"junk": b"\x00"})
+            session.execute(text("UPDATE recording_chunk SET data = :junk"), {"junk": b"\x00"})
+            session.commit()
         (listed,) = client.get("/api/demos").json()["data"]
         assert listed["sample_count"] == 120 and listed["duration_s"] == pytest.approx(119 / 50)
         (open_recording,) = client.get("/api/recordings").json()
@@ -211,6 +212,7 @@ def test_a_405_names_every_method_the_path_takes(client):
     assert client.post("/api/nothing-here").status_code == 404
 
 
+@pytest.mark.sqlite_only("WAL checkpoints and VACUUM of the SQLite file; PostgreSQL's autovacuum does this itself")
 def test_the_database_gives_space_back_after_large_deletes(tmp_path):
     from storage.db import compact, make_engine
 

@@ -175,10 +175,27 @@ def test_cancel_stops_a_running_job_and_leaves_nothing(tmp_path):
 
 
 def integrity_ok(tmp_path) -> bool:
+    """SQLite's own check of its file; on PostgreSQL, that every model and dataset has its
+    artefact stored (a killed or failed job left none half made)."""
+    import os
     import sqlite3
 
-    with sqlite3.connect(tmp_path / "data" / "teachbench.db") as db:
-        return db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    url = os.environ.get("TEACHBENCH_DATABASE_URL")
+    if url is None:
+        with sqlite3.connect(tmp_path / "data" / "teachbench.db") as db:
+            return db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(url)
+    with engine.connect() as connection:
+        orphans = connection.execute(
+            text(
+                "SELECT count(*) FROM (SELECT artifact FROM model UNION ALL SELECT artifact FROM dataset) AS made"
+                " WHERE NOT EXISTS (SELECT 1 FROM artifact WHERE artifact.path = made.artifact)"
+            )
+        ).scalar()
+    engine.dispose()
+    return orphans == 0
 
 
 def test_a_pipeline_job_runs_to_success_with_progress_and_links_its_results(tmp_path):

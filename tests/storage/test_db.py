@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 import sqlalchemy as sa
 from alembic import command
 from alembic.config import Config
@@ -11,8 +12,10 @@ from storage.db import MIGRATIONS, make_engine, session_factory, upgrade
 from storage.models import Demo, Observation, Recording, Target
 
 
-def test_an_old_database_gains_counts_and_keeps_every_row_and_link(tmp_path):
-    engine = make_engine(f"sqlite:///{tmp_path / 'old.db'}")
+def old_database(url: str):
+    """An engine on a database at revision 0001 holding a demo, its recording, a target and an
+    observation with explicit ids."""
+    engine = make_engine(url)
     config = Config()
     config.set_main_option("script_location", str(MIGRATIONS))
     with engine.begin() as connection:
@@ -43,9 +46,14 @@ def test_an_old_database_gains_counts_and_keeps_every_row_and_link(tmp_path):
         connection.execute(
             sa.text(
                 "INSERT INTO observation (id, target_id, cx, cy, head_pitch, head_yaw, detected)"
-                " VALUES (9, 4, 0.5, 0.3, 0.2, 0.1, 1)"
+                " VALUES (9, 4, 0.5, 0.3, 0.2, 0.1, true)"
             )
         )
+    return engine
+
+
+def test_an_old_database_gains_counts_and_keeps_every_row_and_link(tmp_path, database):
+    engine = old_database(database or f"sqlite:///{tmp_path / 'old.db'}")
     upgrade(engine)
     with session_factory(engine)() as session:
         demo = session.get(Demo, 7)
@@ -53,7 +61,15 @@ def test_an_old_database_gains_counts_and_keeps_every_row_and_link(tmp_path):
         assert demo.created_at.tzinfo is not None
         assert session.get(Recording, 3).demo_id == 7  # links survive the table rebuilds
         assert session.get(Observation, 9).target_id == 4 and session.get(Target, 4) is not None
-        session.delete(demo)
+    engine.dispose()
+
+
+@pytest.mark.sqlite_only("AUTOINCREMENT: PostgreSQL's sequences never hand an id out twice anyway")
+def test_a_migrated_sqlite_database_never_hands_out_a_deleted_id_again(tmp_path):
+    engine = old_database(f"sqlite:///{tmp_path / 'old.db'}")
+    upgrade(engine)
+    with session_factory(engine)() as session:
+        session.delete(session.get(Demo, 7))
         session.commit()
         again = Demo(arm="left", rate_hz=50.0)
         again.array = np.zeros((3, 5))
