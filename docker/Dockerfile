@@ -9,8 +9,10 @@ COPY server server
 COPY storage storage
 COPY webui webui
 # The CPU build of torch: the default index would pull a multi-GB CUDA build.
+# EXTRAS=postgres,cluster adds Ray, for workers that send study configurations to a Ray cluster.
+ARG EXTRAS=postgres
 RUN pip install --no-cache-dir torch==2.13.0 --index-url https://download.pytorch.org/whl/cpu \
-    && pip install --no-cache-dir ".[postgres]"
+    && pip install --no-cache-dir ".[${EXTRAS}]"
 RUN mkdir /data && chown teachbench /data
 USER teachbench
 # Inside the container every address is the container's own; compose publishes the ports on loopback only.

@@ -280,6 +280,15 @@ def study(
     ),
     off_grid: Annotated[int, typer.Option(help="Closed-loop trials off the grid per method (-1: no loop).")] = 24,
     seed: SeedOption = 0,
+    ray: Annotated[
+        str | None,
+        typer.Option(
+            envvar="TEACHBENCH_RAY_ADDRESS",
+            help="Run each configuration as a task on this Ray cluster ('auto': the local one); "
+            "the generator alone is measured (no closed loop).",
+        ),
+    ] = None,
+    seeds: Annotated[int, typer.Option(min=1, help="Seeds per configuration (with --ray).")] = 1,
 ) -> None:
     """Every generator method on the same data and held-out folds, evaluated by the same report:
     one table per arm (held-out error, between placements, robustness, jerk, closed loop, time)."""
@@ -296,8 +305,26 @@ def study(
     datas = _arm_datas(data_dir, "both")
     available = min(len(held_out_folds(d, job.test_fraction, job.seed)) for d in datas.values())
     fold_ids = list(range(available if folds <= 0 else min(folds, available)))
-    results = compare_methods(datas, chosen, fold_ids, job, config, off_grid, say=typer.echo)
-    typer.echo("\n".join(method_table(results)))
+    if ray is None:
+        results = compare_methods(datas, chosen, fold_ids, job, config, off_grid, say=typer.echo)
+        typer.echo("\n".join(method_table(results)))
+        return
+    from server.jobs.study import configurations, run_study
+    from server.learning.study import results_by_method
+
+    todo = configurations(chosen, tuple(datas), len(fold_ids), seeds)
+
+    def settings(c):
+        return training_settings(
+            validate_params("train", {"preset": preset, "model": c.kind, "fold": c.fold, "seed": c.seed})
+        )
+
+    def show(row: dict) -> None:
+        typer.echo(f"{row['kind']} {row['arm']} fold {row['fold']} seed {row['seed']}: {row['status']}")
+
+    rows, wall = run_study(datas, todo, settings, ray, show, lambda: None)
+    typer.echo("\n".join(method_table(results_by_method(rows))))
+    typer.echo(f"{len(todo)} configurations on Ray at {ray} in {wall:.0f} s")
 
 
 ServerDataOption = Annotated[

@@ -208,7 +208,7 @@ class TemplatePublic(BaseModel):
 
 
 class JobCreate(BaseModel):
-    kind: Literal["augment", "train", "evaluate", "pipeline"]
+    kind: Literal["augment", "train", "evaluate", "pipeline", "study"]
     params: dict[str, Any] = {}
 
 

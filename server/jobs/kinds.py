@@ -7,6 +7,7 @@ transaction; a failure or a cancel removes the directory, so nothing half-writte
 from __future__ import annotations
 
 import io
+import json
 import shutil
 from typing import Any, Protocol
 
@@ -14,14 +15,16 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.config import Settings
 from server.fileio import atomic_write
 from server.formats import FormatError
+from server.jobs.study import Configuration, configurations, run_study
 from server.learning.checkpoint import save_generator, save_hand_selector
 from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES, ArmData, arm_data_from_records, training_set
 from server.learning.methods import METHODS
-from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
+from server.learning.pipeline import GeneratorJob, held_out_folds, train_arm_generator, train_selector
 from server.learning.report import write_report
-from server.learning.study import SELECTOR_FILE, evaluate_directory
+from server.learning.study import SELECTOR_FILE, evaluate_directory, method_table, results_by_method
 from server.learning.template import TEMPLATE_METHODS, average_template
 from server.learning.train import EpochReport, TrainConfig
 from server.robot.kinematics import ARMS
@@ -54,6 +57,19 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     },
     "evaluate": {"model_ids": [], "off_grid": 24, "closed_loop": True, "seed": 0},
     "pipeline": {"preset": "teachbench", **PRESETS["teachbench"], **_TRAINING, "model": "gru", "off_grid": 48},
+    # Many trainings, each on its own (server.jobs.study): method × arm × held-out fold × seed.
+    "study": {
+        "preset": "teachbench",
+        **PRESETS["teachbench"],
+        **_TRAINING,
+        "kinds": ["gru", "gmr", "promp"],
+        "arm": "both",
+        "folds": 2,
+        "seeds": 1,
+        "source": "augmented",
+        "learning_rate": 1e-3,
+        "patience": 4,
+    },
 }
 CHOICES = {
     "preset": tuple(PRESETS),
@@ -76,6 +92,8 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "fold": (0, 99),
     "synthesise": (0.0, 100.0),
     "off_grid": (0, 1_000),
+    "folds": (1, 99),
+    "seeds": (1, 100),
     "seed": (0, 2**32 - 1),
 }
 MAX_MODEL_IDS = 100
@@ -94,6 +112,11 @@ def estimate_seconds(kind: str, params: dict[str, Any]) -> dict[str, float]:
     """A validated job's rough duration on this kind of machine, by stage, and in total."""
     arms = 1 if params.get("arm", "both") != "both" else 2
     stages: dict[str, float] = {}
+    if kind == "study":
+        recurrent = sum(k in ("gru", "gru-m2m", "lstm") for k in params["kinds"])
+        per_seed_fold_arm = recurrent * params["rows"] * params["epochs"] / (0.8 * RECURRENT_ROWS_PER_S)
+        per_seed_fold_arm += (len(params["kinds"]) - recurrent) * ONE_PASS_S + len(params["kinds"]) * EVALUATION_S
+        stages["configurations, one after another"] = arms * params["folds"] * params["seeds"] * per_seed_fold_arm
     if kind in ("train", "pipeline") and params.get("model") != "svm":
         recurrent = params["model"] in ("gru", "gru-m2m", "lstm")
         per_arm = params["rows"] * params["epochs"] / RECURRENT_ROWS_PER_S if recurrent else ONE_PASS_S
@@ -162,6 +185,13 @@ def _problem(key: str, value: Any, default: Any, allowed: dict[str, tuple[str, .
         or not all(isinstance(i, int) and not isinstance(i, bool) and 0 < i < 2**63 for i in value)
     ):
         return f"must be a list of at most {MAX_MODEL_IDS} model ids"
+    if key == "kinds" and (
+        not isinstance(value, list)
+        or not value
+        or not all(isinstance(k, str) and k in METHODS for k in value)
+        or len(set(value)) != len(value)
+    ):
+        return f"must be a list of distinct generator methods from {tuple(METHODS)}, got {value!r:.100}"
     return None
 
 
@@ -396,4 +426,56 @@ def run_pipeline(session: Session, work: Workspace, params: dict, report: Report
     return {"model_ids": [m.id for m in models], **result}
 
 
-RUNNERS = {"augment": run_augment, "train": run_train, "evaluate": run_evaluate, "pipeline": run_pipeline}
+def run_study_job(session: Session, work: Workspace, params: dict, report: Report) -> dict:
+    """Every configuration (method × arm × held-out fold × seed) trained and evaluated on its own,
+    on the Ray cluster at TEACHBENCH_RAY_ADDRESS or here one after another; the results table
+    (means per arm and method) and every configuration's row in the result and ``results.json``."""
+    arms = _arms(params)
+    datas = {arm: arm_data_from_db(session, arm) for arm in arms}
+    first, _ = training_settings({**params, "model": params["kinds"][0], "fold": 0})
+    for arm, data in datas.items():
+        available = len(held_out_folds(data, first.test_fraction, first.seed))
+        if params["folds"] > available:
+            raise ValueError(
+                f"params.folds: the {arm} arm's data has {available} held-out folds, not {params['folds']}"
+            )
+    todo = configurations(params["kinds"], arms, params["folds"], params["seeds"])
+
+    def settings(c: Configuration) -> tuple[GeneratorJob, TrainConfig]:
+        return training_settings({**params, "model": c.kind, "fold": c.fold, "seed": c.seed})
+
+    finished: list[dict] = []
+
+    def on_row(row: dict) -> None:
+        finished.append(row)
+        what = Configuration(row["kind"], row["arm"], row["fold"], row["seed"])
+        outcome = (
+            f"held-out median {row['held_out_median_mm']:.1f} mm" if row["status"] == "succeeded" else row["error"]
+        )
+        report(len(finished) / len(todo), f"{len(finished)}/{len(todo)} {what}: {outcome}", None)
+
+    address = Settings().ray_address
+    executor = f"Ray at {address}" if address else "this worker, one after another"
+    report(0.0, f"{len(todo)} configurations on {executor}", None)
+    rows, wall_seconds = run_study(datas, todo, settings, address, on_row, report.check)
+    table = method_table(results_by_method(rows)) if any(r["status"] == "succeeded" for r in rows) else []
+    result = {
+        "configurations": len(todo),
+        "succeeded": sum(r["status"] == "succeeded" for r in rows),
+        "failed": sum(r["status"] == "failed" for r in rows),
+        "executor": executor,
+        "wall_seconds": wall_seconds,
+        "table": table,
+        "rows": rows,
+    }
+    atomic_write(work.path / "results.json", json.dumps(result, indent=1).encode())
+    return {**result, "report": work.relative}
+
+
+RUNNERS = {
+    "augment": run_augment,
+    "train": run_train,
+    "evaluate": run_evaluate,
+    "pipeline": run_pipeline,
+    "study": run_study_job,
+}

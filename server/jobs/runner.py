@@ -34,8 +34,8 @@ POLL_S = 0.5
 TERMINAL = ("succeeded", "failed", "cancelled", "interrupted")
 
 
-class JobCancelled(Exception):
-    pass
+class JobCancelled(BaseException):
+    """A cancel asked for: not an error, so no ``except Exception`` on its way out catches it."""
 
 
 HOST = socket.gethostname()

@@ -83,9 +83,12 @@ def evaluate_directory(
     return report
 
 
+SCORES = ("held_out_median_mm", "held_out_p90_mm", "between_median_mm", "robustness_growth_mm", "jerk_ratio")
+
+
 @dataclass
 class MethodResult:
-    """One method on one arm over the folds of a comparison study."""
+    """One method on one arm over the folds (and seeds) of a comparison study."""
 
     arm: str
     kind: str
@@ -96,6 +99,28 @@ class MethodResult:
     jerk_ratio: list[float]
     train_seconds: list[float]
     closed_loop: dict | None = None  # rate_table row for this arm, from the first fold's models
+
+    def add(self, scores: dict[str, float]) -> None:
+        for key in (*SCORES, "train_seconds"):
+            getattr(self, key).append(scores[key])
+
+
+def train_and_score(data: ArmData, job: GeneratorJob, config: TrainConfig, heartbeat=None) -> tuple[dict, object, dict]:
+    """One configuration (``job``'s method, fold and seed on ``data``'s arm) trained and evaluated:
+    its scores (``SCORES`` and ``train_seconds``), the generator and its metadata."""
+    started = time.perf_counter()
+    generator, meta = train_arm_generator(data, job, config, heartbeat=heartbeat)
+    seconds = time.perf_counter() - started
+    summary = evaluate_model(generator, meta, data, job.seed).summary()
+    scores = {
+        "held_out_median_mm": summary["end_effector_mm"]["median"],
+        "held_out_p90_mm": summary["end_effector_mm"]["p90"],
+        "between_median_mm": summary["bench"]["between_mm"]["median"],
+        "robustness_growth_mm": summary["robustness"]["median_growth_mm"],
+        "jerk_ratio": summary["jerk_ratio"],
+        "train_seconds": seconds,
+    }
+    return scores, generator, meta
 
 
 def compare_methods(
@@ -117,15 +142,8 @@ def compare_methods(
         for arm, data in datas.items():
             result = MethodResult(arm, kind, [], [], [], [], [], [])
             for fold in folds:
-                started = time.perf_counter()
-                generator, meta = train_arm_generator(data, replace(job, kind=kind, fold=fold), config)
-                result.train_seconds.append(time.perf_counter() - started)
-                summary = evaluate_model(generator, meta, data, job.seed).summary()
-                result.held_out_median_mm.append(summary["end_effector_mm"]["median"])
-                result.held_out_p90_mm.append(summary["end_effector_mm"]["p90"])
-                result.between_median_mm.append(summary["bench"]["between_mm"]["median"])
-                result.robustness_growth_mm.append(summary["robustness"]["median_growth_mm"])
-                result.jerk_ratio.append(summary["jerk_ratio"])
+                scores, generator, meta = train_and_score(data, replace(job, kind=kind, fold=fold), config)
+                result.add(scores)
                 policies.setdefault(arm, policy_from_meta(generator, meta))
                 say(f"{kind} {arm} fold {fold}: held-out median {result.held_out_median_mm[-1]:.1f} mm")
             mine[arm] = result
@@ -138,11 +156,22 @@ def compare_methods(
     return results
 
 
+def results_by_method(rows: list[dict]) -> list[MethodResult]:
+    """Per-configuration result rows ({arm, kind, status, scores…}) grouped per arm and method, in
+    the order first seen; failed configurations are left out of the means."""
+    grouped: dict[tuple[str, str], MethodResult] = {}
+    for row in rows:
+        if row["status"] == "succeeded":
+            key = (row["arm"], row["kind"])
+            grouped.setdefault(key, MethodResult(*key, [], [], [], [], [], [])).add(row)
+    return list(grouped.values())
+
+
 def method_table(results: list[MethodResult]) -> list[str]:
     """The study as text lines: one block per arm, one row per method (means over the folds)."""
     lines = []
     for arm in dict.fromkeys(r.arm for r in results):
-        lines.append(f"{arm} arm ({len(results[0].held_out_median_mm)} folds; generator alone, mm)")
+        lines.append(f"{arm} arm ({len(results[0].held_out_median_mm)} folds × seeds; generator alone, mm)")
         lines.append(
             f"  {'method':<8} {'held-out med':>12} {'p90':>6} {'between':>8} {'robust +':>9} {'jerk ×':>7} "
             f"{'loop grid':>10} {'loop off':>9} {'train s':>8}"

@@ -79,6 +79,7 @@ function drawJob(job) {
       ${raw(["failed", "cancelled", "interrupted"].includes(job.status) ? `<button id="retry">Retry</button>` : "")}
       ${raw(job.status !== "running" ? `<button id="delete-job" class="danger">Delete job</button>` : "")}
       ${raw(models.map((m) => `<a href="#/models/${m}">model ${m}</a>`).join(" "))}</div>
+    ${raw(job.result?.table?.length ? html`<h3>Results (${job.result.succeeded} of ${job.result.configurations} configurations${job.result.failed ? `, ${job.result.failed} failed` : ""}; ${job.result.executor}, ${Math.round(job.result.wall_seconds)} s)</h3><pre class="mono study-table">${job.result.table.join("\n")}</pre>` : "")}
     <div id="loss"></div><details open><summary>parameters</summary><pre class="mono">${JSON.stringify(job.params, null, 1)}</pre></details>
     <h3>Log</h3><pre class="log mono">${(job.log ?? []).join("\n")}</pre>`;
   const metrics = job.metrics ?? [];

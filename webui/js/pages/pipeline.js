@@ -7,6 +7,7 @@ const LABELS = {
   pipeline: "Whole pipeline (template → augment → GRU per arm + SVM → evaluate)",
   train: "Train",
   augment: "Augment",
+  study: "Study (every method × arm × held-out fold × seed, on the Ray cluster when the workers have one)",
 };
 const HIDDEN = new Set(["model_ids"]); // chosen elsewhere (the Models page evaluates)
 
@@ -35,6 +36,7 @@ const LONG_JOB_S = 180; // warn before starting a job the bench figures put abov
 const FRACTIONAL = new Set(["synthesise", "max_minutes", "learning_rate"]); // whole-valued defaults that may take fractions
 
 function field(name, value, choices, bounds) {
+  if (Array.isArray(value)) return html`<label>${name} <input name="${name}" data-type="list" value="${value.join(", ")}" title="comma-separated" required><span class="field-error" data-for="${name}"></span></label>`;
   if (choices) return html`<label>${name} <select name="${name}">${raw(choices.map((v) => html`<option ${v === value ? "selected" : ""}>${v}</option>`).join(""))}</select></label>`;
   if (typeof value === "boolean") return html`<label>${name} <select name="${name}" data-type="boolean"><option ${value ? "selected" : ""}>true</option><option ${value ? "" : "selected"}>false</option></select></label>`;
   const [lo, hi] = bounds ?? [0, ""];
@@ -58,7 +60,8 @@ async function submit(e, form) {
   const params = {};
   for (const [name, value] of new FormData(form)) {
     const input = form[name];
-    params[name] = input.type === "number" ? Number(value) : input.dataset.type === "boolean" ? value === "true" : value;
+    const type = input.type === "number" ? "number" : input.dataset.type;
+    params[name] = type === "number" ? Number(value) : type === "boolean" ? value === "true" : type === "list" ? value.split(",").map((v) => v.trim()).filter(Boolean) : value;
   }
   $$(".field-error", form).forEach((span) => (span.textContent = ""));
   try {

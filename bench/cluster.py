@@ -1,0 +1,55 @@
+"""The same study one configuration after another and as tasks on a local 2-CPU Ray instance: the
+wall-time ratio, and whether the results tables are identical (each configuration trains on one
+thread, so they must be)."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+
+from server.example_data import BUNDLED_EXAMPLE_DIR
+from server.formats import load_data_dir
+from server.jobs.kinds import training_settings, validate_params
+from server.jobs.study import Configuration, configurations, run_on_ray, run_study
+from server.learning.dataset import arm_data
+from server.learning.study import method_table, results_by_method
+from server.robot.kinematics import ARMS
+
+KINDS = ["gru", "mdc", "promp"]
+FOLDS = 2
+SIZE = {"rows": 6000, "epochs": 4}
+
+
+def serial_vs_ray() -> list[tuple[str, str]]:
+    import ray
+
+    loaded = load_data_dir(BUNDLED_EXAMPLE_DIR)
+    datas = {arm: arm_data(loaded, arm) for arm in ARMS}
+    todo = configurations(KINDS, ARMS, FOLDS, 1)
+
+    def settings(c):
+        return training_settings(validate_params("train", {"model": c.kind, "fold": c.fold, "seed": c.seed, **SIZE}))
+
+    serial, serial_s = run_study(datas, todo, settings, None, lambda row: None, lambda: None)
+    ray.init(num_cpus=2, _temp_dir=tempfile.mkdtemp(prefix="ray", dir="/tmp"), include_dashboard=False)
+    try:
+        started = time.perf_counter()
+        parallel = run_on_ray(None, datas, todo, settings, lambda row: None, lambda: None)
+        ray_s = time.perf_counter() - started
+    finally:
+        ray.shutdown()
+    parallel.sort(key=lambda r: todo.index(Configuration(r["kind"], r["arm"], r["fold"], r["seed"])))
+    scores = [k for k in serial[0] if k.endswith("_mm") or k == "jerk_ratio"]
+    gaps = [abs(a[k] - b[k]) for a, b in zip(serial, parallel, strict=True) for k in scores]
+    return [
+        (f"{len(todo)} configurations ({', '.join(KINDS)} × both arms × {FOLDS} folds, {SIZE})", ""),
+        ("one after another (1 thread each)", f"{serial_s:.0f} s"),
+        ("local Ray, 2 CPUs", f"{ray_s:.0f} s ({serial_s / ray_s:.2f}× faster)"),
+        ("every configuration's scores identical", "yes" if max(gaps) == 0 else f"NO: up to {max(gaps):.3g}"),
+        *((f"  {line}", "") for line in method_table(results_by_method(serial))),
+    ]
+
+
+if __name__ == "__main__":
+    for name, value in serial_vs_ray():
+        print(f"{name:<40} {value}")

@@ -1,0 +1,37 @@
+"""A study job through the API: many configurations, progress per configuration, the results table."""
+
+from tests.api.conftest import make_client
+from tests.api.test_jobs import wait_for, wait_running
+
+SMALL = {"kinds": ["gru", "mdc"], "arm": "left", "folds": 1, "seeds": 1, "rows": 300, "epochs": 1}
+
+
+def test_a_study_job_runs_every_configuration_and_tables_them(tmp_path):
+    with make_client(tmp_path, workers=1, example=True) as client:
+        job = wait_for(client, client.post("/api/jobs", json={"kind": "study", "params": SMALL}).json()["id"])
+        assert job["status"] == "succeeded", job["log"]
+        result = job["result"]
+        assert (result["configurations"], result["succeeded"], result["failed"]) == (2, 2, 0)
+        assert result["executor"] == "this worker, one after another"
+        assert [(r["kind"], r["arm"], r["fold"], r["seed"]) for r in result["rows"]] == [
+            ("gru", "left", 0, 0),
+            ("mdc", "left", 0, 0),
+        ]
+        assert result["table"][0].startswith("left arm (1 folds × seeds")
+        assert [line.split()[0] for line in result["table"][2:]] == ["gru", "mdc"]
+        assert sum("/2 " in line and "held-out median" in line for line in job["log"]) == 2  # one per configuration
+
+
+def test_study_params_are_checked_and_a_cancel_stops_it(tmp_path):
+    with make_client(tmp_path, workers=1, example=True) as client:
+        bad = client.post("/api/jobs", json={"kind": "study", "params": {"kinds": ["gru", "transformer"]}})
+        assert bad.status_code == 422 and "params.kinds" in bad.json()["detail"]
+        too_many = wait_for(
+            client, client.post("/api/jobs", json={"kind": "study", "params": {**SMALL, "folds": 60}}).json()["id"]
+        )
+        assert too_many["status"] == "failed" and "held-out folds, not 60" in too_many["message"]
+        long = {**SMALL, "kinds": ["gru"], "epochs": 60, "patience": 60, "rows": 30_000, "seeds": 8}
+        job = client.post("/api/jobs", json={"kind": "study", "params": long}).json()
+        wait_running(client, job["id"])
+        client.post(f"/api/jobs/{job['id']}/cancel")
+        assert wait_for(client, job["id"])["status"] == "cancelled"
