@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from bench import api, formats, hardening, learning, robot
+from bench import api, cluster, formats, hardening, learning, robot
 
 
 def print_table(title: str, rows: list[tuple[str, str]]) -> None:
@@ -24,6 +24,7 @@ if __name__ == "__main__":
     print_table("Long recordings and huge demos", hardening.recording_and_listing())
     print_table("Job event streams", hardening.event_streams())
     print_table("Formats: export / import of 1,000 demos", formats.export_import_speed())
+    print_table("A study one configuration after another vs on a local 2-CPU Ray instance", cluster.serial_vs_ray())
     print_table("Generator training speed", learning.training_throughput())
     print_table("Learning pipeline on the example data (train, evaluate, closed loop)", learning.pipeline_study())
     print_table("Every generator method, same data and folds (teachbench study)", learning.method_study())
