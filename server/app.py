@@ -32,6 +32,7 @@ from storage.db import compact, make_engine, session_factory, upgrade
 from storage.models import Demo, Target
 
 COMPACT_EVERY_S = 15 * 60  # WAL checkpoint, and a VACUUM when much of the file is free pages
+SWEEP_EVERY_S = 60  # look for running jobs whose worker is gone
 
 WEBUI_DIR = Path(__file__).resolve().parent.parent / "webui"
 
@@ -49,6 +50,19 @@ async def keep_compact(engine) -> None:
     while True:
         await asyncio.to_thread(compact, engine)
         await asyncio.sleep(COMPACT_EVERY_S)
+
+
+async def keep_jobs_honest(sessions, artifacts, silent_after_s: float) -> None:
+    """Every minute: a job whose worker died (here) or went silent (elsewhere) becomes interrupted,
+    not running for ever."""
+
+    def sweep() -> None:
+        with sessions() as session:
+            mark_interrupted(session, artifacts, silent_after_s)
+
+    while True:
+        await asyncio.sleep(SWEEP_EVERY_S)
+        await asyncio.to_thread(sweep)
 
 
 def allowed_methods(app: FastAPI, scope: dict) -> list[str]:
@@ -95,7 +109,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             settings.artifact_store, settings.db_url, settings.artifacts_dir, app.state.sessions
         )
         with app.state.sessions() as session:
-            mark_interrupted(session, app.state.artifacts)
+            mark_interrupted(session, app.state.artifacts, settings.worker_silent_s)
             empty = not session.scalar(select(func.count()).select_from(Demo)) and not session.scalar(
                 select(func.count()).select_from(Target)
             )
@@ -108,8 +122,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.job_watcher = JobWatcher(app.state.sessions)
         app.state.job_watcher.start()
         compacting = asyncio.create_task(keep_compact(engine))
+        sweeping = asyncio.create_task(
+            keep_jobs_honest(app.state.sessions, app.state.artifacts, settings.worker_silent_s)
+        )
         yield
         compacting.cancel()
+        sweeping.cancel()
         await app.state.job_watcher.close()
         if app.state.view is not None:
             app.state.view.close()

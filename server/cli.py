@@ -80,7 +80,9 @@ def worker(
     if settings.database_url is None:
         raise typer.BadParameter("give the server's database: --database-url or TEACHBENCH_DATABASE_URL")
     settings.data_dir.mkdir(parents=True, exist_ok=True)
-    run_workers(settings.db_url, str(settings.artifacts_dir), settings.artifact_store, processes)
+    run_workers(
+        settings.db_url, str(settings.artifacts_dir), settings.artifact_store, processes, settings.worker_silent_s
+    )
 
 
 DataDirOption = Annotated[

@@ -24,6 +24,7 @@ class Settings(BaseSettings):
     artifact_store: Literal["auto", "directory", "database"] = "auto"
     token: str | None = None  # when set, every write needs "Authorization: Bearer <token>"
     workers: int = 1  # job worker processes
+    worker_silent_s: float = 600.0  # a running job whose remote worker said nothing this long is interrupted
     ray_address: str | None = None  # a Ray cluster for study jobs' configurations; none: run them in turn
     view: bool = True  # run the viser 3D view
     viser_host: str = "127.0.0.1"  # the view's own address: loopback unless asked otherwise

@@ -177,6 +177,7 @@ class Job(Base):
     cancel_requested: Mapped[bool] = mapped_column(default=False)
     worker_pid: Mapped[int | None]
     worker_host: Mapped[str | None] = mapped_column(String(255))  # workers may run on other machines
+    heartbeat_at: Mapped[datetime | None]  # the worker's last sign of life while it runs the job
     created_at: Mapped[datetime] = mapped_column(default=now)
     started_at: Mapped[datetime | None]
     finished_at: Mapped[datetime | None]

@@ -31,6 +31,7 @@ from storage.db import make_engine, session_factory
 from storage.models import Dataset, Job, Model
 
 POLL_S = 0.5
+HEARTBEAT_S = 10.0  # how often a running job's row says its worker is alive
 TERMINAL = ("succeeded", "failed", "cancelled", "interrupted")
 
 
@@ -41,11 +42,13 @@ class JobCancelled(BaseException):
 HOST = socket.gethostname()
 
 
-def _worker_gone(job: Job) -> bool:
-    """Whether the worker that ran ``job`` is known to be gone: on this host and not alive (a job
-    from before hosts were recorded counts as this host's)."""
+def _worker_gone(job: Job, silent_after_s: float) -> bool:
+    """Whether the worker that ran ``job`` is gone: on this host, its process is not alive (a job
+    from before hosts were recorded counts as this host's); on another, it has not reported for
+    ``silent_after_s`` (its machine died, or the network between)."""
     if job.worker_host not in (None, HOST):
-        return False  # another machine's worker: its own restart decides
+        last = job.heartbeat_at or job.started_at
+        return last is not None and (datetime.now(UTC) - last).total_seconds() > silent_after_s
     if job.worker_pid is None or job.worker_host is None:
         return True
     try:
@@ -57,15 +60,21 @@ def _worker_gone(job: Job) -> bool:
     return False
 
 
-def mark_interrupted(session: Session, artifacts: ArtifactStore) -> int:
-    """Jobs left ``running`` by workers of this host that are gone: ``interrupted``, their partial
-    files removed."""
-    stale = [j for j in session.scalars(select(Job).where(Job.status == "running")) if _worker_gone(j)]
+def mark_interrupted(session: Session, artifacts: ArtifactStore, silent_after_s: float = 600.0) -> int:
+    """Jobs left ``running`` by workers that are gone (``_worker_gone``): ``interrupted``, their
+    partial files removed. Run at every start and, by the server, every minute."""
+    running = session.scalars(select(Job).where(Job.status == "running")).all()
+    stale = [j for j in running if _worker_gone(j, silent_after_s)]
     for job in stale:
         if job.result.get("workspace"):
             artifacts.remove(job.result["workspace"])
         job.status, job.result, job.finished_at = "interrupted", {}, datetime.now(UTC)
-        job.message = "the server stopped while this job ran; retry it"
+        where = job.worker_host if job.worker_host not in (None, HOST) else None
+        job.message = (
+            f"its worker on {where} stopped reporting; retry it"
+            if where
+            else "its worker stopped (the server or the worker died) while this job ran; retry it"
+        )
     session.commit()
     return len(stale)
 
@@ -81,7 +90,13 @@ def claim_next(session: Session) -> Job | None:
     claimed = session.execute(
         update(Job)
         .where(Job.id == queued, Job.status == "queued")
-        .values(status="running", started_at=datetime.now(UTC), worker_pid=os.getpid(), worker_host=HOST)
+        .values(
+            status="running",
+            started_at=datetime.now(UTC),
+            heartbeat_at=datetime.now(UTC),
+            worker_pid=os.getpid(),
+            worker_host=HOST,
+        )
     )
     session.commit()
     return session.get(Job, queued) if claimed.rowcount else None
@@ -93,8 +108,12 @@ class JobReporter:
 
     def __init__(self, session: Session, job: Job) -> None:
         self.session, self.job = session, job
+        self.last_beat = time.monotonic()
 
     def check(self) -> None:
+        if time.monotonic() - self.last_beat >= HEARTBEAT_S:
+            self.job.heartbeat_at = datetime.now(UTC)
+            self.last_beat = time.monotonic()
         # End the session's transaction first: in WAL mode a read transaction keeps seeing the
         # snapshot it began with, so a cancel committed since would stay invisible.
         self.session.commit()
@@ -200,7 +219,7 @@ class JobRunner:
         self.processes.clear()
 
 
-def run_workers(db_url: str, artifacts_dir: str, store: str, count: int) -> None:
+def run_workers(db_url: str, artifacts_dir: str, store: str, count: int, silent_after_s: float = 600.0) -> None:
     """``teachbench worker``: wait for the server to have made the schema, interrupt the jobs of
     this host's workers that are gone, then run ``count`` workers until SIGTERM or Ctrl-C."""
     import signal
@@ -213,7 +232,7 @@ def run_workers(db_url: str, artifacts_dir: str, store: str, count: int) -> None
         time.sleep(2)
     sessions = session_factory(engine)
     with sessions() as session:
-        mark_interrupted(session, open_artifacts(store, db_url, Path(artifacts_dir), sessions))
+        mark_interrupted(session, open_artifacts(store, db_url, Path(artifacts_dir), sessions), silent_after_s)
     engine.dispose()
     runner = JobRunner(db_url, artifacts_dir, store, count)
 

@@ -107,11 +107,37 @@ def test_two_workers_with_their_own_data_dirs_share_jobs_and_results_through_pos
         assert served.status_code == 200, served.text  # the server loads what the workers made
 
 
-def test_a_restart_leaves_the_jobs_of_other_machines_workers_running(tmp_path):
+def test_a_restart_interrupts_dead_local_workers_jobs_and_silent_remote_ones_only(tmp_path):
+    from datetime import UTC, datetime, timedelta
+
+    now = datetime.now(UTC)
     with make_client(tmp_path, workers=0) as client, client.app.state.sessions() as session:
-        session.add(Job(kind="train", params={}, status="running", worker_host="gpu-box", worker_pid=4242))
+        session.add(
+            Job(
+                kind="train",
+                params={},
+                status="running",
+                worker_host="gpu-box",
+                worker_pid=4242,
+                started_at=now,
+                heartbeat_at=now,
+            )
+        )
         session.add(Job(kind="train", params={}, status="running", worker_host=None, worker_pid=None))
+        session.add(
+            Job(
+                kind="train",
+                params={},
+                status="running",
+                worker_host="dead-box",
+                worker_pid=4242,
+                started_at=now - timedelta(hours=2),
+                heartbeat_at=now - timedelta(minutes=11),
+            )
+        )
         session.commit()
     with make_client(tmp_path, workers=0) as client:
-        assert client.get("/api/jobs/1").json()["status"] == "running"  # gpu-box's own restart decides
+        assert client.get("/api/jobs/1").json()["status"] == "running"  # alive elsewhere: left alone
         assert client.get("/api/jobs/2").json()["status"] == "interrupted"
+        silent = client.get("/api/jobs/3").json()  # silent for 11 minutes (more than 10)
+        assert silent["status"] == "interrupted" and "worker on dead-box stopped reporting" in silent["message"]
