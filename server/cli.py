@@ -334,14 +334,18 @@ ServerDataOption = Annotated[
 ]
 
 
-def _server_sessions(data_dir: Path):
+def _server(data_dir: Path):
+    """The server's sessions and artefacts, as ``serve`` would open them."""
     from server.config import Settings
+    from storage.artifacts import open_artifacts
     from storage.db import make_engine, session_factory, upgrade
 
     data_dir.mkdir(parents=True, exist_ok=True)
-    engine = make_engine(Settings(data_dir=data_dir).db_url)
+    settings = Settings(data_dir=data_dir)
+    engine = make_engine(settings.db_url)
     upgrade(engine)
-    return session_factory(engine)
+    sessions = session_factory(engine)
+    return sessions, open_artifacts(settings.artifact_store, settings.db_url, settings.artifacts_dir, sessions)
 
 
 @app.command("export")
@@ -366,9 +370,10 @@ def export_command(
     from server.formats import FormatError
 
     _choice(format, EXPORT_FORMATS, "--format")
-    with _server_sessions(data_dir)() as session:
+    sessions, artifacts = _server(data_dir)
+    with sessions() as session:
         try:
-            data = export_demos(session, format, None, arm=arm, status=status, tag=tag)
+            data = export_demos(session, format, None, artifacts, arm=arm, status=status, tag=tag)
         except FormatError as error:
             raise typer.BadParameter(str(error)) from error
     atomic_write(out, data)
@@ -405,7 +410,7 @@ def import_command(
         name, data = f"{path.name}.zip", buffer.getvalue()
     else:
         name, data = path.name, path.read_bytes()
-    with _server_sessions(data_dir)() as session:
+    with _server(data_dir)[0]() as session:
         try:
             rows = import_demo_files(session, [(name, data)], allow_duplicates)
         except (FormatError, Conflict) as error:

@@ -285,7 +285,8 @@ def demo_to_npz(demo: Demo) -> bytes:
         arm=np.array(demo.arm),
         rate_hz=np.array(float(demo.rate_hz)),
         task=np.array(demo.task),
-        notes=np.array(demo.notes),
+        # JSON text: numpy's unicode arrays would drop trailing NUL characters.
+        notes=np.array(json.dumps(demo.notes)),
         meta=np.array(json.dumps(demo.meta)),
     )
     return buffer.getvalue()
@@ -337,9 +338,10 @@ def parse_demo_npz(data: bytes, where: str) -> Demo:
     arrays = _npz_members(data, where)
     if "samples" not in arrays:
         raise FormatError(f"{where}: the NPZ archive has no 'samples' array")
-    fields = {k: arrays[k].item() for k in (*NPZ_SCALARS, "notes") if k in arrays}
-    if "meta" in arrays:
-        fields["meta"] = _load_json(str(arrays["meta"].item()), f"{where}: meta")
+    fields = {k: arrays[k].item() for k in NPZ_SCALARS if k in arrays}
+    for key in NPZ_TEXTS:
+        if key in arrays:
+            fields[key] = _load_json(str(arrays[key].item()), f"{where}: {key}")
     return _demo_from_fields(fields, arrays["samples"], None, where)
 
 

@@ -4,11 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 from server.robot import workbench as wb
 from server.robot.demonstrator import solve_grasp_postures
 from server.robot.kinematics import ARMS
 from server.robot.sim import Scene
+
+# The same examples on every run and machine: a property test never passes today and fails tomorrow.
+settings.register_profile("teachbench", derandomize=True, database=None, deadline=None)
+settings.load_profile("teachbench")
 
 
 def side_placements(arm: str) -> list[int]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import Response
 
-from server.api.deps import ERRORS, SessionDep
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep
 from server.api.schemas import ExportCreate
 from server.domain.demos import export_demos
 from server.exchange.files import EXPORT_FORMATS
@@ -16,12 +16,12 @@ router = APIRouter(prefix="/api/exports", tags=["exports"], responses=ERRORS)
 
 
 @router.post("", response_class=Response, responses={200: {"content": {t: {} for t in MEDIA_TYPES.values()}}})
-def create_export(body: ExportCreate, session: SessionDep) -> Response:
+def create_export(body: ExportCreate, session: SessionDep, artifacts: ArtifactsDep) -> Response:
     """The chosen demos (``ids``, or every demo matching ``arm``/``status``/``tag``) as one file: a
     zipped LeRobot v3.0 dataset (one arm, one rate; our labels in ``meta/teachbench.json``), a
     robomimic HDF5 file (one arm), an MCAP log (``/joint_states``, the targets and camera sightings),
     or a zip of one teachbench CSV/JSON/NPZ file per demo. Trimmed demos go out as their span."""
-    data = export_demos(session, body.format, body.ids, arm=body.arm, status=body.status, tag=body.tag)
+    data = export_demos(session, body.format, body.ids, artifacts, arm=body.arm, status=body.status, tag=body.tag)
     suffix = EXPORT_FORMATS[body.format]
     name = f"teachbench-{body.format}.{suffix}"
     return Response(

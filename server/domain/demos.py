@@ -15,6 +15,7 @@ from server.formats import Demo as DemoFile
 from server.formats import FormatError, validate_rate, validate_samples
 from server.learning.outliers import suspicions
 from server.robot.kinematics import ARMS
+from storage.artifacts import ArtifactStore
 from storage.models import Demo, Observation, Target
 
 
@@ -59,10 +60,17 @@ def import_demo_files(
     return rows
 
 
-def export_demos(session: Session, format: str, ids: list[int] | None, **filters: str | None) -> bytes:
+def export_demos(
+    session: Session,
+    format: str,
+    ids: list[int] | None,
+    artifacts: ArtifactStore | None = None,
+    **filters: str | None,
+) -> bytes:
     """The demos with ``ids`` (or matching ``filters``: arm, status, tag) as one file in ``format``
-    (``server.exchange.files``), each with its labels and the target it grasps; FormatError when
-    there are none or they cannot go into one file of that format."""
+    (``server.exchange.files``), each with its labels and the target it grasps (in an MCAP log with
+    the camera's images of the mark, from ``artifacts``); FormatError when there are none or they
+    cannot go into one file of that format."""
     query = select(Demo).order_by(Demo.id)
     if ids is not None:
         query = query.where(Demo.id.in_(ids))
@@ -74,7 +82,7 @@ def export_demos(session: Session, format: str, ids: list[int] | None, **filters
     for demo, target in zip(demos, grasped_targets(session, demos), strict=True):
         labels = {"demo_id": demo.id, "notes": demo.notes, **{k: getattr(demo, k) for k in LABELS}}
         if target is not None:
-            labels["target"] = target_label(target, target.observations)
+            labels["target"] = target_label(target, target.observations, artifacts if format == "mcap" else None)
         file = DemoFile(demo.arm, demo.rate_hz, demo.used, demo.task, demo.source, demo.notes, demo.meta)  # type: ignore[arg-type]
         labelled.append((file, labels))
     try:
@@ -83,16 +91,16 @@ def export_demos(session: Session, format: str, ids: list[int] | None, **filters
         raise FormatError(f"export: {error}") from None
 
 
-def target_label(target: Target, observations: list[Observation]) -> dict:
-    """A target and camera sightings of it as an export carries them."""
-    return {
-        "id": target.id,
-        "joints": target.array.tolist(),
-        "observations": [
-            {"cx": o.cx, "cy": o.cy, "head_pitch": o.head_pitch, "head_yaw": o.head_yaw, "detected": o.detected}
-            for o in observations
-        ],
-    }
+def target_label(target: Target, observations: list[Observation], artifacts: ArtifactStore | None = None) -> dict:
+    """A target and camera sightings of it as an export carries them; with ``artifacts``, each
+    sighting's stored image too (``png``: bytes)."""
+    sightings = []
+    for o in observations:
+        sighting = {"cx": o.cx, "cy": o.cy, "head_pitch": o.head_pitch, "head_yaw": o.head_yaw, "detected": o.detected}
+        if artifacts is not None and o.image and artifacts.path(o.image).is_file():
+            sighting["png"] = artifacts.path(o.image).read_bytes()
+        sightings.append(sighting)
+    return {"id": target.id, "joints": target.array.tolist(), "observations": sightings}
 
 
 def grasped_targets(session: Session, demos: list[Demo]) -> list[Target | None]:

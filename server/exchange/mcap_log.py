@@ -11,6 +11,7 @@ task, notes, status, tags, segments, the demo's id), so a round trip loses nothi
 
 from __future__ import annotations
 
+import base64
 import io
 import json
 from typing import Any
@@ -35,6 +36,7 @@ from server.robot.kinematics import ARMS, arm_joint_names
 JOINT_STATES = "/joint_states"
 TARGET_TOPIC = "/teachbench/target"
 OBSERVATION_TOPIC = "/teachbench/observation"
+CAMERA_TOPIC = "/camera/mouth/compressed"  # Pepper's CameraBottom, the one the thesis used
 EPISODE_RECORD = "teachbench.episode"
 GAP_NS = 1_000_000_000
 MAX_UNCOMPRESSED_BYTES = 500 * 2**20
@@ -82,13 +84,29 @@ OBSERVATION_SCHEMA = {
 }
 
 
+IMAGE_SCHEMA = {  # Foxglove's CompressedImage; bytes travel base64-encoded in JSON
+    "title": "foxglove.CompressedImage",
+    "type": "object",
+    "properties": {
+        "timestamp": {
+            "type": "object",
+            "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+        },
+        "frame_id": {"type": "string"},
+        "data": {"type": "string", "contentEncoding": "base64"},
+        "format": {"type": "string"},
+    },
+}
+
+
 def _stamp(ns: int) -> dict[str, int]:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
 def write_mcap(demos: list[LabelledDemo]) -> bytes:
     """One MCAP log of ``demos`` in turn. A label ``target`` ({id, joints (5,), observations:
-    [{cx, cy, head_pitch, head_yaw, detected}]}) is published on the target and observation topics."""
+    [{cx, cy, head_pitch, head_yaw, detected, png?}]}) is published on the target and observation
+    topics, and each sighting's image (``png`` bytes) on the camera topic."""
     if not demos:
         raise ValueError("nothing to export: no demos match")
     buffer = io.BytesIO()
@@ -99,6 +117,7 @@ def write_mcap(demos: list[LabelledDemo]) -> bytes:
         (JOINT_STATES, JOINT_STATE_SCHEMA),
         (TARGET_TOPIC, TARGET_SCHEMA),
         (OBSERVATION_TOPIC, OBSERVATION_SCHEMA),
+        (CAMERA_TOPIC, IMAGE_SCHEMA),
     ):
         schema_id = writer.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
         channels[topic] = writer.register_channel(topic, "json", schema_id)
@@ -121,7 +140,11 @@ def write_mcap(demos: list[LabelledDemo]) -> bytes:
                 {"arm": demo.arm, "target_id": target.get("id"), "name": names, "position": target["joints"]},
             )
             for observation in target.get("observations", []):
-                publish(OBSERVATION_TOPIC, start, observation)
+                publish(OBSERVATION_TOPIC, start, {k: v for k, v in observation.items() if k != "png"})
+                if "png" in observation:
+                    image = base64.b64encode(observation["png"]).decode()
+                    frame = {"timestamp": _stamp(start), "frame_id": "CameraBottom", "data": image, "format": "png"}
+                    publish(CAMERA_TOPIC, start, frame)
         for ns, row in zip(times.tolist(), demo.samples.tolist(), strict=True):
             header = {"stamp": _stamp(ns), "frame_id": ""}
             publish(JOINT_STATES, ns, {"header": header, "name": names, "position": row, "velocity": [], "effort": []})

@@ -109,3 +109,27 @@ def test_an_import_with_one_bad_file_stores_nothing_and_names_it(tmp_path):
         assert refused.status_code == 422, refused.text
         assert refused.json()["detail"].startswith("other.hdf5: ")
         assert client.get("/api/demos").json()["count"] == 94  # the good file was not kept either
+
+
+def test_an_mcap_export_carries_each_demos_target_and_the_cameras_pictures_of_the_mark(tmp_path):
+    import base64
+    import json
+
+    from mcap.reader import make_reader
+
+    with make_client(tmp_path, workers=0, example=True) as client:
+        demo = client.get("/api/demos", params={"arm": "left", "limit": 1}).json()["data"][0]
+        (target,) = [
+            t
+            for t in client.get("/api/targets", params={"limit": 1000}).json()["data"]
+            if demo["id"] in [d["id"] for d in client.get(f"/api/targets/{t['id']}/demos").json()["data"]]
+        ]
+        log = client.post("/api/exports", json={"format": "mcap", "ids": [demo["id"]]}).content
+    topics: dict[str, list] = {}
+    for _, channel, message in make_reader(io.BytesIO(log)).iter_messages():
+        topics.setdefault(channel.topic, []).append(json.loads(message.data))
+    assert topics["/teachbench/target"][0]["target_id"] == target["id"]
+    assert (
+        len(topics["/teachbench/observation"]) == len(target["observations"]) == len(topics["/camera/mouth/compressed"])
+    )
+    assert all(base64.b64decode(m["data"])[:4] == b"\x89PNG" for m in topics["/camera/mouth/compressed"])

@@ -1,5 +1,6 @@
 """Every export format reads back as the demos it was given; bad files are refused by name."""
 
+import base64
 import io
 import json
 import zipfile
@@ -7,13 +8,13 @@ import zipfile
 import h5py
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import IndexType, Writer
 
 from server.exchange.files import EXPORT_FORMATS, export_file, read_demo_file
-from server.exchange.mcap_log import JOINT_STATES, OBSERVATION_TOPIC, TARGET_TOPIC
+from server.exchange.mcap_log import CAMERA_TOPIC, JOINT_STATES, OBSERVATION_TOPIC, TARGET_TOPIC
 from server.formats import Demo as DemoFile
 from server.formats import FormatError
 from server.robot.kinematics import ARMS, arm_joint_names, arm_limits, rest_posture
@@ -56,8 +57,12 @@ def assert_round_trip(written, read, *, float32=False):
 PROPERTY = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
+NUL_NOTES = [(DemoFile("left", 1.0, np.tile(rest_posture("left"), (2, 1)), "_", "upload", "\x00", {}), {})]
+
+
 @PROPERTY
 @given(st.lists(labelled_demos(), min_size=1, max_size=4), st.sampled_from(["mcap", "csv", "json", "npz"]))
+@example(NUL_NOTES, "npz")  # numpy's unicode arrays drop trailing NULs: found by this test
 def test_formats_for_any_demos_read_back_identical(demos, format):
     data = export_file(format, demos)
     assert_round_trip(demos, read_demo_file(f"export.{EXPORT_FORMATS[format]}", data))
@@ -111,7 +116,9 @@ def test_mcap_is_read_by_the_mcap_package_at_the_demos_rate_with_target_and_sigh
     labels["target"] = {
         "id": 7,
         "joints": demo.samples[-1].tolist(),
-        "observations": [{"cx": 320.0, "cy": 400.0, "head_pitch": 0.3, "head_yaw": 0.0, "detected": True}],
+        "observations": [
+            {"cx": 320.0, "cy": 400.0, "head_pitch": 0.3, "head_yaw": 0.0, "detected": True, "png": b"\x89PNG-ish"}
+        ],
     }
     reader = make_reader(io.BytesIO(export_file("mcap", [(demo, labels)])))
     messages = {}
@@ -123,7 +130,15 @@ def test_mcap_is_read_by_the_mcap_package_at_the_demos_rate_with_target_and_sigh
     assert [t for t, _ in states] == [i * 20_000_000 for i in range(30)]  # 50 Hz
     assert states[1][1]["header"]["stamp"] == {"sec": 0, "nsec": 20_000_000}
     assert messages[TARGET_TOPIC][0][1]["target_id"] == 7
-    assert messages[OBSERVATION_TOPIC][0][1]["cx"] == 320.0
+    assert messages[OBSERVATION_TOPIC][0][1] == {
+        "cx": 320.0,
+        "cy": 400.0,
+        "head_pitch": 0.3,
+        "head_yaw": 0.0,
+        "detected": True,
+    }
+    ((_, image),) = messages[CAMERA_TOPIC]
+    assert base64.b64decode(image["data"]) == b"\x89PNG-ish" and image["format"] == "png"
 
 
 def foreign_mcap(names, rows, step_ns=10_000_000, summary=True):
