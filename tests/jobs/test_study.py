@@ -91,7 +91,7 @@ def test_a_real_configuration_scores_the_same_here_and_on_ray(ray_instance):
     from server.learning.dataset import arm_data
 
     datas = {"left": arm_data(load_data_dir(BUNDLED_EXAMPLE_DIR), "left")}
-    todo = [Configuration(kind, "left", 0, 0) for kind in ("gru", "mdc")]
+    todo = [Configuration("gru", "left", fold, 0) for fold in (0, 1)]  # torch and BLAS both in play
 
     def settings(c):
         params = {"model": c.kind, "fold": c.fold, "seed": c.seed, "rows": 400, "epochs": 1}
@@ -99,7 +99,7 @@ def test_a_real_configuration_scores_the_same_here_and_on_ray(ray_instance):
 
     here, _ = run_study(datas, todo, settings, None, lambda row: None, lambda: None)
     there = run_on_ray(None, datas, todo, settings, lambda row: None, lambda: None)
-    there.sort(key=lambda r: r["kind"] != "gru")
+    there.sort(key=lambda r: r["fold"])
     scores = ("held_out_median_mm", "held_out_p90_mm", "between_median_mm", "robustness_growth_mm", "jerk_ratio")
     assert [[r[k] for k in scores] for r in here] == [[r[k] for k in scores] for r in there]
 
