@@ -34,7 +34,7 @@ run: system-packages $(STAMP)
 	.venv/bin/teachbench serve --example --data-dir $(DATA_DIR)
 
 test: system-packages $(STAMP)
-	$(PY) -m pytest -q -n 2 --dist loadfile -m "not slow"
+	$(PY) -m pytest -q -n 2 -m "not slow"
 	$(PY) -m pytest -q -m slow || [ $$? -eq 5 ]
 
 lint: $(STAMP)

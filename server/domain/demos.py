@@ -127,7 +127,7 @@ def refuse_duplicates(session: Session, rows: list[Demo]) -> None:
         if demo.content_sha256 in stored:
             raise Conflict(
                 f"{name} is the same motion as demo {stored[demo.content_sha256]} (already imported); "
-                "import with allow_duplicates=true to keep both"
+                "import with allow_duplicates=true (CLI: --allow-duplicates) to keep both"
             )
         if demo.content_sha256 in seen:
             raise Conflict(f"{name} and {seen[demo.content_sha256]} are the same motion")
