@@ -97,8 +97,9 @@ def target_label(target: Target, observations: list[Observation], artifacts: Art
     sightings = []
     for o in observations:
         sighting = {"cx": o.cx, "cy": o.cy, "head_pitch": o.head_pitch, "head_yaw": o.head_yaw, "detected": o.detected}
-        if artifacts is not None and o.image and artifacts.path(o.image).is_file():
-            sighting["png"] = artifacts.path(o.image).read_bytes()
+        image = artifacts.path(o.image) if artifacts is not None and o.image else None
+        if image is not None and image.is_file():
+            sighting["png"] = image.read_bytes()
         sightings.append(sighting)
     return {"id": target.id, "joints": target.array.tolist(), "observations": sightings}
 

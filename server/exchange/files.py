@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import tempfile
 import zipfile
+from dataclasses import replace
 from pathlib import Path, PurePosixPath
 
 from server.exchange.lerobot import Episode, read_lerobot, write_lerobot
@@ -55,18 +56,7 @@ def export_file(format: str, demos: list[LabelledDemo]) -> bytes:
             write = PER_DEMO_WRITERS[format]
             for i, (demo, labels) in enumerate(demos):
                 kept = {k: v for k, v in labels.items() if k != "notes"}  # notes are the file's own field
-                labelled = DemoFile(
-                    demo.arm,
-                    demo.rate_hz,
-                    demo.samples,
-                    demo.task,
-                    demo.source,
-                    demo.notes,
-                    {
-                        **demo.meta,
-                        LABELS_KEY: kept,
-                    },
-                )
+                labelled = replace(demo, meta={**demo.meta, LABELS_KEY: kept})
                 archive.writestr(f"demo-{labels.get('demo_id', i):06d}.{format}", write(labelled))
     return buffer.getvalue()
 
@@ -123,6 +113,7 @@ def _read_zip(data: bytes, where: str) -> list[LabelledDemo]:
                 raise FormatError(f"{inner}: a zip inside a zip is not read; unpack it first")
             try:
                 content = archive.read(member)
+            # NotImplementedError is zipfile's answer to a compression method it cannot inflate.
             except (zipfile.BadZipFile, OSError, ValueError, NotImplementedError) as error:
                 raise FormatError(f"{inner}: unreadable ({error})") from None
             out.extend(read_demo_file(inner, content))

@@ -133,10 +133,22 @@ def run_on_ray(
                 rows.append(row)
                 on_row(row)
     except BaseException:
-        for ref in pending:
-            ray.cancel(ref, force=True)
+        _cancel_until_ended(list(pending))
         raise
     return rows
+
+
+def _cancel_until_ended(refs: list, seconds: int = 60) -> None:
+    """Cancel Ray tasks and wait until each has ended: one being handed to a worker just then can
+    miss a cancel, so it is cancelled again each second until it is gone."""
+    import ray
+
+    for _ in range(seconds):
+        if not refs:
+            return
+        for ref in refs:
+            ray.cancel(ref, force=True)
+        _, refs = ray.wait(refs, num_returns=len(refs), timeout=1.0)
 
 
 def run_study(

@@ -1,6 +1,9 @@
+import io
 import json
 import math
 import time
+
+from mcap.reader import make_reader
 
 from server.exchange.files import read_demo_file
 from tests.api.conftest import make_client
@@ -116,6 +119,10 @@ def test_train_evaluate_predict_through_the_worker(tmp_path):
         assert len(generated) == sightings > 0
         assert all(len(d.samples) == 25 and d.arm == model["arm"] for d, _ in generated)
         assert {labels["model_id"] for _, labels in generated} == {ids[0]}
+        pictures = [c.topic for _, c, _ in make_reader(io.BytesIO(log.content)).iter_messages()].count(
+            "/camera/mouth/compressed"
+        )
+        assert pictures == sightings  # each trajectory with the picture it was made from
         assert client.get(f"/api/models/{ids[-1]}/trajectories.mcap").status_code == 409  # the hand selector
 
 

@@ -4,6 +4,7 @@ process on the machine)."""
 
 import os
 import tempfile
+import time
 from pathlib import Path
 
 import pytest
@@ -69,7 +70,18 @@ def test_on_ray_a_dying_task_is_retried_once_then_failed_and_the_others_are_kept
     assert by_fold[0]["held_out_median_mm"] == 10.0
 
 
-def test_on_ray_cancel_stops_the_tasks_still_to_run(tmp_path, ray_instance):
+def blocking_task(_marker_dir, configuration, _config, _heartbeat=None):
+    """Seed 0 finishes at once; every other seed would hold its CPU for ten minutes."""
+    if configuration.seed:
+        time.sleep(600)
+    return {"held_out_median_mm": 1.0}
+
+
+def both_cpus_free() -> str:
+    return "free"
+
+
+def test_on_ray_cancel_stops_the_tasks_still_running_or_to_run(tmp_path, ray_instance):
     class Cancelled(BaseException):
         pass
 
@@ -81,8 +93,11 @@ def test_on_ray_cancel_stops_the_tasks_still_to_run(tmp_path, ray_instance):
             raise Cancelled
 
     with pytest.raises(Cancelled):
-        run_on_ray(None, {"left": str(tmp_path)}, todo, as_job, finished.append, check, scripted_task)
-    assert len(finished) < len(todo)
+        run_on_ray(None, {"left": str(tmp_path)}, todo, as_job, finished.append, check, blocking_task)
+    assert [r["seed"] for r in finished] == [0]
+    # A task needing both CPUs can only start once the cancelled ones gave theirs back.
+    whole = ray_instance.remote(num_cpus=2)(both_cpus_free)
+    assert ray_instance.get(whole.remote(), timeout=120) == "free"
 
 
 def test_a_real_configuration_scores_the_same_here_and_on_ray(ray_instance):
