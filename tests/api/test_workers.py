@@ -141,3 +141,25 @@ def test_a_restart_interrupts_dead_local_workers_jobs_and_silent_remote_ones_onl
         assert client.get("/api/jobs/2").json()["status"] == "interrupted"
         silent = client.get("/api/jobs/3").json()  # silent for 11 minutes (more than 10)
         assert silent["status"] == "interrupted" and "worker on dead-box stopped reporting" in silent["message"]
+
+
+def test_a_running_jobs_reports_refresh_its_heartbeat(tmp_path, database, monkeypatch):
+    from datetime import UTC, datetime, timedelta
+
+    from server.jobs import runner
+
+    engine = make_engine(database or f"sqlite:///{tmp_path / 'beat.db'}")
+    upgrade(engine)
+    sessions = session_factory(engine)
+    with sessions() as session:
+        session.add(Job(kind="train", params={}))
+        session.commit()
+        job = claim_next(session)
+        assert job.heartbeat_at is not None and job.worker_host == runner.HOST
+        job.heartbeat_at = claimed_beat = datetime.now(UTC) - timedelta(hours=1)
+        session.commit()
+        monkeypatch.setattr(runner, "HEARTBEAT_S", 0.0)  # every report beats, rather than every 10 s
+        runner.JobReporter(session, job)(0.5, "half way", None)
+    with sessions() as session:
+        assert session.get(Job, job.id).heartbeat_at > claimed_beat
+    engine.dispose()
