@@ -6,10 +6,11 @@
 PY := .venv/bin/python
 STAMP := .venv/.installed
 DATA_DIR ?= data
-# Debian package -> a file it installs (checked each time: a package removed later is reinstalled).
-# The tests also start a throwaway PostgreSQL server.
+# Debian package -> the program of it that we run (a glob; checked each time, so a package removed
+# later is reinstalled). A directory is not enough: postgresql-client creates /usr/lib/postgresql
+# without the server. The tests also start a throwaway PostgreSQL server.
 SYSTEM_PACKAGES := chromium:/usr/bin/chromium
-test: SYSTEM_PACKAGES += postgresql:/usr/lib/postgresql
+test: SYSTEM_PACKAGES += postgresql:/usr/lib/postgresql/*/bin/initdb
 
 .PHONY: run test test-all lint format bench example-data system-packages
 
@@ -22,7 +23,7 @@ $(STAMP): pyproject.toml
 
 system-packages:
 	@missing=""; for entry in $(SYSTEM_PACKAGES); do \
-	    [ -e "$${entry#*:}" ] || missing="$$missing $${entry%%:*}"; \
+	    set -- $${entry#*:}; [ -x "$$1" ] || missing="$$missing $${entry%%:*}"; \
 	done; \
 	if [ -n "$$missing" ]; then \
 	    sudo=$$([ "$$(id -u)" -eq 0 ] || echo sudo); \

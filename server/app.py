@@ -19,8 +19,9 @@ from server.api import datasets, demos, exports, jobs, models, recordings, robot
 from server.api.guard import Guard
 from server.api.job_events import JobWatcher
 from server.config import Settings
+from server.domain.data_dirs import import_data_dir
 from server.domain.errors import Conflict, NotFound
-from server.example_data import BUNDLED_EXAMPLE_DIR, import_data_dir
+from server.example_data import BUNDLED_EXAMPLE_DIR
 from server.formats import FormatError
 from server.jobs.runner import JobRunner, mark_interrupted
 from server.robot.sim import SceneHolder
@@ -114,7 +115,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 select(func.count()).select_from(Target)
             )
             if settings.example and empty:
-                import_data_dir(session, app.state.artifacts, BUNDLED_EXAMPLE_DIR)
+                import_data_dir(session, app.state.artifacts, BUNDLED_EXAMPLE_DIR, source="sim")
         app.state.scene = SceneHolder()
         runner = JobRunner(settings.db_url, str(settings.artifacts_dir), settings.artifact_store, settings.workers)
         runner.start()

@@ -393,14 +393,26 @@ def import_command(
     allow_duplicates: Annotated[bool, typer.Option(help="Keep a motion that is already stored.")] = False,
 ) -> None:
     """Demos into the server's database; the format is told by the file's content (a directory
-    with meta/info.json is a LeRobot dataset). All or nothing."""
+    with meta/info.json is a LeRobot dataset; one with demos/, targets/ or manifest.json a folder
+    that ``example-data`` writes, imported with its targets and their images). All or nothing."""
     import io
     import zipfile
 
+    from server.domain.data_dirs import import_data_dir, is_data_dir
     from server.domain.demos import import_demo_files
     from server.domain.errors import Conflict
     from server.formats import FormatError
 
+    if path.is_dir() and not (path / "meta" / "info.json").is_file() and is_data_dir(path):
+        sessions, artifacts = _server(data_dir)
+        with sessions() as session:
+            try:
+                demos, targets = import_data_dir(session, artifacts, path, allow_duplicates)
+            except (FormatError, Conflict) as error:
+                raise typer.BadParameter(str(error)) from error
+        observations = sum(len(t.observations) for t in targets)
+        typer.echo(f"imported {len(demos)} demos and {len(targets)} targets ({observations} observations)")
+        return
     if path.is_dir():
         buffer = io.BytesIO()
         with zipfile.ZipFile(buffer, "w") as archive:

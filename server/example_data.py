@@ -58,30 +58,3 @@ def write_example_data(
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return manifest
-
-
-def import_data_dir(session, artifacts, root: Path) -> tuple[int, int]:
-    """Every demo and target (with observation images) of a data directory into the database."""
-    from server.formats import load_data_dir
-    from storage.models import Demo, Observation, Target
-
-    data = load_data_dir(root)
-    for demo in data.demos:
-        row = Demo(arm=demo.arm, rate_hz=demo.rate_hz, task=demo.task, source="sim", notes=demo.notes, meta=demo.meta)
-        row.array = demo.samples
-        session.add(row)
-    for target in data.targets:
-        row = Target(arm=target.arm, notes=target.notes, meta=target.meta)
-        row.array = target.joints
-        for o in target.observations:
-            observation = Observation(
-                cx=o.cx, cy=o.cy, head_pitch=o.head_pitch, head_yaw=o.head_yaw, detected=o.detected
-            )
-            if o.image:
-                image = (root / "targets" / o.image).resolve()
-                observation.image = f"images/example-{image.name}"
-                observation.image_sha256 = artifacts.write(observation.image, image.read_bytes())
-            row.observations.append(observation)
-        session.add(row)
-    session.commit()
-    return len(data.demos), len(data.targets)

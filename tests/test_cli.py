@@ -88,3 +88,25 @@ def test_import_a_lerobot_dataset_and_export_it_again(tmp_path):
     fresh = tmp_path / "fresh"
     back = runner.invoke(app, ["import", str(log), "--data-dir", str(fresh)])
     assert back.exit_code == 0 and "imported 3 demos" in back.output
+
+
+def test_import_the_projects_own_example_folder_with_its_targets(tmp_path):
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.config import Settings
+    from server.example_data import BUNDLED_EXAMPLE_DIR
+
+    runner = CliRunner()
+    data = tmp_path / "server"
+    imported = runner.invoke(app, ["import", str(BUNDLED_EXAMPLE_DIR), "--data-dir", str(data)])
+    assert imported.exit_code == 0, imported.output
+    assert "imported 96 demos and 24 targets (120 observations)" in imported.output
+    again = runner.invoke(app, ["import", str(BUNDLED_EXAMPLE_DIR), "--data-dir", str(data)])
+    assert again.exit_code != 0 and "same motion" in again.output
+    with TestClient(create_app(Settings(data_dir=data, view=False, workers=0)), base_url="http://127.0.0.1") as c:
+        targets = c.get("/api/targets").json()
+        assert targets["count"] == 24 and c.get("/api/demos").json()["count"] == 96
+        target = targets["data"][0]
+        picture = c.get(f"/api/targets/{target['id']}/observations/{target['observations'][0]['id']}/image")
+        assert picture.status_code == 200 and picture.content.startswith(b"\x89PNG")

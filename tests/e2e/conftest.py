@@ -1,4 +1,5 @@
 import pytest
+from playwright.sync_api import expect
 
 from server.live import LiveServer, free_port
 
@@ -10,3 +11,8 @@ def live_server(tmp_path):
     server = LiveServer(tmp_path, example=True, workers=1, viser_port=viser_port).start()
     yield server.url, viser_port
     server.stop()
+
+
+# A page on a busy 2-core machine (both cores taken by other work) can take seconds to answer; an
+# expectation waits for the event it names, up to this long, and a fast machine waits no longer.
+expect.set_options(timeout=20_000)

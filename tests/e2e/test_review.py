@@ -53,14 +53,17 @@ def test_the_address_keeps_filters_page_and_demo_and_unsaved_edits_are_not_dropp
         assert "arm=right" in page.url and "offset=25" in page.url
 
         page.fill("#labels textarea[name=notes]", "half-typed note")
-        dialogs = []
-        page.once("dialog", lambda dialog: (dialogs.append(dialog.message), dialog.dismiss()))
-        page.click('#nav a[data-page="jobs"]')
-        expect(page.locator("#labels textarea[name=notes]")).to_have_value("half-typed note")  # kept
-        assert dialogs and "unsaved label edits" in dialogs[0]
+        # The handler answers "stay"; expect_event waits until the page has asked (an action
+        # whose dialog nobody answers would stall).
         page.once("dialog", lambda dialog: dialog.dismiss())
-        other = page.locator("#demos tbody tr[data-id]").nth(1)
-        other.click()
+        with page.expect_event("dialog") as leaving:
+            page.click('#nav a[data-page="jobs"]')
+        assert "unsaved label edits" in leaving.value.message
+        expect(page.locator("#labels textarea[name=notes]")).to_have_value("half-typed note")  # kept
+        page.once("dialog", lambda dialog: dialog.dismiss())
+        with page.expect_event("dialog") as switching:
+            page.locator("#demos tbody tr[data-id]").nth(1).click()
+        assert "unsaved label edits" in switching.value.message
         expect(page.locator("#detail h2")).to_contain_text(f"Demo {first_right} ")  # stayed on the edited one
 
 

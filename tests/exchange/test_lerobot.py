@@ -1,4 +1,4 @@
-"""LeRobot v3.0: against a dataset the ``lerobot`` package wrote itself (../shared/fixtures)."""
+"""LeRobot v3.0: against a dataset the ``lerobot`` package wrote itself (tests/fixtures)."""
 
 import json
 from pathlib import Path
@@ -11,7 +11,7 @@ from server.exchange.lerobot import DATA_FILE, EPISODES_FILE, Episode, read_lero
 from server.formats import FormatError
 from server.robot.kinematics import arm_limits, rest_posture
 
-FIXTURE = Path(__file__).resolve().parents[3] / "shared" / "fixtures" / "lerobot_v3_pepper"
+FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "lerobot_v3_pepper"
 FILES = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet", EPISODES_FILE, DATA_FILE)
 
 
