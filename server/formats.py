@@ -25,10 +25,66 @@ LIMIT_TOLERANCE = 0.02  # rad: encoders read slightly past the nominal limits
 MIN_RATE_HZ, MAX_RATE_HZ = 1.0, 500.0  # NAOqi samples joints at up to 100 Hz
 MAX_DEMO_SECONDS = 30 * 60.0  # a demonstration (or recording) is at most 30 minutes long
 MAX_SAMPLES = int(MAX_DEMO_SECONDS * MAX_RATE_HZ)
+# Label sizes, the same for every way in (API edits, every import format) and what the database holds.
+MAX_TASK_CHARS = 64
+MAX_TAG_CHARS = 64
+MAX_TAGS = 100
+MAX_NOTES_CHARS = 20_000
+MAX_SEGMENTS = 500
+MAX_META_BYTES = 64 * 1024
+STATUSES = ("new", "accepted", "rejected")
 
 
 class FormatError(ValueError):
     """A file that does not follow the format; the message names the field and the problem."""
+
+
+# --- what one import may cost ------------------------------------------------------------------
+# A file's bytes on the wire say little about what it unpacks to (a zip of zips, an HDF5 dataset of
+# gzip chunks, an MCAP chunk, a parquet page), so every reader charges what it is about to inflate
+# or store to one ImportBudget per request before it does so; the first charge over it refuses
+# the whole request.
+
+MAX_IMPORT_BYTES = 128 * 2**20  # unpacked, in all: ~3 M samples of CSV text, ~3 M float64 rows
+MAX_IMPORT_SAMPLES = 2_000_000  # samples of every demo in one request (a lab's week is ~1 M)
+MAX_IMPORT_DEMOS = 10_000
+MAX_COMPRESSION_RATIO = 200  # deflate reaches ~1000 on filler; recorded joint angles stay under 20
+
+
+@dataclass
+class ImportBudget:
+    """The bytes, samples and demos one request has left to unpack and store."""
+
+    bytes_left: int = MAX_IMPORT_BYTES
+    samples_left: int = MAX_IMPORT_SAMPLES
+    demos_left: int = MAX_IMPORT_DEMOS
+
+    def take_bytes(self, count: int, where: str) -> None:
+        """Charge ``count`` unpacked bytes before they are inflated; FormatError once over budget."""
+        if count > self.bytes_left:
+            raise FormatError(
+                f"{where}: unpacks to more than the {MAX_IMPORT_BYTES >> 20} MB one import may hold in all; "
+                "import it in parts"
+            )
+        self.bytes_left -= count
+
+    def take_samples(self, count: int, where: str) -> None:
+        """Charge one demo of ``count`` samples; FormatError once over budget."""
+        if count > self.samples_left or self.demos_left < 1:
+            raise FormatError(
+                f"{where}: more than {MAX_IMPORT_SAMPLES:,} samples or {MAX_IMPORT_DEMOS:,} demos in one import; "
+                "import it in parts"
+            )
+        self.samples_left -= count
+        self.demos_left -= 1
+
+    def take_member(self, info: zipfile.ZipInfo, where: str) -> None:
+        """Charge a zip member's declared size (zipfile never inflates past it) before it is read,
+        refusing one that inflates like a decompression bomb rather than like data."""
+        unpacked, packed = info.file_size, max(info.compress_size, 1)
+        if unpacked > 1_000_000 and unpacked > MAX_COMPRESSION_RATIO * packed:
+            raise FormatError(f"{where}: inflates {unpacked / packed:.0f}-fold; refused as a decompression bomb")
+        self.take_bytes(unpacked, where)
 
 
 @dataclass
@@ -71,8 +127,10 @@ def validate_arm(value: Any, where: str) -> Arm:
     return value
 
 
-def validate_joint_array(arm: Arm, values: Any, where: str) -> np.ndarray:
-    """Joint values → float array ``(T,5)``: finite and inside the arm's limits (small tolerance)."""
+def validate_joint_array(arm: Arm, values: Any, where: str, show_values: bool = True) -> np.ndarray:
+    """Joint values → float array ``(T,5)``: finite and inside the arm's limits (small tolerance).
+    ``show_values=False`` keeps the values out of the message, for binary files: an error must not
+    echo bytes a crafted file made the reader fetch."""
     if isinstance(values, list | tuple) and len(values) > MAX_SAMPLES:
         raise FormatError(f"{where}: {len(values)} samples is more than the {MAX_SAMPLES} accepted")
     if isinstance(values, list | tuple):  # name the first ragged row rather than numpy's complaint
@@ -90,16 +148,17 @@ def validate_joint_array(arm: Arm, values: Any, where: str) -> np.ndarray:
     bad = ~np.isfinite(array)
     if bad.any():
         row, col = np.argwhere(bad)[0]
-        raise FormatError(f"{where}: sample {row}, {arm_joint_names(arm)[col]} is not finite ({array[row, col]})")
-    check_joint_limits(arm, array, where)
+        value = f" ({array[row, col]})" if show_values else ""
+        raise FormatError(f"{where}: sample {row}, {arm_joint_names(arm)[col]} is not finite{value}")
+    check_joint_limits(arm, array, where, show_values)
     return array
 
 
-def validate_samples(arm: Arm, samples: Any, where: str, rate_hz: float) -> np.ndarray:
+def validate_samples(arm: Arm, samples: Any, where: str, rate_hz: float, show_values: bool = True) -> np.ndarray:
     """A demonstration's samples → ``(T,5)`` with 2 ≤ T ≤ 30 min at ``rate_hz``, validated as
     ``validate_joint_array``."""
     check_sample_count(len(samples) if isinstance(samples, list | tuple | np.ndarray) else 0, rate_hz, where)
-    array = validate_joint_array(arm, samples, where)
+    array = validate_joint_array(arm, samples, where, show_values)
     if len(array) < 2:
         raise FormatError(f"{where}: a demonstration needs at least 2 samples, got {len(array)}")
     check_sample_count(len(array), rate_hz, where)
@@ -115,15 +174,15 @@ def check_sample_count(count: int, rate_hz: float, where: str) -> None:
         )
 
 
-def check_joint_limits(arm: Arm, q: np.ndarray, where: str) -> None:
+def check_joint_limits(arm: Arm, q: np.ndarray, where: str, show_values: bool = True) -> None:
     lower, upper = arm_limits(arm)
     outside = (q < lower - LIMIT_TOLERANCE) | (q > upper + LIMIT_TOLERANCE)
     if outside.any():
         row, col = np.argwhere(outside)[0]
         name = arm_joint_names(arm)[col]
+        value = f" = {q[row, col]:.4f} rad" if show_values else ""
         raise FormatError(
-            f"{where}: {name} = {q[row, col]:.4f} rad at sample {row} is outside its limits "
-            f"[{lower[col]:.4f}, {upper[col]:.4f}]"
+            f"{where}: {name}{value} at sample {row} is outside its limits [{lower[col]:.4f}, {upper[col]:.4f}]"
         )
 
 
@@ -191,19 +250,14 @@ def demo_to_json(demo: Demo) -> str:
     )
 
 
-def _demo_from_fields(fields: dict[str, Any], samples: Any, joints: Any, where: str) -> Demo:
+def _demo_from_fields(fields: dict[str, Any], samples: Any, joints: Any, where: str, show_values: bool = True) -> Demo:
     arm = validate_arm(fields.get("arm"), where)
     if joints is not None and (not isinstance(joints, list) or joints != arm_joint_names(arm)):
         raise FormatError(f"{where}: joints must be the list {arm_joint_names(arm)}, got {joints!r:.200}")
     rate = validate_rate(fields.get("rate_hz"), where)
-    return Demo(
-        arm=arm,
-        rate_hz=rate,
-        samples=validate_samples(arm, samples, where, rate),
-        task=str(fields.get("task") or "grasp-cube"),
-        notes=str(fields.get("notes") or ""),
-        meta=validate_meta(fields.get("meta"), where),
-    )
+    demo = Demo(arm, rate, samples, fields.get("task") or "grasp-cube", notes=fields.get("notes") or "")
+    demo.meta = fields.get("meta") or {}
+    return validate_demo(demo, where, show_values)
 
 
 def validate_meta(value: Any, where: str) -> dict[str, Any]:
@@ -211,7 +265,75 @@ def validate_meta(value: Any, where: str) -> dict[str, Any]:
         return {}
     if not isinstance(value, dict):
         raise FormatError(f"{where}: meta must be an object, got {type(value).__name__}")
+    try:
+        size = len(json.dumps(value))
+    except (TypeError, ValueError, RecursionError):
+        raise FormatError(f"{where}: meta must be plain JSON") from None
+    if size > MAX_META_BYTES:
+        raise FormatError(f"{where}: meta is {size} bytes of JSON, more than {MAX_META_BYTES}")
     return value
+
+
+def validate_text(value: Any, where: str, field: str, limit: int) -> str:
+    """A text label: a string (not an object's repr) of at most ``limit`` characters."""
+    if not isinstance(value, str):
+        raise FormatError(f"{where}: {field} must be text, got {type(value).__name__}")
+    if len(value) > limit:
+        raise FormatError(f"{where}: {field} is {len(value)} characters, more than {limit}")
+    return value
+
+
+def validate_demo(demo: Demo, where: str, show_values: bool = True) -> Demo:
+    """Every rule an uploaded demo meets, applied to a demo from any reader: arm, rate, samples
+    (count for the rate, finite, in limits), task, notes, meta."""
+    arm = validate_arm(demo.arm, where)
+    rate = validate_rate(demo.rate_hz, where)
+    return Demo(
+        arm=arm,
+        rate_hz=rate,
+        samples=validate_samples(arm, demo.samples, where, rate, show_values),
+        task=validate_text(demo.task, where, "task", MAX_TASK_CHARS) or "grasp-cube",
+        source=demo.source,
+        notes=validate_text(demo.notes, where, "notes", MAX_NOTES_CHARS),
+        meta=validate_meta(demo.meta, where),
+    )
+
+
+def validate_labels(labels: Any, duration_s: float, where: str) -> dict[str, Any]:
+    """The labels an import restores (status, tags, segments), checked as the API checks an edit;
+    other keys an export carries (demo_id, target…) are left out."""
+    if not isinstance(labels, dict):
+        raise FormatError(f"{where}: labels must be an object, got {type(labels).__name__}")
+    out: dict[str, Any] = {}
+    if "status" in labels:
+        if labels["status"] not in STATUSES:
+            raise FormatError(f"{where}: status must be one of {', '.join(STATUSES)}")
+        out["status"] = labels["status"]
+    if "tags" in labels:
+        tags = labels["tags"]
+        if not isinstance(tags, list) or len(tags) > MAX_TAGS:
+            raise FormatError(f"{where}: tags must be a list of at most {MAX_TAGS}")
+        out["tags"] = [validate_text(t, where, "a tag", MAX_TAG_CHARS) for t in tags]
+    if "segments" in labels:
+        segments = labels["segments"]
+        if not isinstance(segments, list) or len(segments) > MAX_SEGMENTS:
+            raise FormatError(f"{where}: segments must be a list of at most {MAX_SEGMENTS}")
+        out["segments"] = [_segment(s, duration_s, f"{where}: segment {i}") for i, s in enumerate(segments)]
+    return out
+
+
+def _segment(value: Any, duration_s: float, where: str) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise FormatError(f"{where}: must be an object with name, start_s and end_s")
+    name = validate_text(value.get("name"), where, "name", MAX_TAG_CHARS)
+    try:
+        start, end = float(value["start_s"]), float(value["end_s"])
+    except (KeyError, TypeError, ValueError):
+        raise FormatError(f"{where}: start_s and end_s must be numbers") from None
+    # A little slack past the end: a segment's end is often rounded up to the last sample's time.
+    if not (name and 0 <= start < end <= duration_s + 1.0):
+        raise FormatError(f"{where}: needs a name and 0 ≤ start_s < end_s ≤ the demo's {duration_s:.2f} s")
+    return {"name": name, "start_s": start, "end_s": end}
 
 
 def _load_json(text: str, where: str) -> Any:
@@ -292,7 +414,7 @@ def demo_to_npz(demo: Demo) -> bytes:
     return buffer.getvalue()
 
 
-def _npz_members(data: bytes, where: str) -> dict[str, np.ndarray]:
+def _npz_members(data: bytes, where: str, budget: ImportBudget) -> dict[str, np.ndarray]:
     """The demo's arrays from NPZ bytes, each member's declared dtype and shape checked before it
     is inflated: a small archive cannot make us allocate gigabytes, and pickles are refused."""
     try:
@@ -305,6 +427,7 @@ def _npz_members(data: bytes, where: str) -> dict[str, np.ndarray]:
             name = info.filename.removesuffix(".npy")
             if name not in (*NPZ_SCALARS, *NPZ_TEXTS, "samples"):
                 continue
+            budget.take_member(info, f"{where}: {name}")
             try:
                 with archive.open(info) as member:
                     version = np.lib.format.read_magic(member)
@@ -334,22 +457,22 @@ def _npz_members(data: bytes, where: str) -> dict[str, np.ndarray]:
     return arrays
 
 
-def parse_demo_npz(data: bytes, where: str) -> Demo:
-    arrays = _npz_members(data, where)
+def parse_demo_npz(data: bytes, where: str, budget: ImportBudget | None = None) -> Demo:
+    arrays = _npz_members(data, where, budget or ImportBudget())
     if "samples" not in arrays:
         raise FormatError(f"{where}: the NPZ archive has no 'samples' array")
     fields = {k: arrays[k].item() for k in NPZ_SCALARS if k in arrays}
     for key in NPZ_TEXTS:
         if key in arrays:
             fields[key] = _load_json(str(arrays[key].item()), f"{where}: {key}")
-    return _demo_from_fields(fields, arrays["samples"], None, where)
+    return _demo_from_fields(fields, arrays["samples"], None, where, show_values=False)
 
 
-def parse_demo(name: str, data: bytes) -> Demo:
+def parse_demo(name: str, data: bytes, budget: ImportBudget | None = None) -> Demo:
     """A demo file's bytes → Demo, by its extension (.csv, .json, .npz)."""
     suffix = Path(name).suffix.lower()
     if suffix == ".npz":
-        return parse_demo_npz(data, name)
+        return parse_demo_npz(data, name, budget)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:

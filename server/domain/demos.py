@@ -12,7 +12,7 @@ from sqlalchemy.orm import Session
 from server.domain.errors import Conflict, NotFound
 from server.exchange.files import export_file, read_demo_file
 from server.formats import Demo as DemoFile
-from server.formats import FormatError, validate_rate, validate_samples
+from server.formats import FormatError, ImportBudget, validate_rate, validate_samples
 from server.learning.outliers import suspicions
 from server.robot.kinematics import ARMS
 from storage.artifacts import ArtifactStore
@@ -39,8 +39,9 @@ def import_demo_files(
     them all, and so does a motion already stored or given twice (Conflict naming both), unless
     ``allow_duplicates``."""
     rows = []
+    budget = ImportBudget()  # one for the whole request: many small files cannot add up to a bomb
     for name, data in files:
-        parsed = read_demo_file(name, data)
+        parsed = read_demo_file(name, data, budget)
         for i, (demo_file, labels) in enumerate(parsed):
             demo = Demo(
                 arm=demo_file.arm,

@@ -16,13 +16,22 @@ from server.exchange.lerobot import Episode, read_lerobot, write_lerobot
 from server.exchange.mcap_log import read_mcap, write_mcap
 from server.exchange.robomimic import read_robomimic, write_robomimic
 from server.formats import Demo as DemoFile
-from server.formats import FormatError, LabelledDemo, demo_to_csv, demo_to_json, demo_to_npz, parse_demo
+from server.formats import (
+    FormatError,
+    ImportBudget,
+    LabelledDemo,
+    demo_to_csv,
+    demo_to_json,
+    demo_to_npz,
+    parse_demo,
+    validate_demo,
+    validate_labels,
+)
 
 # format → the exported file's suffix
 EXPORT_FORMATS = {"lerobot": "zip", "robomimic": "hdf5", "mcap": "mcap", "csv": "zip", "json": "zip", "npz": "zip"}
 PER_DEMO_WRITERS = {"csv": demo_to_csv, "json": demo_to_json, "npz": demo_to_npz}
 LABELS_KEY = "labels"  # where a teachbench CSV/JSON/NPZ file keeps status, tags and segments: in its meta
-MAX_UNPACKED_BYTES = 500 * 2**20  # a zip may inflate to this, in all
 MAX_MEMBERS = 10_000
 HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 MCAP_MAGIC = b"\x89MCAP"
@@ -61,62 +70,94 @@ def export_file(format: str, demos: list[LabelledDemo]) -> bytes:
     return buffer.getvalue()
 
 
-def read_demo_file(name: str, data: bytes) -> list[LabelledDemo]:
+def read_demo_file(name: str, data: bytes, budget: ImportBudget | None = None) -> list[LabelledDemo]:
     """The demos in one file (teachbench CSV/JSON/NPZ, robomimic HDF5, MCAP, or a zip holding a
-    LeRobot dataset or such files), the format told by its first bytes; FormatError naming the file
-    and the problem."""
+    LeRobot dataset or such files), the format told by its first bytes, each demo and its labels
+    checked by the same rules whatever the format; FormatError naming the file and the problem.
+    ``budget`` is what the whole request may still unpack and store (one per request)."""
+    budget = ImportBudget() if budget is None else budget
     if name.lower().endswith(".npz"):  # an NPZ is a zip too: its suffix decides
-        return [_with_labels(parse_demo(name, data))]
+        return _checked([_with_labels(parse_demo(name, data, budget))], name, budget, binary=True)
     if data.startswith(HDF5_MAGIC):
-        return read_robomimic(data, name)
+        return _checked(read_robomimic(data, name, budget), name, budget, binary=True)
     if data.startswith(MCAP_MAGIC):
-        return read_mcap(data, name)
+        return _checked(read_mcap(data, name, budget), name, budget, binary=True)
     if data.startswith(ZIP_MAGIC) or name.lower().endswith(".zip"):
-        return _read_zip(data, name)
-    return [_with_labels(parse_demo(name, data))]
+        return _read_zip(data, name, budget)
+    return _checked([_with_labels(parse_demo(name, data))], name, budget, binary=False)
+
+
+def _checked(demos: list[LabelledDemo], where: str, budget: ImportBudget, binary: bool) -> list[LabelledDemo]:
+    """Each demo charged to the budget and validated as an uploaded one is; a binary file's values
+    stay out of the messages."""
+    out = []
+    for i, (demo, labels) in enumerate(demos):
+        here = f"{where}#{i}" if len(demos) > 1 else where
+        budget.take_samples(len(demo.samples), here)
+        demo = validate_demo(demo, here, show_values=not binary)
+        duration = (len(demo.samples) - 1) / demo.rate_hz
+        out.append((demo, validate_labels(labels, duration, here)))
+    return out
 
 
 def _with_labels(demo: DemoFile) -> LabelledDemo:
     labels = demo.meta.pop(LABELS_KEY, {})
-    return demo, labels if isinstance(labels, dict) else {}
+    return demo, labels
 
 
-def _read_zip(data: bytes, where: str) -> list[LabelledDemo]:
-    """A zipped LeRobot dataset (at the top or in one folder), or a zip of demo files; checked on its
-    directory before anything is inflated."""
+def _read_zip(data: bytes, where: str, budget: ImportBudget) -> list[LabelledDemo]:
+    """A zipped LeRobot dataset (at the top or in one folder), or a zip of demo files (one level: an
+    archive inside is refused); every member's size charged to the budget before anything is
+    inflated."""
     try:
         archive = zipfile.ZipFile(io.BytesIO(data))
     except zipfile.BadZipFile:
         raise FormatError(f"{where}: not a zip archive") from None
     with archive:
         members = [m for m in archive.infolist() if not m.is_dir()]
-        if len(members) > MAX_MEMBERS or sum(m.file_size for m in members) > MAX_UNPACKED_BYTES:
-            raise FormatError(f"{where}: more than {MAX_MEMBERS} files or {MAX_UNPACKED_BYTES >> 20} MB unpacked")
+        if len(members) > MAX_MEMBERS:
+            raise FormatError(f"{where}: more than {MAX_MEMBERS} files")
         for member in members:
             path = PurePosixPath(member.filename)
             if path.is_absolute() or ".." in path.parts:
                 raise FormatError(f"{where}: {member.filename!r} would land outside the dataset")
+            budget.take_member(member, f"{where}/{member.filename}")
         roots = {str(PurePosixPath(m.filename).parent.parent) for m in members if m.filename.endswith("meta/info.json")}
         if len(roots) > 1:
             raise FormatError(f"{where}: expected one LeRobot dataset (meta/info.json), found {len(roots)}")
         if roots:
             with tempfile.TemporaryDirectory() as tmp:
-                archive.extractall(tmp, members)
-                fps, episodes = read_lerobot(Path(tmp) / roots.pop())
-            return [
+                _unpack(archive, members, Path(tmp), where)
+                fps, episodes = read_lerobot(Path(tmp) / roots.pop(), budget)
+            demos = [
                 (DemoFile(e.arm, fps, e.samples, e.task, "upload", e.extra.pop("notes", "")), e.extra) for e in episodes
             ]
+            return _checked(demos, where, budget, binary=True)
         out = []
         for member in sorted(members, key=lambda m: m.filename):
             inner = f"{where}/{member.filename}"
-            if member.filename.lower().endswith(".zip"):
-                raise FormatError(f"{inner}: a zip inside a zip is not read; unpack it first")
-            try:
-                content = archive.read(member)
-            # NotImplementedError is zipfile's answer to a compression method it cannot inflate.
-            except (zipfile.BadZipFile, OSError, ValueError, NotImplementedError) as error:
-                raise FormatError(f"{inner}: unreadable ({error})") from None
-            out.extend(read_demo_file(inner, content))
+            content = _member_bytes(archive, member, inner)
+            named = member.filename.lower()
+            if named.endswith(".zip") or (content.startswith(ZIP_MAGIC) and not named.endswith(".npz")):
+                raise FormatError(
+                    f"{inner}: a zip inside a zip (an archive inside an archive) is not read; unpack it first"
+                )
+            out.extend(read_demo_file(inner, content, budget))
         if not out:
             raise FormatError(f"{where}: the zip holds no demo files")
         return out
+
+
+def _member_bytes(archive: zipfile.ZipFile, member: zipfile.ZipInfo, where: str) -> bytes:
+    try:
+        return archive.read(member)
+    # NotImplementedError is zipfile's answer to a compression method it cannot inflate.
+    except (zipfile.BadZipFile, OSError, ValueError, NotImplementedError) as error:
+        raise FormatError(f"{where}: unreadable ({error})") from None
+
+
+def _unpack(archive: zipfile.ZipFile, members: list[zipfile.ZipInfo], into: Path, where: str) -> None:
+    for member in members:
+        target = into / member.filename
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(_member_bytes(archive, member, f"{where}/{member.filename}"))

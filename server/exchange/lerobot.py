@@ -19,7 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from server.formats import FormatError, validate_joint_array
+from server.formats import FormatError, ImportBudget, validate_rate, validate_samples
 from server.robot.kinematics import ARMS, Arm, arm_joint_names
 
 CODEBASE_VERSION = "v3.0"
@@ -172,33 +172,82 @@ def write_lerobot(out_dir: Path, episodes: list[Episode], fps: float) -> None:
     (out_dir / OURS).write_text(json.dumps(ours, indent=1))
 
 
-def read_lerobot(directory: Path) -> tuple[float, list[Episode]]:
+def read_lerobot(directory: Path, budget: ImportBudget | None = None) -> tuple[float, list[Episode]]:
     """The fps and the episodes of a LeRobot v3.0 dataset (ours or anyone's with a Pepper arm's
-    five joints as ``observation.state``); FormatError naming what does not fit."""
-    try:
-        info = json.loads((directory / "meta/info.json").read_text())
-    except (OSError, ValueError) as error:
-        raise FormatError(f"{directory}: not a LeRobot dataset (meta/info.json: {error})") from None
+    five joints as ``observation.state``); FormatError naming what does not fit. The data file's
+    declared size and rows are charged to ``budget`` before it is read."""
+    budget = ImportBudget() if budget is None else budget
+    info = _json_file(directory, "meta/info.json", "not a LeRobot dataset")
+    if not isinstance(info, dict):
+        raise FormatError(f"{directory}: meta/info.json must be an object")
     if info.get("codebase_version") != CODEBASE_VERSION:
         raise FormatError(f"{directory}: LeRobot codebase_version {info.get('codebase_version')!r}, expected v3.0")
-    names = info.get("features", {}).get("observation.state", {}).get("names") or []
-    arm = next((a for a in ARMS if list(names) == arm_joint_names(a)), None)
+    features = info.get("features")
+    state = features.get("observation.state") if isinstance(features, dict) else None
+    names = state.get("names") if isinstance(state, dict) else None
+    arm = next((a for a in ARMS if isinstance(names, list) and names == arm_joint_names(a)), None)
     if arm is None:
-        raise FormatError(f"{directory}: observation.state is {names}, not a Pepper arm's five joints")
-    fps = float(info["fps"])
-    tasks = pq.read_table(directory / "meta/tasks.parquet").to_pydict()
-    task_of = dict(zip(tasks["task_index"], tasks["__index_level_0__"], strict=True))
-    ours_file = directory / OURS
-    extras = json.loads(ours_file.read_text())["episodes"] if ours_file.exists() else []
-    data = pq.read_table(directory / DATA_FILE, columns=["observation.state", "episode_index", "task_index"])
-    state = np.asarray(data.column("observation.state").combine_chunks().flatten(), np.float64).reshape(-1, 5)
-    episode = np.asarray(data.column("episode_index"))
-    task = np.asarray(data.column("task_index"))
+        raise FormatError(f"{directory}: observation.state is {names!r:.200}, not a Pepper arm's five joints")
+    fps = validate_rate(info.get("fps"), f"{directory}: meta/info.json fps")
+    tasks = _parquet(directory, "meta/tasks.parquet", ["task_index", "__index_level_0__"], budget)
+    task_of = dict(zip(tasks["task_index"].to_pylist(), tasks["__index_level_0__"].to_pylist(), strict=True))
+    extras = _extras(directory)
+    data = _parquet(directory, DATA_FILE, ["observation.state", "episode_index", "task_index"], budget)
+    try:
+        flat = data.column("observation.state").combine_chunks().flatten()
+        state_values = np.asarray(flat, np.float64).reshape(-1, 5)
+        episode = np.asarray(data.column("episode_index"), np.int64)
+        task = np.asarray(data.column("task_index"), np.int64)
+    except (pa.ArrowException, ValueError, TypeError) as error:
+        raise FormatError(f"{directory}: {DATA_FILE}: observation.state must be 5 numbers a frame ({error})") from None
+    if len(state_values) != len(episode):
+        raise FormatError(f"{directory}: {DATA_FILE}: observation.state must be 5 numbers a frame")
     out = []
     for i in np.unique(episode):
         rows = np.flatnonzero(episode == i)
-        samples = validate_joint_array(arm, state[rows], f"episode {i}")
-        extra = dict(extras[i]) if i < len(extras) else {}
+        where = f"episode {i}"
+        samples = validate_samples(arm, state_values[rows], where, fps, show_values=False)
+        if int(task[rows[0]]) not in task_of:
+            raise FormatError(f"{directory}: {where}: task_index {int(task[rows[0]])} is not in meta/tasks.parquet")
+        extra = dict(extras[i]) if 0 <= i < len(extras) else {}
         extra.pop("arm", None)
-        out.append(Episode(arm, samples, task_of[int(task[rows[0]])], extra))
+        out.append(Episode(arm, samples, str(task_of[int(task[rows[0]])]), extra))
     return fps, out
+
+
+def _json_file(directory: Path, name: str, problem: str):
+    try:
+        return json.loads((directory / name).read_text())
+    except (OSError, ValueError, RecursionError) as error:
+        raise FormatError(f"{directory}: {problem} ({name}: {error})") from None
+
+
+def _extras(directory: Path) -> list[dict]:
+    """What ``meta/teachbench.json`` keeps per episode (none when the dataset is someone else's)."""
+    if not (directory / OURS).exists():
+        return []
+    ours = _json_file(directory, OURS, "unreadable labels")
+    episodes = ours.get("episodes") if isinstance(ours, dict) else None
+    if not isinstance(episodes, list) or not all(isinstance(e, dict) for e in episodes):
+        raise FormatError(f"{directory}: {OURS} must be an object whose 'episodes' is a list of objects")
+    return episodes
+
+
+def _parquet(directory: Path, name: str, columns: list[str], budget: ImportBudget) -> pa.Table:
+    """One parquet file's ``columns``, its declared uncompressed size charged to ``budget`` first."""
+    where = f"{directory}: {name}"
+    try:
+        metadata = pq.read_metadata(directory / name)
+        declared = sum(
+            metadata.row_group(g).column(c).total_uncompressed_size
+            for g in range(metadata.num_row_groups)
+            for c in range(metadata.num_columns)
+        )
+        budget.take_bytes(declared, where)
+        if metadata.num_rows > budget.samples_left:
+            raise FormatError(f"{where}: {metadata.num_rows:,} frames is more than one import may hold")
+        return pq.read_table(directory / name, columns=columns)
+    except FormatError:
+        raise
+    except (OSError, pa.ArrowException, ValueError, KeyError) as error:
+        raise FormatError(f"{where}: not a readable parquet file with columns {columns} ({error})") from None

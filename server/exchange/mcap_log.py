@@ -14,16 +14,22 @@ from __future__ import annotations
 import base64
 import io
 import json
+import struct
 from typing import Any
 
+import lz4.frame
 import numpy as np
+import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.records import Chunk
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from server.formats import (
     MAX_SAMPLES,
     FormatError,
+    ImportBudget,
     LabelledDemo,
     validate_arm,
     validate_meta,
@@ -39,7 +45,6 @@ OBSERVATION_TOPIC = "/teachbench/observation"
 CAMERA_TOPIC = "/camera/mouth/compressed"  # Pepper's CameraBottom, the one the thesis used
 EPISODE_RECORD = "teachbench.episode"
 GAP_NS = 1_000_000_000
-MAX_UNCOMPRESSED_BYTES = 500 * 2**20
 
 JOINT_STATE_SCHEMA = {
     "title": "sensor_msgs/JointState",
@@ -196,9 +201,37 @@ def _foreign_episode(messages: list[tuple[int, dict]], where: str) -> dict[str, 
     return {"arm": arms[0], "rate_hz": repr(rate), "start_ns": "0", "end_ns": str(messages[-1][0])}
 
 
-def read_mcap(data: bytes, where: str) -> list[LabelledDemo]:
+def charge_chunks(data: bytes, where: str, budget: ImportBudget) -> None:
+    """Walk every record of the log (chunk indexes or not) and charge each chunk's declared size
+    to ``budget``, checking that it inflates to no more than it declares, before the reader
+    inflates any: a chunk's header is the only size the format gives, and lz4 does not bound
+    itself by it."""
+    try:
+        for record in StreamReader(io.BytesIO(data), emit_chunks=True, record_size_limit=len(data)).records:
+            if not isinstance(record, Chunk):
+                continue
+            declared = record.uncompressed_size
+            budget.take_bytes(declared, f"{where}: a chunk")
+            if record.compression == "zstd":
+                inflated = len(zstandard.ZstdDecompressor().stream_reader(io.BytesIO(record.data)).read(declared + 1))
+            elif record.compression == "lz4":
+                inflated = len(lz4.frame.LZ4FrameDecompressor().decompress(record.data, max_length=declared + 1))
+            elif record.compression == "":
+                inflated = len(record.data)
+            else:
+                raise FormatError(f"{where}: chunk compression {record.compression!r} is not zstd, lz4 or none")
+            if inflated > declared:
+                raise FormatError(f"{where}: a chunk inflates past the {declared} bytes it declares")
+    except FormatError:
+        raise
+    except (McapError, ValueError, EOFError, KeyError, RuntimeError, struct.error, zstandard.ZstdError) as error:
+        raise FormatError(f"{where}: not a readable MCAP log ({error})") from None
+
+
+def read_mcap(data: bytes, where: str, budget: ImportBudget | None = None) -> list[LabelledDemo]:
     """The demos of an MCAP log (see the module's docstring); FormatError naming what does not fit.
-    Sizes are checked on the log's summary before any chunk is inflated."""
+    Every chunk is charged to ``budget`` before any is inflated."""
+    charge_chunks(data, where, ImportBudget() if budget is None else budget)
     try:
         reader = make_reader(io.BytesIO(data))
         summary = reader.get_summary()
@@ -206,8 +239,6 @@ def read_mcap(data: bytes, where: str) -> list[LabelledDemo]:
         raise FormatError(f"{where}: not a readable MCAP log ({error})") from None
     if summary is None or summary.statistics is None:
         raise FormatError(f"{where}: the MCAP log has no summary; re-index it (mcap recover) first")
-    if sum(c.uncompressed_size for c in summary.chunk_indexes) > MAX_UNCOMPRESSED_BYTES:
-        raise FormatError(f"{where}: more than {MAX_UNCOMPRESSED_BYTES >> 20} MB of messages unpacked")
     if summary.statistics.message_count > MAX_SAMPLES * 4:
         raise FormatError(f"{where}: {summary.statistics.message_count} messages is more than accepted")
     try:
@@ -239,7 +270,7 @@ def read_mcap(data: bytes, where: str) -> list[LabelledDemo]:
         arm = validate_arm(episode.get("arm"), here)
         rate = validate_rate(episode.get("rate_hz"), here)
         span = messages[np.searchsorted(times, first, "left") : np.searchsorted(times, last, "right")]
-        samples = validate_samples(arm, _positions(span, arm, here), here, rate)
+        samples = validate_samples(arm, _positions(span, arm, here), here, rate, show_values=False)
         demo = DemoFile(
             arm, rate, samples, episode.get("task") or "grasp-cube", "upload", episode.get("notes", ""), meta
         )

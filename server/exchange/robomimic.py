@@ -19,7 +19,15 @@ import json
 import h5py
 import numpy as np
 
-from server.formats import MAX_SAMPLES, FormatError, LabelledDemo, validate_arm, validate_rate, validate_samples
+from server.formats import (
+    MAX_SAMPLES,
+    FormatError,
+    ImportBudget,
+    LabelledDemo,
+    validate_arm,
+    validate_rate,
+    validate_samples,
+)
 from server.formats import Demo as DemoFile
 from server.robot.kinematics import arm_joint_names
 
@@ -27,7 +35,12 @@ ENV_NAME = "teachbench/PepperGraspCube"
 GYM_ENV_TYPE = 2  # robomimic's EnvType.GYM_TYPE: the closest to "not robosuite"
 VALID_EVERY = 10
 MAX_DEMOS = 10_000
-MAX_TOTAL_SAMPLES = 5_000_000  # 200 MB of float64 angles: compressed chunks cannot inflate past this
+MAX_OBJECTS = 100_000  # groups and datasets walked before anything is read
+# Filters that only transform the file's own bytes: deflate, shuffle, fletcher32, lzf. Any other
+# would be a plugin HDF5 loads from the server's disk.
+SAFE_FILTERS = {h5py.h5z.FILTER_DEFLATE, h5py.h5z.FILTER_SHUFFLE, h5py.h5z.FILTER_FLETCHER32, h5py.h5z.FILTER_LZF}
+while h5py.h5pl.size():  # and no directory to load filter plugins from, whatever HDF5_PLUGIN_PATH says
+    h5py.h5pl.remove(0)
 
 
 def validation_split(demos: list[LabelledDemo]) -> tuple[list[int], list[int]]:
@@ -83,15 +96,50 @@ def _demo_number(name: str) -> int:
     return int(name.removeprefix("demo_")) if name.removeprefix("demo_").isdigit() else -1
 
 
-def read_robomimic(data: bytes, where: str) -> list[LabelledDemo]:
+def refuse_outside_reaches(file: h5py.File, where: str) -> None:
+    """FormatError, before any value is read, when the file could make HDF5 read anything but its
+    own bytes: an external or soft link, external raw storage, a virtual dataset, a filter plugin."""
+    seen: set = set()
+    pending: list[tuple[str, h5py.Group]] = [("/", file)]
+    while pending:
+        path, group = pending.pop()
+        for name in group:
+            here = f"{where}: {path.rstrip('/')}/{name}"
+            link = group.get(name, getlink=True)
+            if not isinstance(link, h5py.HardLink):
+                raise FormatError(f"{here} is a {type(link).__name__}: links that point elsewhere are refused")
+            item = group[name]
+            if item.id in seen:
+                continue
+            seen.add(item.id)
+            if len(seen) > MAX_OBJECTS:
+                raise FormatError(f"{where}: more than {MAX_OBJECTS} groups and datasets")
+            if isinstance(item, h5py.Group):
+                pending.append((f"{path.rstrip('/')}/{name}", item))
+            elif isinstance(item, h5py.Dataset):
+                if item.external:
+                    raise FormatError(f"{here} keeps its data in external files: refused")
+                if item.is_virtual:
+                    raise FormatError(f"{here} is a virtual dataset (data from other files): refused")
+                plist = item.id.get_create_plist()
+                for k in range(plist.get_nfilters()):
+                    code = plist.get_filter(k)[0]
+                    if code not in SAFE_FILTERS:
+                        raise FormatError(f"{here} uses HDF5 filter {code}: only deflate, shuffle, lzf, fletcher32")
+
+
+def read_robomimic(data: bytes, where: str, budget: ImportBudget | None = None) -> list[LabelledDemo]:
     """The demos of a robomimic HDF5 file (ours, or anyone's whose ``obs/joint_pos`` is a Pepper arm's
-    five joints with ``env_args`` naming the arm and a rate); FormatError naming what does not fit,
-    each dataset's shape checked before it is read."""
+    five joints with ``env_args`` naming the arm and a rate); FormatError naming what does not fit.
+    The whole file is checked for what reaches outside it, and each dataset's shape is charged to
+    ``budget``, before a value is read."""
+    budget = ImportBudget() if budget is None else budget
     try:
         file = h5py.File(io.BytesIO(data), "r")
     except OSError:
         raise FormatError(f"{where}: not an HDF5 file") from None
     with file:
+        refuse_outside_reaches(file, where)
         if not isinstance(file.get("data"), h5py.Group):
             raise FormatError(f"{where}: no 'data' group: not a robomimic dataset")
         group = file["data"]
@@ -115,9 +163,12 @@ def read_robomimic(data: bytes, where: str) -> list[LabelledDemo]:
                 raise FormatError(f"{where}: {name}/obs/joint_pos holds {positions.dtype}, not numbers")
             if positions.shape[0] > MAX_SAMPLES:
                 raise FormatError(f"{where}: {name} has {positions.shape[0]} samples, more than {MAX_SAMPLES}")
+            if positions.dtype.itemsize > 8:
+                raise FormatError(f"{where}: {name}/obs/joint_pos holds {positions.dtype}, wider than float64")
             total += positions.shape[0]
-        if total > MAX_TOTAL_SAMPLES:
-            raise FormatError(f"{where}: {total} samples in all is more than the {MAX_TOTAL_SAMPLES} accepted")
+        if total > budget.samples_left:
+            raise FormatError(f"{where}: {total:,} samples is more than one import may hold; import it in parts")
+        budget.take_bytes(total * 5 * 8, where)  # read as float64, whatever the file's own type
         out = []
         for name in names:
             demo = group[name]
@@ -132,7 +183,7 @@ def read_robomimic(data: bytes, where: str) -> list[LabelledDemo]:
             if env_kwargs.get("joint_names", arm_joint_names(arm)) != arm_joint_names(arm):
                 raise FormatError(f"{where}: env_kwargs.joint_names is not the {arm} arm's {arm_joint_names(arm)}")
             rate = validate_rate(ours.pop("rate_hz", None) or env_kwargs.get("rate_hz"), here)
-            samples = validate_samples(arm, demo["obs/joint_pos"][()], here, rate)
+            samples = validate_samples(arm, demo["obs/joint_pos"][()], here, rate, show_values=False)
             meta = ours.pop("meta", {})
             demo_file = DemoFile(
                 arm,

@@ -63,7 +63,7 @@ def test_exports_that_cannot_be_made_say_why_and_bad_zips_are_refused(tmp_path):
             archive.writestr("meta/info.json", "{}")
             archive.writestr("data/big.bin", b"\0" * (600 * 2**20))
         refused = client.post("/api/demos/import", files=[("files", ("bomb.zip", bomb.getvalue()))])
-        assert refused.status_code == 422 and "MB unpacked" in refused.json()["detail"]
+        assert refused.status_code == 422 and "decompression bomb" in refused.json()["detail"]
         assert client.get("/api/demos").json()["count"] == 96  # nothing added
 
 

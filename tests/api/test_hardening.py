@@ -63,8 +63,18 @@ BAD_FILES = {
     ),
     "overflow.json": (b'{"arm": "left", "rate_hz": 50, "samples": [[1e400, 0, 0, 0, 0]]}', "not finite"),
     "deep.json": (b"[" * 100_000 + b"]" * 100_000, "nested too deeply"),
-    "bomb.npz": (npz_bytes(samples=np.zeros((10_000_000, 5)), arm=np.array("left"), rate_hz=np.array(50.0)), "more"),
-    "long.npz": (npz_bytes(samples=np.zeros((100_000, 5)), arm=np.array("left"), rate_hz=np.array(50.0)), "30 min"),
+    "bomb.npz": (
+        npz_bytes(samples=np.zeros((10_000_000, 5)), arm=np.array("left"), rate_hz=np.array(50.0)),
+        "decompression bomb",
+    ),
+    "long.npz": (
+        npz_bytes(
+            samples=np.random.default_rng(0).uniform(-1e-3, 1e-3, (100_000, 5)),
+            arm=np.array("left"),
+            rate_hz=np.array(50.0),
+        ),
+        "30 min",
+    ),
 }
 
 
