@@ -20,7 +20,7 @@ from server.api.guard import Guard
 from server.api.job_events import JobWatcher
 from server.config import Settings
 from server.domain.data_dirs import import_data_dir
-from server.domain.errors import Conflict, NotFound
+from server.domain.errors import Conflict, NotFound, Stale
 from server.example_data import BUNDLED_EXAMPLE_DIR
 from server.formats import FormatError
 from server.jobs.runner import JobRunner, mark_interrupted
@@ -78,7 +78,7 @@ def allowed_methods(app: FastAPI, scope: dict) -> list[str]:
 def add_error_handlers(app: FastAPI) -> None:
     """Domain refusals → 404/409/422 with the message as ``detail``; a 405 names every method
     the path takes (Starlette's names only those of the first route that matched)."""
-    for error, status in ((NotFound, 404), (NoModel, 409), (Conflict, 409), (FormatError, 422)):
+    for error, status in ((NotFound, 404), (NoModel, 409), (Conflict, 409), (Stale, 412), (FormatError, 422)):
 
         def handler(request: Request, exc: Exception, status: int = status) -> JSONResponse:
             return JSONResponse({"detail": str(exc)}, status)

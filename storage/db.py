@@ -9,7 +9,7 @@ from pathlib import Path
 
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import Engine, create_engine, event, select, text
 from sqlalchemy.orm import Session, sessionmaker
 
 MIGRATIONS = Path(__file__).parent / "migrations"
@@ -47,6 +47,18 @@ def upgrade(engine: Engine) -> None:
         if sqlite:
             connection.exec_driver_sql("PRAGMA foreign_keys=ON")
             connection.commit()
+
+
+def lock_rows(session: Session, model, ids: list[int]) -> None:
+    """Hold the write lock on ``model``'s rows ``ids`` until ``session`` commits, so that a
+    read-modify-write started after this sees every commit before it and none during it: two
+    appends to one recording, or two tag edits of one demo, then run one after the other. On
+    PostgreSQL these rows' locks; on SQLite, which has one writer, the database's write lock, taken
+    now rather than at the first write (Python's sqlite3 begins a transaction before a write)."""
+    if session.get_bind().dialect.name == "sqlite":
+        session.execute(text(f"UPDATE {model.__tablename__} SET id = id WHERE 0"))
+    else:
+        session.execute(select(model.id).where(model.id.in_(ids)).with_for_update())
 
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:

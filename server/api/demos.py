@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
-from fastapi import APIRouter, HTTPException, Query, UploadFile
+from fastapi import APIRouter, Header, HTTPException, Query, Response, UploadFile
 from sqlalchemy import func, select
 
 from server.api.deps import ERRORS, SessionDep, SettingsDep, read_upload
@@ -21,7 +21,15 @@ from server.api.schemas import (
     SuspicionsPublic,
 )
 from server.domain import segments
-from server.domain.demos import bulk_update, downsampled, import_demo_files, new_demo, score_suspicions
+from server.domain.demos import (
+    bulk_update,
+    downsampled,
+    edit_labels,
+    import_demo_files,
+    label_etag,
+    new_demo,
+    score_suspicions,
+)
 from server.domain.errors import get_or_raise
 from server.formats import FormatError, validate_samples
 from storage.models import Demo
@@ -125,15 +133,25 @@ def list_demos(
 def get_demo(
     demo_id: int,
     session: SessionDep,
+    response: Response,
     max_points: int | None = Query(None, ge=2, le=100_000, description="downsample evenly for plotting"),
 ) -> DemoDetail:
+    """The demo with its samples; its ``ETag`` header names the labels' version, for ``If-Match``."""
     demo = get_or_raise(session, Demo, demo_id)
     samples = downsampled(demo.array, max_points)
+    response.headers["ETag"] = label_etag(demo)
     return DemoDetail(**DemoPublic.model_validate(demo).model_dump(), samples=samples.tolist())
 
 
-@router.patch("/{demo_id}", response_model=DemoPublic)
-def update_demo(demo_id: int, body: DemoUpdate, session: SessionDep) -> Demo:
+@router.patch("/{demo_id}", response_model=DemoPublic, responses={412: {"description": "changed since If-Match"}})
+def update_demo(
+    demo_id: int,
+    body: DemoUpdate,
+    session: SessionDep,
+    response: Response,
+    if_match: Annotated[str | None, Header(description="the ETag the edit was made on: 412 if it changed")] = None,
+) -> Demo:
+    """Change labels; with ``If-Match``, only if nobody changed them since (412 otherwise)."""
     demo = get_or_raise(session, Demo, demo_id)
     changes = body.model_dump(exclude_unset=True, exclude_none=True)  # null means "leave as is"
     if changes.get("arm") and changes["arm"] != demo.arm:
@@ -149,10 +167,9 @@ def update_demo(demo_id: int, body: DemoUpdate, session: SessionDep) -> Demo:
     if trim is not None:
         if trim and (len(trim) != 2 or not trim[0] < trim[1] <= demo.duration_s + 1e-6):
             raise HTTPException(422, f"trim: [start_s, end_s] with start < end ≤ {demo.duration_s:.2f} s, got {trim}")
-        demo.trim_start_s, demo.trim_end_s = (trim[0], trim[1]) if trim else (None, None)
-    for key, value in changes.items():
-        setattr(demo, key, value)
-    session.commit()
+        changes["trim_start_s"], changes["trim_end_s"] = (trim[0], trim[1]) if trim else (None, None)
+    demo = edit_labels(session, demo_id, changes, if_match)
+    response.headers["ETag"] = label_etag(demo)
     return demo
 
 

@@ -3,19 +3,22 @@ plotting-sized samples."""
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Iterable
 
 import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.domain.errors import Conflict, NotFound
+from server.domain.errors import Conflict, NotFound, Stale
 from server.exchange.files import export_file, read_demo_file
 from server.formats import Demo as DemoFile
 from server.formats import FormatError, ImportBudget, validate_rate, validate_samples
 from server.learning.outliers import suspicions
 from server.robot.kinematics import ARMS
 from storage.artifacts import ArtifactStore
+from storage.db import lock_rows
 from storage.models import Demo, Observation, Target
 
 
@@ -142,7 +145,9 @@ def bulk_update(
     """Set ``status`` and add / remove tags on every demo in ``ids`` in one transaction; NotFound
     for an unknown id, and then nothing changes."""
     wanted = list(dict.fromkeys(ids))
-    demos = {d.id: d for d in session.scalars(select(Demo).where(Demo.id.in_(wanted)))}
+    lock_rows(session, Demo, wanted)  # concurrent tag changes add up instead of overwriting each other
+    query = select(Demo).where(Demo.id.in_(wanted)).execution_options(populate_existing=True)
+    demos = {d.id: d for d in session.scalars(query)}
     missing = [i for i in wanted if i not in demos]
     if missing:
         raise NotFound(
@@ -155,6 +160,31 @@ def bulk_update(
         demo.tags = kept + [t for t in dict.fromkeys(add_tags) if t not in kept]
     session.commit()
     return len(demos)
+
+
+LABEL_FIELDS = ("status", "arm", "task", "tags", "notes", "segments", "proposed_segments", "trim_start_s", "trim_end_s")
+
+
+def label_etag(demo: Demo) -> str:
+    """A strong HTTP entity tag of the demo's labels: it changes whenever an edit would."""
+    labels = json.dumps([getattr(demo, f) for f in LABEL_FIELDS], sort_keys=True, default=str)
+    return '"' + hashlib.sha256(labels.encode()).hexdigest()[:20] + '"'
+
+
+def edit_labels(session: Session, demo_id: int, changes: dict, if_match: str | None) -> Demo:
+    """Apply ``changes`` (already validated) to the demo's labels under its lock; with
+    ``if_match``, only if nobody changed them since that entity tag was read (Stale otherwise), so
+    an edit made elsewhere is never overwritten unseen."""
+    lock_rows(session, Demo, [demo_id])
+    demo = session.get(Demo, demo_id, populate_existing=True)
+    if demo is None:
+        raise NotFound(f"no demo with id {demo_id}")
+    if if_match is not None and if_match != "*" and label_etag(demo) not in [t.strip() for t in if_match.split(",")]:
+        raise Stale(f"demo {demo_id}'s labels changed since you loaded them (elsewhere); reload to see them")
+    for key, value in changes.items():
+        setattr(demo, key, value)
+    session.commit()
+    return demo
 
 
 def downsampled(samples: np.ndarray, max_points: int | None) -> np.ndarray:

@@ -15,6 +15,10 @@ class Conflict(RuntimeError):
     """The request is well-formed but clashes with the stored state (409)."""
 
 
+class Stale(RuntimeError):
+    """The request was made against a version of a row that has changed since (412)."""
+
+
 def get_or_raise(session: Session, table: type, item_id: int):
     """The row of ``table`` with ``item_id``, or NotFound naming both."""
     row = session.get(table, item_id) if 0 < item_id <= MAX_ID else None  # beyond the database's integers

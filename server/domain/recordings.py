@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session
 from server.domain.demos import new_demo
 from server.domain.errors import Conflict, get_or_raise
 from server.formats import MAX_DEMO_SECONDS, FormatError, validate_joint_array, validate_rate
+from storage.db import lock_rows
 from storage.models import Demo, Recording, RecordingChunk
 
 
@@ -25,7 +26,11 @@ def start_recording(session: Session, arm: str, rate_hz: float, source: str, tas
 
 
 def _open(session: Session, recording_id: int) -> Recording:
+    """The open recording, locked until the caller commits: appends, finish and discard of one
+    recording run one at a time, so none of them acts on a count another is changing."""
+    lock_rows(session, Recording, [recording_id])
     recording = get_or_raise(session, Recording, recording_id)
+    session.refresh(recording)  # what the lock's holder before us committed
     if recording.status != "open":
         raise Conflict(f"recording {recording_id} is {recording.status}")
     return recording

@@ -3,8 +3,11 @@ const TOKEN_KEY = "teachbench.token";
 
 export class ApiError extends Error {}
 
-export async function api(path, { method = "GET", body, form, blob = false } = {}) {
+// `ifMatch`: the ETag the change was made on (the server answers 412 when the row changed since);
+// an answer's ETag comes back as its `etag` field.
+export async function api(path, { method = "GET", body, form, blob = false, ifMatch } = {}) {
   const headers = {};
+  if (ifMatch) headers["If-Match"] = ifMatch;
   const token = localStorage.getItem(TOKEN_KEY);
   if (token) headers.Authorization = `Bearer ${token}`;
   let payload;
@@ -18,7 +21,7 @@ export async function api(path, { method = "GET", body, form, blob = false } = {
     const given = prompt("This server needs an access token for changes. Token:");
     if (given) {
       localStorage.setItem(TOKEN_KEY, given);
-      return api(path, { method, body, form, blob });
+      return api(path, { method, body, form, blob, ifMatch });
     }
   }
   if (response.status === 204) return null;
@@ -26,6 +29,8 @@ export async function api(path, { method = "GET", body, form, blob = false } = {
   const type = response.headers.get("content-type") ?? "";
   const data = type.includes("json") ? await response.json() : await response.text();
   if (!response.ok) throw new ApiError(describe(data, response));
+  const etag = response.headers.get("etag");
+  if (etag && data && typeof data === "object") data.etag = etag;
   return data;
 }
 

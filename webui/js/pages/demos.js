@@ -212,7 +212,7 @@ function drawDetail(demo) {
       tags: form.tags.value.split(",").map((s) => s.trim()).filter(Boolean), segments,
       trim: form.trim_start.value !== "" && form.trim_end.value !== "" ? [Number(form.trim_start.value), Number(form.trim_end.value)] : [] };
     try {
-      await api(`/api/demos/${demo.id}`, { method: "PATCH", body });
+      await api(`/api/demos/${demo.id}`, { method: "PATCH", body, ifMatch: demo.etag });
       state.dirty = false;
       await load();
       await select(demo.id); // redrawn from what was stored (the trim shaded)
@@ -223,7 +223,7 @@ function drawDetail(demo) {
     }
   };
   if (demo.proposed_segments.length) {
-    const settle = (body, message) => api(`/api/demos/${demo.id}`, { method: "PATCH", body })
+    const settle = (body, message) => api(`/api/demos/${demo.id}`, { method: "PATCH", body, ifMatch: demo.etag })
       .then(() => { toast(message); return load(); }).then(() => select(demo.id)).catch((error) => toast(error.message, "error"));
     $("#proposal-accept").onclick = () => settle({ segments: demo.proposed_segments, proposed_segments: [] }, `demo ${demo.id}: proposal accepted`);
     $("#proposal-reject").onclick = () => settle({ proposed_segments: [] }, `demo ${demo.id}: proposal rejected`);
@@ -286,7 +286,7 @@ async function proposeSegments() {
 async function label(status) {
   if (!state.current) return;
   try {
-    await api(`/api/demos/${state.current.id}`, { method: "PATCH", body: { status } });
+    await api(`/api/demos/${state.current.id}`, { method: "PATCH", body: { status }, ifMatch: state.current.etag });
     toast(`demo ${state.current.id} ${status}`);
     const index = state.rows.findIndex((d) => d.id === state.current.id);
     await load();
