@@ -17,6 +17,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import socket
+import threading
 import time
 import traceback
 from datetime import UTC, datetime
@@ -177,8 +178,22 @@ def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
         progress_session.commit()
 
 
-def worker_main(db_url: str, artifacts_dir: str, store: str = "auto") -> None:
-    """Claim and run jobs until killed."""
+def die_with_parent(parent_pid: int, every_s: float = 1.0) -> None:
+    """Exit (at once, mid-job) when the process that started this one is gone, so a server killed
+    with SIGKILL leaves no worker training on: its jobs are then its restart's to interrupt."""
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(every_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
+def worker_main(db_url: str, artifacts_dir: str, store: str = "auto", parent_pid: int | None = None) -> None:
+    """Claim and run jobs until killed (or until ``parent_pid``, the server, is gone)."""
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     import torch
 
     torch.set_num_threads(max(1, (os.cpu_count() or 2)))
@@ -206,7 +221,7 @@ class JobRunner:
         context = multiprocessing.get_context("spawn")  # no forked copies of the server's threads
         for _ in range(self.workers):
             process = context.Process(
-                target=worker_main, args=(self.db_url, self.artifacts_dir, self.store), daemon=True
+                target=worker_main, args=(self.db_url, self.artifacts_dir, self.store, os.getpid()), daemon=True
             )
             process.start()
             self.processes.append(process)

@@ -3,6 +3,7 @@ acknowledged sample may be lost). Each race starts its requests together on a ba
 asserted holds whichever request wins."""
 
 from concurrent.futures import ThreadPoolExecutor
+from functools import partial
 from threading import Barrier
 
 from tests.api.factories import demo_body
@@ -57,7 +58,7 @@ def test_a_resent_chunk_racing_itself_is_taken_once(client):
     for _ in range(ROUNDS):
         rec = client.post("/api/recordings", json={"arm": "left", "rate_hz": 50}).json()
         chunk = {"seq": 0, "samples": samples[:20]}
-        answers = race(*(lambda: client.post(f"/api/recordings/{rec['id']}/samples", json=chunk) for _ in range(4)))
+        answers = race(*[partial(client.post, f"/api/recordings/{rec['id']}/samples", json=chunk)] * 4)
         assert [a.status_code for a in answers] == [200] * 4
         assert client.get(f"/api/recordings/{rec['id']}").json()["samples"] == 20
 
@@ -68,8 +69,8 @@ def test_finish_racing_an_append_keeps_every_acknowledged_chunk(client):
         rec = client.post("/api/recordings", json={"arm": "left", "rate_hz": 50}).json()
         client.post(f"/api/recordings/{rec['id']}/samples", json={"seq": 0, "samples": samples[:25]})
         append, finish = race(
-            lambda: client.post(f"/api/recordings/{rec['id']}/samples", json={"seq": 1, "samples": samples[25:]}),
-            lambda: client.post(f"/api/recordings/{rec['id']}/finish"),
+            partial(client.post, f"/api/recordings/{rec['id']}/samples", json={"seq": 1, "samples": samples[25:]}),
+            partial(client.post, f"/api/recordings/{rec['id']}/finish"),
         )
         assert finish.status_code == 201 and append.status_code in (200, 409)
         kept = client.get(f"/api/demos/{finish.json()['id']}").json()["sample_count"]
@@ -80,8 +81,8 @@ def test_a_bulk_change_racing_a_delete_answers_found_or_not_found(client):
     for _ in range(ROUNDS):
         kept, doomed = demo_id(client), demo_id(client)
         bulk, deleted = race(
-            lambda: client.post("/api/demos/bulk", json={"ids": [kept, doomed], "add_tags": ["x"]}),
-            lambda: client.delete(f"/api/demos/{doomed}"),
+            partial(client.post, "/api/demos/bulk", json={"ids": [kept, doomed], "add_tags": ["x"]}),
+            partial(client.delete, f"/api/demos/{doomed}"),
         )
         assert deleted.status_code == 204 and bulk.status_code in (200, 404)
         assert client.get(f"/api/demos/{kept}").json()["tags"] == (["x"] if bulk.status_code == 200 else [])
