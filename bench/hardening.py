@@ -15,6 +15,7 @@ import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
@@ -23,11 +24,19 @@ from bench.api import _percentiles, _sweep
 from server.live import free_port
 from tests.api.factories import png_declaring
 
+SECRET = "hunter2-not-for-your-eyes"
+
 
 @contextmanager
 def server_process(data_dir: Path):
     port = free_port()
-    env = {**os.environ, "TEACHBENCH_WORKERS": "0", "TEACHBENCH_VIEW": "false", "TEACHBENCH_EXAMPLE": "true"}
+    env = {
+        **os.environ,
+        "TEACHBENCH_WORKERS": "0",
+        "TEACHBENCH_VIEW": "false",
+        "TEACHBENCH_EXAMPLE": "true",
+        "BENCH_SECRET": SECRET,  # what a file that reads the server's environment would find
+    }
     command = [sys.executable, "-m", "server.cli", "serve", "--data-dir", str(data_dir), "--port", str(port)]
     process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
@@ -153,9 +162,48 @@ def _npz(**arrays) -> bytes:
     return out.getvalue()
 
 
+def _reaching_files() -> dict[str, tuple[str, Any, bytes]]:
+    """Files that reach outside the upload or inflate past what they say (issue 23), made here."""
+    import zipfile
+
+    import h5py
+
+    from server.exchange.files import export_file
+    from server.formats import Demo as DemoFile
+    from server.robot.kinematics import rest_posture
+    from tests.exchange.test_hostile_files import edit_info, lerobot_zip, long_episode, mcap_with_chunk, robomimic_with
+
+    def external(obs):
+        obs.create_dataset("joint_pos", shape=(200, 5), dtype="<f8", external=[("/proc/self/environ", 0, 8000)])
+
+    def linked(obs):
+        obs["joint_pos"] = h5py.ExternalLink("/etc/hostname", "joint_pos")
+
+    rest = np.tile(rest_posture("left"), (100, 1))
+    rng = np.random.default_rng(0)
+    # 25 NPZ files of 90,000 noisy samples, each under the upload limit: 2.25 M samples in one request.
+    noisy = np.tile(rest_posture("left"), (90_000, 1)) + rng.uniform(-1e-3, 1e-3, (90_000, 5))
+    one = zipfile.ZipFile(io.BytesIO(export_file("npz", [(DemoFile("left", 50.0, noisy), {})])))
+    npz_files = [(f"demo-{i}.npz", one.read(one.namelist()[0])) for i in range(25)]
+    nested = io.BytesIO()
+    with zipfile.ZipFile(nested, "w") as archive:
+        archive.writestr("inner.csv", export_file("csv", [(DemoFile("left", 50.0, rest), {})]))
+    return {
+        "HDF5 with external storage on /proc/self/environ": ("files", "evil.hdf5", robomimic_with(external)),
+        "HDF5 with an external link": ("files", "link.hdf5", robomimic_with(linked)),
+        "25 NPZ files in one request, 2.25 M samples": ("files", npz_files, b"".join(d for _, d in npz_files)),
+        "zip inside a zip named inner.csv": ("files", "outer.zip", nested.getvalue()),
+        "LeRobot zip, one 100,000-frame episode": ("files", "long.zip", lerobot_zip(long_episode)),
+        "LeRobot zip, fps 1e9": ("files", "fps.zip", lerobot_zip(edit_info(fps=1e9))),
+        "MCAP chunk declaring 1 TiB, no index": ("files", "huge.mcap", mcap_with_chunk(2**40, b"x")),
+        "MCAP chunk inflating 10,000× past its size": ("files", "liar.mcap", mcap_with_chunk(1000, bytes(10**7))),
+    }
+
+
 def hostile_uploads() -> list[tuple[str, str]]:
     scalars = {"arm": np.array("left"), "rate_hz": np.array(50.0)}
     attacks = {
+        **_reaching_files(),
         "NPZ inflating to 2.16 GB": ("files", "bomb.npz", _npz(samples=np.zeros((54_000_000, 5)), **scalars)),
         "NPZ of 10 M samples": ("files", "long.npz", _npz(samples=np.zeros((10_000_000, 5)), **scalars)),
         "JSON demo of 120 MB": (
@@ -171,12 +219,16 @@ def hostile_uploads() -> list[tuple[str, str]]:
         server_process(Path(tmp)) as (process, url),
         httpx.Client(timeout=300) as client,
     ):
+        count = client.get(f"{url}/api/demos").json()["count"]
+        before = rss_mb(process.pid)
+        leaked = 0
         for name, (kind, filename, data) in attacks.items():
             memory, probe = PeakRss(process.pid), HealthProbe(url, httpx.Client(timeout=60))
             with sampling(memory.sample, 0.01), sampling(probe.sample, 0.05):
                 began = time.perf_counter()
                 if kind == "files":
-                    response = client.post(f"{url}/api/demos/import", files=[("files", (filename, data))])
+                    named = filename if isinstance(filename, list) else [(filename, data)]
+                    response = client.post(f"{url}/api/demos/import", files=[("files", f) for f in named])
                 elif kind == "json":
                     response = client.post(
                         f"{url}/api/demos", content=data, headers={"content-type": "application/json"}
@@ -184,6 +236,7 @@ def hostile_uploads() -> list[tuple[str, str]]:
                 else:
                     response = client.post(f"{url}/api/robot/detect", files={"image": (filename, data, "image/png")})
                 took = time.perf_counter() - began
+            leaked += SECRET in response.text
             detail = json.loads(response.text).get("detail", "")[:60]
             rows.append(
                 (
@@ -192,6 +245,13 @@ def hostile_uploads() -> list[tuple[str, str]]:
                     f"health max {1000 * max(probe.times or [0]):.0f} ms: {detail}",
                 )
             )
+        stored = client.get(f"{url}/api/demos").json()["count"] - count
+        rows.append(
+            (
+                "after all of them",
+                f"RSS {rss_mb(process.pid) - before:+.0f} MB, {stored} demos stored, {leaked} answers with the secret",
+            )
+        )
     return rows
 
 

@@ -128,7 +128,8 @@ def _read_zip(data: bytes, where: str, budget: ImportBudget) -> list[LabelledDem
         if roots:
             with tempfile.TemporaryDirectory() as tmp:
                 _unpack(archive, members, Path(tmp), where)
-                fps, episodes = read_lerobot(Path(tmp) / roots.pop(), budget)
+                root = roots.pop()
+                fps, episodes = read_lerobot(Path(tmp) / root, budget, f"{where}/{root}".removesuffix("/."))
             demos = [
                 (DemoFile(e.arm, fps, e.samples, e.task, "upload", e.extra.pop("notes", "")), e.extra) for e in episodes
             ]

@@ -172,70 +172,74 @@ def write_lerobot(out_dir: Path, episodes: list[Episode], fps: float) -> None:
     (out_dir / OURS).write_text(json.dumps(ours, indent=1))
 
 
-def read_lerobot(directory: Path, budget: ImportBudget | None = None) -> tuple[float, list[Episode]]:
+def read_lerobot(
+    directory: Path, budget: ImportBudget | None = None, where: str | None = None
+) -> tuple[float, list[Episode]]:
     """The fps and the episodes of a LeRobot v3.0 dataset (ours or anyone's with a Pepper arm's
-    five joints as ``observation.state``); FormatError naming what does not fit. The data file's
-    declared size and rows are charged to ``budget`` before it is read."""
+    five joints as ``observation.state``); FormatError naming what does not fit (the dataset as
+    ``where``, default its directory: an unpacked upload's temporary folder is nobody's business).
+    The data file's declared size and rows are charged to ``budget`` before it is read."""
     budget = ImportBudget() if budget is None else budget
-    info = _json_file(directory, "meta/info.json", "not a LeRobot dataset")
+    where = where or str(directory)
+    info = _json_file(directory, where, "meta/info.json", "not a LeRobot dataset")
     if not isinstance(info, dict):
-        raise FormatError(f"{directory}: meta/info.json must be an object")
+        raise FormatError(f"{where}: meta/info.json must be an object")
     if info.get("codebase_version") != CODEBASE_VERSION:
-        raise FormatError(f"{directory}: LeRobot codebase_version {info.get('codebase_version')!r}, expected v3.0")
+        raise FormatError(f"{where}: LeRobot codebase_version {info.get('codebase_version')!r}, expected v3.0")
     features = info.get("features")
     state = features.get("observation.state") if isinstance(features, dict) else None
     names = state.get("names") if isinstance(state, dict) else None
     arm = next((a for a in ARMS if isinstance(names, list) and names == arm_joint_names(a)), None)
     if arm is None:
-        raise FormatError(f"{directory}: observation.state is {names!r:.200}, not a Pepper arm's five joints")
-    fps = validate_rate(info.get("fps"), f"{directory}: meta/info.json fps")
-    tasks = _parquet(directory, "meta/tasks.parquet", ["task_index", "__index_level_0__"], budget)
+        raise FormatError(f"{where}: observation.state is {names!r:.200}, not a Pepper arm's five joints")
+    fps = validate_rate(info.get("fps"), f"{where}: meta/info.json fps")
+    tasks = _parquet(directory, where, "meta/tasks.parquet", ["task_index", "__index_level_0__"], budget)
     task_of = dict(zip(tasks["task_index"].to_pylist(), tasks["__index_level_0__"].to_pylist(), strict=True))
-    extras = _extras(directory)
-    data = _parquet(directory, DATA_FILE, ["observation.state", "episode_index", "task_index"], budget)
+    extras = _extras(directory, where)
+    data = _parquet(directory, where, DATA_FILE, ["observation.state", "episode_index", "task_index"], budget)
     try:
         flat = data.column("observation.state").combine_chunks().flatten()
         state_values = np.asarray(flat, np.float64).reshape(-1, 5)
         episode = np.asarray(data.column("episode_index"), np.int64)
         task = np.asarray(data.column("task_index"), np.int64)
     except (pa.ArrowException, ValueError, TypeError) as error:
-        raise FormatError(f"{directory}: {DATA_FILE}: observation.state must be 5 numbers a frame ({error})") from None
+        raise FormatError(f"{where}: {DATA_FILE}: observation.state must be 5 numbers a frame ({error})") from None
     if len(state_values) != len(episode):
-        raise FormatError(f"{directory}: {DATA_FILE}: observation.state must be 5 numbers a frame")
+        raise FormatError(f"{where}: {DATA_FILE}: observation.state must be 5 numbers a frame")
     out = []
     for i in np.unique(episode):
         rows = np.flatnonzero(episode == i)
         where = f"episode {i}"
         samples = validate_samples(arm, state_values[rows], where, fps, show_values=False)
         if int(task[rows[0]]) not in task_of:
-            raise FormatError(f"{directory}: {where}: task_index {int(task[rows[0]])} is not in meta/tasks.parquet")
+            raise FormatError(f"{where}: {where}: task_index {int(task[rows[0]])} is not in meta/tasks.parquet")
         extra = dict(extras[i]) if 0 <= i < len(extras) else {}
         extra.pop("arm", None)
         out.append(Episode(arm, samples, str(task_of[int(task[rows[0]])]), extra))
     return fps, out
 
 
-def _json_file(directory: Path, name: str, problem: str):
+def _json_file(directory: Path, where: str, name: str, problem: str):
     try:
         return json.loads((directory / name).read_text())
     except (OSError, ValueError, RecursionError) as error:
-        raise FormatError(f"{directory}: {problem} ({name}: {error})") from None
+        raise FormatError(f"{where}: {problem} ({name}: {error})") from None
 
 
-def _extras(directory: Path) -> list[dict]:
+def _extras(directory: Path, where: str) -> list[dict]:
     """What ``meta/teachbench.json`` keeps per episode (none when the dataset is someone else's)."""
     if not (directory / OURS).exists():
         return []
-    ours = _json_file(directory, OURS, "unreadable labels")
+    ours = _json_file(directory, where, OURS, "unreadable labels")
     episodes = ours.get("episodes") if isinstance(ours, dict) else None
     if not isinstance(episodes, list) or not all(isinstance(e, dict) for e in episodes):
-        raise FormatError(f"{directory}: {OURS} must be an object whose 'episodes' is a list of objects")
+        raise FormatError(f"{where}: {OURS} must be an object whose 'episodes' is a list of objects")
     return episodes
 
 
-def _parquet(directory: Path, name: str, columns: list[str], budget: ImportBudget) -> pa.Table:
+def _parquet(directory: Path, dataset: str, name: str, columns: list[str], budget: ImportBudget) -> pa.Table:
     """One parquet file's ``columns``, its declared uncompressed size charged to ``budget`` first."""
-    where = f"{directory}: {name}"
+    where = f"{dataset}: {name}"
     try:
         metadata = pq.read_metadata(directory / name)
         declared = sum(

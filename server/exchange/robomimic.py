@@ -107,7 +107,8 @@ def refuse_outside_reaches(file: h5py.File, where: str) -> None:
             here = f"{where}: {path.rstrip('/')}/{name}"
             link = group.get(name, getlink=True)
             if not isinstance(link, h5py.HardLink):
-                raise FormatError(f"{here} is a {type(link).__name__}: links that point elsewhere are refused")
+                kind = "an external link" if isinstance(link, h5py.ExternalLink) else "a soft link"
+                raise FormatError(f"{here} is {kind}: links that point elsewhere are refused")
             item = group[name]
             if item.id in seen:
                 continue

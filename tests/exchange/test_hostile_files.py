@@ -76,7 +76,7 @@ def test_a_virtual_dataset_an_external_link_and_a_filter_plugin_are_refused(secr
         obs.create_dataset("joint_pos", data=np.zeros((2, 5)), compression=32004, allow_unknown_filter=True)
 
     assert "virtual dataset" in refusal("v.hdf5", robomimic_with(virtual))
-    assert "ExternalLink" in refusal("l.hdf5", robomimic_with(linked))
+    assert "an external link" in refusal("l.hdf5", robomimic_with(linked))
     assert "filter 32004" in refusal("p.hdf5", robomimic_with(plugin))
 
 
