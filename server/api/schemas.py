@@ -7,6 +7,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator
 
+from server.formats import MAX_NOTES_CHARS, MAX_SEGMENTS, MAX_TAG_CHARS, MAX_TAGS, MAX_TASK_CHARS
 from storage.models import MAX_ID
 
 ArmName = Literal["left", "right"]
@@ -15,7 +16,7 @@ DemoSource = Literal["sim", "robot", "upload"]
 
 
 class Segment(BaseModel):
-    name: str = Field(min_length=1, max_length=64)
+    name: str = Field(min_length=1, max_length=MAX_TAG_CHARS)
     start_s: float = Field(ge=0)
     end_s: float = Field(ge=0)
 
@@ -27,30 +28,34 @@ class Segment(BaseModel):
         return end
 
 
+Tag = Annotated[str, Field(min_length=1, max_length=MAX_TAG_CHARS)]
+Task = Annotated[str, Field(min_length=1, max_length=MAX_TASK_CHARS)]
+Notes = Annotated[str, Field(max_length=MAX_NOTES_CHARS)]
+
+
 class DemoCreate(BaseModel):
     arm: ArmName
     rate_hz: float = 50.0
     samples: list[list[float]]
-    task: str = "grasp-cube"
+    task: Task = "grasp-cube"
     source: DemoSource = "upload"
-    notes: str = ""
-    tags: list[str] = []
+    notes: Notes = ""
+    tags: list[Tag] = Field([], max_length=MAX_TAGS)
 
 
 class DemoUpdate(BaseModel):
     status: DemoStatus | None = None
     arm: ArmName | None = None
-    task: str | None = Field(None, min_length=1, max_length=64)
-    tags: list[str] | None = None
-    notes: str | None = None
-    segments: list[Segment] | None = None
-    proposed_segments: list[Segment] | None = None  # [] clears the segmenter's proposal
+    task: Task | None = None
+    tags: list[Tag] | None = Field(None, max_length=MAX_TAGS)
+    notes: Notes | None = None
+    segments: list[Segment] | None = Field(None, max_length=MAX_SEGMENTS)
+    proposed_segments: list[Segment] | None = Field(None, max_length=MAX_SEGMENTS)  # [] clears the proposal
     trim: list[Annotated[float, Field(ge=0, allow_inf_nan=False)]] | None = Field(
         None, max_length=2, description="[start_s, end_s] to use only that span (samples kept); [] removes the trim"
     )
 
 
-Tag = Annotated[str, Field(min_length=1, max_length=64)]
 RowId = Annotated[int, Field(ge=1, le=MAX_ID)]  # what the database's integer ids can hold
 
 

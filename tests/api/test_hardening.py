@@ -250,3 +250,19 @@ def test_detect_can_answer_no_mark_as_an_answer_for_live_previews(client):
     assert lenient["found"] is False and lenient["reason"]
     junk = {"image": ("x.png", b"not an image", "image/png")}
     assert client.post("/api/robot/detect", params={"missing_ok": "true"}, files=junk).status_code == 422
+
+
+def test_labels_have_the_same_limits_whichever_way_they_come_in(client):
+    """A task PostgreSQL's VARCHAR(64) would refuse, notes without end, an object as notes: refused
+    by the API and by every import alike."""
+
+    created = client.post("/api/demos", json=demo_body()).json()["id"]
+    assert client.patch(f"/api/demos/{created}", json={"task": "t" * 65}).status_code == 422
+    assert client.patch(f"/api/demos/{created}", json={"notes": "n" * 20_001}).status_code == 422
+    assert client.patch(f"/api/demos/{created}", json={"tags": ["x" * 65]}).status_code == 422
+    as_object = json.dumps({**demo_body(), "notes": {"a": 1}}).encode()
+    long_task = json.dumps({**demo_body(), "task": "t" * 65}).encode()
+    for name, data, problem in (("o.json", as_object, "notes must be text"), ("t.json", long_task, "more than 64")):
+        refused = client.post("/api/demos/import", files=[("files", (name, data))])
+        assert refused.status_code == 422 and problem in refused.json()["detail"]
+    assert client.get("/api/demos").json()["count"] == 1
