@@ -26,6 +26,7 @@ from server.formats import FormatError
 from server.jobs.runner import JobRunner, mark_interrupted
 from server.robot.sim import SceneHolder
 from server.trained import NoModel
+from server.view.access import WriteAccess
 from server.view.actions import add_teaching_gui
 from server.view.view import TeachView
 from storage.artifacts import open_artifacts
@@ -42,8 +43,11 @@ def start_view(settings: Settings, sessions, artifacts, holder) -> TeachView | N
     if not settings.view:
         return None
     server = viser.ViserServer(host=settings.viser_host, port=settings.viser_port, label="teachbench", verbose=False)
-    view = TeachView(server)
-    add_teaching_gui(view, sessions, artifacts, holder, settings.token)
+    if server.get_port() != settings.viser_port:  # viser takes the next free port when ours is taken
+        print(f"teachbench: port {settings.viser_port} is taken; the 3D view is on {server.get_port()}", flush=True)
+    hosts = [*settings.allowed_hosts, settings.viser_host]
+    view = TeachView(server, access=WriteAccess(server, settings.token, allowed_hosts=hosts))
+    add_teaching_gui(view, sessions, artifacts, holder)
     return view
 
 
@@ -147,7 +151,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return {
             "status": "ok",
             "example_data": settings.example,
-            "viser_port": settings.viser_port if settings.view else None,
+            # The port the view really listens on, which is not the configured one when that was taken.
+            "viser_port": app.state.view.server.get_port() if getattr(app.state, "view", None) else None,
             "token_required": bool(settings.token),
         }
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 from typing import Literal
+from urllib.parse import urlsplit
 
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
@@ -37,3 +38,9 @@ class Settings(BaseSettings):
     @property
     def artifacts_dir(self) -> Path:
         return self.data_dir / "artifacts"
+
+
+def host_name(host_header: str) -> str:
+    """A Host header's name, as ``allowed_hosts`` lists them: '127.0.0.1:8000' → '127.0.0.1',
+    '[::1]:8000' → '::1'."""
+    return urlsplit(f"//{host_header}").hostname or ""

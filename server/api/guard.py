@@ -15,18 +15,13 @@ from urllib.parse import urlsplit
 from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from server.config import Settings
+from server.config import Settings, host_name
 
 READ_METHODS = ("GET", "HEAD", "OPTIONS")
 
 
 class BodyTooLarge(Exception):
     """Raised from ``receive`` once the streamed body passes the limit; answered with 413."""
-
-
-def host_name(host_header: str) -> str:
-    """'127.0.0.1:8000' → '127.0.0.1', '[::1]:8000' → '::1'."""
-    return urlsplit(f"//{host_header}").hostname or ""
 
 
 class Guard:

@@ -6,11 +6,9 @@ storage code as the HTTP API (recordings → demo, targets + observations).
 
 from __future__ import annotations
 
-import hmac
 import io
 
 import numpy as np
-import viser
 from sqlalchemy.orm import Session
 
 from server.domain import coverage
@@ -58,49 +56,6 @@ def save_recording(session: Session, arm: Arm, samples: np.ndarray, rate_hz: flo
         demo.notes = f"{joint} reached {speeds[over[0]]:.2f} rad/s (limit {speed_limits(arm)[over[0]]:.2f})"
         session.commit()
     return demo.id
-
-
-class WriteAccess:
-    """Who may write from the view: every client when no token is configured; otherwise only the
-    clients that typed the token into their own Access panel (each browser tab sees only its own)."""
-
-    def __init__(self, server: viser.ViserServer, token: str | None) -> None:
-        self.token = token
-        self.allowed: set[int] = set()
-        if token:
-            server.on_client_connect(self._ask_for_token)
-            server.on_client_disconnect(lambda client: self.allowed.discard(client.client_id))
-
-    def may_write(self, client_id: int | None) -> bool:
-        # client_id is None for changes the server makes itself (putting a control back).
-        return not self.token or client_id is None or client_id in self.allowed
-
-    def unlock(self, client_id: int, given: str) -> bool:
-        """Let ``client_id`` write if ``given`` is the token."""
-        if self.token and hmac.compare_digest(given.encode(), self.token.encode()):
-            self.allowed.add(client_id)
-            return True
-        return False
-
-    def _ask_for_token(self, client: viser.ClientHandle) -> None:
-        with client.gui.add_folder("Access", order=-1):
-            gui_token = client.gui.add_text("Token", "", hint="the server's TEACHBENCH_TOKEN: needed to save anything")
-            gui_unlock = client.gui.add_button("Unlock saving")
-
-        @gui_unlock.on_click
-        def _(_) -> None:
-            if self.unlock(client.client_id, gui_token.value):
-                gui_token.value = ""
-                client.add_notification("Saving unlocked", "records and targets are saved", auto_close_seconds=4)
-            else:
-                client.add_notification("Wrong token", "nothing is saved from this view", color="red")
-
-
-def refuse_write(event) -> None:
-    if event.client is not None:
-        event.client.add_notification(
-            "Token needed", "type the server's token in the Access panel to save", color="red", auto_close_seconds=6
-        )
 
 
 CAPTURE_TOLERANCE_M = 0.005  # a target is a grasp: the hand on the mark, within this
@@ -238,13 +193,11 @@ def model_shown(session: Session, artifacts: ArtifactStore, model_id: int, count
     )
 
 
-def add_teaching_gui(
-    view: TeachView, sessions, artifacts: ArtifactStore, holder: SceneHolder, token: str | None
-) -> None:
+def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder: SceneHolder) -> None:
     """Teach in simulation: drag the hand, record at 50 Hz, capture targets, place the cube, grasp.
-    With a token configured, only clients that gave it may save records and targets."""
+    Only the tabs ``view.access`` lets write may move the robot or the cube, record or capture."""
     gui = view.server.gui
-    access = WriteAccess(view.server, token)
+    access = view.access
     rng = np.random.default_rng()
     with gui.add_folder("Show"):
         gui_kind = gui.add_dropdown("What", ["demo", "template", "model"], initial_value="demo")
@@ -277,7 +230,11 @@ def add_teaching_gui(
         gui_status.content = text
 
     @gizmo.on_update
-    def _(_) -> None:
+    def _(event) -> None:
+        if not access.may_write(event.client_id):
+            access.refuse(event)
+            place_gizmo()
+            return
         arm = gui_arm.value
         result = styled_reach(view, arm, np.asarray(gizmo.position) - TORSO)
         if result.position_error < 0.02:  # follow as far as the arm reaches; limits are kept by the IK
@@ -296,7 +253,7 @@ def add_teaching_gui(
         if gui_record.value == recording_now:  # the control was put back: nothing to do
             return
         if not access.may_write(event.client_id):
-            refuse_write(event)
+            access.refuse(event)
             gui_record.value = recording_now
             return
         with view.lock:
@@ -315,7 +272,10 @@ def add_teaching_gui(
             say(str(error))
 
     @gui_hand.on_click
-    def _(_) -> None:
+    def _(event) -> None:
+        if not access.may_write(event.client_id):
+            access.refuse(event)
+            return
         miss = hand_to_cube(view, gui_arm.value)
         place_gizmo()
         say(f"the {gui_arm.value} hand is {1000 * miss:.1f} mm from the mark: capture the target, or adjust")
@@ -323,7 +283,7 @@ def add_teaching_gui(
     @gui_capture.on_click
     def _(event) -> None:
         if not access.may_write(event.client_id):
-            refuse_write(event)
+            access.refuse(event)
             return
         try:
             with sessions() as session:
@@ -332,13 +292,19 @@ def add_teaching_gui(
             say(str(error))
 
     @gui_cube.on_click
-    def _(_) -> None:
+    def _(event) -> None:
+        if not access.may_write(event.client_id):
+            access.refuse(event)
+            return
         x, y = off_grid_placements(1, rng)[0]
         move_cube(view, float(x), float(y))
         say(f"cube at x {1000 * x:.0f} mm, y {1000 * y:.0f} mm ({wb.arm_for_side(y)} side), marked in red")
 
     @gui_grasp.on_click
-    def _(_) -> None:
+    def _(event) -> None:
+        if not access.may_write(event.client_id):
+            access.refuse(event)
+            return
         try:
             with sessions() as session:
                 result = grasp(view, session, artifacts, holder, rng)
@@ -370,7 +336,10 @@ def add_teaching_gui(
             say(str(error))
 
     @gui_cube_next.on_click
-    def _(_) -> None:
+    def _(event) -> None:
+        if not access.may_write(event.client_id):
+            access.refuse(event)
+            return
         try:
             with sessions() as session:
                 _, suggestions = coverage.suggest_for_arm(session, artifacts, gui_arm.value, 1)

@@ -16,6 +16,7 @@ from server.learning.safety import speed_limits
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, project
 from server.robot.kinematics import ARMS, Arm, arm_fk, arm_joint_names, arm_limits, head_limits, rest_posture
+from server.view.access import WriteAccess
 from server.view.playback import SPEEDS, Playback
 from server.view.scene import (
     TORSO,
@@ -77,9 +78,17 @@ def polyline_segments(points: np.ndarray) -> np.ndarray:
 class TeachView:
     """One viser server showing Pepper; every scene change goes through these methods."""
 
-    def __init__(self, server: viser.ViserServer, camera: CameraModel | None = None, run_clock: bool = True) -> None:
-        """``run_clock=False`` leaves time to the caller: nothing moves until ``step`` is called."""
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        camera: CameraModel | None = None,
+        run_clock: bool = True,
+        access: WriteAccess | None = None,
+    ) -> None:
+        """``run_clock=False`` leaves time to the caller: nothing moves until ``step`` is called.
+        ``access`` says which tabs may move the robot (default: any tab of the view's own page)."""
         self.server = server
+        self.access = access or WriteAccess(server, None)
         self.camera = camera or CameraModel()
         self.lock = threading.RLock()
         add_workbench(server)
@@ -358,10 +367,14 @@ class TeachView:
                 for name, lo, hi in zip(arm_joint_names(arm), lower, upper, strict=True):
                     self.gui_joints[name] = gui.add_slider(name, float(lo), float(hi), step, float(self.posture[name]))
         for name, handle in self.gui_joints.items():
-            handle.on_update(lambda _, name=name: self._slider_moved(name))
+            handle.on_update(lambda event, name=name: self._slider_moved(name, event))
 
-    def _slider_moved(self, name: str) -> None:
+    def _slider_moved(self, name: str, event) -> None:
         with self.lock:
+            if not self.access.may_write(event.client_id):  # a tab without the token: put it back
+                self.access.refuse(event)
+                self.gui_joints[name].value = round(self.posture[name], SLIDER_DECIMALS)
+                return
             value = float(self.gui_joints[name].value)
             if abs(self.posture[name] - value) <= 0.5 * 10**-SLIDER_DECIMALS:  # our own rounded echo
                 return

@@ -117,19 +117,6 @@ def test_the_show_dropdowns_are_fed_from_the_database(trained):
     assert demos[0].startswith("#") and all(" gru " in m for m in models)
 
 
-def test_with_a_token_only_clients_that_gave_it_may_save_from_the_view():
-    from server.view.actions import WriteAccess
-
-    server = viser.ViserServer(port=free_port(), verbose=False)
-    try:
-        open_access, guarded = WriteAccess(server, None), WriteAccess(server, "s3cret")
-        assert open_access.may_write(7)
-        assert not guarded.may_write(7) and not guarded.unlock(7, "guess") and not guarded.may_write(7)
-        assert guarded.unlock(7, "s3cret") and guarded.may_write(7) and not guarded.may_write(8)
-    finally:
-        server.stop()
-
-
 def test_the_view_listens_on_loopback_unless_told_otherwise(tmp_path):
     from server.config import Settings
 

@@ -1,0 +1,76 @@
+"""Who may act on the 3D view (issue: the 3D view takes writes from any web page)."""
+
+from types import SimpleNamespace
+
+import pytest
+import viser
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+from server.live import free_port
+from server.view.access import GUESS_WINDOW_S, GUESSES_PER_WINDOW, WriteAccess
+from server.view.view import TeachView
+
+
+@pytest.fixture
+def server():
+    server = viser.ViserServer(port=free_port(), verbose=False)
+    yield server
+    server.stop()
+
+
+def test_with_a_token_only_tabs_that_gave_it_may_write(server):
+    open_access, guarded = WriteAccess(server, None), WriteAccess(server, "s3cret")
+    assert open_access.may_write(7)
+    assert not guarded.may_write(7) and guarded.unlock(7, "guess") == "wrong token" and not guarded.may_write(7)
+    assert guarded.unlock(7, "s3cret") is None and guarded.may_write(7) and not guarded.may_write(8)
+
+
+def test_token_guesses_pause_after_a_few_wrong_ones_whoever_guesses(server):
+    now = [0.0]
+    access = WriteAccess(server, "s3cret", clock=lambda: now[0])
+    for tab in range(GUESSES_PER_WINDOW):
+        assert access.unlock(tab, f"guess {tab}") == "wrong token"
+    assert "too many wrong tokens" in access.unlock(99, "s3cret")  # even the right one, for now
+    assert not access.may_write(99)
+    now[0] = GUESS_WINDOW_S + 1
+    assert access.unlock(99, "s3cret") is None and access.may_write(99)
+
+
+def test_a_handshake_from_another_sites_page_or_another_host_name_is_refused(server):
+    access = WriteAccess(server, None, allowed_hosts=["127.0.0.1", "localhost"])
+    assert access.handshake_refusal({"Host": "127.0.0.1:8080", "Origin": "http://127.0.0.1:8080"}) is None
+    assert access.handshake_refusal({"Host": "127.0.0.1:8080"}) is None  # not a browser: no Origin
+    assert "another origin" in access.handshake_refusal({"Host": "127.0.0.1:8080", "Origin": "https://evil.example"})
+    assert "not this server" in access.handshake_refusal({"Host": "evil.example:8080"})
+
+
+def test_the_view_closes_a_websocket_opened_by_another_sites_page(server):
+    WriteAccess(server, None, allowed_hosts=["127.0.0.1"])
+    url = f"ws://127.0.0.1:{server.get_port()}"
+    protocol = [f"viser-v{viser.__version__}"]
+    with connect(url, origin="https://evil.example", subprotocols=protocol) as hostile:
+        with pytest.raises(ConnectionClosed) as closed:
+            while True:
+                hostile.recv(timeout=60)
+        assert closed.value.rcvd.code == 1008 and "another origin" in closed.value.rcvd.reason
+    with connect(url, origin=f"http://127.0.0.1:{server.get_port()}", subprotocols=protocol) as own:
+        assert own.recv(timeout=60)  # the scene streams in
+
+
+def dragged(view: TeachView, name: str, value: float, client_id: int) -> None:
+    """What viser does when a tab drags a slider: the value as the tab sent it, then the callback
+    with that tab's id (setting ``.value`` here would be the server's own change)."""
+    view.gui_joints[name]._impl.value = value
+    view._slider_moved(name, SimpleNamespace(client_id=client_id, client=None))
+
+
+def test_a_tab_without_the_token_cannot_move_the_robot(server):
+    view = TeachView(server, run_clock=False, access=WriteAccess(server, "s3cret"))
+    before = view.posture["LShoulderPitch"]
+    dragged(view, "LShoulderPitch", before + 0.3, client_id=5)
+    assert view.posture["LShoulderPitch"] == before  # refused, and the slider put back
+    assert view.gui_joints["LShoulderPitch"].value == pytest.approx(before, abs=1e-3)
+    view.access.unlock(5, "s3cret")
+    dragged(view, "LShoulderPitch", before + 0.3, client_id=5)
+    assert view.posture["LShoulderPitch"] == pytest.approx(before + 0.3)
