@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
+import orjson
 from fastapi import APIRouter, Header, HTTPException, Query, Response, UploadFile
 from sqlalchemy import func, select
 
@@ -133,14 +134,16 @@ def list_demos(
 def get_demo(
     demo_id: int,
     session: SessionDep,
-    response: Response,
     max_points: int | None = Query(None, ge=2, le=100_000, description="downsample evenly for plotting"),
-) -> DemoDetail:
-    """The demo with its samples; its ``ETag`` header names the labels' version, for ``If-Match``."""
+) -> Response:
+    """The demo with its samples; its ``ETag`` header names the labels' version, for ``If-Match``.
+    Rendered here, in the route's worker thread: FastAPI would encode a returned model on the event
+    loop, which a demo of 900,000 samples would hold for seconds."""
     demo = get_or_raise(session, Demo, demo_id)
-    samples = downsampled(demo.array, max_points)
-    response.headers["ETag"] = label_etag(demo)
-    return DemoDetail(**DemoPublic.model_validate(demo).model_dump(), samples=samples.tolist())
+    detail = DemoPublic.model_validate(demo).model_dump(mode="json")
+    detail["samples"] = downsampled(demo.array, max_points)
+    body = orjson.dumps(detail, option=orjson.OPT_SERIALIZE_NUMPY)
+    return Response(body, media_type="application/json", headers={"ETag": label_etag(demo)})
 
 
 @router.patch("/{demo_id}", response_model=DemoPublic, responses={412: {"description": "changed since If-Match"}})

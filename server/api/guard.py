@@ -47,19 +47,28 @@ class Guard:
         if declared.isdigit() and int(declared) > limit:
             await respond(send, 413, f"the request body is larger than the {limit / 2**20:g} MB limit")
             return
-        received, started = 0, False
+        received, started, too_large = 0, False, False
+        too_large_detail = f"the request body is larger than the {limit / 2**20:g} MB limit"
 
         async def counted_receive() -> Message:
-            nonlocal received
+            nonlocal received, too_large
             message = await receive()
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
                 if received > limit:
+                    too_large = True
                     raise BodyTooLarge
             return message
 
         async def tracked_send(message: Message) -> None:
             nonlocal started
+            if too_large:
+                # FastAPI turns any error while it reads a body into "400: error parsing the body";
+                # the truth, once the streamed body passed the limit, is a 413, whatever it says.
+                if not started:
+                    started = True
+                    await respond(send, 413, too_large_detail)
+                return
             started = started or message["type"] == "http.response.start"
             await send(message)
 
@@ -67,7 +76,7 @@ class Guard:
             await self.app(scope, counted_receive, tracked_send)
         except BodyTooLarge:
             if not started:
-                await respond(send, 413, f"the request body is larger than the {limit / 2**20:g} MB limit")
+                await respond(send, 413, too_large_detail)
 
     def refusal(self, method: str, headers: Headers) -> tuple[int, str, dict[str, str]] | None:
         if host_name(headers.get("host", "")).lower() not in self.hosts:

@@ -266,3 +266,27 @@ def test_labels_have_the_same_limits_whichever_way_they_come_in(client):
         refused = client.post("/api/demos/import", files=[("files", (name, data))])
         assert refused.status_code == 422 and problem in refused.json()["detail"]
     assert client.get("/api/demos").json()["count"] == 1
+
+
+@pytest.mark.parametrize("kind", ["json", "multipart"])
+def test_a_chunked_body_over_the_limit_is_a_413_not_a_parse_error(tmp_path, kind):
+    """No Content-Length to refuse up front: the limit is met while the body streams in."""
+
+    def json_body():
+        yield b'{"arm": "left", "samples": ['
+        yield from [b"[0,0,0,0,0],"] * 200_000
+        yield b"[0,0,0,0,0]]}"
+
+    def multipart_body():
+        yield b'--XX\r\nContent-Disposition: form-data; name="files"; filename="a.csv"\r\n\r\n'
+        yield from [b"0,0,0,0,0,0\n"] * 200_000
+        yield b"\r\n--XX--\r\n"
+
+    route, body, content_type = {
+        "json": ("/api/demos", json_body, "application/json"),
+        "multipart": ("/api/demos/import", multipart_body, "multipart/form-data; boundary=XX"),
+    }[kind]
+    with make_client(tmp_path, workers=0, max_upload_mb=1, max_request_mb=1) as client:
+        answer = client.post(route, content=body(), headers={"content-type": content_type})
+        assert answer.status_code == 413 and "larger than the 1 MB limit" in answer.json()["detail"]
+        assert client.get("/api/demos").json()["count"] == 0
