@@ -35,7 +35,7 @@ def test_render_then_detect_round_trip(client):
 
 def test_bad_requests_name_the_problem(client):
     response = client.get("/api/robot/camera.png", params={"head_pitch": 2.0})
-    assert response.status_code == 422 and "head_pitch" in response.json()["detail"]
+    assert response.status_code == 422 and "head_pitch" in str(response.json()["detail"])
     no_cube = client.get("/api/robot/camera.png", params={"head_pitch": 0.2})
     response = client.post("/api/robot/detect", files={"image": ("n.png", no_cube.content, "image/png")})
     assert response.status_code == 422 and "no mark" in response.json()["detail"]

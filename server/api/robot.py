@@ -14,6 +14,8 @@ from server.robot.kinematics import ARMS, arm_joint_names, arm_limits, head_limi
 from server.robot.sim import AWAY
 from server.robot.vision import MarkDetection, decode_image, detect_mark, encode_png
 
+HEAD_LOWER, HEAD_UPPER = (tuple(float(v) for v in bound) for bound in head_limits())
+
 router = APIRouter(prefix="/api/robot", tags=["robot"], responses=ERRORS)
 
 
@@ -61,19 +63,12 @@ def robot_facts() -> RobotPublic:
 @router.get("/camera.png", responses={200: {"content": {"image/png": {}}}})
 def render_camera(
     scene: SceneDep,
-    head_pitch: Annotated[float, Query()] = 0.2,
-    head_yaw: Annotated[float, Query()] = 0.0,
+    head_pitch: Annotated[float, Query(ge=HEAD_LOWER[0], le=HEAD_UPPER[0])] = 0.2,
+    head_yaw: Annotated[float, Query(ge=HEAD_LOWER[1], le=HEAD_UPPER[1])] = 0.0,
     placement: Annotated[int | None, Query(ge=0, lt=len(wb.PLACEMENTS))] = None,
     resolution: Annotated[str, Query(pattern="^(320x240|640x480)$")] = "320x240",
 ) -> Response:
     """The mouth camera's image with the cube at a placement (or no cube), as PNG."""
-    lower, upper = head_limits()
-    for name, value, lo, hi in (
-        ("head_pitch", head_pitch, lower[0], upper[0]),
-        ("head_yaw", head_yaw, lower[1], upper[1]),
-    ):
-        if not lo <= value <= hi:
-            raise HTTPException(422, f"{name} = {value} is outside [{lo:.4f}, {hi:.4f}]")
     scene.rest_arms()
     if placement is None:
         scene.place_cube(AWAY)

@@ -7,7 +7,15 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator
 
-from server.formats import MAX_NOTES_CHARS, MAX_SEGMENTS, MAX_TAG_CHARS, MAX_TAGS, MAX_TASK_CHARS
+from server.formats import (
+    MAX_NOTES_CHARS,
+    MAX_RATE_HZ,
+    MAX_SEGMENTS,
+    MAX_TAG_CHARS,
+    MAX_TAGS,
+    MAX_TASK_CHARS,
+    MIN_RATE_HZ,
+)
 from storage.models import MAX_ID
 
 ArmName = Literal["left", "right"]
@@ -31,12 +39,16 @@ class Segment(BaseModel):
 Tag = Annotated[str, Field(min_length=1, max_length=MAX_TAG_CHARS)]
 Task = Annotated[str, Field(min_length=1, max_length=MAX_TASK_CHARS)]
 Notes = Annotated[str, Field(max_length=MAX_NOTES_CHARS)]
+# One arm's five joint angles (rad, NAOqi's order); the arm's limits are checked by the server.
+JointValues = Annotated[list[Annotated[float, Field(allow_inf_nan=False)]], Field(min_length=5, max_length=5)]
+RateHz = Annotated[float, Field(ge=MIN_RATE_HZ, le=MAX_RATE_HZ)]
+ImageFraction = Annotated[float, Field(ge=0, le=1)]  # a pixel coordinate over the image size
 
 
 class DemoCreate(BaseModel):
     arm: ArmName
-    rate_hz: float = 50.0
-    samples: list[list[float]]
+    rate_hz: RateHz = 50.0
+    samples: list[JointValues] = Field(min_length=2)
     task: Task = "grasp-cube"
     source: DemoSource = "upload"
     notes: Notes = ""
@@ -129,14 +141,14 @@ class DemosPublic(BaseModel):
 
 class RecordingCreate(BaseModel):
     arm: ArmName
-    rate_hz: float = 50.0
+    rate_hz: RateHz = 50.0
     source: DemoSource = "robot"
-    task: str = "grasp-cube"
+    task: Task = "grasp-cube"
 
 
 class RecordingChunkIn(BaseModel):
     seq: int = Field(ge=0)
-    samples: list[list[float]]
+    samples: list[JointValues] = Field(min_length=1)
 
 
 class RecordingPublic(BaseModel):
@@ -152,8 +164,8 @@ class RecordingPublic(BaseModel):
 
 
 class ObservationCreate(BaseModel):
-    cx: float
-    cy: float
+    cx: ImageFraction
+    cy: ImageFraction
     head_pitch: float
     head_yaw: float
 
@@ -171,13 +183,13 @@ class ObservationPublic(BaseModel):
 
 class TargetCreate(BaseModel):
     arm: ArmName
-    joints: list[float]
-    notes: str = ""
+    joints: JointValues
+    notes: Notes = ""
     observations: list[ObservationCreate] = []
 
 
 class TargetUpdate(BaseModel):
-    notes: str | None = None
+    notes: Notes | None = None
 
 
 class TargetPublic(BaseModel):
@@ -292,12 +304,12 @@ class BenchMapPublic(BaseModel):
 
 
 class PredictRequest(BaseModel):
-    cx: float
-    cy: float
+    cx: ImageFraction
+    cy: ImageFraction
     head_pitch: float
     head_yaw: float
-    left_joints: list[float]
-    right_joints: list[float]
+    left_joints: JointValues
+    right_joints: JointValues
 
 
 class PredictResponse(BaseModel):

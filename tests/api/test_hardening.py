@@ -121,7 +121,7 @@ def test_a_demo_longer_than_30_minutes_is_refused(client):
 def test_rates_outside_the_accepted_range_are_refused(client):
     for rate in (1e-320, 0.5, 1e6):
         response = client.post("/api/demos", json={**demo_body(), "rate_hz": rate})
-        assert response.status_code == 422 and "rate_hz" in response.json()["detail"]
+        assert response.status_code == 422 and "rate_hz" in str(response.json()["detail"])
         assert client.post("/api/recordings", json={"arm": "left", "rate_hz": rate}).status_code == 422
 
 

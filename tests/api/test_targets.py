@@ -43,7 +43,7 @@ def test_bad_targets_are_named(client):
         "observations": [{"cx": 1.5, "cy": 0.4, "head_pitch": 0, "head_yaw": 0}],
     }
     response = client.post("/api/targets", json=bad_obs)
-    assert response.status_code == 422 and "cx" in response.json()["detail"]
+    assert response.status_code == 422 and "cx" in str(response.json()["detail"])
     assert client.get("/api/targets").json()["count"] == 0
     assert (
         client.post(
