@@ -301,10 +301,11 @@ def validate_demo(demo: Demo, where: str, show_values: bool = True) -> Demo:
 
 def validate_labels(labels: Any, duration_s: float, where: str) -> dict[str, Any]:
     """The labels an import restores (status, tags, segments), checked as the API checks an edit;
-    other keys an export carries (demo_id, target…) are left out."""
+    the other keys an export carries (demo_id, target, model_id…) pass as they are: an import
+    stores none of them."""
     if not isinstance(labels, dict):
         raise FormatError(f"{where}: labels must be an object, got {type(labels).__name__}")
-    out: dict[str, Any] = {}
+    out: dict[str, Any] = dict(labels)
     if "status" in labels:
         if labels["status"] not in STATUSES:
             raise FormatError(f"{where}: status must be one of {', '.join(STATUSES)}")

@@ -12,6 +12,8 @@ from alembic.config import Config
 from sqlalchemy import Engine, create_engine, event, select, text
 from sqlalchemy.orm import Session, sessionmaker
 
+from storage.models import MAX_ID
+
 MIGRATIONS = Path(__file__).parent / "migrations"
 
 
@@ -58,7 +60,8 @@ def lock_rows(session: Session, model, ids: list[int]) -> None:
     if session.get_bind().dialect.name == "sqlite":
         session.execute(text(f"UPDATE {model.__tablename__} SET id = id WHERE 0"))
     else:
-        session.execute(select(model.id).where(model.id.in_(ids)).with_for_update())
+        storable = [i for i in ids if 0 < i <= MAX_ID]  # no row has another id; PostgreSQL refuses to compare
+        session.execute(select(model.id).where(model.id.in_(storable)).with_for_update())
 
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:
