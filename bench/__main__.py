@@ -22,6 +22,7 @@ if __name__ == "__main__":
     print_table("HTTP API (live server, this machine)", api.api_figures())
     print_table("Hostile uploads (server process, from outside)", hardening.hostile_uploads())
     print_table("Long recordings and huge demos", hardening.recording_and_listing())
+    print_table("Races (server process, from outside)", hardening.races())
     print_table("Job event streams", hardening.event_streams())
     print_table("Formats: export / import of 1,000 demos", formats.export_import_speed())
     print_table("A study one configuration after another vs on a local 2-CPU Ray instance", cluster.serial_vs_ray())

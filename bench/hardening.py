@@ -280,32 +280,120 @@ def recording_and_listing(chunks: int = 3000) -> list[tuple[str, str]]:
             listing.append(time.perf_counter() - began)
         rows.append((f"list recordings (one open with {chunks} chunks)", _percentiles(listing)))
         client.post(f"/api/recordings/{recording}/finish").raise_for_status()  # a demo of 75,000 samples
-        big = client.post(
-            "/api/demos/import",
-            files=[
-                (
-                    "files",
+        probe = HealthProbe(url, httpx.Client(timeout=60))  # is the event loop free meanwhile?
+        with sampling(probe.sample, 0.05):
+            big = client.post(
+                "/api/demos/import",
+                files=[
                     (
-                        "big.npz",
-                        _npz(
-                            samples=_sweep("left", 900_000).astype(np.float32),
-                            arm=np.array("left"),
-                            rate_hz=np.array(500.0),
+                        "files",
+                        (
+                            "big.npz",
+                            _npz(
+                                samples=_sweep("left", 900_000).astype(np.float32),
+                                arm=np.array("left"),
+                                rate_hz=np.array(500.0),
+                            ),
                         ),
-                    ),
-                )
-            ],
-        ).json()
+                    )
+                ],
+            ).json()
+        rows.append(
+            ("import of a 900,000-sample NPZ: slowest /api/health meanwhile", f"{1000 * max(probe.times):.0f} ms")
+        )
         big_id = big["data"][0]["id"]
         for label, path, params in (
             ("list demos (page holding a 900,000-sample demo)", "/api/demos", {"sort": "-id", "limit": 50}),
             ("demo detail, 900,000 samples, max_points=2000", f"/api/demos/{big_id}", {"max_points": 2000}),
             ("demo detail, 900,000 samples, all of them", f"/api/demos/{big_id}", {}),
         ):
-            times = []
-            for _ in range(5 if not params.get("max_points") and "limit" not in params else 30):
-                began = time.perf_counter()
-                client.get(path, params=params).raise_for_status()
-                times.append(time.perf_counter() - began)
-            rows.append((label, _percentiles(times)))
+            times, probe = [], HealthProbe(url, httpx.Client(timeout=60))
+            with sampling(probe.sample, 0.05):
+                for _ in range(5 if not params.get("max_points") and "limit" not in params else 30):
+                    began = time.perf_counter()
+                    client.get(path, params=params).raise_for_status()
+                    times.append(time.perf_counter() - began)
+            rows.append(
+                (label, f"{_percentiles(times)}; slowest /api/health meanwhile {1000 * max(probe.times):.0f} ms")
+            )
+    return rows
+
+
+def races(rounds: int = 100) -> list[tuple[str, str]]:
+    """The races of issue 23, each ``rounds`` times against a server process: what was
+    acknowledged and then lost, and how many answers were 5xx."""
+    from concurrent.futures import ThreadPoolExecutor
+    from functools import partial
+    from threading import Barrier
+
+    def together(*calls):
+        start = Barrier(len(calls))
+        with ThreadPoolExecutor(len(calls)) as pool:
+            return list(pool.map(lambda call: (start.wait(), call())[1], calls))
+
+    def fivexx(*answers) -> int:
+        return sum(a.status_code >= 500 for a in answers)
+
+    samples = _sweep("left", 50).tolist()
+    demo_body = {"arm": "left", "rate_hz": 50, "samples": samples}
+    rows = []
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        server_process(Path(tmp)) as (_, url),
+        httpx.Client(base_url=url, timeout=60, limits=httpx.Limits(max_connections=32)) as client,
+    ):
+        lost = errors = 0
+        for _ in range(rounds):
+            chunks = f"/api/recordings/{client.post('/api/recordings', json={'arm': 'left'}).json()['id']}"
+            client.post(f"{chunks}/samples", json={"seq": 0, "samples": samples[:25]})
+            append, finish = together(
+                partial(client.post, f"{chunks}/samples", json={"seq": 1, "samples": samples[25:]}),
+                partial(client.post, f"{chunks}/finish"),
+            )
+            errors += fivexx(append, finish)
+            kept = client.get(f"/api/demos/{finish.json()['id']}").json()["sample_count"]
+            lost += append.status_code == 200 and kept != 50
+        rows.append((f"finish racing an append, {rounds} rounds", f"{lost} acknowledged chunks lost, {errors} × 5xx"))
+
+        wrong = errors = 0
+        for _ in range(rounds):
+            chunks = f"/api/recordings/{client.post('/api/recordings', json={'arm': 'left'}).json()['id']}"
+            answers = together(*[partial(client.post, f"{chunks}/samples", json={"seq": 0, "samples": samples})] * 4)
+            errors += fivexx(*answers)
+            wrong += client.get(chunks).json()["samples"] != 50
+        rows.append((f"one chunk sent 4× at once, {rounds} rounds", f"{wrong} stored other than once, {errors} × 5xx"))
+
+        demo = f"/api/demos/{client.post('/api/demos', json=demo_body).json()['id']}"
+        lost = errors = 0
+        for r in range(rounds):
+            tags = [f"r{r}-{i}" for i in range(20)]
+            bulk = [{"ids": [int(demo.rsplit("/", 1)[1])], "add_tags": [t]} for t in tags]
+            answers = together(*[partial(client.post, "/api/demos/bulk", json=b) for b in bulk])
+            errors += fivexx(*answers)
+            stored = set(client.get(demo).json()["tags"])
+            lost += sum(a.status_code == 200 and t not in stored for a, t in zip(answers, tags, strict=True))
+            client.patch(demo, json={"tags": []})
+        rows.append((f"20 bulk tag additions at once, {rounds} rounds", f"{lost} acknowledged lost, {errors} × 5xx"))
+
+        rounds_off = errors = 0
+        for r in range(rounds):
+            match = {"If-Match": client.get(demo).headers["etag"]}
+            answers = together(
+                *[partial(client.patch, demo, json={"notes": f"{r}-{i}"}, headers=match) for i in range(20)]
+            )
+            errors += fivexx(*answers)
+            rounds_off += sum(a.status_code == 200 for a in answers) != 1
+        rows.append(
+            (f"20 PATCHes on one ETag at once, {rounds} rounds", f"{rounds_off} without one winner, {errors} × 5xx")
+        )
+
+        errors = 0
+        for _ in range(rounds):
+            kept, doomed = (client.post("/api/demos", json=demo_body).json()["id"] for _ in range(2))
+            bulk, deleted = together(
+                partial(client.post, "/api/demos/bulk", json={"ids": [kept, doomed], "add_tags": ["x"]}),
+                partial(client.delete, f"/api/demos/{doomed}"),
+            )
+            errors += fivexx(bulk, deleted)
+        rows.append((f"bulk tag racing a delete, {rounds} rounds", f"{errors} × 5xx"))
     return rows
