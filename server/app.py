@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import re
 from contextlib import asynccontextmanager
 from pathlib import Path
 
@@ -13,10 +14,9 @@ from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import func, select
 from starlette.exceptions import HTTPException as StarletteHTTPException
-from starlette.routing import Match, Mount
 
 from server.api import datasets, demos, exports, jobs, models, recordings, robot, targets, templates, view
-from server.api.guard import Guard
+from server.api.guard import Guard, respond
 from server.api.job_events import JobWatcher
 from server.config import Settings
 from server.domain.data_dirs import import_data_dir
@@ -70,13 +70,39 @@ async def keep_jobs_honest(sessions, artifacts, silent_after_s: float) -> None:
         await asyncio.to_thread(sweep)
 
 
-def allowed_methods(app: FastAPI, scope: dict) -> list[str]:
-    """The methods some API route takes at this scope's path (the static files' mount left out)."""
-    return [
-        method
-        for method in ("GET", "POST", "PUT", "PATCH", "DELETE")
-        if any(r.matches({**scope, "method": method})[0] == Match.FULL for r in app.routes if not isinstance(r, Mount))
-    ]
+METHODS = ("GET", "POST", "PUT", "PATCH", "DELETE")
+
+
+def allowed_methods(app: FastAPI, path: str) -> list[str]:
+    """The methods the API takes at ``path``, from its OpenAPI document (the contract clients
+    read). A path of its own wins over one with a parameter: "/api/demos/bulk" is not a demo id."""
+    if not hasattr(app.state, "api_paths"):
+        app.state.api_paths = [
+            (template, re.compile("^" + re.sub(r"\{[^}/]+\}", "[^/]+", template) + "$"), operations)
+            for template, operations in app.openapi()["paths"].items()
+        ]
+    literal = [ops for template, _, ops in app.state.api_paths if template == path]
+    matching = literal or [ops for template, rx, ops in app.state.api_paths if "{" in template and rx.match(path)]
+    return [m for m in METHODS if any(m.lower() in ops for ops in matching)]
+
+
+class ApiMethods:
+    """A method an /api/ path does not take is a 405 naming those it does, before routing:
+    Starlette would send ``PATCH /api/demos/bulk`` to ``/api/demos/{demo_id}`` (a 422 for the id)
+    and ``GET /api/exports`` to the static files (a 404)."""
+
+    def __init__(self, app, api: FastAPI) -> None:
+        self.app, self.api = app, api
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] == "http" and scope["path"].startswith("/api/"):
+            method = "GET" if scope["method"] == "HEAD" else scope["method"]
+            methods = allowed_methods(self.api, scope["path"])
+            if methods and method not in methods:
+                detail = f"{scope['method']} is not allowed here (allowed: {', '.join(methods)})"
+                await respond(send, 405, detail, {"allow": ", ".join(methods)})
+                return
+        await self.app(scope, receive, send)
 
 
 def add_error_handlers(app: FastAPI) -> None:
@@ -93,7 +119,7 @@ def add_error_handlers(app: FastAPI) -> None:
     async def _(request: Request, exc: StarletteHTTPException):
         if exc.status_code != 405:
             return await http_exception_handler(request, exc)
-        methods = allowed_methods(app, request.scope)
+        methods = allowed_methods(app, request.url.path)
         if not methods and request.url.path.startswith("/api/"):
             return JSONResponse({"detail": f"no API route {request.url.path}"}, 404)
         methods = methods or ["GET", "HEAD"]  # the web UI's static files
@@ -143,7 +169,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app = FastAPI(title="teachbench", version="0.1.0", lifespan=lifespan)
     app.state.settings = settings
-    app.add_middleware(Guard, settings=settings)
+    app.add_middleware(ApiMethods, api=app)
+    app.add_middleware(Guard, settings=settings)  # added last: runs first
     add_error_handlers(app)
 
     @app.get("/api/health", tags=["health"])

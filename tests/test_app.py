@@ -63,3 +63,21 @@ def test_the_example_data_is_loaded_once_and_the_web_ui_served(tmp_path, client)
     ) as again:
         assert again.get("/api/demos").json()["count"] == 96  # not loaded twice
     assert "teachbench" in client.get("/").text
+
+
+def test_a_method_a_path_does_not_take_is_a_405_naming_those_it_does(tmp_path):
+    """A path of its own is not an id of a templated one (PATCH /api/demos/bulk is not demo 'bulk'),
+    and a GET to a POST-only path is not the web UI's 404 (issue: schemathesis conformance)."""
+    from tests.api.conftest import make_client
+
+    with make_client(tmp_path, workers=0) as client:
+        for method, path, allowed in (
+            ("PATCH", "/api/demos/bulk", "POST"),
+            ("GET", "/api/exports", "POST"),
+            ("OPTIONS", "/api/jobs/estimate", "POST"),
+            ("GET", "/api/recordings/1/finish", "POST"),
+            ("PUT", "/api/demos/1", "GET, PATCH, DELETE"),
+        ):
+            answer = client.request(method, path)
+            assert (answer.status_code, answer.headers["allow"]) == (405, allowed), (method, path)
+        assert client.get("/api/no-such-thing").status_code == 404

@@ -45,6 +45,8 @@ SORTABLE = {
     "task": Demo.task,
     "suspicion": Demo.suspicion,
 }
+# The columns above, ascending or (prefix -) descending, as an enum the OpenAPI document lists.
+SortKey = Literal.__getitem__(tuple(k for column in SORTABLE for k in (column, f"-{column}")))  # type: ignore[attr-defined]
 
 
 @router.post("", response_model=DemoPublic, status_code=201)
@@ -108,13 +110,11 @@ def list_demos(
     task: str | None = None,
     source: Literal["sim", "robot", "upload"] | None = None,
     tag: str | None = None,
-    sort: str = Query("id", description="id, created_at, arm, status, task or suspicion; prefix - for descending"),
+    sort: Annotated[SortKey, Query(description="a column; prefix - for descending")] = "id",
     offset: int = Query(0, ge=0, le=10**9),
     limit: int = Query(50, ge=1, le=500),
 ) -> DemosPublic:
     key = sort.removeprefix("-")
-    if key not in SORTABLE:
-        raise HTTPException(422, f"sort: unknown column {key!r} (use {', '.join(SORTABLE)})")
     # Only the listed columns are read: the sample blobs stay in the database.
     columns = [getattr(Demo, name) for name in DemoPublic.model_fields]
     query = select(*columns)

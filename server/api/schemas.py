@@ -40,9 +40,11 @@ Tag = Annotated[str, Field(min_length=1, max_length=MAX_TAG_CHARS)]
 Task = Annotated[str, Field(min_length=1, max_length=MAX_TASK_CHARS)]
 Notes = Annotated[str, Field(max_length=MAX_NOTES_CHARS)]
 # One arm's five joint angles (rad, NAOqi's order); the arm's limits are checked by the server.
-JointValues = Annotated[list[Annotated[float, Field(allow_inf_nan=False)]], Field(min_length=5, max_length=5)]
-RateHz = Annotated[float, Field(ge=MIN_RATE_HZ, le=MAX_RATE_HZ)]
-ImageFraction = Annotated[float, Field(ge=0, le=1)]  # a pixel coordinate over the image size
+# Numbers of a JSON body are strict: a JSON true is not an angle (lax mode would read it as 1.0).
+Angle = Annotated[float, Field(strict=True, allow_inf_nan=False)]  # rad
+JointValues = Annotated[list[Angle], Field(min_length=5, max_length=5)]
+RateHz = Annotated[float, Field(strict=True, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)]
+ImageFraction = Annotated[float, Field(strict=True, ge=0, le=1)]  # a pixel coordinate over the image size
 
 
 class DemoCreate(BaseModel):
@@ -147,7 +149,7 @@ class RecordingCreate(BaseModel):
 
 
 class RecordingChunkIn(BaseModel):
-    seq: int = Field(ge=0)
+    seq: int = Field(ge=0, strict=True)
     samples: list[JointValues] = Field(min_length=1)
 
 
@@ -166,8 +168,8 @@ class RecordingPublic(BaseModel):
 class ObservationCreate(BaseModel):
     cx: ImageFraction
     cy: ImageFraction
-    head_pitch: float
-    head_yaw: float
+    head_pitch: Angle
+    head_yaw: Angle
 
 
 class ObservationPublic(BaseModel):
@@ -306,8 +308,8 @@ class BenchMapPublic(BaseModel):
 class PredictRequest(BaseModel):
     cx: ImageFraction
     cy: ImageFraction
-    head_pitch: float
-    head_yaw: float
+    head_pitch: Angle
+    head_yaw: Angle
     left_joints: JointValues
     right_joints: JointValues
 

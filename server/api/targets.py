@@ -160,7 +160,11 @@ def _observation_of(session, target_id: int, observation_id: int) -> Observation
     return observation
 
 
-@router.get("/{target_id}/observations/{observation_id}/image")
+@router.get(
+    "/{target_id}/observations/{observation_id}/image",
+    response_class=FileResponse,
+    responses={200: {"content": {"image/png": {}, "image/jpeg": {}}, "description": "the picture as taken"}},
+)
 def observation_image(target_id: int, observation_id: int, session: SessionDep, artifacts: ArtifactsDep):
     observation = _observation_of(session, target_id, observation_id)
     if not observation.image:

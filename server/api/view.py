@@ -11,6 +11,7 @@ from pydantic import BaseModel, Field
 from server.api.deps import ERRORS, ArtifactsDep, ErrorPublic, SessionDep
 from server.api.schemas import PredictRequest
 from server.domain.predict import predict
+from server.robot import workbench as wb
 from server.view import actions
 from server.view.view import Shown, TeachView, Track
 
@@ -73,9 +74,14 @@ def bench_map(body: BenchMapRequest, request: Request, session: SessionDep, arti
     return {"message": actions.show_bench_map(_view(request), session, artifacts, body.arm)}
 
 
+HALF_CUBE = wb.CUBE_SIZE / 2
+
+
 class CubeRequest(BaseModel):
-    x: float = Field(allow_inf_nan=False)
-    y: float = Field(allow_inf_nan=False)
+    """The cube's centre on the bench (torso frame, m): the whole cube on the bench top."""
+
+    x: float = Field(ge=wb.BENCH_X_RANGE[0] + HALF_CUBE, le=wb.BENCH_X_RANGE[1] - HALF_CUBE, allow_inf_nan=False)
+    y: float = Field(ge=wb.BENCH_Y_RANGE[0] + HALF_CUBE, le=wb.BENCH_Y_RANGE[1] - HALF_CUBE, allow_inf_nan=False)
 
 
 @router.post("/cube")

@@ -1,28 +1,21 @@
-"""Property-based fuzzing from the OpenAPI schema: no request makes the server fail (5xx), and every
-answer is one the schema declares (status code, content type, headers, body)."""
+"""Property-based fuzzing from the OpenAPI schema: no request makes the server fail (5xx), every
+answer is one the schema declares (status code, content type, headers, body), and what the schema
+rules out is refused."""
 
 import schemathesis
 from hypothesis import HealthCheck, given, settings
 from schemathesis import GenerationMode
-from schemathesis.checks import not_a_server_error
-from schemathesis.specs.openapi.checks import (
-    content_type_conformance,
-    response_headers_conformance,
-    response_schema_conformance,
-    status_code_conformance,
-)
+from schemathesis.checks import CHECKS as ALL_CHECKS
 
 from server.live import free_port
 from tests.api.conftest import make_client
 
 SKIP = {("GET", "/api/jobs/{job_id}/events")}  # a stream that stays open while its job runs
-CHECKS = [
-    not_a_server_error,
-    status_code_conformance,
-    content_type_conformance,
-    response_headers_conformance,
-    response_schema_conformance,
-]
+# Every check schemathesis has but one: "a request the schema allows is accepted" cannot hold for
+# rules the OpenAPI document has no words for (a joint's limits depend on the arm named beside it,
+# an image must decode, a template's demos must exist, a job's params depend on its kind); each of
+# those is a 4xx naming the rule, which the other checks hold to the schema.
+CHECKS = [check for check in ALL_CHECKS.get_all() if check.__name__ != "positive_data_acceptance"]
 
 
 def test_no_request_makes_the_server_fail_or_answer_off_schema(tmp_path):
