@@ -361,9 +361,11 @@ def export_command(
     data_dir: ServerDataOption = Path("data"),
     arm: Annotated[str | None, typer.Option(help="Only this arm's demos.")] = None,
     status: Annotated[str | None, typer.Option(help="Only demos with this status.")] = None,
+    task: Annotated[str | None, typer.Option(help="Only demos of this task.")] = None,
+    source: Annotated[str | None, typer.Option(help="Only demos from this source: sim, robot or upload.")] = None,
     tag: Annotated[str | None, typer.Option(help="Only demos with this tag.")] = None,
 ) -> None:
-    """Demos from the server's database as one file in the field's formats."""
+    """Demos from the server's database as one file in the field's formats (the Demos page's filters)."""
     from server.domain.demos import export_demos
     from server.exchange.files import EXPORT_FORMATS
     from server.fileio import atomic_write
@@ -373,7 +375,8 @@ def export_command(
     sessions, artifacts = _server(data_dir)
     with sessions() as session:
         try:
-            data = export_demos(session, format, None, artifacts, arm=arm, status=status, tag=tag)
+            filters = {"arm": arm, "status": status, "task": task, "source": source, "tag": tag}
+            data = export_demos(session, format, None, artifacts, **filters)
         except FormatError as error:
             raise typer.BadParameter(str(error)) from error
     atomic_write(out, data)

@@ -26,6 +26,7 @@ from server.domain.demos import (
     bulk_update,
     downsampled,
     edit_labels,
+    filtered,
     import_demo_files,
     label_etag,
     new_demo,
@@ -117,13 +118,7 @@ def list_demos(
     key = sort.removeprefix("-")
     # Only the listed columns are read: the sample blobs stay in the database.
     columns = [getattr(Demo, name) for name in DemoPublic.model_fields]
-    query = select(*columns)
-    for column, value in ((Demo.arm, arm), (Demo.status, status), (Demo.task, task), (Demo.source, source)):
-        if value is not None:
-            query = query.where(column == value)
-    if tag:  # tags are a JSON list: filter in Python, portable across databases
-        tagged = session.execute(query.with_only_columns(Demo.id, Demo.tags)).all()
-        query = query.where(Demo.id.in_([demo_id for demo_id, tags in tagged if tag in tags]))
+    query = filtered(session, select(*columns), arm=arm, status=status, task=task, source=source, tag=tag)
     order = SORTABLE[key].desc() if sort.startswith("-") else SORTABLE[key].asc()
     count = session.scalar(select(func.count()).select_from(query.subquery())) or 0
     page = session.execute(query.order_by(order, Demo.id).offset(offset).limit(limit)).mappings().all()

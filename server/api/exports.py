@@ -17,11 +17,12 @@ router = APIRouter(prefix="/api/exports", tags=["exports"], responses=ERRORS)
 
 @router.post("", response_class=Response, responses={200: {"content": {t: {} for t in MEDIA_TYPES.values()}}})
 def create_export(body: ExportCreate, session: SessionDep, artifacts: ArtifactsDep) -> Response:
-    """The chosen demos (``ids``, or every demo matching ``arm``/``status``/``tag``) as one file: a
+    """The chosen demos (``ids``, or every demo matching ``arm``/``status``/``task``/``source``/``tag``) as one file: a
     zipped LeRobot v3.0 dataset (one arm, one rate; our labels in ``meta/teachbench.json``), a
     robomimic HDF5 file (one arm), an MCAP log (``/joint_states``, the targets and camera sightings),
     or a zip of one teachbench CSV/JSON/NPZ file per demo. Trimmed demos go out as their span."""
-    data = export_demos(session, body.format, body.ids, artifacts, arm=body.arm, status=body.status, tag=body.tag)
+    filters = body.model_dump(exclude={"format", "ids"})
+    data = export_demos(session, body.format, body.ids, artifacts, **filters)
     suffix = EXPORT_FORMATS[body.format]
     name = f"teachbench-{body.format}.{suffix}"
     return Response(

@@ -88,11 +88,17 @@ class DemosBulkResult(BaseModel):
 
 
 class ExportCreate(BaseModel):
+    """The demos with ``ids``, or every demo the Demos page's filters show (all of them, by name:
+    an unknown filter is refused rather than ignored)."""
+
+    model_config = ConfigDict(extra="forbid")
     format: Literal["lerobot", "robomimic", "mcap", "csv", "json", "npz"]
     ids: list[RowId] | None = Field(None, max_length=100_000)  # default: every demo matching the filters
     arm: ArmName | None = None
     status: DemoStatus | None = None
-    tag: str | None = Field(None, max_length=64)
+    task: Task | None = None
+    source: DemoSource | None = None
+    tag: Tag | None = None
 
 
 class SuspicionsPublic(BaseModel):

@@ -64,6 +64,20 @@ def import_demo_files(
     return rows
 
 
+def filtered(session: Session, query, **filters: str | None):
+    """``query`` (a select of demo columns) narrowed to the demos the Demos page's filters show:
+    arm, status, task and source equal, tag among the demo's tags; what the list shows, an export
+    takes."""
+    for key in ("arm", "status", "task", "source"):
+        if filters.get(key) is not None:
+            query = query.where(getattr(Demo, key) == filters[key])
+    tag = filters.get("tag")
+    if tag:  # tags are a JSON list: filter in Python, portable across databases
+        tagged = session.execute(query.with_only_columns(Demo.id, Demo.tags)).all()
+        query = query.where(Demo.id.in_([demo_id for demo_id, tags in tagged if tag in tags]))
+    return query
+
+
 def export_demos(
     session: Session,
     format: str,
@@ -71,17 +85,14 @@ def export_demos(
     artifacts: ArtifactStore | None = None,
     **filters: str | None,
 ) -> bytes:
-    """The demos with ``ids`` (or matching ``filters``: arm, status, tag) as one file in ``format``
+    """The demos with ``ids`` (or those ``filtered`` by ``filters``) as one file in ``format``
     (``server.exchange.files``), each with its labels and the target it grasps (in an MCAP log with
     the camera's images of the mark, from ``artifacts``); FormatError when there are none or they
     cannot go into one file of that format."""
     query = select(Demo).order_by(Demo.id)
     if ids is not None:
         query = query.where(Demo.id.in_(ids))
-    for key in ("arm", "status"):
-        if filters.get(key):
-            query = query.where(getattr(Demo, key) == filters[key])
-    demos = [d for d in session.scalars(query) if not filters.get("tag") or filters["tag"] in d.tags]
+    demos = list(session.scalars(filtered(session, query, **filters)))
     labelled = []
     for demo, target in zip(demos, grasped_targets(session, demos), strict=True):
         labels = {"demo_id": demo.id, "notes": demo.notes, **{k: getattr(demo, k) for k in LABELS}}

@@ -133,3 +133,19 @@ def test_an_mcap_export_carries_each_demos_target_and_the_cameras_pictures_of_th
         len(topics["/teachbench/observation"]) == len(target["observations"]) == len(topics["/camera/mouth/compressed"])
     )
     assert all(base64.b64decode(m["data"])[:4] == b"\x89PNG" for m in topics["/camera/mouth/compressed"])
+
+
+def test_an_export_takes_every_filter_the_list_has_and_refuses_an_unknown_one(client):
+    import io
+    import zipfile
+
+    from tests.api.factories import demo_body
+
+    client.post("/api/demos", json=demo_body(task="pour"))
+    client.post("/api/demos", json=demo_body(task="pour", source="sim"))
+    for filters, expected in (({"source": "upload"}, 1), ({"task": "pour"}, 2), ({"task": "pour", "source": "sim"}, 1)):
+        listed = client.get("/api/demos", params=filters).json()["count"]
+        exported = client.post("/api/exports", json={"format": "csv", **filters})
+        assert listed == expected and len(zipfile.ZipFile(io.BytesIO(exported.content)).namelist()) == expected
+    unknown = client.post("/api/exports", json={"format": "csv", "colour": "red"})
+    assert unknown.status_code == 422 and "colour" in str(unknown.json()["detail"])

@@ -155,3 +155,41 @@ def test_export_the_ticked_demos_as_a_lerobot_dataset_and_an_mcap_log(live_serve
     name, log = export_ticked(base, (1, 2), "mcap")  # for Foxglove
     assert name == "teachbench-mcap.mcap"
     assert [labels["demo_id"] for _, labels in read_demo_file("log.mcap", log)] == [1, 2]
+
+
+def test_shortcuts_fire_only_as_plain_keys_outside_controls_and_can_be_undone(live_server):
+    base, _ = live_server
+    with browser_page() as page:
+        writes = []
+        page.on("request", lambda r: r.method == "PATCH" and writes.append(r.url))
+        page.goto(f"{base}/#/demos")
+        page.locator('#demos tr[data-id="20"]').click()
+        expect(page.locator("#detail h2")).to_contain_text("Demo 20 ")
+        page.keyboard.press("Control+a")
+        page.keyboard.press("Meta+r")
+        page.focus("#show3d")
+        page.keyboard.press("a")  # meant for the button, not a label
+        page.locator('#demos tr[data-id="20"]').focus()
+        page.keyboard.press("j")  # a plain key on the list: its request is issued after any earlier one
+        expect(page.locator("#detail h2")).to_contain_text("Demo 21 ")
+        assert writes == [] and httpx.get(f"{base}/api/demos/20").json()["status"] == "new"
+
+        page.keyboard.press("a")
+        expect(page.locator("#toast")).to_contain_text("demo 21 accepted")
+        assert httpx.get(f"{base}/api/demos/21").json()["status"] == "accepted"
+        page.click("#toast button")  # Undo
+        expect(page.locator("#toast")).to_contain_text("demo 21 back to new")
+        assert httpx.get(f"{base}/api/demos/21").json()["status"] == "new"
+
+
+def test_reviewing_a_filtered_list_shows_every_demo_in_turn(live_server):
+    base, _ = live_server
+    queue = [d["id"] for d in httpx.get(f"{base}/api/demos", params={"arm": "right", "status": "new"}).json()["data"]]
+    with browser_page() as page:
+        page.goto(f"{base}/#/demos?arm=right&status=new")
+        expect(page.locator("#detail h2")).to_contain_text(f"Demo {queue[0]} ")
+        for reviewed, following in zip(queue[:4], queue[1:5], strict=True):
+            page.keyboard.press("a")
+            expect(page.locator("#detail h2")).to_contain_text(f"Demo {following} ")  # not one further
+            assert httpx.get(f"{base}/api/demos/{reviewed}").json()["status"] == "accepted"
+    assert httpx.get(f"{base}/api/demos/{queue[4]}").json()["status"] == "new"

@@ -59,13 +59,19 @@ function escape(value) {
   return String(value ?? "").replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
 }
 
-export function toast(message, kind = "ok") {
+// `action`: {label, run} for a button in the toast (e.g. Undo); the toast then stays a little longer.
+export function toast(message, kind = "ok", action = null) {
   const box = $("#toast");
   box.textContent = message;
   box.className = kind;
+  if (action) {
+    const button = Object.assign(document.createElement("button"), { type: "button", textContent: action.label });
+    button.onclick = () => { box.hidden = true; action.run(); };
+    box.append(" ", button);
+  }
   box.hidden = false;
   clearTimeout(toast.timer);
-  toast.timer = setTimeout(() => (box.hidden = true), kind === "error" ? 8000 : 3000);
+  toast.timer = setTimeout(() => (box.hidden = true), kind === "error" || action ? 8000 : 3000);
 }
 
 export function showError(where, error) {

@@ -247,7 +247,7 @@ const SUFFIXES = { robomimic: "hdf5", mcap: "mcap" }; // the others come as a zi
 
 async function exportDemos() {
   const format = $("#export-format").value;
-  const body = state.selected.size ? { format, ids: [...state.selected.keys()] } : { format, ...Object.fromEntries(Object.entries(state.filters).filter(([k, v]) => v && k !== "task" && k !== "source")) };
+  const body = state.selected.size ? { format, ids: [...state.selected.keys()] } : { format, ...Object.fromEntries(Object.entries(state.filters).filter(([, v]) => v)) };
   try {
     const file = await api("/api/exports", { method: "POST", body, blob: true });
     const link = Object.assign(document.createElement("a"), { href: URL.createObjectURL(file), download: `teachbench-${format}.${SUFFIXES[format] ?? "zip"}` });
@@ -284,21 +284,41 @@ async function proposeSegments() {
 }
 
 async function label(status) {
-  if (!state.current) return;
+  const demo = state.current;
+  if (!demo) return;
+  const was = demo.status;
+  const before = state.rows.map((d) => d.id);
   try {
-    await api(`/api/demos/${state.current.id}`, { method: "PATCH", body: { status }, ifMatch: state.current.etag });
-    toast(`demo ${state.current.id} ${status}`);
-    const index = state.rows.findIndex((d) => d.id === state.current.id);
+    const changed = await api(`/api/demos/${demo.id}`, { method: "PATCH", body: { status }, ifMatch: demo.etag });
+    toast(`demo ${demo.id} ${status}`, "ok", { label: "Undo", run: () => undo(demo.id, was, changed.etag) });
     await load();
-    const next = state.rows[Math.min(index + 1, state.rows.length - 1)];
-    if (next) select(next.id);
+    // The next demo is the one after this in the list as it was: with a status filter, the demo
+    // just labelled (and only it) has left, and the one that took its row is the next to review.
+    const now = new Set(state.rows.map((d) => d.id));
+    const next = before.slice(before.indexOf(demo.id) + 1).find((id) => now.has(id));
+    if (next !== undefined) select(next);
+    else if (!now.has(demo.id) && state.rows.length) select(state.rows[state.rows.length - 1].id);
   } catch (error) {
     toast(error.message, "error");
   }
 }
 
+async function undo(id, status, etag) {
+  try {
+    await api(`/api/demos/${id}`, { method: "PATCH", body: { status }, ifMatch: etag });
+    toast(`demo ${id} back to ${status}`);
+    await load();
+    await select(id);
+  } catch (error) {
+    toast(`not undone: ${error.message}`, "error");
+  }
+}
+
 function keys(e) {
-  if (["INPUT", "TEXTAREA", "SELECT"].includes(e.target.tagName) || !location.hash.startsWith("#/demos")) return;
+  // Plain keys only, and not while a control has the focus: Ctrl+A selects, Ctrl+R reloads, and a
+  // key pressed on a button is meant for that button.
+  if (e.ctrlKey || e.metaKey || e.altKey || e.repeat || !location.hash.startsWith("#/demos")) return;
+  if (["INPUT", "TEXTAREA", "SELECT", "BUTTON", "A"].includes(e.target.tagName) || e.target.isContentEditable) return;
   const index = state.rows.findIndex((d) => d.id === state.current?.id);
   if (e.key === "j" && index < state.rows.length - 1) select(state.rows[index + 1].id);
   else if (e.key === "j" && state.offset + PAGE < state.count) { // the last row: on to the next page
