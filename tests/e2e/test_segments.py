@@ -46,3 +46,28 @@ def test_label_three_demos_propose_and_accept_one(live_server):
     assert [s["name"] for s in demo["segments"]] == ["approach", "grasp"] and demo["proposed_segments"] == []
     labelled = httpx.get(f"{base}/api/demos/1").json()["segments"]
     assert [s["name"] for s in labelled] == ["approach", "grasp"]
+
+
+def test_an_edited_proposal_is_saved_as_edited_and_the_proposal_settled(live_server):
+    base, _ = live_server
+    for demo_id in (1, 2, 3):
+        duration = httpx.get(f"{base}/api/demos/{demo_id}").json()["duration_s"]
+        segments = [
+            {"name": "approach", "start_s": 0.1 * duration, "end_s": 0.6 * duration},
+            {"name": "grasp", "start_s": 0.62 * duration, "end_s": 0.9 * duration},
+        ]
+        httpx.patch(f"{base}/api/demos/{demo_id}", json={"segments": segments}).raise_for_status()
+    httpx.post(f"{base}/api/demos/segment-proposals", json={"demo_ids": [5]}).raise_for_status()
+    with browser_page() as page:
+        page.goto(f"{base}/#/demos?demo=5")
+        expect(page.locator("#proposal-list")).to_contain_text("grasp")
+        page.click("#proposal-edit")
+        page.locator("#joints-plot rect.span").last.dispatch_event("click")  # remove the last span
+        expect(page.locator("#seg-list")).not_to_contain_text("grasp")
+        page.click("#labels button[type=submit]")
+        expect(page.locator("#save-msg")).to_have_text("saved")
+        page.reload()
+        expect(page.locator("#seg-list")).to_contain_text("approach")
+        expect(page.locator(".proposal")).to_have_count(0)  # nothing left to Accept over the edit
+    demo = httpx.get(f"{base}/api/demos/5").json()
+    assert [s["name"] for s in demo["segments"]] == ["approach"] and demo["proposed_segments"] == []

@@ -206,10 +206,12 @@ function drawDetail(demo) {
   listSegments();
   linePlot($("#speed-plot"), { x: t, series: [{ label: "joint speed (rad/s)", values: speed, colour: "#555" }], height: 110, xLabel: "time (s)" });
   form.addEventListener("input", () => (state.dirty = true));
+  let proposalTaken = false; // "Edit" took the proposal into the editor: saving settles it
   form.onsubmit = async (e) => {
     e.preventDefault();
     const body = { status: form.status.value, arm: form.arm.value, task: form.task.value, notes: form.notes.value,
       tags: form.tags.value.split(",").map((s) => s.trim()).filter(Boolean), segments,
+      ...(proposalTaken ? { proposed_segments: [] } : {}),
       trim: form.trim_start.value !== "" && form.trim_end.value !== "" ? [Number(form.trim_start.value), Number(form.trim_end.value)] : [] };
     try {
       await api(`/api/demos/${demo.id}`, { method: "PATCH", body, ifMatch: demo.etag });
@@ -234,6 +236,7 @@ function drawDetail(demo) {
       listSegments(segments);
       $(".proposal").hidden = true;
       demo.proposed_segments = [];
+      proposalTaken = true;
     };
   }
   $("#show3d").onclick = () => showIn3d({ what: "demo", id: demo.id }).catch((error) => toast(error.message, "error"));
