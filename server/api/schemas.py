@@ -187,6 +187,9 @@ class ObservationPublic(BaseModel):
     head_yaw: float
     detected: bool
     image: str | None
+    # mm on the bench from where the target's other sightings see the mark, and why that is odd
+    offset_mm: float | None = None
+    warning: str | None = None
 
 
 class TargetCreate(BaseModel):

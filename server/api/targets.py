@@ -21,6 +21,7 @@ from server.api.schemas import (
 )
 from server.domain.demos import demos_of_target
 from server.domain.errors import get_or_raise
+from server.domain.targets import sighting_offsets_mm, sighting_warning
 from server.formats import FormatError, validate_joint_array, validate_observation
 from server.robot.kinematics import arm_fk, arm_joint_names
 from storage.models import Observation, Target
@@ -38,8 +39,16 @@ def target_public(target: Target) -> TargetPublic:
         grasp_point=arm_fk(target.arm, joints[None])[0][0].round(4).tolist(),  # type: ignore[arg-type]
         cube_xy=target.meta.get("cube_xy"),
         notes=target.notes,
-        observations=[ObservationPublic.model_validate(o) for o in target.observations],
+        observations=observations_public(target.observations),
     )
+
+
+def observations_public(observations: list[Observation]) -> list[ObservationPublic]:
+    offsets = sighting_offsets_mm(observations)
+    return [
+        ObservationPublic.model_validate(o).model_copy(update={"offset_mm": off, "warning": sighting_warning(off)})
+        for o, off in zip(observations, offsets, strict=True)
+    ]
 
 
 def new_observation(values: dict, where: str, **extra) -> Observation:
@@ -140,7 +149,7 @@ def add_observation(
         observation.image_sha256 = artifacts.write(observation.image, data)
     target.observations.append(observation)
     session.commit()
-    return ObservationPublic.model_validate(observation)
+    return observations_public(target.observations)[-1]  # with how it agrees with the others
 
 
 @router.delete("/{target_id}/observations/{observation_id}", status_code=204)

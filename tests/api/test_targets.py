@@ -1,6 +1,7 @@
 import numpy as np
 
 from server.robot.kinematics import arm_fk, rest_posture
+from tests.api.conftest import make_client
 
 
 def test_targets_with_numeric_and_image_observations(client):
@@ -66,3 +67,17 @@ def test_the_demos_of_a_grasp_are_those_ending_nearest_its_posture(tmp_path):
             final = np.array(client.get(f"/api/demos/{demo['id']}").json()["samples"][-1])
             assert np.argmin(np.linalg.norm(joints - final, axis=1)) == 0
         assert client.get("/api/targets/99999/demos").status_code == 404
+
+
+def test_a_sighting_that_disagrees_with_the_targets_others_is_flagged(tmp_path):
+    """A photo taken after the cube moved 5 cm sees the mark elsewhere on the bench: kept (it may be
+    right), but flagged with how far off it is; the target's own sightings agree to a millimetre."""
+    with make_client(tmp_path, workers=0, example=True) as client:
+        target = client.get("/api/targets").json()["data"][7]
+        assert all(o["offset_mm"] < 1 and o["warning"] is None for o in target["observations"])
+        seen = target["observations"][0]
+        moved = {**{k: seen[k] for k in ("head_pitch", "head_yaw")}, "cx": seen["cx"] + 0.05, "cy": seen["cy"] - 0.1}
+        added = client.post(f"/api/targets/{target['id']}/observations", data=moved).json()
+        assert added["offset_mm"] > 20 and "other sightings" in added["warning"]
+        again = client.get(f"/api/targets/{target['id']}").json()["observations"]
+        assert [o["warning"] is not None for o in again] == [False] * 5 + [True]  # the median is not fooled

@@ -193,3 +193,21 @@ def test_reviewing_a_filtered_list_shows_every_demo_in_turn(live_server):
             expect(page.locator("#detail h2")).to_contain_text(f"Demo {following} ")  # not one further
             assert httpx.get(f"{base}/api/demos/{reviewed}").json()["status"] == "accepted"
     assert httpx.get(f"{base}/api/demos/{queue[4]}").json()["status"] == "new"
+
+
+def test_observations_and_targets_are_deleted_from_the_page_saying_what_depends_on_them(live_server):
+    base, _ = live_server
+    target = httpx.get(f"{base}/api/targets").json()["data"][0]
+    with browser_page() as page:
+        page.goto(f"{base}/#/targets")
+        article = page.locator("article.target", has=page.locator(f'button.delete-target[data-id="{target["id"]}"]'))
+        expect(article.locator("figure.obs")).to_have_count(5)
+        page.once("dialog", lambda dialog: dialog.accept())
+        with page.expect_event("dialog") as asked:
+            article.locator("button.delete-obs").first.click()
+        expect(article.locator("figure.obs")).to_have_count(4)
+        page.once("dialog", lambda dialog: dialog.dismiss())
+        with page.expect_event("dialog") as asked:
+            article.locator("button.delete-target").click()
+        assert "4 demos end at this grasp" in asked.value.message  # said before anything goes
+    assert len(httpx.get(f"{base}/api/targets/{target['id']}").json()["observations"]) == 4  # kept: dismissed

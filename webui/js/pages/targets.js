@@ -21,7 +21,9 @@ async function load() {
     }
     list.innerHTML = page.data.map(card).join("");
     $$("form.add-obs", list).forEach((form) => (form.onsubmit = (e) => addObservation(e, form)));
-    $$("button.grasp-demos", list).forEach((b) => (b.onclick = () => showGraspDemos(page.data.find((t) => t.id === Number(b.dataset.id)), b.nextElementSibling)));
+    $$("button.grasp-demos", list).forEach((b) => (b.onclick = () => showGraspDemos(page.data.find((t) => t.id === Number(b.dataset.id)), $(".grasp-panel", b.closest("article")))));
+    $$("button.delete-obs", list).forEach((b) => (b.onclick = () => deleteObservation(Number(b.dataset.target), Number(b.dataset.id))));
+    $$("button.delete-target", list).forEach((b) => (b.onclick = () => deleteTarget(Number(b.dataset.id))));
   } catch (error) {
     list.innerHTML = html`<p class="error">${error.message}</p>`;
   }
@@ -31,7 +33,9 @@ function card(t) {
   const observations = t.observations.map((o) => {
     const mark = html`<i class="mark" style="left:${(o.cx * 100).toFixed(1)}%;top:${(o.cy * 100).toFixed(1)}%"></i>`;
     const image = o.image ? html`<img src="/api/targets/${t.id}/observations/${o.id}/image" alt="observation ${o.id}">` : `<div class="noimg">no image</div>`;
-    return html`<figure class="obs"><div class="thumb">${raw(image)}${raw(mark)}</div><figcaption>Cx ${o.cx.toFixed(3)} Cy ${o.cy.toFixed(3)}<br>Hp ${o.head_pitch.toFixed(2)} Hy ${o.head_yaw.toFixed(2)} ${o.detected ? "· detected" : ""}</figcaption></figure>`;
+    const odd = o.warning ? html` <span class="badge warn" title="${o.warning}">⚠ ${o.offset_mm.toFixed(0)} mm off</span>` : "";
+    return html`<figure class="obs"><div class="thumb">${raw(image)}${raw(mark)}</div><figcaption>Cx ${o.cx.toFixed(3)} Cy ${o.cy.toFixed(3)}<br>Hp ${o.head_pitch.toFixed(2)} Hy ${o.head_yaw.toFixed(2)} ${o.detected ? "· detected" : ""}${raw(odd)}
+      <button type="button" class="delete-obs" data-target="${t.id}" data-id="${o.id}" aria-label="delete observation ${o.id}">delete</button></figcaption></figure>`;
   });
   const mm = (v) => (1000 * v).toFixed(0);
   const where = t.cube_xy ? ` · cube at x ${mm(t.cube_xy[0])}, y ${mm(t.cube_xy[1])} mm` : "";
@@ -40,7 +44,7 @@ function card(t) {
       <tr><td>rad</td>${raw(t.joints.map((v) => html`<td class="mono">${v.toFixed(3)}</td>`).join(""))}</tr></table>
     ${raw(t.notes ? html`<p>${t.notes}</p>` : "")}
     <div class="obs-row">${raw(observations.join(""))}</div>
-    <button class="grasp-demos" data-id="${t.id}">All demos of this grasp</button><div class="grasp-panel"></div>
+    <button class="grasp-demos" data-id="${t.id}">All demos of this grasp</button> <button class="delete-target" data-id="${t.id}">Delete target</button><div class="grasp-panel"></div>
     <form class="add-obs" data-id="${t.id}"><label>Add an observation from a photo <input type="file" name="image" accept="image/png,image/jpeg" required></label>
       <label>head pitch (rad, when the photo was taken) <input name="head_pitch" type="number" step="0.001" required></label>
       <label>head yaw (rad) <input name="head_yaw" type="number" step="0.001" required></label>
@@ -50,8 +54,8 @@ function card(t) {
 async function addObservation(e, form) {
   e.preventDefault();
   try {
-    await api(`/api/targets/${form.dataset.id}/observations`, { method: "POST", form: new FormData(form) });
-    toast("observation added");
+    const added = await api(`/api/targets/${form.dataset.id}/observations`, { method: "POST", form: new FormData(form) });
+    toast(added.warning ? `observation added, but ${added.warning}` : "observation added", added.warning ? "error" : "ok");
     await load();
   } catch (error) {
     $(".msg", form).textContent = error.message;
@@ -59,6 +63,31 @@ async function addObservation(e, form) {
   }
 }
 
+async function deleteObservation(targetId, id) {
+  if (!confirm(`Delete observation ${id} of target ${targetId}? Models trained on it keep their copy; new ones will not see it.`)) return;
+  try {
+    await api(`/api/targets/${targetId}/observations/${id}`, { method: "DELETE" });
+    toast(`observation ${id} deleted`);
+    await load();
+  } catch (error) {
+    toast(error.message, "error");
+  }
+}
+
+// What depends on a target is shown before it goes: the demos that end at its grasp would be
+// counted as another target's (or none), which moves templates and odd-demo scores.
+async function deleteTarget(id) {
+  try {
+    const demos = (await api(`/api/targets/${id}/demos`)).count;
+    const depends = demos ? ` ${demos} demos end at this grasp: they would be counted as the nearest other target's.` : "";
+    if (!confirm(`Delete target ${id} and its observations?${depends}`)) return;
+    await api(`/api/targets/${id}`, { method: "DELETE" });
+    toast(`target ${id} deleted`);
+    await load();
+  } catch (error) {
+    toast(error.message, "error");
+  }
+}
 
 // Every demo of one grasp on one plot with their template and its spread; click a curve to open it.
 async function showGraspDemos(target, panel) {
