@@ -12,7 +12,15 @@ from sqlalchemy import func, select
 from server.api.deps import ERRORS, SessionDep
 from server.api.schemas import JobCreate, JobDetail, JobPublic, JobsPublic
 from server.domain.errors import get_or_raise
-from server.jobs.kinds import BOUNDS, DEFAULTS, PRESETS, choices_for, estimate_seconds, validate_params
+from server.jobs.kinds import (
+    BOUNDS,
+    DEFAULTS,
+    PRESETS,
+    check_against_data,
+    choices_for,
+    estimate_seconds,
+    validate_params,
+)
 from server.jobs.runner import TERMINAL
 from storage.models import Job
 
@@ -23,6 +31,7 @@ JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled", "in
 @router.post("", response_model=JobDetail, status_code=201)
 def submit_job(body: JobCreate, session: SessionDep) -> Job:
     params = validate_params(body.kind, body.params)
+    check_against_data(session, body.kind, params)
     job = Job(kind=body.kind, params=params, log=[f"queued {body.kind}"])
     session.add(job)
     session.commit()
@@ -30,10 +39,12 @@ def submit_job(body: JobCreate, session: SessionDep) -> Job:
 
 
 @router.post("/estimate")
-def estimate_job(body: JobCreate) -> dict:
+def estimate_job(body: JobCreate, session: SessionDep) -> dict:
     """How long the job would take on this kind of machine (seconds per stage and in total),
-    without starting it: for the UI to warn before a long one."""
-    return estimate_seconds(body.kind, validate_params(body.kind, body.params))
+    without starting it: for the UI to warn before a long one (and refuse what the data cannot give)."""
+    params = validate_params(body.kind, body.params)
+    check_against_data(session, body.kind, params)
+    return estimate_seconds(body.kind, params)
 
 
 @router.get("/kinds")

@@ -12,7 +12,7 @@ import shutil
 from typing import Any, Protocol
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from server.config import Settings
@@ -20,9 +20,16 @@ from server.fileio import atomic_write
 from server.formats import FormatError
 from server.jobs.study import Configuration, configurations, run_study
 from server.learning.checkpoint import save_generator, save_hand_selector
-from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES, ArmData, arm_data_from_records, training_set
+from server.learning.dataset import (
+    INPUT_MODES,
+    TRAINING_SOURCES,
+    ArmData,
+    arm_data_from_records,
+    target_folds,
+    training_set,
+)
 from server.learning.methods import METHODS
-from server.learning.pipeline import GeneratorJob, held_out_folds, train_arm_generator, train_selector
+from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
 from server.learning.report import write_report
 from server.learning.study import SELECTOR_FILE, evaluate_directory, method_table, results_by_method
 from server.learning.template import TEMPLATE_METHODS, average_template
@@ -244,6 +251,25 @@ def _arms(params: dict) -> tuple[str, ...]:
     return ARMS if params.get("arm", "both") == "both" else (params["arm"],)
 
 
+def check_against_data(session: Session, kind: str, params: dict) -> None:
+    """FormatError, when the job is submitted rather than minutes later in a worker, for what the
+    stored data cannot give: a held-out fold (a train job's ``fold``, a study's ``folds``) that the
+    arm's targets do not make."""
+    key = {"train": "fold", "study": "folds"}.get(kind)
+    if key is None or params.get("model") == "svm":
+        return
+    for arm in _arms(params):
+        query = select(func.count(Target.id)).where(Target.arm == arm, Target.observations.any())
+        targets = session.scalar(query) or 0
+        available = len(target_folds(targets, GeneratorJob.test_fraction, np.random.default_rng(0)))
+        if params[key] + (key == "fold") > available:
+            asked = f"fold {params[key]}" if key == "fold" else f"{params[key]} folds"
+            raise FormatError(
+                f"params.{key}: the {arm} arm's {targets} targets make {available} held-out folds "
+                f"(0–{available - 1}), not {asked}"
+            )
+
+
 class Workspace:
     """A job's artefact directory: kept when the job succeeds, removed otherwise. ``relative`` must
     already be recorded on the job's row, so a worker killed right after the directory appears
@@ -431,14 +457,8 @@ def run_study_job(session: Session, work: Workspace, params: dict, report: Repor
     on the Ray cluster at TEACHBENCH_RAY_ADDRESS or here one after another; the results table
     (means per arm and method) and every configuration's row in the result and ``results.json``."""
     arms = _arms(params)
+    check_against_data(session, "study", params)
     datas = {arm: arm_data_from_db(session, arm) for arm in arms}
-    first, _ = training_settings({**params, "model": params["kinds"][0], "fold": 0})
-    for arm, data in datas.items():
-        available = len(held_out_folds(data, first.test_fraction, first.seed))
-        if params["folds"] > available:
-            raise ValueError(
-                f"params.folds: the {arm} arm's data has {available} held-out folds, not {params['folds']}"
-            )
     todo = configurations(params["kinds"], arms, params["folds"], params["seeds"])
 
     def settings(c: Configuration) -> tuple[GeneratorJob, TrainConfig]:

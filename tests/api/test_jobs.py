@@ -247,3 +247,16 @@ def test_a_worker_killed_mid_job_leaves_it_interrupted_and_a_retry_succeeds(tmp_
             session.commit()
         assert wait_for(client, retry["id"])["status"] == "succeeded"
     assert integrity_ok(tmp_path)
+
+
+def test_a_fold_the_data_does_not_make_is_refused_at_submission(tmp_path):
+    """Not minutes later in a worker with a traceback (issue 24, item 10)."""
+    with make_client(tmp_path, workers=0, example=True) as client:
+        for path in ("/api/jobs", "/api/jobs/estimate"):
+            refused = client.post(path, json={"kind": "train", "params": {"arm": "left", "fold": 50}})
+            assert refused.status_code == 422
+            assert "params.fold: the left arm's 12 targets make 10 held-out folds (0–9), not fold 50" in refused.text
+        study = client.post("/api/jobs", json={"kind": "study", "params": {"folds": 11}})
+        assert study.status_code == 422 and "not 11 folds" in study.text
+        assert client.post("/api/jobs", json={"kind": "train", "params": {"fold": 9}}).status_code == 201
+        assert client.get("/api/jobs").json()["count"] == 1

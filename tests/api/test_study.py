@@ -26,10 +26,8 @@ def test_study_params_are_checked_and_a_cancel_stops_it(tmp_path):
     with make_client(tmp_path, workers=1, example=True) as client:
         bad = client.post("/api/jobs", json={"kind": "study", "params": {"kinds": ["gru", "transformer"]}})
         assert bad.status_code == 422 and "params.kinds" in bad.json()["detail"]
-        too_many = wait_for(
-            client, client.post("/api/jobs", json={"kind": "study", "params": {**SMALL, "folds": 60}}).json()["id"]
-        )
-        assert too_many["status"] == "failed" and "held-out folds, not 60" in too_many["message"]
+        too_many = client.post("/api/jobs", json={"kind": "study", "params": {**SMALL, "folds": 60}})
+        assert too_many.status_code == 422 and "held-out folds (0–9), not 60 folds" in too_many.json()["detail"]
         long = {**SMALL, "kinds": ["gru"], "epochs": 60, "patience": 60, "rows": 30_000, "seeds": 8}
         job = client.post("/api/jobs", json={"kind": "study", "params": long}).json()
         wait_running(client, job["id"])
