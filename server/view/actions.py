@@ -51,9 +51,9 @@ def save_recording(session: Session, arm: Arm, samples: np.ndarray, rate_hz: flo
     over = np.flatnonzero(speeds > speed_limits(arm) * 1.001)
     demo = save_samples_as_demo(session, arm, samples, rate_hz, "sim")
     if len(over):
-        joint = arm_joint_names(arm)[over[0]]
+        names, limits = arm_joint_names(arm), speed_limits(arm)
         demo.tags = [*demo.tags, "too-fast"]
-        demo.notes = f"{joint} reached {speeds[over[0]]:.2f} rad/s (limit {speed_limits(arm)[over[0]]:.2f})"
+        demo.notes = "; ".join(f"{names[j]} reached {speeds[j]:.2f} rad/s (limit {limits[j]:.2f})" for j in over)
         session.commit()
     return demo.id
 
@@ -271,10 +271,19 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
         except FormatError as error:
             say(str(error))
 
+    def refuse_teleport_while_recording(what: str) -> bool:
+        with view.lock:
+            recording = view.recording is not None
+        if recording:
+            say(f"{what} puts the arm there at once: not while recording (drag the hand instead, or stop first)")
+        return recording
+
     @gui_hand.on_click
     def _(event) -> None:
         if not access.may_write(event.client_id):
             access.refuse(event)
+            return
+        if refuse_teleport_while_recording("Hand to the cube"):
             return
         miss = hand_to_cube(view, gui_arm.value)
         place_gizmo()
@@ -304,6 +313,8 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
     def _(event) -> None:
         if not access.may_write(event.client_id):
             access.refuse(event)
+            return
+        if refuse_teleport_while_recording("Grasp (closed loop)"):
             return
         try:
             with sessions() as session:

@@ -229,17 +229,23 @@ class TeachView:
         with self.lock:
             dt = 0.0 if self._last_step is None else now - self._last_step
             self._last_step = now
-            self._approach_goals(dt)
             if self.shown is not None and self.playback.playing:
                 self._show_sample(self.playback.advance(dt))
                 self.gui_time.value = self.playback.time_s
                 if not self.playback.playing:  # the end, without Loop: untick Play
                     self.gui_play.value = False
             if self.recording is None:
+                # At most one record period of motion a step: after a stall the arm goes on at
+                # its safe speed rather than covering the gap at once.
+                self._approach_goals(min(dt, RECORD_PERIOD_S))
                 return
             if not self.recording or now - self._next_record > RECORD_PERIOD_S:
                 self._next_record = now  # first sample, or resynchronise after a stall (no burst)
-            if now >= self._next_record:
+            if now + 1e-9 >= self._next_record:  # the slack: a clock's float steps around 1/50
+                # While recording, the arm moves one record period per sample, so consecutive
+                # samples are never further apart than the safe joint speeds allow.
+                if self.recording:
+                    self._approach_goals(RECORD_PERIOD_S)
                 self.recording.append(self.arm_posture(self.record_arm))
                 self._next_record += RECORD_PERIOD_S
 
@@ -379,6 +385,13 @@ class TeachView:
             if abs(self.posture[name] - value) <= 0.5 * 10**-SLIDER_DECIMALS:  # our own rounded echo
                 return
             self.set_playing(False)  # the user took the robot over: the replay must not fight them
+            arm = next((a for a in ARMS if name in arm_joint_names(a)), None)
+            if self.recording is not None and arm is not None:
+                # While recording, a slider asks the arm to go there at a safe speed: no jump.
+                goal = self.arm_goal.get(arm, self.arm_posture(arm)).copy()
+                goal[arm_joint_names(arm).index(name)] = value
+                self.move_arm_towards(arm, goal)
+                return
             self.posture[name] = value
             if name in ("HeadPitch", "HeadYaw"):
                 self.head = (self.posture["HeadPitch"], self.posture["HeadYaw"])

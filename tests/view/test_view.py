@@ -228,8 +228,32 @@ def test_dragging_the_hand_records_a_smooth_motion_with_its_holds_trimmed(traine
 def test_a_jump_in_a_recording_is_kept_but_tagged_too_fast(trained):
     client, _ = trained
     samples = np.tile(np.array([1.5, 0.15, -1.2, -0.5, 0.0]), (100, 1))
-    samples[50:] += np.array([0.0, 0.0, 0.0, 0.4, 0.0])  # a slider dragged: 0.4 rad in one tick
+    samples[50:] += np.array([0.0, 0.3, 0.0, 0.4, 0.0])  # two joints jumped in one tick
     with client.app.state.sessions() as session:
         demo_id = save_recording(session, "left", samples, 50.0)
     demo = client.get(f"/api/demos/{demo_id}").json()
-    assert "too-fast" in demo["tags"] and "LElbowRoll" in demo["notes"]
+    assert "too-fast" in demo["tags"] and "LShoulderRoll" in demo["notes"] and "LElbowRoll" in demo["notes"]
+
+
+def test_a_stalled_clock_or_a_dragged_slider_never_makes_a_jump_in_a_recording(stepped_view):
+    from types import SimpleNamespace
+
+    from server.learning.safety import speed_limits
+
+    view = stepped_view
+    rest = view.arm_posture("left")
+    with view.lock:
+        view.record_arm, view.recording = "left", []
+    view.move_arm_towards("left", rest + np.array([-0.6, 0.3, 0.0, -0.4, 0.2]))
+    # 50 Hz, but the machine stalls for half a second twice; then a slider is dragged far.
+    ticks = [k / 50 for k in range(50)] + [1.5 + k / 50 for k in range(50)] + [3.0 + k / 50 for k in range(150)]
+    for now in ticks:
+        if now == 3.0:
+            view.gui_joints["LElbowYaw"]._impl.value = float(rest[2] + 1.0)
+            view._slider_moved("LElbowYaw", SimpleNamespace(client_id=None, client=None))
+        view.step(now + 0.001)
+    with view.lock:
+        samples, view.recording = np.array(view.recording), None
+    speeds = np.abs(np.diff(samples, axis=0)) * 50
+    assert np.all(speeds <= speed_limits("left") * (1 + 1e-9))
+    assert samples[-1][2] == pytest.approx(rest[2] + 1.0)  # the slider's value was reached, in steps
