@@ -107,6 +107,17 @@ def test_a_demo_is_trimmed_on_its_page_and_the_trim_can_be_removed(live_server):
         expect(page.locator("#joints-plot rect.band")).to_have_count(2)  # what the trim leaves out, shaded
         demo = httpx.get(f"{base}/api/demos/2").json()
         assert (demo["trim_start_s"], demo["trim_end_s"]) == (0.3, 1.5)
+
+        page.fill("#labels input[name=trim_end]", "")  # one bound alone: refused, the trim kept
+        page.click("#labels button[type=submit]")
+        expect(page.locator("#save-msg")).to_contain_text("give both the start and the end")
+        assert httpx.get(f"{base}/api/demos/2").json()["trim_end_s"] == 1.5
+        page.fill("#labels input[name=trim_end]", "1.5")
+
+        from tests.e2e.test_segments import drag_span
+
+        drag_span(page, "approach", 0.02, 0.5)  # starting in the shaded, trimmed-off part
+        expect(page.locator("#seg-list")).to_contain_text("approach")
         page.click("#trim-reset")
         page.click("#labels button[type=submit]")
         expect(page.locator("#save-msg")).to_have_text("saved")

@@ -9,6 +9,7 @@ from tests.e2e.browser import browser_page
 def drag_span(page, name: str, start: float, end: float) -> None:
     """Drag across the joint plot from ``start`` to ``end`` (fractions of its width)."""
     page.select_option("#seg-name", name)
+    page.locator("#joints-plot svg").scroll_into_view_if_needed()  # the mouse acts on what is in view
     box = page.locator("#joints-plot svg").bounding_box()
     y = box["y"] + box["height"] / 2
     left, width = box["x"] + 48 * box["width"] / 640, box["width"] * (1 - 58 / 640)  # the plot's padding

@@ -87,7 +87,7 @@ export function segmentEditor(plot, segments, nameOf, onChange) {
   };
   let start = null;
   plot.svg.addEventListener("pointerdown", (e) => {
-    if (e.target.tagName === "rect") return;
+    if (e.target.classList.contains("span")) return; // a span's own click removes it; a shaded band is plot
     // No text selection or native drag may start: either would cancel the pointer events.
     e.preventDefault();
     plot.svg.setPointerCapture(e.pointerId);

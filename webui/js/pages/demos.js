@@ -209,6 +209,11 @@ function drawDetail(demo) {
   let proposalTaken = false; // "Edit" took the proposal into the editor: saving settles it
   form.onsubmit = async (e) => {
     e.preventDefault();
+    if ((form.trim_start.value === "") !== (form.trim_end.value === "")) {
+      // One bound alone is neither a trim nor "no trim": saving must not quietly remove the one there is.
+      showError($("#save-msg"), new Error("trim: give both the start and the end, or press “Remove the trim”"));
+      return;
+    }
     const body = { status: form.status.value, arm: form.arm.value, task: form.task.value, notes: form.notes.value,
       tags: form.tags.value.split(",").map((s) => s.trim()).filter(Boolean), segments,
       ...(proposalTaken ? { proposed_segments: [] } : {}),
