@@ -222,3 +222,15 @@ def test_observations_and_targets_are_deleted_from_the_page_saying_what_depends_
             article.locator("button.delete-target").click()
         assert "4 demos end at this grasp" in asked.value.message  # said before anything goes
     assert len(httpx.get(f"{base}/api/targets/{target['id']}").json()["observations"]) == 4  # kept: dismissed
+
+
+def test_bulk_tags_typed_with_commas_are_several_tags(live_server):
+    base, _ = live_server
+    with browser_page() as page:
+        page.on("dialog", lambda dialog: dialog.accept())
+        page.goto(f"{base}/#/demos")
+        page.locator('#demos tr[data-id="4"] .pick').check()
+        page.fill("#bulk-tag", "wobbly, retake")
+        page.click("#bulk-tag-go")
+        expect(page.locator('#demos tr[data-id="4"] td').nth(TAGS)).to_have_text("wobbly, retake")
+    assert httpx.get(f"{base}/api/demos/4").json()["tags"] == ["wobbly", "retake"]

@@ -60,8 +60,10 @@ export async function render(root, _id, query = new URLSearchParams()) {
   $("#all").onchange = (e) => { for (const d of state.rows) e.target.checked ? state.selected.set(d.id, state.offset) : state.selected.delete(d.id); drawTable(); };
   $("#bulk-accept").onclick = () => bulk({ status: "accepted" });
   $("#bulk-reject").onclick = () => bulk({ status: "rejected" });
-  $("#bulk-tag-go").onclick = () => $("#bulk-tag").value && bulk({ addTag: $("#bulk-tag").value.trim() });
-  $("#bulk-untag-go").onclick = () => $("#bulk-tag").value && bulk({ removeTag: $("#bulk-tag").value.trim() });
+  // "x, y" is two tags, as in the label editor's tags field.
+  const typedTags = () => $("#bulk-tag").value.split(",").map((t) => t.trim()).filter(Boolean);
+  $("#bulk-tag-go").onclick = () => typedTags().length && bulk({ addTags: typedTags() });
+  $("#bulk-untag-go").onclick = () => typedTags().length && bulk({ removeTags: typedTags() });
   $("#bulk-clear").onclick = () => { state.selected.clear(); drawTable(); };
   $("#bulk-delete").onclick = () => bulkDelete();
   $("#propose").onclick = proposeSegments;
@@ -341,13 +343,14 @@ function keys(e) {
   else if (e.key === "r") label("rejected");
 }
 
-async function bulk({ status, addTag, removeTag }) {
+async function bulk({ status, addTags = [], removeTags = [] }) {
   const ids = [...state.selected.keys()];
-  const what = status ? `Mark ${ids.length} demos ${status}` : addTag ? `Add tag '${addTag}' to ${ids.length} demos` : `Remove tag '${removeTag}' from ${ids.length} demos`;
+  const quoted = (tags) => tags.map((t) => `'${t}'`).join(", ");
+  const what = status ? `Mark ${ids.length} demos ${status}` : addTags.length ? `Add ${quoted(addTags)} to ${ids.length} demos` : `Remove ${quoted(removeTags)} from ${ids.length} demos`;
   if (!confirm(`${what} (${selectionText()})?`)) return;
   try {
     // One request, all or nothing; tags are added or removed on the server, never replaced.
-    const body = { ids, ...(status ? { status } : {}), add_tags: addTag ? [addTag] : [], remove_tags: removeTag ? [removeTag] : [] };
+    const body = { ids, ...(status ? { status } : {}), add_tags: addTags, remove_tags: removeTags };
     const done = await api("/api/demos/bulk", { method: "POST", body });
     toast(`${done.updated} demos updated`);
     state.selected.clear();
@@ -381,7 +384,7 @@ function setUpImport() {
       toast(`imported ${result.count} demos`);
       await load();
     } catch (error) {
-      if (!allowDuplicates && error.message.includes("already imported") && confirm(`${error.message}. Import anyway?`)) return send(files, true);
+      if (!allowDuplicates && error.message.includes("already imported") && confirm(`${error.message.split(";")[0]}. Import it anyway, keeping both?`)) return send(files, true);
       toast(`import refused, nothing was added: ${error.message}`, "error");
     }
   };
