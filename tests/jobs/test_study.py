@@ -36,15 +36,19 @@ def as_job(c: Configuration):
 def ray_instance():
     ray = pytest.importorskip("ray")
     temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short: Ray's socket paths have a length limit
-    ray.init(
-        num_cpus=2,
-        _temp_dir=temp,
-        include_dashboard=False,
-        log_to_driver=False,
-        runtime_env={"env_vars": {"PYTHONPATH": str(REPO)}},
-    )
-    yield ray
-    ray.shutdown()
+    with pytest.MonkeyPatch.context() as env:
+        # Ray runs its workers at nice 15: on a machine whose cores other work keeps busy they would
+        # get a few per cent of a core, and a test of seconds would take most of an hour.
+        env.setenv("RAY_worker_niceness", "0")
+        ray.init(
+            num_cpus=2,
+            _temp_dir=temp,
+            include_dashboard=False,
+            log_to_driver=False,
+            runtime_env={"env_vars": {"PYTHONPATH": str(REPO)}},
+        )
+        yield ray
+        ray.shutdown()
 
 
 def test_the_grid_is_every_combination_method_first():
