@@ -103,6 +103,9 @@ async function load() {
   const params = new URLSearchParams({ sort: state.sort, offset: state.offset, limit: PAGE });
   for (const [k, v] of Object.entries(state.filters)) if (v) params.set(k, v);
   const mine = (state.loads = (state.loads ?? 0) + 1);
+  // Paging waits for the list: until this answer, whether there is a next page is not known (a
+  // click on Next meanwhile would page the list as it was, or not at all).
+  $("#prev").disabled = $("#next").disabled = true;
   try {
     const page = await api(`/api/demos?${params}`);
     if (mine !== state.loads) return; // a newer filter or page was asked for meanwhile: it wins
@@ -112,6 +115,11 @@ async function load() {
     remember();
   } catch (error) {
     toast(error.message, "error");
+  } finally {
+    if (mine === state.loads && $("#next")) {
+      $("#prev").disabled = state.offset === 0;
+      $("#next").disabled = !(state.offset + PAGE < (state.count ?? 0));
+    }
   }
 }
 
