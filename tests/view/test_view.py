@@ -146,7 +146,7 @@ def test_the_bench_map_and_teach_here_next_in_the_view(trained):
     }
     assert client.app.state.view.cube_xy.tolist() == [first["x"], first["y"]]
     refused = client.post("/api/view/cube", json={"x": 2.0, "y": 0.0})
-    assert refused.status_code == 422 and "off the bench" in refused.json()["detail"]
+    assert refused.status_code == 422 and refused.json()["detail"][0]["loc"] == ["body", "x"]  # off the bench
     assert client.app.state.view.cube_xy.tolist() == [first["x"], first["y"]]  # unchanged
 
 
