@@ -78,6 +78,13 @@ class WriteAccess:
         self.wrong_guesses.append(now)
         return "wrong token"
 
+    def denies(self, event) -> bool:
+        """Whether the tab behind a GUI ``event`` may not make its change; if so, it is told why."""
+        if self.may_write(event.client_id):
+            return False
+        self.refuse(event)
+        return True
+
     def refuse(self, event) -> None:
         """Tell the tab whose change was not made why."""
         if event.client is not None and event.client_id not in self.refused:

@@ -231,8 +231,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
 
     @gizmo.on_update
     def _(event) -> None:
-        if not access.may_write(event.client_id):
-            access.refuse(event)
+        if access.denies(event):
             place_gizmo()
             return
         arm = gui_arm.value
@@ -252,8 +251,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
             recording_now = view.recording is not None
         if gui_record.value == recording_now:  # the control was put back: nothing to do
             return
-        if not access.may_write(event.client_id):
-            access.refuse(event)
+        if access.denies(event):
             gui_record.value = recording_now
             return
         with view.lock:
@@ -280,8 +278,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
 
     @gui_hand.on_click
     def _(event) -> None:
-        if not access.may_write(event.client_id):
-            access.refuse(event)
+        if access.denies(event):
             return
         if refuse_teleport_while_recording("Hand to the cube"):
             return
@@ -291,8 +288,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
 
     @gui_capture.on_click
     def _(event) -> None:
-        if not access.may_write(event.client_id):
-            access.refuse(event)
+        if access.denies(event):
             return
         try:
             with sessions() as session:
@@ -302,8 +298,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
 
     @gui_cube.on_click
     def _(event) -> None:
-        if not access.may_write(event.client_id):
-            access.refuse(event)
+        if access.denies(event):
             return
         x, y = off_grid_placements(1, rng)[0]
         move_cube(view, float(x), float(y))
@@ -311,8 +306,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
 
     @gui_grasp.on_click
     def _(event) -> None:
-        if not access.may_write(event.client_id):
-            access.refuse(event)
+        if access.denies(event):
             return
         if refuse_teleport_while_recording("Grasp (closed loop)"):
             return
@@ -348,8 +342,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
 
     @gui_cube_next.on_click
     def _(event) -> None:
-        if not access.may_write(event.client_id):
-            access.refuse(event)
+        if access.denies(event):
             return
         try:
             with sessions() as session:

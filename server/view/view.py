@@ -377,8 +377,7 @@ class TeachView:
 
     def _slider_moved(self, name: str, event) -> None:
         with self.lock:
-            if not self.access.may_write(event.client_id):  # a tab without the token: put it back
-                self.access.refuse(event)
+            if self.access.denies(event):  # a tab without the token: put it back
                 self.gui_joints[name].value = round(self.posture[name], SLIDER_DECIMALS)
                 return
             value = float(self.gui_joints[name].value)
