@@ -80,14 +80,32 @@ class Demo(ArrayColumns, Base):
     # The same motion imported twice is found by this (arm, rate and samples), not by file name.
     content_sha256: Mapped[str] = mapped_column(String(64), index=True, default="")
 
+    def _used_span(self) -> tuple[int, int]:
+        """The first and one-past-last sample index the trim keeps."""
+        if self.trim_start_s is None or self.trim_end_s is None:
+            return 0, self.sample_count
+        first = max(0, round(self.trim_start_s * self.rate_hz))
+        return first, min(self.sample_count, round(self.trim_end_s * self.rate_hz) + 1)
+
     @property
     def used(self) -> np.ndarray:
         """The samples ``(T',5)`` inside the trim (all of them when untrimmed)."""
-        samples = self.array
-        if self.trim_start_s is None or self.trim_end_s is None:
-            return samples
-        first = max(0, round(self.trim_start_s * self.rate_hz))
-        return samples[first : round(self.trim_end_s * self.rate_hz) + 1]
+        first, end = self._used_span()
+        return self.array[first:end]
+
+    @property
+    def used_segments(self) -> list[dict[str, Any]]:
+        """The segments on ``used``'s clock (its first sample at 0 s): a span partly trimmed off is
+        cut at the trim, one wholly trimmed off is left out."""
+        first, end = self._used_span()
+        offset, length = first / self.rate_hz, max(0, end - first - 1) / self.rate_hz
+        kept = []
+        for segment in self.segments:
+            start = min(max(segment["start_s"] - offset, 0.0), length)
+            stop = min(max(segment["end_s"] - offset, 0.0), length)
+            if stop > start:
+                kept.append({**segment, "start_s": round(start, 6), "end_s": round(stop, 6)})
+        return kept
 
     @ArrayColumns.array.setter  # type: ignore[attr-defined]
     def array(self, values: np.ndarray) -> None:

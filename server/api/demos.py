@@ -29,6 +29,7 @@ from server.domain.demos import (
     filtered,
     import_demo_files,
     label_etag,
+    motion_samples,
     new_demo,
     score_suspicions,
 )
@@ -130,13 +131,16 @@ def get_demo(
     demo_id: int,
     session: SessionDep,
     max_points: int | None = Query(None, ge=2, le=100_000, description="downsample evenly for plotting"),
+    span: Literal["all", "motion"] = Query(
+        "all", description="all samples, or the motion a template averages (inside the trim, holds left out)"
+    ),
 ) -> Response:
     """The demo with its samples; its ``ETag`` header names the labels' version, for ``If-Match``.
     Rendered here, in the route's worker thread: FastAPI would encode a returned model on the event
     loop, which a demo of 900,000 samples would hold for seconds."""
     demo = get_or_raise(session, Demo, demo_id)
     detail = DemoPublic.model_validate(demo).model_dump(mode="json")
-    detail["samples"] = downsampled(demo.array, max_points)
+    detail["samples"] = downsampled(demo.array if span == "all" else motion_samples(demo), max_points)
     body = orjson.dumps(detail, option=orjson.OPT_SERIALIZE_NUMPY)
     return Response(body, media_type="application/json", headers={"ETag": label_etag(demo)})
 

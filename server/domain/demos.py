@@ -16,6 +16,7 @@ from server.exchange.files import export_file, read_demo_file
 from server.formats import Demo as DemoFile
 from server.formats import FormatError, ImportBudget, validate_rate, validate_samples
 from server.learning.outliers import suspicions
+from server.learning.template import motion_span
 from server.robot.kinematics import ARMS
 from storage.artifacts import ArtifactStore
 from storage.db import lock_rows
@@ -96,6 +97,7 @@ def export_demos(
     labelled = []
     for demo, target in zip(demos, grasped_targets(session, demos), strict=True):
         labels = {"demo_id": demo.id, "notes": demo.notes, **{k: getattr(demo, k) for k in LABELS}}
+        labels["segments"] = demo.used_segments  # the samples go out trimmed: their segments with them
         if target is not None:
             labels["target"] = target_label(target, target.observations, artifacts if format == "mcap" else None)
         file = DemoFile(demo.arm, demo.rate_hz, demo.used, demo.task, demo.source, demo.notes, demo.meta)  # type: ignore[arg-type]
@@ -196,6 +198,13 @@ def edit_labels(session: Session, demo_id: int, changes: dict, if_match: str | N
         setattr(demo, key, value)
     session.commit()
     return demo
+
+
+def motion_samples(demo: Demo) -> np.ndarray:
+    """The samples ``(T'',5)`` a template averages: inside the trim, without the holds before and
+    after the motion; plotted beside a template, a demo shows this part on the same clock."""
+    first, last = motion_span(demo.used, demo.rate_hz)
+    return demo.used[first : last + 1]
 
 
 def downsampled(samples: np.ndarray, max_points: int | None) -> np.ndarray:

@@ -12,6 +12,7 @@ import numpy as np
 from sqlalchemy.orm import Session
 
 from server.domain import coverage
+from server.domain.demos import motion_samples
 from server.domain.errors import Conflict, get_or_raise
 from server.domain.recordings import save_samples_as_demo
 from server.formats import FormatError
@@ -150,8 +151,7 @@ def template_shown(session: Session, template_id: int) -> Shown:
     for i, demo_id in enumerate(template.demo_ids[:5]):
         demo = session.get(Demo, demo_id)
         if demo is not None:
-            first, last = motion_span(demo.used, demo.rate_hz)
-            resampled = resample(demo.used[first : last + 1], template.steps)
+            resampled = resample(motion_samples(demo), template.steps)
             tracks.append(Track(template.arm, resampled, f"demo {demo_id}", PALETTE[(i + 1) % len(PALETTE)]))  # type: ignore[arg-type]
     return Shown(f"template {template.id} ({template.method}) over its demos", rate, tracks)
 

@@ -193,3 +193,48 @@ def test_a_trim_keeps_the_samples_and_is_what_templates_use(client):
         assert refused.status_code == 422 and "trim" in str(refused.json()["detail"])
     undone = client.patch(f"/api/demos/{demo['id']}", json={"trim": []}).json()
     assert undone["trim_start_s"] is None and undone["trim_end_s"] is None
+
+
+def test_an_export_carries_the_trim_its_segments_on_the_trimmed_clock(client):
+    import io
+    import zipfile
+
+    import numpy as np
+
+    body = demo_body(samples=101)  # 2 s at 50 Hz
+    demo = client.post("/api/demos", json=body).json()
+    segments = [
+        {"name": "before", "start_s": 0.0, "end_s": 0.3},  # wholly trimmed off
+        {"name": "approach", "start_s": 0.3, "end_s": 1.2},  # cut at the trim's start
+        {"name": "grasp", "start_s": 1.2, "end_s": 1.6},
+    ]
+    client.patch(f"/api/demos/{demo['id']}", json={"trim": [0.5, 1.5], "segments": segments}).raise_for_status()
+    exported = client.post("/api/exports", json={"format": "json", "ids": [demo["id"]]})
+    (member,) = zipfile.ZipFile(io.BytesIO(exported.content)).namelist()
+    client.delete(f"/api/demos/{demo['id']}")
+    back = client.post("/api/demos/import", files=[("files", ("t.zip", exported.content, "application/zip"))]).json()
+    (imported,) = back["data"]
+    samples = np.array(client.get(f"/api/demos/{imported['id']}").json()["samples"])
+    np.testing.assert_allclose(samples, np.array(body["samples"])[25:76], atol=1e-6)  # 0.5 s to 1.5 s
+    assert [(s["name"], s["start_s"], s["end_s"]) for s in imported["segments"]] == [
+        ("approach", 0.0, 0.7),
+        ("grasp", 0.7, 1.0),
+    ]
+
+
+def test_a_demo_on_the_templates_clock_is_its_motion_inside_the_trim(client):
+    import numpy as np
+
+    from server.robot.kinematics import rest_posture
+
+    rest = rest_posture("left")
+    moving = np.linspace(rest, rest + np.array([-0.5, 0.3, 0.2, 0.1, 0.3]), 50)
+    samples = np.vstack([np.repeat(rest[None], 30, 0), moving, np.repeat(moving[-1][None], 30, 0)])  # holds at both ends
+    demo = client.post("/api/demos", json={"arm": "left", "rate_hz": 50, "samples": samples.tolist()}).json()
+    whole = client.get(f"/api/demos/{demo['id']}").json()["samples"]
+    motion = np.array(client.get(f"/api/demos/{demo['id']}", params={"span": "motion"}).json()["samples"])
+    template = client.post("/api/templates", json={"demo_ids": [demo["id"]]}).json()
+    assert len(whole) == 110 and 50 <= len(motion) < 80  # most of the 60 samples of holds left out
+    assert abs((len(motion) - 1) / 50 - template["duration_s"]) < 1e-9  # the span the template averages
+    np.testing.assert_allclose(motion[[0, -1]], np.array(template["samples"])[[0, -1]], atol=1e-6)
+    assert client.get(f"/api/demos/{demo['id']}", params={"span": "trimmed"}).status_code == 422

@@ -157,20 +157,29 @@ function drawBulk() {
   $("#bulk-count").textContent = selectionText();
 }
 
-async function select(id) {
-  if (state.current?.id !== id && !leave()) return;
-  state.selecting = id;
-  try {
-    const demo = await api(`/api/demos/${id}?max_points=${PLOT_POINTS}`);
-    if (state.selecting !== id) return; // a later click won: an answer that comes late must not undo it
-    state.current = demo;
-    state.dirty = false;
-    remember();
-    drawTable();
-    drawDetail(demo);
-  } catch (error) {
-    toast(error.message, "error");
-  }
+function select(id) {
+  // The same demo asked for again while it loads (the page's own first pick and a click on it) is one
+  // load and one drawing: a second drawing would replace the pane under the user's hand.
+  if (state.selecting?.id === id) return state.selecting.done;
+  if (state.current?.id !== id && !leave()) return Promise.resolve();
+  const selecting = { id };
+  state.selecting = selecting;
+  selecting.done = (async () => {
+    try {
+      const demo = await api(`/api/demos/${id}?max_points=${PLOT_POINTS}`);
+      if (state.selecting !== selecting) return; // a later click won: an answer that comes late must not undo it
+      state.current = demo;
+      state.dirty = false;
+      remember();
+      drawTable();
+      drawDetail(demo);
+    } catch (error) {
+      toast(error.message, "error");
+    } finally {
+      if (state.selecting === selecting) state.selecting = null;
+    }
+  })();
+  return selecting.done;
 }
 
 function drawDetail(demo) {

@@ -98,10 +98,10 @@ async function showGraspDemos(target, panel) {
       return;
     }
     const template = await api("/api/templates", { method: "POST", body: { demo_ids: demos.map((d) => d.id) } });
-    const full = await Promise.all(demos.map((d) => api(`/api/demos/${d.id}?max_points=400`)));
+    const full = await Promise.all(demos.map((d) => api(`/api/demos/${d.id}?max_points=400&span=motion`)));
     panel.innerHTML = html`<label>Joint <select class="joint">${raw(target.joint_names.map((n, j) => html`<option value="${j}">${n}</option>`).join(""))}</select></label>
       <button class="template3d">Show them in 3D</button><div class="grasp-plot"></div>
-      <p class="hint">${demos.length} demos (template ${template.id}); click a curve to open that demo.</p>`;
+      <p class="hint">${demos.length} demos (template ${template.id}), each drawn as the template takes it: inside its trim, the holds before and after the motion left out; click a curve to open that demo.</p>`;
     const draw = () => {
       const j = Number($(".joint", panel).value);
       const x = Array.from({ length: STEPS }, (_, i) => i / (STEPS - 1));
