@@ -498,7 +498,7 @@ def bridge(
             )
             return
         if capture:
-            typer.echo(f"target {link.capture_target(arm)['target']}")  # type: ignore[arg-type]
+            _capture(link, arm)
             return
         if touch:
             link.record_on_touch(typer.echo)
@@ -521,7 +521,7 @@ def bridge(
                         f"demo {stats.demo_id}: {stats.samples} samples, {stats.achieved_hz:.2f} Hz, {stats.gaps} gaps"
                     )
                 elif key == "t":
-                    typer.echo(f"target {link.capture_target(arm)['target']}")  # type: ignore[arg-type]
+                    _capture(link, arm)
                 elif key == "p":
                     plan = link.predict()
                     typer.echo(f"{plan['arm']} arm, {plan['duration_s']:.1f} s, safety {plan['safety']}")
@@ -536,6 +536,19 @@ def bridge(
                 typer.echo(f"refused: {error}", err=True)
     finally:
         link.close()
+
+
+def _capture(link, arm: str) -> None:
+    """One target record; where the arm already has one there, say so and make it only if asked."""
+    from server.robot.bridge import BridgeError
+
+    try:
+        captured = link.capture_target(arm)
+    except BridgeError as error:
+        if error.status != 409 or not typer.confirm(f"{error}\nmake a second target here anyway?"):
+            raise
+        captured = link.capture_target(arm, allow_duplicate=True)
+    typer.echo(f"target {captured['target']}")
 
 
 def _keys():

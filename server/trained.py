@@ -13,7 +13,7 @@ from server.learning.evaluate import ArmPolicy
 from server.learning.hand_selector import HandSelector
 from server.learning.pipeline import policy_from_meta
 from storage.artifacts import ArtifactStore
-from storage.models import Model
+from storage.models import Model, ServingChange
 
 
 class NoModel(LookupError):
@@ -30,20 +30,93 @@ def _selector(path: Path, sha256: str) -> HandSelector:
     return load_hand_selector(path)[0]
 
 
+SELECTOR_ROLE = "selector"  # the hand selector's role; an arm's generator's is the arm's name
+
+
+def role_of(arm: str | None) -> str:
+    return arm or SELECTOR_ROLE
+
+
+def _what(arm: str | None) -> str:
+    return f"{arm}-arm generator" if arm else "hand selector"
+
+
+def of_role(query, arm: str | None):
+    """``query`` over models narrowed to one role: an arm's generators, or (``None``) hand selectors."""
+    query = query.where(Model.arm == arm if arm else Model.arm.is_(None))
+    return query.where(Model.kind != "svm") if arm else query.where(Model.kind == "svm")
+
+
+NOT_REJECTED = Model.decision.is_(None) | (Model.decision != "rejected")
+
+
+def serving_change(session: Session, arm: str | None) -> ServingChange | None:
+    """The latest record of what serves for the role whose model is not rejected: why and since
+    when the serving model serves (None before any was recorded)."""
+    query = (
+        select(ServingChange)
+        .join(Model, Model.id == ServingChange.model_id)
+        .where(ServingChange.role == role_of(arm), NOT_REJECTED)
+        .order_by(ServingChange.id.desc())
+        .limit(1)
+    )
+    return session.scalars(query).first()
+
+
 def serving_row(session: Session, arm: str | None) -> Model:
     """The model predict uses: for an arm, its generator (any method); for ``None``, the hand
-    selector. The one the user accepted if any, else the newest one not rejected."""
-    query = select(Model).where(Model.arm == arm if arm else Model.arm.is_(None))
-    query = query.where(Model.kind != "svm") if arm else query.where(Model.kind == "svm")
+    selector. The one the latest ServingChange names that is not rejected; without any record
+    (models stored outside a job), the accepted one, else the newest one not rejected."""
+    change = serving_change(session, arm)
+    if change is not None:
+        return session.get(Model, change.model_id)  # type: ignore[return-value]
+    query = of_role(select(Model), arm)
     accepted = session.scalars(query.where(Model.decision == "accepted").order_by(Model.id.desc()).limit(1)).first()
-    newest = session.scalars(
-        query.where(Model.decision.is_(None) | (Model.decision != "rejected")).order_by(Model.id.desc()).limit(1)
-    ).first()
+    newest = session.scalars(query.where(NOT_REJECTED).order_by(Model.id.desc()).limit(1)).first()
     model = accepted or newest
     if model is None:
-        what = f"{arm}-arm generator" if arm else "hand selector (svm)"
-        raise NoModel(f"no trained {what} that is not rejected: run a train or pipeline job")
+        raise NoModel(f"no trained {_what(arm)} that is not rejected: run a train or pipeline job")
     return model
+
+
+def serve_new_models(session: Session, models: list[Model], job_id: int) -> None:
+    """Models a job has just stored: each serves its role if none of the role is accepted (the
+    newest then serves, as before), and that is recorded with why; an accepted one keeps serving."""
+    for model in models:
+        accepted = of_role(select(Model.id), model.arm).where(Model.decision == "accepted", Model.id != model.id)
+        if session.scalars(accepted.limit(1)).first() is None:
+            reason = f"trained by job {job_id}: the newest {_what(model.arm)}, and none is accepted"
+            session.add(ServingChange(role=role_of(model.arm), model_id=model.id, reason=reason))
+
+
+def serve_after_decision(session: Session, model: Model, served_before: Model | None) -> None:
+    """Record what serves once the user has decided on ``model`` (already set, not yet
+    committed); ``served_before``: what served for its role before the decision. Accepted: it
+    serves. Rejected or withdrawn while it served: the model that served before it does, else the
+    newest not rejected."""
+    role = role_of(model.arm)
+    if model.decision == "accepted":
+        note = f": {model.decision_note}" if model.decision_note else ""
+        session.add(ServingChange(role=role, model_id=model.id, reason=f"accepted by the user{note}"))
+        return
+    if served_before is None or served_before.id != model.id:
+        return  # a verdict on a model that was not serving changes nothing predict does
+    earlier = session.scalars(
+        select(ServingChange.model_id)
+        .join(Model, Model.id == ServingChange.model_id)
+        .where(ServingChange.role == role, ServingChange.model_id != model.id, NOT_REJECTED)
+        .order_by(ServingChange.id.desc())
+        .limit(1)
+    ).first()
+    why = f"model {model.id} rejected" if model.decision == "rejected" else f"acceptance of model {model.id} withdrawn"
+    if earlier is not None:
+        reason = f"{why}: back to the {_what(model.arm)} that served before it"
+        session.add(ServingChange(role=role, model_id=earlier, reason=reason))
+        return
+    newest = session.scalars(of_role(select(Model.id), model.arm).where(NOT_REJECTED).order_by(Model.id.desc())).first()
+    if newest is not None:
+        reason = f"{why}: none served before it, so the newest {_what(model.arm)} not rejected"
+        session.add(ServingChange(role=role, model_id=newest, reason=reason))
 
 
 def serving_selector(session: Session, artifacts: ArtifactStore) -> tuple[HandSelector, Model]:

@@ -119,6 +119,17 @@ def demo_content_sha256(arm: str, rate_hz: float, data: bytes) -> str:
     return hashlib.sha256(f"{arm}|{float(rate_hz)!r}|".encode() + data).hexdigest()
 
 
+class LabelChange(Base):
+    """One edit of a demo's labels: who made it, when, and each field's value before and after."""
+
+    __tablename__ = "label_change"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    demo_id: Mapped[int] = mapped_column(ForeignKey("demo.id", ondelete="CASCADE"), index=True)
+    at: Mapped[datetime] = mapped_column(default=now)
+    by: Mapped[str] = mapped_column(String(64), default="")
+    changes: Mapped[dict[str, Any]] = mapped_column(default=dict)  # {field: [before, after]}
+
+
 class Recording(Base):
     """A live capture in progress; samples arrive in numbered chunks."""
 
@@ -226,11 +237,23 @@ class Model(Base):
     report: Mapped[str | None] = mapped_column(String(255))  # artefact directory of its evaluation
     job_id: Mapped[int | None] = mapped_column(ForeignKey("job.id", ondelete="SET NULL"))
     created_at: Mapped[datetime] = mapped_column(default=now)
-    # The user's verdict after trying it (Skoglund & Duckett's train → recall → decide): predict
-    # serves the arm's accepted generator, else its newest one not rejected.
+    # The user's verdict after trying it (Skoglund & Duckett's train → recall → decide): what
+    # predict serves follows it, kept as ServingChange rows.
     decision: Mapped[str | None] = mapped_column(String(16))  # accepted|rejected
     decision_note: Mapped[str] = mapped_column(Text, default="")
     decided_at: Mapped[datetime | None] = mapped_column()
+
+
+class ServingChange(Base):
+    """One change of the model predict serves for a role (an arm's generator, or the hand
+    selector): which model, when, and why; the latest whose model is not rejected serves."""
+
+    __tablename__ = "serving_change"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    role: Mapped[str] = mapped_column(String(16), index=True)  # left|right|selector
+    model_id: Mapped[int] = mapped_column(ForeignKey("model.id", ondelete="CASCADE"))
+    at: Mapped[datetime] = mapped_column(default=now)
+    reason: Mapped[str] = mapped_column(Text)
 
 
 class Artifact(Base):

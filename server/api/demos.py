@@ -8,7 +8,7 @@ import orjson
 from fastapi import APIRouter, Header, HTTPException, Query, Response, UploadFile
 from sqlalchemy import func, select
 
-from server.api.deps import ERRORS, SessionDep, SettingsDep, read_upload
+from server.api.deps import ERRORS, ReviewerDep, SessionDep, SettingsDep, read_upload
 from server.api.schemas import (
     DemoCreate,
     DemoDetail,
@@ -17,6 +17,8 @@ from server.api.schemas import (
     DemosBulkUpdate,
     DemosPublic,
     DemoUpdate,
+    LabelChangePublic,
+    LabelChangesPublic,
     SegmentProposalsPublic,
     SegmentProposalsRequest,
     SuspicionsPublic,
@@ -35,7 +37,7 @@ from server.domain.demos import (
 )
 from server.domain.errors import get_or_raise
 from server.formats import FormatError, validate_samples
-from storage.models import Demo
+from storage.models import Demo, LabelChange
 
 router = APIRouter(prefix="/api/demos", tags=["demos"], responses=ERRORS)
 
@@ -69,9 +71,9 @@ def create_demo(body: DemoCreate, session: SessionDep) -> Demo:
 
 
 @router.post("/bulk", response_model=DemosBulkResult)
-def bulk_update_demos(body: DemosBulkUpdate, session: SessionDep) -> DemosBulkResult:
+def bulk_update_demos(body: DemosBulkUpdate, session: SessionDep, reviewer: ReviewerDep) -> DemosBulkResult:
     """Status and tags for many demos at once (tags added and removed, never replaced); all or nothing."""
-    updated = bulk_update(session, body.ids, body.status, body.add_tags, body.remove_tags)
+    updated = bulk_update(session, body.ids, body.status, body.add_tags, body.remove_tags, reviewer)
     return DemosBulkResult(updated=updated)
 
 
@@ -145,12 +147,28 @@ def get_demo(
     return Response(body, media_type="application/json", headers={"ETag": label_etag(demo)})
 
 
+@router.get("/{demo_id}/history", response_model=LabelChangesPublic)
+def demo_history(
+    demo_id: int,
+    session: SessionDep,
+    offset: int = Query(0, ge=0, le=10**9),
+    limit: int = Query(100, ge=1, le=1000),
+) -> LabelChangesPublic:
+    """Every change of the demo's labels, newest first: who, when, each field before and after."""
+    get_or_raise(session, Demo, demo_id)
+    query = select(LabelChange).where(LabelChange.demo_id == demo_id)
+    count = session.scalar(select(func.count()).select_from(query.subquery())) or 0
+    rows = session.scalars(query.order_by(LabelChange.id.desc()).offset(offset).limit(limit)).all()
+    return LabelChangesPublic(data=[LabelChangePublic.model_validate(r) for r in rows], count=count)
+
+
 @router.patch("/{demo_id}", response_model=DemoPublic, responses={412: {"description": "changed since If-Match"}})
 def update_demo(
     demo_id: int,
     body: DemoUpdate,
     session: SessionDep,
     response: Response,
+    reviewer: ReviewerDep,
     if_match: Annotated[str | None, Header(description="the ETag the edit was made on: 412 if it changed")] = None,
 ) -> Demo:
     """Change labels; with ``If-Match``, only if nobody changed them since (412 otherwise)."""
@@ -170,7 +188,7 @@ def update_demo(
         if trim and (len(trim) != 2 or not trim[0] < trim[1] <= demo.duration_s + 1e-6):
             raise HTTPException(422, f"trim: [start_s, end_s] with start < end ≤ {demo.duration_s:.2f} s, got {trim}")
         changes["trim_start_s"], changes["trim_end_s"] = (trim[0], trim[1]) if trim else (None, None)
-    demo = edit_labels(session, demo_id, changes, if_match)
+    demo = edit_labels(session, demo_id, changes, if_match, reviewer)
     response.headers["ETag"] = label_etag(demo)
     return demo
 

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from typing import Annotated, Any
+from urllib.parse import unquote
 
-from fastapi import Depends, HTTPException, Request, UploadFile
+from fastapi import Depends, Header, HTTPException, Request, UploadFile
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
@@ -58,10 +59,28 @@ def get_scene(request: Request) -> Iterator[Scene]:
         yield holder.scene
 
 
+MAX_REVIEWER_CHARS = 64  # the history's column
+
+
+def get_reviewer(
+    x_reviewer: Annotated[
+        str | None,
+        Header(max_length=200, description="who makes the change, for the demo's history (UTF-8, percent-encoded)"),
+    ] = None,
+) -> str:
+    """The name a label change is kept under: the ``X-Reviewer`` header (the web UI sends the name
+    given in its header bar), ``api`` when there is none."""
+    name = unquote(x_reviewer or "").strip()
+    if len(name) > MAX_REVIEWER_CHARS or not name.isprintable():
+        raise HTTPException(422, f"X-Reviewer: a printable name of at most {MAX_REVIEWER_CHARS} characters")
+    return name or "api"
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 SessionDep = Annotated[Session, Depends(get_db)]
 ArtifactsDep = Annotated[ArtifactStore, Depends(get_artifacts)]
 SceneDep = Annotated[Scene, Depends(get_scene)]
+ReviewerDep = Annotated[str, Depends(get_reviewer)]
 
 
 def read_upload(upload: UploadFile, settings: Settings, field: str) -> bytes:

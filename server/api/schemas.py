@@ -147,6 +147,37 @@ class DemosPublic(BaseModel):
     count: int
 
 
+class ServingPublic(BaseModel):
+    """What predict serves for one role (``left``, ``right``: that arm's generator; ``selector``:
+    the hand selector), since when and why; ``model_id`` null when nothing is trained for it."""
+
+    role: str
+    model_id: int | None
+    kind: str | None
+    since: datetime | None
+    reason: str
+
+
+class ServingsPublic(BaseModel):
+    data: list[ServingPublic]
+    count: int
+
+
+class LabelChangePublic(BaseModel):
+    """One edit of a demo's labels; ``changes``: each field changed, as ``[before, after]``."""
+
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    at: datetime
+    by: str
+    changes: dict[str, list[Any]]
+
+
+class LabelChangesPublic(BaseModel):
+    data: list[LabelChangePublic]
+    count: int
+
+
 class RecordingCreate(BaseModel):
     arm: ArmName
     rate_hz: RateHz = 50.0

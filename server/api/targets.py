@@ -20,8 +20,8 @@ from server.api.schemas import (
     TargetUpdate,
 )
 from server.domain.demos import demos_of_target
-from server.domain.errors import get_or_raise
-from server.domain.targets import sighting_offsets_mm, sighting_warning
+from server.domain.errors import Conflict, get_or_raise
+from server.domain.targets import refuse_unmeant_target, sighting_offsets_mm, sighting_warning
 from server.formats import FormatError, validate_joint_array, validate_observation
 from server.robot.kinematics import arm_fk, arm_joint_names
 from storage.models import Observation, Target
@@ -60,7 +60,15 @@ def new_observation(values: dict, where: str, **extra) -> Observation:
 
 
 @router.post("", response_model=TargetPublic, status_code=201)
-def create_target(body: TargetCreate, session: SessionDep) -> TargetPublic:
+def create_target(
+    body: TargetCreate,
+    session: SessionDep,
+    allow_duplicate: bool = Query(
+        False, description="store it even where the arm already has a target, or when it takes another's demos"
+    ),
+) -> TargetPublic:
+    """A grasp posture J_T with sightings; 409 (nothing stored) when a target of the arm already
+    grasps within 20 mm, or when demos counted as another target's would count as this one's."""
     try:
         joints = validate_joint_array(body.arm, [body.joints], "joints")[0]
     except FormatError as error:
@@ -70,6 +78,11 @@ def create_target(body: TargetCreate, session: SessionDep) -> TargetPublic:
     target.observations = [
         new_observation(o.model_dump(), f"observations[{i}]", detected=False) for i, o in enumerate(body.observations)
     ]
+    if not allow_duplicate:
+        try:
+            refuse_unmeant_target(session, target)
+        except Conflict as error:
+            raise HTTPException(409, f"{error} (?allow_duplicate=true)") from None
     session.add(target)
     session.commit()
     return target_public(target)

@@ -6,33 +6,63 @@ import contextlib
 from datetime import UTC, datetime
 from typing import Literal
 
-from sqlalchemy import update
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from server.domain.errors import get_or_raise
 from server.robot.kinematics import ARMS
-from server.trained import NoModel, serving_row
+from server.trained import NoModel, of_role, role_of, serve_after_decision, serving_change, serving_row
+from storage.db import lock_rows
 from storage.models import Model
 
 Decision = Literal["accepted", "rejected"]
 
 
 def decide(session: Session, model_id: int, decision: Decision | None, note: str) -> Model:
-    """Accept or reject a model (``None`` withdraws the verdict). At most one model is accepted per
-    arm (and one hand selector): accepting one withdraws the acceptance of the one before."""
+    """Accept or reject a model (``None`` withdraws the verdict), and record what predict serves
+    after it and why. At most one model is accepted per arm (and one hand selector): accepting one
+    withdraws the acceptance of the one before."""
     model = get_or_raise(session, Model, model_id)
+    # Two verdicts on one role at once run one after the other, each recording what serves after it.
+    lock_rows(session, Model, list(session.scalars(of_role(select(Model.id), model.arm))))
+    session.refresh(model)
+    try:
+        served_before: Model | None = serving_row(session, model.arm)
+    except NoModel:
+        served_before = None
     if decision == "accepted":
-        same_role = (Model.arm == model.arm) if model.arm else Model.arm.is_(None)
-        role = same_role & ((Model.kind != "svm") if model.arm else (Model.kind == "svm"))
         session.execute(
-            update(Model)
-            .where(role, Model.decision == "accepted", Model.id != model.id)
+            of_role(update(Model), model.arm)
+            .where(Model.decision == "accepted", Model.id != model.id)
             .values(decision=None, decided_at=datetime.now(UTC))
         )
     model.decision, model.decision_note = decision, note
     model.decided_at = datetime.now(UTC)
+    session.flush()
+    serve_after_decision(session, model, served_before)
     session.commit()
     return model
+
+
+def serving_now(session: Session) -> list[dict]:
+    """For each role (each arm's generator, the hand selector): the model predict serves, since
+    when and why (model fields None when nothing is trained for it)."""
+    out = []
+    for arm in (*ARMS, None):
+        try:
+            model = serving_row(session, arm)
+        except NoModel as error:
+            out.append({"role": role_of(arm), "model_id": None, "kind": None, "since": None, "reason": str(error)})
+            continue
+        change = serving_change(session, arm)
+        if change is not None and change.model_id == model.id:
+            since, reason = change.at, change.reason
+        elif model.decision == "accepted":
+            since, reason = model.decided_at or model.created_at, "accepted by the user"
+        else:
+            since, reason = model.created_at, "the newest not rejected, and none is accepted"
+        out.append({"role": role_of(arm), "model_id": model.id, "kind": model.kind, "since": since, "reason": reason})
+    return out
 
 
 def serving_ids(session: Session) -> set[int]:

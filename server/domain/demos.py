@@ -15,12 +15,13 @@ from server.domain.errors import Conflict, NotFound, Stale
 from server.exchange.files import export_file, read_demo_file
 from server.formats import Demo as DemoFile
 from server.formats import FormatError, ImportBudget, validate_rate, validate_samples
+from server.learning.dataset import nearest_targets
 from server.learning.outliers import suspicions
 from server.learning.template import motion_span
 from server.robot.kinematics import ARMS
 from storage.artifacts import ArtifactStore
 from storage.db import lock_rows
-from storage.models import Demo, Observation, Target
+from storage.models import Demo, LabelChange, Observation, Target
 
 
 def new_demo(arm: str, rate_hz: float, samples, where: str, **fields) -> Demo:
@@ -121,17 +122,19 @@ def target_label(target: Target, observations: list[Observation], artifacts: Art
     return {"id": target.id, "joints": target.array.tolist(), "observations": sightings}
 
 
-def grasped_targets(session: Session, demos: list[Demo]) -> list[Target | None]:
+def grasped_targets(session: Session, demos: list[Demo], extra: Target | None = None) -> list[Target | None]:
     """For each demo, the target of its arm whose J_T is nearest its final posture (None when its
-    arm has no targets)."""
+    arm has no targets); with ``extra``, as if that target (not yet stored) were taught too."""
     out: list[Target | None] = []
-    by_arm = {arm: session.scalars(select(Target).where(Target.arm == arm).order_by(Target.id)).all() for arm in ARMS}
+    by_arm = {arm: list(session.scalars(select(Target).where(Target.arm == arm).order_by(Target.id))) for arm in ARMS}
+    if extra is not None:
+        by_arm[extra.arm].append(extra)  # type: ignore[index]
     joints = {arm: np.stack([t.array for t in targets]) for arm, targets in by_arm.items() if targets}
     for demo in demos:
         if demo.arm not in joints:
             out.append(None)
             continue
-        out.append(by_arm[demo.arm][int(np.argmin(np.linalg.norm(joints[demo.arm] - demo.used[-1], axis=1)))])
+        out.append(by_arm[demo.arm][int(nearest_targets(demo.used[-1][None], joints[demo.arm])[0])])
     return out
 
 
@@ -153,10 +156,10 @@ def refuse_duplicates(session: Session, rows: list[Demo]) -> None:
 
 
 def bulk_update(
-    session: Session, ids: list[int], status: str | None, add_tags: list[str], remove_tags: list[str]
+    session: Session, ids: list[int], status: str | None, add_tags: list[str], remove_tags: list[str], by: str
 ) -> int:
-    """Set ``status`` and add / remove tags on every demo in ``ids`` in one transaction; NotFound
-    for an unknown id, and then nothing changes."""
+    """Set ``status`` and add / remove tags on every demo in ``ids`` in one transaction, each change
+    in the demo's history as made ``by``; NotFound for an unknown id, and then nothing changes."""
     wanted = list(dict.fromkeys(ids))
     lock_rows(session, Demo, wanted)  # concurrent tag changes add up instead of overwriting each other
     query = select(Demo).where(Demo.id.in_(wanted)).execution_options(populate_existing=True)
@@ -167,12 +170,23 @@ def bulk_update(
             f"no demo with id {missing[0]}" + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
         )
     for demo in demos.values():
-        if status is not None:
-            demo.status = status
         kept = [t for t in demo.tags if t not in remove_tags]
-        demo.tags = kept + [t for t in dict.fromkeys(add_tags) if t not in kept]
+        changes = {"tags": kept + [t for t in dict.fromkeys(add_tags) if t not in kept]}
+        if status is not None:
+            changes["status"] = status
+        apply_labels(session, demo, changes, by)
     session.commit()
     return len(demos)
+
+
+def apply_labels(session: Session, demo: Demo, changes: dict, by: str) -> None:
+    """Set label ``changes`` on ``demo`` and add a LabelChange (by whom, each field before and
+    after) for the fields whose value really changes; the caller commits both together."""
+    changed = {key: [getattr(demo, key), value] for key, value in changes.items() if getattr(demo, key) != value}
+    if changed:
+        session.add(LabelChange(demo_id=demo.id, by=by, changes=changed))
+    for key, value in changes.items():
+        setattr(demo, key, value)
 
 
 LABEL_FIELDS = ("status", "arm", "task", "tags", "notes", "segments", "proposed_segments", "trim_start_s", "trim_end_s")
@@ -184,18 +198,17 @@ def label_etag(demo: Demo) -> str:
     return '"' + hashlib.sha256(labels.encode()).hexdigest()[:20] + '"'
 
 
-def edit_labels(session: Session, demo_id: int, changes: dict, if_match: str | None) -> Demo:
-    """Apply ``changes`` (already validated) to the demo's labels under its lock; with
-    ``if_match``, only if nobody changed them since that entity tag was read (Stale otherwise), so
-    an edit made elsewhere is never overwritten unseen."""
+def edit_labels(session: Session, demo_id: int, changes: dict, if_match: str | None, by: str) -> Demo:
+    """Apply ``changes`` (already validated) to the demo's labels under its lock, kept in its
+    history as made ``by``; with ``if_match``, only if nobody changed them since that entity tag
+    was read (Stale otherwise), so an edit made elsewhere is never overwritten unseen."""
     lock_rows(session, Demo, [demo_id])
     demo = session.get(Demo, demo_id, populate_existing=True)
     if demo is None:
         raise NotFound(f"no demo with id {demo_id}")
     if if_match is not None and if_match != "*" and label_etag(demo) not in [t.strip() for t in if_match.split(",")]:
         raise Stale(f"demo {demo_id}'s labels changed since you loaded them (elsewhere); reload to see them")
-    for key, value in changes.items():
-        setattr(demo, key, value)
+    apply_labels(session, demo, changes, by)
     session.commit()
     return demo
 
@@ -222,12 +235,10 @@ def score_suspicions(session: Session) -> dict:
         demos = session.scalars(select(Demo).where(Demo.arm == arm, Demo.status != "rejected").order_by(Demo.id)).all()
         if len(demos) < 3:
             continue
-        arrays = [d.array for d in demos]
+        arrays = [d.used for d in demos]
         targets = session.scalars(select(Target).where(Target.arm == arm)).all()
         if targets:
-            finals = np.stack([a[-1] for a in arrays])
-            joints = np.stack([t.array for t in targets])
-            grasp = np.argmin(np.linalg.norm(finals[:, None] - joints[None], axis=2), axis=1)
+            grasp = nearest_targets(np.stack([a[-1] for a in arrays]), np.stack([t.array for t in targets]))
         else:
             grasp = np.zeros(len(demos), int)
         for demo, found in zip(demos, suspicions(arrays, [d.rate_hz for d in demos], grasp), strict=True):

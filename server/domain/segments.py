@@ -6,11 +6,13 @@ from __future__ import annotations
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.domain.demos import apply_labels
 from server.domain.errors import Conflict, NotFound
 from server.learning.segmentation import SegmentedDemo, fit_segmenter, held_out_scores
 from storage.models import Demo
 
 MAX_PROPOSALS = 2000  # demos proposed for in one request: a few seconds of work
+PROPOSER = "segment proposer"  # who a proposal's entry in a demo's history names
 
 
 def propose(session: Session, demo_ids: list[int] | None) -> dict:
@@ -30,7 +32,7 @@ def propose(session: Session, demo_ids: list[int] | None) -> dict:
         if missing:
             raise NotFound(f"no demo with id {missing[0]}")
     for demo in targets:
-        demo.proposed_segments = segmenter.propose(demo.array, demo.rate_hz)
+        apply_labels(session, demo, {"proposed_segments": segmenter.propose(demo.array, demo.rate_hz)}, PROPOSER)
     session.commit()
     return {
         "trained_on": len(labelled),

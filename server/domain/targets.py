@@ -1,15 +1,64 @@
-"""Target records: how far each camera sighting of a target is from where its other sightings put
-the mark, so a photo taken after the cube moved is flagged rather than kept silently."""
+"""Target records: a new one is stored only when the user means it (not a second record of a
+grasp already taught, not taking demos from another target unasked), and each camera sighting is
+checked against where the target's other sightings put the mark, so a photo taken after the cube
+moved is flagged rather than kept silently."""
 
 from __future__ import annotations
 
 import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
 
+from server.domain.demos import grasped_targets
+from server.domain.errors import Conflict
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, pixel_to_plane
-from storage.models import Observation
+from server.robot.kinematics import arm_fk
+from storage.models import Demo, Observation, Target
 
 INCONSISTENT_MM = 20.0  # well past detection noise (a few mm), well under the gap between placements (5 cm)
+
+
+def refuse_unmeant_target(session: Session, target: Target) -> None:
+    """Conflict when storing ``target`` (not yet added) would not be what the user means: a target
+    of its arm already grasps within INCONSISTENT_MM of the same point, or demos now counted as
+    another target's would count as this one's (templates and odd-demo scores would change). A
+    caller stores it anyway only when told to (the user has seen the reason and means it)."""
+    reasons = _what_it_would_change(session, target)
+    if reasons:
+        raise Conflict(
+            f"{'; '.join(reasons)}. Nothing was stored: add the sighting to that target instead, "
+            "or make this one anyway"
+        )
+
+
+def _what_it_would_change(session: Session, candidate: Target) -> list[str]:
+    reasons = []
+    taught = list(session.scalars(select(Target).where(Target.arm == candidate.arm).order_by(Target.id)))
+    if taught:
+        points = arm_fk(candidate.arm, np.stack([candidate.array, *[t.array for t in taught]]))[0]  # type: ignore[arg-type]
+        gaps_mm = 1000 * np.linalg.norm(points[1:] - points[0], axis=1)
+        nearest = int(np.argmin(gaps_mm))
+        if gaps_mm[nearest] <= INCONSISTENT_MM:
+            reasons.append(
+                f"target {taught[nearest].id} of the {candidate.arm} arm already grasps here "
+                f"(its grasp point {gaps_mm[nearest]:.0f} mm from this one)"
+            )
+    of_arm = select(Demo).where(Demo.arm == candidate.arm, Demo.status != "rejected").order_by(Demo.id)
+    demos = list(session.scalars(of_arm))
+    before = grasped_targets(session, demos)
+    after = grasped_targets(session, demos, extra=candidate)
+    moved: dict[int, list[int]] = {}
+    for demo, was, now in zip(demos, before, after, strict=True):
+        if was is not None and now is candidate:
+            moved.setdefault(was.id, []).append(demo.id)
+    for target_id, demo_ids in moved.items():
+        reasons.append(f"it would take demos {_ids(demo_ids)} from target {target_id}")
+    return reasons
+
+
+def _ids(ids: list[int]) -> str:
+    return ", ".join(map(str, ids[:10])) + (f" and {len(ids) - 10} more" if len(ids) > 10 else "")
 
 
 def sighting_offsets_mm(observations: list[Observation]) -> list[float | None]:

@@ -27,6 +27,7 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from server.jobs.kinds import RUNNERS, Workspace
+from server.trained import serve_new_models
 from storage.artifacts import ArtifactStore, open_artifacts
 from storage.db import make_engine, session_factory
 from storage.models import Dataset, Job, Model
@@ -157,6 +158,8 @@ def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
             for table, key in ((Model, "model_ids"), (Dataset, "dataset_ids")):
                 for row_id in result.get(key, []):
                     work_session.get(table, row_id).job_id = job.id
+            made = [work_session.get(Model, i) for i in result.get("model_ids", [])]
+            serve_new_models(work_session, made, job.id)  # type: ignore[arg-type]
             artifacts.publish(work_session, relative)  # the files become artefacts with the rows
             work_session.commit()
             status, message = "succeeded", "done"

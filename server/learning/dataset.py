@@ -48,9 +48,14 @@ class ArmData:
             raise ValueError(f"{self.arm} arm: no target records with observations")
 
     def demo_target(self) -> np.ndarray:
-        """``(D,)`` the target each demo grasps: the J_T nearest to where it ends."""
-        ends = np.stack([d[-1] for d in self.demos])
-        return np.argmin(np.linalg.norm(ends[:, None] - self.targets[None], axis=2), axis=1)
+        """``(D,)`` the target each demo grasps (``nearest_targets``)."""
+        return nearest_targets(np.stack([d[-1] for d in self.demos]), self.targets)
+
+
+def nearest_targets(ends: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """``(D,)`` for each final posture ``ends`` ``(D,5)``, the index of the J_T among ``targets``
+    ``(K,5)`` nearest to it: the target a demo grasps."""
+    return np.argmin(np.linalg.norm(ends[:, None] - targets[None], axis=2), axis=1)
 
 
 def observation_features(observations: np.ndarray, mode: InputMode, camera: CameraModel) -> np.ndarray:

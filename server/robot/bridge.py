@@ -57,7 +57,11 @@ class MonotonicClock:
 
 
 class BridgeError(RuntimeError):
-    """A refusal or failure the operator should read."""
+    """A refusal or failure the operator should read; ``status``: the server's HTTP status, if it answered."""
+
+    def __init__(self, message: str, status: int | None = None) -> None:
+        super().__init__(message)
+        self.status = status
 
 
 def connect_robot(url: str, attempts: int = 10, first_wait_s: float = 0.5) -> qi.Session:
@@ -174,7 +178,7 @@ class Bridge:
             detail = (
                 response.json().get("detail") if "json" in response.headers.get("content-type", "") else response.text
             )
-            raise BridgeError(f"{method} {path}: {response.status_code} {detail}")
+            raise BridgeError(f"{method} {path}: {response.status_code} {detail}", response.status_code)
         return response.json() if response.content else {}
 
     def _post_chunk(self, recording_id: int, seq: int, samples: list[list[float]]) -> None:
@@ -304,13 +308,18 @@ class Bridge:
 
     # --- targets ---------------------------------------------------------------------------------------
 
-    def capture_target(self, arm: Arm) -> dict:
-        """J_T, head angles and a mouth-camera image → a target with one detected observation."""
+    def capture_target(self, arm: Arm, allow_duplicate: bool = False) -> dict:
+        """J_T, head angles and a mouth-camera image → a target with one detected observation; a
+        BridgeError with status 409 where the arm already has a target there (``allow_duplicate``
+        makes a second one)."""
         joints = self.arm_angles(arm).tolist()
         pitch, yaw = self.head_angles()
         png = encode_png(self.camera_image())
         target = self._with_retry(
-            "POST", "/api/targets", json={"arm": arm, "joints": joints, "notes": "captured on the robot"}
+            "POST",
+            "/api/targets",
+            params={"allow_duplicate": allow_duplicate},
+            json={"arm": arm, "joints": joints, "notes": "captured on the robot"},
         )
         try:
             observation = self._request(

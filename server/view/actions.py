@@ -15,6 +15,7 @@ from server.domain import coverage
 from server.domain.demos import motion_samples
 from server.domain.errors import Conflict, get_or_raise
 from server.domain.recordings import save_samples_as_demo
+from server.domain.targets import refuse_unmeant_target
 from server.formats import FormatError
 from server.jobs.kinds import arm_data_from_db
 from server.learning.coverage import teach_next
@@ -62,10 +63,19 @@ def save_recording(session: Session, arm: Arm, samples: np.ndarray, rate_hz: flo
 CAPTURE_TOLERANCE_M = 0.005  # a target is a grasp: the hand on the mark, within this
 
 
-def capture_target(view: TeachView, session: Session, artifacts: ArtifactStore, holder: SceneHolder, arm: Arm) -> int:
+def capture_target(
+    view: TeachView,
+    session: Session,
+    artifacts: ArtifactStore,
+    holder: SceneHolder,
+    arm: Arm,
+    allow_duplicate: bool = False,
+) -> int:
     """The arm's current posture as J_T, with the mouth camera's view of the mark as an observation.
     A running replay stops first; FormatError (nothing stored) unless the hand's grasp point is
-    within CAPTURE_TOLERANCE_M of the mark and the camera sees the mark from the head angles stored."""
+    within CAPTURE_TOLERANCE_M of the mark and the camera sees the mark from the head angles stored;
+    Conflict (nothing stored) where the arm already grasps there or it would take another target's
+    demos, unless ``allow_duplicate``."""
     view.set_playing(False)
     posture = view.arm_posture(arm)
     miss = float(np.linalg.norm(arm_fk(arm, posture[None])[0][0] - wb.mark_centre(view.cube_xy)))
@@ -83,6 +93,8 @@ def capture_target(view: TeachView, session: Session, artifacts: ArtifactStore, 
         raise FormatError(f"the mouth camera does not see the mark: {found.reason}; turn the head towards the cube")
     target = Target(arm=arm, notes="captured in the 3D view", meta={"cube_xy": view.cube_xy.tolist()})
     target.array = posture
+    if not allow_duplicate:
+        refuse_unmeant_target(session, target)
     observation = Observation(cx=found.cx, cy=found.cy, head_pitch=pitch, head_yaw=yaw, detected=True)
     session.add(target)
     session.flush()
@@ -286,15 +298,44 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
         place_gizmo()
         say(f"the {gui_arm.value} hand is {1000 * miss:.1f} mm from the mark: capture the target, or adjust")
 
+    def capture(arm: Arm, allow_duplicate: bool = False) -> None:
+        with sessions() as session:
+            say(f"saved target {capture_target(view, session, artifacts, holder, arm, allow_duplicate)}")
+
+    def ask_before_duplicate(client, arm: Arm, reason: str) -> None:
+        with client.gui.add_modal("Make another target here?") as modal:
+            client.gui.add_markdown(reason)
+            gui_anyway = client.gui.add_button("Make a second target anyway")
+            gui_cancel = client.gui.add_button("Cancel")
+
+        @gui_anyway.on_click
+        def _(event) -> None:
+            modal.close()
+            if access.denies(event):
+                return
+            try:
+                capture(arm, allow_duplicate=True)
+            except (ValueError, Conflict) as error:
+                say(str(error))
+
+        @gui_cancel.on_click
+        def _(_) -> None:
+            modal.close()
+            say("nothing stored")
+
     @gui_capture.on_click
     def _(event) -> None:
         if access.denies(event):
             return
+        arm = gui_arm.value
         try:
-            with sessions() as session:
-                say(f"saved target {capture_target(view, session, artifacts, holder, gui_arm.value)}")
+            capture(arm)
         except ValueError as error:
             say(str(error))
+        except Conflict as error:
+            say(str(error))
+            if event.client is not None:
+                ask_before_duplicate(event.client, arm, str(error))
 
     @gui_cube.on_click
     def _(event) -> None:

@@ -229,7 +229,8 @@ def test_a_demo_on_the_templates_clock_is_its_motion_inside_the_trim(client):
 
     rest = rest_posture("left")
     moving = np.linspace(rest, rest + np.array([-0.5, 0.3, 0.2, 0.1, 0.3]), 50)
-    samples = np.vstack([np.repeat(rest[None], 30, 0), moving, np.repeat(moving[-1][None], 30, 0)])  # holds at both ends
+    held = (np.repeat(rest[None], 30, 0), moving, np.repeat(moving[-1][None], 30, 0))  # holds at both ends
+    samples = np.vstack(held)
     demo = client.post("/api/demos", json={"arm": "left", "rate_hz": 50, "samples": samples.tolist()}).json()
     whole = client.get(f"/api/demos/{demo['id']}").json()["samples"]
     motion = np.array(client.get(f"/api/demos/{demo['id']}", params={"span": "motion"}).json()["samples"])
@@ -238,3 +239,31 @@ def test_a_demo_on_the_templates_clock_is_its_motion_inside_the_trim(client):
     assert abs((len(motion) - 1) / 50 - template["duration_s"]) < 1e-9  # the span the template averages
     np.testing.assert_allclose(motion[[0, -1]], np.array(template["samples"])[[0, -1]], atol=1e-6)
     assert client.get(f"/api/demos/{demo['id']}", params={"span": "trimmed"}).status_code == 422
+
+
+def test_every_label_change_is_kept_with_who_when_and_what(client):
+    demo = client.post("/api/demos", json=demo_body(tags=["first"])).json()
+    history = f"/api/demos/{demo['id']}/history"
+    assert client.get(history).json() == {"data": [], "count": 0}
+    headers = {"X-Reviewer": "J%C3%BCrgen"}  # percent-encoded UTF-8, as the web UI sends it
+    client.patch(f"/api/demos/{demo['id']}", json={"status": "accepted", "task": "grasp-cube"}, headers=headers)
+    client.patch(f"/api/demos/{demo['id']}", json={"status": "accepted"}, headers=headers)  # changes nothing
+    client.post("/api/demos/bulk", json={"ids": [demo["id"]], "status": "rejected", "add_tags": ["shaky"]})
+    changes = client.get(history).json()
+    assert changes["count"] == 2
+    newest, first = changes["data"]
+    assert first["by"] == "Jürgen" and first["changes"] == {"status": ["new", "accepted"]}  # the task was already so
+    assert newest["by"] == "api" and newest["changes"] == {
+        "tags": [["first"], ["first", "shaky"]],
+        "status": ["accepted", "rejected"],
+    }
+    assert first["at"] <= newest["at"]
+    bad = client.patch(f"/api/demos/{demo['id']}", json={"notes": "x"}, headers={"X-Reviewer": "a%0Ab"})
+    assert bad.status_code == 422 and "X-Reviewer" in bad.json()["detail"]
+    assert client.get(history).json()["count"] == 2  # a refused edit leaves no entry
+    assert client.get("/api/demos/999999/history").status_code == 404
+    client.delete(f"/api/demos/{demo['id']}")
+    from storage.models import LabelChange
+
+    with client.app.state.sessions() as session:
+        assert session.query(LabelChange).count() == 0  # gone with its demo

@@ -23,9 +23,52 @@ def test_predict_serves_the_accepted_generator_per_arm_else_the_newest_not_rejec
     assert serving(client) == {gru: False, gmr: True, right: True, selector: True, newer: False}
 
     client.patch(f"/api/models/{gmr}", json={"decision": "rejected", "decision_note": "grazes the bench"})
-    assert serving(client)[newer]  # no accepted one left: the newest not rejected
+    assert serving(client)[gru]  # the one that served before it, not the newest
     client.patch(f"/api/models/{newer}", json={"decision": "rejected"})
     assert serving(client)[gru]
+
+
+def stored_by_a_job(client, kind: str, arm: str | None, job_id: int) -> int:
+    """A model row as a job leaves it: stored, and what serves recorded."""
+    from server.trained import serve_new_models
+    from storage.models import Model
+
+    model_id = add_model(client, kind, arm)
+    with client.app.state.sessions() as session:
+        serve_new_models(session, [session.get(Model, model_id)], job_id)
+        session.commit()
+    return model_id
+
+
+def test_what_serves_never_changes_unsaid_and_a_withdrawal_goes_back_to_what_served_before(client):
+    def now() -> dict:
+        return {s["role"]: s for s in client.get("/api/serving").json()["data"]}
+
+    assert now()["left"]["model_id"] is None and "no trained left-arm generator" in now()["left"]["reason"]
+    gru = stored_by_a_job(client, "gru", "left", 1)
+    assert (now()["left"]["model_id"], now()["left"]["kind"]) == (gru, "gru")
+    assert now()["left"]["reason"] == "trained by job 1: the newest left-arm generator, and none is accepted"
+    client.patch(f"/api/models/{gru}", json={"decision": "accepted", "decision_note": "smooth"})
+    assert now()["left"]["reason"] == "accepted by the user: smooth"
+    mdc = stored_by_a_job(client, "mdc", "left", 2)  # a new pipeline finishes: the accepted one keeps serving
+    assert now()["left"]["model_id"] == gru
+    client.patch(f"/api/models/{mdc}", json={"decision": "accepted"})
+    assert now()["left"]["model_id"] == mdc
+    client.patch(f"/api/models/{mdc}", json={"decision": None})  # withdrawn: back to the GRU, not the newest
+    left = now()["left"]
+    assert (
+        left["model_id"] == gru
+        and left["reason"]
+        == f"acceptance of model {mdc} withdrawn: back to the left-arm generator that served before it"
+    )
+    assert [m for m in client.get("/api/models").json()["data"] if m["serving"] and m["arm"] == "left"][0]["id"] == gru
+    since = left["since"]
+    client.patch(f"/api/models/{mdc}", json={"decision": "rejected"})  # not serving: nothing changes
+    assert now()["left"]["model_id"] == gru and now()["left"]["since"] == since
+    client.patch(f"/api/models/{gru}", json={"decision": "rejected"})
+    assert now()["left"]["model_id"] is None  # every left-arm generator rejected
+    selector = stored_by_a_job(client, "svm", None, 3)
+    assert now()["selector"]["model_id"] == selector and now()["right"]["model_id"] is None
 
 
 def test_a_decision_is_validated_and_an_unknown_model_is_404(client):

@@ -1,3 +1,5 @@
+import re
+
 import numpy as np
 
 from server.robot.kinematics import arm_fk, rest_posture
@@ -81,3 +83,26 @@ def test_a_sighting_that_disagrees_with_the_targets_others_is_flagged(tmp_path):
         assert added["offset_mm"] > 20 and "other sightings" in added["warning"]
         again = client.get(f"/api/targets/{target['id']}").json()["observations"]
         assert [o["warning"] is not None for o in again] == [False] * 5 + [True]  # the median is not fooled
+
+
+def test_a_second_target_at_a_taught_grasp_asks_first_and_demos_never_change_target_unasked(tmp_path):
+    """Capturing again where a grasp is taught would make a second target that silently takes that
+    grasp's demos (their template and odd-demo scores change): refused with both named, stored
+    only when asked for."""
+    with make_client(tmp_path, workers=0, example=True) as client:
+        taught = client.get("/api/targets", params={"arm": "left"}).json()["data"][3]
+        own = [d["id"] for d in client.get(f"/api/targets/{taught['id']}/demos").json()["data"]]
+        count = client.get("/api/targets").json()["count"]
+        ends = [client.get(f"/api/demos/{i}").json()["samples"][-1] for i in own]
+        again = {"arm": "left", "joints": np.mean(ends, axis=0).tolist()}  # where the hand was, as a capture is
+        refused = client.post("/api/targets", json=again)
+        detail = refused.json()["detail"]
+        assert refused.status_code == 409 and f"target {taught['id']} of the left arm already grasps here" in detail
+        taken = re.search(rf"it would take demos ([\d, ]+) from target {taught['id']}\b", detail)
+        assert taken and set(map(int, taken.group(1).split(", "))) <= set(own)
+        assert client.get("/api/targets").json()["count"] == count
+        assert [d["id"] for d in client.get(f"/api/targets/{taught['id']}/demos").json()["data"]] == own
+        made = client.post("/api/targets", params={"allow_duplicate": True}, json=again)
+        assert made.status_code == 201 and client.get("/api/targets").json()["count"] == count + 1
+        elsewhere = {"arm": "left", "joints": rest_posture("left").tolist()}  # no demo ends at rest
+        assert client.post("/api/targets", json=elsewhere).status_code == 201

@@ -174,6 +174,8 @@ def test_shortcuts_fire_only_as_plain_keys_outside_controls_and_can_be_undone(li
         writes = []
         page.on("request", lambda r: r.method == "PATCH" and writes.append(r.url))
         page.goto(f"{base}/#/demos")
+        page.fill("#reviewer", "Ada")  # the name the history keeps this review's changes under
+        page.locator("#reviewer").blur()
         page.locator('#demos tr[data-id="20"]').click()
         expect(page.locator("#detail h2")).to_contain_text("Demo 20 ")
         page.keyboard.press("Control+a")
@@ -191,6 +193,9 @@ def test_shortcuts_fire_only_as_plain_keys_outside_controls_and_can_be_undone(li
         page.click("#toast button")  # Undo
         expect(page.locator("#toast")).to_contain_text("demo 21 back to new")
         assert httpx.get(f"{base}/api/demos/21").json()["status"] == "new"
+        page.click("details.history summary")
+        expect(page.locator("#history li").first).to_contain_text("Ada · status: accepted → new")
+        expect(page.locator("#history li").nth(1)).to_contain_text("Ada · status: new → accepted")
 
 
 def test_reviewing_a_filtered_list_shows_every_demo_in_turn(live_server):

@@ -72,8 +72,11 @@ def test_target_capture_detects_the_rendered_cube(rig):
     target = httpx.get(f"{server.url}/api/targets/{captured['target']}").json()
     np.testing.assert_allclose(target["joints"], bridge.arm_angles("left"), atol=1e-5)
     hand.turnHead(0.4, -1.5)  # looking away: no mark, so no target is left behind
+    with pytest.raises(BridgeError, match="already grasps here") as refused:
+        bridge.capture_target("left")  # the arm where it was: the same grasp again asks first
+    assert refused.value.status == 409
     with pytest.raises(BridgeError, match="no mark"):
-        bridge.capture_target("left")
+        bridge.capture_target("left", allow_duplicate=True)
     assert httpx.get(f"{server.url}/api/targets").json()["count"] == 1
 
 

@@ -168,6 +168,7 @@ def test_without_loop_the_replay_stops_at_its_end_and_play_unticks(trained, step
 
 
 def test_capture_target_needs_the_hand_on_the_mark_and_stores_the_head_the_sliders_show(trained, stepped_view):
+    from server.domain.errors import Conflict
     from server.formats import FormatError
     from server.robot import workbench as wb
     from server.view.actions import capture_target, hand_to_cube
@@ -188,8 +189,12 @@ def test_capture_target_needs_the_hand_on_the_mark_and_stores_the_head_the_slide
     assert hand_to_cube(view, "left") < 0.001
     view.gui_joints["HeadPitch"].value = 0.4
     view.gui_joints["HeadYaw"].value = 0.3
+    # The example data teaches this placement already: a second target here asks first.
+    with state.sessions() as session, pytest.raises(Conflict, match=r"target \d+ of the left arm already grasps here"):
+        capture_target(view, session, state.artifacts, state.scene, "left")
+    assert client.get("/api/targets").json()["count"] == targets_before
     with state.sessions() as session:
-        target_id = capture_target(view, session, state.artifacts, state.scene, "left")
+        target_id = capture_target(view, session, state.artifacts, state.scene, "left", allow_duplicate=True)
     target = client.get(f"/api/targets/{target_id}").json()
     (observation,) = target["observations"]
     assert (observation["head_pitch"], observation["head_yaw"]) == (0.4, 0.3)

@@ -1,5 +1,6 @@
 // The API client: JSON in and out, errors as plain-language messages, the token asked for once.
 const TOKEN_KEY = "teachbench.token";
+export const REVIEWER_KEY = "teachbench.reviewer"; // the name a demo's history keeps a change under
 
 export class ApiError extends Error {}
 
@@ -10,6 +11,7 @@ export async function api(path, { method = "GET", body, form, blob = false, ifMa
   if (ifMatch) headers["If-Match"] = ifMatch;
   const token = localStorage.getItem(TOKEN_KEY);
   if (token) headers.Authorization = `Bearer ${token}`;
+  if (method !== "GET") headers["X-Reviewer"] = encodeURIComponent(localStorage.getItem(REVIEWER_KEY) || "web UI");
   let payload;
   if (form) payload = form;
   else if (body !== undefined) {
@@ -82,4 +84,26 @@ export function showError(where, error) {
 export async function showIn3d(request) {
   await api("/api/view/show", { method: "POST", body: request });
   location.hash = "#/3d";
+}
+
+const ROLE_NAMES = { left: "left", right: "right", selector: "hand selector" };
+
+// The header's line on what predict serves (which model, since when, why on hover): drawn on
+// every page, and again by a page that has just changed it.
+export async function drawServing() {
+  const line = $("#serving");
+  try {
+    const serving = (await api("/api/serving")).data;
+    line.innerHTML = "";
+    line.append("serving: ");
+    serving.forEach((s, i) => {
+      const part = document.createElement(s.model_id ? "a" : "span");
+      part.textContent = s.model_id ? `${ROLE_NAMES[s.role]} ${s.kind.toUpperCase()} #${s.model_id}` : `${ROLE_NAMES[s.role]} none`;
+      if (s.model_id) part.href = `#/models/${s.model_id}`;
+      part.title = s.model_id ? `since ${new Date(s.since).toLocaleString()}: ${s.reason}` : s.reason;
+      line.append(...(i ? [" · ", part] : [part]));
+    });
+  } catch (error) {
+    line.textContent = `serving: unknown (${error.message})`;
+  }
 }

@@ -1,5 +1,5 @@
 // teachbench web UI: a hash router over the pages.
-import { $, $$, api } from "./api.js";
+import { $, $$, api, drawServing, REVIEWER_KEY } from "./api.js";
 import * as camera from "./pages/camera.js";
 import * as demos from "./pages/demos.js";
 import * as jobs from "./pages/jobs.js";
@@ -28,6 +28,7 @@ async function route() {
   const mine = ++routes;
   document.title = `${TITLES[name]} · teachbench`;
   $$("#nav a").forEach((a) => a.classList.toggle("active", a.dataset.page === name));
+  drawServing();
   try {
     await page.render($("#page"), id, new URLSearchParams(query ?? ""));
   } catch (error) {
@@ -49,6 +50,9 @@ async function health() {
     $("#health").classList.add("bad");
   }
 }
+
+$("#reviewer").value = localStorage.getItem(REVIEWER_KEY) ?? "";
+$("#reviewer").onchange = (e) => localStorage.setItem(REVIEWER_KEY, e.target.value.trim());
 
 window.addEventListener("hashchange", route);
 health();

@@ -203,7 +203,9 @@ function drawDetail(demo) {
         <button type="button" id="trim-reset">Remove the trim</button></div>
       <div class="full">Segments: drag on the joint plot to add a span named <select id="seg-name"><option>approach</option><option>grasp</option><option>retract</option><option value="">custom…</option></select>; click a span to remove it. <span id="seg-list"></span></div>
       <div class="full buttons"><button type="submit" class="primary">Save labels</button><button type="button" id="show3d">Show in 3D</button><span id="save-msg"></span></div>
-    </form>`;
+    </form>
+    <details class="history"><summary>History of these labels</summary><ol id="history"></ol></details>`;
+  drawHistory(demo.id);
   const form = $("#labels");
   form.status.value = demo.status;
   form.arm.value = demo.arm;
@@ -264,6 +266,30 @@ function drawDetail(demo) {
     };
   }
   $("#show3d").onclick = () => showIn3d({ what: "demo", id: demo.id }).catch((error) => toast(error.message, "error"));
+}
+
+// Who changed what and when, newest first (the reviewer's name is the header bar's).
+async function drawHistory(id) {
+  try {
+    const history = await api(`/api/demos/${id}/history?limit=50`);
+    if (state.current?.id !== id) return;
+    const list = $("#history");
+    list.innerHTML = history.data.length ? "" : "<li>No changes since it was stored.</li>";
+    for (const change of history.data) {
+      const what = Object.entries(change.changes).map(([field, [before, after]]) => `${field}: ${shown(field, before)} → ${shown(field, after)}`);
+      list.append(Object.assign(document.createElement("li"), { textContent: `${new Date(change.at).toLocaleString()} · ${change.by} · ${what.join("; ")}` }));
+    }
+    if (history.count > history.data.length) list.append(Object.assign(document.createElement("li"), { textContent: `… and ${history.count - history.data.length} older changes` }));
+  } catch (error) {
+    toast(error.message, "error");
+  }
+}
+
+function shown(field, value) {
+  if (value === null || value === "" || (Array.isArray(value) && !value.length)) return "none";
+  if (field.endsWith("segments")) return describe(value);
+  const text = Array.isArray(value) ? value.join(", ") : String(value);
+  return text.length > 60 ? `${text.slice(0, 57)}…` : text;
 }
 
 function describe(segments) {

@@ -1,5 +1,5 @@
 // Models: metrics table, the evaluation report's figures, side-by-side comparison, download, 3D.
-import { $, $$, api, html, raw, showIn3d, toast } from "../api.js";
+import { $, $$, api, drawServing, html, raw, showIn3d, toast } from "../api.js";
 
 const FIGURES = [
   ["error_histograms", "End-effector error on held-out grasps"],
@@ -100,7 +100,7 @@ async function showModel(id, pane) {
       ${raw(figures.length ? figures.map(([name, title]) => html`<figure><figcaption>${title}</figcaption><img class="figure" src="/api/models/${m.id}/report/${name}.png" alt="${title}"></figure>`).join("") : `<p class="empty">No report yet: run an evaluate job (or the pipeline) for this model.</p>`)}</article>`;
     $$(".show3d", pane).forEach((b) => (b.onclick = () => showIn3d({ what: "model", id: Number(b.dataset.id), count: 20 }).catch((error) => toast(error.message, "error"))));
     const decide = (decision) => api(`/api/models/${m.id}`, { method: "PATCH", body: { decision, decision_note: $(".note", pane).value } })
-      .then(() => Promise.all([loadList(), showModel(id, pane)])).catch((error) => toast(error.message, "error"));
+      .then(() => Promise.all([loadList(), showModel(id, pane), drawServing()])).catch((error) => toast(error.message, "error"));
     $(".accept", pane).onclick = () => decide("accepted");
     $(".reject", pane).onclick = () => decide("rejected");
     $(".withdraw", pane).onclick = () => decide(null);
