@@ -65,14 +65,14 @@ def teach_next_for_arm(
     """Where to put the cube for the next taught grasp: where the generator predict serves for the
     arm (accepted, else newest) is worst on its bench map, spread apart."""
     model, suggestions = coverage.suggest_for_arm(session, artifacts, arm, count)
-    return SuggestionsPublic(model_id=model.id, arm=arm, data=suggestions, count=len(suggestions))
+    return SuggestionsPublic(model_id=model.id, arm=arm, count=len(suggestions["data"]), **suggestions)
 
 
 @router.get("/{model_id}/teach-next", response_model=SuggestionsPublic)
 def teach_next(model_id: int, session: SessionDep, artifacts: ArtifactsDep, count: Count = 1) -> SuggestionsPublic:
     model = get_or_raise(session, Model, model_id)
-    suggestions = coverage.suggest_for_model(artifacts, model, count)
-    return SuggestionsPublic(model_id=model.id, arm=model.arm, data=suggestions, count=len(suggestions))
+    suggestions = coverage.suggest_for_model(session, artifacts, model, count)
+    return SuggestionsPublic(model_id=model.id, arm=model.arm, count=len(suggestions["data"]), **suggestions)
 
 
 @router.get("/{model_id}/bench-map", response_model=BenchMapPublic)

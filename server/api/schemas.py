@@ -330,10 +330,16 @@ class Suggestion(BaseModel):
 
 
 class SuggestionsPublic(BaseModel):
+    """Where to teach next by the model's bench map; the model learnt from ``trained_on_grasps`` of
+    the arm's ``taught_grasps`` (the rest held out to measure it, or taught since), and no
+    suggestion comes near any of them."""
+
     model_id: int
     arm: str
     data: list[Suggestion]
     count: int
+    trained_on_grasps: int
+    taught_grasps: int
 
 
 class BenchMapPublic(BaseModel):

@@ -119,22 +119,28 @@ def estimate_seconds(kind: str, params: dict[str, Any]) -> dict[str, float]:
     """A validated job's rough duration on this kind of machine, by stage, and in total."""
     arms = 1 if params.get("arm", "both") != "both" else 2
     stages: dict[str, float] = {}
+
+    def training_s(rows_per_s: float) -> float:  # one recurrent training, which max_minutes stops
+        return min(params["rows"] * params["epochs"] / rows_per_s, 60 * params["max_minutes"])
+
     if kind == "study":
         recurrent = sum(k in ("gru", "gru-m2m", "lstm") for k in params["kinds"])
-        per_seed_fold_arm = recurrent * params["rows"] * params["epochs"] / (0.8 * RECURRENT_ROWS_PER_S)
+        per_seed_fold_arm = recurrent * training_s(0.8 * RECURRENT_ROWS_PER_S)
         per_seed_fold_arm += (len(params["kinds"]) - recurrent) * ONE_PASS_S + len(params["kinds"]) * EVALUATION_S
         stages["configurations, one after another"] = arms * params["folds"] * params["seeds"] * per_seed_fold_arm
     if kind in ("train", "pipeline") and params.get("model") != "svm":
         recurrent = params["model"] in ("gru", "gru-m2m", "lstm")
-        per_arm = params["rows"] * params["epochs"] / RECURRENT_ROWS_PER_S if recurrent else ONE_PASS_S
-        stages["training"] = arms * per_arm
+        stages["training"] = arms * (training_s(RECURRENT_ROWS_PER_S) if recurrent else ONE_PASS_S)
     if kind == "augment":
         stages["augmentation"] = arms * params["rows"] / 500_000
     if kind in ("evaluate", "pipeline"):
         generators = len(params.get("model_ids", [])) or arms
         stages["evaluation"] = generators * EVALUATION_S
         if params.get("closed_loop", True):
-            stages["closed loop"] = (24 + params["off_grid"]) * TRIAL_S
+            # One loop for an arm's first generator, one more per further generator, each again
+            # without refinement where it refines (server.learning.study.evaluate_directory).
+            loops = (1 + max(0, generators - arms)) * (2 if params.get("refine") else 1)
+            stages["closed loop"] = loops * (24 + params["off_grid"]) * TRIAL_S
     return {**stages, "total": sum(stages.values())}
 
 
@@ -406,7 +412,10 @@ def _evaluate(session: Session, work: Workspace, models: list[Model], params: di
                 **m.metrics,
                 "end_effector_mm": {k: v for k, v in mine[0]["end_effector_mm"].items() if k != "histogram"},
             }
-        if summary["closed_loop"]:
+        loop = mine[0]["closed_loop"] if mine else None
+        if loop:  # this generator's own loop, and the generator alone where it refines
+            m.metrics = {**m.metrics, "closed_loop": loop["as_trained"], "closed_loop_alone": loop["generator_alone"]}
+        elif m.arm is None and summary["closed_loop"]:  # the hand selector: every trial chose an arm
             m.metrics = {**m.metrics, "closed_loop": summary["closed_loop"]["rates"]}
     return {"report": work.relative}
 

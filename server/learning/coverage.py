@@ -96,12 +96,15 @@ def measure_bench_map(
     return BenchMap(data.arm, xy, np.median(errors, axis=1), spread, style.marks[:, :2])
 
 
-def teach_next(bench_map: BenchMap, count: int = 1, gap_m: float = SUGGESTION_GAP_M) -> list[dict]:
+def teach_next(
+    bench_map: BenchMap, count: int = 1, gap_m: float = SUGGESTION_GAP_M, avoid_xy: np.ndarray | None = None
+) -> list[dict]:
     """The ``count`` placements where one more taught grasp should help most: the largest errors on
-    the map, each at least ``gap_m`` from every taught placement and from the ones chosen before it
+    the map, each at least ``gap_m`` from every taught placement (the map's, and ``avoid_xy``
+    ``(K,2)``: grasps taught that the model did not train on) and from the ones chosen before it
     (so that several suggestions spread over the weak areas instead of crowding one)."""
     chosen: list[dict] = []
-    taken = [*bench_map.taught_xy]
+    taken = [*bench_map.taught_xy, *(() if avoid_xy is None else avoid_xy)]
     for i in np.argsort(-bench_map.error_mm, kind="stable"):
         if len(chosen) == count:
             break

@@ -107,6 +107,7 @@ class ModelEvaluation:
     example_taught: np.ndarray  # (5,)
     bench: BenchErrors  # the generator alone, over the bench
     bench_map: BenchMap  # the generator alone over the reachable bench, on a grid
+    held_out_targets: np.ndarray  # (K,) indices of the held-out targets behind errors_mm
     refined_errors_mm: np.ndarray | None = None  # held-out cases with the final posture refined
     refined_bench: BenchErrors | None = None
 
@@ -121,6 +122,7 @@ class ModelEvaluation:
             "teach_next": teach_next(self.bench_map, 3),
             "refined": refined,
             "end_effector_mm": summarise(self.errors_mm),
+            "held_out_targets": self.held_out_targets.tolist(),
             "seen_grasps_mm": summarise(self.seen_errors_mm),
             "per_step_rad": self.per_step_rad.tolist(),
             "jerk_ratio": self.jerk_ratio,
@@ -194,6 +196,7 @@ def evaluate_generator(
         bench_map=measure_bench_map(policy, data, np.setdiff1d(np.arange(len(data.targets)), held_out), rng),
         refined_errors_mm=refined_errors,
         refined_bench=refined_bench,
+        held_out_targets=np.asarray(held_out, int),
     )
 
 

@@ -56,7 +56,8 @@ class Report:
     models: list[EvaluatedModel]
     selector: HandSelector | None
     selector_points: tuple[np.ndarray, np.ndarray] | None  # features (N,4), labels (N,)
-    trials: list[GraspTrial] = field(default_factory=list)
+    trials: list[GraspTrial] = field(default_factory=list)  # the primary generators' closed loop
+    loops: dict[str, dict] = field(default_factory=dict)  # per model name: rate tables, as trained and alone
 
     def as_dict(self) -> dict:
         return {
@@ -68,6 +69,7 @@ class Report:
                     "job": m.meta["job"],
                     "method": m.meta.get("method"),
                     **m.evaluation.summary(),
+                    "closed_loop": self.loops.get(m.name),
                 }
                 for m in self.models
             ],

@@ -30,19 +30,10 @@ from server.robot.kinematics import ARMS
 SELECTOR_FILE = "hand-selector.pkl"
 
 
-def primary_policies(models: list[tuple[EvaluatedModel, object]]) -> dict[str, ArmPolicy]:
-    """Per arm, the model the closed loop uses: the thesis's one-to-many GRU on augmented data,
-    preferring its raw pixel inputs; failing that, whatever there is."""
-    chosen: dict[str, ArmPolicy] = {}
-
-    def rank(model: tuple[EvaluatedModel, object]) -> tuple[bool, bool, bool]:
-        job = model[0].meta["job"]
-        return job["kind"] != "gru", job["source"] != "augmented", job["input_mode"] != "pixel"
-
-    ranked = sorted(models, key=rank)
-    for evaluated, generator in ranked:
-        chosen.setdefault(evaluated.arm, policy_from_meta(generator, evaluated.meta))  # type: ignore[arg-type]
-    return chosen
+def _primary_rank(job: dict) -> tuple[bool, bool, bool]:
+    """Which generator of an arm the report's closed loop uses first: the thesis's one-to-many GRU
+    on augmented data, preferring its raw pixel inputs; failing that, whatever there is."""
+    return job["kind"] != "gru", job["source"] != "augmented", job["input_mode"] != "pixel"
 
 
 def evaluate_directory(
@@ -54,32 +45,68 @@ def evaluate_directory(
     progress: Callable[[int, int], None] | None = None,
 ) -> Report:
     """Every ``*.pt`` generator in ``models_dir`` on its arm's held-out grasps, the hand selector's
-    CV table, and (with the selector) the closed loop in simulation."""
+    CV table, and (with the selector) the closed loop in simulation: of each generator as it acts
+    and, where it refines its final posture onto the seen mark, of the generator alone (which
+    refinement would hide). Each arm's primary generators share loops (the selector picks the arm);
+    every other generator gets its own, with the primary one on the other arm."""
     paths = sorted(models_dir.glob("*.pt"))
     selector_path = models_dir / SELECTOR_FILE
     if not paths and not selector_path.exists():
         raise ValueError(f"{models_dir}: no model files (*.pt, {SELECTOR_FILE})")
-    loop_steps = len(wb.PLACEMENTS) + off_grid if run_closed_loop and selector_path.exists() else 0
-    total = len(paths) + loop_steps
-    evaluated: list[tuple[EvaluatedModel, object]] = []
-    for i, path in enumerate(paths):
+    loaded = []
+    for path in paths:
         generator, meta = load_generator(path)
         if meta["arm"] not in datas:
             raise ValueError(f"{path.name}: no {meta['arm']}-arm data to evaluate it on")
-        model = EvaluatedModel(path.stem, meta, evaluate_model(generator, meta, datas[meta["arm"]], seed))
-        evaluated.append((model, generator))
+        loaded.append((path.stem, generator, meta, policy_from_meta(generator, meta)))
+    primary: dict[str, str] = {}
+    for name, _, meta, _ in sorted(loaded, key=lambda m: _primary_rank(m[2]["job"])):
+        primary.setdefault(meta["arm"], name)
+    acting = {meta["arm"]: policy for name, _, meta, policy in loaded if primary[meta["arm"]] == name}
+    selector = load_hand_selector(selector_path)[0] if selector_path.exists() else None
+    loops = 0
+    if run_closed_loop and selector is not None:
+        others = [policy for name, _, meta, policy in loaded if primary[meta["arm"]] != name]
+        refining = any(p.grasp_offset is not None for p in acting.values())
+        loops = 1 + refining + sum(1 + (p.grasp_offset is not None) for p in others)
+    per_loop = len(wb.PLACEMENTS) + off_grid
+    total = len(loaded) + per_loop * loops
+
+    evaluated = []
+    for i, (name, generator, meta, _) in enumerate(loaded):
+        evaluated.append(EvaluatedModel(name, meta, evaluate_model(generator, meta, datas[meta["arm"]], seed)))
         if progress is not None:
             progress(i + 1, total)
-    selector = load_hand_selector(selector_path)[0] if selector_path.exists() else None
-    report = Report([m for m, _ in evaluated], selector, selector_rows(list(datas.values())) if selector else None)
-    if loop_steps and selector is not None:
-        camera = next(iter(datas.values())).camera
+    report = Report(evaluated, selector, selector_rows(list(datas.values())) if selector else None)
+    if not loops or selector is None:
+        return report
+    camera = next(iter(datas.values())).camera
+    finished = [0]
 
-        def step(done: int, _: int) -> None:
-            if progress is not None:
-                progress(len(paths) + done, total)
+    def run(policies: dict[str, ArmPolicy]) -> list:
+        before = len(loaded) + finished[0] * per_loop
+        step = None if progress is None else (lambda done, _: progress(before + done, total))
+        trials = closed_loop(selector, policies, camera, off_grid, seed, step)
+        finished[0] += 1
+        return trials
 
-        report.trials = closed_loop(selector, primary_policies(evaluated), camera, off_grid, seed, step)
+    report.trials = run(acting)
+    alone = None
+    if any(p.grasp_offset is not None for p in acting.values()):
+        alone = run({arm: replace(p, grasp_offset=None) for arm, p in acting.items()})
+    for (name, _, meta, policy), model in zip(loaded, evaluated, strict=True):
+        arm = meta["arm"]
+        if primary[arm] == name:
+            mine, mine_alone = report.trials, alone if policy.grasp_offset is not None else None
+        else:
+            mine = run({**acting, arm: policy})
+            mine_alone = None
+            if policy.grasp_offset is not None:
+                mine_alone = run({**acting, arm: replace(policy, grasp_offset=None)})
+        report.loops[model.name] = {
+            "as_trained": rate_table(mine),
+            "generator_alone": None if mine_alone is None else rate_table(mine_alone),
+        }
     return report
 
 

@@ -18,7 +18,6 @@ from server.domain.recordings import save_samples_as_demo
 from server.domain.targets import refuse_unmeant_target
 from server.formats import FormatError
 from server.jobs.kinds import arm_data_from_db
-from server.learning.coverage import teach_next
 from server.learning.dataset import observation_features
 from server.learning.evaluate import EXECUTION_RATE_HZ, grasp_once, off_grid_placements
 from server.learning.pipeline import held_out_indices
@@ -458,7 +457,7 @@ def show_bench_map(view: TeachView, session: Session, artifacts: ArtifactStore, 
     "teach here next" flags."""
     model = serving_row(session, arm)
     bench_map = coverage.bench_map_of(artifacts, model)
-    suggestions = teach_next(bench_map, 3)
+    suggestions = coverage.suggest_for_model(session, artifacts, model, 3)["data"]
     view.show_bench_map(bench_map, suggestions)
     return (
         f"model {model.id} ({arm}): median {np.median(bench_map.error_mm):.1f} mm over "

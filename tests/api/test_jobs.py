@@ -60,6 +60,10 @@ def test_every_bad_param_is_named_at_once_and_a_job_can_be_estimated_first(clien
     thesis = client.post("/api/jobs/estimate", json={"kind": "pipeline", "params": {"preset": "thesis"}}).json()
     assert quick["total"] < 180 < thesis["total"]  # the UI asks before starting the long one
     assert thesis["training"] == 2 * 150_528 * 12 / 20_000 and set(thesis) >= {"evaluation", "closed loop", "total"}
+    # The closed loop runs again without refinement for a refining model: twice the trials.
+    assert quick["closed loop"] == 2 * thesis["closed loop"]
+    endless = {"kind": "train", "params": {"epochs": 10_000, "max_minutes": 30}}
+    assert client.post("/api/jobs/estimate", json=endless).json()["training"] == 2 * 30 * 60  # stopped at 30 min
     assert client.get("/api/jobs").json()["count"] == 0  # estimating starts nothing
 
 
@@ -92,16 +96,22 @@ def test_train_evaluate_predict_through_the_worker(tmp_path):
         assert model["evaluation"]["arm"] == model["arm"] and model["evaluation"]["end_effector_mm"]["median"] > 0
         bench_map = client.get(f"/api/models/{ids[0]}/bench-map").json()
         assert bench_map["arm"] == model["arm"] and len(bench_map["xy"]) == len(bench_map["error_mm"]) > 20
-        worst_far = max(  # the first suggestion: the map's worst placement 3 cm from every taught one
-            (e, xy)
-            for xy, e in zip(bench_map["xy"], bench_map["error_mm"], strict=True)
-            if min(math.dist(xy, t) for t in bench_map["taught_xy"]) >= 0.03 - 1e-9
-        )
+        # Every grasp the arm has, the held-out ones too (their demos exist): where each hand grasps.
+        arm_targets = client.get("/api/targets", params={"arm": model["arm"], "limit": 1000}).json()["data"]
+        grasps = [t["grasp_point"][:2] for t in arm_targets]
+
+        def gap_m(xy) -> float:
+            return min(math.dist(xy, g) for g in grasps)
+
+        # The first suggestion: the map's worst placement 3 cm from every grasp (a mark seen through
+        # the camera and the hand's grasp point differ by millimetres: judged with 5 mm to spare).
+        clear = [e for xy, e in zip(bench_map["xy"], bench_map["error_mm"], strict=True) if gap_m(xy) >= 0.035]
         newest = client.get("/api/models/teach-next", params={"arm": model["arm"], "count": 3}).json()
         assert newest["model_id"] == ids[0] and newest["count"] == 3
+        assert newest["trained_on_grasps"] == len(bench_map["taught_xy"]) < newest["taught_grasps"] == len(grasps)
         first = newest["data"][0]
-        assert first["error_mm"] == worst_far[0]  # (ties broken either way: compare the error)
-        assert [first["x"], first["y"]] in bench_map["xy"]
+        assert first["error_mm"] >= max(clear) and [first["x"], first["y"]] in bench_map["xy"]
+        assert all(gap_m([s["x"], s["y"]]) >= 0.025 for s in newest["data"])  # never where demos exist
         assert client.get(f"/api/models/{ids[-1]}/teach-next").status_code == 409  # the hand selector
         assert client.get("/api/models/teach-next", params={"arm": "left", "count": 0}).status_code == 422
         predict = client.post(

@@ -1,10 +1,29 @@
 """A new user's session in a real browser: label, bulk-reject, train, read the report, show in 3D."""
 
+import re
 import time
 
+import httpx
 from playwright.sync_api import expect
+from sqlalchemy import create_engine
+from sqlalchemy.orm import Session
 
+from storage.models import Model
 from tests.e2e.browser import browser_page
+
+
+def copy_of_model(data_dir, model_id: int) -> int:
+    """Another row for a stored model (its files shared), straight into the live server's database."""
+    engine = create_engine(f"sqlite:///{data_dir / 'teachbench.db'}")
+    with Session(engine) as session:
+        model = session.get(Model, model_id)
+        columns = ("kind", "arm", "params", "metrics", "artifact", "sha256", "report", "job_id")
+        twin = Model(**{c: getattr(model, c) for c in columns})
+        session.add(twin)
+        session.commit()
+        twin_id = twin.id
+    engine.dispose()
+    return twin_id
 
 
 def test_a_researchers_first_session(live_server, tmp_path):
@@ -72,6 +91,31 @@ def test_a_researchers_first_session(live_server, tmp_path):
         page.click(".decide .accept")
         expect(page.locator(".decide .verdict")).to_contain_text("accepted")
         expect(page.locator("#models tbody")).to_contain_text("✓ accepted · serving")
+        # Every page's header says what predict serves, since when and why.
+        accepted = int(page.url.rsplit("/", 1)[1])
+        serving = page.locator(f'#serving a[href="#/models/{accepted}"]')
+        expect(serving).to_have_attribute("title", re.compile(r"since .*: accepted by the user: first try"))
+
+        # Compare: never across arms; within one, every figure says what it is and over how many.
+        arms = {m["id"]: m["arm"] for m in httpx.get(f"{base}/api/models").json()["data"]}
+        other_arm = next(i for i, arm in arms.items() if arm not in (arms[accepted], None))
+        page.locator(f'#models tr[data-id="{accepted}"] .pick').check()
+        page.locator(f'#models tr[data-id="{other_arm}"] .pick').check()
+        page.click("#compare")
+        expect(page.locator("#toast")).to_contain_text("compare models of one arm at a time")
+        twin = copy_of_model(tmp_path, accepted)  # a second model of the same arm, from the same files
+        page.reload()
+        page.locator(f'#models tr[data-id="{accepted}"] .pick').check()
+        page.locator(f'#models tr[data-id="{twin}"] .pick').check()
+        page.click("#compare")
+        held_out = page.locator(".compare-table tr", has_text="held-out median mm").locator("td").first
+        expect(held_out).to_have_attribute(
+            "title", re.compile(r"\d+ trajectories from \d+ held-out grasps \(fold \d+\)")
+        )
+        violations = page.locator(".compare-table tr", has_text="limit violations").locator("td").first
+        expect(violations).to_have_text(re.compile(r"^\d+ of \d+$"))
+        expect(page.locator(".compare-table strong")).to_have_count(0)  # the same files: a tie has no best
+        page.reload()  # the address still names the accepted model: its report again
 
         # Show the model's test set in 3D: the viewer opens with it loaded.
         page.click("button.show3d")

@@ -109,6 +109,27 @@ def test_the_report_has_every_section_and_figure(small_models, tmp_path):
     assert data["closed_loop"]["rates"]["on_grid"]["overall"]["trials"] == 24
     assert data["closed_loop"]["rates"]["off_grid"]["overall"]["trials"] == 2
     assert (tmp_path / "svm_regions.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # Every generator has a closed loop of its own (not the primary one's), none refines here.
+    for model in data["models"]:
+        own = model["closed_loop"]
+        assert own["as_trained"]["on_grid"]["overall"]["trials"] == 24 and own["generator_alone"] is None
+
+
+def test_a_refining_generator_is_also_run_alone_in_the_closed_loop_and_progress_ends_at_its_total(tmp_path):
+    config = TrainConfig(max_epochs=2, batch_size=256)
+    generator, meta = train_arm_generator(example_arm("left"), GeneratorJob(rows=600, refine=True), config)
+    assert "grasp_offset" in meta
+    save_generator(tmp_path / "left-gru-refined.pt", generator, meta)
+    selector, selector_meta = train_selector([example_arm("left"), example_arm("right")])
+    save_hand_selector(tmp_path / SELECTOR_FILE, selector, selector_meta)
+    steps = []
+    datas = {arm: example_arm(arm) for arm in ("left", "right")}
+    report = evaluate_directory(tmp_path, datas, off_grid=1, progress=lambda done, total: steps.append((done, total)))
+    (loop,) = report.loops.values()
+    assert loop["generator_alone"] is not None and loop["generator_alone"]["on_grid"]["left"]["trials"] == 12
+    assert loop["as_trained"]["on_grid"]["left"]["trials"] == 12
+    assert steps[-1] == (1 + 2 * 25, 1 + 2 * 25)  # one evaluation, two loops of 24 + 1 placements
+    assert [done for done, _ in steps] == sorted(done for done, _ in steps)
 
 
 def test_models_whose_held_out_targets_are_missing_are_an_error(small_models):

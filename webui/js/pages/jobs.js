@@ -20,7 +20,15 @@ function duration(job) {
 function row(job) {
   const live = job.started_at && !job.finished_at ? html` data-started="${job.started_at}"` : "";
   return html`<tr data-id="${job.id}"><td>${job.id}</td><td>${job.kind}</td><td><span class="status ${job.status}">${job.status}</span></td>
-    <td><progress max="1" value="${job.progress}"></progress> ${(job.progress * 100).toFixed(0)}%</td><td class="duration"${raw(live)}>${duration(job)}</td></tr>`;
+    <td><progress max="1" value="${job.progress}"></progress> ${(job.progress * 100).toFixed(0)}%${left(job)}</td><td class="duration"${raw(live)}>${duration(job)}</td></tr>`;
+}
+
+// Time left at the speed the job has shown so far, not the guess made before it started (a busy
+// machine's job says so as it goes); none before 2 %, when there is no speed to go by.
+function left(job) {
+  if (job.status !== "running" || !job.started_at || job.progress < 0.02) return "";
+  const s = Math.max(0, (Date.now() - new Date(job.started_at)) / 1000) * (1 - job.progress) / job.progress;
+  return ` · about ${s < 90 ? `${Math.round(s)} s` : `${Math.round(s / 60)} min`} left at the speed so far`;
 }
 
 // Running jobs' durations count up every second, between the stream's events.
@@ -74,7 +82,7 @@ function drawJob(job) {
   const pane = $("#job-detail");
   const models = job.result?.model_ids ?? [];
   pane.innerHTML = html`<h2>Job ${job.id} <small>${job.kind} · <span class="status ${job.status}">${job.status}</span></small></h2>
-    <p><progress max="1" value="${job.progress}"></progress> ${(job.progress * 100).toFixed(0)}% ${job.message}</p>
+    <p><progress max="1" value="${job.progress}"></progress> ${(job.progress * 100).toFixed(0)}% ${job.message}${left(job)}</p>
     <div class="buttons">${raw(["queued", "running"].includes(job.status) ? `<button id="cancel" class="danger">Cancel</button>` : "")}
       ${raw(["failed", "cancelled", "interrupted"].includes(job.status) ? `<button id="retry">Retry</button>` : "")}
       ${raw(job.status !== "running" ? `<button id="delete-job" class="danger">Delete job</button>` : "")}

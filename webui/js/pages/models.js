@@ -28,9 +28,10 @@ function verdict(m) {
   return [label, m.serving ? "serving" : ""].filter(Boolean).join(" · ");
 }
 
-// The closed loop as this model saw it: its own arm's trials (the selector: all of them).
-function loop(m) {
-  const rates = m.metrics.closed_loop;
+// The closed loop as this model saw it (``key``: as it acts, or the generator alone): its own
+// arm's trials (the selector: all of them).
+function loop(m, key = "closed_loop") {
+  const rates = m.metrics[key];
   if (!rates) return "";
   const who = m.arm ?? "overall";
   const count = (r) => (r.trials ? `${r.successes}/${r.trials}` : "–");
@@ -121,7 +122,8 @@ async function showTeachNext(m, box) {
   }
   const toMm = (v) => (1000 * v).toFixed(0);
   box.innerHTML = html`<h3>Teach here next</h3>
-    <p class="hint">The placements where this generator misses most (before the final-posture refinement), each 3 cm from taught ones: a grasp taught there should help most.</p>
+    <p class="hint">The placements where this generator misses most (before the final-posture refinement), each 3 cm from every grasp taught for the arm: a grasp taught there should help most.
+      ${next.trained_on_grasps < next.taught_grasps ? `It learnt from ${next.trained_on_grasps} of the arm's ${next.taught_grasps} grasps (the others held out to measure it, or taught since), so its map is weak near those by design; a model for use would learn from all of them.` : `It learnt from all ${next.taught_grasps} of the arm's grasps.`}</p>
     <ol>${raw(next.data.map((s, i) => html`<li>x ${toMm(s.x)} mm, y ${toMm(s.y)} mm: ${s.error_mm.toFixed(1)} mm error, ${s.spread_mm.toFixed(1)} mm spread
       <button class="cube-here" data-i="${i}">Put the cube here in 3D</button></li>`).join(""))}</ol>
     <button class="map3d">Show the bench map in 3D</button>`;
@@ -144,17 +146,37 @@ function flatten(value, prefix = "") {
   return Object.entries(value).flatMap(([k, v]) => flatten(v, prefix ? `${prefix} / ${k}` : k));
 }
 
-// What the report measured, one row per measure, for models compared side by side.
+// What the report measured, one row per measure, for models compared side by side: how to read
+// it (on hover, with its n), and which value is best: "low" (errors, violations), "one" (a ratio
+// to the demos', 1 = as they are), "zero" (a change, either sign as bad).
+const count = (summary) => summary?.count ?? "?";
+const heldOut = (e) => `${e?.held_out_targets?.length ?? "?"} held-out grasps (fold ${e?.job?.fold ?? "?"})`;
 const MEASURES = [
-  ["held-out median mm", (e) => e?.end_effector_mm?.median],
-  ["held-out p90 mm", (e) => e?.end_effector_mm?.p90],
-  ["between taught, median mm", (e) => e?.bench?.between_mm?.median],
-  ["between taught, p90 mm", (e) => e?.bench?.between_mm?.p90],
-  ["refined, between median mm", (e) => e?.refined?.bench?.between_mm?.median],
-  ["robustness growth mm", (e) => e?.robustness?.median_growth_mm],
-  ["jerk ratio", (e) => e?.jerk_ratio],
-  ["limit violations", (e) => e?.limit_violations?.trajectories],
+  ["held-out median mm", (e) => e?.end_effector_mm?.median, "low",
+    (e) => `grasp-point distance between the generator's last posture and the taught one: ${count(e?.end_effector_mm)} trajectories from ${heldOut(e)}, each sighting from 20 starts`],
+  ["held-out p90 mm", (e) => e?.end_effector_mm?.p90, "low", (e) => `90th percentile of the same ${count(e?.end_effector_mm)} trajectories`],
+  ["between taught, median mm", (e) => e?.bench?.between_mm?.median, "low",
+    (e) => `the generator alone at ${count(e?.bench?.between_mm)} placements between the taught ones: distance of its grasp point to the mark`],
+  ["between taught, p90 mm", (e) => e?.bench?.between_mm?.p90, "low", (e) => `90th percentile of the same ${count(e?.bench?.between_mm)} placements`],
+  ["refined, between median mm", (e) => e?.refined?.bench?.between_mm?.median, "low",
+    (e) => `as above with the final posture refined onto the seen mark (${count(e?.refined?.bench?.between_mm)} placements)`],
+  ["robustness growth mm", (e) => e?.robustness?.median_growth_mm, "zero",
+    (e) => `median error from starts perturbed ±0.15 rad (${count(e?.robustness?.perturbed_mm)} trajectories) minus from the template's own start (${count(e?.robustness?.unperturbed_mm)}); nearest 0 is best`],
+  ["jerk ratio", (e) => e?.jerk_ratio, "one", () => "median mean squared jerk of the generated trajectories over the template's: 1 is as smooth as the demos"],
+  ["limit violations", (e) => e?.limit_violations?.trajectories, "low",
+    (e) => `trajectories that leave a joint limit anywhere, of ${e?.limit_violations?.of ?? "?"} generated (worst by ${e?.limit_violations?.max_rad?.toFixed?.(3) ?? "?"} rad)`],
 ];
+const JERKY = 3; // a jerk ratio past this is flagged: visibly shakier than the demos
+
+// How far a value is from the best possible, for a measure's kind of best.
+const distance = { low: (v) => v, zero: (v) => Math.abs(v), one: (v) => Math.abs(Math.log(v)) };
+
+function shownValue(name, value, e) {
+  if (typeof value !== "number") return "–";
+  if (name === "limit violations") return `${value} of ${e?.limit_violations?.of ?? "?"}`;
+  if (name === "jerk ratio" && value > JERKY) return `⚠ ×${value.toFixed(2)}`;
+  return String(+value.toFixed(2));
+}
 
 async function compare() {
   const ids = $$("#models .pick").filter((c) => c.checked).map((c) => Number(c.closest("tr").dataset.id));
@@ -162,25 +184,39 @@ async function compare() {
   const pane = $("#model-detail");
   try {
     const models = await Promise.all(ids.map((id) => api(`/api/models/${id}`)));
+    const arms = [...new Set(models.map((m) => m.arm ?? "hand selector"))];
+    if (arms.length > 1) {
+      // A left-arm error and a right-arm error measure different grasps: never ranked together.
+      const which = arms.map((a) => `${a}: ${models.filter((m) => (m.arm ?? "hand selector") === a).map((m) => `#${m.id}`).join(", ")}`);
+      return toast(`compare models of one arm at a time (${which.join("; ")})`, "error");
+    }
     const cell = (v) => (typeof v === "number" ? +v.toFixed(2) : v ?? "–");
+    const plain = (values) => values.map((v) => ({ v }));
     const rows = [
-      ["arm", ...models.map((m) => m.arm ?? "hand selector")],
-      ["method", ...models.map((m) => m.evaluation?.method ? `${m.evaluation.method.summary} (${m.evaluation.method.source})` : m.kind)],
-      ["final posture from", ...models.map((m) => m.evaluation?.method?.goal_from ?? "the model itself")],
-      ...MEASURES.map(([name, pick]) => [name, ...models.map((m) => cell(pick(m.evaluation)))]),
-      ["closed loop (grid / off)", ...models.map((m) => loop(m) || "–")],
-      ["training s", ...models.map((m) => cell(m.metrics.train_seconds))],
-      ["decision", ...models.map((m) => verdict(m) || "–")],
+      ["arm", plain(models.map((m) => m.arm ?? "hand selector"))],
+      ["method", plain(models.map((m) => (m.evaluation?.method ? `${m.evaluation.method.summary} (${m.evaluation.method.source})` : m.kind)))],
+      ["final posture from", plain(models.map((m) => m.evaluation?.method?.goal_from ?? "the model itself"))],
+      ["held out", plain(models.map((m) => (m.evaluation ? heldOut(m.evaluation) : "–")))],
+      ["preset · training rows", plain(models.map((m) => `${m.params?.preset ?? "–"} · ${cell(m.metrics.training_rows)}`))],
+      ...MEASURES.map(([name, pick, best, define]) => {
+        const values = models.map((m) => pick(m.evaluation));
+        const scored = values.map((v) => (typeof v === "number" && (best !== "one" || v > 0) ? distance[best](v) : null));
+        const known = scored.filter((d) => d !== null);
+        const top = known.length > 1 && new Set(known).size > 1 ? Math.min(...known) : null; // a tie has no best
+        return [name, models.map((m, i) => ({ v: shownValue(name, values[i], m.evaluation), best: top !== null && scored[i] === top, title: m.evaluation ? define(m.evaluation) : "not evaluated" }))];
+      }),
+      ["closed loop (grid / off)", models.map((m) => ({ v: loop(m, "closed_loop") || "–", title: "grasps in simulation as the model acts (the hand selector picks the arm): successes / trials on the taught grid and at random placements" }))],
+      ["closed loop, generator alone", models.map((m) => ({ v: loop(m, "closed_loop_alone") || (m.arm && m.metrics.closed_loop ? "same (no refinement)" : "–"), title: "the same without refining the final posture onto the seen mark: what the generator itself achieves" }))],
+      ["training s", plain(models.map((m) => cell(m.metrics.train_seconds)))],
+      ["decision", plain(models.map((m) => verdict(m) || "–"))],
     ];
-    pane.innerHTML = html`<article class="report"><h2>Comparison</h2>
+    pane.innerHTML = html`<article class="report"><h2>Comparison (${arms[0]})</h2>
+      <p class="hint">Hover a figure for what it measures and over how many cases; the best of a row is in bold.</p>
       <table class="metrics compare-table"><thead><tr><th></th>${raw(models.map((m) => html`<th>#${m.id} ${m.kind}</th>`).join(""))}</tr></thead>
-      <tbody>${raw(rows.map(([name, ...values]) => {
-        // The best of a measure (lowest: errors, growth, jerk, violations) in bold; a difference is what a comparison is for.
-        const numbers = values.filter((v) => typeof v === "number");
-        const lowerIsBetter = name.includes("mm") || name === "limit violations";
-        const best = lowerIsBetter && numbers.length > 1 ? Math.min(...numbers) : null;
-        return html`<tr><th>${name}</th>${raw(values.map((v) => (v === best ? html`<td><strong>${v}</strong></td>` : html`<td>${v}</td>`)).join(""))}</tr>`;
-      }).join(""))}</tbody></table>
+      <tbody>${raw(rows.map(([name, cells]) => html`<tr><th>${name}</th>${raw(cells.map((c) => {
+        const inner = c.best ? html`<strong>${c.v}</strong>` : html`${c.v}`;
+        return c.title ? html`<td title="${c.title}">${raw(inner)}</td>` : html`<td>${raw(inner)}</td>`;
+      }).join(""))}</tr>`).join(""))}</tbody></table>
       <div class="compare">${raw(models.filter((m) => m.figures.includes("bench_error_map.png")).map((m) => html`<figure><figcaption>#${m.id} ${m.kind}: bench map</figcaption><img class="figure" src="/api/models/${m.id}/report/bench_error_map.png" alt="bench map of model ${m.id}"></figure>`).join(""))}</div></article>`;
   } catch (error) {
     pane.innerHTML = html`<p class="error">${error.message}</p>`;
