@@ -11,6 +11,7 @@ import io
 import json
 import zipfile
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -127,17 +128,26 @@ def validate_arm(value: Any, where: str) -> Arm:
     return value
 
 
-def validate_joint_array(arm: Arm, values: Any, where: str, show_values: bool = True) -> np.ndarray:
+def sample_name(row: int, lines: Sequence[int] | None) -> str:
+    """How a message names sample ``row``: by the file's line where the file has lines."""
+    return f"line {lines[row]}" if lines is not None else f"sample {row}"
+
+
+def validate_joint_array(
+    arm: Arm, values: Any, where: str, show_values: bool = True, lines: Sequence[int] | None = None
+) -> np.ndarray:
     """Joint values → float array ``(T,5)``: finite and inside the arm's limits (small tolerance).
     ``show_values=False`` keeps the values out of the message, for binary files: an error must not
-    echo bytes a crafted file made the reader fetch."""
+    echo bytes a crafted file made the reader fetch. ``lines``: each sample's line in a text file,
+    which a message then names."""
     if isinstance(values, list | tuple) and len(values) > MAX_SAMPLES:
         raise FormatError(f"{where}: {len(values)} samples is more than the {MAX_SAMPLES} accepted")
     if isinstance(values, list | tuple):  # name the first ragged row rather than numpy's complaint
         for i, row in enumerate(values):
             if isinstance(row, list | tuple) and len(row) != 5:
                 raise FormatError(
-                    f"{where}: sample {i} has {len(row)} joint values, expected 5 ({', '.join(arm_joint_names(arm))})"
+                    f"{where}: {sample_name(i, lines)} has {len(row)} joint values, "
+                    f"expected 5 ({', '.join(arm_joint_names(arm))})"
                 )
     try:
         array = np.atleast_2d(np.asarray(values, dtype=np.float64))
@@ -149,16 +159,18 @@ def validate_joint_array(arm: Arm, values: Any, where: str, show_values: bool = 
     if bad.any():
         row, col = np.argwhere(bad)[0]
         value = f" ({array[row, col]})" if show_values else ""
-        raise FormatError(f"{where}: sample {row}, {arm_joint_names(arm)[col]} is not finite{value}")
-    check_joint_limits(arm, array, where, show_values)
+        raise FormatError(f"{where}: {sample_name(row, lines)}, {arm_joint_names(arm)[col]} is not finite{value}")
+    check_joint_limits(arm, array, where, show_values, lines)
     return array
 
 
-def validate_samples(arm: Arm, samples: Any, where: str, rate_hz: float, show_values: bool = True) -> np.ndarray:
+def validate_samples(
+    arm: Arm, samples: Any, where: str, rate_hz: float, show_values: bool = True, lines: Sequence[int] | None = None
+) -> np.ndarray:
     """A demonstration's samples → ``(T,5)`` with 2 ≤ T ≤ 30 min at ``rate_hz``, validated as
     ``validate_joint_array``."""
     check_sample_count(len(samples) if isinstance(samples, list | tuple | np.ndarray) else 0, rate_hz, where)
-    array = validate_joint_array(arm, samples, where, show_values)
+    array = validate_joint_array(arm, samples, where, show_values, lines)
     if len(array) < 2:
         raise FormatError(f"{where}: a demonstration needs at least 2 samples, got {len(array)}")
     check_sample_count(len(array), rate_hz, where)
@@ -174,7 +186,9 @@ def check_sample_count(count: int, rate_hz: float, where: str) -> None:
         )
 
 
-def check_joint_limits(arm: Arm, q: np.ndarray, where: str, show_values: bool = True) -> None:
+def check_joint_limits(
+    arm: Arm, q: np.ndarray, where: str, show_values: bool = True, lines: Sequence[int] | None = None
+) -> None:
     lower, upper = arm_limits(arm)
     outside = (q < lower - LIMIT_TOLERANCE) | (q > upper + LIMIT_TOLERANCE)
     if outside.any():
@@ -182,7 +196,8 @@ def check_joint_limits(arm: Arm, q: np.ndarray, where: str, show_values: bool = 
         name = arm_joint_names(arm)[col]
         value = f" = {q[row, col]:.4f} rad" if show_values else ""
         raise FormatError(
-            f"{where}: {name}{value} at sample {row} is outside its limits [{lower[col]:.4f}, {upper[col]:.4f}]"
+            f"{where}: {name}{value} at {sample_name(row, lines)} is outside its limits "
+            f"[{lower[col]:.4f}, {upper[col]:.4f}]"
         )
 
 
@@ -250,14 +265,21 @@ def demo_to_json(demo: Demo) -> str:
     )
 
 
-def _demo_from_fields(fields: dict[str, Any], samples: Any, joints: Any, where: str, show_values: bool = True) -> Demo:
+def _demo_from_fields(
+    fields: dict[str, Any],
+    samples: Any,
+    joints: Any,
+    where: str,
+    show_values: bool = True,
+    lines: Sequence[int] | None = None,
+) -> Demo:
     arm = validate_arm(fields.get("arm"), where)
     if joints is not None and (not isinstance(joints, list) or joints != arm_joint_names(arm)):
         raise FormatError(f"{where}: joints must be the list {arm_joint_names(arm)}, got {joints!r:.200}")
     rate = validate_rate(fields.get("rate_hz"), where)
     demo = Demo(arm, rate, samples, fields.get("task") or "grasp-cube", notes=fields.get("notes") or "")
     demo.meta = fields.get("meta") or {}
-    return validate_demo(demo, where, show_values)
+    return validate_demo(demo, where, show_values, lines)
 
 
 def validate_meta(value: Any, where: str) -> dict[str, Any]:
@@ -283,15 +305,16 @@ def validate_text(value: Any, where: str, field: str, limit: int) -> str:
     return value
 
 
-def validate_demo(demo: Demo, where: str, show_values: bool = True) -> Demo:
+def validate_demo(demo: Demo, where: str, show_values: bool = True, lines: Sequence[int] | None = None) -> Demo:
     """Every rule an uploaded demo meets, applied to a demo from any reader: arm, rate, samples
-    (count for the rate, finite, in limits), task, notes, meta."""
+    (count for the rate, finite, in limits), task, notes, meta; ``lines``: each sample's line in a
+    text file, for the messages."""
     arm = validate_arm(demo.arm, where)
     rate = validate_rate(demo.rate_hz, where)
     return Demo(
         arm=arm,
         rate_hz=rate,
-        samples=validate_samples(arm, demo.samples, where, rate, show_values),
+        samples=validate_samples(arm, demo.samples, where, rate, show_values, lines),
         task=validate_text(demo.task, where, "task", MAX_TASK_CHARS) or "grasp-cube",
         source=demo.source,
         notes=validate_text(demo.notes, where, "notes", MAX_NOTES_CHARS),
@@ -356,8 +379,8 @@ def _json_or_text(value: str) -> Any:
 def parse_demo_csv(text: str, where: str) -> Demo:
     header: dict[str, Any] = {}
     meta: dict[str, Any] = {}
-    body = []
-    for line in text.splitlines():
+    body, numbers = [], []  # the lines with CSV rows, and where each is in the file (from 1)
+    for number, line in enumerate(text.splitlines(), start=1):
         if line.startswith("#"):
             key, sep, value = line[1:].partition(":")
             if sep:
@@ -370,6 +393,7 @@ def parse_demo_csv(text: str, where: str) -> Demo:
                     meta[key] = _json_or_text(value)
         elif line.strip():
             body.append(line)
+            numbers.append(number)
     if len(body) > MAX_SAMPLES + 1:
         raise FormatError(f"{where}: {len(body) - 1} samples is more than the {MAX_SAMPLES} accepted")
     try:
@@ -380,12 +404,14 @@ def parse_demo_csv(text: str, where: str) -> Demo:
         raise FormatError(f"{where}: no column header and no samples")
     columns, data = rows[0], rows[1:]
     joints = columns[1:] if columns and columns[0] == "time_s" else columns
-    try:
-        samples = [[float(v) for v in (row[1:] if columns[0] == "time_s" else row)] for row in data]
-    except ValueError as exc:
-        raise FormatError(f"{where}: a sample is not a number ({exc})") from None
+    samples = []
+    for row, number in zip(data, numbers[1:], strict=True):
+        try:
+            samples.append([float(v) for v in (row[1:] if columns[0] == "time_s" else row)])
+        except ValueError as exc:
+            raise FormatError(f"{where}: line {number}: a value is not a number ({exc})") from None
     header["meta"] = meta
-    return _demo_from_fields(header, samples, joints, where)
+    return _demo_from_fields(header, samples, joints, where, lines=numbers[1:])
 
 
 def parse_demo_json(text: str, where: str) -> Demo:

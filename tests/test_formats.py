@@ -109,5 +109,22 @@ def test_a_short_csv_row_is_named_not_reported_as_a_numpy_error():
 
     text = b"# teachbench-demo/1\n# arm: left\n# rate_hz: 50\n"
     text += b"LShoulderPitch,LShoulderRoll,LElbowYaw,LElbowRoll,LWristYaw\n1,0.1,-1,-0.5,0\n1,0.1,-1\n"
-    with pytest.raises(FormatError, match="sample 1 has 3 joint values, expected 5"):
+    with pytest.raises(FormatError, match="line 6 has 3 joint values, expected 5"):  # the file's line
         parse_demo("short.csv", text)
+
+
+def test_every_csv_error_names_the_line_of_the_file_it_is_on():
+    import pytest
+
+    from server.formats import FormatError, parse_demo
+
+    head = "# teachbench-demo/1\n# arm: left\n# rate_hz: 50\n\n"
+    head += "LShoulderPitch,LShoulderRoll,LElbowYaw,LElbowRoll,LWristYaw\n"
+    good = "1,0.1,-1,-0.5,0\n"
+    for bad, problem in (
+        ("1,0.1,x,-0.5,0\n", "line 8: a value is not a number"),
+        ("1,0.1,nan,-0.5,0\n", "line 8, LElbowYaw is not finite"),
+        ("3,0.1,-1,-0.5,0\n", "LShoulderPitch = 3.0000 rad at line 8 is outside"),
+    ):
+        with pytest.raises(FormatError, match=problem):
+            parse_demo("bad.csv", (head + good + "# a comment\n" + bad + good).encode())

@@ -111,7 +111,7 @@ def list_demos(
     session: SessionDep,
     arm: Literal["left", "right"] | None = None,
     status: Literal["new", "accepted", "rejected"] | None = None,
-    task: str | None = None,
+    task: str | None = Query(None, max_length=64, description="the demos whose task contains this text, any case"),
     source: Literal["sim", "robot", "upload"] | None = None,
     tag: str | None = None,
     sort: Annotated[SortKey, Query(description="a column; prefix - for descending")] = "id",

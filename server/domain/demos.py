@@ -68,11 +68,15 @@ def import_demo_files(
 
 def filtered(session: Session, query, **filters: str | None):
     """``query`` (a select of demo columns) narrowed to the demos the Demos page's filters show:
-    arm, status, task and source equal, tag among the demo's tags; what the list shows, an export
-    takes."""
-    for key in ("arm", "status", "task", "source"):
+    arm, status and source equal, the task containing the text given (any case), tag among the
+    demo's tags; what the list shows, an export takes."""
+    for key in ("arm", "status", "source"):
         if filters.get(key) is not None:
             query = query.where(getattr(Demo, key) == filters[key])
+    task = filters.get("task")
+    if task:
+        literal = task.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")  # the text, not a pattern
+        query = query.where(Demo.task.ilike(f"%{literal}%", escape="\\"))
     tag = filters.get("tag")
     if tag:  # tags are a JSON list: filter in Python, portable across databases
         tagged = session.execute(query.with_only_columns(Demo.id, Demo.tags)).all()

@@ -226,6 +226,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
         gui_regions = gui.add_button("Decision regions")
         gui_map = gui.add_button("Bench map + teach here next")
         gui_cube_next = gui.add_button("Cube at suggestion")
+        gui_clear = gui.add_button("Clear overlays")
     gizmo = view.server.scene.add_transform_controls(
         "/hand_gizmo",
         scale=0.12,
@@ -335,6 +336,13 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
             say(str(error))
             if event.client is not None:
                 ask_before_duplicate(event.client, arm, str(error))
+
+    @gui_clear.on_click
+    def _(event) -> None:
+        if access.denies(event):
+            return
+        view.clear_overlays()
+        say("bench maps and decision regions cleared")
 
     @gui_cube.on_click
     def _(event) -> None:

@@ -322,6 +322,14 @@ class TeachView:
                     thickness=3.0,
                 )
 
+    def clear_overlays(self) -> None:
+        """Take the bench maps, the decision regions and their training points off the bench (what
+        is replayed stays): overlays otherwise pile up, one per press."""
+        with self.server.atomic():
+            for arm in ARMS:  # each arm's map is its own node, children and all
+                self.server.scene.remove_by_name(f"/bench_map/{arm}")
+            self.server.scene.remove_by_name("/regions")
+
     def show_training_points(self, bench_points: np.ndarray, labels: np.ndarray) -> None:
         """Training observations' bench points ``(N,2)`` coloured by arm label ``(N,)``."""
         world = np.column_stack([bench_points, np.full(len(bench_points), TORSO[2] + wb.CUBE_TOP_Z + 0.01)])

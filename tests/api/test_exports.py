@@ -142,10 +142,18 @@ def test_an_export_takes_every_filter_the_list_has_and_refuses_an_unknown_one(cl
     from tests.api.factories import demo_body
 
     client.post("/api/demos", json=demo_body(task="pour"))
-    client.post("/api/demos", json=demo_body(task="pour", source="sim"))
-    for filters, expected in (({"source": "upload"}, 1), ({"task": "pour"}, 2), ({"task": "pour", "source": "sim"}, 1)):
+    client.post("/api/demos", json=demo_body(task="Pour tea", source="sim"))
+    client.post("/api/demos", json=demo_body(task="100%_pure", samples=51))
+    cases = (
+        ({"source": "upload"}, 2),
+        ({"task": "pour"}, 2),  # contained, any case: "pour" and "Pour tea"
+        ({"task": "pour", "source": "sim"}, 1),
+        ({"task": "0%_p"}, 1),  # the text itself, not a LIKE pattern
+    )
+    for filters, expected in cases:
         listed = client.get("/api/demos", params=filters).json()["count"]
         exported = client.post("/api/exports", json={"format": "csv", **filters})
         assert listed == expected and len(zipfile.ZipFile(io.BytesIO(exported.content)).namelist()) == expected
+    assert client.get("/api/demos", params={"task": "0__p"}).json()["count"] == 0  # "_" is not "any character"
     unknown = client.post("/api/exports", json={"format": "csv", "colour": "red"})
     assert unknown.status_code == 422 and "colour" in str(unknown.json()["detail"])

@@ -139,6 +139,9 @@ def test_the_bench_map_and_teach_here_next_in_the_view(trained):
     bench_map = client.get(f"/api/models/{gru['id']}/bench-map").json()
     assert len(nodes["/bench_map/left"].points) == len(bench_map["xy"])
     assert {f"/bench_map/left/teach_next/{i}" for i in range(3)} <= set(nodes)
+    client.app.state.view.clear_overlays()  # the panel's "Clear overlays"
+    assert not any(name.startswith(("/bench_map", "/regions")) for name in nodes)
+    client.post("/api/view/bench-map", json={"arm": "left"})
     (first,) = client.get(f"/api/models/{gru['id']}/teach-next").json()["data"]
     assert client.post("/api/view/cube", json={"x": first["x"], "y": first["y"]}).json() == {
         "x": first["x"],

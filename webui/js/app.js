@@ -27,7 +27,11 @@ async function route() {
   current = { page, hash: location.hash };
   const mine = ++routes;
   document.title = `${TITLES[name]} · teachbench`;
-  $$("#nav a").forEach((a) => a.classList.toggle("active", a.dataset.page === name));
+  $$("#nav a").forEach((a) => {
+    a.classList.toggle("active", a.dataset.page === name);
+    if (a.dataset.page === name) a.setAttribute("aria-current", "page");
+    else a.removeAttribute("aria-current");
+  });
   drawServing();
   try {
     await page.render($("#page"), id, new URLSearchParams(query ?? ""));
@@ -41,15 +45,20 @@ async function route() {
   }
 }
 
+// Checked again and again: a server that goes away (or comes back) shows in the header.
+const HEALTH_EVERY_MS = 10_000;
+
 async function health() {
   try {
     const h = await api("/api/health");
     $("#health").textContent = h.status === "ok" ? "server ok" : h.status;
+    $("#health").classList.toggle("bad", h.status !== "ok");
   } catch {
     $("#health").textContent = "server unreachable";
     $("#health").classList.add("bad");
   }
 }
+setInterval(health, HEALTH_EVERY_MS);
 
 $("#reviewer").value = localStorage.getItem(REVIEWER_KEY) ?? "";
 $("#reviewer").onchange = (e) => localStorage.setItem(REVIEWER_KEY, e.target.value.trim());

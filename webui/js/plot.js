@@ -9,10 +9,13 @@ function el(name, attrs, parent) {
   return node;
 }
 
-export function linePlot(container, { x, series, xLabel = "", yLabel = "", width = 640, height = 220, bands = [] }) {
+// `wholeX`: x counts things (epochs), so its ticks are whole numbers. The plot is named for a
+// screen reader by `title`, else by what it draws.
+export function linePlot(container, { x, series, xLabel = "", yLabel = "", width = 640, height = 220, bands = [], wholeX = false, title = "" }) {
   container.innerHTML = "";
   const pad = { l: 48, r: 10, t: 16, b: 30 };
-  const svg = el("svg", { viewBox: `0 0 ${width} ${height}`, class: "plot", role: "img" }, container);
+  const name = title || `${series.map((s) => s.label).slice(0, 3).join(", ")}${series.length > 3 ? "…" : ""}${yLabel ? ` (${yLabel})` : ""} against ${xLabel || "x"}`;
+  const svg = el("svg", { viewBox: `0 0 ${width} ${height}`, class: "plot", role: "img", "aria-label": name }, container);
   const all = series.flatMap((s) => [...s.values, ...(s.lower ?? []), ...(s.upper ?? [])]).filter(Number.isFinite);
   const [yMin, yMax] = all.length ? [Math.min(...all), Math.max(...all)] : [0, 1];
   const span = yMax - yMin || 1;
@@ -25,9 +28,9 @@ export function linePlot(container, { x, series, xLabel = "", yLabel = "", width
     el("line", { x1: pad.l, x2: width - pad.r, y1: py(v), y2: py(v), class: "grid" }, svg);
     el("text", { x: pad.l - 4, y: py(v) + 4, "text-anchor": "end", class: "tick" }, svg).textContent = number(v);
   }
-  for (const t of [0, 0.25, 0.5, 0.75, 1]) {
-    const v = x0 + t * (x1 - x0);
-    el("text", { x: px(v), y: height - pad.b + 12, "text-anchor": "middle", class: "tick" }, svg).textContent = number(v);
+  const xTicks = [0, 0.25, 0.5, 0.75, 1].map((t) => x0 + t * (x1 - x0));
+  for (const v of wholeX ? [...new Set(xTicks.map(Math.round))] : xTicks) {
+    el("text", { x: px(v), y: height - pad.b + 12, "text-anchor": "middle", class: "tick" }, svg).textContent = wholeX ? String(v) : number(v);
   }
   el("text", { x: width / 2, y: height - 4, "text-anchor": "middle", class: "tick" }, svg).textContent = xLabel;
   // The unit sits above the axis, clear of the top tick's label.

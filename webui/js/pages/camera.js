@@ -10,7 +10,7 @@ export async function render(root) {
       <label>Resolution <select id="resolution"><option>320x240</option><option selected>640x480</option></select></label></div>
     <div class="frame"><img id="camera" alt="mouth camera render"><div id="cross" hidden></div></div>
     <p id="detection" class="mono"></p>
-    <h3>Detect the mark in a photo</h3><input id="photo" type="file" accept="image/png,image/jpeg"><p id="photo-result" class="mono"></p></section>`;
+    <h3>Detect the mark in a photo</h3><label for="photo">A photo from the mouth camera (PNG or JPEG)</label> <input id="photo" type="file" accept="image/png,image/jpeg"><p id="photo-result" class="mono"></p></section>`;
   $("#placement").value = "20";
   // Live while a slider moves: one render in flight at a time, the newest position drawn next.
   for (const id of ["#pitch", "#yaw"]) $(id).addEventListener("input", showLive);

@@ -26,7 +26,7 @@ export async function render(root, _id, query = new URLSearchParams()) {
         <select id="f-arm" aria-label="arm"><option value="">any arm</option><option>left</option><option>right</option></select>
         <select id="f-status" aria-label="status"><option value="">any status</option><option>new</option><option>accepted</option><option>rejected</option></select>
         <select id="f-source" aria-label="source"><option value="">any source</option><option>sim</option><option>robot</option><option>upload</option></select>
-        <input id="f-task" placeholder="task" size="10" aria-label="task"><input id="f-tag" placeholder="tag" size="8" aria-label="tag">
+        <input id="f-task" placeholder="task contains" size="10" aria-label="task contains (any case)"><input id="f-tag" placeholder="tag" size="8" aria-label="tag">
         <select id="f-sort" aria-label="sort"><option value="id">oldest first</option><option value="-id">newest first</option><option value="arm">arm</option><option value="status">status</option><option value="task">task</option><option value="-suspicion">most suspicious first</option></select>
         <button id="suspicions" title="path (DTW to its grasp's other demos), duration, peak speed and start, against the arm's other demos">Find odd demos</button>
         <select id="export-format" aria-label="export format"><option value="lerobot">LeRobot v3</option><option value="robomimic">robomimic HDF5</option><option value="mcap">MCAP (Foxglove)</option><option value="csv">CSV</option><option value="json">JSON</option><option value="npz">NPZ</option></select>

@@ -97,7 +97,7 @@ function drawJob(job) {
     const epochs = Math.max(...metrics.map((m) => m.epoch));
     const x = Array.from({ length: epochs }, (_, i) => i + 1);
     const curve = (name, key) => x.map((e) => metrics.find((m) => (m.series ?? "model") === name && m.epoch === e)?.[key] ?? NaN);
-    linePlot($("#loss"), { x, xLabel: "epoch", yLabel: "MSE", series: names.flatMap((name) => [
+    linePlot($("#loss"), { x, xLabel: "epoch", yLabel: "MSE", wholeX: true, title: "training and validation loss per epoch", series: names.flatMap((name) => [
       { label: `${name}: train`, values: curve(name, "train_loss") }, { label: `${name}: validation`, values: curve(name, "validation_loss") }]) });
   }
   $("#cancel")?.addEventListener("click", async () => { try { drawJob(await api(`/api/jobs/${job.id}/cancel`, { method: "POST" })); } catch (error) { toast(error.message, "error"); } });
