@@ -326,8 +326,7 @@ class TeachView:
         """Take the bench maps, the decision regions and their training points off the bench (what
         is replayed stays): overlays otherwise pile up, one per press."""
         with self.server.atomic():
-            for arm in ARMS:  # each arm's map is its own node, children and all
-                self.server.scene.remove_by_name(f"/bench_map/{arm}")
+            self.server.scene.remove_by_name("/bench_map")  # every arm's map under it (viser makes the parent)
             self.server.scene.remove_by_name("/regions")
 
     def show_training_points(self, bench_points: np.ndarray, labels: np.ndarray) -> None:

@@ -96,22 +96,22 @@ def test_train_evaluate_predict_through_the_worker(tmp_path):
         assert model["evaluation"]["arm"] == model["arm"] and model["evaluation"]["end_effector_mm"]["median"] > 0
         bench_map = client.get(f"/api/models/{ids[0]}/bench-map").json()
         assert bench_map["arm"] == model["arm"] and len(bench_map["xy"]) == len(bench_map["error_mm"]) > 20
-        # Every grasp the arm has, the held-out ones too (their demos exist): where each hand grasps.
+        # Every grasp the arm has, the held-out ones too (their demos exist): where its cube stood.
         arm_targets = client.get("/api/targets", params={"arm": model["arm"], "limit": 1000}).json()["data"]
-        grasps = [t["grasp_point"][:2] for t in arm_targets]
+        cubes = [t["cube_xy"] for t in arm_targets]
 
         def gap_m(xy) -> float:
-            return min(math.dist(xy, g) for g in grasps)
+            return min(math.dist(xy, c) for c in cubes)
 
-        # The first suggestion: the map's worst placement 3 cm from every grasp (a mark seen through
-        # the camera and the hand's grasp point differ by millimetres: judged with 5 mm to spare).
-        clear = [e for xy, e in zip(bench_map["xy"], bench_map["error_mm"], strict=True) if gap_m(xy) >= 0.035]
+        # The first suggestion: the map's worst placement 3 cm from every grasp (where the camera's
+        # sightings put a mark and where its cube stood differ by about a millimetre: 2 mm to spare).
+        clear = [e for xy, e in zip(bench_map["xy"], bench_map["error_mm"], strict=True) if gap_m(xy) >= 0.032]
         newest = client.get("/api/models/teach-next", params={"arm": model["arm"], "count": 3}).json()
         assert newest["model_id"] == ids[0] and newest["count"] == 3
-        assert newest["trained_on_grasps"] == len(bench_map["taught_xy"]) < newest["taught_grasps"] == len(grasps)
+        assert newest["trained_on_grasps"] == len(bench_map["taught_xy"]) < newest["taught_grasps"] == len(cubes)
         first = newest["data"][0]
         assert first["error_mm"] >= max(clear) and [first["x"], first["y"]] in bench_map["xy"]
-        assert all(gap_m([s["x"], s["y"]]) >= 0.025 for s in newest["data"])  # never where demos exist
+        assert all(gap_m([s["x"], s["y"]]) >= 0.028 for s in newest["data"])  # never where demos exist
         assert client.get(f"/api/models/{ids[-1]}/teach-next").status_code == 409  # the hand selector
         assert client.get("/api/models/teach-next", params={"arm": "left", "count": 0}).status_code == 422
         predict = client.post(

@@ -6,18 +6,27 @@ from playwright.sync_api import expect
 from tests.e2e.browser import browser_page
 
 
-def drag_span(page, name: str, start: float, end: float) -> None:
-    """Drag across the joint plot from ``start`` to ``end`` (fractions of its width)."""
-    page.select_option("#seg-name", name)
+def on_plot(page, fraction: float) -> tuple[float, float]:
+    """The screen point at ``fraction`` of the joint plot's time axis, half way up."""
     page.locator("#joints-plot svg").scroll_into_view_if_needed()  # the mouse acts on what is in view
     box = page.locator("#joints-plot svg").bounding_box()
-    y = box["y"] + box["height"] / 2
     left, width = box["x"] + 48 * box["width"] / 640, box["width"] * (1 - 58 / 640)  # the plot's padding
-    page.mouse.move(left + start * width, y)
+    return left + fraction * width, box["y"] + box["height"] / 2
+
+
+def drag(page, start: float, end: float) -> None:
+    """Press at ``start`` on the joint plot and release at ``end`` (fractions of its time axis)."""
+    page.mouse.move(*on_plot(page, start))
     page.mouse.down()
-    page.mouse.move(left + (start + end) / 2 * width, y, steps=4)
-    page.mouse.move(left + end * width, y, steps=4)
+    page.mouse.move(*on_plot(page, (start + end) / 2), steps=4)
+    page.mouse.move(*on_plot(page, end), steps=4)
     page.mouse.up()
+
+
+def drag_span(page, name: str, start: float, end: float) -> None:
+    """Drag a new span named ``name`` across the joint plot from ``start`` to ``end``."""
+    page.select_option("#seg-name", name)
+    drag(page, start, end)
 
 
 def test_label_three_demos_propose_and_accept_one(live_server):
@@ -72,3 +81,24 @@ def test_an_edited_proposal_is_saved_as_edited_and_the_proposal_settled(live_ser
         expect(page.locator(".proposal")).to_have_count(0)  # nothing left to Accept over the edit
     demo = httpx.get(f"{base}/api/demos/5").json()
     assert [s["name"] for s in demo["segments"]] == ["approach"] and demo["proposed_segments"] == []
+
+
+def test_a_boundary_moves_by_its_edge_and_a_removed_span_comes_back_with_undo(live_server):
+    base, _ = live_server
+    duration = httpx.get(f"{base}/api/demos/5").json()["duration_s"]
+    with browser_page() as page:
+        page.goto(f"{base}/#/demos?demo=5")
+        expect(page.locator("#detail h2")).to_contain_text("Demo 5 ")
+        drag_span(page, "approach", 0.2, 0.5)
+        expect(page.locator("#seg-list")).to_contain_text("approach")
+        drag(page, 0.5, 0.8)  # the span's end edge, dragged on
+        page.click("#joints-plot svg .span")  # a click removes it …
+        expect(page.locator("#toast")).to_contain_text("removed approach")
+        expect(page.locator("#seg-list")).not_to_contain_text("approach")
+        page.click("#toast button")  # … and Undo brings it back
+        expect(page.locator("#seg-list")).to_contain_text("approach")
+        page.click("#labels button[type=submit]")
+        expect(page.locator("#save-msg")).to_have_text("saved")
+    (segment,) = httpx.get(f"{base}/api/demos/5").json()["segments"]
+    assert abs(segment["start_s"] - 0.2 * duration) < 0.03 * duration
+    assert abs(segment["end_s"] - 0.8 * duration) < 0.03 * duration  # moved from half way

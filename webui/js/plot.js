@@ -71,37 +71,63 @@ function toDataX(svg, clientX, pad, width, x0, x1) {
 }
 
 // Segments as shaded spans; drag on the plot to add one with the chosen name.
-export function segmentEditor(plot, segments, nameOf, onChange) {
+// Spans on a plot: drag on the plot to add one (named by `nameOf`), drag a span's edge to move that
+// boundary, click a span to remove it (`onRemove(segment, index)` may offer to undo). `onChange`
+// hears every change the user made.
+export function segmentEditor(plot, segments, nameOf, onChange, onRemove = () => {}) {
   const group = el("g", {}, plot.svg);
+  const EDGE_PX = 6; // a boundary's grip, in the plot's own units
+  const MIN_S = 0.05; // the shortest span a drag makes or leaves
   const draw = () => {
     group.innerHTML = "";
     segments.forEach((s, i) => {
       const x = plot.px(s.start_s);
       const w = Math.max(1, plot.px(s.end_s) - x);
-      const rect = el("rect", { x, y: plot.pad.t, width: w, height: plot.height - plot.pad.t - plot.pad.b, class: `span span-${i % 4}` }, group);
-      rect.appendChild(Object.assign(document.createElementNS(NS, "title"), { textContent: `${s.name} (click to remove)` }));
+      const height = plot.height - plot.pad.t - plot.pad.b;
+      const rect = el("rect", { x, y: plot.pad.t, width: w, height, class: `span span-${i % 4}` }, group);
+      rect.appendChild(Object.assign(document.createElementNS(NS, "title"), { textContent: `${s.name} (click to remove, drag an edge to move it)` }));
       rect.addEventListener("click", () => {
-        segments.splice(i, 1);
+        const [removed] = segments.splice(i, 1);
         draw();
         onChange(segments);
+        onRemove(removed, i);
       });
+      for (const side of ["start_s", "end_s"]) {
+        const at = plot.px(s[side]);
+        const edge = el("rect", { x: at - EDGE_PX / 2, y: plot.pad.t, width: EDGE_PX, height, class: "edge", "data-segment": i, "data-side": side }, group);
+        edge.appendChild(Object.assign(document.createElementNS(NS, "title"), { textContent: `drag to move where ${s.name} ${side === "start_s" ? "starts" : "ends"}` }));
+      }
       el("text", { x: x + 3, y: plot.pad.t + 12, class: "span-label" }, group).textContent = s.name;
     });
   };
-  let start = null;
+  let start = null; // where a new span's drag began (s)
+  let moving = null; // {segment, side} while a boundary is dragged
   plot.svg.addEventListener("pointerdown", (e) => {
     if (e.target.classList.contains("span")) return; // a span's own click removes it; a shaded band is plot
     // No text selection or native drag may start: either would cancel the pointer events.
     e.preventDefault();
     plot.svg.setPointerCapture(e.pointerId);
-    start = plot.toX(e.clientX);
+    if (e.target.classList.contains("edge")) moving = { segment: segments[Number(e.target.dataset.segment)], side: e.target.dataset.side };
+    else start = plot.toX(e.clientX);
+  });
+  plot.svg.addEventListener("pointermove", (e) => {
+    if (!moving) return;
+    const t = Number(plot.toX(e.clientX).toFixed(3));
+    const { segment, side } = moving;
+    segment[side] = side === "start_s" ? Math.max(plot.x0, Math.min(t, segment.end_s - MIN_S)) : Math.min(plot.x1, Math.max(t, segment.start_s + MIN_S));
+    draw();
   });
   plot.svg.addEventListener("pointerup", (e) => {
+    if (moving) {
+      moving = null;
+      onChange(segments);
+      return;
+    }
     if (start === null) return;
     const end = plot.toX(e.clientX);
     const [a, b] = [Math.min(start, end), Math.max(start, end)];
     start = null;
-    if (b - a < 0.05) return;
+    if (b - a < MIN_S) return;
     segments.push({ name: nameOf(), start_s: Number(a.toFixed(3)), end_s: Number(b.toFixed(3)) });
     draw();
     onChange(segments);

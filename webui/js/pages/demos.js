@@ -223,7 +223,12 @@ function drawDetail(demo) {
     $("#seg-list").textContent = describe(segments);
     if (changed) state.dirty = true;
   };
-  const redraw = segmentEditor(plot, segments, () => $("#seg-name").value || prompt("Segment name:") || "segment", listSegments);
+  const undoRemoval = (segment, index) => toast(`removed ${segment.name} (not saved yet)`, "ok", { label: "Undo", run: () => {
+    segments.splice(index, 0, segment);
+    redraw();
+    listSegments(segments);
+  } });
+  const redraw = segmentEditor(plot, segments, () => $("#seg-name").value || prompt("Segment name:") || "segment", listSegments, undoRemoval);
   listSegments();
   linePlot($("#speed-plot"), { x: t, series: [{ label: "joint speed (rad/s)", values: speed, colour: "#555" }], height: 110, xLabel: "time (s)" });
   form.addEventListener("input", () => (state.dirty = true));
