@@ -12,7 +12,7 @@ DATA_DIR ?= data
 SYSTEM_PACKAGES := chromium:/usr/bin/chromium
 test: SYSTEM_PACKAGES += postgresql:/usr/lib/postgresql/*/bin/initdb
 
-.PHONY: run test test-all lint format bench example-data system-packages
+.PHONY: run test test-all lint format bench screenshots example-data system-packages
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv .venv
@@ -48,6 +48,9 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m bench
+
+screenshots: system-packages $(STAMP)
+	$(PY) -m bench.screenshots webui/screenshots
 
 example-data: $(STAMP)
 	.venv/bin/teachbench example-data --out storage/example_data

@@ -217,10 +217,20 @@ class Report(Protocol):
     def check(self) -> None: ...
 
 
+def _usable_targets(session: Session, arm: str) -> list[Target]:
+    """The arm's targets that learning uses: those with at least one observation, by id."""
+    return [t for t in session.scalars(select(Target).where(Target.arm == arm).order_by(Target.id)) if t.observations]
+
+
+def arm_target_ids(session: Session, arm: str) -> list[int]:
+    """The database ids of ``arm_data_from_db``'s targets, by their index there."""
+    return [t.id for t in _usable_targets(session, arm)]
+
+
 def arm_data_from_db(session: Session, arm: str) -> ArmData:
     """One arm's usable data: demos not rejected, targets with at least one observation."""
     demos = session.scalars(select(Demo).where(Demo.arm == arm, Demo.status != "rejected").order_by(Demo.id))
-    targets = session.scalars(select(Target).where(Target.arm == arm).order_by(Target.id))
+    targets = _usable_targets(session, arm)
     return arm_data_from_records(
         arm,  # type: ignore[arg-type]
         [(d.used, d.rate_hz) for d in demos],
@@ -368,6 +378,7 @@ def _train_models(session: Session, work: Workspace, params: dict, report: Repor
                 sha256=sha,
                 metrics={
                     "epochs": len(meta["history"]),
+                    "one_pass": last["max_epochs"] == 1,  # fitted at once (MDC, GMR…): no epochs to count
                     "validation_loss": last["validation_loss"],
                     "train_seconds": last["elapsed_s"],
                     "training_rows": meta["training_rows"],

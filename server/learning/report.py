@@ -202,12 +202,13 @@ def _figure_bench_error_map(report: Report):
         return None
     panels = [(m, None) for m in firsts]
     panels += [(m, m.evaluation.refined_bench) for m in firsts if m.evaluation.refined_bench]
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.6), squeeze=False)
+    # Laid out by matplotlib, titles on two lines: side by side, one-line titles ran into each other.
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.9), squeeze=False, layout="constrained")
     for ax, (m, refined) in zip(axes[0], panels, strict=True):
         if refined is None:
             bench_map = m.evaluation.bench_map
             xy, mm = bench_map.xy, bench_map.error_mm
-            title = f"{m.arm} arm, generator alone: median {np.median(mm):.1f} mm"
+            title = f"{m.arm} arm, generator alone\nmedian {np.median(mm):.1f} mm"
             points = ax.scatter(xy[:, 1], xy[:, 0], c=mm, cmap="viridis_r", vmin=0, vmax=20, s=70, marker="s")
             taught = bench_map.taught_xy
             ax.scatter(taught[:, 1], taught[:, 0], marker="x", color="black", s=40, label="taught")
@@ -215,11 +216,12 @@ def _figure_bench_error_map(report: Report):
             ax.scatter(nxt[:, 1], nxt[:, 0], marker="*", color="tab:red", s=160, label="teach here next")
         else:
             xy, mm = refined.between_xy, refined.between_mm
-            title = f"{m.arm} arm, refined: median {np.median(mm):.1f} mm"
+            title = f"{m.arm} arm, refined\nmedian {np.median(mm):.1f} mm"
             points = ax.scatter(xy[:, 1], xy[:, 0], c=mm, cmap="viridis_r", vmin=0, vmax=20, s=30)
             grid = wb.PLACEMENTS[[wb.arm_for_side(y) == m.arm for y in wb.PLACEMENTS[:, 1]]]
             ax.scatter(grid[:, 1], grid[:, 0], marker="s", facecolors="none", edgecolors="tab:red", s=60, label="grid")
-        ax.set(title=title, xlabel="y (m)", ylabel="x (m)")
+        ax.set(xlabel="y (m)", ylabel="x (m)")
+        ax.set_title(title, fontsize=9)
         ax.invert_xaxis()  # as the robot sees the bench: its left on the right of the page
         ax.legend(fontsize=7)
         fig.colorbar(points, ax=ax, label="grasp-point error (mm)")

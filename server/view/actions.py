@@ -17,7 +17,7 @@ from server.domain.errors import Conflict, get_or_raise
 from server.domain.recordings import save_samples_as_demo
 from server.domain.targets import refuse_unmeant_target
 from server.formats import FormatError
-from server.jobs.kinds import arm_data_from_db
+from server.jobs.kinds import arm_data_from_db, arm_target_ids
 from server.learning.dataset import observation_features
 from server.learning.evaluate import EXECUTION_RATE_HZ, grasp_once, off_grid_placements
 from server.learning.pipeline import held_out_indices
@@ -196,8 +196,9 @@ def model_shown(session: Session, artifacts: ArtifactStore, model_id: int, count
     rate = (len(template) - 1) / float(meta["template"]["duration_s"])
     tracks = [Track(model.arm, g, f"start {i}", PALETTE[i % len(PALETTE)]) for i, g in enumerate(generated)]  # type: ignore[arg-type]
     taught = data.targets[data.observation_target[row]]
+    target_id = arm_target_ids(session, model.arm)[data.observation_target[row]]  # as the Targets page numbers it
     return Shown(
-        f"model {model.id}: {count} starts for held-out target {int(data.observation_target[row])}",
+        f"model {model.id}: {count} starts for held-out target {target_id}",
         rate,
         tracks,
         {model.arm: taught},

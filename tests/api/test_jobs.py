@@ -134,6 +134,11 @@ def test_train_evaluate_predict_through_the_worker(tmp_path):
         )
         assert pictures == sightings  # each trajectory with the picture it was made from
         assert client.get(f"/api/models/{ids[-1]}/trajectories.mcap").status_code == 409  # the hand selector
+        # A method fitted at once has no epochs to count: it says so (the GRU counts its two).
+        once = {"kind": "train", "params": {"model": "mdc", "arm": "left", "rows": 600}}
+        (mdc,) = wait_for(client, client.post("/api/jobs", json=once).json()["id"])["result"]["model_ids"]
+        assert client.get(f"/api/models/{mdc}").json()["metrics"]["one_pass"]
+        assert client.get(f"/api/models/{ids[0]}").json()["metrics"]["one_pass"] is False
 
 
 def test_a_failed_job_leaves_no_artefacts(tmp_path):

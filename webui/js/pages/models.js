@@ -54,7 +54,7 @@ function cards(m) {
       ["method", e.method ? `${e.method.summary} (${e.method.source})` : m.kind],
       ["inputs", p.input_mode], ["preset", p.preset], ["rows", x.training_rows?.toLocaleString()],
       ["grasps synthesised", p.synthesise ? `every ${p.synthesise} mm` : "none"], ["local templates", p.local_templates ? "yes" : "no"],
-      ["template", p.template], ["epochs", x.epochs], ["training time", x.train_seconds ? `${Math.round(x.train_seconds)} s` : null],
+      ["template", p.template], ["epochs", x.one_pass ? "one pass (fitted at once)" : x.epochs], ["training time", x.train_seconds ? `${Math.round(x.train_seconds)} s` : null],
       ["job", m.job_id ? html`#${m.job_id}` : null],
     ]),
     card("Held-out grasps (generator alone)", [["median", mm(e.end_effector_mm?.median)], ["p90", mm(e.end_effector_mm?.p90)], ["refined median", mm(e.refined?.end_effector_mm?.median)]]),
@@ -77,7 +77,7 @@ async function loadList() {
     $("#models tbody").innerHTML = models.length ? models.map((m) => {
       const e = m.metrics.end_effector_mm ?? {};
       return html`<tr data-id="${m.id}"><td><input type="checkbox" class="pick" aria-label="compare model ${m.id}"></td><td>${m.id}</td><td>${m.kind}</td><td>${m.arm ?? "both"}</td><td>${m.params.input_mode ?? ""}</td><td>${m.metrics.training_rows?.toLocaleString() ?? ""}</td>
-        <td>${e.median?.toFixed(1) ?? ""}</td><td>${e.p90?.toFixed(1) ?? ""}</td><td>${m.metrics.epochs ?? ""}</td>
+        <td>${e.median?.toFixed(1) ?? ""}</td><td>${e.p90?.toFixed(1) ?? ""}</td><td>${m.metrics.one_pass ? "one pass" : m.metrics.epochs ?? ""}</td>
         <td>${m.metrics.cv_accuracy ? `${(100 * m.metrics.cv_accuracy).toFixed(1)}%` : ""}</td><td>${loop(m)}</td>
         <td>${verdict(m)}</td><td><a href="#/models/${m.id}">report</a> · <a href="/api/models/${m.id}/download">download</a>${raw(m.arm ? html` · <a href="/api/models/${m.id}/trajectories.mcap" title="its trajectories for every target sighting, for Foxglove">MCAP</a>` : "")}</td></tr>`;
     }).join("") : `<tr><td colspan="13" class="empty">No models yet: launch the pipeline from the Pipeline page.</td></tr>`;
