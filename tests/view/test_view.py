@@ -49,9 +49,10 @@ def test_show_every_kind(trained):
     gru = client.get("/api/models", params={"kind": "gru", "arm": "right"}).json()["data"][0]
     shown = client.post("/api/view/show", json={"what": "model", "id": gru["id"], "count": 20}).json()
     assert len(shown["tracks"]) == 20
-    right_ids = {t["id"] for t in client.get("/api/targets", params={"arm": "right"}).json()["data"]}
-    named = int(shown["title"].rsplit("held-out target ", 1)[1])
-    assert named in right_ids and named > len(right_ids)  # the Targets page's id, not an index in the arm
+    named = int(shown["title"].rsplit("held-out target ", 1)[1])  # the Targets page's id, not an index in the arm
+    taught = client.get(f"/api/targets/{named}").json()
+    assert taught["arm"] == "right"
+    np.testing.assert_allclose(client.app.state.view.shown.taught["right"], taught["joints"], atol=1e-6)
     prediction = prediction_body()
     shown = client.post("/api/view/show", json={"what": "prediction", "prediction": prediction}).json()
     assert shown["tracks"][0]["arm"] == "left"
