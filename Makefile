@@ -41,6 +41,7 @@ test: system-packages $(STAMP)
 lint: $(STAMP)
 	.venv/bin/ruff check .
 	.venv/bin/ruff format --check .
+	.venv/bin/lint-imports
 
 format: $(STAMP)
 	.venv/bin/ruff check --fix .

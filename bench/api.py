@@ -10,9 +10,9 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from server.bridge import CHUNK_SAMPLES, RATE_HZ, ChunkOutbox
 from server.formats import Demo, demo_to_csv
 from server.live import LiveServer
-from server.robot.bridge import CHUNK_SAMPLES, RATE_HZ, ChunkOutbox
 from server.robot.kinematics import rest_posture
 from storage.models import Demo as DemoRow
 

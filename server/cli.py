@@ -482,7 +482,7 @@ def bridge(
 
     import numpy as np
 
-    from server.robot.bridge import Bridge, BridgeError, connect_robot
+    from server.bridge import Bridge, BridgeError, connect_robot
 
     _choice(arm, ("left", "right"), "--arm")
     link = Bridge(connect_robot(robot), server, token or os.environ.get("TEACHBENCH_TOKEN"), outbox)
@@ -540,7 +540,7 @@ def bridge(
 
 def _capture(link, arm: str) -> None:
     """One target record; where the arm already has one there, say so and make it only if asked."""
-    from server.robot.bridge import BridgeError
+    from server.bridge import BridgeError
 
     try:
         captured = link.capture_target(arm)

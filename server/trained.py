@@ -9,9 +9,9 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.learning.checkpoint import load_generator, load_hand_selector
-from server.learning.evaluate import ArmPolicy
 from server.learning.hand_selector import HandSelector
 from server.learning.pipeline import policy_from_meta
+from server.learning.policy import ArmPolicy
 from storage.artifacts import ArtifactStore
 from storage.models import Model, ServingChange
 

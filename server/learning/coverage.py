@@ -9,18 +9,15 @@ against the mark's centre.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from server.learning.dataset import ArmData, TaughtStyle, views_of_mark
+from server.learning.policy import ArmPolicy
 from server.robot import workbench as wb
 from server.robot.camera import project
 from server.robot.demonstrator import sample_head_angles, varied_rest
 from server.robot.kinematics import Arm, arm_fk
-
-if TYPE_CHECKING:
-    from server.learning.evaluate import ArmPolicy
 
 MAP_SPACING_M = 0.02
 MAP_MARGIN_M = 0.04  # how far past the taught placements the map reaches

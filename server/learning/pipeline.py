@@ -24,7 +24,6 @@ from server.learning.dataset import (
     with_synthesised_targets,
 )
 from server.learning.evaluate import (
-    ArmPolicy,
     GraspTrial,
     ModelEvaluation,
     evaluate_generator,
@@ -34,6 +33,7 @@ from server.learning.evaluate import (
 from server.learning.hand_selector import ARM_LABEL, HandSelector, fit_hand_selector
 from server.learning.methods import METHODS, FitContext, TrajectoryGenerator
 from server.learning.methods.base import play_duration_s
+from server.learning.policy import ArmPolicy
 from server.learning.template import Template, TemplateMethod, average_template
 from server.learning.train import Heartbeat, Progress, TrainConfig
 from server.robot import workbench as wb

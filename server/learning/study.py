@@ -12,7 +12,7 @@ import numpy as np
 
 from server.learning.checkpoint import load_generator, load_hand_selector
 from server.learning.dataset import ArmData
-from server.learning.evaluate import ArmPolicy, rate_table
+from server.learning.evaluate import rate_table
 from server.learning.pipeline import (
     GeneratorJob,
     closed_loop,
@@ -22,6 +22,7 @@ from server.learning.pipeline import (
     train_arm_generator,
     train_selector,
 )
+from server.learning.policy import ArmPolicy
 from server.learning.report import EvaluatedModel, Report
 from server.learning.train import TrainConfig
 from server.robot import workbench as wb

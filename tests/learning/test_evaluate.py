@@ -5,7 +5,6 @@ import pytest
 
 from server.learning.checkpoint import save_generator, save_hand_selector
 from server.learning.evaluate import (
-    ArmPolicy,
     end_effector_errors_mm,
     grasp_once,
     mean_squared_jerk,
@@ -13,6 +12,7 @@ from server.learning.evaluate import (
     rate_table,
 )
 from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
+from server.learning.policy import ArmPolicy
 from server.learning.report import FIGURES, REPORT_SECTIONS, write_report
 from server.learning.study import SELECTOR_FILE, evaluate_directory
 from server.learning.template import average_template

@@ -9,9 +9,9 @@ import httpx
 import numpy as np
 import pytest
 
+from server.bridge import GAP_PERIODS, RATE_HZ, Bridge, BridgeError, connect_robot
 from server.live import LiveServer, free_port
 from server.robot import workbench as wb
-from server.robot.bridge import GAP_PERIODS, RATE_HZ, Bridge, BridgeError, connect_robot
 from server.robot.camera import CameraModel, project
 from server.robot.kinematics import arm_joint_names, arm_limits, rest_posture
 
