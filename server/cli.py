@@ -158,6 +158,9 @@ def augment(
     typer.echo(f"wrote {out}")
 
 
+PRESET_DEFAULT = "[the preset's]"
+
+
 @app.command()
 def train(
     out: Annotated[Path, typer.Option(help="Directory for the model files ({arm}-{model}-{source}-{inputs}.pt).")],
@@ -170,71 +173,103 @@ def train(
     ] = "gru",
     data_dir: DataDirOption = None,
     arm: ArmOption = "both",
+    preset: Annotated[
+        str,
+        typer.Option(
+            help="The values a train job starts from: teachbench (bench inputs, grasps synthesised every 10 mm, "
+            "refined final posture, 30,000 rows, 12 epochs) or thesis (Gao's method as published)."
+        ),
+    ] = "teachbench",
     source: Annotated[
-        str, typer.Option(help="augmented (transform model) or original (the demos only).")
-    ] = "augmented",
-    inputs: Annotated[str, typer.Option(help="Observation inputs: pixel (Cx, Cy, Hp, Hy) or bench (x, y).")] = "pixel",
-    template: Annotated[str, typer.Option(help="Template: mean or dtw.")] = "mean",
-    rows: Annotated[int, typer.Option(help="Augmented trajectory sets per arm (thesis: 150,528).")] = 150_528,
-    fold: Annotated[int, typer.Option(help="Which rotating 10% of the targets to hold out for testing.")] = 0,
+        str | None, typer.Option(help=f"augmented (transform model) or original (the demos only) {PRESET_DEFAULT}.")
+    ] = None,
+    inputs: Annotated[
+        str | None, typer.Option(help=f"Observation inputs: pixel (Cx, Cy, Hp, Hy) or bench (x, y) {PRESET_DEFAULT}.")
+    ] = None,
+    template: Annotated[str | None, typer.Option(help=f"Template: mean or dtw {PRESET_DEFAULT}.")] = None,
+    rows: Annotated[int | None, typer.Option(help=f"Augmented trajectory sets per arm {PRESET_DEFAULT}.")] = None,
+    fold: Annotated[
+        int | None, typer.Option(help="Which rotating 10% of the targets to hold out for testing [0].")
+    ] = None,
     synthesise: Annotated[
-        float, typer.Option(help="Grid spacing (mm) of grasps synthesised between the taught ones (0: thesis).")
-    ] = 0.0,
-    refine: Annotated[bool, typer.Option(help="Refine the final posture onto the seen mark.")] = False,
+        float | None,
+        typer.Option(help=f"Spacing (mm) of grasps synthesised between the taught ones, 0: none {PRESET_DEFAULT}."),
+    ] = None,
+    refine: Annotated[
+        bool | None,
+        typer.Option("--refine/--no-refine", help=f"Refine the final posture onto the seen mark {PRESET_DEFAULT}."),
+    ] = None,
     local_templates: Annotated[
-        bool, typer.Option(help="Shape each grasp's trajectories by its own demos (thesis: one template).")
-    ] = False,
-    epochs: Annotated[int, typer.Option(help="Most epochs (early stopping may end sooner).")] = 60,
-    batch_size: Annotated[int, typer.Option(help="Mini-batch size.")] = 512,
-    learning_rate: Annotated[float, typer.Option(help="Adam's learning rate (thesis: 1e-3).")] = 1e-3,
-    patience: Annotated[int, typer.Option(help="Epochs without validation improvement before stopping.")] = 8,
-    max_minutes: Annotated[float, typer.Option(help="Stop after this long, keeping the best epoch.")] = 10.0,
-    seed: SeedOption = 0,
+        bool | None,
+        typer.Option(
+            "--local-templates/--no-local-templates",
+            help=f"Shape each grasp's trajectories by its own demos {PRESET_DEFAULT}.",
+        ),
+    ] = None,
+    epochs: Annotated[
+        int | None, typer.Option(help=f"Most epochs (early stopping may end sooner) {PRESET_DEFAULT}.")
+    ] = None,
+    batch_size: Annotated[int | None, typer.Option(help=f"Mini-batch size {PRESET_DEFAULT}.")] = None,
+    learning_rate: Annotated[float | None, typer.Option(help="Adam's learning rate [1e-3].")] = None,
+    patience: Annotated[
+        int | None, typer.Option(help="Epochs without validation improvement before stopping [4].")
+    ] = None,
+    max_minutes: Annotated[
+        float | None, typer.Option(help="A safety net: stop after this long, keeping the best epoch [30].")
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help="Random seed (splits, starts, initial weights) [0].")] = None,
 ) -> None:
-    """Train the trajectory generator per arm, or the hand selector (SVM, 10-fold CV over C and γ)."""
+    """Train the trajectory generator per arm, or the hand selector (SVM, 10-fold CV over C and γ), with
+    the parameters a train job takes (the same preset, defaults and checks): the same options give the
+    same model here as from the web UI or the API."""
     from tqdm import tqdm
 
+    from server.formats import FormatError
+    from server.jobs.kinds import training_settings, validate_params
     from server.learning.checkpoint import save_generator, save_hand_selector
-    from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES
-    from server.learning.methods import METHODS
-    from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
-    from server.learning.template import TEMPLATE_METHODS
-    from server.learning.train import TrainConfig
+    from server.learning.pipeline import train_arm_generator, train_selector
 
-    _choice(model, (*METHODS, "svm"), "--model")
-    _choice(source, TRAINING_SOURCES, "--source")
-    _choice(inputs, INPUT_MODES, "--inputs")
-    _choice(template, TEMPLATE_METHODS, "--template")
-    datas = _arm_datas(data_dir, "both" if model == "svm" else arm)
+    given = {
+        "model": model,
+        "arm": arm,
+        "preset": preset,
+        "source": source,
+        "input_mode": inputs,
+        "template": template,
+        "rows": rows,
+        "fold": fold,
+        "synthesise": synthesise,
+        "refine": refine,
+        "local_templates": local_templates,
+        "epochs": epochs,
+        "batch_size": batch_size,
+        "learning_rate": learning_rate,
+        "patience": patience,
+        "max_minutes": max_minutes,
+        "seed": seed,
+    }
+    try:
+        params = validate_params("train", {k: v for k, v in given.items() if v is not None})
+    except FormatError as error:
+        raise typer.BadParameter(str(error).replace("params.", "--")) from error
+    datas = _arm_datas(data_dir, "both" if model == "svm" else params["arm"])
     if model == "svm":
-        selector, meta = train_selector(list(datas.values()), seed=seed)
+        selector, meta = train_selector(list(datas.values()), seed=params["seed"])
         save_hand_selector(out / "hand-selector.pkl", selector, meta)
         typer.echo(
             f"hand selector: {100 * selector.best_accuracy:.1f}% at C={selector.best_c:g}, γ={selector.best_gamma:g}"
         )
         return
-    config = TrainConfig(learning_rate, batch_size, epochs, patience, max_seconds=60 * max_minutes, seed=seed)
-    job = GeneratorJob(
-        model,
-        source,  # type: ignore[arg-type]
-        inputs,  # type: ignore[arg-type]
-        template,  # type: ignore[arg-type]
-        rows,
-        fold=fold,
-        seed=seed,
-        synthesise_mm=synthesise,
-        refine=refine,
-        local_templates=local_templates,
-    )
+    job, config = training_settings(params)
     for name, data in datas.items():
-        with tqdm(total=epochs, desc=f"{name} {model}", unit="epoch") as bar:
+        with tqdm(total=config.max_epochs, desc=f"{name} {model}", unit="epoch") as bar:
 
             def show(report, bar=bar) -> None:
                 bar.update(1)
                 bar.set_postfix(train=f"{report.train_loss:.4f}", val=f"{report.validation_loss:.4f}")
 
             generator, meta = train_arm_generator(data, job, config, show)
-        path = out / f"{name}-{model}-{source}-{inputs}.pt"
+        path = out / f"{name}-{model}-{job.source}-{job.input_mode}.pt"
         save_generator(path, generator, meta)
         typer.echo(f"{name}: {meta['training_rows']:,} rows, {len(meta['history'])} epochs → {path}")
 

@@ -1,4 +1,5 @@
 import json
+from dataclasses import asdict
 
 import numpy as np
 import pytest
@@ -57,7 +58,7 @@ def test_augment_train_evaluate_from_the_command_line(tmp_path):
 def test_bad_options_are_named(tmp_path):
     runner = CliRunner(env={"COLUMNS": "400"})  # keep the error box from wrapping the message
     result = runner.invoke(app, ["train", "--out", str(tmp_path), "--model", "transformer"])
-    assert result.exit_code == 2 and "--model must be one of" in result.output
+    assert result.exit_code == 2 and "--model: 'transformer' is not one of" in result.output  # as a train job says
     result = runner.invoke(app, ["evaluate", "--models", str(tmp_path), "--out", str(tmp_path / "r")])
     assert result.exit_code == 2 and "no model files" in result.output
 
@@ -110,3 +111,22 @@ def test_import_the_projects_own_example_folder_with_its_targets(tmp_path):
         target = targets["data"][0]
         picture = c.get(f"/api/targets/{target['id']}/observations/{target['observations'][0]['id']}/image")
         assert picture.status_code == 200 and picture.content.startswith(b"\x89PNG")
+
+
+def test_the_command_line_trains_with_a_train_jobs_settings(tmp_path):
+    """`teachbench train` takes a train job's preset, defaults and checks: the same options make
+    the same job and optimiser settings (and so, on the same data, the same model)."""
+    from server.jobs.kinds import training_settings, validate_params
+    from server.learning.checkpoint import load_generator
+
+    options = {"arm": "left", "rows": 600, "epochs": 1, "seed": 3}
+    result = CliRunner().invoke(
+        app, ["train", "--out", str(tmp_path), "--arm", "left", "--rows", "600", "--epochs", "1", "--seed", "3"]
+    )
+    assert result.exit_code == 0, result.output
+    (path,) = tmp_path.iterdir()
+    _, meta = load_generator(path)
+    job, config = training_settings(validate_params("train", options))
+    assert meta["job"] == asdict(job) and meta["train"] == asdict(config)
+    assert (job.input_mode, job.refine, job.synthesise_mm, config.patience) == ("bench", True, 10.0, 4)  # the preset
+    assert path.name == "left-gru-augmented-bench.pt"
