@@ -108,6 +108,18 @@ def _arm_datas(data_dir: Path | None, arm: str) -> dict:
         raise typer.BadParameter(str(error)) from error
 
 
+def _job_params(kind: str, given: dict) -> dict:
+    """A job kind's validated parameters from the options given (None: not given, the job's
+    default); a bad one is a usage error naming the option as the job names the parameter."""
+    from server.formats import FormatError
+    from server.jobs.kinds import validate_params
+
+    try:
+        return validate_params(kind, {k: v for k, v in given.items() if v is not None})
+    except FormatError as error:
+        raise typer.BadParameter(str(error).replace("params.", "--").replace("input_mode", "inputs")) from error
+
+
 def _choice(value: str, allowed: tuple[str, ...], name: str) -> str:
     if value not in allowed:
         raise typer.BadParameter(f"{name} must be one of {', '.join(allowed)}, not {value!r}")
@@ -119,24 +131,26 @@ def augment(
     out: Annotated[Path, typer.Option(help="The .npz file to write (inputs, trajectories, target_index per arm).")],
     data_dir: DataDirOption = None,
     arm: ArmOption = "both",
-    rows: Annotated[int, typer.Option(help="Trajectory sets per arm (thesis: 150,528).")] = 150_528,
+    rows: Annotated[int | None, typer.Option(help="Trajectory sets per arm [the thesis's 150,528].")] = None,
     template: Annotated[str, typer.Option(help="Template: mean (resample + average) or dtw (align first).")] = "mean",
     inputs: Annotated[str, typer.Option(help="Observation inputs: pixel (Cx, Cy, Hp, Hy) or bench (x, y).")] = "pixel",
     seed: SeedOption = 0,
 ) -> None:
-    """Build the transform-model training set: random starts (±0.2 rad) × every (J_T, observation)."""
+    """Build the transform-model training set: random starts (±0.2 rad) × every (J_T, observation),
+    with an augment job's parameters (the same defaults and checks)."""
     import io
 
     import numpy as np
 
     from server.fileio import atomic_write
-    from server.learning.dataset import INPUT_MODES, training_set
-    from server.learning.template import TEMPLATE_METHODS, average_template
+    from server.learning.dataset import training_set
+    from server.learning.template import average_template
 
-    _choice(template, TEMPLATE_METHODS, "--template")
-    _choice(inputs, INPUT_MODES, "--inputs")
+    given = {"arm": arm, "rows": rows, "template": template, "input_mode": inputs, "seed": seed}
+    params = _job_params("augment", given)
+    rows, template, inputs, seed = params["rows"], params["template"], params["input_mode"], params["seed"]
     arrays = {}
-    for name, data in _arm_datas(data_dir, arm).items():
+    for name, data in _arm_datas(data_dir, params["arm"]).items():
         mean = average_template(data.demos, data.rates_hz, method=template).mean  # type: ignore[arg-type]
         per_observation = -(-rows // len(data.observations))
         built = training_set(
@@ -224,8 +238,7 @@ def train(
     same model here as from the web UI or the API."""
     from tqdm import tqdm
 
-    from server.formats import FormatError
-    from server.jobs.kinds import training_settings, validate_params
+    from server.jobs.kinds import training_settings
     from server.learning.checkpoint import save_generator, save_hand_selector
     from server.learning.pipeline import train_arm_generator, train_selector
 
@@ -248,10 +261,7 @@ def train(
         "max_minutes": max_minutes,
         "seed": seed,
     }
-    try:
-        params = validate_params("train", {k: v for k, v in given.items() if v is not None})
-    except FormatError as error:
-        raise typer.BadParameter(str(error).replace("params.", "--")) from error
+    params = _job_params("train", given)
     datas = _arm_datas(data_dir, "both" if model == "svm" else params["arm"])
     if model == "svm":
         selector, meta = train_selector(list(datas.values()), seed=params["seed"])

@@ -21,7 +21,7 @@ from server.learning.template import motion_span
 from server.robot.kinematics import ARMS
 from storage.artifacts import ArtifactStore
 from storage.db import lock_rows
-from storage.models import Demo, LabelChange, Observation, Target
+from storage.models import Demo, LabelChange, Observation, Target, demo_content_sha256
 
 
 def new_demo(arm: str, rate_hz: float, samples, where: str, **fields) -> Demo:
@@ -213,6 +213,8 @@ def edit_labels(session: Session, demo_id: int, changes: dict, if_match: str | N
     if if_match is not None and if_match != "*" and label_etag(demo) not in [t.strip() for t in if_match.split(",")]:
         raise Stale(f"demo {demo_id}'s labels changed since you loaded them (elsewhere); reload to see them")
     apply_labels(session, demo, changes, by)
+    if "arm" in changes:  # the content hash names the arm: the same samples on the other arm are another motion
+        demo.content_sha256 = demo_content_sha256(demo.arm, demo.rate_hz, demo.data)
     session.commit()
     return demo
 

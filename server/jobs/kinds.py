@@ -28,8 +28,9 @@ from server.learning.dataset import (
     target_folds,
     training_set,
 )
+from server.learning.generators import RECURRENT_KINDS
 from server.learning.methods import METHODS
-from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
+from server.learning.pipeline import THESIS_ROWS_PER_ARM, GeneratorJob, train_arm_generator, train_selector
 from server.learning.report import write_report
 from server.learning.study import SELECTOR_FILE, evaluate_directory, method_table, results_by_method
 from server.learning.template import TEMPLATE_METHODS, average_template
@@ -46,11 +47,17 @@ from storage.models import Dataset, Demo, Model, Target
 # ``max_minutes`` is a safety net only: training ends on its epoch budget or patience.
 PRESETS: dict[str, dict[str, Any]] = {
     "teachbench": {"input_mode": "bench", "rows": 30_000, "synthesise": 10.0, "refine": True, "local_templates": True},
-    "thesis": {"input_mode": "pixel", "rows": 150_528, "synthesise": 0.0, "refine": False, "local_templates": False},
+    "thesis": {
+        "input_mode": "pixel",
+        "rows": THESIS_ROWS_PER_ARM,
+        "synthesise": 0.0,
+        "refine": False,
+        "local_templates": False,
+    },
 }
 _TRAINING = {"template": "mean", "epochs": 12, "batch_size": 512, "max_minutes": 30.0, "seed": 0}
 DEFAULTS: dict[str, dict[str, Any]] = {
-    "augment": {"arm": "both", "rows": 150_528, "template": "mean", "input_mode": "pixel", "seed": 0},
+    "augment": {"arm": "both", "rows": THESIS_ROWS_PER_ARM, "template": "mean", "input_mode": "pixel", "seed": 0},
     "train": {
         "preset": "teachbench",
         **PRESETS["teachbench"],
@@ -124,12 +131,12 @@ def estimate_seconds(kind: str, params: dict[str, Any]) -> dict[str, float]:
         return min(params["rows"] * params["epochs"] / rows_per_s, 60 * params["max_minutes"])
 
     if kind == "study":
-        recurrent = sum(k in ("gru", "gru-m2m", "lstm") for k in params["kinds"])
+        recurrent = sum(k in RECURRENT_KINDS for k in params["kinds"])
         per_seed_fold_arm = recurrent * training_s(0.8 * RECURRENT_ROWS_PER_S)
         per_seed_fold_arm += (len(params["kinds"]) - recurrent) * ONE_PASS_S + len(params["kinds"]) * EVALUATION_S
         stages["configurations, one after another"] = arms * params["folds"] * params["seeds"] * per_seed_fold_arm
     if kind in ("train", "pipeline") and params.get("model") != "svm":
-        recurrent = params["model"] in ("gru", "gru-m2m", "lstm")
+        recurrent = params["model"] in RECURRENT_KINDS
         stages["training"] = arms * (training_s(RECURRENT_ROWS_PER_S) if recurrent else ONE_PASS_S)
     if kind == "augment":
         stages["augmentation"] = arms * params["rows"] / 500_000

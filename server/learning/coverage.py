@@ -65,7 +65,7 @@ def reachable_placements(style: TaughtStyle, spacing_m: float = MAP_SPACING_M, m
     lo = np.ceil(lo / spacing_m - 1e-9) * spacing_m  # on round coordinates, the same for every model
     grid = np.stack(np.meshgrid(*(np.arange(lo[i], hi[i] + 1e-9, spacing_m) for i in range(2)), indexing="ij"), -1)
     grid = grid.reshape(-1, 2)
-    grid = grid[[wb.arm_for_side(y) == style.arm for y in grid[:, 1]]]
+    grid = grid[wb.on_arm_side(grid, style.arm)]
     return np.array([xy for xy in grid if style.grasp(xy).success]).reshape(-1, 2)
 
 

@@ -223,9 +223,9 @@ def bench_errors(
     """What the policy reaches for cubes it may never have seen: each of its side's grid placements
     ``repeats`` times, and ``between`` random placements inside their hull at least 1 cm from any of
     them; the mark seen through the camera model from head angles that keep it in view."""
-    grid = wb.PLACEMENTS[[wb.arm_for_side(y) == policy.arm for y in wb.PLACEMENTS[:, 1]]]
+    grid = wb.PLACEMENTS[wb.on_arm_side(wb.PLACEMENTS, policy.arm)]
     inside = off_grid_placements(len(wb.PLACEMENTS) * 20, rng)
-    inside = inside[[wb.arm_for_side(y) == policy.arm for y in inside[:, 1]]]
+    inside = inside[wb.on_arm_side(inside, policy.arm)]
     lo, hi = grid.min(axis=0), grid.max(axis=0)
     inside = inside[np.all((inside >= lo) & (inside <= hi), axis=1)][:between]
 

@@ -218,7 +218,7 @@ def _figure_bench_error_map(report: Report):
             xy, mm = refined.between_xy, refined.between_mm
             title = f"{m.arm} arm, refined\nmedian {np.median(mm):.1f} mm"
             points = ax.scatter(xy[:, 1], xy[:, 0], c=mm, cmap="viridis_r", vmin=0, vmax=20, s=30)
-            grid = wb.PLACEMENTS[[wb.arm_for_side(y) == m.arm for y in wb.PLACEMENTS[:, 1]]]
+            grid = wb.PLACEMENTS[wb.on_arm_side(wb.PLACEMENTS, m.arm)]
             ax.scatter(grid[:, 1], grid[:, 0], marker="s", facecolors="none", edgecolors="tab:red", s=60, label="grid")
         ax.set(xlabel="y (m)", ylabel="x (m)")
         ax.set_title(title, fontsize=9)

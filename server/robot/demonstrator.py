@@ -189,7 +189,7 @@ def generate_example_data(
     targets: list[TargetRecord] = []
     with Scene() as scene:
         for arm in ARMS:
-            mine = [p for p in range(len(wb.PLACEMENTS)) if wb.arm_for_side(wb.PLACEMENTS[p][1]) == arm]
+            mine = wb.side_placements(arm)
             postures = solve_grasp_postures(arm, mine)
             for p in mine:
                 cube_xy = wb.PLACEMENTS[p]

@@ -656,7 +656,7 @@ def guide_when_compliant(state: RobotState, hand: VirtualPepperHand, stop: threa
 
 
 def _side(arm: str) -> list[int]:
-    return [p for p in range(len(wb.PLACEMENTS)) if wb.arm_for_side(wb.PLACEMENTS[p][1]) == arm]
+    return wb.side_placements(arm)  # type: ignore[arg-type]
 
 
 def serve(url: str = "tcp://127.0.0.1:9559") -> tuple[qi.Session, RobotState, VirtualPepperHand]:

@@ -41,6 +41,16 @@ def arm_for_side(y: float) -> Arm:
     return "left" if y > 0 else "right"
 
 
+def on_arm_side(xy: np.ndarray, arm: Arm) -> np.ndarray:
+    """``(N,)`` which of the bench points ``xy`` ``(N,2+)`` are on ``arm``'s side (``arm_for_side``)."""
+    return np.array([arm_for_side(y) == arm for y in np.asarray(xy)[:, 1]], bool)
+
+
+def side_placements(arm: Arm) -> list[int]:
+    """The indices of the grid placements on ``arm``'s side."""
+    return np.flatnonzero(on_arm_side(PLACEMENTS, arm)).tolist()
+
+
 def grasp_style(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
     """Approach direction and hand-up reference ``(3,), (3,)`` of the grasp style for ``arm``."""
     mirror = np.array([1.0, 1.0 if arm == "left" else -1.0, 1.0])
