@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import uuid
-
 from fastapi import APIRouter, Form, HTTPException, Query, UploadFile
 from fastapi.responses import FileResponse
 from sqlalchemy import func, select
@@ -19,10 +17,10 @@ from server.api.schemas import (
     TargetsPublic,
     TargetUpdate,
 )
+from server.domain import targets
 from server.domain.demos import demos_of_target
 from server.domain.errors import Conflict, get_or_raise
-from server.domain.targets import refuse_unmeant_target, sighting_offsets_mm, sighting_warning
-from server.formats import FormatError, validate_joint_array, validate_observation
+from server.domain.targets import Sighting, sighting_offsets_mm, sighting_warning
 from server.robot.kinematics import arm_fk, arm_joint_names
 from storage.models import Observation, Target
 
@@ -51,40 +49,24 @@ def observations_public(observations: list[Observation]) -> list[ObservationPubl
     ]
 
 
-def new_observation(values: dict, where: str, **extra) -> Observation:
-    try:
-        record = validate_observation(values, where)
-    except FormatError as error:
-        raise HTTPException(422, str(error)) from None
-    return Observation(cx=record.cx, cy=record.cy, head_pitch=record.head_pitch, head_yaw=record.head_yaw, **extra)
-
-
 @router.post("", response_model=TargetPublic, status_code=201)
 def create_target(
     body: TargetCreate,
     session: SessionDep,
+    artifacts: ArtifactsDep,
     allow_duplicate: bool = Query(
         False, description="store it even where the arm already has a target, or when it takes another's demos"
     ),
 ) -> TargetPublic:
     """A grasp posture J_T with sightings; 409 (nothing stored) when a target of the arm already
     grasps within 20 mm, or when demos counted as another target's would count as this one's."""
+    sightings = [Sighting(**o.model_dump()) for o in body.observations]
     try:
-        joints = validate_joint_array(body.arm, [body.joints], "joints")[0]
-    except FormatError as error:
-        raise HTTPException(422, str(error)) from None
-    target = Target(arm=body.arm, notes=body.notes)
-    target.array = joints
-    target.observations = [
-        new_observation(o.model_dump(), f"observations[{i}]", detected=False) for i, o in enumerate(body.observations)
-    ]
-    if not allow_duplicate:
-        try:
-            refuse_unmeant_target(session, target)
-        except Conflict as error:
-            raise HTTPException(409, f"{error} (?allow_duplicate=true)") from None
-    session.add(target)
-    session.commit()
+        target = targets.create_target(
+            session, artifacts, body.arm, body.joints, sightings, body.notes, allow_duplicate=allow_duplicate
+        )
+    except Conflict as error:
+        raise HTTPException(409, f"{error} (?allow_duplicate=true)") from None
     return target_public(target)
 
 
@@ -124,12 +106,7 @@ def update_target(target_id: int, body: TargetUpdate, session: SessionDep) -> Ta
 
 @router.delete("/{target_id}", status_code=204)
 def delete_target(target_id: int, session: SessionDep, artifacts: ArtifactsDep) -> None:
-    target = get_or_raise(session, Target, target_id)
-    images = [o.image for o in target.observations if o.image]
-    session.delete(target)
-    session.commit()
-    for image in images:
-        artifacts.remove(image)
+    targets.delete_target(session, artifacts, target_id)
 
 
 @router.post("/{target_id}/observations", response_model=ObservationPublic, status_code=201)
@@ -145,41 +122,22 @@ def add_observation(
     image: UploadFile | None = None,
 ) -> ObservationPublic:
     """Numbers (cx, cy, head angles), or an image from which the mark is detected (422 if none)."""
-    target = get_or_raise(session, Target, target_id)
+    get_or_raise(session, Target, target_id)
     if image is None:
         if cx is None or cy is None:
             raise HTTPException(422, "give cx and cy, or an image to detect the mark in")
-        observation = new_observation(
-            {"cx": cx, "cy": cy, "head_pitch": head_pitch, "head_yaw": head_yaw}, "observation"
-        )
+        sighting = Sighting(cx, cy, head_pitch, head_yaw)
     else:
         data = read_upload(image, settings, "image")
         found = mark_in_image(data)
-        values = {"cx": found.cx, "cy": found.cy, "head_pitch": head_pitch, "head_yaw": head_yaw}
-        observation = new_observation(values, "observation", detected=True)
-        suffix = ".png" if data[:4] == b"\x89PNG" else ".jpg"
-        observation.image = f"images/target{target.id}-{uuid.uuid4().hex}{suffix}"
-        observation.image_sha256 = artifacts.write(observation.image, data)
-    target.observations.append(observation)
-    session.commit()
-    return observations_public(target.observations)[-1]  # with how it agrees with the others
+        sighting = Sighting(found.cx, found.cy, head_pitch, head_yaw, image=data, detected=True)
+    observation = targets.add_sighting(session, artifacts, target_id, sighting)
+    return observations_public(observation.target.observations)[-1]  # with how it agrees with the others
 
 
 @router.delete("/{target_id}/observations/{observation_id}", status_code=204)
 def delete_observation(target_id: int, observation_id: int, session: SessionDep, artifacts: ArtifactsDep) -> None:
-    observation = _observation_of(session, target_id, observation_id)
-    image = observation.image
-    session.delete(observation)
-    session.commit()
-    if image:
-        artifacts.remove(image)
-
-
-def _observation_of(session, target_id: int, observation_id: int) -> Observation:
-    observation = get_or_raise(session, Observation, observation_id)
-    if observation.target_id != target_id:
-        raise HTTPException(404, f"target {target_id} has no observation {observation_id}")
-    return observation
+    targets.delete_sighting(session, artifacts, target_id, observation_id)
 
 
 @router.get(
@@ -188,7 +146,7 @@ def _observation_of(session, target_id: int, observation_id: int) -> Observation
     responses={200: {"content": {"image/png": {}, "image/jpeg": {}}, "description": "the picture as taken"}},
 )
 def observation_image(target_id: int, observation_id: int, session: SessionDep, artifacts: ArtifactsDep):
-    observation = _observation_of(session, target_id, observation_id)
+    observation = targets.observation_of(session, target_id, observation_id)
     if not observation.image:
         raise HTTPException(404, f"observation {observation_id} of target {target_id} has no image")
     return FileResponse(artifacts.path(observation.image))

@@ -5,16 +5,118 @@ moved is flagged rather than kept silently."""
 
 from __future__ import annotations
 
+import uuid
+from dataclasses import dataclass
+
 import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.domain.demos import grasped_targets
-from server.domain.errors import Conflict
+from server.domain.errors import Conflict, NotFound, get_or_raise
+from server.formats import validate_joint_array, validate_observation
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, pixel_to_plane
 from server.robot.kinematics import arm_fk
+from storage.artifacts import ArtifactStore
 from storage.models import Demo, Observation, Target
+
+
+@dataclass
+class Sighting:
+    """One camera sighting of a target's mark as a client gives it: where the mark is in the image
+    (0..1), the head angles, and the picture it was found in (PNG/JPEG bytes, if any)."""
+
+    cx: float
+    cy: float
+    head_pitch: float
+    head_yaw: float
+    image: bytes | None = None
+    detected: bool = False  # found in ``image`` by the detector, not typed in
+
+
+def _observation(sighting: Sighting, where: str) -> Observation:
+    """A validated observation row (FormatError names the problem)."""
+    values = {"cx": sighting.cx, "cy": sighting.cy, "head_pitch": sighting.head_pitch, "head_yaw": sighting.head_yaw}
+    record = validate_observation(values, where)
+    return Observation(
+        cx=record.cx, cy=record.cy, head_pitch=record.head_pitch, head_yaw=record.head_yaw, detected=sighting.detected
+    )
+
+
+def _store_image(artifacts: ArtifactStore, target: Target, observation: Observation, image: bytes) -> None:
+    suffix = ".png" if image[:4] == b"\x89PNG" else ".jpg"
+    observation.image = f"images/target{target.id}-{uuid.uuid4().hex}{suffix}"
+    observation.image_sha256 = artifacts.write(observation.image, image)
+
+
+def create_target(
+    session: Session,
+    artifacts: ArtifactStore,
+    arm: str,
+    joints,
+    sightings: list[Sighting],
+    notes: str = "",
+    meta: dict | None = None,
+    allow_duplicate: bool = False,
+) -> Target:
+    """A target record stored with its sightings (and their pictures), all or nothing: J_T and
+    every sighting validated first (FormatError), then refused where the user would not mean it
+    (``refuse_unmeant_target``) unless ``allow_duplicate``. The API, the 3D view and the bridge
+    (through the API) all make targets here."""
+    target = Target(arm=arm, notes=notes, meta=meta or {})
+    target.array = validate_joint_array(arm, [joints], "joints")[0]  # type: ignore[arg-type]
+    observations = [_observation(s, f"observations[{i}]") for i, s in enumerate(sightings)]
+    if not allow_duplicate:
+        refuse_unmeant_target(session, target)
+    session.add(target)
+    session.flush()  # its id names its pictures
+    for observation, sighting in zip(observations, sightings, strict=True):
+        if sighting.image is not None:
+            _store_image(artifacts, target, observation, sighting.image)
+        target.observations.append(observation)
+    session.commit()
+    return target
+
+
+def add_sighting(session: Session, artifacts: ArtifactStore, target_id: int, sighting: Sighting) -> Observation:
+    """Another sighting of a stored target (with its picture, if any)."""
+    target = get_or_raise(session, Target, target_id)
+    observation = _observation(sighting, "observation")
+    if sighting.image is not None:
+        _store_image(artifacts, target, observation, sighting.image)
+    target.observations.append(observation)
+    session.commit()
+    return observation
+
+
+def delete_target(session: Session, artifacts: ArtifactStore, target_id: int) -> None:
+    """The target, its sightings and their pictures."""
+    target = get_or_raise(session, Target, target_id)
+    images = [o.image for o in target.observations if o.image]
+    session.delete(target)
+    session.commit()
+    for image in images:
+        artifacts.remove(image)
+
+
+def observation_of(session: Session, target_id: int, observation_id: int) -> Observation:
+    """The sighting ``observation_id`` of target ``target_id``; NotFound when either is unknown or
+    the sighting is another target's."""
+    observation = get_or_raise(session, Observation, observation_id)
+    if observation.target_id != target_id:
+        raise NotFound(f"target {target_id} has no observation {observation_id}")
+    return observation
+
+
+def delete_sighting(session: Session, artifacts: ArtifactStore, target_id: int, observation_id: int) -> None:
+    observation = observation_of(session, target_id, observation_id)
+    image = observation.image
+    session.delete(observation)
+    session.commit()
+    if image:
+        artifacts.remove(image)
+
 
 INCONSISTENT_MM = 20.0  # well past detection noise (a few mm), well under the gap between placements (5 cm)
 

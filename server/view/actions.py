@@ -15,7 +15,7 @@ from server.domain import coverage
 from server.domain.demos import motion_samples
 from server.domain.errors import Conflict, get_or_raise
 from server.domain.recordings import save_samples_as_demo
-from server.domain.targets import refuse_unmeant_target
+from server.domain.targets import Sighting, create_target
 from server.formats import FormatError
 from server.jobs.kinds import arm_data_from_db, arm_target_ids
 from server.learning.dataset import observation_features
@@ -32,7 +32,7 @@ from server.trained import NoModel, generator_of, serving_policy, serving_row, s
 from server.view.scene import TORSO, place_cube
 from server.view.view import PALETTE, Shown, TeachView, Track, grasp_path
 from storage.artifacts import ArtifactStore
-from storage.models import Dataset, Demo, Model, Observation, Target, Template
+from storage.models import Dataset, Demo, Model, Template
 
 HOLD_KEPT_S = 0.2  # of the stillness before and after the motion, kept when a recording is saved
 
@@ -90,17 +90,17 @@ def capture_target(
     found = detect_mark(image)
     if not found.found:
         raise FormatError(f"the mouth camera does not see the mark: {found.reason}; turn the head towards the cube")
-    target = Target(arm=arm, notes="captured in the 3D view", meta={"cube_xy": view.cube_xy.tolist()})
-    target.array = posture
-    if not allow_duplicate:
-        refuse_unmeant_target(session, target)
-    observation = Observation(cx=found.cx, cy=found.cy, head_pitch=pitch, head_yaw=yaw, detected=True)
-    session.add(target)
-    session.flush()
-    observation.image = f"images/target{target.id}-view.png"
-    observation.image_sha256 = artifacts.write(observation.image, encode_png(image))
-    target.observations.append(observation)
-    session.commit()
+    sighting = Sighting(found.cx, found.cy, pitch, yaw, image=encode_png(image), detected=True)
+    target = create_target(
+        session,
+        artifacts,
+        arm,
+        posture,
+        [sighting],
+        "captured in the 3D view",
+        meta={"cube_xy": view.cube_xy.tolist()},
+        allow_duplicate=allow_duplicate,
+    )
     return target.id
 
 
