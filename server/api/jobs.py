@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from datetime import UTC, datetime
 from typing import Literal
 
 from fastapi import APIRouter, HTTPException, Query, Request
@@ -11,6 +10,7 @@ from sqlalchemy import func, select
 
 from server.api.deps import ERRORS, SessionDep
 from server.api.schemas import JobCreate, JobDetail, JobPublic, JobsPublic
+from server.domain import jobs
 from server.domain.errors import get_or_raise
 from server.jobs.kinds import (
     BOUNDS,
@@ -21,7 +21,6 @@ from server.jobs.kinds import (
     estimate_seconds,
     validate_params,
 )
-from server.jobs.runner import TERMINAL
 from storage.models import Job
 
 router = APIRouter(prefix="/api/jobs", tags=["jobs"], responses=ERRORS)
@@ -30,12 +29,7 @@ JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled", "in
 
 @router.post("", response_model=JobDetail, status_code=201)
 def submit_job(body: JobCreate, session: SessionDep) -> Job:
-    params = validate_params(body.kind, body.params)
-    check_against_data(session, body.kind, params)
-    job = Job(kind=body.kind, params=params, log=[f"queued {body.kind}"])
-    session.add(job)
-    session.commit()
-    return job
+    return jobs.submit(session, body.kind, body.params)
 
 
 @router.post("/estimate")
@@ -82,36 +76,19 @@ def get_job(job_id: int, session: SessionDep) -> Job:
 
 @router.post("/{job_id}/cancel", response_model=JobDetail)
 def cancel_job(job_id: int, session: SessionDep) -> Job:
-    job = get_or_raise(session, Job, job_id)
-    if job.status in TERMINAL:
-        raise HTTPException(409, f"job {job_id} already {job.status}")
-    if job.status == "queued":
-        job.status, job.message, job.finished_at = "cancelled", "cancelled before it started", datetime.now(UTC)
-    else:
-        job.cancel_requested = True  # the worker stops at its next progress report
-    session.commit()
-    return job
+    """A queued job is cancelled at once; a running one stops at its next progress report."""
+    return jobs.cancel(session, job_id)
 
 
 @router.post("/{job_id}/retry", response_model=JobDetail, status_code=201)
 def retry_job(job_id: int, session: SessionDep) -> Job:
-    old = get_or_raise(session, Job, job_id)
-    if old.status not in ("failed", "cancelled", "interrupted"):
-        raise HTTPException(409, f"job {job_id} is {old.status}: only failed, cancelled or interrupted jobs retry")
-    job = Job(kind=old.kind, params=old.params, log=[f"retry of job {old.id}"])
-    session.add(job)
-    session.commit()
-    return job
+    return jobs.retry(session, job_id)
 
 
 @router.delete("/{job_id}", status_code=204)
 def delete_job(job_id: int, session: SessionDep) -> None:
     """Forget a job that is not running (what it made stays: models and datasets keep no link)."""
-    job = get_or_raise(session, Job, job_id)
-    if job.status == "running":
-        raise HTTPException(409, f"job {job_id} is running: cancel it first")
-    session.delete(job)
-    session.commit()
+    jobs.delete(session, job_id)
 
 
 @router.get(
