@@ -13,8 +13,10 @@ from server.api.schemas import (
     DemoCreate,
     DemoDetail,
     DemoPublic,
+    DemosBulkDelete,
     DemosBulkResult,
     DemosBulkUpdate,
+    DemosDeleted,
     DemosPublic,
     DemoUpdate,
     LabelChangePublic,
@@ -26,6 +28,7 @@ from server.api.schemas import (
 from server.domain import segments
 from server.domain.demos import (
     bulk_update,
+    delete_demos,
     downsampled,
     edit_labels,
     filtered,
@@ -75,6 +78,12 @@ def bulk_update_demos(body: DemosBulkUpdate, session: SessionDep, reviewer: Revi
     """Status and tags for many demos at once (tags added and removed, never replaced); all or nothing."""
     updated = bulk_update(session, body.ids, body.status, body.add_tags, body.remove_tags, reviewer)
     return DemosBulkResult(updated=updated)
+
+
+@router.post("/bulk-delete", response_model=DemosDeleted)
+def bulk_delete_demos(body: DemosBulkDelete, session: SessionDep) -> DemosDeleted:
+    """Delete many demos in one request: all of them, or (an unknown id: 404) none."""
+    return DemosDeleted(deleted=delete_demos(session, body.ids))
 
 
 @router.post("/suspicions", response_model=SuspicionsPublic)

@@ -87,6 +87,16 @@ class DemosBulkResult(BaseModel):
     updated: int
 
 
+class DemosBulkDelete(BaseModel):
+    """Many demos deleted in one transaction: all of them, or (an unknown id) none."""
+
+    ids: list[RowId] = Field(min_length=1, max_length=10_000)
+
+
+class DemosDeleted(BaseModel):
+    deleted: int
+
+
 class ExportCreate(BaseModel):
     """The demos with ``ids``, or every demo the Demos page's filters show (all of them, by name:
     an unknown filter is refused rather than ignored)."""

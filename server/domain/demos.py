@@ -183,6 +183,23 @@ def bulk_update(
     return len(demos)
 
 
+def delete_demos(session: Session, ids: list[int]) -> int:
+    """Delete every demo in ``ids`` in one transaction (their label history with them); NotFound
+    naming an unknown id, and then none is deleted."""
+    wanted = list(dict.fromkeys(ids))
+    lock_rows(session, Demo, wanted)
+    found = set(session.scalars(select(Demo.id).where(Demo.id.in_(wanted))))
+    missing = [i for i in wanted if i not in found]
+    if missing:
+        raise NotFound(
+            f"no demo with id {missing[0]}" + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
+        )
+    for demo in session.scalars(select(Demo).where(Demo.id.in_(wanted))):
+        session.delete(demo)
+    session.commit()
+    return len(wanted)
+
+
 def apply_labels(session: Session, demo: Demo, changes: dict, by: str) -> None:
     """Set label ``changes`` on ``demo`` and add a LabelChange (by whom, each field before and
     after) for the fields whose value really changes; the caller commits both together."""

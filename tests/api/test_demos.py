@@ -267,3 +267,12 @@ def test_every_label_change_is_kept_with_who_when_and_what(client):
 
     with client.app.state.sessions() as session:
         assert session.query(LabelChange).count() == 0  # gone with its demo
+
+
+def test_many_demos_are_deleted_in_one_request_all_or_none(client):
+    ids = [client.post("/api/demos", json=demo_body(samples=50 + i)).json()["id"] for i in range(3)]
+    refused = client.post("/api/demos/bulk-delete", json={"ids": [ids[0], 999_999]})
+    assert refused.status_code == 404 and "999999" in refused.json()["detail"]
+    assert client.get("/api/demos").json()["count"] == 3  # none deleted
+    assert client.post("/api/demos/bulk-delete", json={"ids": ids[:2]}).json() == {"deleted": 2}
+    assert [d["id"] for d in client.get("/api/demos").json()["data"]] == [ids[2]]

@@ -239,3 +239,19 @@ def test_bulk_tags_typed_with_commas_are_several_tags(live_server):
         page.click("#bulk-tag-go")
         expect(page.locator('#demos tr[data-id="4"] td').nth(TAGS)).to_have_text("wobbly, retake")
     assert httpx.get(f"{base}/api/demos/4").json()["tags"] == ["wobbly", "retake"]
+
+
+def test_ticked_demos_are_deleted_in_one_request(live_server):
+    base, _ = live_server
+    with browser_page() as page:
+        page.on("dialog", lambda dialog: dialog.accept())  # "Delete 2 demos …?"
+        deletes = []
+        page.on("request", lambda r: r.url.endswith("/api/demos/bulk-delete") and deletes.append(r.post_data_json))
+        page.goto(f"{base}/#/demos")
+        page.locator('#demos tr[data-id="7"] .pick').check()
+        page.locator('#demos tr[data-id="8"] .pick').check()
+        page.click("#bulk-delete")
+        expect(page.locator("#toast")).to_contain_text("2 demos deleted")
+        expect(page.locator('#demos tr[data-id="7"]')).to_have_count(0)
+    assert deletes == [{"ids": [7, 8]}]
+    assert [httpx.get(f"{base}/api/demos/{i}").status_code for i in (7, 8)] == [404, 404]

@@ -412,8 +412,8 @@ async function bulkDelete() {
   const ids = [...state.selected.keys()];
   if (!confirm(`Delete ${ids.length} demos (${selectionText()})? This cannot be undone.`)) return;
   try {
-    for (const id of ids) await api(`/api/demos/${id}`, { method: "DELETE" });
-    toast(`${ids.length} demos deleted`);
+    const done = await api("/api/demos/bulk-delete", { method: "POST", body: { ids } }); // all or none
+    toast(`${done.deleted} demos deleted`);
     state.selected.clear();
     if (ids.includes(state.current?.id)) state.current = null;
     await load();
