@@ -106,12 +106,13 @@ class ApiMethods:
 
 
 def add_error_handlers(app: FastAPI) -> None:
-    """Domain refusals → 404/409/422 with the message as ``detail``; a 405 names every method
-    the path takes (Starlette's names only those of the first route that matched)."""
+    """Domain refusals → 404/409/412/422 with the message as ``detail`` and what kind of refusal
+    as ``code`` (a client acts on the code, never on the wording); a 405 names every method the
+    path takes (Starlette's names only those of the first route that matched)."""
     for error, status in ((NotFound, 404), (NoModel, 409), (Conflict, 409), (Stale, 412), (FormatError, 422)):
 
         def handler(request: Request, exc: Exception, status: int = status) -> JSONResponse:
-            return JSONResponse({"detail": str(exc)}, status)
+            return JSONResponse({"detail": str(exc), "code": getattr(exc, "code", None)}, status)
 
         app.add_exception_handler(error, handler)
 

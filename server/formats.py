@@ -39,6 +39,8 @@ STATUSES = ("new", "accepted", "rejected")
 class FormatError(ValueError):
     """A file that does not follow the format; the message names the field and the problem."""
 
+    code = "invalid"
+
 
 # --- what one import may cost ------------------------------------------------------------------
 # A file's bytes on the wire say little about what it unpacks to (a zip of zips, an HDF5 dataset of

@@ -19,6 +19,8 @@ from storage.models import Model, ServingChange
 class NoModel(LookupError):
     """No model of a wanted kind has been trained yet."""
 
+    code = "no_model"
+
 
 @lru_cache(maxsize=16)
 def _generator(path: Path, sha256: str):

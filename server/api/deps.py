@@ -21,9 +21,12 @@ from storage.artifacts import ArtifactStore
 
 
 class ErrorPublic(BaseModel):
-    """Every 4xx: ``detail`` names the problem (a list of field errors when the body's shape is wrong)."""
+    """Every 4xx: ``detail`` names the problem (a list of field errors when the body's shape is
+    wrong); ``code``, on a domain refusal, says which kind (``not_found``, ``conflict``,
+    ``duplicate_motion``, ``duplicate_target``, ``no_model``, ``stale``, ``invalid``)."""
 
     detail: str | list[dict[str, Any]]
+    code: str | None = None
 
 
 ERRORS: dict[int | str, dict[str, Any]] = {

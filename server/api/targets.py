@@ -66,7 +66,7 @@ def create_target(
             session, artifacts, body.arm, body.joints, sightings, body.notes, allow_duplicate=allow_duplicate
         )
     except Conflict as error:
-        raise HTTPException(409, f"{error} (?allow_duplicate=true)") from None
+        raise Conflict(f"{error} (?allow_duplicate=true)", code=error.code) from None
     return target_public(target)
 
 

@@ -106,5 +106,6 @@ def _refuse_duplicate_targets(session: Session, targets: list[Target]) -> None:
             if row.arm == target.arm and row.data == encode_array(target.joints)[0]:  # compared as stored
                 raise Conflict(
                     f"target {i} ({target.arm} arm) has the same grasp posture as target {row.id} (already "
-                    "imported); import with allow_duplicates=true (CLI: --allow-duplicates) to keep both"
+                    "imported); import with allow_duplicates=true (CLI: --allow-duplicates) to keep both",
+                    code="duplicate_target",
                 )

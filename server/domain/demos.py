@@ -152,10 +152,11 @@ def refuse_duplicates(session: Session, rows: list[Demo]) -> None:
         if demo.content_sha256 in stored:
             raise Conflict(
                 f"{name} is the same motion as demo {stored[demo.content_sha256]} (already imported); "
-                "import with allow_duplicates=true (CLI: --allow-duplicates) to keep both"
+                "import with allow_duplicates=true (CLI: --allow-duplicates) to keep both",
+                code="duplicate_motion",
             )
         if demo.content_sha256 in seen:
-            raise Conflict(f"{name} and {seen[demo.content_sha256]} are the same motion")
+            raise Conflict(f"{name} and {seen[demo.content_sha256]} are the same motion", code="duplicate_motion")
         seen[demo.content_sha256] = name
 
 

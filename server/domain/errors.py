@@ -10,13 +10,26 @@ from storage.models import MAX_ID
 class NotFound(LookupError):
     """No row with that id (404)."""
 
+    code = "not_found"
+
 
 class Conflict(RuntimeError):
-    """The request is well-formed but clashes with the stored state (409)."""
+    """The request is well-formed but clashes with the stored state (409). ``code`` says which
+    clash, for a client to act on without reading the message (``duplicate_motion``,
+    ``duplicate_target``; ``conflict`` for the others)."""
+
+    code = "conflict"
+
+    def __init__(self, message: str, code: str | None = None) -> None:
+        super().__init__(message)
+        if code is not None:
+            self.code = code
 
 
 class Stale(RuntimeError):
     """The request was made against a version of a row that has changed since (412)."""
+
+    code = "stale"
 
 
 def get_or_raise(session: Session, table: type, item_id: int):

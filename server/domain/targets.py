@@ -130,7 +130,8 @@ def refuse_unmeant_target(session: Session, target: Target) -> None:
     if reasons:
         raise Conflict(
             f"{'; '.join(reasons)}. Nothing was stored: add the sighting to that target instead, "
-            "or make this one anyway"
+            "or make this one anyway",
+            code="duplicate_target",
         )
 
 

@@ -143,7 +143,7 @@ def test_the_same_motion_imported_again_is_refused_unless_asked_for(client):
     demo = Demo("left", 50.0, np.array(demo_body()["samples"]))
     first = client.post("/api/demos/import", files=[("files", ("a.csv", demo_to_csv(demo), "text/csv"))]).json()
     again = client.post("/api/demos/import", files=[("files", ("copy.json", demo_to_json(demo), "application/json"))])
-    assert again.status_code == 409
+    assert again.status_code == 409 and again.json()["code"] == "duplicate_motion"  # what a client acts on
     assert f"copy.json is the same motion as demo {first['data'][0]['id']}" in again.json()["detail"]
     twice = [
         ("files", (f"{n}.csv", demo_to_csv(Demo("left", 50.0, np.array(demo_body(samples=40)["samples"])))))
@@ -261,7 +261,8 @@ def test_every_label_change_is_kept_with_who_when_and_what(client):
     bad = client.patch(f"/api/demos/{demo['id']}", json={"notes": "x"}, headers={"X-Reviewer": "a%0Ab"})
     assert bad.status_code == 422 and "X-Reviewer" in bad.json()["detail"]
     assert client.get(history).json()["count"] == 2  # a refused edit leaves no entry
-    assert client.get("/api/demos/999999/history").status_code == 404
+    unknown = client.get("/api/demos/999999/history")
+    assert unknown.status_code == 404 and unknown.json()["code"] == "not_found"
     client.delete(f"/api/demos/{demo['id']}")
     from storage.models import LabelChange
 

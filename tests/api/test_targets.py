@@ -97,7 +97,8 @@ def test_a_second_target_at_a_taught_grasp_asks_first_and_demos_never_change_tar
         again = {"arm": "left", "joints": np.mean(ends, axis=0).tolist()}  # where the hand was, as a capture is
         refused = client.post("/api/targets", json=again)
         detail = refused.json()["detail"]
-        assert refused.status_code == 409 and f"target {taught['id']} of the left arm already grasps here" in detail
+        assert refused.status_code == 409 and refused.json()["code"] == "duplicate_target"
+        assert f"target {taught['id']} of the left arm already grasps here" in detail
         taken = re.search(rf"it would take demos ([\d, ]+) from target {taught['id']}\b", detail)
         assert taken and set(map(int, taken.group(1).split(", "))) <= set(own)
         assert client.get("/api/targets").json()["count"] == count

@@ -2,7 +2,14 @@
 const TOKEN_KEY = "teachbench.token";
 export const REVIEWER_KEY = "teachbench.reviewer"; // the name a demo's history keeps a change under
 
-export class ApiError extends Error {}
+// `code`: what kind of refusal the server says it is (e.g. "duplicate_motion"), to act on instead of the wording.
+export class ApiError extends Error {
+  constructor(message, code = null, status = 0) {
+    super(message);
+    this.code = code;
+    this.status = status;
+  }
+}
 
 // `ifMatch`: the ETag the change was made on (the server answers 412 when the row changed since);
 // an answer's ETag comes back as its `etag` field.
@@ -30,7 +37,7 @@ export async function api(path, { method = "GET", body, form, blob = false, ifMa
   if (blob && response.ok) return response.blob(); // a file to save, e.g. an export
   const type = response.headers.get("content-type") ?? "";
   const data = type.includes("json") ? await response.json() : await response.text();
-  if (!response.ok) throw new ApiError(describe(data, response));
+  if (!response.ok) throw new ApiError(describe(data, response), data?.code ?? null, response.status);
   const etag = response.headers.get("etag");
   if (etag && data && typeof data === "object") data.etag = etag;
   return data;

@@ -432,7 +432,7 @@ function setUpImport() {
       toast(`imported ${result.count} demos`);
       await load();
     } catch (error) {
-      if (!allowDuplicates && error.message.includes("already imported") && confirm(`${error.message.split(";")[0]}. Import it anyway, keeping both?`)) return send(files, true);
+      if (!allowDuplicates && error.code === "duplicate_motion" && confirm(`${error.message.split(";")[0]}. Import it anyway, keeping both?`)) return send(files, true);
       toast(`import refused, nothing was added: ${error.message}`, "error");
     }
   };
