@@ -5,6 +5,7 @@ from every grasp taught now, held out of the model's training or taught since)."
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 from sqlalchemy import select
@@ -27,7 +28,8 @@ def report_entry(artifacts: ArtifactStore, model: Model) -> dict | None:
     if report_file is None or not report_file.exists():
         return None
     entries = json.loads(report_file.read_text())["models"]
-    return next((e for e in entries if model.artifact.endswith(e["name"] + ".pt")), None)
+    # Named by the artefact's path; reports written before that named the file's stem.
+    return next((e for e in entries if e["name"] in (model.artifact, Path(model.artifact).stem)), None)
 
 
 def bench_map_of(artifacts: ArtifactStore, model: Model) -> BenchMap:

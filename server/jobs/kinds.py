@@ -19,7 +19,7 @@ from server.config import Settings
 from server.fileio import atomic_write
 from server.formats import FormatError
 from server.jobs.study import Configuration, configurations, run_study
-from server.learning.checkpoint import save_generator, save_hand_selector
+from server.learning.checkpoint import load_generator, load_hand_selector, save_generator, save_hand_selector
 from server.learning.dataset import (
     INPUT_MODES,
     TRAINING_SOURCES,
@@ -32,7 +32,7 @@ from server.learning.generators import RECURRENT_KINDS
 from server.learning.methods import METHODS
 from server.learning.pipeline import THESIS_ROWS_PER_ARM, GeneratorJob, train_arm_generator, train_selector
 from server.learning.report import write_report
-from server.learning.study import SELECTOR_FILE, evaluate_directory, method_table, results_by_method
+from server.learning.study import SELECTOR_FILE, evaluate_models, method_table, results_by_method
 from server.learning.template import TEMPLATE_METHODS, average_template
 from server.learning.train import EpochReport, TrainConfig
 from server.robot.kinematics import ARMS
@@ -403,12 +403,11 @@ def run_train(session: Session, work: Workspace, params: dict, report: Report) -
 
 
 def _evaluate(session: Session, work: Workspace, models: list[Model], params: dict, report: Report, span) -> dict:
-    """Evaluate ``models`` together (generators on held-out grasps, SVM, closed loop) into one report."""
-    staging = work.path / "models"
-    staging.mkdir()
-    for m in models:
-        source = work.artifacts.path(m.artifact)
-        (staging / source.name).write_bytes(source.read_bytes())
+    """Evaluate ``models`` together (generators on held-out grasps, SVM, closed loop) into one
+    report, read from their artefacts; each report entry is named by its model's artefact path
+    (unique, unlike file names: two jobs both write ``left-gru-augmented-bench.pt``)."""
+    generators = [(m.artifact, *load_generator(work.artifacts.path(m.artifact))) for m in models if m.arm]
+    selectors = [load_hand_selector(work.artifacts.path(m.artifact))[0] for m in models if m.arm is None]
     arms = sorted({m.arm for m in models if m.arm} or set(ARMS))
     datas = {arm: arm_data_from_db(session, arm) for arm in arms}
     lo, hi = span
@@ -416,15 +415,20 @@ def _evaluate(session: Session, work: Workspace, models: list[Model], params: di
     def step(done: int, total: int) -> None:
         report(lo + (hi - lo) * done / total, f"evaluating: step {done} of {total}", None)
 
-    result = evaluate_directory(
-        staging, datas, params.get("closed_loop", True), params["off_grid"], params["seed"], step
+    result = evaluate_models(
+        generators,
+        selectors[-1] if selectors else None,
+        datas,
+        params.get("closed_loop", True),
+        params["off_grid"],
+        params["seed"],
+        step,
     )
-    shutil.rmtree(staging)
     write_report(result, work.path)
     summary = result.as_dict()
     for m in models:
         m.report = work.relative
-        mine = [x for x in summary["models"] if m.artifact.endswith(x["name"] + ".pt")]
+        mine = [x for x in summary["models"] if x["name"] == m.artifact]
         if mine:
             m.metrics = {
                 **m.metrics,

@@ -13,6 +13,8 @@ import numpy as np
 from server.learning.checkpoint import load_generator, load_hand_selector
 from server.learning.dataset import ArmData
 from server.learning.evaluate import rate_table
+from server.learning.hand_selector import HandSelector
+from server.learning.methods import TrajectoryGenerator
 from server.learning.pipeline import (
     GeneratorJob,
     closed_loop,
@@ -54,17 +56,31 @@ def evaluate_directory(
     selector_path = models_dir / SELECTOR_FILE
     if not paths and not selector_path.exists():
         raise ValueError(f"{models_dir}: no model files (*.pt, {SELECTOR_FILE})")
+    generators = [(path.stem, *load_generator(path)) for path in paths]
+    selector = load_hand_selector(selector_path)[0] if selector_path.exists() else None
+    return evaluate_models(generators, selector, datas, run_closed_loop, off_grid, seed, progress)
+
+
+def evaluate_models(
+    generators: list[tuple[str, TrajectoryGenerator, dict]],
+    selector: HandSelector | None,
+    datas: dict[str, ArmData],
+    run_closed_loop: bool = True,
+    off_grid: int = 24,
+    seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+) -> Report:
+    """``evaluate_directory`` for generators already loaded, each ``(name, generator, meta)``
+    (the name is its entry's in the report), and the hand selector if there is one."""
     loaded = []
-    for path in paths:
-        generator, meta = load_generator(path)
+    for name, generator, meta in generators:
         if meta["arm"] not in datas:
-            raise ValueError(f"{path.name}: no {meta['arm']}-arm data to evaluate it on")
-        loaded.append((path.stem, generator, meta, policy_from_meta(generator, meta)))
+            raise ValueError(f"{name}: no {meta['arm']}-arm data to evaluate it on")
+        loaded.append((name, generator, meta, policy_from_meta(generator, meta)))
     primary: dict[str, str] = {}
     for name, _, meta, _ in sorted(loaded, key=lambda m: _primary_rank(m[2]["job"])):
         primary.setdefault(meta["arm"], name)
     acting = {meta["arm"]: policy for name, _, meta, policy in loaded if primary[meta["arm"]] == name}
-    selector = load_hand_selector(selector_path)[0] if selector_path.exists() else None
     loops = 0
     if run_closed_loop and selector is not None:
         others = [policy for name, _, meta, policy in loaded if primary[meta["arm"]] != name]

@@ -275,3 +275,21 @@ def test_a_fold_the_data_does_not_make_is_refused_at_submission(tmp_path):
         assert study.status_code == 422 and "not 11 folds" in study.text
         assert client.post("/api/jobs", json={"kind": "train", "params": {"fold": 9}}).status_code == 201
         assert client.get("/api/jobs").json()["count"] == 1
+
+
+def test_models_of_two_jobs_with_the_same_file_name_are_evaluated_each_as_itself(tmp_path):
+    """Both jobs write left-gru-augmented-bench.pt: an evaluation of both reads each from its own
+    artefact (no folder where one file would overwrite the other) and reports each by its path."""
+    with make_client(tmp_path, workers=1, example=True) as client:
+        made = []
+        for seed in (0, 1):
+            params = {"arm": "left", "rows": 600, "epochs": 1, "seed": seed}
+            job = client.post("/api/jobs", json={"kind": "train", "params": params}).json()
+            made += wait_for(client, job["id"])["result"]["model_ids"]
+        evaluate = {"kind": "evaluate", "params": {"model_ids": made, "closed_loop": False}}
+        assert wait_for(client, client.post("/api/jobs", json=evaluate).json()["id"])["status"] == "succeeded"
+        models = [client.get(f"/api/models/{i}").json() for i in made]
+        entries = [m["evaluation"] for m in models]
+        assert all(e is not None for e in entries) and entries[0]["name"] != entries[1]["name"]
+        assert entries[0]["job"]["seed"] == 0 and entries[1]["job"]["seed"] == 1  # each its own checkpoint
+        assert models[0]["metrics"]["end_effector_mm"] != models[1]["metrics"]["end_effector_mm"]
