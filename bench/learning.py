@@ -36,7 +36,7 @@ from server.learning.pipeline import (
     train_selector,
 )
 from server.learning.segmentation import SegmentedDemo, boundaries, fit_segmenter, teacher_segments, window_labels
-from server.learning.study import SELECTOR_FILE, compare_methods, evaluate_directory, method_table
+from server.learning.study import SELECTOR_FILE, compare_methods, evaluate_models, load_directory, method_table
 from server.learning.template import average_template
 from server.learning.train import TrainConfig, train_generator
 from server.learning.transform import augment
@@ -151,7 +151,7 @@ def pipeline_study(epochs: int = 12, comparison_rows: int = 30_000) -> list[tupl
                     (f"train {title} preset, {arm} arm ({job.rows:,} rows, ≤ {epochs} epochs)", f"{seconds:.0f} s")
                 )
             save_hand_selector(directory / SELECTOR_FILE, selector, {})
-            reports[title] = evaluate_directory(directory, datas, run_closed_loop=True, off_grid=48)
+            reports[title] = evaluate_models(*load_directory(directory), datas, run_closed_loop=True, off_grid=48)
             out_rows += _model_rows(reports[title])
         others = Path(tmp) / "others"
         for job in (
@@ -160,7 +160,7 @@ def pipeline_study(epochs: int = 12, comparison_rows: int = 30_000) -> list[tupl
             GeneratorJob(kind="lstm", rows=comparison_rows),
         ):
             _trained(datas, job, config, others)
-        out_rows += _model_rows(evaluate_directory(others, datas, run_closed_loop=False))
+        out_rows += _model_rows(evaluate_models(*load_directory(others), datas, run_closed_loop=False))
         out_rows.append(
             (
                 "SVM 10-fold accuracy",

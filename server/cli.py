@@ -299,7 +299,7 @@ def evaluate(
     from tqdm import tqdm
 
     from server.learning.report import write_report
-    from server.learning.study import evaluate_directory
+    from server.learning.study import evaluate_models, load_directory
 
     datas = _arm_datas(data_dir, "both")
     with tqdm(desc="evaluate", unit="step") as bar:
@@ -310,7 +310,7 @@ def evaluate(
             bar.refresh()
 
         try:
-            report = evaluate_directory(models, datas, closed_loop, off_grid, seed, show)
+            report = evaluate_models(*load_directory(models), datas, closed_loop, off_grid, seed, show)
         except ValueError as error:
             raise typer.BadParameter(str(error)) from error
     write_report(report, out)

@@ -145,7 +145,7 @@ def estimate_seconds(kind: str, params: dict[str, Any]) -> dict[str, float]:
         stages["evaluation"] = generators * EVALUATION_S
         if params.get("closed_loop", True):
             # One loop for an arm's first generator, one more per further generator, each again
-            # without refinement where it refines (server.learning.study.evaluate_directory).
+            # without refinement where it refines (server.learning.study.evaluate_models).
             loops = (1 + max(0, generators - arms)) * (2 if params.get("refine") else 1)
             stages["closed loop"] = loops * (24 + params["off_grid"]) * TRIAL_S
     return {**stages, "total": sum(stages.values())}

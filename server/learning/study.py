@@ -39,26 +39,15 @@ def _primary_rank(job: dict) -> tuple[bool, bool, bool]:
     return job["kind"] != "gru", job["source"] != "augmented", job["input_mode"] != "pixel"
 
 
-def evaluate_directory(
-    models_dir: Path,
-    datas: dict[str, ArmData],
-    run_closed_loop: bool = True,
-    off_grid: int = 24,
-    seed: int = 0,
-    progress: Callable[[int, int], None] | None = None,
-) -> Report:
-    """Every ``*.pt`` generator in ``models_dir`` on its arm's held-out grasps, the hand selector's
-    CV table, and (with the selector) the closed loop in simulation: of each generator as it acts
-    and, where it refines its final posture onto the seen mark, of the generator alone (which
-    refinement would hide). Each arm's primary generators share loops (the selector picks the arm);
-    every other generator gets its own, with the primary one on the other arm."""
+def load_directory(models_dir: Path) -> tuple[list[tuple[str, TrajectoryGenerator, dict]], HandSelector | None]:
+    """The ``*.pt`` generators in ``models_dir`` (named by file stem) and its hand selector, if any,
+    as ``evaluate_models`` takes them."""
     paths = sorted(models_dir.glob("*.pt"))
     selector_path = models_dir / SELECTOR_FILE
     if not paths and not selector_path.exists():
         raise ValueError(f"{models_dir}: no model files (*.pt, {SELECTOR_FILE})")
     generators = [(path.stem, *load_generator(path)) for path in paths]
-    selector = load_hand_selector(selector_path)[0] if selector_path.exists() else None
-    return evaluate_models(generators, selector, datas, run_closed_loop, off_grid, seed, progress)
+    return generators, load_hand_selector(selector_path)[0] if selector_path.exists() else None
 
 
 def evaluate_models(
@@ -70,8 +59,12 @@ def evaluate_models(
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
 ) -> Report:
-    """``evaluate_directory`` for generators already loaded, each ``(name, generator, meta)``
-    (the name is its entry's in the report), and the hand selector if there is one."""
+    """Every generator, each ``(name, generator, meta)`` (the name is its entry's in the report),
+    on its arm's held-out grasps, the hand selector's CV table, and (with the selector) the closed
+    loop in simulation: of each generator as it acts and, where it refines its final posture onto
+    the seen mark, of the generator alone (which refinement would hide). Each arm's primary
+    generators share loops (the selector picks the arm); every other generator gets its own, with
+    the primary one on the other arm."""
     loaded = []
     for name, generator, meta in generators:
         if meta["arm"] not in datas:

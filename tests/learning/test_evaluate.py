@@ -14,7 +14,7 @@ from server.learning.evaluate import (
 from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
 from server.learning.policy import ArmPolicy
 from server.learning.report import FIGURES, REPORT_SECTIONS, write_report
-from server.learning.study import SELECTOR_FILE, evaluate_directory
+from server.learning.study import SELECTOR_FILE, evaluate_models, load_directory
 from server.learning.template import average_template
 from server.learning.train import TrainConfig
 from server.learning.transform import transform_to_endpoints
@@ -93,7 +93,7 @@ def small_models(tmp_path_factory):
 
 def test_the_report_has_every_section_and_figure(small_models, tmp_path):
     datas = {arm: example_arm(arm) for arm in ("left", "right")}
-    report = evaluate_directory(small_models, datas, run_closed_loop=True, off_grid=2)
+    report = evaluate_models(*load_directory(small_models), datas, run_closed_loop=True, off_grid=2)
     written = write_report(report, tmp_path)
     assert set(written) == {"report.json", *(f"{name}.png" for name in FIGURES)}
     data = json.loads((tmp_path / "report.json").read_text())
@@ -124,7 +124,7 @@ def test_a_refining_generator_is_also_run_alone_in_the_closed_loop_and_progress_
     save_hand_selector(tmp_path / SELECTOR_FILE, selector, selector_meta)
     steps = []
     datas = {arm: example_arm(arm) for arm in ("left", "right")}
-    report = evaluate_directory(tmp_path, datas, off_grid=1, progress=lambda done, total: steps.append((done, total)))
+    report = evaluate_models(*load_directory(tmp_path), datas, off_grid=1, progress=lambda *step: steps.append(step))
     (loop,) = report.loops.values()
     assert loop["generator_alone"] is not None and loop["generator_alone"]["on_grid"]["left"]["trials"] == 12
     assert loop["as_trained"]["on_grid"]["left"]["trials"] == 12
@@ -138,4 +138,5 @@ def test_models_whose_held_out_targets_are_missing_are_an_error(small_models):
         other.arm, other.rates_hz, other.demos, other.targets + 0.01, other.observations, other.observation_target
     )
     with pytest.raises(ValueError, match="held-out targets are not in this data set"):
-        evaluate_directory(small_models, {"left": moved, "right": example_arm("right")}, run_closed_loop=False)
+        datas = {"left": moved, "right": example_arm("right")}
+        evaluate_models(*load_directory(small_models), datas, run_closed_loop=False)
