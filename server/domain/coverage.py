@@ -7,18 +7,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
-from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.domain.errors import Conflict
+from server.jobs.kinds import arm_data_from_db
 from server.learning.coverage import BenchMap, teach_next
-from server.learning.dataset import observation_features
-from server.robot.camera import CameraModel
+from server.learning.dataset import target_marks
 from server.robot.kinematics import Arm
 from server.trained import serving_row
 from storage.artifacts import ArtifactStore
-from storage.models import Model, Observation, Target
+from storage.models import Model
 
 
 def report_entry(artifacts: ArtifactStore, model: Model) -> dict | None:
@@ -45,29 +43,13 @@ def bench_map_of(artifacts: ArtifactStore, model: Model) -> BenchMap:
     return BenchMap.from_dict(entry["bench_map"])
 
 
-def taught_marks_xy(session: Session, arm: str) -> np.ndarray:
-    """``(K,2)`` where each of the arm's targets has its mark on the bench, from its sightings
-    through the camera model (as the bench map places the ones a model trained on)."""
-    rows = session.execute(
-        select(Observation.target_id, Observation.cx, Observation.cy, Observation.head_pitch, Observation.head_yaw)
-        .join(Target, Target.id == Observation.target_id)
-        .where(Target.arm == arm)
-        .order_by(Observation.target_id)
-    ).all()
-    if not rows:
-        return np.zeros((0, 2))
-    table = np.array([r[1:] for r in rows], float)
-    owners = np.array([r[0] for r in rows])
-    points = observation_features(table, "bench", CameraModel())
-    return np.stack([points[owners == owner].mean(axis=0) for owner in np.unique(owners)])
-
-
 def suggest_for_model(session: Session, artifacts: ArtifactStore, model: Model, count: int) -> dict:
     """Where the model's map is worst, away from every grasp the arm has now: those it was
     trained on, those held out of its training (their demos exist) and those taught since.
     ``data``: the suggestions; ``trained_on_grasps`` of ``taught_grasps``: how many it learnt from."""
     bench_map = bench_map_of(artifacts, model)
-    taught = taught_marks_xy(session, model.arm)  # type: ignore[arg-type]
+    # Where the mark of each of the arm's targets is, as the bench map places the ones it trained on.
+    taught = target_marks(arm_data_from_db(session, model.arm))[:, :2]  # type: ignore[arg-type]
     return {
         "data": teach_next(bench_map, count, avoid_xy=taught),
         "trained_on_grasps": len(bench_map.taught_xy),

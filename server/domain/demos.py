@@ -126,13 +126,11 @@ def target_label(target: Target, observations: list[Observation], artifacts: Art
     return {"id": target.id, "joints": target.array.tolist(), "observations": sightings}
 
 
-def grasped_targets(session: Session, demos: list[Demo], extra: Target | None = None) -> list[Target | None]:
+def grasped_targets(session: Session, demos: list[Demo]) -> list[Target | None]:
     """For each demo, the target of its arm whose J_T is nearest its final posture (None when its
-    arm has no targets); with ``extra``, as if that target (not yet stored) were taught too."""
+    arm has no targets)."""
     out: list[Target | None] = []
     by_arm = {arm: list(session.scalars(select(Target).where(Target.arm == arm).order_by(Target.id))) for arm in ARMS}
-    if extra is not None:
-        by_arm[extra.arm].append(extra)  # type: ignore[index]
     joints = {arm: np.stack([t.array for t in targets]) for arm, targets in by_arm.items() if targets}
     for demo in demos:
         if demo.arm not in joints:

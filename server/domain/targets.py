@@ -12,9 +12,9 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.domain.demos import grasped_targets
 from server.domain.errors import Conflict, NotFound, get_or_raise
 from server.formats import validate_joint_array, validate_observation
+from server.learning.dataset import nearest_targets
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, pixel_to_plane
 from server.robot.kinematics import arm_fk
@@ -149,12 +149,15 @@ def _what_it_would_change(session: Session, candidate: Target) -> list[str]:
             )
     of_arm = select(Demo).where(Demo.arm == candidate.arm, Demo.status != "rejected").order_by(Demo.id)
     demos = list(session.scalars(of_arm))
-    before = grasped_targets(session, demos)
-    after = grasped_targets(session, demos, extra=candidate)
     moved: dict[int, list[int]] = {}
-    for demo, was, now in zip(demos, before, after, strict=True):
-        if was is not None and now is candidate:
-            moved.setdefault(was.id, []).append(demo.id)
+    if demos and taught:
+        ends = np.stack([d.used[-1] for d in demos])  # each demo decoded once, for both questions
+        joints = np.stack([t.array for t in taught])
+        before = nearest_targets(ends, joints)
+        after = nearest_targets(ends, np.vstack([joints, candidate.array[None]]))
+        for demo, was, now in zip(demos, before, after, strict=True):
+            if now == len(taught):  # the candidate would be its nearest
+                moved.setdefault(taught[was].id, []).append(demo.id)
     for target_id, demo_ids in moved.items():
         reasons.append(f"it would take demos {_ids(demo_ids)} from target {target_id}")
     return reasons
