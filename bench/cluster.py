@@ -9,8 +9,8 @@ import time
 
 from server.example_data import BUNDLED_EXAMPLE_DIR
 from server.formats import load_data_dir
-from server.jobs.kinds import training_settings, validate_params
-from server.jobs.study import Configuration, configurations, run_on_ray, run_study
+from server.jobs.params import validate_params
+from server.jobs.study import ArmBench, Configuration, configurations, run_configurations, run_on_ray
 from server.learning.dataset import arm_data
 from server.learning.study import method_table, results_by_method
 from server.robot.kinematics import ARMS
@@ -24,13 +24,14 @@ def serial_vs_ray() -> list[tuple[str, str]]:
     import ray
 
     loaded = load_data_dir(BUNDLED_EXAMPLE_DIR)
-    datas = {arm: arm_data(loaded, arm) for arm in ARMS}
+    datas = {arm: ArmBench(arm_data(loaded, arm)) for arm in ARMS}  # the generator alone: no loop
     todo = configurations(KINDS, ARMS, FOLDS, 1)
+    params = validate_params("study", SIZE)
 
     def settings(c):
-        return training_settings(validate_params("train", {"model": c.kind, "fold": c.fold, "seed": c.seed, **SIZE}))
+        return params.training_settings(c.kind, c.fold, c.seed)
 
-    serial, serial_s = run_study(datas, todo, settings, None, lambda row: None, lambda: None)
+    serial, serial_s = run_configurations(datas, todo, settings, None, lambda row: None, lambda: None)
     ray.init(num_cpus=2, _temp_dir=tempfile.mkdtemp(prefix="ray", dir="/tmp"), include_dashboard=False)
     try:
         started = time.perf_counter()

@@ -12,7 +12,8 @@ import numpy as np
 
 from server.example_data import BUNDLED_EXAMPLE_DIR
 from server.formats import load_data_dir
-from server.jobs.kinds import training_settings, validate_params
+from server.jobs.params import validate_params
+from server.jobs.study import run_study
 from server.learning.checkpoint import save_generator, save_hand_selector
 from server.learning.coverage import (
     BenchMap,
@@ -36,7 +37,7 @@ from server.learning.pipeline import (
     train_selector,
 )
 from server.learning.segmentation import SegmentedDemo, boundaries, fit_segmenter, teacher_segments, window_labels
-from server.learning.study import SELECTOR_FILE, compare_methods, evaluate_models, load_directory, method_table
+from server.learning.study import SELECTOR_FILE, evaluate_models, load_directory
 from server.learning.template import average_template
 from server.learning.train import TrainConfig, train_generator
 from server.learning.transform import augment
@@ -71,8 +72,8 @@ def augmentation() -> list[tuple[str, str]]:
     return rows
 
 
-TEACHBENCH, _ = training_settings(validate_params("train", {"preset": "teachbench"}))  # what a train job runs
-THESIS, _ = training_settings(validate_params("train", {"preset": "thesis"}))
+TEACHBENCH, _ = validate_params("train", {"preset": "teachbench"}).training_settings("gru")  # what a train job runs
+THESIS, _ = validate_params("train", {"preset": "thesis"}).training_settings("gru")
 
 
 def _trained(datas, job, config, out: Path) -> dict[str, float]:
@@ -312,11 +313,8 @@ def method_study(folds: int = 2, off_grid: int = 24) -> list[tuple[str, str]]:
     folds: the table ``teachbench study`` prints."""
     data = load_data_dir(BUNDLED_EXAMPLE_DIR)
     datas = {arm: arm_data(data, arm) for arm in ("left", "right")}
-    config = TrainConfig(max_epochs=12, patience=4)
-    results = compare_methods(
-        datas, list(METHODS), list(range(folds)), TEACHBENCH, config, off_grid, say=lambda _: None
-    )
-    return [(line, "") for line in method_table(results)]
+    params = validate_params("study", {"kinds": list(METHODS), "folds": folds, "off_grid": off_grid})
+    return [(line, "") for line in run_study(datas, params, None, lambda row: None, lambda: None)["table"]]
 
 
 def segmentation_study(labelled: int = 3) -> list[tuple[str, str]]:

@@ -23,6 +23,7 @@ from server.domain.data_dirs import import_data_dir
 from server.domain.errors import Conflict, NotFound, Stale
 from server.example_data import BUNDLED_EXAMPLE_DIR
 from server.formats import FormatError
+from server.jobs.params import InvalidParams
 from server.jobs.runner import JobRunner, mark_interrupted
 from server.robot.sim import SceneHolder
 from server.trained import NoModel
@@ -109,7 +110,14 @@ def add_error_handlers(app: FastAPI) -> None:
     """Domain refusals → 404/409/412/422 with the message as ``detail`` and what kind of refusal
     as ``code`` (a client acts on the code, never on the wording); a 405 names every method the
     path takes (Starlette's names only those of the first route that matched)."""
-    for error, status in ((NotFound, 404), (NoModel, 409), (Conflict, 409), (Stale, 412), (FormatError, 422)):
+    for error, status in (
+        (NotFound, 404),
+        (NoModel, 409),
+        (Conflict, 409),
+        (Stale, 412),
+        (FormatError, 422),
+        (InvalidParams, 422),
+    ):
 
         def handler(request: Request, exc: Exception, status: int = status) -> JSONResponse:
             return JSONResponse({"detail": str(exc), "code": getattr(exc, "code", None)}, status)

@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import functools
+import inspect
+import re
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any, get_origin
 
 import typer
 
-app = typer.Typer(help="teachbench: teach Pepper to grasp by demonstration.", no_args_is_help=True)
+app = typer.Typer(
+    help="teachbench: teach Pepper to grasp by demonstration.", no_args_is_help=True, rich_markup_mode=None
+)
 
 
 @app.callback()
@@ -88,19 +94,13 @@ def worker(
 DataDirOption = Annotated[
     Path | None, typer.Option(help="A data directory in the example-data layout [the bundled example data].")
 ]
-ArmOption = Annotated[str, typer.Option(help="left, right or both.")]
-SeedOption = Annotated[int, typer.Option(help="Random seed (splits, starts, initial weights).")]
 
 
-def _arm_datas(data_dir: Path | None, arm: str) -> dict:
+def _arm_datas(data_dir: Path | None, arms: tuple[str, ...]) -> dict:
     from server.example_data import BUNDLED_EXAMPLE_DIR
     from server.formats import FormatError, load_data_dir
     from server.learning.dataset import arm_data
-    from server.robot.kinematics import ARMS
 
-    arms = ARMS if arm == "both" else (arm,)
-    if any(a not in ARMS for a in arms):
-        raise typer.BadParameter(f"arm must be left, right or both, not {arm!r}")
     try:
         data = load_data_dir(data_dir or BUNDLED_EXAMPLE_DIR)
         return {a: arm_data(data, a) for a in arms}
@@ -108,16 +108,79 @@ def _arm_datas(data_dir: Path | None, arm: str) -> dict:
         raise typer.BadParameter(str(error)) from error
 
 
-def _job_params(kind: str, given: dict) -> dict:
+def job_options(kind: str, leave_out: tuple[str, ...] = ()) -> Callable:
+    """The decorated command takes each parameter of a ``kind`` job as an option (its name, help,
+    and the job's default and checks: server.jobs.params) and gets them validated as ``params``."""
+    from server.jobs.params import PARAMS, PRESETS
+
+    model = PARAMS[kind]
+    names = [name for name in model.model_fields if name not in leave_out]
+
+    def option(name: str) -> inspect.Parameter:
+        field = model.model_fields[name]
+        if name in PRESETS["teachbench"]:
+            default = ", ".join(f"{preset} {values[name]}" for preset, values in PRESETS.items())
+        else:
+            default = field.get_default(call_default_factory=True)
+            default = ",".join(default) if isinstance(default, list) else default
+        help = f"{field.description} [{default}]"
+        if field.annotation is bool:
+            flag = name.replace("_", "-")
+            info = typer.Option(f"--{flag}/--no-{flag}", help=help, show_default=False)
+            return inspect.Parameter(
+                name, inspect.Parameter.KEYWORD_ONLY, default=None, annotation=Annotated[bool | None, info]
+            )
+        kind_of = field.annotation if field.annotation in (int, float) else str
+        if get_origin(field.annotation) is list:
+            help = f"{field.description} Comma-separated, or 'all'. [{default}]"
+        info = typer.Option(help=help, show_default=False)
+        return inspect.Parameter(
+            name, inspect.Parameter.KEYWORD_ONLY, default=None, annotation=Annotated[kind_of | None, info]
+        )
+
+    def parse(name: str, value: Any) -> Any:
+        field = model.model_fields[name]
+        if value is None or get_origin(field.annotation) is not list:
+            return value
+        if value == "all":
+            return list(model.model_json_schema()["properties"][name]["items"]["enum"])
+        return [part.strip() for part in value.split(",") if part.strip()]
+
+    def wrap(command: Callable) -> Callable:
+        signature = inspect.signature(command, eval_str=True)
+        own = [p for p in signature.parameters.values() if p.name != "params"]
+
+        @functools.wraps(command)
+        def run(**given: Any) -> Any:
+            values = {name: parse(name, given.pop(name)) for name in names}
+            return command(params=_job_params(kind, values), **given)
+
+        run.__signature__ = signature.replace(parameters=[*own, *map(option, names)])  # type: ignore[attr-defined]
+        return run
+
+    return wrap
+
+
+def _job_params(kind: str, given: dict):
     """A job kind's validated parameters from the options given (None: not given, the job's
-    default); a bad one is a usage error naming the option as the job names the parameter."""
-    from server.formats import FormatError
-    from server.jobs.kinds import validate_params
+    default); a bad one is a usage error naming the option."""
+    from server.jobs.params import InvalidParams, validate_params
 
     try:
         return validate_params(kind, {k: v for k, v in given.items() if v is not None})
-    except FormatError as error:
-        raise typer.BadParameter(str(error).replace("params.", "--").replace("input_mode", "inputs")) from error
+    except InvalidParams as error:
+        message = re.sub(r"params\.(\w+)", lambda m: "--" + m.group(1).replace("_", "-"), str(error))
+        raise typer.BadParameter(message) from error
+
+
+def _check_folds(params, datas: dict) -> None:
+    from server.jobs.kinds import check_folds
+    from server.jobs.params import InvalidParams
+
+    try:
+        check_folds(params, {arm: len(data.targets) for arm, data in datas.items()})
+    except InvalidParams as error:
+        raise typer.BadParameter(str(error).replace("params.", "--")) from error
 
 
 def _choice(value: str, allowed: tuple[str, ...], name: str) -> str:
@@ -126,174 +189,81 @@ def _choice(value: str, allowed: tuple[str, ...], name: str) -> str:
     return value
 
 
+def _arms(arm: str) -> tuple[str, ...]:
+    from server.robot.kinematics import ARMS
+
+    return ARMS if arm == "both" else (arm,)
+
+
 @app.command()
+@job_options("augment")
 def augment(
-    out: Annotated[Path, typer.Option(help="The .npz file to write (inputs, trajectories, target_index per arm).")],
+    out: Annotated[Path, typer.Option(help="Directory for {arm}.npz (inputs, trajectories, target_index, template).")],
+    params: Any,
     data_dir: DataDirOption = None,
-    arm: ArmOption = "both",
-    rows: Annotated[int | None, typer.Option(help="Trajectory sets per arm [the thesis's 150,528].")] = None,
-    template: Annotated[str, typer.Option(help="Template: mean (resample + average) or dtw (align first).")] = "mean",
-    inputs: Annotated[str, typer.Option(help="Observation inputs: pixel (Cx, Cy, Hp, Hy) or bench (x, y).")] = "pixel",
-    seed: SeedOption = 0,
 ) -> None:
     """Build the transform-model training set: random starts (±0.2 rad) × every (J_T, observation),
-    with an augment job's parameters (the same defaults and checks)."""
-    import io
-
-    import numpy as np
-
+    with an augment job's parameters (the same defaults and checks, the same files)."""
     from server.fileio import atomic_write
-    from server.learning.dataset import training_set
-    from server.learning.template import average_template
+    from server.jobs.kinds import augmented_npz
 
-    given = {"arm": arm, "rows": rows, "template": template, "input_mode": inputs, "seed": seed}
-    params = _job_params("augment", given)
-    rows, template, inputs, seed = params["rows"], params["template"], params["input_mode"], params["seed"]
-    arrays = {}
-    for name, data in _arm_datas(data_dir, params["arm"]).items():
-        mean = average_template(data.demos, data.rates_hz, method=template).mean  # type: ignore[arg-type]
-        per_observation = -(-rows // len(data.observations))
-        built = training_set(
-            data,
-            mean,
-            inputs,
-            "augmented",
-            np.array([], int),
-            per_observation,
-            np.random.default_rng(seed),  # type: ignore[arg-type]
-        )
-        arrays |= {f"{name}_inputs": built.inputs, f"{name}_trajectories": built.trajectories}
-        arrays[f"{name}_target_index"] = built.target_index
-        arrays[f"{name}_template"] = mean
-        typer.echo(f"{name}: {len(built.inputs):,} trajectory sets from {len(data.observations)} observations")
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    atomic_write(out, buffer.getvalue())
-    typer.echo(f"wrote {out}")
-
-
-PRESET_DEFAULT = "[the preset's]"
+    for arm, data in _arm_datas(data_dir, _arms(params.arm)).items():
+        rows, contents = augmented_npz(data, params)
+        atomic_write(out / f"{arm}.npz", contents)
+        typer.echo(f"{arm}: {rows:,} trajectory sets from {len(data.observations)} observations → {out / arm}.npz")
 
 
 @app.command()
+@job_options("train")
 def train(
     out: Annotated[Path, typer.Option(help="Directory for the model files ({arm}-{model}-{source}-{inputs}.pt).")],
-    model: Annotated[
-        str,
-        typer.Option(
-            help="A generator method (gru: the thesis's one-to-many GRU; gru-m2m, lstm, mdc, mlff, gmr, nsp, "
-            "promp, dmp: see `teachbench study`) or svm (the hand selector)."
-        ),
-    ] = "gru",
+    params: Any,
     data_dir: DataDirOption = None,
-    arm: ArmOption = "both",
-    preset: Annotated[
-        str,
-        typer.Option(
-            help="The values a train job starts from: teachbench (bench inputs, grasps synthesised every 10 mm, "
-            "refined final posture, 30,000 rows, 12 epochs) or thesis (Gao's method as published)."
-        ),
-    ] = "teachbench",
-    source: Annotated[
-        str | None, typer.Option(help=f"augmented (transform model) or original (the demos only) {PRESET_DEFAULT}.")
-    ] = None,
-    inputs: Annotated[
-        str | None, typer.Option(help=f"Observation inputs: pixel (Cx, Cy, Hp, Hy) or bench (x, y) {PRESET_DEFAULT}.")
-    ] = None,
-    template: Annotated[str | None, typer.Option(help=f"Template: mean or dtw {PRESET_DEFAULT}.")] = None,
-    rows: Annotated[int | None, typer.Option(help=f"Augmented trajectory sets per arm {PRESET_DEFAULT}.")] = None,
-    fold: Annotated[
-        int | None, typer.Option(help="Which rotating 10% of the targets to hold out for testing [0].")
-    ] = None,
-    synthesise: Annotated[
-        float | None,
-        typer.Option(help=f"Spacing (mm) of grasps synthesised between the taught ones, 0: none {PRESET_DEFAULT}."),
-    ] = None,
-    refine: Annotated[
-        bool | None,
-        typer.Option("--refine/--no-refine", help=f"Refine the final posture onto the seen mark {PRESET_DEFAULT}."),
-    ] = None,
-    local_templates: Annotated[
-        bool | None,
-        typer.Option(
-            "--local-templates/--no-local-templates",
-            help=f"Shape each grasp's trajectories by its own demos {PRESET_DEFAULT}.",
-        ),
-    ] = None,
-    epochs: Annotated[
-        int | None, typer.Option(help=f"Most epochs (early stopping may end sooner) {PRESET_DEFAULT}.")
-    ] = None,
-    batch_size: Annotated[int | None, typer.Option(help=f"Mini-batch size {PRESET_DEFAULT}.")] = None,
-    learning_rate: Annotated[float | None, typer.Option(help="Adam's learning rate [1e-3].")] = None,
-    patience: Annotated[
-        int | None, typer.Option(help="Epochs without validation improvement before stopping [4].")
-    ] = None,
-    max_minutes: Annotated[
-        float | None, typer.Option(help="A safety net: stop after this long, keeping the best epoch [30].")
-    ] = None,
-    seed: Annotated[int | None, typer.Option(help="Random seed (splits, starts, initial weights) [0].")] = None,
 ) -> None:
     """Train the trajectory generator per arm, or the hand selector (SVM, 10-fold CV over C and γ), with
     the parameters a train job takes (the same preset, defaults and checks): the same options give the
     same model here as from the web UI or the API."""
     from tqdm import tqdm
 
-    from server.jobs.kinds import training_settings
-    from server.learning.checkpoint import save_generator, save_hand_selector
+    from server.jobs.kinds import generator_file
+    from server.learning.checkpoint import save_generator, save_hand_selector, state_fingerprint
     from server.learning.pipeline import train_arm_generator, train_selector
+    from server.learning.study import SELECTOR_FILE
 
-    given = {
-        "model": model,
-        "arm": arm,
-        "preset": preset,
-        "source": source,
-        "input_mode": inputs,
-        "template": template,
-        "rows": rows,
-        "fold": fold,
-        "synthesise": synthesise,
-        "refine": refine,
-        "local_templates": local_templates,
-        "epochs": epochs,
-        "batch_size": batch_size,
-        "learning_rate": learning_rate,
-        "patience": patience,
-        "max_minutes": max_minutes,
-        "seed": seed,
-    }
-    params = _job_params("train", given)
-    datas = _arm_datas(data_dir, "both" if model == "svm" else params["arm"])
-    if model == "svm":
-        selector, meta = train_selector(list(datas.values()), seed=params["seed"])
-        save_hand_selector(out / "hand-selector.pkl", selector, meta)
+    svm = params.model == "svm"
+    datas = _arm_datas(data_dir, _arms("both" if svm else params.arm))
+    if svm:
+        selector, meta = train_selector(list(datas.values()), seed=params.seed)
+        save_hand_selector(out / SELECTOR_FILE, selector, meta)
         typer.echo(
             f"hand selector: {100 * selector.best_accuracy:.1f}% at C={selector.best_c:g}, γ={selector.best_gamma:g}"
         )
         return
-    job, config = training_settings(params)
+    _check_folds(params, datas)
+    job, config = params.training_settings(params.model, params.fold)
     for name, data in datas.items():
-        with tqdm(total=config.max_epochs, desc=f"{name} {model}", unit="epoch") as bar:
+        with tqdm(total=config.max_epochs, desc=f"{name} {params.model}", unit="epoch") as bar:
 
             def show(report, bar=bar) -> None:
                 bar.update(1)
                 bar.set_postfix(train=f"{report.train_loss:.4f}", val=f"{report.validation_loss:.4f}")
 
             generator, meta = train_arm_generator(data, job, config, show)
-        path = out / f"{name}-{model}-{job.source}-{job.input_mode}.pt"
+        path = out / generator_file(name, job)
         save_generator(path, generator, meta)
-        typer.echo(f"{name}: {meta['training_rows']:,} rows, {len(meta['history'])} epochs → {path}")
+        typer.echo(
+            f"{name}: {meta['training_rows']:,} rows, {len(meta['history'])} epochs → {path} "
+            f"(state {state_fingerprint(generator)[:12]})"
+        )
 
 
 @app.command()
+@job_options("evaluate", leave_out=("model_ids",))
 def evaluate(
     models: Annotated[Path, typer.Option(help="Directory of model files written by `teachbench train`.")],
     out: Annotated[Path, typer.Option(help="Directory for report.json and the figures (PNG).")],
+    params: Any,
     data_dir: DataDirOption = None,
-    off_grid: Annotated[
-        int, typer.Option(help="Closed-loop trials off the grid (every grid placement runs once).")
-    ] = 24,
-    closed_loop: Annotated[bool, typer.Option(help="Run the closed loop in simulation (needs the SVM).")] = True,
-    seed: SeedOption = 0,
 ) -> None:
     """Held-out errors, robustness, smoothness, limits, model comparisons and the simulated closed loop."""
     from tqdm import tqdm
@@ -301,7 +271,7 @@ def evaluate(
     from server.learning.report import write_report
     from server.learning.study import evaluate_models, load_directory
 
-    datas = _arm_datas(data_dir, "both")
+    datas = _arm_datas(data_dir, _arms("both"))
     with tqdm(desc="evaluate", unit="step") as bar:
 
         def show(done: int, total: int) -> None:
@@ -310,7 +280,8 @@ def evaluate(
             bar.refresh()
 
         try:
-            report = evaluate_models(*load_directory(models), datas, closed_loop, off_grid, seed, show)
+            found = load_directory(models)
+            report = evaluate_models(*found, datas, params.closed_loop, params.off_grid, params.seed, show)
         except ValueError as error:
             raise typer.BadParameter(str(error)) from error
     write_report(report, out)
@@ -318,60 +289,35 @@ def evaluate(
 
 
 @app.command()
+@job_options("study")
 def study(
+    params: Any,
     data_dir: DataDirOption = None,
-    kinds: Annotated[str, typer.Option(help="Comma-separated generator methods, or 'all'.")] = "all",
-    folds: Annotated[int, typer.Option(help="How many of the rotating held-out folds (0: every fold).")] = 3,
-    preset: Annotated[str, typer.Option(help="teachbench or thesis: the data and input settings for all.")] = (
-        "teachbench"
-    ),
-    off_grid: Annotated[int, typer.Option(help="Closed-loop trials off the grid per method (-1: no loop).")] = 24,
-    seed: SeedOption = 0,
     ray: Annotated[
         str | None,
         typer.Option(
             envvar="TEACHBENCH_RAY_ADDRESS",
-            help="Run each configuration as a task on this Ray cluster ('auto': the local one); "
-            "the generator alone is measured (no closed loop).",
+            help="Run each configuration as a task on this Ray cluster ('auto': the local one).",
         ),
     ] = None,
-    seeds: Annotated[int, typer.Option(min=1, help="Seeds per configuration (with --ray).")] = 1,
 ) -> None:
-    """Every generator method on the same data and held-out folds, evaluated by the same report:
-    one table per arm (held-out error, between placements, robustness, jerk, closed loop, time)."""
-    from server.jobs.kinds import PRESETS, training_settings, validate_params
-    from server.learning.methods import METHODS
-    from server.learning.pipeline import held_out_folds
-    from server.learning.study import compare_methods, method_table
+    """Every generator method in --kinds on the same data and held-out folds, each configuration
+    (method × arm × fold × seed) trained and scored on its own, as a study job runs it: one table per
+    arm (held-out error, between placements, robustness, jerk, closed loop, time)."""
+    from server.jobs.study import run_study
 
-    _choice(preset, tuple(PRESETS), "--preset")
-    chosen = list(METHODS) if kinds == "all" else [k.strip() for k in kinds.split(",")]
-    for kind in chosen:
-        _choice(kind, tuple(METHODS), "--kinds")
-    job, config = training_settings(validate_params("train", {"preset": preset, "seed": seed}))
-    datas = _arm_datas(data_dir, "both")
-    available = min(len(held_out_folds(d, job.test_fraction, job.seed)) for d in datas.values())
-    fold_ids = list(range(available if folds <= 0 else min(folds, available)))
-    if ray is None:
-        results = compare_methods(datas, chosen, fold_ids, job, config, off_grid, say=typer.echo)
-        typer.echo("\n".join(method_table(results)))
-        return
-    from server.jobs.study import configurations, run_study
-    from server.learning.study import results_by_method
-
-    todo = configurations(chosen, tuple(datas), len(fold_ids), seeds)
-
-    def settings(c):
-        return training_settings(
-            validate_params("train", {"preset": preset, "model": c.kind, "fold": c.fold, "seed": c.seed})
-        )
+    datas = _arm_datas(data_dir, _arms("both"))
+    _check_folds(params, datas)
 
     def show(row: dict) -> None:
-        typer.echo(f"{row['kind']} {row['arm']} fold {row['fold']} seed {row['seed']}: {row['status']}")
+        outcome = (
+            f"held-out median {row['held_out_median_mm']:.1f} mm" if row["status"] == "succeeded" else row["error"]
+        )
+        typer.echo(f"{row['kind']} {row['arm']} fold {row['fold']} seed {row['seed']}: {outcome}")
 
-    rows, wall = run_study(datas, todo, settings, ray, show, lambda: None)
-    typer.echo("\n".join(method_table(results_by_method(rows))))
-    typer.echo(f"{len(todo)} configurations on Ray at {ray} in {wall:.0f} s")
+    result = run_study(datas, params, ray, show, lambda: None)
+    typer.echo("\n".join(result["table"]))
+    typer.echo(f"{result['configurations']} configurations {result['executor']} in {result['wall_seconds']:.0f} s")
 
 
 ServerDataOption = Annotated[

@@ -1,5 +1,4 @@
 import json
-from dataclasses import asdict
 
 import numpy as np
 import pytest
@@ -40,12 +39,15 @@ def test_example_data_is_deterministic(tmp_path):
 
 def test_augment_train_evaluate_from_the_command_line(tmp_path):
     runner = CliRunner()
-    result = runner.invoke(app, ["augment", "--out", str(tmp_path / "set.npz"), "--rows", "600", "--arm", "left"])
+    result = runner.invoke(app, ["augment", "--out", str(tmp_path / "set"), "--rows", "600", "--arm", "left"])
     assert result.exit_code == 0, result.output
-    with np.load(tmp_path / "set.npz") as arrays:
-        assert arrays["left_inputs"].shape == (600, 9) and arrays["left_trajectories"].shape == (600, 25, 5)
+    with np.load(tmp_path / "set" / "left.npz") as arrays:  # as an augment job writes it
+        assert arrays["inputs"].shape == (600, 9) and arrays["trajectories"].shape == (600, 25, 5)
+        assert arrays["template"].shape == (25, 5) and arrays["target_index"].shape == (600,)
     models = tmp_path / "models"
-    result = runner.invoke(app, ["train", "--out", str(models), "--rows", "500", "--epochs", "1", "--inputs", "bench"])
+    result = runner.invoke(
+        app, ["train", "--out", str(models), "--rows", "500", "--epochs", "1", "--input-mode", "bench"]
+    )
     assert result.exit_code == 0, result.output
     assert sorted(p.name for p in models.iterdir()) == ["left-gru-augmented-bench.pt", "right-gru-augmented-bench.pt"]
     result = runner.invoke(
@@ -111,22 +113,3 @@ def test_import_the_projects_own_example_folder_with_its_targets(tmp_path):
         target = targets["data"][0]
         picture = c.get(f"/api/targets/{target['id']}/observations/{target['observations'][0]['id']}/image")
         assert picture.status_code == 200 and picture.content.startswith(b"\x89PNG")
-
-
-def test_the_command_line_trains_with_a_train_jobs_settings(tmp_path):
-    """`teachbench train` takes a train job's preset, defaults and checks: the same options make
-    the same job and optimiser settings (and so, on the same data, the same model)."""
-    from server.jobs.kinds import training_settings, validate_params
-    from server.learning.checkpoint import load_generator
-
-    options = {"arm": "left", "rows": 600, "epochs": 1, "seed": 3}
-    result = CliRunner().invoke(
-        app, ["train", "--out", str(tmp_path), "--arm", "left", "--rows", "600", "--epochs", "1", "--seed", "3"]
-    )
-    assert result.exit_code == 0, result.output
-    (path,) = tmp_path.iterdir()
-    _, meta = load_generator(path)
-    job, config = training_settings(validate_params("train", options))
-    assert meta["job"] == asdict(job) and meta["train"] == asdict(config)
-    assert (job.input_mode, job.refine, job.synthesise_mm, config.patience) == ("bench", True, 10.0, 4)  # the preset
-    assert path.name == "left-gru-augmented-bench.pt"

@@ -12,15 +12,8 @@ from server.api.deps import ERRORS, SessionDep
 from server.api.schemas import JobCreate, JobDetail, JobPublic, JobsPublic
 from server.domain import jobs
 from server.domain.errors import get_or_raise
-from server.jobs.kinds import (
-    BOUNDS,
-    DEFAULTS,
-    PRESETS,
-    check_against_data,
-    choices_for,
-    estimate_seconds,
-    validate_params,
-)
+from server.jobs.kinds import check_against_data, estimate_seconds
+from server.jobs.params import PARAMS, describe, validate_params
 from storage.models import Job
 
 router = APIRouter(prefix="/api/jobs", tags=["jobs"], responses=ERRORS)
@@ -37,23 +30,16 @@ def estimate_job(body: JobCreate, session: SessionDep) -> dict:
     """How long the job would take on this kind of machine (seconds per stage and in total),
     without starting it: for the UI to warn before a long one (and refuse what the data cannot give)."""
     params = validate_params(body.kind, body.params)
-    check_against_data(session, body.kind, params)
-    return estimate_seconds(body.kind, params)
+    check_against_data(session, params)
+    return estimate_seconds(params)
 
 
 @router.get("/kinds")
 def job_kinds() -> dict:
-    """Each job kind's parameters with their defaults, the choices for those that have them, and
-    the presets (values that replace the defaults when a job names the preset)."""
-    return {
-        kind: {
-            "defaults": defaults,
-            "choices": {k: list(v) for k, v in choices_for(kind).items()},
-            "presets": PRESETS if "preset" in defaults else {},
-            "bounds": {k: list(BOUNDS[k]) for k in defaults if k in BOUNDS},
-        }
-        for kind, defaults in DEFAULTS.items()
-    }
+    """Each job kind as its params model describes it: title, what it does, each parameter's type,
+    default, choices or range and help, and the presets (values that replace the defaults when a
+    job names the preset). The web UI's job forms are built from this."""
+    return {kind: describe(kind) for kind in PARAMS}
 
 
 @router.get("", response_model=JobsPublic)

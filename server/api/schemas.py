@@ -16,6 +16,7 @@ from server.formats import (
     MAX_TASK_CHARS,
     MIN_RATE_HZ,
 )
+from server.jobs.params import PARAMS, OneOf
 from storage.models import MAX_ID
 
 ArmName = Literal["left", "right"]
@@ -277,7 +278,7 @@ class TemplatePublic(BaseModel):
 
 
 class JobCreate(BaseModel):
-    kind: Literal["augment", "train", "evaluate", "pipeline", "study"]
+    kind: Annotated[str, OneOf(tuple(PARAMS))]
     params: dict[str, Any] = {}
 
 

@@ -27,6 +27,7 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from server.jobs.kinds import RUNNERS, Workspace
+from server.jobs.params import PARAMS
 from server.trained import serve_new_models
 from storage.artifacts import ArtifactStore, open_artifacts
 from storage.db import make_engine, session_factory
@@ -154,7 +155,7 @@ def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
         report = JobReporter(progress_session, job)
 
         try:
-            result = RUNNERS[job.kind](work_session, workspace, dict(job.params), report)
+            result = RUNNERS[job.kind](work_session, workspace, PARAMS[job.kind].model_validate(job.params), report)
             for table, key in ((Model, "model_ids"), (Dataset, "dataset_ids")):
                 for row_id in result.get(key, []):
                     work_session.get(table, row_id).job_id = job.id

@@ -15,10 +15,15 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from server.jobs.params import StudyParams
+from server.learning.checkpoint import state_fingerprint
 from server.learning.dataset import ArmData
-from server.learning.pipeline import GeneratorJob
-from server.learning.study import train_and_score
+from server.learning.evaluate import rate_table
+from server.learning.hand_selector import HandSelector
+from server.learning.pipeline import GeneratorJob, closed_loop, policy_from_meta, train_selector
+from server.learning.study import method_table, results_by_method, train_and_score
 from server.learning.train import TrainConfig
+from server.robot.kinematics import ARMS
 
 RETRIES = 1
 
@@ -34,10 +39,23 @@ class Configuration:
         return f"{self.kind} {self.arm} fold {self.fold} seed {self.seed}"
 
 
-def configurations(kinds: list[str], arms: tuple[str, ...], folds: int, seeds: int) -> list[Configuration]:
-    """Every combination, method-major (a study's table fills method by method)."""
-    grid = itertools.product(kinds, arms, range(folds), range(seeds))
+def configurations(
+    kinds: list[str], arms: tuple[str, ...], folds: int, seeds: int, first_seed: int = 0
+) -> list[Configuration]:
+    """Every combination, method-major (a study's table fills method by method); seeds
+    ``first_seed``, ``first_seed + 1``, …"""
+    grid = itertools.product(kinds, arms, range(folds), range(first_seed, first_seed + seeds))
     return [Configuration(kind, arm, fold, seed) for kind, arm, fold, seed in grid]
+
+
+@dataclass(frozen=True)
+class ArmBench:
+    """What each configuration of one arm is scored on: the arm's data and, for the closed loop,
+    the study's hand selector and how many placements off the grid (no selector: no loop)."""
+
+    data: ArmData
+    selector: HandSelector | None = None
+    off_grid: int = 24
 
 
 # A configuration → its (GeneratorJob, TrainConfig): the study's settings with its
@@ -45,10 +63,11 @@ def configurations(kinds: list[str], arms: tuple[str, ...], folds: int, seeds: i
 TrainingFor = Callable[[Configuration], tuple[GeneratorJob, TrainConfig]]
 
 
-def score_configuration(data: ArmData, job: GeneratorJob, config: TrainConfig, heartbeat=None) -> dict[str, float]:
-    """One configuration's scores, computed on one thread (see the module's docstring): torch's and
-    the BLAS libraries' (numpy, scikit-learn), whose summation order otherwise follows the thread
-    count a machine or a Ray worker happens to give them."""
+def score_configuration(bench: ArmBench, job: GeneratorJob, config: TrainConfig, heartbeat=None) -> dict[str, Any]:
+    """One configuration's scores (``train_and_score``'s, the trained state's fingerprint and, with
+    a selector, the arm's closed-loop successes and trials on and off the grid), computed on one
+    thread (see the module's docstring): torch's and the BLAS libraries' (numpy, scikit-learn),
+    whose summation order otherwise follows the thread count a machine or a Ray worker gives them."""
     import torch
     from threadpoolctl import threadpool_limits
 
@@ -56,7 +75,15 @@ def score_configuration(data: ArmData, job: GeneratorJob, config: TrainConfig, h
     torch.set_num_threads(1)
     try:
         with threadpool_limits(1):
-            return train_and_score(data, job, config, heartbeat)[0]
+            scores, generator, meta = train_and_score(bench.data, job, config, heartbeat)
+            scores["state_sha256"] = state_fingerprint(generator)
+            if bench.selector is not None:
+                arm = bench.data.arm
+                policies = {arm: policy_from_meta(generator, meta)}
+                rates = rate_table(closed_loop(bench.selector, policies, bench.data.camera, bench.off_grid, job.seed))
+                for where in ("on_grid", "off_grid"):
+                    scores[f"loop_{where}"] = [rates[where][arm]["successes"], rates[where][arm]["trials"]]
+            return scores
     finally:
         torch.set_num_threads(threads)
 
@@ -66,7 +93,7 @@ def _row(configuration: Configuration, status: str, **fields: Any) -> dict[str, 
 
 
 def run_locally(
-    datas: dict[str, ArmData],
+    benches: dict[str, Any],
     todo: list[Configuration],
     settings: TrainingFor,
     on_row: Callable[[dict], None],
@@ -85,7 +112,7 @@ def run_locally(
                     configuration,
                     "succeeded",
                     attempts=attempt + 1,
-                    **task(datas[configuration.arm], job, config, check),
+                    **task(benches[configuration.arm], job, config, check),
                 )
                 break
             except Exception as error:  # a cancel (JobCancelled) is no Exception: it goes through
@@ -97,7 +124,7 @@ def run_locally(
 
 def run_on_ray(
     address: str | None,
-    datas: dict[str, ArmData],
+    benches: dict[str, Any],
     todo: list[Configuration],
     settings: TrainingFor,
     on_row: Callable[[dict], None],
@@ -113,7 +140,7 @@ def run_on_ray(
     if address is not None:
         ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
     remote = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=True)(task)
-    shared = {arm: ray.put(data) for arm, data in datas.items()}  # sent to the cluster once
+    shared = {arm: ray.put(bench) for arm, bench in benches.items()}  # sent to the cluster once
     pending = {}
     for configuration in todo:
         job, config = settings(configuration)
@@ -151,8 +178,8 @@ def _cancel_until_ended(refs: list, seconds: int = 60) -> None:
         _, refs = ray.wait(refs, num_returns=len(refs), timeout=1.0)
 
 
-def run_study(
-    datas: dict[str, ArmData],
+def run_configurations(
+    benches: dict[str, Any],
     todo: list[Configuration],
     settings: TrainingFor,
     ray_address: str | None,
@@ -163,9 +190,43 @@ def run_study(
     at ``ray_address``, or here one after another when it is None."""
     started = time.perf_counter()
     if ray_address:
-        rows = run_on_ray(ray_address, datas, todo, settings, on_row, check)
+        rows = run_on_ray(ray_address, benches, todo, settings, on_row, check)
     else:
-        rows = run_locally(datas, todo, settings, on_row, check)
+        rows = run_locally(benches, todo, settings, on_row, check)
     order = {c: i for i, c in enumerate(todo)}
     rows.sort(key=lambda r: order[Configuration(r["kind"], r["arm"], r["fold"], r["seed"])])
     return rows, time.perf_counter() - started
+
+
+def executor_name(ray_address: str | None) -> str:
+    return f"Ray at {ray_address}" if ray_address else "here, one after another"
+
+
+def run_study(
+    datas: dict[str, ArmData],
+    params: StudyParams,
+    ray_address: str | None,
+    on_row: Callable[[dict], None],
+    check: Callable[[], None],
+) -> dict[str, Any]:
+    """A study as the job and ``teachbench study`` run it: every configuration of ``params``
+    (method × arm × held-out fold × seed) trained and scored on its own (with ``params.off_grid``
+    ≥ 0 also in the closed loop, one hand selector trained on both arms' ``datas`` for all); the
+    result rows, the table of means per arm and method, counts and the wall time."""
+    arms = ARMS if params.arm == "both" else (params.arm,)
+    selector = train_selector([datas[arm] for arm in ARMS], seed=params.seed)[0] if params.off_grid >= 0 else None
+    benches = {arm: ArmBench(datas[arm], selector, params.off_grid) for arm in arms}
+    todo = configurations(params.kinds, arms, params.folds, params.seeds, params.seed)
+    rows, wall_seconds = run_configurations(
+        benches, todo, lambda c: params.training_settings(c.kind, c.fold, c.seed), ray_address, on_row, check
+    )
+    succeeded = [r for r in rows if r["status"] == "succeeded"]
+    return {
+        "configurations": len(todo),
+        "succeeded": len(succeeded),
+        "failed": len(rows) - len(succeeded),
+        "executor": executor_name(ray_address),
+        "wall_seconds": wall_seconds,
+        "table": method_table(results_by_method(rows)) if succeeded else [],
+        "rows": rows,
+    }

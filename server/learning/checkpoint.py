@@ -4,12 +4,16 @@ A generator checkpoint holds its method's name and state (for a network: the arc
 weights and the normalisation statistics; for the others their fitted parameters and settings),
 plus free-form metadata (arm, input mode, held-out targets, training history).
 It loads on CPU with ``torch.load(weights_only=True)``: no pickled code, only tensors and plain data.
+A hand-selector file is an ``.npz`` of the SVM's arrays with a JSON header (``allow_pickle=False``).
 """
 
 from __future__ import annotations
 
+import hashlib
 import io
-import pickle
+import json
+import zipfile
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +25,7 @@ from server.learning.hand_selector import HandSelector
 from server.learning.methods import METHODS, TrajectoryGenerator
 
 GENERATOR_FORMAT = "teachbench-generator/2"
-SELECTOR_FORMAT = "teachbench-hand-selector/1"
+SELECTOR_FORMAT = "teachbench-hand-selector/2"
 
 
 def _tensors(value):
@@ -56,13 +60,57 @@ def load_generator(path: Path) -> tuple[TrajectoryGenerator, dict[str, Any]]:
 
 
 def save_hand_selector(path: Path, selector: HandSelector, meta: dict[str, Any]) -> str:
-    """Write the fitted selector (scikit-learn pipeline, CV table) with ``meta``; returns sha256."""
-    return atomic_write(path, pickle.dumps({"format": SELECTOR_FORMAT, "selector": selector, "meta": meta}))
+    """Write the fitted selector's arrays and CV table with ``meta`` (JSON-like) as an ``.npz``;
+    returns the file's sha256."""
+    arrays = {f.name: getattr(selector, f.name) for f in fields(HandSelector)}
+    header = {"format": SELECTOR_FORMAT, "meta": meta}
+    for name in ("intercept", "c_values", "gamma_values", "best_c", "best_gamma", "best_accuracy"):
+        header[name] = arrays.pop(name)
+    buffer = io.BytesIO()
+    np.savez(buffer, header=np.array(json.dumps(header)), **arrays)
+    return atomic_write(path, buffer.getvalue())
 
 
 def load_hand_selector(path: Path) -> tuple[HandSelector, dict[str, Any]]:
-    """Only for files this program wrote: unpickling runs code named in the file."""
-    payload = pickle.loads(path.read_bytes())
-    if not isinstance(payload, dict) or payload.get("format") != SELECTOR_FORMAT:
-        raise ValueError(f"{path.name}: not a teachbench hand-selector file")
-    return payload["selector"], payload["meta"]
+    """Rebuild a selector from its file alone (arrays and JSON: nothing in it runs)."""
+    if path.suffix == ".pkl":
+        raise ValueError(
+            f"{path.name}: a hand selector pickled by teachbench before 2026-12; pickles are no longer "
+            "loaded (they run code): train the hand selector again (a train job with model svm)"
+        )
+    try:
+        with np.load(path, allow_pickle=False) as stored:
+            header = json.loads(str(stored["header"]))
+            arrays = {name: stored[name] for name in stored.files if name != "header"}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:
+        raise ValueError(f"{path.name}: not a teachbench hand-selector file ({SELECTOR_FORMAT})") from error
+    if header.get("format") != SELECTOR_FORMAT:
+        raise ValueError(f"{path.name}: not a teachbench hand-selector file ({SELECTOR_FORMAT})")
+    meta = header.pop("meta")
+    del header["format"]
+    header["c_values"], header["gamma_values"] = tuple(header["c_values"]), tuple(header["gamma_values"])
+    return HandSelector(**header, **arrays), meta
+
+
+def state_fingerprint(generator: TrajectoryGenerator) -> str:
+    """sha256 of a generator's fitted state (its arrays' bytes and its settings, in order): equal
+    for two models exactly when their weights are, whatever their files' other contents."""
+    digest = hashlib.sha256()
+
+    def feed(value: Any) -> None:
+        if isinstance(value, np.ndarray | torch.Tensor):
+            array = value.detach().cpu().numpy() if isinstance(value, torch.Tensor) else value
+            digest.update(f"{array.dtype}{array.shape}".encode())
+            digest.update(np.ascontiguousarray(array).tobytes())
+        elif isinstance(value, dict):
+            for key in sorted(value):
+                digest.update(str(key).encode())
+                feed(value[key])
+        elif isinstance(value, list | tuple):
+            for item in value:
+                feed(item)
+        else:
+            digest.update(repr(value).encode())
+
+    feed(generator.state())
+    return digest.hexdigest()

@@ -83,6 +83,12 @@ def target_folds(target_count: int, test_fraction: float, rng: np.random.Generat
     return [np.sort(f) for f in np.array_split(rng.permutation(target_count), folds)]
 
 
+def _as_stored(angles: np.ndarray) -> np.ndarray:
+    """Joint angles at the precision the database keeps them (float32), as float64: learning from
+    a data directory's files and from the database then sees the same numbers."""
+    return np.asarray(angles, np.float32).astype(np.float64)
+
+
 def arm_data_from_records(
     arm: Arm,
     demos: list[tuple[np.ndarray, float]],
@@ -101,8 +107,8 @@ def arm_data_from_records(
     return ArmData(
         arm=arm,
         rates_hz=tuple(float(rate) for _, rate in demos),
-        demos=[samples for samples, _ in demos],
-        targets=np.stack([joints for joints, _ in targets]),
+        demos=[_as_stored(samples) for samples, _ in demos],
+        targets=np.stack([_as_stored(joints) for joints, _ in targets]),
         observations=np.concatenate([np.asarray(obs, float) for _, obs in targets]),
         observation_target=np.concatenate([np.full(len(obs), i) for i, (_, obs) in enumerate(targets)]),
         camera=camera or CameraModel(),

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.distance import cdist
 from sklearn.model_selection import GridSearchCV, StratifiedKFold
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
@@ -19,7 +20,17 @@ DEFAULT_GAMMA = (0.001, 0.01, 0.1, 1.0, 10.0)
 
 @dataclass
 class HandSelector:
-    model: Pipeline
+    """The fitted RBF SVM as plain arrays (so its file needs no pickle), with the CV table.
+
+    ``decision_function`` is scikit-learn's SVC's for two classes: on standardised features ``z``,
+    ``sum_i dual_coef_i · exp(-gamma · |sv_i - z|²) + intercept``, positive for the right arm.
+    """
+
+    feature_mean: np.ndarray  # (4,) the standardisation the SVM was fitted behind
+    feature_scale: np.ndarray  # (4,)
+    support_vectors: np.ndarray  # (S,4) in standardised units
+    dual_coef: np.ndarray  # (S,)
+    intercept: float
     c_values: tuple[float, ...]
     gamma_values: tuple[float, ...]
     cv_accuracy: np.ndarray  # (len(c_values), len(gamma_values)) mean k-fold accuracy
@@ -38,9 +49,15 @@ class HandSelector:
             "best_accuracy": self.best_accuracy,
         }
 
+    def decision_function(self, features: np.ndarray) -> np.ndarray:
+        """``(N,)`` signed distances to the boundary for feature rows ``(N,4)``; > 0: right arm."""
+        scaled = (np.atleast_2d(np.asarray(features, float)) - self.feature_mean) / self.feature_scale
+        squared = cdist(scaled, self.support_vectors, "sqeuclidean")
+        return np.exp(-self.best_gamma * squared) @ self.dual_coef + self.intercept
+
     def predict(self, features: np.ndarray) -> np.ndarray:
         """Arm labels ``(N,)`` (0 left, 1 right) for feature rows ``(N,4)``."""
-        return self.model.predict(np.atleast_2d(features))
+        return (self.decision_function(features) > 0).astype(int)
 
 
 def fit_hand_selector(
@@ -65,11 +82,16 @@ def fit_hand_selector(
         refit=True,
     )
     search.fit(features, labels)
+    scaler, svm = search.best_estimator_["scale"], search.best_estimator_["svm"]
     table = np.zeros((len(c_values), len(gamma_values)))
     for params, score in zip(search.cv_results_["params"], search.cv_results_["mean_test_score"], strict=True):
         table[c_values.index(params["svm__C"]), gamma_values.index(params["svm__gamma"])] = score
     return HandSelector(
-        model=search.best_estimator_,
+        feature_mean=scaler.mean_,
+        feature_scale=scaler.scale_,
+        support_vectors=svm.support_vectors_,
+        dual_coef=svm.dual_coef_[0],
+        intercept=float(svm.intercept_[0]),
         c_values=tuple(c_values),
         gamma_values=tuple(gamma_values),
         cv_accuracy=table,
@@ -99,4 +121,4 @@ def decision_grid(
     rows = np.tile(np.asarray(fixed, float), (gx.size, 1))
     rows[:, x_feature] = gx.ravel()
     rows[:, y_feature] = gy.ravel()
-    return xs, ys, selector.model.decision_function(rows).reshape(gx.shape)
+    return xs, ys, selector.decision_function(rows).reshape(gx.shape)

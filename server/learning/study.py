@@ -1,5 +1,5 @@
-"""Evaluating a directory of trained models (the report behind ``evaluate``), and comparing
-methods over held-out folds (``teachbench study``)."""
+"""Evaluating trained models together (the report behind ``evaluate``), and scoring and tabulating
+the configurations of a method study (``server.jobs.study`` runs them)."""
 
 from __future__ import annotations
 
@@ -22,15 +22,13 @@ from server.learning.pipeline import (
     policy_from_meta,
     selector_rows,
     train_arm_generator,
-    train_selector,
 )
 from server.learning.policy import ArmPolicy
 from server.learning.report import EvaluatedModel, Report
 from server.learning.train import TrainConfig
 from server.robot import workbench as wb
-from server.robot.kinematics import ARMS
 
-SELECTOR_FILE = "hand-selector.pkl"
+SELECTOR_FILE = "hand-selector.npz"
 
 
 def _primary_rank(job: dict) -> tuple[bool, bool, bool]:
@@ -135,11 +133,21 @@ class MethodResult:
     robustness_growth_mm: list[float]
     jerk_ratio: list[float]
     train_seconds: list[float]
-    closed_loop: dict | None = None  # rate_table row for this arm, from the first fold's models
+    # This arm's closed-loop successes and trials on and off the grid, summed over the folds and
+    # seeds that ran the loop: {"on_grid": {"successes", "trials"}, "off_grid": …}.
+    closed_loop: dict | None = None
 
-    def add(self, scores: dict[str, float]) -> None:
+    def add(self, scores: dict) -> None:
         for key in (*SCORES, "train_seconds"):
             getattr(self, key).append(scores[key])
+        for where in ("on_grid", "off_grid"):
+            if f"loop_{where}" in scores:
+                successes, trials = scores[f"loop_{where}"]
+                total = (self.closed_loop or {}).get(where, {"successes": 0, "trials": 0})
+                self.closed_loop = {
+                    **(self.closed_loop or {}),
+                    where: {"successes": total["successes"] + successes, "trials": total["trials"] + trials},
+                }
 
 
 def train_and_score(data: ArmData, job: GeneratorJob, config: TrainConfig, heartbeat=None) -> tuple[dict, object, dict]:
@@ -158,39 +166,6 @@ def train_and_score(data: ArmData, job: GeneratorJob, config: TrainConfig, heart
         "train_seconds": seconds,
     }
     return scores, generator, meta
-
-
-def compare_methods(
-    datas: dict[str, ArmData],
-    kinds: list[str],
-    folds: list[int],
-    job: GeneratorJob,
-    config: TrainConfig,
-    off_grid: int = 24,
-    say: Callable[[str], None] = print,
-) -> list[MethodResult]:
-    """Every method in ``kinds`` trained with ``job``'s settings on each held-out fold, evaluated by
-    the same report; the closed loop (one hand selector for all) with each method's first-fold
-    generators."""
-    selector, _ = train_selector(list(datas.values()), seed=job.seed)
-    results = []
-    for kind in kinds:
-        policies, mine = {}, {}
-        for arm, data in datas.items():
-            result = MethodResult(arm, kind, [], [], [], [], [], [])
-            for fold in folds:
-                scores, generator, meta = train_and_score(data, replace(job, kind=kind, fold=fold), config)
-                result.add(scores)
-                policies.setdefault(arm, policy_from_meta(generator, meta))
-                say(f"{kind} {arm} fold {fold}: held-out median {result.held_out_median_mm[-1]:.1f} mm")
-            mine[arm] = result
-        if off_grid >= 0 and len(datas) == len(ARMS):
-            camera = next(iter(datas.values())).camera
-            rates = rate_table(closed_loop(selector, policies, camera, off_grid, job.seed))
-            for arm, result in mine.items():
-                result.closed_loop = {where: rates[where][arm] for where in ("on_grid", "off_grid")}
-        results += mine.values()
-    return results
 
 
 def results_by_method(rows: list[dict]) -> list[MethodResult]:

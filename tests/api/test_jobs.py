@@ -39,9 +39,25 @@ def test_job_params_are_validated_at_submission(client):
     assert thesis["params"]["synthesise"] == 0 and thesis["params"]["refine"] is False
     assert client.post("/api/jobs", json={"kind": "train", "params": {"preset": "magic"}}).status_code == 422
     kinds = client.get("/api/jobs/kinds").json()
-    assert kinds["pipeline"]["presets"]["thesis"]["rows"] == 150_528 and "preset" in kinds["train"]["choices"]
-    assert "svm" not in kinds["pipeline"]["choices"]["model"] and "gmr" in kinds["pipeline"]["choices"]["model"]
-    assert kinds["train"]["bounds"]["epochs"] == [1, 10_000]
+    assert kinds["pipeline"]["presets"]["thesis"]["rows"] == 150_528
+    assert kinds["train"]["fields"]["preset"] == {
+        "type": "choice",
+        "choices": ["teachbench", "thesis"],
+        "default": "teachbench",
+        "description": kinds["train"]["fields"]["preset"]["description"],
+    }
+    pipeline_models = kinds["pipeline"]["fields"]["model"]["choices"]
+    assert (
+        "svm" not in pipeline_models
+        and "gmr" in pipeline_models
+        and "svm" in kinds["train"]["fields"]["model"]["choices"]
+    )
+    epochs = kinds["train"]["fields"]["epochs"]
+    assert (epochs["type"], epochs["bounds"], epochs["default"]) == ("integer", [1, 10_000], 12)
+    assert (
+        kinds["study"]["fields"]["kinds"]["type"] == "list" and "promp" in kinds["study"]["fields"]["kinds"]["choices"]
+    )
+    assert kinds["train"]["fields"]["learning_rate"]["type"] == "number"
     client.post(f"/api/jobs/{thesis['id']}/cancel")
     cancelled = client.post(f"/api/jobs/{job['id']}/cancel").json()
     assert cancelled["status"] == "cancelled"

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from server.jobs.kinds import training_settings, validate_params
-from server.jobs.study import Configuration, configurations, run_locally, run_on_ray, run_study
+from server.jobs.params import validate_params
+from server.jobs.study import ArmBench, Configuration, configurations, run_configurations, run_locally, run_on_ray
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -52,8 +52,9 @@ def ray_instance():
 
 
 def test_the_grid_is_every_combination_method_first():
-    grid = configurations(["gru", "gmr"], ("left", "right"), 2, 3)
-    assert len(grid) == 24 and grid[0] == Configuration("gru", "left", 0, 0) and grid[-1].kind == "gmr"
+    grid = configurations(["gru", "gmr"], ("left", "right"), 2, 3, first_seed=5)
+    assert len(grid) == 24 and grid[0] == Configuration("gru", "left", 0, 5) and grid[-1].kind == "gmr"
+    assert {c.seed for c in grid} == {5, 6, 7}
 
 
 def test_locally_a_failing_configuration_is_retried_once_and_the_others_are_kept(tmp_path):
@@ -109,17 +110,24 @@ def test_a_real_configuration_scores_the_same_here_and_on_ray(ray_instance):
     from server.formats import load_data_dir
     from server.learning.dataset import arm_data
 
-    datas = {"left": arm_data(load_data_dir(BUNDLED_EXAMPLE_DIR), "left")}
+    benches = {"left": ArmBench(arm_data(load_data_dir(BUNDLED_EXAMPLE_DIR), "left"))}
     todo = [Configuration("gru", "left", fold, 0) for fold in (0, 1)]  # torch and BLAS both in play
+    params = validate_params("study", {"rows": 400, "epochs": 1})
 
     def settings(c):
-        params = {"model": c.kind, "fold": c.fold, "seed": c.seed, "rows": 400, "epochs": 1}
-        return training_settings(validate_params("train", params))
+        return params.training_settings(c.kind, c.fold, c.seed)
 
-    here, _ = run_study(datas, todo, settings, None, lambda row: None, lambda: None)
-    there = run_on_ray(None, datas, todo, settings, lambda row: None, lambda: None)
+    here, _ = run_configurations(benches, todo, settings, None, lambda row: None, lambda: None)
+    there = run_on_ray(None, benches, todo, settings, lambda row: None, lambda: None)
     there.sort(key=lambda r: r["fold"])
-    scores = ("held_out_median_mm", "held_out_p90_mm", "between_median_mm", "robustness_growth_mm", "jerk_ratio")
+    scores = (
+        "held_out_median_mm",
+        "held_out_p90_mm",
+        "between_median_mm",
+        "robustness_growth_mm",
+        "jerk_ratio",
+        "state_sha256",
+    )
     assert [[r[k] for k in scores] for r in here] == [[r[k] for k in scores] for r in there]
 
 

@@ -28,4 +28,26 @@ def test_decision_grid_over_cx_and_head_pitch():
     fixed = features.mean(axis=0)
     xs, ys, values = decision_grid(selector, 0, 2, (0.0, 1.0), (-0.1, 0.45), fixed, resolution=30)
     assert values.shape == (30, 30) and xs.shape == ys.shape == (30,)
-    np.testing.assert_allclose(values[3, 7], selector.model.decision_function([[xs[7], fixed[1], ys[3], fixed[3]]])[0])
+    np.testing.assert_allclose(values[3, 7], selector.decision_function([[xs[7], fixed[1], ys[3], fixed[3]]])[0])
+
+
+def test_the_arrays_decide_as_scikit_learn_does_and_survive_their_file(tmp_path):
+    """The selector keeps the fitted SVM as arrays (its file needs no pickle): its decision
+    function is the SVC pipeline's, and the file rebuilds the same selector."""
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+    from sklearn.svm import SVC
+
+    from server.learning.checkpoint import load_hand_selector, save_hand_selector
+
+    features, labels = example_features()
+    selector = fit_hand_selector(features, labels, c_values=(10.0,), gamma_values=(1.0,))
+    reference = make_pipeline(StandardScaler(), SVC(kernel="rbf", C=10.0, gamma=1.0)).fit(features, labels)
+    rng = np.random.default_rng(0)
+    probes = features[rng.integers(len(features), size=200)] + rng.normal(0, 0.05, (200, 4))
+    np.testing.assert_allclose(selector.decision_function(probes), reference.decision_function(probes), atol=1e-9)
+    assert (selector.predict(probes) == reference.predict(probes)).all()
+    save_hand_selector(tmp_path / "hand-selector.npz", selector, {"seed": 0})
+    loaded, meta = load_hand_selector(tmp_path / "hand-selector.npz")
+    assert meta == {"seed": 0} and loaded.summary() == selector.summary()
+    np.testing.assert_array_equal(loaded.decision_function(probes), selector.decision_function(probes))

@@ -3,13 +3,7 @@ import { $, $$, api, html, raw, showIn3d, toast } from "../api.js";
 import { linePlot } from "../plot.js";
 
 const JOINTS = ["ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll", "WristYaw"];
-const LABELS = {
-  pipeline: "Whole pipeline (template → augment → GRU per arm + SVM → evaluate)",
-  train: "Train",
-  augment: "Augment",
-  study: "Study (every method × arm × held-out fold × seed, on the Ray cluster when the workers have one)",
-};
-const HIDDEN = new Set(["model_ids"]); // chosen elsewhere (the Models page evaluates)
+const FORMS = ["pipeline", "train", "augment", "study"]; // evaluate: from the Models page, on the models chosen there
 
 export async function render(root) {
   root.innerHTML = html`<section class="wide">
@@ -22,32 +16,32 @@ export async function render(root) {
     <h2>Jobs</h2><div class="forms"></div>
     </section>`;
   $("#t-build").onclick = buildTemplate;
-  // The forms come from the server's own job definitions: defaults, choices and presets.
+  // The forms come from the server's own job definitions (its params models): fields, presets, help.
   const kinds = await api("/api/jobs/kinds");
-  $(".forms").innerHTML = Object.keys(LABELS).map((kind) => jobForm(kind, kinds[kind])).join("");
+  $(".forms").innerHTML = FORMS.map((kind) => jobForm(kind, kinds[kind])).join("");
   $$("form.job").forEach((form) => {
     const spec = kinds[form.dataset.kind];
+    const defaults = Object.fromEntries(Object.entries(spec.fields).map(([name, f]) => [name, f.default]));
     form.onsubmit = (e) => submit(e, form);
-    form.preset?.addEventListener("change", () => fill(form, { ...spec.defaults, ...spec.presets[form.preset.value] }));
+    form.preset?.addEventListener("change", () => fill(form, { ...defaults, ...spec.presets[form.preset.value] }));
   });
 }
 
 const LONG_JOB_S = 180; // warn before starting a job the bench figures put above three minutes
-const FRACTIONAL = new Set(["synthesise", "max_minutes", "learning_rate"]); // whole-valued defaults that may take fractions
 
-function field(name, value, choices, bounds) {
-  if (Array.isArray(value)) return html`<label>${name} <input name="${name}" data-type="list" value="${value.join(", ")}" title="comma-separated" required><span class="field-error" data-for="${name}"></span></label>`;
-  if (choices) return html`<label>${name} <select name="${name}">${raw(choices.map((v) => html`<option ${v === value ? "selected" : ""}>${v}</option>`).join(""))}</select></label>`;
-  if (typeof value === "boolean") return html`<label>${name} <select name="${name}" data-type="boolean"><option ${value ? "selected" : ""}>true</option><option ${value ? "" : "selected"}>false</option></select></label>`;
-  const [lo, hi] = bounds ?? [0, ""];
-  const step = Number.isInteger(value) && !FRACTIONAL.has(name) ? 1 : "any";
-  return html`<label>${name} <input name="${name}" type="number" step="${step}" min="${lo}" max="${hi}" value="${value}" required><span class="field-error" data-for="${name}"></span></label>`;
+function field(name, spec) {
+  const { type, default: value, description: help, choices } = spec;
+  const error = html`<span class="field-error" data-for="${name}"></span>`;
+  if (type === "list") return html`<label title="${help} Comma-separated${choices ? `: ${choices.join(", ")}` : ""}.">${name} <input name="${name}" data-type="list" value="${value.join(", ")}" required>${raw(error)}</label>`;
+  if (type === "choice") return html`<label title="${help}">${name} <select name="${name}">${raw(choices.map((v) => html`<option ${v === value ? "selected" : ""}>${v}</option>`).join(""))}</select></label>`;
+  if (type === "boolean") return html`<label title="${help}">${name} <select name="${name}" data-type="boolean"><option ${value ? "selected" : ""}>true</option><option ${value ? "" : "selected"}>false</option></select></label>`;
+  const [lo, hi] = spec.bounds ?? ["", ""];
+  return html`<label title="${help}">${name} <input name="${name}" type="number" step="${type === "integer" ? 1 : "any"}" min="${lo}" max="${hi}" value="${value}" required>${raw(error)}</label>`;
 }
 
 function jobForm(kind, spec) {
-  const names = Object.keys(spec.defaults).filter((name) => !HIDDEN.has(name));
-  const inputs = names.map((name) => field(name, spec.defaults[name], spec.choices[name], spec.bounds?.[name]));
-  return html`<form class="job" data-kind="${kind}"><h3>${LABELS[kind]}</h3>${raw(inputs.join(""))}
+  const inputs = Object.entries(spec.fields).map(([name, f]) => field(name, f));
+  return html`<form class="job" data-kind="${kind}"><h3 title="${spec.description}">${spec.title}</h3>${raw(inputs.join(""))}
     <div class="buttons"><button class="primary">Launch ${kind}</button><span class="msg"></span></div></form>`;
 }
 
