@@ -96,7 +96,7 @@ def _model_rows(report) -> list[tuple[str, str]]:
     rows = []
     for m in report.models:
         s = m.evaluation.summary()
-        synth = m.meta["job"]["synthesise_mm"]
+        synth = m.meta.job.synthesise_mm
         name = f"{m.arm} {m.label}{f' +grasps every {synth:g} mm' if synth else ''}"
         rows.append(
             (
@@ -107,7 +107,7 @@ def _model_rows(report) -> list[tuple[str, str]]:
                 f"limit violations {s['limit_violations']['trajectories']}/{s['limit_violations']['of']}",
             )
         )
-        if m.meta["job"].get("refine") and s["refined"]:
+        if m.meta.job.refine and s["refined"]:
             r = s["refined"]
             rows.append(
                 (

@@ -252,7 +252,7 @@ def train(
         path = out / generator_file(name, job)
         save_generator(path, generator, meta)
         typer.echo(
-            f"{name}: {meta['training_rows']:,} rows, {len(meta['history'])} epochs → {path} "
+            f"{name}: {meta.training_rows:,} rows, {len(meta.history)} epochs → {path} "
             f"(state {state_fingerprint(generator)[:12]})"
         )
 

@@ -249,7 +249,7 @@ def _train_models(
         generator, meta = train_arm_generator(arm_data_from_db(session, arm), job, config, on_epoch, report.check)
         relative = f"{work.relative}/{generator_file(arm, job)}"
         sha = save_generator(work.artifacts.path(relative), generator, meta)
-        last = meta["history"][-1]
+        last = meta.history[-1]
         made.append(
             Model(
                 kind=job.kind,
@@ -258,11 +258,11 @@ def _train_models(
                 artifact=relative,
                 sha256=sha,
                 metrics={
-                    "epochs": len(meta["history"]),
-                    "one_pass": last["max_epochs"] == 1,  # fitted at once (MDC, GMR…): no epochs to count
-                    "validation_loss": last["validation_loss"],
-                    "train_seconds": last["elapsed_s"],
-                    "training_rows": meta["training_rows"],
+                    "epochs": len(meta.history),
+                    "one_pass": last.max_epochs == 1,  # fitted at once (MDC, GMR…): no epochs to count
+                    "validation_loss": last.validation_loss,
+                    "train_seconds": last.elapsed_s,
+                    "training_rows": meta.training_rows,
                     "state_sha256": state_fingerprint(generator),  # equal exactly when the weights are
                 },
             )

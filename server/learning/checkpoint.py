@@ -19,10 +19,12 @@ from typing import Any
 
 import numpy as np
 import torch
+from pydantic import ValidationError
 
 from server.fileio import atomic_write
 from server.learning.hand_selector import HandSelector
 from server.learning.methods import METHODS, TrajectoryGenerator
+from server.learning.pipeline import GeneratorMeta
 
 GENERATOR_FORMAT = "teachbench-generator/2"
 SELECTOR_FORMAT = "teachbench-hand-selector/2"
@@ -39,24 +41,28 @@ def _tensors(value):
     return value
 
 
-def save_generator(path: Path, generator: TrajectoryGenerator, meta: dict[str, Any]) -> str:
-    """Write ``generator`` (any registered method) with ``meta`` (JSON-like) to ``path``; returns
-    the file's sha256."""
+def save_generator(path: Path, generator: TrajectoryGenerator, meta: GeneratorMeta) -> str:
+    """Write ``generator`` (any registered method) with ``meta`` to ``path``; returns the file's
+    sha256."""
     state = _tensors(generator.state())
-    payload = {"format": GENERATOR_FORMAT, "kind": generator.kind, "state": state, "meta": meta}
+    payload = {"format": GENERATOR_FORMAT, "kind": generator.kind, "state": state, "meta": meta.model_dump(mode="json")}
     buffer = io.BytesIO()
     torch.save(payload, buffer)
     return atomic_write(path, buffer.getvalue())
 
 
-def load_generator(path: Path) -> tuple[TrajectoryGenerator, dict[str, Any]]:
+def load_generator(path: Path) -> tuple[TrajectoryGenerator, GeneratorMeta]:
     """Rebuild a generator from its file alone; returns it and its metadata."""
     payload = torch.load(path, map_location="cpu", weights_only=True)
     if not isinstance(payload, dict) or payload.get("format") != GENERATOR_FORMAT:
         raise ValueError(f"{path.name}: not a teachbench generator checkpoint ({GENERATOR_FORMAT})")
     if payload["kind"] not in METHODS:
         raise ValueError(f"{path.name}: generator method {payload['kind']!r} is not one this version knows")
-    return METHODS[payload["kind"]].load(payload["state"]), payload["meta"]
+    try:
+        meta = GeneratorMeta.model_validate(payload["meta"])
+    except ValidationError as error:
+        raise ValueError(f"{path.name}: its metadata is not a {GENERATOR_FORMAT} generator's: {error}") from error
+    return METHODS[payload["kind"]].load(payload["state"]), meta
 
 
 def save_hand_selector(path: Path, selector: HandSelector, meta: dict[str, Any]) -> str:

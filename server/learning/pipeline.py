@@ -7,9 +7,11 @@ and returns models with self-describing metadata.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict
 
 from server.learning.dataset import (
     INPUT_NAMES,
@@ -35,7 +37,7 @@ from server.learning.methods import METHODS, FitContext, TrajectoryGenerator
 from server.learning.methods.base import play_duration_s
 from server.learning.policy import ArmPolicy
 from server.learning.template import Template, TemplateMethod, average_template
-from server.learning.train import Heartbeat, Progress, TrainConfig
+from server.learning.train import EpochReport, Heartbeat, Progress, TrainConfig
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel
 from server.robot.sim import Scene
@@ -60,6 +62,36 @@ class GeneratorJob:
     local_templates: bool = False  # each grasp's trajectories shaped by its own demos (thesis: one template)
 
 
+class TemplateMeta(BaseModel):
+    """The template a generator was trained with: ``mean`` and ``spread`` ``(T,5)``."""
+
+    mean: list[list[float]]
+    spread: list[list[float]]
+    demo_count: int
+    duration_s: float
+    method: str
+
+
+class GeneratorMeta(BaseModel):
+    """What a generator checkpoint says about its model besides the weights: enough to rebuild how
+    it acts (arm, inputs, template, grasp offset) and how it was made (job, optimiser, held-out
+    targets, history)."""
+
+    model_config = ConfigDict(frozen=True)
+    arm: str
+    job: GeneratorJob
+    method: dict[str, Any]
+    train: TrainConfig
+    inputs: list[str]
+    template: TemplateMeta
+    held_out: list[int]
+    held_out_joints: list[list[float]]  # (H,5) J_T of the held-out targets, to find them in a data set
+    grasp_offset: list[float]  # (3,) median mark → taught grasp point over the training targets
+    synthesised_targets: int
+    training_rows: int
+    history: list[EpochReport]
+
+
 def held_out_folds(data: ArmData, test_fraction: float = 0.1, seed: int = 0) -> list[np.ndarray]:
     """The rotating held-out target folds of ``data`` (each target held out in exactly one)."""
     return target_folds(len(data.targets), test_fraction, np.random.default_rng(seed))
@@ -79,7 +111,7 @@ def train_arm_generator(
     progress: Progress | None = None,
     heartbeat: Heartbeat | None = None,
     held_out: np.ndarray | None = None,
-) -> tuple[TrajectoryGenerator, dict]:
+) -> tuple[TrajectoryGenerator, GeneratorMeta]:
     """Train one arm's generator holding out ``held_out`` targets (default: ``job``'s fold); returns
     it and its checkpoint metadata."""
     template = average_template(data.demos, data.rates_hz, method=job.template_method)
@@ -97,20 +129,20 @@ def train_arm_generator(
     config = config or TrainConfig()
     context = FitContext(template, config, progress, heartbeat)
     generator, history = METHODS[job.kind].fit(rows.inputs, rows.trajectories, context)
-    meta = {
-        "arm": data.arm,
-        "job": asdict(job),
-        "method": METHODS[job.kind].describe(),
-        "train": asdict(config),
-        "inputs": [*INPUT_NAMES[job.input_mode], *(f"start_{j}" for j in range(5))],
-        "template": template_meta(template),
-        "held_out": held_out.tolist(),
-        "held_out_joints": data.targets[held_out].tolist(),
-        "grasp_offset": training_grasp_offset(data, held_out).tolist(),
-        "synthesised_targets": int(len(widened.targets) - len(data.targets)),
-        "training_rows": int(len(rows.inputs)),
-        "history": [asdict(h) for h in history],
-    }
+    meta = GeneratorMeta(
+        arm=data.arm,
+        job=job,
+        method=METHODS[job.kind].describe(),
+        train=config,
+        inputs=[*INPUT_NAMES[job.input_mode], *(f"start_{j}" for j in range(5))],
+        template=template_meta(template),
+        held_out=held_out.tolist(),
+        held_out_joints=data.targets[held_out].tolist(),
+        grasp_offset=training_grasp_offset(data, held_out).tolist(),
+        synthesised_targets=int(len(widened.targets) - len(data.targets)),
+        training_rows=int(len(rows.inputs)),
+        history=history,
+    )
     return generator, meta
 
 
@@ -120,14 +152,14 @@ def training_grasp_offset(data: ArmData, held_out: np.ndarray) -> np.ndarray:
     return np.median(grasp_offsets(data.arm, data.targets[training], target_marks(data)[training]), axis=0)
 
 
-def template_meta(template: Template) -> dict:
-    return {
-        "mean": template.mean.tolist(),
-        "spread": template.spread.tolist(),
-        "demo_count": template.demo_count,
-        "duration_s": template.duration_s,
-        "method": template.method,
-    }
+def template_meta(template: Template) -> TemplateMeta:
+    return TemplateMeta(
+        mean=template.mean.tolist(),
+        spread=template.spread.tolist(),
+        demo_count=template.demo_count,
+        duration_s=template.duration_s,
+        method=template.method,
+    )
 
 
 def selector_rows(datas: list[ArmData]) -> tuple[np.ndarray, np.ndarray]:
@@ -145,23 +177,25 @@ def train_selector(datas: list[ArmData], folds: int = 10, seed: int = 0) -> tupl
     return selector, {"rows": int(len(labels)), "folds": folds, "seed": seed, **selector.summary()}
 
 
-def held_out_indices(data: ArmData, meta: dict) -> np.ndarray:
+def held_out_indices(data: ArmData, meta: GeneratorMeta) -> np.ndarray:
     """The held-out targets of a checkpoint, found in ``data`` by their joint values."""
-    wanted = np.asarray(meta["held_out_joints"], float)
+    wanted = np.asarray(meta.held_out_joints, float)
     distance = np.linalg.norm(wanted[:, None] - data.targets[None], axis=2)
     if len(wanted) == 0 or distance.min(axis=1).max() > 1e-4:
         raise ValueError(f"the {data.arm}-arm model's held-out targets are not in this data set")
     return distance.argmin(axis=1)
 
 
-def evaluate_model(generator: TrajectoryGenerator, meta: dict, data: ArmData, seed: int = 0) -> ModelEvaluation:
+def evaluate_model(
+    generator: TrajectoryGenerator, meta: GeneratorMeta, data: ArmData, seed: int = 0
+) -> ModelEvaluation:
     return evaluate_generator(
         policy_from_meta(generator, meta, refine=False),
         data,
-        np.asarray(meta["template"]["mean"]),
+        np.asarray(meta.template.mean),
         held_out_indices(data, meta),
         np.random.default_rng(seed),
-        meta.get("grasp_offset") if meta["job"].get("refine") else None,  # refined rows for refining models
+        np.asarray(meta.grasp_offset) if meta.job.refine else None,  # refined rows for refining models
     )
 
 
@@ -185,9 +219,9 @@ def closed_loop(
     return trials
 
 
-def policy_from_meta(generator: TrajectoryGenerator, meta: dict, refine: bool | None = None) -> ArmPolicy:
+def policy_from_meta(generator: TrajectoryGenerator, meta: GeneratorMeta, refine: bool | None = None) -> ArmPolicy:
     """How a checkpoint acts; ``refine`` overrides its job's choice (to measure it both ways)."""
-    refine = meta["job"].get("refine", False) if refine is None else refine
-    offset = np.asarray(meta["grasp_offset"]) if refine and "grasp_offset" in meta else None
-    duration = play_duration_s(generator, meta["template"]["duration_s"])
-    return ArmPolicy(meta["arm"], generator, meta["job"]["input_mode"], duration, offset)
+    refine = meta.job.refine if refine is None else refine
+    offset = np.asarray(meta.grasp_offset) if refine else None
+    duration = play_duration_s(generator, meta.template.duration_s)
+    return ArmPolicy(meta.arm, generator, meta.job.input_mode, duration, offset)  # type: ignore[arg-type]

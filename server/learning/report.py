@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import io
 import json
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import matplotlib
@@ -17,6 +17,7 @@ from server.fileio import atomic_write  # noqa: E402
 from server.learning.coverage import teach_next  # noqa: E402
 from server.learning.evaluate import GraspTrial, ModelEvaluation, rate_table, trial_dicts  # noqa: E402
 from server.learning.hand_selector import FEATURES, HandSelector, decision_grid  # noqa: E402
+from server.learning.pipeline import GeneratorMeta  # noqa: E402
 from server.robot import workbench as wb  # noqa: E402
 from server.robot.camera import CameraModel, pixel_to_plane, project  # noqa: E402
 from server.robot.kinematics import arm_joint_names  # noqa: E402
@@ -38,17 +39,17 @@ FIGURES = (
 @dataclass
 class EvaluatedModel:
     name: str
-    meta: dict
+    meta: GeneratorMeta
     evaluation: ModelEvaluation
 
     @property
     def arm(self) -> str:
-        return self.meta["arm"]
+        return self.meta.arm
 
     @property
     def label(self) -> str:
-        job = self.meta["job"]
-        return f"{job['kind']} {job['source']} {job['input_mode']}"
+        job = self.meta.job
+        return f"{job.kind} {job.source} {job.input_mode}"
 
 
 @dataclass
@@ -66,8 +67,8 @@ class Report:
                     "name": m.name,
                     "arm": m.arm,
                     "label": m.label,
-                    "job": m.meta["job"],
-                    "method": m.meta.get("method"),
+                    "job": asdict(m.meta.job),
+                    "method": m.meta.method,
                     **m.evaluation.summary(),
                     "closed_loop": self.loops.get(m.name),
                 }
@@ -158,7 +159,7 @@ def _figure_box(report: Report, keep, title: str):
 
 
 def _figure_augmented_vs_original(report: Report):
-    return _figure_box(report, lambda m: m.meta["job"]["kind"] == "gru", "augmented vs original data")
+    return _figure_box(report, lambda m: m.meta.job.kind == "gru", "augmented vs original data")
 
 
 def _figure_robustness(report: Report):

@@ -17,6 +17,7 @@ from server.learning.hand_selector import HandSelector
 from server.learning.methods import TrajectoryGenerator
 from server.learning.pipeline import (
     GeneratorJob,
+    GeneratorMeta,
     closed_loop,
     evaluate_model,
     policy_from_meta,
@@ -31,13 +32,15 @@ from server.robot import workbench as wb
 SELECTOR_FILE = "hand-selector.npz"
 
 
-def _primary_rank(job: dict) -> tuple[bool, bool, bool]:
+def _primary_rank(job: GeneratorJob) -> tuple[bool, bool, bool]:
     """Which generator of an arm the report's closed loop uses first: the thesis's one-to-many GRU
     on augmented data, preferring its raw pixel inputs; failing that, whatever there is."""
-    return job["kind"] != "gru", job["source"] != "augmented", job["input_mode"] != "pixel"
+    return job.kind != "gru", job.source != "augmented", job.input_mode != "pixel"
 
 
-def load_directory(models_dir: Path) -> tuple[list[tuple[str, TrajectoryGenerator, dict]], HandSelector | None]:
+def load_directory(
+    models_dir: Path,
+) -> tuple[list[tuple[str, TrajectoryGenerator, GeneratorMeta]], HandSelector | None]:
     """The ``*.pt`` generators in ``models_dir`` (named by file stem) and its hand selector, if any,
     as ``evaluate_models`` takes them."""
     paths = sorted(models_dir.glob("*.pt"))
@@ -49,7 +52,7 @@ def load_directory(models_dir: Path) -> tuple[list[tuple[str, TrajectoryGenerato
 
 
 def evaluate_models(
-    generators: list[tuple[str, TrajectoryGenerator, dict]],
+    generators: list[tuple[str, TrajectoryGenerator, GeneratorMeta]],
     selector: HandSelector | None,
     datas: dict[str, ArmData],
     run_closed_loop: bool = True,
@@ -65,16 +68,16 @@ def evaluate_models(
     the primary one on the other arm."""
     loaded = []
     for name, generator, meta in generators:
-        if meta["arm"] not in datas:
-            raise ValueError(f"{name}: no {meta['arm']}-arm data to evaluate it on")
+        if meta.arm not in datas:
+            raise ValueError(f"{name}: no {meta.arm}-arm data to evaluate it on")
         loaded.append((name, generator, meta, policy_from_meta(generator, meta)))
     primary: dict[str, str] = {}
-    for name, _, meta, _ in sorted(loaded, key=lambda m: _primary_rank(m[2]["job"])):
-        primary.setdefault(meta["arm"], name)
-    acting = {meta["arm"]: policy for name, _, meta, policy in loaded if primary[meta["arm"]] == name}
+    for name, _, meta, _ in sorted(loaded, key=lambda m: _primary_rank(m[2].job)):
+        primary.setdefault(meta.arm, name)
+    acting = {meta.arm: policy for name, _, meta, policy in loaded if primary[meta.arm] == name}
     loops = 0
     if run_closed_loop and selector is not None:
-        others = [policy for name, _, meta, policy in loaded if primary[meta["arm"]] != name]
+        others = [policy for name, _, meta, policy in loaded if primary[meta.arm] != name]
         refining = any(p.grasp_offset is not None for p in acting.values())
         loops = 1 + refining + sum(1 + (p.grasp_offset is not None) for p in others)
     per_loop = len(wb.PLACEMENTS) + off_grid
@@ -82,7 +85,7 @@ def evaluate_models(
 
     evaluated = []
     for i, (name, generator, meta, _) in enumerate(loaded):
-        evaluated.append(EvaluatedModel(name, meta, evaluate_model(generator, meta, datas[meta["arm"]], seed)))
+        evaluated.append(EvaluatedModel(name, meta, evaluate_model(generator, meta, datas[meta.arm], seed)))
         if progress is not None:
             progress(i + 1, total)
     report = Report(evaluated, selector, selector_rows(list(datas.values())) if selector else None)
@@ -103,7 +106,7 @@ def evaluate_models(
     if any(p.grasp_offset is not None for p in acting.values()):
         alone = run({arm: replace(p, grasp_offset=None) for arm, p in acting.items()})
     for (name, _, meta, policy), model in zip(loaded, evaluated, strict=True):
-        arm = meta["arm"]
+        arm = meta.arm
         if primary[arm] == name:
             mine, mine_alone = report.trials, alone if policy.grasp_offset is not None else None
         else:
@@ -150,7 +153,9 @@ class MethodResult:
                 }
 
 
-def train_and_score(data: ArmData, job: GeneratorJob, config: TrainConfig, heartbeat=None) -> tuple[dict, object, dict]:
+def train_and_score(
+    data: ArmData, job: GeneratorJob, config: TrainConfig, heartbeat=None
+) -> tuple[dict, TrajectoryGenerator, GeneratorMeta]:
     """One configuration (``job``'s method, fold and seed on ``data``'s arm) trained and evaluated:
     its scores (``SCORES`` and ``train_seconds``), the generator and its metadata."""
     started = time.perf_counter()

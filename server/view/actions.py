@@ -189,11 +189,11 @@ def model_shown(session: Session, artifacts: ArtifactStore, model_id: int, count
     data = arm_data_from_db(session, model.arm)
     held_out = held_out_indices(data, meta)
     row = int(np.flatnonzero(np.isin(data.observation_target, held_out))[0])
-    template = np.asarray(meta["template"]["mean"])
-    features = observation_features(data.observations[row : row + 1], meta["job"]["input_mode"], data.camera)[0]
+    template = np.asarray(meta.template.mean)
+    features = observation_features(data.observations[row : row + 1], meta.job.input_mode, data.camera)[0]
     starts = template[0] + rng.uniform(-0.2, 0.2, (count, 5))
     generated = generator.generate(np.column_stack([np.tile(features, (count, 1)), starts]))
-    rate = (len(template) - 1) / float(meta["template"]["duration_s"])
+    rate = (len(template) - 1) / meta.template.duration_s
     tracks = [Track(model.arm, g, f"start {i}", PALETTE[i % len(PALETTE)]) for i, g in enumerate(generated)]  # type: ignore[arg-type]
     taught = data.targets[data.observation_target[row]]
     target_id = arm_target_ids(session, model.arm)[data.observation_target[row]]  # as the Targets page numbers it

@@ -9,6 +9,8 @@ import numpy as np
 from server.example_data import BUNDLED_EXAMPLE_DIR
 from server.formats import load_data_dir
 from server.learning.dataset import ArmData, arm_data
+from server.learning.pipeline import GeneratorJob, GeneratorMeta, TemplateMeta
+from server.learning.train import TrainConfig
 
 
 @cache
@@ -23,3 +25,20 @@ def tiny_regression(rows: int = 64, steps: int = 6, seed: int = 0) -> tuple[np.n
     ramp = np.linspace(0, 1, steps)[None, :, None]
     trajectories = inputs[:, None, 4:] * (1 - ramp) + inputs[:, None, :5] * ramp
     return inputs, trajectories.astype(np.float32)
+
+
+def generator_meta(arm: str = "left", kind: str = "gru") -> GeneratorMeta:
+    return GeneratorMeta(
+        arm=arm,
+        job=GeneratorJob(kind),
+        method={},
+        train=TrainConfig(),
+        inputs=[],
+        template=TemplateMeta(mean=[[0.0] * 5], spread=[[0.0] * 5], demo_count=1, duration_s=1.0, method="mean"),
+        held_out=[],
+        held_out_joints=[],
+        grasp_offset=[0.0, 0.0, 0.0],
+        synthesised_targets=0,
+        training_rows=0,
+        history=[],
+    )

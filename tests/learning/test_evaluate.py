@@ -118,7 +118,7 @@ def test_the_report_has_every_section_and_figure(small_models, tmp_path):
 def test_a_refining_generator_is_also_run_alone_in_the_closed_loop_and_progress_ends_at_its_total(tmp_path):
     config = TrainConfig(max_epochs=2, batch_size=256)
     generator, meta = train_arm_generator(example_arm("left"), GeneratorJob(rows=600, refine=True), config)
-    assert "grasp_offset" in meta
+    assert len(meta.grasp_offset) == 3 and meta.job.refine
     save_generator(tmp_path / "left-gru-refined.pt", generator, meta)
     selector, selector_meta = train_selector([example_arm("left"), example_arm("right")])
     save_hand_selector(tmp_path / SELECTOR_FILE, selector, selector_meta)

@@ -6,7 +6,7 @@ from server.learning import train
 from server.learning.checkpoint import load_generator, save_generator
 from server.learning.generators import RECURRENT_KINDS, default_config
 from server.learning.train import TrainConfig, train_generator
-from tests.learning.factories import tiny_regression
+from tests.learning.factories import generator_meta, tiny_regression
 
 
 @pytest.mark.parametrize("kind", RECURRENT_KINDS)
@@ -65,13 +65,13 @@ def test_a_cancel_raised_from_the_progress_callback_stops_training():
 def test_checkpoint_round_trip_gives_identical_outputs(tmp_path, kind):
     inputs, trajectories = tiny_regression()
     generator, _ = train_generator(default_config(kind, 9, 6), inputs, trajectories, TrainConfig(max_epochs=2))
-    save_generator(tmp_path / "m.pt", generator, {"arm": "left", "note": "test"})
+    save_generator(tmp_path / "m.pt", generator, generator_meta(kind=kind))
     payload = torch.load(tmp_path / "m.pt", weights_only=True)
     state = payload["state"]
     assert payload["kind"] == state["config"]["kind"] == kind
     assert state["shapes"] and state["normalisation"]["output_std"]
     loaded, meta = load_generator(tmp_path / "m.pt")
-    assert meta == {"arm": "left", "note": "test"}
+    assert meta == generator_meta(kind=kind)
     np.testing.assert_array_equal(loaded.generate(inputs), generator.generate(inputs))
 
 

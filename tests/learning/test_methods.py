@@ -14,7 +14,7 @@ from server.learning.template import average_template
 from server.learning.train import TrainConfig
 from server.learning.transform import transform_to_endpoints
 from server.robot.kinematics import arm_limits
-from tests.learning.factories import example_arm
+from tests.learning.factories import example_arm, generator_meta
 
 FAST = TrainConfig(max_epochs=1, batch_size=256)
 
@@ -41,9 +41,9 @@ def test_each_method_fits_generates_and_rebuilds_from_its_file_alone(kind, tmp_p
     probe = built.inputs[:7]
     out = generator.generate(probe)
     assert out.shape == (7, *built.trajectories.shape[1:]) and np.isfinite(out).all()
-    save_generator(tmp_path / "m.pt", generator, {"arm": "left"})
+    save_generator(tmp_path / "m.pt", generator, generator_meta(kind=kind))
     loaded, meta = load_generator(tmp_path / "m.pt")
-    assert meta == {"arm": "left"} and loaded.kind == kind
+    assert meta == generator_meta(kind=kind) and loaded.kind == kind
     np.testing.assert_array_equal(loaded.generate(probe), out)
 
 
