@@ -11,10 +11,10 @@ import httpx
 import numpy as np
 
 from server.bridge import CHUNK_SAMPLES, RATE_HZ, ChunkOutbox
-from server.formats import Demo, demo_to_csv
-from server.live import LiveServer
+from server.core.records import Demo, demo_to_csv
 from server.robot.kinematics import rest_posture
 from storage.models import Demo as DemoRow
+from tests.live import LiveServer
 
 
 def _percentiles(seconds: list[float]) -> str:

@@ -7,13 +7,13 @@ from __future__ import annotations
 import tempfile
 import time
 
-from server.example_data import BUNDLED_EXAMPLE_DIR
-from server.formats import load_data_dir
+from server.core.records import load_data_dir
 from server.jobs.params import validate_params
 from server.jobs.study import ArmBench, Configuration, configurations, run_configurations, run_on_ray
 from server.learning.dataset import arm_data
 from server.learning.study import method_table, results_by_method
 from server.robot.kinematics import ARMS
+from server.sim.example_data import BUNDLED_EXAMPLE_DIR
 
 KINDS = ["gru", "mdc", "promp"]
 FOLDS = 2

@@ -21,8 +21,8 @@ import httpx
 import numpy as np
 
 from bench.api import _percentiles, _sweep
-from server.live import free_port
 from tests.api.factories import png_declaring
+from tests.live import free_port
 
 SECRET = "hunter2-not-for-your-eyes"
 
@@ -168,8 +168,8 @@ def _reaching_files() -> dict[str, tuple[str, Any, bytes]]:
 
     import h5py
 
+    from server.core.records import Demo as DemoFile
     from server.exchange.files import export_file
-    from server.formats import Demo as DemoFile
     from server.robot.kinematics import rest_posture
     from tests.exchange.test_hostile_files import edit_info, lerobot_zip, long_episode, mcap_with_chunk, robomimic_with
 

@@ -10,8 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from server.example_data import BUNDLED_EXAMPLE_DIR
-from server.formats import load_data_dir
+from server.core.records import load_data_dir
 from server.jobs.params import validate_params
 from server.jobs.study import run_study
 from server.learning.checkpoint import save_generator, save_hand_selector
@@ -27,8 +26,6 @@ from server.learning.evaluate import rate_table
 from server.learning.generators import default_config
 from server.learning.methods import METHODS
 from server.learning.pipeline import (
-    THESIS_ROWS_PER_ARM,
-    GeneratorJob,
     evaluate_model,
     held_out_folds,
     held_out_targets,
@@ -37,11 +34,13 @@ from server.learning.pipeline import (
     train_selector,
 )
 from server.learning.segmentation import SegmentedDemo, boundaries, fit_segmenter, teacher_segments, window_labels
+from server.learning.specs import THESIS_ROWS_PER_ARM, GeneratorJob
 from server.learning.study import SELECTOR_FILE, evaluate_models, load_directory
 from server.learning.template import average_template
 from server.learning.train import TrainConfig, train_generator
 from server.learning.transform import augment
 from server.robot.kinematics import arm_limits
+from server.sim.example_data import BUNDLED_EXAMPLE_DIR
 
 
 def augmentation() -> list[tuple[str, str]]:

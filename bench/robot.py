@@ -9,10 +9,10 @@ import yourdfpy
 
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel
-from server.robot.demonstrator import sample_head_angles
 from server.robot.kinematics import URDF_PATH, arm_fk, arm_joint_names, arm_limits, grasp_frame
-from server.robot.sim import Scene
 from server.robot.vision import detect_mark
+from server.sim.demonstrator import sample_head_angles
+from server.sim.scene import Scene
 
 
 def best_of(fn, repeats: int = 3) -> float:

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import httpx
 
-from server.live import LiveServer, free_port
 from tests.e2e.browser import browser_page
+from tests.live import LiveServer, free_port
 
 PIPELINE = {"kind": "pipeline", "params": {"rows": 3000, "epochs": 4, "off_grid": 4}}
 

@@ -19,14 +19,14 @@ from server.api import datasets, demos, exports, jobs, models, recordings, robot
 from server.api.guard import Guard, respond
 from server.api.job_events import JobWatcher
 from server.config import Settings
+from server.core.records import FormatError
 from server.domain.data_dirs import import_data_dir
 from server.domain.errors import Conflict, NotFound, Stale
-from server.example_data import BUNDLED_EXAMPLE_DIR
-from server.formats import FormatError
 from server.jobs.params import InvalidParams
 from server.jobs.runner import JobRunner, mark_interrupted
-from server.robot.sim import SceneHolder
-from server.trained import NoModel
+from server.serving import NoModel
+from server.sim.example_data import BUNDLED_EXAMPLE_DIR
+from server.sim.scene import SceneHolder
 from server.view.access import WriteAccess
 from server.view.actions import add_teaching_gui
 from server.view.view import TeachView

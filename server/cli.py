@@ -31,7 +31,7 @@ def example_data(
     width: Annotated[int, typer.Option(help="Camera image width: 320 (default) or 640.")] = 320,
 ) -> None:
     """Write the synthetic demonstrator's example data set (24 placements, both arms)."""
-    from server.example_data import write_example_data
+    from server.sim.example_data import write_example_data
 
     if width not in (320, 640):
         raise typer.BadParameter("width must be 320 or 640")
@@ -97,9 +97,9 @@ DataDirOption = Annotated[
 
 
 def _arm_datas(data_dir: Path | None, arms: tuple[str, ...]) -> dict:
-    from server.example_data import BUNDLED_EXAMPLE_DIR
-    from server.formats import FormatError, load_data_dir
+    from server.core.records import FormatError, load_data_dir
     from server.learning.dataset import arm_data
+    from server.sim.example_data import BUNDLED_EXAMPLE_DIR
 
     try:
         data = load_data_dir(data_dir or BUNDLED_EXAMPLE_DIR)
@@ -204,7 +204,7 @@ def augment(
 ) -> None:
     """Build the transform-model training set: random starts (±0.2 rad) × every (J_T, observation),
     with an augment job's parameters (the same defaults and checks, the same files)."""
-    from server.fileio import atomic_write
+    from server.core.files import atomic_write
     from server.jobs.kinds import augmented_npz
 
     for arm, data in _arm_datas(data_dir, _arms(params.arm)).items():
@@ -357,10 +357,10 @@ def export_command(
     tag: Annotated[str | None, typer.Option(help="Only demos with this tag.")] = None,
 ) -> None:
     """Demos from the server's database as one file in the field's formats (the Demos page's filters)."""
+    from server.core.files import atomic_write
+    from server.core.records import FormatError
     from server.domain.demos import export_demos
     from server.exchange.files import EXPORT_FORMATS
-    from server.fileio import atomic_write
-    from server.formats import FormatError
 
     _choice(format, EXPORT_FORMATS, "--format")
     sessions, artifacts = _server(data_dir)
@@ -392,10 +392,10 @@ def import_command(
     import io
     import zipfile
 
+    from server.core.records import FormatError
     from server.domain.data_dirs import import_data_dir, is_data_dir
     from server.domain.demos import import_demo_files
     from server.domain.errors import Conflict
-    from server.formats import FormatError
 
     if path.is_dir() and not (path / "meta" / "info.json").is_file() and is_data_dir(path):
         sessions, artifacts = _server(data_dir)
@@ -432,7 +432,7 @@ def virtual_pepper(
     """A simulated Pepper serving ALMotion, ALMemory and ALVideoDevice over libqi (for the bridge)."""
     import threading
 
-    from server.robot.virtual_pepper import guide_when_compliant, serve
+    from server.sim.virtual_pepper import guide_when_compliant, serve
 
     session, state, hand = serve(listen)
     stop = threading.Event()

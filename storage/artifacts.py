@@ -19,7 +19,7 @@ from pathlib import Path
 from sqlalchemy import delete, or_, select
 from sqlalchemy.orm import Session, sessionmaker
 
-from server.fileio import atomic_write
+from server.core.files import atomic_write
 from storage.models import Artifact
 
 

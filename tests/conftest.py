@@ -7,9 +7,9 @@ import pytest
 from hypothesis import settings
 
 from server.robot import workbench as wb
-from server.robot.demonstrator import solve_grasp_postures
 from server.robot.kinematics import ARMS
-from server.robot.sim import Scene
+from server.sim.demonstrator import solve_grasp_postures
+from server.sim.scene import Scene
 
 # The same examples on every run and machine: a property test never passes today and fails tomorrow.
 settings.register_profile("teachbench", derandomize=True, database=None, deadline=None)

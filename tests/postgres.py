@@ -13,7 +13,7 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-from server.live import free_port
+from tests.live import free_port
 
 
 @dataclass

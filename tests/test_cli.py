@@ -98,7 +98,7 @@ def test_import_the_projects_own_example_folder_with_its_targets(tmp_path):
 
     from server.app import create_app
     from server.config import Settings
-    from server.example_data import BUNDLED_EXAMPLE_DIR
+    from server.sim.example_data import BUNDLED_EXAMPLE_DIR
 
     runner = CliRunner()
     data = tmp_path / "server"

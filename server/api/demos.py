@@ -25,6 +25,7 @@ from server.api.schemas import (
     SegmentProposalsRequest,
     SuspicionsPublic,
 )
+from server.core.records import FormatError, validate_samples
 from server.domain import segments
 from server.domain.demos import (
     bulk_update,
@@ -39,7 +40,6 @@ from server.domain.demos import (
     score_suspicions,
 )
 from server.domain.errors import get_or_raise
-from server.formats import FormatError, validate_samples
 from storage.models import Demo, LabelChange
 
 router = APIRouter(prefix="/api/demos", tags=["demos"], responses=ERRORS)

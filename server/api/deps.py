@@ -16,7 +16,7 @@ from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
 from server.config import Settings
-from server.robot.sim import Scene, SceneHolder
+from server.sim.scene import Scene, SceneHolder
 from storage.artifacts import ArtifactStore
 
 

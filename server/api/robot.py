@@ -11,8 +11,8 @@ from server.api.deps import ERRORS, SceneDep, SettingsDep, read_upload
 from server.robot import workbench as wb
 from server.robot.camera import RESOLUTIONS, CameraModel
 from server.robot.kinematics import ARMS, arm_joint_names, arm_limits, head_limits
-from server.robot.sim import AWAY
 from server.robot.vision import MarkDetection, decode_image, detect_mark, encode_png
+from server.sim.scene import AWAY
 
 HEAD_LOWER, HEAD_UPPER = (tuple(float(v) for v in bound) for bound in head_limits())
 

@@ -7,7 +7,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator
 
-from server.formats import (
+from server.core.records import (
     MAX_NOTES_CHARS,
     MAX_RATE_HZ,
     MAX_SEGMENTS,

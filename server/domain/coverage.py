@@ -14,7 +14,7 @@ from server.jobs.kinds import arm_data_from_db
 from server.learning.coverage import BenchMap, teach_next
 from server.learning.dataset import target_marks
 from server.robot.kinematics import Arm
-from server.trained import serving_row
+from server.serving import serving_row
 from storage.artifacts import ArtifactStore
 from storage.models import Model
 

@@ -9,9 +9,9 @@ from pathlib import Path
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.core.records import FormatError, Target, load_data_dir
 from server.domain.demos import refuse_duplicates
 from server.domain.errors import Conflict
-from server.formats import FormatError, Target, load_data_dir
 from storage.arrays import encode_array
 from storage.artifacts import ArtifactStore
 from storage.models import Demo, Observation

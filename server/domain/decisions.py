@@ -11,7 +11,7 @@ from sqlalchemy.orm import Session
 
 from server.domain.errors import get_or_raise
 from server.robot.kinematics import ARMS
-from server.trained import NoModel, of_role, role_of, serve_after_decision, serving_change, serving_row
+from server.serving import NoModel, of_role, role_of, serve_after_decision, serving_change, serving_row
 from storage.db import lock_rows
 from storage.models import Model
 

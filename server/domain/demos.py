@@ -11,10 +11,10 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.core.records import Demo as DemoFile
+from server.core.records import FormatError, ImportBudget, validate_rate, validate_samples
 from server.domain.errors import Conflict, NotFound, Stale
 from server.exchange.files import export_file, read_demo_file
-from server.formats import Demo as DemoFile
-from server.formats import FormatError, ImportBudget, validate_rate, validate_samples
 from server.learning.dataset import nearest_targets
 from server.learning.outliers import suspicions
 from server.learning.template import motion_span

@@ -12,15 +12,15 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.core.records import Demo as DemoFile
+from server.core.records import LabelledDemo, validate_joint_array, validate_observation
 from server.domain.demos import target_label
 from server.domain.errors import Conflict
-from server.formats import Demo as DemoFile
-from server.formats import LabelledDemo, validate_joint_array, validate_observation
 from server.learning.pipeline import policy_from_meta
 from server.learning.safety import check_trajectory
 from server.robot.camera import CameraModel
 from server.robot.kinematics import ARMS, Arm, rest_posture
-from server.trained import generator_of, serving_policy, serving_selector
+from server.serving import generator_of, serving_policy, serving_selector
 from storage.artifacts import ArtifactStore
 from storage.models import Model, Target
 
@@ -40,7 +40,7 @@ def predict(
 ) -> Prediction:
     """``observation`` {cx, cy, head_pitch, head_yaw}, ``joints`` {left, right: (5,)} → Prediction.
 
-    FormatError for a bad observation or posture; ``server.trained.NoModel`` before training."""
+    FormatError for a bad observation or posture; ``server.serving.NoModel`` before training."""
     seen = validate_observation(observation, "observation")
     current = {arm: validate_joint_array(arm, [joints[arm]], f"{arm}_joints")[0] for arm in ARMS}
     row = np.array([[seen.cx, seen.cy, seen.head_pitch, seen.head_yaw]])

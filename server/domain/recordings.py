@@ -11,9 +11,9 @@ import numpy as np
 from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
+from server.core.records import MAX_DEMO_SECONDS, FormatError, validate_joint_array, validate_rate
 from server.domain.demos import new_demo
 from server.domain.errors import Conflict, get_or_raise
-from server.formats import MAX_DEMO_SECONDS, FormatError, validate_joint_array, validate_rate
 from storage.db import lock_rows
 from storage.models import Demo, Recording, RecordingChunk
 

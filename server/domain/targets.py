@@ -12,8 +12,8 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.core.records import validate_joint_array, validate_observation
 from server.domain.errors import Conflict, NotFound, get_or_raise
-from server.formats import validate_joint_array, validate_observation
 from server.learning.dataset import nearest_targets
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, pixel_to_plane

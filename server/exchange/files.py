@@ -12,11 +12,8 @@ import zipfile
 from dataclasses import replace
 from pathlib import Path, PurePosixPath
 
-from server.exchange.lerobot import Episode, read_lerobot, write_lerobot
-from server.exchange.mcap_log import read_mcap, write_mcap
-from server.exchange.robomimic import read_robomimic, write_robomimic
-from server.formats import Demo as DemoFile
-from server.formats import (
+from server.core.records import Demo as DemoFile
+from server.core.records import (
     FormatError,
     ImportBudget,
     LabelledDemo,
@@ -27,6 +24,9 @@ from server.formats import (
     validate_demo,
     validate_labels,
 )
+from server.exchange.lerobot import Episode, read_lerobot, write_lerobot
+from server.exchange.mcap_log import read_mcap, write_mcap
+from server.exchange.robomimic import read_robomimic, write_robomimic
 
 # format → the exported file's suffix
 EXPORT_FORMATS = {"lerobot": "zip", "robomimic": "hdf5", "mcap": "mcap", "csv": "zip", "json": "zip", "npz": "zip"}

@@ -19,7 +19,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from server.formats import FormatError, ImportBudget, validate_rate, validate_samples
+from server.core.records import FormatError, ImportBudget, validate_rate, validate_samples
 from server.robot.kinematics import ARMS, Arm, arm_joint_names
 
 CODEBASE_VERSION = "v3.0"

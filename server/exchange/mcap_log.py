@@ -26,7 +26,7 @@ from mcap.records import Chunk
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from server.formats import (
+from server.core.records import (
     MAX_SAMPLES,
     FormatError,
     ImportBudget,
@@ -36,7 +36,7 @@ from server.formats import (
     validate_rate,
     validate_samples,
 )
-from server.formats import Demo as DemoFile
+from server.core.records import Demo as DemoFile
 from server.robot.kinematics import ARMS, arm_joint_names
 
 JOINT_STATES = "/joint_states"

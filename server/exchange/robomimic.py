@@ -19,7 +19,7 @@ import json
 import h5py
 import numpy as np
 
-from server.formats import (
+from server.core.records import (
     MAX_SAMPLES,
     FormatError,
     ImportBudget,
@@ -28,7 +28,7 @@ from server.formats import (
     validate_rate,
     validate_samples,
 )
-from server.formats import Demo as DemoFile
+from server.core.records import Demo as DemoFile
 from server.robot.kinematics import arm_joint_names
 
 ENV_NAME = "teachbench/PepperGraspCube"

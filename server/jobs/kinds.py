@@ -16,7 +16,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from server.config import Settings
-from server.fileio import atomic_write
+from server.core.files import atomic_write
 from server.jobs.params import (
     AugmentParams,
     EvaluateParams,
@@ -37,8 +37,9 @@ from server.learning.checkpoint import (
 )
 from server.learning.dataset import ArmData, arm_data_from_records, target_folds, training_set
 from server.learning.generators import RECURRENT_KINDS
-from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
+from server.learning.pipeline import train_arm_generator, train_selector
 from server.learning.report import write_report
+from server.learning.specs import GeneratorJob
 from server.learning.study import SELECTOR_FILE, evaluate_models
 from server.learning.template import average_template
 from server.learning.train import EpochReport

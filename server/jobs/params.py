@@ -16,7 +16,7 @@ from pydantic_core import core_schema
 
 from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES
 from server.learning.methods import METHODS
-from server.learning.pipeline import THESIS_ROWS_PER_ARM, GeneratorJob
+from server.learning.specs import THESIS_ROWS_PER_ARM, GeneratorJob
 from server.learning.template import TEMPLATE_METHODS
 from server.learning.train import TrainConfig
 from server.robot.kinematics import ARMS

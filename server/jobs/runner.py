@@ -28,7 +28,7 @@ from sqlalchemy.orm import Session
 
 from server.jobs.kinds import RUNNERS, Workspace
 from server.jobs.params import PARAMS
-from server.trained import serve_new_models
+from server.serving import serve_new_models
 from storage.artifacts import ArtifactStore, open_artifacts
 from storage.db import make_engine, session_factory
 from storage.models import Dataset, Job, Model

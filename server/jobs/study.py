@@ -20,7 +20,8 @@ from server.learning.checkpoint import state_fingerprint
 from server.learning.dataset import ArmData
 from server.learning.evaluate import rate_table
 from server.learning.hand_selector import HandSelector
-from server.learning.pipeline import GeneratorJob, closed_loop, policy_from_meta, train_selector
+from server.learning.pipeline import closed_loop, policy_from_meta, train_selector
+from server.learning.specs import GeneratorJob
 from server.learning.study import method_table, results_by_method, train_and_score
 from server.learning.train import TrainConfig
 from server.robot.kinematics import ARMS

@@ -21,10 +21,10 @@ import numpy as np
 import torch
 from pydantic import ValidationError
 
-from server.fileio import atomic_write
+from server.core.files import atomic_write
 from server.learning.hand_selector import HandSelector
 from server.learning.methods import METHODS, TrajectoryGenerator
-from server.learning.pipeline import GeneratorMeta
+from server.learning.specs import GeneratorMeta
 
 GENERATOR_FORMAT = "teachbench-generator/2"
 SELECTOR_FORMAT = "teachbench-hand-selector/2"

@@ -16,8 +16,8 @@ from server.learning.dataset import ArmData, TaughtStyle, views_of_mark
 from server.learning.policy import ArmPolicy
 from server.robot import workbench as wb
 from server.robot.camera import project
-from server.robot.demonstrator import sample_head_angles, varied_rest
 from server.robot.kinematics import Arm, arm_fk
+from server.sim.demonstrator import sample_head_angles, varied_rest
 
 MAP_SPACING_M = 0.02
 MAP_MARGIN_M = 0.04  # how far past the taught placements the map reaches

@@ -11,7 +11,7 @@ from typing import Literal
 import numpy as np
 from scipy.spatial import Delaunay
 
-from server.formats import DataDir
+from server.core.records import DataDir
 from server.learning.template import TemplateMethod, average_template, motion_span, resample
 from server.learning.transform import AugmentedSet, augment
 from server.robot import workbench as wb

@@ -18,10 +18,10 @@ from server.learning.safety import check_trajectory, timed
 from server.learning.transform import START_SPREAD, transform_to_endpoints
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, project
-from server.robot.demonstrator import sample_head_angles, varied_rest
 from server.robot.kinematics import ARMS, Arm, arm_fk, arm_limits
-from server.robot.sim import Scene
 from server.robot.vision import detect_mark
+from server.sim.demonstrator import sample_head_angles, varied_rest
+from server.sim.scene import Scene
 
 SUCCESS_DISTANCE_M = 0.02  # a grasp is reached when the grasp point ends within 2 cm of the mark
 EXECUTION_RATE_HZ = 50.0

@@ -13,11 +13,11 @@ matplotlib.use("Agg")  # headless: workers and CI have no display
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from server.fileio import atomic_write  # noqa: E402
+from server.core.files import atomic_write  # noqa: E402
 from server.learning.coverage import teach_next  # noqa: E402
 from server.learning.evaluate import GraspTrial, ModelEvaluation, rate_table, trial_dicts  # noqa: E402
 from server.learning.hand_selector import FEATURES, HandSelector, decision_grid  # noqa: E402
-from server.learning.pipeline import GeneratorMeta  # noqa: E402
+from server.learning.specs import GeneratorMeta  # noqa: E402
 from server.robot import workbench as wb  # noqa: E402
 from server.robot.camera import CameraModel, pixel_to_plane, project  # noqa: E402
 from server.robot.kinematics import arm_joint_names  # noqa: E402

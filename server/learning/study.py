@@ -15,17 +15,10 @@ from server.learning.dataset import ArmData
 from server.learning.evaluate import rate_table
 from server.learning.hand_selector import HandSelector
 from server.learning.methods import TrajectoryGenerator
-from server.learning.pipeline import (
-    GeneratorJob,
-    GeneratorMeta,
-    closed_loop,
-    evaluate_model,
-    policy_from_meta,
-    selector_rows,
-    train_arm_generator,
-)
+from server.learning.pipeline import closed_loop, evaluate_model, policy_from_meta, selector_rows, train_arm_generator
 from server.learning.policy import ArmPolicy
 from server.learning.report import EvaluatedModel, Report
+from server.learning.specs import GeneratorJob, GeneratorMeta
 from server.learning.train import TrainConfig
 from server.robot import workbench as wb
 

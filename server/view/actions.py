@@ -11,12 +11,12 @@ import io
 import numpy as np
 from sqlalchemy.orm import Session
 
+from server.core.records import FormatError
 from server.domain import coverage
 from server.domain.demos import motion_samples
 from server.domain.errors import Conflict, get_or_raise
 from server.domain.recordings import save_samples_as_demo
 from server.domain.targets import Sighting, create_target
-from server.formats import FormatError
 from server.jobs.kinds import arm_data_from_db, arm_target_ids
 from server.learning.dataset import observation_features
 from server.learning.evaluate import EXECUTION_RATE_HZ, grasp_once, off_grid_placements
@@ -24,11 +24,11 @@ from server.learning.pipeline import held_out_indices
 from server.learning.safety import speed_limits, timed
 from server.learning.template import motion_span, resample
 from server.robot import workbench as wb
-from server.robot.demonstrator import APPROACH_TOL
 from server.robot.kinematics import ARMS, Arm, arm_fk, arm_joint_names, solve_grasp_ik
-from server.robot.sim import SceneHolder
 from server.robot.vision import detect_mark, encode_png
-from server.trained import NoModel, generator_of, serving_policy, serving_row, serving_selector
+from server.serving import NoModel, generator_of, serving_policy, serving_row, serving_selector
+from server.sim.demonstrator import APPROACH_TOL
+from server.sim.scene import SceneHolder
 from server.view.scene import TORSO, place_cube
 from server.view.view import PALETTE, Shown, TeachView, Track, grasp_path
 from storage.artifacts import ArtifactStore

@@ -1,6 +1,6 @@
 import json
 
-from server.formats import Demo, demo_to_csv, demo_to_json
+from server.core.records import Demo, demo_to_csv, demo_to_json
 from tests.api.factories import demo_body
 
 

@@ -7,8 +7,8 @@ from hypothesis import HealthCheck, given, settings
 from schemathesis import GenerationMode
 from schemathesis.checks import CHECKS as ALL_CHECKS
 
-from server.live import free_port
 from tests.api.conftest import make_client
+from tests.live import free_port
 
 SKIP = {("GET", "/api/jobs/{job_id}/events")}  # a stream that stays open while its job runs
 # Every check schemathesis has but one: "a request the schema allows is accepted" cannot hold for

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from sqlalchemy import text
 
-from server.formats import MAX_SAMPLES, Demo, demo_to_csv
+from server.core.records import MAX_SAMPLES, Demo, demo_to_csv
 from server.robot.kinematics import rest_posture
 from tests.api.conftest import make_client
 from tests.api.factories import demo_body, png_declaring

@@ -30,7 +30,7 @@ def test_predict_serves_the_accepted_generator_per_arm_else_the_newest_not_rejec
 
 def stored_by_a_job(client, kind: str, arm: str | None, job_id: int) -> int:
     """A model row as a job leaves it: stored, and what serves recorded."""
-    from server.trained import serve_new_models
+    from server.serving import serve_new_models
     from storage.models import Model
 
     model_id = add_model(client, kind, arm)

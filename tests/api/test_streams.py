@@ -12,8 +12,8 @@ from pathlib import Path
 import httpx
 import pytest
 
-from server.live import free_port
 from tests.api.factories import demo_body
+from tests.live import free_port
 
 
 def resources(pid: int) -> tuple[int, int]:

@@ -1,5 +1,6 @@
 """A study job through the API: many configurations, progress per configuration, the results table."""
 
+from server.robot.workbench import PLACEMENTS, arm_for_side
 from tests.api.conftest import make_client
 from tests.api.test_jobs import wait_for, wait_running
 
@@ -12,7 +13,11 @@ def test_a_study_job_runs_every_configuration_and_tables_them(tmp_path):
         assert job["status"] == "succeeded", job["log"]
         result = job["result"]
         assert (result["configurations"], result["succeeded"], result["failed"]) == (2, 2, 0)
-        assert result["executor"] == "this worker, one after another"
+        assert result["executor"] == "here, one after another"
+        # Each configuration's own closed loop on its arm's grid placements (one selector for all).
+        left_grid = sum(arm_for_side(y) == "left" for _, y in PLACEMENTS)
+        assert [r["loop_on_grid"][1] for r in result["rows"]] == [left_grid, left_grid]
+        assert all(0 <= r["loop_on_grid"][0] <= left_grid for r in result["rows"])
         assert [(r["kind"], r["arm"], r["fold"], r["seed"]) for r in result["rows"]] == [
             ("gru", "left", 0, 0),
             ("mdc", "left", 0, 0),

@@ -8,10 +8,10 @@ import pytest
 from sqlalchemy import func, select
 
 from server.config import Settings
+from server.core.records import FormatError
 from server.domain.data_dirs import import_data_dir
 from server.domain.errors import Conflict
-from server.example_data import BUNDLED_EXAMPLE_DIR
-from server.formats import FormatError
+from server.sim.example_data import BUNDLED_EXAMPLE_DIR
 from storage.artifacts import open_artifacts
 from storage.db import make_engine, session_factory, upgrade
 from storage.models import Demo, Observation, Target

@@ -1,7 +1,7 @@
 import pytest
 from playwright.sync_api import expect
 
-from server.live import LiveServer, free_port
+from tests.live import LiveServer, free_port
 
 
 @pytest.fixture

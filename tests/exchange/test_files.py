@@ -13,10 +13,10 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import IndexType, Writer
 
+from server.core.records import Demo as DemoFile
+from server.core.records import FormatError
 from server.exchange.files import EXPORT_FORMATS, export_file, read_demo_file
 from server.exchange.mcap_log import CAMERA_TOPIC, JOINT_STATES, OBSERVATION_TOPIC, TARGET_TOPIC
-from server.formats import Demo as DemoFile
-from server.formats import FormatError
 from server.robot.kinematics import ARMS, arm_joint_names, arm_limits, rest_posture
 
 TEXT = st.text(st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=40)

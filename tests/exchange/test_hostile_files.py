@@ -19,9 +19,9 @@ from mcap.data_stream import RecordBuilder
 from mcap.records import Chunk, Footer, Header
 from mcap.writer import MCAP0_MAGIC as MAGIC
 
+from server.core.records import Demo as DemoFile
+from server.core.records import FormatError, ImportBudget
 from server.exchange.files import export_file, read_demo_file
-from server.formats import Demo as DemoFile
-from server.formats import FormatError, ImportBudget
 from server.robot.kinematics import rest_posture
 from tests.exchange.test_lerobot import FIXTURE
 

@@ -7,8 +7,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from server.core.records import FormatError
 from server.exchange.lerobot import DATA_FILE, EPISODES_FILE, Episode, read_lerobot, write_lerobot
-from server.formats import FormatError
 from server.robot.kinematics import arm_limits, rest_posture
 
 FIXTURE = Path(__file__).resolve().parents[1] / "fixtures" / "lerobot_v3_pepper"

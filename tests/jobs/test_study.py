@@ -106,9 +106,9 @@ def test_on_ray_cancel_stops_the_tasks_still_running_or_to_run(tmp_path, ray_ins
 
 
 def test_a_real_configuration_scores_the_same_here_and_on_ray(ray_instance):
-    from server.example_data import BUNDLED_EXAMPLE_DIR
-    from server.formats import load_data_dir
+    from server.core.records import load_data_dir
     from server.learning.dataset import arm_data
+    from server.sim.example_data import BUNDLED_EXAMPLE_DIR
 
     benches = {"left": ArmBench(arm_data(load_data_dir(BUNDLED_EXAMPLE_DIR), "left"))}
     todo = [Configuration("gru", "left", fold, 0) for fold in (0, 1)]  # torch and BLAS both in play

@@ -6,11 +6,11 @@ from functools import cache
 
 import numpy as np
 
-from server.example_data import BUNDLED_EXAMPLE_DIR
-from server.formats import load_data_dir
+from server.core.records import load_data_dir
 from server.learning.dataset import ArmData, arm_data
-from server.learning.pipeline import GeneratorJob, GeneratorMeta, TemplateMeta
+from server.learning.specs import GeneratorJob, GeneratorMeta, TemplateMeta
 from server.learning.train import TrainConfig
+from server.sim.example_data import BUNDLED_EXAMPLE_DIR
 
 
 @cache

@@ -87,7 +87,7 @@ def test_local_templates_come_from_each_grasp_s_own_demos_and_clear_the_bench(sc
     from server.learning.safety import timed
     from server.learning.template import average_template
     from server.learning.transform import transform_to_endpoints
-    from server.robot.demonstrator import BENCH_CLEARANCE_M, varied_rest
+    from server.sim.demonstrator import BENCH_CLEARANCE_M, varied_rest
 
     data = example_arm("left")
     templates = local_templates(data)

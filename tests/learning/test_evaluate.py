@@ -11,9 +11,10 @@ from server.learning.evaluate import (
     off_grid_placements,
     rate_table,
 )
-from server.learning.pipeline import GeneratorJob, train_arm_generator, train_selector
+from server.learning.pipeline import train_arm_generator, train_selector
 from server.learning.policy import ArmPolicy
 from server.learning.report import FIGURES, REPORT_SECTIONS, write_report
+from server.learning.specs import GeneratorJob
 from server.learning.study import SELECTOR_FILE, evaluate_models, load_directory
 from server.learning.template import average_template
 from server.learning.train import TrainConfig

@@ -1,8 +1,8 @@
 import numpy as np
 
-from server.example_data import BUNDLED_EXAMPLE_DIR
-from server.formats import load_data_dir
+from server.core.records import load_data_dir
 from server.learning.hand_selector import ARM_LABEL, decision_grid, fit_hand_selector
+from server.sim.example_data import BUNDLED_EXAMPLE_DIR
 
 
 def example_features():

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from server.learning.template import average_template, motion_span, resample
-from server.robot.demonstrator import DEMO_RATE_HZ, kinesthetic_demo, varied_rest
+from server.sim.demonstrator import DEMO_RATE_HZ, kinesthetic_demo, varied_rest
 from tests.learning.factories import example_arm
 
 

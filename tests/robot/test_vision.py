@@ -4,9 +4,9 @@ import pytest
 
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, project
-from server.robot.demonstrator import sample_head_angles
-from server.robot.sim import AWAY
 from server.robot.vision import decode_image, detect_mark
+from server.sim.demonstrator import sample_head_angles
+from server.sim.scene import AWAY
 
 
 @pytest.mark.parametrize("resolution", [(320, 240), (640, 480)])

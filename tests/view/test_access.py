@@ -7,9 +7,9 @@ import viser
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from server.live import free_port
 from server.view.access import GUESS_WINDOW_S, GUESSES_PER_WINDOW, WriteAccess
 from server.view.view import TeachView
+from tests.live import free_port
 
 
 @pytest.fixture

@@ -2,13 +2,13 @@ import numpy as np
 import pytest
 import viser
 
-from server.live import free_port
 from server.robot.kinematics import arm_limits
 from server.view.actions import demo_shown, save_recording
 from server.view.view import TeachView
 from tests.api.conftest import make_client
 from tests.api.factories import prediction_body
 from tests.api.test_jobs import wait_for
+from tests.live import free_port
 
 
 @pytest.fixture(scope="module")
@@ -175,8 +175,8 @@ def test_without_loop_the_replay_stops_at_its_end_and_play_unticks(trained, step
 
 
 def test_capture_target_needs_the_hand_on_the_mark_and_stores_the_head_the_sliders_show(trained, stepped_view):
+    from server.core.records import FormatError
     from server.domain.errors import Conflict
-    from server.formats import FormatError
     from server.robot import workbench as wb
     from server.view.actions import capture_target, hand_to_cube
 

@@ -6,8 +6,8 @@ import time
 import pytest
 import qi
 
-from server.live import free_port
-from server.robot.virtual_pepper import BODY, POSTURES, serve
+from server.sim.virtual_pepper import BODY, POSTURES, serve
+from tests.live import free_port
 
 STAND_INIT = [float(POSTURES["StandInit"][j]) for j in BODY]
 

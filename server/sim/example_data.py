@@ -7,13 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from server.formats import Demo, ObservationRecord, Target, demo_to_csv, demo_to_json, target_to_json
+from server.core.records import Demo, ObservationRecord, Target, demo_to_csv, demo_to_json, target_to_json
 from server.robot.camera import CameraModel
-from server.robot.demonstrator import DEMO_RATE_HZ, generate_example_data
 from server.robot.vision import encode_png
 from server.robot.workbench import PLACEMENTS
+from server.sim.demonstrator import DEMO_RATE_HZ, generate_example_data
 
-BUNDLED_EXAMPLE_DIR = Path(__file__).resolve().parent.parent / "storage" / "example_data"
+BUNDLED_EXAMPLE_DIR = Path(__file__).resolve().parents[2] / "storage" / "example_data"
 
 
 def write_example_data(

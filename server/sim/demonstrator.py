@@ -23,8 +23,8 @@ from server.robot.kinematics import (
     rest_posture,
     solve_grasp_ik,
 )
-from server.robot.sim import Scene
 from server.robot.vision import detect_mark
+from server.sim.scene import Scene
 
 DEMO_RATE_HZ = 50.0
 BENCH_CLEARANCE_M = 0.01  # every arm link stays this far above the bench along every demo

@@ -30,9 +30,9 @@ import qi
 
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel
-from server.robot.demonstrator import DEMO_RATE_HZ, kinesthetic_demo, solve_grasp_postures
 from server.robot.kinematics import ARMS, arm_chain, arm_joint_names, head_chain, rest_posture
-from server.robot.sim import Scene
+from server.sim.demonstrator import DEMO_RATE_HZ, kinesthetic_demo, solve_grasp_postures
+from server.sim.scene import Scene
 
 BODY = [
     "HeadYaw",

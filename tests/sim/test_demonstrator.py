@@ -3,8 +3,8 @@ import pytest
 
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel
-from server.robot.demonstrator import BENCH_CLEARANCE_M, DEMO_RATE_HZ, kinesthetic_demo, observe, varied_rest
 from server.robot.kinematics import ARMS, arm_limits
+from server.sim.demonstrator import BENCH_CLEARANCE_M, DEMO_RATE_HZ, kinesthetic_demo, observe, varied_rest
 from tests.conftest import side_placements
 
 
@@ -54,8 +54,8 @@ def test_observations_see_the_mark(scene):
 def test_every_bundled_demo_and_grasp_clears_the_bench_by_a_centimetre(scene):
     """The example data as a careful teacher gives it: executed pose by pose in pybullet, no arm
     link comes within 1 cm of the bench, at the grasps (the inner columns too) or on the way."""
-    from server.example_data import BUNDLED_EXAMPLE_DIR
-    from server.formats import load_data_dir
+    from server.core.records import load_data_dir
+    from server.sim.example_data import BUNDLED_EXAMPLE_DIR
 
     data = load_data_dir(BUNDLED_EXAMPLE_DIR)
     for demo in data.demos:

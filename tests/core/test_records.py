@@ -4,7 +4,7 @@ import json
 import numpy as np
 import pytest
 
-from server.formats import (
+from server.core.records import (
     Demo,
     FormatError,
     ObservationRecord,
@@ -91,7 +91,7 @@ def test_target_round_trip_and_validation():
 
 
 def test_the_bundled_example_data_loads():
-    from server.example_data import BUNDLED_EXAMPLE_DIR
+    from server.sim.example_data import BUNDLED_EXAMPLE_DIR
 
     data = load_data_dir(BUNDLED_EXAMPLE_DIR)
     for arm in ("left", "right"):
@@ -105,7 +105,7 @@ def test_the_bundled_example_data_loads():
 def test_a_short_csv_row_is_named_not_reported_as_a_numpy_error():
     import pytest
 
-    from server.formats import FormatError, parse_demo
+    from server.core.records import FormatError, parse_demo
 
     text = b"# teachbench-demo/1\n# arm: left\n# rate_hz: 50\n"
     text += b"LShoulderPitch,LShoulderRoll,LElbowYaw,LElbowRoll,LWristYaw\n1,0.1,-1,-0.5,0\n1,0.1,-1\n"
@@ -116,7 +116,7 @@ def test_a_short_csv_row_is_named_not_reported_as_a_numpy_error():
 def test_every_csv_error_names_the_line_of_the_file_it_is_on():
     import pytest
 
-    from server.formats import FormatError, parse_demo
+    from server.core.records import FormatError, parse_demo
 
     head = "# teachbench-demo/1\n# arm: left\n# rate_hz: 50\n\n"
     head += "LShoulderPitch,LShoulderRoll,LElbowYaw,LElbowRoll,LWristYaw\n"

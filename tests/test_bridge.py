@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from server.bridge import GAP_PERIODS, RATE_HZ, Bridge, BridgeError, connect_robot
-from server.live import LiveServer, free_port
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, project
 from server.robot.kinematics import arm_joint_names, arm_limits, rest_posture
+from tests.live import LiveServer, free_port
 
 CHAIN_NAMES = {arm: arm_joint_names(arm) for arm in ("left", "right")}
 

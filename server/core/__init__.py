@@ -1,0 +1,1 @@
+"""The core every layer shares: the records and their validation, the error type, atomic files."""

@@ -1,0 +1,3 @@
+"""The simulated world: the pybullet scene, the scripted demonstrator, the virtual Pepper and the
+example data made with them. Nothing that plans or learns imports it (pyproject's import contracts).
+"""
