@@ -11,6 +11,7 @@ DATA_DIR ?= data
 # without the server. The tests also start a throwaway PostgreSQL server.
 SYSTEM_PACKAGES := chromium:/usr/bin/chromium
 test: SYSTEM_PACKAGES += postgresql:/usr/lib/postgresql/*/bin/initdb
+lint: SYSTEM_PACKAGES += npm:/usr/bin/npm
 
 .PHONY: run test test-all lint format bench screenshots example-data system-packages
 
@@ -20,6 +21,13 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet -e '.[dev,postgres,cluster]'
 	touch $(STAMP)
+
+# ESLint for the web UI, from npm at the versions webui/package-lock.json pins (lint only: the UI
+# itself has no build step and no dependencies).
+ESLINT := webui/node_modules/.installed
+$(ESLINT): webui/package.json webui/package-lock.json
+	cd webui && npm ci --no-audit --no-fund --loglevel=error
+	touch $@
 
 system-packages:
 	@missing=""; for entry in $(SYSTEM_PACKAGES); do \
@@ -38,10 +46,12 @@ test: system-packages $(STAMP)
 	$(PY) -m pytest -q -n 2 -m "not slow"
 	$(PY) -m pytest -q -m slow || [ $$? -eq 5 ]
 
-lint: $(STAMP)
+lint: system-packages $(STAMP) $(ESLINT)
 	.venv/bin/ruff check .
 	.venv/bin/ruff format --check .
 	.venv/bin/lint-imports
+	.venv/bin/mypy
+	cd webui && npx --no-install eslint js
 
 format: $(STAMP)
 	.venv/bin/ruff check --fix .

@@ -5,9 +5,12 @@ from __future__ import annotations
 import functools
 import inspect
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Annotated, Any, get_origin
+from typing import TYPE_CHECKING, Annotated, Any, get_origin
+
+if TYPE_CHECKING:
+    from server.robot.kinematics import Arm
 
 import typer
 
@@ -60,7 +63,13 @@ def serve(
     from server.app import create_app
     from server.config import Settings
 
-    given = {"data_dir": data_dir, "host": host, "port": port, "example": example or None, "viser_host": view_host}
+    given: dict[str, Any] = {
+        "data_dir": data_dir,
+        "host": host,
+        "port": port,
+        "example": example or None,
+        "viser_host": view_host,
+    }
     settings = Settings(**{k: v for k, v in given.items() if v is not None})
     # Open event streams would hold a graceful shutdown forever; after this many seconds they are cut.
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port, timeout_graceful_shutdown=3)
@@ -81,7 +90,7 @@ def worker(
     from server.config import Settings
     from server.jobs.runner import run_workers
 
-    given = {"database_url": database_url, "data_dir": data_dir}
+    given: dict[str, Any] = {"database_url": database_url, "data_dir": data_dir}
     settings = Settings(**{k: v for k, v in given.items() if v is not None})
     if settings.database_url is None:
         raise typer.BadParameter("give the server's database: --database-url or TEACHBENCH_DATABASE_URL")
@@ -96,7 +105,7 @@ DataDirOption = Annotated[
 ]
 
 
-def _arm_datas(data_dir: Path | None, arms: tuple[str, ...]) -> dict:
+def _arm_datas(data_dir: Path | None, arms: tuple[Arm, ...]) -> dict:
     from server.core.records import FormatError, load_data_dir
     from server.learning.dataset import arm_data
     from server.sim.example_data import BUNDLED_EXAMPLE_DIR
@@ -183,16 +192,16 @@ def _check_folds(params, datas: dict) -> None:
         raise typer.BadParameter(str(error).replace("params.", "--")) from error
 
 
-def _choice(value: str, allowed: tuple[str, ...], name: str) -> str:
+def _choice(value: str, allowed: Iterable[str], name: str) -> str:
     if value not in allowed:
         raise typer.BadParameter(f"{name} must be one of {', '.join(allowed)}, not {value!r}")
     return value
 
 
-def _arms(arm: str) -> tuple[str, ...]:
-    from server.robot.kinematics import ARMS
+def _arms(arm: str) -> tuple[Arm, ...]:
+    from server.robot.kinematics import ARMS, as_arm
 
-    return ARMS if arm == "both" else (arm,)
+    return ARMS if arm == "both" else (as_arm(arm),)
 
 
 @app.command()
@@ -233,8 +242,8 @@ def train(
     svm = params.model == "svm"
     datas = _arm_datas(data_dir, _arms("both" if svm else params.arm))
     if svm:
-        selector, meta = train_selector(list(datas.values()), seed=params.seed)
-        save_hand_selector(out / SELECTOR_FILE, selector, meta)
+        selector, selector_meta = train_selector(list(datas.values()), seed=params.seed)
+        save_hand_selector(out / SELECTOR_FILE, selector, selector_meta)
         typer.echo(
             f"hand selector: {100 * selector.best_accuracy:.1f}% at C={selector.best_c:g}, γ={selector.best_gamma:g}"
         )

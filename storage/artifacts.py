@@ -83,8 +83,13 @@ class DatabaseArtifacts(ArtifactStore):
         with self.sessions() as session:
             names = session.scalars(select(Artifact.path).where(_at_or_under(relative))).all()
             for name in names:
-                if not self.local(name).is_file():
-                    atomic_write(self.local(name), session.scalar(select(Artifact.data).where(Artifact.path == name)))
+                data = (
+                    None
+                    if self.local(name).is_file()
+                    else session.scalar(select(Artifact.data).where(Artifact.path == name))
+                )
+                if data is not None:  # None: on disk already, or removed since the listing
+                    atomic_write(self.local(name), data)
         return local
 
     def publish(self, session: Session, relative: str) -> None:

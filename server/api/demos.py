@@ -52,8 +52,8 @@ SORTABLE = {
     "task": Demo.task,
     "suspicion": Demo.suspicion,
 }
-# The columns above, ascending or (prefix -) descending, as an enum the OpenAPI document lists.
-SortKey = Literal.__getitem__(tuple(k for column in SORTABLE for k in (column, f"-{column}")))  # type: ignore[attr-defined]
+# The columns above, ascending or (prefix -) descending.
+SORT_PATTERN = f"^-?({'|'.join(SORTABLE)})$"
 
 
 @router.post("", response_model=DemoPublic, status_code=201)
@@ -123,7 +123,7 @@ def list_demos(
     task: str | None = Query(None, max_length=64, description="the demos whose task contains this text, any case"),
     source: Literal["sim", "robot", "upload"] | None = None,
     tag: str | None = None,
-    sort: Annotated[SortKey, Query(description="a column; prefix - for descending")] = "id",
+    sort: Annotated[str, Query(pattern=SORT_PATTERN, description="a column; prefix - for descending")] = "id",
     offset: int = Query(0, ge=0, le=10**9),
     limit: int = Query(50, ge=1, le=500),
 ) -> DemosPublic:

@@ -67,7 +67,11 @@ class JobWatcher:
             last = None
             while True:
                 async with self.changed:
-                    await self.changed.wait_for(lambda seen=last: self.closing or self._state(job_id) != seen)
+
+                    def moved(seen: object = last) -> bool:
+                        return self.closing or self._state(job_id) != seen
+
+                    await self.changed.wait_for(moved)
                     if self.closing:
                         return
                     status, last = self.states[job_id]

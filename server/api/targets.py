@@ -130,7 +130,7 @@ def add_observation(
     else:
         data = read_upload(image, settings, "image")
         found = mark_in_image(data)
-        sighting = Sighting(found.cx, found.cy, head_pitch, head_yaw, image=data, detected=True)
+        sighting = Sighting(*found.centre(), head_pitch, head_yaw, image=data, detected=True)
     observation = targets.add_sighting(session, artifacts, target_id, sighting)
     return observations_public(observation.target.observations)[-1]  # with how it agrees with the others
 

@@ -34,7 +34,7 @@ def import_data_dir(
     FormatError names the first bad file, Conflict a motion or target posture already stored (unless
     ``allow_duplicates``); either way nothing is stored."""
     data = load_data_dir(root)
-    demos = []
+    demos: list[Demo] = []
     for demo in data.demos:
         row = Demo(arm=demo.arm, rate_hz=demo.rate_hz, task=demo.task, source=source, notes=demo.notes, meta=demo.meta)
         row.array = demo.samples
@@ -45,10 +45,10 @@ def import_data_dir(
         _refuse_duplicate_targets(session, data.targets)
     written: list[str] = []
     try:
-        targets = []
+        targets: list[TargetRow] = []
         for target, target_images in zip(data.targets, images, strict=True):
-            row = TargetRow(arm=target.arm, notes=target.notes, meta=target.meta)
-            row.array = target.joints
+            target_row = TargetRow(arm=target.arm, notes=target.notes, meta=target.meta)
+            target_row.array = target.joints
             for record, image in zip(target.observations, target_images, strict=True):
                 observation = Observation(
                     cx=record.cx,
@@ -61,9 +61,9 @@ def import_data_dir(
                     observation.image = f"images/import-{uuid.uuid4().hex}{image.suffix.lower()}"
                     observation.image_sha256 = artifacts.write(observation.image, image.read_bytes())
                     written.append(observation.image)
-                row.observations.append(observation)
-            targets.append(row)
-        session.add_all(demos + targets)
+                target_row.observations.append(observation)
+            targets.append(target_row)
+        session.add_all([*demos, *targets])
         session.commit()
     except BaseException:
         session.rollback()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import contextlib
 from datetime import UTC, datetime
-from typing import Literal
+from typing import Any, Literal
 
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
@@ -47,7 +47,7 @@ def decide(session: Session, model_id: int, decision: Decision | None, note: str
 def serving_now(session: Session) -> list[dict]:
     """For each role (each arm's generator, the hand selector): the model predict serves, since
     when and why (model fields None when nothing is trained for it)."""
-    out = []
+    out: list[dict[str, Any]] = []
     for arm in (*ARMS, None):
         try:
             model = serving_row(session, arm)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
 from sqlalchemy import select
@@ -105,7 +106,7 @@ def export_demos(
         labels["segments"] = demo.used_segments  # the samples go out trimmed: their segments with them
         if target is not None:
             labels["target"] = target_label(target, target.observations, artifacts if format == "mcap" else None)
-        file = DemoFile(demo.arm, demo.rate_hz, demo.used, demo.task, demo.source, demo.notes, demo.meta)  # type: ignore[arg-type]
+        file = DemoFile(demo.arm, demo.rate_hz, demo.used, demo.task, demo.source, demo.notes, demo.meta)
         labelled.append((file, labels))
     try:
         return export_file(format, labelled)
@@ -118,7 +119,13 @@ def target_label(target: Target, observations: list[Observation], artifacts: Art
     sighting's stored image too (``png``: bytes)."""
     sightings = []
     for o in observations:
-        sighting = {"cx": o.cx, "cy": o.cy, "head_pitch": o.head_pitch, "head_yaw": o.head_yaw, "detected": o.detected}
+        sighting: dict[str, Any] = {
+            "cx": o.cx,
+            "cy": o.cy,
+            "head_pitch": o.head_pitch,
+            "head_yaw": o.head_yaw,
+            "detected": o.detected,
+        }
         image = artifacts.path(o.image) if artifacts is not None and o.image else None
         if image is not None and image.is_file():
             sighting["png"] = image.read_bytes()
@@ -174,7 +181,7 @@ def bulk_update(
         )
     for demo in demos.values():
         kept = [t for t in demo.tags if t not in remove_tags]
-        changes = {"tags": kept + [t for t in dict.fromkeys(add_tags) if t not in kept]}
+        changes: dict[str, Any] = {"tags": kept + [t for t in dict.fromkeys(add_tags) if t not in kept]}
         if status is not None:
             changes["status"] = status
         apply_labels(session, demo, changes, by)

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 from sqlalchemy.orm import Session
 
 from storage.models import MAX_ID
+
+T = TypeVar("T")
 
 
 class NotFound(LookupError):
@@ -32,9 +36,9 @@ class Stale(RuntimeError):
     code = "stale"
 
 
-def get_or_raise(session: Session, table: type, item_id: int):
+def get_or_raise(session: Session, table: type[T], item_id: int) -> T:
     """The row of ``table`` with ``item_id``, or NotFound naming both."""
     row = session.get(table, item_id) if 0 < item_id <= MAX_ID else None  # beyond the database's integers
     if row is None:
-        raise NotFound(f"no {table.__tablename__} with id {item_id}")
+        raise NotFound(f"no {getattr(table, '__tablename__', table.__name__)} with id {item_id}")
     return row

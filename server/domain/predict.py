@@ -19,7 +19,7 @@ from server.domain.errors import Conflict
 from server.learning.pipeline import policy_from_meta
 from server.learning.safety import check_trajectory
 from server.robot.camera import CameraModel
-from server.robot.kinematics import ARMS, Arm, rest_posture
+from server.robot.kinematics import ARMS, Arm, as_arm, rest_posture
 from server.serving import generator_of, serving_policy, serving_selector
 from storage.artifacts import ArtifactStore
 from storage.models import Model, Target
@@ -65,7 +65,7 @@ def generated_trajectories(session: Session, artifacts: ArtifactStore, model: Mo
     generator, meta = generator_of(model, artifacts)
     policy = policy_from_meta(generator, meta)
     rows = np.array([[o.cx, o.cy, o.head_pitch, o.head_yaw] for _, o in sightings])
-    starts = np.tile(rest_posture(model.arm), (len(rows), 1))
+    starts = np.tile(rest_posture(as_arm(model.arm)), (len(rows), 1))
     out = []
     for (target, seen), planned in zip(sightings, policy.plan(rows, starts, CameraModel()), strict=True):
         safe, report = check_trajectory(model.arm, planned, policy.duration_s)  # type: ignore[arg-type]

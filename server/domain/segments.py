@@ -27,10 +27,11 @@ def propose(session: Session, demo_ids: list[int] | None) -> dict:
     if demo_ids is None:
         targets = [d for d in session.scalars(select(Demo).order_by(Demo.id)) if not d.segments][:MAX_PROPOSALS]
     else:
-        targets = [session.get(Demo, i) for i in dict.fromkeys(demo_ids)]
-        missing = [i for i, d in zip(dict.fromkeys(demo_ids), targets, strict=True) if d is None]
+        found = {i: session.get(Demo, i) for i in dict.fromkeys(demo_ids)}
+        missing = [i for i, d in found.items() if d is None]
         if missing:
             raise NotFound(f"no demo with id {missing[0]}")
+        targets = [d for d in found.values() if d is not None]
     for demo in targets:
         apply_labels(session, demo, {"proposed_segments": segmenter.propose(demo.array, demo.rate_hz)}, PROPOSER)
     session.commit()

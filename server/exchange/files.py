@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import tempfile
 import zipfile
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path, PurePosixPath
 
@@ -30,7 +31,11 @@ from server.exchange.robomimic import read_robomimic, write_robomimic
 
 # format → the exported file's suffix
 EXPORT_FORMATS = {"lerobot": "zip", "robomimic": "hdf5", "mcap": "mcap", "csv": "zip", "json": "zip", "npz": "zip"}
-PER_DEMO_WRITERS = {"csv": demo_to_csv, "json": demo_to_json, "npz": demo_to_npz}
+PER_DEMO_WRITERS: dict[str, Callable[[DemoFile], str | bytes]] = {
+    "csv": demo_to_csv,
+    "json": demo_to_json,
+    "npz": demo_to_npz,
+}
 LABELS_KEY = "labels"  # where a teachbench CSV/JSON/NPZ file keeps status, tags and segments: in its meta
 MAX_MEMBERS = 10_000
 HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"

@@ -37,7 +37,7 @@ from server.core.records import (
     validate_samples,
 )
 from server.core.records import Demo as DemoFile
-from server.robot.kinematics import ARMS, arm_joint_names
+from server.robot.kinematics import ARMS, arm_joint_names, as_arm
 
 JOINT_STATES = "/joint_states"
 TARGET_TOPIC = "/teachbench/target"
@@ -124,7 +124,7 @@ def write_mcap(demos: list[LabelledDemo]) -> bytes:
         (OBSERVATION_TOPIC, OBSERVATION_SCHEMA),
         (CAMERA_TOPIC, IMAGE_SCHEMA),
     ):
-        schema_id = writer.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+        schema_id = writer.register_schema(str(schema["title"]), "jsonschema", json.dumps(schema).encode())
         channels[topic] = writer.register_channel(topic, "json", schema_id)
     sequence = 0
 
@@ -172,7 +172,7 @@ def write_mcap(demos: list[LabelledDemo]) -> bytes:
 
 def _positions(messages: list[tuple[int, dict]], arm: str, where: str) -> list[list[Any]]:
     """The arm's five joints, by name, from JointState messages."""
-    names = arm_joint_names(arm)
+    names = arm_joint_names(as_arm(arm))
     rows = []
     for i, (_, message) in enumerate(messages):
         try:

@@ -9,7 +9,8 @@ from __future__ import annotations
 import io
 import json
 import shutil
-from typing import Protocol
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import numpy as np
 from sqlalchemy import func, select
@@ -217,9 +218,9 @@ def _train_models(
     made: list[Model] = []
     lo, hi = span
     if params.model == "svm":
-        selector, meta = train_selector([arm_data_from_db(session, arm) for arm in ARMS], seed=params.seed)
+        selector, selector_meta = train_selector([arm_data_from_db(session, arm) for arm in ARMS], seed=params.seed)
         relative = f"{work.relative}/{SELECTOR_FILE}"
-        sha = save_hand_selector(work.artifacts.path(relative), selector, meta)
+        sha = save_hand_selector(work.artifacts.path(relative), selector, selector_meta)
         made.append(
             Model(
                 kind="svm",
@@ -371,7 +372,8 @@ def run_study_job(session: Session, work: Workspace, params: StudyParams, report
     return {**result, "report": work.relative}
 
 
-RUNNERS = {
+Runner = Callable[[Session, Workspace, Any, Report], dict]
+RUNNERS: dict[str, Runner] = {
     "augment": run_augment,
     "train": run_train,
     "evaluate": run_evaluate,

@@ -21,6 +21,7 @@ import threading
 import time
 import traceback
 from datetime import UTC, datetime
+from multiprocessing.process import BaseProcess
 from pathlib import Path
 
 from sqlalchemy import select, update
@@ -102,7 +103,7 @@ def claim_next(session: Session) -> Job | None:
         )
     )
     session.commit()
-    return session.get(Job, queued) if claimed.rowcount else None
+    return session.get(Job, queued) if claimed.rowcount else None  # type: ignore[attr-defined]  # an UPDATE's CursorResult
 
 
 class JobReporter:
@@ -160,7 +161,7 @@ def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
                 for row_id in result.get(key, []):
                     work_session.get(table, row_id).job_id = job.id
             made = [work_session.get(Model, i) for i in result.get("model_ids", [])]
-            serve_new_models(work_session, made, job.id)  # type: ignore[arg-type]
+            serve_new_models(work_session, made, job.id)
             artifacts.publish(work_session, relative)  # the files become artefacts with the rows
             work_session.commit()
             status, message = "succeeded", "done"
@@ -219,7 +220,7 @@ class JobRunner:
 
     def __init__(self, db_url: str, artifacts_dir: str, store: str, workers: int) -> None:
         self.db_url, self.artifacts_dir, self.store, self.workers = db_url, artifacts_dir, store, workers
-        self.processes: list[multiprocessing.Process] = []
+        self.processes: list[BaseProcess] = []
 
     def start(self) -> None:
         context = multiprocessing.get_context("spawn")  # no forked copies of the server's threads

@@ -21,6 +21,7 @@ from server.learning.dataset import ArmData
 from server.learning.evaluate import rate_table
 from server.learning.hand_selector import HandSelector
 from server.learning.pipeline import closed_loop, policy_from_meta, train_selector
+from server.learning.policy import ArmPolicy
 from server.learning.specs import GeneratorJob
 from server.learning.study import method_table, results_by_method, train_and_score
 from server.learning.train import TrainConfig
@@ -80,7 +81,7 @@ def score_configuration(bench: ArmBench, job: GeneratorJob, config: TrainConfig,
             scores["state_sha256"] = state_fingerprint(generator)
             if bench.selector is not None:
                 arm = bench.data.arm
-                policies = {arm: policy_from_meta(generator, meta)}
+                policies: dict[str, ArmPolicy] = {arm: policy_from_meta(generator, meta)}
                 rates = rate_table(closed_loop(bench.selector, policies, bench.data.camera, bench.off_grid, job.seed))
                 for where in ("on_grid", "off_grid"):
                     scores[f"loop_{where}"] = [rates[where][arm]["successes"], rates[where][arm]["trials"]]

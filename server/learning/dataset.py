@@ -9,6 +9,7 @@ from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
+import numpy.typing as npt
 from scipy.spatial import Delaunay
 
 from server.core.records import DataDir
@@ -92,25 +93,26 @@ def _as_stored(angles: np.ndarray) -> np.ndarray:
 def arm_data_from_records(
     arm: Arm,
     demos: list[tuple[np.ndarray, float]],
-    targets: list[tuple[np.ndarray, np.ndarray]],
+    targets: list[tuple[np.ndarray, npt.ArrayLike]],
     camera: CameraModel | None = None,
 ) -> ArmData:
     """ArmData from demos ``[(samples (T,5), rate_hz)]`` and targets ``[(J_T (5,), observations (M,4))]``.
 
     Targets without observations are skipped; ValueError says what is missing.
     """
-    targets = [(joints, obs) for joints, obs in targets if len(obs)]
+    sighted = [(joints, np.asarray(obs, float).reshape(-1, 4)) for joints, obs in targets]
+    sighted = [(joints, obs) for joints, obs in sighted if len(obs)]
     if not demos:
         raise ValueError(f"no {arm}-arm demonstrations")
-    if not targets:
+    if not sighted:
         raise ValueError(f"no {arm}-arm targets with observations")
     return ArmData(
         arm=arm,
         rates_hz=tuple(float(rate) for _, rate in demos),
         demos=[_as_stored(samples) for samples, _ in demos],
-        targets=np.stack([_as_stored(joints) for joints, _ in targets]),
-        observations=np.concatenate([np.asarray(obs, float) for _, obs in targets]),
-        observation_target=np.concatenate([np.full(len(obs), i) for i, (_, obs) in enumerate(targets)]),
+        targets=np.stack([_as_stored(joints) for joints, _ in sighted]),
+        observations=np.concatenate([np.asarray(obs, float) for _, obs in sighted]),
+        observation_target=np.concatenate([np.full(len(obs), i) for i, (_, obs) in enumerate(sighted)]),
         camera=camera or CameraModel(),
     )
 

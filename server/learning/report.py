@@ -15,12 +15,12 @@ import numpy as np  # noqa: E402
 
 from server.core.files import atomic_write  # noqa: E402
 from server.learning.coverage import teach_next  # noqa: E402
-from server.learning.evaluate import GraspTrial, ModelEvaluation, rate_table, trial_dicts  # noqa: E402
+from server.learning.evaluate import BenchErrors, GraspTrial, ModelEvaluation, rate_table, trial_dicts  # noqa: E402
 from server.learning.hand_selector import FEATURES, HandSelector, decision_grid  # noqa: E402
 from server.learning.specs import GeneratorMeta  # noqa: E402
 from server.robot import workbench as wb  # noqa: E402
 from server.robot.camera import CameraModel, pixel_to_plane, project  # noqa: E402
-from server.robot.kinematics import arm_joint_names  # noqa: E402
+from server.robot.kinematics import arm_joint_names, as_arm  # noqa: E402
 
 REPORT_SECTIONS = ("models", "comparisons", "hand_selector", "closed_loop")
 FIGURES = (
@@ -94,7 +94,7 @@ def comparisons(models: list[EvaluatedModel]) -> dict:
             "bench_between_median_mm": float(np.median(m.evaluation.bench.between_mm)),
             "bench_between_p90_mm": float(np.percentile(m.evaluation.bench.between_mm, 90)),
         }
-        if m.evaluation.refined_bench is not None:
+        if m.evaluation.refined_bench is not None and m.evaluation.refined_errors_mm is not None:
             out[m.arm][f"{m.label} refined"] = {
                 "median_mm": float(np.median(m.evaluation.refined_errors_mm)),
                 "bench_between_median_mm": float(np.median(m.evaluation.refined_bench.between_mm)),
@@ -188,7 +188,7 @@ def _figure_generated_trajectories(report: Report):
         for j, ax in enumerate(row):
             ax.plot(steps, m.evaluation.example[:, :, j].T, color="tab:blue", alpha=0.5, lw=0.8)
             ax.axhline(m.evaluation.example_taught[j], color="tab:red", ls="--", lw=1)
-            ax.set_title(arm_joint_names(m.arm)[j], fontsize=8)
+            ax.set_title(arm_joint_names(as_arm(m.arm))[j], fontsize=8)
             ax.set(xlabel="step", ylabel="rad" if j == 0 else None)
     fig.suptitle("20 trajectories from perturbed starts converging on the taught J_T (red)")
     return fig
@@ -201,7 +201,7 @@ def _figure_bench_error_map(report: Report):
     firsts = list({m.arm: m for m in reversed(report.models)}.values())
     if not firsts:
         return None
-    panels = [(m, None) for m in firsts]
+    panels: list[tuple[EvaluatedModel, BenchErrors | None]] = [(m, None) for m in firsts]
     panels += [(m, m.evaluation.refined_bench) for m in firsts if m.evaluation.refined_bench]
     # Laid out by matplotlib, titles on two lines: side by side, one-line titles ran into each other.
     fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.9), squeeze=False, layout="constrained")
@@ -219,7 +219,7 @@ def _figure_bench_error_map(report: Report):
             xy, mm = refined.between_xy, refined.between_mm
             title = f"{m.arm} arm, refined\nmedian {np.median(mm):.1f} mm"
             points = ax.scatter(xy[:, 1], xy[:, 0], c=mm, cmap="viridis_r", vmin=0, vmax=20, s=30)
-            grid = wb.PLACEMENTS[wb.on_arm_side(wb.PLACEMENTS, m.arm)]
+            grid = wb.PLACEMENTS[wb.on_arm_side(wb.PLACEMENTS, as_arm(m.arm))]
             ax.scatter(grid[:, 1], grid[:, 0], marker="s", facecolors="none", edgecolors="tab:red", s=60, label="grid")
         ax.set(xlabel="y (m)", ylabel="x (m)")
         ax.set_title(title, fontsize=9)

@@ -14,7 +14,7 @@ from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
-from sklearn.pipeline import make_pipeline
+from sklearn.pipeline import Pipeline, make_pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
 
@@ -72,7 +72,7 @@ def segment_order(demos: list[SegmentedDemo]) -> list[str]:
 
 @dataclass
 class Segmenter:
-    classifier: object  # scikit-learn pipeline: scaler + RBF SVC
+    classifier: Pipeline  # scaler + RBF SVC
     order: list[str]  # the segments in the order a demo goes through them
 
     def propose(self, samples: np.ndarray, rate_hz: float) -> list[dict]:

@@ -10,8 +10,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from server.robot.kinematics import chain_fk, head_chain
+
+Angles = float | npt.ArrayLike  # radians: one angle, or one per row
 
 RESOLUTIONS = {"320x240": (320, 240), "640x480": (640, 480)}
 VERTICAL_FOV_DEG = 43.7  # spec sheet; with square pixels at 4:3 the horizontal FOV is 56.25°
@@ -33,7 +36,7 @@ class CameraModel:
         return float(np.degrees(2 * np.arctan((self.width / 2) / self.focal_px)))
 
 
-def camera_pose(head_pitch: np.ndarray, head_yaw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def camera_pose(head_pitch: Angles, head_yaw: Angles) -> tuple[np.ndarray, np.ndarray]:
     """Optical-frame origin ``(N,3)`` and rotation ``(N,3,3)`` in the torso frame.
 
     head_pitch, head_yaw: ``(N,)`` or scalars, radians. The optical frame has z forward along the
@@ -44,7 +47,7 @@ def camera_pose(head_pitch: np.ndarray, head_yaw: np.ndarray) -> tuple[np.ndarra
 
 
 def project(
-    model: CameraModel, points: np.ndarray, head_pitch: np.ndarray, head_yaw: np.ndarray
+    model: CameraModel, points: np.ndarray, head_pitch: Angles, head_yaw: Angles
 ) -> tuple[np.ndarray, np.ndarray]:
     """Torso-frame points ``(N,3)`` → normalised image coordinates ``(N,2)`` and depth ``(N,)``.
 
@@ -61,7 +64,7 @@ def project(
 
 
 def pixel_to_plane(
-    model: CameraModel, uv: np.ndarray, head_pitch: np.ndarray, head_yaw: np.ndarray, plane_z: float
+    model: CameraModel, uv: np.ndarray, head_pitch: Angles, head_yaw: Angles, plane_z: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Normalised image coordinates ``(N,2)`` → torso-frame points ``(N,3)`` on the plane z = plane_z.
 

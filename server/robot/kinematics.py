@@ -93,6 +93,24 @@ class Chain:
         return np.array([j.upper for j in self.revolute])
 
 
+def _required(el: ET.Element, child: str, attribute: str) -> str:
+    """``el``'s ``<child attribute=…>`` value; ValueError naming the joint and what it lacks."""
+    found = el.find(child)
+    value = None if found is None else found.get(attribute)
+    if value is None:
+        raise ValueError(f"URDF joint {el.get('name')!r}: no <{child} {attribute}=…>")
+    return value
+
+
+def as_arm(name: str) -> Arm:
+    """``name`` as an Arm; ValueError for anything but left or right."""
+    if name == "left":
+        return "left"
+    if name == "right":
+        return "right"
+    raise ValueError(f"no arm named {name!r}: left or right")
+
+
 def _parse_joint(el: ET.Element) -> tuple[str, str, ChainJoint]:
     origin = el.find("origin")
     xyz = np.array([float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()])
@@ -100,15 +118,14 @@ def _parse_joint(el: ET.Element) -> tuple[str, str, ChainJoint]:
     axis_index = None
     lower = upper = velocity = 0.0
     if el.get("type") == "revolute":
-        axis = np.array([float(v) for v in el.find("axis").get("xyz").split()])
+        axis = np.array([float(v) for v in _required(el, "axis", "xyz").split()])
         (nonzero,) = np.nonzero(axis)
         if len(nonzero) != 1 or axis[nonzero[0]] != 1.0:
             raise ValueError(f"joint {el.get('name')}: only unit x/y/z axes are supported, got {axis}")
         axis_index = int(nonzero[0])
-        limit = el.find("limit")
-        lower, upper, velocity = (float(limit.get(k)) for k in ("lower", "upper", "velocity"))
-    joint = ChainJoint(el.get("name"), xyz, rpy_to_matrix(rpy), axis_index, lower, upper, velocity)
-    return el.find("parent").get("link"), el.find("child").get("link"), joint
+        lower, upper, velocity = (float(_required(el, "limit", k)) for k in ("lower", "upper", "velocity"))
+    joint = ChainJoint(el.get("name", ""), xyz, rpy_to_matrix(rpy), axis_index, lower, upper, velocity)
+    return _required(el, "parent", "link"), _required(el, "child", "link"), joint
 
 
 @cache

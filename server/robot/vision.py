@@ -22,6 +22,12 @@ class MarkDetection:
     area_px: int
     reason: str
 
+    def centre(self) -> tuple[float, float]:
+        """(cx, cy) of a found mark; ValueError, with the reason, when none was found."""
+        if self.cx is None or self.cy is None:
+            raise ValueError(f"no mark: {self.reason}")
+        return self.cx, self.cy
+
 
 def red_mask(image_rgb: np.ndarray) -> np.ndarray:
     """Binary mask ``(H,W)`` uint8 of red pixels in an RGB image ``(H,W,3)`` uint8."""

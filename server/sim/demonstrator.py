@@ -106,12 +106,12 @@ def observe(
 ) -> list[Observation]:
     """``count`` observations of the cube at ``cube_xy`` from random head orientations."""
     scene.place_cube(cube_xy)
-    observations = []
+    observations: list[Observation] = []
     while len(observations) < count:
         pitch, yaw = sample_head_angles(rng, cube_xy, model)
         image = scene.render_camera(pitch, yaw, model)
         found = detect_mark(image)
-        if found.found:
+        if found.cx is not None and found.cy is not None:
             observations.append(Observation(found.cx, found.cy, pitch, yaw, image))
     return observations
 

@@ -10,6 +10,7 @@ import threading
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 import pybullet as pb
 
 from server.robot import workbench as wb
@@ -136,8 +137,8 @@ class Scene:
         """Put the cube on one of the 24 marked placements (index into ``workbench.PLACEMENTS``)."""
         self.place_cube(wb.PLACEMENTS[placement])
 
-    def set_joints(self, names: list[str], values: np.ndarray) -> None:
-        for name, value in zip(names, values, strict=True):
+    def set_joints(self, names: list[str], values: npt.ArrayLike) -> None:
+        for name, value in zip(names, np.asarray(values, float), strict=True):
             pb.resetJointState(self.robot, self.joint_index[name], float(value), **self._pb)
 
     def set_arm(self, arm: Arm, q: np.ndarray) -> None:

@@ -102,7 +102,8 @@ class WriteAccess:
         reason = self.handshake_refusal(request.headers) if request is not None else "no handshake"
         if reason is not None:
             self.refused.add(client.client_id)
-            await connection.close(1008, reason[:120])
+            if connection is not None:
+                await connection.close(1008, reason[:120])
 
     def _forget(self, client) -> None:
         self.allowed.discard(client.client_id)
@@ -118,7 +119,7 @@ class WriteAccess:
         @gui_unlock.on_click
         def _(_) -> None:
             problem = self.unlock(client.client_id, gui_token.value)
-            gui_token.value = ""
+            gui_token.value = ""  # type: ignore[misc]  # viser: setter apart from getter
             if problem is None:
                 client.add_notification("Unlocked", "this tab may move the robot and save", auto_close_seconds=4)
             else:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 
 import numpy as np
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.core.records import FormatError
@@ -21,10 +22,11 @@ from server.jobs.kinds import arm_data_from_db, arm_target_ids
 from server.learning.dataset import observation_features
 from server.learning.evaluate import EXECUTION_RATE_HZ, grasp_once, off_grid_placements
 from server.learning.pipeline import held_out_indices
+from server.learning.policy import ArmPolicy
 from server.learning.safety import speed_limits, timed
 from server.learning.template import motion_span, resample
 from server.robot import workbench as wb
-from server.robot.kinematics import ARMS, Arm, arm_fk, arm_joint_names, solve_grasp_ik
+from server.robot.kinematics import ARMS, Arm, arm_fk, arm_joint_names, as_arm, solve_grasp_ik
 from server.robot.vision import detect_mark, encode_png
 from server.serving import NoModel, generator_of, serving_policy, serving_row, serving_selector
 from server.sim.demonstrator import APPROACH_TOL
@@ -90,7 +92,7 @@ def capture_target(
     found = detect_mark(image)
     if not found.found:
         raise FormatError(f"the mouth camera does not see the mark: {found.reason}; turn the head towards the cube")
-    sighting = Sighting(found.cx, found.cy, pitch, yaw, image=encode_png(image), detected=True)
+    sighting = Sighting(*found.centre(), pitch, yaw, image=encode_png(image), detected=True)
     target = create_target(
         session,
         artifacts,
@@ -123,7 +125,7 @@ def grasp(view: TeachView, session: Session, artifacts: ArtifactStore, holder: S
     """The closed loop on the cube where the view has it; the executed motion is then replayed."""
     selector, selector_row = serving_selector(session, artifacts)
     served = {arm: serving_policy(session, artifacts, arm) for arm in ARMS}
-    policies = {arm: policy for arm, (policy, _) in served.items()}
+    policies: dict[str, ArmPolicy] = {arm: policy for arm, (policy, _) in served.items()}
     models = ", ".join(
         [f"SVM #{selector_row.id}"]
         + [
@@ -141,9 +143,9 @@ def grasp(view: TeachView, session: Session, artifacts: ArtifactStore, holder: S
             Shown(
                 f"grasp: {verdict}, {trial.distance_mm:.1f} mm from the mark",
                 EXECUTION_RATE_HZ,
-                [Track(trial.chosen_arm, motion, "grasp")],
+                [Track(as_arm(trial.chosen_arm), motion, "grasp")],
             )
-        )  # type: ignore[arg-type]
+        )
         view.set_playing(True)
     return {**{k: v for k, v in trial.__dict__.items() if k != "waypoints"}, "models": models}
 
@@ -151,8 +153,10 @@ def grasp(view: TeachView, session: Session, artifacts: ArtifactStore, holder: S
 def demo_shown(session: Session, demo_id: int) -> Shown:
     demo = get_or_raise(session, Demo, demo_id)
     return Shown(
-        f"demo {demo.id} ({demo.arm}, {demo.status})", demo.rate_hz, [Track(demo.arm, demo.array, f"demo {demo.id}")]
-    )  # type: ignore[arg-type]
+        f"demo {demo.id} ({demo.arm}, {demo.status})",
+        demo.rate_hz,
+        [Track(as_arm(demo.arm), demo.array, f"demo {demo.id}")],
+    )
 
 
 def template_shown(session: Session, template_id: int) -> Shown:
@@ -265,7 +269,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
         if gui_record.value == recording_now:  # the control was put back: nothing to do
             return
         if access.denies(event):
-            gui_record.value = recording_now
+            gui_record.value = recording_now  # type: ignore[misc]  # viser: setter apart from getter
             return
         with view.lock:
             if gui_record.value:
@@ -438,13 +442,13 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
 def item_labels(session: Session, kind: str, limit: int = 200) -> list[str]:
     """Dropdown labels "#id …" for the newest demos, templates or generator models."""
     if kind == "demo":
-        rows = session.query(Demo).order_by(Demo.id.desc()).limit(limit)
-        return [f"#{d.id} {d.arm} {d.status} {d.source}" for d in rows]
+        demos = session.scalars(select(Demo).order_by(Demo.id.desc()).limit(limit))
+        return [f"#{d.id} {d.arm} {d.status} {d.source}" for d in demos]
     if kind == "template":
-        rows = session.query(Template).order_by(Template.id.desc()).limit(limit)
-        return [f"#{t.id} {t.arm} {t.method}" for t in rows]
-    rows = session.query(Model).filter(Model.arm.is_not(None)).order_by(Model.id.desc()).limit(limit)
-    return [f"#{m.id} {m.kind} {m.arm}" for m in rows]
+        templates = session.scalars(select(Template).order_by(Template.id.desc()).limit(limit))
+        return [f"#{t.id} {t.arm} {t.method}" for t in templates]
+    models = session.scalars(select(Model).where(Model.arm.is_not(None)).order_by(Model.id.desc()).limit(limit))
+    return [f"#{m.id} {m.kind} {m.arm}" for m in models]
 
 
 def move_cube(view: TeachView, x: float, y: float) -> dict:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from dataclasses import dataclass, field
@@ -105,7 +106,7 @@ class TeachView:
         self.recording: list[np.ndarray] | None = None
         # Where dragging the hand asks each arm to go; the clock moves it there at a safe speed, so
         # a gizmo that updates a few times a second still records a smooth 50 Hz motion.
-        self.arm_goal: dict[str, np.ndarray] = {}
+        self.arm_goal: dict[Arm, np.ndarray] = {}
         self.record_arm: Arm = "left"
         self._last_step: float | None = None
         self._next_record = 0.0
@@ -158,7 +159,7 @@ class TeachView:
             place_camera_frustum(self.server, *self.head, self.camera)
             for name, value in self.posture.items():
                 if name in self.gui_joints:
-                    self.gui_joints[name].value = round(float(value), SLIDER_DECIMALS)
+                    self.gui_joints[name].value = round(float(value), SLIDER_DECIMALS)  # type: ignore[misc]  # viser: setter apart from getter
 
     # --- replay --------------------------------------------------------------------------------
 
@@ -202,7 +203,8 @@ class TeachView:
                 speed=self.playback.speed,
                 loop=self.gui_loop.value,
             )
-            self.gui_play.value = False  # a new replay starts paused, and the panel says so
+            # A new replay starts paused, and the panel says so.
+            self.gui_play.value = False  # type: ignore[misc]  # viser: setter apart from getter
             self.gui_time.max = max(self.playback.duration_s, 0.01)
             self.gui_title.content = f"**Showing:** {shown.title}"
             self._show_sample(0)
@@ -212,7 +214,7 @@ class TeachView:
         """Play or pause the replay; the panel's Play box is the one truth of which it is."""
         with self.lock:
             self.playback.playing = playing and self.shown is not None
-            self.gui_play.value = self.playback.playing
+            self.gui_play.value = self.playback.playing  # type: ignore[misc]  # viser: setter apart from getter
 
     def _show_sample(self, index: int) -> None:
         if self.shown is None:
@@ -231,7 +233,7 @@ class TeachView:
             self._last_step = now
             if self.shown is not None and self.playback.playing:
                 self._show_sample(self.playback.advance(dt))
-                self.gui_time.value = self.playback.time_s
+                self.gui_time.value = self.playback.time_s  # type: ignore[misc]  # viser: setter apart from getter
                 if not self.playback.playing:  # the end, without Loop: untick Play
                     self.gui_play.value = False
             if self.recording is None:
@@ -380,12 +382,12 @@ class TeachView:
                 for name, lo, hi in zip(arm_joint_names(arm), lower, upper, strict=True):
                     self.gui_joints[name] = gui.add_slider(name, float(lo), float(hi), step, float(self.posture[name]))
         for name, handle in self.gui_joints.items():
-            handle.on_update(lambda event, name=name: self._slider_moved(name, event))
+            handle.on_update(functools.partial(self._slider_moved, name))
 
     def _slider_moved(self, name: str, event) -> None:
         with self.lock:
             if self.access.denies(event):  # a tab without the token: put it back
-                self.gui_joints[name].value = round(self.posture[name], SLIDER_DECIMALS)
+                self.gui_joints[name].value = round(self.posture[name], SLIDER_DECIMALS)  # type: ignore[misc]  # viser: setter apart from getter
                 return
             value = float(self.gui_joints[name].value)
             if abs(self.posture[name] - value) <= 0.5 * 10**-SLIDER_DECIMALS:  # our own rounded echo

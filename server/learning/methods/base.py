@@ -21,7 +21,10 @@ SCORED_ROWS = 1000
 
 
 class TrajectoryGenerator(Protocol):
-    kind: str
+    @property
+    def kind(self) -> str:
+        """The registry name of its method."""
+        ...
 
     def generate(self, inputs: np.ndarray) -> np.ndarray:
         """Inputs ``(N,F+5)`` → trajectories ``(N,S,5)`` in radians, J₀ in the last five columns."""

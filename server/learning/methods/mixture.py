@@ -56,8 +56,10 @@ class MixtureRegression:
 
     @classmethod
     def from_state(cls, state: dict) -> MixtureRegression:
-        arrays = (as_array(state[k]).astype(float) for k in ("priors", "means", "covariances", "mean", "std"))
-        return cls(GMRConfig(**state["config"]), *arrays, int(state["steps"]))
+        priors, means, covariances, mean, std = (
+            as_array(state[k]).astype(float) for k in ("priors", "means", "covariances", "mean", "std")
+        )
+        return cls(GMRConfig(**state["config"]), priors, means, covariances, mean, std, int(state["steps"]))
 
 
 def _with_time(inputs: np.ndarray, steps: int) -> np.ndarray:

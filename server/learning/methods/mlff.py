@@ -63,7 +63,10 @@ class MLFFEnsemble:
         weights = [[[as_array(a) for a in member] for member in joint] for joint in state["weights"]]
         return cls(
             MLFFConfig(**state["config"]),
-            *(as_array(state[k]) for k in ("input_mean", "input_std", "output_mean", "output_std")),
+            as_array(state["input_mean"]),
+            as_array(state["input_std"]),
+            as_array(state["output_mean"]),
+            as_array(state["output_std"]),
             weights,
         )
 
