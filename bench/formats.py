@@ -42,7 +42,7 @@ def export_import_speed() -> list[tuple[str, str]]:
     with tempfile.TemporaryDirectory() as tmp:
         source = _sessions(Path(tmp))
         _store_demos(source)
-        for format, suffix in EXPORT_FORMATS.items():
+        for format, (_, suffix) in EXPORT_FORMATS.items():
             with source() as session:
                 start = time.perf_counter()
                 data = export_demos(session, format, None)

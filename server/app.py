@@ -15,7 +15,20 @@ from fastapi.staticfiles import StaticFiles
 from sqlalchemy import func, select
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server.api import datasets, demos, exports, jobs, models, recordings, robot, serving, targets, templates, view
+from server.api import (
+    datasets,
+    demos,
+    exports,
+    facts,
+    jobs,
+    models,
+    recordings,
+    robot,
+    serving,
+    targets,
+    templates,
+    view,
+)
 from server.api.guard import Guard, respond
 from server.api.job_events import JobWatcher
 from server.config import Settings
@@ -192,7 +205,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             "token_required": bool(settings.token),
         }
 
-    for module in (robot, demos, exports, recordings, targets, templates, datasets, jobs, models, serving, view):
+    for module in (facts, robot, demos, exports, recordings, targets, templates, datasets, jobs, models, serving, view):
         app.include_router(module.router)
     app.include_router(models.predict_router)
     app.mount("/", StaticFiles(directory=WEBUI_DIR, html=True), name="webui")

@@ -23,7 +23,7 @@ def create_export(body: ExportCreate, session: SessionDep, artifacts: ArtifactsD
     or a zip of one teachbench CSV/JSON/NPZ file per demo. Trimmed demos go out as their span."""
     filters = body.model_dump(exclude={"format", "ids"})
     data = export_demos(session, body.format, body.ids, artifacts, **filters)
-    suffix = EXPORT_FORMATS[body.format]
+    suffix = EXPORT_FORMATS[body.format].suffix
     name = f"teachbench-{body.format}.{suffix}"
     return Response(
         data, media_type=MEDIA_TYPES[suffix], headers={"Content-Disposition": f'attachment; filename="{name}"'}

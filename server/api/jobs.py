@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated
 
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
@@ -13,11 +13,12 @@ from server.api.schemas import JobCreate, JobDetail, JobPublic, JobsPublic
 from server.domain import jobs
 from server.domain.errors import get_or_raise
 from server.jobs.kinds import check_against_data, estimate_seconds
-from server.jobs.params import PARAMS, describe, validate_params
+from server.jobs.params import PARAMS, OneOf, describe, validate_params
+from server.jobs.runner import JOB_STATUSES
 from storage.models import Job
 
 router = APIRouter(prefix="/api/jobs", tags=["jobs"], responses=ERRORS)
-JobStatus = Literal["queued", "running", "succeeded", "failed", "cancelled", "interrupted"]
+JobStatus = Annotated[str, OneOf(JOB_STATUSES)]
 
 
 @router.post("", response_model=JobDetail, status_code=201)

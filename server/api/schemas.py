@@ -15,13 +15,14 @@ from server.core.records import (
     MAX_TAGS,
     MAX_TASK_CHARS,
     MIN_RATE_HZ,
+    SOURCES,
 )
 from server.jobs.params import PARAMS, OneOf
 from storage.models import MAX_ID
 
 ArmName = Literal["left", "right"]
 DemoStatus = Literal["new", "accepted", "rejected"]
-DemoSource = Literal["sim", "robot", "upload"]
+DemoSource = Annotated[str, OneOf(SOURCES)]
 
 
 class Segment(BaseModel):
@@ -390,3 +391,27 @@ class DatasetPublic(BaseModel):
     sha256: str
     job_id: int | None
     created_at: datetime
+
+
+class ExportFormatPublic(BaseModel):
+    name: str
+    label: str
+    suffix: str
+
+
+class FigurePublic(BaseModel):
+    name: str  # the figure's file is {name}.png in a model's report
+    title: str
+
+
+class FactsPublic(BaseModel):
+    arms: list[str]
+    arm_joints: list[str]  # an arm's joints without the L/R prefix, in trajectory order
+    joint_names: dict[str, list[str]]  # per arm, as NAOqi names them
+    demo_statuses: list[str]
+    demo_sources: list[str]
+    job_statuses: list[str]
+    active_job_statuses: list[str]  # a job in one of these may still change
+    export_formats: list[ExportFormatPublic]
+    import_suffixes: list[str]
+    figures: list[FigurePublic]

@@ -34,6 +34,7 @@ MAX_NOTES_CHARS = 20_000
 MAX_SEGMENTS = 500
 MAX_META_BYTES = 64 * 1024
 STATUSES = ("new", "accepted", "rejected")
+SOURCES = ("sim", "robot", "upload")  # where a demo came from
 
 
 class FormatError(ValueError):

@@ -12,6 +12,7 @@ import zipfile
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path, PurePosixPath
+from typing import NamedTuple
 
 from server.core.records import Demo as DemoFile
 from server.core.records import (
@@ -29,8 +30,22 @@ from server.exchange.lerobot import Episode, read_lerobot, write_lerobot
 from server.exchange.mcap_log import read_mcap, write_mcap
 from server.exchange.robomimic import read_robomimic, write_robomimic
 
-# format → the exported file's suffix
-EXPORT_FORMATS = {"lerobot": "zip", "robomimic": "hdf5", "mcap": "mcap", "csv": "zip", "json": "zip", "npz": "zip"}
+
+class ExportFormat(NamedTuple):
+    label: str  # as a user knows it
+    suffix: str  # of the exported file
+
+
+EXPORT_FORMATS = {
+    "lerobot": ExportFormat("LeRobot v3", "zip"),
+    "robomimic": ExportFormat("robomimic HDF5", "hdf5"),
+    "mcap": ExportFormat("MCAP (Foxglove)", "mcap"),
+    "csv": ExportFormat("CSV", "zip"),  # one file per demo, zipped
+    "json": ExportFormat("JSON", "zip"),
+    "npz": ExportFormat("NPZ", "zip"),
+}
+# What an upload may be (the import tells the format by the content; these are for a file chooser).
+IMPORT_SUFFIXES = (".csv", ".json", ".npz", ".zip", ".hdf5", ".h5", ".mcap")
 PER_DEMO_WRITERS: dict[str, Callable[[DemoFile], str | bytes]] = {
     "csv": demo_to_csv,
     "json": demo_to_json,

@@ -36,7 +36,9 @@ from storage.models import Dataset, Job, Model
 
 POLL_S = 0.5
 HEARTBEAT_S = 10.0  # how often a running job's row says its worker is alive
+ACTIVE = ("queued", "running")
 TERMINAL = ("succeeded", "failed", "cancelled", "interrupted")
+JOB_STATUSES = (*ACTIVE, *TERMINAL)
 
 
 class JobCancelled(BaseException):

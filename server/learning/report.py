@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -12,6 +13,7 @@ import matplotlib
 matplotlib.use("Agg")  # headless: workers and CI have no display
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
 from server.core.files import atomic_write  # noqa: E402
 from server.learning.coverage import teach_next  # noqa: E402
@@ -23,17 +25,6 @@ from server.robot.camera import CameraModel, pixel_to_plane, project  # noqa: E4
 from server.robot.kinematics import arm_joint_names, as_arm  # noqa: E402
 
 REPORT_SECTIONS = ("models", "comparisons", "hand_selector", "closed_loop")
-FIGURES = (
-    "error_histograms",
-    "augmented_vs_original",
-    "robustness",
-    "one_to_many_vs_many_to_many",
-    "generated_trajectories",
-    "svm_cv_grid",
-    "svm_regions",
-    "closed_loop",
-    "bench_error_map",
-)
 
 
 @dataclass
@@ -106,8 +97,8 @@ def comparisons(models: list[EvaluatedModel]) -> dict:
 def write_report(report: Report, out_dir: Path) -> dict[str, str]:
     """``report.json`` and the figures into ``out_dir``; returns file name → sha256."""
     written = {"report.json": atomic_write(out_dir / "report.json", json.dumps(report.as_dict(), indent=1).encode())}
-    for name in FIGURES:
-        figure = _FIGURE_MAKERS[name](report)
+    for name, (_, make) in FIGURES.items():
+        figure = make(report)
         if figure is None:
             continue
         buffer = io.BytesIO()
@@ -317,14 +308,15 @@ def _figure_closed_loop(report: Report):
     return fig
 
 
-_FIGURE_MAKERS = {
-    "bench_error_map": _figure_bench_error_map,
-    "error_histograms": _figure_error_histograms,
-    "augmented_vs_original": _figure_augmented_vs_original,
-    "robustness": _figure_robustness,
-    "one_to_many_vs_many_to_many": _figure_one_vs_many,
-    "generated_trajectories": _figure_generated_trajectories,
-    "svm_cv_grid": _figure_svm_cv_grid,
-    "svm_regions": _figure_svm_regions,
-    "closed_loop": _figure_closed_loop,
+# Every figure of a report, in the order a reader meets them: file stem → (title, maker).
+FIGURES: dict[str, tuple[str, Callable[[Report], Figure | None]]] = {
+    "error_histograms": ("End-effector error on held-out grasps", _figure_error_histograms),
+    "augmented_vs_original": ("Augmented vs original data", _figure_augmented_vs_original),
+    "robustness": ("Robustness to perturbed starts", _figure_robustness),
+    "one_to_many_vs_many_to_many": ("One-to-many vs many-to-many (per step)", _figure_one_vs_many),
+    "generated_trajectories": ("Generated trajectories from perturbed starts", _figure_generated_trajectories),
+    "svm_cv_grid": ("SVM cross-validation grid", _figure_svm_cv_grid),
+    "svm_regions": ("SVM decision regions: the thesis's [Cx, Hp] view, and on the bench plane", _figure_svm_regions),
+    "closed_loop": ("Closed loop in simulation", _figure_closed_loop),
+    "bench_error_map": ("Where on the bench the model is good (★ teach here next)", _figure_bench_error_map),
 }

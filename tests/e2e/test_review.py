@@ -255,3 +255,24 @@ def test_ticked_demos_are_deleted_in_one_request(live_server):
         expect(page.locator('#demos tr[data-id="7"]')).to_have_count(0)
     assert deletes == [{"ids": [7, 8]}]
     assert [httpx.get(f"{base}/api/demos/{i}").status_code for i in (7, 8)] == [404, 404]
+
+
+def test_a_page_left_behind_stops_listening(live_server):
+    """The review keys belong to the Demos page: once the user is on another page, "a" and "r"
+    change no label (the router ends what a page started when it is left)."""
+    base, _ = live_server
+    with browser_page() as page:
+        page.goto(f"{base}/#/demos?demo=2")
+        expect(page.locator("#detail h2")).to_contain_text("Demo 2 ")
+        page.click('#nav a[data-page="jobs"]')
+        expect(page.locator("#jobs")).to_be_visible()
+        page.locator("header h1").click()  # the focus off the nav link: keys go to the page
+        page.keyboard.press("r")
+        page.keyboard.press("a")
+        page.go_back()  # to demo 2 again, where the keys act
+        expect(page.locator("#detail h2")).to_contain_text("Demo 2 ")
+        assert httpx.get(f"{base}/api/demos/2/history").json()["count"] == 0  # nothing changed meanwhile
+        page.locator("header h1").click()
+        page.keyboard.press("r")
+        expect(page.locator('#demos tr[data-id="2"] .status')).to_have_text("rejected")
+    assert httpx.get(f"{base}/api/demos/2/history").json()["count"] == 1

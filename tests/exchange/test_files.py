@@ -65,7 +65,7 @@ NUL_NOTES = [(DemoFile("left", 1.0, np.tile(rest_posture("left"), (2, 1)), "_", 
 @example(NUL_NOTES, "npz")  # numpy's unicode arrays drop trailing NULs: found by this test
 def test_formats_for_any_demos_read_back_identical(demos, format):
     data = export_file(format, demos)
-    assert_round_trip(demos, read_demo_file(f"export.{EXPORT_FORMATS[format]}", data))
+    assert_round_trip(demos, read_demo_file(f"export.{EXPORT_FORMATS[format].suffix}", data))
 
 
 @PROPERTY

@@ -52,6 +52,24 @@ function describe(data, response) {
   return detail ?? `${response.status} ${response.statusText}`;
 }
 
+// What the server knows that the UI would otherwise copy (GET /api/facts: the arms' joints, the
+// statuses, the export formats, the report's figures), fetched once per page load.
+let factsOnce = null;
+export function facts() {
+  factsOnce ??= api("/api/facts").catch((error) => {
+    factsOnce = null; // a server that was away: ask again next time
+    throw error;
+  });
+  return factsOnce;
+}
+
+// Every `ms` while the page that asked is shown: stops when its `signal` aborts (the router aborts
+// it when the user leaves the page), so no timer outlives its page.
+export function every(ms, fn, signal) {
+  const timer = setInterval(fn, ms);
+  signal.addEventListener("abort", () => clearInterval(timer), { once: true });
+}
+
 export const $ = (selector, root = document) => root.querySelector(selector);
 export const $$ = (selector, root = document) => [...root.querySelectorAll(selector)];
 

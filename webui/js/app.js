@@ -1,5 +1,5 @@
 // teachbench web UI: a hash router over the pages.
-import { $, $$, api, drawServing, REVIEWER_KEY } from "./api.js";
+import { $, $$, api, drawServing, html, REVIEWER_KEY } from "./api.js";
 import * as camera from "./pages/camera.js";
 import * as demos from "./pages/demos.js";
 import * as jobs from "./pages/jobs.js";
@@ -8,25 +8,38 @@ import * as pipeline from "./pages/pipeline.js";
 import * as targets from "./pages/targets.js";
 import * as view3d from "./pages/view3d.js";
 
-const PAGES = { demos, targets, pipeline, jobs, models, "3d": view3d, camera };
-
-const TITLES = { demos: "Demos", targets: "Targets", pipeline: "Pipeline", jobs: "Jobs", models: "Models", "3d": "3D view", camera: "Camera" };
-let current = { page: null, hash: "" };
+// Every page once: its route, its title (the nav's link and the tab's title) and its module.
+// A page module has `render(root, id, query, signal)`, and may have `leave()` (false: the user
+// chose to stay); `signal` aborts when the page is left, and ends what the page started (listeners
+// on the document, timers, event streams).
+const PAGES = [
+  ["demos", "Demos", demos],
+  ["targets", "Targets", targets],
+  ["pipeline", "Pipeline", pipeline],
+  ["jobs", "Jobs", jobs],
+  ["models", "Models", models],
+  ["3d", "3D view", view3d],
+  ["camera", "Camera", camera],
+];
+const BY_ROUTE = Object.fromEntries(PAGES.map(([route, title, page]) => [route, { title, page }]));
+$("#nav").innerHTML = PAGES.map(([route, title]) => html`<a href="#/${route}" data-page="${route}">${title}</a>`).join("");
+let current = { page: null, hash: "", left: new AbortController() };
 let routes = 0; // which navigation is the latest: a slower, older page must not report over it
 
 async function route() {
   const [path, query] = (location.hash.replace(/^#\//, "") || "demos").split("?");
   const [asked, id] = path.split("/");
-  const name = asked in PAGES ? asked : "demos"; // an unknown route shows Demos, and says so in the nav
-  const page = PAGES[name];
+  const name = asked in BY_ROUTE ? asked : "demos"; // an unknown route shows Demos, and says so in the nav
+  const { title, page } = BY_ROUTE[name];
   // A page with unsaved edits may keep the user: then the address goes back to where they were.
   if (current.page?.leave && current.page !== page && !current.page.leave()) {
     history.replaceState(null, "", current.hash);
     return;
   }
-  current = { page, hash: location.hash };
+  current.left.abort();
+  current = { page, hash: location.hash, left: new AbortController() };
   const mine = ++routes;
-  document.title = `${TITLES[name]} · teachbench`;
+  document.title = `${title} · teachbench`;
   $$("#nav a").forEach((a) => {
     a.classList.toggle("active", a.dataset.page === name);
     if (a.dataset.page === name) a.setAttribute("aria-current", "page");
@@ -34,7 +47,7 @@ async function route() {
   });
   drawServing();
   try {
-    await page.render($("#page"), id, new URLSearchParams(query ?? ""));
+    await page.render($("#page"), id, new URLSearchParams(query ?? ""), current.left.signal);
   } catch (error) {
     if (mine !== routes) return; // the user has moved on; this page's half-finished render is moot
     $("#page").innerHTML = "";

@@ -1,18 +1,22 @@
 // Demos: filter, sort, page; a detail pane with joint curves and speed; labels, segments; bulk
 // actions; import by drag-and-drop; keyboard review (j/k next/previous, a accept, r reject).
-import { $, $$, api, html, raw, showError, showIn3d, toast } from "../api.js";
+import { $, $$, api, facts, html, raw, showError, showIn3d, toast } from "../api.js";
 import { linePlot, segmentEditor } from "../plot.js";
 
 const PLOT_POINTS = 2000; // enough for a plot; a 30-minute demo would be 90,000 samples
 
-const JOINTS = ["ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll", "WristYaw"];
 const PAGE = 25;
 // selected: demo id → the page offset it was ticked on, so the selection can say where it is.
 const state = { filters: {}, sort: "id", offset: 0, rows: [], count: 0, current: null, selected: new Map() };
 
 const FILTERS = ["arm", "status", "source", "task", "tag"];
 
-export async function render(root, _id, query = new URLSearchParams()) {
+let known = null; // the server's facts: joints, statuses, sources, export formats
+
+const options = (values) => raw(values.map((v) => html`<option>${v}</option>`).join(""));
+
+export async function render(root, _id, query = new URLSearchParams(), signal) {
+  known = await facts();
   // The address holds the filters, sort, page and open demo: back, reload and links keep them.
   state.filters = Object.fromEntries(FILTERS.map((k) => [k, query.get(k) ?? ""]));
   state.sort = query.get("sort") ?? "id";
@@ -23,13 +27,13 @@ export async function render(root, _id, query = new URLSearchParams()) {
   root.innerHTML = html`
     <section class="wide">
       <div class="toolbar">
-        <select id="f-arm" aria-label="arm"><option value="">any arm</option><option>left</option><option>right</option></select>
-        <select id="f-status" aria-label="status"><option value="">any status</option><option>new</option><option>accepted</option><option>rejected</option></select>
-        <select id="f-source" aria-label="source"><option value="">any source</option><option>sim</option><option>robot</option><option>upload</option></select>
+        <select id="f-arm" aria-label="arm"><option value="">any arm</option>${options(known.arms)}</select>
+        <select id="f-status" aria-label="status"><option value="">any status</option>${options(known.demo_statuses)}</select>
+        <select id="f-source" aria-label="source"><option value="">any source</option>${options(known.demo_sources)}</select>
         <input id="f-task" placeholder="task contains" size="10" aria-label="task contains (any case)"><input id="f-tag" placeholder="tag" size="8" aria-label="tag">
         <select id="f-sort" aria-label="sort"><option value="id">oldest first</option><option value="-id">newest first</option><option value="arm">arm</option><option value="status">status</option><option value="task">task</option><option value="-suspicion">most suspicious first</option></select>
         <button id="suspicions" title="path (DTW to its grasp's other demos), duration, peak speed and start, against the arm's other demos">Find odd demos</button>
-        <select id="export-format" aria-label="export format"><option value="lerobot">LeRobot v3</option><option value="robomimic">robomimic HDF5</option><option value="mcap">MCAP (Foxglove)</option><option value="csv">CSV</option><option value="json">JSON</option><option value="npz">NPZ</option></select>
+        <select id="export-format" aria-label="export format">${raw(known.export_formats.map((f) => html`<option value="${f.name}">${f.label}</option>`).join(""))}</select>
         <button id="export" title="the ticked demos, or every demo the filters show">Export</button>
         <button id="propose" title="an SVM over sliding windows learns from the demos you segmented (Lin et al.)">Propose segments</button>
         <span class="grow"></span>
@@ -38,7 +42,7 @@ export async function render(root, _id, query = new URLSearchParams()) {
           <input id="bulk-tag" placeholder="tag" size="8" aria-label="tag for the selected demos"><button id="bulk-tag-go">add tag</button><button id="bulk-untag-go">remove tag</button>
           <button id="bulk-delete" class="danger">delete</button><button id="bulk-clear">clear selection</button></span>
       </div>
-      <div id="drop" class="drop">Drop demo files (CSV, JSON, NPZ, robomimic HDF5, MCAP, or a zip of them or of a LeRobot dataset) here to import them, or <button type="button" id="choose" class="link">choose files</button><input id="files" type="file" multiple hidden accept=".csv,.json,.npz,.zip,.hdf5,.h5,.mcap" aria-label="demo files">.</div>
+      <div id="drop" class="drop">Drop demo files (CSV, JSON, NPZ, robomimic HDF5, MCAP, or a zip of them or of a LeRobot dataset) here to import them, or <button type="button" id="choose" class="link">choose files</button><input id="files" type="file" multiple hidden accept="${known.import_suffixes.join(",")}" aria-label="demo files">.</div>
       <div class="split">
         <div><table id="demos"><thead><tr><th><input type="checkbox" id="all" aria-label="select all"></th><th>#</th><th>arm</th><th>status</th><th>task</th><th>source</th><th>samples</th><th>tags</th><th>odd?</th></tr></thead><tbody></tbody></table>
           <div class="pager"><button id="prev">‹ previous</button><span id="range"></span><button id="next">next ›</button></div>
@@ -70,8 +74,8 @@ export async function render(root, _id, query = new URLSearchParams()) {
   $("#suspicions").onclick = findOddDemos;
   $("#export").onclick = exportDemos;
   setUpImport();
-  document.onkeydown = keys;
-  window.onbeforeunload = (e) => (state.dirty ? e.preventDefault() : undefined);
+  document.addEventListener("keydown", keys, { signal });
+  window.addEventListener("beforeunload", (e) => (state.dirty ? e.preventDefault() : undefined), { signal });
   await load();
   if (wanted) await select(wanted);
   else await followList();
@@ -192,7 +196,7 @@ function drawDetail(demo) {
     <h2>Demo ${demo.id} <small>${demo.arm} arm · ${demo.sample_count} samples at ${demo.rate_hz} Hz · ${demo.duration_s.toFixed(2)} s</small></h2>
     <div id="joints-plot"></div><div id="speed-plot"></div>
     <form id="labels" class="labels">
-      <label>Status <select name="status"><option>new</option><option>accepted</option><option>rejected</option></select></label>
+      <label>Status <select name="status">${options(known.demo_statuses)}</select></label>
       <label>Arm <select name="arm"><option>left</option><option>right</option></select></label>
       <label>Task <input name="task" required></label>
       <label>Tags <input name="tags" placeholder="comma separated"></label>
@@ -218,7 +222,7 @@ function drawDetail(demo) {
   const segments = structuredClone(demo.segments);
   const bands = demo.trim_start_s === null ? [] : [
     { from: 0, to: demo.trim_start_s, label: "trimmed off" }, { from: demo.trim_end_s, to: demo.duration_s, label: "trimmed off" }];
-  const plot = linePlot($("#joints-plot"), { bands, x: t, series: JOINTS.map((name, j) => ({ label: name, values: demo.samples.map((q) => q[j]) })), xLabel: "time (s)", yLabel: "rad" });
+  const plot = linePlot($("#joints-plot"), { bands, x: t, series: known.arm_joints.map((name, j) => ({ label: name, values: demo.samples.map((q) => q[j]) })), xLabel: "time (s)", yLabel: "rad" });
   const listSegments = (changed) => { // the editor passes the segments when the user changed them
     $("#seg-list").textContent = describe(segments);
     if (changed) state.dirty = true;
@@ -301,14 +305,13 @@ function describe(segments) {
   return segments.map((s) => `${s.name} ${s.start_s}–${s.end_s} s`).join(", ");
 }
 
-const SUFFIXES = { robomimic: "hdf5", mcap: "mcap" }; // the others come as a zip
 
 async function exportDemos() {
   const format = $("#export-format").value;
   const body = state.selected.size ? { format, ids: [...state.selected.keys()] } : { format, ...Object.fromEntries(Object.entries(state.filters).filter(([, v]) => v)) };
   try {
     const file = await api("/api/exports", { method: "POST", body, blob: true });
-    const link = Object.assign(document.createElement("a"), { href: URL.createObjectURL(file), download: `teachbench-${format}.${SUFFIXES[format] ?? "zip"}` });
+    const link = Object.assign(document.createElement("a"), { href: URL.createObjectURL(file), download: `teachbench-${format}.${known.export_formats.find((f) => f.name === format).suffix}` });
     link.click();
     toast(`exported ${state.selected.size ? selectionText() : "the filtered demos"} as ${format}`);
   } catch (error) {
@@ -375,7 +378,7 @@ async function undo(id, status, etag) {
 function keys(e) {
   // Plain keys only, and not while a control has the focus: Ctrl+A selects, Ctrl+R reloads, and a
   // key pressed on a button is meant for that button.
-  if (e.ctrlKey || e.metaKey || e.altKey || e.repeat || !location.hash.startsWith("#/demos")) return;
+  if (e.ctrlKey || e.metaKey || e.altKey || e.repeat) return;
   if (["INPUT", "TEXTAREA", "SELECT", "BUTTON", "A"].includes(e.target.tagName) || e.target.isContentEditable) return;
   const index = state.rows.findIndex((d) => d.id === state.current?.id);
   if (e.key === "j" && index < state.rows.length - 1) select(state.rows[index + 1].id);

@@ -1,10 +1,21 @@
 // Jobs: a live list (SSE per running job) with progress bars; detail with log and loss curves.
-import { $, $$, api, html, raw, toast } from "../api.js";
+import { $, $$, api, every, facts, html, raw, toast } from "../api.js";
 import { linePlot } from "../plot.js";
 
-const streams = new Map();
+const streams = new Map(); // job id → its event stream, while this page is shown
+let active = []; // statuses in which a job may still change (the server's facts)
 
-export async function render(root, jobId) {
+export async function render(root, jobId, _query, signal) {
+  active = (await facts()).active_job_statuses;
+  // Leaving the page ends its streams and its clock.
+  signal.addEventListener("abort", () => {
+    for (const source of streams.values()) source.close();
+    streams.clear();
+  }, { once: true });
+  // Running jobs' durations count up every second, between the stream's events.
+  every(1000, () => {
+    for (const cell of $$("#jobs td.duration[data-started]")) cell.textContent = duration({ started_at: cell.dataset.started });
+  }, signal);
   root.innerHTML = html`<section class="wide"><div class="split"><div><h2>Jobs</h2><table id="jobs"><thead><tr><th>#</th><th>kind</th><th>status</th><th>progress</th><th>duration</th></tr></thead><tbody></tbody></table></div>
     <div id="job-detail" class="detail"><p class="empty">Select a job to see its log and loss curves.</p></div></div></section>`;
   await loadList();
@@ -31,11 +42,6 @@ function left(job) {
   return ` · about ${s < 90 ? `${Math.round(s)} s` : `${Math.round(s / 60)} min`} left at the speed so far`;
 }
 
-// Running jobs' durations count up every second, between the stream's events.
-setInterval(() => {
-  for (const cell of $$("#jobs td.duration[data-started]")) cell.textContent = duration({ started_at: cell.dataset.started });
-}, 1000);
-
 async function loadList() {
   const body = $("#jobs tbody");
   if (!body) return;
@@ -43,7 +49,7 @@ async function loadList() {
     const jobs = (await api("/api/jobs?limit=100")).data;
     body.innerHTML = jobs.length ? jobs.map(row).join("") : `<tr><td colspan="5" class="empty">No jobs yet: launch one from the Pipeline page.</td></tr>`;
     $$("#jobs tbody tr[data-id]").forEach((tr) => (tr.onclick = () => (location.hash = `#/jobs/${tr.dataset.id}`)));
-    for (const job of jobs) if (["queued", "running"].includes(job.status)) follow(job.id);
+    for (const job of jobs) if (active.includes(job.status)) follow(job.id);
   } catch (error) {
     toast(error.message, "error");
   }
@@ -59,7 +65,7 @@ function follow(id) {
     if (tr) tr.outerHTML = row(job);
     $$("#jobs tbody tr[data-id]").forEach((r) => (r.onclick = () => (location.hash = `#/jobs/${r.dataset.id}`)));
     if ($("#job-detail")?.dataset.id === String(id)) drawJob(job);
-    if (!["queued", "running"].includes(job.status)) {
+    if (!active.includes(job.status)) {
       source.close();
       streams.delete(id);
     }
@@ -72,7 +78,7 @@ async function showJob(id) {
     const job = await api(`/api/jobs/${id}`);
     $("#job-detail").dataset.id = String(id);
     drawJob(job);
-    if (["queued", "running"].includes(job.status)) follow(id);
+    if (active.includes(job.status)) follow(id);
   } catch (error) {
     toast(error.message, "error");
   }
@@ -83,7 +89,7 @@ function drawJob(job) {
   const models = job.result?.model_ids ?? [];
   pane.innerHTML = html`<h2>Job ${job.id} <small>${job.kind} · <span class="status ${job.status}">${job.status}</span></small></h2>
     <p><progress max="1" value="${job.progress}"></progress> ${(job.progress * 100).toFixed(0)}% ${job.message}${left(job)}</p>
-    <div class="buttons">${raw(["queued", "running"].includes(job.status) ? `<button id="cancel" class="danger">Cancel</button>` : "")}
+    <div class="buttons">${raw(active.includes(job.status) ? `<button id="cancel" class="danger">Cancel</button>` : "")}
       ${raw(["failed", "cancelled", "interrupted"].includes(job.status) ? `<button id="retry">Retry</button>` : "")}
       ${raw(job.status !== "running" ? `<button id="delete-job" class="danger">Delete job</button>` : "")}
       ${raw(models.map((m) => `<a href="#/models/${m}">model ${m}</a>`).join(" "))}</div>

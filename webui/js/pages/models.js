@@ -1,17 +1,6 @@
 // Models: metrics table, the evaluation report's figures, side-by-side comparison, download, 3D.
-import { $, $$, api, drawServing, html, raw, showIn3d, toast } from "../api.js";
+import { $, $$, api, drawServing, facts, html, raw, showIn3d, toast } from "../api.js";
 
-const FIGURES = [
-  ["error_histograms", "End-effector error on held-out grasps"],
-  ["augmented_vs_original", "Augmented vs original data"],
-  ["robustness", "Robustness to perturbed starts"],
-  ["one_to_many_vs_many_to_many", "One-to-many vs many-to-many (per step)"],
-  ["generated_trajectories", "Generated trajectories from perturbed starts"],
-  ["svm_cv_grid", "SVM cross-validation grid"],
-  ["svm_regions", "SVM decision regions: the thesis's [Cx, Hp] view, and on the bench plane"],
-  ["closed_loop", "Closed loop in simulation"],
-  ["bench_error_map", "Where on the bench the model is good (★ teach here next)"],
-];
 
 export async function render(root, modelId) {
   root.innerHTML = html`<section class="wide"><h2>Models</h2>
@@ -89,7 +78,7 @@ async function loadList() {
 async function showModel(id, pane) {
   try {
     const m = await api(`/api/models/${id}`);
-    const figures = FIGURES.filter(([name]) => m.figures.includes(`${name}.png`));
+    const figures = (await facts()).figures.filter(({ name }) => m.figures.includes(`${name}.png`)).map(({ name, title }) => [name, title]);
     pane.innerHTML = html`<article class="report"><h2>Model ${m.id} <small>${m.kind} · ${m.arm ?? "hand selector"}</small>
       ${raw(m.arm ? `<button class="show3d" data-id="${m.id}">Show test set in 3D</button>` : "")}</h2>
       <div class="decide"><p>Decision: <strong class="verdict">${verdict(m) || "none yet"}</strong>${m.decision_note ? ` — ${m.decision_note}` : ""}</p>

@@ -1,14 +1,13 @@
 // Pipeline: build a template from chosen demos (curves with spread), launch jobs with the server's defaults and presets.
-import { $, $$, api, html, raw, showIn3d, toast } from "../api.js";
+import { $, $$, api, facts, html, raw, showIn3d, toast } from "../api.js";
 import { linePlot } from "../plot.js";
 
-const JOINTS = ["ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll", "WristYaw"];
 const FORMS = ["pipeline", "train", "augment", "study"]; // evaluate: from the Models page, on the models chosen there
 
 export async function render(root) {
   root.innerHTML = html`<section class="wide">
     <h2>Template</h2>
-    <div class="toolbar"><label>Arm <select id="t-arm"><option>left</option><option>right</option></select></label>
+    <div class="toolbar"><label>Arm <select id="t-arm">${raw((await facts()).arms.map((a) => html`<option>${a}</option>`).join(""))}</select></label>
       <label>Demos <select id="t-which"><option value="all">all but rejected</option><option value="accepted">accepted only</option></select></label>
       <label>Method <select id="t-method"><option>mean</option><option>dtw</option></select></label>
       <button id="t-build" class="primary">Build template</button><span id="t-msg"></span></div>
@@ -94,7 +93,7 @@ async function buildTemplate() {
     $("#t-msg").className = "";
     $("#t-3d").onclick = () => showIn3d({ what: "template", id: t.id }).catch((error) => toast(error.message, "error"));
     const steps = t.samples.map((_, i) => i + 1);
-    linePlot($("#t-plot"), { x: steps, xLabel: "step", yLabel: "rad", series: JOINTS.map((name, j) => ({
+    linePlot($("#t-plot"), { x: steps, xLabel: "step", yLabel: "rad", series: (await facts()).arm_joints.map((name, j) => ({
       label: name, values: t.samples.map((q) => q[j]), lower: t.samples.map((q, i) => q[j] - t.spread[i][j]), upper: t.samples.map((q, i) => q[j] + t.spread[i][j]) })) });
   } catch (error) {
     $("#t-msg").textContent = error.message;
