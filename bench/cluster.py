@@ -29,7 +29,7 @@ def serial_vs_ray() -> list[tuple[str, str]]:
     params = validate_params("study", SIZE)
 
     def settings(c):
-        return params.training_settings(c.kind, c.fold, c.seed)
+        return params.training_settings(c.method, c.fold, c.seed)
 
     serial, serial_s = run_configurations(datas, todo, settings, None, lambda row: None, lambda: None)
     ray.init(num_cpus=2, _temp_dir=tempfile.mkdtemp(prefix="ray", dir="/tmp"), include_dashboard=False)
@@ -39,7 +39,7 @@ def serial_vs_ray() -> list[tuple[str, str]]:
         ray_s = time.perf_counter() - started
     finally:
         ray.shutdown()
-    parallel.sort(key=lambda r: todo.index(Configuration(r["kind"], r["arm"], r["fold"], r["seed"])))
+    parallel.sort(key=lambda r: todo.index(Configuration(r["method"], r["arm"], r["fold"], r["seed"])))
     scores = [k for k in serial[0] if k.endswith("_mm") or k == "jerk_ratio"]
     gaps = [abs(a[k] - b[k]) for a, b in zip(serial, parallel, strict=True) for k in scores]
     return [

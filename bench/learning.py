@@ -312,7 +312,7 @@ def method_study(folds: int = 2, off_grid: int = 24) -> list[tuple[str, str]]:
     folds: the table ``teachbench study`` prints."""
     data = load_data_dir(BUNDLED_EXAMPLE_DIR)
     datas = {arm: arm_data(data, arm) for arm in ("left", "right")}
-    params = validate_params("study", {"kinds": list(METHODS), "folds": folds, "off_grid": off_grid})
+    params = validate_params("study", {"methods": list(METHODS), "folds": folds, "off_grid": off_grid})
     return [(line, "") for line in run_study(datas, params, None, lambda row: None, lambda: None)["table"]]
 
 

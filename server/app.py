@@ -34,7 +34,7 @@ from server.api.job_events import JobWatcher
 from server.config import Settings
 from server.core.records import FormatError
 from server.domain.data_dirs import import_data_dir
-from server.domain.errors import Conflict, NotFound, Stale
+from server.domain.errors import Conflict, Invalid, NotFound, Stale
 from server.jobs.params import InvalidParams
 from server.jobs.runner import JobRunner, mark_interrupted
 from server.serving import NoModel
@@ -43,8 +43,8 @@ from server.sim.scene import SceneHolder
 from server.view.access import WriteAccess
 from server.view.actions import add_teaching_gui
 from server.view.view import TeachView
-from storage.artifacts import open_artifacts
-from storage.db import compact, make_engine, session_factory, upgrade
+from storage.artifacts import open_storage
+from storage.db import compact
 from storage.models import Demo, Target
 
 COMPACT_EVERY_S = 15 * 60  # WAL checkpoint, and a VACUUM when much of the file is free pages
@@ -130,6 +130,7 @@ def add_error_handlers(app: FastAPI) -> None:
         (Stale, 412),
         (FormatError, 422),
         (InvalidParams, 422),
+        (Invalid, 422),
     ):
 
         def handler(request: Request, exc: Exception, status: int = status) -> JSONResponse:
@@ -155,12 +156,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         settings.data_dir.mkdir(parents=True, exist_ok=True)
-        engine = make_engine(settings.db_url)
-        upgrade(engine)
-        app.state.sessions = session_factory(engine)
-        app.state.artifacts = open_artifacts(
-            settings.artifact_store, settings.db_url, settings.artifacts_dir, app.state.sessions
-        )
+        storage = open_storage(settings.db_url, settings.artifact_store, settings.artifacts_dir)
+        engine, app.state.sessions, app.state.artifacts = storage.engine, storage.sessions, storage.artifacts
         with app.state.sessions() as session:
             mark_interrupted(session, app.state.artifacts, settings.worker_silent_s)
             empty = not session.scalar(select(func.count()).select_from(Demo)) and not session.scalar(

@@ -310,7 +310,7 @@ def study(
         ),
     ] = None,
 ) -> None:
-    """Every generator method in --kinds on the same data and held-out folds, each configuration
+    """Every generator method in --methods on the same data and held-out folds, each configuration
     (method × arm × fold × seed) trained and scored on its own, as a study job runs it: one table per
     arm (held-out error, between placements, robustness, jerk, closed loop, time)."""
     from server.jobs.study import run_study
@@ -322,7 +322,7 @@ def study(
         outcome = (
             f"held-out median {row['held_out_median_mm']:.1f} mm" if row["status"] == "succeeded" else row["error"]
         )
-        typer.echo(f"{row['kind']} {row['arm']} fold {row['fold']} seed {row['seed']}: {outcome}")
+        typer.echo(f"{row['method']} {row['arm']} fold {row['fold']} seed {row['seed']}: {outcome}")
 
     result = run_study(datas, params, ray, show, lambda: None)
     typer.echo("\n".join(result["table"]))
@@ -337,15 +337,12 @@ ServerDataOption = Annotated[
 def _server(data_dir: Path):
     """The server's sessions and artefacts, as ``serve`` would open them."""
     from server.config import Settings
-    from storage.artifacts import open_artifacts
-    from storage.db import make_engine, session_factory, upgrade
+    from storage.artifacts import open_storage
 
     data_dir.mkdir(parents=True, exist_ok=True)
     settings = Settings(data_dir=data_dir)
-    engine = make_engine(settings.db_url)
-    upgrade(engine)
-    sessions = session_factory(engine)
-    return sessions, open_artifacts(settings.artifact_store, settings.db_url, settings.artifacts_dir, sessions)
+    storage = open_storage(settings.db_url, settings.artifact_store, settings.artifacts_dir)
+    return storage.sessions, storage.artifacts
 
 
 @app.command("export")

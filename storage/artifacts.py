@@ -14,12 +14,14 @@ from __future__ import annotations
 import hashlib
 import shutil
 import uuid
+from dataclasses import dataclass
 from pathlib import Path
 
-from sqlalchemy import delete, or_, select
+from sqlalchemy import Engine, delete, or_, select
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.core.files import atomic_write
+from storage.db import make_engine, session_factory, upgrade
 from storage.models import Artifact
 
 
@@ -120,3 +122,21 @@ def open_artifacts(store: str, db_url: str, root: Path, sessions: sessionmaker[S
     if store == "database" or (store == "auto" and db_url.startswith("postgresql")):
         return DatabaseArtifacts(root, sessions)
     return ArtifactStore(root)
+
+
+@dataclass(frozen=True)
+class Storage:
+    engine: Engine
+    sessions: sessionmaker[Session]
+    artifacts: ArtifactStore
+
+
+def open_storage(db_url: str, store: str, root: Path, migrate: bool = True) -> Storage:
+    """The database (brought to the newest schema unless ``migrate`` is False: a worker leaves that
+    to the server) and its artefact store, opened the one way the server, the job workers and the
+    CLI open them."""
+    engine = make_engine(db_url)
+    if migrate:
+        upgrade(engine)
+    sessions = session_factory(engine)
+    return Storage(engine, sessions, open_artifacts(store, db_url, root, sessions))

@@ -30,6 +30,14 @@ class Conflict(RuntimeError):
             self.code = code
 
 
+class Invalid(ValueError):
+    """The request asks for what cannot be done as things are (422): a cube off the bench, a
+    mark the camera does not see, a recording in which the arm did not move. (A malformed file or
+    value is a FormatError.)"""
+
+    code = "invalid"
+
+
 class Stale(RuntimeError):
     """The request was made against a version of a row that has changed since (412)."""
 

@@ -66,11 +66,11 @@ def estimate_seconds(params: JobParams) -> dict[str, float]:
         return min(p.rows * p.epochs / rows_per_s, 60 * p.max_minutes)
 
     if isinstance(params, StudyParams):
-        recurrent = sum(k in RECURRENT_KINDS for k in params.kinds)
+        recurrent = sum(k in RECURRENT_KINDS for k in params.methods)
         per_seed_fold_arm = recurrent * training_s(params, 0.8 * RECURRENT_ROWS_PER_S)
-        per_seed_fold_arm += (len(params.kinds) - recurrent) * ONE_PASS_S + len(params.kinds) * EVALUATION_S
+        per_seed_fold_arm += (len(params.methods) - recurrent) * ONE_PASS_S + len(params.methods) * EVALUATION_S
         if params.off_grid >= 0:
-            per_seed_fold_arm += len(params.kinds) * (24 + params.off_grid) * TRIAL_S
+            per_seed_fold_arm += len(params.methods) * (24 + params.off_grid) * TRIAL_S
         stages["configurations, one after another"] = arms * params.folds * params.seeds * per_seed_fold_arm
     if isinstance(params, TrainParams | PipelineParams) and params.model != "svm":
         recurrent = params.model in RECURRENT_KINDS
@@ -89,7 +89,7 @@ def estimate_seconds(params: JobParams) -> dict[str, float]:
     return {**stages, "total": sum(stages.values())}
 
 
-class Report(Protocol):
+class JobProgress(Protocol):
     """Progress 0..1, a message and (for training) an epoch's metrics; ``check`` raises on cancel."""
 
     def __call__(self, fraction: float, message: str, epoch: EpochReport | None, series: str = "") -> None:
@@ -199,21 +199,21 @@ def generator_file(arm: str, job: GeneratorJob) -> str:
     return f"{arm}-{job.kind}-{job.source}-{job.input_mode}.pt"
 
 
-def run_augment(session: Session, work: Workspace, params: AugmentParams, report: Report) -> dict:
+def run_augment(session: Session, work: Workspace, params: AugmentParams, progress: JobProgress) -> dict:
     made = []
     for i, arm in enumerate(_arms(params)):
         rows, contents = augmented_npz(arm_data_from_db(session, arm), params)
         relative = f"{work.relative}/{arm}.npz"
         sha = atomic_write(work.path / f"{arm}.npz", contents)  # an artefact once published
         made.append(Dataset(arm=arm, params=params.model_dump(), rows=rows, artifact=relative, sha256=sha))
-        report((i + 1) / len(_arms(params)), f"{arm}: {rows:,} trajectory sets", None)
+        progress((i + 1) / len(_arms(params)), f"{arm}: {rows:,} trajectory sets", None)
     session.add_all(made)
     session.flush()
     return {"dataset_ids": [d.id for d in made]}
 
 
 def _train_models(
-    session: Session, work: Workspace, params: TrainParams, report: Report, span=(0.0, 1.0)
+    session: Session, work: Workspace, params: TrainParams, progress: JobProgress, span=(0.0, 1.0)
 ) -> list[Model]:
     made: list[Model] = []
     lo, hi = span
@@ -235,7 +235,7 @@ def _train_models(
                 sha256=sha,
             )
         )
-        report(hi, f"hand selector: {100 * selector.best_accuracy:.1f}% 10-fold accuracy", None)
+        progress(hi, f"hand selector: {100 * selector.best_accuracy:.1f}% 10-fold accuracy", None)
         return made
     job, config = params.training_settings(params.model, params.fold)
     arms = _arms(params)
@@ -244,11 +244,11 @@ def _train_models(
         def on_epoch(epoch: EpochReport, i=i, arm=arm) -> None:
             share = (i + epoch.epoch / epoch.max_epochs) / len(arms)
             message = f"{arm} {job.kind}: epoch {epoch.epoch}, val {epoch.validation_loss:.4f}"
-            report(lo + (hi - lo) * share, message, epoch, series=f"{arm} {job.kind}")
+            progress(lo + (hi - lo) * share, message, epoch, series=f"{arm} {job.kind}")
 
         what = f"grasps synthesised every {job.synthesise_mm:g} mm, " if job.synthesise_mm else ""
-        report(lo + (hi - lo) * i / len(arms), f"{arm}: template and training set ({what}{job.rows:,} rows)", None)
-        generator, meta = train_arm_generator(arm_data_from_db(session, arm), job, config, on_epoch, report.check)
+        progress(lo + (hi - lo) * i / len(arms), f"{arm}: template and training set ({what}{job.rows:,} rows)", None)
+        generator, meta = train_arm_generator(arm_data_from_db(session, arm), job, config, on_epoch, progress.check)
         relative = f"{work.relative}/{generator_file(arm, job)}"
         sha = save_generator(work.artifacts.path(relative), generator, meta)
         last = meta.history[-1]
@@ -272,8 +272,8 @@ def _train_models(
     return made
 
 
-def run_train(session: Session, work: Workspace, params: TrainParams, report: Report) -> dict:
-    made = _train_models(session, work, params, report)
+def run_train(session: Session, work: Workspace, params: TrainParams, progress: JobProgress) -> dict:
+    made = _train_models(session, work, params, progress)
     session.add_all(made)
     session.flush()
     return {"model_ids": [m.id for m in made]}
@@ -284,7 +284,7 @@ def _evaluate(
     work: Workspace,
     models: list[Model],
     params: EvaluateParams | PipelineParams,
-    report: Report,
+    progress: JobProgress,
     span: tuple[float, float],
 ) -> dict:
     """Evaluate ``models`` together (generators on held-out grasps, SVM, closed loop) into one
@@ -297,7 +297,7 @@ def _evaluate(
     lo, hi = span
 
     def step(done: int, total: int) -> None:
-        report(lo + (hi - lo) * done / total, f"evaluating: step {done} of {total}", None)
+        progress(lo + (hi - lo) * done / total, f"evaluating: step {done} of {total}", None)
 
     result = evaluate_models(
         generators,
@@ -326,53 +326,53 @@ def _evaluate(
     return {"report": work.relative}
 
 
-def run_evaluate(session: Session, work: Workspace, params: EvaluateParams, report: Report) -> dict:
+def run_evaluate(session: Session, work: Workspace, params: EvaluateParams, progress: JobProgress) -> dict:
     models = [session.get(Model, i) for i in params.model_ids]
     missing = [i for i, m in zip(params.model_ids, models, strict=True) if m is None]
     if missing or not models:
         raise ValueError(f"params.model_ids: unknown models {missing}" if missing else "params.model_ids: empty")
-    return _evaluate(session, work, models, params, report, (0.0, 1.0))  # type: ignore[arg-type]
+    return _evaluate(session, work, models, params, progress, (0.0, 1.0))  # type: ignore[arg-type]
 
 
-def run_pipeline(session: Session, work: Workspace, params: PipelineParams, report: Report) -> dict:
+def run_pipeline(session: Session, work: Workspace, params: PipelineParams, progress: JobProgress) -> dict:
     """Template → augment → a generator per arm (the thesis's GRU unless ``model`` says another
     method) + SVM → evaluation, as one job."""
     train = TrainParams.model_validate(params.model_dump(exclude={"off_grid"}))
-    models = _train_models(session, work, train, report, (0.0, 0.75))
-    models += _train_models(session, work, train.model_copy(update={"model": "svm"}), report, (0.75, 0.8))
+    models = _train_models(session, work, train, progress, (0.0, 0.75))
+    models += _train_models(session, work, train.model_copy(update={"model": "svm"}), progress, (0.75, 0.8))
     # Rows are added only after the evaluation: a write transaction held open during a long
     # computation would lock SQLite against the job's own progress updates.
-    result = _evaluate(session, work, models, params, report, (0.8, 1.0))
+    result = _evaluate(session, work, models, params, progress, (0.8, 1.0))
     session.add_all(models)
     session.flush()
     return {"model_ids": [m.id for m in models], **result}
 
 
-def run_study_job(session: Session, work: Workspace, params: StudyParams, report: Report) -> dict:
+def run_study_job(session: Session, work: Workspace, params: StudyParams, progress: JobProgress) -> dict:
     """The study (server.jobs.study) on the Ray cluster at TEACHBENCH_RAY_ADDRESS or here one after
     another; its result, also in ``results.json``."""
     check_against_data(session, params)
     # The closed loop's hand selector learns from both arms, whichever arms the study trains.
     datas = {arm: arm_data_from_db(session, arm) for arm in (ARMS if params.off_grid >= 0 else _arms(params))}
-    total = len(params.kinds) * len(_arms(params)) * params.folds * params.seeds
+    total = len(params.methods) * len(_arms(params)) * params.folds * params.seeds
     finished: list[dict] = []
 
     def on_row(row: dict) -> None:
         finished.append(row)
-        what = Configuration(row["kind"], row["arm"], row["fold"], row["seed"])
+        what = Configuration(row["method"], row["arm"], row["fold"], row["seed"])
         outcome = (
             f"held-out median {row['held_out_median_mm']:.1f} mm" if row["status"] == "succeeded" else row["error"]
         )
-        report(len(finished) / total, f"{len(finished)}/{total} {what}: {outcome}", None)
+        progress(len(finished) / total, f"{len(finished)}/{total} {what}: {outcome}", None)
 
     address = Settings().ray_address
-    report(0.0, f"{total} configurations on {executor_name(address)}", None)
-    result = run_study(datas, params, address, on_row, report.check)
+    progress(0.0, f"{total} configurations on {executor_name(address)}", None)
+    result = run_study(datas, params, address, on_row, progress.check)
     atomic_write(work.path / "results.json", json.dumps(result, indent=1).encode())
     return {**result, "report": work.relative}
 
 
-Runner = Callable[[Session, Workspace, Any, Report], dict]
+Runner = Callable[[Session, Workspace, Any, JobProgress], dict]
 RUNNERS: dict[str, Runner] = {
     "augment": run_augment,
     "train": run_train,

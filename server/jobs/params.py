@@ -207,7 +207,7 @@ class StudyParams(TrainingParams):
     title: ClassVar[str] = (
         "Study (every method × arm × held-out fold × seed, on the Ray cluster when the workers have one)"
     )
-    kinds: list[Method] = Field(
+    methods: list[Method] = Field(
         default_factory=lambda: ["gru", "gmr", "promp"], min_length=1, description="The generator methods to compare."
     )
     arm: Arm = Field("both", description="left, right or both.")
@@ -222,9 +222,9 @@ class StudyParams(TrainingParams):
     )
 
     @model_validator(mode="after")
-    def _distinct_kinds(self) -> StudyParams:
-        if len(set(self.kinds)) != len(self.kinds):
-            raise ValueError("kinds: each method once")
+    def _distinct_methods(self) -> StudyParams:
+        if len(set(self.methods)) != len(self.methods):
+            raise ValueError("methods: each method once")
         return self
 
 

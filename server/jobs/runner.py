@@ -30,8 +30,8 @@ from sqlalchemy.orm import Session
 from server.jobs.kinds import RUNNERS, Workspace
 from server.jobs.params import PARAMS
 from server.serving import serve_new_models
-from storage.artifacts import ArtifactStore, open_artifacts
-from storage.db import make_engine, session_factory
+from storage.artifacts import ArtifactStore, open_storage
+from storage.db import make_engine
 from storage.models import Dataset, Job, Model
 
 POLL_S = 0.5
@@ -155,10 +155,10 @@ def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
         progress_session.commit()  # at any point after this leaves a name to clean up
         workspace = Workspace(artifacts, relative)
 
-        report = JobReporter(progress_session, job)
+        progress = JobReporter(progress_session, job)
 
         try:
-            result = RUNNERS[job.kind](work_session, workspace, PARAMS[job.kind].model_validate(job.params), report)
+            result = RUNNERS[job.kind](work_session, workspace, PARAMS[job.kind].model_validate(job.params), progress)
             for table, key in ((Model, "model_ids"), (Dataset, "dataset_ids")):
                 for row_id in result.get(key, []):
                     work_session.get(table, row_id).job_id = job.id
@@ -204,9 +204,8 @@ def worker_main(db_url: str, artifacts_dir: str, store: str = "auto", parent_pid
     import torch
 
     torch.set_num_threads(max(1, (os.cpu_count() or 2)))
-    engine = make_engine(db_url)
-    sessions = session_factory(engine)
-    artifacts = open_artifacts(store, db_url, Path(artifacts_dir), sessions)
+    storage = open_storage(db_url, store, Path(artifacts_dir), migrate=False)
+    sessions, artifacts = storage.sessions, storage.artifacts
     print(f"worker {os.getpid()} on {HOST}: ready", flush=True)
     while True:
         with sessions() as session:
@@ -252,10 +251,11 @@ def run_workers(db_url: str, artifacts_dir: str, store: str, count: int, silent_
     while not inspect(engine).has_table("artifact"):  # the newest migration's table
         print("waiting for the server to create the database schema…", flush=True)
         time.sleep(2)
-    sessions = session_factory(engine)
-    with sessions() as session:
-        mark_interrupted(session, open_artifacts(store, db_url, Path(artifacts_dir), sessions), silent_after_s)
     engine.dispose()
+    storage = open_storage(db_url, store, Path(artifacts_dir), migrate=False)
+    with storage.sessions() as session:
+        mark_interrupted(session, storage.artifacts, silent_after_s)
+    storage.engine.dispose()
     runner = JobRunner(db_url, artifacts_dir, store, count)
 
     def stop(*_) -> None:

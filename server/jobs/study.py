@@ -32,22 +32,22 @@ RETRIES = 1
 
 @dataclass(frozen=True)
 class Configuration:
-    kind: str
+    method: str
     arm: str
     fold: int
     seed: int
 
     def __str__(self) -> str:
-        return f"{self.kind} {self.arm} fold {self.fold} seed {self.seed}"
+        return f"{self.method} {self.arm} fold {self.fold} seed {self.seed}"
 
 
 def configurations(
-    kinds: list[str], arms: tuple[str, ...], folds: int, seeds: int, first_seed: int = 0
+    methods: list[str], arms: tuple[str, ...], folds: int, seeds: int, first_seed: int = 0
 ) -> list[Configuration]:
     """Every combination, method-major (a study's table fills method by method); seeds
     ``first_seed``, ``first_seed + 1``, …"""
-    grid = itertools.product(kinds, arms, range(folds), range(first_seed, first_seed + seeds))
-    return [Configuration(kind, arm, fold, seed) for kind, arm, fold, seed in grid]
+    grid = itertools.product(methods, arms, range(folds), range(first_seed, first_seed + seeds))
+    return [Configuration(method, arm, fold, seed) for method, arm, fold, seed in grid]
 
 
 @dataclass(frozen=True)
@@ -196,7 +196,7 @@ def run_configurations(
     else:
         rows = run_locally(benches, todo, settings, on_row, check)
     order = {c: i for i, c in enumerate(todo)}
-    rows.sort(key=lambda r: order[Configuration(r["kind"], r["arm"], r["fold"], r["seed"])])
+    rows.sort(key=lambda r: order[Configuration(r["method"], r["arm"], r["fold"], r["seed"])])
     return rows, time.perf_counter() - started
 
 
@@ -218,9 +218,9 @@ def run_study(
     arms = ARMS if params.arm == "both" else (params.arm,)
     selector = train_selector([datas[arm] for arm in ARMS], seed=params.seed)[0] if params.off_grid >= 0 else None
     benches = {arm: ArmBench(datas[arm], selector, params.off_grid) for arm in arms}
-    todo = configurations(params.kinds, arms, params.folds, params.seeds, params.seed)
+    todo = configurations(params.methods, arms, params.folds, params.seeds, params.seed)
     rows, wall_seconds = run_configurations(
-        benches, todo, lambda c: params.training_settings(c.kind, c.fold, c.seed), ray_address, on_row, check
+        benches, todo, lambda c: params.training_settings(c.method, c.fold, c.seed), ray_address, on_row, check
     )
     succeeded = [r for r in rows if r["status"] == "succeeded"]
     return {

@@ -122,7 +122,7 @@ class MethodResult:
     """One method on one arm over the folds (and seeds) of a comparison study."""
 
     arm: str
-    kind: str
+    method: str
     held_out_median_mm: list[float]  # per fold, the generator alone
     held_out_p90_mm: list[float]
     between_median_mm: list[float]  # placements between the taught ones, the generator alone
@@ -167,12 +167,12 @@ def train_and_score(
 
 
 def results_by_method(rows: list[dict]) -> list[MethodResult]:
-    """Per-configuration result rows ({arm, kind, status, scores…}) grouped per arm and method, in
+    """Per-configuration result rows ({arm, method, status, scores…}) grouped per arm and method, in
     the order first seen; failed configurations are left out of the means."""
     grouped: dict[tuple[str, str], MethodResult] = {}
     for row in rows:
         if row["status"] == "succeeded":
-            key = (row["arm"], row["kind"])
+            key = (row["arm"], row["method"])
             grouped.setdefault(key, MethodResult(*key, [], [], [], [], [], [])).add(row)
     return list(grouped.values())
 
@@ -194,7 +194,7 @@ def method_table(results: list[MethodResult]) -> list[str]:
                 return f"{row['successes']}/{row['trials']}" if row else "–"
 
             lines.append(
-                f"  {r.kind:<8} {np.mean(r.held_out_median_mm):>12.1f} {np.mean(r.held_out_p90_mm):>6.1f} "
+                f"  {r.method:<8} {np.mean(r.held_out_median_mm):>12.1f} {np.mean(r.held_out_p90_mm):>6.1f} "
                 f"{np.mean(r.between_median_mm):>8.1f} {np.mean(r.robustness_growth_mm):>+9.1f} "
                 f"{np.mean(r.jerk_ratio):>7.2f} {rate('on_grid'):>10} {rate('off_grid'):>9} "
                 f"{np.mean(r.train_seconds):>8.0f}"

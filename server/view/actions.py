@@ -15,7 +15,7 @@ from sqlalchemy.orm import Session
 from server.core.records import FormatError
 from server.domain import coverage
 from server.domain.demos import motion_samples
-from server.domain.errors import Conflict, get_or_raise
+from server.domain.errors import Conflict, Invalid, get_or_raise
 from server.domain.recordings import save_samples_as_demo
 from server.domain.targets import Sighting, create_target
 from server.jobs.kinds import arm_data_from_db, arm_target_ids
@@ -44,9 +44,9 @@ def save_recording(session: Session, arm: Arm, samples: np.ndarray, rate_hz: flo
 
     The holds before the arm starts and after it stops are trimmed to HOLD_KEPT_S; a motion faster
     than the safety filter's joint speeds is kept but tagged ``too-fast``, with the joint named.
-    FormatError when the arm never moved."""
+    Invalid when the arm never moved."""
     if len(samples) < 2 or np.ptp(samples, axis=0).max() < 1e-3:
-        raise FormatError("nothing to save: the arm did not move while recording")
+        raise Invalid("nothing to save: the arm did not move while recording")
     start, end = motion_span(samples, rate_hz)
     margin = round(HOLD_KEPT_S * rate_hz)
     samples = samples[max(0, start - margin) : min(len(samples), end + margin + 1)]
@@ -73,7 +73,7 @@ def capture_target(
     allow_duplicate: bool = False,
 ) -> int:
     """The arm's current posture as J_T, with the mouth camera's view of the mark as an observation.
-    A running replay stops first; FormatError (nothing stored) unless the hand's grasp point is
+    A running replay stops first; Invalid (nothing stored) unless the hand's grasp point is
     within CAPTURE_TOLERANCE_M of the mark and the camera sees the mark from the head angles stored;
     Conflict (nothing stored) where the arm already grasps there or it would take another target's
     demos, unless ``allow_duplicate``."""
@@ -81,7 +81,7 @@ def capture_target(
     posture = view.arm_posture(arm)
     miss = float(np.linalg.norm(arm_fk(arm, posture[None])[0][0] - wb.mark_centre(view.cube_xy)))
     if miss > CAPTURE_TOLERANCE_M:
-        raise FormatError(
+        raise Invalid(
             f"the {arm} hand's grasp point is {1000 * miss:.0f} mm from the mark (at most "
             f"{1000 * CAPTURE_TOLERANCE_M:.0f} mm): move the hand onto the cube, or press 'Hand to the cube'"
         )
@@ -91,7 +91,7 @@ def capture_target(
         image = holder.scene.render_camera(pitch, yaw, view.camera)
     found = detect_mark(image)
     if not found.found:
-        raise FormatError(f"the mouth camera does not see the mark: {found.reason}; turn the head towards the cube")
+        raise Invalid(f"the mouth camera does not see the mark: {found.reason}; turn the head towards the cube")
     sighting = Sighting(*found.centre(), pitch, yaw, image=encode_png(image), detected=True)
     target = create_target(
         session,
@@ -176,7 +176,7 @@ def dataset_shown(session: Session, artifacts: ArtifactStore, dataset_id: int, r
     with np.load(io.BytesIO(artifacts.path(dataset.artifact).read_bytes())) as arrays:
         trajectories = arrays["trajectories"]
     if any(not 0 <= r < len(trajectories) for r in rows):
-        raise FormatError(f"rows: dataset {dataset_id} has rows 0..{len(trajectories) - 1}")
+        raise Invalid(f"rows: dataset {dataset_id} has rows 0..{len(trajectories) - 1}")
     tracks = [
         Track(dataset.arm, trajectories[r].astype(float), f"row {r}", PALETTE[i % len(PALETTE)])  # type: ignore[arg-type]
         for i, r in enumerate(rows)
@@ -283,7 +283,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
                 demo_id = save_recording(session, view.record_arm, np.array(samples), 50.0)
                 demo = session.get(Demo, demo_id)
                 say(f"saved demo {demo_id} ({demo.sample_count} samples at 50 Hz, holds trimmed) {demo.notes}")
-        except FormatError as error:
+        except (FormatError, Invalid) as error:
             say(str(error))
 
     def refuse_teleport_while_recording(what: str) -> bool:
@@ -452,12 +452,12 @@ def item_labels(session: Session, kind: str, limit: int = 200) -> list[str]:
 
 
 def move_cube(view: TeachView, x: float, y: float) -> dict:
-    """Put the cube at ``(x, y)`` on the bench (torso frame, metres); FormatError off the bench."""
+    """Put the cube at ``(x, y)`` on the bench (torso frame, metres); Invalid off the bench."""
     half = wb.CUBE_SIZE / 2
     if not (wb.BENCH_X_RANGE[0] + half <= x <= wb.BENCH_X_RANGE[1] - half) or not (
         wb.BENCH_Y_RANGE[0] + half <= y <= wb.BENCH_Y_RANGE[1] - half
     ):
-        raise FormatError(
+        raise Invalid(
             f"cube at ({x:.3f}, {y:.3f}) m is off the bench: x in {wb.BENCH_X_RANGE}, y in {wb.BENCH_Y_RANGE}"
         )
     view.cube_xy = np.array([x, y], float)

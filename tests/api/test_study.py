@@ -4,7 +4,7 @@ from server.robot.workbench import PLACEMENTS, arm_for_side
 from tests.api.conftest import make_client
 from tests.api.test_jobs import wait_for, wait_running
 
-SMALL = {"kinds": ["gru", "mdc"], "arm": "left", "folds": 1, "seeds": 1, "rows": 300, "epochs": 1}
+SMALL = {"methods": ["gru", "mdc"], "arm": "left", "folds": 1, "seeds": 1, "rows": 300, "epochs": 1}
 
 
 def test_a_study_job_runs_every_configuration_and_tables_them(tmp_path):
@@ -18,7 +18,7 @@ def test_a_study_job_runs_every_configuration_and_tables_them(tmp_path):
         left_grid = sum(arm_for_side(y) == "left" for _, y in PLACEMENTS)
         assert [r["loop_on_grid"][1] for r in result["rows"]] == [left_grid, left_grid]
         assert all(0 <= r["loop_on_grid"][0] <= left_grid for r in result["rows"])
-        assert [(r["kind"], r["arm"], r["fold"], r["seed"]) for r in result["rows"]] == [
+        assert [(r["method"], r["arm"], r["fold"], r["seed"]) for r in result["rows"]] == [
             ("gru", "left", 0, 0),
             ("mdc", "left", 0, 0),
         ]
@@ -29,11 +29,11 @@ def test_a_study_job_runs_every_configuration_and_tables_them(tmp_path):
 
 def test_study_params_are_checked_and_a_cancel_stops_it(tmp_path):
     with make_client(tmp_path, workers=1, example=True) as client:
-        bad = client.post("/api/jobs", json={"kind": "study", "params": {"kinds": ["gru", "transformer"]}})
-        assert bad.status_code == 422 and "params.kinds" in bad.json()["detail"]
+        bad = client.post("/api/jobs", json={"kind": "study", "params": {"methods": ["gru", "transformer"]}})
+        assert bad.status_code == 422 and "params.methods" in bad.json()["detail"]
         too_many = client.post("/api/jobs", json={"kind": "study", "params": {**SMALL, "folds": 60}})
         assert too_many.status_code == 422 and "held-out folds (0–9), not 60 folds" in too_many.json()["detail"]
-        long = {**SMALL, "kinds": ["gru"], "epochs": 60, "patience": 60, "rows": 30_000, "seeds": 8}
+        long = {**SMALL, "methods": ["gru"], "epochs": 60, "patience": 60, "rows": 30_000, "seeds": 8}
         job = client.post("/api/jobs", json={"kind": "study", "params": long}).json()
         wait_running(client, job["id"])
         client.post(f"/api/jobs/{job['id']}/cancel")

@@ -18,7 +18,7 @@ def test_the_cli_a_train_job_and_a_study_configuration_make_the_same_model(tmp_p
     (path,) = (tmp_path / "cli").iterdir()
     from_cli = state_fingerprint(load_generator(path)[0])
 
-    study = {"kinds": ["gru"], "arm": "left", "folds": 1, "seeds": 1, "rows": 600, "epochs": 2, "seed": 3}
+    study = {"methods": ["gru"], "arm": "left", "folds": 1, "seeds": 1, "rows": 600, "epochs": 2, "seed": 3}
     with make_client(tmp_path, workers=1, example=True) as client:
         trained = wait_for(client, client.post("/api/jobs", json={"kind": "train", "params": PARAMS}).json()["id"])
         studied = wait_for(
@@ -29,5 +29,5 @@ def test_the_cli_a_train_job_and_a_study_configuration_make_the_same_model(tmp_p
         (model,) = [m for m in client.get("/api/models").json()["data"] if m["id"] == model_id]
         from_job = model["metrics"]["state_sha256"]
     (row,) = studied["result"]["rows"]
-    assert (row["kind"], row["arm"], row["fold"], row["seed"]) == ("gru", "left", 0, 3)
+    assert (row["method"], row["arm"], row["fold"], row["seed"]) == ("gru", "left", 0, 3)
     assert from_cli == from_job == row["state_sha256"]

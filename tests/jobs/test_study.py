@@ -18,7 +18,7 @@ REPO = Path(__file__).resolve().parents[2]
 def scripted_task(marker_dir, configuration, _config, _heartbeat=None):
     """A stand-in for training: fold 1 raises the first time it runs; fold 2 kills its process
     every time; fold 3 kills it the first time only. Attempts are counted in files, across processes."""
-    marker = Path(marker_dir) / f"{configuration.kind}-{configuration.fold}"
+    marker = Path(marker_dir) / f"{configuration.method}-{configuration.fold}"
     attempt = len(marker.read_text()) if marker.exists() else 0
     marker.write_text("x" * (attempt + 1))
     if configuration.fold == 1 and attempt == 0:
@@ -53,7 +53,7 @@ def ray_instance():
 
 def test_the_grid_is_every_combination_method_first():
     grid = configurations(["gru", "gmr"], ("left", "right"), 2, 3, first_seed=5)
-    assert len(grid) == 24 and grid[0] == Configuration("gru", "left", 0, 5) and grid[-1].kind == "gmr"
+    assert len(grid) == 24 and grid[0] == Configuration("gru", "left", 0, 5) and grid[-1].method == "gmr"
     assert {c.seed for c in grid} == {5, 6, 7}
 
 
@@ -115,7 +115,7 @@ def test_a_real_configuration_scores_the_same_here_and_on_ray(ray_instance):
     params = validate_params("study", {"rows": 400, "epochs": 1})
 
     def settings(c):
-        return params.training_settings(c.kind, c.fold, c.seed)
+        return params.training_settings(c.method, c.fold, c.seed)
 
     here, _ = run_configurations(benches, todo, settings, None, lambda row: None, lambda: None)
     there = run_on_ray(None, benches, todo, settings, lambda row: None, lambda: None)
@@ -137,7 +137,7 @@ def test_a_study_job_with_a_ray_address_runs_its_configurations_on_the_cluster(t
 
     address = ray_instance.get_runtime_context().gcs_address
     monkeypatch.setenv("TEACHBENCH_RAY_ADDRESS", address)  # the job worker the server starts inherits it
-    params = {"kinds": ["mdc"], "arm": "left", "folds": 1, "seeds": 2, "rows": 300, "epochs": 1}
+    params = {"methods": ["mdc"], "arm": "left", "folds": 1, "seeds": 2, "rows": 300, "epochs": 1}
     with make_client(tmp_path, workers=1, example=True) as client:
         job = wait_for(client, client.post("/api/jobs", json={"kind": "study", "params": params}).json()["id"])
     assert job["status"] == "succeeded", job["log"]

@@ -175,7 +175,7 @@ def test_without_loop_the_replay_stops_at_its_end_and_play_unticks(trained, step
 
 
 def test_capture_target_needs_the_hand_on_the_mark_and_stores_the_head_the_sliders_show(trained, stepped_view):
-    from server.core.records import FormatError
+    from server.domain.errors import Invalid
     from server.domain.errors import Conflict
     from server.robot import workbench as wb
     from server.view.actions import capture_target, hand_to_cube
@@ -189,7 +189,7 @@ def test_capture_target_needs_the_hand_on_the_mark_and_stores_the_head_the_slide
         view.show(demo_shown(session, demo["id"]))
     view.set_playing(True)
     targets_before = client.get("/api/targets").json()["count"]
-    with state.sessions() as session, pytest.raises(FormatError, match="mm from the mark"):
+    with state.sessions() as session, pytest.raises(Invalid, match="mm from the mark"):
         capture_target(view, session, state.artifacts, state.scene, "left")  # the arm at rest
     assert not view.playback.playing and client.get("/api/targets").json()["count"] == targets_before
 
