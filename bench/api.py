@@ -11,7 +11,7 @@ import httpx
 import numpy as np
 
 from server.bridge import CHUNK_SAMPLES, RATE_HZ, ChunkOutbox
-from server.core.records import Demo, demo_to_csv
+from server.core.records import DemoRecord, demo_to_csv
 from server.robot.kinematics import rest_posture
 from storage.models import Demo as DemoRow
 from tests.live import LiveServer
@@ -63,7 +63,10 @@ def api_figures() -> list[tuple[str, str]]:
 
             files = [
                 # lengths differ so that no file repeats another's motion (that would be refused)
-                ("files", (f"d{i}.csv", demo_to_csv(Demo("left", 50.0, _sweep("left", 150 + i % 100))), "text/csv"))
+                (
+                    "files",
+                    (f"d{i}.csv", demo_to_csv(DemoRecord("left", 50.0, _sweep("left", 150 + i % 100))), "text/csv"),
+                )
                 for i in range(1000)
             ]
             began = time.perf_counter()

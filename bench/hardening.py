@@ -168,7 +168,7 @@ def _reaching_files() -> dict[str, tuple[str, Any, bytes]]:
 
     import h5py
 
-    from server.core.records import Demo as DemoFile
+    from server.core.records import DemoRecord
     from server.exchange.files import export_file
     from server.robot.kinematics import rest_posture
     from tests.exchange.test_hostile_files import edit_info, lerobot_zip, long_episode, mcap_with_chunk, robomimic_with
@@ -183,11 +183,11 @@ def _reaching_files() -> dict[str, tuple[str, Any, bytes]]:
     rng = np.random.default_rng(0)
     # 25 NPZ files of 90,000 noisy samples, each under the upload limit: 2.25 M samples in one request.
     noisy = np.tile(rest_posture("left"), (90_000, 1)) + rng.uniform(-1e-3, 1e-3, (90_000, 5))
-    one = zipfile.ZipFile(io.BytesIO(export_file("npz", [(DemoFile("left", 50.0, noisy), {})])))
+    one = zipfile.ZipFile(io.BytesIO(export_file("npz", [(DemoRecord("left", 50.0, noisy), {})])))
     npz_files = [(f"demo-{i}.npz", one.read(one.namelist()[0])) for i in range(25)]
     nested = io.BytesIO()
     with zipfile.ZipFile(nested, "w") as archive:
-        archive.writestr("inner.csv", export_file("csv", [(DemoFile("left", 50.0, rest), {})]))
+        archive.writestr("inner.csv", export_file("csv", [(DemoRecord("left", 50.0, rest), {})]))
     return {
         "HDF5 with external storage on /proc/self/environ": ("files", "evil.hdf5", robomimic_with(external)),
         "HDF5 with an external link": ("files", "link.hdf5", robomimic_with(linked)),

@@ -92,7 +92,7 @@ class ImportBudget:
 
 
 @dataclass
-class Demo:
+class DemoRecord:
     arm: Arm
     rate_hz: float
     samples: np.ndarray  # (T,5) radians, joint order of kinematics.ARM_JOINTS
@@ -103,7 +103,7 @@ class Demo:
 
 
 # A demo with what only teachbench keeps (status, tags, segments, demo_id…), as exports carry it.
-LabelledDemo = tuple[Demo, dict[str, Any]]
+LabelledDemo = tuple[DemoRecord, dict[str, Any]]
 
 
 @dataclass
@@ -117,7 +117,7 @@ class ObservationRecord:
 
 
 @dataclass
-class Target:
+class TargetRecord:
     arm: Arm
     joints: np.ndarray  # (5,) J_T
     observations: list[ObservationRecord]
@@ -238,7 +238,7 @@ def validate_observation(obs: dict[str, Any], where: str) -> ObservationRecord:
 # --- demos -------------------------------------------------------------------------------------
 
 
-def demo_to_csv(demo: Demo) -> str:
+def demo_to_csv(demo: DemoRecord) -> str:
     out = io.StringIO()
     out.write(f"# {DEMO_FORMAT}\n# arm: {demo.arm}\n# rate_hz: {float(demo.rate_hz)!r}\n# task: {demo.task}\n")
     if demo.notes:
@@ -253,7 +253,7 @@ def demo_to_csv(demo: Demo) -> str:
     return out.getvalue()
 
 
-def demo_to_json(demo: Demo) -> str:
+def demo_to_json(demo: DemoRecord) -> str:
     return json.dumps(
         {
             "format": DEMO_FORMAT,
@@ -275,12 +275,12 @@ def _demo_from_fields(
     where: str,
     show_values: bool = True,
     lines: Sequence[int] | None = None,
-) -> Demo:
+) -> DemoRecord:
     arm = validate_arm(fields.get("arm"), where)
     if joints is not None and (not isinstance(joints, list) or joints != arm_joint_names(arm)):
         raise FormatError(f"{where}: joints must be the list {arm_joint_names(arm)}, got {joints!r:.200}")
     rate = validate_rate(fields.get("rate_hz"), where)
-    demo = Demo(arm, rate, samples, fields.get("task") or "grasp-cube", notes=fields.get("notes") or "")
+    demo = DemoRecord(arm, rate, samples, fields.get("task") or "grasp-cube", notes=fields.get("notes") or "")
     demo.meta = fields.get("meta") or {}
     return validate_demo(demo, where, show_values, lines)
 
@@ -308,13 +308,15 @@ def validate_text(value: Any, where: str, field: str, limit: int) -> str:
     return value
 
 
-def validate_demo(demo: Demo, where: str, show_values: bool = True, lines: Sequence[int] | None = None) -> Demo:
+def validate_demo(
+    demo: DemoRecord, where: str, show_values: bool = True, lines: Sequence[int] | None = None
+) -> DemoRecord:
     """Every rule an uploaded demo meets, applied to a demo from any reader: arm, rate, samples
     (count for the rate, finite, in limits), task, notes, meta; ``lines``: each sample's line in a
     text file, for the messages."""
     arm = validate_arm(demo.arm, where)
     rate = validate_rate(demo.rate_hz, where)
-    return Demo(
+    return DemoRecord(
         arm=arm,
         rate_hz=rate,
         samples=validate_samples(arm, demo.samples, where, rate, show_values, lines),
@@ -379,7 +381,7 @@ def _json_or_text(value: str) -> Any:
         return value
 
 
-def parse_demo_csv(text: str, where: str) -> Demo:
+def parse_demo_csv(text: str, where: str) -> DemoRecord:
     header: dict[str, Any] = {}
     meta: dict[str, Any] = {}
     body, numbers = [], []  # the lines with CSV rows, and where each is in the file (from 1)
@@ -417,7 +419,7 @@ def parse_demo_csv(text: str, where: str) -> Demo:
     return _demo_from_fields(header, samples, joints, where, lines=numbers[1:])
 
 
-def parse_demo_json(text: str, where: str) -> Demo:
+def parse_demo_json(text: str, where: str) -> DemoRecord:
     doc = _load_json(text, where)
     if not isinstance(doc, dict) or "samples" not in doc:
         raise FormatError(f"{where}: expected an object with 'arm', 'rate_hz' and 'samples'")
@@ -429,7 +431,7 @@ NPZ_TEXTS = ("notes", "meta")  # JSON text, longer than a scalar
 MAX_NPZ_TEXT_BYTES = 256 * 1024
 
 
-def demo_to_npz(demo: Demo) -> bytes:
+def demo_to_npz(demo: DemoRecord) -> bytes:
     buffer = io.BytesIO()
     np.savez_compressed(
         buffer,
@@ -487,7 +489,7 @@ def _npz_members(data: bytes, where: str, budget: ImportBudget) -> dict[str, np.
     return arrays
 
 
-def parse_demo_npz(data: bytes, where: str, budget: ImportBudget | None = None) -> Demo:
+def parse_demo_npz(data: bytes, where: str, budget: ImportBudget | None = None) -> DemoRecord:
     arrays = _npz_members(data, where, budget or ImportBudget())
     if "samples" not in arrays:
         raise FormatError(f"{where}: the NPZ archive has no 'samples' array")
@@ -498,8 +500,8 @@ def parse_demo_npz(data: bytes, where: str, budget: ImportBudget | None = None) 
     return _demo_from_fields(fields, arrays["samples"], None, where, show_values=False)
 
 
-def parse_demo(name: str, data: bytes, budget: ImportBudget | None = None) -> Demo:
-    """A demo file's bytes → Demo, by its extension (.csv, .json, .npz)."""
+def parse_demo(name: str, data: bytes, budget: ImportBudget | None = None) -> DemoRecord:
+    """A demo file's bytes → DemoRecord, by its extension (.csv, .json, .npz)."""
     suffix = Path(name).suffix.lower()
     if suffix == ".npz":
         return parse_demo_npz(data, name, budget)
@@ -517,7 +519,7 @@ def parse_demo(name: str, data: bytes, budget: ImportBudget | None = None) -> De
 # --- targets -----------------------------------------------------------------------------------
 
 
-def target_to_json(target: Target) -> str:
+def target_to_json(target: TargetRecord) -> str:
     return json.dumps(
         {
             "format": TARGET_FORMAT,
@@ -542,7 +544,7 @@ def target_to_json(target: Target) -> str:
     )
 
 
-def parse_target(text: str, where: str) -> Target:
+def parse_target(text: str, where: str) -> TargetRecord:
     doc = _load_json(text, where)
     if not isinstance(doc, dict):
         raise FormatError(f"{where}: expected a JSON object")
@@ -554,7 +556,7 @@ def parse_target(text: str, where: str) -> Target:
     observations = doc.get("observations") or []
     if not isinstance(observations, list):
         raise FormatError(f"{where}: observations must be a list")
-    return Target(
+    return TargetRecord(
         arm=arm,
         joints=joints,
         observations=[validate_observation(o, f"{where}: observation {i}") for i, o in enumerate(observations)],
@@ -565,8 +567,8 @@ def parse_target(text: str, where: str) -> Target:
 
 @dataclass
 class DataDir:
-    demos: list[Demo]
-    targets: list[Target]
+    demos: list[DemoRecord]
+    targets: list[TargetRecord]
 
 
 def load_data_dir(root: Path) -> DataDir:

@@ -9,7 +9,7 @@ from pathlib import Path
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.core.records import FormatError, Target, load_data_dir
+from server.core.records import FormatError, TargetRecord, load_data_dir
 from server.domain.demos import refuse_duplicates
 from server.domain.errors import Conflict
 from storage.arrays import encode_array
@@ -73,7 +73,7 @@ def import_data_dir(
     return demos, targets
 
 
-def _observation_images(root: Path, target: Target, index: int) -> list[Path | None]:
+def _observation_images(root: Path, target: TargetRecord, index: int) -> list[Path | None]:
     """Each observation's image file, checked before anything is stored: inside ``root``, a PNG or
     JPEG, of a sensible size."""
     base = root.resolve()
@@ -97,7 +97,7 @@ def _observation_images(root: Path, target: Target, index: int) -> list[Path | N
     return out
 
 
-def _refuse_duplicate_targets(session: Session, targets: list[Target]) -> None:
+def _refuse_duplicate_targets(session: Session, targets: list[TargetRecord]) -> None:
     """Conflict when a target's grasp posture J_T is already stored for its arm (the same folder
     imported twice)."""
     stored = session.scalars(select(TargetRow)).all()

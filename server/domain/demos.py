@@ -12,8 +12,7 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.core.records import Demo as DemoFile
-from server.core.records import FormatError, ImportBudget, validate_rate, validate_samples
+from server.core.records import DemoRecord, FormatError, ImportBudget, validate_rate, validate_samples
 from server.domain.errors import Conflict, NotFound, Stale
 from server.exchange.files import export_file, read_demo_file
 from server.learning.dataset import nearest_targets
@@ -106,7 +105,7 @@ def export_demos(
         labels["segments"] = demo.used_segments  # the samples go out trimmed: their segments with them
         if target is not None:
             labels["target"] = target_label(target, target.observations, artifacts if format == "mcap" else None)
-        file = DemoFile(demo.arm, demo.rate_hz, demo.used, demo.task, demo.source, demo.notes, demo.meta)
+        file = DemoRecord(demo.arm, demo.rate_hz, demo.used, demo.task, demo.source, demo.notes, demo.meta)
         labelled.append((file, labels))
     try:
         return export_file(format, labelled)

@@ -1,5 +1,6 @@
 """Demos out as one file of a chosen format, and any supported file in, told by its content.
 
+from server.core.records import DemoRecord
 Out: a LeRobot v3.0 dataset (zipped), one robomimic HDF5 file, one MCAP log, or a zip of one
 teachbench CSV/JSON/NPZ file per demo. In: those, or a single teachbench file; zips are unpacked with
 limits and never trusted."""
@@ -14,8 +15,8 @@ from dataclasses import replace
 from pathlib import Path, PurePosixPath
 from typing import NamedTuple
 
-from server.core.records import Demo as DemoFile
 from server.core.records import (
+    DemoRecord,
     FormatError,
     ImportBudget,
     LabelledDemo,
@@ -46,7 +47,7 @@ EXPORT_FORMATS = {
 }
 # What an upload may be (the import tells the format by the content; these are for a file chooser).
 IMPORT_SUFFIXES = (".csv", ".json", ".npz", ".zip", ".hdf5", ".h5", ".mcap")
-PER_DEMO_WRITERS: dict[str, Callable[[DemoFile], str | bytes]] = {
+PER_DEMO_WRITERS: dict[str, Callable[[DemoRecord], str | bytes]] = {
     "csv": demo_to_csv,
     "json": demo_to_json,
     "npz": demo_to_npz,
@@ -120,7 +121,7 @@ def _checked(demos: list[LabelledDemo], where: str, budget: ImportBudget, binary
     return out
 
 
-def _with_labels(demo: DemoFile) -> LabelledDemo:
+def _with_labels(demo: DemoRecord) -> LabelledDemo:
     labels = demo.meta.pop(LABELS_KEY, {})
     return demo, labels
 
@@ -151,7 +152,8 @@ def _read_zip(data: bytes, where: str, budget: ImportBudget) -> list[LabelledDem
                 root = roots.pop()
                 fps, episodes = read_lerobot(Path(tmp) / root, budget, f"{where}/{root}".removesuffix("/."))
             demos = [
-                (DemoFile(e.arm, fps, e.samples, e.task, "upload", e.extra.pop("notes", "")), e.extra) for e in episodes
+                (DemoRecord(e.arm, fps, e.samples, e.task, "upload", e.extra.pop("notes", "")), e.extra)
+                for e in episodes
             ]
             return _checked(demos, where, budget, binary=True)
         out = []

@@ -28,6 +28,7 @@ from mcap.writer import CompressionType, Writer
 
 from server.core.records import (
     MAX_SAMPLES,
+    DemoRecord,
     FormatError,
     ImportBudget,
     LabelledDemo,
@@ -36,7 +37,6 @@ from server.core.records import (
     validate_rate,
     validate_samples,
 )
-from server.core.records import Demo as DemoFile
 from server.robot.kinematics import ARMS, arm_joint_names, as_arm
 
 JOINT_STATES = "/joint_states"
@@ -271,7 +271,7 @@ def read_mcap(data: bytes, where: str, budget: ImportBudget | None = None) -> li
         rate = validate_rate(episode.get("rate_hz"), here)
         span = messages[np.searchsorted(times, first, "left") : np.searchsorted(times, last, "right")]
         samples = validate_samples(arm, _positions(span, arm, here), here, rate, show_values=False)
-        demo = DemoFile(
+        demo = DemoRecord(
             arm, rate, samples, episode.get("task") or "grasp-cube", "upload", episode.get("notes", ""), meta
         )
         out.append((demo, labels if isinstance(labels, dict) else {}))

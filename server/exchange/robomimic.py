@@ -21,6 +21,7 @@ import numpy as np
 
 from server.core.records import (
     MAX_SAMPLES,
+    DemoRecord,
     FormatError,
     ImportBudget,
     LabelledDemo,
@@ -28,7 +29,6 @@ from server.core.records import (
     validate_rate,
     validate_samples,
 )
-from server.core.records import Demo as DemoFile
 from server.robot.kinematics import arm_joint_names
 
 ENV_NAME = "teachbench/PepperGraspCube"
@@ -186,7 +186,7 @@ def read_robomimic(data: bytes, where: str, budget: ImportBudget | None = None) 
             rate = validate_rate(ours.pop("rate_hz", None) or env_kwargs.get("rate_hz"), here)
             samples = validate_samples(arm, demo["obs/joint_pos"][()], here, rate, show_values=False)
             meta = ours.pop("meta", {})
-            demo_file = DemoFile(
+            demo_file = DemoRecord(
                 arm,
                 rate,
                 samples,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from server.core.records import Demo, ObservationRecord, Target, demo_to_csv, demo_to_json, target_to_json
+from server.core.records import DemoRecord, ObservationRecord, TargetRecord, demo_to_csv, demo_to_json, target_to_json
 from server.robot.camera import CameraModel
 from server.robot.vision import encode_png
 from server.robot.workbench import PLACEMENTS
@@ -34,7 +34,7 @@ def write_example_data(
     for i, (arm, placement, samples) in enumerate(data.demos):
         # µrad is far below what the arm can hold; the shipped files stay small.
         rounded = np.round(samples, 6)
-        demo = Demo(arm, DEMO_RATE_HZ, rounded, source="sim", meta={"placement": placement, "synthetic": True})
+        demo = DemoRecord(arm, DEMO_RATE_HZ, rounded, source="sim", meta={"placement": placement, "synthetic": True})
         text = demo_to_csv(demo) if demo_format == "csv" else demo_to_json(demo)
         (out / "demos" / f"demo-{i:03d}-{arm}-p{placement:02d}.{demo_format}").write_text(text)
     for record in data.targets:
@@ -44,7 +44,7 @@ def write_example_data(
             (out / image_name).write_bytes(encode_png(obs.image))
             observations.append(ObservationRecord(obs.cx, obs.cy, obs.head_pitch, obs.head_yaw, "../" + image_name))
         meta = {"placement": record.placement, "cube_xy": [round(float(v), 4) for v in record.cube_xy]}
-        target = Target(record.arm, record.joints, observations, meta=meta)
+        target = TargetRecord(record.arm, record.joints, observations, meta=meta)
         (out / "targets" / f"target-p{record.placement:02d}-{record.arm}.json").write_text(target_to_json(target))
     manifest = {
         "generator": "teachbench synthetic demonstrator",

@@ -1,6 +1,6 @@
 import json
 
-from server.core.records import Demo, demo_to_csv, demo_to_json
+from server.core.records import DemoRecord, demo_to_csv, demo_to_json
 from tests.api.factories import demo_body
 
 
@@ -48,8 +48,8 @@ def test_import_many_files_all_or_nothing(client):
     body = demo_body()
     import numpy as np
 
-    demo = Demo("left", 50.0, np.array(body["samples"]))
-    other = Demo("left", 50.0, np.array(demo_body(samples=60)["samples"]))
+    demo = DemoRecord("left", 50.0, np.array(body["samples"]))
+    other = DemoRecord("left", 50.0, np.array(demo_body(samples=60)["samples"]))
     files = [
         ("files", ("a.csv", demo_to_csv(demo), "text/csv")),
         ("files", ("b.json", demo_to_json(other), "application/json")),
@@ -59,7 +59,10 @@ def test_import_many_files_all_or_nothing(client):
     broken = json.loads(demo_to_json(demo))
     broken["samples"][2] = [0, 0, 0]
     files = [
-        ("files", ("c.csv", demo_to_csv(Demo("left", 50.0, np.array(demo_body(samples=70)["samples"]))), "text/csv")),
+        (
+            "files",
+            ("c.csv", demo_to_csv(DemoRecord("left", 50.0, np.array(demo_body(samples=70)["samples"]))), "text/csv"),
+        ),
         ("files", ("d.json", json.dumps(broken), "application/json")),
     ]
     response = client.post("/api/demos/import", files=files)
@@ -140,13 +143,13 @@ def test_bulk_changes_add_and_remove_tags_all_or_nothing(client):
 def test_the_same_motion_imported_again_is_refused_unless_asked_for(client):
     import numpy as np
 
-    demo = Demo("left", 50.0, np.array(demo_body()["samples"]))
+    demo = DemoRecord("left", 50.0, np.array(demo_body()["samples"]))
     first = client.post("/api/demos/import", files=[("files", ("a.csv", demo_to_csv(demo), "text/csv"))]).json()
     again = client.post("/api/demos/import", files=[("files", ("copy.json", demo_to_json(demo), "application/json"))])
     assert again.status_code == 409 and again.json()["code"] == "duplicate_motion"  # what a client acts on
     assert f"copy.json is the same motion as demo {first['data'][0]['id']}" in again.json()["detail"]
     twice = [
-        ("files", (f"{n}.csv", demo_to_csv(Demo("left", 50.0, np.array(demo_body(samples=40)["samples"])))))
+        ("files", (f"{n}.csv", demo_to_csv(DemoRecord("left", 50.0, np.array(demo_body(samples=40)["samples"])))))
         for n in "xy"
     ]
     assert "are the same motion" in client.post("/api/demos/import", files=twice).json()["detail"]

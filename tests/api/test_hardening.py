@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from sqlalchemy import text
 
-from server.core.records import MAX_SAMPLES, Demo, demo_to_csv
+from server.core.records import MAX_SAMPLES, DemoRecord, demo_to_csv
 from server.robot.kinematics import rest_posture
 from tests.api.conftest import make_client
 from tests.api.factories import demo_body, png_declaring
@@ -140,7 +140,7 @@ def test_with_a_token_writes_need_it_and_it_is_checked_before_the_body(tmp_path)
 def test_cross_site_writes_and_foreign_hosts_are_refused(client):
     evil = {"Origin": "http://evil.example"}
     assert client.post("/api/demos", json=demo_body(), headers=evil).status_code == 403
-    files = [("files", ("a.csv", demo_to_csv(Demo("left", 50.0, np.array(demo_body()["samples"])))))]
+    files = [("files", ("a.csv", demo_to_csv(DemoRecord("left", 50.0, np.array(demo_body()["samples"])))))]
     assert client.post("/api/demos/import", files=files, headers=evil).status_code == 403
     assert client.post("/api/demos", json=demo_body(), headers={"Sec-Fetch-Site": "cross-site"}).status_code == 403
     assert client.get("/api/demos", headers={"Host": "rebound.example:8000"}).status_code == 403

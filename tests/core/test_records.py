@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from server.core.records import (
-    Demo,
+    DemoRecord,
     FormatError,
     ObservationRecord,
-    Target,
+    TargetRecord,
     demo_to_csv,
     demo_to_json,
     load_data_dir,
@@ -19,12 +19,12 @@ from server.core.records import (
 from server.robot.kinematics import rest_posture
 
 
-def make_demo(arm="left", n=20) -> Demo:
+def make_demo(arm="left", n=20) -> DemoRecord:
     start = rest_posture(arm)
     samples = start + np.linspace(0, 1, n)[:, None] * np.array([-0.5, 0.2, 0.1, -0.2, 0.1]) * (
         1 if arm == "left" else -1
     )
-    return Demo(arm, 50.0, samples, meta={"placement": 3})
+    return DemoRecord(arm, 50.0, samples, meta={"placement": 3})
 
 
 @pytest.mark.parametrize("arm", ["left", "right"])
@@ -76,7 +76,7 @@ def test_unknown_extension_and_garbage_are_refused():
 
 
 def test_target_round_trip_and_validation():
-    target = Target("right", rest_posture("right"), [ObservationRecord(0.4, 0.6, 0.2, -0.3, "img.png")])
+    target = TargetRecord("right", rest_posture("right"), [ObservationRecord(0.4, 0.6, 0.2, -0.3, "img.png")])
     back = parse_target(target_to_json(target), "t.json")
     np.testing.assert_allclose(back.joints, target.joints, atol=1e-6)
     assert back.observations[0].cx == 0.4

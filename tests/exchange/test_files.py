@@ -13,8 +13,7 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import IndexType, Writer
 
-from server.core.records import Demo as DemoFile
-from server.core.records import FormatError
+from server.core.records import DemoRecord, FormatError
 from server.exchange.files import EXPORT_FORMATS, export_file, read_demo_file
 from server.exchange.mcap_log import CAMERA_TOPIC, JOINT_STATES, OBSERVATION_TOPIC, TARGET_TOPIC
 from server.robot.kinematics import ARMS, arm_joint_names, arm_limits, rest_posture
@@ -30,7 +29,7 @@ def labelled_demos(draw, arm=None, rate=None):
     count = draw(st.integers(2, 40))
     lower, upper = arm_limits(arm)
     unit = np.array(draw(st.lists(st.floats(0, 1), min_size=count * 5, max_size=count * 5))).reshape(count, 5)
-    demo = DemoFile(arm, rate, lower + unit * (upper - lower), draw(NAMES), "upload", draw(TEXT), {})
+    demo = DemoRecord(arm, rate, lower + unit * (upper - lower), draw(NAMES), "upload", draw(TEXT), {})
     labels = {
         "status": draw(st.sampled_from(["new", "accepted", "rejected"])),
         "tags": draw(st.lists(NAMES, max_size=3)),
@@ -57,7 +56,7 @@ def assert_round_trip(written, read, *, float32=False):
 PROPERTY = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-NUL_NOTES = [(DemoFile("left", 1.0, np.tile(rest_posture("left"), (2, 1)), "_", "upload", "\x00", {}), {})]
+NUL_NOTES = [(DemoRecord("left", 1.0, np.tile(rest_posture("left"), (2, 1)), "_", "upload", "\x00", {}), {})]
 
 
 @PROPERTY
@@ -86,7 +85,7 @@ def example_demos(count=12, arm="left"):
     out = []
     for i in range(count):
         ramp = np.linspace(0, 1, 30)[:, None] * (0.01 * (i + 1))
-        demo = DemoFile(arm, 50.0, np.clip(rest + ramp, *arm_limits(arm)), "grasp-cube", "upload", f"demo {i}", {})
+        demo = DemoRecord(arm, 50.0, np.clip(rest + ramp, *arm_limits(arm)), "grasp-cube", "upload", f"demo {i}", {})
         status = "rejected" if i == 0 else "accepted" if i % 2 else "new"
         out.append((demo, {"demo_id": 100 + i, "status": status, "tags": [], "segments": []}))
     return out
@@ -216,7 +215,7 @@ def test_a_robomimic_bomb_is_refused_on_its_declared_shape():
 
 def test_mixed_rates_and_arms_are_refused_where_a_format_has_one():
     left, right = example_demos(1)[0], example_demos(1, "right")[0]
-    slow = (DemoFile("left", 25.0, left[0].samples, "grasp-cube"), {})
+    slow = (DemoRecord("left", 25.0, left[0].samples, "grasp-cube"), {})
     with pytest.raises(ValueError, match="one fps"):
         export_file("lerobot", [left, slow])
     with pytest.raises(ValueError, match="left and right arms separately"):

@@ -19,8 +19,7 @@ from mcap.data_stream import RecordBuilder
 from mcap.records import Chunk, Footer, Header
 from mcap.writer import MCAP0_MAGIC as MAGIC
 
-from server.core.records import Demo as DemoFile
-from server.core.records import FormatError, ImportBudget
+from server.core.records import DemoRecord, FormatError, ImportBudget
 from server.exchange.files import export_file, read_demo_file
 from server.robot.kinematics import rest_posture
 from tests.exchange.test_lerobot import FIXTURE
@@ -89,7 +88,7 @@ def test_a_binary_files_out_of_limit_value_is_not_quoted_back():
 
 
 def npz_demo(samples: np.ndarray) -> bytes:
-    return export_file("npz", [(DemoFile("left", 50.0, samples), {})])  # a zip holding one .npz
+    return export_file("npz", [(DemoRecord("left", 50.0, samples), {})])  # a zip holding one .npz
 
 
 def test_a_zip_of_zips_is_read_one_level_deep_whatever_the_inner_name():
@@ -110,10 +109,10 @@ def test_a_deflate_bomb_is_refused_on_the_zip_directory():
 def test_one_budget_for_the_whole_request_across_files_and_formats():
     samples = np.tile(rest_posture("left"), (100, 1))
     budget = ImportBudget(samples_left=1_000)
-    csv_file = export_file("csv", [(DemoFile("left", 50.0, samples), {})])
+    csv_file = export_file("csv", [(DemoRecord("left", 50.0, samples), {})])
     for _ in range(5):
         read_demo_file("five.zip", csv_file, budget)
-        read_demo_file("one.hdf5", export_file("robomimic", [(DemoFile("left", 50.0, samples), {})]), budget)
+        read_demo_file("one.hdf5", export_file("robomimic", [(DemoRecord("left", 50.0, samples), {})]), budget)
     assert budget.samples_left == 0
     with pytest.raises(FormatError, match="samples or 10,000 demos in one import"):
         read_demo_file("one-more.zip", csv_file, budget)

@@ -175,8 +175,7 @@ def test_without_loop_the_replay_stops_at_its_end_and_play_unticks(trained, step
 
 
 def test_capture_target_needs_the_hand_on_the_mark_and_stores_the_head_the_sliders_show(trained, stepped_view):
-    from server.domain.errors import Invalid
-    from server.domain.errors import Conflict
+    from server.domain.errors import Conflict, Invalid
     from server.robot import workbench as wb
     from server.view.actions import capture_target, hand_to_cube
 
