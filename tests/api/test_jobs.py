@@ -55,7 +55,7 @@ def test_job_params_are_validated_at_submission(client):
     epochs = kinds["train"]["fields"]["epochs"]
     assert (epochs["type"], epochs["bounds"], epochs["default"]) == ("integer", [1, 10_000], 12)
     assert (
-        kinds["study"]["fields"]["kinds"]["type"] == "list" and "promp" in kinds["study"]["fields"]["kinds"]["choices"]
+        kinds["study"]["fields"]["methods"]["type"] == "list" and "promp" in kinds["study"]["fields"]["methods"]["choices"]
     )
     assert kinds["train"]["fields"]["learning_rate"]["type"] == "number"
     client.post(f"/api/jobs/{thesis['id']}/cancel")

@@ -13,7 +13,7 @@ def test_a_study_from_the_pipeline_page_shows_its_table(live_server):
     with browser_page() as page:
         page.goto(f"{base}/#/pipeline")
         form = page.locator('form.job[data-kind="study"]')
-        form.locator("input[name=kinds]").fill("mdc, gmr")
+        form.locator("input[name=methods]").fill("mdc, gmr")
         form.locator("select[name=arm]").select_option("left")
         form.locator("input[name=folds]").fill("1")
         form.locator("input[name=rows]").fill("300")
