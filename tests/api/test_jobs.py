@@ -54,9 +54,8 @@ def test_job_params_are_validated_at_submission(client):
     )
     epochs = kinds["train"]["fields"]["epochs"]
     assert (epochs["type"], epochs["bounds"], epochs["default"]) == ("integer", [1, 10_000], 12)
-    assert (
-        kinds["study"]["fields"]["methods"]["type"] == "list" and "promp" in kinds["study"]["fields"]["methods"]["choices"]
-    )
+    methods = kinds["study"]["fields"]["methods"]
+    assert methods["type"] == "list" and "promp" in methods["choices"]
     assert kinds["train"]["fields"]["learning_rate"]["type"] == "number"
     client.post(f"/api/jobs/{thesis['id']}/cancel")
     cancelled = client.post(f"/api/jobs/{job['id']}/cancel").json()
