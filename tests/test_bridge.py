@@ -5,7 +5,6 @@ import sys
 import threading
 import time
 
-import httpx
 import numpy as np
 import pytest
 
@@ -14,6 +13,7 @@ from server.robot import workbench as wb
 from server.robot.camera import CameraModel, project
 from server.robot.kinematics import arm_joint_names, arm_limits, rest_posture
 from tests.live import LiveServer, free_port
+from tests.waits import http
 
 CHAIN_NAMES = {arm: arm_joint_names(arm) for arm in ("left", "right")}
 
@@ -51,7 +51,7 @@ def test_a_guided_demo_is_stored_as_sampled_with_every_tick_accounted_for(rig):
     stats = bridge.start_recording("left")
     hand.guide("left", 20)
     stats = bridge.stop_recording()
-    demo = httpx.get(f"{server.url}/api/demos/{stats.demo_id}").json()
+    demo = http.get(f"{server.url}/api/demos/{stats.demo_id}").json()
     assert demo["source"] == "robot" and demo["rate_hz"] == 50 and demo["sample_count"] == stats.samples
     assert demo["tags"] == (["gaps"] if stats.gaps else [])
     # Whatever this machine's scheduler did: every 20 ms tick of the span is a sample or a counted
@@ -69,7 +69,7 @@ def test_target_capture_detects_the_rendered_cube(rig):
     observation = captured["observation"]
     (uv,), _ = project(CameraModel(), np.array([wb.mark_centre(wb.PLACEMENTS[20])]), 0.137, 0.397)
     assert observation["detected"] and abs(observation["cx"] - uv[0]) < 0.01 and abs(observation["cy"] - uv[1]) < 0.01
-    target = httpx.get(f"{server.url}/api/targets/{captured['target']}").json()
+    target = http.get(f"{server.url}/api/targets/{captured['target']}").json()
     np.testing.assert_allclose(target["joints"], bridge.arm_angles("left"), atol=1e-5)
     hand.turnHead(0.4, -1.5)  # looking away: no mark, so no target is left behind
     with pytest.raises(BridgeError, match="already grasps here") as refused:
@@ -77,7 +77,7 @@ def test_target_capture_detects_the_rendered_cube(rig):
     assert refused.value.status == 409
     with pytest.raises(BridgeError, match="no mark"):
         bridge.capture_target("left", allow_duplicate=True)
-    assert httpx.get(f"{server.url}/api/targets").json()["count"] == 1
+    assert http.get(f"{server.url}/api/targets").json()["count"] == 1
 
 
 def test_the_server_going_away_mid_recording_loses_no_samples(rig):
@@ -92,7 +92,7 @@ def test_the_server_going_away_mid_recording_loses_no_samples(rig):
     server.start()
     guiding.join()
     stats = bridge.stop_recording()
-    demo = httpx.get(f"{server.url}/api/demos/{stats.demo_id}").json()
+    demo = http.get(f"{server.url}/api/demos/{stats.demo_id}").json()
     # Every sample taken reached the demo, once (restarting the server in this process can delay a
     # sampling tick; that is counted as a gap, and is not what this test is about).
     assert demo["sample_count"] == stats.samples > 100
@@ -159,7 +159,7 @@ def test_a_stall_is_reported_as_gaps_and_marked_never_resampled(rig):
     stats = bridge.stop_recording()
     # 150 ms late, less the 20 ms period the sample was due in: 6 ticks (130 ms) went unsampled.
     assert stats.gaps == 6
-    demo = httpx.get(f"{server.url}/api/demos/{stats.demo_id}").json()
+    demo = http.get(f"{server.url}/api/demos/{stats.demo_id}").json()
     assert "gaps" in demo["tags"] and "6 samples missed" in demo["notes"]
     assert demo["sample_count"] == stats.samples  # what was sampled, as sampled
 
@@ -179,6 +179,6 @@ def test_touching_a_hand_s_back_starts_and_stops_a_recording(rig):
     while not any("demo" in line for line in heard) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert bridge.recording_arm is None and bridge.motion.getStiffnesses("RArm") == [1.0] * 6
-    (demo,) = httpx.get(f"{server.url}/api/demos").json()["data"]
+    (demo,) = http.get(f"{server.url}/api/demos").json()["data"]
     assert demo["arm"] == "right" and demo["source"] == "robot" and demo["sample_count"] > 100
     assert heard[0] == "touch: recording the right arm" and heard[1].startswith(f"touch: demo {demo['id']}")

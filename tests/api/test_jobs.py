@@ -8,9 +8,10 @@ from mcap.reader import make_reader
 from server.exchange.files import read_demo_file
 from tests.api.conftest import make_client
 from tests.api.factories import prediction_body
+from tests.waits import HANG_S
 
 
-def wait_for(client, job_id, timeout=240):
+def wait_for(client, job_id, timeout=HANG_S):
     deadline = time.time() + timeout
     while time.time() < deadline:
         job = client.get(f"/api/jobs/{job_id}").json()
@@ -20,7 +21,7 @@ def wait_for(client, job_id, timeout=240):
     raise AssertionError(f"job {job_id} still {job['status']}")
 
 
-def wait_running(client, job_id, timeout=120):
+def wait_running(client, job_id, timeout=HANG_S):
     deadline = time.time() + timeout
     while client.get(f"/api/jobs/{job_id}").json()["status"] != "running" and time.time() < deadline:
         time.sleep(0.2)
@@ -240,7 +241,7 @@ def test_a_pipeline_job_runs_to_success_with_progress_and_links_its_results(tmp_
     with make_client(tmp_path, workers=1, example=True) as client:
         job = client.post("/api/jobs", json={"kind": "pipeline", "params": params}).json()
         seen = set()
-        deadline = time.time() + 240
+        deadline = time.time() + HANG_S
         while time.time() < deadline:
             state = client.get(f"/api/jobs/{job['id']}").json()
             seen.add(round(state["progress"], 1))

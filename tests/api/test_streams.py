@@ -14,6 +14,7 @@ import pytest
 
 from tests.api.factories import demo_body
 from tests.live import free_port
+from tests.waits import http
 
 
 def resources(pid: int) -> tuple[int, int]:
@@ -70,7 +71,7 @@ def wait_until(condition, seconds: float = 30) -> bool:
 
 def test_many_open_streams_leave_the_server_answering_and_give_everything_back(server_process):
     process, url = server_process
-    job = httpx.post(f"{url}/api/jobs", json={"kind": "train", "params": {"epochs": 3}}).json()  # stays queued
+    job = http.post(f"{url}/api/jobs", json={"kind": "train", "params": {"epochs": 3}}).json()  # stays queued
 
     async def scenario():
         client, streams = await open_streams(url, job["id"], 1)  # warm: the poller's thread exists
@@ -94,7 +95,7 @@ def test_many_open_streams_leave_the_server_answering_and_give_everything_back(s
 
 def test_sigterm_stops_the_server_with_streams_open(server_process):
     process, url = server_process
-    job = httpx.post(f"{url}/api/jobs", json={"kind": "train", "params": {"epochs": 3}}).json()
+    job = http.post(f"{url}/api/jobs", json={"kind": "train", "params": {"epochs": 3}}).json()
 
     async def scenario():
         client, streams = await open_streams(url, job["id"], 50)

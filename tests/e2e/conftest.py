@@ -2,6 +2,7 @@ import pytest
 from playwright.sync_api import expect
 
 from tests.live import LiveServer, free_port
+from tests.waits import PAGE_S
 
 
 @pytest.fixture
@@ -15,4 +16,4 @@ def live_server(tmp_path):
 
 # A page on a busy 2-core machine (both cores taken by other work) can take seconds to answer; an
 # expectation waits for the event it names, up to this long, and a fast machine waits no longer.
-expect.set_options(timeout=20_000)
+expect.set_options(timeout=PAGE_S * 1000)

@@ -6,6 +6,7 @@ from playwright.sync_api import expect
 from server.exchange.files import export_file
 from tests.e2e.browser import browser_page
 from tests.exchange.test_files import example_demos
+from tests.waits import HANG_S
 
 
 def test_a_study_from_the_pipeline_page_shows_its_table(live_server):
@@ -19,7 +20,7 @@ def test_a_study_from_the_pipeline_page_shows_its_table(live_server):
         form.locator("input[name=rows]").fill("300")
         form.locator("button").click()
         page.wait_for_url("**/#/jobs/*")
-        expect(page.locator("#job-detail .status")).to_have_text("succeeded", timeout=240_000)
+        expect(page.locator("#job-detail .status")).to_have_text("succeeded", timeout=HANG_S * 1000)
         expect(page.locator("#job-detail h3", has_text="Results")).to_contain_text("2 of 2 configurations")
         table = page.locator(".study-table")
         expect(table).to_contain_text("left arm (1 folds")
@@ -33,6 +34,6 @@ def test_robomimic_and_mcap_files_import_through_the_file_picker(live_server, tm
     log.write_bytes(export_file("mcap", example_demos(2, "right")))
     with browser_page() as page:
         page.goto(f"{base}/#/demos")
-        expect(page.locator("#demos tbody tr[data-id]").first).to_be_visible(timeout=20_000)
+        expect(page.locator("#demos tbody tr[data-id]").first).to_be_visible()
         page.set_input_files("#files", [str(hdf5), str(log)])
-        expect(page.locator("#toast")).to_contain_text("imported 5", timeout=20_000)
+        expect(page.locator("#toast")).to_contain_text("imported 5")

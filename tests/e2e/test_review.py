@@ -3,18 +3,18 @@
 import re
 from pathlib import Path
 
-import httpx
 from playwright.sync_api import expect
 
 from server.exchange.files import read_demo_file
 from tests.e2e.browser import browser_page
+from tests.waits import http
 
 TAGS = 7  # the tags column of the demo table
 
 
 def test_bulk_tagging_across_pages_adds_and_removes_tags(live_server):
     base, _ = live_server
-    httpx.patch(f"{base}/api/demos/3", json={"tags": ["good", "smooth"]}).raise_for_status()
+    http.patch(f"{base}/api/demos/3", json={"tags": ["good", "smooth"]}).raise_for_status()
     with browser_page() as page:
         page.on("dialog", lambda dialog: dialog.accept())
         page.goto(f"{base}/#/demos")
@@ -25,7 +25,7 @@ def test_bulk_tagging_across_pages_adds_and_removes_tags(live_server):
         page.fill("#bulk-tag", "recheck")
         page.click("#bulk-tag-go")
         expect(page.locator('#demos tr[data-id="30"] td').nth(TAGS)).to_have_text("recheck")
-        assert httpx.get(f"{base}/api/demos/3").json()["tags"] == ["good", "smooth", "recheck"]
+        assert http.get(f"{base}/api/demos/3").json()["tags"] == ["good", "smooth", "recheck"]
 
         page.locator('#demos tr[data-id="30"] .pick').check()
         page.click("#prev")
@@ -33,7 +33,7 @@ def test_bulk_tagging_across_pages_adds_and_removes_tags(live_server):
         page.fill("#bulk-tag", "smooth")
         page.click("#bulk-untag-go")
         expect(page.locator('#demos tr[data-id="3"] td').nth(TAGS)).to_have_text("good, recheck")
-    assert httpx.get(f"{base}/api/demos/30").json()["tags"] == ["recheck"]  # it had no "smooth" to lose
+    assert http.get(f"{base}/api/demos/30").json()["tags"] == ["recheck"]  # it had no "smooth" to lose
 
 
 def test_the_address_keeps_filters_page_and_demo_and_unsaved_edits_are_not_dropped(live_server):
@@ -69,9 +69,9 @@ def test_the_address_keeps_filters_page_and_demo_and_unsaved_edits_are_not_dropp
 
 def test_find_odd_demos_puts_the_odd_one_first_with_its_reason(live_server):
     base, _ = live_server
-    samples = httpx.get(f"{base}/api/demos/1").json()["samples"]
+    samples = http.get(f"{base}/api/demos/1").json()["samples"]
     slow = [q for q in samples for _ in range(4)]  # the same path at a quarter of the speed
-    odd = httpx.post(f"{base}/api/demos", json={"arm": "left", "rate_hz": 50, "samples": slow}).json()
+    odd = http.post(f"{base}/api/demos", json={"arm": "left", "rate_hz": 50, "samples": slow}).json()
     with browser_page() as page:
         page.goto(f"{base}/#/demos")
         page.click("#suspicions")
@@ -105,13 +105,13 @@ def test_a_demo_is_trimmed_on_its_page_and_the_trim_can_be_removed(live_server):
         page.click("#labels button[type=submit]")
         expect(page.locator("#save-msg")).to_have_text("saved")
         expect(page.locator("#joints-plot rect.band")).to_have_count(2)  # what the trim leaves out, shaded
-        demo = httpx.get(f"{base}/api/demos/2").json()
+        demo = http.get(f"{base}/api/demos/2").json()
         assert (demo["trim_start_s"], demo["trim_end_s"]) == (0.3, 1.5)
 
         page.fill("#labels input[name=trim_end]", "")  # one bound alone: refused, the trim kept
         page.click("#labels button[type=submit]")
         expect(page.locator("#save-msg")).to_contain_text("give both the start and the end")
-        assert httpx.get(f"{base}/api/demos/2").json()["trim_end_s"] == 1.5
+        assert http.get(f"{base}/api/demos/2").json()["trim_end_s"] == 1.5
         page.fill("#labels input[name=trim_end]", "1.5")
 
         from tests.e2e.test_segments import drag_span
@@ -122,7 +122,7 @@ def test_a_demo_is_trimmed_on_its_page_and_the_trim_can_be_removed(live_server):
         page.click("#labels button[type=submit]")
         expect(page.locator("#save-msg")).to_have_text("saved")
         expect(page.locator("#joints-plot rect.band")).to_have_count(0)
-    assert httpx.get(f"{base}/api/demos/2").json()["trim_start_s"] is None
+    assert http.get(f"{base}/api/demos/2").json()["trim_start_s"] is None
 
 
 def test_at_800_px_the_pages_fit_and_the_import_is_reachable_by_keyboard(live_server):
@@ -185,14 +185,14 @@ def test_shortcuts_fire_only_as_plain_keys_outside_controls_and_can_be_undone(li
         page.locator('#demos tr[data-id="20"]').focus()
         page.keyboard.press("j")  # a plain key on the list: its request is issued after any earlier one
         expect(page.locator("#detail h2")).to_contain_text("Demo 21 ")
-        assert writes == [] and httpx.get(f"{base}/api/demos/20").json()["status"] == "new"
+        assert writes == [] and http.get(f"{base}/api/demos/20").json()["status"] == "new"
 
         page.keyboard.press("a")
         expect(page.locator("#toast")).to_contain_text("demo 21 accepted")
-        assert httpx.get(f"{base}/api/demos/21").json()["status"] == "accepted"
+        assert http.get(f"{base}/api/demos/21").json()["status"] == "accepted"
         page.click("#toast button")  # Undo
         expect(page.locator("#toast")).to_contain_text("demo 21 back to new")
-        assert httpx.get(f"{base}/api/demos/21").json()["status"] == "new"
+        assert http.get(f"{base}/api/demos/21").json()["status"] == "new"
         page.click("details.history summary")
         expect(page.locator("#history li").first).to_contain_text("Ada · status: accepted → new")
         expect(page.locator("#history li").nth(1)).to_contain_text("Ada · status: new → accepted")
@@ -200,20 +200,20 @@ def test_shortcuts_fire_only_as_plain_keys_outside_controls_and_can_be_undone(li
 
 def test_reviewing_a_filtered_list_shows_every_demo_in_turn(live_server):
     base, _ = live_server
-    queue = [d["id"] for d in httpx.get(f"{base}/api/demos", params={"arm": "right", "status": "new"}).json()["data"]]
+    queue = [d["id"] for d in http.get(f"{base}/api/demos", params={"arm": "right", "status": "new"}).json()["data"]]
     with browser_page() as page:
         page.goto(f"{base}/#/demos?arm=right&status=new")
         expect(page.locator("#detail h2")).to_contain_text(f"Demo {queue[0]} ")
         for reviewed, following in zip(queue[:4], queue[1:5], strict=True):
             page.keyboard.press("a")
             expect(page.locator("#detail h2")).to_contain_text(f"Demo {following} ")  # not one further
-            assert httpx.get(f"{base}/api/demos/{reviewed}").json()["status"] == "accepted"
-    assert httpx.get(f"{base}/api/demos/{queue[4]}").json()["status"] == "new"
+            assert http.get(f"{base}/api/demos/{reviewed}").json()["status"] == "accepted"
+    assert http.get(f"{base}/api/demos/{queue[4]}").json()["status"] == "new"
 
 
 def test_observations_and_targets_are_deleted_from_the_page_saying_what_depends_on_them(live_server):
     base, _ = live_server
-    target = httpx.get(f"{base}/api/targets").json()["data"][0]
+    target = http.get(f"{base}/api/targets").json()["data"][0]
     with browser_page() as page:
         page.goto(f"{base}/#/targets")
         article = page.locator("article.target", has=page.locator(f'button.delete-target[data-id="{target["id"]}"]'))
@@ -226,7 +226,7 @@ def test_observations_and_targets_are_deleted_from_the_page_saying_what_depends_
         with page.expect_event("dialog") as asked:
             article.locator("button.delete-target").click()
         assert "4 demos end at this grasp" in asked.value.message  # said before anything goes
-    assert len(httpx.get(f"{base}/api/targets/{target['id']}").json()["observations"]) == 4  # kept: dismissed
+    assert len(http.get(f"{base}/api/targets/{target['id']}").json()["observations"]) == 4  # kept: dismissed
 
 
 def test_bulk_tags_typed_with_commas_are_several_tags(live_server):
@@ -238,7 +238,7 @@ def test_bulk_tags_typed_with_commas_are_several_tags(live_server):
         page.fill("#bulk-tag", "wobbly, retake")
         page.click("#bulk-tag-go")
         expect(page.locator('#demos tr[data-id="4"] td').nth(TAGS)).to_have_text("wobbly, retake")
-    assert httpx.get(f"{base}/api/demos/4").json()["tags"] == ["wobbly", "retake"]
+    assert http.get(f"{base}/api/demos/4").json()["tags"] == ["wobbly", "retake"]
 
 
 def test_ticked_demos_are_deleted_in_one_request(live_server):
@@ -254,7 +254,7 @@ def test_ticked_demos_are_deleted_in_one_request(live_server):
         expect(page.locator("#toast")).to_contain_text("2 demos deleted")
         expect(page.locator('#demos tr[data-id="7"]')).to_have_count(0)
     assert deletes == [{"ids": [7, 8]}]
-    assert [httpx.get(f"{base}/api/demos/{i}").status_code for i in (7, 8)] == [404, 404]
+    assert [http.get(f"{base}/api/demos/{i}").status_code for i in (7, 8)] == [404, 404]
 
 
 def test_a_page_left_behind_stops_listening(live_server):
@@ -271,8 +271,8 @@ def test_a_page_left_behind_stops_listening(live_server):
         page.keyboard.press("a")
         page.go_back()  # to demo 2 again, where the keys act
         expect(page.locator("#detail h2")).to_contain_text("Demo 2 ")
-        assert httpx.get(f"{base}/api/demos/2/history").json()["count"] == 0  # nothing changed meanwhile
+        assert http.get(f"{base}/api/demos/2/history").json()["count"] == 0  # nothing changed meanwhile
         page.locator("header h1").click()
         page.keyboard.press("r")
         expect(page.locator('#demos tr[data-id="2"] .status')).to_have_text("rejected")
-    assert httpx.get(f"{base}/api/demos/2/history").json()["count"] == 1
+    assert http.get(f"{base}/api/demos/2/history").json()["count"] == 1

@@ -1,9 +1,9 @@
 """Segments in a real browser: drag spans on three demos, ask for proposals, accept one."""
 
-import httpx
 from playwright.sync_api import expect
 
 from tests.e2e.browser import browser_page
+from tests.waits import http
 
 
 def on_plot(page, fraction: float) -> tuple[float, float]:
@@ -44,30 +44,30 @@ def test_label_three_demos_propose_and_accept_one(live_server):
             expect(page.locator("#save-msg")).to_have_text("saved")
 
         page.click("#propose")
-        expect(page.locator("#toast")).to_contain_text("proposed segments (approach → grasp)", timeout=30_000)
+        expect(page.locator("#toast")).to_contain_text("proposed segments (approach → grasp)")
 
         page.locator('#demos tr[data-id="4"]').click()
         expect(page.locator("#proposal-list")).to_contain_text("approach")
         page.click("#proposal-accept")
-        expect(page.locator("#seg-list")).to_contain_text("approach", timeout=10_000)
+        expect(page.locator("#seg-list")).to_contain_text("approach")
         expect(page.locator(".proposal")).to_have_count(0)
 
-    demo = httpx.get(f"{base}/api/demos/4").json()
+    demo = http.get(f"{base}/api/demos/4").json()
     assert [s["name"] for s in demo["segments"]] == ["approach", "grasp"] and demo["proposed_segments"] == []
-    labelled = httpx.get(f"{base}/api/demos/1").json()["segments"]
+    labelled = http.get(f"{base}/api/demos/1").json()["segments"]
     assert [s["name"] for s in labelled] == ["approach", "grasp"]
 
 
 def test_an_edited_proposal_is_saved_as_edited_and_the_proposal_settled(live_server):
     base, _ = live_server
     for demo_id in (1, 2, 3):
-        duration = httpx.get(f"{base}/api/demos/{demo_id}").json()["duration_s"]
+        duration = http.get(f"{base}/api/demos/{demo_id}").json()["duration_s"]
         segments = [
             {"name": "approach", "start_s": 0.1 * duration, "end_s": 0.6 * duration},
             {"name": "grasp", "start_s": 0.62 * duration, "end_s": 0.9 * duration},
         ]
-        httpx.patch(f"{base}/api/demos/{demo_id}", json={"segments": segments}).raise_for_status()
-    httpx.post(f"{base}/api/demos/segment-proposals", json={"demo_ids": [5]}).raise_for_status()
+        http.patch(f"{base}/api/demos/{demo_id}", json={"segments": segments}).raise_for_status()
+    http.post(f"{base}/api/demos/segment-proposals", json={"demo_ids": [5]}).raise_for_status()
     with browser_page() as page:
         page.goto(f"{base}/#/demos?demo=5")
         expect(page.locator("#proposal-list")).to_contain_text("grasp")
@@ -79,13 +79,13 @@ def test_an_edited_proposal_is_saved_as_edited_and_the_proposal_settled(live_ser
         page.reload()
         expect(page.locator("#seg-list")).to_contain_text("approach")
         expect(page.locator(".proposal")).to_have_count(0)  # nothing left to Accept over the edit
-    demo = httpx.get(f"{base}/api/demos/5").json()
+    demo = http.get(f"{base}/api/demos/5").json()
     assert [s["name"] for s in demo["segments"]] == ["approach"] and demo["proposed_segments"] == []
 
 
 def test_a_boundary_moves_by_its_edge_and_a_removed_span_comes_back_with_undo(live_server):
     base, _ = live_server
-    duration = httpx.get(f"{base}/api/demos/5").json()["duration_s"]
+    duration = http.get(f"{base}/api/demos/5").json()["duration_s"]
     with browser_page() as page:
         page.goto(f"{base}/#/demos?demo=5")
         expect(page.locator("#detail h2")).to_contain_text("Demo 5 ")
@@ -99,6 +99,6 @@ def test_a_boundary_moves_by_its_edge_and_a_removed_span_comes_back_with_undo(li
         expect(page.locator("#seg-list")).to_contain_text("approach")
         page.click("#labels button[type=submit]")
         expect(page.locator("#save-msg")).to_have_text("saved")
-    (segment,) = httpx.get(f"{base}/api/demos/5").json()["segments"]
+    (segment,) = http.get(f"{base}/api/demos/5").json()["segments"]
     assert abs(segment["start_s"] - 0.2 * duration) < 0.03 * duration
     assert abs(segment["end_s"] - 0.8 * duration) < 0.03 * duration  # moved from half way

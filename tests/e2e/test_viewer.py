@@ -26,7 +26,7 @@ def test_the_viewer_shows_the_robot_in_a_real_browser(live_server, tmp_path):
     _, viser_port = live_server
     with browser_page(webgl=True) as page:
         page.goto(f"http://127.0.0.1:{viser_port}/")
-        page.wait_for_selector("canvas", timeout=60_000)
+        page.wait_for_selector("canvas")
         # The scene streams in over the websocket, then renders in software: as slowly as this
         # machine does it, so look until it is there (or a minute has passed).
         deadline = time.monotonic() + 60

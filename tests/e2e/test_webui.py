@@ -3,13 +3,13 @@
 import re
 import time
 
-import httpx
 from playwright.sync_api import expect
 from sqlalchemy import create_engine
 from sqlalchemy.orm import Session
 
 from storage.models import Model
 from tests.e2e.browser import browser_page
+from tests.waits import HANG_S, http
 
 
 def copy_of_model(data_dir, model_id: int) -> int:
@@ -31,7 +31,7 @@ def test_a_researchers_first_session(live_server, tmp_path):
     with browser_page(webgl=True) as page:
         page.on("dialog", lambda dialog: dialog.accept())  # confirm bulk actions
         page.goto(f"{base}/#/demos")
-        expect(page.locator("#demos tbody tr[data-id]").first).to_be_visible(timeout=20_000)
+        expect(page.locator("#demos tbody tr[data-id]").first).to_be_visible()
         page.screenshot(path=tmp_path / "demos.png")
 
         # Label demo 3 and reload: the label is kept.
@@ -69,14 +69,14 @@ def test_a_researchers_first_session(live_server, tmp_path):
         form.locator("select[name=input_mode]").select_option("bench")
         form.locator("button").click()
         page.wait_for_url("**/#/jobs/*")
-        expect(page.locator("#job-detail .status")).to_have_text("succeeded", timeout=240_000)
+        expect(page.locator("#job-detail .status")).to_have_text("succeeded", timeout=HANG_S * 1000)
         expect(page.locator("#loss svg polyline").first).to_be_visible()
         page.screenshot(path=tmp_path / "jobs.png")
 
         # Open the first model's report and see its figures rendered.
         page.locator("#job-detail a", has_text="model").first.click()
         figure = page.locator("img.figure").first
-        expect(figure).to_be_visible(timeout=20_000)
+        expect(figure).to_be_visible()
         page.wait_for_function(
             "() => [...document.querySelectorAll('img.figure')].every(i => i.complete && i.naturalWidth > 100)"
         )
@@ -97,7 +97,7 @@ def test_a_researchers_first_session(live_server, tmp_path):
         expect(serving).to_have_attribute("title", re.compile(r"since .*: accepted by the user: first try"))
 
         # Compare: never across arms; within one, every figure says what it is and over how many.
-        arms = {m["id"]: m["arm"] for m in httpx.get(f"{base}/api/models").json()["data"]}
+        arms = {m["id"]: m["arm"] for m in http.get(f"{base}/api/models").json()["data"]}
         other_arm = next(i for i, arm in arms.items() if arm not in (arms[accepted], None))
         page.locator(f'#models tr[data-id="{accepted}"] .pick').check()
         page.locator(f'#models tr[data-id="{other_arm}"] .pick').check()
@@ -121,7 +121,7 @@ def test_a_researchers_first_session(live_server, tmp_path):
         page.click("button.show3d")
         page.wait_for_url("**/#/3d")
         frame = page.frame_locator("#viewer")
-        expect(frame.locator("canvas").first).to_be_visible(timeout=60_000)
-        expect(frame.get_by_text("held-out target")).to_be_visible(timeout=30_000)
+        expect(frame.locator("canvas").first).to_be_visible()
+        expect(frame.get_by_text("held-out target")).to_be_visible()
         time.sleep(3)
         page.screenshot(path=tmp_path / "view3d.png")

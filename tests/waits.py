@@ -1,0 +1,11 @@
+"""How long a test waits for what it waits for. Tests wait for events (a job's end, a page's
+text), never for a time; these bounds only end a test that would otherwise hang, so a machine
+whose cores are busy with other work (a second suite, a build) is slower but not red."""
+
+import httpx
+
+HANG_S = 1800  # a job, a worker, a server: far beyond the slowest busy-machine run seen (pipeline ~6 min at 4x load)
+PAGE_S = 300  # a browser page's element or action: seconds on a busy machine, never minutes
+
+# For tests that call a live server from outside: httpx's own default (5 s) failed on a loaded machine.
+http = httpx.Client(timeout=HANG_S)
