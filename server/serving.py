@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
+from typing import TypeVar
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -14,6 +16,8 @@ from server.learning.pipeline import policy_from_meta
 from server.learning.policy import ArmPolicy
 from storage.artifacts import ArtifactStore
 from storage.models import Model, ServingChange
+
+T = TypeVar("T")
 
 
 class NoModel(LookupError):
@@ -30,6 +34,15 @@ def _generator(path: Path, sha256: str):
 @lru_cache(maxsize=4)
 def _selector(path: Path, sha256: str) -> HandSelector:
     return load_hand_selector(path)[0]
+
+
+def _load(row: Model, artifacts: ArtifactStore, load: Callable[[Path, str], T]) -> T:
+    """A model row's artefact loaded; NoModel (409, with the reason) when this version cannot load
+    it (a pickled selector from before 2026-12, a checkpoint of another format), not a crash."""
+    try:
+        return load(artifacts.path(row.artifact), row.sha256)
+    except ValueError as error:
+        raise NoModel(f"model {row.id} ({row.kind}) cannot be served: {error}") from None
 
 
 SELECTOR_ROLE = "selector"  # the hand selector's role; an arm's generator's is the arm's name
@@ -123,14 +136,14 @@ def serve_after_decision(session: Session, model: Model, served_before: Model | 
 
 def serving_selector(session: Session, artifacts: ArtifactStore) -> tuple[HandSelector, Model]:
     row = serving_row(session, None)
-    return _selector(artifacts.path(row.artifact), row.sha256), row
+    return _load(row, artifacts, _selector), row
 
 
 def serving_policy(session: Session, artifacts: ArtifactStore, arm: str) -> tuple[ArmPolicy, Model]:
     row = serving_row(session, arm)
-    generator, meta = _generator(artifacts.path(row.artifact), row.sha256)
+    generator, meta = _load(row, artifacts, _generator)
     return policy_from_meta(generator, meta), row
 
 
 def generator_of(row: Model, artifacts: ArtifactStore):
-    return _generator(artifacts.path(row.artifact), row.sha256)
+    return _load(row, artifacts, _generator)

@@ -142,7 +142,9 @@ def evaluate_model(
         np.asarray(meta.template.mean),
         held_out_indices(data, meta),
         np.random.default_rng(seed),
-        np.asarray(meta.grasp_offset) if meta.job.refine else None,  # refined rows for refining models
+        np.asarray(meta.grasp_offset)
+        if meta.job.refine and meta.grasp_offset is not None
+        else None,  # refined rows for refining models
     )
 
 
@@ -169,6 +171,6 @@ def closed_loop(
 def policy_from_meta(generator: TrajectoryGenerator, meta: GeneratorMeta, refine: bool | None = None) -> ArmPolicy:
     """How a checkpoint acts; ``refine`` overrides its job's choice (to measure it both ways)."""
     refine = meta.job.refine if refine is None else refine
-    offset = np.asarray(meta.grasp_offset) if refine else None
+    offset = np.asarray(meta.grasp_offset) if refine and meta.grasp_offset is not None else None
     duration = play_duration_s(generator, meta.template.duration_s)
     return ArmPolicy(meta.arm, generator, meta.job.input_mode, duration, offset)  # type: ignore[arg-type]

@@ -50,13 +50,15 @@ class GeneratorMeta(BaseModel):
     model_config = ConfigDict(frozen=True)
     arm: str
     job: GeneratorJob
-    method: dict[str, Any]
+    method: dict[str, Any] = {}  # absent from the oldest checkpoints
     train: TrainConfig
     inputs: list[str]
     template: TemplateMeta
     held_out: list[int]
     held_out_joints: list[list[float]]  # (H,5) J_T of the held-out targets, to find them in a data set
-    grasp_offset: list[float]  # (3,) median mark → taught grasp point over the training targets
-    synthesised_targets: int
+    # (3,) median mark → taught grasp point over the training targets (None in checkpoints older
+    # than refinement, which cannot refine)
+    grasp_offset: list[float] | None = None
+    synthesised_targets: int = 0
     training_rows: int
     history: list[EpochReport]

@@ -35,7 +35,8 @@ def add_model(client, kind="gru", arm="left", **columns) -> int:
     from storage.models import Model
 
     with client.app.state.sessions() as session:
-        model = Model(kind=kind, arm=arm, params={}, artifact=f"train/x/{kind}.pt", sha256="0" * 64, **columns)
+        columns = {"artifact": f"train/x/{kind}.pt", **columns}
+        model = Model(kind=kind, arm=arm, params={}, sha256="0" * 64, **columns)
         session.add(model)
         session.commit()
         return model.id

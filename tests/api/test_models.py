@@ -84,3 +84,22 @@ def test_with_every_generator_of_an_arm_rejected_nothing_is_served_and_the_api_s
     client.patch(f"/api/models/{model}", json={"decision": "rejected"})
     refused = client.get("/api/models/teach-next", params={"arm": "left"})
     assert refused.status_code == 409 and "not rejected" in refused.json()["detail"]
+
+
+def test_a_served_model_this_version_cannot_load_is_a_clear_409_not_a_crash(client):
+    """A hand selector pickled by an older teachbench is never unpickled: predict says which model
+    it is and what to do, and changes nothing."""
+    from tests.api.factories import prediction_body
+
+    add_model(client, "gru", "left")
+    add_model(client, "mdc", "right")
+    selector = add_model(client, "svm", None, artifact="train/old/hand-selector.pkl")
+    old = client.app.state.artifacts.path("train/old/hand-selector.pkl")
+    old.parent.mkdir(parents=True, exist_ok=True)
+    old.write_bytes(b"\x80\x04not to be unpickled")
+    refused = client.post("/api/predict", json=prediction_body())
+    assert refused.status_code == 409 and refused.json()["code"] == "no_model"
+    assert (
+        f"model {selector} (svm)" in refused.json()["detail"]
+        and "train the hand selector again" in refused.json()["detail"]
+    )

@@ -141,3 +141,16 @@ def test_models_whose_held_out_targets_are_missing_are_an_error(small_models):
     with pytest.raises(ValueError, match="held-out targets are not in this data set"):
         datas = {"left": moved, "right": example_arm("right")}
         evaluate_models(*load_directory(small_models), datas, run_closed_loop=False)
+
+
+def test_a_checkpoint_from_before_refinement_still_loads_and_does_not_refine():
+    """Checkpoints written before grasp offsets, method descriptions and synthesis were recorded
+    keep loading: those fields take their 'not there' values, and such a model acts unrefined."""
+    from server.learning.specs import GeneratorMeta
+    from tests.learning.factories import generator_meta
+
+    old = generator_meta().model_dump(mode="json")
+    for key in ("grasp_offset", "method", "synthesised_targets"):
+        del old[key]
+    meta = GeneratorMeta.model_validate(old)
+    assert (meta.grasp_offset, meta.method, meta.synthesised_targets) == (None, {}, 0)
