@@ -127,9 +127,9 @@ def _arms(params: JobParams) -> tuple[str, ...]:
 def check_against_data(session: Session, params: JobParams) -> None:
     """InvalidParams, when the job is submitted rather than minutes later in a worker, for what the
     stored data cannot give: a held-out fold (a train job's ``fold``, a study's ``folds``) that the
-    arm's targets do not make."""
-    counts = {}
-    for arm in _arms(params):
+    arm's targets do not make, or a hand selector without both arms' targets."""
+    counts: dict[str, int] = {}
+    for arm in ARMS:
         query = select(func.count(Target.id)).where(Target.arm == arm, Target.observations.any())
         counts[arm] = session.scalar(query) or 0
     check_folds(params, counts)
@@ -137,7 +137,18 @@ def check_against_data(session: Session, params: JobParams) -> None:
 
 def check_folds(params: JobParams, targets_per_arm: dict[str, int]) -> None:
     """InvalidParams for a held-out fold (a train job's ``fold``, a study's ``folds``) that an
-    arm's usable targets (their number per arm) do not make."""
+    arm's usable targets (their number per arm) do not make, or for a hand selector (``model``
+    svm, a study's closed loop) when an arm has none: it learns from both arms."""
+    selector = (isinstance(params, TrainParams) and params.model == "svm") or (
+        isinstance(params, StudyParams) and params.off_grid >= 0
+    )
+    missing = [arm for arm in ARMS if selector and not targets_per_arm.get(arm)]
+    if missing:
+        key = "off_grid" if isinstance(params, StudyParams) else "model"
+        raise InvalidParams(
+            f"params.{key}: the hand selector learns from both arms, and the {missing[0]} arm has no "
+            f"targets with observations" + (" (off_grid -1: no closed loop)" if key == "off_grid" else "")
+        )
     if isinstance(params, TrainParams) and params.model != "svm":
         key, wanted = "fold", params.fold + 1
     elif isinstance(params, StudyParams):

@@ -309,3 +309,20 @@ def test_models_of_two_jobs_with_the_same_file_name_are_evaluated_each_as_itself
         assert all(e is not None for e in entries) and entries[0]["name"] != entries[1]["name"]
         assert entries[0]["job"]["seed"] == 0 and entries[1]["job"]["seed"] == 1  # each its own checkpoint
         assert models[0]["metrics"]["end_effector_mm"] != models[1]["metrics"]["end_effector_mm"]
+
+
+def test_a_hand_selector_without_both_arms_targets_is_refused_at_submission(tmp_path):
+    """A study's closed loop (and a train job of the SVM) learns its hand selector from both arms:
+    with one arm's targets only, it is refused when submitted, not failed in the worker."""
+    with make_client(tmp_path, workers=0, example=True) as client:
+        right = [t["id"] for t in client.get("/api/targets?limit=500").json()["data"] if t["arm"] == "right"]
+        for target_id in right:
+            client.delete(f"/api/targets/{target_id}?force=true")
+        study = {"methods": ["mdc"], "arm": "left", "folds": 1}
+        refused = client.post("/api/jobs", json={"kind": "study", "params": study})
+        assert refused.status_code == 422
+        assert "params.off_grid: the hand selector learns from both arms, and the right arm" in refused.text
+        svm = client.post("/api/jobs", json={"kind": "train", "params": {"model": "svm"}})
+        assert svm.status_code == 422 and "params.model: the hand selector" in svm.text
+        without_loop = client.post("/api/jobs", json={"kind": "study", "params": {**study, "off_grid": -1}})
+        assert without_loop.status_code == 201 and client.get("/api/jobs").json()["count"] == 1
