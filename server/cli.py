@@ -127,7 +127,7 @@ def job_options(kind: str, leave_out: tuple[str, ...] = ()) -> Callable:
 
     def option(name: str) -> inspect.Parameter:
         field = model.model_fields[name]
-        if name in PRESETS["teachbench"]:
+        if "preset" in model.model_fields and name in PRESETS["teachbench"]:
             default = ", ".join(f"{preset} {values[name]}" for preset, values in PRESETS.items())
         else:
             default = field.get_default(call_default_factory=True)
