@@ -27,6 +27,10 @@ class Settings(BaseSettings):
     workers: int = 1  # job worker processes
     worker_silent_s: float = 600.0  # a running job whose remote worker said nothing this long is interrupted
     ray_address: str | None = None  # a Ray cluster for study jobs' configurations; none: run them in turn
+    # The simulated robot's truth (server.robot.robot_model.robot_errors): none, the URDF exactly,
+    # or a seed drawing how this Pepper differs from it. The sim, the example data, the closed loop
+    # and the bench errors use it; planners and learners never see it.
+    robot_errors: str = "none"
     view: bool = True  # run the viser 3D view
     viser_host: str = "127.0.0.1"  # the view's own address: loopback unless asked otherwise
     viser_port: int = 8080

@@ -244,6 +244,19 @@ class Model(Base):
     decided_at: Mapped[datetime | None] = mapped_column()
 
 
+class Calibration(Base):
+    """One fit of the robot's deviations from its URDF (server.learning.calibration): versioned by
+    id; training uses the newest unless told to use the URDF."""
+
+    __tablename__ = "calibration"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    deviations: Mapped[dict[str, Any]] = mapped_column()  # {parameter: value}, RobotModel.as_dict()
+    summary: Mapped[dict[str, Any]] = mapped_column()  # Calibration.summary(): estimates, uncertainty, residuals
+    target_ids: Mapped[list[Any]] = mapped_column()  # the target records it was fitted from
+    job_id: Mapped[int | None] = mapped_column(ForeignKey("job.id", ondelete="SET NULL"))
+    created_at: Mapped[datetime] = mapped_column(default=now)
+
+
 class ServingChange(Base):
     """One change of the model predict serves for a role (an arm's generator, or the hand
     selector): which model, when, and why; the latest whose model is not rejected serves."""

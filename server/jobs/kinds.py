@@ -20,6 +20,7 @@ from server.config import Settings
 from server.core.files import atomic_write
 from server.jobs.params import (
     AugmentParams,
+    CalibrateParams,
     EvaluateParams,
     InvalidParams,
     JobParams,
@@ -29,6 +30,7 @@ from server.jobs.params import (
     TrainParams,
 )
 from server.jobs.study import Configuration, executor_name, run_study
+from server.learning.calibration import MIN_TARGETS_PER_ARM, ArmTargets, CalibrationError, calibrate
 from server.learning.checkpoint import (
     load_generator,
     load_hand_selector,
@@ -45,14 +47,16 @@ from server.learning.study import SELECTOR_FILE, evaluate_models
 from server.learning.template import average_template
 from server.learning.train import EpochReport
 from server.robot.kinematics import ARMS
+from server.robot.robot_model import URDF_MODEL, RobotModel, robot_errors
 from storage.artifacts import ArtifactStore
-from storage.models import Dataset, Demo, Model, Target
+from storage.models import Calibration, Dataset, Demo, Model, Target
 
 # Rough costs on a 2-core machine like the one the bench ran on (``make bench``): the GRU trains
 # at ~20,000 rows per second per epoch (batch 512, 2 threads); the one-pass methods take 10-50 s
 # per arm; evaluating one generator ~25 s; one closed-loop trial ~0.3 s.
 RECURRENT_ROWS_PER_S = 20_000
 ONE_PASS_S = 45.0
+CALIBRATION_S = 5.0  # one fit to both arms' targets
 EVALUATION_S = 25.0
 TRIAL_S = 0.3
 
@@ -77,6 +81,8 @@ def estimate_seconds(params: JobParams) -> dict[str, float]:
         stages["training"] = arms * (training_s(params, RECURRENT_ROWS_PER_S) if recurrent else ONE_PASS_S)
     if isinstance(params, AugmentParams):
         stages["augmentation"] = arms * params.rows / 500_000
+    if isinstance(params, CalibrateParams):
+        stages["calibration"] = CALIBRATION_S * (12 if params.leave_one_out else 1)
     if isinstance(params, EvaluateParams | PipelineParams):
         generators = len(params.model_ids) if isinstance(params, EvaluateParams) else arms
         stages["evaluation"] = generators * EVALUATION_S
@@ -108,15 +114,76 @@ def arm_target_ids(session: Session, arm: str) -> list[int]:
     return [t.id for t in _usable_targets(session, arm)]
 
 
-def arm_data_from_db(session: Session, arm: str) -> ArmData:
-    """One arm's usable data: demos not rejected, targets with at least one observation."""
+def arm_data_from_db(session: Session, arm: str, robot: RobotModel = URDF_MODEL) -> ArmData:
+    """One arm's usable data: demos not rejected, targets with at least one observation; ``robot``
+    the planner's model of the robot."""
     demos = session.scalars(select(Demo).where(Demo.arm == arm, Demo.status != "rejected").order_by(Demo.id))
     targets = _usable_targets(session, arm)
     return arm_data_from_records(
         arm,  # type: ignore[arg-type]
         [(d.used, d.rate_hz) for d in demos],
-        [(t.array, [[o.cx, o.cy, o.head_pitch, o.head_yaw] for o in t.observations]) for t in targets],
+        [(t.array, _observation_rows(t)) for t in targets],
+        robot=robot,
     )
+
+
+def _observation_rows(target: Target) -> list[list[float]]:
+    return [[o.cx, o.cy, o.head_pitch, o.head_yaw] for o in target.observations]
+
+
+def planner_robot(session: Session, params: TrainingParams) -> tuple[RobotModel, int | None]:
+    """The robot model training plans with and the calibration it comes from: the newest
+    calibration with ``robot_model`` calibrated (the URDF while there is none), else the URDF."""
+    if params.robot_model == "urdf":
+        return URDF_MODEL, None
+    newest = session.scalars(select(Calibration).order_by(Calibration.id.desc()).limit(1)).first()
+    if newest is None:
+        return URDF_MODEL, None
+    return RobotModel.from_dict(newest.deviations), newest.id
+
+
+def simulated_truth() -> RobotModel:
+    """The simulated robot evaluations run on (TEACHBENCH_ROBOT_ERRORS)."""
+    return robot_errors(Settings().robot_errors)
+
+
+def run_calibrate(session: Session, work: Workspace, params: CalibrateParams, progress: JobProgress) -> dict:
+    """Fit the robot's deviations from every usable target of both arms (an arm with fewer than
+    the minimum is left out and said so); the result is stored as a new Calibration."""
+    sets, skipped = [], []
+    for arm in ARMS:
+        targets = _usable_targets(session, arm)
+        if len(targets) < MIN_TARGETS_PER_ARM:
+            skipped.append(f"{arm} arm: {len(targets)} targets with observations")
+            continue
+        rows = [_observation_rows(t) for t in targets]
+        sets.append(
+            ArmTargets(
+                arm,  # type: ignore[arg-type]
+                np.stack([np.asarray(t.array, float) for t in targets]),
+                np.array([r for obs in rows for r in obs], float),
+                np.concatenate([np.full(len(obs), k) for k, obs in enumerate(rows)]),
+                tuple(t.id for t in targets),
+            )
+        )
+    if not sets:
+        raise CalibrationError(
+            f"calibration needs at least {MIN_TARGETS_PER_ARM} targets with observations on an arm: "
+            + "; ".join(skipped)
+        )
+    left_out = f" ({'; '.join(skipped)}: left out)" if skipped else ""
+    progress(0.05, f"fitting {sum(len(s.joints) for s in sets)} targets{left_out}", None)
+    progress.check()
+    result = calibrate(sets, leave_one_out=params.leave_one_out)
+    summary = {**result.summary(), "skipped": skipped}
+    ids = [i for s in sets for i in s.ids]
+    row = Calibration(deviations=result.robot.as_dict(), summary=summary, target_ids=ids)
+    session.add(row)
+    session.flush()
+    atomic_write(work.path / "calibration.json", json.dumps(summary, indent=1).encode())
+    after = ", ".join(f"{arm} {v['after']['median_mm']:.2f} mm" for arm, v in summary["arms"].items())
+    progress(1.0, f"calibration {row.id}: hand-to-mark median {after}; {len(summary['held'])} parameters held", None)
+    return {"calibration_ids": [row.id], "report": work.relative}
 
 
 def _arms(params: JobParams) -> tuple[str, ...]:
@@ -138,7 +205,15 @@ def check_against_data(session: Session, params: JobParams) -> None:
 def check_folds(params: JobParams, targets_per_arm: dict[str, int]) -> None:
     """InvalidParams for a held-out fold (a train job's ``fold``, a study's ``folds``) that an
     arm's usable targets (their number per arm) do not make, or for a hand selector (``model``
-    svm, a study's closed loop) when an arm has none: it learns from both arms."""
+    svm, a study's closed loop) when an arm has none: it learns from both arms; for a calibration
+    without enough targets on any arm."""
+    if isinstance(params, CalibrateParams):
+        if max(targets_per_arm.values(), default=0) < MIN_TARGETS_PER_ARM:
+            have = ", ".join(f"{arm} {targets_per_arm.get(arm, 0)}" for arm in ARMS)
+            raise InvalidParams(
+                f"calibrate: needs at least {MIN_TARGETS_PER_ARM} targets with observations on an arm ({have})"
+            )
+        return
     selector = (isinstance(params, TrainParams) and params.model == "svm") or (
         isinstance(params, StudyParams) and params.off_grid >= 0
     )
@@ -250,6 +325,7 @@ def _train_models(
         return made
     job, config = params.training_settings(params.model, params.fold)
     arms = _arms(params)
+    robot, calibration_id = planner_robot(session, params)
     for i, arm in enumerate(arms):
 
         def on_epoch(epoch: EpochReport, i=i, arm=arm) -> None:
@@ -259,7 +335,10 @@ def _train_models(
 
         what = f"grasps synthesised every {job.synthesise_mm:g} mm, " if job.synthesise_mm else ""
         progress(lo + (hi - lo) * i / len(arms), f"{arm}: template and training set ({what}{job.rows:,} rows)", None)
-        generator, meta = train_arm_generator(arm_data_from_db(session, arm), job, config, on_epoch, progress.check)
+        data = arm_data_from_db(session, arm, robot)
+        generator, meta = train_arm_generator(
+            data, job, config, on_epoch, progress.check, calibration_id=calibration_id
+        )
         relative = f"{work.relative}/{generator_file(arm, job)}"
         sha = save_generator(work.artifacts.path(relative), generator, meta)
         last = meta.history[-1]
@@ -318,6 +397,7 @@ def _evaluate(
         params.off_grid,
         params.seed,
         step,
+        simulated_truth(),
     )
     write_report(result, work.path)
     summary = result.as_dict()
@@ -364,7 +444,8 @@ def run_study_job(session: Session, work: Workspace, params: StudyParams, progre
     another; its result, also in ``results.json``."""
     check_against_data(session, params)
     # The closed loop's hand selector learns from both arms, whichever arms the study trains.
-    datas = {arm: arm_data_from_db(session, arm) for arm in (ARMS if params.off_grid >= 0 else _arms(params))}
+    robot, _ = planner_robot(session, params)
+    datas = {arm: arm_data_from_db(session, arm, robot) for arm in (ARMS if params.off_grid >= 0 else _arms(params))}
     total = len(params.methods) * len(_arms(params)) * params.folds * params.seeds
     finished: list[dict] = []
 
@@ -378,7 +459,7 @@ def run_study_job(session: Session, work: Workspace, params: StudyParams, progre
 
     address = Settings().ray_address
     progress(0.0, f"{total} configurations on {executor_name(address)}", None)
-    result = run_study(datas, params, address, on_row, progress.check)
+    result = run_study(datas, params, address, on_row, progress.check, simulated_truth())
     atomic_write(work.path / "results.json", json.dumps(result, indent=1).encode())
     return {**result, "report": work.relative}
 
@@ -390,4 +471,5 @@ RUNNERS: dict[str, Runner] = {
     "evaluate": run_evaluate,
     "pipeline": run_pipeline,
     "study": run_study_job,
+    "calibrate": run_calibrate,
 }

@@ -68,6 +68,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
 }
 DEFAULT = PRESETS["teachbench"]
+ROBOT_MODELS = ("calibrated", "urdf")
 
 
 class JobParams(BaseModel):
@@ -121,6 +122,11 @@ class TrainingParams(JobParams):
         DEFAULT["local_templates"], description="Shape each grasp's trajectories by its own demos."
     )
     template: Template = Field("mean", description="Template: mean or dtw.")
+    robot_model: Annotated[str, OneOf(ROBOT_MODELS)] = Field(
+        "calibrated",
+        description="The robot the planner side (grasp synthesis, refinement, bench inputs) assumes: calibrated "
+        "(the newest calibration; the URDF while there is none) or urdf.",
+    )
     epochs: int = Field(12, ge=1, le=10_000, description="Most epochs (early stopping may end sooner).")
     batch_size: int = Field(512, ge=1, le=65_536, description="Mini-batch size.")
     learning_rate: float = Field(1e-3, ge=1e-7, le=1.0, description="Adam's learning rate.")
@@ -193,6 +199,13 @@ class EvaluateParams(JobParams):
     seed: Seed = 0
 
 
+class CalibrateParams(JobParams):
+    """The robot's joint offsets, link lengths and camera mount fitted from the taught targets."""
+
+    title: ClassVar[str] = "Calibrate the robot from its taught targets"
+    leave_one_out: bool = Field(True, description="Also refit without each target in turn (its honest residual).")
+
+
 class PipelineParams(TrainingParams):
     """Template → augment → a generator per arm + the SVM → evaluation, as one job."""
 
@@ -234,6 +247,7 @@ PARAMS: dict[str, type[JobParams]] = {
     "evaluate": EvaluateParams,
     "pipeline": PipelineParams,
     "study": StudyParams,
+    "calibrate": CalibrateParams,
 }
 
 

@@ -32,7 +32,7 @@ from server.jobs.params import PARAMS
 from server.serving import serve_new_models
 from storage.artifacts import ArtifactStore, open_storage
 from storage.db import make_engine
-from storage.models import Dataset, Job, Model
+from storage.models import Calibration, Dataset, Job, Model
 
 POLL_S = 0.5
 HEARTBEAT_S = 10.0  # how often a running job's row says its worker is alive
@@ -159,7 +159,7 @@ def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
 
         try:
             result = RUNNERS[job.kind](work_session, workspace, PARAMS[job.kind].model_validate(job.params), progress)
-            for table, key in ((Model, "model_ids"), (Dataset, "dataset_ids")):
+            for table, key in ((Model, "model_ids"), (Dataset, "dataset_ids"), (Calibration, "calibration_ids")):
                 for row_id in result.get(key, []):
                     work_session.get(table, row_id).job_id = job.id
             made = [work_session.get(Model, i) for i in result.get("model_ids", [])]

@@ -26,6 +26,7 @@ from server.learning.specs import GeneratorJob
 from server.learning.study import method_table, results_by_method, train_and_score
 from server.learning.train import TrainConfig
 from server.robot.kinematics import ARMS
+from server.robot.robot_model import URDF_MODEL, RobotModel
 
 RETRIES = 1
 
@@ -58,6 +59,7 @@ class ArmBench:
     data: ArmData
     selector: HandSelector | None = None
     off_grid: int = 24
+    truth: RobotModel = URDF_MODEL  # the simulated robot scores are measured on
 
 
 # A configuration → its (GeneratorJob, TrainConfig): the study's settings with its
@@ -77,12 +79,15 @@ def score_configuration(bench: ArmBench, job: GeneratorJob, config: TrainConfig,
     torch.set_num_threads(1)
     try:
         with threadpool_limits(1):
-            scores, generator, meta = train_and_score(bench.data, job, config, heartbeat)
+            scores, generator, meta = train_and_score(bench.data, job, config, heartbeat, bench.truth)
             scores["state_sha256"] = state_fingerprint(generator)
             if bench.selector is not None:
                 arm = bench.data.arm
                 policies: dict[str, ArmPolicy] = {arm: policy_from_meta(generator, meta)}
-                rates = rate_table(closed_loop(bench.selector, policies, bench.data.camera, bench.off_grid, job.seed))
+                trials = closed_loop(
+                    bench.selector, policies, bench.data.camera, bench.off_grid, job.seed, truth=bench.truth
+                )
+                rates = rate_table(trials)
                 for where in ("on_grid", "off_grid"):
                     scores[f"loop_{where}"] = [rates[where][arm]["successes"], rates[where][arm]["trials"]]
             return scores
@@ -210,6 +215,7 @@ def run_study(
     ray_address: str | None,
     on_row: Callable[[dict], None],
     check: Callable[[], None],
+    truth: RobotModel = URDF_MODEL,
 ) -> dict[str, Any]:
     """A study as the job and ``teachbench study`` run it: every configuration of ``params``
     (method × arm × held-out fold × seed) trained and scored on its own (with ``params.off_grid``
@@ -217,7 +223,7 @@ def run_study(
     result rows, the table of means per arm and method, counts and the wall time."""
     arms = ARMS if params.arm == "both" else (params.arm,)
     selector = train_selector([datas[arm] for arm in ARMS], seed=params.seed)[0] if params.off_grid >= 0 else None
-    benches = {arm: ArmBench(datas[arm], selector, params.off_grid) for arm in arms}
+    benches = {arm: ArmBench(datas[arm], selector, params.off_grid, truth) for arm in arms}
     todo = configurations(params.methods, arms, params.folds, params.seeds, params.seed)
     rows, wall_seconds = run_configurations(
         benches, todo, lambda c: params.training_settings(c.method, c.fold, c.seed), ray_address, on_row, check

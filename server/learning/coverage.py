@@ -77,16 +77,18 @@ def measure_bench_map(
     views: int = MAP_VIEWS,
     placements: np.ndarray | None = None,
 ) -> BenchMap:
-    """The map for ``policy`` trained on ``data``'s ``training`` targets;
-    ``placements`` ``(P,2)`` defaults to every reachable one."""
+    """The map for ``policy`` trained on ``data``'s ``training`` targets, simulated on the
+    planner's model of the robot (``data.robot``); ``placements`` ``(P,2)`` defaults to every
+    reachable one."""
     style = TaughtStyle.of(data, training)
     xy = reachable_placements(style) if placements is None else np.asarray(placements, float).reshape(-1, 2)
     repeated = np.repeat(xy, views, axis=0)
     marks = np.column_stack([repeated, np.full(len(repeated), wb.CUBE_TOP_Z)])
-    heads = np.array([sample_head_angles(rng, p, data.camera) for p in repeated]).reshape(-1, 2)
-    uv, _ = project(data.camera, marks, heads[:, 0], heads[:, 1])
+    heads = np.array([sample_head_angles(rng, p, data.camera, data.robot) for p in repeated]).reshape(-1, 2)
+    uv, _ = project(data.camera, marks, heads[:, 0], heads[:, 1], data.robot)
     starts = np.stack([varied_rest(rng, data.arm) for _ in repeated]).reshape(-1, 5)
-    reached = arm_fk(data.arm, policy.plan(np.column_stack([uv, heads]), starts, data.camera)[:, -1])[0]
+    final = policy.plan(np.column_stack([uv, heads]), starts, data.camera)[:, -1]
+    reached = arm_fk(data.arm, final, data.robot)[0]
     reached = reached.reshape(len(xy), views, 3)
     errors = 1000.0 * np.linalg.norm(reached - marks.reshape(len(xy), views, 3), axis=2)
     spread = 1000.0 * np.sqrt(((reached - reached.mean(axis=1, keepdims=True)) ** 2).sum(axis=2).mean(axis=1))
@@ -128,7 +130,7 @@ def simulated_teaching(data: ArmData, training: np.ndarray, xy: np.ndarray, rng:
     if not result.success:
         return data
     heads = np.array([sample_head_angles(rng, xy, data.camera) for _ in range(views)])
-    seen = views_of_mark(data.camera, np.asarray(xy, float), heads)
+    seen = views_of_mark(data.camera, np.asarray(xy, float), heads, data.robot)
     return replace(
         data,
         targets=np.concatenate([data.targets, result.q[None]]),

@@ -18,6 +18,7 @@ from server.learning.transform import AugmentedSet, augment
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, pixel_to_plane, project
 from server.robot.kinematics import Arm, IKResult, arm_fk, arm_limits, solve_grasp_ik
+from server.robot.robot_model import URDF_MODEL, RobotModel
 
 # A synthesised grasp may turn the hand this far (rad) from the blend of the taught ones nearby.
 SYNTHESIS_APPROACH_TOL = 0.3
@@ -41,6 +42,7 @@ class ArmData:
     observations: np.ndarray  # (M,4) rows (Cx, Cy, Hp, Hy), Cx/Cy in 0..1 of the image
     observation_target: np.ndarray  # (M,) index into targets
     camera: CameraModel = field(default_factory=CameraModel)
+    robot: RobotModel = URDF_MODEL  # the planner's model of the robot: the URDF, or a calibration of it
 
     def __post_init__(self) -> None:
         if not self.demos:
@@ -59,17 +61,22 @@ def nearest_targets(ends: np.ndarray, targets: np.ndarray) -> np.ndarray:
     return np.argmin(np.linalg.norm(ends[:, None] - targets[None], axis=2), axis=1)
 
 
-def observation_features(observations: np.ndarray, mode: InputMode, camera: CameraModel) -> np.ndarray:
+def observation_features(
+    observations: np.ndarray, mode: InputMode, camera: CameraModel, robot: RobotModel = URDF_MODEL
+) -> np.ndarray:
     """The network's observation inputs for rows ``(M,4)`` (Cx, Cy, Hp, Hy).
 
     ``pixel``: the thesis's raw inputs, unchanged ``(M,4)``. ``bench``: the point on the cube's top
-    plane that the pixel's viewing ray meets, given the head angles and the camera model ``(M,2)``
-    (x, y in metres, torso frame): the same information with the head's geometry already undone.
+    plane that the pixel's viewing ray meets, given the head angles, the camera model and ``robot``'s
+    camera mount ``(M,2)`` (x, y in metres, torso frame): the same information with the head's
+    geometry already undone.
     """
     observations = np.asarray(observations, float)
     if mode == "pixel":
         return observations
-    points, valid = pixel_to_plane(camera, observations[:, :2], observations[:, 2], observations[:, 3], wb.CUBE_TOP_Z)
+    points, valid = pixel_to_plane(
+        camera, observations[:, :2], observations[:, 2], observations[:, 3], wb.CUBE_TOP_Z, robot
+    )
     if not valid.all():
         raise ValueError(f"{int((~valid).sum())} observations look above the horizon: no point on the bench")
     return points[:, :2]
@@ -95,6 +102,7 @@ def arm_data_from_records(
     demos: list[tuple[np.ndarray, float]],
     targets: list[tuple[np.ndarray, npt.ArrayLike]],
     camera: CameraModel | None = None,
+    robot: RobotModel = URDF_MODEL,
 ) -> ArmData:
     """ArmData from demos ``[(samples (T,5), rate_hz)]`` and targets ``[(J_T (5,), observations (M,4))]``.
 
@@ -114,6 +122,7 @@ def arm_data_from_records(
         observations=np.concatenate([np.asarray(obs, float) for _, obs in sighted]),
         observation_target=np.concatenate([np.full(len(obs), i) for i, (_, obs) in enumerate(sighted)]),
         camera=camera or CameraModel(),
+        robot=robot,
     )
 
 
@@ -135,16 +144,18 @@ def target_marks(data: ArmData) -> np.ndarray:
     """``(K,3)`` where each target's mark is, from its observations through the camera model (the
     mean of their bench points, at the cube top's height)."""
     marks = [
-        observation_features(data.observations[data.observation_target == k], "bench", data.camera).mean(axis=0)
+        observation_features(data.observations[data.observation_target == k], "bench", data.camera, data.robot).mean(
+            axis=0
+        )
         for k in range(len(data.targets))
     ]
     return np.column_stack([np.stack(marks), np.full(len(marks), wb.CUBE_TOP_Z)])
 
 
-def grasp_offsets(arm: Arm, targets: np.ndarray, marks: np.ndarray) -> np.ndarray:
-    """``(K,3)`` from each mark ``(K,3)`` to the grasp point of its taught posture ``(K,5)``: where
-    the teacher puts the hand relative to the mark (ideally nothing)."""
-    return arm_fk(arm, targets)[0] - marks
+def grasp_offsets(arm: Arm, targets: np.ndarray, marks: np.ndarray, robot: RobotModel = URDF_MODEL) -> np.ndarray:
+    """``(K,3)`` from each mark ``(K,3)`` to the grasp point of its taught posture ``(K,5)`` on
+    ``robot``: where the teacher puts the hand relative to the mark (ideally nothing)."""
+    return arm_fk(arm, targets, robot)[0] - marks
 
 
 def synthesised_placements(marks: np.ndarray, spacing_m: float) -> np.ndarray:
@@ -171,12 +182,14 @@ class TaughtStyle:
     joints: np.ndarray
     offsets: np.ndarray
     poses: np.ndarray
+    robot: RobotModel = URDF_MODEL
 
     @classmethod
     def of(cls, data: ArmData, targets: np.ndarray) -> TaughtStyle:
         marks = target_marks(data)[targets]
         joints = data.targets[targets]
-        return cls(data.arm, marks, joints, grasp_offsets(data.arm, joints, marks), arm_fk(data.arm, joints)[1])
+        offsets = grasp_offsets(data.arm, joints, marks, data.robot)
+        return cls(data.arm, marks, joints, offsets, arm_fk(data.arm, joints, data.robot)[1], data.robot)
 
     def nearest(self, xy: np.ndarray) -> int:
         return int(np.argmin(np.linalg.norm(self.marks[:, :2] - xy, axis=1)))
@@ -191,7 +204,9 @@ class TaughtStyle:
         goal = np.array([*xy, wb.CUBE_TOP_Z]) + weight @ self.offsets
         approach, roll = weight @ self.poses[:, :3, 0], weight @ self.poses[:, :3, 2]
         seed = self.joints[self.nearest(xy)]
-        return solve_grasp_ik(self.arm, goal, approach, roll, seed, approach_tol=SYNTHESIS_APPROACH_TOL)
+        return solve_grasp_ik(
+            self.arm, goal, approach, roll, seed, approach_tol=SYNTHESIS_APPROACH_TOL, robot=self.robot
+        )
 
 
 def with_synthesised_targets(data: ArmData, held_out: np.ndarray, spacing_m: float) -> ArmData:
@@ -216,7 +231,7 @@ def with_synthesised_targets(data: ArmData, held_out: np.ndarray, spacing_m: flo
         if not result.success:
             continue
         heads = data.observations[data.observation_target == training[style.nearest(xy)]][:, 2:]
-        seen = views_of_mark(data.camera, xy, heads)
+        seen = views_of_mark(data.camera, xy, heads, data.robot)
         if not len(seen):
             continue
         targets.append(result.q[None])
@@ -231,11 +246,11 @@ def with_synthesised_targets(data: ArmData, held_out: np.ndarray, spacing_m: flo
     )
 
 
-def views_of_mark(camera: CameraModel, xy: np.ndarray, heads: np.ndarray) -> np.ndarray:
+def views_of_mark(camera: CameraModel, xy: np.ndarray, heads: np.ndarray, robot: RobotModel = URDF_MODEL) -> np.ndarray:
     """Observations ``(M',4)`` (Cx, Cy, Hp, Hy) of a mark at ``xy`` ``(2,)`` from head angles
-    ``(M,2)``, keeping those that see it inside the image."""
+    ``(M,2)`` through ``robot``'s camera, keeping those that see it inside the image."""
     mark = np.array([*xy, wb.CUBE_TOP_Z])
-    uv, depth = project(camera, np.tile(mark, (len(heads), 1)), heads[:, 0], heads[:, 1])
+    uv, depth = project(camera, np.tile(mark, (len(heads), 1)), heads[:, 0], heads[:, 1], robot)
     seen = (depth > 0) & np.all((uv > 0.02) & (uv < 0.98), axis=1)
     return np.column_stack([uv[seen], heads[seen]])
 
@@ -279,7 +294,7 @@ def training_set(
     observation) × random start. ``original``: the demos themselves (trimmed and resampled to S
     steps), each paired with every observation of the target it grasps — the thesis's baseline.
     """
-    features = observation_features(data.observations, mode, data.camera)
+    features = observation_features(data.observations, mode, data.camera, data.robot)
     keep = ~np.isin(data.observation_target, held_out)
     if not keep.any():
         raise ValueError("every target is held out: nothing left to train on")

@@ -6,7 +6,7 @@ Pure functions compute each measure from arrays; ``closed_loop`` drives the pybu
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -19,6 +19,7 @@ from server.learning.transform import START_SPREAD, transform_to_endpoints
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, project
 from server.robot.kinematics import ARMS, Arm, arm_fk, arm_limits
+from server.robot.robot_model import URDF_MODEL, RobotModel
 from server.robot.vision import detect_mark
 from server.sim.demonstrator import sample_head_angles, varied_rest
 from server.sim.scene import Scene
@@ -140,19 +141,21 @@ def evaluate_generator(
     template: np.ndarray,
     held_out: np.ndarray,
     rng: np.random.Generator,
-    grasp_offset: np.ndarray | None = None,
+    refining: ArmPolicy | None = None,
     starts_per_observation: int = 20,
     robustness_cases: int = 5,
     robustness_starts: int = 1000,
+    truth: RobotModel = URDF_MODEL,
 ) -> ModelEvaluation:
     """Every measure of chapter 5 for the policy's generator on the observations of the
-    ``held_out`` targets, and its errors over the bench; with ``grasp_offset``, the held-out and
-    bench errors again with the final posture refined onto the seen mark."""
+    ``held_out`` targets, and its errors over the bench (on the simulated robot ``truth``); with
+    ``refining`` (the same generator refining its final posture onto the seen mark), the held-out
+    and bench errors again as it acts."""
     generator, mode = policy.generator, policy.mode
     rows = np.flatnonzero(np.isin(data.observation_target, held_out))
     if len(rows) == 0:
         raise ValueError("no observations of the held-out targets")
-    features = observation_features(data.observations[rows], mode, data.camera)
+    features = observation_features(data.observations[rows], mode, data.camera, policy.robot)
     taught = data.targets[data.observation_target[rows]]
     lower, upper = arm_limits(data.arm)
     inputs_all, owner = _cases(features, template[0], starts_per_observation, lower, upper, rng)
@@ -160,7 +163,12 @@ def evaluate_generator(
     # The thesis's random split: test rows share their grasps with training (new starts only).
     seen_rows = np.flatnonzero(~np.isin(data.observation_target, held_out))
     seen_inputs, seen_owner = _cases(
-        observation_features(data.observations[seen_rows], mode, data.camera), template[0], 5, lower, upper, rng
+        observation_features(data.observations[seen_rows], mode, data.camera, policy.robot),
+        template[0],
+        5,
+        lower,
+        upper,
+        rng,
     )
     seen_taught = data.targets[data.observation_target[seen_rows]][seen_owner]
     reference = transform_to_endpoints(template, inputs_all[:, -5:].astype(float), taught[owner])
@@ -176,11 +184,10 @@ def evaluate_generator(
     example_inputs, _ = perturbed_inputs(features[cases[0]], template[0], 20, rng)
     example_inputs[:, -5:] = np.clip(example_inputs[:, -5:], lower, upper)
     refined_errors = refined_bench = None
-    if grasp_offset is not None:
-        refining = replace(policy, grasp_offset=np.asarray(grasp_offset, float))
+    if refining is not None:
         final = refining.plan(data.observations[rows][owner], inputs_all[:, -5:], data.camera)[:, -1]
         refined_errors = end_effector_errors_mm(data.arm, final, taught[owner])
-        refined_bench = bench_errors(refining, data.camera, np.random.default_rng(1))
+        refined_bench = bench_errors(refining, data.camera, np.random.default_rng(1), truth=truth)
     return ModelEvaluation(
         errors_mm=end_effector_errors_mm(data.arm, generated[:, -1], taught[owner]),
         seen_errors_mm=end_effector_errors_mm(data.arm, generator.generate(seen_inputs)[:, -1], seen_taught),
@@ -191,7 +198,7 @@ def evaluate_generator(
         robust_baseline_mm=np.array(baseline),
         example=generator.generate(example_inputs),
         example_taught=taught[cases[0]],
-        bench=bench_errors(policy, data.camera, np.random.default_rng(1)),
+        bench=bench_errors(policy, data.camera, np.random.default_rng(1), truth=truth),
         bench_map=measure_bench_map(policy, data, np.setdiff1d(np.arange(len(data.targets)), held_out), rng),
         refined_errors_mm=refined_errors,
         refined_bench=refined_bench,
@@ -218,11 +225,18 @@ class BenchErrors:
 
 
 def bench_errors(
-    policy: ArmPolicy, camera: CameraModel, rng: np.random.Generator, between: int = 60, repeats: int = 3
+    policy: ArmPolicy,
+    camera: CameraModel,
+    rng: np.random.Generator,
+    between: int = 60,
+    repeats: int = 3,
+    truth: RobotModel = URDF_MODEL,
 ) -> BenchErrors:
     """What the policy reaches for cubes it may never have seen: each of its side's grid placements
     ``repeats`` times, and ``between`` random placements inside their hull at least 1 cm from any of
-    them; the mark seen through the camera model from head angles that keep it in view."""
+    them; the mark seen through ``truth``'s camera from head angles that keep it in view, the
+    reached grasp point by ``truth``'s arm (the simulated robot; the policy plans with its own
+    model of it)."""
     grid = wb.PLACEMENTS[wb.on_arm_side(wb.PLACEMENTS, policy.arm)]
     inside = off_grid_placements(len(wb.PLACEMENTS) * 20, rng)
     inside = inside[wb.on_arm_side(inside, policy.arm)]
@@ -231,11 +245,11 @@ def bench_errors(
 
     def errors(placements: np.ndarray) -> np.ndarray:
         marks = np.column_stack([placements, np.full(len(placements), wb.CUBE_TOP_Z)])
-        heads = np.array([sample_head_angles(rng, xy, camera) for xy in placements])
-        uv, _ = project(camera, marks, heads[:, 0], heads[:, 1])
+        heads = np.array([sample_head_angles(rng, xy, camera, truth) for xy in placements])
+        uv, _ = project(camera, marks, heads[:, 0], heads[:, 1], truth)
         starts = np.stack([varied_rest(rng, policy.arm) for _ in placements])
         final = policy.plan(np.column_stack([uv, heads]), starts, camera)[:, -1]
-        return 1000.0 * np.linalg.norm(arm_fk(policy.arm, final)[0] - marks, axis=1)
+        return 1000.0 * np.linalg.norm(arm_fk(policy.arm, final, truth)[0] - marks, axis=1)
 
     repeated = np.repeat(grid, repeats, axis=0)
     return BenchErrors(repeated, errors(repeated), inside, errors(inside))
@@ -271,7 +285,7 @@ def grasp_once(
     trial = GraspTrial(cube_xy.tolist(), on_grid, expected, None, False, None, False, False)
     scene.place_cube(cube_xy)
     scene.rest_arms()
-    pitch, yaw = sample_head_angles(rng, cube_xy, camera)
+    pitch, yaw = sample_head_angles(rng, cube_xy, camera, scene.truth)
     found = detect_mark(scene.render_camera(pitch, yaw, camera))
     if not found.found:
         trial.note = f"mark not detected: {found.reason}"

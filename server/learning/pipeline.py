@@ -31,11 +31,13 @@ from server.learning.hand_selector import ARM_LABEL, HandSelector, fit_hand_sele
 from server.learning.methods import METHODS, FitContext, TrajectoryGenerator
 from server.learning.methods.base import play_duration_s
 from server.learning.policy import ArmPolicy
+from server.learning.refine import TaughtCorrections, taught_corrections
 from server.learning.specs import GeneratorJob, GeneratorMeta, TemplateMeta
 from server.learning.template import Template, average_template
 from server.learning.train import Heartbeat, Progress, TrainConfig
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel
+from server.robot.robot_model import URDF_MODEL, RobotModel
 from server.sim.scene import Scene
 
 
@@ -58,9 +60,11 @@ def train_arm_generator(
     progress: Progress | None = None,
     heartbeat: Heartbeat | None = None,
     held_out: np.ndarray | None = None,
+    calibration_id: int | None = None,
 ) -> tuple[TrajectoryGenerator, GeneratorMeta]:
     """Train one arm's generator holding out ``held_out`` targets (default: ``job``'s fold); returns
-    it and its checkpoint metadata."""
+    it and its checkpoint metadata. ``data.robot`` is the planner's model of the robot (from the
+    calibration ``calibration_id``, when one)."""
     template = average_template(data.demos, data.rates_hz, method=job.template_method)
     held_out = held_out_targets(data, job) if held_out is None else np.asarray(held_out, int)
     synthesis = job.synthesise_mm / 1000 if job.source == "augmented" else 0.0
@@ -74,6 +78,12 @@ def train_arm_generator(
     if job.kind not in METHODS:
         raise ValueError(f"unknown generator method {job.kind!r}: one of {', '.join(METHODS)}")
     config = config or TrainConfig()
+    offset = training_grasp_offset(data, held_out)
+    taught = None
+    if job.refine:  # the served final posture keeps the taught J_T at the training targets
+        training = np.setdiff1d(np.arange(len(data.targets)), held_out)
+        marks = target_marks(data)[training, :2]
+        taught = taught_corrections(data.arm, data.targets[training], marks, offset, data.robot)
     context = FitContext(template, config, progress, heartbeat)
     generator, history = METHODS[job.kind].fit(rows.inputs, rows.trajectories, context)
     meta = GeneratorMeta(
@@ -85,7 +95,11 @@ def train_arm_generator(
         template=template_meta(template),
         held_out=held_out.tolist(),
         held_out_joints=data.targets[held_out].tolist(),
-        grasp_offset=training_grasp_offset(data, held_out).tolist(),
+        grasp_offset=offset.tolist(),
+        robot={k: v for k, v in data.robot.as_dict().items() if v},
+        calibration_id=calibration_id,
+        taught_marks=taught.marks_xy.tolist() if taught else [],
+        taught_corrections=taught.corrections.tolist() if taught else [],
         synthesised_targets=int(len(widened.targets) - len(data.targets)),
         training_rows=int(len(rows.inputs)),
         history=history,
@@ -96,7 +110,8 @@ def train_arm_generator(
 def training_grasp_offset(data: ArmData, held_out: np.ndarray) -> np.ndarray:
     """``(3,)`` the median offset from mark to taught grasp point over the training targets."""
     training = np.setdiff1d(np.arange(len(data.targets)), held_out)
-    return np.median(grasp_offsets(data.arm, data.targets[training], target_marks(data)[training]), axis=0)
+    offsets = grasp_offsets(data.arm, data.targets[training], target_marks(data)[training], data.robot)
+    return np.median(offsets, axis=0)
 
 
 def template_meta(template: Template) -> TemplateMeta:
@@ -134,17 +149,23 @@ def held_out_indices(data: ArmData, meta: GeneratorMeta) -> np.ndarray:
 
 
 def evaluate_model(
-    generator: TrajectoryGenerator, meta: GeneratorMeta, data: ArmData, seed: int = 0
+    generator: TrajectoryGenerator,
+    meta: GeneratorMeta,
+    data: ArmData,
+    seed: int = 0,
+    truth: RobotModel = URDF_MODEL,
 ) -> ModelEvaluation:
+    """``evaluate_generator`` for a checkpoint, on the simulated robot ``truth``; refined rows for a
+    model that refines."""
+    refines = meta.job.refine and meta.grasp_offset is not None
     return evaluate_generator(
         policy_from_meta(generator, meta, refine=False),
         data,
         np.asarray(meta.template.mean),
         held_out_indices(data, meta),
         np.random.default_rng(seed),
-        np.asarray(meta.grasp_offset)
-        if meta.job.refine and meta.grasp_offset is not None
-        else None,  # refined rows for refining models
+        policy_from_meta(generator, meta, refine=True) if refines else None,
+        truth=truth,
     )
 
 
@@ -155,12 +176,14 @@ def closed_loop(
     off_grid: int,
     seed: int = 0,
     on_each: Callable[[int, int], None] | None = None,
+    truth: RobotModel = URDF_MODEL,
 ) -> list[GraspTrial]:
-    """Every grid placement once, then ``off_grid`` random placements inside the grid's hull."""
+    """Every grid placement once, then ``off_grid`` random placements inside the grid's hull, on
+    the simulated robot whose truth is ``truth`` (the policies plan with their own model of it)."""
     rng = np.random.default_rng(seed)
     placements = [(xy, True) for xy in wb.PLACEMENTS] + [(xy, False) for xy in off_grid_placements(off_grid, rng)]
     trials = []
-    with Scene() as scene:
+    with Scene(truth) as scene:
         for i, (xy, on_grid) in enumerate(placements):
             trials.append(grasp_once(scene, camera, selector, policies, xy, on_grid, rng))
             if on_each is not None:
@@ -173,4 +196,15 @@ def policy_from_meta(generator: TrajectoryGenerator, meta: GeneratorMeta, refine
     refine = meta.job.refine if refine is None else refine
     offset = np.asarray(meta.grasp_offset) if refine and meta.grasp_offset is not None else None
     duration = play_duration_s(generator, meta.template.duration_s)
-    return ArmPolicy(meta.arm, generator, meta.job.input_mode, duration, offset)  # type: ignore[arg-type]
+    taught = None
+    if offset is not None and meta.taught_marks:
+        taught = TaughtCorrections(np.asarray(meta.taught_marks, float), np.asarray(meta.taught_corrections, float))
+    return ArmPolicy(
+        meta.arm,  # type: ignore[arg-type]
+        generator,
+        meta.job.input_mode,  # type: ignore[arg-type]
+        duration,
+        offset,
+        RobotModel.from_dict(meta.robot),
+        taught,
+    )

@@ -60,5 +60,13 @@ class GeneratorMeta(BaseModel):
     # than refinement, which cannot refine)
     grasp_offset: list[float] | None = None
     synthesised_targets: int = 0
+    # The planner's model of the robot it was trained with ({parameter: deviation}, RobotModel;
+    # empty: the URDF) and the calibration that gave it.
+    robot: dict[str, float] = {}
+    calibration_id: int | None = None
+    # Where the training grasps were taught (K,2) and the refined posture's corrections there (K,5):
+    # refinement keeps the taught J_T (server.learning.refine); empty: nothing kept.
+    taught_marks: list[list[float]] = []
+    taught_corrections: list[list[float]] = []
     training_rows: int
     history: list[EpochReport]

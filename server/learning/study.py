@@ -21,6 +21,7 @@ from server.learning.report import EvaluatedModel, Report
 from server.learning.specs import GeneratorJob, GeneratorMeta
 from server.learning.train import TrainConfig
 from server.robot import workbench as wb
+from server.robot.robot_model import URDF_MODEL, RobotModel
 
 SELECTOR_FILE = "hand-selector.npz"
 
@@ -52,13 +53,15 @@ def evaluate_models(
     off_grid: int = 24,
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
+    truth: RobotModel = URDF_MODEL,
 ) -> Report:
     """Every generator, each ``(name, generator, meta)`` (the name is its entry's in the report),
     on its arm's held-out grasps, the hand selector's CV table, and (with the selector) the closed
     loop in simulation: of each generator as it acts and, where it refines its final posture onto
     the seen mark, of the generator alone (which refinement would hide). Each arm's primary
     generators share loops (the selector picks the arm); every other generator gets its own, with
-    the primary one on the other arm."""
+    the primary one on the other arm. ``truth``: the simulated robot the bench errors and the loop
+    run on (the generators plan with their own model of it)."""
     loaded = []
     for name, generator, meta in generators:
         if meta.arm not in datas:
@@ -78,7 +81,7 @@ def evaluate_models(
 
     evaluated = []
     for i, (name, generator, meta, _) in enumerate(loaded):
-        evaluated.append(EvaluatedModel(name, meta, evaluate_model(generator, meta, datas[meta.arm], seed)))
+        evaluated.append(EvaluatedModel(name, meta, evaluate_model(generator, meta, datas[meta.arm], seed, truth)))
         if progress is not None:
             progress(i + 1, total)
     report = Report(evaluated, selector, selector_rows(list(datas.values())) if selector else None)
@@ -90,7 +93,7 @@ def evaluate_models(
     def run(policies: dict[str, ArmPolicy]) -> list:
         before = len(loaded) + finished[0] * per_loop
         step = None if progress is None else (lambda done, _: progress(before + done, total))
-        trials = closed_loop(selector, policies, camera, off_grid, seed, step)
+        trials = closed_loop(selector, policies, camera, off_grid, seed, step, truth)
         finished[0] += 1
         return trials
 
@@ -147,14 +150,15 @@ class MethodResult:
 
 
 def train_and_score(
-    data: ArmData, job: GeneratorJob, config: TrainConfig, heartbeat=None
+    data: ArmData, job: GeneratorJob, config: TrainConfig, heartbeat=None, truth: RobotModel = URDF_MODEL
 ) -> tuple[dict, TrajectoryGenerator, GeneratorMeta]:
-    """One configuration (``job``'s method, fold and seed on ``data``'s arm) trained and evaluated:
-    its scores (``SCORES`` and ``train_seconds``), the generator and its metadata."""
+    """One configuration (``job``'s method, fold and seed on ``data``'s arm) trained and evaluated
+    (on the simulated robot ``truth``): its scores (``SCORES`` and ``train_seconds``), the generator
+    and its metadata."""
     started = time.perf_counter()
     generator, meta = train_arm_generator(data, job, config, heartbeat=heartbeat)
     seconds = time.perf_counter() - started
-    summary = evaluate_model(generator, meta, data, job.seed).summary()
+    summary = evaluate_model(generator, meta, data, job.seed, truth).summary()
     scores = {
         "held_out_median_mm": summary["end_effector_mm"]["median"],
         "held_out_p90_mm": summary["end_effector_mm"]["p90"],

@@ -13,6 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from server.robot.kinematics import chain_fk, head_chain
+from server.robot.robot_model import URDF_MODEL, RobotModel
 
 Angles = float | npt.ArrayLike  # radians: one angle, or one per row
 
@@ -36,27 +37,28 @@ class CameraModel:
         return float(np.degrees(2 * np.arctan((self.width / 2) / self.focal_px)))
 
 
-def camera_pose(head_pitch: Angles, head_yaw: Angles) -> tuple[np.ndarray, np.ndarray]:
+def camera_pose(head_pitch: Angles, head_yaw: Angles, robot: RobotModel = URDF_MODEL) -> tuple[np.ndarray, np.ndarray]:
     """Optical-frame origin ``(N,3)`` and rotation ``(N,3,3)`` in the torso frame.
 
     head_pitch, head_yaw: ``(N,)`` or scalars, radians. The optical frame has z forward along the
-    viewing ray, x to the image's right and y down.
+    viewing ray, x to the image's right and y down. ``robot``: whose camera mount.
     """
     pitch, yaw = np.broadcast_arrays(np.atleast_1d(head_pitch), np.atleast_1d(head_yaw))
-    return chain_fk(head_chain(), np.stack([yaw, pitch], axis=1))
+    return chain_fk(head_chain(robot), np.stack([yaw, pitch], axis=1))
 
 
 def project(
-    model: CameraModel, points: np.ndarray, head_pitch: Angles, head_yaw: Angles
+    model: CameraModel, points: np.ndarray, head_pitch: Angles, head_yaw: Angles, robot: RobotModel = URDF_MODEL
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Torso-frame points ``(N,3)`` → normalised image coordinates ``(N,2)`` and depth ``(N,)``.
+    """Torso-frame points ``(N,3)`` → normalised image coordinates ``(N,2)`` and depth ``(N,)``,
+    through ``robot``'s camera mount and focal length.
 
     A point behind the camera gets depth ≤ 0; its coordinates are meaningless.
     """
-    origin, rot = camera_pose(head_pitch, head_yaw)
+    origin, rot = camera_pose(head_pitch, head_yaw, robot)
     local = np.einsum("nji,nj->ni", rot, np.atleast_2d(points) - origin)
     depth = local[:, 2]
-    f = model.focal_px
+    f = model.focal_px * robot.focal_scale
     with np.errstate(divide="ignore", invalid="ignore"):
         u = model.width / 2 + f * local[:, 0] / depth
         v = model.height / 2 + f * local[:, 1] / depth
@@ -64,15 +66,21 @@ def project(
 
 
 def pixel_to_plane(
-    model: CameraModel, uv: np.ndarray, head_pitch: Angles, head_yaw: Angles, plane_z: float
+    model: CameraModel,
+    uv: np.ndarray,
+    head_pitch: Angles,
+    head_yaw: Angles,
+    plane_z: float,
+    robot: RobotModel = URDF_MODEL,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised image coordinates ``(N,2)`` → torso-frame points ``(N,3)`` on the plane z = plane_z.
+    """Normalised image coordinates ``(N,2)`` → torso-frame points ``(N,3)`` on the plane z = plane_z,
+    through ``robot``'s camera mount and focal length.
 
     Returns the points and a mask ``(N,)`` of rays that meet the plane in front of the camera.
     """
     uv = np.atleast_2d(uv)
-    origin, rot = camera_pose(head_pitch, head_yaw)
-    f = model.focal_px
+    origin, rot = camera_pose(head_pitch, head_yaw, robot)
+    f = model.focal_px * robot.focal_scale
     ray_local = np.stack(
         [
             (uv[:, 0] * model.width - model.width / 2) / f,

@@ -7,13 +7,17 @@ frame unless a function says otherwise.
 
 from __future__ import annotations
 
+import hashlib
+import tempfile
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
-from functools import cache
+from dataclasses import dataclass, replace
+from functools import cache, lru_cache
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
+
+from server.robot.robot_model import URDF_MODEL, RobotModel
 
 URDF_PATH = Path(__file__).parent / "assets" / "pepper.urdf"
 
@@ -79,6 +83,7 @@ class Chain:
 
     tip: str
     joints: tuple[ChainJoint, ...]
+    offsets: tuple[float, ...] = ()  # per revolute joint: true angle = reported + offset (none: zero)
 
     @property
     def revolute(self) -> tuple[ChainJoint, ...]:
@@ -128,30 +133,97 @@ def _parse_joint(el: ET.Element) -> tuple[str, str, ChainJoint]:
     return _required(el, "parent", "link"), _required(el, "child", "link"), joint
 
 
+# Which URDF joint carries each deviation: a length delta moves the joint at the link's far end
+# along the link (its origin's x), the camera mount turns the camera frame's fixed joint.
+_LENGTH_JOINTS = {"upper_arm": "ElbowYaw", "forearm": "WristYaw"}
+_CAMERA_MOUNT_JOINT = "CameraBottomFixed"
+
+
+def _deviated_joints(robot: RobotModel) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Joint name → (origin xyz delta ``(3,)``, extra rotation ``(3,3)`` after the origin's)."""
+    changed: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for arm, prefix in (("left", "L"), ("right", "R")):
+        for link, delta in zip(_LENGTH_JOINTS, robot.link_deltas(arm), strict=True):  # type: ignore[arg-type]
+            changed[prefix + _LENGTH_JOINTS[link]] = (np.array([delta, 0.0, 0.0]), np.eye(3))
+    changed[_CAMERA_MOUNT_JOINT] = (np.zeros(3), rpy_to_matrix(robot.camera_mount_rpy))
+    return changed
+
+
 @cache
-def load_chain(tip: str, urdf_path: Path = URDF_PATH) -> Chain:
-    """The chain of joints from the URDF's root (``torso``) to the link ``tip``."""
+def _urdf_joints(urdf_path: Path) -> dict[str, tuple[str, ChainJoint]]:
+    """Child link → (parent link, joint) for every joint of the URDF."""
     by_child = {}
     for el in ET.parse(urdf_path).getroot().iter("joint"):
         parent, child, joint = _parse_joint(el)
         by_child[child] = (parent, joint)
+    return by_child
+
+
+def build_chain(tip: str, robot: RobotModel = URDF_MODEL) -> Chain:
+    """The chain of joints from the URDF's root (``torso``) to the link ``tip``, of ``robot``: its
+    link lengths, camera mount and encoder offsets (the URDF's own with ``URDF_MODEL``). Uncached:
+    for a fit that tries many robots; ``load_chain`` keeps the few a process serves."""
+    by_child = _urdf_joints(URDF_PATH)
+    deviated = _deviated_joints(robot)
+    offsets = robot.as_dict()
     joints = []
     link = tip
     while link in by_child:
         link, joint = by_child[link]
+        if joint.name in deviated:
+            shift, turn = deviated[joint.name]
+            joint = replace(joint, origin_xyz=joint.origin_xyz + shift, origin_rot=joint.origin_rot @ turn)
         joints.append(joint)
     if link != "torso":
-        raise ValueError(f"{tip} does not hang from torso in {urdf_path}")
-    return Chain(tip, tuple(reversed(joints)))
+        raise ValueError(f"{tip} does not hang from torso in {URDF_PATH}")
+    ordered = tuple(reversed(joints))
+    revolute_offsets = tuple(offsets.get(j.name, 0.0) for j in ordered if j.axis is not None)
+    return Chain(tip, ordered, revolute_offsets if any(revolute_offsets) else ())
 
 
-def arm_chain(arm: Arm) -> Chain:
-    return load_chain(grasp_frame(arm))
+load_chain = lru_cache(maxsize=64)(build_chain)
 
 
-def head_chain() -> Chain:
+@cache
+def robot_urdf(robot: RobotModel = URDF_MODEL) -> Path:
+    """A URDF file of ``robot``'s geometry (link lengths and camera mount; encoder offsets are the
+    caller's, at the joints' interface), for pybullet and viser. ``URDF_PATH`` itself for the URDF."""
+    if robot.is_urdf:
+        return URDF_PATH
+    tree = ET.parse(URDF_PATH)
+    deviated = _deviated_joints(robot)
+    for el in tree.getroot().iter("joint"):
+        if el.get("name") not in deviated:
+            continue
+        shift, turn = deviated[el.get("name", "")]
+        origin = el.find("origin")
+        if origin is None:
+            origin = ET.SubElement(el, "origin")
+        xyz = np.array([float(v) for v in origin.get("xyz", "0 0 0").split()]) + shift
+        rot = rpy_to_matrix(np.array([float(v) for v in origin.get("rpy", "0 0 0").split()])) @ turn
+        origin.set("xyz", " ".join(repr(float(v)) for v in xyz))
+        origin.set("rpy", " ".join(repr(float(v)) for v in matrix_to_rpy(rot)))
+    key = hashlib.sha256(repr(robot.deviations).encode()).hexdigest()[:16]
+    path = Path(tempfile.gettempdir()) / f"teachbench-pepper-{key}.urdf"
+    partial = path.with_suffix(f".{id(tree)}.tmp")
+    tree.write(partial)
+    partial.replace(path)  # atomic: another process may be loading the same robot
+    return path
+
+
+def matrix_to_rpy(rot: np.ndarray) -> np.ndarray:
+    """Rotation ``(3,3)`` → URDF roll/pitch/yaw ``(3,)`` (the inverse of ``rpy_to_matrix``)."""
+    pitch = np.arcsin(-np.clip(rot[2, 0], -1.0, 1.0))
+    return np.array([np.arctan2(rot[2, 1], rot[2, 2]), pitch, np.arctan2(rot[1, 0], rot[0, 0])])
+
+
+def arm_chain(arm: Arm, robot: RobotModel = URDF_MODEL) -> Chain:
+    return load_chain(grasp_frame(arm), robot)
+
+
+def head_chain(robot: RobotModel = URDF_MODEL) -> Chain:
     """Torso → mouth camera optical frame; revolute joints in the order HeadYaw, HeadPitch."""
-    return load_chain(CAMERA_OPTICAL_FRAME)
+    return load_chain(CAMERA_OPTICAL_FRAME, robot)
 
 
 _FK_CHUNK = 1 << 14  # configurations per pass: keeps the working arrays in cache
@@ -164,6 +236,8 @@ def chain_fk(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Returns positions ``(N,3)`` and rotations ``(N,3,3)`` of the tip in the torso frame.
     """
     q = np.asarray(q, dtype=np.float64)
+    if chain.offsets:
+        q = q + np.array(chain.offsets)
     pos = np.empty((q.shape[0], 3))
     rot = np.empty((q.shape[0], 3, 3))
     for start in range(0, q.shape[0], _FK_CHUNK):
@@ -197,9 +271,10 @@ def _chain_fk_chunk(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return pos.T, np.stack(cols, axis=-1).transpose(1, 0, 2)
 
 
-def arm_fk(arm: Arm, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Grasp-point positions ``(N,3)`` and poses ``(N,4,4)`` in the torso frame for ``q`` ``(N,5)``."""
-    pos, rot = chain_fk(arm_chain(arm), q)
+def arm_fk(arm: Arm, q: np.ndarray, robot: RobotModel = URDF_MODEL) -> tuple[np.ndarray, np.ndarray]:
+    """Grasp-point positions ``(N,3)`` and poses ``(N,4,4)`` in the torso frame for reported joint
+    angles ``q`` ``(N,5)`` of ``robot``."""
+    pos, rot = chain_fk(arm_chain(arm, robot), q)
     poses = np.zeros((len(pos), 4, 4))
     poses[:, :3, :3] = rot
     poses[:, :3, 3] = pos
@@ -228,9 +303,11 @@ class IKResult:
     reason: str
 
 
-def _grasp_residual(arm: Arm, q: np.ndarray, target: np.ndarray, approach: np.ndarray, roll_ref: np.ndarray):
+def _grasp_residual(
+    chain: Chain, q: np.ndarray, target: np.ndarray, approach: np.ndarray, roll_ref: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Position residual ``(M,3)`` and orientation residual ``(M,6)`` for configurations ``(M,5)``."""
-    pos, rot = chain_fk(arm_chain(arm), q)
+    pos, rot = chain_fk(chain, q)
     pos_res = target - pos
     # The hand's x axis is the approach; its z axis pinned near roll_ref fixes the wrist roll, so
     # one grasp style holds everywhere. Roll is weighted lower: the approach matters more.
@@ -249,6 +326,7 @@ def solve_grasp_ik(
     approach_tol: float = 0.35,
     damping: float = 0.02,
     max_iter: int = 300,
+    robot: RobotModel = URDF_MODEL,
 ) -> IKResult:
     """Grasp IK: reach ``target`` ``(3,)`` (torso frame) with the hand's x axis along ``approach``.
 
@@ -256,8 +334,10 @@ def solve_grasp_ik(
     direction first, wrist roll toward ``roll_ref``) is solved in the null space of the position
     task, so the hand reaches the point exactly when it can and orients itself as well as the five
     joints allow. Each step is clipped to the joint limits. Starting from ``seed`` ``(5,)`` makes
-    solutions vary continuously between neighbouring targets.
+    solutions vary continuously between neighbouring targets. Angles are as ``robot``'s encoders
+    report them.
     """
+    chain = arm_chain(arm, robot)
     approach = np.asarray(approach, float) / np.linalg.norm(approach)
     roll_ref = np.asarray(roll_ref, float) / np.linalg.norm(roll_ref)
     target = np.asarray(target, float)
@@ -266,7 +346,7 @@ def solve_grasp_ik(
     eps = 1e-6
     for iteration in range(max_iter):
         batch = np.vstack([q, q + eps * np.eye(5)])
-        pos_res, orient_res = _grasp_residual(arm, batch, target, approach, roll_ref)
+        pos_res, orient_res = _grasp_residual(chain, batch, target, approach, roll_ref)
         jac_p = -(pos_res[1:] - pos_res[0]).T / eps  # (3,5)
         jac_o = -(orient_res[1:] - orient_res[0]).T / eps  # (6,5)
         e_p, e_o = pos_res[0], orient_res[0]
@@ -283,7 +363,7 @@ def solve_grasp_ik(
         if step > 0.2:  # keep steps inside the linear regime
             dq *= 0.2 / step
         q = np.clip(q + dq, lower, upper)
-    pos, rot = chain_fk(arm_chain(arm), q[None])
+    pos, rot = chain_fk(chain, q[None])
     position_error = float(np.linalg.norm(target - pos[0]))
     approach_error = float(np.arccos(np.clip(rot[0, :, 0] @ approach, -1.0, 1.0)))
     if position_error > position_tol:

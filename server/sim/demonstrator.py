@@ -23,6 +23,7 @@ from server.robot.kinematics import (
     rest_posture,
     solve_grasp_ik,
 )
+from server.robot.robot_model import URDF_MODEL, RobotModel
 from server.robot.vision import detect_mark
 from server.sim.scene import Scene
 
@@ -52,50 +53,59 @@ class TargetRecord:
     observations: list[Observation]
 
 
-def solve_grasp_postures(arm: Arm, placements: list[int]) -> dict[int, np.ndarray]:
-    """J_T ``(5,)`` for each placement index, with one grasp style and continuous postures.
+def solve_grasp_postures(arm: Arm, placements: list[int], robot: RobotModel = URDF_MODEL) -> dict[int, np.ndarray]:
+    """J_T ``(5,)`` for each placement index the arm reaches, with one grasp style and continuous
+    postures, as ``robot``'s encoders report them when its hand is on the mark (the teacher sees the
+    real hand). A placement this robot cannot reach in that style is left out, as a teacher would.
 
-    The first posture is the best of several restarts at the placement nearest the middle of the
-    arm's block; each further one is seeded from an already solved neighbour (breadth first), so
+    The first posture is the best of several restarts at the reachable placement nearest the
+    middle of the arm's block; each further one is seeded from an already solved neighbour (breadth first), so
     the postures vary smoothly across the bench instead of jumping between IK branches.
     """
     approach, hand_up = wb.grasp_style(arm)
     xy = wb.PLACEMENTS[placements]
-    start = placements[int(np.argmin(np.linalg.norm(xy - xy.mean(axis=0), axis=1)))]
     lower, upper = arm_limits(arm)
     seeds = np.random.default_rng(0).uniform(lower, upper, (40, 5))
-    candidates = [
-        solve_grasp_ik(arm, wb.mark_centre(wb.PLACEMENTS[start]), approach, hand_up, s, approach_tol=APPROACH_TOL)
-        for s in seeds
-    ]
-    reached = [c for c in candidates if c.success]
+    reached = []
+    for start in np.array(placements)[np.argsort(np.linalg.norm(xy - xy.mean(axis=0), axis=1))].tolist():
+        goal = wb.mark_centre(wb.PLACEMENTS[start])
+        candidates = [
+            solve_grasp_ik(arm, goal, approach, hand_up, s, approach_tol=APPROACH_TOL, robot=robot) for s in seeds
+        ]
+        reached = [c for c in candidates if c.success]
+        if reached:
+            break
     if not reached:
-        raise RuntimeError(f"{arm} arm cannot reach placement {start}")
+        raise RuntimeError(f"the {arm} arm reaches none of placements {placements}")
     solved = {start: min(reached, key=lambda c: c.approach_error).q}
+    tried = {start}
     queue = deque([start])
     while queue:
         here = queue.popleft()
         for p in placements:
-            if p not in solved and np.linalg.norm(wb.PLACEMENTS[p] - wb.PLACEMENTS[here]) < wb.GRID_SPACING * 1.01:
+            if p not in tried and np.linalg.norm(wb.PLACEMENTS[p] - wb.PLACEMENTS[here]) < wb.GRID_SPACING * 1.01:
+                tried.add(p)
+                goal = wb.mark_centre(wb.PLACEMENTS[p])
                 result = solve_grasp_ik(
-                    arm, wb.mark_centre(wb.PLACEMENTS[p]), approach, hand_up, solved[here], approach_tol=APPROACH_TOL
+                    arm, goal, approach, hand_up, solved[here], approach_tol=APPROACH_TOL, robot=robot
                 )
-                if not result.success:
-                    raise RuntimeError(f"{arm} arm, placement {p}: {result.reason}")
-                solved[p] = result.q
-                queue.append(p)
+                if result.success:
+                    solved[p] = result.q
+                    queue.append(p)
     return solved
 
 
-def sample_head_angles(rng: np.random.Generator, cube_xy: np.ndarray, model: CameraModel) -> tuple[float, float]:
-    """Head pitch and yaw at which the whole mark is inside the image, with a margin."""
+def sample_head_angles(
+    rng: np.random.Generator, cube_xy: np.ndarray, model: CameraModel, robot: RobotModel = URDF_MODEL
+) -> tuple[float, float]:
+    """Head pitch and yaw at which the whole mark is inside ``robot``'s image, with a margin."""
     lower, upper = head_limits()
     aim_yaw = float(np.arctan2(cube_xy[1], cube_xy[0] + 0.038))
     corners = np.array([[cube_xy[0] + a, cube_xy[1] + b, wb.CUBE_TOP_Z] for a in (-0.01, 0.01) for b in (-0.01, 0.01)])
     for _ in range(1000):
         pitch = float(rng.uniform(-0.1, 0.45))
         yaw = float(np.clip(aim_yaw + rng.uniform(-0.35, 0.35), lower[1], upper[1]))
-        uv, depth = project(model, corners, pitch, yaw)
+        uv, depth = project(model, corners, pitch, yaw, robot)
         if np.all(depth > 0) and np.all((uv > 0.05) & (uv < 0.95)):
             return pitch, yaw
     raise RuntimeError(f"no head orientation shows the mark at {cube_xy}")
@@ -108,7 +118,7 @@ def observe(
     scene.place_cube(cube_xy)
     observations: list[Observation] = []
     while len(observations) < count:
-        pitch, yaw = sample_head_angles(rng, cube_xy, model)
+        pitch, yaw = sample_head_angles(rng, cube_xy, model, scene.truth)
         image = scene.render_camera(pitch, yaw, model)
         found = detect_mark(image)
         if found.cx is not None and found.cy is not None:
@@ -180,18 +190,23 @@ class ExampleData:
 
 
 def generate_example_data(
-    seed: int = 0, demos_per_grasp: int = 4, observations_per_target: int = 5, model: CameraModel | None = None
+    seed: int = 0,
+    demos_per_grasp: int = 4,
+    observations_per_target: int = 5,
+    model: CameraModel | None = None,
+    robot: RobotModel = URDF_MODEL,
 ) -> ExampleData:
-    """The example data set: every placement's J_T, observations and demonstrations."""
+    """The example data set: every placement's J_T, observations and demonstrations, taught on
+    the simulated robot whose truth is ``robot``."""
     model = model or CameraModel()
     rng = np.random.default_rng(seed)
     demos: list[tuple[Arm, int, np.ndarray]] = []
     targets: list[TargetRecord] = []
-    with Scene() as scene:
+    with Scene(robot) as scene:
         for arm in ARMS:
             mine = wb.side_placements(arm)
-            postures = solve_grasp_postures(arm, mine)
-            for p in mine:
+            postures = solve_grasp_postures(arm, mine, robot)
+            for p in postures:
                 cube_xy = wb.PLACEMENTS[p]
                 observations = observe(scene, rng, cube_xy, observations_per_target, model)
                 targets.append(TargetRecord(arm, p, cube_xy, postures[p], observations))

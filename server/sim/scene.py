@@ -15,7 +15,8 @@ import pybullet as pb
 
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, camera_pose
-from server.robot.kinematics import ARMS, TORSO_HEIGHT, URDF_PATH, Arm, arm_fk, arm_joint_names, rest_posture
+from server.robot.kinematics import ARMS, TORSO_HEIGHT, Arm, arm_fk, arm_joint_names, rest_posture, robot_urdf
+from server.robot.robot_model import URDF_MODEL, RobotModel
 
 SIM_RATE_HZ = 240
 ARM_LINK_SUFFIXES = ("Bicep", "Elbow", "ForeArm", "_wrist")
@@ -37,15 +38,27 @@ class ExecutionResult:
 
 
 class Scene:
-    """One pybullet physics client holding the robot, the bench and the cube."""
+    """One pybullet physics client holding the robot, the bench and the cube.
 
-    def __init__(self) -> None:
+    ``robot`` is the simulated robot's truth: its links and camera as built, and its encoders'
+    offsets, applied where joint angles cross the scene's interface (``set_joints`` takes and
+    ``execute`` returns angles as the encoders report them, as a real robot's API would).
+    """
+
+    def __init__(self, robot: RobotModel = URDF_MODEL) -> None:
+        self.truth = robot
+        self._encoder_offsets = {
+            name: offset
+            for arm in ARMS
+            for name, offset in zip(arm_joint_names(arm), robot.joint_offsets(arm), strict=True)
+        }
         self.client = pb.connect(pb.DIRECT)
         self._pb = {"physicsClientId": self.client}
         pb.setGravity(0, 0, -9.81, **self._pb)
         pb.setTimeStep(1.0 / SIM_RATE_HZ, **self._pb)
         flags = pb.URDF_USE_INERTIA_FROM_FILE | pb.URDF_USE_SELF_COLLISION | pb.URDF_USE_SELF_COLLISION_EXCLUDE_PARENT
-        self.robot = pb.loadURDF(str(URDF_PATH), _TORSO_OFFSET.tolist(), useFixedBase=True, flags=flags, **self._pb)
+        urdf = str(robot_urdf(robot))
+        self.robot = pb.loadURDF(urdf, _TORSO_OFFSET.tolist(), useFixedBase=True, flags=flags, **self._pb)
         self.joint_index: dict[str, int] = {}
         self.link_name: dict[int, str] = {-1: "torso"}
         for i in range(pb.getNumJoints(self.robot, **self._pb)):
@@ -138,8 +151,16 @@ class Scene:
         self.place_cube(wb.PLACEMENTS[placement])
 
     def set_joints(self, names: list[str], values: npt.ArrayLike) -> None:
+        """Joints to the angles their encoders would report as ``values``."""
         for name, value in zip(names, np.asarray(values, float), strict=True):
-            pb.resetJointState(self.robot, self.joint_index[name], float(value), **self._pb)
+            true_angle = float(value) + self._encoder_offsets.get(name, 0.0)
+            pb.resetJointState(self.robot, self.joint_index[name], true_angle, **self._pb)
+
+    def _read_arm(self, arm: Arm) -> np.ndarray:
+        """``(5,)`` the arm's angles as its encoders report them."""
+        names = arm_joint_names(arm)
+        true = np.array([pb.getJointState(self.robot, self.joint_index[n], **self._pb)[0] for n in names])
+        return true - self.truth.joint_offsets(arm)
 
     def set_arm(self, arm: Arm, q: np.ndarray) -> None:
         self.set_joints(arm_joint_names(arm), q)
@@ -150,18 +171,18 @@ class Scene:
             self.set_arm(arm, rest_posture(arm))
 
     def render_camera(self, head_pitch: float, head_yaw: float, model: CameraModel | None = None) -> np.ndarray:
-        """The mouth camera's RGB image ``(H,W,3)`` uint8 at the given head angles."""
+        """The mouth camera's RGB image ``(H,W,3)`` uint8 at the given head angles, through the
+        truth's camera mount and focal length (``model`` is the camera's nominal spec)."""
         model = model or CameraModel()
         self.set_joints(["HeadPitch", "HeadYaw"], [head_pitch, head_yaw])
-        origin, rot = camera_pose(head_pitch, head_yaw)
+        origin, rot = camera_pose(head_pitch, head_yaw, self.truth)
         world_from_gl = np.eye(4)
         # OpenGL's camera looks down -z with y up; our optical frame looks down +z with y down.
         world_from_gl[:3, :3] = rot[0] @ np.diag([1.0, -1.0, -1.0])
         world_from_gl[:3, 3] = origin[0] + _TORSO_OFFSET
         view = np.linalg.inv(world_from_gl)
-        projection = list(
-            pb.computeProjectionMatrixFOV(model.vertical_fov_deg, model.width / model.height, 0.01, 5.0, **self._pb)
-        )
+        fov_deg = float(np.degrees(2 * np.arctan((model.height / 2) / (model.focal_px * self.truth.focal_scale))))
+        projection = list(pb.computeProjectionMatrixFOV(fov_deg, model.width / model.height, 0.01, 5.0, **self._pb))
         # TinyRenderer samples pixel i at coordinate i, not at its centre i + 0.5: shift the image
         # half a pixel right and down so that renders follow the camera model's convention.
         projection[8] += 1.0 / model.width
@@ -187,8 +208,8 @@ class Scene:
         the bench, the body or the other arm are collected along the way.
         """
         trajectory = np.asarray(trajectory, float)
-        names = arm_joint_names(arm)
-        indices = [self.joint_index[n] for n in names]
+        indices = [self.joint_index[n] for n in arm_joint_names(arm)]
+        offsets = self.truth.joint_offsets(arm)
         self.set_arm(arm, trajectory[0])
         steps_per_sample = max(1, round(SIM_RATE_HZ / rate_hz))
         targets = list(trajectory[1:]) + [trajectory[-1]] * max(1, round(settle_s * SIM_RATE_HZ / steps_per_sample))
@@ -198,7 +219,7 @@ class Scene:
                 self.robot,
                 indices,
                 pb.POSITION_CONTROL,
-                targetPositions=target.tolist(),
+                targetPositions=(target + offsets).tolist(),
                 forces=[40.0] * 5,
                 positionGains=[0.3] * 5,
                 **self._pb,
@@ -206,8 +227,8 @@ class Scene:
             for _ in range(steps_per_sample):
                 pb.stepSimulation(**self._pb)
             contacts |= self._arm_contacts(arm)
-        final_q = np.array([pb.getJointState(self.robot, i, **self._pb)[0] for i in indices])
-        grasp_point = arm_fk(arm, final_q[None])[0][0]
+        final_q = self._read_arm(arm)
+        grasp_point = arm_fk(arm, final_q[None], self.truth)[0][0]
         distance = float(np.linalg.norm(grasp_point - wb.mark_centre(self.cube_xy)))
         return ExecutionResult(final_q, grasp_point, distance, sorted(contacts))
 
@@ -215,8 +236,7 @@ class Scene:
         """The smallest distance (m) between any of the arm's links and the bench along ``path``
         ``(T,5)``, posed kinematically sample by sample; ``reach`` when nothing comes nearer."""
         links = self._arm_links(arm)
-        indices = [self.joint_index[n] for n in arm_joint_names(arm)]
-        before = np.array([pb.getJointState(self.robot, i, **self._pb)[0] for i in indices])
+        before = self._read_arm(arm)
         nearest = reach
         for q in np.atleast_2d(path):
             self.set_arm(arm, q)
@@ -259,6 +279,6 @@ class Scene:
 class SceneHolder:
     """One pybullet scene per app; pybullet clients are not thread-safe, so callers take turns."""
 
-    def __init__(self) -> None:
-        self.scene = Scene()
+    def __init__(self, robot: RobotModel = URDF_MODEL) -> None:
+        self.scene = Scene(robot)
         self.lock = threading.Lock()
