@@ -16,6 +16,7 @@ from sqlalchemy import func, select
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server.api import (
+    calibrations,
     datasets,
     demos,
     exports,
@@ -37,8 +38,9 @@ from server.domain.data_dirs import import_data_dir
 from server.domain.errors import Conflict, Invalid, NotFound, Stale
 from server.jobs.params import InvalidParams
 from server.jobs.runner import JobRunner, mark_interrupted
+from server.robot.robot_model import robot_errors
 from server.serving import NoModel
-from server.sim.example_data import BUNDLED_EXAMPLE_DIR
+from server.sim.example_data import example_dir
 from server.sim.scene import SceneHolder
 from server.view.access import WriteAccess
 from server.view.actions import add_teaching_gui
@@ -164,8 +166,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                 select(func.count()).select_from(Target)
             )
             if settings.example and empty:
-                import_data_dir(session, app.state.artifacts, BUNDLED_EXAMPLE_DIR, source="sim")
-        app.state.scene = SceneHolder()
+                import_data_dir(session, app.state.artifacts, example_dir(settings), source="sim")
+        app.state.scene = SceneHolder(robot_errors(settings.robot_errors))
         runner = JobRunner(settings.db_url, str(settings.artifacts_dir), settings.artifact_store, settings.workers)
         runner.start()
         app.state.view = start_view(settings, app.state.sessions, app.state.artifacts, app.state.scene)
@@ -202,7 +204,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             "token_required": bool(settings.token),
         }
 
-    for module in (facts, robot, demos, exports, recordings, targets, templates, datasets, jobs, models, serving, view):
+    for module in (
+        facts,
+        robot,
+        calibrations,
+        demos,
+        exports,
+        recordings,
+        targets,
+        templates,
+        datasets,
+        jobs,
+        models,
+        serving,
+        view,
+    ):
         app.include_router(module.router)
     app.include_router(models.predict_router)
     app.mount("/", StaticFiles(directory=WEBUI_DIR, html=True), name="webui")

@@ -32,17 +32,42 @@ def example_data(
     demos_per_grasp: Annotated[int, typer.Option(help="Kinesthetic demos per placement.")] = 4,
     observations: Annotated[int, typer.Option(help="Camera observations per target.")] = 5,
     width: Annotated[int, typer.Option(help="Camera image width: 320 (default) or 640.")] = 320,
+    robot_errors: RobotErrorsOption = "none",
 ) -> None:
     """Write the synthetic demonstrator's example data set (24 placements, both arms)."""
     from server.sim.example_data import write_example_data
 
     if width not in (320, 640):
         raise typer.BadParameter("width must be 320 or 640")
-    manifest = write_example_data(out, seed, demo_format, demos_per_grasp, observations, (width, width * 3 // 4))
+    truth = _robot_truth(robot_errors)
+    seed_of_truth = None if truth.is_urdf else int(robot_errors)
+    resolution = (width, width * 3 // 4)
+    manifest = write_example_data(
+        out, seed, demo_format, demos_per_grasp, observations, resolution, truth, seed_of_truth
+    )
+    robot = "the URDF-exact robot" if truth.is_urdf else f"a robot with errors (seed {robot_errors})"
     typer.echo(
         f"wrote {manifest['demos']} demos, {manifest['targets']} targets, "
-        f"{manifest['observations']} observations to {out}"
+        f"{manifest['observations']} observations to {out}, taught on {robot}"
     )
+
+
+RobotErrorsOption = Annotated[
+    str,
+    typer.Option(
+        help="The simulated robot's truth: none (exactly its URDF) or a seed drawing encoder offsets "
+        "(±0.035 rad), link lengths (±5 mm), camera mount (±0.035 rad) and focal length (±2 %)."
+    ),
+]
+
+
+def _robot_truth(choice: str):
+    from server.robot.robot_model import robot_errors
+
+    try:
+        return robot_errors(choice)
+    except ValueError as error:
+        raise typer.BadParameter(str(error)) from error
 
 
 @app.command()
@@ -56,8 +81,17 @@ def serve(
     view_host: Annotated[
         str | None, typer.Option(help="Address of the 3D view [TEACHBENCH_VISER_HOST; 127.0.0.1], apart from --host.")
     ] = None,
+    robot_errors: Annotated[
+        str | None,
+        typer.Option(
+            help="The simulated robot's truth [TEACHBENCH_ROBOT_ERRORS; none]: none or a seed (see example-data); "
+            "with --example, the example data is taught on that robot."
+        ),
+    ] = None,
 ) -> None:
     """Run the web app: API and browser UI (http://HOST:PORT/)."""
+    import os
+
     import uvicorn
 
     from server.app import create_app
@@ -70,6 +104,10 @@ def serve(
         "example": example or None,
         "viser_host": view_host,
     }
+    if robot_errors is not None:
+        _robot_truth(robot_errors)
+        os.environ["TEACHBENCH_ROBOT_ERRORS"] = robot_errors  # the job workers' processes simulate it too
+        given["robot_errors"] = robot_errors
     settings = Settings(**{k: v for k, v in given.items() if v is not None})
     # Open event streams would hold a graceful shutdown forever; after this many seconds they are cut.
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port, timeout_graceful_shutdown=3)

@@ -262,6 +262,23 @@ class TargetsPublic(BaseModel):
     count: int
 
 
+class CalibrationPublic(BaseModel):
+    id: int
+    created_at: datetime
+    job_id: int | None
+    target_ids: list[int]
+    deviations: dict[str, float]  # {parameter: fitted deviation from the URDF}; held ones are 0
+    # estimates with uncertainty per parameter, which were held, residuals per arm before / after /
+    # leave one target out (server.learning.calibration.Calibration.summary)
+    summary: dict[str, Any]
+    in_use: bool  # the newest: what training with robot_model "calibrated" plans with
+
+
+class CalibrationsPublic(BaseModel):
+    data: list[CalibrationPublic]
+    count: int
+
+
 class TemplateCreate(BaseModel):
     demo_ids: list[Annotated[int, Field(gt=0, lt=2**63)]] = Field(min_length=1, max_length=10_000)
     method: Literal["mean", "dtw"] = "mean"

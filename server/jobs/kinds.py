@@ -176,13 +176,14 @@ def run_calibrate(session: Session, work: Workspace, params: CalibrateParams, pr
     progress.check()
     result = calibrate(sets, leave_one_out=params.leave_one_out)
     summary = {**result.summary(), "skipped": skipped}
+    atomic_write(work.path / "calibration.json", json.dumps(summary, indent=1).encode())
+    after = ", ".join(f"{arm} {v['after']['median_mm']:.2f} mm" for arm, v in summary["arms"].items())
+    progress(1.0, f"hand-to-mark median {after}; {len(summary['held'])} parameters held", None)
+    # The row last: a write held open across progress reports would lock SQLite against them.
     ids = [i for s in sets for i in s.ids]
     row = Calibration(deviations=result.robot.as_dict(), summary=summary, target_ids=ids)
     session.add(row)
     session.flush()
-    atomic_write(work.path / "calibration.json", json.dumps(summary, indent=1).encode())
-    after = ", ".join(f"{arm} {v['after']['median_mm']:.2f} mm" for arm, v in summary["arms"].items())
-    progress(1.0, f"calibration {row.id}: hand-to-mark median {after}; {len(summary['held'])} parameters held", None)
     return {"calibration_ids": [row.id], "report": work.relative}
 
 
@@ -356,6 +357,7 @@ def _train_models(
                     "train_seconds": last.elapsed_s,
                     "training_rows": meta.training_rows,
                     "state_sha256": state_fingerprint(generator),  # equal exactly when the weights are
+                    "calibration_id": calibration_id,  # the robot model it plans with (None: the URDF)
                 },
             )
         )

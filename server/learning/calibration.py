@@ -61,7 +61,7 @@ class Calibration:
     bias: dict[str, float]  # how far holding the others at zero may have moved it (held_bias)
     residuals_before_mm: dict[str, np.ndarray]  # per arm (K,): hand-to-mark distance on the URDF
     residuals_after_mm: dict[str, np.ndarray]  # … on the calibrated robot
-    leave_one_out_mm: dict[str, np.ndarray]  # … on a calibration fitted without that target
+    leave_one_out_mm: dict[str, np.ndarray] | None  # … on a calibration fitted without it (None: not run)
     marks: dict[str, np.ndarray]  # per arm (K,2): the marks' bench positions the fit found
     pixel_rms: float  # image residual after the fit (px)
     targets: dict[str, tuple[int, ...]] = field(default_factory=dict)
@@ -72,6 +72,7 @@ class Calibration:
         def stats(values: np.ndarray) -> dict:
             return {"median_mm": float(np.median(values)), "p90_mm": float(np.percentile(values, 90))}
 
+        loo = self.leave_one_out_mm
         return {
             "parameters": [
                 {
@@ -94,10 +95,10 @@ class Calibration:
                     "marks_xy": self.marks[arm].round(5).tolist(),
                     "before_mm": self.residuals_before_mm[arm].round(3).tolist(),
                     "after_mm": self.residuals_after_mm[arm].round(3).tolist(),
-                    "leave_one_out_mm": self.leave_one_out_mm[arm].round(3).tolist(),
+                    "leave_one_out_mm": None if loo is None else loo[arm].round(3).tolist(),
                     "before": stats(self.residuals_before_mm[arm]),
                     "after": stats(self.residuals_after_mm[arm]),
-                    "leave_one_out": stats(self.leave_one_out_mm[arm]),
+                    "leave_one_out": None if loo is None else stats(loo[arm]),
                 }
                 for arm in self.residuals_before_mm
             },
@@ -291,10 +292,7 @@ def calibrate(sets: list[ArmTargets], camera: CameraModel | None = None, leave_o
     pixel_rms = float(
         np.sqrt(np.mean(np.concatenate(_image_parts(problem, residual)) ** 2)) * PIXEL_SIGMA if image_rows else 0.0
     )
-    loo = {
-        s.arm: _leave_one_out(sets, i, camera, free, robot) if leave_one_out else np.full(len(s.joints), np.nan)
-        for i, s in enumerate(sets)
-    }
+    loo = {s.arm: _leave_one_out(sets, i, camera, free, robot) for i, s in enumerate(sets)} if leave_one_out else None
     return Calibration(
         robot=robot,
         free=free,

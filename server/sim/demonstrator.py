@@ -214,3 +214,32 @@ def generate_example_data(
                     demo = kinesthetic_demo(rng, arm, varied_rest(rng, arm), postures[p], scene)
                     demos.append((arm, p, demo))
     return ExampleData(demos, targets)
+
+
+def projected_targets(
+    robot: RobotModel,
+    rng: np.random.Generator,
+    views: int = 5,
+    pixel_noise: float = 0.2,
+    model: CameraModel | None = None,
+) -> dict[Arm, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Target records as the teacher makes them on ``robot``, without rendering: per arm, J_T
+    ``(K,5)`` of every placement it reaches, ``views`` observations each ``(M,4)`` (Cx, Cy, Hp, Hy:
+    the mark's centre projected through ``robot``'s camera plus ``pixel_noise`` px of detection
+    noise) and their owners ``(M,)``. For calibration studies, where images add only time."""
+    model = model or CameraModel()
+    out: dict[Arm, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    for arm in ARMS:
+        postures = solve_grasp_postures(arm, wb.side_placements(arm), robot)
+        joints, rows, owner = [], [], []
+        for k, (placement, posture) in enumerate(sorted(postures.items())):
+            xy = wb.PLACEMENTS[placement]
+            joints.append(posture)
+            for _ in range(views):
+                pitch, yaw = sample_head_angles(rng, xy, model, robot)
+                uv, _ = project(model, wb.mark_centre(xy)[None], pitch, yaw, robot)
+                noise = rng.normal(0.0, pixel_noise, 2) / np.array([model.width, model.height])
+                rows.append([*(uv[0] + noise), pitch, yaw])
+                owner.append(k)
+        out[arm] = (np.array(joints), np.array(rows), np.array(owner))
+    return out

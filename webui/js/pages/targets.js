@@ -1,14 +1,86 @@
 // Targets: J_T with its observations (camera thumbnails with the detected mark drawn on them).
-import { $, $$, api, html, raw, showIn3d, toast } from "../api.js";
+import { $, $$, api, every, html, raw, showIn3d, toast } from "../api.js";
 import { linePlot } from "../plot.js";
 
 const STEPS = 50; // every demo of a grasp drawn on one normalised time axis
 
-export async function render(root) {
-  root.innerHTML = html`<section class="wide"><h2>Target records</h2>
+export async function render(root, id, query, signal) {
+  root.innerHTML = html`<section class="wide" id="calibration"><h2>Robot calibration</h2>
+    <p class="hint">A real Pepper is not its URDF: encoder offsets, link lengths and the camera's mount differ by a little, and a planner that trusts the URDF misses by that. Calibration fits them from these targets (the hand on the mark, and the mark seen from several head angles); training then plans with the newest calibration unless its <code>robot_model</code> says <code>urdf</code>.</p>
+    <button id="calibrate">Calibrate from these targets</button> <span id="calibrate-status" class="msg"></span>
+    <div id="calibration-result"></div></section>
+    <section class="wide"><h2>Target records</h2>
     <p class="hint">Each target is a taught grasp posture J<sub>T</sub> with observations of the red mark (Cx, Cy in 0..1 of the image; head pitch and yaw in rad).</p>
     <div id="targets-list"></div></section>`;
-  await load();
+  $("#calibrate").onclick = () => startCalibration(signal);
+  await Promise.all([load(), loadCalibration()]);
+}
+
+async function startCalibration(signal) {
+  const status = $("#calibrate-status");
+  try {
+    const job = await api("/api/jobs", { method: "POST", body: { kind: "calibrate", params: {} } });
+    status.textContent = `job ${job.id} queued`;
+    status.className = "msg";
+    const watch = new AbortController();
+    signal.addEventListener("abort", () => watch.abort(), { once: true });
+    every(1000, async () => {
+      const now = await api(`/api/jobs/${job.id}`);
+      status.textContent = `job ${job.id}: ${now.status} · ${now.message}`;
+      if (["succeeded", "failed", "cancelled", "interrupted"].includes(now.status)) {
+        watch.abort();
+        status.className = now.status === "succeeded" ? "msg ok" : "msg error";
+        await loadCalibration();
+      }
+    }, watch.signal);
+  } catch (error) {
+    status.textContent = error.message;
+    status.className = "msg error";
+  }
+}
+
+const UNITS = { rad: ["mrad", 1000], m: ["mm", 1000], scale: ["%", 100] };
+
+async function loadCalibration() {
+  const box = $("#calibration-result");
+  try {
+    const page = await api("/api/calibrations?limit=1");
+    if (!page.count) {
+      box.innerHTML = `<p class="empty">Not calibrated yet: training plans with the URDF.</p>`;
+      return;
+    }
+    const c = page.data[0];
+    const shown = (p, value) => (value == null ? "" : (value * UNITS[p.unit][1]).toFixed(2));
+    const rows = c.summary.parameters.map((p) => html`<tr class="${p.fitted ? "" : "held"}"><td>${p.name}</td><td class="mono">${p.fitted ? shown(p, p.estimate) : "held at 0"}</td>
+      <td class="mono">${p.fitted ? "± " + shown(p, p.std) : ""}</td><td class="mono">${p.fitted && p.held_bias ? "± " + shown(p, p.held_bias) : ""}</td><td>${UNITS[p.unit][0]}</td><td>${p.description}</td></tr>`);
+    const arms = Object.entries(c.summary.arms).map(([arm, a]) => html`<tr><td>${arm}</td><td class="mono">${a.before.median_mm.toFixed(2)} / ${a.before.p90_mm.toFixed(2)}</td>
+      <td class="mono">${a.after.median_mm.toFixed(2)} / ${a.after.p90_mm.toFixed(2)}</td><td class="mono">${a.leave_one_out ? `${a.leave_one_out.median_mm.toFixed(2)} / ${a.leave_one_out.p90_mm.toFixed(2)}` : "not run"}</td><td>${a.targets.length}</td></tr>`);
+    box.innerHTML = html`<p>Calibration ${c.id} (${new Date(c.created_at).toLocaleString()}, job ${c.job_id ?? "–"}, ${c.target_ids.length} targets)${c.in_use ? " · in use" : ""}. Image residual ${c.summary.pixel_rms.toFixed(2)} px.</p>
+      <table class="calibration-residuals"><tr><th>arm</th><th>hand ↔ mark on the URDF (median / p90 mm)</th><th>calibrated</th><th>leave one target out</th><th>targets</th></tr>${raw(arms.join(""))}</table>
+      ${raw(residualMap(c.summary.arms))}
+      <details><summary>Parameters (${c.summary.parameters.length - c.summary.held.length} fitted, ${c.summary.held.length} held: the targets cannot tell them apart)</summary>
+      <table class="calibration-parameters"><tr><th>parameter</th><th>estimate</th><th>± std</th><th>± from held ones</th><th>unit</th><th></th></tr>${raw(rows.join(""))}</table></details>`;
+  } catch (error) {
+    box.innerHTML = html`<p class="error">${error.message}</p>`;
+  }
+}
+
+// The taught marks on the bench seen from above (x forward up the page, y left to the left), each
+// a circle whose radius is its hand-to-mark residual: grey on the URDF, green calibrated, leave one out as a ring.
+function residualMap(arms) {
+  const points = Object.values(arms).flatMap((a) => a.marks_xy.map((xy, i) => ({ xy, before: a.before_mm[i], after: a.after_mm[i], loo: a.leave_one_out_mm?.[i] })));
+  if (!points.length) return "";
+  const xs = points.map((p) => p.xy[0]), ys = points.map((p) => p.xy[1]);
+  const [w, h, pad] = [640, 220, 30];
+  const sx = (y) => pad + ((Math.max(...ys) - y) / (Math.max(...ys) - Math.min(...ys) || 1)) * (w - 2 * pad);
+  const sy = (x) => h - pad - ((x - Math.min(...xs)) / (Math.max(...xs) - Math.min(...xs) || 1)) * (h - 2 * pad);
+  const r = (mm) => Math.max(1.5, Math.min(25, 2 * (Number.isFinite(mm) ? mm : 0)));
+  const marks = points.map((p) => `<g><title>x ${(1000 * p.xy[0]).toFixed(0)} mm, y ${(1000 * p.xy[1]).toFixed(0)} mm: URDF ${p.before.toFixed(2)} mm, calibrated ${p.after.toFixed(2)} mm, left out ${Number(p.loo).toFixed(2)} mm</title>
+    <circle cx="${sx(p.xy[1]).toFixed(1)}" cy="${sy(p.xy[0]).toFixed(1)}" r="${r(p.before).toFixed(1)}" fill="#9994"/>
+    <circle cx="${sx(p.xy[1]).toFixed(1)}" cy="${sy(p.xy[0]).toFixed(1)}" r="${r(p.loo).toFixed(1)}" fill="none" stroke="#2a7"/>
+    <circle cx="${sx(p.xy[1]).toFixed(1)}" cy="${sy(p.xy[0]).toFixed(1)}" r="${r(p.after).toFixed(1)}" fill="#2a7"/></g>`);
+  return `<svg class="residual-map" viewBox="0 0 ${w} ${h}" width="${w}" height="${h}" role="img" aria-label="hand-to-mark residual per taught placement">
+    <text x="${pad}" y="14" font-size="11">Residual per taught placement (radius 2 px per mm): grey URDF, green calibrated, ring left out; robot's left on the left</text>${marks.join("")}</svg>`;
 }
 
 async function load() {

@@ -1,0 +1,163 @@
+"""A Pepper that is not its URDF: what calibration recovers, and what the served model reaches.
+
+``recovery``: 20 random robot truths (encoder offsets ±0.035 rad, link lengths ±5 mm, camera mount
+±0.035 rad, focal ±2 %), each taught on the 24-placement grid (every placement the robot reaches,
+five head angles each, 0.3 px detection noise), calibrated; per parameter kind, how far the
+fitted estimates are from the truth.
+
+``served``: through the public API of a live server whose simulated robot has errors (``serve
+--example --robot-errors SEED``: the example data taught on that robot), a calibrate job, then a
+pipeline job each with the planner on the URDF, on the calibration, and the thesis preset (pixel
+inputs, no IK anywhere); for each, the served model's grasp-point error on that robot at the
+taught placements (new views and starts) and between them, and the closed loop.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from server.learning.calibration import ArmTargets, calibrate
+from server.robot.robot_model import PARAMETERS, RobotModel
+from server.sim.demonstrator import projected_targets
+from tests.live import LiveServer
+
+PIXEL_NOISE = 0.3
+
+
+def recovery(truths: int = 20) -> list[tuple[str, str]]:
+    errors: dict[str, list[float]] = {"joint offset": [], "link length": [], "camera mount": [], "focal": []}
+    held: dict[str, int] = {}
+    identified: list[float] = []  # joint offsets whose stated uncertainty is ≤ 0.005 rad
+    residuals = {"before": [], "after": [], "leave one out": []}
+    started = time.perf_counter()
+    for seed in range(truths):
+        truth = RobotModel.random(1000 + seed)
+        made = projected_targets(truth, np.random.default_rng(seed), pixel_noise=PIXEL_NOISE)
+        result = calibrate([ArmTargets(arm, *made[arm]) for arm in made])  # type: ignore[arg-type]
+        for p in PARAMETERS:
+            if p.name not in result.free:
+                held[p.name] = held.get(p.name, 0) + 1
+                continue
+            kind = {"rad": "camera mount" if p.group == "camera" else "joint offset", "m": "link length"}
+            error = abs(result.robot.value(p.name) - truth.value(p.name))
+            errors[kind.get(p.unit, "focal")].append(error)
+            if p.group != "camera" and p.unit == "rad" and np.hypot(result.std[p.name], result.bias[p.name]) <= 0.005:
+                identified.append(error)
+        for arm in made:
+            residuals["before"].append(float(np.median(result.residuals_before_mm[arm])))
+            residuals["after"].append(float(np.median(result.residuals_after_mm[arm])))
+            residuals["leave one out"].append(float(np.median(result.leave_one_out_mm[arm])))
+    unit = {"joint offset": ("rad", 1), "camera mount": ("rad", 1), "link length": ("mm", 1000), "focal": ("%", 100)}
+    rows = [
+        (
+            f"{kind} error (fitted ones)",
+            f"median {np.median(v) * unit[kind][1]:.4f}, max {np.max(v) * unit[kind][1]:.4f} {unit[kind][0]} "
+            f"({len(v)} estimates)",
+        )
+        for kind, v in errors.items()
+        if v
+    ]
+    if identified:
+        rows.append(
+            (
+                "joint offsets with stated uncertainty ≤ 0.005 rad",
+                f"{len(identified)} estimates, error median {np.median(identified):.4f}, "
+                f"max {np.max(identified):.4f} rad",
+            )
+        )
+    rows.append((f"held at zero (of {truths} truths)", ", ".join(f"{k} {v}" for k, v in sorted(held.items()))))
+    for name, values in residuals.items():
+        rows.append(
+            (f"hand-to-mark {name} (median per arm)", f"median {np.median(values):.2f} mm, max {np.max(values):.2f} mm")
+        )
+    rows.append(("time", f"{time.perf_counter() - started:.0f} s for {truths} truths"))
+    return rows
+
+
+def _job(client: httpx.Client, kind: str, params: dict) -> dict:
+    response = client.post("/api/jobs", json={"kind": kind, "params": params})
+    response.raise_for_status()
+    job_id = response.json()["id"]
+    while (job := client.get(f"/api/jobs/{job_id}").json())["status"] not in ("succeeded", "failed", "cancelled"):
+        time.sleep(2)
+    if job["status"] != "succeeded":
+        raise RuntimeError(f"{kind} job {job_id}: {job['status']}: {job['message']}")
+    return job
+
+
+def _served(evaluation: dict) -> dict:
+    """The figures of the model as it acts: refined where it refines."""
+    return evaluation["refined"] or {"bench": evaluation["bench"], "end_effector_mm": evaluation["end_effector_mm"]}
+
+
+def served(seed: int = 2, off_grid: int = 48) -> list[tuple[str, str]]:
+    rows: list[tuple[str, str]] = []
+    os.environ["TEACHBENCH_ROBOT_ERRORS"] = str(seed)  # the worker processes simulate the same robot
+    truth = RobotModel.random(seed)
+    rows.append((f"robot truth (seed {seed})", ", ".join(f"{k} {v:+.4f}" for k, v in truth.as_dict().items())))
+    with tempfile.TemporaryDirectory() as tmp:
+        server = LiveServer(Path(tmp), example=True, workers=1, view=False, robot_errors=str(seed)).start()
+        client = httpx.Client(base_url=server.url, timeout=120)
+        try:
+            calibration = _job(client, "calibrate", {})
+            cal = client.get(f"/api/calibrations/{calibration['result']['calibration_ids'][0]}").json()["summary"]
+            for arm, figures in cal["arms"].items():
+                rows.append(
+                    (
+                        f"calibration, {arm} hand-to-mark median",
+                        f"URDF {figures['before']['median_mm']:.2f} mm → {figures['after']['median_mm']:.2f} mm, "
+                        f"leave one out {figures['leave_one_out']['median_mm']:.2f} mm",
+                    )
+                )
+            for label, params in (
+                ("planner on the URDF", {"robot_model": "urdf", "off_grid": off_grid}),
+                ("planner on the calibration", {"robot_model": "calibrated", "off_grid": off_grid}),
+                ("thesis preset (no IK)", {"preset": "thesis", "off_grid": off_grid}),
+            ):
+                job = _job(client, "pipeline", params)
+                loop = None
+                for model_id in job["result"]["model_ids"]:
+                    model = client.get(f"/api/models/{model_id}").json()
+                    if model["arm"] is None:
+                        continue
+                    acting = _served(model["evaluation"])
+                    grid, between = acting["bench"]["grid_mm"], acting["bench"]["between_mm"]
+                    rows.append(
+                        (
+                            f"{label}, {model['arm']} arm",
+                            f"taught placements {grid['median']:.2f} / {grid['p90']:.2f} mm, between "
+                            f"{between['median']:.2f} / {between['p90']:.2f} mm (median / p90)",
+                        )
+                    )
+                    loop = model["metrics"].get("closed_loop")
+                if loop:
+                    on, off = loop["on_grid"]["overall"], loop["off_grid"]["overall"]
+                    rows.append(
+                        (
+                            f"{label}, closed loop",
+                            f"grid {on['successes']}/{on['trials']}, between {off['successes']}/{off['trials']}",
+                        )
+                    )
+        finally:
+            client.close()
+            server.stop()
+    return rows
+
+
+if __name__ == "__main__":
+    from bench.__main__ import print_table
+
+    which = sys.argv[1] if len(sys.argv) > 1 else "recovery"
+    if which == "recovery":
+        print_table("Calibration: 20 random robot truths", recovery())
+    else:
+        print_table(
+            "Served model on a robot with errors (public API)", served(int(sys.argv[2]) if len(sys.argv) > 2 else 2)
+        )
