@@ -9,8 +9,9 @@ rises smoothly from 0 at the start to 1 at the end, so the motion keeps the gene
 Both steps use the planner's model of the robot (the URDF, or a calibration of it), which is not
 the robot. At a taught placement the taught J_T is right on the real robot whatever the model
 says, so refinement keeps it: the model's error at each taught placement (taught J_T minus what
-refinement solves there) is added back, fully at the placement and fading out smoothly within
-``KEEP_RADIUS_M`` of it.
+refinement solves there) is added back, fully within ``KEEP_FULL_M`` of the placement (where the
+model's camera, itself off, may put a new view of the same cube) and fading out smoothly by
+``KEEP_RADIUS_M``.
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ from server.robot.kinematics import Arm, arm_fk, arm_limits, solve_grasp_ik
 from server.robot.robot_model import URDF_MODEL, RobotModel
 
 REFINE_ITERATIONS = 60
-KEEP_RADIUS_M = 0.025  # half the grid spacing: a taught grasp's correction reaches halfway to the next
+KEEP_FULL_M = 0.01  # a camera a degree or two off sees the same cube this far apart from other head angles
+KEEP_RADIUS_M = 0.03  # a taught grasp's correction reaches a little past halfway to the next (5 cm grid)
 
 
 @dataclass(frozen=True)
@@ -37,10 +39,10 @@ class TaughtCorrections:
 
     def at(self, xy: np.ndarray) -> np.ndarray:
         """``(5,)`` the correction for a mark at ``xy`` ``(2,)``: each taught one's, weighted by a
-        smoothstep of its distance (1 at the placement, 0 beyond KEEP_RADIUS_M); weights that add
+        smoothstep of its distance (1 up to KEEP_FULL_M, 0 beyond KEEP_RADIUS_M); weights that add
         up to more than 1 are normalised."""
         distance = np.linalg.norm(self.marks_xy - np.asarray(xy, float), axis=1)
-        weight = smoothstep(np.clip(1.0 - distance / KEEP_RADIUS_M, 0.0, 1.0))
+        weight = smoothstep(np.clip((KEEP_RADIUS_M - distance) / (KEEP_RADIUS_M - KEEP_FULL_M), 0.0, 1.0))
         return weight @ self.corrections / max(1.0, float(weight.sum()))
 
 

@@ -13,6 +13,7 @@ from server.learning.evaluate import (
 )
 from server.learning.pipeline import train_arm_generator, train_selector
 from server.learning.policy import ArmPolicy
+from server.learning.refine import taught_corrections
 from server.learning.report import FIGURES, REPORT_SECTIONS, write_report
 from server.learning.specs import GeneratorJob
 from server.learning.study import SELECTOR_FILE, evaluate_models, load_directory
@@ -20,7 +21,11 @@ from server.learning.template import average_template
 from server.learning.train import TrainConfig
 from server.learning.transform import transform_to_endpoints
 from server.robot import workbench as wb
+from server.robot.camera import pixel_to_plane, project
 from server.robot.kinematics import rest_posture
+from server.robot.robot_model import RobotModel
+from server.sim.demonstrator import sample_head_angles, solve_grasp_postures
+from server.sim.scene import Scene
 from tests.conftest import side_placements
 from tests.learning.factories import example_arm
 
@@ -154,3 +159,45 @@ def test_a_checkpoint_from_before_refinement_still_loads_and_does_not_refine():
         del old[key]
     meta = GeneratorMeta.model_validate(old)
     assert (meta.grasp_offset, meta.method, meta.synthesised_targets) == (None, {}, 0)
+
+
+def test_on_a_robot_that_is_not_its_urdf_the_loop_misses_with_the_urdf_and_not_with_its_calibration():
+    """The truth (a random robot) is what the scene simulates; the policies know only the taught
+    postures (made on that robot) and their model of the robot: the URDF refines the final
+    posture onto the URDF's idea of the mark; the robot's own model, or the URDF with the taught
+    postures kept (refinement's taught corrections), grasp where the teacher did."""
+    truth = RobotModel.random(2)
+    placements = side_placements("left")
+    postures = solve_grasp_postures("left", placements, truth)
+    camera = example_arm("left").camera
+    rng = np.random.default_rng(3)
+    heads = np.array([sample_head_angles(rng, wb.PLACEMENTS[p], camera, truth) for p in postures])
+    marks = np.array([wb.mark_centre(wb.PLACEMENTS[p]) for p in postures])
+    uv, _ = project(camera, marks, heads[:, 0], heads[:, 1], truth)
+    seen, _ = pixel_to_plane(camera, uv, heads[:, 0], heads[:, 1], wb.CUBE_TOP_Z)  # through the URDF's camera
+    joints = np.stack(list(postures.values()))
+    kept = taught_corrections("left", joints, seen[:, :2], np.zeros(3))
+    generator = TaughtPosture("left", postures)
+    selector, _ = train_selector([example_arm("left"), example_arm("right")])
+
+    def policy(**how):
+        return {"left": ArmPolicy("left", generator, "bench", 3.0, np.zeros(3), **how)}  # type: ignore[arg-type]
+
+    outcomes = {}
+    with Scene(truth) as scene:
+        for name, policies in (
+            ("urdf", policy()),
+            ("calibrated", policy(robot=truth)),
+            ("urdf, taught kept", policy(taught=kept)),
+        ):
+            trials = [
+                grasp_once(scene, camera, selector, policies, wb.PLACEMENTS[p], True, np.random.default_rng(p))
+                for p in placements[:3]
+            ]
+            assert all(t.chosen_arm == "left" and t.distance_mm is not None for t in trials), trials
+            outcomes[name] = [t.distance_mm for t in trials]
+    assert min(outcomes["urdf"]) > 4.0, outcomes
+    assert max(outcomes["calibrated"]) < 1.5, outcomes
+    # Kept, the taught posture's correction holds, but the URDF's camera puts each new view of the
+    # cube a little elsewhere (its mount is off): a few times closer than the URDF alone.
+    assert max(outcomes["urdf, taught kept"]) < min(outcomes["urdf"]) / 3, outcomes
