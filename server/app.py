@@ -199,6 +199,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return {
             "status": "ok",
             "example_data": settings.example,
+            "simulated_robot": settings.robot_errors,  # none: exactly its URDF; a seed: a robot with errors
             # The port the view really listens on, which is not the configured one when that was taken.
             "viser_port": app.state.view.server.get_port() if getattr(app.state, "view", None) else None,
             "token_required": bool(settings.token),

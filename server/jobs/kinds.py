@@ -159,7 +159,7 @@ def run_calibrate(session: Session, work: Workspace, params: CalibrateParams, pr
         rows = [_observation_rows(t) for t in targets]
         sets.append(
             ArmTargets(
-                arm,  # type: ignore[arg-type]
+                arm,
                 np.stack([np.asarray(t.array, float) for t in targets]),
                 np.array([r for obs in rows for r in obs], float),
                 np.concatenate([np.full(len(obs), k) for k, obs in enumerate(rows)]),

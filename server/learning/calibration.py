@@ -292,7 +292,9 @@ def calibrate(sets: list[ArmTargets], camera: CameraModel | None = None, leave_o
     pixel_rms = float(
         np.sqrt(np.mean(np.concatenate(_image_parts(problem, residual)) ** 2)) * PIXEL_SIGMA if image_rows else 0.0
     )
-    loo = {s.arm: _leave_one_out(sets, i, camera, free, robot) for i, s in enumerate(sets)} if leave_one_out else None
+    loo: dict[str, np.ndarray] | None = None
+    if leave_one_out:
+        loo = {s.arm: _leave_one_out(sets, i, camera, free, robot) for i, s in enumerate(sets)}
     return Calibration(
         robot=robot,
         free=free,

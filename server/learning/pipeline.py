@@ -202,7 +202,7 @@ def policy_from_meta(generator: TrajectoryGenerator, meta: GeneratorMeta, refine
     return ArmPolicy(
         meta.arm,  # type: ignore[arg-type]
         generator,
-        meta.job.input_mode,  # type: ignore[arg-type]
+        meta.job.input_mode,
         duration,
         offset,
         RobotModel.from_dict(meta.robot),
