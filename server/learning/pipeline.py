@@ -7,6 +7,7 @@ and returns models with self-describing metadata.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
@@ -158,6 +159,7 @@ def evaluate_model(
     """``evaluate_generator`` for a checkpoint, on the simulated robot ``truth``; refined rows for a
     model that refines."""
     refines = meta.job.refine and meta.grasp_offset is not None
+    data = replace(data, robot=RobotModel.from_dict(meta.robot))  # the bench map in the model's robot
     return evaluate_generator(
         policy_from_meta(generator, meta, refine=False),
         data,

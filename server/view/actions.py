@@ -27,6 +27,7 @@ from server.learning.safety import speed_limits, timed
 from server.learning.template import motion_span, resample
 from server.robot import workbench as wb
 from server.robot.kinematics import ARMS, Arm, arm_fk, arm_joint_names, as_arm, solve_grasp_ik
+from server.robot.robot_model import RobotModel
 from server.robot.vision import detect_mark, encode_png
 from server.serving import NoModel, generator_of, serving_policy, serving_row, serving_selector
 from server.sim.demonstrator import APPROACH_TOL
@@ -190,11 +191,11 @@ def model_shown(session: Session, artifacts: ArtifactStore, model_id: int, count
     if model.arm is None:
         raise Conflict(f"model {model_id} is a hand selector: show it with the decision regions")
     generator, meta = generator_of(model, artifacts)
-    data = arm_data_from_db(session, model.arm)
+    data = arm_data_from_db(session, model.arm, RobotModel.from_dict(meta.robot))  # the model's robot
     held_out = held_out_indices(data, meta)
     row = int(np.flatnonzero(np.isin(data.observation_target, held_out))[0])
     template = np.asarray(meta.template.mean)
-    features = observation_features(data.observations[row : row + 1], meta.job.input_mode, data.camera)[0]
+    features = observation_features(data.observations[row : row + 1], meta.job.input_mode, data.camera, data.robot)[0]
     starts = template[0] + rng.uniform(-0.2, 0.2, (count, 5))
     generated = generator.generate(np.column_stack([np.tile(features, (count, 1)), starts]))
     rate = (len(template) - 1) / meta.template.duration_s

@@ -276,3 +276,18 @@ def test_a_page_left_behind_stops_listening(live_server):
         page.keyboard.press("r")
         expect(page.locator('#demos tr[data-id="2"] .status')).to_have_text("rejected")
     assert http.get(f"{base}/api/demos/2/history").json()["count"] == 1
+
+
+def test_the_robot_is_calibrated_from_the_targets_page(live_server):
+    base, _ = live_server
+    with browser_page() as page:
+        page.goto(f"{base}/#/targets")
+        expect(page.locator("#calibration-result")).to_contain_text("Not calibrated yet")
+        page.click("#calibrate")
+        expect(page.locator("#calibration-result")).to_contain_text("Calibration 1")
+        expect(page.locator("#calibrate-status")).to_contain_text("succeeded")
+        expect(page.locator("table.calibration-residuals tr")).to_have_count(3)  # header, left, right
+        expect(page.locator("svg.residual-map circle")).to_have_count(3 * 24)
+        expect(page.locator("table.calibration-parameters tr")).to_have_count(1 + 18)
+    calibration = http.get(f"{base}/api/calibrations/1").json()
+    assert calibration["in_use"] and len(calibration["target_ids"]) == 24
