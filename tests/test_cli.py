@@ -37,6 +37,28 @@ def test_example_data_is_deterministic(tmp_path):
         assert path.read_bytes() == (tmp_path / "b" / path.relative_to(tmp_path / "a")).read_bytes(), path.name
 
 
+def test_example_data_on_a_robot_with_errors_says_which_robot_taught_it(tmp_path):
+    from server.core.records import load_data_dir
+    from server.robot.kinematics import arm_fk
+    from server.robot.robot_model import RobotModel
+
+    out = tmp_path / "errors"
+    args = ["example-data", "--out", str(out), "--demos-per-grasp", "1", "--observations", "2", "--robot-errors", "4"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0 and "a robot with errors (seed 4)" in result.output, result.output
+    manifest = json.loads((out / "manifest.json").read_text())
+    truth = RobotModel.random(4)
+    assert manifest["robot_truth"]["errors"] == 4
+    assert RobotModel.from_dict(manifest["robot_truth"]["deviations"]).vector == pytest.approx(truth.vector, abs=1e-6)
+    # The taught J_T put that robot's hand on the mark, not the URDF's.
+    target = next(t for t in load_data_dir(out).targets if t.arm == "left")
+    mark = np.array([*target.meta["cube_xy"], 0.045])
+    assert np.linalg.norm(arm_fk("left", target.joints[None], truth)[0][0] - mark) < 0.002
+    assert np.linalg.norm(arm_fk("left", target.joints[None])[0][0] - mark) > 0.003
+    refused = CliRunner().invoke(app, ["example-data", "--out", str(tmp_path / "x"), "--robot-errors", "big"])
+    assert refused.exit_code != 0 and "seed" in refused.output
+
+
 def test_augment_train_evaluate_from_the_command_line(tmp_path):
     runner = CliRunner()
     result = runner.invoke(app, ["augment", "--out", str(tmp_path / "set"), "--rows", "600", "--arm", "left"])
