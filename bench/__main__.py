@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from bench import api, cluster, formats, hardening, learning, robot
+from bench import api, calibration, cluster, formats, hardening, learning, robot
 
 
 def print_table(title: str, rows: list[tuple[str, str]]) -> None:
@@ -32,3 +32,5 @@ if __name__ == "__main__":
     print_table("Automatic segmentation (Lin et al.): SVM over sliding windows", learning.segmentation_study())
     print_table("Training under load (one seed)", learning.determinism_under_load())
     print_table("Teach here next: suggested vs random new grasps (generator alone)", learning.teach_next_study())
+    print_table("Calibration: 20 random robot truths", calibration.recovery())
+    print_table("Served model on a robot with errors (seed 2, public API)", calibration.served(2))

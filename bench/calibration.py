@@ -148,6 +148,7 @@ def served(seed: int = 2, off_grid: int = 48) -> list[tuple[str, str]]:
         finally:
             client.close()
             server.stop()
+            del os.environ["TEACHBENCH_ROBOT_ERRORS"]
     return rows
 
 
