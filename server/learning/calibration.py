@@ -255,32 +255,29 @@ def hand_to_mark_mm(s: ArmTargets, camera: CameraModel, robot: RobotModel) -> np
     return 1000.0 * np.linalg.norm(hand - np.column_stack([xy, np.full(len(xy), wb.CUBE_TOP_Z)]), axis=1)
 
 
-def identifiable(sets: list[ArmTargets], camera: CameraModel) -> tuple[list[str], dict[str, float]]:
-    """The parameters these targets can fit (the rest are held at zero) and every parameter's
-    standard error under the assumed noise, from the data's geometry alone. Parameters of an arm
-    without targets are held. The least determined is held in turn until all that remain are
-    pinned to ``IDENTIFIABLE_FRACTION`` of their size."""
+def identifiable(sets: list[ArmTargets], camera: CameraModel) -> list[str]:
+    """The parameters these targets can fit (the rest are held at zero), from the data's geometry
+    alone under the assumed noise. Parameters of an arm without targets are held. The least
+    determined is held in turn until all that remain are pinned to ``IDENTIFIABLE_FRACTION`` of
+    their size."""
     groups = {"camera", *(s.arm for s in sets)}
     free = [p.name for p in PARAMETERS if p.group in groups]
     size = {p.name: p.size for p in PARAMETERS}
-    first: dict[str, float] = {}
     while free:
         problem = _Problem(sets, camera, free)
-        std = dict(zip(free, problem.free_std(problem.start()), strict=True))
-        first = first or std
-        ratio = {name: std[name] / size[name] for name in free}
+        ratio = dict(zip(free, problem.free_std(problem.start()) / [size[n] for n in free], strict=True))
         worst = max(ratio, key=ratio.__getitem__)
         if ratio[worst] <= IDENTIFIABLE_FRACTION:
             break
         free.remove(worst)
-    return free, first
+    return free
 
 
 def calibrate(sets: list[ArmTargets], camera: CameraModel | None = None, leave_one_out: bool = True) -> Calibration:
     """Fit the robot's deviations from its taught targets (``ArmTargets`` of one or both arms)."""
     camera = camera or CameraModel()
     _check(sets)
-    free, _ = identifiable(sets, camera)
+    free = identifiable(sets, camera)
     problem = _Problem(sets, camera, free)
     x = problem.solve(problem.start())
     robot = problem.robot(x)
