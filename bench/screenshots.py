@@ -15,6 +15,7 @@ from tests.e2e.browser import browser_page
 from tests.live import LiveServer, free_port
 
 PIPELINE = {"kind": "pipeline", "params": {"rows": 3000, "epochs": 4, "off_grid": 4}}
+CALIBRATE = {"kind": "calibrate", "params": {}}
 
 
 def wait_for_job(base: str, job_id: int, timeout_s: float = 1800) -> dict:
@@ -36,12 +37,15 @@ def take(out: Path) -> list[Path]:
             job = wait_for_job(base, httpx.post(f"{base}/api/jobs", json=PIPELINE).json()["id"])
             if job["status"] != "succeeded":
                 raise RuntimeError(f"the pipeline {job['status']}: {job['message']}")
+            calibration = wait_for_job(base, httpx.post(f"{base}/api/jobs", json=CALIBRATE).json()["id"])
+            if calibration["status"] != "succeeded":
+                raise RuntimeError(f"the calibration {calibration['status']}: {calibration['message']}")
             model = job["result"]["model_ids"][0]
             httpx.patch(f"{base}/api/models/{model}", json={"decision": "accepted", "decision_note": "smooth"})
             httpx.patch(f"{base}/api/demos/3", json={"status": "accepted", "tags": ["smooth"]}).raise_for_status()
             shots = [
                 ("demos", "#/demos?demo=3", "#detail h2"),
-                ("targets", "#/targets", "article.target img"),
+                ("targets", "#/targets", "svg.residual-map"),
                 ("pipeline", "#/pipeline", "form.job"),
                 ("jobs", f"#/jobs/{job['id']}", "#loss svg"),
                 ("models", f"#/models/{model}", "img.figure"),

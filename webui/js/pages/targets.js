@@ -80,7 +80,7 @@ function residualMap(arms) {
     <circle cx="${sx(p.xy[1]).toFixed(1)}" cy="${sy(p.xy[0]).toFixed(1)}" r="${r(p.loo).toFixed(1)}" fill="none" stroke="#2a7"/>
     <circle cx="${sx(p.xy[1]).toFixed(1)}" cy="${sy(p.xy[0]).toFixed(1)}" r="${r(p.after).toFixed(1)}" fill="#2a7"/></g>`);
   return `<svg class="residual-map" viewBox="0 0 ${w} ${h}" width="${w}" height="${h}" role="img" aria-label="hand-to-mark residual per taught placement">
-    <text x="${pad}" y="14" font-size="11">Residual per taught placement (radius 2 px per mm): grey URDF, green calibrated, ring left out; robot's left on the left</text>${marks.join("")}</svg>`;
+    <text x="${pad}" y="14" font-size="11">Hand ↔ mark per placement, 2 px per mm: grey URDF, green calibrated, ring left out</text>${marks.join("")}</svg>`;
 }
 
 async function load() {
