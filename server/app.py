@@ -22,9 +22,11 @@ from server.api import (
     exports,
     facts,
     jobs,
+    link,
     models,
     recordings,
     robot,
+    robot_runs,
     serving,
     targets,
     templates,
@@ -39,6 +41,7 @@ from server.domain.errors import Conflict, Invalid, NotFound, Stale
 from server.jobs.params import InvalidParams
 from server.jobs.runner import JobRunner, mark_interrupted
 from server.robot.robot_model import robot_errors
+from server.robot_link import LinkError, RobotLink
 from server.serving import NoModel
 from server.sim.example_data import example_dir
 from server.sim.scene import SceneHolder
@@ -53,6 +56,12 @@ COMPACT_EVERY_S = 15 * 60  # WAL checkpoint, and a VACUUM when much of the file 
 SWEEP_EVERY_S = 60  # look for running jobs whose worker is gone
 
 WEBUI_DIR = Path(__file__).resolve().parent.parent / "webui"
+
+
+def own_url(settings: Settings) -> str:
+    """This server's address as a process beside it reaches it (the robot link posts there)."""
+    host = "127.0.0.1" if settings.host in ("0.0.0.0", "::", "") else settings.host
+    return f"http://{host}:{settings.port}"
 
 
 def start_view(settings: Settings, sessions, artifacts, holder) -> TeachView | None:
@@ -140,6 +149,10 @@ def add_error_handlers(app: FastAPI) -> None:
 
         app.add_exception_handler(error, handler)
 
+    @app.exception_handler(LinkError)
+    async def link_refused(request: Request, exc: LinkError) -> JSONResponse:  # its status says which
+        return JSONResponse({"detail": str(exc), "code": exc.code}, exc.status)
+
     @app.exception_handler(StarletteHTTPException)
     async def _(request: Request, exc: StarletteHTTPException):
         if exc.status_code != 405:
@@ -171,6 +184,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         runner = JobRunner(settings.db_url, str(settings.artifacts_dir), settings.artifact_store, settings.workers)
         runner.start()
         app.state.view = start_view(settings, app.state.sessions, app.state.artifacts, app.state.scene)
+        app.state.link = RobotLink(own_url(settings), settings.token, settings.data_dir / "robot-outbox")
+        if app.state.view is not None:
+            app.state.link.listeners.append(app.state.view.follow)  # the twin
         app.state.job_watcher = JobWatcher(app.state.sessions)
         app.state.job_watcher.start()
         compacting = asyncio.create_task(keep_compact(engine))
@@ -181,6 +197,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         compacting.cancel()
         sweeping.cancel()
         await app.state.job_watcher.close()
+        await asyncio.to_thread(app.state.link.close)  # a recording in progress is kept
         if app.state.view is not None:
             app.state.view.close()
             app.state.view.server.stop()
@@ -219,6 +236,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         models,
         serving,
         view,
+        link,
+        robot_runs,
     ):
         app.include_router(module.router)
     app.include_router(models.predict_router)

@@ -11,7 +11,6 @@ samples are never resampled.
 
 from __future__ import annotations
 
-import io
 import json
 import threading
 import time
@@ -38,6 +37,9 @@ CAMERA_ARGS = (1, 1, 11, 5)  # bottom camera, kQVGA, kRGBColorSpace, 5 fps
 HEAD_KEYS = {j: f"Device/SubDeviceList/{j}/Position/Sensor/Value" for j in ("HeadPitch", "HeadYaw")}
 CHAIN = {"left": "LArm", "right": "RArm"}
 TOUCH_EVENTS = {"left": "HandLeftBackTouched", "right": "HandRightBackTouched"}  # 1.0 on touch
+BODY_TYPE_KEY = "RobotConfig/Body/Type"
+PEPPER_BODY = "juliette"  # what NAOqi calls Pepper's body
+COMPLIANT_BELOW = 0.05  # a read-back stiffness under this is an arm a hand can guide
 
 
 class Clock(Protocol):
@@ -57,11 +59,14 @@ class MonotonicClock:
 
 
 class BridgeError(RuntimeError):
-    """A refusal or failure the operator should read; ``status``: the server's HTTP status, if it answered."""
+    """A refusal or failure the operator should read; ``status``: the server's HTTP status, if it
+    answered, with its ``detail`` and ``code`` (what kind of refusal)."""
 
-    def __init__(self, message: str, status: int | None = None) -> None:
+    def __init__(self, message: str, status: int | None = None, detail: str | None = None, code: str | None = None):
         super().__init__(message)
         self.status = status
+        self.detail = detail or message
+        self.code = code
 
 
 def connect_robot(url: str, attempts: int = 10, first_wait_s: float = 0.5) -> qi.Session:
@@ -88,6 +93,7 @@ class RecordingStats:
     started: float = 0.0
     last_sample: float = 0.0  # the tick time of the last sample, on the sampler's clock
     demo_id: int | None = None
+    interrupted: str | None = None  # why sampling ended before it was stopped (the robot was lost)
 
     @property
     def achieved_hz(self) -> float:
@@ -149,6 +155,21 @@ class ChunkOutbox:
         self.thread.join(timeout=2)
 
 
+@dataclass
+class RobotFacts:
+    """What was reached: NAOqi's own answers."""
+
+    name: str
+    naoqi: str
+    body_type: str
+
+    def check_pepper(self) -> None:
+        if not self.body_type.lower().startswith(PEPPER_BODY):
+            raise BridgeError(
+                f"{self.name} is not a Pepper: its body type is {self.body_type!r} (Pepper's is {PEPPER_BODY!r})"
+            )
+
+
 class Bridge:
     """One robot, one teachbench server."""
 
@@ -175,10 +196,12 @@ class Bridge:
     def _request(self, method: str, path: str, **kwargs) -> dict:
         response = self.http.request(method, path, **kwargs)
         if response.status_code >= 400:
-            detail = (
-                response.json().get("detail") if "json" in response.headers.get("content-type", "") else response.text
-            )
-            raise BridgeError(f"{method} {path}: {response.status_code} {detail}", response.status_code)
+            answer = response.json() if "json" in response.headers.get("content-type", "") else {}
+            detail = answer.get("detail", response.text)
+            if isinstance(detail, list):  # field errors
+                detail = "; ".join(f"{'.'.join(map(str, d['loc']))}: {d['msg']}" for d in detail)
+            message = f"{method} {path}: {response.status_code} {detail}"
+            raise BridgeError(message, response.status_code, str(detail), answer.get("code"))
         return response.json() if response.content else {}
 
     def _post_chunk(self, recording_id: int, seq: int, samples: list[list[float]]) -> None:
@@ -198,8 +221,38 @@ class Bridge:
 
     # --- robot ---------------------------------------------------------------------------------------
 
+    def facts(self) -> RobotFacts:
+        system = self.robot.service("ALSystem")
+        return RobotFacts(str(system.robotName()), str(system.systemVersion()), str(self.memory.getData(BODY_TYPE_KEY)))
+
+    def condition(self) -> dict:
+        """Awake or resting, autonomous life, stiffness per chain (mean), battery (percent)."""
+        return {
+            "awake": bool(self.motion.robotIsWakeUp()),
+            "autonomous_life": str(self.robot.service("ALAutonomousLife").getState()),
+            "stiffness": {
+                chain: round(float(np.mean(self.motion.getStiffnesses(chain))), 3) for chain in ("Head", "LArm", "RArm")
+            },
+            "battery": int(self.robot.service("ALBattery").getBatteryCharge()),
+        }
+
     def set_compliant(self, arm: Arm, compliant: bool) -> None:
+        """Stiffness 0 (a hand guides the arm) or 1; asking for 0 reads it back, since a robot
+        whose safety reflexes stay on (NAOqi 2.9) keeps the arm stiff: then the arm is stiffened
+        again and a BridgeError says so."""
         self.motion.setStiffnesses(CHAIN[arm], 0.0 if compliant else 1.0)
+        if not compliant:
+            return
+        held = max(float(v) for v in self.motion.getStiffnesses(CHAIN[arm]))
+        if held >= COMPLIANT_BELOW:
+            self.motion.setStiffnesses(CHAIN[arm], 1.0)
+            raise BridgeError(
+                f"the {arm} arm stays at stiffness {held:.2f} when asked for 0: the robot's safety reflexes "
+                "keep it stiff (NAOqi 2.9 does not always let them be disabled), so it cannot be guided by hand"
+            )
+
+    def is_compliant(self, arm: Arm) -> bool:
+        return max(float(v) for v in self.motion.getStiffnesses(CHAIN[arm])) < COMPLIANT_BELOW
 
     def arm_angles(self, arm: Arm) -> np.ndarray:
         return np.array(self.motion.getAngles(arm_joint_names(arm), True))
@@ -247,7 +300,12 @@ class Bridge:
                 missed = int((now - next_tick) / period)
                 stats.gaps += missed
                 next_tick += missed * period
-            chunk.append([float(v) for v in self.motion.getAngles(names, True)])
+            try:
+                angles = self.motion.getAngles(names, True)
+            except RuntimeError as error:  # the session is gone: keep what was taken
+                stats.interrupted = f"the robot was lost while recording ({error})"
+                break
+            chunk.append([float(v) for v in angles])
             stats.samples += 1
             stats.last_sample = now
             if len(chunk) == CHUNK_SAMPLES:
@@ -258,8 +316,9 @@ class Bridge:
         if chunk:
             self.outbox.put(stats.recording_id, seq, chunk)
 
-    def stop_recording(self, flush_timeout_s: float = 120.0) -> RecordingStats:
-        """Stop sampling, send what is buffered, finish the recording into a demo."""
+    def stop_recording(self, tags: list[str] | None = None, flush_timeout_s: float = 120.0) -> RecordingStats:
+        """Stop sampling, send what is buffered, finish the recording into a demo with ``tags``
+        (plus ``gaps`` when ticks were missed and ``interrupted`` when the robot was lost)."""
         if self._recording is None or self.stats is None:
             raise BridgeError("not recording")
         self._stop_recording.set()
@@ -270,9 +329,16 @@ class Bridge:
             raise BridgeError(f"{self.outbox.pending()} chunks still unsent; they stay in the outbox")
         demo = self._with_retry("POST", f"/api/recordings/{stats.recording_id}/finish")
         stats.demo_id = demo["id"]
+        tags, notes = list(tags or []), []
         if stats.gaps:
-            note = f"{stats.gaps} samples missed; achieved {stats.achieved_hz:.2f} Hz (not resampled)"
-            self._with_retry("PATCH", f"/api/demos/{demo['id']}", json={"tags": ["gaps"], "notes": note})
+            tags.append("gaps")
+            notes.append(f"{stats.gaps} samples missed; achieved {stats.achieved_hz:.2f} Hz (not resampled)")
+        if stats.interrupted:
+            tags.append("interrupted")
+            notes.append(stats.interrupted)
+        if tags or notes:
+            labels = {"tags": list(dict.fromkeys(tags)), "notes": "; ".join(notes)}
+            self._with_retry("PATCH", f"/api/demos/{demo['id']}", json=labels)
         return stats
 
     def record_on_touch(self, notify: Callable[[str], None] = print) -> None:
@@ -309,38 +375,38 @@ class Bridge:
     # --- targets ---------------------------------------------------------------------------------------
 
     def capture_target(self, arm: Arm, allow_duplicate: bool = False) -> dict:
-        """J_T, head angles and a mouth-camera image → a target with one detected observation; a
+        """J_T, head angles and a mouth-camera image → a target with one detected observation,
+        refused (nothing stored) where the camera sees no mark or the hand is not on it; a
         BridgeError with status 409 where the arm already has a target there (``allow_duplicate``
         makes a second one)."""
-        joints = self.arm_angles(arm).tolist()
         pitch, yaw = self.head_angles()
-        png = encode_png(self.camera_image())
-        target = self._with_retry(
+        fields = {"arm": arm, "joints": [str(v) for v in self.arm_angles(arm)], "head_pitch": str(pitch)}
+        fields["head_yaw"] = str(yaw)
+        target = self._request(
             "POST",
-            "/api/targets",
+            "/api/targets/capture",
             params={"allow_duplicate": allow_duplicate},
-            json={"arm": arm, "joints": joints, "notes": "captured on the robot"},
+            data=fields,
+            files={"image": ("mouth.png", encode_png(self.camera_image()), "image/png")},
         )
-        try:
-            observation = self._request(
-                "POST",
-                f"/api/targets/{target['id']}/observations",
-                data={"head_pitch": str(pitch), "head_yaw": str(yaw)},
-                files={"image": ("mouth.png", io.BytesIO(png), "image/png")},
-            )
-        except BridgeError:
-            self._request("DELETE", f"/api/targets/{target['id']}")  # no target without its observation
-            raise
-        return {"target": target["id"], "observation": observation}
+        return {"target": target["id"], "observation": target["observations"][0]}
+
+    def add_view(self, target_id: int) -> dict:
+        """One more sighting of a target's mark, from where the head looks now."""
+        pitch, yaw = self.head_angles()
+        return self._request(
+            "POST",
+            f"/api/targets/{target_id}/observations",
+            data={"head_pitch": str(pitch), "head_yaw": str(yaw)},
+            files={"image": ("mouth.png", encode_png(self.camera_image()), "image/png")},
+        )
 
     # --- replay ----------------------------------------------------------------------------------------
 
     def predict(self) -> dict:
         """Ask the server for a trajectory from what the robot sees now."""
         image = encode_png(self.camera_image())
-        mark = self._request(
-            "POST", "/api/robot/detect", files={"image": ("mouth.png", io.BytesIO(image), "image/png")}
-        )
+        mark = self._request("POST", "/api/robot/detect", files={"image": ("mouth.png", image, "image/png")})
         pitch, yaw = self.head_angles()
         body = {
             "cx": mark["cx"],
@@ -352,8 +418,17 @@ class Bridge:
         }
         return self._request("POST", "/api/predict", json=body)
 
-    def replay(self, arm: Arm, waypoints: np.ndarray, duration_s: float, stop: threading.Event | None = None) -> dict:
-        """Play ``waypoints`` ``(S,5)`` only if the safety filter accepts them; stiffness first."""
+    def replay(
+        self,
+        arm: Arm,
+        waypoints: np.ndarray,
+        duration_s: float,
+        stop: threading.Event | None = None,
+        on_start: Callable[[], None] | None = None,
+    ) -> dict:
+        """Play ``waypoints`` ``(S,5)`` only if the safety filter accepts them; stiffness first.
+        ``on_start`` hears when the motion has begun (every check passed); setting ``stop`` kills
+        it where it is. Returns the safety report with ``stopped``."""
         safe, report = check_trajectory(arm, waypoints, duration_s)
         if not report.accepted:
             raise BridgeError("replay refused by the safety filter: " + "; ".join(report.reasons))
@@ -364,12 +439,46 @@ class Bridge:
         names = arm_joint_names(arm)
         times = np.linspace(0.0, report.duration_s, len(safe))[1:]
         future = self.motion.angleInterpolation(names, safe[1:].T.tolist(), [times.tolist()] * 5, True, _async=True)
+        if on_start is not None:
+            on_start()
+        stopped = False
         while not future.isFinished():
-            if stop is not None and stop.is_set():
-                self.motion.killTasksUsingResources(names)
+            if stop is not None and stop.wait(0.02):
+                self.stop_motion(arm)
+                stopped = True
                 break
-            time.sleep(0.02)
-        return report.as_dict()
+            if stop is None:
+                time.sleep(0.02)
+        return {**report.as_dict(), "stopped": stopped}
+
+    def stop_motion(self, arm: Arm | None = None) -> None:
+        """Kill every motion on the arm (both arms and the head without one) where it is."""
+        names = arm_joint_names(arm) if arm else ["LArm", "RArm", "Head"]
+        self.motion.killTasksUsingResources(names)
+
+    def report_run(self, plan: dict, outcome: str) -> dict:
+        """Store a replay on the robot as a real-robot trial: the plan, how it ended, where the hand
+        is now and the camera's picture of the mark after it (``outcome``: completed|stopped)."""
+        arm = plan["arm"]
+        pitch, yaw = self.head_angles()
+        facts = self.facts()
+        run = {
+            "robot": f"{facts.name} (NAOqi {facts.naoqi})",
+            "arm": arm,
+            "trajectory": plan["trajectory"],
+            "duration_s": plan["duration_s"],
+            "safety": plan["safety"],
+            "generator_id": plan.get("generator_id"),
+            "selector_id": plan.get("selector_id"),
+            "outcome": outcome,
+            "final_joints": self.arm_angles(arm).tolist(),
+            "head_pitch": pitch,
+            "head_yaw": yaw,
+        }
+        image = encode_png(self.camera_image())  # bytes, so a retry sends them again
+        return self._with_retry(
+            "POST", "/api/robot-runs", data={"run": json.dumps(run)}, files={"image": ("after.png", image, "image/png")}
+        )
 
     def close(self) -> None:
         self.outbox.close()

@@ -472,13 +472,17 @@ def import_command(
 def virtual_pepper(
     listen: Annotated[str, typer.Option(help="libqi endpoint to serve NAOqi on.")] = "tcp://127.0.0.1:9559",
     teacher: Annotated[bool, typer.Option(help="Guide an arm whenever it is made compliant (scripted hand).")] = True,
+    refuse_compliance: Annotated[
+        bool, typer.Option(help="Keep the arms stiff whatever is asked (a NAOqi 2.9 robot's safety reflexes).")
+    ] = False,
+    body_type: Annotated[str, typer.Option(help="RobotConfig/Body/Type: juliette (Pepper), or nao.")] = "juliette",
 ) -> None:
     """A simulated Pepper serving ALMotion, ALMemory and ALVideoDevice over libqi (for the bridge)."""
     import threading
 
     from server.sim.virtual_pepper import guide_when_compliant, serve
 
-    session, state, hand = serve(listen)
+    session, state, hand = serve(listen, refuse_compliance=refuse_compliance, body_type=body_type)
     stop = threading.Event()
     if teacher:
         threading.Thread(target=guide_when_compliant, args=(state, hand, stop), daemon=True).start()

@@ -279,3 +279,26 @@ class Artifact(Base):
     sha256: Mapped[str] = mapped_column(String(64))
     size: Mapped[int] = mapped_column(BigInteger)
     created_at: Mapped[datetime] = mapped_column(default=now)
+
+
+class RobotRun(Base):
+    """A generated trajectory played on a real robot (a real-robot trial): the plan as the safety
+    filter passed it, how it ended, and where the hand ended against the mark the camera saw after."""
+
+    __tablename__ = "robot_run"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    arm: Mapped[str] = mapped_column(String(8))
+    robot: Mapped[str] = mapped_column(String(128), default="")  # its name and NAOqi version
+    generator_id: Mapped[int | None] = mapped_column(ForeignKey("model.id", ondelete="SET NULL"), index=True)
+    selector_id: Mapped[int | None] = mapped_column(ForeignKey("model.id", ondelete="SET NULL"))
+    trajectory: Mapped[list[Any]] = mapped_column()  # (S,5) as the robot was sent it
+    duration_s: Mapped[float]
+    safety: Mapped[dict[str, Any]] = mapped_column()
+    outcome: Mapped[str] = mapped_column(String(16))  # completed|stopped
+    final_joints: Mapped[list[Any]] = mapped_column()  # (5,) read back after the motion
+    hand_end: Mapped[list[Any]] = mapped_column()  # (3,) torso frame, by FK of the robot model in use
+    mark: Mapped[list[Any] | None] = mapped_column()  # (3,) where the camera saw the mark after; None: not seen
+    error_mm: Mapped[float | None] = mapped_column()  # hand end to mark; None when the mark was not seen
+    detail: Mapped[str] = mapped_column(Text, default="")
+    image: Mapped[str | None] = mapped_column(String(255))  # artefact: the camera's picture after the motion
+    created_at: Mapped[datetime] = mapped_column(default=now)

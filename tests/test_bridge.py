@@ -65,17 +65,23 @@ def test_target_capture_detects_the_rendered_cube(rig):
     bridge, hand, server = rig
     hand.placeCube(20)
     hand.turnHead(0.137, 0.397)
+    with pytest.raises(BridgeError, match="mm from the mark the camera sees") as away:
+        bridge.capture_target("left")  # the arm at rest: its hand is nowhere near the mark
+    assert away.value.status == 422
+    bridge.set_compliant("left", True)
+    hand.guide("left", 20)  # the teacher puts the hand on the cube
+    bridge.set_compliant("left", False)
     captured = bridge.capture_target("left")
     observation = captured["observation"]
     (uv,), _ = project(CameraModel(), np.array([wb.mark_centre(wb.PLACEMENTS[20])]), 0.137, 0.397)
     assert observation["detected"] and abs(observation["cx"] - uv[0]) < 0.01 and abs(observation["cy"] - uv[1]) < 0.01
     target = http.get(f"{server.url}/api/targets/{captured['target']}").json()
     np.testing.assert_allclose(target["joints"], bridge.arm_angles("left"), atol=1e-5)
-    hand.turnHead(0.4, -1.5)  # looking away: no mark, so no target is left behind
     with pytest.raises(BridgeError, match="already grasps here") as refused:
         bridge.capture_target("left")  # the arm where it was: the same grasp again asks first
-    assert refused.value.status == 409
-    with pytest.raises(BridgeError, match="no mark"):
+    assert refused.value.status == 409 and refused.value.code == "duplicate_target"
+    hand.turnHead(0.4, -1.5)  # looking away: no mark, so no target is left behind
+    with pytest.raises(BridgeError, match="does not see the mark"):
         bridge.capture_target("left", allow_duplicate=True)
     assert http.get(f"{server.url}/api/targets").json()["count"] == 1
 

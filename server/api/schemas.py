@@ -432,3 +432,43 @@ class FactsPublic(BaseModel):
     export_formats: list[ExportFormatPublic]
     import_suffixes: list[str]
     figures: list[FigurePublic]
+
+
+class RobotRunCreate(BaseModel):
+    """A replay on a robot as the bridge reports it (``RanPlan``)."""
+
+    model_config = ConfigDict(extra="forbid")
+    arm: Literal["left", "right"]
+    trajectory: list[JointValues] = Field(min_length=2, max_length=10_000)
+    duration_s: float = Field(gt=0, le=600)
+    safety: dict[str, Any]
+    generator_id: int | None = None
+    selector_id: int | None = None
+    outcome: Literal["completed", "stopped"]
+    final_joints: JointValues
+    head_pitch: Angle
+    head_yaw: Angle
+    robot: str = Field("", max_length=128)
+
+
+class RobotRunPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+    id: int
+    arm: str
+    robot: str
+    generator_id: int | None
+    selector_id: int | None
+    duration_s: float
+    safety: dict[str, Any]
+    outcome: str
+    final_joints: list[float]
+    hand_end: list[float]
+    mark: list[float] | None
+    error_mm: float | None
+    detail: str
+    created_at: datetime
+
+
+class RobotRunsPublic(BaseModel):
+    data: list[RobotRunPublic]
+    count: int

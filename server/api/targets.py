@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Annotated, Literal
+
 from fastapi import APIRouter, Form, HTTPException, Query, UploadFile
 from fastapi.responses import FileResponse
 from sqlalchemy import func, select
@@ -64,6 +66,31 @@ def create_target(
     try:
         target = targets.create_target(
             session, artifacts, body.arm, body.joints, sightings, body.notes, allow_duplicate=allow_duplicate
+        )
+    except Conflict as error:
+        raise Conflict(f"{error} (?allow_duplicate=true)", code=error.code) from None
+    return target_public(target)
+
+
+@router.post("/capture", response_model=TargetPublic, status_code=201)
+def capture_target(
+    session: SessionDep,
+    settings: SettingsDep,
+    artifacts: ArtifactsDep,
+    arm: Annotated[Literal["left", "right"], Form()],
+    joints: Annotated[list[float], Form(min_length=5, max_length=5)],
+    head_pitch: Annotated[float, Form()],
+    head_yaw: Annotated[float, Form()],
+    image: UploadFile,
+    allow_duplicate: bool = Query(False, description="store it even where the arm already has a target"),
+) -> TargetPublic:
+    """A target captured on a robot (the bridge, the Robot page): the arm's posture, the head
+    angles and the mouth camera's picture; 422 (nothing stored) when the picture shows no mark or
+    the hand is not on it, 409 as for any new target."""
+    data = read_upload(image, settings, "image")
+    try:
+        target = targets.capture_target(
+            session, artifacts, arm, joints, head_pitch, head_yaw, data, allow_duplicate=allow_duplicate
         )
     except Conflict as error:
         raise Conflict(f"{error} (?allow_duplicate=true)", code=error.code) from None

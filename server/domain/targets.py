@@ -13,11 +13,13 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.core.records import validate_joint_array, validate_observation
-from server.domain.errors import Conflict, NotFound, get_or_raise
+from server.domain.errors import Conflict, Invalid, NotFound, get_or_raise
+from server.jobs.kinds import newest_robot_model
 from server.learning.dataset import nearest_targets
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, pixel_to_plane
-from server.robot.kinematics import arm_fk
+from server.robot.kinematics import Arm, arm_fk
+from server.robot.vision import decode_image, detect_mark
 from storage.artifacts import ArtifactStore
 from storage.models import Demo, Observation, Target
 
@@ -77,6 +79,61 @@ def create_target(
         target.observations.append(observation)
     session.commit()
     return target
+
+
+# A real robot's hand sits on the mark to within its calibration (about 17 mm through the URDF
+# before calibrating, half a millimetre after): farther than this, the hand is not on the mark.
+ROBOT_CAPTURE_TOLERANCE_M = 0.03
+
+
+def mark_on_bench(cx: float, cy: float, head_pitch: float, head_yaw: float, session: Session) -> np.ndarray | None:
+    """Where a sighting puts the mark ``(3,)`` (torso frame, on the cube-top plane) through the
+    robot model in use (the newest calibration, else the URDF); None when the ray misses the plane."""
+    robot, _ = newest_robot_model(session)
+    points, valid = pixel_to_plane(CameraModel(), np.array([[cx, cy]]), head_pitch, head_yaw, wb.CUBE_TOP_Z, robot)
+    return points[0] if valid[0] else None
+
+
+def hand_point(session: Session, arm: Arm, joints: np.ndarray) -> np.ndarray:
+    """The grasp point ``(3,)`` of ``joints`` ``(5,)`` through the robot model in use."""
+    robot, _ = newest_robot_model(session)
+    return arm_fk(arm, np.asarray(joints, float)[None], robot)[0][0]
+
+
+def capture_target(
+    session: Session,
+    artifacts: ArtifactStore,
+    arm: Arm,
+    joints,
+    head_pitch: float,
+    head_yaw: float,
+    image: bytes,
+    allow_duplicate: bool = False,
+) -> Target:
+    """A target captured on a robot: its posture J_T, head angles and the mouth camera's picture.
+    Invalid (nothing stored) when the picture is unreadable, shows no mark, or the hand's grasp
+    point is farther than ROBOT_CAPTURE_TOLERANCE_M from the mark it shows; then ``create_target``."""
+    q = validate_joint_array(arm, [joints], "joints")[0]
+    try:
+        found = detect_mark(decode_image(image))
+    except ValueError as error:
+        raise Invalid(f"image: {error}") from None
+    if not found.found:
+        raise Invalid(f"the mouth camera does not see the mark: {found.reason}; turn the head towards the cube")
+    cx, cy = found.centre()
+    mark = mark_on_bench(cx, cy, head_pitch, head_yaw, session)
+    if mark is None:
+        raise Invalid("the mark the camera sees is above the horizon for these head angles: check the head sensors")
+    miss = float(np.linalg.norm(hand_point(session, arm, q) - mark))
+    if miss > ROBOT_CAPTURE_TOLERANCE_M:
+        raise Invalid(
+            f"the {arm} hand's grasp point is {1000 * miss:.0f} mm from the mark the camera sees (at most "
+            f"{1000 * ROBOT_CAPTURE_TOLERANCE_M:.0f} mm): put the hand on the cube"
+        )
+    sighting = Sighting(cx, cy, head_pitch, head_yaw, image=image, detected=True)
+    return create_target(
+        session, artifacts, arm, q, [sighting], "captured on the robot", allow_duplicate=allow_duplicate
+    )
 
 
 def add_sighting(session: Session, artifacts: ArtifactStore, target_id: int, sighting: Sighting) -> Observation:

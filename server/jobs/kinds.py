@@ -134,8 +134,11 @@ def _observation_rows(target: Target) -> list[list[float]]:
 def planner_robot(session: Session, params: TrainingParams) -> tuple[RobotModel, int | None]:
     """The robot model training plans with and the calibration it comes from: the newest
     calibration with ``robot_model`` calibrated (the URDF while there is none), else the URDF."""
-    if params.robot_model == "urdf":
-        return URDF_MODEL, None
+    return (URDF_MODEL, None) if params.robot_model == "urdf" else newest_robot_model(session)
+
+
+def newest_robot_model(session: Session) -> tuple[RobotModel, int | None]:
+    """The newest calibration's robot model and its id; the URDF (None) while there is none."""
     newest = session.scalars(select(Calibration).order_by(Calibration.id.desc()).limit(1)).first()
     if newest is None:
         return URDF_MODEL, None

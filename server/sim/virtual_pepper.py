@@ -1,5 +1,6 @@
 """A virtual Pepper that behaves as NAOqi 2.5 documents it, served over a real libqi session and
-backed by the pybullet scene and camera: ALMotion, ALRobotPosture, ALMemory and ALVideoDevice.
+backed by the pybullet scene and camera: ALMotion, ALRobotPosture, ALMemory and ALVideoDevice, with
+ALSystem, ALBattery and ALAutonomousLife for what a connecting client asks first.
 
 What NAOqi does and this does too: ``names`` is a joint, a chain ("Head", "LArm", "RArm", "Leg",
 "Body") or a list of both; a chain's arm includes its hand (LArm: 6 joints, Body: Pepper's 17);
@@ -47,6 +48,7 @@ BODY = [
 ]
 CHAINS = {"Head": BODY[0:2], "LArm": BODY[2:8], "Leg": BODY[8:11], "RArm": BODY[11:17], "Body": BODY}
 ARM_CHAIN = {"left": "LArm", "right": "RArm"}
+ARM_JOINTS = set(CHAINS["LArm"]) | set(CHAINS["RArm"])
 # Pepper's joints the URDF keeps fixed or leaves out: (lower, upper, max velocity) from NAOqi's joint
 # pages. The hand's angle is its opening fraction.
 UNMODELLED_LIMITS = {
@@ -69,6 +71,7 @@ MAX_TORQUE = {  # N·m, the fourth value of getLimits
     "HipPitch": 19.787,
     "KneePitch": 27.702,
 }
+COMPLIANCE_FLOOR = 0.6  # a refusing robot's arms: stiff enough to hold themselves up
 TICK_S = 0.01  # the motion controller's period (NAOqi's DCM runs at 100 Hz as well)
 POSTURES = {  # Pepper's predefined postures; "Stand" is StandInit's other name
     "StandInit": {
@@ -92,6 +95,8 @@ QI_RESOLUTIONS = {1: (320, 240), 2: (640, 480)}  # kQVGA, kVGA
 SENSOR_KEY = "Device/SubDeviceList/{}/Position/Sensor/Value"
 ACTUATOR_KEY = "Device/SubDeviceList/{}/Position/Actuator/Value"
 STIFFNESS_KEY = "Device/SubDeviceList/{}/Stiffness/Actuator/Value"
+BODY_TYPE_KEY = "RobotConfig/Body/Type"
+NAOQI_VERSION = "2.5.10.7"  # the last NAOqi 2.5 release Pepper shipped with
 TOUCH_EVENTS = {"left": "HandLeftBackTouched", "right": "HandRightBackTouched"}
 # ALImage: width, height, layers, colorspace, seconds, microseconds, data (raw buffer), camera id,
 # left, top, right, bottom angles (rad).
@@ -157,8 +162,10 @@ class RobotState:
     """Joint angles, commands and stiffnesses; a 100 Hz controller moves stiff joints toward their
     commands no faster than allowed. The scene renders the camera."""
 
-    def __init__(self, cube_placement: int = 20) -> None:
+    def __init__(self, cube_placement: int = 20, refuse_compliance: bool = False) -> None:
         self.lock = threading.RLock()
+        # As a NAOqi 2.9 robot whose safety reflexes stay on: its arms never go below this stiffness.
+        self.arm_stiffness_floor = COMPLIANCE_FLOOR if refuse_compliance else 0.0
         self.angles = dict(POSTURES["StandInit"])
         self.angles["HeadPitch"] = 0.2
         self.commands = dict(self.angles)
@@ -202,7 +209,8 @@ class RobotState:
             for name, value in zip(names, values, strict=True):
                 if self.stiffness[name] == 0.0 and value > 0.0:
                     self.commands[name] = self.angles[name]  # a joint stiffened holds where it is
-                self.stiffness[name] = min(1.0, max(0.0, float(value)))
+                floor = self.arm_stiffness_floor if name in ARM_JOINTS else 0.0
+                self.stiffness[name] = min(1.0, max(floor, float(value)))
 
     def start_task(self, name: str, joints: list[str]) -> tuple[int, Task]:
         """Register a motion; the tasks it takes joints from end."""
@@ -578,6 +586,42 @@ class ALVideoDevice:
 
 
 @qi.multiThreaded()  # as ALMotion
+class ALSystem:
+    def __init__(self, name: str, version: str) -> None:
+        self.name, self.version = name, version
+
+    @qi.bind(qi.String, ())
+    def robotName(self):  # noqa: N802
+        return self.name
+
+    @qi.bind(qi.String, ())
+    def systemVersion(self):  # noqa: N802
+        return self.version
+
+
+class ALBattery:
+    @qi.bind(qi.Int32, ())
+    def getBatteryCharge(self):  # noqa: N802
+        return 87  # percent; a virtual robot is never charging nor running down
+
+
+class ALAutonomousLife:
+    """A robot the teacher guides must not look around by itself: teachbench reads this state."""
+
+    def __init__(self) -> None:
+        self.state = "disabled"
+
+    @qi.bind(qi.String, ())
+    def getState(self):  # noqa: N802
+        return self.state
+
+    @qi.bind(qi.Void, (qi.String,))
+    def setState(self, state):  # noqa: N802
+        if state not in ("solitary", "interactive", "disabled", "safeguard"):
+            raise RuntimeError(f"ALAutonomousLife::setState: unknown state {state!r}")
+        self.state = state
+
+
 class VirtualPepperHand:
     """The teacher's hand: guides a compliant arm through a synthetic demonstration, turns the head,
     moves the cube, touches a hand's back.
@@ -659,9 +703,15 @@ def _side(arm: str) -> list[int]:
     return wb.side_placements(arm)  # type: ignore[arg-type]
 
 
-def serve(url: str = "tcp://127.0.0.1:9559") -> tuple[qi.Session, RobotState, VirtualPepperHand]:
-    """Start the services on ``url``; returns the session (close it to stop), the state and the hand."""
-    state = RobotState()
+def serve(
+    url: str = "tcp://127.0.0.1:9559", refuse_compliance: bool = False, body_type: str = "juliette"
+) -> tuple[qi.Session, RobotState, VirtualPepperHand]:
+    """Start the services on ``url``; returns the session (close it to stop), the state and the hand.
+    ``refuse_compliance``: the arms stay stiff (COMPLIANCE_FLOOR) whatever is asked, as on a NAOqi 2.9
+    robot whose safety reflexes stay on; ``body_type``: what ALMemory's RobotConfig/Body/Type says
+    (Pepper is "juliette"; "nao" plays the wrong robot)."""
+    state = RobotState(refuse_compliance=refuse_compliance)
+    state.memory[BODY_TYPE_KEY] = body_type
     hand = VirtualPepperHand(state)
     motion = ALMotion(state)
     session = qi.Session()
@@ -671,6 +721,9 @@ def serve(url: str = "tcp://127.0.0.1:9559") -> tuple[qi.Session, RobotState, Vi
         ("ALRobotPosture", ALRobotPosture(motion)),
         ("ALMemory", ALMemory(state)),
         ("ALVideoDevice", ALVideoDevice(state)),
+        ("ALSystem", ALSystem("virtual-pepper", NAOQI_VERSION)),
+        ("ALBattery", ALBattery()),
+        ("ALAutonomousLife", ALAutonomousLife()),
         ("VirtualPepperHand", hand),
     ):
         session.registerService(name, service)

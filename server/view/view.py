@@ -153,6 +153,20 @@ class TeachView:
             self.posture["HeadPitch"], self.posture["HeadYaw"] = pitch, yaw
             self._apply()
 
+    def follow(self, joints: dict[str, float]) -> None:
+        """The twin: the connected robot's joints (NAOqi's names) as they are now, except while a
+        replay plays (a plan previewed on the robot's posture)."""
+        with self.lock:
+            if self.shown is not None and self.playback.playing:
+                return
+            known = {n: v for n, v in joints.items() if n in self.posture}
+            if all(abs(self.posture[n] - v) < 1e-4 for n, v in known.items()):
+                return
+            self.arm_goal.clear()
+            self.posture.update(known)
+            self.head = (self.posture["HeadPitch"], self.posture["HeadYaw"])
+            self._apply()
+
     def _apply(self) -> None:
         with self.server.atomic():
             self.robot.update_cfg(np.array([self.posture[n] for n in self.joint_names]))

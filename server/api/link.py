@@ -1,0 +1,209 @@
+"""The robot link: connect this server to a Pepper, follow it, record, capture targets, and try a
+model on it. One robot per server; every write needs the token when one is set (the guard)."""
+
+from __future__ import annotations
+
+import base64
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from fastapi import APIRouter, Depends, Request
+from pydantic import BaseModel, ConfigDict, Field
+from sqlalchemy import select
+
+from server.api.deps import ERRORS, ErrorPublic, SessionDep
+from server.api.schemas import Tag, Task
+from server.domain.demos import delete_demos
+from server.domain.targets import hand_point, mark_on_bench
+from server.robot.kinematics import ARMS
+from server.robot.vision import decode_image, detect_mark
+from server.robot_link import RobotLink
+from server.view.view import Shown, TeachView, Track
+from storage.models import Target
+
+router = APIRouter(
+    prefix="/api/link",
+    tags=["robot link"],
+    responses={
+        **ERRORS,
+        502: {"model": ErrorPublic, "description": "The robot is unreachable or failed"},
+        504: {"model": ErrorPublic, "description": "The robot did not answer in time"},
+    },
+)
+
+Arm = Literal["left", "right"]
+
+
+def get_link(request: Request) -> RobotLink:
+    return request.app.state.link
+
+
+LinkDep = Annotated[RobotLink, Depends(get_link)]
+
+
+class ConnectRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    url: str = Field(
+        "tcp://127.0.0.1:9559",
+        pattern=r"^tcps?://[A-Za-z0-9.\-\[\]:]+$",
+        max_length=200,
+        examples=["tcp://pepper:9559"],
+    )
+
+
+class TeachingRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    arm: Arm = "left"
+    task: Task = "grasp-cube"
+    tags: list[Tag] = Field(default_factory=list, max_length=100)
+
+
+class ComplianceRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    arm: Arm
+    compliant: bool
+
+
+class RecordRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    arm: Arm
+
+
+class CaptureRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    arm: Arm
+    allow_duplicate: bool = False
+
+
+class RunRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    plan_id: int = Field(ge=1)
+    confirm: Literal[True] = Field(description="the user confirmed the motion on the robot")
+
+
+@router.get("")
+def link_status(link: LinkDep) -> dict:
+    """Connected or not, what was reached, its condition and joints, the recording, the motion."""
+    return link.status()
+
+
+@router.post("")
+def connect(body: ConnectRequest, link: LinkDep) -> dict:
+    """Connect to the robot at ``url``: 502 unreachable, 422 not a Pepper, 409 already connected."""
+    return link.connect(body.url)
+
+
+@router.delete("")
+def disconnect(link: LinkDep) -> dict:
+    """Disconnect; a recording in progress keeps its samples as a demo tagged interrupted."""
+    return link.disconnect()
+
+
+@router.put("/teaching")
+def set_teaching(body: TeachingRequest, link: LinkDep) -> dict:
+    """The arm, task and tags that the next demos of this teaching session get."""
+    return link.set_teaching(body.arm, body.task, body.tags)
+
+
+@router.post("/compliance")
+def set_compliance(body: ComplianceRequest, link: LinkDep) -> dict:
+    """Make an arm compliant (a hand guides it) or stiff; 409 when the robot keeps it stiff."""
+    return link.set_compliance(body.arm, body.compliant)
+
+
+@router.post("/recording")
+def start_recording(body: RecordRequest, link: LinkDep) -> dict:
+    """Start recording the (compliant) arm at 50 Hz."""
+    return link.start_recording(body.arm)
+
+
+@router.post("/recording/stop")
+def stop_recording(link: LinkDep) -> dict:
+    """Stop and store the demo (with the session's task and tags): its id, samples, rate and gaps."""
+    return link.stop_recording()
+
+
+@router.delete("/last-demo")
+def discard_last_demo(link: LinkDep, session: SessionDep) -> dict:
+    """Delete the demo recorded last on the robot."""
+    demo_id = link.forget_last_demo()
+    delete_demos(session, [demo_id])
+    return {"deleted": demo_id}
+
+
+@router.get("/sight")
+def sight(link: LinkDep, session: SessionDep) -> dict:
+    """The mouth camera now (a PNG data URL), the mark it sees, where that puts the mark on the
+    bench, how far each hand is from it and the nearest taught target's grasp point."""
+    seen = link.call("sight", timeout_s=10.0)
+    found = detect_mark(decode_image(seen["png"]))
+    pitch, yaw = seen["head"]
+    answer: dict[str, Any] = {
+        "image": "data:image/png;base64," + base64.b64encode(seen["png"]).decode(),
+        "head": {"pitch": pitch, "yaw": yaw},
+        "mark": {"found": found.found, "reason": found.reason, "cx": found.cx, "cy": found.cy},
+        "mark_point": None,
+        "hand_to_mark_mm": None,
+        "nearest_target": None,
+    }
+    if not found.found:
+        return answer
+    mark = mark_on_bench(*found.centre(), pitch, yaw, session)
+    if mark is None:
+        return answer
+    answer["mark_point"] = mark.round(4).tolist()
+    answer["hand_to_mark_mm"] = {
+        arm: round(float(np.linalg.norm(hand_point(session, arm, np.array(seen["arms"][arm])) - mark)) * 1000, 1)
+        for arm in ARMS
+    }
+    nearest = min(
+        (
+            (float(np.linalg.norm(hand_point(session, t.arm, t.array) - mark)) * 1000, t.id, t.arm)  # type: ignore[arg-type]
+            for t in session.scalars(select(Target))
+        ),
+        default=None,
+    )
+    if nearest is not None:
+        answer["nearest_target"] = {"id": nearest[1], "arm": nearest[2], "distance_mm": round(nearest[0], 1)}
+    return answer
+
+
+@router.post("/targets")
+def capture_target(body: CaptureRequest, link: LinkDep) -> dict:
+    """A target from the robot's posture and what its camera sees: 422 when no mark is seen or
+    the hand is not on it, 409 where the arm already has a target there (``allow_duplicate``)."""
+    return link.call("capture", arm=body.arm, allow_duplicate=body.allow_duplicate)
+
+
+@router.post("/targets/{target_id}/views")
+def add_view(target_id: int, link: LinkDep) -> dict:
+    """One more sighting of the target's mark from where the head looks now (turn it, tap)."""
+    return link.call("add_view", target_id=target_id)
+
+
+@router.post("/predict")
+def predict_on_robot(request: Request, link: LinkDep) -> dict:
+    """A trajectory from what the robot sees and its posture now, with the safety filter's
+    verdict; the 3D view's twin plays it first. Nothing moves until it is run."""
+    plan = link.predict()
+    view: TeachView | None = request.app.state.view
+    if view is not None:
+        trajectory = np.array(plan["trajectory"])
+        rate = (len(trajectory) - 1) / plan["duration_s"]
+        title = f"plan {plan['id']} on the robot ({plan['arm']} arm)"
+        view.show(Shown(title, rate, [Track(plan["arm"], trajectory, "plan")]))
+        view.set_playing(True)
+    return plan
+
+
+@router.post("/run")
+def run_on_robot(body: RunRequest, link: LinkDep) -> dict:
+    """Play the latest plan on the robot: only with ``confirm`` and only what the safety filter
+    accepted; answers once the motion has started. ``POST /api/link/stop`` ends it."""
+    return link.run(body.plan_id)
+
+
+@router.post("/stop")
+def stop_motion(link: LinkDep) -> dict:
+    """Kill every motion of the arms and head where they are (killTasksUsingResources)."""
+    return link.stop_motion()

@@ -1,0 +1,42 @@
+"""Real-robot trials: generated trajectories played on a robot, with where the hand ended."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Form, Query, UploadFile
+from fastapi.exceptions import RequestValidationError
+from pydantic import ValidationError
+
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SettingsDep, read_upload
+from server.api.schemas import RobotRunCreate, RobotRunPublic, RobotRunsPublic
+from server.domain.robot_runs import RanPlan, record_run, runs_of
+from storage.models import MAX_ID
+
+router = APIRouter(prefix="/api/robot-runs", tags=["robot-runs"], responses=ERRORS)
+
+
+@router.post("", response_model=RobotRunPublic, status_code=201)
+def create_run(
+    session: SessionDep,
+    settings: SettingsDep,
+    artifacts: ArtifactsDep,
+    run: Annotated[str, Form(description="the replay as JSON (RobotRunCreate)", max_length=2_000_000)],
+    image: UploadFile | None = None,
+) -> RobotRunPublic:
+    """A replay on the robot with the mouth camera's picture after it (the bridge sends both)."""
+    try:
+        body = RobotRunCreate.model_validate_json(run)
+    except ValidationError as error:
+        errors = error.errors(include_url=False, include_context=False)
+        raise RequestValidationError([{**e, "loc": ("body", "run", *e["loc"])} for e in errors]) from None
+    data = None if image is None else read_upload(image, settings, "image")
+    return RobotRunPublic.model_validate(record_run(session, artifacts, RanPlan(**body.model_dump()), data))
+
+
+@router.get("", response_model=RobotRunsPublic)
+def list_runs(
+    session: SessionDep, generator_id: Annotated[int | None, Query(ge=1, le=MAX_ID)] = None
+) -> RobotRunsPublic:
+    rows = runs_of(session, generator_id)
+    return RobotRunsPublic(data=[RobotRunPublic.model_validate(r) for r in rows], count=len(rows))

@@ -1,0 +1,89 @@
+"""Real-robot trials: a generated trajectory played on a robot, kept with where the hand ended
+against the mark the mouth camera saw after the motion, so the Models page can put real trials
+beside the simulated ones."""
+
+from __future__ import annotations
+
+import uuid
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.core.records import validate_joint_array
+from server.domain.errors import Invalid
+from server.domain.targets import hand_point, mark_on_bench
+from server.robot.kinematics import Arm
+from server.robot.vision import decode_image, detect_mark
+from storage.artifacts import ArtifactStore
+from storage.models import Model, RobotRun
+
+
+@dataclass
+class RanPlan:
+    """What the robot was sent and how it ended (the bridge's report)."""
+
+    arm: Arm
+    trajectory: list[list[float]]
+    duration_s: float
+    safety: dict[str, Any]
+    generator_id: int | None
+    selector_id: int | None
+    outcome: str  # completed|stopped
+    final_joints: list[float]
+    head_pitch: float
+    head_yaw: float
+    robot: str = ""
+
+
+def record_run(session: Session, artifacts: ArtifactStore, ran: RanPlan, image: bytes | None) -> RobotRun:
+    """Store one trial; the error is the hand's grasp point (FK of the joints read back) to the mark
+    in ``image`` (None when no mark is seen), both through the robot model in use."""
+    if ran.outcome not in ("completed", "stopped"):
+        raise Invalid(f"outcome: {ran.outcome!r} is not completed or stopped")
+    final = validate_joint_array(ran.arm, [ran.final_joints], "final_joints")[0]
+    trajectory = validate_joint_array(ran.arm, ran.trajectory, "trajectory")
+    for name in ("generator_id", "selector_id"):
+        model_id = getattr(ran, name)
+        if model_id is not None and session.get(Model, model_id) is None:
+            raise Invalid(f"{name}: there is no model {model_id}")
+    hand = hand_point(session, ran.arm, final)
+    mark, detail = None, "no picture after the motion"
+    if image is not None:
+        try:
+            found = detect_mark(decode_image(image))
+        except ValueError as error:
+            raise Invalid(f"image: {error}") from None
+        detail = "" if found.found else f"the camera did not see the mark after the motion: {found.reason}"
+        if found.found:
+            mark = mark_on_bench(*found.centre(), ran.head_pitch, ran.head_yaw, session)
+    run = RobotRun(
+        arm=ran.arm,
+        robot=ran.robot[:128],
+        generator_id=ran.generator_id,
+        selector_id=ran.selector_id,
+        trajectory=np.asarray(trajectory).tolist(),
+        duration_s=float(ran.duration_s),
+        safety=ran.safety,
+        outcome=ran.outcome,
+        final_joints=final.tolist(),
+        hand_end=hand.round(5).tolist(),
+        mark=None if mark is None else mark.round(5).tolist(),
+        error_mm=None if mark is None else round(float(np.linalg.norm(hand - mark)) * 1000, 2),
+        detail=detail,
+    )
+    if image is not None:
+        run.image = f"robot-runs/{uuid.uuid4().hex}.png"
+        artifacts.write(run.image, image)
+    session.add(run)
+    session.commit()
+    return run
+
+
+def runs_of(session: Session, generator_id: int | None = None) -> list[RobotRun]:
+    query = select(RobotRun).order_by(RobotRun.id)
+    if generator_id is not None:
+        query = query.where(RobotRun.generator_id == generator_id)
+    return list(session.scalars(query))

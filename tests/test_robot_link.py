@@ -1,0 +1,237 @@
+"""The server's robot link through its public API, against the virtual Pepper over real libqi:
+connect, follow, record, capture, predict and run, stop; a robot lost mid-recording, one that
+refuses compliance, one that is not a Pepper."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+import pytest
+
+from server.bridge import connect_robot
+from server.robot.kinematics import arm_joint_names, rest_posture
+from tests.live import LiveServer, free_port
+from tests.waits import HANG_S, http
+
+
+@contextmanager
+def virtual_pepper(*flags: str) -> Iterator[tuple[str, subprocess.Popen]]:
+    """A virtual Pepper in its own process (as a robot is), up and answering."""
+    url = f"tcp://127.0.0.1:{free_port()}"
+    command = [sys.executable, "-m", "server.cli", "virtual-pepper", "--listen", url, "--no-teacher", *flags]
+    robot = subprocess.Popen(command, stdout=subprocess.DEVNULL)
+    try:
+        connect_robot(url, attempts=40).close()  # it plans its demonstrations before it listens
+        yield url, robot
+    finally:
+        robot.kill()
+        robot.wait(timeout=10)
+
+
+@pytest.fixture(scope="module")
+def robot_url() -> Iterator[str]:
+    with virtual_pepper() as (url, _):
+        yield url
+
+
+def until(condition: Callable[[], object], what: str) -> object:
+    """Wait for a state the server reports (the link's answers arrive on their own thread)."""
+    deadline = time.monotonic() + HANG_S
+    while time.monotonic() < deadline:
+        value = condition()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"never happened: {what}")
+
+
+@pytest.fixture
+def rig(robot_url, tmp_path):
+    """A fresh server, the robot's arms stiff at rest, and the teacher's hand."""
+    server = LiveServer(tmp_path / "data", workers=0, view=False).start()
+    session = connect_robot(robot_url)
+    motion, hand = session.service("ALMotion"), session.service("VirtualPepperHand")
+    for arm, chain in (("left", "LArm"), ("right", "RArm")):
+        motion.setStiffnesses(chain, 1.0)
+        motion.angleInterpolationWithSpeed(arm_joint_names(arm), rest_posture(arm).tolist(), 1.0)  # blocks
+    hand.turnHead(0.2, 0.0)
+    yield server, hand
+    http.delete(f"{server.url}/api/link")
+    session.close()
+    server.stop()
+
+
+def test_connect_says_what_it_reached_and_follows_the_robot(rig, robot_url):
+    server, hand = rig
+    unreachable = http.post(f"{server.url}/api/link", json={"url": f"tcp://127.0.0.1:{free_port()}"})
+    assert unreachable.status_code == 502 and "cannot reach the robot" in unreachable.json()["detail"]
+    assert http.post(f"{server.url}/api/link", json={"url": "http://x"}).status_code == 422
+    connected = http.post(f"{server.url}/api/link", json={"url": robot_url}).json()
+    assert connected["connected"] and connected["facts"] == {
+        "name": "virtual-pepper",
+        "naoqi": "2.5.10.7",
+        "body_type": "juliette",
+    }
+    assert connected["condition"]["stiffness"] == {"Head": 1.0, "LArm": 1.0, "RArm": 1.0}
+    assert connected["condition"]["battery"] == 87 and connected["condition"]["awake"]
+    again = http.post(f"{server.url}/api/link", json={"url": robot_url})
+    assert again.status_code == 409 and "already connected" in again.json()["detail"]
+    hand.turnHead(0.31, -0.4)
+    state = until(
+        lambda: (
+            (s := http.get(f"{server.url}/api/link").json())["joints"].get("HeadYaw") == pytest.approx(-0.4, abs=1e-4)
+            and s
+        ),
+        "the head turn reaches the link",
+    )
+    assert state["joints"]["HeadPitch"] == pytest.approx(0.31, abs=1e-4) and len(state["joints"]) == 17
+    assert http.delete(f"{server.url}/api/link").json()["connected"] is False
+    assert http.post(f"{server.url}/api/link/recording", json={"arm": "left"}).status_code == 409
+
+
+def test_a_demo_recorded_in_one_tap_keeps_every_sample_and_the_session_labels(rig, robot_url):
+    server, hand = rig
+    http.post(f"{server.url}/api/link", json={"url": robot_url}).raise_for_status()
+    teaching = {"arm": "left", "task": "grasp-cube-far", "tags": ["session-3", "ada"]}
+    assert http.put(f"{server.url}/api/link/teaching", json=teaching).json() == teaching
+    stiff = http.post(f"{server.url}/api/link/recording", json={"arm": "left"})
+    assert stiff.status_code == 409 and "make it compliant first" in stiff.json()["detail"]
+    made = http.post(f"{server.url}/api/link/compliance", json={"arm": "left", "compliant": True}).json()
+    assert made == {"arm": "left", "compliant": True}
+    http.post(f"{server.url}/api/link/recording", json={"arm": "left"}).raise_for_status()
+    hand.guide("left", 20)
+    recorded = http.post(f"{server.url}/api/link/recording/stop").json()
+    demo = http.get(f"{server.url}/api/demos/{recorded['demo_id']}").json()  # there the moment stop answers
+    assert demo["sample_count"] == recorded["samples"] > 100 and demo["source"] == "robot"
+    assert demo["task"] == "grasp-cube-far" and {"session-3", "ada"} <= set(demo["tags"])
+    assert recorded["achieved_hz"] > 0 and recorded["interrupted"] is None
+    assert http.delete(f"{server.url}/api/link/last-demo").json() == {"deleted": recorded["demo_id"]}
+    assert http.get(f"{server.url}/api/demos/{recorded['demo_id']}").status_code == 404
+    assert http.delete(f"{server.url}/api/link/last-demo").status_code == 409  # one tap, one demo
+
+
+def test_a_target_is_captured_only_with_the_mark_seen_and_the_hand_on_it(rig, robot_url):
+    server, hand = rig
+    http.post(f"{server.url}/api/link", json={"url": robot_url}).raise_for_status()
+    hand.placeCube(20)
+    hand.turnHead(0.4, -1.5)  # looking away
+    unseen = http.post(f"{server.url}/api/link/targets", json={"arm": "left"})
+    assert unseen.status_code == 422 and "does not see the mark" in unseen.json()["detail"]
+    hand.turnHead(0.137, 0.397)
+    sight = http.get(f"{server.url}/api/link/sight").json()
+    assert sight["image"].startswith("data:image/png;base64,") and sight["mark"]["found"]
+    assert sight["hand_to_mark_mm"]["left"] > 30 and sight["nearest_target"] is None
+    away = http.post(f"{server.url}/api/link/targets", json={"arm": "left"})  # the arm at rest
+    assert away.status_code == 422 and "mm from the mark the camera sees" in away.json()["detail"]
+    assert http.get(f"{server.url}/api/targets").json()["count"] == 0
+    http.post(f"{server.url}/api/link/compliance", json={"arm": "left", "compliant": True}).raise_for_status()
+    hand.guide("left", 20)
+    http.post(f"{server.url}/api/link/compliance", json={"arm": "left", "compliant": False}).raise_for_status()
+    captured = http.post(f"{server.url}/api/link/targets", json={"arm": "left"}).json()
+    hand.turnHead(0.25, 0.3)  # a second view of the same mark
+    view = http.post(f"{server.url}/api/link/targets/{captured['target']}/views")
+    assert view.status_code == 200 and view.json()["detected"]
+    target = http.get(f"{server.url}/api/targets/{captured['target']}").json()
+    assert len(target["observations"]) == 2 and target["notes"] == "captured on the robot"
+    duplicate = http.post(f"{server.url}/api/link/targets", json={"arm": "left"})
+    assert duplicate.status_code == 409 and duplicate.json()["code"] == "duplicate_target"
+    after = http.get(f"{server.url}/api/link/sight").json()
+    assert after["nearest_target"]["id"] == captured["target"] and after["nearest_target"]["distance_mm"] < 5
+
+
+def test_a_robot_lost_mid_recording_leaves_the_samples_taken_as_an_interrupted_demo(tmp_path):
+    server = LiveServer(tmp_path / "data", workers=0, view=False).start()
+    try:
+        with virtual_pepper() as (url, robot):
+            http.post(f"{server.url}/api/link", json={"url": url}).raise_for_status()
+            http.post(f"{server.url}/api/link/compliance", json={"arm": "left", "compliant": True}).raise_for_status()
+            http.post(f"{server.url}/api/link/recording", json={"arm": "left"}).raise_for_status()
+            until(
+                lambda: (http.get(f"{server.url}/api/link").json()["recording"] or {}).get("samples", 0) > 30,
+                "samples",
+            )
+            os.kill(robot.pid, signal.SIGKILL)  # the robot's power, or its network, goes
+            status = until(
+                lambda: (s := http.get(f"{server.url}/api/link").json())["last_demo"] and not s["connected"] and s,
+                "the demo kept, the link ended",
+            )
+        recorded = status["last_demo"]
+        assert not status["connected"] and "the robot was lost" in status["error"]
+        demo = http.get(f"{server.url}/api/demos/{recorded['demo_id']}").json()
+        assert demo["sample_count"] == recorded["samples"] > 30 and "interrupted" in demo["tags"]
+        assert "the robot was lost" in demo["notes"]
+    finally:
+        server.stop()
+
+
+def test_a_robot_whose_arms_stay_stiff_is_said_so_before_recording(tmp_path):
+    server = LiveServer(tmp_path / "data", workers=0, view=False).start()
+    try:
+        with virtual_pepper("--refuse-compliance") as (url, _):
+            http.post(f"{server.url}/api/link", json={"url": url}).raise_for_status()
+            refused = http.post(f"{server.url}/api/link/compliance", json={"arm": "right", "compliant": True})
+            assert refused.status_code == 409 and "stays at stiffness 0.60" in refused.json()["detail"]
+            assert "safety reflexes" in refused.json()["detail"]
+            stiff = http.post(f"{server.url}/api/link/recording", json={"arm": "right"})
+            assert stiff.status_code == 409 and http.get(f"{server.url}/api/demos").json()["count"] == 0
+            assert http.get(f"{server.url}/api/link").json()["condition"]["stiffness"]["RArm"] == 1.0  # stiff again
+        with virtual_pepper("--body-type", "nao") as (url, _):
+            wrong = http.post(f"{server.url}/api/link", json={"url": url})
+            assert wrong.status_code == 422 and "is not a Pepper" in wrong.json()["detail"]
+    finally:
+        server.stop()
+
+
+def wait_job(server: LiveServer, job: dict) -> dict:
+    return until(
+        lambda: (j := http.get(f"{server.url}/api/jobs/{job['id']}").json())["status"] in ("succeeded", "failed") and j,
+        f"job {job['id']}",
+    )
+
+
+def test_a_plan_runs_on_the_robot_only_when_confirmed_and_stop_ends_it_where_it_is(robot_url, tmp_path):
+    server = LiveServer(tmp_path / "data", workers=1, view=False, example=True).start()
+    session = connect_robot(robot_url)
+    motion, hand = session.service("ALMotion"), session.service("VirtualPepperHand")
+    try:
+        for params in ({"model": "svm"}, {"model": "mdc", "arm": "both", "rows": 200, "synthesise": 0.0}):
+            job = http.post(f"{server.url}/api/jobs", json={"kind": "train", "params": params}).json()
+            assert wait_job(server, job)["status"] == "succeeded"
+        motion.setStiffnesses("LArm", 1.0)
+        motion.angleInterpolationWithSpeed(arm_joint_names("left"), rest_posture("left").tolist(), 1.0)
+        hand.placeCube(20)
+        hand.turnHead(0.137, 0.397)
+        http.post(f"{server.url}/api/link", json={"url": robot_url}).raise_for_status()
+        plan = http.post(f"{server.url}/api/link/predict").json()
+        assert plan["arm"] == "left" and plan["safety"]["accepted"] and len(plan["trajectory"]) == 25
+        before = motion.getAngles("LArm", True)
+        unconfirmed = http.post(f"{server.url}/api/link/run", json={"plan_id": plan["id"]})
+        assert unconfirmed.status_code == 422 and motion.getAngles("LArm", True) == before
+        stale = http.post(f"{server.url}/api/link/run", json={"plan_id": plan["id"] + 1, "confirm": True})
+        assert stale.status_code == 409 and "predict again" in stale.json()["detail"]
+        assert http.post(f"{server.url}/api/link/run", json={"plan_id": plan["id"], "confirm": True}).json() == {
+            "started": True
+        }
+        assert http.post(f"{server.url}/api/link/stop").json() == {"stopped": True}
+        stopped = until(lambda: http.get(f"{server.url}/api/link").json()["last_run"], "the stopped trial")
+        assert stopped["outcome"] == "stopped" and motion.getTaskList() == []
+        again = http.post(f"{server.url}/api/link/run", json={"plan_id": plan["id"], "confirm": True})
+        assert again.status_code == 409  # a plan runs once: the arm is elsewhere now
+        motion.angleInterpolationWithSpeed(arm_joint_names("left"), rest_posture("left").tolist(), 1.0)
+        plan = http.post(f"{server.url}/api/link/predict").json()
+        http.post(f"{server.url}/api/link/run", json={"plan_id": plan["id"], "confirm": True}).raise_for_status()
+        completed = until(lambda: http.get(f"{server.url}/api/link").json()["last_run"], "the completed trial")
+        assert completed["outcome"] == "completed"
+        runs = http.get(f"{server.url}/api/robot-runs", params={"generator_id": plan["generator_id"]}).json()
+        assert [r["outcome"] for r in runs["data"]] == ["stopped", "completed"]
+        assert runs["data"][1]["error_mm"] is not None and runs["data"][1]["robot"] == "virtual-pepper (NAOqi 2.5.10.7)"
+    finally:
+        http.delete(f"{server.url}/api/link")
+        session.close()
+        server.stop()
