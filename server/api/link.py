@@ -45,9 +45,10 @@ class ConnectRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     url: str = Field(
         "tcp://127.0.0.1:9559",
-        pattern=r"^tcps?://[A-Za-z0-9.\-\[\]:]+$",
+        pattern=r"^tcp://([A-Za-z0-9.\-]+|\[[0-9A-Fa-f:]+\]):[0-9]{1,5}$",
         max_length=200,
-        examples=["tcp://pepper:9559"],
+        description="NAOqi 2.5's endpoint, tcp://HOST:9559",
+        examples=["tcp://pepper.local:9559"],
     )
 
 

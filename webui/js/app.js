@@ -5,6 +5,7 @@ import * as demos from "./pages/demos.js";
 import * as jobs from "./pages/jobs.js";
 import * as models from "./pages/models.js";
 import * as pipeline from "./pages/pipeline.js";
+import * as robot from "./pages/robot.js";
 import * as targets from "./pages/targets.js";
 import * as view3d from "./pages/view3d.js";
 
@@ -18,6 +19,7 @@ const PAGES = [
   ["pipeline", "Pipeline", pipeline],
   ["jobs", "Jobs", jobs],
   ["models", "Models", models],
+  ["robot", "Robot", robot],
   ["3d", "3D view", view3d],
   ["camera", "Camera", camera],
 ];
@@ -72,6 +74,19 @@ async function health() {
   }
 }
 setInterval(health, HEALTH_EVERY_MS);
+
+// The robot's STOP is on every page while a motion runs there (the Robot page shows it at once).
+const MOTION_EVERY_MS = 1000;
+
+async function motion() {
+  try {
+    $("#robot-stop").hidden = !(await api("/api/link")).motion;
+  } catch {
+    // the health pill says when the server is away
+  }
+}
+setInterval(motion, MOTION_EVERY_MS);
+$("#robot-stop").onclick = () => robot.stopMotion();
 
 $("#reviewer").value = localStorage.getItem(REVIEWER_KEY) ?? "";
 $("#reviewer").onchange = (e) => localStorage.setItem(REVIEWER_KEY, e.target.value.trim());

@@ -1,0 +1,270 @@
+// The Robot page: connect to a Pepper, watch it live, record demos and capture targets in one tap,
+// and try the served model on it (the 3D view's twin plays a plan first; nothing moves unconfirmed).
+import { $, api, every, html, toast } from "../api.js";
+import { linePlot } from "../plot.js";
+
+const STATE_MS = 100; // the page's view of the link; the 3D view's twin follows at the link's own 25 Hz
+const SIGHT_MS = 400; // the mouth camera, a few pictures a second
+const PLOT_S = 10; // the live joint plot's window
+const COUNTDOWN_S = 3; // between "make compliant" and the arm going limp: time to take hold of it
+const URL_KEY = "teachbench.robot-url";
+
+let status = null; // the latest GET /api/link
+let history = []; // [{t, joints}] for the live plot
+let plan = null;
+
+export async function render(root, id, query, signal) {
+  root.innerHTML = html`<section class="wide"><h2>Robot</h2>
+    <form id="connect-form" class="toolbar">
+      <label>Address <input id="robot-url" size="28" required value="${localStorage.getItem(URL_KEY) ?? "tcp://127.0.0.1:9559"}" aria-label="the robot's NAOqi address"></label>
+      <button id="connect" class="primary">Connect</button> <button id="disconnect" type="button">Disconnect</button>
+      <span id="link-msg" class="msg" role="status"></span></form>
+    <table class="metrics" id="robot-facts"></table></section>
+    <section class="wide"><h3>Live</h3><div class="compare">
+      <div><div id="joint-plot"></div><p class="hint" id="plot-caption"></p></div>
+      <figure class="live-camera"><div class="live-frame"><img id="sight" alt="the mouth camera now"><div id="sight-mark" class="mark" hidden></div></div><figcaption id="sight-text" class="mono"></figcaption></figure>
+    </div></section>
+    <section class="wide"><h3>Teach</h3>
+      <form id="teaching-form" class="toolbar">
+        <label>Arm <select id="teach-arm"><option>left</option><option>right</option></select></label>
+        <label>Task <input id="teach-task" size="16" value="grasp-cube"></label>
+        <label>Tags <input id="teach-tags" size="22" placeholder="comma, separated"></label>
+        <button id="set-teaching">Use for the next demos</button></form>
+      <div class="buttons"><button id="compliant" type="button">Make compliant</button> <button id="stiff" type="button">Make stiff</button>
+        <button id="record" type="button" class="primary big">Record</button> <span id="record-msg" class="msg" role="status"></span></div>
+      <p id="last-demo"></p></section>
+    <section class="wide"><h3>Capture a target</h3>
+      <p class="hint">Put the hand on the cube with the mark in the picture, then capture. Turn the head and add views of the same mark.</p>
+      <div class="buttons"><button id="capture" type="button">Capture target</button> <button id="add-view" type="button" disabled>Add a view from this head angle</button>
+        <span id="capture-msg" class="msg" role="status"></span></div></section>
+    <section class="wide"><h3>Try the model</h3>
+      <div class="buttons"><button id="predict" type="button">Predict from the live picture</button>
+        <button id="run" type="button" disabled>Run on robot…</button> <button id="stop" type="button" class="stop">STOP</button></div>
+      <p id="plan-msg" class="msg" role="status"></p></section>`;
+  history = [];
+  plan = null;
+  $("#connect-form").onsubmit = (e) => { e.preventDefault(); connect(); };
+  $("#disconnect").onclick = () => act("#link-msg", () => api("/api/link", { method: "DELETE" }), "disconnected");
+  $("#teaching-form").onsubmit = (e) => { e.preventDefault(); setTeaching(); };
+  $("#compliant").onclick = () => makeCompliant();
+  $("#stiff").onclick = () => act("#record-msg", () => api("/api/link/compliance", { method: "POST", body: { arm: arm(), compliant: false } }), "stiff");
+  $("#record").onclick = () => toggleRecording();
+  $("#capture").onclick = () => capture(false);
+  $("#add-view").onclick = () => addView();
+  $("#predict").onclick = () => predict();
+  $("#run").onclick = () => run();
+  $("#stop").onclick = () => stopMotion();
+  await refresh();
+  if (status?.teaching) {
+    $("#teach-arm").value = status.teaching.arm;
+    $("#teach-task").value = status.teaching.task;
+    $("#teach-tags").value = status.teaching.tags.join(", ");
+  }
+  poll(refresh, STATE_MS, signal);
+  poll(sight, SIGHT_MS, signal);
+}
+
+// One request in flight at a time: a slow answer is not queued behind by the next tick.
+function poll(fn, ms, signal) {
+  let busy = false;
+  every(ms, async () => {
+    if (busy) return;
+    busy = true;
+    try { await fn(); } finally { busy = false; }
+  }, signal);
+}
+
+const arm = () => $("#teach-arm").value;
+
+function say(where, text, kind = "") {
+  const box = $(where);
+  box.textContent = text;
+  box.className = `msg ${kind}`;
+}
+
+async function act(where, request, done) {
+  try {
+    const answer = await request();
+    say(where, typeof done === "function" ? done(answer) : done, "ok");
+    await refresh();
+    return answer;
+  } catch (error) {
+    say(where, error.message, "error");
+    return null;
+  }
+}
+
+async function connect() {
+  const url = $("#robot-url").value.trim();
+  localStorage.setItem(URL_KEY, url);
+  say("#link-msg", `connecting to ${url}…`);
+  await act("#link-msg", () => api("/api/link", { method: "POST", body: { url } }), (s) => `connected to ${s.facts.name}`);
+}
+
+async function setTeaching() {
+  const tags = $("#teach-tags").value.split(",").map((t) => t.trim()).filter(Boolean);
+  const body = { arm: arm(), task: $("#teach-task").value.trim(), tags };
+  await act("#record-msg", () => api("/api/link/teaching", { method: "PUT", body }), (t) => `next demos: ${t.arm} arm, task ${t.task}${t.tags.length ? `, tags ${t.tags.join(", ")}` : ""}`);
+}
+
+async function makeCompliant() {
+  const which = arm();
+  if (!confirm(`Hold the ${which} arm now: ${COUNTDOWN_S} s after OK it goes limp and only your hand holds it.`)) return;
+  const button = $("#compliant");
+  button.disabled = true;
+  for (let left = COUNTDOWN_S; left > 0; left--) {
+    say("#record-msg", `the ${which} arm goes limp in ${left} s: hold it`);
+    await new Promise((resolve) => setTimeout(resolve, 1000));
+  }
+  button.disabled = false;
+  await act("#record-msg", () => api("/api/link/compliance", { method: "POST", body: { arm: which, compliant: true } }), `the ${which} arm is compliant: guide it, then Record`);
+}
+
+async function toggleRecording() {
+  if (status?.recording) {
+    const recorded = await act("#record-msg", () => api("/api/link/recording/stop", { method: "POST" }), (r) => `demo ${r.demo_id} stored`);
+    if (recorded) drawLastDemo(recorded);
+    return;
+  }
+  await act("#record-msg", () => api("/api/link/recording", { method: "POST", body: { arm: arm() } }), "recording: guide the arm, then Stop");
+}
+
+function drawLastDemo(demo) {
+  const box = $("#last-demo");
+  if (!demo?.demo_id) {
+    box.textContent = demo?.error ?? "";
+    return;
+  }
+  box.innerHTML = html`<a href="#/demos/${demo.demo_id}">demo ${demo.demo_id}</a>: ${demo.samples} samples, ${demo.seconds.toFixed(2)} s at ${demo.achieved_hz.toFixed(2)} Hz, ${demo.gaps} gaps${demo.interrupted ? ` · ${demo.interrupted}` : ""} <button id="discard" type="button" class="danger">Discard it</button>`;
+  $("#discard").onclick = async () => {
+    const done = await act("#record-msg", () => api("/api/link/last-demo", { method: "DELETE" }), (d) => `demo ${d.deleted} discarded`);
+    if (done) box.textContent = "";
+  };
+}
+
+let lastTarget = null;
+
+async function capture(allowDuplicate) {
+  try {
+    const made = await api("/api/link/targets", { method: "POST", body: { arm: arm(), allow_duplicate: allowDuplicate } });
+    lastTarget = made.target;
+    $("#add-view").disabled = false;
+    say("#capture-msg", `target ${made.target} captured (mark at ${made.observation.cx.toFixed(3)}, ${made.observation.cy.toFixed(3)})`, "ok");
+  } catch (error) {
+    if (error.code === "duplicate_target" && confirm(`${error.message}\n\nMake a second target here anyway?`)) return capture(true);
+    say("#capture-msg", error.message, "error");
+  }
+}
+
+async function addView() {
+  await act("#capture-msg", () => api(`/api/link/targets/${lastTarget}/views`, { method: "POST" }), (o) => `view ${o.id} added to target ${lastTarget}${o.warning ? ` · ${o.warning}` : ""}`);
+}
+
+async function predict() {
+  plan = await act("#plan-msg", () => api("/api/link/predict", { method: "POST" }), (p) => {
+    const verdict = p.safety.accepted ? "the safety filter accepts it" : `the safety filter refuses it: ${p.safety.reasons.join("; ")}`;
+    return `plan ${p.id}: ${p.arm} arm, ${p.duration_s.toFixed(1)} s; ${verdict}. The 3D view's twin is playing it.`;
+  });
+  $("#run").disabled = !plan?.safety.accepted;
+}
+
+async function run() {
+  if (!plan) return;
+  if (!confirm(`Run plan ${plan.id} on the robot? Its ${plan.arm} arm moves for ${plan.duration_s.toFixed(1)} s. Keep clear; STOP is on every page.`)) return;
+  const ran = await act("#plan-msg", () => api("/api/link/run", { method: "POST", body: { plan_id: plan.id, confirm: true } }), `plan ${plan.id} running on the robot`);
+  if (ran) {
+    plan = null;
+    $("#run").disabled = true;
+    $("#robot-stop").hidden = false;
+  }
+}
+
+export async function stopMotion() {
+  try {
+    await api("/api/link/stop", { method: "POST" });
+    toast("robot stopped");
+  } catch (error) {
+    toast(`stop: ${error.message}`, "error");
+  }
+}
+
+async function refresh() {
+  try {
+    status = await api("/api/link");
+  } catch (error) {
+    say("#link-msg", error.message, "error");
+    return;
+  }
+  drawFacts();
+  const on = status.connected;
+  for (const idSelector of ["#disconnect", "#compliant", "#stiff", "#record", "#capture", "#predict", "#stop"]) $(idSelector).disabled = !on;
+  $("#connect").disabled = on;
+  $("#record").textContent = status.recording ? `Stop (${status.recording.samples} samples)` : "Record";
+  $("#record").classList.toggle("recording", Boolean(status.recording));
+  if (!on && status.error) say("#link-msg", status.error, "error");
+  if (status.last_run && !status.motion) drawRun(status.last_run);
+  if (on && status.joints) {
+    history.push({ t: Date.now() / 1000, joints: status.joints });
+    const cut = Date.now() / 1000 - PLOT_S;
+    while (history.length && history[0].t < cut) history.shift();
+    drawPlot();
+  }
+}
+
+let shownRun = null;
+
+function drawRun(ran) {
+  if (shownRun === ran) return;
+  shownRun = ran;
+  const run = ran.run;
+  const where = run?.error_mm != null ? `the hand ended ${run.error_mm.toFixed(1)} mm from the mark the camera sees` : run?.detail ?? ran.error ?? "";
+  say("#plan-msg", `trial ${run?.id ?? "not stored"} ${ran.outcome}: ${where}`, ran.outcome === "completed" ? "ok" : "");
+}
+
+function drawFacts() {
+  const table = $("#robot-facts");
+  if (!status.connected) {
+    table.innerHTML = html`<tr><th>state</th><td>not connected</td></tr>`;
+    return;
+  }
+  const c = status.condition ?? {};
+  const stiffness = Object.entries(c.stiffness ?? {}).map(([chain, v]) => `${chain} ${v.toFixed(2)}`).join(" · ");
+  const compliant = Object.entries(status.compliant).map(([a, v]) => `${a} ${v ? "compliant" : "stiff"}`).join(" · ");
+  table.innerHTML = html`<tr><th>robot</th><td>${status.facts.name} at ${status.url}</td></tr>
+    <tr><th>NAOqi</th><td>${status.facts.naoqi}</td></tr><tr><th>body</th><td>${status.facts.body_type}</td></tr>
+    <tr><th>state</th><td>${c.awake ? "awake" : "resting"} · autonomous life ${c.autonomous_life} · battery ${c.battery} %</td></tr>
+    <tr><th>stiffness</th><td>${stiffness}</td></tr><tr><th>arms</th><td>${compliant}${status.motion ? " · a motion is running" : ""}</td></tr>
+    <tr><th>updates</th><td>${status.states} · last ${status.state_age_s == null ? "–" : `${(1000 * status.state_age_s).toFixed(0)} ms ago`}</td></tr>`;
+}
+
+function drawPlot() {
+  const names = Object.keys(history[0].joints).filter((n) => n.startsWith(arm() === "left" ? "L" : "R") && !n.endsWith("Hand"));
+  const t0 = history[history.length - 1].t - PLOT_S;
+  linePlot($("#joint-plot"), {
+    x: history.map((h) => h.t - t0),
+    series: names.map((n) => ({ label: n, values: history.map((h) => h.joints[n]) })),
+    xLabel: "s",
+    yLabel: "rad",
+    height: 200,
+    title: `the ${arm()} arm's joints, the last ${PLOT_S} s`,
+  });
+  $("#plot-caption").textContent = `${arm()} arm: ${names.join(", ")}`;
+}
+
+async function sight() {
+  if (!status?.connected) return;
+  let seen;
+  try {
+    seen = await api("/api/link/sight");
+  } catch {
+    return; // the next picture will say more; the connection line shows a lost robot
+  }
+  $("#sight").src = seen.image;
+  const mark = $("#sight-mark");
+  mark.hidden = !seen.mark.found;
+  if (seen.mark.found) Object.assign(mark.style, { left: `${100 * seen.mark.cx}%`, top: `${100 * seen.mark.cy}%` });
+  const parts = [seen.mark.found ? `mark at ${seen.mark.cx.toFixed(3)}, ${seen.mark.cy.toFixed(3)}` : `no mark: ${seen.mark.reason}`];
+  if (seen.hand_to_mark_mm) parts.push(`${arm()} hand ${seen.hand_to_mark_mm[arm()].toFixed(0)} mm from it`);
+  if (seen.nearest_target) parts.push(`nearest taught target ${seen.nearest_target.id} (${seen.nearest_target.arm}) ${seen.nearest_target.distance_mm.toFixed(0)} mm away`);
+  $("#sight-text").textContent = parts.join(" · ");
+}
