@@ -32,6 +32,15 @@ def scene():
         yield s
 
 
+@pytest.fixture(scope="module")
+def robot_url():
+    """The virtual Pepper (``--no-teacher``) for a module's tests; the test's own hand guides it."""
+    from tests.live import virtual_pepper
+
+    with virtual_pepper() as (url, _):
+        yield url
+
+
 @pytest.fixture(scope="session")
 def postgres():
     """One throwaway PostgreSQL server for the whole run (``tests.postgres``)."""

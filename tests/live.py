@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import socket
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import uvicorn
 
 from server.app import create_app
+from server.bridge import connect_robot
 from server.config import Settings
 
 
@@ -49,3 +54,18 @@ class LiveServer:
             self.server.should_exit = True
             self.thread.join(timeout=15)
             self.server = None
+
+
+@contextmanager
+def virtual_pepper(*flags: str) -> Iterator[tuple[str, subprocess.Popen]]:
+    """A virtual Pepper in its own process (as a robot is), up and answering; yields its URL and
+    process. ``flags``: the command's options (``--refuse-compliance``, ``--body-type nao``)."""
+    url = f"tcp://127.0.0.1:{free_port()}"
+    command = [sys.executable, "-m", "server.cli", "virtual-pepper", "--listen", url, "--no-teacher", *flags]
+    robot = subprocess.Popen(command, stdout=subprocess.DEVNULL)
+    try:
+        connect_robot(url, attempts=40).close()  # it plans its demonstrations before it listens
+        yield url, robot
+    finally:
+        robot.kill()
+        robot.wait(timeout=10)

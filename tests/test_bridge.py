@@ -1,7 +1,5 @@
 """Bridge ↔ virtual Pepper over real libqi on loopback, ↔ a live teachbench server."""
 
-import subprocess
-import sys
 import threading
 import time
 
@@ -12,20 +10,10 @@ from server.bridge import GAP_PERIODS, RATE_HZ, Bridge, BridgeError, connect_rob
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, project
 from server.robot.kinematics import arm_joint_names, arm_limits, rest_posture
-from tests.live import LiveServer, free_port
+from tests.live import LiveServer
 from tests.waits import http
 
 CHAIN_NAMES = {arm: arm_joint_names(arm) for arm in ("left", "right")}
-
-
-@pytest.fixture(scope="module")
-def robot_url():
-    """The virtual Pepper in its own process (as a robot is), shared by this module's tests."""
-    url = f"tcp://127.0.0.1:{free_port()}"
-    robot = subprocess.Popen([sys.executable, "-m", "server.cli", "virtual-pepper", "--listen", url, "--no-teacher"])
-    yield url
-    robot.terminate()
-    robot.wait(timeout=10)
 
 
 @pytest.fixture

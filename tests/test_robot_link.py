@@ -6,49 +6,15 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
-import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 
+import httpx
 import pytest
 
 from server.bridge import connect_robot
 from server.robot.kinematics import arm_joint_names, rest_posture
-from tests.live import LiveServer, free_port
-from tests.waits import HANG_S, http
-
-
-@contextmanager
-def virtual_pepper(*flags: str) -> Iterator[tuple[str, subprocess.Popen]]:
-    """A virtual Pepper in its own process (as a robot is), up and answering."""
-    url = f"tcp://127.0.0.1:{free_port()}"
-    command = [sys.executable, "-m", "server.cli", "virtual-pepper", "--listen", url, "--no-teacher", *flags]
-    robot = subprocess.Popen(command, stdout=subprocess.DEVNULL)
-    try:
-        connect_robot(url, attempts=40).close()  # it plans its demonstrations before it listens
-        yield url, robot
-    finally:
-        robot.kill()
-        robot.wait(timeout=10)
-
-
-@pytest.fixture(scope="module")
-def robot_url() -> Iterator[str]:
-    with virtual_pepper() as (url, _):
-        yield url
-
-
-def until(condition: Callable[[], object], what: str) -> object:
-    """Wait for a state the server reports (the link's answers arrive on their own thread)."""
-    deadline = time.monotonic() + HANG_S
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"never happened: {what}")
+from tests.api.test_jobs import wait_for
+from tests.live import LiveServer, free_port, virtual_pepper
+from tests.waits import HANG_S, http, until
 
 
 @pytest.fixture
@@ -188,13 +154,6 @@ def test_a_robot_whose_arms_stay_stiff_is_said_so_before_recording(tmp_path):
         server.stop()
 
 
-def wait_job(server: LiveServer, job: dict) -> dict:
-    return until(
-        lambda: (j := http.get(f"{server.url}/api/jobs/{job['id']}").json())["status"] in ("succeeded", "failed") and j,
-        f"job {job['id']}",
-    )
-
-
 def test_a_plan_runs_on_the_robot_only_when_confirmed_and_stop_ends_it_where_it_is(robot_url, tmp_path):
     server = LiveServer(tmp_path / "data", workers=1, view=False, example=True).start()
     session = connect_robot(robot_url)
@@ -202,7 +161,7 @@ def test_a_plan_runs_on_the_robot_only_when_confirmed_and_stop_ends_it_where_it_
     try:
         for params in ({"model": "svm"}, {"model": "mdc", "arm": "both", "rows": 200, "synthesise": 0.0}):
             job = http.post(f"{server.url}/api/jobs", json={"kind": "train", "params": params}).json()
-            assert wait_job(server, job)["status"] == "succeeded"
+            assert wait_for(httpx.Client(base_url=server.url, timeout=HANG_S), job["id"])["status"] == "succeeded"
         motion.setStiffnesses("LArm", 1.0)
         motion.angleInterpolationWithSpeed(arm_joint_names("left"), rest_posture("left").tolist(), 1.0)
         hand.placeCube(20)
@@ -215,12 +174,15 @@ def test_a_plan_runs_on_the_robot_only_when_confirmed_and_stop_ends_it_where_it_
         assert unconfirmed.status_code == 422 and motion.getAngles("LArm", True) == before
         stale = http.post(f"{server.url}/api/link/run", json={"plan_id": plan["id"] + 1, "confirm": True})
         assert stale.status_code == 409 and "predict again" in stale.json()["detail"]
+        hand.holdArm("left", True)  # the motion cannot end before the stop, however slow this machine is
         assert http.post(f"{server.url}/api/link/run", json={"plan_id": plan["id"], "confirm": True}).json() == {
             "started": True
         }
+        until(lambda: http.get(f"{server.url}/api/link").json()["motion"], "the motion shows")
         assert http.post(f"{server.url}/api/link/stop").json() == {"stopped": True}
         stopped = until(lambda: http.get(f"{server.url}/api/link").json()["last_run"], "the stopped trial")
         assert stopped["outcome"] == "stopped" and motion.getTaskList() == []
+        hand.holdArm("left", False)
         again = http.post(f"{server.url}/api/link/run", json={"plan_id": plan["id"], "confirm": True})
         assert again.status_code == 409  # a plan runs once: the arm is elsewhere now
         motion.angleInterpolationWithSpeed(arm_joint_names("left"), rest_posture("left").tolist(), 1.0)

@@ -9,3 +9,17 @@ PAGE_S = 300  # a browser page's element or action: seconds on a busy machine, n
 
 # For tests that call a live server from outside: httpx's own default (5 s) failed on a loaded machine.
 http = httpx.Client(timeout=HANG_S)
+
+
+def until(condition, what: str):
+    """Wait for a state a live server or robot reports (answers that arrive on their own thread):
+    the condition's first true value, or AssertionError naming ``what`` after HANG_S."""
+    import time
+
+    deadline = time.monotonic() + HANG_S
+    while time.monotonic() < deadline:
+        value = condition()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"never happened: {what}")

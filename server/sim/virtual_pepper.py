@@ -172,6 +172,7 @@ class RobotState:
         self.speeds = {name: LIMITS[name][2] for name in BODY}  # rad/s toward the command
         self.started = dict.fromkeys(BODY, 0.0)  # when a joint at rest was last set moving
         self.stiffness = dict.fromkeys(BODY, 1.0)
+        self.held: set[str] = set()  # joints a hand holds still: the controller cannot move them
         self.tasks: dict[int, Task] = {}
         self.ids = itertools.count(1)
         self.listeners: dict[str, list[qi.Signal]] = {}
@@ -251,7 +252,7 @@ class RobotState:
             with self.lock:
                 now = time.monotonic()
                 for name in BODY:
-                    if self.stiffness[name] == 0.0:
+                    if self.stiffness[name] == 0.0 or name in self.held:
                         continue
                     gap = self.commands[name] - self.angles[name]
                     # Never faster than allowed: a joint covers at most speed × the time it has moved.
@@ -671,6 +672,13 @@ class VirtualPepperHand:
         with self.state.lock:
             for name, value in (("HeadPitch", pitch), ("HeadYaw", yaw)):
                 self.state.angles[name] = self.state.commands[name] = clamp(name, value)
+
+    @qi.bind(qi.Void, (qi.String, qi.Bool))
+    def holdArm(self, arm, hold):  # noqa: N802
+        """Hold a stiff arm still (or let it go): a motion on it then runs until it is killed."""
+        with self.state.lock:
+            joints = set(CHAINS[ARM_CHAIN[arm]])
+            self.state.held = self.state.held | joints if hold else self.state.held - joints
 
     @qi.bind(qi.Void, (qi.String,))
     def touchHandBack(self, arm):  # noqa: N802

@@ -1,0 +1,82 @@
+"""Teaching a Pepper from the Robot page, in a real browser, against the virtual Pepper over libqi:
+connect, record a demo in one tap, capture a target, predict and run (never without a confirm), stop."""
+
+from __future__ import annotations
+
+import httpx
+from playwright.sync_api import expect
+
+from server.bridge import connect_robot
+from tests.api.test_jobs import wait_for
+from tests.e2e.browser import browser_page
+from tests.live import LiveServer, free_port
+from tests.waits import HANG_S, http, until
+
+
+def test_connect_record_capture_predict_run_and_stop_from_the_robot_page(robot_url, tmp_path):
+    server = LiveServer(tmp_path / "data", example=True, workers=1, viser_port=free_port()).start()
+    session = connect_robot(robot_url)
+    motion, hand = session.service("ALMotion"), session.service("VirtualPepperHand")
+    try:
+        for params in ({"model": "svm"}, {"model": "mdc", "arm": "both", "rows": 200, "synthesise": 0.0}):
+            job = http.post(f"{server.url}/api/jobs", json={"kind": "train", "params": params}).json()
+            assert wait_for(httpx.Client(base_url=server.url, timeout=HANG_S), job["id"])["status"] == "succeeded"
+        demos_before = http.get(f"{server.url}/api/demos").json()["count"]
+        hand.placeCube(20)
+        hand.turnHead(0.137, 0.397)
+        with browser_page() as page:
+            answers: list[bool] = []  # what the user answers each confirm, in turn
+            page.on("dialog", lambda dialog: dialog.accept() if answers.pop(0) else dialog.dismiss())
+            page.goto(f"{server.url}/#/robot")
+            page.fill("#robot-url", robot_url)
+            page.click("#connect")
+            expect(page.locator("#robot-facts")).to_contain_text("virtual-pepper")
+            expect(page.locator("#robot-facts")).to_contain_text("2.5.10.7")
+            expect(page.locator("#sight-text")).to_contain_text("mark at")  # the live picture
+            page.fill("#teach-tags", "session-1, ada")
+            page.click("#set-teaching")
+            expect(page.locator("#record-msg")).to_contain_text("tags session-1, ada")
+
+            answers.append(True)  # "hold the arm": yes
+            page.click("#compliant")
+            expect(page.locator("#record-msg")).to_contain_text("is compliant")
+            page.click("#record")
+            expect(page.locator("#record")).to_contain_text("Stop (")
+            hand.guide("left", 20)
+            page.click("#record")
+            expect(page.locator("#last-demo")).to_contain_text("samples")
+            demo_id = int(page.locator("#last-demo a").inner_text().split()[-1])
+            demo = http.get(f"{server.url}/api/demos/{demo_id}").json()
+            assert demo["source"] == "robot" and {"session-1", "ada"} <= set(demo["tags"])
+            assert http.get(f"{server.url}/api/demos").json()["count"] == demos_before + 1
+            page.click("#stiff")
+
+            answers.append(True)  # the example data taught this grasp: "make a second target anyway?"
+            page.click("#capture")
+            expect(page.locator("#capture-msg")).to_contain_text("captured")
+            hand.turnHead(0.25, 0.3)
+            page.click("#add-view")
+            expect(page.locator("#capture-msg")).to_contain_text("view")
+
+            page.click("#predict")
+            expect(page.locator("#plan-msg")).to_contain_text("the safety filter accepts it")
+            before = motion.getAngles("LArm", True)
+            answers.append(False)  # "run on the robot?": no
+            page.click("#run")
+            expect(page.locator("#run")).to_be_enabled()
+            assert not http.get(f"{server.url}/api/link").json()["motion"] and motion.getAngles("LArm", True) == before
+            hand.holdArm("left", True)  # the motion lasts until the stop, however slow this machine is
+            answers.append(True)
+            page.click("#run")
+            expect(page.locator("#robot-stop")).to_be_visible()  # reachable from every page
+            page.goto(f"{server.url}/#/demos")
+            page.click("#robot-stop")
+            expect(page.locator("#robot-stop")).to_be_hidden()
+            run = until(lambda: http.get(f"{server.url}/api/link").json()["last_run"], "the trial")
+            assert run["outcome"] == "stopped" and motion.getTaskList() == []
+            assert http.get(f"{server.url}/api/robot-runs").json()["count"] == 1
+            hand.holdArm("left", False)
+    finally:
+        http.delete(f"{server.url}/api/link")
+        session.close()
+        server.stop()
