@@ -86,6 +86,7 @@ async function showModel(id, pane) {
         <button class="accept">Accept (predict uses it)</button> <button class="reject">Reject</button> <button class="withdraw">Withdraw verdict</button></div>
       <div class="teach-next"></div>
       <div class="cards">${raw(cards(m))}</div>
+      ${raw(m.arm ? robotTrials(await trialsOf(m.id)) : "")}
       <details><summary>every stored metric</summary><table class="metrics">${raw(flatten(m.metrics).map(([k, v]) => html`<tr><th>${k}</th><td>${v}</td></tr>`).join(""))}</table></details>
       ${raw(figures.length ? figures.map(([name, title]) => html`<figure><figcaption>${title}</figcaption><img class="figure" src="/api/models/${m.id}/report/${name}.png" alt="${title}"></figure>`).join("") : `<p class="empty">No report yet: run an evaluate job (or the pipeline) for this model.</p>`)}</article>`;
     $$(".show3d", pane).forEach((b) => (b.onclick = () => showIn3d({ what: "model", id: Number(b.dataset.id), count: 20 }).catch((error) => toast(error.message, "error"))));
@@ -98,6 +99,29 @@ async function showModel(id, pane) {
   } catch (error) {
     pane.innerHTML = html`<p class="error">${error.message}</p>`;
   }
+}
+
+const trialsOf = async (id) => (await api(`/api/robot-runs?generator_id=${id}`)).data;
+
+const median = (values) => {
+  const sorted = [...values].sort((a, b) => a - b);
+  const mid = Math.floor(sorted.length / 2);
+  return sorted.length % 2 ? sorted[mid] : (sorted[mid - 1] + sorted[mid]) / 2;
+};
+
+// Trials on a real robot (the Robot page's runs): beside the simulated figures, never mixed in.
+function trialSummary(runs) {
+  if (!runs.length) return "none yet";
+  const errors = runs.filter((r) => r.outcome === "completed" && r.error_mm != null).map((r) => r.error_mm);
+  const done = runs.filter((r) => r.outcome === "completed").length;
+  return `${done} of ${runs.length} completed${errors.length ? ` · hand to mark median ${median(errors).toFixed(1)} mm (n ${errors.length})` : ""}`;
+}
+
+function robotTrials(runs) {
+  const rows = runs.map((r) => html`<tr><td>${r.id}</td><td>${new Date(r.created_at).toLocaleString()}</td><td>${r.robot}</td><td>${r.outcome}</td>
+    <td class="mono">${r.error_mm == null ? r.detail || "–" : `${r.error_mm.toFixed(1)} mm`}</td></tr>`);
+  return html`<section class="robot-trials"><h3>On the real robot</h3><p>${trialSummary(runs)}</p>
+    ${raw(runs.length ? html`<table class="metrics"><tr><th>trial</th><th>when</th><th>robot</th><th>outcome</th><th>hand end to the mark seen after</th></tr>${raw(rows.join(""))}</table>` : `<p class="hint">Run this model from the Robot page: each run is kept here.</p>`)}</section>`;
 }
 
 // "Teach here next": where this generator's bench map is worst, with buttons for the 3D view.
@@ -173,6 +197,7 @@ async function compare() {
   const pane = $("#model-detail");
   try {
     const models = await Promise.all(ids.map((id) => api(`/api/models/${id}`)));
+    const trials = await Promise.all(models.map((m) => (m.arm ? trialsOf(m.id) : [])));
     const arms = [...new Set(models.map((m) => m.arm ?? "hand selector"))];
     if (arms.length > 1) {
       // A left-arm error and a right-arm error measure different grasps: never ranked together.
@@ -196,6 +221,7 @@ async function compare() {
       }),
       ["closed loop (grid / off)", models.map((m) => ({ v: loop(m, "closed_loop") || "–", title: "grasps in simulation as the model acts (the hand selector picks the arm): successes / trials on the taught grid and at random placements" }))],
       ["closed loop, generator alone", models.map((m) => ({ v: loop(m, "closed_loop_alone") || (m.arm && m.metrics.closed_loop ? "same (no refinement)" : "–"), title: "the same without refining the final posture onto the seen mark: what the generator itself achieves" }))],
+      ["on the real robot", models.map((m, i) => ({ v: m.arm ? trialSummary(trials[i]) : "–", title: "runs from the Robot page: completed of all, and how far the hand ended from the mark the camera saw after" }))],
       ["training s", plain(models.map((m) => cell(m.metrics.train_seconds)))],
       ["decision", plain(models.map((m) => verdict(m) || "–"))],
     ];
