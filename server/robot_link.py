@@ -33,6 +33,9 @@ STATE_HZ = 25.0  # the twin's update rate
 CONDITION_S = 1.0  # stiffness, battery, awake: these change slowly and cost four calls
 CONNECT_S = 20.0  # a robot that has not answered by then is unreachable
 CALL_S = 60.0  # the longest command: finishing a recording waits for its last chunks
+# The robot is unreachable, failed or did not answer: the request depended on it (424), not a
+# failure of this server (a 5xx).
+ROBOT_FAILED = 424
 
 
 class LinkError(RuntimeError):
@@ -59,7 +62,7 @@ def serve_link(conn: Connection, robot_url: str, server_url: str, token: str | N
     try:
         bridge = Bridge(connect_robot(robot_url, attempts=2, first_wait_s=0.2), server_url, token, Path(outbox))
     except BridgeError as error:
-        send("failed", str(error), 502)
+        send("failed", str(error), ROBOT_FAILED)
         return
     try:
         facts = bridge.facts()
@@ -124,7 +127,7 @@ class LinkWorker:
         except LinkError as error:
             self.send("reply", call_id, False, {"detail": str(error), "code": error.code}, error.status)
         except RuntimeError as error:  # libqi: the robot refused the call or is gone
-            self.send("reply", call_id, False, {"detail": f"the robot: {error}", "code": None}, 502)
+            self.send("reply", call_id, False, {"detail": f"the robot: {error}", "code": None}, ROBOT_FAILED)
         else:
             if result is not NotImplemented:  # NotImplemented: the command answers by itself
                 self.send("reply", call_id, True, result, 200)
@@ -316,7 +319,7 @@ class RobotLink:
 
     def connect(self, url: str) -> dict:
         """Start the link process and wait until it says what it reached; LinkError (nothing
-        kept) when the robot is unreachable (502) or not a Pepper (422)."""
+        kept) when the robot is unreachable (424) or not a Pepper (422)."""
         with self.lock:
             if self.connected:
                 raise LinkError(f"already connected to {self.url}: disconnect first")
@@ -333,11 +336,11 @@ class RobotLink:
             child.close()
             if not parent.poll(CONNECT_S):
                 process.terminate()
-                raise LinkError(f"no answer from {url} within {CONNECT_S:.0f} s", 504)
+                raise LinkError(f"no answer from {url} within {CONNECT_S:.0f} s", ROBOT_FAILED)
             try:
                 message = parent.recv()
             except EOFError:
-                raise LinkError(f"the link to {url} ended before it connected", 502) from None
+                raise LinkError(f"the link to {url} ended before it connected", ROBOT_FAILED) from None
             if message[0] == "failed":
                 process.join(5)
                 raise LinkError(message[1], message[2])
@@ -368,7 +371,7 @@ class RobotLink:
     def _forget_process(self) -> None:
         self.process, self.conn = None, None
         for done, slot in self.pending.values():
-            slot.append((False, {"detail": "the link to the robot closed", "code": None}, 502))
+            slot.append((False, {"detail": "the link to the robot closed", "code": None}, ROBOT_FAILED))
             done.set()
         self.pending.clear()
 
@@ -388,7 +391,7 @@ class RobotLink:
         if not done.wait(timeout_s):
             with self.lock:
                 self.pending.pop(call_id, None)
-            raise LinkError(f"the robot did not answer {command} within {timeout_s:.0f} s", 504)
+            raise LinkError(f"the robot did not answer {command} within {timeout_s:.0f} s", ROBOT_FAILED)
         ok, payload, status = slot[0]
         if not ok:
             raise LinkError(payload["detail"], status, payload["code"])

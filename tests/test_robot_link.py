@@ -36,7 +36,7 @@ def rig(robot_url, tmp_path):
 def test_connect_says_what_it_reached_and_follows_the_robot(rig, robot_url):
     server, hand = rig
     unreachable = http.post(f"{server.url}/api/link", json={"url": f"tcp://127.0.0.1:{free_port()}"})
-    assert unreachable.status_code == 502 and "cannot reach the robot" in unreachable.json()["detail"]
+    assert unreachable.status_code == 424 and "cannot reach the robot" in unreachable.json()["detail"]
     assert http.post(f"{server.url}/api/link", json={"url": "http://x"}).status_code == 422
     connected = http.post(f"{server.url}/api/link", json={"url": robot_url}).json()
     assert connected["connected"] and connected["facts"] == {

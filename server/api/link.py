@@ -26,8 +26,7 @@ router = APIRouter(
     tags=["robot link"],
     responses={
         **ERRORS,
-        502: {"model": ErrorPublic, "description": "The robot is unreachable or failed"},
-        504: {"model": ErrorPublic, "description": "The robot did not answer in time"},
+        424: {"model": ErrorPublic, "description": "The robot is unreachable, failed or did not answer in time"},
     },
 )
 
@@ -90,7 +89,7 @@ def link_status(link: LinkDep) -> dict:
 
 @router.post("")
 def connect(body: ConnectRequest, link: LinkDep) -> dict:
-    """Connect to the robot at ``url``: 502 unreachable, 422 not a Pepper, 409 already connected."""
+    """Connect to the robot at ``url``: 424 unreachable, 422 not a Pepper, 409 already connected."""
     return link.connect(body.url)
 
 

@@ -1,0 +1,93 @@
+"""What a robot sends: a target captured on it (its posture, head angles, the mouth camera's
+picture) and a real-robot trial; both refused, with nothing stored, when they do not hold."""
+
+import json
+
+import numpy as np
+import pytest
+
+from server.robot.vision import encode_png
+
+HEAD = (0.137, 0.397)  # the mouth camera sees placement 20's mark from here
+
+
+@pytest.fixture(scope="module")
+def picture_of_p20(scene) -> bytes:
+    scene.rest_arms()
+    scene.place_cube_at(20)
+    return encode_png(scene.render_camera(*HEAD))
+
+
+@pytest.fixture(scope="module")
+def nothing_seen(scene) -> bytes:
+    scene.rest_arms()
+    scene.place_cube_at(20)
+    return encode_png(scene.render_camera(0.4, -1.5))
+
+
+def capture(client, joints, image: bytes, **params):
+    fields = {"arm": "left", "joints": [str(v) for v in joints], "head_pitch": str(HEAD[0]), "head_yaw": str(HEAD[1])}
+    return client.post(
+        "/api/targets/capture", data=fields, files={"image": ("mouth.png", image, "image/png")}, params=params
+    )
+
+
+def test_a_target_from_the_robot_needs_the_mark_seen_and_the_hand_on_it(
+    client, grasp_postures, picture_of_p20, nothing_seen
+):
+    on_the_cube = grasp_postures["left"][20]
+    unseen = capture(client, on_the_cube, nothing_seen)
+    assert unseen.status_code == 422 and "does not see the mark" in unseen.json()["detail"]
+    away = capture(client, on_the_cube + np.array([0.3, 0.0, 0.0, 0.0, 0.0]), picture_of_p20)
+    assert away.status_code == 422 and "mm from the mark the camera sees (at most 30 mm)" in away.json()["detail"]
+    assert capture(client, on_the_cube[:4], picture_of_p20).status_code == 422  # four joints
+    assert capture(client, on_the_cube, b"not a picture").status_code == 422
+    assert client.get("/api/targets").json()["count"] == 0
+    made = capture(client, on_the_cube, picture_of_p20)
+    assert made.status_code == 201
+    target = made.json()
+    assert target["notes"] == "captured on the robot" and target["observations"][0]["detected"]
+    again = capture(client, on_the_cube, picture_of_p20)
+    assert again.status_code == 409 and again.json()["code"] == "duplicate_target"
+    assert capture(client, on_the_cube, picture_of_p20, allow_duplicate="true").status_code == 201
+
+
+def trial(grasp, **changes) -> dict:
+    return {
+        "arm": "left",
+        "trajectory": np.linspace(grasp - 0.2, grasp, 25).tolist(),
+        "duration_s": 3.0,
+        "safety": {"accepted": True, "reasons": []},
+        "outcome": "completed",
+        "final_joints": grasp.tolist(),
+        "head_pitch": HEAD[0],
+        "head_yaw": HEAD[1],
+        "robot": "pepper-7 (NAOqi 2.5.10.7)",
+        **changes,
+    }
+
+
+def post_trial(client, body: dict, image: bytes | None):
+    files = {"image": ("after.png", image, "image/png")} if image is not None else None
+    return client.post("/api/robot-runs", data={"run": json.dumps(body)}, files=files)
+
+
+def test_a_real_robot_trial_keeps_where_the_hand_ended_against_the_mark_seen_after(
+    client, grasp_postures, picture_of_p20, nothing_seen
+):
+    grasp = grasp_postures["left"][20]
+    stored = post_trial(client, trial(grasp), picture_of_p20)
+    assert stored.status_code == 201
+    run = stored.json()
+    assert run["outcome"] == "completed" and run["error_mm"] < 2.0 and run["robot"] == "pepper-7 (NAOqi 2.5.10.7)"
+    missed = post_trial(client, trial(grasp, outcome="stopped"), nothing_seen).json()
+    assert missed["error_mm"] is None and "did not see the mark" in missed["detail"]
+    for bad in (
+        trial(grasp, outcome="crashed"),
+        trial(grasp, final_joints=grasp[:4].tolist()),
+        trial(grasp, generator_id=999),
+        {**trial(grasp), "colour": "red"},
+    ):
+        assert post_trial(client, bad, picture_of_p20).status_code == 422
+    assert client.post("/api/robot-runs", data={"run": "{not json"}).status_code == 422
+    assert [r["outcome"] for r in client.get("/api/robot-runs").json()["data"]] == ["completed", "stopped"]
