@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from bench import api, calibration, cluster, formats, hardening, learning, robot
+from bench import api, calibration, cluster, formats, hardening, learning, robot, robot_link
 
 
 def print_table(title: str, rows: list[tuple[str, str]]) -> None:
@@ -19,6 +19,7 @@ if __name__ == "__main__":
     print_table("Forward kinematics", robot.fk_throughput())
     print_table("Mouth camera: render + detect (median per observation)", robot.render_and_detect())
     print_table("Transform-model augmentation (thesis size)", learning.augmentation())
+    print_table("Robot link (virtual Pepper over libqi, public API)", robot_link.link_figures())
     print_table("HTTP API (live server, this machine)", api.api_figures())
     print_table("Hostile uploads (server process, from outside)", hardening.hostile_uploads())
     print_table("Long recordings and huge demos", hardening.recording_and_listing())

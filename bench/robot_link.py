@@ -1,0 +1,114 @@
+"""The Robot page's link against the virtual Pepper over libqi, through the public API of a live
+server: how long connecting takes, how far the 3D view's twin lags the robot, how soon a recorded
+demo is in the Demos list after Stop (and whether any sample is missing), and how soon STOP ends
+a running motion. ``python -m bench.robot_link``."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from server.bridge import connect_robot
+from server.robot.kinematics import arm_joint_names, rest_posture
+from tests.live import LiveServer, free_port, virtual_pepper
+
+CONNECTS = 10
+TWIN_MOVES = 100
+RECORDINGS = 5
+STOPS = 10
+
+
+def percentiles(values_s: list[float]) -> str:
+    ms = 1000 * np.array(values_s)
+    return f"median {np.median(ms):.0f} ms, p95 {np.percentile(ms, 95):.0f} ms, max {ms.max():.0f} ms (n {len(ms)})"
+
+
+def until(condition, timeout_s: float = 60.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = condition()
+        if value:
+            return value
+        time.sleep(0.001)
+    raise TimeoutError("the link never got there")
+
+
+def link_figures() -> list[tuple[str, str]]:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp, virtual_pepper() as (url, _):
+        server = LiveServer(Path(tmp) / "data", example=True, workers=1, viser_port=free_port()).start()
+        api = httpx.Client(base_url=server.url, timeout=600)
+        robot = connect_robot(url)
+        motion, hand = robot.service("ALMotion"), robot.service("VirtualPepperHand")
+        try:
+            for params in ({"model": "svm"}, {"model": "mdc", "arm": "both", "rows": 200, "synthesise": 0.0}):
+                job = api.post("/api/jobs", json={"kind": "train", "params": params}).json()
+                until(lambda job=job: api.get(f"/api/jobs/{job['id']}").json()["status"] == "succeeded", 600)
+            connects = []
+            for _ in range(CONNECTS):
+                started = time.perf_counter()
+                api.post("/api/link", json={"url": url}).raise_for_status()
+                connects.append(time.perf_counter() - started)
+                api.delete("/api/link").raise_for_status()
+            rows.append(("connect (POST /api/link until it answers)", percentiles(connects)))
+
+            api.post("/api/link", json={"url": url}).raise_for_status()
+            view = server.app.state.view
+            lags = []
+            for k in range(TWIN_MOVES):
+                yaw = 0.3 if k % 2 else -0.3
+                hand.turnHead(0.2, yaw)
+                moved = time.perf_counter()
+                until(lambda yaw=yaw: abs(view.posture["HeadYaw"] - yaw) < 1e-4)
+                lags.append(time.perf_counter() - moved)
+                time.sleep(0.013)  # moves fall anywhere in the link's 40 ms period
+            rows.append(("twin lag (robot joint → the 3D view's Pepper)", percentiles(lags)))
+            states = api.get("/api/link").json()["states"]
+            time.sleep(2.0)
+            rate = (api.get("/api/link").json()["states"] - states) / 2.0
+            rows.append(("twin updates", f"{rate:.1f} per second"))
+
+            shown, lost = [], 0
+            for _ in range(RECORDINGS):
+                api.post("/api/link/compliance", json={"arm": "left", "compliant": True}).raise_for_status()
+                api.post("/api/link/recording", json={"arm": "left"}).raise_for_status()
+                hand.guide("left", 20)
+                started = time.perf_counter()
+                recorded = api.post("/api/link/recording/stop").json()
+                until(lambda r=recorded: api.get(f"/api/demos/{r['demo_id']}").status_code == 200)
+                shown.append(time.perf_counter() - started)
+                demo = api.get(f"/api/demos/{recorded['demo_id']}").json()
+                lost += recorded["samples"] - demo["sample_count"]
+                api.post("/api/link/compliance", json={"arm": "left", "compliant": False}).raise_for_status()
+            rows.append(("demo in the Demos list after Stop", percentiles(shown)))
+            rows.append(("samples lost", f"{lost} of {RECORDINGS} demos' samples"))
+
+            stops = []
+            hand.placeCube(20)
+            hand.turnHead(0.137, 0.397)
+            for _ in range(STOPS):
+                motion.angleInterpolationWithSpeed(arm_joint_names("left"), rest_posture("left").tolist(), 1.0)
+                plan = api.post("/api/link/predict").json()
+                api.post("/api/link/run", json={"plan_id": plan["id"], "confirm": True}).raise_for_status()
+                time.sleep(0.3)
+                started = time.perf_counter()
+                api.post("/api/link/stop").raise_for_status()
+                until(lambda: not motion.getTaskList())
+                stops.append(time.perf_counter() - started)
+                until(lambda: api.get("/api/link").json()["last_run"])
+            rows.append(("STOP tap → the robot's motion killed", percentiles(stops)))
+        finally:
+            api.delete("/api/link")
+            robot.close()
+            server.stop()
+    return rows
+
+
+if __name__ == "__main__":
+    from bench.__main__ import print_table
+
+    print_table("Robot link (virtual Pepper over libqi, public API)", link_figures())
