@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from server.bridge import Bridge, BridgeError, RecordingStats, connect_robot
-from server.robot.kinematics import ARMS, Arm, arm_joint_names
+from server.robot.kinematics import ARMS, Arm
 
 STATE_HZ = 25.0  # the twin's update rate
 CONDITION_S = 1.0  # stiffness, battery, awake: these change slowly and cost four calls
@@ -485,11 +485,8 @@ class RobotLink:
         """A plan from what the robot sees now, kept until it is run or replaced."""
         plan = self.call("predict")
         with self.lock:
-            self.plan = {**plan, "id": next(self.plans), "start": self.arm_joints(plan["arm"])}
+            self.plan = {**plan, "id": next(self.plans)}
             return self.plan
-
-    def arm_joints(self, arm: Arm) -> list[float]:
-        return [self.joints[n] for n in arm_joint_names(arm)] if self.joints else []
 
     def run(self, plan_id: int) -> dict:
         """Play the kept plan on the robot (the caller has had the user confirm it)."""

@@ -9,7 +9,7 @@ from playwright.sync_api import expect
 from server.bridge import connect_robot
 from tests.api.test_jobs import wait_for
 from tests.e2e.browser import browser_page
-from tests.live import LiveServer, free_port
+from tests.live import LiveServer, free_port, virtual_pepper
 from tests.waits import HANG_S, http, until
 
 
@@ -76,6 +76,42 @@ def test_connect_record_capture_predict_run_and_stop_from_the_robot_page(robot_u
             assert run["outcome"] == "stopped" and motion.getTaskList() == []
             assert http.get(f"{server.url}/api/robot-runs").json()["count"] == 1
             hand.holdArm("left", False)
+    finally:
+        http.delete(f"{server.url}/api/link")
+        session.close()
+        server.stop()
+
+
+def test_a_disconnect_mid_recording_keeps_the_demo_and_stiff_arms_are_said_so_on_the_page(robot_url, tmp_path):
+    server = LiveServer(tmp_path / "data", workers=0, viser_port=free_port()).start()
+    session = connect_robot(robot_url)
+    hand = session.service("VirtualPepperHand")
+    try:
+        with browser_page() as page, virtual_pepper("--refuse-compliance") as (stiff_url, _):
+            page.on("dialog", lambda dialog: dialog.accept())
+            page.goto(f"{server.url}/#/robot")
+            page.fill("#robot-url", robot_url)
+            page.click("#connect")
+            expect(page.locator("#robot-facts")).to_contain_text("virtual-pepper")
+            page.click("#compliant")
+            expect(page.locator("#record-msg")).to_contain_text("is compliant")
+            page.click("#record")
+            expect(page.locator("#record")).to_contain_text("Stop (")
+            hand.guide("left", 20)
+            page.click("#disconnect")  # before Stop
+            expect(page.locator("#last-demo")).to_contain_text("disconnected while recording")
+            demo_id = int(page.locator("#last-demo a").inner_text().split()[-1])
+            demo = http.get(f"{server.url}/api/demos/{demo_id}").json()
+            assert "interrupted" in demo["tags"] and demo["sample_count"] > 100
+
+            page.fill("#robot-url", stiff_url)
+            page.click("#connect")
+            expect(page.locator("#robot-facts")).to_contain_text("stiff")
+            page.click("#compliant")
+            expect(page.locator("#record-msg")).to_contain_text("stays at stiffness 0.60")
+            page.click("#record")
+            expect(page.locator("#record-msg")).to_contain_text("make it compliant first")
+            assert http.get(f"{server.url}/api/demos").json()["count"] == 1
     finally:
         http.delete(f"{server.url}/api/link")
         session.close()

@@ -43,6 +43,7 @@ export async function render(root, id, query, signal) {
       <p id="plan-msg" class="msg" role="status"></p></section>`;
   history = [];
   plan = null;
+  shownDemo = shownRun = null; // drawn again on coming back to the page
   $("#connect-form").onsubmit = (e) => { e.preventDefault(); connect(); };
   $("#disconnect").onclick = () => act("#link-msg", () => api("/api/link", { method: "DELETE" }), "disconnected");
   $("#teaching-form").onsubmit = (e) => { e.preventDefault(); setTeaching(); };
@@ -129,7 +130,10 @@ async function toggleRecording() {
   await act("#record-msg", () => api("/api/link/recording", { method: "POST", body: { arm: arm() } }), "recording: guide the arm, then Stop");
 }
 
+let shownDemo = null;
+
 function drawLastDemo(demo) {
+  shownDemo = demo;
   const box = $("#last-demo");
   if (!demo?.demo_id) {
     box.textContent = demo?.error ?? "";
@@ -203,6 +207,8 @@ async function refresh() {
   $("#record").classList.toggle("recording", Boolean(status.recording));
   if (!on && status.error) say("#link-msg", status.error, "error");
   if (status.last_run && !status.motion) drawRun(status.last_run);
+  // Each poll's answer is a new object: a demo or trial is drawn once, when it is a new one.
+  if (status.last_demo && status.last_demo.demo_id !== shownDemo?.demo_id) drawLastDemo(status.last_demo); // also one the link ended
   if (on && status.joints) {
     history.push({ t: Date.now() / 1000, joints: status.joints });
     const cut = Date.now() / 1000 - PLOT_S;
@@ -214,7 +220,7 @@ async function refresh() {
 let shownRun = null;
 
 function drawRun(ran) {
-  if (shownRun === ran) return;
+  if (shownRun && JSON.stringify(shownRun) === JSON.stringify(ran)) return;
   shownRun = ran;
   const run = ran.run;
   const where = run?.error_mm != null ? `the hand ended ${run.error_mm.toFixed(1)} mm from the mark the camera sees` : run?.detail ?? ran.error ?? "";
