@@ -189,6 +189,7 @@ class Bridge:
         self.recording_arm: Arm | None = None
         self.clock = clock or MonotonicClock()
         self._touch_subscribers: list = []  # libqi drops a subscription whose object is collected
+        self.task, self.tags = "grasp-cube", list[str]()  # what a demo recorded by touch gets
         self._touch_lock = threading.Lock()
 
     # --- server ------------------------------------------------------------------------------------
@@ -341,16 +342,21 @@ class Bridge:
             self._with_retry("PATCH", f"/api/demos/{demo['id']}", json=labels)
         return stats
 
-    def record_on_touch(self, notify: Callable[[str], None] = print) -> None:
+    def record_on_touch(
+        self,
+        notify: Callable[[str], None] = print,
+        recorded: Callable[[RecordingStats, Arm], None] | None = None,
+    ) -> None:
         """Touching the back of a hand starts recording that arm, made compliant for the teacher;
         touching a hand's back again stops it and stiffens the arm (as Choregraphe's animation mode
-        uses the touch sensors). ``notify`` hears what happened."""
+        uses the touch sensors). The demo gets ``self.task`` and ``self.tags``. ``notify`` hears
+        what happened, ``recorded`` each demo stored."""
         for arm, event in TOUCH_EVENTS.items():
             subscriber = self.memory.subscriber(event)
-            subscriber.signal.connect(lambda value, arm=arm: self._touched(arm, notify) if value else None)
+            subscriber.signal.connect(lambda value, arm=arm: self._touched(arm, notify, recorded) if value else None)
             self._touch_subscribers.append(subscriber)
 
-    def _touched(self, arm: Arm, notify: Callable[[str], None]) -> None:
+    def _touched(self, arm: Arm, notify: Callable[[str], None], recorded) -> None:
         # libqi calls back on its own thread; stopping waits on the server, so it runs apart.
         def toggle() -> None:
             if not self._touch_lock.acquire(blocking=False):
@@ -358,13 +364,15 @@ class Bridge:
             try:
                 if self.recording_arm is None:
                     self.set_compliant(arm, True)
-                    self.start_recording(arm)
+                    self.start_recording(arm, self.task)
                     notify(f"touch: recording the {arm} arm")
                 else:
-                    recorded = self.recording_arm
-                    stats = self.stop_recording()
-                    self.set_compliant(recorded, False)
+                    was = self.recording_arm
+                    stats = self.stop_recording(self.tags)
+                    self.set_compliant(was, False)
                     notify(f"touch: demo {stats.demo_id}, {stats.samples} samples, {stats.gaps} gaps")
+                    if recorded is not None:
+                        recorded(stats, was)
             except BridgeError as error:
                 notify(f"touch: refused: {error}")
             finally:

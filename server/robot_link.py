@@ -103,10 +103,12 @@ class LinkWorker:
         self.running: dict | None = None  # the plan being played
         self.closing = threading.Event()
         self.lost: str | None = None
-        self.tags: list[str] = []  # the teaching session's, for a recording the robot's loss ends
 
     def serve(self, conn: Connection) -> None:
         threading.Thread(target=self._publish, daemon=True).start()
+        self.bridge.record_on_touch(
+            lambda _: None, lambda stats, arm: self.send("recorded", recording_summary(stats, arm))
+        )
         while not self.closing.is_set():
             try:
                 if not conn.poll(0.2):
@@ -168,7 +170,7 @@ class LinkWorker:
         self.bridge.stats.interrupted = self.bridge.stats.interrupted or why
         arm = self.bridge.recording_arm
         try:
-            stats = self.bridge.stop_recording(self.tags, flush_timeout_s=30.0)
+            stats = self.bridge.stop_recording(self.bridge.tags, flush_timeout_s=30.0)
             self.send("recorded", recording_summary(stats, arm))
         except BridgeError as error:
             self.send("recorded", {"error": f"the recording could not be finished: {error}"})
@@ -181,18 +183,22 @@ class LinkWorker:
         self.bridge.set_compliant(arm, compliant)
         return {"arm": arm, "compliant": self.bridge.is_compliant(arm)}
 
-    def do_record(self, call_id: int, arm: Arm, task: str, tags: list[str]) -> dict:
+    def do_teaching(self, call_id: int, task: str, tags: list[str]) -> dict:
+        """What the next demos get, recorded from the page or by touching a hand's back."""
+        self.bridge.task, self.bridge.tags = task, tags
+        return {"task": task, "tags": tags}
+
+    def do_record(self, call_id: int, arm: Arm) -> dict:
         if self.running is not None:
             raise LinkError("a motion is running on the robot: stop it first")
         if not self.bridge.is_compliant(arm):
             raise LinkError(f"the {arm} arm is stiff: make it compliant first, then guide it")
-        self.tags = tags
-        stats = self.bridge.start_recording(arm, task)
+        stats = self.bridge.start_recording(arm, self.bridge.task)
         return recording_summary(stats, arm)
 
-    def do_stop_recording(self, call_id: int, tags: list[str]) -> dict:
+    def do_stop_recording(self, call_id: int) -> dict:
         arm = self.bridge.recording_arm
-        stats = self.bridge.stop_recording(tags)
+        stats = self.bridge.stop_recording(self.bridge.tags)
         return recording_summary(stats, arm)
 
     def do_capture(self, call_id: int, arm: Arm, allow_duplicate: bool) -> dict:
@@ -348,7 +354,8 @@ class RobotLink:
             self.facts, self.condition = message[1]["facts"], message[1]["condition"]
             self.joint_names = message[1]["joint_names"]
             threading.Thread(target=self._read, args=(parent, process), daemon=True).start()
-            return self.status()
+        self.call("teaching", task=self.teaching["task"], tags=self.teaching["tags"])
+        return self.status()
 
     def disconnect(self) -> dict:
         """Stop the link; a recording in progress is finished into a demo tagged interrupted."""
@@ -447,6 +454,8 @@ class RobotLink:
     # --- what the Robot page does -----------------------------------------------------------------
 
     def set_teaching(self, arm: Arm, task: str, tags: list[str]) -> dict:
+        if self.connected:
+            self.call("teaching", task=task, tags=tags)
         with self.lock:
             self.teaching = {"arm": arm, "task": task, "tags": tags}
             return self.teaching
@@ -458,8 +467,7 @@ class RobotLink:
         return answer
 
     def start_recording(self, arm: Arm) -> dict:
-        teaching = self.teaching
-        answer = self.call("record", arm=arm, task=teaching["task"], tags=teaching["tags"])
+        answer = self.call("record", arm=arm)
         with self.lock:
             self.recording = answer
         return answer
@@ -468,7 +476,7 @@ class RobotLink:
         with self.lock:
             if self.recording is None:
                 raise LinkError("not recording")
-        answer = self.call("stop_recording", tags=self.teaching["tags"])
+        answer = self.call("stop_recording")
         with self.lock:
             self.last_demo, self.recording = answer, None
         return answer

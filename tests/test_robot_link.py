@@ -82,6 +82,21 @@ def test_a_demo_recorded_in_one_tap_keeps_every_sample_and_the_session_labels(ri
     assert http.delete(f"{server.url}/api/link/last-demo").status_code == 409  # one tap, one demo
 
 
+def test_touching_a_hands_back_records_that_arm_with_the_session_labels(rig, robot_url):
+    server, hand = rig
+    http.post(f"{server.url}/api/link", json={"url": robot_url}).raise_for_status()
+    teaching = {"arm": "left", "task": "grasp-cube", "tags": ["by-touch"]}
+    http.put(f"{server.url}/api/link/teaching", json=teaching).raise_for_status()
+    hand.touchHandBack("left")
+    until(lambda: http.get(f"{server.url}/api/link").json()["recording"], "recording by touch")
+    hand.guide("left", 20)
+    hand.touchHandBack("left")
+    status = until(lambda: (s := http.get(f"{server.url}/api/link").json())["last_demo"] and s, "the demo")
+    demo = http.get(f"{server.url}/api/demos/{status['last_demo']['demo_id']}").json()
+    assert demo["sample_count"] == status["last_demo"]["samples"] > 100 and demo["tags"] == ["by-touch"]
+    until(lambda: not http.get(f"{server.url}/api/link").json()["compliant"]["left"], "the arm stiff again")
+
+
 def test_a_target_is_captured_only_with_the_mark_seen_and_the_hand_on_it(rig, robot_url):
     server, hand = rig
     http.post(f"{server.url}/api/link", json={"url": robot_url}).raise_for_status()
@@ -112,12 +127,15 @@ def test_a_target_is_captured_only_with_the_mark_seen_and_the_hand_on_it(rig, ro
 
 
 def test_a_robot_lost_mid_recording_leaves_the_samples_taken_as_an_interrupted_demo(tmp_path):
-    server = LiveServer(tmp_path / "data", workers=0, view=False).start()
+    server = LiveServer(tmp_path / "data", workers=0, view=False, token="s3cret").start()
+    auth = {"Authorization": "Bearer s3cret"}  # the link's own writes carry the server's token
     try:
         with virtual_pepper() as (url, robot):
-            http.post(f"{server.url}/api/link", json={"url": url}).raise_for_status()
-            http.post(f"{server.url}/api/link/compliance", json={"arm": "left", "compliant": True}).raise_for_status()
-            http.post(f"{server.url}/api/link/recording", json={"arm": "left"}).raise_for_status()
+            assert http.post(f"{server.url}/api/link", json={"url": url}).status_code == 401
+            http.post(f"{server.url}/api/link", json={"url": url}, headers=auth).raise_for_status()
+            compliant = {"arm": "left", "compliant": True}
+            http.post(f"{server.url}/api/link/compliance", json=compliant, headers=auth).raise_for_status()
+            http.post(f"{server.url}/api/link/recording", json={"arm": "left"}, headers=auth).raise_for_status()
             until(
                 lambda: (http.get(f"{server.url}/api/link").json()["recording"] or {}).get("samples", 0) > 30,
                 "samples",
