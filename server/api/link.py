@@ -197,10 +197,14 @@ def predict_on_robot(request: Request, link: LinkDep) -> dict:
 
 
 @router.post("/run")
-def run_on_robot(body: RunRequest, link: LinkDep) -> dict:
+def run_on_robot(body: RunRequest, request: Request, link: LinkDep) -> dict:
     """Play the latest plan on the robot: only with ``confirm`` and only what the safety filter
     accepted; answers once the motion has started. ``POST /api/link/stop`` ends it."""
-    return link.run(body.plan_id)
+    started = link.run(body.plan_id)
+    view: TeachView | None = request.app.state.view
+    if view is not None:
+        view.set_playing(False)  # the preview ends: the twin follows the real motion
+    return started
 
 
 @router.post("/stop")

@@ -268,3 +268,36 @@ def test_a_stalled_clock_or_a_dragged_slider_never_makes_a_jump_in_a_recording(s
     speeds = np.abs(np.diff(samples, axis=0)) * 50
     assert np.all(speeds <= speed_limits("left") * (1 + 1e-9))
     assert samples[-1][2] == pytest.approx(rest[2] + 1.0)  # the slider's value was reached, in steps
+
+
+def test_the_twin_follows_the_robots_joints_except_while_a_plan_plays(stepped_view):
+    from server.robot.kinematics import arm_joint_names, rest_posture
+    from server.view.view import Shown, Track
+
+    left = dict(zip(arm_joint_names("left"), [0.5, 0.3, -1.0, -0.8, 0.1], strict=True))
+    robot = {"HeadPitch": 0.3, "HeadYaw": -0.2, **left}
+    stepped_view.follow({**robot, "LHand": 0.6, "HipRoll": 0.0})  # names the view has no joint for are left out
+    np.testing.assert_allclose(stepped_view.arm_posture("left"), [0.5, 0.3, -1.0, -0.8, 0.1])
+    assert stepped_view.head == (0.3, -0.2)
+    plan = np.linspace(rest_posture("left"), rest_posture("left") + 0.2, 25)
+    stepped_view.gui_loop.value = False
+    stepped_view.show(Shown("plan", 25.0, [Track("left", plan, "plan")]))
+    stepped_view.set_playing(True)
+    stepped_view.follow({**robot, "HeadYaw": 0.4})
+    assert stepped_view.head == (0.3, -0.2)  # the preview plays on
+    np.testing.assert_array_equal(stepped_view.arm_posture("left"), plan[0])
+    for now in STEPS:
+        stepped_view.step(now)  # 1 s: the 25-sample plan has ended
+    stepped_view.follow({**robot, "HeadYaw": 0.4})
+    assert stepped_view.head == (0.3, 0.4)
+    np.testing.assert_allclose(stepped_view.arm_posture("left"), [0.5, 0.3, -1.0, -0.8, 0.1])
+    stepped_view.gui_loop.value = True  # a looping preview plays until it is paused (the plan is run)
+    stepped_view.show(Shown("plan", 25.0, [Track("left", plan, "plan")]))
+    stepped_view.set_playing(True)
+    for now in STEPS:
+        stepped_view.step(2 + now)
+    stepped_view.follow(robot)
+    assert stepped_view.head == (0.3, 0.4)
+    stepped_view.set_playing(False)
+    stepped_view.follow(robot)
+    assert stepped_view.head == (0.3, -0.2)
