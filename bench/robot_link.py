@@ -48,13 +48,20 @@ def link_figures() -> list[tuple[str, str]]:
             for params in ({"model": "svm"}, {"model": "mdc", "arm": "both", "rows": 200, "synthesise": 0.0}):
                 job = api.post("/api/jobs", json={"kind": "train", "params": params}).json()
                 until(lambda job=job: api.get(f"/api/jobs/{job['id']}").json()["status"] == "succeeded", 600)
-            connects = []
+            connects, cold = [], []
             for _ in range(CONNECTS):
+                api.get("/api/link")  # the Robot page opens: a link process starts, waiting for an address
+                time.sleep(3.0)  # the user types the address
                 started = time.perf_counter()
                 api.post("/api/link", json={"url": url}).raise_for_status()
                 connects.append(time.perf_counter() - started)
                 api.delete("/api/link").raise_for_status()
-            rows.append(("connect (POST /api/link until it answers)", percentiles(connects)))
+                started = time.perf_counter()  # straight away: the link process is started by the connect
+                api.post("/api/link", json={"url": url}).raise_for_status()
+                cold.append(time.perf_counter() - started)
+                api.delete("/api/link").raise_for_status()
+            rows.append(("connect from the Robot page (POST /api/link until it answers)", percentiles(connects)))
+            rows.append(("connect straight after a disconnect (its link process still starting)", percentiles(cold)))
 
             api.post("/api/link", json={"url": url}).raise_for_status()
             view = server.app.state.view

@@ -15,7 +15,10 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-import multiprocessing
+import os
+import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -31,6 +34,7 @@ from server.robot.kinematics import ARMS, Arm
 
 STATE_HZ = 25.0  # the twin's update rate
 CONDITION_S = 1.0  # stiffness, battery, awake: these change slowly and cost four calls
+LINK_TOKEN_ENV = "TEACHBENCH_LINK_TOKEN"
 CONNECT_S = 20.0  # a robot that has not answered by then is unreachable
 CALL_S = 60.0  # the longest command: finishing a recording waits for its last chunks
 # The robot is unreachable, failed or did not answer: the request depended on it (424), not a
@@ -51,8 +55,13 @@ class LinkError(RuntimeError):
 # --- the link process ---------------------------------------------------------------------------
 
 
-def serve_link(conn: Connection, robot_url: str, server_url: str, token: str | None, outbox: str) -> None:
-    """The link process's body: connect, say what was reached (or why not), then serve commands."""
+def serve_link(conn: Connection, server_url: str, token: str | None, outbox: str) -> None:
+    """The link process's body: wait for the robot's address, connect, say what was reached (or
+    why not), then serve commands."""
+    try:
+        _, robot_url = conn.recv()
+    except (EOFError, OSError):  # a standby the server no longer needs
+        return
     send_lock = threading.Lock()
 
     def send(*message: Any) -> None:
@@ -266,6 +275,28 @@ class LinkWorker:
 # --- the server side --------------------------------------------------------------------------
 
 
+def start_link_process(server_url: str, token: str | None, outbox: Path) -> tuple[subprocess.Popen, Connection]:
+    """``python -m server.robot_link`` on one end of a socket pair, waiting for an address: a
+    process of its own that imports only what the bridge needs (a multiprocessing child would
+    import the server's main module again), and ends when the server's end closes, whether the
+    server stops or is killed. The token goes in its environment, never in the process list."""
+    ours, theirs = socket.socketpair()
+    env = {**os.environ, LINK_TOKEN_ENV: token or ""}
+    command = [sys.executable, "-m", "server.robot_link", str(theirs.fileno()), server_url, str(outbox)]
+    process = subprocess.Popen(command, pass_fds=[theirs.fileno()], env=env)
+    theirs.close()
+    return process, Connection(ours.detach())
+
+
+def ended(process: subprocess.Popen, wait_s: float) -> None:
+    """Give the process ``wait_s`` to end on its own, then end it."""
+    try:
+        process.wait(wait_s)
+    except subprocess.TimeoutExpired:
+        process.terminate()
+        process.wait(5)
+
+
 class RobotLink:
     """One robot per server: its link process, the latest state and the teaching session."""
 
@@ -275,12 +306,13 @@ class RobotLink:
         self.outbox = outbox
         self.lock = threading.RLock()
         self.listeners: list[Callable[[dict[str, float]], None]] = []  # each state's joints
-        self.process: multiprocessing.process.BaseProcess | None = None
+        self.process: subprocess.Popen | None = None
         self.conn: Connection | None = None
         self.pending: dict[int, tuple[threading.Event, list]] = {}
         self.ids = itertools.count(1)
         self.plans = itertools.count(1)
         self.teaching: dict[str, Any] = {"arm": "left", "task": "grasp-cube", "tags": []}
+        self.spare: tuple[subprocess.Popen, Connection] | None = None
         self._reset(error=None)
 
     def _reset(self, error: str | None) -> None:
@@ -301,10 +333,21 @@ class RobotLink:
 
     @property
     def connected(self) -> bool:
-        return self.facts is not None and self.process is not None and self.process.is_alive()
+        return self.facts is not None and self.process is not None and self.process.poll() is None
+
+    def standby(self) -> tuple[subprocess.Popen, Connection]:
+        """A link process started ahead, waiting for an address: starting one takes seconds of
+        imports, which the Robot page's first look at the state (this) starts, so that Connect
+        only has to reach the robot."""
+        with self.lock:
+            if self.spare is None or self.spare[0].poll() is not None:
+                self.spare = start_link_process(self.server_url, self.token, self.outbox)
+            return self.spare
 
     def status(self) -> dict:
         with self.lock:
+            if not self.connected:
+                self.standby()
             return {
                 "connected": self.connected,
                 "url": self.url,
@@ -330,16 +373,9 @@ class RobotLink:
             if self.connected:
                 raise LinkError(f"already connected to {self.url}: disconnect first")
             self._reset(error=None)
-            context = multiprocessing.get_context("spawn")
-            parent, child = context.Pipe()
-            process = context.Process(
-                target=serve_link,
-                args=(child, url, self.server_url, self.token, str(self.outbox)),
-                daemon=True,  # dies with the server
-                name="teachbench-robot-link",
-            )
-            process.start()
-            child.close()
+            process, parent = self.standby()
+            self.spare = None
+            parent.send(("connect", url))
             if not parent.poll(CONNECT_S):
                 process.terminate()
                 raise LinkError(f"no answer from {url} within {CONNECT_S:.0f} s", ROBOT_FAILED)
@@ -348,7 +384,7 @@ class RobotLink:
             except EOFError:
                 raise LinkError(f"the link to {url} ended before it connected", ROBOT_FAILED) from None
             if message[0] == "failed":
-                process.join(5)
+                ended(process, 5)
                 raise LinkError(message[1], message[2])
             self.process, self.conn, self.url = process, parent, url
             self.facts, self.condition = message[1]["facts"], message[1]["condition"]
@@ -365,9 +401,7 @@ class RobotLink:
                 raise LinkError("not connected to a robot")
         with contextlib.suppress(LinkError):  # gone already: what it had sent is kept
             self.call("close")
-        process.join(10)
-        if process.is_alive():
-            process.terminate()
+        ended(process, 10)
         with self.lock:
             last_demo = self.last_demo
             self._forget_process()
@@ -385,6 +419,11 @@ class RobotLink:
     def close(self) -> None:
         if self.connected:
             self.disconnect()
+        with self.lock:
+            if self.spare is not None:
+                self.spare[1].close()  # the standby hears EOF and ends
+                ended(self.spare[0], 5)
+                self.spare = None
 
     def call(self, command: str, timeout_s: float = CALL_S, **kwargs: Any) -> Any:
         """Send a command to the link process and wait for its answer; LinkError when it refuses."""
@@ -404,7 +443,7 @@ class RobotLink:
             raise LinkError(payload["detail"], status, payload["code"])
         return payload
 
-    def _read(self, conn: Connection, process: multiprocessing.process.BaseProcess) -> None:
+    def _read(self, conn: Connection, process: subprocess.Popen) -> None:
         while True:
             try:
                 message = conn.recv()
@@ -511,3 +550,7 @@ class RobotLink:
 
     def stop_motion(self) -> dict:
         return self.call("stop", timeout_s=5.0)
+
+
+if __name__ == "__main__":  # the link process: FD SERVER_URL OUTBOX (start_link_process)
+    serve_link(Connection(int(sys.argv[1])), sys.argv[2], os.environ.get(LINK_TOKEN_ENV) or None, sys.argv[3])
