@@ -82,6 +82,15 @@ class ImportBudget:
         self.samples_left -= count
         self.demos_left -= 1
 
+    def refuse_declared(self, samples: int, where: str) -> None:
+        """Refuse, before anything is parsed, files whose headers already declare more samples
+        than the request may store (each is still charged as it is read)."""
+        if samples > self.samples_left:
+            raise FormatError(
+                f"{where}: the files declare {samples:,} samples, more than the {MAX_IMPORT_SAMPLES:,} "
+                "one import may hold; import them in parts"
+            )
+
     def take_member(self, info: zipfile.ZipInfo, where: str) -> None:
         """Charge a zip member's declared size (zipfile never inflates past it) before it is read,
         refusing one that inflates like a decompression bomb rather than like data."""
@@ -446,6 +455,29 @@ def demo_to_npz(demo: DemoRecord) -> bytes:
     return buffer.getvalue()
 
 
+def _npy_header(member, where: str) -> tuple[tuple[int, ...], np.dtype]:
+    """The shape and dtype an .npy stream declares, read before any of its data."""
+    version = np.lib.format.read_magic(member)
+    if version == (1, 0):
+        shape, _, dtype = np.lib.format.read_array_header_1_0(member)
+    elif version == (2, 0):
+        shape, _, dtype = np.lib.format.read_array_header_2_0(member)
+    else:
+        raise FormatError(f"{where}: .npy format version {version} is not supported")
+    return shape, dtype
+
+
+def declared_npz_samples(data: bytes) -> int:
+    """How many samples an NPZ demo's ``samples`` header declares, read without inflating the
+    array (0 when it declares none readable: its reader then refuses it, or charges what it reads)."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as archive, archive.open("samples.npy") as member:
+            shape, _ = _npy_header(member, "samples")
+    except (KeyError, FormatError, zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, NotImplementedError):
+        return 0
+    return int(shape[0]) if len(shape) == 2 and shape[0] > 0 else 0
+
+
 def _npz_members(data: bytes, where: str, budget: ImportBudget) -> dict[str, np.ndarray]:
     """The demo's arrays from NPZ bytes, each member's declared dtype and shape checked before it
     is inflated: a small archive cannot make us allocate gigabytes, and pickles are refused."""
@@ -462,13 +494,7 @@ def _npz_members(data: bytes, where: str, budget: ImportBudget) -> dict[str, np.
             budget.take_member(info, f"{where}: {name}")
             try:
                 with archive.open(info) as member:
-                    version = np.lib.format.read_magic(member)
-                    if version == (1, 0):
-                        shape, _, dtype = np.lib.format.read_array_header_1_0(member)
-                    elif version == (2, 0):
-                        shape, _, dtype = np.lib.format.read_array_header_2_0(member)
-                    else:
-                        raise FormatError(f"{where}: {name}: .npy format version {version} is not supported")
+                    shape, dtype = _npy_header(member, f"{where}: {name}")
                     if dtype.hasobject:
                         raise FormatError(f"{where}: {name}: object arrays (pickles) are refused")
                     size = int(np.prod(shape, dtype=np.int64)) if shape else 1

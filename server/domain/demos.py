@@ -12,7 +12,14 @@ import numpy as np
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.core.records import DemoRecord, FormatError, ImportBudget, validate_rate, validate_samples
+from server.core.records import (
+    DemoRecord,
+    FormatError,
+    ImportBudget,
+    declared_npz_samples,
+    validate_rate,
+    validate_samples,
+)
 from server.domain.errors import Conflict, NotFound, Stale
 from server.exchange.files import export_file, read_demo_file
 from server.learning.dataset import nearest_targets
@@ -44,7 +51,11 @@ def import_demo_files(
     them all, and so does a motion already stored or given twice (Conflict naming both), unless
     ``allow_duplicates``."""
     rows = []
+    files = list(files)
     budget = ImportBudget()  # one for the whole request: many small files cannot add up to a bomb
+    if len(files) > 1:  # one file alone is refused by its own reader, naming what is wrong with it
+        declared = [declared_npz_samples(data) for name, data in files if name.lower().endswith(".npz")]
+        budget.refuse_declared(sum(declared), f"{len(files)} files")
     for name, data in files:
         parsed = read_demo_file(name, data, budget)
         for i, (demo_file, labels) in enumerate(parsed):

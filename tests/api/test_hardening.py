@@ -290,3 +290,21 @@ def test_a_chunked_body_over_the_limit_is_a_413_not_a_parse_error(tmp_path, kind
         answer = client.post(route, content=body(), headers={"content-type": content_type})
         assert answer.status_code == 413 and "larger than the 1 MB limit" in answer.json()["detail"]
         assert client.get("/api/demos").json()["count"] == 0
+
+
+def npz_declaring(samples: int) -> bytes:
+    """An NPZ whose ``samples`` header declares ``samples`` × 5 float64 and holds none of them."""
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(header, {"descr": "<f8", "fortran_order": False, "shape": (samples, 5)})
+    archive = io.BytesIO()
+    with zipfile.ZipFile(archive, "w") as npz:
+        npz.writestr("samples.npy", header.getvalue())  # magic, length and header; no data
+    return archive.getvalue()
+
+
+def test_files_that_declare_more_samples_than_an_import_holds_are_refused_before_any_is_read(client):
+    files = [("files", (f"d{i}.npz", npz_declaring(800_000), "application/octet-stream")) for i in range(3)]
+    refused = client.post("/api/demos/import", files=files)
+    # Had a file been read, its missing samples would be the complaint: the headers alone refuse them.
+    assert refused.status_code == 422 and "3 files: the files declare 2,400,000 samples" in refused.json()["detail"]
+    assert client.get("/api/demos").json()["count"] == 0
