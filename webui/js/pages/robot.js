@@ -203,6 +203,7 @@ async function refresh() {
   const on = status.connected;
   for (const idSelector of ["#disconnect", "#compliant", "#stiff", "#record", "#capture", "#predict", "#stop"]) $(idSelector).disabled = !on;
   $("#connect").disabled = on;
+  if (on && document.activeElement !== $("#robot-url")) $("#robot-url").value = status.url; // what it is connected to
   $("#record").textContent = status.recording ? `Stop (${status.recording.samples} samples)` : "Record";
   $("#record").classList.toggle("recording", Boolean(status.recording));
   if (!on && status.error) say("#link-msg", status.error, "error");
