@@ -197,7 +197,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         compacting.cancel()
         sweeping.cancel()
         await app.state.job_watcher.close()
-        await asyncio.to_thread(app.state.link.close)  # a recording in progress is kept
+        # On the loop itself: asyncio.to_thread here hung the shutdown once uvicorn had cut open
+        # event streams (the server then ignored SIGTERM: tests/api/test_streams.py). Nothing is
+        # served any more; it waits only while a recording in progress is finished into a demo.
+        app.state.link.close()
         if app.state.view is not None:
             app.state.view.close()
             app.state.view.server.stop()
