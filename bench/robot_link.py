@@ -14,7 +14,7 @@ import numpy as np
 
 from server.bridge import connect_robot
 from server.robot.kinematics import arm_joint_names, rest_posture
-from tests.live import LiveServer, free_port, virtual_pepper
+from tests.live import LiveServer, free_port, train_served_models, virtual_pepper
 
 CONNECTS = 10
 TWIN_MOVES = 100
@@ -45,9 +45,7 @@ def link_figures() -> list[tuple[str, str]]:
         robot = connect_robot(url)
         motion, hand = robot.service("ALMotion"), robot.service("VirtualPepperHand")
         try:
-            for params in ({"model": "svm"}, {"model": "mdc", "arm": "both", "rows": 200, "synthesise": 0.0}):
-                job = api.post("/api/jobs", json={"kind": "train", "params": params}).json()
-                until(lambda job=job: api.get(f"/api/jobs/{job['id']}").json()["status"] == "succeeded", 600)
+            train_served_models(server.url)
             connects, cold = [], []
             for _ in range(CONNECTS):
                 api.get("/api/link")  # the Robot page opens: a link process starts, waiting for an address

@@ -191,6 +191,7 @@ class Bridge:
         self._touch_subscribers: list = []  # libqi drops a subscription whose object is collected
         self.task, self.tags = "grasp-cube", list[str]()  # what a demo recorded by touch gets
         self._touch_lock = threading.Lock()
+        self._start_lock = threading.Lock()
 
     # --- server ------------------------------------------------------------------------------------
 
@@ -277,6 +278,10 @@ class Bridge:
         return self._recording is not None
 
     def start_recording(self, arm: Arm, task: str = "grasp-cube") -> RecordingStats:
+        with self._start_lock:  # two taps at once (page and touch) start one recording
+            return self._start_recording(arm, task)
+
+    def _start_recording(self, arm: Arm, task: str) -> RecordingStats:
         if self._recording is not None:
             raise BridgeError("already recording")
         created = self._with_retry(

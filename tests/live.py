@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import httpx
 import uvicorn
 
 from server.app import create_app
@@ -69,3 +70,15 @@ def virtual_pepper(*flags: str) -> Iterator[tuple[str, subprocess.Popen]]:
     finally:
         robot.kill()
         robot.wait(timeout=10)
+
+
+def train_served_models(url: str) -> None:
+    """A hand selector and a quick generator per arm (minimum-distance lookup), trained through the
+    API of the live server at ``url``: what predict then serves."""
+    from tests.api.test_jobs import wait_for
+    from tests.waits import HANG_S
+
+    with httpx.Client(base_url=url, timeout=HANG_S) as api:
+        for params in ({"model": "svm"}, {"model": "mdc", "arm": "both", "rows": 200, "synthesise": 0.0}):
+            job = api.post("/api/jobs", json={"kind": "train", "params": params}).json()
+            assert wait_for(api, job["id"])["status"] == "succeeded"

@@ -7,14 +7,12 @@ from __future__ import annotations
 import os
 import signal
 
-import httpx
 import pytest
 
 from server.bridge import connect_robot
 from server.robot.kinematics import arm_joint_names, rest_posture
-from tests.api.test_jobs import wait_for
-from tests.live import LiveServer, free_port, virtual_pepper
-from tests.waits import HANG_S, http, until
+from tests.live import LiveServer, free_port, train_served_models, virtual_pepper
+from tests.waits import http, until
 
 
 @pytest.fixture
@@ -177,9 +175,7 @@ def test_a_plan_runs_on_the_robot_only_when_confirmed_and_stop_ends_it_where_it_
     session = connect_robot(robot_url)
     motion, hand = session.service("ALMotion"), session.service("VirtualPepperHand")
     try:
-        for params in ({"model": "svm"}, {"model": "mdc", "arm": "both", "rows": 200, "synthesise": 0.0}):
-            job = http.post(f"{server.url}/api/jobs", json={"kind": "train", "params": params}).json()
-            assert wait_for(httpx.Client(base_url=server.url, timeout=HANG_S), job["id"])["status"] == "succeeded"
+        train_served_models(server.url)
         motion.setStiffnesses("LArm", 1.0)
         motion.angleInterpolationWithSpeed(arm_joint_names("left"), rest_posture("left").tolist(), 1.0)
         hand.placeCube(20)

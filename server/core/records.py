@@ -455,6 +455,11 @@ def demo_to_npz(demo: DemoRecord) -> bytes:
     return buffer.getvalue()
 
 
+# What reading a broken NPZ raises; NotImplementedError is zipfile's answer to a compression
+# method it cannot inflate.
+UNREADABLE_NPZ = (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, NotImplementedError)
+
+
 def _npy_header(member, where: str) -> tuple[tuple[int, ...], np.dtype]:
     """The shape and dtype an .npy stream declares, read before any of its data."""
     version = np.lib.format.read_magic(member)
@@ -473,7 +478,7 @@ def declared_npz_samples(data: bytes) -> int:
     try:
         with zipfile.ZipFile(io.BytesIO(data)) as archive, archive.open("samples.npy") as member:
             shape, _ = _npy_header(member, "samples")
-    except (KeyError, FormatError, zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, NotImplementedError):
+    except (KeyError, FormatError, *UNREADABLE_NPZ):
         return 0
     return int(shape[0]) if len(shape) == 2 and shape[0] > 0 else 0
 
@@ -509,8 +514,7 @@ def _npz_members(data: bytes, where: str, budget: ImportBudget) -> dict[str, np.
                     arrays[name] = np.lib.format.read_array(member, allow_pickle=False)
             except FormatError:
                 raise
-            # NotImplementedError is zipfile's answer to a compression method it cannot inflate.
-            except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, NotImplementedError) as exc:
+            except UNREADABLE_NPZ as exc:
                 raise FormatError(f"{where}: {name}: unreadable ({exc})") from None
     return arrays
 

@@ -3,14 +3,12 @@ connect, record a demo in one tap, capture a target, predict and run (never with
 
 from __future__ import annotations
 
-import httpx
 from playwright.sync_api import expect
 
 from server.bridge import connect_robot
-from tests.api.test_jobs import wait_for
 from tests.e2e.browser import browser_page
-from tests.live import LiveServer, free_port, virtual_pepper
-from tests.waits import HANG_S, http, until
+from tests.live import LiveServer, free_port, train_served_models, virtual_pepper
+from tests.waits import http, until
 
 
 def test_connect_record_capture_predict_run_and_stop_from_the_robot_page(robot_url, tmp_path):
@@ -18,9 +16,7 @@ def test_connect_record_capture_predict_run_and_stop_from_the_robot_page(robot_u
     session = connect_robot(robot_url)
     motion, hand = session.service("ALMotion"), session.service("VirtualPepperHand")
     try:
-        for params in ({"model": "svm"}, {"model": "mdc", "arm": "both", "rows": 200, "synthesise": 0.0}):
-            job = http.post(f"{server.url}/api/jobs", json={"kind": "train", "params": params}).json()
-            assert wait_for(httpx.Client(base_url=server.url, timeout=HANG_S), job["id"])["status"] == "succeeded"
+        train_served_models(server.url)
         demos_before = http.get(f"{server.url}/api/demos").json()["count"]
         hand.placeCube(20)
         hand.turnHead(0.137, 0.397)

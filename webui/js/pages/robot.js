@@ -28,7 +28,7 @@ export async function render(root, id, query, signal) {
       <form id="teaching-form" class="toolbar">
         <label>Arm <select id="teach-arm"><option>left</option><option>right</option></select></label>
         <label>Task <input id="teach-task" size="16" value="grasp-cube"></label>
-        <label>Tags <input id="teach-tags" size="22" placeholder="comma, separated"></label>
+        <label>Tags <input id="teach-tags" size="22" placeholder="e.g. session-3, ada"></label>
         <button id="set-teaching">Use for the next demos</button></form>
       <div class="buttons"><button id="compliant" type="button">Make compliant</button> <button id="stiff" type="button">Make stiff</button>
         <button id="record" type="button" class="primary big">Record</button> <span id="record-msg" class="msg" role="status"></span></div>
