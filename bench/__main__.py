@@ -32,6 +32,6 @@ if __name__ == "__main__":
     print_table("Every generator method, same data and folds (teachbench study)", learning.method_study())
     print_table("Automatic segmentation (Lin et al.): SVM over sliding windows", learning.segmentation_study())
     print_table("Training under load (one seed)", learning.determinism_under_load())
-    print_table("Teach here next: suggested vs random new grasps (generator alone)", learning.teach_next_study())
+    print_table("Data efficiency on a robot with errors (teachbench study --curve)", learning.data_efficiency())
     print_table("Calibration: 20 random robot truths", calibration.recovery())
     print_table("Served model on a robot with errors (seed 2, public API)", calibration.served(2))

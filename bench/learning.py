@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import tempfile
 import time
 from dataclasses import replace
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -14,22 +14,13 @@ from server.core.records import load_data_dir
 from server.jobs.params import validate_params
 from server.jobs.study import run_study
 from server.learning.checkpoint import save_generator, save_hand_selector
-from server.learning.coverage import (
-    BenchMap,
-    measure_bench_map,
-    reachable_placements,
-    simulated_teaching,
-    teach_next,
-)
-from server.learning.dataset import TaughtStyle, arm_data, training_set
+from server.learning.dataset import arm_data, training_set
 from server.learning.evaluate import rate_table
 from server.learning.generators import default_config
 from server.learning.methods import METHODS
 from server.learning.pipeline import (
     evaluate_model,
     held_out_folds,
-    held_out_targets,
-    policy_from_meta,
     train_arm_generator,
     train_selector,
 )
@@ -214,57 +205,28 @@ def training_throughput(rows: int = 20_000) -> list[tuple[str, str]]:
     return out
 
 
-def teach_next_study(counts: tuple[int, ...] = (1, 2, 4), random_draws: int = 2) -> list[tuple[str, str]]:
-    """Does teaching where the bench map says help more than teaching anywhere? Per arm: train the
-    teachbench preset, then add 1, 2, 4 simulated taught grasps at the suggested placements, or at
-    random reachable ones (``random_draws`` draws each), retrain, and score the generator alone on
-    the same placements over the reachable bench (3 views each). The held-out fold stays the same."""
-    data = load_data_dir(BUNDLED_EXAMPLE_DIR)
-    config = TrainConfig(max_epochs=12, patience=4)
-    rows: list[tuple[str, str]] = []
-    for arm in ("left", "right"):
-        base = arm_data(data, arm)
-        held_out = held_out_targets(base, TEACHBENCH)
-        training = np.setdiff1d(np.arange(len(base.targets)), held_out)
-        placements = reachable_placements(TaughtStyle.of(base, training))
+def data_efficiency(
+    method: str = "promp", robot_seed: int = 2, draws: int = 10, processes: int = 2, off_grid: int = 24
+) -> list[tuple[str, str]]:
+    """``teachbench study --curve``: the example data taught on a robot with errors (``robot_seed``),
+    ``method`` (teachbench preset) after teaching 2–12 targets per arm chosen by each strategy,
+    scored on that robot; the table it prints, the wall time and where the full result went."""
+    from server.config import Settings
+    from server.jobs.study import run_curve_study
+    from server.robot.robot_model import robot_errors
+    from server.sim.example_data import example_dir
 
-        map_error = partial(_error_after_teaching, base, held_out, placements, config=config)
-        baseline, baseline_map = map_error(np.zeros((0, 2)))
-        rows.append(
-            (f"{arm}: {len(training)} taught ({len(placements)} map placements)", f"mean map error {baseline:.1f} mm")
-        )
-        suggested = np.array([[s["x"], s["y"]] for s in teach_next(baseline_map, max(counts))])
-        far = placements[np.linalg.norm(placements[:, None] - baseline_map.taught_xy[None], axis=2).min(1) >= 0.03]
-        for count in counts:
-            by_suggestion = map_error(suggested[:count])[0]
-            draws = [
-                map_error(far[np.random.default_rng(d).choice(len(far), count, replace=False)])[0]
-                for d in range(random_draws)
-            ]
-            rows.append(
-                (
-                    f"{arm}: +{count} taught",
-                    f"suggested {by_suggestion:.1f} mm, random {np.mean(draws):.1f} mm "
-                    f"({', '.join(f'{v:.1f}' for v in draws)})",
-                )
-            )
-    return rows
-
-
-def _error_after_teaching(
-    base, held_out: np.ndarray, placements: np.ndarray, added: np.ndarray, *, config: TrainConfig
-) -> tuple[float, BenchMap]:
-    """Mean map error ``placements`` ``(P,2)`` of the teachbench preset trained on ``base`` plus a
-    simulated taught grasp at each of ``added`` ``(A,2)``; and the map."""
-    training = np.setdiff1d(np.arange(len(base.targets)), held_out)
-    grown = base
-    for k, xy in enumerate(added):
-        grown = simulated_teaching(grown, training, xy, np.random.default_rng(100 + k))
-    generator, meta = train_arm_generator(grown, TEACHBENCH, config, held_out=held_out)
-    policy = policy_from_meta(generator, meta, refine=False)
-    trained_on = np.setdiff1d(np.arange(len(grown.targets)), held_out)
-    found = measure_bench_map(policy, grown, trained_on, np.random.default_rng(7), placements=placements)
-    return float(np.mean(found.error_mm)), found
+    out = Path(tempfile.mkdtemp(prefix="teachbench-curve-"))
+    pool = load_data_dir(example_dir(Settings(data_dir=out, robot_errors=str(robot_seed))))
+    datas = {arm: arm_data(pool, arm) for arm in ("left", "right")}
+    params = validate_params("study", {"curve": True, "methods": [method], "draws": draws, "off_grid": off_grid})
+    result = run_curve_study(datas, params, robot_errors(robot_seed), processes, lambda point: None, lambda: None)
+    (out / "curve.json").write_text(json.dumps(result))
+    return [
+        *((line, "") for line in result["table"]),
+        (f"{len(result['points'])} points in {processes} processes", f"{result['wall_seconds']:.0f} s"),
+        ("full result", str(out / "curve.json")),
+    ]
 
 
 def _burn(stop) -> None:

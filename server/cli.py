@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import inspect
 import re
+import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, get_origin
@@ -169,7 +170,7 @@ def job_options(kind: str, leave_out: tuple[str, ...] = ()) -> Callable:
             default = ", ".join(f"{preset} {values[name]}" for preset, values in PRESETS.items())
         else:
             default = field.get_default(call_default_factory=True)
-            default = ",".join(default) if isinstance(default, list) else default
+            default = ",".join(map(str, default)) if isinstance(default, list) else default
         help = f"{field.description} [{default}]"
         if field.annotation is bool:
             flag = name.replace("_", "-")
@@ -189,9 +190,16 @@ def job_options(kind: str, leave_out: tuple[str, ...] = ()) -> Callable:
         field = model.model_fields[name]
         if value is None or get_origin(field.annotation) is not list:
             return value
-        if value == "all":
-            return list(model.model_json_schema()["properties"][name]["items"]["enum"])
-        return [part.strip() for part in value.split(",") if part.strip()]
+        items = model.model_json_schema()["properties"][name]["items"]
+        if value == "all" and "enum" in items:
+            return list(items["enum"])
+        parts = [part.strip() for part in value.split(",") if part.strip()]
+        if items.get("type") == "integer":
+            try:
+                return [int(part) for part in parts]
+            except ValueError:
+                raise typer.BadParameter(f"--{name.replace('_', '-')}: whole numbers, comma-separated") from None
+        return parts
 
     def wrap(command: Callable) -> Callable:
         signature = inspect.signature(command, eval_str=True)
@@ -347,13 +355,31 @@ def study(
             help="Run each configuration as a task on this Ray cluster ('auto': the local one).",
         ),
     ] = None,
+    robot_errors: RobotErrorsOption = "none",
+    processes: Annotated[int, typer.Option(min=1, help="Processes the curve's teaching orders run in.")] = 1,
 ) -> None:
     """Every generator method in --methods on the same data and held-out folds, each configuration
     (method × arm × fold × seed) trained and scored on its own, as a study job runs it: one table per
-    arm (held-out error, between placements, robustness, jerk, closed loop, time)."""
-    from server.jobs.study import run_study
+    arm (held-out error, between placements, robustness, jerk, closed loop, time) with intervals and
+    significance groups. With --curve: each method's error and closed loop after teaching --counts
+    targets per arm, chosen by each of --strategies, on the simulated robot --robot-errors (the
+    example data is then taught on that robot)."""
+    from server.jobs.study import run_curve_study, run_study
 
+    truth = _robot_truth(robot_errors)
+    if data_dir is None and not truth.is_urdf:
+        from server.config import Settings
+        from server.sim.example_data import example_dir
+
+        data_dir = example_dir(
+            Settings(data_dir=Path(tempfile.mkdtemp(prefix="teachbench-")), robot_errors=robot_errors)
+        )
     datas = _arm_datas(data_dir, _arms("both"))
+    if params.curve:
+        result = run_curve_study(datas, params, truth, processes, _show_point, lambda: None)
+        typer.echo("\n".join(result["table"]))
+        typer.echo(f"{len(result['points'])} points in {result['wall_seconds']:.0f} s")
+        return
     _check_folds(params, datas)
 
     def show(row: dict) -> None:
@@ -362,9 +388,20 @@ def study(
         )
         typer.echo(f"{row['method']} {row['arm']} fold {row['fold']} seed {row['seed']}: {outcome}")
 
-    result = run_study(datas, params, ray, show, lambda: None)
+    result = run_study(datas, params, ray, show, lambda: None, truth)
     typer.echo("\n".join(result["table"]))
     typer.echo(f"{result['configurations']} configurations {result['executor']} in {result['wall_seconds']:.0f} s")
+
+
+def _show_point(point: dict) -> None:
+    import numpy as np
+
+    arms = "; ".join(
+        f"{arm} {float(np.median(a['served_mm'])):.1f} mm served, loop {sum(loop)}/{len(loop)}"
+        for arm, a in point["arms"].items()
+        for loop in [a.get("loop", [])]
+    )
+    typer.echo(f"{point['method']} {point['strategy']} draw {point['draw']}, {point['count']} per arm: {arms}")
 
 
 ServerDataOption = Annotated[

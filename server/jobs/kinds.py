@@ -29,7 +29,7 @@ from server.jobs.params import (
     TrainingParams,
     TrainParams,
 )
-from server.jobs.study import Configuration, executor_name, run_study
+from server.jobs.study import Configuration, executor_name, run_curve_study, run_study
 from server.learning.calibration import MIN_TARGETS_PER_ARM, ArmTargets, CalibrationError, calibrate
 from server.learning.checkpoint import (
     load_generator,
@@ -462,6 +462,25 @@ def run_study_job(session: Session, work: Workspace, params: StudyParams, progre
         )
         progress(len(finished) / total, f"{len(finished)}/{total} {what}: {outcome}", None)
 
+    if params.curve:
+        points: list[dict] = []
+        chains = sum(params.draws if s == "random" else 1 for s in params.strategies)
+        expected = len(params.methods) * chains * len(params.counts)
+
+        def on_point(point: dict) -> None:
+            points.append(point)
+            arms = ", ".join(
+                f"{arm} loop {sum(a.get('loop', []))}/{len(a.get('loop', []))}" for arm, a in point["arms"].items()
+            )
+            progress(
+                len(points) / expected,
+                f"{point['method']} {point['strategy']} draw {point['draw']}, {point['count']} per arm: {arms}",
+                None,
+            )
+
+        result = run_curve_study(datas, params, simulated_truth(), 1, on_point, progress.check)
+        atomic_write(work.path / "results.json", json.dumps(result, indent=1).encode())
+        return {**result, "report": work.relative}
     address = Settings().ray_address
     progress(0.0, f"{total} configurations on {executor_name(address)}", None)
     result = run_study(datas, params, address, on_row, progress.check, simulated_truth())

@@ -14,6 +14,7 @@ from typing import Annotated, Any, ClassVar
 from pydantic import BaseModel, ConfigDict, Field, GetCoreSchemaHandler, ValidationError, model_validator
 from pydantic_core import core_schema
 
+from server.learning.curve import COUNTS, STRATEGIES
 from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES
 from server.learning.methods import METHODS
 from server.learning.specs import THESIS_ROWS_PER_ARM, GeneratorJob
@@ -48,6 +49,8 @@ Template = Annotated[str, OneOf(TEMPLATE_METHODS)]
 Source = Annotated[str, OneOf(TRAINING_SOURCES)]
 Method = Annotated[str, OneOf(tuple(METHODS))]
 Seed = Annotated[int, Field(ge=0, le=2**32 - 1, description="Random seed (splits, starts, initial weights).")]
+Strategy = Annotated[str, OneOf(STRATEGIES)]
+TargetCount = Annotated[int, Field(ge=2, le=100)]
 OffGrid = Annotated[
     int, Field(ge=0, le=1_000, description="Closed-loop trials off the grid (every grid placement runs once).")
 ]
@@ -234,10 +237,27 @@ class StudyParams(TrainingParams):
         description="Closed-loop trials off the grid per configuration, besides every grid placement (-1: no loop).",
     )
 
+    curve: bool = Field(
+        False,
+        description="Data efficiency instead: each method after teaching `counts` targets per arm, chosen by each "
+        "of `strategies` (both arms; folds and seeds are not used).",
+    )
+    strategies: list[Strategy] = Field(
+        default_factory=lambda: list(STRATEGIES), min_length=1, description="How the curve chooses where to teach."
+    )
+    counts: list[TargetCount] = Field(
+        default_factory=lambda: list(COUNTS), min_length=1, description="Targets taught per arm at each curve point."
+    )
+    draws: int = Field(10, ge=1, le=100, description="Random orders of teaching the curve draws.")
+
     @model_validator(mode="after")
     def _distinct_methods(self) -> StudyParams:
         if len(set(self.methods)) != len(self.methods):
             raise ValueError("methods: each method once")
+        if len(set(self.counts)) != len(self.counts):
+            raise ValueError("counts: each count once")
+        if self.curve and self.arm != "both":
+            raise ValueError("arm: a curve teaches both arms (the closed loop chooses between them): both")
         return self
 
 

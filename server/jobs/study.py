@@ -17,13 +17,13 @@ from typing import Any
 
 from server.jobs.params import StudyParams
 from server.learning.checkpoint import state_fingerprint
+from server.learning.curve import CurveSetup, curve_table, run_curve
 from server.learning.dataset import ArmData
-from server.learning.evaluate import rate_table
 from server.learning.hand_selector import HandSelector
 from server.learning.pipeline import closed_loop, policy_from_meta, train_selector
 from server.learning.policy import ArmPolicy
 from server.learning.specs import GeneratorJob
-from server.learning.study import method_table, results_by_method, train_and_score
+from server.learning.study import compare_methods, method_table, results_by_method, train_and_score
 from server.learning.train import TrainConfig
 from server.robot.kinematics import ARMS
 from server.robot.robot_model import URDF_MODEL, RobotModel
@@ -87,9 +87,11 @@ def score_configuration(bench: ArmBench, job: GeneratorJob, config: TrainConfig,
                 trials = closed_loop(
                     bench.selector, policies, bench.data.camera, bench.off_grid, job.seed, truth=bench.truth
                 )
-                rates = rate_table(trials)
-                for where in ("on_grid", "off_grid"):
-                    scores[f"loop_{where}"] = [rates[where][arm]["successes"], rates[where][arm]["trials"]]
+                scores["loop_trials"] = [
+                    {"on_grid": t.on_grid, "success": t.success, "distance_mm": t.distance_mm}
+                    for t in trials
+                    if t.expected_arm == arm
+                ]
             return scores
     finally:
         torch.set_num_threads(threads)
@@ -229,12 +231,55 @@ def run_study(
         benches, todo, lambda c: params.training_settings(c.method, c.fold, c.seed), ray_address, on_row, check
     )
     succeeded = [r for r in rows if r["status"] == "succeeded"]
+    results = results_by_method(rows)
     return {
         "configurations": len(todo),
         "succeeded": len(succeeded),
         "failed": len(rows) - len(succeeded),
         "executor": executor_name(ray_address),
         "wall_seconds": wall_seconds,
-        "table": method_table(results_by_method(rows)) if succeeded else [],
+        "table": method_table(results) if succeeded else [],
+        "methods": [r.summary() for r in results],
+        "comparisons": compare_methods(results) if succeeded else {},
         "rows": rows,
+    }
+
+
+def run_curve_study(
+    datas: dict[str, ArmData],
+    params: StudyParams,
+    truth: RobotModel,
+    processes: int,
+    on_point: Callable[[dict], None],
+    check: Callable[[], None],
+) -> dict[str, Any]:
+    """The data-efficiency curve of each of ``params.methods`` (server.learning.curve), the pool
+    being every target in ``datas``, scored on the simulated robot ``truth``; in ``processes``."""
+    started = time.perf_counter()
+    points, summaries, table = [], {}, []
+    for method in params.methods:
+
+        def tagged(point: dict, method: str = method) -> None:
+            on_point({"method": method, **point})
+
+        job, config = params.training_settings(method, 0, params.seed)
+        setup = CurveSetup(datas, job, config, truth, max(params.off_grid, -1), params.seed)
+        curve = run_curve(
+            setup,
+            params.strategies,
+            sorted(params.counts),
+            params.draws,
+            processes,
+            tagged,
+            check,
+        )
+        points += [{"method": method, **point} for point in curve["points"]]
+        summaries[method] = curve["summary"]
+        table += curve_table(method, curve["summary"])
+    return {
+        "curve": True,
+        "points": points,
+        "summaries": summaries,
+        "table": table,
+        "wall_seconds": time.perf_counter() - started,
     }

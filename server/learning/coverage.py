@@ -8,11 +8,11 @@ against the mark's centre.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from server.learning.dataset import ArmData, TaughtStyle, views_of_mark
+from server.learning.dataset import ArmData, TaughtStyle
 from server.learning.policy import ArmPolicy
 from server.robot import workbench as wb
 from server.robot.camera import project
@@ -120,20 +120,3 @@ def teach_next(
             }
         )
     return chosen
-
-
-def simulated_teaching(data: ArmData, training: np.ndarray, xy: np.ndarray, rng: np.random.Generator, views: int = 4):
-    """What a teacher adds for a cube at ``xy`` ``(2,)``: a target record (J_T in the taught style,
-    ``views`` observations through the camera model); ``data`` with it appended, or ``data``
-    unchanged when the arm cannot grasp there in that style."""
-    result = TaughtStyle.of(data, training).grasp(np.asarray(xy, float))
-    if not result.success:
-        return data
-    heads = np.array([sample_head_angles(rng, xy, data.camera) for _ in range(views)])
-    seen = views_of_mark(data.camera, np.asarray(xy, float), heads, data.robot)
-    return replace(
-        data,
-        targets=np.concatenate([data.targets, result.q[None]]),
-        observations=np.concatenate([data.observations, seen]),
-        observation_target=np.concatenate([data.observation_target, np.full(len(seen), len(data.targets))]),
-    )

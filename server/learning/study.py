@@ -19,6 +19,7 @@ from server.learning.pipeline import closed_loop, evaluate_model, policy_from_me
 from server.learning.policy import ArmPolicy
 from server.learning.report import EvaluatedModel, Report
 from server.learning.specs import GeneratorJob, GeneratorMeta
+from server.learning.statistics import compare_all, median_interval, significance_groups, success_rate
 from server.learning.train import TrainConfig
 from server.robot import workbench as wb
 from server.robot.robot_model import URDF_MODEL, RobotModel
@@ -118,47 +119,80 @@ def evaluate_models(
 
 
 SCORES = ("held_out_median_mm", "held_out_p90_mm", "between_median_mm", "robustness_growth_mm", "jerk_ratio")
+# What each configuration's row keeps case by case, so that methods can be compared pair by pair:
+# the held-out cases' errors (observations × starts), the bench placements' errors between the
+# taught ones (the generator alone; one per placement) and, with the closed loop, this arm's trials.
+CASES = ("held_out_cases_mm", "between_cases_mm")
+CHECKPOINT_RULE = "the epoch with the lowest validation loss (early stopping)"
 
 
 @dataclass
 class MethodResult:
-    """One method on one arm over the folds (and seeds) of a comparison study."""
+    """One method on one arm over the configurations (folds × seeds) of a comparison study: each
+    succeeded configuration's row, keyed by (fold, seed)."""
 
     arm: str
     method: str
-    held_out_median_mm: list[float]  # per fold, the generator alone
-    held_out_p90_mm: list[float]
-    between_median_mm: list[float]  # placements between the taught ones, the generator alone
-    robustness_growth_mm: list[float]
-    jerk_ratio: list[float]
-    train_seconds: list[float]
-    # This arm's closed-loop successes and trials on and off the grid, summed over the folds and
-    # seeds that ran the loop: {"on_grid": {"successes", "trials"}, "off_grid": …}.
-    closed_loop: dict | None = None
+    rows: dict[tuple[int, int], dict]
 
-    def add(self, scores: dict) -> None:
-        for key in (*SCORES, "train_seconds"):
-            getattr(self, key).append(scores[key])
-        for where in ("on_grid", "off_grid"):
-            if f"loop_{where}" in scores:
-                successes, trials = scores[f"loop_{where}"]
-                total = (self.closed_loop or {}).get(where, {"successes": 0, "trials": 0})
-                self.closed_loop = {
-                    **(self.closed_loop or {}),
-                    where: {"successes": total["successes"] + successes, "trials": total["trials"] + trials},
-                }
+    def cases(self, key: str, keys: list[tuple[int, int]] | None = None) -> np.ndarray:
+        """``key``'s cases over ``keys`` (default: every configuration), concatenated in order."""
+        chosen = sorted(self.rows) if keys is None else keys
+        return np.concatenate([np.asarray(self.rows[k][key], float) for k in chosen] or [np.zeros(0)])
+
+    def loop_outcomes(self, where: str | None = None, keys: list[tuple[int, int]] | None = None) -> np.ndarray:
+        """``(N,)`` closed-loop successes of this arm's trials (``where``: on_grid, off_grid or
+        both), in order over ``keys``."""
+        chosen = sorted(self.rows) if keys is None else keys
+        outcomes = [
+            t["success"]
+            for k in chosen
+            for t in self.rows[k].get("loop_trials", [])
+            if where is None or t["on_grid"] == (where == "on_grid")
+        ]
+        return np.asarray(outcomes, bool)
+
+    @property
+    def has_loop(self) -> bool:
+        return any("loop_trials" in row for row in self.rows.values())
+
+    def score(self, key: str) -> np.ndarray:
+        return np.array([self.rows[k][key] for k in sorted(self.rows)], float)
+
+    def summary(self) -> dict:
+        """Every figure with its uncertainty: medians over cases with bootstrap intervals, rates
+        with Wilson intervals, per-configuration scores as median [min–max] over configurations."""
+        out = {
+            "arm": self.arm,
+            "method": self.method,
+            "configurations": len(self.rows),
+            "held_out_mm": median_interval(self.cases("held_out_cases_mm")).as_dict(),
+            "between_mm": median_interval(self.cases("between_cases_mm")).as_dict(),
+            **{key: _spread(self.score(key)) for key in ("robustness_growth_mm", "jerk_ratio", "train_seconds")},
+        }
+        if self.has_loop:
+            out["closed_loop"] = {where: success_rate(self.loop_outcomes(where)).as_dict() for where in LOOP_PARTS}
+        return out
+
+
+LOOP_PARTS = ("on_grid", "off_grid")
+
+
+def _spread(values: np.ndarray) -> dict:
+    return {"median": float(np.median(values)), "min": float(values.min()), "max": float(values.max())}
 
 
 def train_and_score(
     data: ArmData, job: GeneratorJob, config: TrainConfig, heartbeat=None, truth: RobotModel = URDF_MODEL
 ) -> tuple[dict, TrajectoryGenerator, GeneratorMeta]:
     """One configuration (``job``'s method, fold and seed on ``data``'s arm) trained and evaluated
-    (on the simulated robot ``truth``): its scores (``SCORES`` and ``train_seconds``), the generator
-    and its metadata."""
+    (on the simulated robot ``truth``): its scores (``SCORES``, ``CASES`` and ``train_seconds``), the
+    generator and its metadata."""
     started = time.perf_counter()
     generator, meta = train_arm_generator(data, job, config, heartbeat=heartbeat)
     seconds = time.perf_counter() - started
-    summary = evaluate_model(generator, meta, data, job.seed, truth).summary()
+    evaluation = evaluate_model(generator, meta, data, job.seed, truth)
+    summary = evaluation.summary()
     scores = {
         "held_out_median_mm": summary["end_effector_mm"]["median"],
         "held_out_p90_mm": summary["end_effector_mm"]["p90"],
@@ -166,41 +200,88 @@ def train_and_score(
         "robustness_growth_mm": summary["robustness"]["median_growth_mm"],
         "jerk_ratio": summary["jerk_ratio"],
         "train_seconds": seconds,
+        "held_out_cases_mm": np.round(evaluation.errors_mm, 3).tolist(),
+        "between_cases_mm": np.round(evaluation.bench.between_mm, 3).tolist(),
     }
     return scores, generator, meta
 
 
 def results_by_method(rows: list[dict]) -> list[MethodResult]:
-    """Per-configuration result rows ({arm, method, status, scores…}) grouped per arm and method, in
-    the order first seen; failed configurations are left out of the means."""
+    """Per-configuration result rows ({arm, method, fold, seed, status, scores…}) grouped per arm and
+    method, in the order first seen; failed configurations are left out."""
     grouped: dict[tuple[str, str], MethodResult] = {}
     for row in rows:
         if row["status"] == "succeeded":
             key = (row["arm"], row["method"])
-            grouped.setdefault(key, MethodResult(*key, [], [], [], [], [], [])).add(row)
+            grouped.setdefault(key, MethodResult(*key, {})).rows[(row["fold"], row["seed"])] = row
     return list(grouped.values())
 
 
-def method_table(results: list[MethodResult]) -> list[str]:
-    """The study as text lines: one block per arm, one row per method (means over the folds)."""
-    lines = []
+def compare_methods(results: list[MethodResult]) -> dict[str, dict]:
+    """Per arm, every pair of methods on what they share (the configurations both ran, so the
+    same held-out fold, seed, placements, views and starts): Wilcoxon on the paired bench errors
+    between the taught placements and McNemar on the paired closed-loop trials, Holm-adjusted
+    within the arm; and the significance groups of each measure."""
+    out: dict[str, dict] = {}
     for arm in dict.fromkeys(r.arm for r in results):
-        lines.append(f"{arm} arm ({len(results[0].held_out_median_mm)} folds × seeds; generator alone, mm)")
+        mine = {r.method: r for r in results if r.arm == arm}
+        shared = sorted(set.intersection(*(set(r.rows) for r in mine.values())))
+        errors = {name: r.cases("between_cases_mm", shared) for name, r in mine.items()}
+        ranked = sorted(errors, key=lambda name: float(np.median(errors[name])) if len(errors[name]) else np.inf)
+        error_pairs = compare_all(errors, higher_is_better=False) if len(mine) > 1 else []
+        block: dict = {
+            "configurations": [list(k) for k in shared],
+            "between_mm": {
+                "test": "Wilcoxon signed-rank, Holm-adjusted",
+                "pairs": [c.as_dict() for c in error_pairs],
+                "groups": significance_groups(ranked, error_pairs),
+            },
+        }
+        if all(r.has_loop for r in mine.values()):
+            outcomes = {name: r.loop_outcomes(None, shared) for name, r in mine.items()}
+            by_rate = sorted(outcomes, key=lambda name: -float(np.mean(outcomes[name])) if len(outcomes[name]) else 0)
+            loop_pairs = compare_all(outcomes, higher_is_better=True) if len(mine) > 1 else []
+            block["closed_loop"] = {
+                "test": "exact McNemar (binomial on discordant trials), Holm-adjusted",
+                "pairs": [c.as_dict() for c in loop_pairs],
+                "groups": significance_groups(by_rate, loop_pairs),
+            }
+        out[arm] = block
+    return out
+
+
+def method_table(results: list[MethodResult]) -> list[str]:
+    """The study as text lines: one block per arm, one row per method; medians with bootstrap 95 %
+    intervals over the cases, closed-loop successes with Wilson 95 % intervals, and each measure's
+    significance group (methods sharing a letter are not separated by the paired tests)."""
+    comparisons = compare_methods(results)
+    lines = []
+    for arm, block in comparisons.items():
+        mine = [r for r in results if r.arm == arm]
+        configurations = {len(r.rows) for r in mine}
+        folds = sorted({f for r in mine for f, _ in r.rows})
+        seeds = sorted({s for r in mine for _, s in r.rows})
         lines.append(
-            f"  {'method':<8} {'held-out med':>12} {'p90':>6} {'between':>8} {'robust +':>9} {'jerk ×':>7} "
-            f"{'loop grid':>10} {'loop off':>9} {'train s':>8}"
+            f"{arm} arm: {'/'.join(map(str, sorted(configurations)))} configurations per method "
+            f"({len(folds)} held-out folds × {len(seeds)} seeds; the seed sets the weights, the starts and "
+            f"the placements); checkpoint: {CHECKPOINT_RULE}; the generator alone, mm, median [95 % CI]"
         )
-        for r in (r for r in results if r.arm == arm):
-            loop = r.closed_loop or {}
-
-            def rate(where: str, loop=loop) -> str:
-                row = loop.get(where)
-                return f"{row['successes']}/{row['trials']}" if row else "–"
-
+        lines.append(
+            f"  {'method':<8} {'held-out (cases)':>26} {'between taught (placements)':>30} {'g':>3} "
+            f"{'loop grid':>16} {'loop off grid':>16} {'g':>3} {'robust +':>8} {'jerk ×':>7} {'train s':>8}"
+        )
+        loop_groups = block.get("closed_loop", {}).get("groups", {})
+        for r in mine:
+            held, between = median_interval(r.cases("held_out_cases_mm")), median_interval(r.cases("between_cases_mm"))
+            grid, off = (success_rate(r.loop_outcomes(where)) for where in LOOP_PARTS)
             lines.append(
-                f"  {r.method:<8} {np.mean(r.held_out_median_mm):>12.1f} {np.mean(r.held_out_p90_mm):>6.1f} "
-                f"{np.mean(r.between_median_mm):>8.1f} {np.mean(r.robustness_growth_mm):>+9.1f} "
-                f"{np.mean(r.jerk_ratio):>7.2f} {rate('on_grid'):>10} {rate('off_grid'):>9} "
-                f"{np.mean(r.train_seconds):>8.0f}"
+                f"  {r.method:<8} {f'{held} ({held.cases})':>26} {f'{between} ({between.cases})':>30} "
+                f"{block['between_mm']['groups'][r.method]:>3} {str(grid):>16} {str(off):>16} "
+                f"{loop_groups.get(r.method, '–'):>3} {np.median(r.score('robustness_growth_mm')):>+8.1f} "
+                f"{np.median(r.score('jerk_ratio')):>7.2f} {np.median(r.score('train_seconds')):>8.0f}"
             )
+        lines.append(
+            "  g: significance group (paired tests, Holm-adjusted, α = 0.05; sharing a letter = not separated); "
+            "robust +, jerk ×, train s: median over configurations"
+        )
     return lines

@@ -11,7 +11,7 @@ import hashlib
 import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, replace
-from functools import cache, lru_cache
+from functools import cache, cached_property, lru_cache
 from pathlib import Path
 from typing import Literal
 
@@ -75,6 +75,12 @@ class ChainJoint:
     lower: float
     upper: float
     velocity: float
+
+    @cached_property
+    def rotates(self) -> bool:
+        """Whether the joint's origin turns the frame (FK skips the mixing where it does not: asked
+        once per joint, not once per FK call)."""
+        return not np.allclose(self.origin_rot, np.eye(3))
 
 
 @dataclass(frozen=True)
@@ -260,7 +266,7 @@ def _chain_fk_chunk(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray
         for i in range(3):
             if joint.origin_xyz[i] != 0.0:
                 pos += cols[i] * joint.origin_xyz[i]
-        if not np.allclose(joint.origin_rot, np.eye(3)):
+        if joint.rotates:
             r = joint.origin_rot
             cols = [sum(cols[i] * r[i, j] for i in range(3) if r[i, j] != 0.0) for j in range(3)]
         if joint.axis is not None:

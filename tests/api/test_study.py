@@ -4,7 +4,7 @@ from server.robot.workbench import PLACEMENTS, arm_for_side
 from tests.api.conftest import make_client
 from tests.api.test_jobs import wait_for, wait_running
 
-SMALL = {"methods": ["gru", "mdc"], "arm": "left", "folds": 1, "seeds": 1, "rows": 300, "epochs": 1}
+SMALL = {"methods": ["gru", "mdc"], "arm": "left", "folds": 1, "seeds": 1, "rows": 300, "epochs": 1, "off_grid": 4}
 
 
 def test_a_study_job_runs_every_configuration_and_tables_them(tmp_path):
@@ -16,14 +16,24 @@ def test_a_study_job_runs_every_configuration_and_tables_them(tmp_path):
         assert result["executor"] == "here, one after another"
         # Each configuration's own closed loop on its arm's grid placements (one selector for all).
         left_grid = sum(arm_for_side(y) == "left" for _, y in PLACEMENTS)
-        assert [r["loop_on_grid"][1] for r in result["rows"]] == [left_grid, left_grid]
-        assert all(0 <= r["loop_on_grid"][0] <= left_grid for r in result["rows"])
+        for row in result["rows"]:
+            assert sum(t["on_grid"] for t in row["loop_trials"]) == left_grid
+            assert len(row["between_cases_mm"]) > 0 and len(row["held_out_cases_mm"]) > 0
+        # Every figure with its interval, and the methods compared pair by pair on the same trials.
+        for summary in result["methods"]:
+            grid = summary["closed_loop"]["on_grid"]
+            assert grid["trials"] == left_grid and grid["ci"][0] <= grid["rate"] <= grid["ci"][1]
+            low, high = summary["between_mm"]["ci"]
+            assert low <= summary["between_mm"]["median"] <= high
+        (pair,) = result["comparisons"]["left"]["closed_loop"]["pairs"]
+        assert (pair["a"], pair["b"], pair["pairs"]) == ("gru", "mdc", len(result["rows"][0]["loop_trials"]))
+        assert set(result["comparisons"]["left"]["between_mm"]["groups"]) == {"gru", "mdc"}
         assert [(r["method"], r["arm"], r["fold"], r["seed"]) for r in result["rows"]] == [
             ("gru", "left", 0, 0),
             ("mdc", "left", 0, 0),
         ]
-        assert result["table"][0].startswith("left arm (1 folds × seeds")
-        assert [line.split()[0] for line in result["table"][2:]] == ["gru", "mdc"]
+        assert result["table"][0].startswith("left arm: 1 configurations per method (1 held-out folds × 1 seeds")
+        assert [line.split()[0] for line in result["table"][2:]] == ["gru", "mdc", "g:"]
         assert sum("/2 " in line and "held-out median" in line for line in job["log"]) == 2  # one per configuration
 
 

@@ -8,12 +8,10 @@ from server.learning.coverage import (
     SUGGESTION_GAP_M,
     BenchMap,
     reachable_placements,
-    simulated_teaching,
     teach_next,
 )
-from server.learning.dataset import TaughtStyle, observation_features
+from server.learning.dataset import TaughtStyle
 from server.robot import workbench as wb
-from server.robot.kinematics import arm_fk
 from tests.learning.factories import example_arm
 
 ALLOWED_M = SUGGESTION_GAP_M - GAP_SLACK_M
@@ -59,24 +57,3 @@ def test_reachable_placements_are_on_the_arms_side_and_graspable_in_the_taught_s
         assert np.linalg.norm(taught[:, None] - placements[None], axis=2).min(axis=1).max() <= 0.015
         # beyond the taught hull too: the map shows what was never taught
         assert (placements[:, 0] > taught[:, 0].max() + 0.01).any()
-
-
-def test_simulated_teaching_adds_one_grasp_at_the_mark_seen_where_it_is():
-    data = example_arm("left")
-    training = np.arange(len(data.targets))
-    xy = np.array([0.24, 0.15])
-    grown = simulated_teaching(data, training, xy, np.random.default_rng(0))
-    assert len(grown.targets) == len(data.targets) + 1
-    new = grown.observation_target == len(data.targets)
-    assert new.sum() >= 1
-    seen = observation_features(grown.observations[new], "bench", data.camera)
-    np.testing.assert_allclose(seen, np.tile(xy, (len(seen), 1)), atol=1e-6)
-    style = TaughtStyle.of(data, training)  # the teacher's own offset from the mark, kept
-    expected = np.array([*xy, wb.CUBE_TOP_Z]) + style.offsets[style.nearest(xy)]
-    assert np.linalg.norm(arm_fk("left", grown.targets[-1:])[0][0] - expected) < 0.005
-
-
-def test_simulated_teaching_off_the_reachable_bench_adds_nothing():
-    data = example_arm("left")
-    grown = simulated_teaching(data, np.arange(len(data.targets)), np.array([0.6, 0.4]), np.random.default_rng(0))
-    assert grown is data
