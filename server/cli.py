@@ -393,6 +393,59 @@ def study(
     typer.echo(f"{result['configurations']} configurations {result['executor']} in {result['wall_seconds']:.0f} s")
 
 
+@app.command()
+def compare(
+    first: Annotated[Path, typer.Argument(help="A directory of model files (`teachbench train --out`).")],
+    second: Annotated[Path, typer.Argument(help="Another one, to compare with the first.")],
+    data_dir: DataDirOption = None,
+    batch: Annotated[int, typer.Option(min=1, help="Trials between looks at the data.")] = 12,
+    budget: Annotated[int, typer.Option(min=1, help="Trials at most.")] = 120,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the trials' placements, views and starts.")] = 0,
+    robot_errors: RobotErrorsOption = "none",
+) -> None:
+    """Two sets of models in the simulated closed loop on the same trials, in batches, until an
+    exact McNemar test separates them (each look at α / looks) or the budget is spent; each
+    directory's primary generator per arm acts, one hand selector (the first's, else trained on
+    the data) picks the arm."""
+    from server.learning.pipeline import train_selector
+    from server.learning.sequential import SequentialPlan, compare_until_separated
+    from server.learning.study import acting_policies, load_directory
+
+    try:
+        plan = SequentialPlan(batch, budget)
+        (generators_a, selector), (generators_b, _) = load_directory(first), load_directory(second)
+    except ValueError as error:
+        raise typer.BadParameter(str(error)) from error
+    datas = _arm_datas(data_dir, _arms("both"))
+    if selector is None:
+        selector = train_selector(list(datas.values()), seed=seed)[0]
+
+    def show(look: dict) -> None:
+        typer.echo(
+            f"{look['trials']} trials: {first.name} {look['first_successes']}, {second.name} "
+            f"{look['second_successes']} (only one: {look['only_first']} / {look['only_second']}), "
+            f"p = {look['p']:.4f} (separated at ≤ {plan.alpha_per_look:.4f})"
+        )
+
+    camera = next(iter(datas.values())).camera
+    result = compare_until_separated(
+        selector,
+        acting_policies(generators_a),
+        acting_policies(generators_b),
+        camera,
+        plan,
+        seed,
+        _robot_truth(robot_errors),
+        show,
+    )
+    winner = {"first": first.name, "second": second.name}.get(result["better"] or "")
+    typer.echo(
+        f"{winner} is better after {len(result['trials'])} trials"
+        if winner
+        else f"not separated within {budget} trials"
+    )
+
+
 def _show_point(point: dict) -> None:
     import numpy as np
 

@@ -77,6 +77,10 @@ def test_augment_train_evaluate_from_the_command_line(tmp_path):
     )
     assert result.exit_code == 0, result.output
     assert (tmp_path / "report" / "report.json").exists()
+    # The same models against themselves: the same trials, never separated, the whole budget run.
+    result = runner.invoke(app, ["compare", str(models), str(models), "--batch", "2", "--budget", "4"])
+    assert result.exit_code == 0, result.output
+    assert "4 trials:" in result.output and result.output.strip().endswith("not separated within 4 trials")
 
 
 def test_bad_options_are_named(tmp_path):

@@ -20,7 +20,7 @@ from server.api.schemas import (
     PredictResponse,
     SuggestionsPublic,
 )
-from server.domain import coverage, decisions
+from server.domain import comparisons, coverage, decisions
 from server.domain import predict as prediction
 from server.domain.errors import get_or_raise
 from server.exchange.mcap_log import write_mcap
@@ -66,6 +66,18 @@ def teach_next_for_arm(
     arm (accepted, else newest) is worst on its bench map, spread apart."""
     model, suggestions = coverage.suggest_for_arm(session, artifacts, arm, count)
     return SuggestionsPublic(model_id=model.id, arm=arm, count=len(suggestions["data"]), **suggestions)
+
+
+@router.get("/compare")
+def compare(
+    session: SessionDep,
+    artifacts: ArtifactsDep,
+    ids: Annotated[list[int], Query(min_length=2, max_length=20, description="the generators, all of one arm")],
+) -> dict:
+    """Generators of one arm side by side with intervals (bootstrap medians, Wilson rates), the
+    pairwise tests (Holm-adjusted) and significance groups: models sharing a letter are not
+    separated by the data."""
+    return comparisons.compare_models(session, artifacts, ids)
 
 
 @router.get("/{model_id}/teach-next", response_model=SuggestionsPublic)

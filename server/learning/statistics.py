@@ -12,9 +12,10 @@ statistics; this module only decides which test fits which measure).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from itertools import combinations
+from typing import Any
 
 import networkx as nx
 import numpy as np
@@ -43,6 +44,11 @@ class Rate:
         if self.low is None or self.high is None:
             return "–"
         return f"{self.successes}/{self.trials} [{100 * self.low:.0f}–{100 * self.high:.0f}%]"
+
+
+def rate_of(successes: int, trials: int) -> Rate:
+    """A rate from its counts, with its Wilson interval."""
+    return success_rate(np.arange(trials) < successes)
 
 
 def success_rate(outcomes: Sequence[bool] | np.ndarray) -> Rate:
@@ -145,27 +151,55 @@ class Comparison:
         }
 
 
-def compare_all(paired: dict[str, np.ndarray], higher_is_better: bool) -> list[Comparison]:
-    """Every pair of methods, each ``paired[name]`` ``(N,)`` aligned on the same N trials (successes,
-    ``higher_is_better``) or cases (errors); McNemar or Wilcoxon, Holm-adjusted over the pairs."""
-    test = paired_success_p if higher_is_better else paired_error_p
-    pairs = list(combinations(paired, 2))
-    raw = [test(paired[a], paired[b]) for a, b in pairs]
+def compare_all(
+    samples: dict[str, Any], test: Callable[[Any, Any], float], a_ahead: Callable[[Any, Any], bool]
+) -> list[Comparison]:
+    """Every pair of ``samples`` (per name: what ``test`` takes, e.g. outcomes or errors ``(N,)`` on
+    trials both share), Holm-adjusted over the pairs; a separated pair's ``better`` by ``a_ahead``."""
+    pairs = list(combinations(samples, 2))
+    raw = [test(samples[a], samples[b]) for a, b in pairs]
     out = []
     for (a, b), p, adjusted in zip(pairs, raw, holm(raw), strict=True):
         better = None
         if adjusted < ALPHA:
-            better = a if _a_ahead(np.asarray(paired[a], float), np.asarray(paired[b], float), higher_is_better) else b
-        out.append(Comparison(a, b, len(paired[a]), p, adjusted, better))
+            better = a if a_ahead(samples[a], samples[b]) else b
+        size = samples[a][1] if isinstance(samples[a], tuple) else len(samples[a])
+        out.append(Comparison(a, b, int(size), p, adjusted, better))
     return out
 
 
-def _a_ahead(a: np.ndarray, b: np.ndarray, higher_is_better: bool) -> bool:
-    """Which way a separated pair goes: the higher rate, or for errors the side the signed ranks
-    lean to (the direction the Wilcoxon test found)."""
-    if higher_is_better:
-        return bool(a.mean() > b.mean())
-    differences = a - b
+def compare_paired_errors(errors: dict[str, np.ndarray]) -> list[Comparison]:
+    """Errors ``(N,)`` of each method on the same N cases: Wilcoxon signed-rank."""
+    return compare_all(errors, paired_error_p, _lower_ranks)
+
+
+def compare_paired_successes(outcomes: dict[str, np.ndarray]) -> list[Comparison]:
+    """Outcomes ``(N,)`` of each method on the same N trials: exact McNemar."""
+    return compare_all(outcomes, paired_success_p, lambda a, b: bool(np.mean(a) > np.mean(b)))
+
+
+def compare_independent_errors(errors: dict[str, np.ndarray]) -> list[Comparison]:
+    """Errors of each method on cases of its own: Mann–Whitney U."""
+    return compare_all(
+        errors,
+        lambda a, b: float(stats.mannwhitneyu(a, b).pvalue),
+        lambda a, b: bool(np.median(a) < np.median(b)),
+    )
+
+
+def compare_independent_rates(counts: dict[str, tuple[int, int]]) -> list[Comparison]:
+    """(successes, trials) of each method on trials of its own: Fisher's exact test."""
+
+    def test(a: tuple[int, int], b: tuple[int, int]) -> float:
+        return float(stats.fisher_exact([[a[0], a[1] - a[0]], [b[0], b[1] - b[0]]]).pvalue)
+
+    return compare_all(counts, test, lambda a, b: a[0] / max(a[1], 1) > b[0] / max(b[1], 1))
+
+
+def _lower_ranks(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether ``a``'s errors are the lower ones in the Wilcoxon test's sense: the signed ranks of
+    ``a - b`` lean negative."""
+    differences = np.asarray(a, float) - np.asarray(b, float)
     ranks = stats.rankdata(np.abs(differences))
     return bool(ranks[differences < 0].sum() > ranks[differences > 0].sum())
 

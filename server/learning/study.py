@@ -19,7 +19,13 @@ from server.learning.pipeline import closed_loop, evaluate_model, policy_from_me
 from server.learning.policy import ArmPolicy
 from server.learning.report import EvaluatedModel, Report
 from server.learning.specs import GeneratorJob, GeneratorMeta
-from server.learning.statistics import compare_all, median_interval, significance_groups, success_rate
+from server.learning.statistics import (
+    compare_paired_errors,
+    compare_paired_successes,
+    median_interval,
+    significance_groups,
+    success_rate,
+)
 from server.learning.train import TrainConfig
 from server.robot import workbench as wb
 from server.robot.robot_model import URDF_MODEL, RobotModel
@@ -44,6 +50,14 @@ def load_directory(
         raise ValueError(f"{models_dir}: no model files (*.pt, {SELECTOR_FILE})")
     generators = [(path.stem, *load_generator(path)) for path in paths]
     return generators, load_hand_selector(selector_path)[0] if selector_path.exists() else None
+
+
+def acting_policies(generators: list[tuple[str, TrajectoryGenerator, GeneratorMeta]]) -> dict[str, ArmPolicy]:
+    """Per arm, how the generator the closed loop uses first (``_primary_rank``) acts."""
+    acting: dict[str, ArmPolicy] = {}
+    for _, generator, meta in sorted(generators, key=lambda g: _primary_rank(g[2].job)):
+        acting.setdefault(meta.arm, policy_from_meta(generator, meta))
+    return acting
 
 
 def evaluate_models(
@@ -228,7 +242,7 @@ def compare_methods(results: list[MethodResult]) -> dict[str, dict]:
         shared = sorted(set.intersection(*(set(r.rows) for r in mine.values())))
         errors = {name: r.cases("between_cases_mm", shared) for name, r in mine.items()}
         ranked = sorted(errors, key=lambda name: float(np.median(errors[name])) if len(errors[name]) else np.inf)
-        error_pairs = compare_all(errors, higher_is_better=False) if len(mine) > 1 else []
+        error_pairs = compare_paired_errors(errors) if len(mine) > 1 else []
         block: dict = {
             "configurations": [list(k) for k in shared],
             "between_mm": {
@@ -240,7 +254,7 @@ def compare_methods(results: list[MethodResult]) -> dict[str, dict]:
         if all(r.has_loop for r in mine.values()):
             outcomes = {name: r.loop_outcomes(None, shared) for name, r in mine.items()}
             by_rate = sorted(outcomes, key=lambda name: -float(np.mean(outcomes[name])) if len(outcomes[name]) else 0)
-            loop_pairs = compare_all(outcomes, higher_is_better=True) if len(mine) > 1 else []
+            loop_pairs = compare_paired_successes(outcomes) if len(mine) > 1 else []
             block["closed_loop"] = {
                 "test": "exact McNemar (binomial on discordant trials), Holm-adjusted",
                 "pairs": [c.as_dict() for c in loop_pairs],

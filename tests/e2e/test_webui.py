@@ -115,6 +115,11 @@ def test_a_researchers_first_session(live_server, tmp_path):
         violations = page.locator(".compare-table tr", has_text="limit violations").locator("td").first
         expect(violations).to_have_text(re.compile(r"^\d+ of \d+$"))
         expect(page.locator(".compare-table strong")).to_have_count(0)  # the same files: a tie has no best
+        # Intervals and significance groups: the same files cannot be separated, so one letter.
+        between = page.locator(".compare-table tr", has_text="between taught, median [95 % CI]").locator("td")
+        expect(between.first).to_have_text(re.compile(r"^\d+\.\d \[\d+\.\d–\d+\.\d\] a$"))
+        expect(between.last).to_have_text(re.compile(r" a$"))
+        expect(page.locator(".differences")).to_contain_text("not separated (p = 1.0 Holm-adjusted")
         page.reload()  # the address still names the accepted model: its report again
 
         # Show the model's test set in 3D: the viewer opens with it loaded.

@@ -81,9 +81,7 @@ def test_teach_next_teaches_where_the_model_it_trained_maps_worst():
         found = measure_bench_map(
             taught.alone[arm], taught.datas[arm], np.arange(2), np.random.default_rng(0), placements=xy[untaught]
         )
-        far = [
-            i for i, k in enumerate(untaught) if np.linalg.norm(xy[first] - xy[k], axis=1).min() >= 0.03 - 1e-9
-        ]
+        far = [i for i, k in enumerate(untaught) if np.linalg.norm(xy[first] - xy[k], axis=1).min() >= 0.03 - 1e-9]
         assert second[2] == untaught[max(far, key=lambda i: found.error_mm[i])]
         # Scored on the same placements whatever was taught: one error per placement, each trial once.
         assert len(points[0]["arms"][arm]["served_mm"]) == len(points[1]["arms"][arm]["alone_mm"])

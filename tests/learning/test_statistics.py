@@ -7,7 +7,8 @@ from hypothesis import strategies as st
 
 from server.learning.statistics import (
     Comparison,
-    compare_all,
+    compare_independent_rates,
+    compare_paired_errors,
     holm,
     median_interval,
     paired_error_p,
@@ -71,7 +72,7 @@ def test_methods_the_data_cannot_separate_share_a_letter():
         "c": base + 3.0,
         "d": base + 3.0 + rng.normal(0, 0.3, 80),
     }
-    comparisons = compare_all(errors, higher_is_better=False)
+    comparisons = compare_paired_errors(errors)
     separated = {frozenset((c.a, c.b)): c.better for c in comparisons if c.better}
     assert separated == {frozenset(p): p[0] for p in [("a", "c"), ("a", "d"), ("b", "c"), ("b", "d")]}
     assert significance_groups(["a", "b", "c", "d"], comparisons) == {"a": "a", "b": "a", "c": "b", "d": "b"}
@@ -80,3 +81,10 @@ def test_methods_the_data_cannot_separate_share_a_letter():
 def test_a_method_between_two_separated_ones_gets_both_letters():
     separated = [Comparison("a", "c", 50, 0.001, 0.003, "a")]
     assert significance_groups(["a", "b", "c"], separated) == {"a": "a", "b": "ab", "c": "b"}
+
+
+def test_rates_on_trials_of_their_own_are_compared_by_fisher():
+    (comparison,) = compare_independent_rates({"a": (24, 24), "b": (12, 24)})
+    assert comparison.better == "a" and comparison.p < 0.001 and comparison.pairs == 24
+    (tie,) = compare_independent_rates({"a": (11, 12), "b": (12, 12)})
+    assert tie.better is None and tie.p == 1.0

@@ -191,6 +191,29 @@ function shownValue(name, value, e) {
   return String(+value.toFixed(2));
 }
 
+// Intervals and significance groups from GET /api/models/compare (scipy on the server).
+const interval = (ci, scale = 1, unit = "") => (ci?.[0] == null ? "" : ` [${(scale * ci[0]).toFixed(scale === 1 ? 1 : 0)}–${(scale * ci[1]).toFixed(scale === 1 ? 1 : 0)}${unit}]`);
+function statisticsRows(models, stats) {
+  const of = (m) => stats.models.find((s) => s.id === m.id);
+  const group = (block, m) => (block?.groups?.[String(m.id)] ? ` ${block.groups[String(m.id)]}` : "");
+  const rate = (r) => (r?.trials ? `${r.successes}/${r.trials}${interval(r.ci, 100, "%")}` : "–");
+  return [
+    ["between taught, median [95 % CI] · group", models.map((m) => {
+      const b = of(m)?.between_mm;
+      return { v: b?.median == null ? "–" : `${b.median.toFixed(1)}${interval(b.ci)}${group(stats.between_mm, m)}`, title: `bootstrap interval over ${b?.cases ?? "?"} placements; groups by ${stats.between_mm.test}, Holm-adjusted` };
+    })],
+    ["closed loop grid · off [Wilson 95 %] · group", models.map((m) => {
+      const loop = of(m)?.closed_loop;
+      return { v: loop ? `${rate(loop.on_grid)} · ${rate(loop.off_grid)}${group(stats.closed_loop, m)}` : "–", title: stats.closed_loop ? `groups by ${stats.closed_loop.test}, Holm-adjusted` : "not run" };
+    })],
+  ];
+}
+function differences(stats) {
+  const lines = [["between taught", stats.between_mm], ["closed loop", stats.closed_loop]].flatMap(([what, block]) =>
+    (block?.pairs ?? []).map((p) => `${what}: #${p.a} vs #${p.b}: ${p.better ? `#${p.better} better` : "not separated"} (p = ${p.p_holm.toPrecision(2)} Holm-adjusted, ${p.pairs} ${block === stats.between_mm ? "placements" : "trials"})`));
+  return html`<h3>Which differences are significant (α = 0.05)</h3><ul class="differences">${raw(lines.map((l) => html`<li>${l}</li>`).join(""))}</ul>`;
+}
+
 async function compare() {
   const ids = $$("#models .pick").filter((c) => c.checked).map((c) => Number(c.closest("tr").dataset.id));
   if (ids.length < 2) return toast("tick two or more models to compare", "error");
@@ -204,6 +227,7 @@ async function compare() {
       const which = arms.map((a) => `${a}: ${models.filter((m) => (m.arm ?? "hand selector") === a).map((m) => `#${m.id}`).join(", ")}`);
       return toast(`compare models of one arm at a time (${which.join("; ")})`, "error");
     }
+    const stats = models.every((m) => m.arm && m.evaluation) ? await api(`/api/models/compare?${ids.map((id) => `ids=${id}`).join("&")}`) : null;
     const cell = (v) => (typeof v === "number" ? +v.toFixed(2) : v ?? "–");
     const plain = (values) => values.map((v) => ({ v }));
     const rows = [
@@ -219,6 +243,7 @@ async function compare() {
         const top = known.length > 1 && new Set(known).size > 1 ? Math.min(...known) : null; // a tie has no best
         return [name, models.map((m, i) => ({ v: shownValue(name, values[i], m.evaluation), best: top !== null && scored[i] === top, title: m.evaluation ? define(m.evaluation) : "not evaluated" }))];
       }),
+      ...(stats ? statisticsRows(models, stats) : []),
       ["closed loop (grid / off)", models.map((m) => ({ v: loop(m, "closed_loop") || "–", title: "grasps in simulation as the model acts (the hand selector picks the arm): successes / trials on the taught grid and at random placements" }))],
       ["closed loop, generator alone", models.map((m) => ({ v: loop(m, "closed_loop_alone") || (m.arm && m.metrics.closed_loop ? "same (no refinement)" : "–"), title: "the same without refining the final posture onto the seen mark: what the generator itself achieves" }))],
       ["on the real robot", models.map((m, i) => ({ v: m.arm ? trialSummary(trials[i]) : "–", title: "runs from the Robot page: completed of all, and how far the hand ended from the mark the camera saw after" }))],
@@ -226,12 +251,13 @@ async function compare() {
       ["decision", plain(models.map((m) => verdict(m) || "–"))],
     ];
     pane.innerHTML = html`<article class="report"><h2>Comparison (${arms[0]})</h2>
-      <p class="hint">Hover a figure for what it measures and over how many cases; the best of a row is in bold.</p>
+      <p class="hint">Hover a figure for what it measures and over how many cases; the best of a row is in bold. Brackets: 95 % intervals; letters: significance groups (models sharing a letter are not separated by the data).</p>
       <table class="metrics compare-table"><thead><tr><th></th>${raw(models.map((m) => html`<th>#${m.id} ${m.kind}</th>`).join(""))}</tr></thead>
       <tbody>${raw(rows.map(([name, cells]) => html`<tr><th>${name}</th>${raw(cells.map((c) => {
         const inner = c.best ? html`<strong>${c.v}</strong>` : html`${c.v}`;
         return c.title ? html`<td title="${c.title}">${raw(inner)}</td>` : html`<td>${raw(inner)}</td>`;
       }).join(""))}</tr>`).join(""))}</tbody></table>
+      ${raw(stats ? differences(stats) : "")}
       <div class="compare">${raw(models.filter((m) => m.figures.includes("bench_error_map.png")).map((m) => html`<figure><figcaption>#${m.id} ${m.kind}: bench map</figcaption><img class="figure" src="/api/models/${m.id}/report/bench_error_map.png" alt="bench map of model ${m.id}"></figure>`).join(""))}</div></article>`;
   } catch (error) {
     pane.innerHTML = html`<p class="error">${error.message}</p>`;
