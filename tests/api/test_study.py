@@ -48,3 +48,29 @@ def test_study_params_are_checked_and_a_cancel_stops_it(tmp_path):
         wait_running(client, job["id"])
         client.post(f"/api/jobs/{job['id']}/cancel")
         assert wait_for(client, job["id"])["status"] == "cancelled"
+
+
+def test_a_curve_study_job_teaches_more_targets_at_each_point_and_tables_them(tmp_path):
+    curve = {"curve": True, "methods": ["mdc"], "counts": [3, 2], "strategies": ["grid", "random"], "draws": 2}
+    params = {**curve, "rows": 300, "epochs": 1, "off_grid": 0}
+    with make_client(tmp_path, workers=1, example=True) as client:
+        job = wait_for(client, client.post("/api/jobs", json={"kind": "study", "params": params}).json()["id"])
+        assert job["status"] == "succeeded", job["log"]
+        result = job["result"]
+        done = sorted((p["strategy"], p["draw"], p["count"]) for p in result["points"])
+        assert done == [
+            ("grid", 0, 2),
+            ("grid", 0, 3),
+            ("random", 0, 2),
+            ("random", 0, 3),
+            ("random", 1, 2),
+            ("random", 1, 3),
+        ]
+        for point in result["points"]:
+            for arm, scored in point["arms"].items():
+                assert len(scored["taught"]) == len(set(scored["taught"])) == point["count"], arm
+                assert len(scored["loop"]) == sum(arm_for_side(y) == arm for _, y in PLACEMENTS)
+        random_three = result["summaries"]["mdc"]["left"]["table"]["random"]["3"]
+        assert random_three["draws"] == 2 and len(random_three["served_mm"]["per_draw"]) == 2
+        assert result["table"][0].startswith("mdc, left arm: targets taught per arm")
+        assert sum("per arm: left loop" in line for line in job["log"]) == 6  # one line per point
