@@ -269,13 +269,42 @@ def determinism_under_load(busy_processes: int = 2) -> list[tuple[str, str]]:
     ]
 
 
-def method_study(folds: int = 2, off_grid: int = 24) -> list[tuple[str, str]]:
+def method_study(folds: int = 2, seeds: int = 1, off_grid: int = 24, ray_cpus: int = 2) -> list[tuple[str, str]]:
     """Every generator method with the teachbench preset's data on the first ``folds`` held-out
-    folds: the table ``teachbench study`` prints."""
+    folds and ``seeds`` seeds, on a local Ray instance of ``ray_cpus`` CPUs (0: one after
+    another): the table ``teachbench study`` prints, the wall time, and what the full study (3
+    folds × 3 seeds) would take here from the configurations' own times."""
     data = load_data_dir(BUNDLED_EXAMPLE_DIR)
     datas = {arm: arm_data(data, arm) for arm in ("left", "right")}
-    params = validate_params("study", {"methods": list(METHODS), "folds": folds, "off_grid": off_grid})
-    return [(line, "") for line in run_study(datas, params, None, lambda row: None, lambda: None)["table"]]
+    params = validate_params("study", {"methods": list(METHODS), "folds": folds, "seeds": seeds, "off_grid": off_grid})
+    timed: list[float] = []
+
+    def on_row(row: dict) -> None:
+        timed.append(row.get("configuration_seconds", 0.0))
+
+    address = None
+    if ray_cpus:
+        import ray
+
+        ray.init(num_cpus=ray_cpus, _temp_dir=tempfile.mkdtemp(prefix="ray", dir="/tmp"), include_dashboard=False)
+        address = ray.get_runtime_context().gcs_address
+    try:
+        result = run_study(datas, params, address, on_row, lambda: None)
+    finally:
+        if ray_cpus:
+            ray.shutdown()
+    configurations = result["configurations"]
+    cpu_seconds = sum(timed)
+    full = cpu_seconds / configurations * len(METHODS) * 2 * 3 * 3 / max(1, ray_cpus)
+    (Path(tempfile.gettempdir()) / "method-study.json").write_text(json.dumps(result))
+    return [
+        *((line, "") for line in result["table"]),
+        (f"{configurations} configurations on {result['executor']}", f"{result['wall_seconds']:.0f} s"),
+        (
+            "the full study (every method, 2 arms, 3 folds, 3 seeds) at these configurations' times",
+            f"{full / 60:.0f} min",
+        ),
+    ]
 
 
 def segmentation_study(labelled: int = 3) -> list[tuple[str, str]]:

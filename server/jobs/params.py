@@ -325,7 +325,7 @@ def describe(kind: str) -> dict[str, Any]:
             entry |= {"type": "choice", "choices": spec.get("enum", [spec.get("const")])}
         elif spec.get("type") == "array":
             items = spec["items"]
-            entry |= {"type": "list", "choices": items.get("enum")}
+            entry |= {"type": "list", "choices": items.get("enum"), "items": items.get("type", "string")}
         else:
             entry["type"] = spec["type"]  # integer, number, boolean
             if "minimum" in spec:

@@ -75,6 +75,7 @@ def score_configuration(bench: ArmBench, job: GeneratorJob, config: TrainConfig,
     import torch
     from threadpoolctl import threadpool_limits
 
+    started = time.perf_counter()
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -92,6 +93,7 @@ def score_configuration(bench: ArmBench, job: GeneratorJob, config: TrainConfig,
                     for t in trials
                     if t.expected_arm == arm
                 ]
+            scores["configuration_seconds"] = time.perf_counter() - started  # training, evaluation and loop
             return scores
     finally:
         torch.set_num_threads(threads)

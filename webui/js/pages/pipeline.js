@@ -31,7 +31,7 @@ const LONG_JOB_S = 180; // warn before starting a job the bench figures put abov
 function field(name, spec) {
   const { type, default: value, description: help, choices } = spec;
   const error = html`<span class="field-error" data-for="${name}"></span>`;
-  if (type === "list") return html`<label title="${help} Comma-separated${choices ? `: ${choices.join(", ")}` : ""}.">${name} <input name="${name}" data-type="list" value="${value.join(", ")}" required>${raw(error)}</label>`;
+  if (type === "list") return html`<label title="${help} Comma-separated${choices ? `: ${choices.join(", ")}` : ""}.">${name} <input name="${name}" data-type="list" data-items="${spec.items ?? "string"}" value="${value.join(", ")}" required>${raw(error)}</label>`;
   if (type === "choice") return html`<label title="${help}">${name} <select name="${name}">${raw(choices.map((v) => html`<option ${v === value ? "selected" : ""}>${v}</option>`).join(""))}</select></label>`;
   if (type === "boolean") return html`<label title="${help}">${name} <select name="${name}" data-type="boolean"><option ${value ? "selected" : ""}>true</option><option ${value ? "" : "selected"}>false</option></select></label>`;
   const [lo, hi] = spec.bounds ?? ["", ""];
@@ -54,7 +54,8 @@ async function submit(e, form) {
   for (const [name, value] of new FormData(form)) {
     const input = form[name];
     const type = input.type === "number" ? "number" : input.dataset.type;
-    params[name] = type === "number" ? Number(value) : type === "boolean" ? value === "true" : type === "list" ? value.split(",").map((v) => v.trim()).filter(Boolean) : value;
+    const list = () => value.split(",").map((v) => v.trim()).filter(Boolean).map((v) => (input.dataset.items === "integer" ? Number(v) : v));
+    params[name] = type === "number" ? Number(value) : type === "boolean" ? value === "true" : type === "list" ? list() : value;
   }
   $$(".field-error", form).forEach((span) => (span.textContent = ""));
   try {
