@@ -93,7 +93,7 @@ function drawJob(job) {
       ${raw(["failed", "cancelled", "interrupted"].includes(job.status) ? `<button id="retry">Retry</button>` : "")}
       ${raw(job.status !== "running" ? `<button id="delete-job" class="danger">Delete job</button>` : "")}
       ${raw(models.map((m) => `<a href="#/models/${m}">model ${m}</a>`).join(" "))}</div>
-    ${raw(job.result?.table?.length ? html`<h3>Results (${job.result.succeeded} of ${job.result.configurations} configurations${job.result.failed ? `, ${job.result.failed} failed` : ""}; ${job.result.executor}, ${Math.round(job.result.wall_seconds)} s)</h3><pre class="mono study-table">${job.result.table.join("\n")}</pre>` : "")}
+    ${raw(job.result?.table?.length ? html`<h3>${studyHeading(job.result)}</h3><pre class="mono study-table">${job.result.table.join("\n")}</pre>` : "")}
     <div id="loss"></div><details open><summary>parameters</summary><pre class="mono">${JSON.stringify(job.params, null, 1)}</pre></details>
     <h3>Log</h3><pre class="log mono">${(job.log ?? []).join("\n")}</pre>`;
   const metrics = job.metrics ?? [];
@@ -112,4 +112,11 @@ function drawJob(job) {
     try { await api(`/api/jobs/${job.id}`, { method: "DELETE" }); location.hash = "#/jobs"; await loadList(); } catch (error) { toast(error.message, "error"); }
   });
   $("#retry")?.addEventListener("click", async () => { try { const j = await api(`/api/jobs/${job.id}/retry`, { method: "POST" }); location.hash = `#/jobs/${j.id}`; } catch (error) { toast(error.message, "error"); } });
+}
+
+// A study's results heading: a method study's configurations, or a data-efficiency curve's points.
+function studyHeading(result) {
+  const took = `${Math.round(result.wall_seconds)} s`;
+  if (result.curve) return `Data-efficiency curve (${result.points.length} points, ${took})`;
+  return `Results (${result.succeeded} of ${result.configurations} configurations${result.failed ? `, ${result.failed} failed` : ""}; ${result.executor}, ${took})`;
 }
