@@ -23,8 +23,9 @@ def test_a_study_from_the_pipeline_page_shows_its_table(live_server):
         expect(page.locator("#job-detail .status")).to_have_text("succeeded", timeout=HANG_S * 1000)
         expect(page.locator("#job-detail h3", has_text="Results")).to_contain_text("2 of 2 configurations")
         table = page.locator(".study-table")
-        expect(table).to_contain_text("left arm (1 folds")
+        expect(table).to_contain_text("left arm: 1 configurations per method (1 held-out folds × 1 seeds")
         expect(table).to_contain_text("gmr")
+        expect(table).to_contain_text("g: significance group")  # the paired tests' letters
 
 
 def test_robomimic_and_mcap_files_import_through_the_file_picker(live_server, tmp_path):
