@@ -10,6 +10,7 @@ from hypothesis.extra.numpy import arrays
 from server.jobs.params import validate_params
 from server.learning.coverage import measure_bench_map
 from server.learning.curve import (
+    VARIANCE_LENGTH_M,
     CurveSetup,
     least_certain,
     run_chain,
@@ -41,9 +42,11 @@ def test_the_variance_choice_is_an_untaught_placement_no_nearer_the_taught_than_
     pick = least_certain(xy, taught)
     assert pick not in taught
     # One taught placement: the GP's variance only falls with distance, so the farthest is chosen.
+    # Far enough away the kernel is ~0 and every such placement is equally (un)certain: any of them.
     if len(taught) == 1:
         distance = np.linalg.norm(xy - xy[taught[0]], axis=1)
-        assert np.isclose(distance[pick], distance.max())
+        correlation = np.exp(-(distance[pick] ** 2) / (2 * VARIANCE_LENGTH_M**2))
+        assert np.isclose(distance[pick], distance.max()) or correlation < 1e-6
 
 
 def test_a_taught_subset_keeps_those_targets_with_their_views_and_demos_only():

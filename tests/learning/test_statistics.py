@@ -2,6 +2,7 @@
 what differs, Holm's adjustment and the letters of the significance groups."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -30,7 +31,9 @@ def test_a_wilson_interval_holds_the_rate_inside_zero_and_one(successes, extra):
 
 def test_a_perfect_record_of_twelve_is_not_certainty():
     rate = success_rate([True] * 12)
-    assert rate.high == 1.0 and round(rate.low, 3) == 0.758  # Wilson's lower bound for 12/12
+    assert rate.high == pytest.approx(1.0) and rate.low == pytest.approx(
+        0.758, abs=5e-4
+    )  # Wilson's lower bound for 12/12
     assert str(rate) == "12/12 [76–100%]"
     assert success_rate([]).as_dict() == {"successes": 0, "trials": 0, "rate": None, "ci": [None, None]}
 
@@ -49,7 +52,7 @@ def test_paired_tests_see_only_what_differs():
     # 10 discordant trials, all won by a: exact binomial, 2 × 0.5^10.
     a, b = same.copy(), same.copy()
     a[np.flatnonzero(~same)[:10]] = True
-    assert paired_success_p(a, b) == 2 * 0.5**10
+    assert paired_success_p(a, b) == pytest.approx(2 * 0.5**10)
     errors = np.linspace(1, 5, 30)
     assert paired_error_p(errors, errors) == 1.0
     assert paired_error_p(errors, errors + 1.0) < 1e-5
