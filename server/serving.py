@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
-from typing import TypeVar
+from typing import NamedTuple, TypeVar
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -31,12 +31,17 @@ def _generator(path: Path, sha256: str):
     return load_generator(path)
 
 
+@lru_cache(maxsize=16)
+def _policy(path: Path, sha256: str) -> ArmPolicy:
+    return policy_from_meta(*_generator(path, sha256))
+
+
 @lru_cache(maxsize=4)
 def _selector(path: Path, sha256: str) -> HandSelector:
     return load_hand_selector(path)[0]
 
 
-def _load(row: Model, artifacts: ArtifactStore, load: Callable[[Path, str], T]) -> T:
+def _load(row: Model | Served, artifacts: ArtifactStore, load: Callable[[Path, str], T]) -> T:
     """A model row's artefact loaded; NoModel (409, with the reason) when this version cannot load
     it (a pickled selector from before 2026-12, a checkpoint of another format), not a crash."""
     try:
@@ -78,20 +83,47 @@ def serving_change(session: Session, arm: str | None) -> ServingChange | None:
     return session.scalars(query).first()
 
 
-def serving_row(session: Session, arm: str | None) -> Model:
+class Served(NamedTuple):
+    """What serving a model needs of its row (predict asks on every call: a few columns, one query)."""
+
+    id: int
+    kind: str
+    artifact: str
+    sha256: str
+    decision: str | None
+
+
+SERVED = (Model.id, Model.kind, Model.artifact, Model.sha256, Model.decision)
+
+
+def served(session: Session, arm: str | None) -> Served:
     """The model predict uses: for an arm, its generator (any method); for ``None``, the hand
     selector. The one the latest ServingChange names that is not rejected; without any record
     (models stored outside a job), the accepted one, else the newest one not rejected."""
-    change = serving_change(session, arm)
-    if change is not None:
-        return session.get(Model, change.model_id)  # type: ignore[return-value]
-    query = of_role(select(Model), arm)
-    accepted = session.scalars(query.where(Model.decision == "accepted").order_by(Model.id.desc()).limit(1)).first()
-    newest = session.scalars(query.where(NOT_REJECTED).order_by(Model.id.desc()).limit(1)).first()
-    model = accepted or newest
-    if model is None:
-        raise NoModel(f"no trained {_what(arm)} that is not rejected: run a train or pipeline job")
-    return model
+    for candidates in _served_queries(arm):
+        row = session.execute(candidates).first()
+        if row is not None:
+            return Served(*row)
+    raise NoModel(f"no trained {_what(arm)} that is not rejected: run a train or pipeline job")
+
+
+@cache
+def _served_queries(arm: str | None) -> tuple:
+    """``served``'s queries, in the order it asks them; built once (a statement is immutable)."""
+    latest = (
+        select(*SERVED)
+        .join(ServingChange, ServingChange.model_id == Model.id)
+        .where(ServingChange.role == role_of(arm), NOT_REJECTED)
+        .order_by(ServingChange.id.desc())
+        .limit(1)
+    )
+    query = of_role(select(*SERVED), arm).order_by(Model.id.desc()).limit(1)
+    return latest, query.where(Model.decision == "accepted"), query.where(NOT_REJECTED)
+
+
+def serving_row(session: Session, arm: str | None) -> Model:
+    """The row of the model that ``served`` names."""
+    return session.get(Model, served(session, arm).id)  # type: ignore[return-value]
 
 
 def serve_new_models(session: Session, models: list[Model], job_id: int) -> None:
@@ -134,15 +166,15 @@ def serve_after_decision(session: Session, model: Model, served_before: Model | 
         session.add(ServingChange(role=role, model_id=newest, reason=reason))
 
 
-def serving_selector(session: Session, artifacts: ArtifactStore) -> tuple[HandSelector, Model]:
-    row = serving_row(session, None)
+def serving_selector(session: Session, artifacts: ArtifactStore) -> tuple[HandSelector, Served]:
+    row = served(session, None)
     return _load(row, artifacts, _selector), row
 
 
-def serving_policy(session: Session, artifacts: ArtifactStore, arm: str) -> tuple[ArmPolicy, Model]:
-    row = serving_row(session, arm)
-    generator, meta = _load(row, artifacts, _generator)
-    return policy_from_meta(generator, meta), row
+def serving_policy(session: Session, artifacts: ArtifactStore, arm: str) -> tuple[ArmPolicy, Served]:
+    """The arm's serving generator as it acts, built once per model file."""
+    row = served(session, arm)
+    return _load(row, artifacts, _policy), row
 
 
 def generator_of(row: Model, artifacts: ArtifactStore):

@@ -55,7 +55,17 @@ class ArrayColumns:
         self.data, self.shape = encode_array(values)
 
 
-class Demo(ArrayColumns, Base):
+class DemoSamples(ArrayColumns, Base):
+    """A demo's samples, in a row of their own: listing, labelling and counting demos never read
+    them. (In one row, SQLite walks a long demo's overflow pages to reach any column stored after
+    the samples.)"""
+
+    __tablename__ = "demo_samples"
+    __table_args__ = {}  # keyed by its demo: no rowid alias to protect
+    demo_id: Mapped[int] = mapped_column(ForeignKey("demo.id", ondelete="CASCADE"), primary_key=True)
+
+
+class Demo(Base):
     __tablename__ = "demo"
     id: Mapped[int] = mapped_column(primary_key=True)
     arm: Mapped[str] = mapped_column(String(8), index=True)
@@ -79,6 +89,27 @@ class Demo(ArrayColumns, Base):
     duration_s: Mapped[float] = mapped_column(default=0.0)
     # The same motion imported twice is found by this (arm, rate and samples), not by file name.
     content_sha256: Mapped[str] = mapped_column(String(64), index=True, default="")
+    # Loaded when asked for; deleted with the demo by the database (ON DELETE CASCADE).
+    stored_samples: Mapped[DemoSamples] = relationship(cascade="all, delete-orphan", passive_deletes=True)
+
+    @property
+    def data(self) -> bytes:
+        """The samples as stored (float32 bytes)."""
+        return self.stored_samples.data
+
+    @property
+    def array(self) -> np.ndarray:
+        """The samples ``(T,5)``."""
+        return self.stored_samples.array
+
+    @array.setter
+    def array(self, values: np.ndarray) -> None:
+        if self.stored_samples is None:
+            self.stored_samples = DemoSamples()
+        self.stored_samples.array = values
+        self.sample_count = int(np.shape(values)[0])
+        self.duration_s = (self.sample_count - 1) / self.rate_hz
+        self.content_sha256 = demo_content_sha256(self.arm, self.rate_hz, self.data)
 
     def _used_span(self) -> tuple[int, int]:
         """The first and one-past-last sample index the trim keeps."""
@@ -106,13 +137,6 @@ class Demo(ArrayColumns, Base):
             if stop > start:
                 kept.append({**segment, "start_s": round(start, 6), "end_s": round(stop, 6)})
         return kept
-
-    @ArrayColumns.array.setter  # type: ignore[attr-defined]
-    def array(self, values: np.ndarray) -> None:
-        self.data, self.shape = encode_array(values)
-        self.sample_count = int(np.shape(values)[0])
-        self.duration_s = (self.sample_count - 1) / self.rate_hz
-        self.content_sha256 = demo_content_sha256(self.arm, self.rate_hz, self.data)
 
 
 def demo_content_sha256(arm: str, rate_hz: float, data: bytes) -> str:

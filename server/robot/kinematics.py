@@ -8,6 +8,7 @@ frame unless a function says otherwise.
 from __future__ import annotations
 
 import hashlib
+import math
 import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, replace
@@ -81,6 +82,13 @@ class ChainJoint:
         """Whether the joint's origin turns the frame (FK skips the mixing where it does not: asked
         once per joint, not once per FK call)."""
         return not np.allclose(self.origin_rot, np.eye(3))
+
+    @cached_property
+    def as_floats(self) -> tuple[tuple[float, ...], tuple[tuple[float, ...], ...] | None]:
+        """The origin's shift and (when it turns the frame) rotation as Python floats, for the
+        one-configuration FK, where numpy's per-call overhead would cost more than the arithmetic."""
+        rot = tuple(tuple(float(v) for v in row) for row in self.origin_rot) if self.rotates else None
+        return tuple(float(v) for v in self.origin_xyz), rot
 
 
 @dataclass(frozen=True)
@@ -277,6 +285,49 @@ def _chain_fk_chunk(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return pos.T, np.stack(cols, axis=-1).transpose(1, 0, 2)
 
 
+_TURNED_PAIRS = ((1, 2), (2, 0), (0, 1))  # the columns a turn about x, y, z mixes
+
+
+def chain_jacobian(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One configuration ``q`` ``(n_revolute,)``: the tip's position ``(3,)``, rotation ``(3,3)``
+    and the analytic Jacobians ``(3, 3, n_revolute)`` of its position and of its x and z axes
+    (``[0]``, ``[1]``, ``[2]``) with respect to the joint angles.
+
+    What the IK asks every step. Written in Python floats: on 3-vectors numpy's per-call overhead
+    is most of the cost, and ``chain_fk`` on a batch of one would spend ten times as long."""
+    angles = [float(v) for v in q]
+    if chain.offsets:
+        angles = [a + o for a, o in zip(angles, chain.offsets, strict=True)]
+    cols = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+    pos = [0.0, 0.0, 0.0]
+    axes, origins = [], []
+    k = 0
+    for joint in chain.joints:
+        shift, turn = joint.as_floats
+        for i in range(3):
+            if shift[i] != 0.0:
+                c = cols[i]
+                pos = [pos[0] + c[0] * shift[i], pos[1] + c[1] * shift[i], pos[2] + c[2] * shift[i]]
+        if turn is not None:
+            c0, c1, c2 = cols
+            cols = [[c0[d] * r[0] + c1[d] * r[1] + c2[d] * r[2] for d in range(3)] for r in zip(*turn, strict=True)]
+        if joint.axis is not None:
+            c, s = math.cos(angles[k]), math.sin(angles[k])
+            a, b = _TURNED_PAIRS[joint.axis]
+            ca, cb = cols[a], cols[b]
+            cols[a] = [c * ca[d] + s * cb[d] for d in range(3)]
+            cols[b] = [c * cb[d] - s * ca[d] for d in range(3)]
+            axes.append(cols[joint.axis])
+            origins.append(pos)
+            k += 1
+    jacobian = np.empty((3, 3, k))
+    for j, (w, o) in enumerate(zip(axes, origins, strict=True)):
+        # A turn about the world axis w through o moves a point p by w × (p − o), a direction v by w × v.
+        for row, v in enumerate(([pos[0] - o[0], pos[1] - o[1], pos[2] - o[2]], cols[0], cols[2])):
+            jacobian[row, :, j] = (w[1] * v[2] - w[2] * v[1], w[2] * v[0] - w[0] * v[2], w[0] * v[1] - w[1] * v[0])
+    return np.array(pos), np.array(cols).T, jacobian
+
+
 def arm_fk(arm: Arm, q: np.ndarray, robot: RobotModel = URDF_MODEL) -> tuple[np.ndarray, np.ndarray]:
     """Grasp-point positions ``(N,3)`` and poses ``(N,4,4)`` in the torso frame for reported joint
     angles ``q`` ``(N,5)`` of ``robot``."""
@@ -309,16 +360,20 @@ class IKResult:
     reason: str
 
 
-def _grasp_residual(
-    chain: Chain, q: np.ndarray, target: np.ndarray, approach: np.ndarray, roll_ref: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Position residual ``(M,3)`` and orientation residual ``(M,6)`` for configurations ``(M,5)``."""
-    pos, rot = chain_fk(chain, q)
-    pos_res = target - pos
-    # The hand's x axis is the approach; its z axis pinned near roll_ref fixes the wrist roll, so
-    # one grasp style holds everywhere. Roll is weighted lower: the approach matters more.
-    orient_res = np.concatenate([approach - rot[:, :, 0], 0.3 * (roll_ref - rot[:, :, 2])], axis=1)
-    return pos_res, orient_res
+def _pseudo_inverse(jac: np.ndarray, jjt: np.ndarray) -> np.ndarray:
+    """``(5,3)`` the pseudo-inverse of a position Jacobian ``jac`` ``(3,5)`` (``jjt`` = J Jᵀ), as
+    ``np.linalg.pinv(jac, rcond=1e-6)`` gives it: Jᵀ (J Jᵀ)⁻¹ while J is well conditioned (det /
+    trace³ bounds its smallest squared singular value over its largest from below), the SVD's
+    answer near a singularity."""
+    trace = float(np.trace(jjt))
+    if trace > 0.0 and np.linalg.det(jjt) >= 1e-12 * trace**3:
+        return jac.T @ np.linalg.inv(jjt)
+    return np.linalg.pinv(jac, rcond=1e-6)
+
+
+ROLL_WEIGHT = 0.3  # the wrist roll's weight in the grasp IK's orientation task, against the approach's 1
+POLISH_ITERATIONS = 30  # position-only steps at the end of a grasp IK solve
+SETTLED_STEP_RAD = 1e-8  # a joint step this small moves the grasp point by nanometres
 
 
 def solve_grasp_ik(
@@ -349,26 +404,35 @@ def solve_grasp_ik(
     target = np.asarray(target, float)
     lower, upper = arm_limits(arm)
     q = np.clip(np.asarray(seed, float), lower, upper)
-    eps = 1e-6
+    damp_p, damp_o = damping**2 * np.eye(3), damping**2 * np.eye(5)
+    orienting = True  # until the orientation task settles or only the polishing iterations are left
     for iteration in range(max_iter):
-        batch = np.vstack([q, q + eps * np.eye(5)])
-        pos_res, orient_res = _grasp_residual(chain, batch, target, approach, roll_ref)
-        jac_p = -(pos_res[1:] - pos_res[0]).T / eps  # (3,5)
-        jac_o = -(orient_res[1:] - orient_res[0]).T / eps  # (6,5)
-        e_p, e_o = pos_res[0], orient_res[0]
-        jp_dls = jac_p.T @ np.linalg.inv(jac_p @ jac_p.T + damping**2 * np.eye(3))
-        dq = jp_dls @ e_p
+        pos, rot, jacobian = chain_jacobian(chain, q)
+        jac_p = jacobian[0]  # (3,5)
+        e_p = target - pos
+        jjt = jac_p @ jac_p.T
+        dq = jac_p.T @ np.linalg.solve(jjt + damp_p, e_p)
         # The last iterations polish the position alone, so the answer reaches the point exactly.
-        if iteration < max_iter - 30:
+        orienting = orienting and iteration < max_iter - POLISH_ITERATIONS
+        if orienting:
+            # The hand's x axis is the approach; its z axis pinned near roll_ref fixes the wrist
+            # roll, so one grasp style holds everywhere. Roll is weighted lower: the approach matters more.
+            jac_o = np.vstack((jacobian[1], ROLL_WEIGHT * jacobian[2]))  # (6,5)
+            e_o = np.concatenate((approach - rot[:, 0], ROLL_WEIGHT * (roll_ref - rot[:, 2])))
             # An exact projector: a damped one lets the orientation task drag the position off.
-            null = np.eye(5) - np.linalg.pinv(jac_p, rcond=1e-6) @ jac_p
+            null = np.eye(5) - _pseudo_inverse(jac_p, jjt) @ jac_p
             jo_null = jac_o @ null
-            jo_dls = jo_null.T @ np.linalg.inv(jo_null @ jo_null.T + damping**2 * np.eye(6))
-            dq = dq + null @ jo_dls @ (e_o - jac_o @ dq)
-        step = np.linalg.norm(dq)
+            dq = dq + null @ np.linalg.solve(jo_null.T @ jo_null + damp_o, jo_null.T @ (e_o - jac_o @ dq))
+        step = math.sqrt(float(dq @ dq))
         if step > 0.2:  # keep steps inside the linear regime
             dq *= 0.2 / step
         q = np.clip(q + dq, lower, upper)
+        if step < SETTLED_STEP_RAD:
+            # Settled: the orientation phase hands over to the polish, the polish is done. Every
+            # further iteration would move the hand by well under a micrometre.
+            if not orienting:
+                break
+            orienting = False
     pos, rot = chain_fk(chain, q[None])
     position_error = float(np.linalg.norm(target - pos[0]))
     approach_error = float(np.arccos(np.clip(rot[0, :, 0] @ approach, -1.0, 1.0)))

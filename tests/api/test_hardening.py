@@ -155,7 +155,7 @@ def test_listing_reads_counts_from_columns_not_samples(tmp_path):
         recording = client.post("/api/recordings", json={"arm": "left"}).json()
         client.post(f"/api/recordings/{recording['id']}/samples", json={"seq": 0, "samples": demo_body()["samples"]})
         with client.app.state.sessions() as session:  # blobs no decoder could read
-            session.execute(text("UPDATE demo SET data = :junk"), {"junk": b"\x00"})
+            session.execute(text("UPDATE demo_samples SET data = :junk"), {"junk": b"\x00"})
             session.execute(text("UPDATE recording_chunk SET data = :junk"), {"junk": b"\x00"})
             session.commit()
         (listed,) = client.get("/api/demos").json()["data"]

@@ -9,7 +9,7 @@ from alembic import command
 from alembic.config import Config
 
 from storage.db import MIGRATIONS, make_engine, session_factory, upgrade
-from storage.models import Demo, Observation, Recording, Target
+from storage.models import Demo, DemoSamples, Observation, Recording, Target
 
 
 def old_database(url: str):
@@ -58,6 +58,7 @@ def test_an_old_database_gains_counts_and_keeps_every_row_and_link(tmp_path, dat
     with session_factory(engine)() as session:
         demo = session.get(Demo, 7)
         assert demo.sample_count == 120 and abs(demo.duration_s - 119 / 50) < 1e-12
+        assert demo.array.shape == (120, 5) and not demo.array.any()  # the samples moved to their own table
         assert demo.created_at.tzinfo is not None
         assert session.get(Recording, 3).demo_id == 7  # links survive the table rebuilds
         assert session.get(Observation, 9).target_id == 4 and session.get(Target, 4) is not None
@@ -71,6 +72,7 @@ def test_a_migrated_sqlite_database_never_hands_out_a_deleted_id_again(tmp_path)
     with session_factory(engine)() as session:
         session.delete(session.get(Demo, 7))
         session.commit()
+        assert session.get(DemoSamples, 7) is None  # the database deleted the samples with their demo
         again = Demo(arm="left", rate_hz=50.0)
         again.array = np.zeros((3, 5))
         session.add(again)
