@@ -23,6 +23,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 from urllib.parse import urlencode
 
 import httpx
@@ -32,6 +33,7 @@ import orjson
 from server.robot.kinematics import rest_posture
 
 MIX = (("list demos", 25), ("get demo", 25), ("predict", 20), ("PATCH labels", 15), ("health", 15))
+REQUEST_TIMEOUT_S = 30.0  # an answer later than this counts as an error
 TRAINING = ({"model": "svm"}, {"model": "gru", "arm": "both", "rows": 3000, "epochs": 2})
 
 
@@ -51,6 +53,7 @@ class Server:
     port: int = field(default_factory=free_port)
     view_port: int = field(default_factory=free_port)
     process: subprocess.Popen | None = None
+    log: Any = None
 
     @property
     def url(self) -> str:
@@ -60,11 +63,12 @@ class Server:
         env = {**os.environ, "TEACHBENCH_VISER_PORT": str(self.view_port)}
         command = [sys.executable, "-m", "server.cli", "serve", "--example"]
         command += ["--data-dir", str(self.data_dir), "--port", str(self.port)]
-        self.process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        self.log = open(self.data_dir / "server.log", "wb")  # noqa: SIM115 (open while the server runs)
+        self.process = subprocess.Popen(command, env=env, stdout=self.log, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
             if self.process.poll() is not None:
-                raise RuntimeError(f"the server exited: {self.process.stderr.read().decode()[-2000:]}")  # type: ignore[union-attr]
+                raise RuntimeError(f"the server exited: {(self.data_dir / 'server.log').read_text()[-2000:]}")
             try:
                 if httpx.get(f"{self.url}/api/health", timeout=2).status_code == 200:
                     return self
@@ -78,6 +82,13 @@ class Server:
         assert self.process is not None
         return sum(_process_cpu(pid) for pid in _tree(self.process.pid))
 
+    def api_pids(self) -> list[int]:
+        """The processes answering the API: the primary and the API processes beside it (not the job workers)."""
+        assert self.process is not None
+        return [self.process.pid] + [
+            pid for pid in _tree(self.process.pid) if b"server.processes" in Path(f"/proc/{pid}/cmdline").read_bytes()
+        ]
+
     def stop(self) -> None:
         if self.process is not None:
             self.process.terminate()
@@ -85,6 +96,7 @@ class Server:
                 self.process.wait(timeout=20)
             except subprocess.TimeoutExpired:
                 self.process.kill()
+            self.log.close()
 
 
 def _tree(pid: int) -> list[int]:
@@ -215,8 +227,8 @@ async def run_clients(
                 method, target, body = make_request(route, rng, inputs, serial := serial + 1)
                 began = time.perf_counter()
                 try:
-                    status, _ = await connection.request(method, target, body)
-                except (OSError, ConnectionError, asyncio.IncompleteReadError, ValueError) as error:
+                    status, _ = await asyncio.wait_for(connection.request(method, target, body), REQUEST_TIMEOUT_S)
+                except (OSError, ConnectionError, asyncio.IncompleteReadError, ValueError, TimeoutError) as error:
                     failures[route].append(type(error).__name__)
                     connection.close()
                     connection = Connection(host, int(port))
@@ -273,6 +285,10 @@ def view_replay_rate(view_port: int, url: str, demo_id: int, seconds: float) -> 
         max_size=None,
         open_timeout=30,  # type: ignore[list-item]
     ) as socket:
+        # A browser's viser client says where its camera is first; the view takes GUI input after that.
+        camera = {"wxyz": (1.0, 0.0, 0.0, 0.0), "position": (1.0, 0.0, 0.5), "fov": 1.0, "near": 0.01, "far": 100.0}
+        camera |= {"image_height": 480, "image_width": 640, "look_at": (0.0, 0.0, 0.0), "up_direction": (0, 0, 1.0)}
+        socket.send(msgspec.msgpack.encode({"type": "ViewerCameraMessage", **camera}))
         play = None
         settle = time.monotonic() + 30
         while play is None and time.monotonic() < settle:
@@ -307,7 +323,8 @@ def main() -> None:
     parser.add_argument("--data-dir", type=Path, help="serve this data dir (kept) instead of a temporary one")
     parser.add_argument("--no-view", action="store_true", help="skip the 3D view's replay check")
     parser.add_argument(
-        "--profile", type=Path, help="record the server under the load with py-spy: collapsed stacks to this file"
+        "--profile",
+        help="record each API process under the load with py-spy (GIL holder only): PROFILE.<pid>, collapsed stacks",
     )
     args = parser.parse_args()
     import uvloop
@@ -341,20 +358,34 @@ def main() -> None:
             began = time.perf_counter()
             if not args.no_view:
                 watcher.start()
-            profiler = None
-            if args.profile:
-                profiler = subprocess.Popen(
-                    ["py-spy", "record", "--pid", str(server.process.pid), "--subprocesses", "--rate", "250",
-                     "--duration", str(int(args.seconds)), "--format", "raw", "--output", str(args.profile),
-                     "--nonblocking"],
+            profilers = [
+                subprocess.Popen(
+                    [
+                        "py-spy",
+                        "record",
+                        "--pid",
+                        str(pid),
+                        "--gil",
+                        "--rate",
+                        "200",
+                        "--duration",
+                        str(int(args.seconds)),
+                        "--format",
+                        "raw",
+                        "--output",
+                        f"{args.profile}.{pid}",
+                        "--nonblocking",
+                    ],
                     stdout=subprocess.DEVNULL,
                 )  # fmt: skip
+                for pid in (server.api_pids() if args.profile else [])
+            ]
             result = uvloop.run(run_clients(server.url, inputs, args.clients, args.seconds))
             wall = time.perf_counter() - began
             after = resource.getrusage(resource.RUSAGE_SELF)
             if not args.no_view:
                 watcher.join()
-            if profiler is not None:
+            for profiler in profilers:
                 profiler.wait()
             own = (after.ru_utime + after.ru_stime) - (mine.ru_utime + mine.ru_stime)
             served = server.cpu_seconds() - theirs

@@ -5,8 +5,11 @@ from __future__ import annotations
 import asyncio
 import re
 from contextlib import asynccontextmanager
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Protocol
 
+import httpx
 import viser
 from fastapi import FastAPI, Request
 from fastapi.exception_handlers import http_exception_handler
@@ -165,7 +168,69 @@ def add_error_handlers(app: FastAPI) -> None:
         return JSONResponse({"detail": detail}, 405, headers={"Allow": ", ".join(methods)})
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
+FORWARDED = ("/api/view", "/api/link")  # what lives in the primary process alone: the 3D view, the robot link
+HOP_BY_HOP = {b"connection", b"keep-alive", b"transfer-encoding", b"te", b"trailer", b"upgrade", b"host"}
+
+
+@dataclass(frozen=True)
+class Primary:
+    """For an API process beside the primary (``server.processes``): where the primary answers
+    over loopback, and the port its 3D view listens on."""
+
+    url: str
+    view_port: int | None
+
+
+class ForwardToPrimary:
+    """In an API process: requests for the 3D view and the robot link go to the primary, which
+    holds them, and its answer comes back as it is."""
+
+    def __init__(self, app, primary: Primary) -> None:
+        self.app = app
+        self.client = httpx.AsyncClient(base_url=primary.url, timeout=None)
+
+    async def __call__(self, scope, receive, send) -> None:
+        path = scope.get("path", "")
+        if scope["type"] != "http" or not any(path == p or path.startswith(p + "/") for p in FORWARDED):
+            await self.app(scope, receive, send)
+            return
+        body = b""
+        while True:  # the guard before this has bounded the body
+            message = await receive()
+            body += message.get("body", b"")
+            if not message.get("more_body"):
+                break
+        target = scope["raw_path"].decode() + (f"?{scope['query_string'].decode()}" if scope["query_string"] else "")
+        headers = [(k, v) for k, v in scope["headers"] if k.lower() not in HOP_BY_HOP - {b"host"}]
+        request = self.client.build_request(scope["method"], target, headers=headers, content=body)
+        try:
+            response = await self.client.send(request, stream=True)
+        except httpx.TransportError as error:
+            await respond(send, 503, f"the primary process does not answer ({type(error).__name__})")
+            return
+        try:
+            kept = [(k, v) for k, v in response.headers.raw if k.lower() not in HOP_BY_HOP]
+            await send({"type": "http.response.start", "status": response.status_code, "headers": kept})
+            async for chunk in response.aiter_raw():
+                await send({"type": "http.response.body", "body": chunk, "more_body": True})
+            await send({"type": "http.response.body", "body": b""})
+        finally:
+            await response.aclose()
+
+
+class Companions(Protocol):
+    """What the primary starts once it serves and stops before it shuts down (``server.processes``)."""
+
+    def start(self, view_port: int | None) -> None: ...
+    def stop(self) -> None: ...
+
+
+def create_app(
+    settings: Settings | None = None, primary: Primary | None = None, companions: Companions | None = None
+) -> FastAPI:
+    """The app. Alone, or as the primary process with ``companions`` beside it, it holds everything:
+    the 3D view, the robot link, the job runner, housekeeping. As an API process beside a
+    ``primary``, it answers the API from the database and forwards the rest to the primary."""
     settings = settings or Settings()
 
     @asynccontextmanager
@@ -173,6 +238,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         storage = open_storage(settings.db_url, settings.artifact_store, settings.artifacts_dir)
         engine, app.state.sessions, app.state.artifacts = storage.engine, storage.sessions, storage.artifacts
+        app.state.scene = SceneHolder(robot_errors(settings.robot_errors))
+        app.state.job_watcher = JobWatcher(app.state.sessions)
+        app.state.job_watcher.start()
+        if primary is not None:
+            app.state.view, app.state.link, app.state.view_port = None, None, primary.view_port
+            yield
+            await app.state.job_watcher.close()
+            app.state.scene.scene.close()
+            engine.dispose()
+            return
         with app.state.sessions() as session:
             mark_interrupted(session, app.state.artifacts, settings.worker_silent_s)
             empty = not session.scalar(select(func.count()).select_from(Demo)) and not session.scalar(
@@ -180,20 +255,23 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             )
             if settings.example and empty:
                 import_data_dir(session, app.state.artifacts, example_dir(settings), source="sim")
-        app.state.scene = SceneHolder(robot_errors(settings.robot_errors))
         runner = JobRunner(settings.db_url, str(settings.artifacts_dir), settings.artifact_store, settings.workers)
         runner.start()
         app.state.view = start_view(settings, app.state.sessions, app.state.artifacts, app.state.scene)
         app.state.link = RobotLink(own_url(settings), settings.token, settings.data_dir / "robot-outbox")
         if app.state.view is not None:
             app.state.link.listeners.append(app.state.view.follow)  # the twin
-        app.state.job_watcher = JobWatcher(app.state.sessions)
-        app.state.job_watcher.start()
+        # The port the view really listens on, which is not the configured one when that was taken.
+        app.state.view_port = app.state.view.server.get_port() if app.state.view is not None else None
         compacting = asyncio.create_task(keep_compact(engine))
         sweeping = asyncio.create_task(
             keep_jobs_honest(app.state.sessions, app.state.artifacts, settings.worker_silent_s)
         )
+        if companions is not None:
+            companions.start(app.state.view_port)
         yield
+        if companions is not None:
+            companions.stop()
         compacting.cancel()
         sweeping.cancel()
         await app.state.job_watcher.close()
@@ -211,6 +289,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = FastAPI(title="teachbench", version="0.1.0", lifespan=lifespan)
     app.state.settings = settings
     app.add_middleware(ApiMethods, api=app)
+    if primary is not None:
+        app.add_middleware(ForwardToPrimary, primary=primary)
     app.add_middleware(Guard, settings=settings)  # added last: runs first
     add_error_handlers(app)
 
@@ -220,8 +300,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             "status": "ok",
             "example_data": settings.example,
             "simulated_robot": settings.robot_errors,  # none: exactly its URDF; a seed: a robot with errors
-            # The port the view really listens on, which is not the configured one when that was taken.
-            "viser_port": app.state.view.server.get_port() if getattr(app.state, "view", None) else None,
+            "viser_port": getattr(app.state, "view_port", None),
             "token_required": bool(settings.token),
         }
 

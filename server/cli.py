@@ -89,6 +89,16 @@ def serve(
             "with --example, the example data is taught on that robot."
         ),
     ] = None,
+    processes: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            max=64,
+            help="Processes answering the API on the port [one per CPU core, at most 4]; the first also runs "
+            "the 3D view, the robot link and the job runner.",
+        ),
+    ] = None,
+    access_log: Annotated[bool, typer.Option(help="Log every request to the terminal.")] = False,
 ) -> None:
     """Run the web app: API and browser UI (http://HOST:PORT/)."""
     import os
@@ -97,6 +107,7 @@ def serve(
 
     from server.app import create_app
     from server.config import Settings
+    from server.processes import serve_in_processes
 
     given: dict[str, Any] = {
         "data_dir": data_dir,
@@ -110,8 +121,13 @@ def serve(
         os.environ["TEACHBENCH_ROBOT_ERRORS"] = robot_errors  # the job workers' processes simulate it too
         given["robot_errors"] = robot_errors
     settings = Settings(**{k: v for k, v in given.items() if v is not None})
+    count = processes or min(4, os.cpu_count() or 1)
+    if count > 1:
+        serve_in_processes(settings, count, access_log)
+        return
     # Open event streams would hold a graceful shutdown forever; after this many seconds they are cut.
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port, timeout_graceful_shutdown=3)
+    app = create_app(settings)
+    uvicorn.run(app, host=settings.host, port=settings.port, timeout_graceful_shutdown=3, access_log=access_log)
 
 
 @app.command()

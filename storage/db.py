@@ -5,6 +5,9 @@ The schema is Alembic's: ``upgrade`` brings a database to the newest revision at
 
 from __future__ import annotations
 
+import fcntl
+import os
+import re
 from pathlib import Path
 
 from alembic import command
@@ -18,7 +21,10 @@ MIGRATIONS = Path(__file__).parent / "migrations"
 
 
 def make_engine(url: str) -> Engine:
-    engine = create_engine(url, connect_args={"timeout": 30} if url.startswith("sqlite") else {})
+    # A connection for each of the thread pool's 40 workers and then some: an API process's
+    # requests must not queue for one (SQLAlchemy's default allows 15 in all).
+    pool = {"pool_size": 10, "max_overflow": 40}
+    engine = create_engine(url, connect_args={"timeout": 30} if url.startswith("sqlite") else {}, **pool)
     if url.startswith("sqlite"):
 
         @event.listens_for(engine, "connect")
@@ -28,7 +34,44 @@ def make_engine(url: str) -> Engine:
             cursor.execute("PRAGMA foreign_keys=ON")
             cursor.close()
 
+        if engine.url.database not in (None, "", ":memory:"):
+            queue_writers(engine, Path(engine.url.database).with_suffix(".writer.lock"))
     return engine
+
+
+WRITE = re.compile(r"\s*(INSERT|UPDATE|DELETE|REPLACE|CREATE|DROP|ALTER|VACUUM)\b", re.IGNORECASE)
+
+
+def queue_writers(engine: Engine, lock_path: Path) -> None:
+    """SQLite has one writer at a time; a connection that finds the write lock taken polls for it
+    with growing sleeps (up to 100 ms each), so under many writers some wait for a second while
+    the lock is mostly free. Here a connection first queues for an exclusive ``flock`` on
+    ``lock_path`` (the kernel wakes the next waiter the moment it is released, in any process of
+    this server, its API processes and its job workers alike) at its transaction's first write,
+    and lets it go when the transaction ends."""
+
+    @event.listens_for(engine, "connect")
+    def _open_lock(_connection, record) -> None:
+        record.info["writer_lock"] = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
+
+    @event.listens_for(engine, "close")
+    def _close_lock(_connection, record) -> None:
+        os.close(record.info.pop("writer_lock"))
+
+    @event.listens_for(engine, "before_cursor_execute")
+    def _queue(connection, _cursor, statement, _parameters, _context, _executemany) -> None:
+        info = connection.connection.info  # the pooled connection's, kept across checkouts
+        if not info.get("writing") and WRITE.match(statement):
+            fcntl.flock(info["writer_lock"], fcntl.LOCK_EX)
+            info["writing"] = True
+
+    def _release(info: dict) -> None:
+        if info.pop("writing", False):
+            fcntl.flock(info["writer_lock"], fcntl.LOCK_UN)
+
+    for name in ("commit", "rollback"):
+        event.listen(engine, name, lambda connection: _release(connection.connection.info))
+    event.listen(engine, "checkin", lambda _connection, record: _release(record.info))  # a transaction left open
 
 
 def upgrade(engine: Engine) -> None:

@@ -116,8 +116,10 @@ def import_demos(
     return DemosPublic(data=[DemoPublic.model_validate(d) for d in rows], count=len(rows))
 
 
+# On the event loop, not in the thread pool: a page is at most 500 rows of small columns (no
+# samples), read in well under a millisecond, while a hop to a worker thread and back costs more.
 @router.get("", response_model=DemosPublic)
-def list_demos(
+async def list_demos(
     session: SessionDep,
     arm: Literal["left", "right"] | None = None,
     status: Literal["new", "accepted", "rejected"] | None = None,

@@ -7,7 +7,7 @@ the Origin are checked before any route runs (``server.api.guard``).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import AsyncIterator, Iterator
 from typing import Annotated, Any
 from urllib.parse import unquote
 
@@ -43,16 +43,21 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 }
 
 
-def get_settings(request: Request) -> Settings:
+# The dependencies that only read the app's state are async: FastAPI runs a sync one in its
+# thread pool, a hop (and a wait for the GIL) per dependency per request. A session connects at
+# its first query, in the route's own thread; closing it hands the connection back to the pool.
+
+
+async def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_db(request: Request) -> Iterator[Session]:
+async def get_db(request: Request) -> AsyncIterator[Session]:
     with request.app.state.sessions() as session:
         yield session
 
 
-def get_artifacts(request: Request) -> ArtifactStore:
+async def get_artifacts(request: Request) -> ArtifactStore:
     return request.app.state.artifacts
 
 
@@ -65,7 +70,7 @@ def get_scene(request: Request) -> Iterator[Scene]:
 MAX_REVIEWER_CHARS = 64  # the history's column
 
 
-def get_reviewer(
+async def get_reviewer(
     x_reviewer: Annotated[
         str | None,
         Header(max_length=200, description="who makes the change, for the demo's history (UTF-8, percent-encoded)"),

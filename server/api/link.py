@@ -33,7 +33,7 @@ router = APIRouter(
 Arm = Literal["left", "right"]
 
 
-def get_link(request: Request) -> RobotLink:
+async def get_link(request: Request) -> RobotLink:
     return request.app.state.link
 
 

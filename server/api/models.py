@@ -147,8 +147,10 @@ def delete_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep) ->
     artifacts.remove(artifact)
 
 
+# On the event loop: one trajectory is a few milliseconds of work that holds the GIL throughout,
+# so a worker thread would only add its hop.
 @predict_router.post("", response_model=PredictResponse)
-def predict(body: PredictRequest, session: SessionDep, artifacts: ArtifactsDep) -> PredictResponse:
+async def predict(body: PredictRequest, session: SessionDep, artifacts: ArtifactsDep) -> PredictResponse:
     """The serving SVM chooses the arm; that arm's serving generator makes the trajectory; the
     safety filter checks it."""
     observation = body.model_dump(include={"cx", "cy", "head_pitch", "head_yaw"})
