@@ -13,7 +13,7 @@ SYSTEM_PACKAGES := chromium:/usr/bin/chromium
 test: SYSTEM_PACKAGES += postgresql:/usr/lib/postgresql/*/bin/initdb
 lint: SYSTEM_PACKAGES += npm:/usr/bin/npm
 
-.PHONY: run test test-all lint format bench screenshots example-data system-packages
+.PHONY: run test test-all lint format bench bench-load screenshots example-data system-packages
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv .venv
@@ -59,6 +59,13 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m bench
+
+# 50 clients for 30 s of a lab's request mix against a server it starts on a temporary data dir
+# (LOAD_CLIENTS=… LOAD_SECONDS=… to change them).
+LOAD_CLIENTS ?= 50
+LOAD_SECONDS ?= 30
+bench-load: $(STAMP)
+	$(PY) -m bench.load --clients $(LOAD_CLIENTS) --seconds $(LOAD_SECONDS)
 
 screenshots: system-packages $(STAMP)
 	$(PY) -m bench.screenshots webui/screenshots

@@ -37,7 +37,9 @@ def server_process(data_dir: Path):
         "TEACHBENCH_EXAMPLE": "true",
         "BENCH_SECRET": SECRET,  # what a file that reads the server's environment would find
     }
-    command = [sys.executable, "-m", "server.cli", "serve", "--data-dir", str(data_dir), "--port", str(port)]
+    # One process: the memory and the responsiveness figures here are that process's.
+    command = [sys.executable, "-m", "server.cli", "serve", "--processes", "1", "--data-dir", str(data_dir)]
+    command += ["--port", str(port)]
     process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
     while True:

@@ -30,9 +30,10 @@ import httpx
 import numpy as np
 import orjson
 
-from server.robot.kinematics import rest_posture
+from server.robot.kinematics import arm_limits, rest_posture
 
 MIX = (("list demos", 25), ("get demo", 25), ("predict", 20), ("PATCH labels", 15), ("health", 15))
+DEMOS = 137  # the data dir the issue was measured on: the example's 96 and more
 REQUEST_TIMEOUT_S = 30.0  # an answer later than this counts as an error
 TRAINING = ({"model": "svm"}, {"model": "gru", "arm": "both", "rows": 3000, "epochs": 2})
 
@@ -135,6 +136,13 @@ def prepare(url: str) -> dict:
                 time.sleep(0.5)
             if status != "succeeded":
                 raise RuntimeError(f"training {params} failed")
+        demos = api.get("/api/demos", params={"limit": 500}).json()["data"]
+        for i, demo in enumerate(demos[: max(0, DEMOS - len(demos))]):  # more demos, as a lab's are: varied copies
+            detail = api.get(f"/api/demos/{demo['id']}").json()
+            lower, upper = arm_limits(demo["arm"])
+            samples = np.clip(np.array(detail["samples"]) + 0.001 * (i + 1), lower, upper).tolist()
+            body = {"arm": demo["arm"], "rate_hz": demo["rate_hz"], "samples": samples, "source": "upload"}
+            api.post("/api/demos", json=body).raise_for_status()
         demos = api.get("/api/demos", params={"limit": 500}).json()["data"]
         targets = api.get("/api/targets", params={"limit": 500}).json()["data"]
     rest = {f"{arm}_joints": rest_posture(arm).tolist() for arm in ("left", "right")}  # type: ignore[arg-type]

@@ -104,14 +104,23 @@ METHODS = ("GET", "POST", "PUT", "PATCH", "DELETE")
 def allowed_methods(app: FastAPI, path: str) -> list[str]:
     """The methods the API takes at ``path``, from its OpenAPI document (the contract clients
     read). A path of its own wins over one with a parameter: "/api/demos/bulk" is not a demo id."""
-    if not hasattr(app.state, "api_paths"):
-        app.state.api_paths = [
-            (template, re.compile("^" + re.sub(r"\{[^}/]+\}", "[^/]+", template) + "$"), operations)
-            for template, operations in app.openapi()["paths"].items()
+    if not hasattr(app.state, "api_paths"):  # asked on every API request: the table is built once
+        paths = app.openapi()["paths"]
+
+        def methods(*operations: dict) -> list[str]:
+            return [m for m in METHODS if any(m.lower() in ops for ops in operations)]
+
+        literal = {template: methods(ops) for template, ops in paths.items() if "{" not in template}
+        parametrised = [
+            (re.compile("^" + re.sub(r"\{[^}/]+\}", "[^/]+", template) + "$"), ops)
+            for template, ops in paths.items()
+            if "{" in template
         ]
-    literal = [ops for template, _, ops in app.state.api_paths if template == path]
-    matching = literal or [ops for template, rx, ops in app.state.api_paths if "{" in template and rx.match(path)]
-    return [m for m in METHODS if any(m.lower() in ops for ops in matching)]
+        app.state.api_paths = (literal, parametrised, methods)
+    literal, parametrised, methods = app.state.api_paths
+    if path in literal:
+        return literal[path]
+    return methods(*(ops for rx, ops in parametrised if rx.match(path)))
 
 
 class ApiMethods:

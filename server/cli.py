@@ -94,8 +94,8 @@ def serve(
         typer.Option(
             min=1,
             max=64,
-            help="Processes answering the API on the port [one per CPU core, at most 4]; the first also runs "
-            "the 3D view, the robot link and the job runner.",
+            help="Processes answering the API on the port [one per CPU core, at most 4]; with more than one, "
+            "the 3D view, the robot link and the job runner have a process of their own beside them.",
         ),
     ] = None,
     access_log: Annotated[bool, typer.Option(help="Log every request to the terminal.")] = False,

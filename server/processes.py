@@ -1,11 +1,12 @@
-"""The API served by several processes on one port: the primary and API processes beside it.
+"""The API served by several processes on one port, and the primary beside them.
 
 One Python process spends most of a request in FastAPI, pydantic and SQLAlchemy, holding the GIL,
-so it serves about one core's worth of requests however many cores there are. Here every process
-listens on the same port (SO_REUSEPORT: the kernel spreads the connections over them). The
-primary holds what exists once: the 3D view, the robot link, the job runner and the housekeeping;
-the API processes answer from the database and forward the view's and the link's requests to the
-primary over loopback. ``teachbench serve`` starts them all and stops them together.
+so it serves about one core's worth of requests however many cores there are. Here every API
+process listens on the same port (SO_REUSEPORT: the kernel spreads the connections over them).
+The primary holds what exists once (the 3D view, the robot link, the job runner and the
+housekeeping) and listens on loopback only; the API processes answer from the database and
+forward the view's and the link's requests to it. ``teachbench serve`` starts them all and stops
+them together.
 """
 
 from __future__ import annotations
@@ -58,8 +59,8 @@ class ApiProcesses:
     """``count`` API processes beside the primary, started once the primary serves (the database
     is migrated, the example data loaded, the view's port known) and stopped with it."""
 
-    def __init__(self, settings: Settings, count: int, primary_url: str) -> None:
-        self.settings, self.count, self.primary_url = settings, count, primary_url
+    def __init__(self, settings: Settings, count: int, primary_url: str, access_log: bool = False) -> None:
+        self.settings, self.count, self.primary_url, self.access_log = settings, count, primary_url, access_log
         self.processes: list[subprocess.Popen] = []
 
     def start(self, view_port: int | None) -> None:
@@ -69,12 +70,16 @@ class ApiProcesses:
         for _ in range(self.count):
             ready, told = os.pipe()
             command = [sys.executable, "-m", "server.processes", self.primary_url, str(view_port or ""), str(told)]
+            command += ["--access-log"] if self.access_log else []
             self.processes.append(subprocess.Popen(command, env=env, pass_fds=[told]))
             os.close(told)
             with os.fdopen(ready, "rb") as said:
                 if said.readline().strip() != READY:  # end of file: it exited first
                     self.stop()
                     raise RuntimeError(f"an API process did not start (exit status {self.processes[-1].wait()})")
+        where = f"http://{self.settings.host}:{self.settings.port}/"
+        view = f"; the 3D view on port {view_port}" if view_port else ""
+        print(f"teachbench: serving {where} from {self.count} processes{view}", flush=True)
 
     def stop(self) -> None:
         for process in self.processes:
@@ -87,21 +92,27 @@ class ApiProcesses:
 
 
 def serve_in_processes(settings: Settings, processes: int, access_log: bool) -> None:
-    """The primary in this process, ``processes - 1`` API processes beside it, all on the port."""
-    public = listening_socket(settings.host, settings.port)
-    internal = listening_socket("127.0.0.1", 0, shared=False)  # the API processes forward to it
+    """``processes`` API processes on the port, and the primary in this process beside them,
+    reached by them over loopback: the 3D view and the robot link then have a process (and a
+    GIL) of their own, whatever load the API is under."""
+    with listening_socket(settings.host, settings.port, shared=False):
+        pass  # taken by another program: say so here, not from every API process
+    internal = listening_socket("127.0.0.1", 0, shared=False)
     primary_url = f"http://127.0.0.1:{internal.getsockname()[1]}"
-    app = create_app(settings, companions=ApiProcesses(settings, processes - 1, primary_url))
-    config = uvicorn.Config(app, timeout_graceful_shutdown=3, access_log=access_log)
-    uvicorn.Server(config).run(sockets=[public, internal])
+    app = create_app(settings, companions=ApiProcesses(settings, processes, primary_url, access_log))
+    config = uvicorn.Config(app, timeout_graceful_shutdown=3, access_log=access_log, log_level="warning")
+    uvicorn.Server(config).run(sockets=[internal])
 
 
-def run_api_process(primary_url: str, view_port: int | None, ready_fd: int) -> None:
+def run_api_process(primary_url: str, view_port: int | None, ready_fd: int, access_log: bool) -> None:
     """One API process (its settings from the environment ``settings_environment`` wrote); it
     writes READY to ``ready_fd`` once it listens, and ends when the primary does, however that ends."""
     settings = Settings()
     app = create_app(settings, primary=Primary(primary_url, view_port))
-    server = uvicorn.Server(uvicorn.Config(app, timeout_graceful_shutdown=3, access_log=False, log_level="warning"))
+    log_level = "info" if access_log else "warning"
+    server = uvicorn.Server(
+        uvicorn.Config(app, timeout_graceful_shutdown=3, access_log=access_log, log_level=log_level)
+    )
     parent = os.getppid()
 
     def end_with_parent() -> None:
@@ -122,4 +133,6 @@ def run_api_process(primary_url: str, view_port: int | None, ready_fd: int) -> N
 
 
 if __name__ == "__main__":
-    run_api_process(sys.argv[1], int(sys.argv[2]) if sys.argv[2] else None, int(sys.argv[3]))
+    run_api_process(
+        sys.argv[1], int(sys.argv[2]) if sys.argv[2] else None, int(sys.argv[3]), "--access-log" in sys.argv
+    )

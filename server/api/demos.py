@@ -6,7 +6,9 @@ from typing import Annotated, Literal
 
 import orjson
 from fastapi import APIRouter, Header, HTTPException, Query, Response, UploadFile
+from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import func, select
+from sqlalchemy.orm import Session
 
 from server.api.deps import ERRORS, ReviewerDep, SessionDep, SettingsDep, read_upload
 from server.api.schemas import (
@@ -140,8 +142,11 @@ async def list_demos(
     return DemosPublic(data=[DemoPublic.model_validate(dict(row)) for row in page], count=count)
 
 
+RENDER_IN_THREAD_SAMPLES = 20_000  # a demo longer than this is read and encoded in a worker thread
+
+
 @router.get("/{demo_id}", response_model=DemoDetail)
-def get_demo(
+async def get_demo(
     demo_id: int,
     session: SessionDep,
     max_points: int | None = Query(None, ge=2, le=100_000, description="downsample evenly for plotting"),
@@ -150,8 +155,16 @@ def get_demo(
     ),
 ) -> Response:
     """The demo with its samples; its ``ETag`` header names the labels' version, for ``If-Match``.
-    Rendered here, in the route's worker thread: FastAPI would encode a returned model on the event
-    loop, which a demo of 900,000 samples would hold for seconds."""
+    A demo of a few minutes is read and rendered on the event loop (less than the hop to a worker
+    thread costs); a longer one in a worker thread, since a demo of 900,000 samples would hold the
+    loop for seconds."""
+    count = session.scalar(select(Demo.sample_count).where(Demo.id == demo_id))
+    if count is not None and count > RENDER_IN_THREAD_SAMPLES:
+        return await run_in_threadpool(render_demo, session, demo_id, max_points, span)
+    return render_demo(session, demo_id, max_points, span)
+
+
+def render_demo(session: Session, demo_id: int, max_points: int | None, span: str) -> Response:
     demo = get_or_raise(session, Demo, demo_id)
     detail = DemoPublic.model_validate(demo).model_dump(mode="json")
     detail["samples"] = downsampled(demo.array if span == "all" else motion_samples(demo), max_points)

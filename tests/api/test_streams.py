@@ -26,7 +26,9 @@ def resources(pid: int) -> tuple[int, int]:
 def server_process(tmp_path):
     port = free_port()
     env = {**os.environ, "TEACHBENCH_WORKERS": "0", "TEACHBENCH_VIEW": "false"}
-    command = [sys.executable, "-m", "server.cli", "serve", "--data-dir", str(tmp_path), "--port", str(port)]
+    # One process: what is measured here (threads, descriptors, the shutdown) is that process's.
+    command = [sys.executable, "-m", "server.cli", "serve", "--processes", "1", "--data-dir", str(tmp_path)]
+    command += ["--port", str(port)]
     process = subprocess.Popen(command, env=env, cwd=Path(__file__).parents[2], stderr=subprocess.PIPE, text=True)
     url = f"http://127.0.0.1:{port}"
     for _ in range(600):

@@ -1,0 +1,115 @@
+"""The API from several processes on one port: they start and stop together with the primary, an
+API process answers from the database and forwards the 3D view and the robot link to the primary."""
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import httpx
+import pytest
+from fastapi.testclient import TestClient
+
+from server.app import Primary, create_app
+from server.config import Settings
+from server.processes import settings_environment
+from tests.live import LiveServer, free_port
+from tests.waits import HANG_S, until
+
+
+def api_processes(pid: int) -> list[int]:
+    """The API processes the primary ``pid`` started (their command names server.processes)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            parent = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            command = (entry / "cmdline").read_bytes()
+        except (OSError, IndexError):
+            continue
+        if parent == pid and b"server.processes" in command:
+            found.append(int(entry.name))
+    return found
+
+
+def test_serve_with_two_processes_answers_on_one_port_and_stops_them_together(tmp_path):
+    port, view_port = free_port(), free_port()
+    env = {**os.environ, "TEACHBENCH_VISER_PORT": str(view_port)}
+    command = [sys.executable, "-m", "server.cli", "serve", "--processes", "2"]
+    server = subprocess.Popen(
+        [*command, "--data-dir", str(tmp_path), "--port", str(port)], env=env, stdout=subprocess.DEVNULL
+    )
+    try:
+        url = f"http://127.0.0.1:{port}"
+
+        def healthy():
+            try:
+                return httpx.get(f"{url}/api/health", timeout=HANG_S).json()
+            except httpx.TransportError:
+                return None
+
+        # The port is answered once both API processes listen, the primary beside them on loopback.
+        health = until(healthy, "the server answers")
+        children = api_processes(server.pid)
+        assert len(children) == 2
+        assert health["viser_port"] == view_port
+        created = httpx.post(f"{url}/api/targets", json={"arm": "left", "joints": [1.0, 0.2, -1.0, -0.5, 0.0]})
+        assert created.status_code == 201
+        for _ in range(20):  # new connections each time: the kernel spreads them over both processes
+            with httpx.Client(base_url=url, timeout=HANG_S) as fresh:
+                assert fresh.get("/api/targets").json()["count"] == 1  # one database behind both
+                assert fresh.get("/api/health").json()["viser_port"] == view_port
+                assert fresh.get("/api/link").json()["connected"] is False  # the primary's link, wherever it landed
+        server.send_signal(signal.SIGTERM)
+        assert server.wait(timeout=HANG_S) in (0, -signal.SIGTERM)  # uvicorn re-raises the signal once shut down
+        for child in children:
+            until(lambda child=child: _state(child) == b"Z", "the API processes end too")
+    finally:
+        server.kill()
+
+
+def _state(pid: int) -> bytes:
+    """A process's state letter; Z (a zombie, or reaped already) once it has ended."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_bytes().rsplit(b")", 1)[1].split()[0]
+    except OSError:
+        return b"Z"
+
+
+def test_an_api_process_forwards_the_view_and_the_link_to_the_primary(tmp_path):
+    primary = LiveServer(tmp_path / "primary", view=True, viser_port=free_port(), workers=0).start()
+    try:
+        settings = Settings(data_dir=tmp_path / "primary", view=False, workers=0)
+        app = create_app(settings, primary=Primary(primary.url, settings.viser_port))
+        with TestClient(app, base_url="http://127.0.0.1") as api:
+            assert api.get("/api/link").json() == httpx.get(f"{primary.url}/api/link").json()
+            refused = api.post("/api/view/show", json={"what": "demo"})  # the primary's own refusal, passed on
+            assert refused.status_code == 422 and "needs its id" in refused.json()["detail"]
+            missing = api.post("/api/view/show", json={"what": "demo", "id": 999})
+            assert missing.status_code == 404 and missing.json()["code"] == "not_found"
+            assert api.get("/api/demos").json() == {"data": [], "count": 0}  # the rest it answers itself
+    finally:
+        primary.stop()
+
+
+def test_an_api_process_gets_the_primarys_settings_from_its_environment(tmp_path, monkeypatch):
+    settings = Settings(data_dir=tmp_path, token="s3cret", allowed_hosts=["lab.example"], port=9123, max_upload_mb=5)
+    for name in [k for k in os.environ if k.startswith("TEACHBENCH_")]:
+        monkeypatch.delenv(name)
+    for name, value in settings_environment(settings).items():
+        monkeypatch.setenv(name, value)
+    again = Settings()
+    assert again.data_dir == tmp_path.resolve() and again.token == "s3cret" and again.port == 9123
+    assert again.allowed_hosts == ["lab.example"] and again.max_upload_mb == 5
+    assert (again.view, again.workers, again.example) == (False, 0, False)  # those stay with the primary
+
+
+def test_the_primary_refuses_to_start_when_its_api_process_cannot(tmp_path, monkeypatch):
+    from server import processes
+
+    monkeypatch.setattr(processes.sys, "executable", "/bin/false")
+    companions = processes.ApiProcesses(Settings(data_dir=tmp_path), 1, "http://127.0.0.1:1")
+    with pytest.raises(RuntimeError, match="did not start"):
+        companions.start(None)
