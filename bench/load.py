@@ -64,6 +64,7 @@ class Server:
         env = {**os.environ, "TEACHBENCH_VISER_PORT": str(self.view_port)}
         command = [sys.executable, "-m", "server.cli", "serve", "--example"]
         command += ["--data-dir", str(self.data_dir), "--port", str(self.port)]
+        self.data_dir.mkdir(parents=True, exist_ok=True)
         self.log = open(self.data_dir / "server.log", "wb")  # noqa: SIM115 (open while the server runs)
         self.process = subprocess.Popen(command, env=env, stdout=self.log, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + 120

@@ -48,7 +48,7 @@ def queue_writers(engine: Engine, lock_path: Path) -> None:
     the lock is mostly free. Here a connection first queues for an exclusive ``flock`` on
     ``lock_path`` (the kernel wakes the next waiter the moment it is released, in any process of
     this server, its API processes and its job workers alike) at its transaction's first write,
-    and lets it go when the transaction ends."""
+    and lets it go when it goes back to the pool."""
 
     @event.listens_for(engine, "connect")
     def _open_lock(_connection, record) -> None:
@@ -69,9 +69,9 @@ def queue_writers(engine: Engine, lock_path: Path) -> None:
         if info.pop("writing", False):
             fcntl.flock(info["writer_lock"], fcntl.LOCK_UN)
 
-    for name in ("commit", "rollback"):
-        event.listen(engine, name, lambda connection: _release(connection.connection.info))
-    event.listen(engine, "checkin", lambda _connection, record: _release(record.info))  # a transaction left open
+    # At checkin, not at the commit event (which comes before the commit itself): a session hands
+    # its connection back as its transaction ends, so that is when the next writer may go.
+    event.listen(engine, "checkin", lambda _connection, record: _release(record.info))
 
 
 def upgrade(engine: Engine) -> None:

@@ -306,17 +306,17 @@ def chain_jacobian(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray,
         shift, turn = joint.as_floats
         for i in range(3):
             if shift[i] != 0.0:
-                c = cols[i]
-                pos = [pos[0] + c[0] * shift[i], pos[1] + c[1] * shift[i], pos[2] + c[2] * shift[i]]
+                column = cols[i]
+                pos = [pos[d] + column[d] * shift[i] for d in range(3)]
         if turn is not None:
             c0, c1, c2 = cols
             cols = [[c0[d] * r[0] + c1[d] * r[1] + c2[d] * r[2] for d in range(3)] for r in zip(*turn, strict=True)]
         if joint.axis is not None:
-            c, s = math.cos(angles[k]), math.sin(angles[k])
+            cos, sin = math.cos(angles[k]), math.sin(angles[k])
             a, b = _TURNED_PAIRS[joint.axis]
             ca, cb = cols[a], cols[b]
-            cols[a] = [c * ca[d] + s * cb[d] for d in range(3)]
-            cols[b] = [c * cb[d] - s * ca[d] for d in range(3)]
+            cols[a] = [cos * ca[d] + sin * cb[d] for d in range(3)]
+            cols[b] = [cos * cb[d] - sin * ca[d] for d in range(3)]
             axes.append(cols[joint.axis])
             origins.append(pos)
             k += 1

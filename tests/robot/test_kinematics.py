@@ -10,9 +10,12 @@ from server.robot.kinematics import (
     ARMS,
     TORSO_HEIGHT,
     URDF_PATH,
+    arm_chain,
     arm_fk,
     arm_joint_names,
     arm_limits,
+    chain_fk,
+    chain_jacobian,
     grasp_frame,
     mirror_arm,
     rest_posture,
@@ -97,3 +100,25 @@ def test_ik_recovers_a_known_pose():
     positions, poses = arm_fk("left", q_true[None])
     result = solve_grasp_ik("left", positions[0], poses[0, :3, 0], poses[0, :3, 2], q_true + 0.1)
     assert result.success and result.position_error < 1e-4 and result.approach_error < 0.01
+
+
+@pytest.mark.parametrize("arm", ARMS)
+@pytest.mark.parametrize("seed", ["none", "2"])
+@given(data=st.data())
+@settings(max_examples=30, deadline=None)
+def test_the_one_configuration_jacobian_is_the_fk_and_its_derivative(arm, seed, data):
+    from server.robot.robot_model import robot_errors
+
+    chain = arm_chain(arm, robot_errors(seed))  # a robot with offsets and other link lengths too
+    q = data.draw(in_limit_configs(arm))
+    position, rotation, jacobian = chain_jacobian(chain, q)
+    batch_position, batch_rotation = chain_fk(chain, q[None])
+    np.testing.assert_allclose(position, batch_position[0], atol=1e-12)
+    np.testing.assert_allclose(rotation, batch_rotation[0], atol=1e-12)
+    step = 1e-6
+    for k in range(5):  # central differences of the batch FK
+        probe = np.zeros(5)
+        probe[k] = step
+        (p_plus, p_minus), (r_plus, r_minus) = chain_fk(chain, np.stack([q + probe, q - probe]))
+        numeric = np.stack([p_plus - p_minus, r_plus[:, 0] - r_minus[:, 0], r_plus[:, 2] - r_minus[:, 2]]) / (2 * step)
+        np.testing.assert_allclose(jacobian[:, :, k], numeric, atol=1e-6)

@@ -82,3 +82,32 @@ def test_a_migrated_sqlite_database_never_hands_out_a_deleted_id_again(tmp_path)
         ddl = connection.exec_driver_sql("SELECT sql FROM sqlite_master WHERE name = 'demo'").scalar()
         assert "AUTOINCREMENT" in ddl
     engine.dispose()
+
+
+@pytest.mark.sqlite_only("SQLite's one writer at a time; PostgreSQL locks rows")
+def test_sqlite_writers_queue_for_the_lock_instead_of_failing_on_it(tmp_path):
+    """With SQLite's own wait turned off, writers from many threads at once would fail with
+    "database is locked"; queued on the writer lock, every one of them commits."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    engine = make_engine(f"sqlite:///{tmp_path / 'queue.db'}")
+
+    @sa.event.listens_for(engine, "connect")
+    def _no_wait(connection, _record) -> None:
+        connection.execute("PRAGMA busy_timeout = 0")
+
+    with engine.begin() as connection:
+        connection.exec_driver_sql("CREATE TABLE counter (id INTEGER PRIMARY KEY, n INTEGER)")
+        connection.exec_driver_sql("INSERT INTO counter VALUES (1, 0)")
+
+    def add_one(_: int) -> None:
+        with engine.begin() as connection:  # read-modify-write: it holds the lock from its first write
+            connection.exec_driver_sql("UPDATE counter SET n = n WHERE id = 1")
+            n = connection.exec_driver_sql("SELECT n FROM counter WHERE id = 1").scalar()
+            connection.exec_driver_sql("UPDATE counter SET n = ? WHERE id = 1", (n + 1,))
+
+    with ThreadPoolExecutor(8) as pool:
+        list(pool.map(add_one, range(200)))
+    with engine.connect() as connection:
+        assert connection.exec_driver_sql("SELECT n FROM counter").scalar() == 200
+    engine.dispose()
