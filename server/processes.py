@@ -70,7 +70,7 @@ class ApiProcesses:
         for _ in range(self.count):
             ready, told = os.pipe()
             command = [sys.executable, "-m", "server.processes", self.primary_url, str(view_port or ""), str(told)]
-            command += ["--access-log"] if self.access_log else []
+            command += [str(os.getpid())] + (["--access-log"] if self.access_log else [])
             self.processes.append(subprocess.Popen(command, env=env, pass_fds=[told]))
             os.close(told)
             with os.fdopen(ready, "rb") as said:
@@ -104,7 +104,7 @@ def serve_in_processes(settings: Settings, processes: int, access_log: bool) -> 
     uvicorn.Server(config).run(sockets=[internal])
 
 
-def run_api_process(primary_url: str, view_port: int | None, ready_fd: int, access_log: bool) -> None:
+def run_api_process(primary_url: str, view_port: int | None, ready_fd: int, primary_pid: int, access_log: bool) -> None:
     """One API process (its settings from the environment ``settings_environment`` wrote); it
     writes READY to ``ready_fd`` once it listens, and ends when the primary does, however that ends."""
     settings = Settings()
@@ -113,10 +113,9 @@ def run_api_process(primary_url: str, view_port: int | None, ready_fd: int, acce
     server = uvicorn.Server(
         uvicorn.Config(app, timeout_graceful_shutdown=3, access_log=access_log, log_level=log_level)
     )
-    parent = os.getppid()
 
-    def end_with_parent() -> None:
-        while os.getppid() == parent:
+    def end_with_parent() -> None:  # also when the primary was gone before this process got here
+        while os.getppid() == primary_pid:
             time.sleep(PARENT_CHECK_S)
         server.should_exit = True
 
@@ -133,6 +132,6 @@ def run_api_process(primary_url: str, view_port: int | None, ready_fd: int, acce
 
 
 if __name__ == "__main__":
-    run_api_process(
-        sys.argv[1], int(sys.argv[2]) if sys.argv[2] else None, int(sys.argv[3]), "--access-log" in sys.argv
-    )
+    url, view_port, ready_fd, primary_pid = sys.argv[1:5]
+    port = int(view_port) if view_port else None
+    run_api_process(url, port, int(ready_fd), int(primary_pid), "--access-log" in sys.argv)

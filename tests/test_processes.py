@@ -34,24 +34,31 @@ def api_processes(pid: int) -> list[int]:
     return found
 
 
-def test_serve_with_two_processes_answers_on_one_port_and_stops_them_together(tmp_path):
-    port, view_port = free_port(), free_port()
+def start_serving(tmp_path, port: int, view_port: int) -> subprocess.Popen:
+    """``teachbench serve --processes 2``, answering: the port is answered once both API
+    processes listen, the primary beside them on loopback."""
     env = {**os.environ, "TEACHBENCH_VISER_PORT": str(view_port)}
     command = [sys.executable, "-m", "server.cli", "serve", "--processes", "2"]
     server = subprocess.Popen(
         [*command, "--data-dir", str(tmp_path), "--port", str(port)], env=env, stdout=subprocess.DEVNULL
     )
+
+    def healthy():
+        try:
+            return httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=HANG_S).json()
+        except httpx.TransportError:
+            return None
+
+    until(healthy, "the server answers")
+    return server
+
+
+def test_serve_with_two_processes_answers_on_one_port_and_stops_them_together(tmp_path):
+    port, view_port = free_port(), free_port()
+    server = start_serving(tmp_path, port, view_port)
     try:
         url = f"http://127.0.0.1:{port}"
-
-        def healthy():
-            try:
-                return httpx.get(f"{url}/api/health", timeout=HANG_S).json()
-            except httpx.TransportError:
-                return None
-
-        # The port is answered once both API processes listen, the primary beside them on loopback.
-        health = until(healthy, "the server answers")
+        health = httpx.get(f"{url}/api/health", timeout=HANG_S).json()
         children = api_processes(server.pid)
         assert len(children) == 2
         assert health["viser_port"] == view_port
@@ -68,6 +75,15 @@ def test_serve_with_two_processes_answers_on_one_port_and_stops_them_together(tm
             until(lambda child=child: _state(child) == b"Z", "the API processes end too")
     finally:
         server.kill()
+
+
+def test_api_processes_end_when_their_primary_is_killed(tmp_path):
+    server = start_serving(tmp_path, free_port(), free_port())
+    children = api_processes(server.pid)
+    server.kill()  # no shutdown of its own: the API processes notice that it is gone
+    server.wait(timeout=HANG_S)
+    for child in children:
+        until(lambda child=child: _state(child) == b"Z", "an API process outlives its killed primary")
 
 
 def _state(pid: int) -> bytes:
