@@ -70,17 +70,21 @@ def of_role(query, arm: str | None):
 NOT_REJECTED = Model.decision.is_(None) | (Model.decision != "rejected")
 
 
-def serving_change(session: Session, arm: str | None) -> ServingChange | None:
-    """The latest record of what serves for the role whose model is not rejected: why and since
-    when the serving model serves (None before any was recorded)."""
-    query = (
-        select(ServingChange)
-        .join(Model, Model.id == ServingChange.model_id)
+def latest_change(query, arm: str | None):
+    """``query`` (a select over ServingChange and Model, joined here) narrowed to the latest record
+    for the role whose model is not rejected: the one that says what serves."""
+    return (
+        query.join_from(ServingChange, Model, Model.id == ServingChange.model_id)
         .where(ServingChange.role == role_of(arm), NOT_REJECTED)
         .order_by(ServingChange.id.desc())
         .limit(1)
     )
-    return session.scalars(query).first()
+
+
+def serving_change(session: Session, arm: str | None) -> ServingChange | None:
+    """The latest record of what serves for the role whose model is not rejected: why and since
+    when the serving model serves (None before any was recorded)."""
+    return session.scalars(latest_change(select(ServingChange), arm)).first()
 
 
 class Served(NamedTuple):
@@ -110,15 +114,8 @@ def served(session: Session, arm: str | None) -> Served:
 @cache
 def _served_queries(arm: str | None) -> tuple:
     """``served``'s queries, in the order it asks them; built once (a statement is immutable)."""
-    latest = (
-        select(*SERVED)
-        .join(ServingChange, ServingChange.model_id == Model.id)
-        .where(ServingChange.role == role_of(arm), NOT_REJECTED)
-        .order_by(ServingChange.id.desc())
-        .limit(1)
-    )
     query = of_role(select(*SERVED), arm).order_by(Model.id.desc()).limit(1)
-    return latest, query.where(Model.decision == "accepted"), query.where(NOT_REJECTED)
+    return latest_change(select(*SERVED), arm), query.where(Model.decision == "accepted"), query.where(NOT_REJECTED)
 
 
 def serving_row(session: Session, arm: str | None) -> Model:

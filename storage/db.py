@@ -55,8 +55,10 @@ def queue_writers(engine: Engine, lock_path: Path) -> None:
         record.info["writer_lock"] = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o644)
 
     @event.listens_for(engine, "close")
-    def _close_lock(_connection, record) -> None:
-        os.close(record.info.pop("writer_lock"))
+    def _close_lock(_connection, record) -> None:  # closing the descriptor also lets a held lock go
+        if "writer_lock" in record.info:
+            os.close(record.info.pop("writer_lock"))
+            record.info.pop("writing", None)
 
     @event.listens_for(engine, "before_cursor_execute")
     def _queue(connection, _cursor, statement, _parameters, _context, _executemany) -> None:

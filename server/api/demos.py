@@ -8,7 +8,6 @@ import orjson
 from fastapi import APIRouter, Header, HTTPException, Query, Response, UploadFile
 from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import func, select
-from sqlalchemy.orm import Session
 
 from server.api.deps import ERRORS, ReviewerDep, SessionDep, SettingsDep, read_upload
 from server.api.schemas import (
@@ -158,14 +157,13 @@ async def get_demo(
     A demo of a few minutes is read and rendered on the event loop (less than the hop to a worker
     thread costs); a longer one in a worker thread, since a demo of 900,000 samples would hold the
     loop for seconds."""
-    count = session.scalar(select(Demo.sample_count).where(Demo.id == demo_id))
-    if count is not None and count > RENDER_IN_THREAD_SAMPLES:
-        return await run_in_threadpool(render_demo, session, demo_id, max_points, span)
-    return render_demo(session, demo_id, max_points, span)
+    demo = get_or_raise(session, Demo, demo_id)  # its row: the samples load when rendered
+    if demo.sample_count > RENDER_IN_THREAD_SAMPLES:
+        return await run_in_threadpool(render_demo, demo, max_points, span)
+    return render_demo(demo, max_points, span)
 
 
-def render_demo(session: Session, demo_id: int, max_points: int | None, span: str) -> Response:
-    demo = get_or_raise(session, Demo, demo_id)
+def render_demo(demo: Demo, max_points: int | None, span: str) -> Response:
     detail = DemoPublic.model_validate(demo).model_dump(mode="json")
     detail["samples"] = downsampled(demo.array if span == "all" else motion_samples(demo), max_points)
     body = orjson.dumps(detail, option=orjson.OPT_SERIALIZE_NUMPY)
