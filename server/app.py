@@ -318,11 +318,14 @@ def create_app(
             "token_required": bool(settings.token),
         }
 
+    # FastAPI matches a request against every route of every router before it, in order (some
+    # 13 µs a router): the routes a lab's browsers call most come first. The prefixes are disjoint.
+    app.include_router(models.predict_router)
     for module in (
+        demos,
         facts,
         robot,
         calibrations,
-        demos,
         exports,
         recordings,
         targets,
@@ -336,6 +339,5 @@ def create_app(
         robot_runs,
     ):
         app.include_router(module.router)
-    app.include_router(models.predict_router)
     app.mount("/", StaticFiles(directory=WEBUI_DIR, html=True), name="webui")
     return app

@@ -6,13 +6,14 @@ from collections.abc import Callable
 from functools import cache, lru_cache
 from typing import NamedTuple, TypeVar
 
-from sqlalchemy import select
+from sqlalchemy import select, union_all
 from sqlalchemy.orm import Session
 
 from server.learning.checkpoint import load_generator, load_hand_selector
 from server.learning.hand_selector import HandSelector
 from server.learning.pipeline import policy_from_meta
 from server.learning.policy import ArmPolicy
+from server.robot.kinematics import ARMS
 from storage.artifacts import ArtifactStore
 from storage.models import Model, ServingChange
 
@@ -102,15 +103,33 @@ class Served(NamedTuple):
 SERVED = (Model.id, Model.kind, Model.artifact, Model.sha256, Model.decision)
 
 
-def served(session: Session, arm: str | None) -> Served:
+Recorded = dict[str, Served]  # role → the model its latest ServingChange names (roles with one)
+
+
+def served(session: Session, arm: str | None, recorded: Recorded | None = None) -> Served:
     """The model predict uses: for an arm, its generator (any method); for ``None``, the hand
-    selector. The one the latest ServingChange names that is not rejected; without any record
-    (models stored outside a job), the accepted one, else the newest one not rejected."""
-    for candidates in _served_queries(arm):
+    selector. The one the latest ServingChange names that is not rejected (``recorded``, when
+    the caller has already asked ``serving_records``); without any record (models stored outside
+    a job), the accepted one, else the newest one not rejected."""
+    if recorded is not None and role_of(arm) in recorded:
+        return recorded[role_of(arm)]
+    for candidates in _served_queries(arm)[0 if recorded is None else 1 :]:
         row = session.execute(candidates).first()
         if row is not None:
             return Served(*row)
     raise NoModel(f"no trained {_what(arm)} that is not rejected: run a train or pipeline job")
+
+
+def serving_records(session: Session) -> Recorded:
+    """What the latest ServingChange of every role names, in one query (predict needs two roles:
+    a query each cost more than the GRU's forward pass)."""
+    return {role: Served(*row) for role, *row in session.execute(_records_query())}
+
+
+@cache
+def _records_query():
+    latest = [latest_change(select(ServingChange.role, *SERVED), arm).subquery() for arm in (None, *ARMS)]
+    return union_all(*(select(*table.c) for table in latest))
 
 
 @cache
@@ -165,14 +184,18 @@ def serve_after_decision(session: Session, model: Model, served_before: Model | 
         session.add(ServingChange(role=role, model_id=newest, reason=reason))
 
 
-def serving_selector(session: Session, artifacts: ArtifactStore) -> tuple[HandSelector, Served]:
-    row = served(session, None)
+def serving_selector(
+    session: Session, artifacts: ArtifactStore, recorded: Recorded | None = None
+) -> tuple[HandSelector, Served]:
+    row = served(session, None, recorded)
     return _load(row, artifacts, _selector), row
 
 
-def serving_policy(session: Session, artifacts: ArtifactStore, arm: str) -> tuple[ArmPolicy, Served]:
+def serving_policy(
+    session: Session, artifacts: ArtifactStore, arm: str, recorded: Recorded | None = None
+) -> tuple[ArmPolicy, Served]:
     """The arm's serving generator as it acts, built once per model file."""
-    row = served(session, arm)
+    row = served(session, arm, recorded)
     return _load(row, artifacts, _policy), row
 
 

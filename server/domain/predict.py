@@ -19,7 +19,7 @@ from server.learning.pipeline import policy_from_meta
 from server.learning.safety import check_trajectory
 from server.robot.camera import CameraModel
 from server.robot.kinematics import ARMS, Arm, as_arm, rest_posture
-from server.serving import generator_of, serving_policy, serving_selector
+from server.serving import generator_of, serving_policy, serving_records, serving_selector
 from storage.artifacts import ArtifactStore
 from storage.models import Model, Target
 
@@ -43,9 +43,10 @@ def predict(
     seen = validate_observation(observation, "observation")
     current = {arm: validate_joint_array(arm, [joints[arm]], f"{arm}_joints")[0] for arm in ARMS}
     row = np.array([[seen.cx, seen.cy, seen.head_pitch, seen.head_yaw]])
-    selector, selector_row = serving_selector(session, artifacts)
+    recorded = serving_records(session)
+    selector, selector_row = serving_selector(session, artifacts, recorded)
     arm: Arm = ARMS[int(selector.predict(row)[0])]
-    policy, generator_row = serving_policy(session, artifacts, arm)
+    policy, generator_row = serving_policy(session, artifacts, arm, recorded)
     waypoints = policy.plan(row, current[arm][None], CameraModel())[0]
     safe, report = check_trajectory(arm, waypoints, policy.duration_s)
     return Prediction(arm, safe, report.duration_s, report.as_dict(), generator_row.id, selector_row.id)

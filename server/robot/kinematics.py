@@ -103,13 +103,19 @@ class Chain:
     def revolute(self) -> tuple[ChainJoint, ...]:
         return tuple(j for j in self.joints if j.axis is not None)
 
-    @property
+    # Built once per chain, read-only: predict asks for an arm's limits a few times per call.
+    @cached_property
     def lower(self) -> np.ndarray:
-        return np.array([j.lower for j in self.revolute])
+        return _read_only(np.array([j.lower for j in self.revolute]))
 
-    @property
+    @cached_property
     def upper(self) -> np.ndarray:
-        return np.array([j.upper for j in self.revolute])
+        return _read_only(np.array([j.upper for j in self.revolute]))
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array
 
 
 def _required(el: ET.Element, child: str, attribute: str) -> str:
@@ -321,12 +327,19 @@ def chain_jacobian(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray,
             axes.append(cols[joint.axis])
             origins.append(pos)
             k += 1
-    jacobian = np.empty((3, 3, k))
-    for j, (w, o) in enumerate(zip(axes, origins, strict=True)):
-        # A turn about the world axis w through o moves a point p by w × (p − o), a direction v by w × v.
-        for row, v in enumerate(([pos[0] - o[0], pos[1] - o[1], pos[2] - o[2]], cols[0], cols[2])):
-            jacobian[row, :, j] = (w[1] * v[2] - w[2] * v[1], w[2] * v[0] - w[0] * v[2], w[0] * v[1] - w[1] * v[0])
-    return np.array(pos), np.array(cols).T, jacobian
+    # A turn about the world axis w through o moves a point p by w × (p − o), a direction v by w × v.
+    columns = [
+        [
+            (w[1] * v[2] - w[2] * v[1], w[2] * v[0] - w[0] * v[2], w[0] * v[1] - w[1] * v[0])
+            for w, v in zip(axes, moved, strict=True)
+        ]
+        for moved in (
+            [[pos[0] - o[0], pos[1] - o[1], pos[2] - o[2]] for o in origins],
+            [cols[0]] * k,
+            [cols[2]] * k,
+        )
+    ]
+    return np.array(pos), np.array(cols).T, np.array(columns).transpose(0, 2, 1)
 
 
 def arm_fk(arm: Arm, q: np.ndarray, robot: RobotModel = URDF_MODEL) -> tuple[np.ndarray, np.ndarray]:
@@ -366,7 +379,7 @@ def _pseudo_inverse(jac: np.ndarray, jjt: np.ndarray) -> np.ndarray:
     ``np.linalg.pinv(jac, rcond=1e-6)`` gives it: Jᵀ (J Jᵀ)⁻¹ while J is well conditioned (det /
     trace³ bounds its smallest squared singular value over its largest from below), the SVD's
     answer near a singularity."""
-    trace = float(np.trace(jjt))
+    trace = float(jjt[0, 0] + jjt[1, 1] + jjt[2, 2])  # np.trace's dispatch costs more than the sum
     inverse, det = _inverse3(jjt)
     if trace > 0.0 and det >= 1e-12 * trace**3:
         return jac.T @ inverse
@@ -396,6 +409,7 @@ def _position_step(jac: np.ndarray, jjt: np.ndarray, error: np.ndarray, damping:
     return jac.T @ (_inverse3(jjt + damping)[0] @ error)
 
 
+_EYE5 = _read_only(np.eye(5))
 ROLL_WEIGHT = 0.3  # the wrist roll's weight in the grasp IK's orientation task, against the approach's 1
 POLISH_ITERATIONS = 30  # position-only steps at the end of a grasp IK solve
 SETTLED_STEP_RAD = 1e-8  # a joint step this small moves the grasp point by nanometres
@@ -440,8 +454,9 @@ def solve_grasp_ik(
         dq = _position_step(jac_p, jjt, e_p, damp_p)
         # A joint at a limit that the step would push past is held there: solved again without it,
         # the other joints do its share now instead of creeping over many steps.
-        pinned = ((q <= lower) & (dq < 0)) | ((q >= upper) & (dq > 0))
-        if pinned.any():
+        at_lower, at_upper = q <= lower, q >= upper
+        pinned = (at_lower & (dq < 0)) | (at_upper & (dq > 0)) if at_lower.any() or at_upper.any() else None
+        if pinned is not None and pinned.any():
             jacobian = jacobian * ~pinned
             jac_p = jacobian[0]
             jjt = jac_p @ jac_p.T
@@ -454,13 +469,13 @@ def solve_grasp_ik(
             jac_o = np.vstack((jacobian[1], ROLL_WEIGHT * jacobian[2]))  # (6,5)
             e_o = np.concatenate((approach - rot[:, 0], ROLL_WEIGHT * (roll_ref - rot[:, 2])))
             # An exact projector: a damped one lets the orientation task drag the position off.
-            null = np.eye(5) - _pseudo_inverse(jac_p, jjt) @ jac_p
+            null = _EYE5 - _pseudo_inverse(jac_p, jjt) @ jac_p
             jo_null = jac_o @ null
             dq = dq + null @ np.linalg.solve(jo_null.T @ jo_null + damp_o, jo_null.T @ (e_o - jac_o @ dq))
         step = math.sqrt(float(dq @ dq))
         if step > 0.2:  # keep steps inside the linear regime
             dq *= 0.2 / step
-        q = np.clip(q + dq, lower, upper)
+        q = np.minimum(np.maximum(q + dq, lower), upper)  # np.clip's wrapper costs twice as much
         if step < (ORIENTED_STEP_RAD if orienting else SETTLED_STEP_RAD):
             # Settled: the orientation phase hands over to the polish, the polish is done. Every
             # further iteration would turn the hand by thousandths of a degree, or move it by well

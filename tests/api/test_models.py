@@ -2,7 +2,25 @@ from tests.api.factories import add_model
 
 
 def serving(client) -> dict[int, bool]:
+    assert_predicts_one_query_agrees(client)
     return {m["id"]: m["serving"] for m in client.get("/api/models").json()["data"]}
+
+
+def assert_predicts_one_query_agrees(client) -> None:
+    """Predict asks what serves every role in one query (``serving_records``): for each role it
+    must name the model that asking the role alone does, or both say none does."""
+    from server.serving import NoModel, served, serving_records
+
+    def named(session, arm, recorded):
+        try:
+            return served(session, arm, recorded)
+        except NoModel as error:
+            return str(error)
+
+    with client.app.state.sessions() as session:
+        recorded = serving_records(session)
+        for arm in (None, "left", "right"):
+            assert named(session, arm, recorded) == named(session, arm, None), arm
 
 
 def test_predict_serves_the_accepted_generator_per_arm_else_the_newest_not_rejected(client):
@@ -42,6 +60,7 @@ def stored_by_a_job(client, kind: str, arm: str | None, job_id: int) -> int:
 
 def test_what_serves_never_changes_unsaid_and_a_withdrawal_goes_back_to_what_served_before(client):
     def now() -> dict:
+        assert_predicts_one_query_agrees(client)
         return {s["role"]: s for s in client.get("/api/serving").json()["data"]}
 
     assert now()["left"]["model_id"] is None and "no trained left-arm generator" in now()["left"]["reason"]
