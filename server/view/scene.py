@@ -19,9 +19,39 @@ BENCH_COLOUR = (176, 132, 92)
 MARK_COLOUR = (220, 30, 30)
 
 
-def add_robot(server: viser.ViserServer, name: str = "/robot") -> ViserUrdf:
+class MovedJointsUrdf(ViserUrdf):
+    """viser's URDF display that resends only the frames of the joints that moved.
+
+    ``ViserUrdf.update_cfg`` recomputes the whole kinematic tree and resends all 22 of Pepper's
+    joint frames on every call (5.6 ms: a replay at 36 frames/s took a third of a core from the
+    API beside it), where a replay moves one arm's five. A revolute joint's frame sits at its
+    origin turned about its axis, so a moved one needs only its new rotation. A URDF with mimic or
+    prismatic joints takes viser's full update. Reads ViserUrdf's own fields, hence viser's upper
+    bound in pyproject.toml.
+    """
+
+    _shown_cfg: np.ndarray | None = None  # the configuration the frames show
+    _origins: dict[str, vtf.SO3]  # each joint's origin rotation
+
+    def update_cfg(self, configuration: np.ndarray) -> None:
+        configuration = np.array(configuration, float)
+        shown, self._shown_cfg = self._shown_cfg, configuration
+        joints = self._urdf.joint_map.values()
+        if shown is None or any(j.mimic is not None or j.type == "prismatic" for j in joints):
+            super().update_cfg(configuration)
+            self._origins = {j.name: vtf.SO3.from_matrix(j.origin[:3, :3]) for j in joints}
+            return
+        names = self._urdf.actuated_joint_names
+        angle = {name: now for name, before, now in zip(names, shown, configuration, strict=True) if before != now}
+        for joint, frame in zip(self._joint_map_values, self._joint_frames, strict=True):
+            if joint.name in angle:
+                turn = vtf.SO3.exp(np.asarray(joint.axis, float) * angle[joint.name])
+                frame.wxyz = (self._origins[joint.name] @ turn).wxyz
+
+
+def add_robot(server: viser.ViserServer, name: str = "/robot") -> MovedJointsUrdf:
     server.scene.add_frame(name, position=TORSO, show_axes=False)
-    return ViserUrdf(server, URDF_PATH, root_node_name=name)
+    return MovedJointsUrdf(server, URDF_PATH, root_node_name=name)
 
 
 def arm_skeleton(arm: str, q: np.ndarray) -> np.ndarray:

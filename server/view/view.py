@@ -100,6 +100,7 @@ class TeachView:
         for arm in ARMS:
             self.posture.update(zip(arm_joint_names(arm), rest_posture(arm), strict=True))
         self.head = (0.2, 0.0)
+        self._frustum_head: tuple[float, float] | None = None  # the head angles the frustum shows
         self.cube_xy = wb.PLACEMENTS[20].copy()
         self.shown: Shown | None = None
         self.playback = Playback(1, 50.0)
@@ -168,12 +169,17 @@ class TeachView:
             self._apply()
 
     def _apply(self) -> None:
+        # Only what changed is sent: a replay frame moves one arm, and each message is CPU that the
+        # API beside the view would otherwise have.
         with self.server.atomic():
             self.robot.update_cfg(np.array([self.posture[n] for n in self.joint_names]))
-            place_camera_frustum(self.server, *self.head, self.camera)
+            if self.head != self._frustum_head:
+                place_camera_frustum(self.server, *self.head, self.camera)
+                self._frustum_head = self.head
             for name, value in self.posture.items():
-                if name in self.gui_joints:
-                    self.gui_joints[name].value = round(float(value), SLIDER_DECIMALS)  # type: ignore[misc]  # viser: setter apart from getter
+                slider = self.gui_joints.get(name)
+                if slider is not None and slider.value != (shown := round(float(value), SLIDER_DECIMALS)):
+                    slider.value = shown  # type: ignore[misc]  # viser: setter apart from getter
 
     # --- replay --------------------------------------------------------------------------------
 

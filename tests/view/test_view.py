@@ -301,3 +301,22 @@ def test_the_twin_follows_the_robots_joints_except_while_a_plan_plays(stepped_vi
     stepped_view.set_playing(False)
     stepped_view.follow(robot)
     assert stepped_view.head == (0.3, -0.2)
+
+
+def test_a_frame_update_moves_the_robots_joints_as_viser_s_full_update_does(stepped_view):
+    """The view resends only the joints that moved: after arms and head have moved, every joint
+    frame shows what viser's own update (all joints recomputed) gives for that configuration."""
+    from viser.extras import ViserUrdf
+
+    rng = np.random.default_rng(3)
+    for arm in ("left", "right", "left"):
+        lower, upper = arm_limits(arm)
+        stepped_view.set_arm(arm, rng.uniform(lower, upper))
+        stepped_view.set_head(float(rng.uniform(-0.3, 0.3)), float(rng.uniform(-0.5, 0.5)))
+    robot = stepped_view.robot
+    shown = [(np.array(f.wxyz), np.array(f.position)) for f in robot._joint_frames]
+    ViserUrdf.update_cfg(robot, np.array([stepped_view.posture[n] for n in stepped_view.joint_names]))
+    assert len(shown) == 22
+    for (wxyz, position), frame in zip(shown, robot._joint_frames, strict=True):
+        same_turn = min(np.abs(wxyz - frame.wxyz).max(), np.abs(wxyz + frame.wxyz).max())  # q and −q: one rotation
+        assert same_turn < 1e-9 and np.abs(position - frame.position).max() < 1e-12
