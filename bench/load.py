@@ -1,7 +1,7 @@
 """A lab's worth of clients: ``python -m bench.load`` (``make bench-load``).
 
 Starts ``teachbench serve`` on a temporary data dir (the example data: 137 demos; a hand selector
-and a generator trained through the API, so predict serves), then runs N clients for S seconds,
+and a GRU trained through the API with the web UI's defaults, so predict serves what a lab would), then runs N clients for S seconds,
 each looping without think time over the mix a lab's browsers make: list demos 25 %, get one demo
 25 %, predict 20 %, label PATCH 15 %, health 15 %. Prints requests/s and p50/p95/p99 per route,
 the errors, and the CPU the load generator and the server each used (they share this machine).
@@ -35,7 +35,10 @@ from server.robot.kinematics import arm_limits, rest_posture
 MIX = (("list demos", 25), ("get demo", 25), ("predict", 20), ("PATCH labels", 15), ("health", 15))
 DEMOS = 137  # the data dir the issue was measured on: the example's 96 and more
 REQUEST_TIMEOUT_S = 30.0  # an answer later than this counts as an error
-TRAINING = ({"model": "svm"}, {"model": "gru", "arm": "both", "rows": 3000, "epochs": 2})
+# What a lab serves: the web UI's defaults (the teachbench preset, 30,000 rows, 12 epochs; some two
+# minutes here). A model trained for a couple of epochs leaves its final posture centimetres off
+# the mark, and predict's refinement then takes twice the IK iterations a served model needs.
+TRAINING = ({"model": "svm"}, {"model": "gru", "arm": "both"})
 
 
 def free_port() -> int:
