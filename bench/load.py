@@ -1,10 +1,11 @@
 """A lab's worth of clients: ``python -m bench.load`` (``make bench-load``).
 
 Starts ``teachbench serve`` on a temporary data dir (the example data: 137 demos; a hand selector
-and a GRU trained through the API with the web UI's defaults, so predict serves what a lab would), then runs N clients for S seconds,
-each looping without think time over the mix a lab's browsers make: list demos 25 %, get one demo
-25 %, predict 20 %, label PATCH 15 %, health 15 %. Prints requests/s and p50/p95/p99 per route,
-the errors, and the CPU the load generator and the server each used (they share this machine).
+and a GRU trained through the API with the web UI's defaults, so predict serves what a lab would),
+then runs N clients for S seconds, each looping without think time over the mix a lab's browsers
+make: list demos 25 %, get one demo 25 %, predict 20 %, label PATCH 15 %, health 15 %. Prints
+requests/s and p50/p95/p99 per route, the errors, and the CPU the load generator and the server
+each used (they share this machine).
 
 Then predict alone from one client, and the 3D view's replay rate while the load runs: a viser
 client (the browser's protocol over a websocket) ticks Play and counts the robot's updates.
