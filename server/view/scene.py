@@ -25,21 +25,25 @@ class MovedJointsUrdf(ViserUrdf):
     ``ViserUrdf.update_cfg`` recomputes the whole kinematic tree and resends all 22 of Pepper's
     joint frames on every call (5.6 ms: a replay at 36 frames/s took a third of a core from the
     API beside it), where a replay moves one arm's five. A revolute joint's frame sits at its
-    origin turned about its axis, so a moved one needs only its new rotation. A URDF with mimic or
-    prismatic joints takes viser's full update. Reads ViserUrdf's own fields, hence viser's upper
-    bound in pyproject.toml.
+    origin turned about its axis, so a moved one needs only its new rotation. A URDF with any other
+    kind of moving joint (mimic, prismatic, planar, floating) takes viser's full update. Reads
+    ViserUrdf's own fields, hence viser's upper bound in pyproject.toml.
     """
 
-    _shown_cfg: np.ndarray | None = None  # the configuration the frames show
-    _origins: dict[str, vtf.SO3]  # each joint's origin rotation
+    _shown_cfg: np.ndarray | None = None  # the configuration the frames show; None: not yet shown
+    _origins: dict[str, vtf.SO3] | None = None  # each joint's origin rotation; None: full updates only
 
     def update_cfg(self, configuration: np.ndarray) -> None:
         configuration = np.array(configuration, float)
         shown, self._shown_cfg = self._shown_cfg, configuration
-        joints = self._urdf.joint_map.values()
-        if shown is None or any(j.mimic is not None or j.type == "prismatic" for j in joints):
+        if shown is None or self._origins is None:
             super().update_cfg(configuration)
-            self._origins = {j.name: vtf.SO3.from_matrix(j.origin[:3, :3]) for j in joints}
+            joints = self._urdf.joint_map.values()
+            if all(j.mimic is None and j.type in ("revolute", "continuous", "fixed") for j in joints):
+                identity = np.eye(4)
+                self._origins = {
+                    j.name: vtf.SO3.from_matrix((identity if j.origin is None else j.origin)[:3, :3]) for j in joints
+                }
             return
         names = self._urdf.actuated_joint_names
         angle = {name: now for name, before, now in zip(names, shown, configuration, strict=True) if before != now}
