@@ -259,6 +259,11 @@ class RobotFacts:
             )
 
 
+# An unreachable server is said within seconds; an answer may take minutes from a server whose
+# cores are busy training (a target capture renders and detects: 10 s was not always enough).
+SERVER_TIMEOUT = httpx.Timeout(10.0, read=300.0)
+
+
 class Bridge:
     """One robot, one teachbench server."""
 
@@ -270,7 +275,7 @@ class Bridge:
         self.memory = robot.service("ALMemory")
         self.video = robot.service("ALVideoDevice")
         headers = {"Authorization": f"Bearer {token}"} if token else {}
-        self.http = httpx.Client(base_url=server_url, headers=headers, timeout=10.0)
+        self.http = httpx.Client(base_url=server_url, headers=headers, timeout=SERVER_TIMEOUT)
         self.outbox = ChunkOutbox(outbox_dir, self._post_chunk)
         self._recording: threading.Thread | None = None
         self._stop_recording = threading.Event()

@@ -7,7 +7,6 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -19,6 +18,7 @@ from server.app import create_app
 from server.bridge import connect_robot
 from server.config import Settings
 from server.robot.naoqi import ROBOT_PASSWORD_ENV, RobotLogin
+from tests.waits import until
 
 
 def free_port() -> int:
@@ -47,9 +47,9 @@ class LiveServer:
         self.server = uvicorn.Server(config)
         self.thread = threading.Thread(target=self.server.run, daemon=True)
         self.thread.start()
-        deadline = time.time() + 60
-        while not self.server.started and time.time() < deadline:
-            time.sleep(0.1)
+        # On a busy machine the app's start (the example data, the 3D view) can take minutes.
+        until(lambda: self.server.started or not self.thread.is_alive(), "the live server starting")
+        assert self.server.started, "the live server's thread ended before it served"
         return self
 
     def stop(self) -> None:

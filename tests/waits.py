@@ -23,3 +23,18 @@ def until(condition, what: str):
             return value
         time.sleep(0.05)
     raise AssertionError(f"never happened: {what}")
+
+
+def until_answering(url: str, process=None) -> None:
+    """Wait until the server at ``url`` answers ``/api/health`` (one starting on a busy machine can
+    take a minute or more); AssertionError if its ``process`` (a Popen) ends first, or after HANG_S."""
+
+    def answering() -> bool:
+        if process is not None and process.poll() is not None:
+            raise AssertionError(f"the server exited with status {process.returncode} before it answered")
+        try:
+            return httpx.get(f"{url}/api/health", timeout=5).status_code == 200
+        except httpx.HTTPError:
+            return False
+
+    until(answering, f"{url} answering")

@@ -14,7 +14,7 @@ import pytest
 
 from tests.api.factories import demo_body
 from tests.live import free_port
-from tests.waits import http
+from tests.waits import HANG_S, http, until_answering
 
 
 def resources(pid: int) -> tuple[int, int]:
@@ -31,12 +31,7 @@ def server_process(tmp_path):
     command += ["--port", str(port)]
     process = subprocess.Popen(command, env=env, cwd=Path(__file__).parents[2], stderr=subprocess.PIPE, text=True)
     url = f"http://127.0.0.1:{port}"
-    for _ in range(600):
-        try:
-            httpx.get(f"{url}/api/health", timeout=1).raise_for_status()
-            break
-        except httpx.HTTPError:
-            time.sleep(0.1)
+    until_answering(url, process)
     yield process, url
     if process.poll() is None:
         process.kill()
@@ -64,7 +59,7 @@ async def close_streams(client, streams) -> None:
     await client.aclose()
 
 
-def wait_until(condition, seconds: float = 30) -> bool:
+def wait_until(condition, seconds: float = HANG_S) -> bool:
     deadline = time.monotonic() + seconds
     while not condition() and time.monotonic() < deadline:
         time.sleep(0.2)
@@ -102,7 +97,7 @@ def test_sigterm_stops_the_server_with_streams_open(server_process):
     async def scenario():
         client, streams = await open_streams(url, job["id"], 50)
         process.send_signal(signal.SIGTERM)
-        stopped = await asyncio.to_thread(wait_until, lambda: process.poll() is not None, 60)
+        stopped = await asyncio.to_thread(wait_until, lambda: process.poll() is not None)
         await client.aclose()
         return stopped
 
