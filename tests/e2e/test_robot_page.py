@@ -95,7 +95,12 @@ def test_a_disconnect_mid_recording_keeps_the_demo_and_stiff_arms_are_said_so_on
             expect(page.locator("#record")).to_contain_text("Stop (")
             hand.guide("left", 20)
             page.click("#disconnect")  # before Stop
-            expect(page.locator("#last-demo")).to_contain_text("disconnected while recording")
+            try:
+                expect(page.locator("#last-demo")).to_contain_text("disconnected while recording")
+            except AssertionError as error:  # seen twice under CI load: say what the server knew
+                link = http.get(f"{server.url}/api/link").json()
+                demos = http.get(f"{server.url}/api/demos").json()["data"]
+                raise AssertionError(f"{error}\nlink status: {link}\ndemos: {demos}") from None
             demo_id = int(page.locator("#last-demo a").inner_text().split()[-1])
             demo = http.get(f"{server.url}/api/demos/{demo_id}").json()
             last = http.get(f"{server.url}/api/link").json()["last_demo"]
