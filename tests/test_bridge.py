@@ -11,7 +11,7 @@ from server.robot import workbench as wb
 from server.robot.camera import CameraModel, project
 from server.robot.kinematics import arm_joint_names, arm_limits, rest_posture
 from tests.live import LiveServer
-from tests.waits import http
+from tests.waits import http, until
 
 CHAIN_NAMES = {arm: arm_joint_names(arm) for arm in ("left", "right")}
 
@@ -163,15 +163,11 @@ def test_touching_a_hand_s_back_starts_and_stops_a_recording(rig):
     heard, recorded = [], []
     bridge.record_on_touch(heard.append, lambda stats, arm: recorded.append((stats, arm)))
     hand.touchHandBack("right")
-    deadline = time.monotonic() + 30
-    while bridge.recording_arm != "right" and time.monotonic() < deadline:
-        time.sleep(0.05)
+    until(lambda: bridge.recording_arm == "right", "the touch starting the right arm's recording")
     assert bridge.recording_arm == "right" and bridge.motion.getStiffnesses("RArm") == [0.0] * 6
     guided = hand.guide("right", 3)
     hand.touchHandBack("right")
-    deadline = time.monotonic() + 60
-    while not any("demo" in line for line in heard) and time.monotonic() < deadline:
-        time.sleep(0.05)
+    until(lambda: any("demo" in line for line in heard), "the second touch storing the demo")
     assert bridge.recording_arm is None and bridge.motion.getStiffnesses("RArm") == [1.0] * 6
     ((stats, arm),) = recorded
     (demo,) = http.get(f"{server.url}/api/demos").json()["data"]

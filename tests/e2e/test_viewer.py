@@ -5,6 +5,7 @@ import numpy as np
 from PIL import Image
 
 from tests.e2e.browser import browser_page
+from tests.waits import PAGE_S
 
 
 def scene_features(shot: np.ndarray) -> tuple[int, int, int]:
@@ -28,8 +29,8 @@ def test_the_viewer_shows_the_robot_in_a_real_browser(live_server, tmp_path):
         page.goto(f"http://127.0.0.1:{viser_port}/")
         page.wait_for_selector("canvas")
         # The scene streams in over the websocket, then renders in software: as slowly as this
-        # machine does it, so look until it is there (or a minute has passed).
-        deadline = time.monotonic() + 60
+        # machine does it, so look until it is there (PAGE_S only ends a failure).
+        deadline = time.monotonic() + PAGE_S
         while True:
             shot = np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB")).astype(int)
             features = scene_features(shot)

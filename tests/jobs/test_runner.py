@@ -4,8 +4,9 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
+
+from tests.waits import until
 
 PARENT = """
 import sys, time
@@ -37,8 +38,4 @@ def test_a_worker_exits_when_its_server_is_killed(tmp_path):
     assert alive(worker)
     os.kill(parent.pid, signal.SIGKILL)
     parent.wait()
-    # Waiting for the event (the worker's exit), not for a time: the deadline only ends a failure.
-    deadline = time.monotonic() + 120
-    while alive(worker) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not alive(worker)
+    until(lambda: not alive(worker), "the worker exiting after its server was killed")
