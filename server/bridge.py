@@ -285,7 +285,7 @@ class Bridge:
         self._touch_subscribers: list = []  # libqi drops a subscription whose object is collected
         self.task, self.tags = "grasp-cube", list[str]()  # what a demo recorded by touch gets
         self._touch_lock = threading.Lock()
-        self._start_lock = threading.Lock()
+        self._recording_lock = threading.Lock()  # one start or stop at a time: page, touch, link
 
     # --- server ------------------------------------------------------------------------------------
 
@@ -372,7 +372,7 @@ class Bridge:
         return self._recording is not None
 
     def start_recording(self, arm: Arm, task: str = "grasp-cube") -> RecordingStats:
-        with self._start_lock:  # two taps at once (page and touch) start one recording
+        with self._recording_lock:  # two taps at once (page and touch) start one recording
             return self._start_recording(arm, task)
 
     def _start_recording(self, arm: Arm, task: str) -> RecordingStats:
@@ -416,20 +416,30 @@ class Bridge:
         if chunk:
             self.outbox.put(stats.recording_id, seq, chunk)
 
-    def stop_recording(self, tags: list[str] | None = None, flush_timeout_s: float = 120.0) -> RecordingStats:
+    def stop_recording(
+        self, tags: list[str] | None = None, flush_timeout_s: float = 120.0, interrupted: str | None = None
+    ) -> RecordingStats:
         """Stop sampling, send what is buffered, finish the recording into a demo with ``tags``
-        (plus ``gaps`` when ticks were missed and ``interrupted`` when the robot was lost)."""
+        (plus ``gaps`` when ticks were missed and ``interrupted`` when the robot was lost or
+        ``interrupted`` says why it was cut short). Two stops at once finish one demo: the other
+        is refused with code ``not_recording``."""
+        with self._recording_lock:
+            return self._stop_recording_now(list(tags or []), flush_timeout_s, interrupted)
+
+    def _stop_recording_now(self, tags: list[str], flush_timeout_s: float, interrupted: str | None) -> RecordingStats:
         if self._recording is None or self.stats is None:
-            raise BridgeError("not recording")
+            raise BridgeError("not recording", code="not_recording")
         self._stop_recording.set()
         self._recording.join()
         self._recording = self.recording_arm = None
         stats = self.stats
+        # Only now: while sampling, ``interrupted`` is the sampler's own word that the robot went.
+        stats.interrupted = stats.interrupted or interrupted
         if not self.outbox.flush(flush_timeout_s):
             raise BridgeError(f"{self.outbox.pending()} chunks still unsent; they stay in the outbox")
         demo = self._with_retry("POST", f"/api/recordings/{stats.recording_id}/finish")
         stats.demo_id = demo["id"]
-        tags, notes = list(tags or []), []
+        notes = []
         if stats.gaps:
             tags.append("gaps")
             notes.append(f"{stats.gaps} samples missed; achieved {stats.achieved_hz:.2f} Hz (not resampled)")

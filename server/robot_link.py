@@ -38,6 +38,9 @@ CONDITION_S = 1.0  # stiffness, battery, awake: these change slowly and cost fou
 LINK_TOKEN_ENV = "TEACHBENCH_LINK_TOKEN"
 CONNECT_S = 20.0  # a robot that has not answered by then is unreachable
 CALL_S = 60.0  # the longest command: finishing a recording waits for its last chunks
+# Closing finishes a cut-short recording (its flush, then the server's answers, which the bridge
+# waits up to 300 s for): the link process is not ended while it may still be storing a demo.
+CLOSE_S = 330.0
 # The robot is unreachable, failed or did not answer: the request depended on it (424), not a
 # failure of this server (a 5xx).
 ROBOT_FAILED = 424
@@ -115,6 +118,8 @@ class LinkWorker:
         self.stop_motion = threading.Event()
         self.running: dict | None = None  # the plan being played
         self.closing = threading.Event()
+        self.ending = threading.Event()  # the link is ending the recording itself: not a lost robot
+        self.answering: list[threading.Thread] = []
         self.lost: str | None = None
 
     def serve(self, conn: Connection) -> None:
@@ -130,7 +135,13 @@ class LinkWorker:
             except (EOFError, OSError):  # the server went away: keep what was recorded
                 self._end_recording("the server's link closed")
                 break
-            threading.Thread(target=self._answer, args=(call_id, command, kwargs), daemon=True).start()
+            answer = threading.Thread(target=self._answer, args=(call_id, command, kwargs), daemon=True)
+            answer.start()
+            self.answering = [t for t in self.answering if t.is_alive()] + [answer]
+        # A command still being answered (a recording being finished) ends before the process
+        # does; each is bounded by its own timeouts.
+        for answer in self.answering:
+            answer.join()
         self.bridge.close()
 
     def _answer(self, call_id: int, command: str, kwargs: dict) -> None:
@@ -165,7 +176,7 @@ class LinkWorker:
             state["recording"] = None if stats is None else recording_summary(stats, self.bridge.recording_arm)
             state["motion"] = self.running is not None
             self.send("state", state)
-            if stats is not None and stats.interrupted:  # the sampler saw the robot go first
+            if stats is not None and stats.interrupted and not self.ending.is_set():  # the sampler saw the robot go
                 self._robot_lost(stats.interrupted)
                 return
             time.sleep(max(0.0, began + period - time.monotonic()))
@@ -178,15 +189,14 @@ class LinkWorker:
 
     def _end_recording(self, why: str) -> None:
         """A recording cut short keeps its samples: finished into a demo tagged interrupted."""
-        if not self.bridge.recording or self.bridge.stats is None:
-            return
-        self.bridge.stats.interrupted = self.bridge.stats.interrupted or why
+        self.ending.set()
         arm = self.bridge.recording_arm
         try:
-            stats = self.bridge.stop_recording(self.bridge.tags, flush_timeout_s=30.0)
+            stats = self.bridge.stop_recording(self.bridge.tags, flush_timeout_s=30.0, interrupted=why)
             self.send("recorded", recording_summary(stats, arm))
         except BridgeError as error:
-            self.send("recorded", {"error": f"the recording could not be finished: {error}"})
+            if error.code != "not_recording":  # not recording, or a stop that came first has it
+                self.send("recorded", {"error": f"the recording could not be finished: {error}"})
 
     # --- commands: do_<name>(call_id, **kwargs) -> answer ----------------------------------------
 
@@ -271,6 +281,8 @@ class LinkWorker:
         return {"stopped": True}
 
     def do_close(self, call_id: int) -> dict:
+        if self.running is not None:  # the link's own motion does not outlive it
+            self.do_stop(call_id)
         self._end_recording("disconnected while recording")
         self.closing.set()
         return {"closed": True}
@@ -405,7 +417,7 @@ class RobotLink:
             if process is None or not self.connected:
                 raise LinkError("not connected to a robot")
         with contextlib.suppress(LinkError):  # gone already: what it had sent is kept
-            self.call("close")
+            self.call("close", timeout_s=CLOSE_S)
         ended(process, 10)
         with self.lock:
             last_demo = self.last_demo

@@ -6,13 +6,16 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
+from multiprocessing import Pipe
 
 import pytest
 
-from server.bridge import connect_robot
+from server.bridge import BridgeError, RecordingStats, connect_robot
 from server.robot.kinematics import arm_joint_names, rest_posture
+from server.robot_link import LinkWorker
 from tests.live import LiveServer, free_port, train_served_models, virtual_pepper
-from tests.waits import http, until
+from tests.waits import HANG_S, http, until
 
 
 @pytest.fixture
@@ -217,3 +220,70 @@ def test_a_plan_runs_on_the_robot_only_when_confirmed_and_stop_ends_it_where_it_
         http.delete(f"{server.url}/api/link")
         session.close()
         server.stop()
+
+
+def test_a_disconnect_mid_recording_keeps_the_demo_labelled_why_and_no_robot_is_said_lost(rig, robot_url):
+    server, hand = rig
+    http.post(f"{server.url}/api/link", json={"url": robot_url}).raise_for_status()
+    http.post(f"{server.url}/api/link/compliance", json={"arm": "left", "compliant": True}).raise_for_status()
+    http.post(f"{server.url}/api/link/recording", json={"arm": "left"}).raise_for_status()
+    hand.guide("left", 20)
+    status = http.delete(f"{server.url}/api/link").json()  # before Stop
+    kept = status["last_demo"]
+    assert not status["connected"] and status["error"] is None
+    assert kept["interrupted"] == "disconnected while recording"
+    demo = http.get(f"{server.url}/api/demos/{kept['demo_id']}").json()
+    assert demo["sample_count"] == kept["samples"] and demo["sample_count"] + kept["gaps"] > 100
+    assert "interrupted" in demo["tags"] and demo["notes"].endswith("disconnected while recording")
+    assert http.get(f"{server.url}/api/demos").json()["count"] == 1
+
+
+class StopHeldBridge:
+    """Just enough of a Bridge for a LinkWorker: a recording whose stop, like the real one,
+    takes a lock (one stop finishes the demo, another is refused ``not_recording``) and here
+    waits until the test lets it go."""
+
+    def __init__(self) -> None:
+        self.recording, self.recording_arm, self.task, self.tags = True, "left", "grasp-cube", []
+        self.stats = RecordingStats(7, samples=40)
+        self.motion = self
+        self.lock, self.stopping, self.let_go = threading.Lock(), threading.Event(), threading.Event()
+        self.events: list[tuple] = []
+
+    def getAngles(self, names: str, sensors: bool) -> list[float]:  # noqa: N802 (NAOqi's name)
+        return [0.0]
+
+    def condition(self) -> dict:
+        return {"stiffness": {"Head": 1.0, "LArm": 0.0, "RArm": 1.0}}
+
+    def record_on_touch(self, notify, recorded) -> None:
+        pass
+
+    def stop_recording(self, tags, flush_timeout_s: float = 120.0, interrupted: str | None = None) -> RecordingStats:
+        with self.lock:
+            if not self.recording:
+                raise BridgeError("not recording", code="not_recording")
+            self.stopping.set()
+            assert self.let_go.wait(HANG_S)
+            self.recording, self.recording_arm = False, None
+            self.stats.interrupted, self.stats.demo_id = interrupted, 11
+            return self.stats
+
+    def close(self) -> None:
+        self.events.append(("bridge closed",))
+
+
+def test_the_link_process_ends_only_after_the_stop_it_was_answering_has_stored_the_demo():
+    bridge = StopHeldBridge()
+    worker = LinkWorker(bridge, lambda *message: bridge.events.append(message), ["HeadYaw"])  # type: ignore[arg-type]
+    server_end, link_end = Pipe()
+    serving = threading.Thread(target=worker.serve, args=(link_end,))
+    serving.start()
+    server_end.send(("call", 1, "stop_recording", {}))  # the page's Stop ...
+    assert bridge.stopping.wait(HANG_S)
+    server_end.close()  # ... and the server goes away while the demo is being finished
+    bridge.let_go.set()
+    serving.join()
+    told = [e for e in bridge.events if e[0] != "state"]
+    assert [e[0] for e in told] == ["reply", "bridge closed"]  # no 'lost', no second 'recorded'
+    assert told[0][:3] == ("reply", 1, True) and told[0][3]["demo_id"] == 11 and told[0][3]["interrupted"] is None

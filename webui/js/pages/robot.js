@@ -228,7 +228,8 @@ async function refresh() {
   if (!on && status.error) say("#link-msg", status.error, "error");
   if (status.last_run && !status.motion) drawRun(status.last_run);
   // Each poll's answer is a new object: a demo or trial is drawn once, when it is a new one.
-  if (status.last_demo && status.last_demo.demo_id !== shownDemo?.demo_id) drawLastDemo(status.last_demo); // also one the link ended
+  // A demo the link ended is drawn too, and so is a recording it could not finish (no demo_id).
+  if (status.last_demo && JSON.stringify(status.last_demo) !== JSON.stringify(shownDemo)) drawLastDemo(status.last_demo);
   if (on && status.joints) {
     history.push({ t: Date.now() / 1000, joints: status.joints });
     const cut = Date.now() / 1000 - PLOT_S;
