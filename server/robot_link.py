@@ -38,8 +38,9 @@ CONDITION_S = 1.0  # stiffness, battery, awake: these change slowly and cost fou
 LINK_TOKEN_ENV = "TEACHBENCH_LINK_TOKEN"
 CONNECT_S = 20.0  # a robot that has not answered by then is unreachable
 CALL_S = 60.0  # the longest command: finishing a recording waits for its last chunks
-# Closing finishes a cut-short recording (its flush, then the server's answers, which the bridge
-# waits up to 300 s for): the link process is not ended while it may still be storing a demo.
+# Closing finishes a cut-short recording and reports a stopped trial (a flush, then the server's
+# answers, which the bridge waits up to 300 s for): the link process is not ended while it may
+# still be storing them.
 CLOSE_S = 330.0
 # The robot is unreachable, failed or did not answer: the request depended on it (424), not a
 # failure of this server (a 5xx).
@@ -133,7 +134,7 @@ class LinkWorker:
                     continue
                 _, call_id, command, kwargs = conn.recv()
             except (EOFError, OSError):  # the server went away: keep what was recorded
-                self._end_recording("the server's link closed")
+                self._shut_down("the server's link closed")
                 break
             answer = threading.Thread(target=self._answer, args=(call_id, command, kwargs), daemon=True)
             answer.start()
@@ -186,6 +187,14 @@ class LinkWorker:
         self._end_recording(self.lost)
         self.send("lost", self.lost)
         self.closing.set()
+
+    def _shut_down(self, why: str) -> None:
+        """What the link started ends with it: its motion stopped where it is, its recording
+        finished into a demo that says ``why``."""
+        if self.running is not None:
+            with contextlib.suppress(RuntimeError):  # a robot already gone has stopped too
+                self.do_stop(call_id=0)
+        self._end_recording(why)
 
     def _end_recording(self, why: str) -> None:
         """A recording cut short keeps its samples: finished into a demo tagged interrupted."""
@@ -281,9 +290,7 @@ class LinkWorker:
         return {"stopped": True}
 
     def do_close(self, call_id: int) -> dict:
-        if self.running is not None:  # the link's own motion does not outlive it
-            self.do_stop(call_id)
-        self._end_recording("disconnected while recording")
+        self._shut_down("disconnected while recording")
         self.closing.set()
         return {"closed": True}
 
@@ -418,7 +425,7 @@ class RobotLink:
                 raise LinkError("not connected to a robot")
         with contextlib.suppress(LinkError):  # gone already: what it had sent is kept
             self.call("close", timeout_s=CLOSE_S)
-        ended(process, 10)
+        ended(process, CLOSE_S)  # it ends once what it was answering is stored (a stopped trial)
         with self.lock:
             last_demo = self.last_demo
             self._forget_process()

@@ -216,6 +216,16 @@ def test_a_plan_runs_on_the_robot_only_when_confirmed_and_stop_ends_it_where_it_
         runs = http.get(f"{server.url}/api/robot-runs", params={"generator_id": plan["generator_id"]}).json()
         assert [r["outcome"] for r in runs["data"]] == ["stopped", "completed"]
         assert runs["data"][1]["error_mm"] is not None and runs["data"][1]["robot"] == "virtual-pepper (NAOqi 2.5.10.7)"
+
+        motion.angleInterpolationWithSpeed(arm_joint_names("left"), rest_posture("left").tolist(), 1.0)
+        plan = http.post(f"{server.url}/api/link/predict").json()
+        hand.holdArm("left", True)
+        http.post(f"{server.url}/api/link/run", json={"plan_id": plan["id"], "confirm": True}).raise_for_status()
+        assert http.delete(f"{server.url}/api/link").json()["connected"] is False  # mid-motion
+        assert motion.getTaskList() == []  # the link's motion did not outlive it ...
+        runs = http.get(f"{server.url}/api/robot-runs", params={"generator_id": plan["generator_id"]}).json()
+        assert [r["outcome"] for r in runs["data"]] == ["stopped", "completed", "stopped"]  # ... and is kept
+        hand.holdArm("left", False)
     finally:
         http.delete(f"{server.url}/api/link")
         session.close()
