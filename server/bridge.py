@@ -36,6 +36,9 @@ RATE_HZ = 50.0
 GAP_PERIODS = 2.0
 CHUNK_SAMPLES = 25  # half a second per request
 MAX_BUFFERED_CHUNKS = 20_000  # about 2.8 hours of recording at 50 Hz
+# The server will never take such a chunk (its recording is gone, discarded or finished, or the
+# chunk passes the length limit): resending it cannot help, and would hold back every later one.
+REFUSED_FOR_GOOD = frozenset({404, 409, 413, 422})
 CAMERA_ARGS = (1, 1, 11, 5)  # bottom camera, kQVGA, kRGBColorSpace, 5 fps
 HEAD_KEYS = {j: f"Device/SubDeviceList/{j}/Position/Sensor/Value" for j in ("HeadPitch", "HeadYaw")}
 CHAIN = {"left": "LArm", "right": "RArm"}
@@ -191,11 +194,16 @@ class RecordingStats:
 
 
 class ChunkOutbox:
-    """Numbered chunks on disk until the server has them; sent in order, with back-off."""
+    """Numbered chunks on disk until the server has them; sent in order, with back-off. A chunk
+    the server refuses for good is set aside in ``refused/`` with the server's reason (its
+    samples are kept, and the chunks after it go on); ``refusals`` says, per recording, the
+    first refusal."""
 
     def __init__(self, directory: Path, post) -> None:
         self.directory = directory
         self.directory.mkdir(parents=True, exist_ok=True)
+        self.refused_dir = directory / "refused"
+        self.refusals: dict[int, str] = {}
         self.post = post  # (recording_id, seq, samples) -> None, raises on failure
         self.wake = threading.Event()
         self.stop = threading.Event()
@@ -234,9 +242,22 @@ class ChunkOutbox:
                 self.post(chunk["recording_id"], chunk["seq"], chunk["samples"])
                 files[0].unlink()
                 wait = 0.2
-            except (httpx.HTTPError, BridgeError):
+            except BridgeError as error:
+                if error.status in REFUSED_FOR_GOOD:
+                    self._set_aside(files[0], chunk, error.detail)
+                    continue
+                time.sleep(wait)  # an overloaded server, a token to fix: the chunk is sent again
+                wait = min(wait * 2, 5.0)
+            except httpx.HTTPError:
                 time.sleep(wait)
                 wait = min(wait * 2, 5.0)
+
+    def _set_aside(self, path: Path, chunk: dict, why: str) -> None:
+        # Said before the chunk leaves the outbox: a flush that then finds it empty knows why.
+        self.refusals.setdefault(chunk["recording_id"], f"chunk {chunk['seq']} ({why})")
+        self.refused_dir.mkdir(exist_ok=True)
+        (self.refused_dir / f"{path.stem}.why").write_text(why)
+        path.replace(self.refused_dir / path.name)
 
     def close(self) -> None:
         self.stop.set()
@@ -437,9 +458,24 @@ class Bridge:
         stats.interrupted = stats.interrupted or interrupted
         if not self.outbox.flush(flush_timeout_s):
             raise BridgeError(f"{self.outbox.pending()} chunks still unsent; they stay in the outbox")
-        demo = self._with_retry("POST", f"/api/recordings/{stats.recording_id}/finish")
+        refused = self.outbox.refusals.pop(stats.recording_id, None)
+        kept = f"its samples from there on are kept in {self.outbox.refused_dir}"
+        try:
+            demo = self._with_retry("POST", f"/api/recordings/{stats.recording_id}/finish")
+        except BridgeError as error:
+            if refused is None:
+                raise
+            raise BridgeError(
+                f"recording {stats.recording_id} could not be finished ({error.detail}): the server refused {refused}; "
+                + kept,
+                error.status,
+                code=error.code,
+            ) from None
         stats.demo_id = demo["id"]
         notes = []
+        if refused is not None:  # the demo holds what the server took, up to the refused chunk
+            tags.append("truncated")
+            notes.append(f"the server refused {refused}; {kept}")
         if stats.gaps:
             tags.append("gaps")
             notes.append(f"{stats.gaps} samples missed; achieved {stats.achieved_hz:.2f} Hz (not resampled)")

@@ -6,12 +6,12 @@ import time
 import numpy as np
 import pytest
 
-from server.bridge import GAP_PERIODS, RATE_HZ, Bridge, BridgeError, connect_robot
+from server.bridge import CHUNK_SAMPLES, GAP_PERIODS, RATE_HZ, Bridge, BridgeError, ChunkOutbox, connect_robot
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, project
 from server.robot.kinematics import arm_joint_names, arm_limits, rest_posture
 from tests.live import LiveServer
-from tests.waits import http, until
+from tests.waits import HANG_S, http, until
 
 CHAIN_NAMES = {arm: arm_joint_names(arm) for arm in ("left", "right")}
 
@@ -91,6 +91,53 @@ def test_the_server_going_away_mid_recording_loses_no_samples(rig):
     # sampling tick; that is counted as a gap, and is not what this test is about).
     assert demo["sample_count"] == stats.samples and stats.samples + stats.gaps > 100
     assert bridge.outbox.pending() == 0
+
+
+def test_a_recording_discarded_on_the_server_is_said_so_and_holds_back_no_later_recording(rig):
+    bridge, hand, server = rig
+    bridge.set_compliant("left", True)
+    first = bridge.start_recording("left")
+    until(lambda: first.samples > 2 * CHUNK_SAMPLES, "two chunks sampled")
+    http.post(f"{server.url}/api/recordings/{first.recording_id}/discard").raise_for_status()  # by another client
+    hand.guide("left", 20)
+    with pytest.raises(BridgeError, match="could not be finished .* is discarded.*the server refused chunk") as refusal:
+        bridge.stop_recording()
+    assert str(bridge.outbox.refused_dir) in str(refusal.value) and bridge.outbox.pending() == 0
+    kept = sorted(bridge.outbox.refused_dir.glob("*.json"))
+    assert kept and all(f"{first.recording_id:08d}-" in path.name for path in kept)
+    assert "is discarded" in kept[0].with_suffix(".why").read_text()
+
+    bridge.motion.angleInterpolationWithSpeed(CHAIN_NAMES["left"], rest_posture("left").tolist(), 1.0)
+    second = bridge.start_recording("left")  # the refused chunks hold nothing back
+    hand.guide("left", 20)
+    bridge.stop_recording()
+    demo = http.get(f"{server.url}/api/demos/{second.demo_id}").json()
+    assert demo["sample_count"] == second.samples and "truncated" not in demo["tags"]
+
+
+def test_chunks_the_server_refuses_for_good_are_set_aside_and_the_ones_after_them_sent(tmp_path):
+    sent, third_sent = [], threading.Event()
+
+    def post(recording_id: int, seq: int, samples: list) -> None:
+        if recording_id == 5 and seq >= 1:
+            raise BridgeError("POST: 422 chunk 1: the recording would pass 90000 samples", 422, "would pass")
+        if recording_id == 9 and not sent.count((9, 0)):
+            sent.append((9, 0))
+            raise BridgeError("POST: 503 busy", 503, "busy")  # said again, not set aside
+        sent.append((recording_id, seq))
+        if recording_id == 9:
+            third_sent.set()
+
+    outbox = ChunkOutbox(tmp_path / "outbox", post)
+    try:
+        for recording_id, seq in ((5, 0), (5, 1), (5, 2), (9, 0)):
+            outbox.put(recording_id, seq, [[0.1] * 5])
+        assert third_sent.wait(HANG_S) and outbox.flush(HANG_S)
+    finally:
+        outbox.close()
+    assert sent == [(5, 0), (9, 0), (9, 0)] and outbox.refusals == {5: "chunk 1 (would pass)"}
+    aside = sorted(path.name for path in outbox.refused_dir.iterdir())
+    assert aside == [f"00000005-0000000{seq}.{suffix}" for seq in (1, 2) for suffix in ("json", "why")]
 
 
 def test_a_replay_that_violates_limits_is_refused_before_anything_moves(rig):
