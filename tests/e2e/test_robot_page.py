@@ -121,6 +121,33 @@ def test_a_disconnect_mid_recording_keeps_the_demo_and_stiff_arms_are_said_so_on
         server.stop()
 
 
+def test_a_recording_the_link_could_not_finish_is_said_so_on_the_page(robot_url, tmp_path):
+    server = LiveServer(tmp_path / "data", workers=0, view=False).start()
+    hand = (session := connect_robot(robot_url)).service("VirtualPepperHand")
+    try:
+        with browser_page() as page:
+            page.on("dialog", lambda dialog: dialog.accept())
+            page.goto(f"{server.url}/#/robot")
+            page.fill("#robot-url", robot_url)
+            page.click("#connect")
+            expect(page.locator("#robot-facts")).to_contain_text("virtual-pepper")
+            page.click("#compliant")
+            expect(page.locator("#record-msg")).to_contain_text("is compliant")
+            page.click("#record")
+            expect(page.locator("#record")).to_contain_text("Stop (")
+            recording = http.get(f"{server.url}/api/link").json()["recording"]["recording_id"]
+            hand.guide("left", 20)
+            http.post(f"{server.url}/api/recordings/{recording}/discard").raise_for_status()  # another client
+            page.click("#disconnect")  # the link then cannot finish it into a demo
+            expect(page.locator("#last-demo")).to_contain_text("could not be finished")
+            expect(page.locator("#last-demo")).to_contain_text(f"recording {recording} is discarded")
+            assert http.get(f"{server.url}/api/demos").json()["count"] == 0
+    finally:
+        http.delete(f"{server.url}/api/link")
+        session.close()
+        server.stop()
+
+
 def test_a_naoqi_29_robot_is_reached_with_a_login_from_the_robot_page(tmp_path):
     server = LiveServer(tmp_path / "data", workers=0, view=False).start()
     try:
