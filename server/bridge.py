@@ -186,6 +186,7 @@ class RecordingStats:
     last_sample: float = 0.0  # the tick time of the last sample, on the sampler's clock
     demo_id: int | None = None
     interrupted: str | None = None  # why sampling ended before it was stopped (the robot was lost)
+    truncated: str | None = None  # why samples taken were not kept (the outbox could not hold them)
 
     @property
     def achieved_hz(self) -> float:
@@ -430,12 +431,25 @@ class Bridge:
             stats.samples += 1
             stats.last_sample = now
             if len(chunk) == CHUNK_SAMPLES:
-                self.outbox.put(stats.recording_id, seq, chunk)
+                if not self._keep(stats, seq, chunk):
+                    return
                 seq, chunk = seq + 1, []
             next_tick += period
             self.clock.sleep(max(0.0, next_tick - self.clock.now()))
         if chunk:
+            self._keep(stats, seq, chunk)
+
+    def _keep(self, stats: RecordingStats, seq: int, chunk: list[list[float]]) -> bool:
+        """Put a chunk in the outbox. One it cannot keep (it is full, or its disk is) ends the
+        sampling, and ``stats.truncated`` says so: the demo is then what was kept, and says why."""
+        try:
             self.outbox.put(stats.recording_id, seq, chunk)
+            return True
+        except (BridgeError, OSError) as error:
+            stats.samples -= len(chunk)
+            kept = f"sampling stopped after {stats.samples} samples"
+            stats.truncated = f"{kept}: the outbox could not keep more ({error})"
+            return False
 
     def stop_recording(
         self, tags: list[str] | None = None, flush_timeout_s: float = 120.0, interrupted: str | None = None
@@ -472,10 +486,10 @@ class Bridge:
                 code=error.code,
             ) from None
         stats.demo_id = demo["id"]
-        notes = []
-        if refused is not None:  # the demo holds what the server took, up to the refused chunk
+        # The demo holds what was kept, and the server took: up to a chunk refused or never kept.
+        notes = [why for why in (stats.truncated, refused and f"the server refused {refused}; {kept}") if why]
+        if notes:
             tags.append("truncated")
-            notes.append(f"the server refused {refused}; {kept}")
         if stats.gaps:
             tags.append("gaps")
             notes.append(f"{stats.gaps} samples missed; achieved {stats.achieved_hz:.2f} Hz (not resampled)")

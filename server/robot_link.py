@@ -108,6 +108,7 @@ def recording_summary(stats: RecordingStats, arm: Arm | None) -> dict:
         "achieved_hz": round(stats.achieved_hz, 2),
         "demo_id": stats.demo_id,
         "interrupted": stats.interrupted,
+        "truncated": stats.truncated,
     }
 
 

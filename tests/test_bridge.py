@@ -115,6 +115,27 @@ def test_a_recording_discarded_on_the_server_is_said_so_and_holds_back_no_later_
     assert demo["sample_count"] == second.samples and "truncated" not in demo["tags"]
 
 
+def test_an_outbox_that_cannot_keep_a_chunk_ends_the_sampling_and_the_demo_says_so(rig, monkeypatch):
+    bridge, hand, server = rig
+    put, kept = bridge.outbox.put, []
+
+    def disk_fills_after_two_chunks(recording_id: int, seq: int, samples: list) -> None:
+        if len(kept) == 2:
+            raise OSError(28, "No space left on device")
+        put(recording_id, seq, samples)
+        kept.append(seq)
+
+    monkeypatch.setattr(bridge.outbox, "put", disk_fills_after_two_chunks)
+    bridge.set_compliant("left", True)
+    stats = bridge.start_recording("left")
+    until(lambda: stats.truncated, "the sampling ended")
+    bridge.stop_recording()
+    demo = http.get(f"{server.url}/api/demos/{stats.demo_id}").json()
+    assert demo["sample_count"] == stats.samples == 2 * CHUNK_SAMPLES and "truncated" in demo["tags"]
+    why = f"sampling stopped after {2 * CHUNK_SAMPLES} samples: the outbox could not keep more ([Errno 28] No space"
+    assert demo["notes"].startswith(why)  # then the gaps, if a busy machine missed ticks
+
+
 def test_chunks_the_server_refuses_for_good_are_set_aside_and_the_ones_after_them_sent(tmp_path):
     sent, third_sent = [], threading.Event()
 

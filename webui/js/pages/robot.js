@@ -158,7 +158,7 @@ function drawLastDemo(demo) {
     box.textContent = demo?.error ?? "";
     return;
   }
-  box.innerHTML = html`<a href="#/demos/${demo.demo_id}">demo ${demo.demo_id}</a>: ${demo.samples} samples, ${demo.seconds.toFixed(2)} s at ${demo.achieved_hz.toFixed(2)} Hz, ${demo.gaps} gaps${demo.interrupted ? ` · ${demo.interrupted}` : ""} <button id="discard" type="button" class="danger">Discard it</button>`;
+  box.innerHTML = html`<a href="#/demos/${demo.demo_id}">demo ${demo.demo_id}</a>: ${demo.samples} samples, ${demo.seconds.toFixed(2)} s at ${demo.achieved_hz.toFixed(2)} Hz, ${demo.gaps} gaps${demo.interrupted ? ` · ${demo.interrupted}` : ""}${demo.truncated ? ` · ${demo.truncated}` : ""} <button id="discard" type="button" class="danger">Discard it</button>`;
   $("#discard").onclick = async () => {
     const done = await act("#record-msg", () => api("/api/link/last-demo", { method: "DELETE" }), (d) => `demo ${d.deleted} discarded`);
     if (done) box.textContent = "";
