@@ -144,6 +144,8 @@ class LinkWorker:
         # does; each is bounded by its own timeouts.
         for answer in self.answering:
             answer.join()
+        if self.bridge.recording:  # one a Record beside the Disconnect started as the link ended
+            self._end_recording("the link closed while recording")
         self.bridge.close()
 
     def _answer(self, call_id: int, command: str, kwargs: dict) -> None:
@@ -222,6 +224,8 @@ class LinkWorker:
         return {"task": task, "tags": tags}
 
     def do_record(self, call_id: int, arm: Arm) -> dict:
+        if self.ending.is_set():
+            raise LinkError("the link is closing: connect again to record")
         if self.running is not None:
             raise LinkError("a motion is running on the robot: stop it first")
         if not self.bridge.is_compliant(arm):

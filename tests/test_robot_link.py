@@ -279,6 +279,14 @@ class StopHeldBridge:
             self.stats.interrupted, self.stats.demo_id = interrupted, 11
             return self.stats
 
+    def is_compliant(self, arm: str) -> bool:
+        return True
+
+    def start_recording(self, arm: str, task: str) -> RecordingStats:
+        with self.lock:
+            self.recording, self.recording_arm, self.stats = True, arm, RecordingStats(8)
+            return self.stats
+
     def close(self) -> None:
         self.events.append(("bridge closed",))
 
@@ -297,3 +305,21 @@ def test_the_link_process_ends_only_after_the_stop_it_was_answering_has_stored_t
     told = [e for e in bridge.events if e[0] != "state"]
     assert [e[0] for e in told] == ["reply", "bridge closed"]  # no 'lost', no second 'recorded'
     assert told[0][:3] == ("reply", 1, True) and told[0][3]["demo_id"] == 11 and told[0][3]["interrupted"] is None
+
+
+def test_a_record_asked_while_the_link_closes_is_refused_and_no_recording_outlives_the_link():
+    bridge = StopHeldBridge()
+    worker = LinkWorker(bridge, lambda *message: bridge.events.append(message), ["HeadYaw"])  # type: ignore[arg-type]
+    server_end, link_end = Pipe()
+    serving = threading.Thread(target=worker.serve, args=(link_end,))
+    serving.start()
+    server_end.send(("call", 1, "close", {}))  # Disconnect, finishing the recording ...
+    assert bridge.stopping.wait(HANG_S)
+    server_end.send(("call", 2, "record", {"arm": "left"}))  # ... and Record, clicked beside it
+    until(lambda: any(e[:2] == ("reply", 2) for e in bridge.events), "the record answered")
+    bridge.let_go.set()
+    serving.join()
+    replies = {e[1]: e for e in bridge.events if e[0] == "reply"}
+    assert replies[2][2:] == (False, {"detail": "the link is closing: connect again to record", "code": None}, 409)
+    assert replies[1][2] is True and not bridge.recording
+    assert [e[1]["interrupted"] for e in bridge.events if e[0] == "recorded"] == ["disconnected while recording"]
