@@ -6,6 +6,7 @@ from __future__ import annotations
 from playwright.sync_api import expect
 
 from server.bridge import connect_robot
+from server.robot.kinematics import rest_posture
 from tests.e2e.browser import browser_page
 from tests.live import NAOQI_29_LOGIN, LiveServer, free_port, train_served_models, virtual_pepper
 from tests.waits import http, until
@@ -145,6 +146,35 @@ def test_a_recording_the_link_could_not_finish_is_said_so_on_the_page(robot_url,
     finally:
         http.delete(f"{server.url}/api/link")
         session.close()
+        server.stop()
+
+
+def test_a_recording_left_unfinished_is_finished_or_discarded_from_the_robot_page(tmp_path):
+    server = LiveServer(tmp_path / "data", workers=0, view=False).start()
+    try:
+        left = []  # what a bridge that ended before finishing leaves on the server
+        for samples in (60, 30):
+            made = http.post(f"{server.url}/api/recordings", json={"arm": "left", "rate_hz": 50, "source": "robot"})
+            chunk = {"seq": 0, "samples": [rest_posture("left").tolist()] * samples}
+            http.post(f"{server.url}/api/recordings/{made.json()['id']}/samples", json=chunk).raise_for_status()
+            left.append(made.json()["id"])
+        with browser_page() as page:
+            page.on("dialog", lambda dialog: dialog.accept())
+            page.goto(f"{server.url}/#/robot")
+            expect(page.locator("#unfinished-list li")).to_have_count(2)
+            first = f"recording {left[0]}: left arm, 60 samples (1.2 s"
+            expect(page.locator("#unfinished-list")).to_contain_text(first)
+            page.click(f"[data-finish='{left[0]}']")
+            expect(page.locator("#unfinished-msg")).to_contain_text(f"recording {left[0]} is demo")
+            demo_id = int(page.locator("#unfinished-msg a").inner_text().split()[-1])
+            page.click(f"[data-discard='{left[1]}']")
+            expect(page.locator("#unfinished-msg")).to_contain_text(f"recording {left[1]} discarded")
+            expect(page.locator("#unfinished")).to_be_hidden()
+        demo = http.get(f"{server.url}/api/demos/{demo_id}").json()
+        assert demo["sample_count"] == 60 and demo["source"] == "robot"
+        assert http.get(f"{server.url}/api/recordings/{left[1]}").json()["status"] == "discarded"
+        assert http.get(f"{server.url}/api/demos").json()["count"] == 1
+    finally:
         server.stop()
 
 

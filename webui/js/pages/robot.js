@@ -36,7 +36,10 @@ export async function render(root, id, query, signal) {
         <button id="set-teaching">Use for the next demos</button></form>
       <div class="buttons"><button id="compliant" type="button">Make compliant</button> <button id="stiff" type="button">Make stiff</button>
         <button id="record" type="button" class="primary big">Record</button> <span id="record-msg" class="msg" role="status"></span></div>
-      <p id="last-demo"></p></section>
+      <p id="last-demo"></p>
+      <div id="unfinished" hidden><h4>Unfinished recordings</h4>
+        <p class="hint">Samples the server keeps from recordings not finished into a demo: a link or bridge that ended first (or a command-line bridge recording now). Finish one into a demo, or discard it.</p>
+        <ul id="unfinished-list"></ul><span id="unfinished-msg" class="msg" role="status"></span></div></section>
     <section class="wide"><h3>Capture a target</h3>
       <p class="hint">Put the hand on the cube with the mark in the picture, then capture. Turn the head and add views of the same mark.</p>
       <div class="buttons"><button id="capture" type="button">Capture target</button> <button id="add-view" type="button" disabled>Add a view from this head angle</button>
@@ -47,7 +50,7 @@ export async function render(root, id, query, signal) {
       <p id="plan-msg" class="msg" role="status"></p></section>`;
   history = [];
   plan = null;
-  shownDemo = shownRun = null; // drawn again on coming back to the page
+  shownDemo = shownRun = unfinishedFor = null; // drawn again on coming back to the page
   $("#connect-form").onsubmit = (e) => { e.preventDefault(); connect(); };
   $("#robot-url").oninput = showLogin;
   showLogin();
@@ -165,6 +168,44 @@ function drawLastDemo(demo) {
   };
 }
 
+let unfinishedFor = null; // the link state the unfinished list was drawn for
+
+// The open recordings but the one the link is recording now: drawn when a recording or the link
+// starts or ends, not every poll.
+async function drawUnfinished() {
+  const recording = status?.recording?.recording_id ?? null;
+  const open = (await api("/api/recordings?status=open")).filter((r) => r.id !== recording);
+  $("#unfinished").hidden = open.length === 0;
+  $("#unfinished-list").innerHTML = open
+    .map((r) => html`<li>recording ${r.id}: ${r.arm} arm, ${r.samples} samples (${(r.samples / r.rate_hz).toFixed(1)} s, ${r.source})
+      <button type="button" data-finish="${r.id}">Finish into a demo</button> <button type="button" class="danger" data-discard="${r.id}">Discard</button></li>`)
+    .join("");
+  for (const button of document.querySelectorAll("#unfinished-list [data-finish]")) {
+    const id = button.dataset.finish;
+    button.onclick = () => {
+      if (!confirm(`Finish recording ${id} into a demo? A bridge still recording it would have its later samples refused.`)) return;
+      settleUnfinished(`/api/recordings/${id}/finish`, (demo) => html`recording ${id} is <a href="#/demos/${demo.id}">demo ${demo.id}</a>`);
+    };
+  }
+  for (const button of document.querySelectorAll("#unfinished-list [data-discard]")) {
+    const id = button.dataset.discard;
+    button.onclick = () => {
+      if (confirm(`Discard recording ${id} and its samples?`)) settleUnfinished(`/api/recordings/${id}/discard`, () => html`recording ${id} discarded`);
+    };
+  }
+}
+
+async function settleUnfinished(path, done) {
+  try {
+    const answer = await api(path, { method: "POST" });
+    $("#unfinished-msg").innerHTML = done(answer);
+    $("#unfinished-msg").className = "msg ok";
+  } catch (error) {
+    say("#unfinished-msg", error.message, "error");
+  }
+  await drawUnfinished();
+}
+
 let lastTarget = null;
 
 async function capture(allowDuplicate) {
@@ -230,6 +271,11 @@ async function refresh() {
   // Each poll's answer is a new object: a demo or trial is drawn once, when it is a new one.
   // A demo the link ended is drawn too, and so is a recording it could not finish (no demo_id).
   if (status.last_demo && JSON.stringify(status.last_demo) !== JSON.stringify(shownDemo)) drawLastDemo(status.last_demo);
+  const linkState = JSON.stringify([on, status.recording?.recording_id ?? null]);
+  if (linkState !== unfinishedFor) {
+    unfinishedFor = linkState;
+    await drawUnfinished().catch((error) => say("#unfinished-msg", error.message, "error"));
+  }
   if (on && status.joints) {
     history.push({ t: Date.now() / 1000, joints: status.joints });
     const cut = Date.now() / 1000 - PLOT_S;
