@@ -8,6 +8,7 @@ import os
 import signal
 import threading
 from multiprocessing import Pipe
+from multiprocessing.connection import Connection
 
 import pytest
 
@@ -291,12 +292,18 @@ class StopHeldBridge:
         self.events.append(("bridge closed",))
 
 
-def test_the_link_process_ends_only_after_the_stop_it_was_answering_has_stored_the_demo():
-    bridge = StopHeldBridge()
+def serve_link_on(bridge: StopHeldBridge) -> tuple[Connection, threading.Thread]:
+    """A LinkWorker serving ``bridge`` on a thread: the server's end of its pipe, and the thread."""
     worker = LinkWorker(bridge, lambda *message: bridge.events.append(message), ["HeadYaw"])  # type: ignore[arg-type]
     server_end, link_end = Pipe()
     serving = threading.Thread(target=worker.serve, args=(link_end,))
     serving.start()
+    return server_end, serving
+
+
+def test_the_link_process_ends_only_after_the_stop_it_was_answering_has_stored_the_demo():
+    bridge = StopHeldBridge()
+    server_end, serving = serve_link_on(bridge)
     server_end.send(("call", 1, "stop_recording", {}))  # the page's Stop ...
     assert bridge.stopping.wait(HANG_S)
     server_end.close()  # ... and the server goes away while the demo is being finished
@@ -309,10 +316,7 @@ def test_the_link_process_ends_only_after_the_stop_it_was_answering_has_stored_t
 
 def test_a_record_asked_while_the_link_closes_is_refused_and_no_recording_outlives_the_link():
     bridge = StopHeldBridge()
-    worker = LinkWorker(bridge, lambda *message: bridge.events.append(message), ["HeadYaw"])  # type: ignore[arg-type]
-    server_end, link_end = Pipe()
-    serving = threading.Thread(target=worker.serve, args=(link_end,))
-    serving.start()
+    server_end, serving = serve_link_on(bridge)
     server_end.send(("call", 1, "close", {}))  # Disconnect, finishing the recording ...
     assert bridge.stopping.wait(HANG_S)
     server_end.send(("call", 2, "record", {"arm": "left"}))  # ... and Record, clicked beside it

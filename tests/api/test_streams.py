@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
@@ -14,7 +13,7 @@ import pytest
 
 from tests.api.factories import demo_body
 from tests.live import free_port
-from tests.waits import HANG_S, http, until_answering
+from tests.waits import http, until, until_answering
 
 
 def resources(pid: int) -> tuple[int, int]:
@@ -59,13 +58,6 @@ async def close_streams(client, streams) -> None:
     await client.aclose()
 
 
-def wait_until(condition, seconds: float = HANG_S) -> bool:
-    deadline = time.monotonic() + seconds
-    while not condition() and time.monotonic() < deadline:
-        time.sleep(0.2)
-    return condition()
-
-
 def test_many_open_streams_leave_the_server_answering_and_give_everything_back(server_process):
     process, url = server_process
     job = http.post(f"{url}/api/jobs", json={"kind": "train", "params": {"epochs": 3}}).json()  # stays queued
@@ -87,7 +79,7 @@ def test_many_open_streams_leave_the_server_answering_and_give_everything_back(s
 
     baseline, during = asyncio.run(scenario())
     assert during[0] <= baseline[0] + 2, (baseline, during)  # no thread per stream
-    assert wait_until(lambda: resources(process.pid)[1] <= baseline[1] + 2), (baseline, resources(process.pid))
+    until(lambda: resources(process.pid)[1] <= baseline[1] + 2, f"the streams' descriptors given back to {baseline}")
 
 
 def test_sigterm_stops_the_server_with_streams_open(server_process):
@@ -97,11 +89,10 @@ def test_sigterm_stops_the_server_with_streams_open(server_process):
     async def scenario():
         client, streams = await open_streams(url, job["id"], 50)
         process.send_signal(signal.SIGTERM)
-        stopped = await asyncio.to_thread(wait_until, lambda: process.poll() is not None)
+        await asyncio.to_thread(until, lambda: process.poll() is not None, "the server stopping on SIGTERM")
         await client.aclose()
-        return stopped
 
-    assert asyncio.run(scenario()), "the server ignored SIGTERM with streams open"
+    asyncio.run(scenario())
     assert "Finished server process" in process.communicate()[1]  # the shutdown ran to its end
     # After its graceful shutdown uvicorn re-raises the signal it caught, so the exit status says SIGTERM.
     assert process.returncode == -signal.SIGTERM

@@ -79,6 +79,18 @@ def test_connect_record_capture_predict_run_and_stop_from_the_robot_page(robot_u
         server.stop()
 
 
+def record_on_the_page(page, server_url: str, robot_url: str) -> None:
+    """Open the Robot page, connect, make the left arm compliant and start recording it."""
+    page.goto(f"{server_url}/#/robot")
+    page.fill("#robot-url", robot_url)
+    page.click("#connect")
+    expect(page.locator("#robot-facts")).to_contain_text("virtual-pepper")
+    page.click("#compliant")
+    expect(page.locator("#record-msg")).to_contain_text("is compliant")
+    page.click("#record")
+    expect(page.locator("#record")).to_contain_text("Stop (")
+
+
 def test_a_disconnect_mid_recording_keeps_the_demo_and_stiff_arms_are_said_so_on_the_page(robot_url, tmp_path):
     server = LiveServer(tmp_path / "data", workers=0, viser_port=free_port()).start()
     session = connect_robot(robot_url)
@@ -86,14 +98,7 @@ def test_a_disconnect_mid_recording_keeps_the_demo_and_stiff_arms_are_said_so_on
     try:
         with browser_page() as page, virtual_pepper("--refuse-compliance") as (stiff_url, _):
             page.on("dialog", lambda dialog: dialog.accept())
-            page.goto(f"{server.url}/#/robot")
-            page.fill("#robot-url", robot_url)
-            page.click("#connect")
-            expect(page.locator("#robot-facts")).to_contain_text("virtual-pepper")
-            page.click("#compliant")
-            expect(page.locator("#record-msg")).to_contain_text("is compliant")
-            page.click("#record")
-            expect(page.locator("#record")).to_contain_text("Stop (")
+            record_on_the_page(page, server.url, robot_url)
             hand.guide("left", 20)
             page.click("#disconnect")  # before Stop
             try:
@@ -128,14 +133,7 @@ def test_a_recording_the_link_could_not_finish_is_said_so_on_the_page(robot_url,
     try:
         with browser_page() as page:
             page.on("dialog", lambda dialog: dialog.accept())
-            page.goto(f"{server.url}/#/robot")
-            page.fill("#robot-url", robot_url)
-            page.click("#connect")
-            expect(page.locator("#robot-facts")).to_contain_text("virtual-pepper")
-            page.click("#compliant")
-            expect(page.locator("#record-msg")).to_contain_text("is compliant")
-            page.click("#record")
-            expect(page.locator("#record")).to_contain_text("Stop (")
+            record_on_the_page(page, server.url, robot_url)
             recording = http.get(f"{server.url}/api/link").json()["recording"]["recording_id"]
             hand.guide("left", 20)
             http.post(f"{server.url}/api/recordings/{recording}/discard").raise_for_status()  # another client
