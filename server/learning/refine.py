@@ -25,6 +25,9 @@ from server.robot.kinematics import Arm, arm_fk, arm_limits, solve_grasp_ik
 from server.robot.robot_model import URDF_MODEL, RobotModel
 
 REFINE_ITERATIONS = 60
+# The grasp IK's default damping keeps its steps short from seeds far off; refinement starts a few
+# millimetres from its goal, where that damping only slows the last steps (a third more of them).
+REFINE_DAMPING = 0.005
 KEEP_FULL_M = 0.01  # a camera a degree or two off sees the same cube this far apart from other head angles
 KEEP_RADIUS_M = 0.03  # a taught grasp's correction reaches a little past halfway to the next (5 cm grid)
 
@@ -63,7 +66,16 @@ def refined_final(
     ``bench_xy`` ``(2,)`` plus ``offset`` ``(3,)``, the hand held as in ``final``."""
     _, pose = arm_fk(arm, final[None], robot)
     goal = np.array([bench_xy[0], bench_xy[1], wb.CUBE_TOP_Z]) + offset
-    return solve_grasp_ik(arm, goal, pose[0, :3, 0], pose[0, :3, 2], final, max_iter=REFINE_ITERATIONS, robot=robot).q
+    return solve_grasp_ik(
+        arm,
+        goal,
+        pose[0, :3, 0],
+        pose[0, :3, 2],
+        final,
+        damping=REFINE_DAMPING,
+        max_iter=REFINE_ITERATIONS,
+        robot=robot,
+    ).q
 
 
 def taught_corrections(
