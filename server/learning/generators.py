@@ -6,11 +6,12 @@ The networks map normalised inputs ``(B,F)`` to normalised trajectories ``(B,S,5
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Literal
 
 import numpy as np
 import torch
+from scipy.special import expit
 from torch import nn
 
 RecurrentKind = Literal["gru", "gru-m2m", "lstm"]
@@ -80,6 +81,88 @@ class ManyToMany(nn.Module):
         return torch.stack(outputs, dim=1)
 
 
+@dataclass(frozen=True)
+class FewRowsGRU:
+    """A one-to-many GRU's forward pass in numpy, for the few rows a predict asks: the same
+    weights and maths as ``OneToMany`` with ``nn.GRU``, unrolled as a wavefront.
+
+    Why: for one row, ATen dispatches some 750 tiny ops (every layer's every step: a matmul, the
+    gate slices and activations), about 0.8 ms. Here each step advances every layer at once
+    (layer l on time step w − l) with one matmul of all layers' states against ``mixing``: 26
+    steps of 9 numpy calls, about 0.3 ms. Large batches stay with torch, whose kernels win there.
+    """
+
+    mixing: np.ndarray  # (L·H, 4·L·H) states → gate pre-activations [r | z | n from input | n from state]
+    from_input: np.ndarray  # (F, 4·L·H) the constant input's share (layer 0 only)
+    bias: np.ndarray  # (4·L·H,)
+    head_weight: np.ndarray  # (H, 5)
+    head_bias: np.ndarray  # (5,)
+    layers: int
+    hidden: int
+    steps: int
+
+    @classmethod
+    def of(cls, network: OneToMany) -> FewRowsGRU:
+        rnn = network.rnn
+        layers, hidden = rnn.num_layers, rnn.hidden_size
+        width = layers * hidden
+
+        def weight(name: str) -> np.ndarray:
+            return getattr(rnn, name).detach().cpu().numpy().astype(np.float32)
+
+        def gate(kind: int, layer: int) -> slice:  # kind: 0 r, 1 z, 2 n from input, 3 n from state
+            return slice(kind * width + layer * hidden, kind * width + (layer + 1) * hidden)
+
+        mixing = np.zeros((width, 4 * width), np.float32)
+        from_input = np.zeros((rnn.input_size, 4 * width), np.float32)
+        bias = np.zeros(4 * width, np.float32)
+        for layer in range(layers):
+            # nn.GRU stacks each weight's rows as (r, z, n), hidden rows each
+            w_ih, w_hh = weight(f"weight_ih_l{layer}"), weight(f"weight_hh_l{layer}")
+            b_ih, b_hh = weight(f"bias_ih_l{layer}"), weight(f"bias_hh_l{layer}")
+            own = slice(layer * hidden, (layer + 1) * hidden)
+            below = slice((layer - 1) * hidden, layer * hidden)
+            for kind in range(3):
+                rows = slice(kind * hidden, (kind + 1) * hidden)
+                state_kind = 3 if kind == 2 else kind  # r and z add both shares; n keeps them apart
+                mixing[own, gate(state_kind, layer)] = w_hh[rows].T
+                if layer == 0:
+                    from_input[:, gate(kind, layer)] = w_ih[rows].T
+                else:
+                    mixing[below, gate(kind, layer)] += w_ih[rows].T
+                bias[gate(kind, layer)] += b_ih[rows]
+                bias[gate(state_kind, layer)] += b_hh[rows]
+        head = network.head
+        return cls(
+            mixing,
+            from_input,
+            bias,
+            head.weight.detach().cpu().numpy().T.astype(np.float32),
+            head.bias.detach().cpu().numpy().astype(np.float32),
+            layers,
+            hidden,
+            network.steps,
+        )
+
+    def __call__(self, inputs: np.ndarray) -> np.ndarray:
+        """Normalised inputs ``(B,F)`` → normalised trajectories ``(B,S,5)``, as ``OneToMany``."""
+        width, hidden = self.layers * self.hidden, self.hidden
+        constant = inputs.astype(np.float32) @ self.from_input + self.bias
+        state = np.zeros((len(inputs), width), np.float32)
+        top = np.empty((len(inputs), self.steps, hidden), np.float32)
+        for wave in range(self.steps + self.layers - 1):
+            gates = state @ self.mixing
+            gates += constant
+            reset_update = expit(gates[:, : 2 * width])
+            new = np.tanh(gates[:, 2 * width : 3 * width] + reset_update[:, :width] * gates[:, 3 * width :])
+            state = new + reset_update[:, width:] * (state - new)
+            if wave < self.layers - 1:
+                state[:, (wave + 1) * hidden :] = 0.0  # layers above have not begun: their state stays h₀ = 0
+            else:
+                top[:, wave - self.layers + 1] = state[:, width - hidden :]
+        return top @ self.head_weight + self.head_bias
+
+
 def build_network(config: GeneratorConfig) -> nn.Module:
     return ManyToMany(config) if config.kind == "gru-m2m" else OneToMany(config)
 
@@ -125,6 +208,9 @@ class Normaliser:
         return normalised * self.output_std + self.output_mean
 
 
+FEW_ROWS = 16  # up to this many rows, FewRowsGRU is faster than torch's nn.GRU
+
+
 @dataclass
 class Generator:
     """A trained network with its normalisation: raw inputs (observation features, J₀) → radians."""
@@ -132,6 +218,14 @@ class Generator:
     config: GeneratorConfig
     network: nn.Module
     normaliser: Normaliser
+    # The network's weights as they are when the Generator is made (after training).
+    few_rows: FewRowsGRU | None = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        network = self.network
+        self.few_rows = None
+        if isinstance(network, OneToMany) and isinstance(network.rnn, nn.GRU):
+            self.few_rows = FewRowsGRU.of(network)
 
     @property
     def kind(self) -> str:
@@ -158,6 +252,8 @@ class Generator:
     def generate(self, inputs: np.ndarray, batch: int = 8192) -> np.ndarray:
         """Inputs ``(N,F)`` (J₀ in the last five columns) → trajectories ``(N,S,5)`` in radians."""
         inputs = np.atleast_2d(np.asarray(inputs, np.float32))
+        if self.few_rows is not None and len(inputs) <= FEW_ROWS:
+            return self.normaliser.restore(self.few_rows(self.normaliser.inputs(inputs)))
         self.network.eval()
         out = []
         for i in range(0, len(inputs), batch):

@@ -1,10 +1,19 @@
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from server.learning import train
 from server.learning.checkpoint import load_generator, save_generator
-from server.learning.generators import RECURRENT_KINDS, default_config
+from server.learning.generators import (
+    FEW_ROWS,
+    RECURRENT_KINDS,
+    FewRowsGRU,
+    GeneratorConfig,
+    build_network,
+    default_config,
+)
 from server.learning.train import TrainConfig, train_generator
 from tests.learning.factories import generator_meta, tiny_regression
 
@@ -90,3 +99,30 @@ def test_many_to_many_rolls_out_from_its_own_predictions():
         free = generator.network(x, first)
         forced = generator.network(x, first, free)  # fed its own outputs, teacher forcing is the same rollout
     torch.testing.assert_close(free, forced, rtol=1e-4, atol=1e-5)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    layers=st.integers(1, 3),
+    hidden=st.integers(1, 12),
+    features=st.integers(1, 10),
+    steps=st.integers(1, 8),
+    rows=st.integers(1, 5),
+    seed=st.integers(0, 2**16),
+)
+def test_the_few_rows_gru_is_the_networks_forward_pass(layers, hidden, features, steps, rows, seed):
+    torch.manual_seed(seed)
+    config = GeneratorConfig(input_size=features, steps=steps, hidden=hidden, layers=layers)
+    network = build_network(config).eval()
+    inputs = torch.randn(rows, features) * 2
+    with torch.inference_mode():
+        expected = network(inputs, torch.zeros(rows, 5)).numpy()
+    np.testing.assert_allclose(FewRowsGRU.of(network)(inputs.numpy()), expected, atol=1e-5)
+
+
+def test_a_predicts_few_rows_get_the_trajectories_a_large_batch_gets():
+    generator = train_generator(default_config("gru", 9, 6), *tiny_regression(), TrainConfig(max_epochs=3))[0]
+    inputs = np.random.default_rng(0).normal(size=(FEW_ROWS + 1, 9)).astype(np.float32)  # one past: torch's
+    assert generator.few_rows is not None
+    np.testing.assert_allclose(generator.generate(inputs[:1]), generator.generate(inputs)[:1], atol=1e-5)
+    np.testing.assert_allclose(generator.generate(inputs[:FEW_ROWS]), generator.generate(inputs)[:FEW_ROWS], atol=1e-5)
