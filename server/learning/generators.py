@@ -248,12 +248,15 @@ class Generator:
         network.eval()
         return cls(config, network, Normaliser.from_dict(state["normalisation"]))
 
-    @torch.inference_mode()  # no autograd bookkeeping at all: a predict's one row costs a third less
     def generate(self, inputs: np.ndarray, batch: int = 8192) -> np.ndarray:
         """Inputs ``(N,F)`` (J₀ in the last five columns) → trajectories ``(N,S,5)`` in radians."""
         inputs = np.atleast_2d(np.asarray(inputs, np.float32))
         if self.few_rows is not None and len(inputs) <= FEW_ROWS:
             return self.normaliser.restore(self.few_rows(self.normaliser.inputs(inputs)))
+        return self._generate_with_torch(inputs, batch)
+
+    @torch.inference_mode()  # no autograd bookkeeping at all
+    def _generate_with_torch(self, inputs: np.ndarray, batch: int) -> np.ndarray:
         self.network.eval()
         out = []
         for i in range(0, len(inputs), batch):

@@ -256,6 +256,9 @@ def chain_fk(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Returns positions ``(N,3)`` and rotations ``(N,3,3)`` of the tip in the torso frame.
     """
     q = np.asarray(q, dtype=np.float64)
+    if len(q) == 1:  # one configuration (a predict's): Python floats beat numpy's per-call cost on 3-vectors
+        tip, cols, _, _ = _chain_floats(chain, q[0])
+        return np.array([tip]), np.array(cols).T[None]
     if chain.offsets:
         q = q + np.array(chain.offsets)
     pos = np.empty((q.shape[0], 3))
@@ -300,8 +303,31 @@ def chain_jacobian(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     and the analytic Jacobians ``(3, 3, n_revolute)`` of its position and of its x and z axes
     (``[0]``, ``[1]``, ``[2]``) with respect to the joint angles.
 
-    What the IK asks every step. Written in Python floats: on 3-vectors numpy's per-call overhead
-    is most of the cost, and ``chain_fk`` on a batch of one would spend ten times as long."""
+    What the IK asks every step."""
+    pos, cols, axes, origins = _chain_floats(chain, q)
+    k = len(axes)
+    # A turn about the world axis w through o moves a point p by w × (p − o), a direction v by w × v.
+    columns = [
+        [
+            (w[1] * v[2] - w[2] * v[1], w[2] * v[0] - w[0] * v[2], w[0] * v[1] - w[1] * v[0])
+            for w, v in zip(axes, moved, strict=True)
+        ]
+        for moved in (
+            [[pos[0] - o[0], pos[1] - o[1], pos[2] - o[2]] for o in origins],
+            [cols[0]] * k,
+            [cols[2]] * k,
+        )
+    ]
+    return np.array(pos), np.array(cols).T, np.array(columns).transpose(0, 2, 1)
+
+
+def _chain_floats(
+    chain: Chain, q: np.ndarray
+) -> tuple[list[float], list[list[float]], list[list[float]], list[list[float]]]:
+    """One configuration ``q`` ``(n_revolute,)`` in Python floats: on 3-vectors numpy's per-call
+    cost is most of the work, and ``_chain_fk_chunk`` on one configuration takes several times as
+    long. The tip's position ``[3]``, its rotation's columns ``[3][3]``, and each revolute joint's
+    world axis and origin ``[n_revolute][3]``."""
     angles = [float(v) for v in q]
     if chain.offsets:
         angles = [a + o for a, o in zip(angles, chain.offsets, strict=True)]
@@ -327,19 +353,7 @@ def chain_jacobian(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray,
             axes.append(cols[joint.axis])
             origins.append(pos)
             k += 1
-    # A turn about the world axis w through o moves a point p by w × (p − o), a direction v by w × v.
-    columns = [
-        [
-            (w[1] * v[2] - w[2] * v[1], w[2] * v[0] - w[0] * v[2], w[0] * v[1] - w[1] * v[0])
-            for w, v in zip(axes, moved, strict=True)
-        ]
-        for moved in (
-            [[pos[0] - o[0], pos[1] - o[1], pos[2] - o[2]] for o in origins],
-            [cols[0]] * k,
-            [cols[2]] * k,
-        )
-    ]
-    return np.array(pos), np.array(cols).T, np.array(columns).transpose(0, 2, 1)
+    return pos, cols, axes, origins
 
 
 def arm_fk(arm: Arm, q: np.ndarray, robot: RobotModel = URDF_MODEL) -> tuple[np.ndarray, np.ndarray]:

@@ -35,11 +35,12 @@ def in_limit_configs(arm: str):
 @given(data=st.data())
 def test_fk_matches_yourdfpy(arm, data):
     q = data.draw(in_limit_configs(arm))
-    positions, poses = arm_fk(arm, q[None])
     _URDF.update_cfg(dict(zip(arm_joint_names(arm), q, strict=True)))
     expected = _URDF.get_transform(grasp_frame(arm), "torso")
-    np.testing.assert_allclose(poses[0], expected, atol=1e-9)
-    np.testing.assert_allclose(positions[0], expected[:3, 3], atol=1e-9)
+    for batch in (q[None], np.stack([q, q])):  # one configuration takes another path than a batch
+        positions, poses = arm_fk(arm, batch)
+        np.testing.assert_allclose(poses, np.broadcast_to(expected, poses.shape), atol=1e-9)
+        np.testing.assert_allclose(positions, np.broadcast_to(expected[:3, 3], positions.shape), atol=1e-9)
 
 
 @pytest.mark.parametrize("arm", ARMS)
@@ -126,7 +127,7 @@ def test_the_one_configuration_jacobian_is_the_fk_and_its_derivative(arm, seed, 
     chain = arm_chain(arm, robot_errors(seed))  # a robot with offsets and other link lengths too
     q = data.draw(in_limit_configs(arm))
     position, rotation, jacobian = chain_jacobian(chain, q)
-    batch_position, batch_rotation = chain_fk(chain, q[None])
+    batch_position, batch_rotation = chain_fk(chain, np.stack([q, q]))  # a batch's path, not one configuration's
     np.testing.assert_allclose(position, batch_position[0], atol=1e-12)
     np.testing.assert_allclose(rotation, batch_rotation[0], atol=1e-12)
     step = 1e-6
