@@ -219,7 +219,7 @@ class Generator:
     network: nn.Module
     normaliser: Normaliser
     # The network's weights as they are when the Generator is made (after training).
-    few_rows: FewRowsGRU | None = field(init=False, repr=False)
+    few_rows: FewRowsGRU | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         network = self.network
