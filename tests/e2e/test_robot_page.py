@@ -25,9 +25,7 @@ def test_connect_record_capture_predict_run_and_stop_from_the_robot_page(robot_u
             answers: list[bool] = []  # what the user answers each confirm, in turn
             page.on("dialog", lambda dialog: dialog.accept() if answers.pop(0) else dialog.dismiss())
             page.goto(f"{server.url}/#/robot")
-            page.fill("#robot-url", robot_url)
-            page.click("#connect")
-            expect(page.locator("#robot-facts")).to_contain_text("virtual-pepper")
+            connect_on_the_page(page, robot_url, "virtual-pepper")
             expect(page.locator("#robot-facts")).to_contain_text("2.5.10.7")
             expect(page.locator("#sight-text")).to_contain_text("mark at")  # the live picture
             page.fill("#teach-tags", "session-1, ada")
@@ -79,12 +77,17 @@ def test_connect_record_capture_predict_run_and_stop_from_the_robot_page(robot_u
         server.stop()
 
 
+def connect_on_the_page(page, robot_url: str, facts: str) -> None:
+    """Connect the open Robot page to ``robot_url`` and wait for the robot's facts to say ``facts``."""
+    page.fill("#robot-url", robot_url)
+    page.click("#connect")
+    expect(page.locator("#robot-facts")).to_contain_text(facts)
+
+
 def record_on_the_page(page, server_url: str, robot_url: str) -> None:
     """Open the Robot page, connect, make the left arm compliant and start recording it."""
     page.goto(f"{server_url}/#/robot")
-    page.fill("#robot-url", robot_url)
-    page.click("#connect")
-    expect(page.locator("#robot-facts")).to_contain_text("virtual-pepper")
+    connect_on_the_page(page, robot_url, "virtual-pepper")
     page.click("#compliant")
     expect(page.locator("#record-msg")).to_contain_text("is compliant")
     page.click("#record")
@@ -113,9 +116,7 @@ def test_a_disconnect_mid_recording_keeps_the_demo_and_stiff_arms_are_said_so_on
             assert "interrupted" in demo["tags"] and demo["sample_count"] == last["samples"]
             assert last["samples"] + last["gaps"] > 100  # a busy machine's missed ticks are counted gaps
 
-            page.fill("#robot-url", stiff_url)
-            page.click("#connect")
-            expect(page.locator("#robot-facts")).to_contain_text("stiff")
+            connect_on_the_page(page, stiff_url, "stiff")
             page.click("#compliant")
             expect(page.locator("#record-msg")).to_contain_text("stays at stiffness 0.60")
             page.click("#record")

@@ -123,6 +123,9 @@ def test_the_few_rows_gru_is_the_networks_forward_pass(layers, hidden, features,
 def test_a_predicts_few_rows_get_the_trajectories_a_large_batch_gets():
     generator = train_generator(default_config("gru", 9, 6), *tiny_regression(), TrainConfig(max_epochs=3))[0]
     inputs = np.random.default_rng(0).normal(size=(FEW_ROWS + 1, 9)).astype(np.float32)  # one past: torch's
-    assert generator.few_rows is not None
+    served, numpy_pass = [], generator.few_rows
+    assert numpy_pass is not None
+    generator.few_rows = lambda rows: served.append(len(rows)) or numpy_pass(rows)  # type: ignore[assignment]
     np.testing.assert_allclose(generator.generate(inputs[:1]), generator.generate(inputs)[:1], atol=1e-5)
     np.testing.assert_allclose(generator.generate(inputs[:FEW_ROWS]), generator.generate(inputs)[:FEW_ROWS], atol=1e-5)
+    assert served == [1, FEW_ROWS]  # the numpy pass made the few rows, torch the 17
