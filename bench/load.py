@@ -374,7 +374,7 @@ def main() -> None:
             profilers = [
                 subprocess.Popen(
                     [
-                        "py-spy",
+                        str(Path(sys.executable).with_name("py-spy")),  # the venv's, on PATH or not
                         "record",
                         "--pid",
                         str(pid),

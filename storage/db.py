@@ -7,11 +7,14 @@ from __future__ import annotations
 
 import asyncio
 import fcntl
+import json
 import os
 import re
 import time
 from pathlib import Path
+from typing import Any
 
+import orjson
 from alembic import command
 from alembic.config import Config
 from sqlalchemy import Engine, create_engine, event, select, text
@@ -26,7 +29,8 @@ def make_engine(url: str) -> Engine:
     # A connection for each of the thread pool's 40 workers and then some: an API process's
     # requests must not queue for one (SQLAlchemy's default allows 15 in all).
     pool = {"pool_size": 10, "max_overflow": 40}
-    engine = create_engine(url, connect_args={"timeout": 30} if url.startswith("sqlite") else {}, **pool)
+    connect_args = {"timeout": 30} if url.startswith("sqlite") else {}
+    engine = create_engine(url, connect_args=connect_args, json_deserializer=read_json, **pool)
     if url.startswith("sqlite"):
 
         @event.listens_for(engine, "connect")
@@ -39,6 +43,26 @@ def make_engine(url: str) -> Engine:
         if engine.url.database not in (None, "", ":memory:"):
             queue_writers(engine, Path(engine.url.database).with_suffix(".writer.lock"))
     return engine
+
+
+# 19 digits in a row may be an integer beyond 64 bits, which orjson would read as a float
+# (json.dumps writes a float with at most 17 digits).
+MAYBE_BEYOND_64_BITS = re.compile(r"\d{19}")
+
+
+def read_json(stored: str | bytes) -> Any:
+    """A JSON column's value as stored, as ``json.loads`` reads it. orjson reads a demo's four
+    small lists in a twentieth of the stdlib's time (a list page decodes a hundred of them);
+    what it refuses (NaN, Infinity, lone surrogates, all of which the stdlib writes) or would
+    read otherwise (integers beyond 64 bits) the stdlib reads, so every stored value reads back
+    the same."""
+    text = stored if isinstance(stored, str) else bytes(stored).decode()
+    if not MAYBE_BEYOND_64_BITS.search(text):
+        try:
+            return orjson.loads(text)
+        except orjson.JSONDecodeError:
+            pass
+    return json.loads(text)
 
 
 WRITE = re.compile(r"\s*(INSERT|UPDATE|DELETE|REPLACE|CREATE|DROP|ALTER|VACUUM)\b", re.IGNORECASE)

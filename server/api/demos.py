@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+from functools import cache
 from typing import Annotated, Literal
 
 import orjson
 from fastapi import APIRouter, Header, HTTPException, Query, Response, UploadFile
 from fastapi.concurrency import run_in_threadpool
-from sqlalchemy import func, select
+from sqlalchemy import bindparam, func, select
 
 from server.api.deps import ERRORS, ReviewerDep, SessionDep, SettingsDep, read_upload
 from server.api.schemas import (
@@ -34,10 +35,11 @@ from server.domain.demos import (
     delete_demos,
     downsampled,
     edit_labels,
-    filtered,
+    filter_values,
     import_demo_files,
     label_etag,
     motion_samples,
+    narrowed,
     new_demo,
     score_suspicions,
 )
@@ -132,19 +134,29 @@ async def list_demos(
     offset: int = Query(0, ge=0, le=10**9),
     limit: int = Query(50, ge=1, le=500),
 ) -> DemosPublic:
-    key = sort.removeprefix("-")
+    values = filter_values(session, arm=arm, status=status, task=task, source=source, tag=tag)
+    page = session.execute(page_query(tuple(values), sort), values | {"offset": offset, "limit": limit})
+    rows = page.mappings().all()
+    if rows:
+        count = rows[0]["total"]
+    else:  # past the end, or nothing matches: no row carries the total
+        everything = narrowed(select(func.count()).select_from(Demo), values)
+        count = session.scalar(everything, values) if offset else 0
+    return DemosPublic(data=[DemoPublic.model_validate(dict(row)) for row in rows], count=count or 0)
+
+
+@cache
+def page_query(filters: tuple[str, ...], sort: str):
+    """The statement of a page of the list: the demos the ``filters`` given let through (their
+    values bound), in ``sort`` order, from ``offset``, at most ``limit``. Built once for each
+    set of filters and order: building it took a fifth of the list's time."""
     # Only the listed columns are read: the sample blobs stay in the database.
     columns = [getattr(Demo, name) for name in DemoPublic.model_fields]
-    query = filtered(session, select(*columns), arm=arm, status=status, task=task, source=source, tag=tag)
-    order = SORTABLE[key].desc() if sort.startswith("-") else SORTABLE[key].asc()
+    column = SORTABLE[sort.removeprefix("-")]
+    order = column.desc() if sort.startswith("-") else column.asc()
     # The total comes with the page (a window count, taken before the limit): one query, not two.
-    counted = query.add_columns(func.count().over().label("total")).order_by(order, Demo.id)
-    page = session.execute(counted.offset(offset).limit(limit)).mappings().all()
-    if page:
-        count = page[0]["total"]
-    else:  # past the end, or nothing matches: no row carries the total
-        count = session.scalar(select(func.count()).select_from(query.subquery())) if offset else 0
-    return DemosPublic(data=[DemoPublic.model_validate(dict(row)) for row in page], count=count or 0)
+    counted = narrowed(select(*columns), filters).add_columns(func.count().over().label("total"))
+    return counted.order_by(order, Demo.id).offset(bindparam("offset")).limit(bindparam("limit"))
 
 
 RENDER_IN_THREAD_SAMPLES = 20_000  # a demo longer than this is read and encoded in a worker thread

@@ -9,7 +9,7 @@ from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session
 
 from server.core.records import (
@@ -77,21 +77,32 @@ def import_demo_files(
     return rows
 
 
-def filtered(session: Session, query, **filters: str | None):
-    """``query`` (a select of demo columns) narrowed to the demos the Demos page's filters show:
-    arm, status and source equal, the task containing the text given (any case), tag among the
-    demo's tags; what the list shows, an export takes."""
-    for key in ("arm", "status", "source"):
-        if filters.get(key) is not None:
-            query = query.where(getattr(Demo, key) == filters[key])
+def filter_values(session: Session, **filters: str | None) -> dict[str, Any]:
+    """The Demos page's filters that are given, as the values ``narrowed`` binds: arm, status and
+    source as they are, the task as a pattern for the text anywhere in it (any case), a tag as
+    the ids of the demos that carry it; what the list shows, an export takes."""
+    values: dict[str, Any] = {key: filters[key] for key in ("arm", "status", "source") if filters.get(key) is not None}
     task = filters.get("task")
     if task:
         literal = task.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")  # the text, not a pattern
-        query = query.where(Demo.task.ilike(f"%{literal}%", escape="\\"))
+        values["task"] = f"%{literal}%"
     tag = filters.get("tag")
-    if tag:  # tags are a JSON list: filter in Python, portable across databases
-        tagged = session.execute(query.with_only_columns(Demo.id, Demo.tags)).all()
-        query = query.where(Demo.id.in_([demo_id for demo_id, tags in tagged if tag in tags]))
+    if tag:  # tags are a JSON list: matched in Python, portable across databases
+        values["tagged"] = [demo_id for demo_id, tags in session.execute(select(Demo.id, Demo.tags)) if tag in tags]
+    return values
+
+
+def narrowed(query, names: Iterable[str]):
+    """``query`` (a select of demo columns) narrowed by the filters ``names`` (``filter_values``' keys),
+    their values bound when it runs (``filter_values``): one statement for each set of filters
+    given, built once, serves every value of them."""
+    for name in names:
+        if name == "task":
+            query = query.where(Demo.task.ilike(bindparam("task"), escape="\\"))
+        elif name == "tagged":
+            query = query.where(Demo.id.in_(bindparam("tagged", expanding=True)))
+        else:
+            query = query.where(getattr(Demo, name) == bindparam(name))
     return query
 
 
@@ -102,14 +113,15 @@ def export_demos(
     artifacts: ArtifactStore | None = None,
     **filters: str | None,
 ) -> bytes:
-    """The demos with ``ids`` (or those ``filtered`` by ``filters``) as one file in ``format``
+    """The demos with ``ids`` (or those the Demos page's ``filters`` show (``filter_values``)) as one file in ``format``
     (``server.exchange.files``), each with its labels and the target it grasps (in an MCAP log with
     the camera's images of the mark, from ``artifacts``); FormatError when there are none or they
     cannot go into one file of that format."""
     query = select(Demo).order_by(Demo.id)
     if ids is not None:
         query = query.where(Demo.id.in_(ids))
-    demos = list(session.scalars(filtered(session, query, **filters)))
+    values = filter_values(session, **filters)
+    demos = list(session.scalars(narrowed(query, values), values))
     labelled = []
     for demo, target in zip(demos, grasped_targets(session, demos), strict=True):
         labels = {"demo_id": demo.id, "notes": demo.notes, **{k: getattr(demo, k) for k in LABELS}}

@@ -1,14 +1,17 @@
 """Migrations carry a database forward without losing rows or links."""
 
 import json
+import math
 
 import numpy as np
 import pytest
 import sqlalchemy as sa
 from alembic import command
 from alembic.config import Config
+from hypothesis import given
+from hypothesis import strategies as st
 
-from storage.db import MIGRATIONS, make_engine, session_factory, upgrade
+from storage.db import MIGRATIONS, make_engine, read_json, session_factory, upgrade
 from storage.models import Demo, DemoSamples, Observation, Recording, Target
 
 
@@ -62,6 +65,43 @@ def test_an_old_database_gains_counts_and_keeps_every_row_and_link(tmp_path, dat
         assert demo.created_at.tzinfo is not None
         assert session.get(Recording, 3).demo_id == 7  # links survive the table rebuilds
         assert session.get(Observation, 9).target_id == 4 and session.get(Target, 4) is not None
+    engine.dispose()
+
+
+JSON_VALUES = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.integers(-(2**80), 2**80) | st.floats(allow_nan=False) | st.text(),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    max_leaves=12,
+)
+
+
+@pytest.mark.sqlite_only("read_json alone: no database involved")
+@given(JSON_VALUES)
+def test_a_stored_json_value_reads_back_as_the_stdlib_reads_it(value):
+    stored = json.dumps(value)  # what the engine writes: integers beyond 64 bits and lone surrogates included
+    expected = json.loads(stored)
+    for read in (read_json(stored), read_json(stored.encode())):
+        assert read == expected and repr(read) == repr(expected)  # an integer stays one, -0.0 keeps its sign
+
+
+def test_json_columns_written_with_nan_infinity_or_huge_integers_stay_readable(tmp_path, database):
+    """The stdlib writes NaN and Infinity (SQLite keeps them; PostgreSQL's json refuses them) and
+    integers beyond 64 bits, none of which orjson reads."""
+    engine = make_engine(database or f"sqlite:///{tmp_path / 'json.db'}")
+    upgrade(engine)
+    meta = {"huge": 2**70, "text": "ü", "values": [0.1, -0.0]}
+    if engine.dialect.name == "sqlite":
+        meta |= {"nan": float("nan"), "inf": float("inf")}
+    with session_factory(engine)() as session:
+        demo = Demo(arm="left", rate_hz=50.0, meta=meta)
+        demo.array = np.zeros((3, 5), "<f4")
+        session.add(demo)
+        session.commit()
+        demo_id = demo.id
+    with session_factory(engine)() as session:
+        read = session.get(Demo, demo_id).meta
+    assert {k: v for k, v in read.items() if k != "nan"} == {k: v for k, v in meta.items() if k != "nan"}
+    assert engine.dialect.name != "sqlite" or math.isnan(read["nan"])
     engine.dispose()
 
 
