@@ -6,7 +6,7 @@ from functools import cache
 from typing import Annotated, Literal
 
 import orjson
-from fastapi import APIRouter, Header, HTTPException, Query, Response, UploadFile
+from fastapi import APIRouter, Header, Query, Response, UploadFile
 from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import bindparam, func, select
 
@@ -28,7 +28,6 @@ from server.api.schemas import (
     SegmentProposalsRequest,
     SuspicionsPublic,
 )
-from server.core.records import FormatError, validate_samples
 from server.domain import segments
 from server.domain.demos import (
     bulk_update,
@@ -215,22 +214,7 @@ async def update_demo(
     if_match: Annotated[str | None, Header(description="the ETag the edit was made on: 412 if it changed")] = None,
 ) -> Demo:
     """Change labels; with ``If-Match``, only if nobody changed them since (412 otherwise)."""
-    demo = get_or_raise(session, Demo, demo_id)
     changes = body.model_dump(exclude_unset=True, exclude_none=True)  # null means "leave as is"
-    if changes.get("arm") and changes["arm"] != demo.arm:
-        try:
-            validate_samples(changes["arm"], demo.array, "samples", demo.rate_hz)
-        except FormatError as error:
-            raise HTTPException(422, f"arm: the samples do not fit the {changes['arm']} arm ({error})") from None
-    for field in ("segments", "proposed_segments"):
-        for segment in changes.get(field) or []:
-            if segment["end_s"] > demo.duration_s + 1e-6:
-                raise HTTPException(422, f"{field}: {segment['name']!r} ends after the demo ({demo.duration_s:.2f} s)")
-    trim = changes.pop("trim", None)
-    if trim is not None:
-        if trim and (len(trim) != 2 or not trim[0] < trim[1] <= demo.duration_s + 1e-6):
-            raise HTTPException(422, f"trim: [start_s, end_s] with start < end ≤ {demo.duration_s:.2f} s, got {trim}")
-        changes["trim_start_s"], changes["trim_end_s"] = (trim[0], trim[1]) if trim else (None, None)
     await writer_turn(session)
     demo = edit_labels(session, demo_id, changes, if_match, reviewer)
     response.headers["ETag"] = label_etag(demo)

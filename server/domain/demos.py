@@ -20,7 +20,7 @@ from server.core.records import (
     validate_rate,
     validate_samples,
 )
-from server.domain.errors import Conflict, NotFound, Stale
+from server.domain.errors import Conflict, Invalid, NotFound, Stale, get_or_raise
 from server.exchange.files import export_file, read_demo_file
 from server.learning.dataset import nearest_targets
 from server.learning.outliers import suspicions
@@ -247,14 +247,37 @@ def label_etag(demo: Demo) -> str:
     return '"' + hashlib.sha256(labels.encode()).hexdigest()[:20] + '"'
 
 
+def checked_label_changes(demo: Demo, changes: dict) -> dict:
+    """``changes`` (a label edit's fields given, each of a valid form) checked against ``demo``:
+    a new arm must fit its samples, segments must end within it, a trim ``[start_s, end_s]``
+    (``[]``: none) must lie inside it; returned with the trim as the two fields it sets. Invalid
+    names what does not fit."""
+    changes = dict(changes)
+    if changes.get("arm") and changes["arm"] != demo.arm:
+        try:
+            validate_samples(changes["arm"], demo.array, "samples", demo.rate_hz)
+        except FormatError as error:
+            raise Invalid(f"arm: the samples do not fit the {changes['arm']} arm ({error})") from None
+    for field in ("segments", "proposed_segments"):
+        for segment in changes.get(field) or []:
+            if segment["end_s"] > demo.duration_s + 1e-6:
+                raise Invalid(f"{field}: {segment['name']!r} ends after the demo ({demo.duration_s:.2f} s)")
+    trim = changes.pop("trim", None)
+    if trim is not None:
+        if trim and (len(trim) != 2 or not trim[0] < trim[1] <= demo.duration_s + 1e-6):
+            raise Invalid(f"trim: [start_s, end_s] with start < end ≤ {demo.duration_s:.2f} s, got {trim}")
+        changes["trim_start_s"], changes["trim_end_s"] = (trim[0], trim[1]) if trim else (None, None)
+    return changes
+
+
 def edit_labels(session: Session, demo_id: int, changes: dict, if_match: str | None, by: str) -> Demo:
-    """Apply ``changes`` (already validated) to the demo's labels under its lock, kept in its
-    history as made ``by``; with ``if_match``, only if nobody changed them since that entity tag
-    was read (Stale otherwise), so an edit made elsewhere is never overwritten unseen."""
+    """Apply ``changes`` (``checked_label_changes``) to the demo's labels under its lock, kept in
+    its history as made ``by``; with ``if_match``, only if nobody changed them since that entity
+    tag was read (Stale otherwise), so an edit made elsewhere is never overwritten unseen. The
+    demo is read once, after the lock: ``session`` must not have loaded it before."""
     lock_rows(session, Demo, [demo_id])
-    demo = session.get(Demo, demo_id, populate_existing=True)
-    if demo is None:
-        raise NotFound(f"no demo with id {demo_id}")
+    demo = get_or_raise(session, Demo, demo_id)
+    changes = checked_label_changes(demo, changes)
     if if_match is not None and if_match != "*" and label_etag(demo) not in [t.strip() for t in if_match.split(",")]:
         raise Stale(f"demo {demo_id}'s labels changed since you loaded them (elsewhere); reload to see them")
     apply_labels(session, demo, changes, by)

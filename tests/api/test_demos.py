@@ -40,7 +40,11 @@ def test_bad_demos_are_refused_by_name_and_change_nothing(client):
     assert client.patch("/api/demos/99", json={"notes": "x"}).status_code == 404
     created = client.post("/api/demos", json=demo_body()).json()
     late = {"segments": [{"name": "grasp", "start_s": 0.5, "end_s": 5.0}]}
-    assert "ends after the demo" in client.patch(f"/api/demos/{created['id']}", json=late).json()["detail"]
+    refused = client.patch(f"/api/demos/{created['id']}", json={**late, "notes": "with a late segment"})
+    assert refused.status_code == 422 and "ends after the demo" in refused.json()["detail"]
+    assert client.get(f"/api/demos/{created['id']}").json()["notes"] == ""  # none of the edit was kept
+    assert client.get(f"/api/demos/{created['id']}/history").json()["count"] == 0
+    assert client.patch(f"/api/demos/{created['id']}", json={"notes": "fine"}).status_code == 200  # no lock left held
     assert client.get("/api/demos", params={"sort": "colour"}).status_code == 422
 
 
