@@ -5,12 +5,11 @@ from __future__ import annotations
 from functools import cache
 from typing import Annotated, Literal
 
-import orjson
 from fastapi import APIRouter, Header, Query, Response, UploadFile
 from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import bindparam, func, select
 
-from server.api.deps import ERRORS, ReviewerDep, SessionDep, SettingsDep, read_upload
+from server.api.deps import ERRORS, ReviewerDep, SessionDep, SettingsDep, json_response, read_upload
 from server.api.schemas import (
     DemoCreate,
     DemoDetail,
@@ -58,6 +57,9 @@ SORTABLE = {
 }
 # The columns above, ascending or (prefix -) descending.
 SORT_PATTERN = f"^-?({'|'.join(SORTABLE)})$"
+# A demo as the list and the detail give it: its columns as read, rendered by json_response
+# without validating them again.
+PUBLIC_FIELDS = tuple(DemoPublic.model_fields)
 
 
 @router.post("", response_model=DemoPublic, status_code=201)
@@ -132,7 +134,7 @@ async def list_demos(
     sort: Annotated[str, Query(pattern=SORT_PATTERN, description="a column; prefix - for descending")] = "id",
     offset: int = Query(0, ge=0, le=10**9),
     limit: int = Query(50, ge=1, le=500),
-) -> DemosPublic:
+) -> Response:
     values = filter_values(session, arm=arm, status=status, task=task, source=source, tag=tag)
     page = session.execute(page_query(tuple(values), sort), values | {"offset": offset, "limit": limit})
     rows = page.mappings().all()
@@ -141,7 +143,7 @@ async def list_demos(
     else:  # past the end, or nothing matches: no row carries the total
         everything = narrowed(select(func.count()).select_from(Demo), values)
         count = session.scalar(everything, values) if offset else 0
-    return DemosPublic(data=[DemoPublic.model_validate(dict(row)) for row in rows], count=count or 0)
+    return json_response({"data": [{name: row[name] for name in PUBLIC_FIELDS} for row in rows], "count": count or 0})
 
 
 @cache
@@ -150,7 +152,7 @@ def page_query(filters: tuple[str, ...], sort: str):
     values bound), in ``sort`` order, from ``offset``, at most ``limit``. Built once for each
     set of filters and order: building it took a fifth of the list's time."""
     # Only the listed columns are read: the sample blobs stay in the database.
-    columns = [getattr(Demo, name) for name in DemoPublic.model_fields]
+    columns = [getattr(Demo, name) for name in PUBLIC_FIELDS]
     column = SORTABLE[sort.removeprefix("-")]
     order = column.desc() if sort.startswith("-") else column.asc()
     # The total comes with the page (a window count, taken before the limit): one query, not two.
@@ -181,10 +183,9 @@ async def get_demo(
 
 
 def render_demo(demo: Demo, max_points: int | None, span: str) -> Response:
-    detail = DemoPublic.model_validate(demo).model_dump(mode="json")
+    detail = {name: getattr(demo, name) for name in PUBLIC_FIELDS}
     detail["samples"] = downsampled(demo.array if span == "all" else motion_samples(demo), max_points)
-    body = orjson.dumps(detail, option=orjson.OPT_SERIALIZE_NUMPY)
-    return Response(body, media_type="application/json", headers={"ETag": label_etag(demo)})
+    return json_response(detail, headers={"ETag": label_etag(demo)})
 
 
 @router.get("/{demo_id}/history", response_model=LabelChangesPublic)

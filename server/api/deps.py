@@ -11,7 +11,8 @@ from collections.abc import AsyncIterator, Iterator
 from typing import Annotated, Any
 from urllib.parse import unquote
 
-from fastapi import Depends, Header, HTTPException, Request, UploadFile
+import orjson
+from fastapi import Depends, Header, HTTPException, Request, Response, UploadFile
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
@@ -89,6 +90,15 @@ SessionDep = Annotated[Session, Depends(get_db)]
 ArtifactsDep = Annotated[ArtifactStore, Depends(get_artifacts)]
 SceneDep = Annotated[Scene, Depends(get_scene)]
 ReviewerDep = Annotated[str, Depends(get_reviewer)]
+
+
+def json_response(content: dict, headers: dict[str, str] | None = None) -> Response:
+    """``content`` (what the route's response model describes, made or read by the server) as
+    JSON, rendered by orjson without validating it again: a page of 25 demos took a quarter of the
+    time pydantic took, and a trajectory's floats a tenth of the stdlib's. Datetimes come out as
+    pydantic writes them (UTC, ``Z``), arrays as lists, NaN as null."""
+    body = orjson.dumps(content, option=orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_UTC_Z)
+    return Response(body, media_type="application/json", headers=headers)
 
 
 def read_upload(upload: UploadFile, settings: Settings, field: str) -> bytes:

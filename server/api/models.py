@@ -6,12 +6,11 @@ from __future__ import annotations
 import json
 from typing import Annotated, Literal
 
-import orjson
 from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import FileResponse, Response
 from sqlalchemy import func, select
 
-from server.api.deps import ERRORS, ArtifactsDep, SessionDep
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep, json_response
 from server.api.schemas import (
     BenchMapPublic,
     ModelPublic,
@@ -156,9 +155,6 @@ async def predict(body: PredictRequest, session: SessionDep, artifacts: Artifact
     safety filter checks it."""
     observation = body.model_dump(include={"cx", "cy", "head_pitch", "head_yaw"})
     made = prediction.predict(session, artifacts, observation, {"left": body.left_joints, "right": body.right_joints})
-    # Encoded here, as PredictResponse documents it: validating 125 floats the server just made
-    # into the response model, then encoding them with the stdlib, took longer than the GRU.
-    return Response(
-        orjson.dumps({**made.__dict__, "trajectory": made.trajectory.tolist()}, option=orjson.OPT_SERIALIZE_NUMPY),
-        media_type="application/json",
-    )
+    # Validating 125 floats the server just made into the response model, then encoding them with
+    # the stdlib, took longer than the GRU.
+    return json_response({**made.__dict__, "trajectory": made.trajectory.tolist()})

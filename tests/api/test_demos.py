@@ -9,7 +9,7 @@ def test_create_list_label_delete(client):
     assert created["sample_count"] == 50 and created["status"] == "new" and abs(created["duration_s"] - 0.98) < 1e-9
     client.post("/api/demos", json=demo_body("right"))
     listed = client.get("/api/demos", params={"arm": "left"}).json()
-    assert listed["count"] == 1 and listed["data"][0]["id"] == created["id"]
+    assert listed["count"] == 1 and listed["data"] == [created]  # as pydantic renders it, to the timestamp's text
     patch = {
         "status": "accepted",
         "notes": "clean",
@@ -22,6 +22,7 @@ def test_create_list_label_delete(client):
     assert client.get("/api/demos", params={"status": "accepted"}).json()["count"] == 1
     assert client.get("/api/demos", params={"sort": "-id", "limit": 1}).json()["data"][0]["arm"] == "right"
     detail = client.get(f"/api/demos/{created['id']}").json()
+    assert {k: v for k, v in detail.items() if k != "samples"} == updated
     assert len(detail["samples"]) == 50 and len(detail["samples"][0]) == 5
     assert client.delete(f"/api/demos/{created['id']}").status_code == 204
     assert client.get(f"/api/demos/{created['id']}").status_code == 404
