@@ -57,9 +57,13 @@ SORTABLE = {
 }
 # The columns above, ascending or (prefix -) descending.
 SORT_PATTERN = f"^-?({'|'.join(SORTABLE)})$"
-# A demo as the list and the detail give it: its columns as read, rendered by json_response
-# without validating them again.
+# A demo as the API gives it: its columns as read, rendered by json_response without validating
+# them again.
 PUBLIC_FIELDS = tuple(DemoPublic.model_fields)
+
+
+def public_demo(demo: Demo) -> dict:
+    return {name: getattr(demo, name) for name in PUBLIC_FIELDS}
 
 
 @router.post("", response_model=DemoPublic, status_code=201)
@@ -183,7 +187,7 @@ async def get_demo(
 
 
 def render_demo(demo: Demo, max_points: int | None, span: str) -> Response:
-    detail = {name: getattr(demo, name) for name in PUBLIC_FIELDS}
+    detail = public_demo(demo)
     detail["samples"] = downsampled(demo.array if span == "all" else motion_samples(demo), max_points)
     return json_response(detail, headers={"ETag": label_etag(demo)})
 
@@ -210,16 +214,14 @@ async def update_demo(
     demo_id: int,
     body: DemoUpdate,
     session: SessionDep,
-    response: Response,
     reviewer: ReviewerDep,
     if_match: Annotated[str | None, Header(description="the ETag the edit was made on: 412 if it changed")] = None,
-) -> Demo:
+) -> Response:
     """Change labels; with ``If-Match``, only if nobody changed them since (412 otherwise)."""
     changes = body.model_dump(exclude_unset=True, exclude_none=True)  # null means "leave as is"
     await writer_turn(session)
     demo = edit_labels(session, demo_id, changes, if_match, reviewer)
-    response.headers["ETag"] = label_etag(demo)
-    return demo
+    return json_response(public_demo(demo), headers={"ETag": label_etag(demo)})
 
 
 @router.delete("/{demo_id}", status_code=204)
