@@ -9,6 +9,9 @@ each used (they share this machine).
 
 Then predict alone from one client, and the 3D view's replay rate while the load runs: a viser
 client (the browser's protocol over a websocket) ticks Play and counts the robot's updates.
+
+``--versus CHECKOUT --data-dir DIR`` compares this version with another checkout's (``git worktree
+add /tmp/before <commit>``): both serve copies of DIR, loaded in turn, blocks of seconds each.
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ class Server:
     """``teachbench serve`` in its own process (as a user runs it), on a temporary data dir."""
 
     data_dir: Path
+    checkout: Path | None = None  # serve this checkout's code (its server/ and storage/) instead of this one's
     port: int = field(default_factory=free_port)
     view_port: int = field(default_factory=free_port)
     process: subprocess.Popen | None = None
@@ -66,11 +70,13 @@ class Server:
 
     def start(self) -> Server:
         env = {**os.environ, "TEACHBENCH_VISER_PORT": str(self.view_port)}
+        if self.checkout is not None:
+            env["PYTHONPATH"] = str(self.checkout.resolve())
         command = [sys.executable, "-m", "server.cli", "serve", "--example"]
-        command += ["--data-dir", str(self.data_dir), "--port", str(self.port)]
+        command += ["--data-dir", str(self.data_dir.resolve()), "--port", str(self.port)]
         self.data_dir.mkdir(parents=True, exist_ok=True)
         self.log = open(self.data_dir / "server.log", "wb")  # noqa: SIM115 (open while the server runs)
-        self.process = subprocess.Popen(command, env=env, stdout=self.log, stderr=subprocess.STDOUT)
+        self.process = subprocess.Popen(command, env=env, cwd=self.checkout, stdout=self.log, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
             if self.process.poll() is not None:
@@ -328,6 +334,59 @@ def view_replay_rate(view_port: int, url: str, demo_id: int, seconds: float) -> 
         return frames / seconds if began is not None else 0.0
 
 
+def compare(checkout: Path, data_dir: Path, clients: int, rounds: int, seconds: float) -> None:
+    """This version against ``checkout``'s, each serving its own copy of ``data_dir`` (trained
+    once, here), both up at once and loaded in turn: ``rounds`` blocks of the mix each, the order
+    alternating, then 200 predicts alone. This VM's speed drifts within minutes, so only blocks
+    run seconds apart compare; the medians of the per-round ratios say which version is faster."""
+    import shutil
+    import statistics
+
+    import uvloop
+
+    with tempfile.TemporaryDirectory() as tmp:
+        first = Server(data_dir).start()  # trains the models once, if they are not there yet
+        try:
+            prepare(first.url)
+        finally:
+            first.stop()
+        servers = {}
+        for name, tree in (("this", None), ("versus", checkout)):
+            copy = Path(tmp) / name
+            shutil.copytree(data_dir, copy, ignore=shutil.ignore_patterns("*.lock", "server.log"))
+            servers[name] = Server(copy, checkout=tree).start()
+        try:
+            inputs = {name: prepare(server.url) for name, server in servers.items()}
+            results: dict[str, list[tuple[float, float, float, int]]] = {name: [] for name in servers}
+            for turn in range(rounds):
+                for name in ("this", "versus") if turn % 2 == 0 else ("versus", "this"):
+                    url = servers[name].url
+                    mix = uvloop.run(run_clients(url, inputs[name], clients, seconds))
+                    alone = uvloop.run(run_clients(url, inputs[name], 1, 60, (("predict", 1),), 200))
+                    answered = sum(map(len, mix["latencies"].values()))
+                    worst_p99 = max(np.percentile(times, 99) for times in mix["latencies"].values() if times)
+                    errors = sum(map(len, mix["failures"].values()))
+                    predict_p50 = float(np.percentile(alone["latencies"]["predict"], 50))
+                    results[name].append((answered / seconds, 1000 * worst_p99, 1000 * predict_p50, errors))
+                this, versus = results["this"][-1], results["versus"][-1]
+                print(
+                    f"round {turn + 1}: this {this[0]:.0f} req/s (worst p99 {this[1]:.0f} ms, predict alone p50 "
+                    f"{this[2]:.1f} ms), versus {versus[0]:.0f} req/s ({versus[1]:.0f} ms, {versus[2]:.1f} ms)",
+                    flush=True,
+                )
+        finally:
+            for server in servers.values():
+                server.stop()
+    for index, what in ((0, "requests/s"), (1, "worst route's p99 (ms)"), (2, "predict alone p50 (ms)")):
+        ratios = [a[index] / b[index] for a, b in zip(results["this"], results["versus"], strict=True)]
+        medians = [statistics.median(r[index] for r in results[name]) for name in ("this", "versus")]
+        print(
+            f"{what}: median this {medians[0]:.1f}, versus {medians[1]:.1f}; this/versus per round: median "
+            f"{statistics.median(ratios):.3f} (from {min(ratios):.3f} to {max(ratios):.3f})"
+        )
+    print(f"errors: this {sum(r[3] for r in results['this'])}, versus {sum(r[3] for r in results['versus'])}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clients", type=int, default=50)
@@ -339,7 +398,19 @@ def main() -> None:
         "--profile",
         help="record each API process under the load with py-spy (GIL holder only): PROFILE.<pid>, collapsed stacks",
     )
+    parser.add_argument(
+        "--versus",
+        type=Path,
+        help="compare with the server of this other checkout (a git worktree of another commit) instead",
+    )
+    parser.add_argument("--rounds", type=int, default=12, help="with --versus: blocks of the mix per version")
+    parser.add_argument("--block-seconds", type=float, default=8.0, help="with --versus: each block's length")
     args = parser.parse_args()
+    if args.versus is not None:
+        if args.data_dir is None:
+            parser.error("--versus needs --data-dir (trained once there, then copied for each version)")
+        compare(args.versus, args.data_dir, args.clients, args.rounds, args.block_seconds)
+        return
     import uvloop
 
     with tempfile.TemporaryDirectory() as tmp:
