@@ -155,6 +155,4 @@ async def predict(body: PredictRequest, session: SessionDep, artifacts: Artifact
     safety filter checks it."""
     observation = body.model_dump(include={"cx", "cy", "head_pitch", "head_yaw"})
     made = prediction.predict(session, artifacts, observation, {"left": body.left_joints, "right": body.right_joints})
-    # Validating 125 floats the server just made into the response model, then encoding them with
-    # the stdlib, took longer than the GRU.
     return json_response({**made.__dict__, "trajectory": made.trajectory.tolist()})

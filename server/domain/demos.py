@@ -93,9 +93,9 @@ def filter_values(session: Session, **filters: str | None) -> dict[str, Any]:
 
 
 def narrowed(query, names: Iterable[str]):
-    """``query`` (a select of demo columns) narrowed by the filters ``names`` (``filter_values``' keys),
-    their values bound when it runs (``filter_values``): one statement for each set of filters
-    given, built once, serves every value of them."""
+    """``query`` (a select of demo columns) narrowed by the filters ``names`` (``filter_values``'
+    keys), their values bound when it runs: one statement for each set of filters given, built
+    once, serves every value of them."""
     for name in names:
         if name == "task":
             query = query.where(Demo.task.ilike(bindparam("task"), escape="\\"))
@@ -113,10 +113,10 @@ def export_demos(
     artifacts: ArtifactStore | None = None,
     **filters: str | None,
 ) -> bytes:
-    """The demos with ``ids`` (or those the Demos page's ``filters`` show (``filter_values``)) as one file in ``format``
-    (``server.exchange.files``), each with its labels and the target it grasps (in an MCAP log with
-    the camera's images of the mark, from ``artifacts``); FormatError when there are none or they
-    cannot go into one file of that format."""
+    """The demos with ``ids``, or those the Demos page shows with ``filters`` (``filter_values``),
+    as one file in ``format`` (``server.exchange.files``), each with its labels and the target it
+    grasps (in an MCAP log with the camera's images of the mark, from ``artifacts``); FormatError
+    when there are none or they cannot go into one file of that format."""
     query = select(Demo).order_by(Demo.id)
     if ids is not None:
         query = query.where(Demo.id.in_(ids))
