@@ -1,5 +1,6 @@
 import json
 
+from server.api.schemas import DemoPublic
 from server.core.records import DemoRecord, demo_to_csv, demo_to_json
 from tests.api.factories import demo_body
 
@@ -23,6 +24,7 @@ def test_create_list_label_delete(client):
     assert client.get("/api/demos", params={"sort": "-id", "limit": 1}).json()["data"][0]["arm"] == "right"
     detail = client.get(f"/api/demos/{created['id']}").json()
     assert {k: v for k, v in detail.items() if k != "samples"} == updated
+    assert DemoPublic.model_validate(updated).model_dump(mode="json") == updated  # rendered as pydantic would
     assert len(detail["samples"]) == 50 and len(detail["samples"][0]) == 5
     assert client.delete(f"/api/demos/{created['id']}").status_code == 204
     assert client.get(f"/api/demos/{created['id']}").status_code == 404

@@ -69,7 +69,13 @@ def test_an_old_database_gains_counts_and_keeps_every_row_and_link(tmp_path, dat
 
 
 JSON_VALUES = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.integers(-(2**80), 2**80) | st.floats(allow_nan=False) | st.text(),
+    st.none()
+    | st.booleans()
+    | st.integers()
+    | st.integers(-(2**80), 2**80)
+    | st.floats(allow_nan=False)
+    | st.text()
+    | st.sampled_from(["\ud800", "a\udfff"]),  # lone surrogates, which st.text never makes
     lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
     max_leaves=12,
 )
@@ -85,11 +91,11 @@ def test_a_stored_json_value_reads_back_as_the_stdlib_reads_it(value):
 
 
 def test_json_columns_written_with_nan_infinity_or_huge_integers_stay_readable(tmp_path, database):
-    """The stdlib writes NaN and Infinity (SQLite keeps them; PostgreSQL's json refuses them) and
-    integers beyond 64 bits, none of which orjson reads."""
+    """The stdlib writes NaN and Infinity (SQLite keeps them; PostgreSQL's json refuses them),
+    which orjson refuses, and integers beyond 64 bits, which orjson would read as floats."""
     engine = make_engine(database or f"sqlite:///{tmp_path / 'json.db'}")
     upgrade(engine)
-    meta = {"huge": 2**70, "text": "ü", "values": [0.1, -0.0]}
+    meta = {"huge": 2**70 + 1, "text": "ü", "values": [0.1, -0.0]}  # 2**70 + 1: no float equals it
     if engine.dialect.name == "sqlite":
         meta |= {"nan": float("nan"), "inf": float("inf")}
     with session_factory(engine)() as session:
