@@ -15,6 +15,7 @@ from server.learning.pipeline import policy_from_meta
 from server.learning.policy import ArmPolicy
 from server.robot.kinematics import ARMS
 from storage.artifacts import ArtifactStore
+from storage.db import read_rows
 from storage.models import Model, ServingChange
 
 T = TypeVar("T")
@@ -123,7 +124,7 @@ def served(session: Session, arm: str | None, recorded: Recorded | None = None) 
 def serving_records(session: Session) -> Recorded:
     """What the latest ServingChange of every role names, in one query (predict needs two roles:
     a query each cost more than the GRU's forward pass)."""
-    return {role: Served(*row) for role, *row in session.execute(_records_query())}
+    return {role: Served(*row) for role, *row in read_rows(session, _records_query())}
 
 
 @cache

@@ -17,10 +17,10 @@ from typing import Any
 import orjson
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import Engine, create_engine, event, select, text
+from sqlalchemy import Engine, Executable, Result, create_engine, event, select, text
 from sqlalchemy.orm import Session, sessionmaker
 
-from storage.models import MAX_ID
+from storage.models import storable_id
 
 MIGRATIONS = Path(__file__).parent / "migrations"
 
@@ -171,8 +171,16 @@ def lock_rows(session: Session, model, ids: list[int]) -> None:
     if session.get_bind().dialect.name == "sqlite":
         session.execute(text(f"UPDATE {model.__tablename__} SET id = id WHERE 0"))
     else:
-        storable = [i for i in ids if 0 < i <= MAX_ID]  # no row has another id; PostgreSQL refuses to compare
+        storable = [i for i in ids if storable_id(i)]  # no row has another id; PostgreSQL refuses to compare
         session.execute(select(model.id).where(model.id.in_(storable)).with_for_update())
+
+
+def read_rows(session: Session, statement: Executable, parameters: dict[str, Any] | None = None) -> Result:
+    """``statement`` (a Core read) run on ``session``'s connection, in its transaction. The ORM's
+    handling of a statement (its compile state, autoflush, its events) costs about 40 µs, as much
+    as SQLite's reading of a page of rows; a read that builds no ORM object needs none of it. It
+    does not flush: the session must have no changes the read should see."""
+    return session.connection().execute(statement, parameters)
 
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:

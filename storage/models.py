@@ -7,12 +7,17 @@ from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import JSON, BigInteger, DateTime, ForeignKey, LargeBinary, String, Text, TypeDecorator
+from sqlalchemy import JSON, BigInteger, DateTime, ForeignKey, LargeBinary, Row, String, Text, TypeDecorator
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 from storage.arrays import decode_array, encode_array
 
 MAX_ID = 2**31 - 1  # the largest id every database holds: PostgreSQL's INTEGER is 32-bit
+
+
+def storable_id(item_id: int) -> bool:
+    """Whether a row may have ``item_id`` (PostgreSQL refuses to compare an id to a larger one)."""
+    return 0 < item_id <= MAX_ID
 
 
 def now() -> datetime:
@@ -111,24 +116,16 @@ class Demo(Base):
         self.duration_s = (self.sample_count - 1) / self.rate_hz
         self.content_sha256 = demo_content_sha256(self.arm, self.rate_hz, self.data)
 
-    def _used_span(self) -> tuple[int, int]:
-        """The first and one-past-last sample index the trim keeps."""
-        if self.trim_start_s is None or self.trim_end_s is None:
-            return 0, self.sample_count
-        first = max(0, round(self.trim_start_s * self.rate_hz))
-        return first, min(self.sample_count, round(self.trim_end_s * self.rate_hz) + 1)
-
     @property
     def used(self) -> np.ndarray:
         """The samples ``(T',5)`` inside the trim (all of them when untrimmed)."""
-        first, end = self._used_span()
-        return self.array[first:end]
+        return used_samples(self, self.array)
 
     @property
     def used_segments(self) -> list[dict[str, Any]]:
         """The segments on ``used``'s clock (its first sample at 0 s): a span partly trimmed off is
         cut at the trim, one wholly trimmed off is left out."""
-        first, end = self._used_span()
+        first, end = used_span(self)
         offset, length = first / self.rate_hz, max(0, end - first - 1) / self.rate_hz
         kept = []
         for segment in self.segments:
@@ -137,6 +134,21 @@ class Demo(Base):
             if stop > start:
                 kept.append({**segment, "start_s": round(start, 6), "end_s": round(stop, 6)})
         return kept
+
+
+def used_span(demo: Demo | Row) -> tuple[int, int]:
+    """The first and one-past-last index of the samples ``demo``'s trim keeps (a Demo, or a row
+    of its columns)."""
+    if demo.trim_start_s is None or demo.trim_end_s is None:
+        return 0, demo.sample_count
+    first = max(0, round(demo.trim_start_s * demo.rate_hz))
+    return first, min(demo.sample_count, round(demo.trim_end_s * demo.rate_hz) + 1)
+
+
+def used_samples(demo: Demo | Row, samples: np.ndarray) -> np.ndarray:
+    """Of ``demo``'s samples ``(T,5)``, those ``(T',5)`` inside its trim."""
+    first, end = used_span(demo)
+    return samples[first:end]
 
 
 def demo_content_sha256(arm: str, rate_hz: float, data: bytes) -> str:

@@ -7,7 +7,8 @@ from typing import Annotated, Literal
 
 from fastapi import APIRouter, Header, Query, Response, UploadFile
 from fastapi.concurrency import run_in_threadpool
-from sqlalchemy import bindparam, func, select
+from sqlalchemy import Row, bindparam, func, select
+from sqlalchemy.orm import Session
 
 from server.api.deps import ERRORS, ReviewerDep, SessionDep, SettingsDep, json_response, read_upload
 from server.api.schemas import (
@@ -39,10 +40,12 @@ from server.domain.demos import (
     motion_samples,
     narrowed,
     new_demo,
+    read_demo_row,
+    read_demo_samples,
     score_suspicions,
 )
 from server.domain.errors import get_or_raise
-from storage.db import writer_turn
+from storage.db import read_rows, writer_turn
 from storage.models import Demo, LabelChange
 
 router = APIRouter(prefix="/api/demos", tags=["demos"], responses=ERRORS)
@@ -62,7 +65,7 @@ SORT_PATTERN = f"^-?({'|'.join(SORTABLE)})$"
 PUBLIC_FIELDS = tuple(DemoPublic.model_fields)
 
 
-def public_demo(demo: Demo) -> dict:
+def public_demo(demo: Demo | Row) -> dict:
     return {name: getattr(demo, name) for name in PUBLIC_FIELDS}
 
 
@@ -140,13 +143,13 @@ async def list_demos(
     limit: int = Query(50, ge=1, le=500),
 ) -> Response:
     values = filter_values(session, arm=arm, status=status, task=task, source=source, tag=tag)
-    page = session.execute(page_query(tuple(values), sort), values | {"offset": offset, "limit": limit})
+    page = read_rows(session, page_query(tuple(values), sort), values | {"offset": offset, "limit": limit})
     rows = page.mappings().all()  # a mapping's keys read six times faster than a Row's attributes
     if rows:
         count = rows[0]["total"]
     else:  # past the end, or nothing matches: no row carries the total
         everything = narrowed(select(func.count()).select_from(Demo), values)
-        count = session.scalar(everything, values) if offset else 0
+        count = read_rows(session, everything, values).scalar() if offset else 0
     return json_response({"data": [{name: row[name] for name in PUBLIC_FIELDS} for row in rows], "count": count or 0})
 
 
@@ -155,13 +158,16 @@ def page_query(filters: tuple[str, ...], sort: str):
     """The statement of a page of the list: the demos the ``filters`` given let through (their
     values bound), in ``sort`` order, from ``offset``, at most ``limit``. Built once for each
     set of filters and order: building it took a fifth of the list's time."""
+    column = SORTABLE[sort.removeprefix("-")]
+    order = (column.desc() if sort.startswith("-") else column.asc(), Demo.id)
+    # The total comes with the page (a window count, taken before the limit): one query, not two.
+    # The count and the sort go over the matching demos' ids alone, and only the page's rows are
+    # read whole: sorting every match's listed columns took SQLite half as long again.
+    page = narrowed(select(Demo.id, func.count().over().label("total")), filters).order_by(*order)
+    page = page.offset(bindparam("offset")).limit(bindparam("limit")).subquery("page")
     # Only the listed columns are read: the sample blobs stay in the database.
     columns = [getattr(Demo, name) for name in PUBLIC_FIELDS]
-    column = SORTABLE[sort.removeprefix("-")]
-    order = column.desc() if sort.startswith("-") else column.asc()
-    # The total comes with the page (a window count, taken before the limit): one query, not two.
-    counted = narrowed(select(*columns), filters).add_columns(func.count().over().label("total"))
-    return counted.order_by(order, Demo.id).offset(bindparam("offset")).limit(bindparam("limit"))
+    return select(*columns, page.c.total).join(page, Demo.id == page.c.id).order_by(*order)
 
 
 RENDER_IN_THREAD_SAMPLES = 20_000  # a demo longer than this is read and encoded in a worker thread
@@ -180,15 +186,16 @@ async def get_demo(
     A demo of a few minutes is read and rendered on the event loop (less than the hop to a worker
     thread costs); a longer one in a worker thread, since a demo of 900,000 samples would hold the
     loop for seconds."""
-    demo = get_or_raise(session, Demo, demo_id)  # its row: the samples load when rendered
+    demo = read_demo_row(session, demo_id)  # its columns: the samples are read when rendered
     if demo.sample_count > RENDER_IN_THREAD_SAMPLES:
-        return await run_in_threadpool(render_demo, demo, max_points, span)
-    return render_demo(demo, max_points, span)
+        return await run_in_threadpool(render_demo, session, demo, max_points, span)
+    return render_demo(session, demo, max_points, span)
 
 
-def render_demo(demo: Demo, max_points: int | None, span: str) -> Response:
+def render_demo(session: Session, demo: Row, max_points: int | None, span: str) -> Response:
     detail = public_demo(demo)
-    detail["samples"] = downsampled(demo.array if span == "all" else motion_samples(demo), max_points)
+    samples = read_demo_samples(session, demo.id)
+    detail["samples"] = downsampled(samples if span == "all" else motion_samples(demo, samples), max_points)
     return json_response(detail, headers={"ETag": label_etag(demo)})
 
 

@@ -9,7 +9,7 @@ from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
-from sqlalchemy import bindparam, select
+from sqlalchemy import Row, bindparam, select
 from sqlalchemy.orm import Session
 
 from server.core.records import (
@@ -20,15 +20,25 @@ from server.core.records import (
     validate_rate,
     validate_samples,
 )
-from server.domain.errors import Conflict, Invalid, NotFound, Stale, get_or_raise
+from server.domain.errors import Conflict, Invalid, NotFound, Stale, get_or_raise, row_or_raise
 from server.exchange.files import export_file, read_demo_file
 from server.learning.dataset import nearest_targets
 from server.learning.outliers import suspicions
 from server.learning.template import motion_span
 from server.robot.kinematics import ARMS
+from storage.arrays import decode_array
 from storage.artifacts import ArtifactStore
-from storage.db import lock_rows
-from storage.models import Demo, LabelChange, Observation, Target, demo_content_sha256
+from storage.db import lock_rows, read_rows
+from storage.models import (
+    Demo,
+    DemoSamples,
+    LabelChange,
+    Observation,
+    Target,
+    demo_content_sha256,
+    storable_id,
+    used_samples,
+)
 
 
 def new_demo(arm: str, rate_hz: float, samples, where: str, **fields) -> Demo:
@@ -241,7 +251,7 @@ def apply_labels(session: Session, demo: Demo, changes: dict, by: str) -> None:
 LABEL_FIELDS = ("status", "arm", "task", "tags", "notes", "segments", "proposed_segments", "trim_start_s", "trim_end_s")
 
 
-def label_etag(demo: Demo) -> str:
+def label_etag(demo: Demo | Row) -> str:
     """A strong HTTP entity tag of the demo's labels: it changes whenever an edit would."""
     labels = json.dumps([getattr(demo, f) for f in LABEL_FIELDS], sort_keys=True, default=str)
     return '"' + hashlib.sha256(labels.encode()).hexdigest()[:20] + '"'
@@ -287,11 +297,31 @@ def edit_labels(session: Session, demo_id: int, changes: dict, if_match: str | N
     return demo
 
 
-def motion_samples(demo: Demo) -> np.ndarray:
-    """The samples ``(T'',5)`` a template averages: inside the trim, without the holds before and
-    after the motion; plotted beside a template, a demo shows this part on the same clock."""
-    first, last = motion_span(demo.used, demo.rate_hz)
-    return demo.used[first : last + 1]
+def motion_samples(demo: Demo | Row, samples: np.ndarray) -> np.ndarray:
+    """Of ``demo``'s samples ``(T,5)``, those ``(T'',5)`` a template averages: inside the trim,
+    without the holds before and after the motion; plotted beside a template, a demo shows this
+    part on the same clock."""
+    used = used_samples(demo, samples)
+    first, last = motion_span(used, demo.rate_hz)
+    return used[first : last + 1]
+
+
+# For reading a demo without loading it into the session: the ORM's load of a Demo and then of
+# its samples (the identity map, the instance state, the lazy load) took three times as long as
+# these two reads.
+DEMO_ROW = select(*Demo.__table__.columns).where(Demo.id == bindparam("id"))
+DEMO_SAMPLES = select(DemoSamples.data, DemoSamples.shape).where(DemoSamples.demo_id == bindparam("id"))
+
+
+def read_demo_row(session: Session, demo_id: int) -> Row:
+    """The demo's columns (not its samples), as a row: for reading only. NotFound if none."""
+    row = read_rows(session, DEMO_ROW, {"id": demo_id}).first() if storable_id(demo_id) else None
+    return row_or_raise(row, Demo, demo_id)
+
+
+def read_demo_samples(session: Session, demo_id: int) -> np.ndarray:
+    """The samples ``(T,5)`` of the demo ``demo_id`` (which exists)."""
+    return decode_array(*read_rows(session, DEMO_SAMPLES, {"id": demo_id}).one())
 
 
 def downsampled(samples: np.ndarray, max_points: int | None) -> np.ndarray:

@@ -6,9 +6,10 @@ from typing import TypeVar
 
 from sqlalchemy.orm import Session
 
-from storage.models import MAX_ID
+from storage.models import storable_id
 
 T = TypeVar("T")
+R = TypeVar("R")
 
 
 class NotFound(LookupError):
@@ -46,7 +47,11 @@ class Stale(RuntimeError):
 
 def get_or_raise(session: Session, table: type[T], item_id: int) -> T:
     """The row of ``table`` with ``item_id``, or NotFound naming both."""
-    row = session.get(table, item_id) if 0 < item_id <= MAX_ID else None  # beyond the database's integers
+    return row_or_raise(session.get(table, item_id) if storable_id(item_id) else None, table, item_id)
+
+
+def row_or_raise(row: R | None, table: type, item_id: int) -> R:
+    """``row``, read as ``table``'s with ``item_id``; NotFound naming both if there was none."""
     if row is None:
         raise NotFound(f"no {getattr(table, '__tablename__', table.__name__)} with id {item_id}")
     return row

@@ -13,7 +13,7 @@ from server.jobs.kinds import check_against_data
 from server.jobs.params import validate_params
 from server.jobs.runner import TERMINAL
 from storage.db import lock_rows
-from storage.models import MAX_ID, Job
+from storage.models import Job, storable_id
 
 RETRYABLE = ("failed", "cancelled", "interrupted")
 
@@ -31,7 +31,7 @@ def submit(session: Session, kind: str, params: dict) -> Job:
 
 def _locked(session: Session, job_id: int) -> Job:
     lock_rows(session, Job, [job_id])
-    job = session.get(Job, job_id, populate_existing=True) if 0 < job_id <= MAX_ID else None
+    job = session.get(Job, job_id, populate_existing=True) if storable_id(job_id) else None
     if job is None:
         raise NotFound(f"no job with id {job_id}")
     return job

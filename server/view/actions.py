@@ -167,7 +167,7 @@ def template_shown(session: Session, template_id: int) -> Shown:
     for i, demo_id in enumerate(template.demo_ids[:5]):
         demo = session.get(Demo, demo_id)
         if demo is not None:
-            resampled = resample(motion_samples(demo), template.steps)
+            resampled = resample(motion_samples(demo, demo.array), template.steps)
             tracks.append(Track(template.arm, resampled, f"demo {demo_id}", PALETTE[(i + 1) % len(PALETTE)]))  # type: ignore[arg-type]
     return Shown(f"template {template.id} ({template.method}) over its demos", rate, tracks)
 

@@ -1,5 +1,7 @@
 import json
 
+import numpy as np
+
 from server.api.schemas import DemoPublic
 from server.core.records import DemoRecord, demo_to_csv, demo_to_json
 from tests.api.factories import demo_body
@@ -28,6 +30,45 @@ def test_create_list_label_delete(client):
     assert len(detail["samples"]) == 50 and len(detail["samples"][0]) == 5
     assert client.delete(f"/api/demos/{created['id']}").status_code == 204
     assert client.get(f"/api/demos/{created['id']}").status_code == 404
+
+
+def test_pages_in_every_order_and_filter_add_up_to_the_sorted_matches(client):
+    for i in range(11):
+        demo = client.post("/api/demos", json=demo_body("left" if i % 3 else "right", task=f"t{i % 4}")).json()
+        if i % 2:
+            client.patch(f"/api/demos/{demo['id']}", json={"status": "accepted"})
+    everything = client.get("/api/demos", params={"limit": 500}).json()["data"]
+    for sort in ("id", "created_at", "arm", "status", "task", "suspicion"):
+        for descending in (False, True):
+            for filters in (
+                {},
+                {"arm": "left"},
+                {"status": "accepted", "task": "t1"},
+                {"arm": "right", "status": "new"},
+            ):
+                matches = [d for d in everything if all(d[k] == v for k, v in filters.items())]
+                # ties in the column go by id, ascending, in either direction
+                matches.sort(key=lambda d: d["id"])
+                matches.sort(key=lambda d: d[sort], reverse=descending)
+                pages = [
+                    client.get(
+                        "/api/demos",
+                        params={**filters, "sort": ("-" if descending else "") + sort, "offset": o, "limit": 4},
+                    ).json()
+                    for o in range(0, 16, 4)
+                ]
+                assert [d for page in pages for d in page["data"]] == matches, (sort, descending, filters)
+                assert {page["count"] for page in pages} == {len(matches)}
+
+
+def test_a_demo_reads_back_as_stored_and_an_id_no_row_can_have_is_404(client):
+    body = demo_body()
+    created = client.post("/api/demos", json=body).json()
+    samples = client.get(f"/api/demos/{created['id']}").json()["samples"]
+    assert np.array_equal(np.array(samples, np.float32), np.array(body["samples"], np.float32))  # stored as float32
+    for missing in (created["id"] + 1, 2**31, 2**63, 0, -1):  # beyond the database's integers too
+        refused = client.get(f"/api/demos/{missing}")
+        assert refused.status_code == 404 and refused.json()["detail"] == f"no demo with id {missing}"
 
 
 def test_bad_demos_are_refused_by_name_and_change_nothing(client):
