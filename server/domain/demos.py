@@ -307,8 +307,8 @@ def motion_samples(demo: Demo | Row, samples: np.ndarray) -> np.ndarray:
 
 
 # For reading a demo without loading it into the session: the ORM's load of a Demo and then of
-# its samples (the identity map, the instance state, the lazy load) took three times as long as
-# these two reads.
+# its samples (the identity map, the instance state, the lazy load) took two and a half times as
+# long as these two reads.
 DEMO_ROW = select(*Demo.__table__.columns).where(Demo.id == bindparam("id"))
 DEMO_SAMPLES = select(DemoSamples.data, DemoSamples.shape).where(DemoSamples.demo_id == bindparam("id"))
 
