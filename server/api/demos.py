@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from functools import cache
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Header, Query, Response, UploadFile
 from fastapi.concurrency import run_in_threadpool
@@ -65,8 +66,9 @@ SORT_PATTERN = f"^-?({'|'.join(SORTABLE)})$"
 PUBLIC_FIELDS = tuple(DemoPublic.model_fields)
 
 
-def public_demo(demo: Demo | Row) -> dict:
-    return {name: getattr(demo, name) for name in PUBLIC_FIELDS}
+def public_demo(demo: Mapping[Any, Any]) -> dict:
+    """A demo's fields as the API gives them, of its columns ``demo``."""
+    return {name: demo[name] for name in PUBLIC_FIELDS}
 
 
 @router.post("", response_model=DemoPublic, status_code=201)
@@ -150,7 +152,7 @@ async def list_demos(
     else:  # past the end, or nothing matches: no row carries the total
         everything = narrowed(select(func.count()).select_from(Demo), values)
         count = read_rows(session, everything, values).scalar() if offset else 0
-    return json_response({"data": [{name: row[name] for name in PUBLIC_FIELDS} for row in rows], "count": count or 0})
+    return json_response({"data": [public_demo(row) for row in rows], "count": count or 0})
 
 
 @cache
@@ -193,10 +195,10 @@ async def get_demo(
 
 
 def render_demo(session: Session, demo: Row, max_points: int | None, span: str) -> Response:
-    detail = public_demo(demo)
+    detail = public_demo(demo._mapping)
     samples = read_demo_samples(session, demo.id)
     detail["samples"] = downsampled(samples if span == "all" else motion_samples(demo, samples), max_points)
-    return json_response(detail, headers={"ETag": label_etag(demo)})
+    return json_response(detail, headers={"ETag": label_etag(demo._mapping)})
 
 
 @router.get("/{demo_id}/history", response_model=LabelChangesPublic)

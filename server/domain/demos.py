@@ -5,11 +5,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
-from sqlalchemy import Row, bindparam, select
+from sqlalchemy import Row, bindparam, insert, select, update
 from sqlalchemy.orm import Session
 
 from server.core.records import (
@@ -20,7 +20,7 @@ from server.core.records import (
     validate_rate,
     validate_samples,
 )
-from server.domain.errors import Conflict, Invalid, NotFound, Stale, get_or_raise, row_or_raise
+from server.domain.errors import Conflict, Invalid, NotFound, Stale, row_or_raise
 from server.exchange.files import export_file, read_demo_file
 from server.learning.dataset import nearest_targets
 from server.learning.outliers import suspicions
@@ -204,19 +204,19 @@ def bulk_update(
     in the demo's history as made ``by``; NotFound for an unknown id, and then nothing changes."""
     wanted = list(dict.fromkeys(ids))
     lock_rows(session, Demo, wanted)  # concurrent tag changes add up instead of overwriting each other
-    query = select(Demo).where(Demo.id.in_(wanted)).execution_options(populate_existing=True)
-    demos = {d.id: d for d in session.scalars(query)}
+    query = select(Demo.id, Demo.tags, Demo.status).where(Demo.id.in_(wanted))
+    demos = {row.id: row._mapping for row in read_rows(session, query)}
     missing = [i for i in wanted if i not in demos]
     if missing:
         raise NotFound(
             f"no demo with id {missing[0]}" + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
         )
-    for demo in demos.values():
-        kept = [t for t in demo.tags if t not in remove_tags]
+    for demo_id, demo in demos.items():
+        kept = [t for t in demo["tags"] if t not in remove_tags]
         changes: dict[str, Any] = {"tags": kept + [t for t in dict.fromkeys(add_tags) if t not in kept]}
         if status is not None:
             changes["status"] = status
-        apply_labels(session, demo, changes, by)
+        apply_labels(session, demo_id, demo, changes, by)
     session.commit()
     return len(demos)
 
@@ -238,63 +238,72 @@ def delete_demos(session: Session, ids: list[int]) -> int:
     return len(wanted)
 
 
-def apply_labels(session: Session, demo: Demo, changes: dict, by: str) -> None:
-    """Set label ``changes`` on ``demo`` and add a LabelChange (by whom, each field before and
-    after) for the fields whose value really changes; the caller commits both together."""
-    changed = {key: [getattr(demo, key), value] for key, value in changes.items() if getattr(demo, key) != value}
+def apply_labels(session: Session, demo_id: int, current: Mapping[Any, Any], changes: dict, by: str) -> None:
+    """Set label ``changes`` on the demo ``demo_id`` (``current``: at least those fields' values
+    now) and add a LabelChange (by whom, each field before and after), for the fields whose value
+    really changes; the caller commits both together. Two Core statements, run at once: the ORM's
+    unit of work took longer than the rest of a label edit's reads and checks. A Demo the session
+    holds keeps its old values."""
+    changed = {key: [current[key], value] for key, value in changes.items() if current[key] != value}
     if changed:
-        session.add(LabelChange(demo_id=demo.id, by=by, changes=changed))
-    for key, value in changes.items():
-        setattr(demo, key, value)
+        connection = session.connection()
+        connection.execute(update(Demo).where(Demo.id == demo_id).values({k: v for k, (_, v) in changed.items()}))
+        connection.execute(insert(LabelChange), {"demo_id": demo_id, "by": by, "changes": changed})
 
 
 LABEL_FIELDS = ("status", "arm", "task", "tags", "notes", "segments", "proposed_segments", "trim_start_s", "trim_end_s")
 
 
-def label_etag(demo: Demo | Row) -> str:
-    """A strong HTTP entity tag of the demo's labels: it changes whenever an edit would."""
-    labels = json.dumps([getattr(demo, f) for f in LABEL_FIELDS], sort_keys=True, default=str)
+def label_etag(demo: Mapping[Any, Any]) -> str:
+    """A strong HTTP entity tag of the labels of ``demo`` (its columns): it changes whenever an
+    edit would."""
+    labels = json.dumps([demo[f] for f in LABEL_FIELDS], sort_keys=True, default=str)
     return '"' + hashlib.sha256(labels.encode()).hexdigest()[:20] + '"'
 
 
-def checked_label_changes(demo: Demo, changes: dict) -> dict:
-    """``changes`` (a label edit's fields given, each of a valid form) checked against ``demo``:
-    a new arm must fit its samples, segments must end within it, a trim ``[start_s, end_s]``
-    (``[]``: none) must lie inside it; returned with the trim as the two fields it sets. Invalid
-    names what does not fit."""
+def checked_label_changes(session: Session, demo: Mapping[Any, Any], changes: dict) -> dict:
+    """``changes`` (a label edit's fields given, each of a valid form) checked against ``demo``
+    (its columns): a new arm must fit its samples, segments must end within it, a trim
+    ``[start_s, end_s]`` (``[]``: none) must lie inside it; returned with the trim as the two
+    fields it sets. Invalid names what does not fit."""
     changes = dict(changes)
-    if changes.get("arm") and changes["arm"] != demo.arm:
+    duration_s = demo["duration_s"]
+    if changes.get("arm") and changes["arm"] != demo["arm"]:
         try:
-            validate_samples(changes["arm"], demo.array, "samples", demo.rate_hz)
+            validate_samples(changes["arm"], read_demo_samples(session, demo["id"]), "samples", demo["rate_hz"])
         except FormatError as error:
             raise Invalid(f"arm: the samples do not fit the {changes['arm']} arm ({error})") from None
     for field in ("segments", "proposed_segments"):
         for segment in changes.get(field) or []:
-            if segment["end_s"] > demo.duration_s + 1e-6:
-                raise Invalid(f"{field}: {segment['name']!r} ends after the demo ({demo.duration_s:.2f} s)")
+            if segment["end_s"] > duration_s + 1e-6:
+                raise Invalid(f"{field}: {segment['name']!r} ends after the demo ({duration_s:.2f} s)")
     trim = changes.pop("trim", None)
     if trim is not None:
-        if trim and (len(trim) != 2 or not trim[0] < trim[1] <= demo.duration_s + 1e-6):
-            raise Invalid(f"trim: [start_s, end_s] with start < end ≤ {demo.duration_s:.2f} s, got {trim}")
+        if trim and (len(trim) != 2 or not trim[0] < trim[1] <= duration_s + 1e-6):
+            raise Invalid(f"trim: [start_s, end_s] with start < end ≤ {duration_s:.2f} s, got {trim}")
         changes["trim_start_s"], changes["trim_end_s"] = (trim[0], trim[1]) if trim else (None, None)
     return changes
 
 
-def edit_labels(session: Session, demo_id: int, changes: dict, if_match: str | None, by: str) -> Demo:
+def edit_labels(session: Session, demo_id: int, changes: dict, if_match: str | None, by: str) -> dict[str, Any]:
     """Apply ``changes`` (``checked_label_changes``) to the demo's labels under its lock, kept in
     its history as made ``by``; with ``if_match``, only if nobody changed them since that entity
     tag was read (Stale otherwise), so an edit made elsewhere is never overwritten unseen. The
-    demo is read once, after the lock: ``session`` must not have loaded it before."""
+    demo is read after the lock. Returns its columns as edited."""
     lock_rows(session, Demo, [demo_id])
-    demo = get_or_raise(session, Demo, demo_id)
-    changes = checked_label_changes(demo, changes)
+    demo = read_demo_row(session, demo_id)._mapping
+    changes = checked_label_changes(session, demo, changes)
     if if_match is not None and if_match != "*" and label_etag(demo) not in [t.strip() for t in if_match.split(",")]:
         raise Stale(f"demo {demo_id}'s labels changed since you loaded them (elsewhere); reload to see them")
-    apply_labels(session, demo, changes, by)
-    if "arm" in changes:  # the content hash names the arm: the same samples on the other arm are another motion
-        demo.content_sha256 = demo_content_sha256(demo.arm, demo.rate_hz, demo.data)
+    apply_labels(session, demo_id, demo, changes, by)
+    edited = {**demo, **changes}
+    # The content hash names the arm: the same samples on the other arm are another motion.
+    if edited["arm"] != demo["arm"]:
+        data = read_rows(session, DEMO_SAMPLES, {"id": demo_id}).one().data
+        edited["content_sha256"] = content = demo_content_sha256(edited["arm"], edited["rate_hz"], data)
+        session.connection().execute(update(Demo).where(Demo.id == demo_id).values(content_sha256=content))
     session.commit()
-    return demo
+    return edited
 
 
 def motion_samples(demo: Demo | Row, samples: np.ndarray) -> np.ndarray:

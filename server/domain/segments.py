@@ -33,7 +33,8 @@ def propose(session: Session, demo_ids: list[int] | None) -> dict:
             raise NotFound(f"no demo with id {missing[0]}")
         targets = [d for d in found.values() if d is not None]
     for demo in targets:
-        apply_labels(session, demo, {"proposed_segments": segmenter.propose(demo.array, demo.rate_hz)}, PROPOSER)
+        proposed = {"proposed_segments": segmenter.propose(demo.array, demo.rate_hz)}
+        apply_labels(session, demo.id, {"proposed_segments": demo.proposed_segments}, proposed, PROPOSER)
     session.commit()
     return {
         "trained_on": len(labelled),

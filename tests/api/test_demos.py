@@ -188,6 +188,26 @@ def test_bulk_changes_add_and_remove_tags_all_or_nothing(client):
     assert client.post("/api/demos/bulk", json={"ids": ids, "add_tags": [""]}).status_code == 422
 
 
+def test_a_demo_moved_to_the_other_arm_is_checked_against_it_and_known_as_its_motion(client):
+    path = np.zeros((30, 5))
+    path[:, 0] = np.linspace(0.2, 1.0, 30)  # rolls of 0 fit either arm (within the encoders' tolerance)
+    demo = client.post("/api/demos", json={"arm": "left", "rate_hz": 50, "samples": path.tolist()}).json()
+    unfit = client.post("/api/demos", json=demo_body("left")).json()
+    refused = client.patch(f"/api/demos/{unfit['id']}", json={"arm": "right"})
+    assert refused.status_code == 422 and "the samples do not fit the right arm" in refused.json()["detail"]
+    moved = client.patch(f"/api/demos/{demo['id']}", json={"arm": "right"})
+    assert moved.status_code == 200 and moved.json()["arm"] == "right"
+    history = client.get(f"/api/demos/{demo['id']}/history").json()["data"]
+    assert [entry["changes"] for entry in history] == [{"arm": ["left", "right"]}]
+
+    def upload(arm):
+        file = ("files", ("same.csv", demo_to_csv(DemoRecord(arm, 50.0, path)), "text/csv"))
+        return client.post("/api/demos/import", files=[file])
+
+    assert f"same.csv is the same motion as demo {demo['id']} " in upload("right").json()["detail"]
+    assert upload("left").status_code == 201  # no longer the left arm's motion
+
+
 def test_the_same_motion_imported_again_is_refused_unless_asked_for(client):
     import numpy as np
 
