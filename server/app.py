@@ -6,6 +6,7 @@ import asyncio
 import re
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Protocol
 
@@ -105,7 +106,7 @@ METHODS = ("GET", "POST", "PUT", "PATCH", "DELETE")
 def allowed_methods(app: FastAPI, path: str) -> list[str]:
     """The methods the API takes at ``path``, from its OpenAPI document (the contract clients
     read). A path of its own wins over one with a parameter: "/api/demos/bulk" is not a demo id."""
-    if not hasattr(app.state, "api_paths"):  # asked on every API request: the table is built once
+    if not hasattr(app.state, "allowed_methods"):  # asked on every API request: the table is built once
         paths = app.openapi()["paths"]
 
         def methods(*operations: dict) -> list[str]:
@@ -117,11 +118,18 @@ def allowed_methods(app: FastAPI, path: str) -> list[str]:
             for template, ops in paths.items()
             if "{" in template
         ]
-        app.state.api_paths = (literal, parametrised, methods)
-    literal, parametrised, methods = app.state.api_paths
-    if path in literal:
-        return literal[path]
-    return methods(*(ops for rx, ops in parametrised if rx.match(path)))
+
+        def lookup(path: str) -> list[str]:
+            if path in literal:
+                return literal[path]
+            return methods(*(ops for rx, ops in parametrised if rx.match(path)))
+
+        # A path's answer never changes, and the paths a lab's clients ask differ in a few ids:
+        # remembered, a demo's path is not matched against every template on each request again.
+        # Only short ones, a bounded number: what a client makes up must not fill the memory.
+        remembered = lru_cache(maxsize=1024)(lookup)
+        app.state.allowed_methods = lambda path: remembered(path) if len(path) <= 128 else lookup(path)
+    return app.state.allowed_methods(path)
 
 
 class ApiMethods:

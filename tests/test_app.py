@@ -77,6 +77,8 @@ def test_a_method_a_path_does_not_take_is_a_405_naming_those_it_does(tmp_path):
             ("OPTIONS", "/api/jobs/estimate", "POST"),
             ("GET", "/api/recordings/1/finish", "POST"),
             ("PUT", "/api/demos/1", "GET, PATCH, DELETE"),
+            ("PUT", "/api/demos/1", "GET, PATCH, DELETE"),  # as answered the first time
+            ("PUT", f"/api/demos/{'9' * 200}", "GET, PATCH, DELETE"),  # too long to be remembered
         ):
             answer = client.request(method, path)
             assert (answer.status_code, answer.headers["allow"]) == (405, allowed), (method, path)

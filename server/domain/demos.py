@@ -247,8 +247,15 @@ def apply_labels(session: Session, demo_id: int, current: Mapping[Any, Any], cha
     changed = {key: [current[key], value] for key, value in changes.items() if current[key] != value}
     if changed:
         connection = session.connection()
-        connection.execute(update(Demo).where(Demo.id == demo_id).values({k: v for k, (_, v) in changed.items()}))
-        connection.execute(insert(LabelChange), {"demo_id": demo_id, "by": by, "changes": changed})
+        connection.execute(DEMO_UPDATE, {"demo_to_update": demo_id} | {k: v for k, (_, v) in changed.items()})
+        connection.execute(LABEL_CHANGE_INSERT, {"demo_id": demo_id, "by": by, "changes": changed})
+
+
+# One statement for every edit of a demo's columns: it sets those given with the id, by name
+# (SQLAlchemy compiles it once for each set of them); building one per edit cost about as much
+# as running it.
+DEMO_UPDATE = update(Demo).where(Demo.id == bindparam("demo_to_update"))
+LABEL_CHANGE_INSERT = insert(LabelChange)
 
 
 LABEL_FIELDS = ("status", "arm", "task", "tags", "notes", "segments", "proposed_segments", "trim_start_s", "trim_end_s")
@@ -301,7 +308,7 @@ def edit_labels(session: Session, demo_id: int, changes: dict, if_match: str | N
     if edited["arm"] != demo["arm"]:
         data = read_rows(session, DEMO_SAMPLES, {"id": demo_id}).one().data
         edited["content_sha256"] = content = demo_content_sha256(edited["arm"], edited["rate_hz"], data)
-        session.connection().execute(update(Demo).where(Demo.id == demo_id).values(content_sha256=content))
+        session.connection().execute(DEMO_UPDATE, {"demo_to_update": demo_id, "content_sha256": content})
     session.commit()
     return edited
 
