@@ -241,9 +241,10 @@ def delete_demos(session: Session, ids: list[int]) -> int:
 def apply_labels(session: Session, demo_id: int, current: Mapping[Any, Any], changes: dict, by: str) -> None:
     """Set label ``changes`` on the demo ``demo_id`` (``current``: at least those fields' values
     now) and add a LabelChange (by whom, each field before and after), for the fields whose value
-    really changes; the caller commits both together. Two Core statements, run at once: the ORM's
-    unit of work took longer than the rest of a label edit's reads and checks. A Demo the session
-    holds keeps its old values."""
+    really changes; the caller commits both together. Two Core statements, run at once (the write
+    lock is held from then until the commit: work out the changes first); the ORM's unit of work
+    took longer than the rest of a label edit's reads and checks. A Demo the session holds keeps
+    its old values."""
     changed = {key: [current[key], value] for key, value in changes.items() if current[key] != value}
     if changed:
         connection = session.connection()

@@ -32,9 +32,12 @@ def propose(session: Session, demo_ids: list[int] | None) -> dict:
         if missing:
             raise NotFound(f"no demo with id {missing[0]}")
         targets = [d for d in found.values() if d is not None]
-    for demo in targets:
-        proposed = {"proposed_segments": segmenter.propose(demo.array, demo.rate_hz)}
-        apply_labels(session, demo.id, {"proposed_segments": demo.proposed_segments}, proposed, PROPOSER)
+    # Every proposal is made before the first is written: a write takes the database's write lock
+    # (on SQLite, the whole database's) until the commit, and proposing is seconds of work.
+    proposals = [segmenter.propose(demo.array, demo.rate_hz) for demo in targets]
+    for demo, proposed in zip(targets, proposals, strict=True):
+        current = {"proposed_segments": demo.proposed_segments}
+        apply_labels(session, demo.id, current, {"proposed_segments": proposed}, PROPOSER)
     session.commit()
     return {
         "trained_on": len(labelled),
