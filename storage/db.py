@@ -177,9 +177,10 @@ def lock_rows(session: Session, model, ids: list[int]) -> None:
 
 def read_rows(session: Session, statement: Executable, parameters: dict[str, Any] | None = None) -> Result:
     """``statement`` (a Core read) run on ``session``'s connection, in its transaction. The ORM's
-    handling of a statement (its compile state, autoflush, its events) costs about 40 µs, as much
-    as SQLite's reading of a page of rows; a read that builds no ORM object needs none of it. It
-    does not flush: the session must have no changes the read should see."""
+    handling of a statement (its compile state, autoflush, its events) cost about 40 µs a
+    statement (two reads of a demo: 225 µs through the session, 143 µs on its connection); a read
+    that builds no ORM object needs none of it. It does not flush: the session must have no
+    changes the read should see."""
     return session.connection().execute(statement, parameters)
 
 
