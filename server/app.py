@@ -127,7 +127,7 @@ def allowed_methods(app: FastAPI, path: str) -> list[str]:
         # A path's answer never changes, and the paths a lab's clients ask differ in a few ids:
         # remembered, a demo's path is not matched against every template on each request again.
         # Only short ones, a bounded number: what a client makes up must not fill the memory.
-        remembered = lru_cache(maxsize=1024)(lookup)
+        app.state.remembered_methods = remembered = lru_cache(maxsize=1024)(lookup)
         app.state.allowed_methods = lambda path: remembered(path) if len(path) <= 128 else lookup(path)
     return app.state.allowed_methods(path)
 

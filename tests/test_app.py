@@ -83,3 +83,10 @@ def test_a_method_a_path_does_not_take_is_a_405_naming_those_it_does(tmp_path):
             answer = client.request(method, path)
             assert (answer.status_code, answer.headers["allow"]) == (405, allowed), (method, path)
         assert client.get("/api/no-such-thing").status_code == 404
+        remembered = client.app.state.remembered_methods
+        for demo_id in range(2000):  # paths a client makes up fill no more than the bound
+            assert client.put(f"/api/demos/{demo_id}").status_code == 405
+        assert remembered.cache_info().currsize == 1024
+        before = remembered.cache_info()
+        assert client.put(f"/api/demos/{'9' * 200}").status_code == 405
+        assert remembered.cache_info() == before  # a long path is matched, never kept

@@ -1,4 +1,5 @@
 import json
+from datetime import datetime
 
 import numpy as np
 
@@ -32,6 +33,11 @@ def test_create_list_label_delete(client):
     assert client.get(f"/api/demos/{created['id']}").status_code == 404
 
 
+def sort_key(demo: dict, column: str):
+    value = demo[column]
+    return datetime.fromisoformat(value) if column == "created_at" else value
+
+
 def test_pages_in_every_order_and_filter_add_up_to_the_sorted_matches(client):
     for i in range(11):
         demo = client.post("/api/demos", json=demo_body("left" if i % 3 else "right", task=f"t{i % 4}")).json()
@@ -47,9 +53,10 @@ def test_pages_in_every_order_and_filter_add_up_to_the_sorted_matches(client):
                 {"arm": "right", "status": "new"},
             ):
                 matches = [d for d in everything if all(d[k] == v for k, v in filters.items())]
-                # ties in the column go by id, ascending, in either direction
+                # ties in the column go by id, ascending, in either direction; a timestamp sorts as
+                # a time, not as its text (whose fraction is left out at a whole second)
                 matches.sort(key=lambda d: d["id"])
-                matches.sort(key=lambda d: d[sort], reverse=descending)
+                matches.sort(key=lambda d: sort_key(d, sort), reverse=descending)
                 pages = [
                     client.get(
                         "/api/demos",
