@@ -45,6 +45,20 @@ REQUEST_TIMEOUT_S = 30.0  # an answer later than this counts as an error
 TRAINING = ({"model": "svm"}, {"model": "gru", "arm": "both"})
 
 
+def reference_ms(runs: int = 5) -> float:
+    """The median time (ms) of a fixed single-core workload, Python bytecode as a request's is.
+    This VM's speed moves two- to fourfold within minutes (the same code gave 361 and 1,368
+    requests/s half an hour apart), so a run's figures say what they mean only beside it."""
+    times = []
+    for _ in range(runs):
+        began = time.perf_counter()
+        total = 0
+        for i in range(300_000):
+            total += i * i
+        times.append(time.perf_counter() - began)
+    return 1000 * float(np.median(times))
+
+
 def free_port() -> int:
     import socket
 
@@ -420,6 +434,7 @@ def main() -> None:
             inputs = prepare(server.url)
             print(f"{len(inputs['demo_ids'])} demos, {len(inputs['sightings'])} camera sightings", flush=True)
 
+            speed_before = reference_ms()
             alone = uvloop.run(run_clients(server.url, inputs, 1, 600, (("predict", 1),), args.predict_calls))
             ms = 1000 * np.array(alone["latencies"]["predict"])
             print(
@@ -483,6 +498,10 @@ def main() -> None:
             )
             if replay:
                 print(f"  3D view replay during the load: {replay['rate']:.1f} updates/s")
+            print(
+                f"\nthe machine's speed: a fixed single-core workload took {speed_before:.1f} ms before the runs "
+                f"and {reference_ms():.1f} ms after them (idle; lower is faster)"
+            )
         finally:
             server.stop()
 

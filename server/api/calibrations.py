@@ -6,12 +6,12 @@ from __future__ import annotations
 from fastapi import APIRouter, Query
 from sqlalchemy import func, select
 
-from server.api.deps import ERRORS, SessionDep
+from server.api.deps import ERRORS, SessionDep, SessionRoute
 from server.api.schemas import CalibrationPublic, CalibrationsPublic
 from server.domain.errors import get_or_raise
 from storage.models import Calibration
 
-router = APIRouter(prefix="/api/calibrations", tags=["calibrations"], responses=ERRORS)
+router = APIRouter(prefix="/api/calibrations", tags=["calibrations"], responses=ERRORS, route_class=SessionRoute)
 
 
 def _newest_id(session: SessionDep) -> int | None:

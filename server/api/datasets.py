@@ -5,12 +5,12 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import FileResponse
 
-from server.api.deps import ERRORS, ArtifactsDep, SessionDep
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SessionRoute
 from server.api.schemas import DatasetPublic
 from server.domain.errors import get_or_raise
 from storage.models import Dataset
 
-router = APIRouter(prefix="/api/datasets", tags=["datasets"], responses=ERRORS)
+router = APIRouter(prefix="/api/datasets", tags=["datasets"], responses=ERRORS, route_class=SessionRoute)
 
 
 @router.get("", response_model=list[DatasetPublic])

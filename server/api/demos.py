@@ -11,7 +11,7 @@ from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import Row, bindparam, func, select
 from sqlalchemy.orm import Session
 
-from server.api.deps import ERRORS, ReviewerDep, SessionDep, SettingsDep, json_response, read_upload
+from server.api.deps import ERRORS, ReviewerDep, SessionDep, SessionRoute, SettingsDep, json_response, read_upload
 from server.api.schemas import (
     DemoCreate,
     DemoDetail,
@@ -49,7 +49,7 @@ from server.domain.errors import get_or_raise
 from storage.db import read_rows, writer_turn
 from storage.models import Demo, LabelChange
 
-router = APIRouter(prefix="/api/demos", tags=["demos"], responses=ERRORS)
+router = APIRouter(prefix="/api/demos", tags=["demos"], responses=ERRORS, route_class=SessionRoute)
 
 SORTABLE = {
     "id": Demo.id,

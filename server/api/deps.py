@@ -7,12 +7,13 @@ the Origin are checked before any route runs (``server.api.guard``).
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator, Iterator
+from collections.abc import Callable, Coroutine, Iterator
 from typing import Annotated, Any
 from urllib.parse import unquote
 
 import orjson
 from fastapi import Depends, Header, HTTPException, Request, Response, UploadFile
+from fastapi.routing import APIRoute
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
@@ -53,9 +54,42 @@ async def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-async def get_db(request: Request) -> AsyncIterator[Session]:
-    with request.app.state.sessions() as session:
-        yield session
+SESSIONS = "teachbench.sessions"  # the request scope's list of the sessions get_db opened
+
+
+async def get_db(request: Request) -> Session:
+    """The request's session, closed by its route (a ``SessionRoute``) once the endpoint has
+    returned or raised. Not a ``yield`` dependency: FastAPI exits one through an exit stack under
+    a shielded cancel scope, some 70 µs a request (a small POST's route took 257 µs with one,
+    192 µs without), and nearly every request opens a session."""
+    opened = request.scope.get(SESSIONS)
+    if opened is None:
+        raise RuntimeError(f"{request.url.path}: a route that takes a SessionDep must be a SessionRoute")
+    session = request.app.state.sessions()
+    opened.append(session)
+    return session
+
+
+class SessionRoute(APIRoute):
+    """A route that closes the sessions ``get_db`` opened for its request as soon as its endpoint
+    has returned or raised, before the answer is sent (as a ``yield`` dependency's exit would be
+    on an error). A refused edit's transaction, and the row lock it holds on PostgreSQL, then ends
+    before anything else on the event loop runs; sending the answer first (an exception handler
+    runs in a worker thread) let the next edit on the loop wait for that lock, for ever."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        handle = super().get_route_handler()
+
+        async def handle_then_close(request: Request) -> Response:
+            opened: list[Session] = []
+            request.scope[SESSIONS] = opened
+            try:
+                return await handle(request)
+            finally:
+                for session in opened:
+                    session.close()
+
+        return handle_then_close
 
 
 async def get_artifacts(request: Request) -> ArtifactStore:

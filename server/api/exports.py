@@ -5,14 +5,14 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import Response
 
-from server.api.deps import ERRORS, ArtifactsDep, SessionDep
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SessionRoute
 from server.api.schemas import ExportCreate
 from server.domain.demos import export_demos
 from server.exchange.files import EXPORT_FORMATS
 
 MEDIA_TYPES = {"zip": "application/zip", "hdf5": "application/x-hdf5", "mcap": "application/octet-stream"}
 
-router = APIRouter(prefix="/api/exports", tags=["exports"], responses=ERRORS)
+router = APIRouter(prefix="/api/exports", tags=["exports"], responses=ERRORS, route_class=SessionRoute)
 
 
 @router.post("", response_class=Response, responses={200: {"content": {t: {} for t in MEDIA_TYPES.values()}}})

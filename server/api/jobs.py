@@ -8,7 +8,7 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
 from sqlalchemy import func, select
 
-from server.api.deps import ERRORS, SessionDep
+from server.api.deps import ERRORS, SessionDep, SessionRoute
 from server.api.schemas import JobCreate, JobDetail, JobPublic, JobsPublic
 from server.domain import jobs
 from server.domain.errors import get_or_raise
@@ -17,7 +17,7 @@ from server.jobs.params import PARAMS, OneOf, describe, validate_params
 from server.jobs.runner import JOB_STATUSES
 from storage.models import Job
 
-router = APIRouter(prefix="/api/jobs", tags=["jobs"], responses=ERRORS)
+router = APIRouter(prefix="/api/jobs", tags=["jobs"], responses=ERRORS, route_class=SessionRoute)
 JobStatus = Annotated[str, OneOf(JOB_STATUSES)]
 
 

@@ -11,7 +11,7 @@ from fastapi import APIRouter, Depends, Request
 from pydantic import BaseModel, ConfigDict, Field, SecretStr
 from sqlalchemy import select
 
-from server.api.deps import ERRORS, ErrorPublic, SessionDep
+from server.api.deps import ERRORS, ErrorPublic, SessionDep, SessionRoute
 from server.api.schemas import Tag, Task
 from server.domain.demos import delete_demos
 from server.domain.targets import hand_point, mark_on_bench
@@ -29,6 +29,7 @@ router = APIRouter(
         **ERRORS,
         424: {"model": ErrorPublic, "description": "The robot is unreachable, failed or did not answer in time"},
     },
+    route_class=SessionRoute,
 )
 
 Arm = Literal["left", "right"]

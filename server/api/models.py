@@ -10,7 +10,7 @@ from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import FileResponse, Response
 from sqlalchemy import func, select
 
-from server.api.deps import ERRORS, ArtifactsDep, SessionDep, json_response
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SessionRoute, json_response
 from server.api.schemas import (
     BenchMapPublic,
     ModelPublic,
@@ -26,8 +26,8 @@ from server.domain.errors import get_or_raise
 from server.exchange.mcap_log import write_mcap
 from storage.models import Model
 
-router = APIRouter(prefix="/api/models", tags=["models"], responses=ERRORS)
-predict_router = APIRouter(prefix="/api/predict", tags=["predict"], responses=ERRORS)
+router = APIRouter(prefix="/api/models", tags=["models"], responses=ERRORS, route_class=SessionRoute)
+predict_router = APIRouter(prefix="/api/predict", tags=["predict"], responses=ERRORS, route_class=SessionRoute)
 
 
 @router.get("", response_model=ModelsPublic)

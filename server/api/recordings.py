@@ -10,13 +10,13 @@ from typing import Literal
 from fastapi import APIRouter
 from sqlalchemy import select
 
-from server.api.deps import ERRORS, SessionDep
+from server.api.deps import ERRORS, SessionDep, SessionRoute
 from server.api.schemas import DemoPublic, RecordingChunkIn, RecordingCreate, RecordingPublic
 from server.domain import recordings
 from server.domain.errors import get_or_raise
 from storage.models import Demo, Recording
 
-router = APIRouter(prefix="/api/recordings", tags=["recordings"], responses=ERRORS)
+router = APIRouter(prefix="/api/recordings", tags=["recordings"], responses=ERRORS, route_class=SessionRoute)
 
 
 @router.post("", response_model=RecordingPublic, status_code=201)

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query, Response, UploadFile
 from pydantic import BaseModel
 
-from server.api.deps import ERRORS, SceneDep, SettingsDep, read_upload
+from server.api.deps import ERRORS, SceneDep, SessionRoute, SettingsDep, read_upload
 from server.robot import workbench as wb
 from server.robot.camera import RESOLUTIONS, CameraModel
 from server.robot.kinematics import ARMS, arm_joint_names, arm_limits, head_limits
@@ -16,7 +16,7 @@ from server.sim.scene import AWAY
 
 HEAD_LOWER, HEAD_UPPER = (tuple(float(v) for v in bound) for bound in head_limits())
 
-router = APIRouter(prefix="/api/robot", tags=["robot"], responses=ERRORS)
+router = APIRouter(prefix="/api/robot", tags=["robot"], responses=ERRORS, route_class=SessionRoute)
 
 
 class ArmPublic(BaseModel):

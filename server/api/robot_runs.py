@@ -8,12 +8,12 @@ from fastapi import APIRouter, Form, Query, UploadFile
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 
-from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SettingsDep, read_upload
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SessionRoute, SettingsDep, read_upload
 from server.api.schemas import RobotRunCreate, RobotRunPublic, RobotRunsPublic
 from server.domain.robot_runs import RanPlan, record_run, runs_of
 from storage.models import MAX_ID
 
-router = APIRouter(prefix="/api/robot-runs", tags=["robot-runs"], responses=ERRORS)
+router = APIRouter(prefix="/api/robot-runs", tags=["robot-runs"], responses=ERRORS, route_class=SessionRoute)
 
 
 @router.post("", response_model=RobotRunPublic, status_code=201)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from server.api.deps import ERRORS, SessionDep
+from server.api.deps import ERRORS, SessionDep, SessionRoute
 from server.api.schemas import ServingPublic, ServingsPublic
 from server.domain import decisions
 
-router = APIRouter(prefix="/api/serving", tags=["models"], responses=ERRORS)
+router = APIRouter(prefix="/api/serving", tags=["models"], responses=ERRORS, route_class=SessionRoute)
 
 
 @router.get("", response_model=ServingsPublic)

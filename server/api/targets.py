@@ -8,7 +8,7 @@ from fastapi import APIRouter, Form, HTTPException, Query, UploadFile
 from fastapi.responses import FileResponse
 from sqlalchemy import func, select
 
-from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SettingsDep, read_upload
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SessionRoute, SettingsDep, read_upload
 from server.api.robot import mark_in_image
 from server.api.schemas import (
     DemoPublic,
@@ -26,7 +26,7 @@ from server.domain.targets import Sighting, sighting_offsets_mm, sighting_warnin
 from server.robot.kinematics import arm_fk, arm_joint_names
 from storage.models import Observation, Target
 
-router = APIRouter(prefix="/api/targets", tags=["targets"], responses=ERRORS)
+router = APIRouter(prefix="/api/targets", tags=["targets"], responses=ERRORS, route_class=SessionRoute)
 
 
 def target_public(target: Target) -> TargetPublic:

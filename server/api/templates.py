@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException
 
-from server.api.deps import ERRORS, SessionDep
+from server.api.deps import ERRORS, SessionDep, SessionRoute
 from server.api.schemas import TemplateCreate, TemplatePublic
 from server.domain.errors import get_or_raise
 from server.learning.template import average_template
 from storage.models import Demo, Template
 
-router = APIRouter(prefix="/api/templates", tags=["templates"], responses=ERRORS)
+router = APIRouter(prefix="/api/templates", tags=["templates"], responses=ERRORS, route_class=SessionRoute)
 
 
 def template_public(t: Template) -> TemplatePublic:

@@ -8,7 +8,7 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Request
 from pydantic import BaseModel, Field
 
-from server.api.deps import ERRORS, ArtifactsDep, ErrorPublic, SessionDep
+from server.api.deps import ERRORS, ArtifactsDep, ErrorPublic, SessionDep, SessionRoute
 from server.api.schemas import PredictRequest
 from server.domain.predict import predict
 from server.robot import workbench as wb
@@ -16,7 +16,10 @@ from server.view import actions
 from server.view.view import Shown, TeachView, Track
 
 router = APIRouter(
-    prefix="/api/view", tags=["view"], responses={**ERRORS, 503: {"model": ErrorPublic, "description": "No 3D view"}}
+    prefix="/api/view",
+    tags=["view"],
+    responses={**ERRORS, 503: {"model": ErrorPublic, "description": "No 3D view"}},
+    route_class=SessionRoute,
 )
 
 

@@ -1,0 +1,55 @@
+import importlib
+import pkgutil
+
+from fastapi import APIRouter
+
+import server.api
+from server.api.deps import SessionRoute
+from tests.api.factories import demo_body
+
+
+def test_every_session_a_request_opens_is_closed_once_it_is_answered(client):
+    """A read, a write in a worker thread, a domain refusal raised in the route and a body that
+    fails validation: each request's session is closed, and its connection back in the pool, by
+    the time the client has the answer."""
+    make_session = client.app.state.sessions
+    opened, closed = [], []
+
+    def tracked_session():
+        session = make_session()
+        close = session.close
+
+        def close_and_note() -> None:
+            closed.append(session)
+            close()
+
+        session.close = close_and_note
+        opened.append(session)
+        return session
+
+    client.app.state.sessions = tracked_session
+    pool = make_session.kw["bind"].pool
+    answers = []
+    for method, path, body in (
+        ("GET", "/api/demos", None),
+        ("POST", "/api/demos", demo_body()),
+        ("GET", "/api/demos/999999", None),
+        ("POST", "/api/demos", {**demo_body(), "samples": [[0.0] * 4]}),
+    ):
+        answers.append(client.request(method, path, json=body).status_code)
+        assert len(opened) == len(answers), path  # one session for each request
+        assert closed == opened, path
+        assert pool.checkedout() == 0, path
+    assert answers == [200, 201, 404, 422]
+
+
+def test_every_api_route_closes_the_sessions_it_opens():
+    """SessionDep works in any route of the API: each router makes SessionRoutes (get_db refuses
+    to open a session for any other route, which would never close it)."""
+    routers = []
+    for module in pkgutil.iter_modules(server.api.__path__):
+        loaded = importlib.import_module(f"server.api.{module.name}")
+        routers += [value for value in vars(loaded).values() if isinstance(value, APIRouter)]
+    routes = [route for router in routers for route in router.routes]
+    assert len(routers) >= 16 and len(routes) > 80
+    assert [route.path for route in routes if not isinstance(route, SessionRoute)] == []
