@@ -1,8 +1,9 @@
 """Shared request dependencies: settings, the database session, artefacts, the scene; the error
 responses every route can give.
 
-``SessionDep`` is the only place a request gets a database session from. The token, the Host and
-the Origin are checked before any route runs (``server.api.guard``).
+``SessionDep`` is the only place a request gets a database session from, and every router's
+routes are ``SessionRoute``s, which close it. The token, the Host and the Origin are checked
+before any route runs (``server.api.guard``).
 """
 
 from __future__ import annotations
