@@ -46,9 +46,10 @@ TRAINING = ({"model": "svm"}, {"model": "gru", "arm": "both"})
 
 
 def reference_ms(runs: int = 5) -> float:
-    """The median time (ms) of a fixed single-core workload, Python bytecode as a request's is.
-    This VM's speed moves two- to fourfold within minutes (the same code gave 361 and 1,368
-    requests/s half an hour apart), so a run's figures say what they mean only beside it."""
+    """The median time (ms) of a fixed single-core workload, Python bytecode as a request's is: a
+    rough gauge of the machine's speed when a run was made. This VM's speed moves two- to
+    fourfold within minutes (the same code gave 361 and 1,368 requests/s half an hour apart); a
+    gauge taken idle on one core does not see how busy the other core's host is."""
     times = []
     for _ in range(runs):
         began = time.perf_counter()

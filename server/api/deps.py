@@ -61,8 +61,8 @@ SESSIONS = "teachbench.sessions"  # the request scope's list of the sessions get
 async def get_db(request: Request) -> Session:
     """The request's session, closed by its route (a ``SessionRoute``) once the endpoint has
     returned or raised. Not a ``yield`` dependency: FastAPI exits one through an exit stack under
-    a shielded cancel scope, some 70 µs a request (a small POST's route took 257 µs with one,
-    192 µs without), and nearly every request opens a session."""
+    a shielded cancel scope (a small POST's route took 172 µs with one, 128 µs this way), and
+    nearly every request opens a session."""
     opened = request.scope.get(SESSIONS)
     if opened is None:
         raise RuntimeError(f"{request.url.path}: a route that takes a SessionDep must be a SessionRoute")
