@@ -2,16 +2,18 @@ import importlib
 import pkgutil
 
 from fastapi import APIRouter
+from fastapi.testclient import TestClient
 
 import server.api
 from server.api.deps import SessionRoute
 from tests.api.factories import demo_body
 
 
-def test_every_session_a_request_opens_is_closed_once_it_is_answered(client):
+def test_every_session_a_request_opens_is_closed_before_its_answer_is_sent(client):
     """A read, a write in a worker thread, a domain refusal raised in the route and a body that
-    fails validation: each request's session is closed, and its connection back in the pool, by
-    the time the client has the answer."""
+    fails validation: each request's session is closed before the answer starts to go out (a
+    refused edit's transaction must end before another request can wait for its lock), and its
+    connection is back in the pool by the time the client has it."""
     make_session = client.app.state.sessions
     opened, closed = [], []
 
@@ -29,6 +31,17 @@ def test_every_session_a_request_opens_is_closed_once_it_is_answered(client):
 
     client.app.state.sessions = tracked_session
     pool = make_session.kw["bind"].pool
+    closed_when_answered = []
+
+    async def watched_app(scope, receive, send):
+        async def watched_send(message):
+            if message["type"] == "http.response.start":
+                closed_when_answered.append(closed == opened)
+            await send(message)
+
+        await client.app(scope, receive, watched_send)
+
+    watched = TestClient(watched_app, base_url="http://127.0.0.1")  # the app already runs: no lifespan here
     answers = []
     for method, path, body in (
         ("GET", "/api/demos", None),
@@ -36,9 +49,9 @@ def test_every_session_a_request_opens_is_closed_once_it_is_answered(client):
         ("GET", "/api/demos/999999", None),
         ("POST", "/api/demos", {**demo_body(), "samples": [[0.0] * 4]}),
     ):
-        answers.append(client.request(method, path, json=body).status_code)
+        answers.append(watched.request(method, path, json=body).status_code)
         assert len(opened) == len(answers), path  # one session for each request
-        assert closed == opened, path
+        assert closed_when_answered == [True] * len(answers), path
         assert pool.checkedout() == 0, path
     assert answers == [200, 201, 404, 422]
 
