@@ -164,8 +164,8 @@ def add_error_handlers(app: FastAPI) -> None:
         (InvalidParams, 422),
         (Invalid, 422),
     ):
-
-        def handler(request: Request, exc: Exception, status: int = status) -> JSONResponse:
+        # async: Starlette runs a sync handler in a worker thread, a hop per refusal for one JSONResponse
+        async def handler(request: Request, exc: Exception, status: int = status) -> JSONResponse:
             return JSONResponse({"detail": str(exc), "code": getattr(exc, "code", None)}, status)
 
         app.add_exception_handler(error, handler)

@@ -90,3 +90,39 @@ def test_a_method_a_path_does_not_take_is_a_405_naming_those_it_does(tmp_path):
         before = remembered.cache_info()
         assert client.put(f"/api/demos/{'9' * 200}").status_code == 405
         assert remembered.cache_info() == before  # a long path is matched, never kept
+
+
+def test_each_refusal_answers_its_status_and_code_on_the_event_loop():
+    """Every domain refusal is answered with its status, message and code, by a coroutine: Starlette
+    runs a sync exception handler in a worker thread, a hop per 404/409/412/422."""
+    import inspect
+
+    from fastapi import FastAPI
+
+    from server.app import add_error_handlers
+    from server.core.records import FormatError
+    from server.domain.errors import Conflict, Invalid, NotFound, Stale
+    from server.jobs.params import InvalidParams
+    from server.serving import NoModel
+
+    refusals = {
+        "not-found": (NotFound("no demo 7"), 404, "not_found"),
+        "no-model": (NoModel("no trained hand selector"), 409, "no_model"),
+        "conflict": (Conflict("that motion is stored", "duplicate_motion"), 409, "duplicate_motion"),
+        "stale": (Stale("demo 7 changed"), 412, "stale"),
+        "format": (FormatError("samples: not finite"), 422, "invalid"),
+        "params": (InvalidParams("params.epochs: too many"), 422, "invalid_params"),
+        "invalid": (Invalid("the cube is off the bench"), 422, "invalid"),
+    }
+    app = FastAPI()
+    add_error_handlers(app)
+
+    @app.get("/{name}")
+    def refuse(name: str):
+        raise refusals[name][0]
+
+    assert all(inspect.iscoroutinefunction(handler) for handler in app.exception_handlers.values())
+    with TestClient(app) as client:
+        for name, (error, status, code) in refusals.items():
+            answer = client.get(f"/{name}")
+            assert (answer.status_code, answer.json()) == (status, {"detail": str(error), "code": code}), name
