@@ -305,6 +305,13 @@ def chain_jacobian(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray,
 
     What the IK asks every step."""
     pos, cols, axes, origins = _chain_floats(chain, q)
+    return np.array(pos), np.array(cols).T, _jacobians(pos, cols, axes, origins)
+
+
+def _jacobians(
+    pos: list[float], cols: list[list[float]], axes: list[list[float]], origins: list[list[float]]
+) -> np.ndarray:
+    """``(3, 3, n_revolute)``: ``chain_jacobian``'s Jacobians from ``_chain_floats``' answer."""
     k = len(axes)
     # A turn about the world axis w through o moves a point p by w × (p − o), a direction v by w × v.
     columns = [
@@ -318,7 +325,7 @@ def chain_jacobian(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray,
             [cols[2]] * k,
         )
     ]
-    return np.array(pos), np.array(cols).T, np.array(columns).transpose(0, 2, 1)
+    return np.array(columns).transpose(0, 2, 1)
 
 
 def _chain_floats(
@@ -427,6 +434,7 @@ _EYE5 = _read_only(np.eye(5))
 ROLL_WEIGHT = 0.3  # the wrist roll's weight in the grasp IK's orientation task, against the approach's 1
 POLISH_ITERATIONS = 30  # position-only steps at the end of a grasp IK solve
 SETTLED_STEP_RAD = 1e-8  # a joint step this small moves the grasp point by nanometres
+SETTLED_POSITION_M = 1e-9  # a grasp point this close to its target has nothing left to polish
 ORIENTED_STEP_RAD = 1e-5  # the orientation task's steps this small turn the hand by a thousandth of a degree
 
 
@@ -460,9 +468,17 @@ def solve_grasp_ik(
     q = np.clip(np.asarray(seed, float), lower, upper)
     damp_p, damp_o = damping**2 * np.eye(3), damping**2 * np.eye(5)
     orienting = True  # until the orientation task settles or only the polishing iterations are left
-    for iteration in range(max_iter):
-        pos, rot, jacobian = chain_jacobian(chain, q)
-        e_p = target - pos
+    settled = False
+    # Each pass begins with the FK at q, so the last one's is the answer's: the solve ends as soon as
+    # it is settled or, once the hand is oriented, the grasp point is already on the target (then
+    # a polishing step would move it by less than a nanometre: the Jacobian and the step need not
+    # be built for that).
+    for iteration in range(max_iter + 1):
+        pos, cols, axes, origins = _chain_floats(chain, q)
+        e_p = target - np.array(pos)
+        if settled or iteration == max_iter or (not orienting and float(e_p @ e_p) < SETTLED_POSITION_M**2):
+            break
+        jacobian = _jacobians(pos, cols, axes, origins)
         jac_p = jacobian[0]  # (3,5)
         jjt = jac_p @ jac_p.T
         dq = _position_step(jac_p, jjt, e_p, damp_p)
@@ -481,7 +497,7 @@ def solve_grasp_ik(
             # The hand's x axis is the approach; its z axis pinned near roll_ref fixes the wrist
             # roll, so one grasp style holds everywhere. Roll is weighted lower: the approach matters more.
             jac_o = np.vstack((jacobian[1], ROLL_WEIGHT * jacobian[2]))  # (6,5)
-            e_o = np.concatenate((approach - rot[:, 0], ROLL_WEIGHT * (roll_ref - rot[:, 2])))
+            e_o = np.concatenate((approach - cols[0], ROLL_WEIGHT * (roll_ref - np.array(cols[2]))))
             # An exact projector: a damped one lets the orientation task drag the position off.
             null = _EYE5 - _pseudo_inverse(jac_p, jjt) @ jac_p
             jo_null = jac_o @ null
@@ -494,12 +510,10 @@ def solve_grasp_ik(
             # Settled: the orientation phase hands over to the polish, the polish is done. Every
             # further iteration would turn the hand by thousandths of a degree, or move it by well
             # under a micrometre.
-            if not orienting:
-                break
+            settled = not orienting
             orienting = False
-    pos, rot = chain_fk(chain, q[None])
-    position_error = float(np.linalg.norm(target - pos[0]))
-    approach_error = float(np.arccos(np.clip(rot[0, :, 0] @ approach, -1.0, 1.0)))
+    position_error = math.sqrt(float(e_p @ e_p))
+    approach_error = float(np.arccos(np.clip(approach @ cols[0], -1.0, 1.0)))
     if position_error > position_tol:
         reason = f"out of reach: the grasp point stays {position_error * 1000:.1f} mm from the target"
     elif approach_error > approach_tol:

@@ -110,6 +110,29 @@ def test_ik_reaches_a_point_that_needs_a_joint_at_its_limit():
     assert result.success and result.position_error < 1e-5
 
 
+@pytest.mark.parametrize("arm", ARMS)
+@given(data=st.data())
+@settings(max_examples=30, deadline=None)
+def test_an_ik_answer_reports_the_errors_of_the_posture_it_returns(arm, data):
+    """The errors a solve reports are those of the posture it returns (its last pass's FK is the
+    answer's), wherever it ends: on the target, settled short of it, or out of iterations."""
+    q_true = data.draw(in_limit_configs(arm))
+    nudge = np.array(data.draw(st.lists(st.floats(-0.3, 0.3), min_size=5, max_size=5)))
+    beyond = data.draw(st.sampled_from([0.0, 0.3]))  # metres out of reach, along the torso's x
+    max_iter = data.draw(st.sampled_from([1, 5, 31, 300]))
+    lower, upper = arm_limits(arm)
+    positions, poses = arm_fk(arm, q_true[None])
+    target, approach = positions[0] + [beyond, 0.0, 0.0], poses[0, :3, 0]
+    seed = np.clip(q_true + nudge, lower, upper)
+    result = solve_grasp_ik(arm, target, approach, poses[0, :3, 2], seed, max_iter=max_iter)
+    reached, pose = arm_fk(arm, result.q[None])
+    assert result.position_error == pytest.approx(float(np.linalg.norm(target - reached[0])), rel=1e-12, abs=1e-16)
+    # arccos is steep near 0: compare cosines
+    assert np.cos(result.approach_error) == pytest.approx(
+        pose[0, :3, 0] @ approach / np.linalg.norm(approach), abs=1e-12
+    )
+
+
 def test_ik_recovers_a_known_pose():
     q_true = np.array([0.4, 0.4, -0.6, -1.0, 0.2])
     positions, poses = arm_fk("left", q_true[None])
