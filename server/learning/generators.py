@@ -89,7 +89,7 @@ class FewRowsGRU:
     Why: for one row, ATen dispatches some 750 tiny ops (every layer's every step: a matmul, the
     gate slices and activations), about 0.8 ms. Here each step advances every layer at once
     (layer l on time step w − l) with one matmul of all layers' states against ``mixing``: 26
-    steps of 9 numpy calls, about 0.3 ms. Large batches stay with torch, whose kernels win there.
+    steps of 9 numpy calls, about 0.25 ms. Large batches stay with torch, whose kernels win there.
     """
 
     mixing: np.ndarray  # (L·H, 4·L·H) states → gate pre-activations [r | z | n from input | n from state]
@@ -149,13 +149,23 @@ class FewRowsGRU:
         width, hidden = self.layers * self.hidden, self.hidden
         constant = inputs.astype(np.float32) @ self.from_input + self.bias
         state = np.zeros((len(inputs), width), np.float32)
+        # Every step works in place in these buffers and their views, made once: a step's nine
+        # calls then allocate and slice nothing (a sixth of the time for one row).
+        gates = np.empty((len(inputs), 4 * width), np.float32)
+        new = np.empty_like(state)
+        reset_update, reset, update = gates[:, : 2 * width], gates[:, :width], gates[:, width : 2 * width]
+        from_input, from_state = gates[:, 2 * width : 3 * width], gates[:, 3 * width :]
         top = np.empty((len(inputs), self.steps, hidden), np.float32)
         for wave in range(self.steps + self.layers - 1):
-            gates = state @ self.mixing
+            np.matmul(state, self.mixing, out=gates)
             gates += constant
-            reset_update = expit(gates[:, : 2 * width])
-            new = np.tanh(gates[:, 2 * width : 3 * width] + reset_update[:, :width] * gates[:, 3 * width :])
-            state = new + reset_update[:, width:] * (state - new)
+            expit(reset_update, out=reset_update)
+            from_state *= reset
+            from_state += from_input
+            np.tanh(from_state, out=new)  # n = tanh(n from input + r · n from state)
+            state -= new  # h' = n + z · (h − n)
+            state *= update
+            state += new
             if wave < self.layers - 1:
                 state[:, (wave + 1) * hidden :] = 0.0  # layers above have not begun: their state stays h₀ = 0
             else:
