@@ -257,7 +257,7 @@ def chain_fk(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     q = np.asarray(q, dtype=np.float64)
     if len(q) == 1:  # one configuration (a predict's): Python floats beat numpy's per-call cost on 3-vectors
-        tip, cols, _, _ = _chain_floats(chain, q[0])
+        tip, cols, _, _ = chain_floats(chain, q[0])
         return np.array([tip]), np.array(cols).T[None]
     if chain.offsets:
         q = q + np.array(chain.offsets)
@@ -298,20 +298,12 @@ def _chain_fk_chunk(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray
 _TURNED_PAIRS = ((1, 2), (2, 0), (0, 1))  # the columns a turn about x, y, z mixes
 
 
-def chain_jacobian(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One configuration ``q`` ``(n_revolute,)``: the tip's position ``(3,)``, rotation ``(3,3)``
-    and the analytic Jacobians ``(3, 3, n_revolute)`` of its position and of its x and z axes
-    (``[0]``, ``[1]``, ``[2]``) with respect to the joint angles.
-
-    What the IK asks every step."""
-    pos, cols, axes, origins = _chain_floats(chain, q)
-    return np.array(pos), np.array(cols).T, _jacobians(pos, cols, axes, origins)
-
-
-def _jacobians(
+def chain_jacobian(
     pos: list[float], cols: list[list[float]], axes: list[list[float]], origins: list[list[float]]
 ) -> np.ndarray:
-    """``(3, 3, n_revolute)``: ``chain_jacobian``'s Jacobians from ``_chain_floats``' answer."""
+    """The analytic Jacobians ``(3, 3, n_revolute)`` of the tip's position and of its x and z axes
+    (``[0]``, ``[1]``, ``[2]``) with respect to the joint angles, at the configuration that
+    ``chain_floats(chain, q)`` gave these for: what the IK asks every step, from the FK it has."""
     k = len(axes)
     # A turn about the world axis w through o moves a point p by w × (p − o), a direction v by w × v.
     columns = [
@@ -328,7 +320,7 @@ def _jacobians(
     return np.array(columns).transpose(0, 2, 1)
 
 
-def _chain_floats(
+def chain_floats(
     chain: Chain, q: np.ndarray
 ) -> tuple[list[float], list[list[float]], list[list[float]], list[list[float]]]:
     """One configuration ``q`` ``(n_revolute,)`` in Python floats: on 3-vectors numpy's per-call
@@ -474,11 +466,11 @@ def solve_grasp_ik(
     # a polishing step would move it by less than a nanometre: the Jacobian and the step need not
     # be built for that).
     for iteration in range(max_iter + 1):
-        pos, cols, axes, origins = _chain_floats(chain, q)
+        pos, cols, axes, origins = chain_floats(chain, q)
         e_p = target - np.array(pos)
         if settled or iteration == max_iter or (not orienting and float(e_p @ e_p) < SETTLED_POSITION_M**2):
             break
-        jacobian = _jacobians(pos, cols, axes, origins)
+        jacobian = chain_jacobian(pos, cols, axes, origins)
         jac_p = jacobian[0]  # (3,5)
         jjt = jac_p @ jac_p.T
         dq = _position_step(jac_p, jjt, e_p, damp_p)

@@ -15,6 +15,7 @@ from server.robot.kinematics import (
     arm_joint_names,
     arm_limits,
     chain_fk,
+    chain_floats,
     chain_jacobian,
     grasp_frame,
     mirror_arm,
@@ -149,7 +150,8 @@ def test_the_one_configuration_jacobian_is_the_fk_and_its_derivative(arm, seed, 
 
     chain = arm_chain(arm, robot_errors(seed))  # a robot with offsets and other link lengths too
     q = data.draw(in_limit_configs(arm))
-    position, rotation, jacobian = chain_jacobian(chain, q)
+    floats = chain_floats(chain, q)
+    position, rotation, jacobian = np.array(floats[0]), np.array(floats[1]).T, chain_jacobian(*floats)
     batch_position, batch_rotation = chain_fk(chain, np.stack([q, q]))  # a batch's path, not one configuration's
     np.testing.assert_allclose(position, batch_position[0], atol=1e-12)
     np.testing.assert_allclose(rotation, batch_rotation[0], atol=1e-12)
