@@ -489,7 +489,7 @@ def solve_grasp_ik(
             # The hand's x axis is the approach; its z axis pinned near roll_ref fixes the wrist
             # roll, so one grasp style holds everywhere. Roll is weighted lower: the approach matters more.
             jac_o = np.vstack((jacobian[1], ROLL_WEIGHT * jacobian[2]))  # (6,5)
-            e_o = np.concatenate((approach - cols[0], ROLL_WEIGHT * (roll_ref - np.array(cols[2]))))
+            e_o = np.concatenate((approach - cols[0], ROLL_WEIGHT * (roll_ref - cols[2])))
             # An exact projector: a damped one lets the orientation task drag the position off.
             null = _EYE5 - _pseudo_inverse(jac_p, jjt) @ jac_p
             jo_null = jac_o @ null
