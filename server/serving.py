@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from functools import cache, lru_cache
+from types import MappingProxyType
 from typing import NamedTuple, TypeVar
 
 from sqlalchemy import select, union_all
@@ -15,7 +16,7 @@ from server.learning.pipeline import policy_from_meta
 from server.learning.policy import ArmPolicy
 from server.robot.kinematics import ARMS
 from storage.artifacts import ArtifactStore
-from storage.db import read_rows
+from storage.db import kept_until_commit, read_rows
 from storage.models import Model, ServingChange
 
 T = TypeVar("T")
@@ -104,7 +105,7 @@ class Served(NamedTuple):
 SERVED = (Model.id, Model.kind, Model.artifact, Model.sha256, Model.decision)
 
 
-Recorded = dict[str, Served]  # role → the model its latest ServingChange names (roles with one)
+Recorded = Mapping[str, Served]  # role → the model its latest ServingChange names (roles with one)
 
 
 def served(session: Session, arm: str | None, recorded: Recorded | None = None) -> Served:
@@ -123,8 +124,13 @@ def served(session: Session, arm: str | None, recorded: Recorded | None = None) 
 
 def serving_records(session: Session) -> Recorded:
     """What the latest ServingChange of every role names, in one query (predict needs two roles:
-    a query each cost more than the GRU's forward pass)."""
-    return {role: Served(*row) for role, *row in read_rows(session, _records_query())}
+    a query each cost more than the GRU's forward pass), asked again only once something has
+    been committed since (predict asks on every call; what serves changes a few times a day)."""
+    return kept_until_commit(session, _read_records)
+
+
+def _read_records(session: Session) -> Recorded:
+    return MappingProxyType({role: Served(*row) for role, *row in read_rows(session, _records_query())})
 
 
 @cache

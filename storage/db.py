@@ -10,9 +10,13 @@ import fcntl
 import json
 import os
 import re
+import sqlite3
+import threading
 import time
+import weakref
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import orjson
 from alembic import command
@@ -182,6 +186,69 @@ def read_rows(session: Session, statement: Executable, parameters: dict[str, Any
     that builds no ORM object needs none of it. It does not flush: the session must have no
     changes the read should see."""
     return session.connection().execute(statement, parameters)
+
+
+class CommitWatch:
+    """Whether anything has been committed to a SQLite database file since an earlier look, by any
+    connection of any process, for a few microseconds a look: ``PRAGMA data_version`` on a
+    connection of the watch's own, which never writes (SQLite changes the value a connection sees
+    whenever another connection has committed since it last looked)."""
+
+    def __init__(self, path: str) -> None:
+        self._connection = sqlite3.connect(path, check_same_thread=False, isolation_level=None)
+        self._lock = threading.Lock()  # one connection for every thread of the process
+
+    def version(self) -> int:
+        with self._lock:
+            return self._connection.execute("PRAGMA data_version").fetchone()[0]
+
+
+T = TypeVar("T")
+
+
+class _KeptReads:
+    """An engine's ``kept_until_commit`` results: per read, the watch's version it was made at."""
+
+    def __init__(self, watch: CommitWatch) -> None:
+        self.watch = watch
+        self.lock = threading.Lock()
+        self.reads: dict[Callable, tuple[int, Any]] = {}
+
+
+_KEPT: weakref.WeakKeyDictionary[Engine, _KeptReads | None] = weakref.WeakKeyDictionary()
+_KEPT_LOCK = threading.Lock()
+
+
+def _kept_reads(engine: Engine) -> _KeptReads | None:
+    with _KEPT_LOCK:
+        if engine not in _KEPT:
+            database = engine.url.database
+            on_file = engine.dialect.name == "sqlite" and database not in (None, "", ":memory:")
+            _KEPT[engine] = _KeptReads(CommitWatch(database)) if on_file and Path(database).is_file() else None  # type: ignore[arg-type]
+        return _KEPT[engine]
+
+
+def kept_until_commit(session: Session, read: Callable[[Session], T]) -> T:
+    """``read(session)``; or, while nothing has been committed to the database since it last ran,
+    what it gave then, without the session touching the database (a fresh session's first read
+    is a connection from the pool, a transaction and SQLAlchemy's result handling: predict's
+    lookup of what serves cost it 0.3 ms of its 2.5 that way). Only on a SQLite file, which has a
+    ``CommitWatch``, and only for a session that has not begun a transaction: one that has may
+    hold changes of its own, or a snapshot the answer must agree with. ``read`` returns what no
+    caller changes, from the database alone."""
+    kept = _kept_reads(session.get_bind())  # type: ignore[arg-type]
+    if kept is None or session.in_transaction():
+        return read(session)
+    # Looked at before the read: a commit during it makes the next look differ, never the reverse.
+    version = kept.watch.version()
+    with kept.lock:
+        seen = kept.reads.get(read)
+    if seen is not None and seen[0] == version:
+        return seen[1]
+    value = read(session)
+    with kept.lock:
+        kept.reads[read] = (version, value)
+    return value
 
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:

@@ -208,3 +208,55 @@ def test_a_writer_on_the_event_loop_queues_without_holding_the_loop_up(tmp_path)
     with engine.connect() as connection:
         assert connection.exec_driver_sql("SELECT n FROM counter").scalar() == 12  # the holder's 10, then both
     engine.dispose()
+
+
+def test_a_kept_read_is_read_again_after_any_commit_from_any_connection_or_process(tmp_path, database):
+    """``kept_until_commit`` gives what its read gave, without the session beginning a
+    transaction, for as long as nothing is committed: a commit through another session, or from
+    another process, has it read again; so does a session already in a transaction. Without a
+    way to tell (PostgreSQL) it reads every time."""
+    import subprocess
+    import sys
+
+    from storage.db import kept_until_commit
+
+    url = database or f"sqlite:///{tmp_path / 'kept.db'}"
+    engine = make_engine(url)
+    with engine.begin() as connection:
+        connection.exec_driver_sql("CREATE TABLE counter (id INTEGER PRIMARY KEY, n INTEGER)")
+        connection.exec_driver_sql("INSERT INTO counter VALUES (1, 0)")
+    sessions = session_factory(engine)
+    reads = []
+
+    def read(session) -> int:
+        reads.append(1)
+        return session.execute(sa.text("SELECT n FROM counter")).scalar_one()
+
+    def kept() -> tuple[int, int]:
+        with sessions() as session:
+            value = kept_until_commit(session, read)
+            return value, len(reads)
+
+    def commit(n: int) -> None:
+        with sessions() as session:
+            session.execute(sa.text("UPDATE counter SET n = :n"), {"n": n})
+            session.commit()
+
+    if database is not None:  # PostgreSQL: nothing tells of another's commit cheaply
+        assert [kept(), kept()] == [(0, 1), (0, 2)]
+        engine.dispose()
+        return
+    assert kept() == (0, 1)
+    with sessions() as session:
+        assert kept_until_commit(session, read) == 0 and len(reads) == 1
+        assert not session.in_transaction()  # the database was not touched
+    commit(1)
+    assert [kept(), kept()] == [(1, 2), (1, 2)]
+    other = f"import sqlite3; sqlite3.connect({str(tmp_path / 'kept.db')!r}, isolation_level=None)"
+    writer = f"{other}.execute('UPDATE counter SET n = 2')"
+    subprocess.run([sys.executable, "-c", writer], check=True)
+    assert [kept(), kept()] == [(2, 3), (2, 3)]
+    with sessions() as session:
+        session.execute(sa.text("SELECT 1"))  # its own snapshot
+        assert kept_until_commit(session, read) == 2 and len(reads) == 4
+    engine.dispose()
