@@ -295,9 +295,6 @@ def _chain_fk_chunk(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return pos.T, np.stack(cols, axis=-1).transpose(1, 0, 2)
 
 
-_TURNED_PAIRS = ((1, 2), (2, 0), (0, 1))  # the columns a turn about x, y, z mixes
-
-
 def chain_jacobian(
     pos: list[float], cols: list[list[float]], axes: list[list[float]], origins: list[list[float]]
 ) -> np.ndarray:
@@ -330,29 +327,55 @@ def chain_floats(
     angles = [float(v) for v in q]
     if chain.offsets:
         angles = [a + o for a, o in zip(angles, chain.offsets, strict=True)]
-    cols = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
-    pos = [0.0, 0.0, 0.0]
+    # The frame's axes (its rotation's columns x, y, z) and origin p, each component a local: the
+    # same sums in the same order as lists of three would give, at a quarter of the time.
+    x0, x1, x2, y0, y1, y2, z0, z1, z2 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+    p0 = p1 = p2 = 0.0
     axes, origins = [], []
     k = 0
     for joint in chain.joints:
-        shift, turn = joint.as_floats
-        for i in range(3):
-            if shift[i] != 0.0:
-                column = cols[i]
-                pos = [pos[d] + column[d] * shift[i] for d in range(3)]
-        if turn is not None:
-            c0, c1, c2 = cols
-            cols = [[c0[d] * r[0] + c1[d] * r[1] + c2[d] * r[2] for d in range(3)] for r in zip(*turn, strict=True)]
-        if joint.axis is not None:
+        (sx, sy, sz), turn = joint.as_floats
+        p0, p1, p2 = (
+            p0 + x0 * sx + y0 * sy + z0 * sz,
+            p1 + x1 * sx + y1 * sy + z1 * sz,
+            p2 + x2 * sx + y2 * sy + z2 * sz,
+        )
+        if turn is not None:  # the axes times the origin's rotation
+            (a, b, c), (d, e, f), (g, h, i) = turn
+            x0, x1, x2, y0, y1, y2, z0, z1, z2 = (
+                x0 * a + y0 * d + z0 * g,
+                x1 * a + y1 * d + z1 * g,
+                x2 * a + y2 * d + z2 * g,
+                x0 * b + y0 * e + z0 * h,
+                x1 * b + y1 * e + z1 * h,
+                x2 * b + y2 * e + z2 * h,
+                x0 * c + y0 * f + z0 * i,
+                x1 * c + y1 * f + z1 * i,
+                x2 * c + y2 * f + z2 * i,
+            )
+        if joint.axis is not None:  # a turn about one axis mixes the other two
             cos, sin = math.cos(angles[k]), math.sin(angles[k])
-            a, b = _TURNED_PAIRS[joint.axis]
-            ca, cb = cols[a], cols[b]
-            cols[a] = [cos * ca[d] + sin * cb[d] for d in range(3)]
-            cols[b] = [cos * cb[d] - sin * ca[d] for d in range(3)]
-            axes.append(cols[joint.axis])
-            origins.append(pos)
             k += 1
-    return pos, cols, axes, origins
+            if joint.axis == 0:
+                y0, y1, y2, z0, z1, z2 = (
+                    *(cos * y0 + sin * z0, cos * y1 + sin * z1, cos * y2 + sin * z2),
+                    *(cos * z0 - sin * y0, cos * z1 - sin * y1, cos * z2 - sin * y2),
+                )
+                axes.append([x0, x1, x2])
+            elif joint.axis == 1:
+                z0, z1, z2, x0, x1, x2 = (
+                    *(cos * z0 + sin * x0, cos * z1 + sin * x1, cos * z2 + sin * x2),
+                    *(cos * x0 - sin * z0, cos * x1 - sin * z1, cos * x2 - sin * z2),
+                )
+                axes.append([y0, y1, y2])
+            else:
+                x0, x1, x2, y0, y1, y2 = (
+                    *(cos * x0 + sin * y0, cos * x1 + sin * y1, cos * x2 + sin * y2),
+                    *(cos * y0 - sin * x0, cos * y1 - sin * x1, cos * y2 - sin * x2),
+                )
+                axes.append([z0, z1, z2])
+            origins.append([p0, p1, p2])
+    return [p0, p1, p2], [[x0, x1, x2], [y0, y1, y2], [z0, z1, z2]], axes, origins
 
 
 def arm_fk(arm: Arm, q: np.ndarray, robot: RobotModel = URDF_MODEL) -> tuple[np.ndarray, np.ndarray]:
