@@ -8,6 +8,7 @@ refused. A duration that would need more than the motors' speed limit is stretch
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cache
 
 import numpy as np
 
@@ -35,9 +36,12 @@ class SafetyReport:
         }
 
 
+@cache
 def speed_limits(arm: Arm) -> np.ndarray:
-    """``(5,)`` rad/s: the fraction of the motors' velocity limits a motion may use."""
-    return np.array([j.velocity for j in arm_chain(arm).revolute]) * SPEED_FRACTION
+    """``(5,)`` rad/s: the fraction of the motors' velocity limits a motion may use (read-only)."""
+    limits = np.array([j.velocity for j in arm_chain(arm).revolute]) * SPEED_FRACTION
+    limits.flags.writeable = False
+    return limits
 
 
 def check_trajectory(arm: Arm, waypoints: np.ndarray, duration_s: float) -> tuple[np.ndarray, SafetyReport]:
