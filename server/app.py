@@ -257,6 +257,9 @@ def create_app(
         # cores the other requests need (predict cost twice the CPU with torch's default of one
         # thread per core). Training runs in job workers, which choose their own.
         torch.set_num_threads(1)
+        # The methods table comes from the OpenAPI document, which takes most of a second to make:
+        # made now, before the process answers, not in its first API request.
+        allowed_methods(app, "/api/health")
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         storage = open_storage(settings.db_url, settings.artifact_store, settings.artifacts_dir)
         engine, app.state.sessions, app.state.artifacts = storage.engine, storage.sessions, storage.artifacts

@@ -71,6 +71,8 @@ def test_a_method_a_path_does_not_take_is_a_405_naming_those_it_does(tmp_path):
     from tests.api.conftest import make_client
 
     with make_client(tmp_path, workers=0) as client:
+        # Made at start (it takes most of a second), before the first API request, not in it.
+        assert client.app.openapi_schema is not None and client.app.state.remembered_methods.cache_info().currsize == 1
         for method, path, allowed in (
             ("PATCH", "/api/demos/bulk", "POST"),
             ("GET", "/api/exports", "POST"),
