@@ -125,7 +125,7 @@ def served(session: Session, arm: str | None, recorded: Recorded | None = None) 
 def serving_records(session: Session) -> Recorded:
     """What the latest ServingChange of every role names, in one query (predict needs two roles:
     a query each cost more than the GRU's forward pass), asked again only once something has
-    been committed since (predict asks on every call; what serves changes a few times a day)."""
+    been committed since (predict asks on every call; what serves seldom changes)."""
     return kept_until_commit(session, _read_records)
 
 

@@ -232,10 +232,10 @@ def kept_until_commit(session: Session, read: Callable[[Session], T]) -> T:
     """``read(session)``; or, while nothing has been committed to the database since it last ran,
     what it gave then, without the session touching the database (a fresh session's first read
     is a connection from the pool, a transaction and SQLAlchemy's result handling: predict's
-    lookup of what serves cost it 0.3 ms of its 2.5 that way). Only on a SQLite file, which has a
-    ``CommitWatch``, and only for a session that has not begun a transaction: one that has may
-    hold changes of its own, or a snapshot the answer must agree with. ``read`` returns what no
-    caller changes, from the database alone."""
+    lookup of what serves cost it about half a millisecond of its 2.6 that way). Only on a SQLite
+    file, which has a ``CommitWatch``, and only for a session that has not begun a transaction:
+    one that has may hold changes of its own, or a snapshot the answer must agree with. ``read``
+    returns what no caller changes, from the database alone."""
     kept = _kept_reads(session.get_bind())  # type: ignore[arg-type]
     if kept is None or session.in_transaction():
         return read(session)

@@ -324,7 +324,7 @@ def chain_floats(
     cost is most of the work, and ``_chain_fk_chunk`` on one configuration takes several times as
     long. The tip's position ``[3]``, its rotation's columns ``[3][3]``, and each revolute joint's
     world axis and origin ``[n_revolute][3]``."""
-    angles = np.asarray(q, float).tolist()  # a numpy array's elements one by one cost more than its FK
+    angles = np.asarray(q, float).tolist()  # iterating the array would make a numpy scalar of each
     if chain.offsets:
         angles = [a + o for a, o in zip(angles, chain.offsets, strict=True)]
     # The frame's axes (its rotation's columns x, y, z) and origin p, each component a local: the
