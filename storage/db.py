@@ -44,9 +44,16 @@ def make_engine(url: str) -> Engine:
             cursor.execute("PRAGMA foreign_keys=ON")
             cursor.close()
 
-        if engine.url.database not in (None, "", ":memory:"):
-            queue_writers(engine, Path(engine.url.database).with_suffix(".writer.lock"))
+        if (database := sqlite_file(engine)) is not None:
+            queue_writers(engine, Path(database).with_suffix(".writer.lock"))
     return engine
+
+
+def sqlite_file(engine: Engine) -> str | None:
+    """The path of the SQLite file ``engine`` opens; None for another database or one in memory
+    (the writer queue and the commit watch need a file that every connection shares)."""
+    database = engine.url.database
+    return database if engine.dialect.name == "sqlite" and database not in (None, "", ":memory:") else None
 
 
 # 19 digits in a row may be an integer beyond 64 bits, which orjson would read as a float
@@ -222,9 +229,8 @@ _KEPT_LOCK = threading.Lock()
 def _kept_reads(engine: Engine) -> _KeptReads | None:
     with _KEPT_LOCK:
         if engine not in _KEPT:
-            database = engine.url.database
-            on_file = engine.dialect.name == "sqlite" and database not in (None, "", ":memory:")
-            _KEPT[engine] = _KeptReads(CommitWatch(database)) if on_file and Path(database).is_file() else None  # type: ignore[arg-type]
+            database = sqlite_file(engine)
+            _KEPT[engine] = None if database is None else _KeptReads(CommitWatch(database))
         return _KEPT[engine]
 
 
