@@ -17,6 +17,7 @@ model's camera, itself off, may put a new view of the same cube) and fading out 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -44,8 +45,10 @@ class TaughtCorrections:
         """``(5,)`` the correction for a mark at ``xy`` ``(2,)``: each taught one's, weighted by a
         smoothstep of its distance (1 up to KEEP_FULL_M, 0 beyond KEEP_RADIUS_M); weights that add
         up to more than 1 are normalised."""
-        distance = np.linalg.norm(self.marks_xy - np.asarray(xy, float), axis=1)
-        weight = smoothstep(np.clip((KEEP_RADIUS_M - distance) / (KEEP_RADIUS_M - KEEP_FULL_M), 0.0, 1.0))
+        apart = self.marks_xy - np.asarray(xy, float)
+        distance = np.sqrt((apart * apart).sum(axis=1))
+        nearness = (KEEP_RADIUS_M - distance) / (KEEP_RADIUS_M - KEEP_FULL_M)
+        weight = smoothstep(np.minimum(np.maximum(nearness, 0.0), 1.0))  # np.clip: 3.5× as long on 9 marks
         return weight @ self.corrections / max(1.0, float(weight.sum()))
 
 
@@ -54,9 +57,12 @@ def smoothstep(t: np.ndarray) -> np.ndarray:
     return t * t * (3 - 2 * t)
 
 
+@cache
 def blend_weights(steps: int) -> np.ndarray:
-    """``(S,)`` smoothstep from 0 to 1: no jump at either end."""
-    return smoothstep(np.linspace(0.0, 1.0, steps))
+    """``(S,)`` smoothstep from 0 to 1: no jump at either end (read-only: one per length, kept)."""
+    weights = smoothstep(np.linspace(0.0, 1.0, steps))
+    weights.flags.writeable = False
+    return weights
 
 
 def refined_final(
@@ -105,4 +111,4 @@ def refine_trajectory(
         target = target + taught.at(bench_xy)
     lower, upper = arm_limits(arm)
     refined = trajectory + blend_weights(len(trajectory))[:, None] * (target - final)
-    return np.clip(refined, lower, upper)
+    return np.minimum(np.maximum(refined, lower), upper)

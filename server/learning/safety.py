@@ -64,9 +64,8 @@ def check_trajectory(arm: Arm, waypoints: np.ndarray, duration_s: float) -> tupl
     if reasons:
         return waypoints, SafetyReport(False, duration_s, reasons=reasons)
     clipped = {names[j]: float(excess[j]) for j in np.flatnonzero(excess > 0)}
-    safe = np.clip(waypoints, lower, upper)
-    speed_limit = speed_limits(arm)
-    needed = (np.abs(np.diff(safe, axis=0)) / speed_limit).max() * (len(safe) - 1)
+    safe = np.minimum(np.maximum(waypoints, lower), upper)
+    needed = (np.abs(safe[1:] - safe[:-1]) / speed_limits(arm)).max() * (len(safe) - 1)
     if needed > duration_s:
         return safe, SafetyReport(True, float(needed), clipped, stretched_from_s=duration_s)
     return safe, SafetyReport(True, duration_s, clipped)

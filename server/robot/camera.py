@@ -7,6 +7,7 @@ and v / height.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +31,7 @@ class CameraModel:
     @property
     def focal_px(self) -> float:
         """Focal length in pixels, the same along both axes (square pixels, like the renderer)."""
-        return (self.height / 2) / np.tan(np.radians(self.vertical_fov_deg) / 2)
+        return (self.height / 2) / math.tan(math.radians(self.vertical_fov_deg) / 2)
 
     @property
     def horizontal_fov_deg(self) -> float:
@@ -43,8 +44,9 @@ def camera_pose(head_pitch: Angles, head_yaw: Angles, robot: RobotModel = URDF_M
     head_pitch, head_yaw: ``(N,)`` or scalars, radians. The optical frame has z forward along the
     viewing ray, x to the image's right and y down. ``robot``: whose camera mount.
     """
-    pitch, yaw = np.broadcast_arrays(np.atleast_1d(head_pitch), np.atleast_1d(head_yaw))
-    return chain_fk(head_chain(robot), np.stack([yaw, pitch], axis=1))
+    angles = np.empty((*np.broadcast(head_yaw, head_pitch).shape, 2))  # the head chain's order: yaw, pitch
+    angles[..., 0], angles[..., 1] = head_yaw, head_pitch
+    return chain_fk(head_chain(robot), angles.reshape(-1, 2))
 
 
 def project(
@@ -81,14 +83,8 @@ def pixel_to_plane(
     uv = np.atleast_2d(uv)
     origin, rot = camera_pose(head_pitch, head_yaw, robot)
     f = model.focal_px * robot.focal_scale
-    ray_local = np.stack(
-        [
-            (uv[:, 0] * model.width - model.width / 2) / f,
-            (uv[:, 1] * model.height - model.height / 2) / f,
-            np.ones(len(uv)),
-        ],
-        axis=1,
-    )
+    ray_local = np.ones((len(uv), 3))
+    ray_local[:, :2] = (uv * (model.width, model.height) - (model.width / 2, model.height / 2)) / f
     ray = np.einsum("nij,nj->ni", rot, ray_local)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (plane_z - origin[:, 2]) / ray[:, 2]

@@ -302,19 +302,14 @@ def chain_jacobian(
     (``[0]``, ``[1]``, ``[2]``) with respect to the joint angles, at the configuration that
     ``chain_floats(chain, q)`` gave these for: what the IK asks every step, from the FK it has."""
     k = len(axes)
+    p0, p1, p2 = pos
     # A turn about the world axis w through o moves a point p by w × (p − o), a direction v by w × v.
-    columns = [
-        [
-            (w[1] * v[2] - w[2] * v[1], w[2] * v[0] - w[0] * v[2], w[0] * v[1] - w[1] * v[0])
-            for w, v in zip(axes, moved, strict=True)
-        ]
-        for moved in (
-            [[pos[0] - o[0], pos[1] - o[1], pos[2] - o[2]] for o in origins],
-            [cols[0]] * k,
-            [cols[2]] * k,
-        )
-    ]
-    return np.array(columns).transpose(0, 2, 1)
+    # One flat list makes one array: numpy finding a nested list's shape costs more than the sums.
+    flat: list[float] = []
+    for moved in ([(p0 - o0, p1 - o1, p2 - o2) for o0, o1, o2 in origins], [cols[0]] * k, [cols[2]] * k):
+        for (w0, w1, w2), (v0, v1, v2) in zip(axes, moved, strict=True):
+            flat += (w1 * v2 - w2 * v1, w2 * v0 - w0 * v2, w0 * v1 - w1 * v0)
+    return np.array(flat).reshape(3, k, 3).transpose(0, 2, 1)
 
 
 def chain_floats(
@@ -476,10 +471,13 @@ def solve_grasp_ik(
     report them.
     """
     chain = arm_chain(arm, robot)
-    approach = np.asarray(approach, float) / np.linalg.norm(approach)
-    roll_ref = np.asarray(roll_ref, float) / np.linalg.norm(roll_ref)
-    target = np.asarray(target, float)
+    # The IK's 3-vectors (the goal, the limits, the wanted axes) as Python floats: with the FK's
+    # lists, a pass compares and subtracts them without a numpy call each.
+    approach_floats = (np.asarray(approach, float) / np.linalg.norm(approach)).tolist()
+    roll_floats = (np.asarray(roll_ref, float) / np.linalg.norm(roll_ref)).tolist()
+    target_floats = np.asarray(target, float).tolist()
     lower, upper = arm_limits(arm)
+    lower_floats, upper_floats = lower.tolist(), upper.tolist()
     q = np.clip(np.asarray(seed, float), lower, upper)
     damp_p, damp_o = damping**2 * np.eye(3), damping**2 * np.eye(5)
     orienting = True  # until the orientation task settles or only the polishing iterations are left
@@ -490,7 +488,7 @@ def solve_grasp_ik(
     # be built for that).
     for iteration in range(max_iter + 1):
         pos, cols, axes, origins = chain_floats(chain, q)
-        e_p = target - np.array(pos)
+        e_p = np.array([t - p for t, p in zip(target_floats, pos, strict=True)])
         if settled or iteration == max_iter or (not orienting and float(e_p @ e_p) < SETTLED_POSITION_M**2):
             break
         jacobian = chain_jacobian(pos, cols, axes, origins)
@@ -499,8 +497,9 @@ def solve_grasp_ik(
         dq = _position_step(jac_p, jjt, e_p, damp_p)
         # A joint at a limit that the step would push past is held there: solved again without it,
         # the other joints do its share now instead of creeping over many steps.
-        at_lower, at_upper = q <= lower, q >= upper
-        pinned = (at_lower & (dq < 0)) | (at_upper & (dq > 0)) if at_lower.any() or at_upper.any() else None
+        limits = zip(q.tolist(), lower_floats, upper_floats, strict=True)
+        at_limit = any(v <= low or v >= high for v, low, high in limits)
+        pinned = (q <= lower) & (dq < 0) | (q >= upper) & (dq > 0) if at_limit else None
         if pinned is not None and pinned.any():
             jacobian = jacobian * ~pinned
             jac_p = jacobian[0]
@@ -512,7 +511,10 @@ def solve_grasp_ik(
             # The hand's x axis is the approach; its z axis pinned near roll_ref fixes the wrist
             # roll, so one grasp style holds everywhere. Roll is weighted lower: the approach matters more.
             jac_o = np.vstack((jacobian[1], ROLL_WEIGHT * jacobian[2]))  # (6,5)
-            e_o = np.concatenate((approach - cols[0], ROLL_WEIGHT * (roll_ref - cols[2])))
+            e_o = np.array(
+                [a - x for a, x in zip(approach_floats, cols[0], strict=True)]
+                + [ROLL_WEIGHT * (r - z) for r, z in zip(roll_floats, cols[2], strict=True)]
+            )
             # An exact projector: a damped one lets the orientation task drag the position off.
             null = _EYE5 - _pseudo_inverse(jac_p, jjt) @ jac_p
             jo_null = jac_o @ null
@@ -528,7 +530,8 @@ def solve_grasp_ik(
             settled = not orienting
             orienting = False
     position_error = math.sqrt(float(e_p @ e_p))
-    approach_error = float(np.arccos(np.clip(approach @ cols[0], -1.0, 1.0)))
+    facing = sum(a * x for a, x in zip(approach_floats, cols[0], strict=True))
+    approach_error = math.acos(min(max(facing, -1.0), 1.0))
     if position_error > position_tol:
         reason = f"out of reach: the grasp point stays {position_error * 1000:.1f} mm from the target"
     elif approach_error > approach_tol:
