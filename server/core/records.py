@@ -9,10 +9,12 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import zipfile
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -167,9 +169,8 @@ def validate_joint_array(
         raise FormatError(f"{where}: joint values are not numbers ({exc})") from None
     if array.ndim != 2 or array.shape[1] != 5:
         raise FormatError(f"{where}: each sample needs exactly 5 joint values, got shape {array.shape}")
-    bad = ~np.isfinite(array)
-    if bad.any():
-        row, col = np.argwhere(bad)[0]
+    if not np.isfinite(array).all():
+        row, col = np.argwhere(~np.isfinite(array))[0]
         value = f" ({array[row, col]})" if show_values else ""
         raise FormatError(f"{where}: {sample_name(row, lines)}, {arm_joint_names(arm)[col]} is not finite{value}")
     check_joint_limits(arm, array, where, show_values, lines)
@@ -198,13 +199,23 @@ def check_sample_count(count: int, rate_hz: float, where: str) -> None:
         )
 
 
+@cache
+def tolerated_limits(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+    """``(5,)`` each: the arm's limits widened by ``LIMIT_TOLERANCE`` (read-only, made once)."""
+    lower, upper = arm_limits(arm)
+    low, high = lower - LIMIT_TOLERANCE, upper + LIMIT_TOLERANCE
+    low.flags.writeable = high.flags.writeable = False
+    return low, high
+
+
 def check_joint_limits(
     arm: Arm, q: np.ndarray, where: str, show_values: bool = True, lines: Sequence[int] | None = None
 ) -> None:
-    lower, upper = arm_limits(arm)
-    outside = (q < lower - LIMIT_TOLERANCE) | (q > upper + LIMIT_TOLERANCE)
+    low, high = tolerated_limits(arm)
+    outside = (q < low) | (q > high)
     if outside.any():
         row, col = np.argwhere(outside)[0]
+        lower, upper = arm_limits(arm)
         name = arm_joint_names(arm)[col]
         value = f" = {q[row, col]:.4f} rad" if show_values else ""
         raise FormatError(
@@ -232,12 +243,12 @@ def validate_observation(obs: dict[str, Any], where: str) -> ObservationRecord:
             raise FormatError(f"{where}: missing {key}") from None
         except (TypeError, ValueError):
             raise FormatError(f"{where}: {key} must be a number, got {obs[key]!r}") from None
-        if not np.isfinite(values[key]):
+        if not math.isfinite(values[key]):
             raise FormatError(f"{where}: {key} is not finite")
     for key in ("cx", "cy"):
         if not 0.0 <= values[key] <= 1.0:
             raise FormatError(f"{where}: {key} = {values[key]} must lie in 0..1 (pixel / image size)")
-    lower, upper = head_limits()
+    lower, upper = (bound.tolist() for bound in head_limits())
     for i, key in enumerate(("head_pitch", "head_yaw")):
         if not lower[i] - LIMIT_TOLERANCE <= values[key] <= upper[i] + LIMIT_TOLERANCE:
             raise FormatError(f"{where}: {key} = {values[key]} is outside [{lower[i]:.4f}, {upper[i]:.4f}]")
