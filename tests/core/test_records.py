@@ -128,3 +128,22 @@ def test_every_csv_error_names_the_line_of_the_file_it_is_on():
     ):
         with pytest.raises(FormatError, match=problem):
             parse_demo("bad.csv", (head + good + "# a comment\n" + bad + good).encode())
+
+
+@pytest.mark.parametrize("arm", ["left", "right"])
+@pytest.mark.parametrize("side", ["lower", "upper"])
+def test_a_posture_may_read_past_a_limit_by_the_encoders_tolerance_and_no_further(arm, side):
+    """Each joint in turn, just inside and just outside its limit widened by ``LIMIT_TOLERANCE``
+    (encoders read slightly past the nominal limits): accepted, then refused, the joint named."""
+    from server.core.records import LIMIT_TOLERANCE, validate_joint_array
+    from server.robot.kinematics import arm_joint_names, arm_limits
+
+    lower, upper = arm_limits(arm)
+    limit, outward = (lower, -1.0) if side == "lower" else (upper, 1.0)
+    for joint, name in enumerate(arm_joint_names(arm)):
+        posture = (lower + upper) / 2
+        posture[joint] = limit[joint] + outward * 0.99 * LIMIT_TOLERANCE
+        np.testing.assert_array_equal(validate_joint_array(arm, [posture.tolist()], "posture"), [posture])
+        posture[joint] = limit[joint] + outward * 1.01 * LIMIT_TOLERANCE
+        with pytest.raises(FormatError, match=f"posture: {name} = .* is outside its limits"):
+            validate_joint_array(arm, [posture.tolist()], "posture")
