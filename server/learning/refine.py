@@ -17,7 +17,7 @@ model's camera, itself off, may put a new view of the same cube) and fading out 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
+from functools import lru_cache
 
 import numpy as np
 
@@ -57,9 +57,9 @@ def smoothstep(t: np.ndarray) -> np.ndarray:
     return t * t * (3 - 2 * t)
 
 
-@cache
+@lru_cache(maxsize=16)  # a generator's few trajectory lengths, not one per input
 def blend_weights(steps: int) -> np.ndarray:
-    """``(S,)`` smoothstep from 0 to 1: no jump at either end (read-only: one per length, kept)."""
+    """``(S,)`` smoothstep from 0 to 1: no jump at either end (read-only: kept per length)."""
     weights = smoothstep(np.linspace(0.0, 1.0, steps))
     weights.flags.writeable = False
     return weights

@@ -471,8 +471,8 @@ def solve_grasp_ik(
     report them.
     """
     chain = arm_chain(arm, robot)
-    # The IK's 3-vectors (the goal, the limits, the wanted axes) as Python floats: with the FK's
-    # lists, a pass compares and subtracts them without a numpy call each.
+    # The goal and the wanted axes (3-vectors) and the joint limits (5) as Python floats too: with
+    # the FK's lists, a pass compares and subtracts them without a numpy call each.
     approach_floats = (np.asarray(approach, float) / np.linalg.norm(approach)).tolist()
     roll_floats = (np.asarray(roll_ref, float) / np.linalg.norm(roll_ref)).tolist()
     target_floats = np.asarray(target, float).tolist()
