@@ -6,12 +6,13 @@ The networks map normalised inputs ``(B,F)`` to normalised trajectories ``(B,S,5
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Literal
 
 import numpy as np
 import torch
-from scipy.special import expit
+from numba import njit
 from torch import nn
 
 RecurrentKind = Literal["gru", "gru-m2m", "lstm"]
@@ -83,13 +84,14 @@ class ManyToMany(nn.Module):
 
 @dataclass(frozen=True)
 class FewRowsGRU:
-    """A one-to-many GRU's forward pass in numpy, for the few rows a predict asks: the same
+    """A one-to-many GRU's forward pass, compiled, for the few rows a predict asks: the same
     weights and maths as ``OneToMany`` with ``nn.GRU``, unrolled as a wavefront.
 
     Why: for one row, ATen dispatches some 750 tiny ops (every layer's every step: a matmul, the
     gate slices and activations), about 0.8 ms. Here each step advances every layer at once
     (layer l on time step w − l) with one matmul of all layers' states against ``mixing``: 26
-    steps of 9 numpy calls, about 0.25 ms. Large batches stay with torch, whose kernels win there.
+    steps, about 0.09 ms (in numpy, 9 calls a step, 0.23 ms). Large batches stay with torch,
+    whose kernels win there.
     """
 
     mixing: np.ndarray  # (L·H, 4·L·H) states → gate pre-activations [r | z | n from input | n from state]
@@ -146,31 +148,43 @@ class FewRowsGRU:
 
     def __call__(self, inputs: np.ndarray) -> np.ndarray:
         """Normalised inputs ``(B,F)`` → normalised trajectories ``(B,S,5)``, as ``OneToMany``."""
-        width, hidden = self.layers * self.hidden, self.hidden
         constant = inputs.astype(np.float32) @ self.from_input + self.bias
-        state = np.zeros((len(inputs), width), np.float32)
-        # Every step works in place in these buffers and their views, made once: a step's nine
-        # calls then allocate and slice nothing (a sixth of the time for one row).
-        gates = np.empty((len(inputs), 4 * width), np.float32)
-        new = np.empty_like(state)
-        reset_update, reset, update = gates[:, : 2 * width], gates[:, :width], gates[:, width : 2 * width]
-        from_input, from_state = gates[:, 2 * width : 3 * width], gates[:, 3 * width :]
-        top = np.empty((len(inputs), self.steps, hidden), np.float32)
-        for wave in range(self.steps + self.layers - 1):
-            np.matmul(state, self.mixing, out=gates)
-            gates += constant
-            expit(reset_update, out=reset_update)
-            from_state *= reset
-            from_state += from_input
-            np.tanh(from_state, out=new)  # n = tanh(n from input + r · n from state)
-            state -= new  # h' = n + z · (h − n)
-            state *= update
-            state += new
-            if wave < self.layers - 1:
-                state[:, (wave + 1) * hidden :] = 0.0  # layers above have not begun: their state stays h₀ = 0
-            else:
-                top[:, wave - self.layers + 1] = state[:, width - hidden :]
+        top = _top_layer_states(constant, self.mixing, self.layers, self.hidden, self.steps)
         return top @ self.head_weight + self.head_bias
+
+
+@njit(cache=True, nogil=True)
+def _top_layer_states(constant: np.ndarray, mixing: np.ndarray, layers: int, hidden: int, steps: int) -> np.ndarray:
+    """``FewRowsGRU``'s wavefront: the top layer's states ``(B,S,H)``, from the gate pre-activations'
+    constant share ``constant`` ``(B,4·L·H)`` (the input's and the biases') and ``mixing``."""
+    rows, width = constant.shape[0], layers * hidden
+    one, two = np.float32(1.0), np.float32(2.0)
+    state = np.zeros((rows, width), np.float32)
+    gates = np.empty((rows, 4 * width), np.float32)
+    top = np.empty((rows, steps, hidden), np.float32)
+    for wave in range(steps + layers - 1):
+        np.dot(state, mixing, gates)
+        for row in range(rows):
+            for j in range(width):
+                reset = one / (one + math.exp(-(gates[row, j] + constant[row, j])))
+                update = one / (one + math.exp(-(gates[row, width + j] + constant[row, width + j])))
+                n_in = gates[row, 2 * width + j] + constant[row, 2 * width + j]
+                n_state = gates[row, 3 * width + j] + constant[row, 3 * width + j]
+                # n = tanh(n from input + r · n from state), by its exponential: libm's tanhf takes
+                # five times as long as expf, and this form is as close in float32 (absolutely)
+                new = one - two / (one + math.exp(two * (n_in + reset * n_state)))
+                state[row, j] = new + update * (state[row, j] - new)  # h' = n + z · (h − n)
+            if wave < layers - 1:
+                state[row, (wave + 1) * hidden :] = 0.0  # layers above have not begun: their state stays h₀ = 0
+            else:
+                top[row, wave - layers + 1] = state[row, width - hidden :]
+    return top
+
+
+def load_compiled() -> None:
+    """Compile ``FewRowsGRU``'s wavefront, or load it from numba's cache on disk (seconds the first
+    time on a machine), before a server answers its first predict."""
+    _top_layer_states(np.zeros((1, 4), np.float32), np.zeros((1, 4), np.float32), 1, 1, 1)
 
 
 def build_network(config: GeneratorConfig) -> nn.Module:

@@ -14,9 +14,10 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, replace
 from functools import cache, cached_property, lru_cache
 from pathlib import Path
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
+from numba import njit
 
 from server.robot.robot_model import URDF_MODEL, RobotModel
 
@@ -77,19 +78,6 @@ class ChainJoint:
     upper: float
     velocity: float
 
-    @cached_property
-    def rotates(self) -> bool:
-        """Whether the joint's origin turns the frame (FK skips the mixing where it does not: asked
-        once per joint, not once per FK call)."""
-        return not np.allclose(self.origin_rot, np.eye(3))
-
-    @cached_property
-    def as_floats(self) -> tuple[tuple[float, ...], tuple[tuple[float, ...], ...] | None]:
-        """The origin's shift and (when it turns the frame) rotation as Python floats, for the
-        one-configuration FK, where numpy's per-call overhead would cost more than the arithmetic."""
-        rot = tuple(tuple(float(v) for v in row) for row in self.origin_rot) if self.rotates else None
-        return tuple(float(v) for v in self.origin_xyz), rot
-
 
 @dataclass(frozen=True)
 class Chain:
@@ -111,6 +99,28 @@ class Chain:
     @cached_property
     def upper(self) -> np.ndarray:
         return _read_only(np.array([j.upper for j in self.revolute]))
+
+    @cached_property
+    def arrays(self) -> ChainArrays:
+        return ChainArrays(
+            _read_only(np.array([j.origin_xyz for j in self.joints], float)),
+            _read_only(np.array([j.origin_rot for j in self.joints], float)),
+            _read_only(np.array([not np.array_equal(j.origin_rot, np.eye(3)) for j in self.joints])),
+            _read_only(np.array([-1 if j.axis is None else j.axis for j in self.joints], np.int64)),
+            _read_only(np.array(self.offsets or [0.0] * len(self.revolute), float)),
+        )
+
+
+class ChainArrays(NamedTuple):
+    """A chain as the compiled FK and IK read it: per joint (fixed ones included) its origin's shift
+    ``(J,3)``, rotation ``(J,3,3)``, whether that turns the frame ``(J,)``, and its axis ``(J,)``
+    (0/1/2, −1 for a fixed joint); per revolute joint its encoder offset ``(n,)``."""
+
+    shifts: np.ndarray
+    turns: np.ndarray
+    rotates: np.ndarray
+    axis: np.ndarray
+    offsets: np.ndarray
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
@@ -246,7 +256,52 @@ def head_chain(robot: RobotModel = URDF_MODEL) -> Chain:
     return load_chain(CAMERA_OPTICAL_FRAME, robot)
 
 
-_FK_CHUNK = 1 << 14  # configurations per pass: keeps the working arrays in cache
+# The FK and the grasp IK are compiled (numba; cached on disk after the first run): a predict's IK
+# takes a few Jacobians of one configuration, on which numpy's cost per call was most of the
+# work, and numpy's batch FK made a temporary array for every product.
+
+
+@njit(cache=True, nogil=True)
+def _fk_into(
+    arrays: ChainArrays,
+    q: np.ndarray,
+    pos: np.ndarray,
+    rot: np.ndarray,
+    axes: np.ndarray,
+    origins: np.ndarray,
+) -> None:
+    """One configuration ``q`` ``(n,)``: writes the tip's position ``pos`` ``(3,)`` and rotation
+    ``rot`` ``(3,3)`` (its columns are the tip's axes), and each revolute joint's world axis and
+    origin, ``axes`` and ``origins`` ``(n,3)``."""
+    shifts, turns, rotates, axis_of, offsets = arrays
+    pos[:] = 0.0
+    rot[:] = 0.0
+    for i in range(3):
+        rot[i, i] = 1.0
+    k = 0
+    for joint in range(len(axis_of)):
+        for r in range(3):
+            x, y, z = rot[r, 0], rot[r, 1], rot[r, 2]
+            pos[r] += x * shifts[joint, 0] + y * shifts[joint, 1] + z * shifts[joint, 2]
+            if rotates[joint]:
+                for c in range(3):
+                    rot[r, c] = x * turns[joint, 0, c] + y * turns[joint, 1, c] + z * turns[joint, 2, c]
+        axis = axis_of[joint]
+        if axis >= 0:  # a turn about one of the frame's axes mixes the other two
+            cos, sin = math.cos(q[k] + offsets[k]), math.sin(q[k] + offsets[k])
+            a, b = (axis + 1) % 3, (axis + 2) % 3
+            for r in range(3):
+                rot[r, a], rot[r, b] = cos * rot[r, a] + sin * rot[r, b], cos * rot[r, b] - sin * rot[r, a]
+                axes[k, r] = rot[r, axis]
+                origins[k, r] = pos[r]
+            k += 1
+
+
+@njit(cache=True, nogil=True)
+def _fk_batch(arrays: ChainArrays, q: np.ndarray, pos: np.ndarray, rot: np.ndarray) -> None:
+    axes, origins = np.empty((q.shape[1], 3)), np.empty((q.shape[1], 3))
+    for row in range(q.shape[0]):
+        _fk_into(arrays, q[row], pos[row], rot[row], axes, origins)
 
 
 def chain_fk(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -255,122 +310,41 @@ def chain_fk(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     q: ``(N, n_revolute)`` joint angles in the chain's order.
     Returns positions ``(N,3)`` and rotations ``(N,3,3)`` of the tip in the torso frame.
     """
-    q = np.asarray(q, dtype=np.float64)
-    if len(q) == 1:  # one configuration (a predict's): Python floats beat numpy's per-call cost on 3-vectors
-        tip, cols, _, _ = chain_floats(chain, q[0])
-        return np.array([tip]), np.array(cols).T[None]
-    if chain.offsets:
-        q = q + np.array(chain.offsets)
-    pos = np.empty((q.shape[0], 3))
-    rot = np.empty((q.shape[0], 3, 3))
-    for start in range(0, q.shape[0], _FK_CHUNK):
-        stop = start + _FK_CHUNK
-        pos[start:stop], rot[start:stop] = _chain_fk_chunk(chain, q[start:stop])
+    q = np.array(q, dtype=np.float64, order="C")  # a copy: the compiled code takes one kind of array
+    if q.ndim != 2 or q.shape[1] != len(chain.revolute):
+        raise ValueError(f"joint angles of shape {q.shape} for a chain of {len(chain.revolute)} joints")
+    pos, rot = np.empty((len(q), 3)), np.empty((len(q), 3, 3))
+    _fk_batch(chain.arrays, q, pos, rot)
     return pos, rot
 
 
-def _chain_fk_chunk(chain: Chain, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    # The rotation is kept as three column vectors, each (3, n): a revolute joint about a
-    # principal axis then only mixes two columns, far fewer flops than stacked 4x4 products.
-    n = q.shape[0]
-    cols: list[np.ndarray] = [np.zeros((3, n)) for _ in range(3)]
-    for i in range(3):
-        cols[i][i] = 1.0
-    pos = np.zeros((3, n))
-    angles = q.T
-    k = 0
-    for joint in chain.joints:
-        for i in range(3):
-            if joint.origin_xyz[i] != 0.0:
-                pos += cols[i] * joint.origin_xyz[i]
-        if joint.rotates:
-            r = joint.origin_rot
-            terms = [[cols[i] * r[i, j] for i in range(3) if r[i, j] != 0.0] for j in range(3)]
-            cols = [sum(column[1:], column[0]) for column in terms]
-        if joint.axis is not None:
-            c, s = np.cos(angles[k]), np.sin(angles[k])
-            a, b = [(1, 2), (2, 0), (0, 1)][joint.axis]
-            cols[a], cols[b] = c * cols[a] + s * cols[b], c * cols[b] - s * cols[a]
-            k += 1
-    return pos.T, np.stack(cols, axis=-1).transpose(1, 0, 2)
-
-
-def chain_jacobian(
-    pos: list[float], cols: list[list[float]], axes: list[list[float]], origins: list[list[float]]
-) -> np.ndarray:
-    """The analytic Jacobians ``(3, 3, n_revolute)`` of the tip's position and of its x and z axes
-    (``[0]``, ``[1]``, ``[2]``) with respect to the joint angles, at the configuration that
-    ``chain_floats(chain, q)`` gave these for: what the IK asks every step, from the FK it has."""
-    k = len(axes)
-    p0, p1, p2 = pos
-    # A turn about the world axis w through o moves a point p by w × (p − o), a direction v by w × v.
-    # One flat list makes one array: numpy finding a nested list's shape costs more than the sums.
-    flat: list[float] = []
-    for moved in ([(p0 - o0, p1 - o1, p2 - o2) for o0, o1, o2 in origins], [cols[0]] * k, [cols[2]] * k):
-        for (w0, w1, w2), (v0, v1, v2) in zip(axes, moved, strict=True):
-            flat += (w1 * v2 - w2 * v1, w2 * v0 - w0 * v2, w0 * v1 - w1 * v0)
-    return np.array(flat).reshape(3, k, 3).transpose(0, 2, 1)
-
-
-def chain_floats(
-    chain: Chain, q: np.ndarray
-) -> tuple[list[float], list[list[float]], list[list[float]], list[list[float]]]:
-    """One configuration ``q`` ``(n_revolute,)`` in Python floats: on 3-vectors numpy's per-call
-    cost is most of the work, and ``_chain_fk_chunk`` on one configuration takes several times as
-    long. The tip's position ``[3]``, its rotation's columns ``[3][3]``, and each revolute joint's
-    world axis and origin ``[n_revolute][3]``."""
-    angles = np.asarray(q, float).tolist()  # iterating the array would make a numpy scalar of each
-    if chain.offsets:
-        angles = [a + o for a, o in zip(angles, chain.offsets, strict=True)]
-    # The frame's axes (its rotation's columns x, y, z) and origin p, each component a local: the
-    # same sums in the same order as lists of three would give, at a quarter of the time.
-    x0, x1, x2, y0, y1, y2, z0, z1, z2 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
-    p0 = p1 = p2 = 0.0
-    axes, origins = [], []
-    k = 0
-    for joint in chain.joints:
-        (sx, sy, sz), turn = joint.as_floats
-        p0, p1, p2 = (
-            p0 + x0 * sx + y0 * sy + z0 * sz,
-            p1 + x1 * sx + y1 * sy + z1 * sz,
-            p2 + x2 * sx + y2 * sy + z2 * sz,
-        )
-        if turn is not None:  # the axes times the origin's rotation
-            (a, b, c), (d, e, f), (g, h, i) = turn
-            x0, x1, x2, y0, y1, y2, z0, z1, z2 = (
-                x0 * a + y0 * d + z0 * g,
-                x1 * a + y1 * d + z1 * g,
-                x2 * a + y2 * d + z2 * g,
-                x0 * b + y0 * e + z0 * h,
-                x1 * b + y1 * e + z1 * h,
-                x2 * b + y2 * e + z2 * h,
-                x0 * c + y0 * f + z0 * i,
-                x1 * c + y1 * f + z1 * i,
-                x2 * c + y2 * f + z2 * i,
-            )
-        if joint.axis is not None:  # a turn about one axis mixes the other two
-            cos, sin = math.cos(angles[k]), math.sin(angles[k])
-            k += 1
-            if joint.axis == 0:
-                y0, y1, y2, z0, z1, z2 = (
-                    *(cos * y0 + sin * z0, cos * y1 + sin * z1, cos * y2 + sin * z2),
-                    *(cos * z0 - sin * y0, cos * z1 - sin * y1, cos * z2 - sin * y2),
-                )
-                axes.append([x0, x1, x2])
-            elif joint.axis == 1:
-                z0, z1, z2, x0, x1, x2 = (
-                    *(cos * z0 + sin * x0, cos * z1 + sin * x1, cos * z2 + sin * x2),
-                    *(cos * x0 - sin * z0, cos * x1 - sin * z1, cos * x2 - sin * z2),
-                )
-                axes.append([y0, y1, y2])
+@njit(cache=True, nogil=True)
+def _jacobian_into(pos: np.ndarray, rot: np.ndarray, axes: np.ndarray, origins: np.ndarray, jac: np.ndarray) -> None:
+    """The analytic Jacobians ``jac`` ``(3,3,n)`` of the tip's position and of its x and z axes
+    (``[0]``, ``[1]``, ``[2]``) at the configuration ``_fk_into`` gave the rest for."""
+    for k in range(axes.shape[0]):
+        w0, w1, w2 = axes[k, 0], axes[k, 1], axes[k, 2]
+        # A turn about the world axis w through o moves a point p by w × (p − o), a direction v by w × v.
+        for task in range(3):
+            if task == 0:
+                v0, v1, v2 = pos[0] - origins[k, 0], pos[1] - origins[k, 1], pos[2] - origins[k, 2]
             else:
-                x0, x1, x2, y0, y1, y2 = (
-                    *(cos * x0 + sin * y0, cos * x1 + sin * y1, cos * x2 + sin * y2),
-                    *(cos * y0 - sin * x0, cos * y1 - sin * x1, cos * y2 - sin * x2),
-                )
-                axes.append([z0, z1, z2])
-            origins.append([p0, p1, p2])
-    return [p0, p1, p2], [[x0, x1, x2], [y0, y1, y2], [z0, z1, z2]], axes, origins
+                column = 0 if task == 1 else 2
+                v0, v1, v2 = rot[0, column], rot[1, column], rot[2, column]
+            jac[task, 0, k] = w1 * v2 - w2 * v1
+            jac[task, 1, k] = w2 * v0 - w0 * v2
+            jac[task, 2, k] = w0 * v1 - w1 * v0
+
+
+def chain_jacobian(chain: Chain, q: np.ndarray) -> np.ndarray:
+    """The Jacobians ``(3, 3, n_revolute)`` of the tip's position and of its x and z axes with
+    respect to the joint angles ``q`` ``(n_revolute,)``: what the grasp IK asks every step."""
+    n = len(chain.revolute)
+    pos, rot, axes, origins = np.empty(3), np.empty((3, 3)), np.empty((n, 3)), np.empty((n, 3))
+    _fk_into(chain.arrays, np.array(q, float), pos, rot, axes, origins)
+    jac = np.empty((3, 3, n))
+    _jacobian_into(pos, rot, axes, origins, jac)
+    return jac
 
 
 def arm_fk(arm: Arm, q: np.ndarray, robot: RobotModel = URDF_MODEL) -> tuple[np.ndarray, np.ndarray]:
@@ -405,47 +379,119 @@ class IKResult:
     reason: str
 
 
+@njit(cache=True, nogil=True)
+def _inverse3(m: np.ndarray) -> tuple[np.ndarray, float]:
+    """The inverse ``(3,3)`` of a 3×3 matrix ``m`` (all nan when it is singular) and its
+    determinant, by cofactors: the grasp IK needs two every step, and LAPACK's general machinery
+    costs more than the arithmetic here."""
+    a, b, c, d, e, f, g, h, i = m[0, 0], m[0, 1], m[0, 2], m[1, 0], m[1, 1], m[1, 2], m[2, 0], m[2, 1], m[2, 2]
+    cofactors = (e * i - f * h, f * g - d * i, d * h - e * g)
+    det = a * cofactors[0] + b * cofactors[1] + c * cofactors[2]
+    adjugate = np.array(
+        [
+            [cofactors[0], c * h - b * i, b * f - c * e],
+            [cofactors[1], a * i - c * g, c * d - a * f],
+            [cofactors[2], b * g - a * h, a * e - b * d],
+        ]
+    )
+    if det == 0.0:
+        return np.full((3, 3), np.nan), det
+    return adjugate / det, det
+
+
+@njit(cache=True, nogil=True)
 def _pseudo_inverse(jac: np.ndarray, jjt: np.ndarray) -> np.ndarray:
-    """``(5,3)`` the pseudo-inverse of a position Jacobian ``jac`` ``(3,5)`` (``jjt`` = J Jᵀ), as
+    """``(n,3)`` the pseudo-inverse of a position Jacobian ``jac`` ``(3,n)`` (``jjt`` = J Jᵀ), as
     ``np.linalg.pinv(jac, rcond=1e-6)`` gives it: Jᵀ (J Jᵀ)⁻¹ while J is well conditioned (det /
     trace³ bounds its smallest squared singular value over its largest from below), the SVD's
     answer near a singularity."""
-    trace = float(jjt[0, 0] + jjt[1, 1] + jjt[2, 2])  # np.trace's dispatch costs more than the sum
+    trace = jjt[0, 0] + jjt[1, 1] + jjt[2, 2]
     inverse, det = _inverse3(jjt)
     if trace > 0.0 and det >= 1e-12 * trace**3:
-        return jac.T @ inverse
-    return np.linalg.pinv(jac, rcond=1e-6)
+        return np.ascontiguousarray(jac.T) @ inverse
+    return np.ascontiguousarray(np.linalg.pinv(jac, 1e-6))
 
 
-def _inverse3(m: np.ndarray) -> tuple[np.ndarray, float]:
-    """The inverse ``(3,3)`` of a 3×3 matrix ``m`` (all nan when it is singular) and its
-    determinant, by cofactors. The grasp IK needs two every step: numpy's ``inv`` and ``solve``
-    spend some 10 µs a call on their general machinery."""
-    (a, b, c), (d, e, f), (g, h, i) = m.tolist()
-    cofactors = (e * i - f * h, f * g - d * i, d * h - e * g)
-    det = a * cofactors[0] + b * cofactors[1] + c * cofactors[2]
-    adjugate = [
-        [cofactors[0], c * h - b * i, b * f - c * e],
-        [cofactors[1], a * i - c * g, c * d - a * f],
-        [cofactors[2], b * g - a * h, a * e - b * d],
-    ]
-    if det == 0.0:
-        return np.full((3, 3), np.nan), det
-    return np.array(adjugate) / det, det
+@njit(cache=True, nogil=True)
+def _position_step(jac: np.ndarray, jjt: np.ndarray, error: np.ndarray, damping: float) -> np.ndarray:
+    """``(n,)`` the damped least-squares joint step toward a position ``error`` ``(3,)`` for the
+    position Jacobian ``jac`` ``(3,n)`` (``jjt`` = J Jᵀ), damped by λ = ``damping``."""
+    return np.ascontiguousarray(jac.T) @ (_inverse3(jjt + damping**2 * np.eye(3))[0] @ error)
 
 
-def _position_step(jac: np.ndarray, jjt: np.ndarray, error: np.ndarray, damping: np.ndarray) -> np.ndarray:
-    """``(5,)`` the damped least-squares joint step toward a position ``error`` ``(3,)`` for the
-    position Jacobian ``jac`` ``(3,5)`` (``jjt`` = J Jᵀ); ``damping`` ``(3,3)`` is λ² I."""
-    return jac.T @ (_inverse3(jjt + damping)[0] @ error)
-
-
-_EYE5 = _read_only(np.eye(5))
 ROLL_WEIGHT = 0.3  # the wrist roll's weight in the grasp IK's orientation task, against the approach's 1
 POLISH_ITERATIONS = 30  # position-only steps at the end of a grasp IK solve
 SETTLED_STEP_RAD = 1e-8  # a joint step this small moves the grasp point by nanometres
 SETTLED_POSITION_M = 1e-9  # a grasp point this close to its target has nothing left to polish
 ORIENTED_STEP_RAD = 1e-5  # the orientation task's steps this small turn the hand by a thousandth of a degree
+
+
+@njit(cache=True, nogil=True)
+def _grasp_ik(
+    arrays: ChainArrays,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    target: np.ndarray,
+    approach: np.ndarray,
+    roll_ref: np.ndarray,
+    seed: np.ndarray,
+    damping: float,
+    max_iter: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``solve_grasp_ik``'s iterations, for unit ``approach`` and ``roll_ref`` ``(3,)``: the answer's
+    joint angles ``(n,)``, its grasp point ``(3,)`` and its x axis ``(3,)``."""
+    n = len(lower)
+    pos, rot, axes, origins = np.empty(3), np.empty((3, 3)), np.empty((n, 3)), np.empty((n, 3))
+    jacobian = np.empty((3, 3, n))
+    damp_o = damping**2 * np.eye(n)
+    q = np.minimum(np.maximum(seed, lower), upper)
+    orienting = True  # until the orientation task settles or only the polishing iterations are left
+    settled = False
+    # Each pass begins with the FK at q, so the last one's is the answer's: the solve ends as soon as
+    # it is settled or, once the hand is oriented, the grasp point is already on the target (then
+    # a polishing step would move it by less than a nanometre: the Jacobian and the step need not
+    # be built for that).
+    for iteration in range(max_iter + 1):
+        _fk_into(arrays, q, pos, rot, axes, origins)
+        e_p = target - pos
+        if settled or iteration == max_iter or (not orienting and e_p @ e_p < SETTLED_POSITION_M**2):
+            break
+        _jacobian_into(pos, rot, axes, origins, jacobian)
+        jac_p = jacobian[0]  # (3,n)
+        jjt = jac_p @ jac_p.T
+        dq = _position_step(jac_p, jjt, e_p, damping)
+        # A joint at a limit that the step would push past is held there: solved again without it,
+        # the other joints do its share now instead of creeping over many steps.
+        pinned = (q <= lower) & (dq < 0) | (q >= upper) & (dq > 0)
+        if pinned.any():
+            for k in range(n):
+                if pinned[k]:
+                    jacobian[:, :, k] = 0.0
+            jjt = jac_p @ jac_p.T
+            dq = _position_step(jac_p, jjt, e_p, damping)
+        # The last iterations polish the position alone, so the answer reaches the point exactly.
+        orienting = orienting and iteration < max_iter - POLISH_ITERATIONS
+        if orienting:
+            # The hand's x axis is the approach; its z axis pinned near roll_ref fixes the wrist
+            # roll, so one grasp style holds everywhere. Roll is weighted lower: the approach matters more.
+            jac_o = np.concatenate((jacobian[1], ROLL_WEIGHT * jacobian[2]))  # (6,n)
+            e_o = np.concatenate((approach - rot[:, 0], ROLL_WEIGHT * (roll_ref - rot[:, 2])))
+            # An exact projector: a damped one lets the orientation task drag the position off.
+            null = np.eye(n) - _pseudo_inverse(jac_p, jjt) @ jac_p
+            jo_null = jac_o @ null
+            jo_null_t = np.ascontiguousarray(jo_null.T)
+            dq = dq + null @ np.linalg.solve(jo_null_t @ jo_null + damp_o, jo_null_t @ (e_o - jac_o @ dq))
+        step = math.sqrt(dq @ dq)
+        if step > 0.2:  # keep steps inside the linear regime
+            dq *= 0.2 / step
+        q = np.minimum(np.maximum(q + dq, lower), upper)
+        if step < (ORIENTED_STEP_RAD if orienting else SETTLED_STEP_RAD):
+            # Settled: the orientation phase hands over to the polish, the polish is done. Every
+            # further iteration would turn the hand by thousandths of a degree, or move it by well
+            # under a micrometre.
+            settled = not orienting
+            orienting = False
+    return q, pos.copy(), rot[:, 0].copy()
 
 
 def solve_grasp_ik(
@@ -471,67 +517,15 @@ def solve_grasp_ik(
     report them.
     """
     chain = arm_chain(arm, robot)
-    # The goal and the wanted axes (3-vectors) and the joint limits (5) as Python floats too: with
-    # the FK's lists, a pass compares and subtracts them without a numpy call each.
-    approach_floats = (np.asarray(approach, float) / np.linalg.norm(approach)).tolist()
-    roll_floats = (np.asarray(roll_ref, float) / np.linalg.norm(roll_ref)).tolist()
-    target_floats = np.asarray(target, float).tolist()
-    lower, upper = arm_limits(arm)
-    lower_floats, upper_floats = lower.tolist(), upper.tolist()
-    q = np.clip(np.asarray(seed, float), lower, upper)
-    damp_p, damp_o = damping**2 * np.eye(3), damping**2 * np.eye(5)
-    orienting = True  # until the orientation task settles or only the polishing iterations are left
-    settled = False
-    # Each pass begins with the FK at q, so the last one's is the answer's: the solve ends as soon as
-    # it is settled or, once the hand is oriented, the grasp point is already on the target (then
-    # a polishing step would move it by less than a nanometre: the Jacobian and the step need not
-    # be built for that).
-    for iteration in range(max_iter + 1):
-        pos, cols, axes, origins = chain_floats(chain, q)
-        e_p = np.array([t - p for t, p in zip(target_floats, pos, strict=True)])
-        if settled or iteration == max_iter or (not orienting and float(e_p @ e_p) < SETTLED_POSITION_M**2):
-            break
-        jacobian = chain_jacobian(pos, cols, axes, origins)
-        jac_p = jacobian[0]  # (3,5)
-        jjt = jac_p @ jac_p.T
-        dq = _position_step(jac_p, jjt, e_p, damp_p)
-        # A joint at a limit that the step would push past is held there: solved again without it,
-        # the other joints do its share now instead of creeping over many steps.
-        limits = zip(q.tolist(), lower_floats, upper_floats, strict=True)
-        at_limit = any(v <= low or v >= high for v, low, high in limits)
-        pinned = (q <= lower) & (dq < 0) | (q >= upper) & (dq > 0) if at_limit else None
-        if pinned is not None and pinned.any():
-            jacobian = jacobian * ~pinned
-            jac_p = jacobian[0]
-            jjt = jac_p @ jac_p.T
-            dq = _position_step(jac_p, jjt, e_p, damp_p)
-        # The last iterations polish the position alone, so the answer reaches the point exactly.
-        orienting = orienting and iteration < max_iter - POLISH_ITERATIONS
-        if orienting:
-            # The hand's x axis is the approach; its z axis pinned near roll_ref fixes the wrist
-            # roll, so one grasp style holds everywhere. Roll is weighted lower: the approach matters more.
-            jac_o = np.concatenate((jacobian[1], ROLL_WEIGHT * jacobian[2]))  # (6,5); np.vstack: 1.7× as long
-            e_o = np.array(
-                [a - x for a, x in zip(approach_floats, cols[0], strict=True)]
-                + [ROLL_WEIGHT * (r - z) for r, z in zip(roll_floats, cols[2], strict=True)]
-            )
-            # An exact projector: a damped one lets the orientation task drag the position off.
-            null = _EYE5 - _pseudo_inverse(jac_p, jjt) @ jac_p
-            jo_null = jac_o @ null
-            dq = dq + null @ np.linalg.solve(jo_null.T @ jo_null + damp_o, jo_null.T @ (e_o - jac_o @ dq))
-        step = math.sqrt(float(dq @ dq))
-        if step > 0.2:  # keep steps inside the linear regime
-            dq *= 0.2 / step
-        q = np.minimum(np.maximum(q + dq, lower), upper)  # np.clip's wrapper costs twice as much
-        if step < (ORIENTED_STEP_RAD if orienting else SETTLED_STEP_RAD):
-            # Settled: the orientation phase hands over to the polish, the polish is done. Every
-            # further iteration would turn the hand by thousandths of a degree, or move it by well
-            # under a micrometre.
-            settled = not orienting
-            orienting = False
-    position_error = math.sqrt(float(e_p @ e_p))
-    facing = sum(a * x for a, x in zip(approach_floats, cols[0], strict=True))
-    approach_error = math.acos(min(max(facing, -1.0), 1.0))
+    # New writable float arrays, so that every call takes the one compiled version.
+    target, seed = np.array(target, float), np.array(seed, float)
+    approach = np.array(approach, float) / np.linalg.norm(approach)
+    roll_ref = np.array(roll_ref, float) / np.linalg.norm(roll_ref)
+    q, reached, x_axis = _grasp_ik(
+        chain.arrays, chain.lower, chain.upper, target, approach, roll_ref, seed, float(damping), int(max_iter)
+    )
+    position_error = float(np.linalg.norm(target - reached))
+    approach_error = math.acos(min(max(float(approach @ x_axis), -1.0), 1.0))
     if position_error > position_tol:
         reason = f"out of reach: the grasp point stays {position_error * 1000:.1f} mm from the target"
     elif approach_error > approach_tol:
@@ -539,3 +533,12 @@ def solve_grasp_ik(
     else:
         reason = "ok"
     return IKResult(q, reason == "ok", position_error, approach_error, reason)
+
+
+def load_compiled() -> None:
+    """Compile the FK and the grasp IK, or load them from numba's cache on disk: some 15 s the
+    first time on a machine, under a second after. A server does it before it answers, so that its
+    first predict does not wait for it."""
+    rest = rest_posture("left")
+    pos, poses = arm_fk("left", rest[None])
+    solve_grasp_ik("left", pos[0], poses[0, :3, 0], poses[0, :3, 2], rest)

@@ -15,7 +15,6 @@ from server.robot.kinematics import (
     arm_joint_names,
     arm_limits,
     chain_fk,
-    chain_floats,
     chain_jacobian,
     grasp_frame,
     mirror_arm,
@@ -145,18 +144,14 @@ def test_ik_recovers_a_known_pose():
 @pytest.mark.parametrize("seed", ["none", "2"])
 @given(data=st.data())
 @settings(max_examples=30, deadline=None)
-def test_the_one_configuration_jacobian_is_the_fk_and_its_derivative(arm, seed, data):
+def test_the_jacobian_is_the_fk_s_derivative(arm, seed, data):
     from server.robot.robot_model import robot_errors
 
     chain = arm_chain(arm, robot_errors(seed))  # a robot with offsets and other link lengths too
     q = data.draw(in_limit_configs(arm))
-    floats = chain_floats(chain, q)
-    position, rotation, jacobian = np.array(floats[0]), np.array(floats[1]).T, chain_jacobian(*floats)
-    batch_position, batch_rotation = chain_fk(chain, np.stack([q, q]))  # a batch's path, not one configuration's
-    np.testing.assert_allclose(position, batch_position[0], atol=1e-12)
-    np.testing.assert_allclose(rotation, batch_rotation[0], atol=1e-12)
+    jacobian = chain_jacobian(chain, q)
     step = 1e-6
-    for k in range(5):  # central differences of the batch FK
+    for k in range(5):  # central differences of the FK
         probe = np.zeros(5)
         probe[k] = step
         (p_plus, p_minus), (r_plus, r_minus) = chain_fk(chain, np.stack([q + probe, q - probe]))
