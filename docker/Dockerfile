@@ -15,8 +15,8 @@ RUN pip install --no-cache-dir torch==2.13.0 --index-url https://download.pytorc
     && pip install --no-cache-dir ".[${EXTRAS}]"
 RUN mkdir /data && chown teachbench /data
 USER teachbench
-# numba compiles the FK, IK and GRU now, into the user's cache (from /: the installed package, as at run time).
-RUN cd / && python -c "from server.robot import kinematics; from server.learning import generators; kinematics.load_compiled(); generators.load_compiled()"
+# numba compiles the FK, IK, camera ray and GRU now, into the user's cache (from /: the installed package, as at run time).
+RUN cd / && python -c "from server.robot import kinematics, camera; from server.learning import generators; [m.load_compiled() for m in (kinematics, camera, generators)]"
 # Inside the container every address is the container's own; compose publishes the ports on loopback only.
 ENV TEACHBENCH_HOST=0.0.0.0 TEACHBENCH_VISER_HOST=0.0.0.0 TEACHBENCH_DATA_DIR=/data
 VOLUME /data

@@ -46,7 +46,7 @@ from server.domain.errors import Conflict, Invalid, NotFound, Stale
 from server.jobs.params import InvalidParams
 from server.jobs.runner import JobRunner, mark_interrupted
 from server.learning import generators
-from server.robot import kinematics
+from server.robot import camera, kinematics
 from server.robot.robot_model import robot_errors
 from server.robot_link import LinkError, RobotLink
 from server.serving import NoModel
@@ -260,8 +260,8 @@ def create_app(
         # thread per core). Training runs in job workers, which choose their own.
         torch.set_num_threads(1)
         # Compiled code is compiled or loaded from disk now, not in the first request that needs it.
-        kinematics.load_compiled()
-        generators.load_compiled()
+        for compiled in (kinematics, camera, generators):
+            compiled.load_compiled()
         # The methods table comes from the OpenAPI document, which takes most of a second to make:
         # made now, before the process answers, not in its first API request.
         allowed_methods(app, "/api/health")

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from numba import njit
 
 from server.robot.kinematics import chain_fk, head_chain
 from server.robot.robot_model import URDF_MODEL, RobotModel
@@ -80,13 +81,42 @@ def pixel_to_plane(
 
     Returns the points and a mask ``(N,)`` of rays that meet the plane in front of the camera.
     """
-    uv = np.atleast_2d(uv)
+    uv = np.array(np.atleast_2d(uv), float)  # a new writable array: the compiled code takes one kind
     origin, rot = camera_pose(head_pitch, head_yaw, robot)
-    f = model.focal_px * robot.focal_scale
-    ray_local = np.ones((len(uv), 3))
-    ray_local[:, :2] = (uv * (model.width, model.height) - (model.width / 2, model.height / 2)) / f
-    ray = np.einsum("nij,nj->ni", rot, ray_local)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (plane_z - origin[:, 2]) / ray[:, 2]
-    valid = np.isfinite(t) & (t > 0)
-    return origin + np.where(valid, t, np.nan)[:, None] * ray, valid
+    if len(origin) not in (1, len(uv)):
+        raise ValueError(f"{len(uv)} pixels for {len(origin)} head postures")
+    points, valid = np.empty((len(uv), 3)), np.empty(len(uv), bool)
+    size = (float(model.width), float(model.height))
+    _meet_plane(origin, rot, uv, size, model.focal_px * robot.focal_scale, float(plane_z), points, valid)
+    return points, valid
+
+
+@njit(cache=True, nogil=True)
+def _meet_plane(
+    origin: np.ndarray,
+    rot: np.ndarray,
+    uv: np.ndarray,
+    size: tuple[float, float],
+    focal: float,
+    plane_z: float,
+    points: np.ndarray,
+    valid: np.ndarray,
+) -> None:
+    """``pixel_to_plane``'s rays, compiled (a predict's one ray took a dozen numpy calls): writes the
+    points ``(N,3)`` where the rays through ``uv`` ``(N,2)`` from the optical frames ``origin``
+    ``(N,3)`` or ``(1,3)``, ``rot`` ``(N,3,3)`` or ``(1,3,3)``, meet z = ``plane_z``, and whether
+    each meets it in front of the camera, ``valid`` ``(N,)`` (its point nan where not)."""
+    width, height = size
+    for row in range(len(uv)):
+        pose = row if len(origin) > 1 else 0
+        x, y = (uv[row, 0] * width - width / 2) / focal, (uv[row, 1] * height - height / 2) / focal
+        ray = [rot[pose, k, 0] * x + rot[pose, k, 1] * y + rot[pose, k, 2] for k in range(3)]
+        t = (plane_z - origin[pose, 2]) / ray[2] if ray[2] != 0.0 else math.nan
+        valid[row] = math.isfinite(t) and t > 0.0
+        for k in range(3):
+            points[row, k] = origin[pose, k] + t * ray[k] if valid[row] else math.nan
+
+
+def load_compiled() -> None:
+    """Compile ``_meet_plane``, or load it from numba's cache on disk, before a server answers."""
+    pixel_to_plane(CameraModel(), np.array([[0.5, 0.5]]), 0.3, 0.0, 0.0)

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -48,3 +49,17 @@ def test_project_vectorises_over_head_angles():
     for i in range(3):
         single, _ = project(model, points[i : i + 1], pitch[i], yaw[i])
         np.testing.assert_allclose(batched[i], single[0])
+
+
+def test_pixel_to_plane_takes_one_head_posture_or_one_per_pixel_and_meets_the_plane_only_ahead():
+    model = CameraModel()
+    # the top row of the image with the head up looks above the horizon; the bottom row, at the bench
+    uv = np.array([[0.5, 0.95], [0.2, 0.9], [0.5, 0.0]])
+    shared, shared_valid = pixel_to_plane(model, uv, -0.6, 0.1, wb.CUBE_TOP_Z)
+    each, each_valid = pixel_to_plane(model, uv, np.full(3, -0.6), np.full(3, 0.1), wb.CUBE_TOP_Z)
+    np.testing.assert_array_equal(shared_valid, [True, True, False])
+    np.testing.assert_array_equal(each_valid, shared_valid)
+    np.testing.assert_allclose(each, shared, equal_nan=True)
+    assert np.isnan(shared[2]).all() and np.allclose(shared[:2, 2], wb.CUBE_TOP_Z)
+    with pytest.raises(ValueError, match="3 pixels for 2 head postures"):
+        pixel_to_plane(model, uv, np.array([0.1, 0.2]), 0.0, wb.CUBE_TOP_Z)
