@@ -87,7 +87,7 @@ class Chain:
     joints: tuple[ChainJoint, ...]
     offsets: tuple[float, ...] = ()  # per revolute joint: true angle = reported + offset (none: zero)
 
-    @property
+    @cached_property
     def revolute(self) -> tuple[ChainJoint, ...]:
         return tuple(j for j in self.joints if j.axis is not None)
 
@@ -516,6 +516,8 @@ def solve_grasp_ik(
     solutions vary continuously between neighbouring targets. Angles are as ``robot``'s encoders
     report them.
     """
+    if max_iter < 0:
+        raise ValueError(f"max_iter must be ≥ 0, got {max_iter}")
     chain = arm_chain(arm, robot)
     # New writable float arrays, so that every call takes the one compiled version.
     target, seed = np.array(target, float), np.array(seed, float)

@@ -96,6 +96,17 @@ def test_ik_respects_limits_and_reports_out_of_reach():
     assert np.all(far.q >= lower) and np.all(far.q <= upper)
 
 
+def test_ik_with_no_iterations_answers_its_clipped_seed_and_with_fewer_refuses():
+    approach, up = wb.grasp_style("left")
+    target, seed = np.array([0.25, 0.15, 0.05]), np.full(5, 3.0)  # every joint past its upper limit
+    lower, upper = arm_limits("left")
+    none = solve_grasp_ik("left", target, approach, up, seed, max_iter=0)
+    np.testing.assert_array_equal(none.q, np.minimum(np.maximum(seed, lower), upper))
+    assert none.position_error == pytest.approx(np.linalg.norm(target - arm_fk("left", none.q[None])[0][0]))
+    with pytest.raises(ValueError, match="max_iter"):
+        solve_grasp_ik("left", target, approach, up, seed, max_iter=-1)
+
+
 def test_ik_reaches_a_point_that_needs_a_joint_at_its_limit():
     """A final-posture refinement predict made (the right elbow roll ends at its limit): held at the
     limit its steps push against, the joint leaves the other four to do the work, and the point is
