@@ -171,7 +171,7 @@ def _top_layer_states(constant: np.ndarray, mixing: np.ndarray, layers: int, hid
                 n_in = gates[row, 2 * width + j] + constant[row, 2 * width + j]
                 n_state = gates[row, 3 * width + j] + constant[row, 3 * width + j]
                 # n = tanh(n from input + r · n from state), by its exponential: libm's tanhf takes
-                # five times as long as expf, and this form is as close in float32 (absolutely)
+                # five times as long as expf, and in float32 this form is as close to tanh, absolutely
                 new = one - two / (one + math.exp(two * (n_in + reset * n_state)))
                 state[row, j] = new + update * (state[row, j] - new)  # h' = n + z · (h − n)
             if wave < layers - 1:

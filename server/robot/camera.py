@@ -82,6 +82,8 @@ def pixel_to_plane(
     Returns the points and a mask ``(N,)`` of rays that meet the plane in front of the camera.
     """
     uv = np.array(np.atleast_2d(uv), float)  # a new writable array: the compiled code takes one kind
+    if uv.ndim != 2 or uv.shape[1] != 2:
+        raise ValueError(f"pixels of shape {uv.shape}: expected (N, 2)")
     origin, rot = camera_pose(head_pitch, head_yaw, robot)
     if len(origin) not in (1, len(uv)):
         raise ValueError(f"{len(uv)} pixels for {len(origin)} head postures")

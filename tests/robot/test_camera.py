@@ -63,3 +63,5 @@ def test_pixel_to_plane_takes_one_head_posture_or_one_per_pixel_and_meets_the_pl
     assert np.isnan(shared[2]).all() and np.allclose(shared[:2, 2], wb.CUBE_TOP_Z)
     with pytest.raises(ValueError, match="3 pixels for 2 head postures"):
         pixel_to_plane(model, uv, np.array([0.1, 0.2]), 0.0, wb.CUBE_TOP_Z)
+    with pytest.raises(ValueError, match=r"pixels of shape \(3, 1\)"):
+        pixel_to_plane(model, uv[:, :1], -0.6, 0.1, wb.CUBE_TOP_Z)
