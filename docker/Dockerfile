@@ -16,7 +16,7 @@ RUN pip install --no-cache-dir torch==2.13.0 --index-url https://download.pytorc
 RUN mkdir /data && chown teachbench /data
 USER teachbench
 # numba compiles the FK, IK, camera ray and GRU now, into the user's cache (from /: the installed package, as at run time).
-RUN cd / && python -c "from server.robot import kinematics, camera; from server.learning import generators; [m.load_compiled() for m in (kinematics, camera, generators)]"
+RUN cd / && python -c "from server.app import load_compiled_code; load_compiled_code()"
 # Inside the container every address is the container's own; compose publishes the ports on loopback only.
 ENV TEACHBENCH_HOST=0.0.0.0 TEACHBENCH_VISER_HOST=0.0.0.0 TEACHBENCH_DATA_DIR=/data
 VOLUME /data

@@ -65,6 +65,13 @@ SWEEP_EVERY_S = 60  # look for running jobs whose worker is gone
 WEBUI_DIR = Path(__file__).resolve().parent.parent / "webui"
 
 
+def load_compiled_code() -> None:
+    """Compile predict's numba code, or load it from numba's cache on disk, now: a server does it
+    before it answers, not in the first request that needs it (the Docker image at build)."""
+    for compiled in (kinematics, camera, generators):
+        compiled.load_compiled()
+
+
 def own_url(settings: Settings) -> str:
     """This server's address as a process beside it reaches it (the robot link posts there)."""
     host = "127.0.0.1" if settings.host in ("0.0.0.0", "::", "") else settings.host
@@ -259,9 +266,7 @@ def create_app(
         # cores the other requests need (predict cost twice the CPU with torch's default of one
         # thread per core). Training runs in job workers, which choose their own.
         torch.set_num_threads(1)
-        # Compiled code is compiled or loaded from disk now, not in the first request that needs it.
-        for compiled in (kinematics, camera, generators):
-            compiled.load_compiled()
+        load_compiled_code()
         # The methods table comes from the OpenAPI document, which takes most of a second to make:
         # made now, before the process answers, not in its first API request.
         allowed_methods(app, "/api/health")

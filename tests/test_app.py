@@ -128,3 +128,26 @@ def test_each_refusal_answers_its_status_and_code_on_the_event_loop():
         for name, (error, status, code) in refusals.items():
             answer = client.get(f"/{name}")
             assert (answer.status_code, answer.json()) == (status, {"detail": str(error), "code": code}), name
+
+
+def test_a_server_has_its_compiled_code_before_it_answers(tmp_path):
+    """In a fresh process (where nothing has called them yet), starting the app compiles or loads
+    each numba function predict uses, in the one version a request's arrays take."""
+    import subprocess
+    import sys
+
+    script = f"""
+from fastapi.testclient import TestClient
+from server.app import create_app
+from server.config import Settings
+from server.learning import generators
+from server.robot import camera, kinematics
+
+kernels = (kinematics._fk_batch, kinematics._grasp_ik, camera._meet_plane, generators._top_layer_states)
+before = [len(k.signatures) for k in kernels]
+with TestClient(create_app(Settings(data_dir={str(tmp_path / "data")!r}, example=False, workers=0, view=False))):
+    print(before, [len(k.signatures) for k in kernels])
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1] == "[0, 0, 0, 0] [1, 1, 1, 1]"
