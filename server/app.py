@@ -296,6 +296,8 @@ def create_app(
         app.state.link = RobotLink(own_url(settings), settings.token, settings.data_dir / "robot-outbox")
         if app.state.view is not None:
             app.state.link.listeners.append(app.state.view.follow)  # the twin
+            link_now = app.state.link
+            app.state.view.twin = lambda: link_now.url if link_now.connected else None
         # The port the view really listens on, which is not the configured one when that was taken.
         app.state.view_port = app.state.view.server.get_port() if app.state.view is not None else None
         compacting = asyncio.create_task(keep_compact(engine))

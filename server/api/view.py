@@ -9,11 +9,12 @@ from fastapi import APIRouter, HTTPException, Request
 from pydantic import BaseModel, Field
 
 from server.api.deps import ERRORS, ArtifactsDep, ErrorPublic, SessionDep, SessionRoute
-from server.api.schemas import PredictRequest
+from server.api.schemas import JointValues, PredictRequest
 from server.domain.predict import predict
 from server.robot import workbench as wb
 from server.view import actions
-from server.view.view import Shown, TeachView, Track
+from server.view.view import API_OWNER, RECORD_RATE_HZ, Shown, TeachView, Track
+from storage.models import Demo
 
 router = APIRouter(
     prefix="/api/view",
@@ -91,3 +92,110 @@ class CubeRequest(BaseModel):
 def cube(body: CubeRequest, request: Request) -> dict:
     """Put the simulated cube somewhere on the bench, e.g. at a "teach here next" placement."""
     return actions.move_cube(_view(request), body.x, body.y)
+
+
+# --- teaching in the view, as its panel does it -------------------------------------------------
+
+
+class ViewRecordingPublic(BaseModel):
+    arm: str
+    owner: str  # "tab N" or "the API": the one that may stop it
+    samples: int
+    seconds: float
+
+
+class ViewStatePublic(BaseModel):
+    posture: dict[str, float]  # every joint the view shows, rad
+    moving: dict[str, bool]  # per arm: on its way to a goal
+    moved_by: str  # who last moved the shared robot
+    recording: ViewRecordingPublic | None
+    locked: str | None  # why the view may not be taught now (it follows a connected robot)
+
+
+def _state(view: TeachView) -> ViewStatePublic:
+    with view.lock:
+        recording = view.recording
+        return ViewStatePublic(
+            posture=dict(view.posture),
+            moving={arm: follower.moving for arm, follower in view.followers.items()},
+            moved_by=view.moved_by,
+            recording=None
+            if recording is None
+            else ViewRecordingPublic(
+                arm=recording.arm,
+                owner=recording.owner,
+                samples=len(recording.samples),
+                seconds=len(recording.samples) / RECORD_RATE_HZ,
+            ),
+            locked=view.locked_by_twin(),
+        )
+
+
+@router.get("/state", response_model=ViewStatePublic)
+def state(request: Request) -> ViewStatePublic:
+    """The simulated robot's posture, whether each arm is moving, and the recording, if one runs."""
+    return _state(_view(request))
+
+
+class ArmGoalRequest(BaseModel):
+    arm: Literal["left", "right"]
+    joints: JointValues  # the goal, rad (clipped to the arm's limits)
+
+
+@router.post("/arm", response_model=ViewStatePublic)
+def move_arm(body: ArmGoalRequest, request: Request) -> ViewStatePublic:
+    """Send the simulated arm towards ``joints``, as a drag of the hand or a slider does: it moves
+    there at NAOqi's joint speeds, with bounded acceleration and jerk. 409 ``twin_following``
+    while the view follows a connected robot."""
+    view = _view(request)
+    view.check_teachable()
+    view.move_arm_towards(body.arm, np.array(body.joints))
+    return _state(view)
+
+
+class ViewRecordRequest(BaseModel):
+    arm: Literal["left", "right"]
+
+
+@router.post("/recording", response_model=ViewStatePublic)
+def start_recording(body: ViewRecordRequest, request: Request) -> ViewStatePublic:
+    """Record the simulated arm at 50 Hz for the API. 409 ``recording_in_progress`` while a tab or
+    the API records, ``twin_following`` while the view follows a connected robot."""
+    view = _view(request)
+    view.start_recording(body.arm, API_OWNER)
+    return _state(view)
+
+
+class ViewRecordingSaved(BaseModel):
+    demo_id: int
+    samples: int  # as stored: the holds before and after the motion trimmed
+
+
+@router.post("/recording/stop", response_model=ViewRecordingSaved)
+def stop_recording(request: Request, session: SessionDep) -> ViewRecordingSaved:
+    """End the API's recording into a demo (source ``sim``). 409 ``not_recording``, or
+    ``recording_not_yours`` when a tab's recording runs; 422 when the arm did not move."""
+    recording = _view(request).stop_recording(API_OWNER)
+    samples = np.array(recording.samples).reshape(-1, 5)
+    demo_id = actions.save_recording(session, recording.arm, samples, RECORD_RATE_HZ)
+    demo = session.get(Demo, demo_id)
+    return ViewRecordingSaved(demo_id=demo_id, samples=demo.sample_count if demo is not None else 0)
+
+
+class ViewCaptureRequest(BaseModel):
+    arm: Literal["left", "right"]
+    allow_duplicate: bool = Field(False, strict=True)
+
+
+class ViewCaptured(BaseModel):
+    target_id: int
+
+
+@router.post("/capture", response_model=ViewCaptured)
+def capture(body: ViewCaptureRequest, request: Request, session: SessionDep, artifacts: ArtifactsDep) -> ViewCaptured:
+    """The arm's posture as a target, with what the mouth camera sees of the mark, as the panel's
+    Capture does. 422 unless the hand is on the mark; 409 ``duplicate_target`` or ``twin_following``."""
+    target_id = actions.capture_target(
+        _view(request), session, artifacts, request.app.state.scene, body.arm, body.allow_duplicate
+    )
+    return ViewCaptured(target_id=target_id)

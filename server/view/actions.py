@@ -7,8 +7,10 @@ storage code as the HTTP API (recordings → demo, targets + observations).
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
 
 import numpy as np
+import viser
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -33,18 +35,45 @@ from server.serving import NoModel, generator_of, serving_policy, serving_row, s
 from server.sim.demonstrator import APPROACH_TOL
 from server.sim.scene import SceneHolder
 from server.view.scene import TORSO, place_cube
-from server.view.view import PALETTE, Shown, TeachView, Track, grasp_path
+from server.view.view import (
+    PALETTE,
+    RECORD_RATE_HZ,
+    Shown,
+    TeachView,
+    Track,
+    ViewRecording,
+    grasp_path,
+    tab_owner,
+)
 from storage.artifacts import ArtifactStore
 from storage.models import Dataset, Demo, Model, Template
 
 HOLD_KEPT_S = 0.2  # of the stillness before and after the motion, kept when a recording is saved
+SHORTEST_INTERRUPTED_S = 1.0  # a recording cut short by its tab's going is kept from this long
 
 
-def save_recording(session: Session, arm: Arm, samples: np.ndarray, rate_hz: float) -> int:
+def save_view_recording(session: Session, recording: ViewRecording, interrupted: str | None = None) -> int | None:
+    """Store a recording of the view as a demo (see ``save_recording``); returns its id. One cut
+    short (``interrupted`` says why) is tagged so, or dropped (None) when under a second or still."""
+    samples = np.array(recording.samples).reshape(-1, 5)
+    if interrupted is None:
+        return save_recording(session, recording.arm, samples, RECORD_RATE_HZ)
+    if len(samples) < SHORTEST_INTERRUPTED_S * RECORD_RATE_HZ:
+        return None
+    try:
+        return save_recording(session, recording.arm, samples, RECORD_RATE_HZ, interrupted)
+    except Invalid:  # the arm never moved: nothing was taught
+        return None
+
+
+def save_recording(
+    session: Session, arm: Arm, samples: np.ndarray, rate_hz: float, interrupted: str | None = None
+) -> int:
     """Store samples ``(T,5)`` captured in the view as a demo (source ``sim``); returns its id.
 
     The holds before the arm starts and after it stops are trimmed to HOLD_KEPT_S; a motion faster
-    than the safety filter's joint speeds is kept but tagged ``too-fast``, with the joint named.
+    than the safety filter's joint speeds is kept but tagged ``too-fast``, with the joint named; a
+    recording cut short is tagged ``interrupted``, with ``interrupted`` (why) in its notes.
     Invalid when the arm never moved."""
     if len(samples) < 2 or np.ptp(samples, axis=0).max() < 1e-3:
         raise Invalid("nothing to save: the arm did not move while recording")
@@ -54,10 +83,12 @@ def save_recording(session: Session, arm: Arm, samples: np.ndarray, rate_hz: flo
     speeds = np.abs(np.diff(samples, axis=0)).max(axis=0) * rate_hz
     over = np.flatnonzero(speeds > speed_limits(arm) * 1.001)
     demo = save_samples_as_demo(session, arm, samples, rate_hz, "sim")
-    if len(over):
-        names, limits = arm_joint_names(arm), speed_limits(arm)
-        demo.tags = [*demo.tags, "too-fast"]
-        demo.notes = "; ".join(f"{names[j]} reached {speeds[j]:.2f} rad/s (limit {limits[j]:.2f})" for j in over)
+    names, limits = arm_joint_names(arm), speed_limits(arm)
+    tags = ["too-fast"] * bool(len(over)) + ["interrupted"] * (interrupted is not None)
+    notes = [f"{names[j]} reached {speeds[j]:.2f} rad/s (limit {limits[j]:.2f})" for j in over]
+    if tags:
+        demo.tags = [*demo.tags, *tags]
+        demo.notes = "; ".join([*notes, *([interrupted] if interrupted else [])])
         session.commit()
     return demo.id
 
@@ -77,7 +108,8 @@ def capture_target(
     A running replay stops first; Invalid (nothing stored) unless the hand's grasp point is
     within CAPTURE_TOLERANCE_M of the mark and the camera sees the mark from the head angles stored;
     Conflict (nothing stored) where the arm already grasps there or it would take another target's
-    demos, unless ``allow_duplicate``."""
+    demos, unless ``allow_duplicate``; Conflict ``twin_following`` while the view follows a robot."""
+    view.check_teachable()
     view.set_playing(False)
     posture = view.arm_posture(arm)
     miss = float(np.linalg.norm(arm_fk(arm, posture[None])[0][0] - wb.mark_centre(view.cube_xy)))
@@ -117,6 +149,7 @@ def styled_reach(view: TeachView, arm: Arm, point: np.ndarray):
 
 def hand_to_cube(view: TeachView, arm: Arm) -> float:
     """Put the arm's hand on the mark; returns how far from the mark it got (m)."""
+    view.check_teachable()
     result = styled_reach(view, arm, wb.mark_centre(view.cube_xy))
     view.set_arm(arm, result.q)
     return result.position_error
@@ -124,6 +157,7 @@ def hand_to_cube(view: TeachView, arm: Arm) -> float:
 
 def grasp(view: TeachView, session: Session, artifacts: ArtifactStore, holder: SceneHolder, rng) -> dict:
     """The closed loop on the cube where the view has it; the executed motion is then replayed."""
+    view.check_teachable()
     selector, selector_row = serving_selector(session, artifacts)
     served = {arm: serving_policy(session, artifacts, arm) for arm in ARMS}
     policies: dict[str, ArmPolicy] = {arm: policy for arm, (policy, _) in served.items()}
@@ -211,10 +245,42 @@ def model_shown(session: Session, artifacts: ArtifactStore, model_id: int, count
 
 
 def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder: SceneHolder) -> None:
-    """Teach in simulation: drag the hand, record at 50 Hz, capture targets, place the cube, grasp.
-    Only the tabs ``view.access`` lets write may move the robot or the cube, record or capture."""
-    gui = view.server.gui
+    """Teach in simulation, each tab with a panel of its own (its arm, its Show choice, its gizmo):
+    drag the hand, record at 50 Hz, capture targets, place the cube, grasp. A recording belongs to
+    the tab that started it: no other tab can stop or take it over, and when its tab goes it ends
+    as a demo tagged ``interrupted`` (dropped under a second). Only the tabs ``view.access`` lets
+    write may move the robot or the cube, record or capture; nobody may while the view follows a
+    connected robot."""
+    panels: dict[int, Callable[[], None]] = {}
+
+    def connected(client: viser.ClientHandle) -> None:
+        refresh = add_teaching_panel(view, client, sessions, artifacts, holder)
+        panels[client.client_id] = refresh
+        view.on_change.append(refresh)
+
+    def gone(client: viser.ClientHandle) -> None:
+        refresh = panels.pop(client.client_id, None)
+        if refresh is not None:
+            view.on_change.remove(refresh)
+        recording = view.recording_of(tab_owner(client.client_id))
+        if recording is not None:
+            with sessions() as session:
+                save_view_recording(
+                    session, recording, f"its tab ({tab_owner(client.client_id)}) closed while recording"
+                )
+
+    view.server.on_client_connect(connected)
+    view.server.on_client_disconnect(gone)
+
+
+def add_teaching_panel(
+    view: TeachView, client: viser.ClientHandle, sessions, artifacts: ArtifactStore, holder: SceneHolder
+) -> Callable[[], None]:
+    """One tab's Show and Teach folders and hand gizmo; returns what updates them when the view's
+    recording or lock changes."""
+    gui = client.gui
     access = view.access
+    me = tab_owner(client.client_id)
     rng = np.random.default_rng()
     with gui.add_folder("Show"):
         gui_kind = gui.add_dropdown("What", ["demo", "template", "model"], initial_value="demo")
@@ -223,6 +289,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
         gui_show = gui.add_button("Show")
     with gui.add_folder("Teach"):
         gui_status = gui.add_markdown("")  # first, so what a button says is never below the fold
+        gui_lock = gui.add_markdown("")
         gui_arm = gui.add_dropdown("Arm", list(ARMS), initial_value="left")
         gui_record = gui.add_checkbox("Record (50 Hz)", False)
         gui_hand = gui.add_button("Hand to the cube")
@@ -233,7 +300,8 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
         gui_map = gui.add_button("Bench map + teach here next")
         gui_cube_next = gui.add_button("Cube at suggestion")
         gui_clear = gui.add_button("Clear overlays")
-    gizmo = view.server.scene.add_transform_controls(
+    teaching_controls = (gui_record, gui_hand, gui_capture, gui_cube, gui_grasp, gui_cube_next)
+    gizmo = client.scene.add_transform_controls(
         "/hand_gizmo",
         scale=0.12,
         disable_rotations=True,
@@ -247,15 +315,44 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
     def say(text: str) -> None:
         gui_status.content = text
 
+    def refresh() -> None:
+        """The controls as the view's state allows them: locked while the twin follows, Record
+        ticked only in the tab whose recording runs."""
+        lock = view.locked_by_twin()
+        with view.lock:
+            recording = view.recording
+        for control in teaching_controls:
+            control.disabled = lock is not None
+        gui_record.disabled = lock is not None or (recording is not None and recording.owner != me)
+        mine = recording is not None and recording.owner == me
+        if gui_record.value != mine:
+            gui_record.value = mine  # type: ignore[misc]  # viser: setter apart from getter
+        gizmo.visible = lock is None
+        if lock is not None:
+            gui_lock.content = f"**Locked:** {lock}."
+        elif recording is not None and not mine:
+            gui_lock.content = f"**{recording.owner} is recording** the {recording.arm} arm."
+        else:
+            gui_lock.content = ""
+
+    def refused(event) -> bool:
+        """Whether this tab may not teach now; if so, it is told why."""
+        if access.denies(event):
+            return True
+        lock = view.locked_by_twin()
+        if lock is not None:
+            say(lock)
+        return lock is not None
+
     @gizmo.on_update
     def _(event) -> None:
-        if access.denies(event):
+        if refused(event):
             place_gizmo()
             return
         arm = gui_arm.value
         result = styled_reach(view, arm, np.asarray(gizmo.position) - TORSO)
         if result.position_error < 0.02:  # follow as far as the arm reaches; limits are kept by the IK
-            view.move_arm_towards(arm, result.q)
+            view.move_arm_towards(arm, result.q, me)
         else:
             say(f"out of reach: {1000 * result.position_error:.0f} mm short")
 
@@ -266,25 +363,28 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
     @gui_record.on_update
     def _(event) -> None:
         with view.lock:
-            recording_now = view.recording is not None
-        if gui_record.value == recording_now:  # the control was put back: nothing to do
+            mine = view.recording is not None and view.recording.owner == me
+        if gui_record.value == mine:  # the control was put back: nothing to do
             return
-        if access.denies(event):
-            gui_record.value = recording_now  # type: ignore[misc]  # viser: setter apart from getter
+        if refused(event):
+            refresh()
             return
-        with view.lock:
-            if gui_record.value:
-                view.set_playing(False)
-                view.record_arm, view.recording = gui_arm.value, []
-                say("recording…")
+        if gui_record.value:
+            try:
+                view.start_recording(gui_arm.value, me)
+            except Conflict as error:
+                say(str(error))
+                refresh()
                 return
-            samples, view.recording = view.recording or [], None
+            say("recording…")
+            return
         try:
+            recording = view.stop_recording(me)
             with sessions() as session:
-                demo_id = save_recording(session, view.record_arm, np.array(samples), 50.0)
+                demo_id = save_view_recording(session, recording)
                 demo = session.get(Demo, demo_id)
                 say(f"saved demo {demo_id} ({demo.sample_count} samples at 50 Hz, holds trimmed) {demo.notes}")
-        except (FormatError, Invalid) as error:
+        except (FormatError, Invalid, Conflict) as error:
             say(str(error))
 
     def refuse_teleport_while_recording(what: str) -> bool:
@@ -296,9 +396,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
 
     @gui_hand.on_click
     def _(event) -> None:
-        if access.denies(event):
-            return
-        if refuse_teleport_while_recording("Hand to the cube"):
+        if refused(event) or refuse_teleport_while_recording("Hand to the cube"):
             return
         miss = hand_to_cube(view, gui_arm.value)
         place_gizmo()
@@ -308,7 +406,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
         with sessions() as session:
             say(f"saved target {capture_target(view, session, artifacts, holder, arm, allow_duplicate)}")
 
-    def ask_before_duplicate(client, arm: Arm, reason: str) -> None:
+    def ask_before_duplicate(arm: Arm, reason: str) -> None:
         with client.gui.add_modal("Make another target here?") as modal:
             client.gui.add_markdown(reason)
             gui_anyway = client.gui.add_button("Make a second target anyway")
@@ -317,7 +415,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
         @gui_anyway.on_click
         def _(event) -> None:
             modal.close()
-            if access.denies(event):
+            if refused(event):
                 return
             try:
                 capture(arm, allow_duplicate=True)
@@ -331,7 +429,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
 
     @gui_capture.on_click
     def _(event) -> None:
-        if access.denies(event):
+        if refused(event):
             return
         arm = gui_arm.value
         try:
@@ -340,8 +438,8 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
             say(str(error))
         except Conflict as error:
             say(str(error))
-            if event.client is not None:
-                ask_before_duplicate(event.client, arm, str(error))
+            if error.code == "duplicate_target":
+                ask_before_duplicate(arm, str(error))
 
     @gui_clear.on_click
     def _(event) -> None:
@@ -352,7 +450,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
 
     @gui_cube.on_click
     def _(event) -> None:
-        if access.denies(event):
+        if refused(event):
             return
         x, y = off_grid_placements(1, rng)[0]
         move_cube(view, float(x), float(y))
@@ -360,9 +458,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
 
     @gui_grasp.on_click
     def _(event) -> None:
-        if access.denies(event):
-            return
-        if refuse_teleport_while_recording("Grasp (closed loop)"):
+        if refused(event) or refuse_teleport_while_recording("Grasp (closed loop)"):
             return
         try:
             with sessions() as session:
@@ -396,7 +492,7 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
 
     @gui_cube_next.on_click
     def _(event) -> None:
-        if access.denies(event):
+        if refused(event):
             return
         try:
             with sessions() as session:
@@ -438,6 +534,8 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
 
     refresh_items()
     place_gizmo()
+    refresh()
+    return refresh
 
 
 def item_labels(session: Session, kind: str, limit: int = 200) -> list[str]:
@@ -453,7 +551,9 @@ def item_labels(session: Session, kind: str, limit: int = 200) -> list[str]:
 
 
 def move_cube(view: TeachView, x: float, y: float) -> dict:
-    """Put the cube at ``(x, y)`` on the bench (torso frame, metres); Invalid off the bench."""
+    """Put the cube at ``(x, y)`` on the bench (torso frame, metres); Invalid off the bench,
+    Conflict ``twin_following`` while the view follows a robot (its bench is the real one)."""
+    view.check_teachable()
     half = wb.CUBE_SIZE / 2
     if not (wb.BENCH_X_RANGE[0] + half <= x <= wb.BENCH_X_RANGE[1] - half) or not (
         wb.BENCH_Y_RANGE[0] + half <= y <= wb.BENCH_Y_RANGE[1] - half

@@ -5,11 +5,13 @@ from __future__ import annotations
 import functools
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 import viser
 
+from server.domain.errors import Conflict
 from server.learning.coverage import BenchMap
 from server.learning.evaluate import end_effector_errors_mm
 from server.learning.hand_selector import HandSelector
@@ -17,6 +19,7 @@ from server.learning.safety import speed_limits
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, project
 from server.robot.kinematics import ARMS, Arm, arm_fk, arm_joint_names, arm_limits, head_limits, rest_posture
+from server.sim.arm_motion import JointFollower
 from server.view.access import WriteAccess
 from server.view.playback import SPEEDS, Playback
 from server.view.scene import (
@@ -31,8 +34,39 @@ from server.view.scene import (
 
 PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
 FRAME_S = 1 / 30
-RECORD_PERIOD_S = 1 / 50.0  # the thesis's 50 Hz, on a fixed clock
+RECORD_RATE_HZ = 50.0  # the thesis's rate; the simulated arm moves on the same clock
+TICK_S = 1 / RECORD_RATE_HZ
+# A stall of the server's clock up to this long is caught up tick by tick (the recording keeps the
+# real duration); after a longer one the arm's time resumes from now rather than burst through it.
+MAX_CATCH_UP_TICKS = 25
+# The simulated arm's dynamics while it is taught: NAOqi's joint speed limits (as the safety filter
+# plays them), full speed reached in no less than ACCELERATION_TIME_S and full acceleration in no
+# less than JERK_TIME_S: a teacher's motion, neither the GUI's jumps nor a motor's snap.
+ACCELERATION_TIME_S = 0.5
+JERK_TIME_S = 0.2
 SLIDER_DECIMALS = 3  # what the joint sliders show: a milliradian
+API_OWNER = "the API"
+
+
+def teaching_limits(arm: Arm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The simulated arm's velocity ``(5,)`` rad/s, acceleration rad/s² and jerk rad/s³ limits."""
+    velocity = np.asarray(speed_limits(arm), float)
+    acceleration = velocity / ACCELERATION_TIME_S
+    return velocity, acceleration, acceleration / JERK_TIME_S
+
+
+def tab_owner(client_id: int) -> str:
+    return f"tab {client_id}"
+
+
+@dataclass
+class ViewRecording:
+    """A recording in the 3D view: one sample ``(5,)`` of ``arm`` a tick, for the one ``owner``
+    (a tab, or the API) that started it and alone may stop it."""
+
+    arm: Arm
+    owner: str
+    samples: list[np.ndarray] = field(default_factory=list)
 
 
 @dataclass
@@ -104,13 +138,21 @@ class TeachView:
         self.cube_xy = wb.PLACEMENTS[20].copy()
         self.shown: Shown | None = None
         self.playback = Playback(1, 50.0)
-        self.recording: list[np.ndarray] | None = None
-        # Where dragging the hand asks each arm to go; the clock moves it there at a safe speed, so
+        self.recording: ViewRecording | None = None
+        # A drag or a slider sets an arm's goal; the clock moves the arm there as an arm moves, so
         # a gizmo that updates a few times a second still records a smooth 50 Hz motion.
-        self.arm_goal: dict[Arm, np.ndarray] = {}
-        self.record_arm: Arm = "left"
+        self.followers = {
+            arm: JointFollower(self.arm_posture(arm), *teaching_limits(arm), *arm_limits(arm), TICK_S) for arm in ARMS
+        }
+        self.moved_by = "nobody yet"  # who last moved the shared robot, as the panel says
+        self._mover_shown = ""
+        # The connected robot the view follows as its twin (its address), or None: while there is
+        # one, the view only shows; teaching it would record the twin fighting the controls.
+        self.twin: Callable[[], str | None] = lambda: None
+        self.on_change: list[Callable[[], None]] = []  # told when the recording or the lock changes
+        self._twin_seen: str | None = None
         self._last_step: float | None = None
-        self._next_record = 0.0
+        self._next_tick: float | None = None
         place_cube(server, self.cube_xy)
         self._build_gui()
         self._apply()
@@ -125,28 +167,72 @@ class TeachView:
         return np.array([self.posture[n] for n in arm_joint_names(arm)])
 
     def set_arm(self, arm: Arm, q: np.ndarray) -> None:
-        """Put the arm at ``q`` ``(5,)`` at once (clipped to its limits)."""
-        lower, upper = arm_limits(arm)
+        """Put the arm at ``q`` ``(5,)`` at once (clipped to its limits), at rest."""
         with self.lock:
-            self.arm_goal.pop(arm, None)
-            self.posture.update(zip(arm_joint_names(arm), np.clip(q, lower, upper), strict=True))
+            self.followers[arm].place(q)
+            self.posture.update(zip(arm_joint_names(arm), self.followers[arm].position, strict=True))
             self._apply()
 
-    def move_arm_towards(self, arm: Arm, q: np.ndarray) -> None:
-        """Ask the arm to go to ``q`` ``(5,)``; each ``step`` moves it there at most at the safety
-        filter's joint speeds."""
-        lower, upper = arm_limits(arm)
+    def move_arm_towards(self, arm: Arm, q: np.ndarray, mover: str = API_OWNER) -> None:
+        """Ask the arm to go to ``q`` ``(5,)``; each tick of the clock moves it along a velocity-,
+        acceleration- and jerk-limited path there. ``mover``: who asks, as the panel shows."""
         with self.lock:
-            self.arm_goal[arm] = np.clip(np.asarray(q, float), lower, upper)
-
-    def _approach_goals(self, dt: float) -> None:
-        for arm, goal in list(self.arm_goal.items()):
-            here = self.arm_posture(arm)
-            step = np.clip(goal - here, -speed_limits(arm) * dt, speed_limits(arm) * dt)
-            self.posture.update(zip(arm_joint_names(arm), here + step, strict=True))
-            if np.array_equal(here + step, goal):
-                del self.arm_goal[arm]
+            self.followers[arm].move_to(q)
+            self.moved_by = mover
             self._apply()
+
+    def locked_by_twin(self) -> str | None:
+        """Why the view may not be taught now (it follows a connected robot), or None."""
+        url = self.twin()
+        if url is None:
+            return None
+        return (
+            f"the 3D view follows the robot at {url}: its teaching controls are locked so that "
+            "nothing records the twin; disconnect the robot on the Robot page to teach in simulation"
+        )
+
+    def check_teachable(self) -> None:
+        """Conflict (code ``twin_following``) while the view follows a connected robot."""
+        reason = self.locked_by_twin()
+        if reason is not None:
+            raise Conflict(reason, code="twin_following")
+
+    def start_recording(self, arm: Arm, owner: str) -> None:
+        """Record ``arm`` for ``owner``; Conflict while another recording runs or the twin follows."""
+        with self.lock:
+            self.check_teachable()
+            if self.recording is not None:
+                raise Conflict(
+                    f"{self.recording.owner} is recording the {self.recording.arm} arm: it alone may stop it",
+                    code="recording_in_progress",
+                )
+            self.set_playing(False)
+            self.recording = ViewRecording(arm, owner)
+        self._changed()
+
+    def stop_recording(self, owner: str) -> ViewRecording:
+        """End ``owner``'s recording and hand it over; Conflict when there is none or it is another's."""
+        with self.lock:
+            if self.recording is None:
+                raise Conflict("the 3D view is not recording", code="not_recording")
+            if self.recording.owner != owner:
+                raise Conflict(
+                    f"{self.recording.owner} is recording: only it may stop its recording", code="recording_not_yours"
+                )
+            recording, self.recording = self.recording, None
+        self._changed()
+        return recording
+
+    def recording_of(self, owner: str) -> ViewRecording | None:
+        """End the recording ``owner`` started, if it started the one running (its tab went)."""
+        with self.lock:
+            if self.recording is None or self.recording.owner != owner:
+                return None
+        return self.stop_recording(owner)
+
+    def _changed(self) -> None:
+        for listener in list(self.on_change):
+            listener()
 
     def set_head(self, pitch: float, yaw: float) -> None:
         with self.lock:
@@ -163,23 +249,37 @@ class TeachView:
             known = {n: v for n, v in joints.items() if n in self.posture}
             if all(abs(self.posture[n] - v) < 1e-4 for n, v in known.items()):
                 return
-            self.arm_goal.clear()
             self.posture.update(known)
+            for arm, follower in self.followers.items():
+                follower.place(self.arm_posture(arm))
             self.head = (self.posture["HeadPitch"], self.posture["HeadYaw"])
+            self.moved_by = "the connected robot (the twin)"
             self._apply()
 
     def _apply(self) -> None:
         # Only what changed is sent: a replay frame moves one arm, and each message is CPU that the
         # API beside the view would otherwise have.
         with self.server.atomic():
+            if self.moved_by != self._mover_shown:
+                self.gui_mover.content = f"**Robot moved by:** {self.moved_by}"
+                self._mover_shown = self.moved_by
             self.robot.update_cfg(np.array([self.posture[n] for n in self.joint_names]))
             if self.head != self._frustum_head:
                 place_camera_frustum(self.server, *self.head, self.camera)
                 self._frustum_head = self.head
-            for name, value in self.posture.items():
+            for name, value in self._slider_values().items():
                 slider = self.gui_joints.get(name)
                 if slider is not None and slider.value != (shown := round(float(value), SLIDER_DECIMALS)):
                     slider.value = shown  # type: ignore[misc]  # viser: setter apart from getter
+
+    def _slider_values(self) -> dict[str, float]:
+        # An arm's sliders show where it was asked to go: set to its moving posture, a slider being
+        # dragged would be pulled back under the mouse.
+        values = dict(self.posture)
+        for arm, follower in self.followers.items():
+            if follower.goal is not None:
+                values.update(zip(arm_joint_names(arm), follower.goal.tolist(), strict=True))
+        return values
 
     # --- replay --------------------------------------------------------------------------------
 
@@ -235,6 +335,11 @@ class TeachView:
         with self.lock:
             self.playback.playing = playing and self.shown is not None
             self.gui_play.value = self.playback.playing  # type: ignore[misc]  # viser: setter apart from getter
+            self._note_replay()
+
+    def _note_replay(self) -> None:
+        if self.playback.playing and self.shown is not None:
+            self.moved_by = f"the replay ({self.shown.title})"
 
     def _show_sample(self, index: int) -> None:
         if self.shown is None:
@@ -243,11 +348,14 @@ class TeachView:
             self.shown.tracks[:1] + [t for t in self.shown.tracks[1:] if t.arm != self.shown.tracks[0].arm][:1]
         ):
             sample = track.samples[min(index, len(track.samples) - 1)]
+            self.followers[track.arm].place(sample)
             self.posture.update(zip(arm_joint_names(track.arm), sample, strict=True))
         self._apply()
 
     def step(self, now: float) -> None:
-        """Advance replay and recording to time ``now`` (seconds, any monotonic origin)."""
+        """Advance replay, the arm's motion and recording to time ``now`` (seconds, any monotonic
+        origin). The arm moves and is sampled on a fixed clock of TICK_S ticks, so what is recorded
+        does not depend on when, or how often, this is called."""
         with self.lock:
             dt = 0.0 if self._last_step is None else now - self._last_step
             self._last_step = now
@@ -256,25 +364,38 @@ class TeachView:
                 self.gui_time.value = self.playback.time_s  # type: ignore[misc]  # viser: setter apart from getter
                 if not self.playback.playing:  # the end, without Loop: untick Play
                     self.gui_play.value = False
-            if self.recording is None:
-                # At most one record period of motion a step: after a stall the arm goes on at
-                # its safe speed rather than covering the gap at once.
-                self._approach_goals(min(dt, RECORD_PERIOD_S))
-                return
-            if not self.recording or now - self._next_record > RECORD_PERIOD_S:
-                self._next_record = now  # first sample, or resynchronise after a stall (no burst)
-            if now + 1e-9 >= self._next_record:  # the slack: a clock's float steps around 1/50
-                # While recording, the arm moves one record period per sample, so consecutive
-                # samples are never further apart than the safe joint speeds allow.
-                if self.recording:
-                    self._approach_goals(RECORD_PERIOD_S)
-                self.recording.append(self.arm_posture(self.record_arm))
-                self._next_record += RECORD_PERIOD_S
+            if self._next_tick is None:
+                self._next_tick = now
+            # The slack: a clock's float steps around 1/50 s.
+            due = int(np.floor((now - self._next_tick) / TICK_S + 1e-6)) + 1 if now + 1e-9 >= self._next_tick else 0
+            if due > MAX_CATCH_UP_TICKS:
+                self._next_tick, due = now, 1
+            moved = False
+            for _ in range(due):
+                moved |= self._tick()
+                self._next_tick += TICK_S
+            if moved:
+                self._apply()
+        twin = self.twin()
+        if twin != self._twin_seen:
+            self._twin_seen = twin
+            self._changed()
+
+    def _tick(self) -> bool:
+        """One tick of the arm's motion and of the recording; whether an arm moved."""
+        moved = False
+        for arm, follower in self.followers.items():
+            if follower.moving:
+                self.posture.update(zip(arm_joint_names(arm), follower.tick(), strict=True))
+                moved = True
+        if self.recording is not None:
+            self.recording.samples.append(self.arm_posture(self.recording.arm))
+        return moved
 
     def _loop(self) -> None:
         while not self._stop.is_set():
             self.step(time.perf_counter())
-            time.sleep(min(FRAME_S, RECORD_PERIOD_S))
+            time.sleep(min(FRAME_S, TICK_S))
 
     def close(self) -> None:
         self._stop.set()
@@ -364,6 +485,7 @@ class TeachView:
     def _build_gui(self) -> None:
         gui = self.server.gui
         self.gui_title = gui.add_markdown("**Showing:** nothing yet: press *show in 3D* in the web UI")
+        self.gui_mover = gui.add_markdown("")
         with gui.add_folder("Replay"):
             self.gui_play = gui.add_checkbox("Play", False)
             self.gui_loop = gui.add_checkbox("Loop", True)
@@ -374,6 +496,7 @@ class TeachView:
         def _(_) -> None:
             with self.lock:
                 self.playback.playing = self.gui_play.value
+                self._note_replay()
 
         @self.gui_loop.on_update
         def _(_) -> None:
@@ -406,21 +529,24 @@ class TeachView:
 
     def _slider_moved(self, name: str, event) -> None:
         with self.lock:
-            if self.access.denies(event):  # a tab without the token: put it back
-                self.gui_joints[name].value = round(self.posture[name], SLIDER_DECIMALS)  # type: ignore[misc]  # viser: setter apart from getter
-                return
             value = float(self.gui_joints[name].value)
-            if abs(self.posture[name] - value) <= 0.5 * 10**-SLIDER_DECIMALS:  # our own rounded echo
+            if abs(self._slider_values()[name] - value) <= 0.5 * 10**-SLIDER_DECIMALS:  # our own rounded echo
+                return
+            lock = self.locked_by_twin()
+            if self.access.denies(event) or lock is not None:  # put it back
+                if lock is not None and event.client is not None:
+                    event.client.add_notification("Following the robot", lock, color="yellow", auto_close_seconds=8)
+                self.gui_joints[name].value = round(self._slider_values()[name], SLIDER_DECIMALS)  # type: ignore[misc]  # viser: setter apart from getter
                 return
             self.set_playing(False)  # the user took the robot over: the replay must not fight them
+            mover = API_OWNER if event.client_id is None else tab_owner(event.client_id)
             arm = next((a for a in ARMS if name in arm_joint_names(a)), None)
-            if self.recording is not None and arm is not None:
-                # While recording, a slider asks the arm to go there at a safe speed: no jump.
-                goal = self.arm_goal.get(arm, self.arm_posture(arm)).copy()
+            if arm is not None:  # a goal: the arm moves there as an arm does, never in a jump
+                follower = self.followers[arm]
+                goal = (follower.goal if follower.goal is not None else follower.position).copy()
                 goal[arm_joint_names(arm).index(name)] = value
-                self.move_arm_towards(arm, goal)
+                self.move_arm_towards(arm, goal, mover)
                 return
             self.posture[name] = value
-            if name in ("HeadPitch", "HeadYaw"):
-                self.head = (self.posture["HeadPitch"], self.posture["HeadYaw"])
+            self.head = (self.posture["HeadPitch"], self.posture["HeadYaw"])
             self._apply()

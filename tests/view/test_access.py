@@ -73,4 +73,7 @@ def test_a_tab_without_the_token_cannot_move_the_robot(server):
     assert view.gui_joints["LShoulderPitch"].value == pytest.approx(before, abs=1e-3)
     view.access.unlock(5, "s3cret")
     dragged(view, "LShoulderPitch", before + 0.3, client_id=5)
+    for k in range(101):  # the arm goes there on the view's clock, as an arm does
+        view.step(k / 50)
     assert view.posture["LShoulderPitch"] == pytest.approx(before + 0.3)
+    assert view.moved_by == "tab 5"

@@ -9,6 +9,7 @@ from tests.api.conftest import make_client
 from tests.api.factories import prediction_body
 from tests.api.test_jobs import wait_for
 from tests.live import free_port
+from tests.view.motion import arm_like, motion_shape
 
 
 @pytest.fixture(scope="module")
@@ -95,14 +96,12 @@ def demo_samples(client, demo) -> list:
 def test_recording_in_the_view_lands_as_a_demo_at_50_hz(trained, stepped_view):
     client, _ = trained
     view = stepped_view
-    with view.lock:
-        view.record_arm, view.recording = "left", []
+    view.start_recording("left", "tab 1")
     start = view.arm_posture("left")
     for k, now in enumerate(STEPS[:64]):  # offset so that no step falls on a 20 ms tick
         view.set_arm("left", start + 0.001 * k)
         view.step(0.003 + now)  # 0.003 … 0.987 s: ticks at 0.003 + 0.02 m, m = 0 … 49
-    with view.lock:
-        samples, view.recording = np.array(view.recording), None
+    samples = np.array(view.stop_recording("tab 1").samples)
     assert len(samples) == 50
     with client.app.state.sessions() as session:
         demo_id = save_recording(session, "left", samples, 50.0)
@@ -214,18 +213,17 @@ def test_dragging_the_hand_records_a_smooth_motion_with_its_holds_trimmed(traine
     view = stepped_view
     rest = view.arm_posture("left")
     far = rest + np.array([-0.6, 0.3, 0.0, -0.4, 0.2])
-    with view.lock:
-        view.record_arm, view.recording = "left", []
+    view.start_recording("left", "tab 1")
     ticks = [k / 50 for k in range(251)]  # 5 s of the 50 Hz clock
     for now in ticks:
         if now == 1.0:
             view.move_arm_towards("left", far)  # a gizmo update far away: one jump of the IK target
         view.step(now + 0.001)
-    with view.lock:
-        samples, view.recording = np.array(view.recording), None
+    samples = np.array(view.stop_recording("tab 1").samples)
     speeds = np.abs(np.diff(samples, axis=0)) * 50
     assert np.all(speeds <= speed_limits("left") * (1 + 1e-9))  # no spike: at most the safe speed
-    np.testing.assert_allclose(samples[-1], np.clip(far, *arm_limits("left")))
+    assert arm_like(motion_shape("left", samples)), motion_shape("left", samples)
+    np.testing.assert_array_equal(samples[-1], np.clip(far, *arm_limits("left")))  # there, exactly
     with client.app.state.sessions() as session:
         demo_id = save_recording(session, "left", samples, 50.0)
     demo = client.get(f"/api/demos/{demo_id}").json()
@@ -253,8 +251,7 @@ def test_a_stalled_clock_or_a_dragged_slider_never_makes_a_jump_in_a_recording(s
 
     view = stepped_view
     rest = view.arm_posture("left")
-    with view.lock:
-        view.record_arm, view.recording = "left", []
+    view.start_recording("left", "tab 1")
     view.move_arm_towards("left", rest + np.array([-0.6, 0.3, 0.0, -0.4, 0.2]))
     # 50 Hz, but the machine stalls for half a second twice; then a slider is dragged far.
     ticks = [k / 50 for k in range(50)] + [1.5 + k / 50 for k in range(50)] + [3.0 + k / 50 for k in range(150)]
@@ -263,11 +260,9 @@ def test_a_stalled_clock_or_a_dragged_slider_never_makes_a_jump_in_a_recording(s
             view.gui_joints["LElbowYaw"]._impl.value = float(rest[2] + 1.0)
             view._slider_moved("LElbowYaw", SimpleNamespace(client_id=None, client=None))
         view.step(now + 0.001)
-    with view.lock:
-        samples, view.recording = np.array(view.recording), None
-    speeds = np.abs(np.diff(samples, axis=0)) * 50
-    assert np.all(speeds <= speed_limits("left") * (1 + 1e-9))
-    assert samples[-1][2] == pytest.approx(rest[2] + 1.0)  # the slider's value was reached, in steps
+    samples = np.array(view.stop_recording("tab 1").samples)
+    assert arm_like(motion_shape("left", samples)), motion_shape("left", samples)
+    assert samples[-1][2] == pytest.approx(rest[2] + 1.0)  # the slider's value was reached, smoothly
 
 
 def test_the_twin_follows_the_robots_joints_except_while_a_plan_plays(stepped_view):
@@ -320,3 +315,59 @@ def test_a_frame_update_moves_the_robots_joints_as_viser_s_full_update_does(step
     for (wxyz, position), frame in zip(shown, robot._joint_frames, strict=True):
         same_turn = min(np.abs(wxyz - frame.wxyz).max(), np.abs(wxyz + frame.wxyz).max())  # q and −q: one rotation
         assert same_turn < 1e-9 and np.abs(position - frame.position).max() < 1e-12
+
+
+def test_a_staircase_of_goals_records_the_smooth_motion_of_an_arm(stepped_view):
+    """What the browser sends while a teacher drags: a slider's small steps with pauses between
+    them, a gizmo's few updates a second at uneven times. The arm moves through each as an arm
+    does; at rest it holds still, sample for sample."""
+    view = stepped_view
+    rng = np.random.default_rng(7)
+    goal = view.arm_posture("left")
+    view.start_recording("left", "tab 1")
+    updates = np.cumsum(rng.uniform(0.05, 0.35, 30))  # 30 updates over ~6 s, 3 to 20 a second
+    ticks = [k / 50 for k in range(int(updates[-1] * 50) + 150)]  # then 3 s at rest
+    pending = list(updates)
+    for now in ticks:
+        while pending and pending[0] <= now:
+            pending.pop(0)
+            goal = goal + rng.choice([0.02, 0.05]) * np.array([-1.0, 0.5, 0.0, -0.5, 0.3])
+            view.move_arm_towards("left", goal, "tab 1")
+        view.step(now)
+    samples = np.array(view.stop_recording("tab 1").samples)
+    shape = motion_shape("left", samples)
+    assert shape.moving_pairs > 200 and arm_like(shape), shape
+    assert np.all(np.diff(samples[-100:], axis=0) == 0)  # a hold stays a hold
+
+
+def test_a_recording_has_one_owner(stepped_view):
+    from server.domain.errors import Conflict
+
+    view = stepped_view
+    view.start_recording("left", "tab 1")
+    with pytest.raises(Conflict) as taken:
+        view.start_recording("right", "tab 2")
+    assert taken.value.code == "recording_in_progress" and "tab 1" in str(taken.value)
+    with pytest.raises(Conflict) as stopped:
+        view.stop_recording("tab 2")
+    assert stopped.value.code == "recording_not_yours"
+    assert view.recording_of("tab 2") is None and view.recording is not None  # another tab's going ends nothing
+    view.step(0.0)
+    assert view.recording_of("tab 1").owner == "tab 1" and view.recording is None
+
+
+def test_the_view_cannot_be_taught_while_it_follows_a_robot(stepped_view):
+    from server.domain.errors import Conflict
+    from server.view.actions import move_cube
+
+    view = stepped_view
+    view.twin = lambda: "tcp://pepper.local:9559"
+    for teach in (
+        lambda: view.start_recording("left", "tab 1"),
+        lambda: move_cube(view, 0.3, 0.1),
+        view.check_teachable,
+    ):
+        with pytest.raises(Conflict) as refused:
+            teach()
+        assert refused.value.code == "twin_following" and "disconnect" in str(refused.value)
+    assert view.recording is None
