@@ -4,9 +4,9 @@ and streams them into a teachbench server; replays generated trajectories after 
 Recording samples the arm at 50 Hz on a fixed clock. Samples go out in numbered chunks; a chunk
 the server does not take (unreachable, restarting) waits in a bounded on-disk buffer and is resent
 with back-off, so nothing is lost and nothing is recorded twice (the server ignores a resent
-sequence number). Ticks missed because sampling stalled (more than two periods late) are gaps:
-counted, warned about, and the demo is tagged ``gaps`` with the achieved rate in its notes;
-samples are never resampled.
+sequence number). Each sample carries the time it was taken: the server puts samples that came
+unevenly (a busy link gives 41–44 Hz) on the 50 Hz clock over their real duration, and tags a
+demo with missed ticks ``gaps``, saying how many and the rate they came at.
 """
 
 from __future__ import annotations
@@ -205,18 +205,18 @@ class ChunkOutbox:
         self.directory.mkdir(parents=True, exist_ok=True)
         self.refused_dir = directory / "refused"
         self.refusals: dict[int, str] = {}
-        self.post = post  # (recording_id, seq, samples) -> None, raises on failure
+        self.post = post  # (recording_id, seq, samples, times) -> None, raises on failure
         self.wake = threading.Event()
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
-    def put(self, recording_id: int, seq: int, samples: list[list[float]]) -> None:
+    def put(self, recording_id: int, seq: int, samples: list[list[float]], times: list[float]) -> None:
         if len(list(self.directory.glob("*.json"))) >= MAX_BUFFERED_CHUNKS:
             raise BridgeError(f"the outbox holds {MAX_BUFFERED_CHUNKS} unsent chunks: is the server down?")
         path = self.directory / f"{recording_id:08d}-{seq:08d}.json"
         tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps({"recording_id": recording_id, "seq": seq, "samples": samples}))
+        tmp.write_text(json.dumps({"recording_id": recording_id, "seq": seq, "samples": samples, "times": times}))
         tmp.replace(path)
         self.wake.set()
 
@@ -240,7 +240,7 @@ class ChunkOutbox:
                 continue
             chunk = json.loads(files[0].read_text())
             try:
-                self.post(chunk["recording_id"], chunk["seq"], chunk["samples"])
+                self.post(chunk["recording_id"], chunk["seq"], chunk["samples"], chunk.get("times"))
                 files[0].unlink()
                 wait = 0.2
             except BridgeError as error:
@@ -322,8 +322,9 @@ class Bridge:
             raise BridgeError(message, response.status_code, str(detail), answer.get("code"))
         return response.json() if response.content else {}
 
-    def _post_chunk(self, recording_id: int, seq: int, samples: list[list[float]]) -> None:
-        self._request("POST", f"/api/recordings/{recording_id}/samples", json={"seq": seq, "samples": samples})
+    def _post_chunk(self, recording_id: int, seq: int, samples: list[list[float]], times: list[float] | None) -> None:
+        body = {"seq": seq, "samples": samples, "times": times}
+        self._request("POST", f"/api/recordings/{recording_id}/samples", json=body)
 
     def _with_retry(self, method: str, path: str, attempts: int = 30, **kwargs) -> dict:
         wait = 0.2
@@ -414,6 +415,7 @@ class Bridge:
         names = arm_joint_names(arm)
         period = 1.0 / RATE_HZ
         chunk: list[list[float]] = []
+        times: list[float] = []  # when each sample was taken: the server puts them on the 50 Hz clock
         seq = 0
         stats.started = next_tick = self.clock.now()
         while not self._stop_recording.is_set():
@@ -428,22 +430,23 @@ class Bridge:
                 stats.interrupted = f"the robot was lost while recording ({error})"
                 break
             chunk.append([float(v) for v in angles])
+            times.append(round(now - stats.started, 6))
             stats.samples += 1
             stats.last_sample = now
             if len(chunk) == CHUNK_SAMPLES:
-                if not self._keep(stats, seq, chunk):
+                if not self._keep(stats, seq, chunk, times):
                     return
-                seq, chunk = seq + 1, []
+                seq, chunk, times = seq + 1, [], []
             next_tick += period
             self.clock.sleep(max(0.0, next_tick - self.clock.now()))
         if chunk:
-            self._keep(stats, seq, chunk)
+            self._keep(stats, seq, chunk, times)
 
-    def _keep(self, stats: RecordingStats, seq: int, chunk: list[list[float]]) -> bool:
+    def _keep(self, stats: RecordingStats, seq: int, chunk: list[list[float]], times: list[float]) -> bool:
         """Put a chunk in the outbox. One it cannot keep (it is full, or its disk is) ends the
         sampling, and ``stats.truncated`` says so: the demo is then what was kept, and says why."""
         try:
-            self.outbox.put(stats.recording_id, seq, chunk)
+            self.outbox.put(stats.recording_id, seq, chunk, times)
             return True
         except (BridgeError, OSError) as error:
             stats.samples -= len(chunk)
@@ -490,14 +493,12 @@ class Bridge:
         notes = [why for why in (stats.truncated, refused and f"the server refused {refused}; {kept}") if why]
         if notes:
             tags.append("truncated")
-        if stats.gaps:
-            tags.append("gaps")
-            notes.append(f"{stats.gaps} samples missed; achieved {stats.achieved_hz:.2f} Hz (not resampled)")
         if stats.interrupted:
             tags.append("interrupted")
             notes.append(stats.interrupted)
-        if tags or notes:
-            labels = {"tags": list(dict.fromkeys(tags)), "notes": "; ".join(notes)}
+        if tags or notes:  # beside what the server said of the demo (its gaps)
+            notes = [n for n in (*notes, demo.get("notes", "")) if n]
+            labels = {"tags": list(dict.fromkeys([*demo.get("tags", []), *tags])), "notes": "; ".join(notes)}
             self._with_retry("PATCH", f"/api/demos/{demo['id']}", json=labels)
         return stats
 

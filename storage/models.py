@@ -188,6 +188,12 @@ class RecordingChunk(ArrayColumns, Base):
     __table_args__ = {}  # a composite key: no rowid alias to protect
     recording_id: Mapped[int] = mapped_column(ForeignKey("recording.id", ondelete="CASCADE"), primary_key=True)
     seq: Mapped[int] = mapped_column(primary_key=True)
+    # When each sample was taken, s from the recording's start (float64); None: on the nominal clock.
+    times: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, default=None)
+
+    @property
+    def sample_times(self) -> np.ndarray | None:
+        return None if self.times is None else np.frombuffer(self.times, dtype="<f8").copy()
 
 
 class Target(ArrayColumns, Base):

@@ -40,8 +40,8 @@ def test_a_guided_demo_is_stored_as_sampled_with_every_tick_accounted_for(rig):
     hand.guide("left", 20)
     stats = bridge.stop_recording()
     demo = http.get(f"{server.url}/api/demos/{stats.demo_id}").json()
-    assert demo["source"] == "robot" and demo["rate_hz"] == 50 and demo["sample_count"] == stats.samples
-    assert demo["tags"] == (["gaps"] if stats.gaps else [])
+    assert demo["source"] == "robot" and demo["rate_hz"] == 50
+    assert_real_duration(demo, stats)
     # Whatever this machine's scheduler did: every 20 ms tick of the span is a sample or a counted
     # gap, the last sample at most GAP_PERIODS late (how late a sample may be and still be jitter).
     lag = (stats.last_sample - stats.started) * RATE_HZ - (stats.samples - 1 + stats.gaps)
@@ -89,7 +89,7 @@ def test_the_server_going_away_mid_recording_loses_no_samples(rig):
     demo = http.get(f"{server.url}/api/demos/{stats.demo_id}").json()
     # Every sample taken reached the demo, once (restarting the server in this process can delay a
     # sampling tick; that is counted as a gap, and is not what this test is about).
-    assert demo["sample_count"] == stats.samples and stats.samples + stats.gaps > 100
+    assert demo["timing"]["arrived"] == stats.samples and stats.samples + stats.gaps > 100
     assert bridge.outbox.pending() == 0
 
 
@@ -112,7 +112,7 @@ def test_a_recording_discarded_on_the_server_is_said_so_and_holds_back_no_later_
     hand.guide("left", 20)
     bridge.stop_recording()
     demo = http.get(f"{server.url}/api/demos/{second.demo_id}").json()
-    assert demo["sample_count"] == second.samples and "truncated" not in demo["tags"]
+    assert demo["timing"]["arrived"] == second.samples and "truncated" not in demo["tags"]
 
 
 def test_an_outbox_that_cannot_keep_a_chunk_ends_the_sampling_and_the_demo_says_so(rig, monkeypatch):
@@ -131,7 +131,7 @@ def test_an_outbox_that_cannot_keep_a_chunk_ends_the_sampling_and_the_demo_says_
     until(lambda: stats.truncated, "the sampling ended")
     bridge.stop_recording()
     demo = http.get(f"{server.url}/api/demos/{stats.demo_id}").json()
-    assert demo["sample_count"] == stats.samples == 2 * CHUNK_SAMPLES and "truncated" in demo["tags"]
+    assert demo["timing"]["arrived"] == stats.samples == 2 * CHUNK_SAMPLES and "truncated" in demo["tags"]
     why = f"sampling stopped after {2 * CHUNK_SAMPLES} samples: the outbox could not keep more ([Errno 28] No space"
     assert demo["notes"].startswith(why)  # then the gaps, if a busy machine missed ticks
 
@@ -211,7 +211,17 @@ class StallingMotion:
         return getattr(self.motion, name)
 
 
-def test_a_stall_is_reported_as_gaps_and_marked_never_resampled(rig):
+def assert_real_duration(demo: dict, stats) -> None:
+    """The demo lasts what its samples' span lasted on the sampler's clock, to a sample, whether
+    they came evenly or were put on the 50 Hz clock; a demo with missed ticks is tagged gaps."""
+    timing = demo["timing"]
+    assert timing["arrived"] == stats.samples and timing["clock"] in ("even", "resampled")
+    assert abs(timing["duration_s"] - (stats.last_sample - stats.started)) < 1e-3
+    assert timing["duration_s"] - 1 / RATE_HZ < demo["duration_s"] <= timing["duration_s"] + 1e-9
+    assert ("gaps" in demo["tags"]) == (timing["gaps"] > 0)
+
+
+def test_a_stall_is_reported_as_gaps_and_resampled_over_its_real_duration(rig):
     bridge, _, server = rig
     bridge.clock = SteppedClock()
     bridge.motion = StallingMotion(bridge.motion, bridge.clock)
@@ -222,8 +232,10 @@ def test_a_stall_is_reported_as_gaps_and_marked_never_resampled(rig):
     # 150 ms late, less the 20 ms period the sample was due in: 6 ticks (130 ms) went unsampled.
     assert stats.gaps == 6
     demo = http.get(f"{server.url}/api/demos/{stats.demo_id}").json()
-    assert "gaps" in demo["tags"] and "6 samples missed" in demo["notes"]
-    assert demo["sample_count"] == stats.samples  # what was sampled, as sampled
+    assert "gaps" in demo["tags"] and "6 samples missed in 1 gaps" in demo["notes"]
+    assert demo["timing"]["clock"] == "resampled" and demo["timing"]["missing"] == 6
+    assert_real_duration(demo, stats)
+    assert demo["sample_count"] == stats.samples + 6  # the stalled 130 ms as motion, not as nothing
 
 
 def test_touching_a_hand_s_back_starts_and_stops_a_recording(rig):
@@ -239,10 +251,10 @@ def test_touching_a_hand_s_back_starts_and_stops_a_recording(rig):
     assert bridge.recording_arm is None and bridge.motion.getStiffnesses("RArm") == [1.0] * 6
     ((stats, arm),) = recorded
     (demo,) = http.get(f"{server.url}/api/demos").json()["data"]
-    assert arm == demo["arm"] == "right" and demo["source"] == "robot" and demo["sample_count"] == stats.samples
+    assert arm == demo["arm"] == "right" and demo["source"] == "robot"
     # However busy this machine was, every tick of the span is a sample or a counted gap, and the
     # span holds the whole guided motion.
     lag = (stats.last_sample - stats.started) * RATE_HZ - (stats.samples - 1 + stats.gaps)
     assert -0.01 <= lag <= GAP_PERIODS + 0.01 and stats.last_sample - stats.started > guided - 2 / RATE_HZ
-    assert demo["tags"] == (["gaps"] if stats.gaps else [])
+    assert_real_duration(http.get(f"{server.url}/api/demos/{demo['id']}").json(), stats)
     assert heard[0] == "touch: recording the right arm" and heard[1].startswith(f"touch: demo {demo['id']}")

@@ -76,7 +76,7 @@ def test_a_demo_recorded_in_one_tap_keeps_every_sample_and_the_session_labels(ri
     hand.guide("left", 20)
     recorded = http.post(f"{server.url}/api/link/recording/stop").json()
     demo = http.get(f"{server.url}/api/demos/{recorded['demo_id']}").json()  # there the moment stop answers
-    assert demo["sample_count"] == recorded["samples"] and demo["source"] == "robot"
+    assert demo["timing"]["arrived"] == recorded["samples"] and demo["source"] == "robot"
     assert recorded["samples"] + recorded["gaps"] > 100  # a busy machine's missed ticks are counted gaps
     assert demo["task"] == "grasp-cube-far" and {"session-3", "ada"} <= set(demo["tags"])
     assert recorded["achieved_hz"] > 0 and recorded["interrupted"] is None
@@ -97,8 +97,8 @@ def test_touching_a_hands_back_records_that_arm_with_the_session_labels(rig, rob
     status = until(lambda: (s := http.get(f"{server.url}/api/link").json())["last_demo"] and s, "the demo")
     demo = http.get(f"{server.url}/api/demos/{status['last_demo']['demo_id']}").json()
     last = status["last_demo"]
-    assert demo["sample_count"] == last["samples"] and last["samples"] + last["gaps"] > 100
-    assert demo["tags"] == (["by-touch", "gaps"] if last["gaps"] else ["by-touch"])
+    assert demo["timing"]["arrived"] == last["samples"] and last["samples"] + last["gaps"] > 100
+    assert set(demo["tags"]) == ({"by-touch", "gaps"} if demo["timing"]["gaps"] else {"by-touch"})
     until(lambda: not http.get(f"{server.url}/api/link").json()["compliant"]["left"], "the arm stiff again")
 
 
@@ -153,7 +153,7 @@ def test_a_robot_lost_mid_recording_leaves_the_samples_taken_as_an_interrupted_d
         recorded = status["last_demo"]
         assert not status["connected"] and "the robot was lost" in status["error"]
         demo = http.get(f"{server.url}/api/demos/{recorded['demo_id']}").json()
-        assert demo["sample_count"] == recorded["samples"] > 30 and "interrupted" in demo["tags"]
+        assert demo["timing"]["arrived"] == recorded["samples"] > 30 and "interrupted" in demo["tags"]
         assert "the robot was lost" in demo["notes"]
     finally:
         server.stop()
@@ -244,7 +244,7 @@ def test_a_disconnect_mid_recording_keeps_the_demo_labelled_why_and_no_robot_is_
     assert not status["connected"] and status["error"] is None
     assert kept["interrupted"] == "disconnected while recording"
     demo = http.get(f"{server.url}/api/demos/{kept['demo_id']}").json()
-    assert demo["sample_count"] == kept["samples"] and demo["sample_count"] + kept["gaps"] > 100
+    assert demo["timing"]["arrived"] == kept["samples"] and kept["samples"] + kept["gaps"] > 100
     assert "interrupted" in demo["tags"] and demo["notes"].endswith("disconnected while recording")
     assert http.get(f"{server.url}/api/demos").json()["count"] == 1
 

@@ -40,10 +40,10 @@ from server.domain.demos import (
     label_etag,
     motion_samples,
     narrowed,
-    new_demo,
     read_demo_row,
     read_demo_samples,
     score_suspicions,
+    timed_demo,
 )
 from server.domain.errors import get_or_raise
 from storage.db import read_rows, writer_turn
@@ -73,10 +73,11 @@ def public_demo(demo: Mapping[Any, Any]) -> dict:
 
 @router.post("", response_model=DemoPublic, status_code=201)
 def create_demo(body: DemoCreate, session: SessionDep) -> Demo:
-    demo = new_demo(
+    demo = timed_demo(
         body.arm,
         body.rate_hz,
         body.samples,
+        body.times,  # type: ignore[arg-type]
         "samples",
         task=body.task,
         source=body.source,
@@ -196,6 +197,7 @@ async def get_demo(
 
 def render_demo(session: Session, demo: Row, max_points: int | None, span: str) -> Response:
     detail = public_demo(demo._mapping)
+    detail["timing"] = (demo.meta or {}).get("timing")
     samples = read_demo_samples(session, demo.id)
     detail["samples"] = downsampled(samples if span == "all" else motion_samples(demo, samples), max_points)
     return json_response(detail, headers={"ETag": label_etag(demo._mapping)})

@@ -39,7 +39,7 @@ def get_recording(recording_id: int, session: SessionDep) -> Recording:
 
 @router.post("/{recording_id}/samples", response_model=RecordingPublic)
 def append_samples(recording_id: int, body: RecordingChunkIn, session: SessionDep) -> Recording:
-    return recordings.append_samples(session, recording_id, body.seq, body.samples)
+    return recordings.append_samples(session, recording_id, body.seq, body.samples, body.times)
 
 
 @router.post("/{recording_id}/finish", response_model=DemoPublic, status_code=201)

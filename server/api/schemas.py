@@ -8,6 +8,7 @@ from typing import Annotated, Any, Literal
 from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator
 
 from server.core.records import (
+    MAX_DEMO_SECONDS,
     MAX_NOTES_CHARS,
     MAX_RATE_HZ,
     MAX_SEGMENTS,
@@ -53,6 +54,7 @@ class DemoCreate(BaseModel):
     arm: ArmName
     rate_hz: RateHz = 50.0
     samples: list[JointValues] = Field(min_length=2)
+    times: SampleTimes = None
     task: Task = "grasp-cube"
     source: DemoSource = "upload"
     notes: Notes = ""
@@ -151,6 +153,7 @@ class DemoPublic(BaseModel):
 
 
 class DemoDetail(DemoPublic):
+    timing: dict[str, Any] | None = None  # how the samples arrived (server.core.timing), where they had times
     samples: list[list[float]]
 
 
@@ -197,9 +200,20 @@ class RecordingCreate(BaseModel):
     task: Task = "grasp-cube"
 
 
+SampleTimes = Annotated[
+    list[Annotated[float, Field(strict=True, ge=0, le=MAX_DEMO_SECONDS, allow_inf_nan=False)]] | None,
+    Field(
+        None,
+        description="When each sample was taken, s from the recording's start (increasing): samples that "
+        "arrived unevenly are resampled onto rate_hz over their real duration",
+    ),
+]
+
+
 class RecordingChunkIn(BaseModel):
     seq: int = Field(ge=0, strict=True)
     samples: list[JointValues] = Field(min_length=1)
+    times: SampleTimes = None
 
 
 class RecordingPublic(BaseModel):

@@ -17,9 +17,11 @@ from server.core.records import (
     FormatError,
     ImportBudget,
     declared_npz_samples,
+    validate_joint_array,
     validate_rate,
     validate_samples,
 )
+from server.core.timing import check_times, on_nominal_clock
 from server.domain.errors import Conflict, Invalid, NotFound, Stale, row_or_raise
 from server.exchange.files import export_file, read_demo_file
 from server.learning.dataset import nearest_targets
@@ -48,6 +50,22 @@ def new_demo(arm: str, rate_hz: float, samples, where: str, **fields) -> Demo:
     demo = Demo(arm=arm, rate_hz=rate, **fields)
     demo.array = array
     return demo
+
+
+def timed_demo(arm: str, rate_hz: float, samples, times: np.ndarray | None, where: str, **fields) -> Demo:
+    """``new_demo`` of samples ``(T,5)`` taken at ``times`` ``(T,)`` s (None: on the nominal clock):
+    those that arrived unevenly are resampled onto ``rate_hz`` over their real duration, tagged
+    ``gaps`` where samples were missed; the demo's ``timing`` says how they arrived."""
+    if times is None:
+        return new_demo(arm, rate_hz, samples, where, **fields)
+    rate = validate_rate(rate_hz, where)
+    array = validate_joint_array(arm, samples, where)  # type: ignore[arg-type]
+    resampled, timing = on_nominal_clock(array, check_times(times, len(array), f"{where} times"), rate)
+    fields["meta"] = {**fields.get("meta", {}), "timing": timing.as_dict()}
+    if timing.gaps:
+        fields["tags"] = list(dict.fromkeys([*fields.get("tags", []), "gaps"]))
+        fields["notes"] = "; ".join(n for n in (fields.get("notes", ""), timing.note) if n)
+    return new_demo(arm, rate, resampled, where, **fields)
 
 
 LABELS = ("status", "tags", "segments")  # what an export carries besides the motion, and an import restores

@@ -12,7 +12,8 @@ from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from server.core.records import MAX_DEMO_SECONDS, FormatError, validate_joint_array, validate_rate
-from server.domain.demos import new_demo
+from server.core.timing import check_times
+from server.domain.demos import timed_demo
 from server.domain.errors import Conflict, get_or_raise
 from storage.db import lock_rows
 from storage.models import Demo, Recording, RecordingChunk
@@ -36,7 +37,9 @@ def _open(session: Session, recording_id: int) -> Recording:
     return recording
 
 
-def append_samples(session: Session, recording_id: int, seq: int, samples) -> Recording:
+def append_samples(session: Session, recording_id: int, seq: int, samples, times=None) -> Recording:
+    """Chunk ``seq`` of samples ``(n,5)``, with ``times`` ``(n,)`` s when each was taken (all of a
+    recording's chunks carry times, or none does)."""
     recording = _open(session, recording_id)
     array = validate_joint_array(recording.arm, samples, f"chunk {seq}")  # type: ignore[arg-type]
     if seq < recording.chunk_count:
@@ -44,6 +47,12 @@ def append_samples(session: Session, recording_id: int, seq: int, samples) -> Re
         if stored is None or stored.array.shape != array.shape or not np.allclose(stored.array, array, atol=1e-6):
             raise Conflict(f"chunk {seq} was already received with different samples")
         return recording
+    previous = session.get(RecordingChunk, (recording_id, seq - 1)) if seq else None
+    if previous is not None and (previous.times is None) != (times is None):
+        raise FormatError(f"chunk {seq}: a recording's chunks all carry their samples' times, or none does")
+    if times is not None:
+        last = previous.sample_times[-1] if previous is not None and previous.sample_times is not None else None
+        times = check_times(times, len(array), f"chunk {seq}", after=last)
     if seq > recording.chunk_count:
         raise Conflict(f"chunk {seq} leaves a gap: the next expected chunk is {recording.chunk_count}")
     limit = int(MAX_DEMO_SECONDS * recording.rate_hz)
@@ -51,6 +60,7 @@ def append_samples(session: Session, recording_id: int, seq: int, samples) -> Re
         raise FormatError(f"chunk {seq}: the recording would pass {limit} samples ({MAX_DEMO_SECONDS / 60:g} min)")
     chunk = RecordingChunk(recording_id=recording_id, seq=seq)
     chunk.array = array
+    chunk.times = None if times is None else np.asarray(times, "<f8").tobytes()
     session.add(chunk)
     recording.chunk_count += 1
     recording.sample_count += len(array)
@@ -64,12 +74,14 @@ def finish_recording(session: Session, recording_id: int) -> Demo:
         raise Conflict(f"recording {recording_id} has no samples")
     chunks = session.scalars(
         select(RecordingChunk).where(RecordingChunk.recording_id == recording_id).order_by(RecordingChunk.seq)
-    )
+    ).all()
     samples = np.concatenate([c.array for c in chunks])
-    demo = new_demo(
+    times = [c.sample_times for c in chunks]
+    demo = timed_demo(
         recording.arm,
         recording.rate_hz,
         samples,
+        None if times[0] is None else np.concatenate(times),  # type: ignore[arg-type]
         "samples",
         source=recording.source,
         task=recording.task,

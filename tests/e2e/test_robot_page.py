@@ -113,7 +113,7 @@ def test_a_disconnect_mid_recording_keeps_the_demo_and_stiff_arms_are_said_so_on
             demo_id = int(page.locator("#last-demo a").inner_text().split()[-1])
             demo = http.get(f"{server.url}/api/demos/{demo_id}").json()
             last = http.get(f"{server.url}/api/link").json()["last_demo"]
-            assert "interrupted" in demo["tags"] and demo["sample_count"] == last["samples"]
+            assert "interrupted" in demo["tags"] and demo["timing"]["arrived"] == last["samples"]
             assert last["samples"] + last["gaps"] > 100  # a busy machine's missed ticks are counted gaps
 
             connect_on_the_page(page, stiff_url, "stiff")

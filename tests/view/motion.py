@@ -42,4 +42,8 @@ def motion_shape(arm: str, samples: np.ndarray, rate_hz: float = RECORD_RATE_HZ)
 def arm_like(shape: MotionShape) -> bool:
     """The issue's criteria: under 2 % identical samples in motion, no step past the speed limit,
     no jump in speed past the acceleration limit (a float's slack of 1e-6)."""
-    return shape.identical_fraction < 0.02 and shape.step_over_limit <= 1 + 1e-6 and shape.speed_jump_over_limit <= 1 + 1e-6
+    return (
+        shape.identical_fraction < 0.02
+        and shape.step_over_limit <= 1 + 1e-6
+        and shape.speed_jump_over_limit <= 1 + 1e-6
+    )

@@ -247,8 +247,6 @@ def test_a_jump_in_a_recording_is_kept_but_tagged_too_fast(trained):
 def test_a_stalled_clock_or_a_dragged_slider_never_makes_a_jump_in_a_recording(stepped_view):
     from types import SimpleNamespace
 
-    from server.learning.safety import speed_limits
-
     view = stepped_view
     rest = view.arm_posture("left")
     view.start_recording("left", "tab 1")
