@@ -564,15 +564,20 @@ class RobotLink:
             self.plan = {**plan, "id": next(self.plans)}
             return self.plan
 
-    def run(self, plan_id: int) -> dict:
-        """Play the kept plan on the robot (the caller has had the user confirm it)."""
+    def plan_to_run(self, plan_id: int) -> dict:
+        """The kept plan ``plan_id`` if it may run; LinkError when it is not the latest or the
+        safety filter refused it."""
         with self.lock:
             plan = self.plan
             if plan is None or plan["id"] != plan_id:
                 raise LinkError(f"plan {plan_id} is not the latest prediction: predict again", 409)
             if not plan["safety"].get("accepted", False):
                 raise LinkError("the safety filter refused this plan: " + "; ".join(plan["safety"].get("reasons", [])))
-        answer = self.call("run", plan=plan)
+            return plan
+
+    def run(self, plan_id: int) -> dict:
+        """Play the kept plan on the robot (the caller has had the user confirm it)."""
+        answer = self.call("run", plan=self.plan_to_run(plan_id))
         with self.lock:
             self.motion, self.plan, self.last_run = True, None, None
         return answer

@@ -14,6 +14,8 @@ from sqlalchemy import select
 from server.api.deps import ERRORS, ErrorPublic, SessionDep, SessionRoute
 from server.api.schemas import Tag, Task
 from server.domain.demos import delete_demos
+from server.domain.errors import Conflict
+from server.domain.predict import stale_plan
 from server.domain.targets import hand_point, mark_on_bench
 from server.robot.kinematics import ARMS
 from server.robot.naoqi import RobotLogin
@@ -207,9 +209,13 @@ def predict_on_robot(request: Request, link: LinkDep) -> dict:
 
 
 @router.post("/run")
-def run_on_robot(body: RunRequest, request: Request, link: LinkDep) -> dict:
-    """Play the latest plan on the robot: only with ``confirm`` and only what the safety filter
-    accepted; answers once the motion has started. ``POST /api/link/stop`` ends it."""
+def run_on_robot(body: RunRequest, request: Request, link: LinkDep, session: SessionDep) -> dict:
+    """Play the latest plan on the robot: only with ``confirm``, only what the safety filter
+    accepted and only while the models that made it serve (409 ``stale_plan`` naming them);
+    answers once the motion has started. ``POST /api/link/stop`` ends it."""
+    stale = stale_plan(session, link.plan_to_run(body.plan_id))
+    if stale is not None:
+        raise Conflict(stale, code="stale_plan")
     started = link.run(body.plan_id)
     view: TeachView | None = request.app.state.view
     if view is not None:

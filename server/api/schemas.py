@@ -410,6 +410,8 @@ class PredictResponse(BaseModel):
     safety: dict[str, Any]
     generator_id: int
     selector_id: int
+    generator_name: str  # "gru #12 (left)": the model that made the trajectory
+    selector_name: str  # the hand selector that chose the arm
 
 
 class DatasetPublic(BaseModel):

@@ -19,7 +19,7 @@ from server.learning.pipeline import policy_from_meta
 from server.learning.safety import check_trajectory
 from server.robot.camera import CameraModel
 from server.robot.kinematics import ARMS, Arm, as_arm, rest_posture
-from server.serving import generator_of, serving_policy, serving_records, serving_selector
+from server.serving import NoModel, Served, generator_of, serving_policy, serving_records, serving_row, serving_selector
 from storage.artifacts import ArtifactStore
 from storage.models import Model, Target
 
@@ -32,6 +32,29 @@ class Prediction:
     safety: dict[str, Any]
     generator_id: int
     selector_id: int
+    generator_name: str  # what the Robot page shows: "gru #12 (left)"
+    selector_name: str
+
+
+def model_name(row: Model | Served, arm: str | None) -> str:
+    """``gru #12 (left)`` for an arm's generator, ``svm #3`` for the hand selector."""
+    return f"{row.kind} #{row.id}" + (f" ({arm})" if arm else "")
+
+
+def stale_plan(session: Session, plan: dict[str, Any]) -> str | None:
+    """Why a plan may not run because a model that made it no longer serves (None: both do)."""
+    changed = []
+    for what, arm in (("generator", as_arm(plan["arm"])), ("selector", None)):
+        try:
+            row: Model | None = serving_row(session, arm)
+        except NoModel:
+            row = None
+        if row is None or row.id != plan[f"{what}_id"]:
+            serving = "none" if row is None else model_name(row, arm)
+            changed.append(f"{what} {plan[f'{what}_name']} made it, but {serving} serves now")
+    if not changed:
+        return None
+    return f"plan {plan.get('id', '')} is stale: the " + " and the ".join(changed) + ": predict again"
 
 
 def predict(
@@ -49,7 +72,16 @@ def predict(
     policy, generator_row = serving_policy(session, artifacts, arm, recorded)
     waypoints = policy.plan(row, current[arm][None], CameraModel())[0]
     safe, report = check_trajectory(arm, waypoints, policy.duration_s)
-    return Prediction(arm, safe, report.duration_s, report.as_dict(), generator_row.id, selector_row.id)
+    return Prediction(
+        arm,
+        safe,
+        report.duration_s,
+        report.as_dict(),
+        generator_row.id,
+        selector_row.id,
+        model_name(generator_row, arm),
+        model_name(selector_row, None),
+    )
 
 
 def generated_trajectories(session: Session, artifacts: ArtifactStore, model: Model) -> list[LabelledDemo]:

@@ -26,7 +26,7 @@ export async function render(root, id, query, signal) {
     <table class="metrics" id="robot-facts"></table></section>
     <section class="wide"><h3>Live</h3><div class="compare">
       <div><div id="joint-plot"></div><p class="hint" id="plot-caption"></p></div>
-      <figure class="live-camera"><div class="live-frame"><img id="sight" alt="the mouth camera now"><div id="sight-mark" class="mark" hidden></div></div><figcaption id="sight-text" class="mono"></figcaption></figure>
+      <figure class="live-camera"><div class="live-frame"><img id="sight" alt="the mouth camera now" hidden><p id="sight-none" class="hint">The mouth camera's picture shows here once a robot is connected.</p><div id="sight-mark" class="mark" hidden></div></div><figcaption id="sight-text" class="mono"></figcaption></figure>
     </div></section>
     <section class="wide"><h3>Teach</h3>
       <form id="teaching-form" class="toolbar">
@@ -46,7 +46,7 @@ export async function render(root, id, query, signal) {
         <span id="capture-msg" class="msg" role="status"></span></div></section>
     <section class="wide"><h3>Try the model</h3>
       <div class="buttons"><button id="predict" type="button">Predict from the live picture</button>
-        <button id="run" type="button" disabled>Run on robot…</button> <button id="stop" type="button" class="stop">STOP</button></div>
+        <button id="run" type="button" disabled title="predict a plan first">Run on robot…</button> <button id="predict-again" type="button" hidden>Predict again</button> <button id="stop" type="button" class="stop">STOP</button></div>
       <p id="plan-msg" class="msg" role="status"></p></section>`;
   history = [];
   plan = null;
@@ -62,6 +62,7 @@ export async function render(root, id, query, signal) {
   $("#capture").onclick = () => capture(false);
   $("#add-view").onclick = () => addView();
   $("#predict").onclick = () => predict();
+  $("#predict-again").onclick = () => predict();
   $("#run").onclick = () => run();
   $("#stop").onclick = () => stopMotion();
   await refresh();
@@ -147,6 +148,8 @@ async function toggleRecording() {
   if (status?.recording) {
     const recorded = await act("#record-msg", () => api("/api/link/recording/stop", { method: "POST" }), (r) => `demo ${r.demo_id} stored`);
     if (recorded) drawLastDemo(recorded);
+    // A poll that ran while the stop finished the recording may have listed it as unfinished.
+    await drawUnfinished().catch((error) => say("#unfinished-msg", error.message, "error"));
     return;
   }
   await act("#record-msg", () => api("/api/link/recording", { method: "POST", body: { arm: arm() } }), "recording: guide the arm, then Stop");
@@ -225,22 +228,37 @@ async function addView() {
 }
 
 async function predict() {
+  $("#predict-again").hidden = true;
   plan = await act("#plan-msg", () => api("/api/link/predict", { method: "POST" }), (p) => {
     const verdict = p.safety.accepted ? "the safety filter accepts it" : `the safety filter refuses it: ${p.safety.reasons.join("; ")}`;
-    return `plan ${p.id}: ${p.arm} arm, ${p.duration_s.toFixed(1)} s; ${verdict}. The 3D view's twin is playing it.`;
+    return `plan ${p.id} by ${p.generator_name}, the arm chosen by ${p.selector_name}: ${p.arm} arm, ${p.duration_s.toFixed(1)} s; ${verdict}. The 3D view's twin is playing it.`;
   });
-  $("#run").disabled = !plan?.safety.accepted;
+  showRunnable();
+}
+
+function showRunnable() {
+  const button = $("#run");
+  button.disabled = !plan?.safety.accepted || !status?.connected;
+  button.title = !status?.connected ? "connect to a robot first" : !plan ? "predict a plan first" : plan.safety.accepted ? "" : "the safety filter refused this plan";
 }
 
 async function run() {
   if (!plan) return;
-  if (!confirm(`Run plan ${plan.id} on the robot? Its ${plan.arm} arm moves for ${plan.duration_s.toFixed(1)} s. Keep clear; STOP is on every page.`)) return;
-  const ran = await act("#plan-msg", () => api("/api/link/run", { method: "POST", body: { plan_id: plan.id, confirm: true } }), `plan ${plan.id} running on the robot`);
-  if (ran) {
+  if (!confirm(`Run plan ${plan.id} (${plan.generator_name}) on the robot? Its ${plan.arm} arm moves for ${plan.duration_s.toFixed(1)} s. Keep clear; STOP is on every page.`)) return;
+  try {
+    await api("/api/link/run", { method: "POST", body: { plan_id: plan.id, confirm: true } });
+    say("#plan-msg", `plan ${plan.id} running on the robot`, "ok");
     plan = null;
-    $("#run").disabled = true;
     $("#robot-stop").hidden = false;
+  } catch (error) {
+    say("#plan-msg", error.message, "error");
+    if (error.code === "stale_plan") {
+      plan = null;
+      $("#predict-again").hidden = false;
+    }
   }
+  showRunnable();
+  await refresh();
 }
 
 export async function stopMotion() {
@@ -259,10 +277,26 @@ async function refresh() {
     say("#link-msg", error.message, "error");
     return;
   }
+  if (!$("#record")) return; // the page was left while the answer came
   drawFacts();
   const on = status.connected;
-  for (const idSelector of ["#disconnect", "#compliant", "#stiff", "#record", "#capture", "#predict", "#stop"]) $(idSelector).disabled = !on;
+  for (const idSelector of ["#disconnect", "#compliant", "#stiff", "#record", "#capture", "#predict", "#stop"]) {
+    $(idSelector).disabled = !on;
+    $(idSelector).title = on ? "" : "connect to a robot first";
+  }
   $("#connect").disabled = on;
+  showRunnable();
+  if (!on) {
+    history = [];
+    $("#sight").hidden = true;
+    $("#sight-none").hidden = false;
+    $("#sight-mark").hidden = true;
+    $("#sight-text").textContent = "";
+  }
+  // A recording the link ended (a disconnect, a lost robot) is no longer "recording".
+  if (!status.recording && $("#record-msg").textContent.startsWith("recording")) {
+    say("#record-msg", on ? "the recording ended" : "the link closed: the recording ended (see Unfinished recordings or the last demo)");
+  }
   if (on && document.activeElement !== $("#robot-url")) $("#robot-url").value = status.url; // what it is connected to
   $("#record").textContent = status.recording ? `Stop (${status.recording.samples} samples)` : "Record";
   $("#record").classList.toggle("recording", Boolean(status.recording));
@@ -271,12 +305,13 @@ async function refresh() {
   // Each poll's answer is a new object: a demo or trial is drawn once, when it is a new one.
   // A demo the link ended is drawn too, and so is a recording it could not finish (no demo_id).
   if (status.last_demo && JSON.stringify(status.last_demo) !== JSON.stringify(shownDemo)) drawLastDemo(status.last_demo);
-  const linkState = JSON.stringify([on, status.recording?.recording_id ?? null]);
+  const linkState = JSON.stringify([on, status.recording?.recording_id ?? null, status.last_demo?.recording_id ?? null]);
   if (linkState !== unfinishedFor) {
     unfinishedFor = linkState;
     await drawUnfinished().catch((error) => say("#unfinished-msg", error.message, "error"));
   }
-  if (on && status.joints) {
+  // Only states with joints: the link's first answer after connecting has none yet.
+  if (on && status.joints && Object.keys(status.joints).length) {
     history.push({ t: Date.now() / 1000, joints: status.joints });
     const cut = Date.now() / 1000 - PLOT_S;
     while (history.length && history[0].t < cut) history.shift();
@@ -311,7 +346,7 @@ function drawFacts() {
 }
 
 function drawPlot() {
-  const names = Object.keys(history[0].joints).filter((n) => n.startsWith(arm() === "left" ? "L" : "R") && !n.endsWith("Hand"));
+  const names = Object.keys(history[history.length - 1].joints).filter((n) => n.startsWith(arm() === "left" ? "L" : "R") && !n.endsWith("Hand"));
   const t0 = history[history.length - 1].t - PLOT_S;
   linePlot($("#joint-plot"), {
     x: history.map((h) => h.t - t0),
@@ -332,7 +367,10 @@ async function sight() {
   } catch {
     return; // the next picture will say more; the connection line shows a lost robot
   }
+  if (!$("#sight") || !status?.connected) return; // the page was left, or the link closed, meanwhile
   $("#sight").src = seen.image;
+  $("#sight").hidden = false;
+  $("#sight-none").hidden = true;
   const mark = $("#sight-mark");
   mark.hidden = !seen.mark.found;
   if (seen.mark.found) Object.assign(mark.style, { left: `${100 * seen.mark.cx}%`, top: `${100 * seen.mark.cy}%` });
