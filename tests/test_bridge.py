@@ -119,10 +119,10 @@ def test_an_outbox_that_cannot_keep_a_chunk_ends_the_sampling_and_the_demo_says_
     bridge, hand, server = rig
     put, kept = bridge.outbox.put, []
 
-    def disk_fills_after_two_chunks(recording_id: int, seq: int, samples: list) -> None:
+    def disk_fills_after_two_chunks(recording_id: int, seq: int, samples: list, times: list) -> None:
         if len(kept) == 2:
             raise OSError(28, "No space left on device")
-        put(recording_id, seq, samples)
+        put(recording_id, seq, samples, times)
         kept.append(seq)
 
     monkeypatch.setattr(bridge.outbox, "put", disk_fills_after_two_chunks)
@@ -139,7 +139,7 @@ def test_an_outbox_that_cannot_keep_a_chunk_ends_the_sampling_and_the_demo_says_
 def test_chunks_the_server_refuses_for_good_are_set_aside_and_the_ones_after_them_sent(tmp_path):
     sent, third_sent = [], threading.Event()
 
-    def post(recording_id: int, seq: int, samples: list) -> None:
+    def post(recording_id: int, seq: int, samples: list, times: list) -> None:
         if recording_id == 5 and seq >= 1:
             raise BridgeError("POST: 422 chunk 1: the recording would pass 90000 samples", 422, "would pass")
         if recording_id == 9 and not sent.count((9, 0)):
@@ -152,7 +152,7 @@ def test_chunks_the_server_refuses_for_good_are_set_aside_and_the_ones_after_the
     outbox = ChunkOutbox(tmp_path / "outbox", post)
     try:
         for recording_id, seq in ((5, 0), (5, 1), (5, 2), (9, 0)):
-            outbox.put(recording_id, seq, [[0.1] * 5])
+            outbox.put(recording_id, seq, [[0.1] * 5], [0.02 * seq])
         assert third_sent.wait(HANG_S) and outbox.flush(HANG_S)
     finally:
         outbox.close()
@@ -232,8 +232,9 @@ def test_a_stall_is_reported_as_gaps_and_resampled_over_its_real_duration(rig):
     # 150 ms late, less the 20 ms period the sample was due in: 6 ticks (130 ms) went unsampled.
     assert stats.gaps == 6
     demo = http.get(f"{server.url}/api/demos/{stats.demo_id}").json()
-    assert "gaps" in demo["tags"] and "6 samples missed in 1 gaps" in demo["notes"]
-    assert demo["timing"]["clock"] == "resampled" and demo["timing"]["missing"] == 6
+    # The server sees the samples' times: two of them 150 ms (7.5 periods) apart, 7 missing between.
+    assert "gaps" in demo["tags"] and "7 samples missed in 1 gaps" in demo["notes"]
+    assert demo["timing"]["clock"] == "resampled" and demo["timing"]["missing"] == 7
     assert_real_duration(demo, stats)
     assert demo["sample_count"] == stats.samples + 6  # the stalled 130 ms as motion, not as nothing
 

@@ -24,10 +24,17 @@ def test_connect_record_capture_predict_run_and_stop_from_the_robot_page(robot_u
         with browser_page() as page:
             answers: list[bool] = []  # what the user answers each confirm, in turn
             page.on("dialog", lambda dialog: dialog.accept() if answers.pop(0) else dialog.dismiss())
+            errors: list[str] = []
+            page.on("pageerror", lambda error: errors.append(str(error)))
             page.goto(f"{server.url}/#/robot")
+            expect(page.locator("#sight")).to_be_hidden()  # no broken image before a picture
+            expect(page.locator("#record")).to_be_disabled()
+            assert page.locator("#record").get_attribute("title") == "connect to a robot first"
             connect_on_the_page(page, robot_url, "virtual-pepper")
             expect(page.locator("#robot-facts")).to_contain_text("2.5.10.7")
             expect(page.locator("#sight-text")).to_contain_text("mark at")  # the live picture
+            expect(page.locator("#sight")).to_be_visible()
+            expect(page.locator("#joint-plot polyline")).to_have_count(5)  # the arm's joints, from the first states
             page.fill("#teach-tags", "session-1, ada")
             page.click("#set-teaching")
             expect(page.locator("#record-msg")).to_contain_text("tags session-1, ada")
@@ -41,6 +48,7 @@ def test_connect_record_capture_predict_run_and_stop_from_the_robot_page(robot_u
             page.click("#record")
             expect(page.locator("#last-demo")).to_contain_text("samples")
             demo_id = int(page.locator("#last-demo a").inner_text().split()[-1])
+            expect(page.locator("#unfinished")).to_be_hidden()  # the finished recording is not offered
             demo = http.get(f"{server.url}/api/demos/{demo_id}").json()
             assert demo["source"] == "robot" and {"session-1", "ada"} <= set(demo["tags"])
             assert http.get(f"{server.url}/api/demos").json()["count"] == demos_before + 1
@@ -55,6 +63,21 @@ def test_connect_record_capture_predict_run_and_stop_from_the_robot_page(robot_u
 
             page.click("#predict")
             expect(page.locator("#plan-msg")).to_contain_text("the safety filter accepts it")
+            plan = http.get(f"{server.url}/api/link").json()["plan"]
+            expect(page.locator("#plan-msg")).to_contain_text(f"by mdc #{plan['generator_id']} (left)")
+            expect(page.locator("#plan-msg")).to_contain_text(f"chosen by svm #{plan['selector_id']}")
+            # A newer generator serves before the plan is run: the page refuses it and offers to predict again.
+            params = {"model": "mdc", "arm": "left", "rows": 200, "synthesise": 0.0}
+            job = http.post(f"{server.url}/api/jobs", json={"kind": "train", "params": params}).json()
+            until(lambda: http.get(f"{server.url}/api/jobs/{job['id']}").json()["status"] == "succeeded", "training")
+            answers.append(True)  # "run on the robot?": yes, but it is stale
+            page.click("#run")
+            expect(page.locator("#plan-msg")).to_contain_text("is stale")
+            expect(page.locator("#predict-again")).to_be_visible()
+            expect(page.locator("#run")).to_be_disabled()
+            page.click("#predict-again")
+            newer = http.get(f"{server.url}/api/models", params={"kind": "mdc", "arm": "left"}).json()["data"][0]
+            expect(page.locator("#plan-msg")).to_contain_text(f"by mdc #{newer['id']} (left)")
             before = motion.getAngles("LArm", True)
             answers.append(False)  # "run on the robot?": no
             page.click("#run")
@@ -71,6 +94,7 @@ def test_connect_record_capture_predict_run_and_stop_from_the_robot_page(robot_u
             assert run["outcome"] == "stopped" and motion.getTaskList() == []
             assert http.get(f"{server.url}/api/robot-runs").json()["count"] == 1
             hand.holdArm("left", False)
+            assert errors == []
     finally:
         http.delete(f"{server.url}/api/link")
         session.close()
@@ -101,9 +125,13 @@ def test_a_disconnect_mid_recording_keeps_the_demo_and_stiff_arms_are_said_so_on
     try:
         with browser_page() as page, virtual_pepper("--refuse-compliance") as (stiff_url, _):
             page.on("dialog", lambda dialog: dialog.accept())
+            errors: list[str] = []
+            page.on("pageerror", lambda error: errors.append(str(error)))
             record_on_the_page(page, server.url, robot_url)
             hand.guide("left", 20)
             page.click("#disconnect")  # before Stop
+            expect(page.locator("#record-msg")).to_contain_text("the recording ended")
+            expect(page.locator("#record")).to_be_disabled()
             try:
                 expect(page.locator("#last-demo")).to_contain_text("disconnected while recording")
             except AssertionError as error:  # seen twice under CI load: say what the server knew
@@ -122,6 +150,7 @@ def test_a_disconnect_mid_recording_keeps_the_demo_and_stiff_arms_are_said_so_on
             page.click("#record")
             expect(page.locator("#record-msg")).to_contain_text("make it compliant first")
             assert http.get(f"{server.url}/api/demos").json()["count"] == 1
+            assert errors == []
     finally:
         http.delete(f"{server.url}/api/link")
         session.close()

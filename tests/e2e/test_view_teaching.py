@@ -1,0 +1,100 @@
+"""Teaching in the 3D view with a real browser: Chromium drags a joint slider with the mouse, idle
+and with both cores busy, and the demo recorded is an arm's motion; two tabs have panels of their
+own, and a recording ends with the tab that started it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from playwright.sync_api import Page, expect
+
+from tests.api.test_view_teaching import at_rest, load  # noqa: F401  (the load fixture)
+from tests.e2e.browser import browser_page
+from tests.live import LiveServer, free_port
+from tests.view.motion import arm_like, motion_shape
+from tests.waits import http, until
+
+
+@pytest.fixture
+def view_server(tmp_path):
+    port = free_port()
+    server = LiveServer(tmp_path / "data", workers=0, view=True, viser_port=port).start()
+    yield server, port
+    server.stop()
+
+
+def open_view(page: Page, port: int) -> None:
+    page.goto(f"http://127.0.0.1:{port}/")
+    page.get_by_text("Record (50 Hz)").wait_for()
+    page.get_by_text("Arm joints").click()
+
+
+def slider_thumb(page: Page, joint: str):
+    """The thumb of the slider in ``joint``'s row of the panel."""
+    label = page.get_by_text(joint, exact=True).first
+    label.wait_for()
+    row_y = label.bounding_box()["y"] + label.bounding_box()["height"] / 2
+    thumbs = page.get_by_role("slider")
+    for i in range(thumbs.count()):
+        box = thumbs.nth(i).bounding_box()
+        if box is not None and abs(box["y"] + box["height"] / 2 - row_y) < 12:
+            return thumbs.nth(i)
+    raise AssertionError(f"no slider beside {joint}")
+
+
+def drag(page: Page, thumb, dx: float, moves: int, pause_ms: int) -> None:
+    """A hand's drag: press the thumb, move the mouse ``dx`` px in ``moves`` moves, let go."""
+    box = thumb.bounding_box()
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(x, y)
+    page.mouse.down()
+    for k in range(1, moves + 1):
+        page.mouse.move(x + dx * k / moves, y)
+        page.wait_for_timeout(pause_ms)  # the teacher's pace: the mouse is a hand, not a jump
+    page.mouse.up()
+
+
+def test_a_slider_dragged_with_the_mouse_records_the_motion_of_an_arm(view_server, load):  # noqa: F811
+    server, port = view_server
+    with browser_page(webgl=True) as page:
+        open_view(page, port)
+        page.get_by_text("Record (50 Hz)").click()
+        until(lambda: http.get(f"{server.url}/api/view/state").json()["recording"], "the recording starting")
+        thumb = slider_thumb(page, "LShoulderPitch")
+        drag(page, thumb, -60, 30, 40)
+        drag(page, slider_thumb(page, "LElbowRoll"), 40, 20, 60)
+        drag(page, slider_thumb(page, "LShoulderPitch"), 30, 15, 30)
+        until(lambda: at_rest(server.url), "the arm arriving where the sliders were left")
+        held_from = http.get(f"{server.url}/api/view/state").json()["recording"]["samples"]
+        until(
+            lambda: http.get(f"{server.url}/api/view/state").json()["recording"]["samples"] > held_from + 25, "a hold"
+        )
+        page.get_by_text("Record (50 Hz)").click()
+        expect(page.get_by_text("saved demo")).to_be_visible()
+    demo = http.get(f"{server.url}/api/demos", params={"limit": 1}).json()["data"][0]
+    samples = np.array(http.get(f"{server.url}/api/demos/{demo['id']}").json()["samples"])
+    shape = motion_shape("left", samples, demo["rate_hz"])
+    assert demo["source"] == "sim" and shape.moving_pairs > 50 and arm_like(shape), (load, shape)
+    assert np.ptp(samples[:, 0]) > 0.2  # the drag moved the shoulder
+
+
+def test_each_tab_has_its_panel_and_a_recording_ends_with_its_tab(view_server):
+    server, port = view_server
+    with browser_page(webgl=True) as first, browser_page(webgl=True) as second:
+        open_view(first, port)
+        open_view(second, port)
+        first.get_by_role("combobox").filter(has_text="left").first.wait_for()
+        first.get_by_text("Record (50 Hz)").click()
+        owner = until(lambda: http.get(f"{server.url}/api/view/state").json()["recording"], "recording")["owner"]
+        expect(second.get_by_text(f"{owner} is recording")).to_be_visible()  # the other tab is told
+        second_record = second.get_by_role("checkbox", name="Record (50 Hz)")
+        expect(second_record).to_be_disabled()
+        drag(first, slider_thumb(first, "LShoulderPitch"), -50, 25, 40)
+        until(lambda: at_rest(server.url), "the arm arriving")
+        until(lambda: http.get(f"{server.url}/api/view/state").json()["recording"]["samples"] > 60, "over a second")
+        first.close()  # the tab goes with its recording running
+        until(lambda: http.get(f"{server.url}/api/view/state").json()["recording"] is None, "the recording ending")
+        expect(second_record).to_be_enabled()
+        expect(second_record).not_to_be_checked()
+    demo = http.get(f"{server.url}/api/demos", params={"limit": 1}).json()["data"][0]
+    assert "interrupted" in demo["tags"] and f"its tab ({owner}) closed while recording" in demo["notes"]
