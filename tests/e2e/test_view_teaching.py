@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from playwright.sync_api import Page, expect
 
-from tests.api.test_view_teaching import at_rest, load  # noqa: F401  (the load fixture)
+from tests.api.test_view_teaching import at_rest, load, recorded  # noqa: F401  (the load fixture)
 from tests.e2e.browser import browser_page
 from tests.live import LiveServer, free_port
 from tests.view.motion import arm_like, motion_shape
-from tests.waits import http, until
+from tests.waits import PAGE_S, http, until
 
 
 @pytest.fixture
@@ -42,9 +42,19 @@ def slider_thumb(page: Page, joint: str):
     raise AssertionError(f"no slider beside {joint}")
 
 
+def settled_box(page: Page, element) -> dict:
+    """Where ``element`` is once the panel's folder has finished opening (its box stops moving)."""
+    box = None
+    while (now := element.bounding_box()) != box:
+        box = now
+        page.wait_for_timeout(200)
+    return box
+
+
 def drag(page: Page, thumb, dx: float, moves: int, pause_ms: int) -> None:
     """A hand's drag: press the thumb, move the mouse ``dx`` px in ``moves`` moves, let go."""
-    box = thumb.bounding_box()
+    thumb.scroll_into_view_if_needed()  # the panel scrolls: a thumb below its fold is out of the mouse's reach
+    box = settled_box(page, thumb)
     x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
     page.mouse.move(x, y)
     page.mouse.down()
@@ -61,9 +71,9 @@ def test_a_slider_dragged_with_the_mouse_records_the_motion_of_an_arm(view_serve
         page.get_by_text("Record (50 Hz)").click()
         until(lambda: http.get(f"{server.url}/api/view/state").json()["recording"], "the recording starting")
         thumb = slider_thumb(page, "LShoulderPitch")
-        drag(page, thumb, -60, 30, 40)
-        drag(page, slider_thumb(page, "LElbowRoll"), 40, 20, 60)
-        drag(page, slider_thumb(page, "LShoulderPitch"), 30, 15, 30)
+        drag(page, thumb, -25, 30, 40)  # the track is some 120 px for 4 rad
+        drag(page, slider_thumb(page, "LElbowRoll"), 12, 20, 60)
+        drag(page, slider_thumb(page, "LShoulderPitch"), 10, 15, 30)
         until(lambda: at_rest(server.url), "the arm arriving where the sliders were left")
         held_from = http.get(f"{server.url}/api/view/state").json()["recording"]["samples"]
         until(
@@ -80,16 +90,18 @@ def test_a_slider_dragged_with_the_mouse_records_the_motion_of_an_arm(view_serve
 
 def test_each_tab_has_its_panel_and_a_recording_ends_with_its_tab(view_server):
     server, port = view_server
-    with browser_page(webgl=True) as first, browser_page(webgl=True) as second:
+    with browser_page(webgl=True) as first:
+        second = first.context.browser.new_page(viewport=first.viewport_size)  # another browser's tab
+        second.set_default_timeout(PAGE_S * 1000)
         open_view(first, port)
         open_view(second, port)
-        first.get_by_role("combobox").filter(has_text="left").first.wait_for()
         first.get_by_text("Record (50 Hz)").click()
         owner = until(lambda: http.get(f"{server.url}/api/view/state").json()["recording"], "recording")["owner"]
+        expect(first.get_by_role("checkbox", name="Record (50 Hz)")).to_be_checked()  # a panel each:
         expect(second.get_by_text(f"{owner} is recording")).to_be_visible()  # the other tab is told
         second_record = second.get_by_role("checkbox", name="Record (50 Hz)")
         expect(second_record).to_be_disabled()
-        drag(first, slider_thumb(first, "LShoulderPitch"), -50, 25, 40)
+        drag(first, slider_thumb(first, "LShoulderPitch"), -20, 25, 40)
         until(lambda: at_rest(server.url), "the arm arriving")
         until(lambda: http.get(f"{server.url}/api/view/state").json()["recording"]["samples"] > 60, "over a second")
         first.close()  # the tab goes with its recording running
