@@ -1,13 +1,16 @@
-"""Teaching in the 3D view with a real browser: Chromium drags a joint slider with the mouse, idle
-and with both cores busy, and the demo recorded is an arm's motion; two tabs have panels of their
+"""Teaching in the 3D view with a real browser: Chromium drags a joint slider and the hand gizmo
+with the mouse, idle and with both cores busy, and the demo recorded is an arm's motion; two tabs have panels of their
 own, and a recording ends with the tab that started it."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+import viser.transforms as tf
 from playwright.sync_api import Page, expect
 
+from server.robot.kinematics import arm_joint_names
+from server.view.view import grasp_path
 from tests.api.test_view_teaching import at_rest, load, recorded  # noqa: F401  (the load fixture)
 from tests.e2e.browser import browser_page
 from tests.live import LiveServer, free_port
@@ -86,6 +89,58 @@ def test_a_slider_dragged_with_the_mouse_records_the_motion_of_an_arm(view_serve
     shape = motion_shape("left", samples, demo["rate_hz"])
     assert demo["source"] == "sim" and shape.moving_pairs > 50 and arm_like(shape), (load, shape)
     assert np.ptp(samples[:, 0]) > 0.2  # the drag moved the shoulder
+
+
+def screen_point(camera, point: np.ndarray, canvas: dict) -> tuple[float, float]:
+    """Where world point ``(3,)`` is on the page, seen by a tab's camera (viser's: OpenCV axes,
+    vertical field of view) drawing the canvas ``canvas``."""
+    world_from_camera = tf.SO3(np.asarray(camera.wxyz)).as_matrix()
+    x, y, z = world_from_camera.T @ (np.asarray(point) - np.asarray(camera.position))
+    focal = 0.5 * canvas["height"] / np.tan(camera.fov / 2)
+    return canvas["x"] + canvas["width"] / 2 + focal * x / z, canvas["y"] + canvas["height"] / 2 + focal * y / z
+
+
+def drag_gizmo_arrow(page: Page, camera, canvas: dict, hand: np.ndarray, axis: np.ndarray, moves: int) -> None:
+    """Take the hand gizmo's arrow along ``axis`` ``(3,)`` at 8 cm from the hand and pull it 8 cm
+    further with the mouse, at a hand's pace."""
+    start = screen_point(camera, hand + 0.08 * axis, canvas)
+    end = screen_point(camera, hand + 0.16 * axis, canvas)
+    page.mouse.move(*start)
+    page.mouse.down()
+    for k in range(1, moves + 1):
+        page.mouse.move(start[0] + (end[0] - start[0]) * k / moves, start[1] + (end[1] - start[1]) * k / moves)
+        page.wait_for_timeout(50)
+    page.mouse.up()
+
+
+def hand_now(url: str) -> np.ndarray:
+    posture = http.get(f"{url}/api/view/state").json()["posture"]
+    return grasp_path("left", np.array([posture[n] for n in arm_joint_names("left")])[None])[0]
+
+
+def test_the_hand_gizmo_dragged_with_the_mouse_records_the_motion_of_an_arm(view_server, load):  # noqa: F811
+    server, port = view_server
+    view = server.app.state.view
+    with browser_page(webgl=True) as page:
+        open_view(page, port)
+        (client,) = until(lambda: list(view.server.get_clients().values()), "the tab connecting")
+        canvas = settled_box(page, page.locator("canvas").first)
+        page.get_by_text("Record (50 Hz)").click()
+        until(lambda: http.get(f"{server.url}/api/view/state").json()["recording"], "the recording starting")
+        for axis in ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0), (0.0, -1.0, 0.0)):  # out, up, back in
+            drag_gizmo_arrow(page, client.camera, canvas, hand_now(server.url), np.array(axis), 20)
+            until(lambda: at_rest(server.url), "the arm arriving where the hand was dragged")
+        assert http.get(f"{server.url}/api/view/state").json()["moved_by"].startswith("tab ")
+        held_from = recorded(server.url)
+        until(lambda: recorded(server.url) > held_from + 25, "half a second at rest recorded")
+        page.get_by_text("Record (50 Hz)").click()
+        expect(page.get_by_text("saved demo")).to_be_visible()
+    demo = http.get(f"{server.url}/api/demos", params={"limit": 1}).json()["data"][0]
+    samples = np.array(http.get(f"{server.url}/api/demos/{demo['id']}").json()["samples"])
+    shape = motion_shape("left", samples, demo["rate_hz"])
+    assert demo["source"] == "sim" and shape.moving_pairs > 50 and arm_like(shape), (load, shape)
+    path = grasp_path("left", samples)
+    assert np.ptp(path[:, 2]) > 0.04  # the hand went up with the gizmo
 
 
 def test_each_tab_has_its_panel_and_a_recording_ends_with_its_tab(view_server):

@@ -186,6 +186,15 @@ function select(id) {
   return selecting.done;
 }
 
+// How the samples arrived, for a demo recorded with its samples' times (robot, bridge, scripts).
+function timingLine(timing) {
+  if (!timing) return "";
+  const arrived = `${timing.arrived} samples arrived at ${timing.measured_hz.toFixed(2)} Hz over ${timing.duration_s.toFixed(2)} s`;
+  const gaps = timing.gaps ? `, ${timing.missing} missed in ${timing.gaps} gaps` : ", no gaps";
+  const clock = timing.clock === "resampled" ? "; resampled onto the nominal rate over that real duration" : "; on the nominal clock, kept as they came";
+  return html`<p class="hint" id="demo-timing">${arrived}${gaps}${clock}</p>`;
+}
+
 function drawDetail(demo) {
   const pane = $("#detail");
   // A long demo comes evenly downsampled (first and last sample kept): time from the real duration.
@@ -194,6 +203,7 @@ function drawDetail(demo) {
   const speed = demo.samples.map((q, i) => (i === 0 ? 0 : Math.hypot(...q.map((v, j) => v - demo.samples[i - 1][j])) / step));
   pane.innerHTML = html`
     <h2>Demo ${demo.id} <small>${demo.arm} arm · ${demo.sample_count} samples at ${demo.rate_hz} Hz · ${demo.duration_s.toFixed(2)} s</small></h2>
+    ${raw(timingLine(demo.timing))}
     <div id="joints-plot"></div><div id="speed-plot"></div>
     <form id="labels" class="labels">
       <label>Status <select name="status">${options(known.demo_statuses)}</select></label>
