@@ -44,6 +44,9 @@ MAX_CATCH_UP_TICKS = 25
 # less than JERK_TIME_S: a teacher's motion, neither the GUI's jumps nor a motor's snap.
 ACCELERATION_TIME_S = 0.5
 JERK_TIME_S = 0.2
+# The path is planned a little inside the limits: a demo's samples are stored as float32, whose
+# rounding (~6e-8 rad) alone moves a speed change at full acceleration ~1e-4 past the limit.
+PLANNING_MARGIN = 0.99
 SLIDER_DECIMALS = 3  # what the joint sliders show: a milliradian
 API_OWNER = "the API"
 
@@ -142,7 +145,13 @@ class TeachView:
         # A drag or a slider sets an arm's goal; the clock moves the arm there as an arm moves, so
         # a gizmo that updates a few times a second still records a smooth 50 Hz motion.
         self.followers = {
-            arm: JointFollower(self.arm_posture(arm), *teaching_limits(arm), *arm_limits(arm), TICK_S) for arm in ARMS
+            arm: JointFollower(
+                self.arm_posture(arm),
+                *(PLANNING_MARGIN * limit for limit in teaching_limits(arm)),
+                *arm_limits(arm),
+                TICK_S,
+            )
+            for arm in ARMS
         }
         self.moved_by = "nobody yet"  # who last moved the shared robot, as the panel says
         self._mover_shown = ""
