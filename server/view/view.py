@@ -58,6 +58,12 @@ def teaching_limits(arm: Arm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return velocity, acceleration, acceleration / JERK_TIME_S
 
 
+def arm_follower(arm: Arm, posture: np.ndarray) -> JointFollower:
+    velocity, acceleration, jerk = (PLANNING_MARGIN * limit for limit in teaching_limits(arm))
+    lower, upper = arm_limits(arm)
+    return JointFollower(posture, velocity, acceleration, jerk, lower, upper, TICK_S)
+
+
 def tab_owner(client_id: int) -> str:
     return f"tab {client_id}"
 
@@ -144,15 +150,7 @@ class TeachView:
         self.recording: ViewRecording | None = None
         # A drag or a slider sets an arm's goal; the clock moves the arm there as an arm moves, so
         # a gizmo that updates a few times a second still records a smooth 50 Hz motion.
-        self.followers = {
-            arm: JointFollower(
-                self.arm_posture(arm),
-                *(PLANNING_MARGIN * limit for limit in teaching_limits(arm)),
-                *arm_limits(arm),
-                TICK_S,
-            )
-            for arm in ARMS
-        }
+        self.followers = {arm: arm_follower(arm, self.arm_posture(arm)) for arm in ARMS}
         self.moved_by = "nobody yet"  # who last moved the shared robot, as the panel says
         self._mover_shown = ""
         # The connected robot the view follows as its twin (its address), or None: while there is
