@@ -68,7 +68,9 @@ def append_samples(session: Session, recording_id: int, seq: int, samples, times
     return recording
 
 
-def finish_recording(session: Session, recording_id: int) -> Demo:
+def finish_recording(session: Session, recording_id: int, tags: list[str] | None = None, notes: str = "") -> Demo:
+    """The recording's samples as a demo, with ``tags`` and ``notes`` from the start (one commit:
+    nobody sees the demo without them)."""
     recording = _open(session, recording_id)
     if not recording.chunk_count:
         raise Conflict(f"recording {recording_id} has no samples")
@@ -85,6 +87,8 @@ def finish_recording(session: Session, recording_id: int) -> Demo:
         "samples",
         source=recording.source,
         task=recording.task,
+        tags=list(tags or []),
+        notes=notes,
         meta={"recording_id": recording.id},
     )
     session.add(demo)
@@ -107,10 +111,18 @@ def _drop_chunks(session: Session, recording: Recording) -> None:
     session.execute(delete(RecordingChunk).where(RecordingChunk.recording_id == recording.id))
 
 
-def save_samples_as_demo(session: Session, arm: str, samples: np.ndarray, rate_hz: float, source: str) -> Demo:
+def save_samples_as_demo(
+    session: Session,
+    arm: str,
+    samples: np.ndarray,
+    rate_hz: float,
+    source: str,
+    tags: list[str] | None = None,
+    notes: str = "",
+) -> Demo:
     """Samples ``(T,5)`` captured in one go (the 3D view) through the same path as a live recording."""
     recording = start_recording(session, arm, rate_hz, source)
     chunk = max(1, round(rate_hz))  # one second per chunk
     for seq, start in enumerate(range(0, len(samples), chunk)):
         append_samples(session, recording.id, seq, samples[start : start + chunk])
-    return finish_recording(session, recording.id)
+    return finish_recording(session, recording.id, tags, notes)

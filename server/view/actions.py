@@ -82,15 +82,11 @@ def save_recording(
     samples = samples[max(0, start - margin) : min(len(samples), end + margin + 1)]
     speeds = np.abs(np.diff(samples, axis=0)).max(axis=0) * rate_hz
     over = np.flatnonzero(speeds > speed_limits(arm) * 1.001)
-    demo = save_samples_as_demo(session, arm, samples, rate_hz, "sim")
     names, limits = arm_joint_names(arm), speed_limits(arm)
     tags = ["too-fast"] * bool(len(over)) + ["interrupted"] * (interrupted is not None)
     notes = [f"{names[j]} reached {speeds[j]:.2f} rad/s (limit {limits[j]:.2f})" for j in over]
-    if tags:
-        demo.tags = [*demo.tags, *tags]
-        demo.notes = "; ".join([*notes, *([interrupted] if interrupted else [])])
-        session.commit()
-    return demo.id
+    notes += [interrupted] if interrupted else []
+    return save_samples_as_demo(session, arm, samples, rate_hz, "sim", tags, "; ".join(notes)).id
 
 
 CAPTURE_TOLERANCE_M = 0.005  # a target is a grasp: the hand on the mark, within this
@@ -269,6 +265,18 @@ def add_teaching_gui(view: TeachView, sessions, artifacts: ArtifactStore, holder
                     session, recording, f"its tab ({tab_owner(client.client_id)}) closed while recording"
                 )
 
+    def twin_took_over() -> None:
+        """A robot connected while the view recorded: what was taught until then is kept."""
+        if view.locked_by_twin() is None:
+            return
+        with view.lock:
+            owner = None if view.recording is None else view.recording.owner
+        recording = None if owner is None else view.recording_of(owner)
+        if recording is not None:
+            with sessions() as session:
+                save_view_recording(session, recording, "the view began following a connected robot")
+
+    view.on_change.append(twin_took_over)
     view.server.on_client_connect(connected)
     view.server.on_client_disconnect(gone)
 

@@ -362,7 +362,9 @@ class TeachView:
     def step(self, now: float) -> None:
         """Advance replay, the arm's motion and recording to time ``now`` (seconds, any monotonic
         origin). The arm moves and is sampled on a fixed clock of TICK_S ticks, so what is recorded
-        does not depend on when, or how often, this is called."""
+        does not depend on when, or how often, this is called. Nothing is recorded while the view
+        follows a connected robot: the twin's motion is not a teacher's."""
+        twin = self.twin()
         with self.lock:
             dt = 0.0 if self._last_step is None else now - self._last_step
             self._last_step = now
@@ -379,23 +381,22 @@ class TeachView:
                 self._next_tick, due = now, 1
             moved = False
             for _ in range(due):
-                moved |= self._tick()
+                moved |= self._tick(record=twin is None)
                 self._next_tick += TICK_S
             if moved:
                 self._apply()
-        twin = self.twin()
         if twin != self._twin_seen:
             self._twin_seen = twin
             self._changed()
 
-    def _tick(self) -> bool:
-        """One tick of the arm's motion and of the recording; whether an arm moved."""
+    def _tick(self, record: bool) -> bool:
+        """One tick of the arm's motion and, if ``record``, of the recording; whether an arm moved."""
         moved = False
         for arm, follower in self.followers.items():
             if follower.moving:
                 self.posture.update(zip(arm_joint_names(arm), follower.tick(), strict=True))
                 moved = True
-        if self.recording is not None:
+        if self.recording is not None and record:
             self.recording.samples.append(self.arm_posture(self.recording.arm))
         return moved
 

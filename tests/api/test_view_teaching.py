@@ -99,3 +99,19 @@ def test_while_the_view_follows_a_robot_it_cannot_be_taught(view_server, robot_u
     http.delete(f"{url}/api/link")
     assert http.get(f"{url}/api/view/state").json()["locked"] is None
     assert http.post(f"{url}/api/view/recording", json={"arm": "left"}).status_code == 200
+
+
+def test_a_robot_connected_while_the_view_records_ends_the_recording_with_what_was_taught(view_server, robot_url):
+    url = view_server.url
+    http.post(f"{url}/api/view/recording", json={"arm": "left"}).raise_for_status()
+    goal = rest_posture("left") + np.array([-0.4, 0.2, 0.0, -0.2, 0.1])
+    http.post(f"{url}/api/view/arm", json={"arm": "left", "joints": goal.tolist()}).raise_for_status()
+    until(lambda: at_rest(url), "the arm arriving")
+    until(lambda: recorded(url) > 75, "a second and a half recorded")
+    assert http.post(f"{url}/api/link", json={"url": robot_url}).json()["connected"]
+    until(lambda: http.get(f"{url}/api/view/state").json()["recording"] is None, "the recording ending")
+    (demo,) = until(lambda: http.get(f"{url}/api/demos").json()["data"], "the demo stored")
+    assert "interrupted" in demo["tags"] and "began following a connected robot" in demo["notes"]
+    samples = np.array(http.get(f"{url}/api/demos/{demo['id']}").json()["samples"])
+    np.testing.assert_allclose(samples[-1], goal, atol=1e-6)  # what was taught, not the twin's posture
+    http.delete(f"{url}/api/link")

@@ -163,5 +163,27 @@ def test_each_tab_has_its_panel_and_a_recording_ends_with_its_tab(view_server):
         until(lambda: http.get(f"{server.url}/api/view/state").json()["recording"] is None, "the recording ending")
         expect(second_record).to_be_enabled()
         expect(second_record).not_to_be_checked()
-    demo = http.get(f"{server.url}/api/demos", params={"limit": 1}).json()["data"][0]
+    (demo,) = until(lambda: http.get(f"{server.url}/api/demos").json()["data"], "the interrupted demo stored")
     assert "interrupted" in demo["tags"] and f"its tab ({owner}) closed while recording" in demo["notes"]
+
+
+def test_while_the_view_follows_a_robot_its_teaching_controls_are_locked(view_server, robot_url):
+    server, port = view_server
+    with browser_page(webgl=True) as page:
+        open_view(page, port)
+        record = page.get_by_role("checkbox", name="Record (50 Hz)")
+        expect(record).to_be_enabled()
+        assert http.post(f"{server.url}/api/link", json={"url": robot_url}).json()["connected"]
+        expect(page.get_by_text(f"Locked: the 3D view follows the robot at {robot_url}")).to_be_visible()
+        expect(record).to_be_disabled()
+        expect(page.get_by_role("button", name="Capture target")).to_be_disabled()
+        before = http.get(f"{server.url}/api/view/state").json()
+        drag(page, slider_thumb(page, "LShoulderPitch"), -20, 10, 30)  # refused: put back, a note says why
+        expect(page.get_by_text("Following the robot")).to_be_visible()
+        state = http.get(f"{server.url}/api/view/state").json()
+        assert (
+            not state["moving"]["left"] and state["moved_by"] == before["moved_by"] == "the connected robot (the twin)"
+        )
+        http.delete(f"{server.url}/api/link")
+        expect(record).to_be_enabled()
+        expect(page.get_by_text("Locked:")).to_be_hidden()
