@@ -26,7 +26,8 @@ def test_create_list_label_delete(client):
     assert client.get("/api/demos", params={"status": "accepted"}).json()["count"] == 1
     assert client.get("/api/demos", params={"sort": "-id", "limit": 1}).json()["data"][0]["arm"] == "right"
     detail = client.get(f"/api/demos/{created['id']}").json()
-    assert {k: v for k, v in detail.items() if k != "samples"} == updated
+    assert {k: v for k, v in detail.items() if k not in ("samples", "timing")} == updated
+    assert detail["timing"] is None  # posted without its samples' times
     assert DemoPublic.model_validate(updated).model_dump(mode="json") == updated  # rendered as pydantic would
     assert len(detail["samples"]) == 50 and len(detail["samples"][0]) == 5
     assert client.delete(f"/api/demos/{created['id']}").status_code == 204
