@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -31,6 +32,8 @@ from server.view.scene import (
     place_cube,
     set_initial_camera,
 )
+
+log = logging.getLogger(__name__)
 
 PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
 FRAME_S = 1 / 30
@@ -239,7 +242,10 @@ class TeachView:
 
     def _changed(self) -> None:
         for listener in list(self.on_change):
-            listener()
+            try:
+                listener()
+            except Exception:  # a listener's failure (a database gone) must not stop the view's clock
+                log.exception("a 3D view listener failed")
 
     def set_head(self, pitch: float, yaw: float) -> None:
         with self.lock:
