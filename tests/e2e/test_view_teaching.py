@@ -178,12 +178,13 @@ def test_while_the_view_follows_a_robot_its_teaching_controls_are_locked(view_se
         expect(record).to_be_disabled()
         expect(page.get_by_role("button", name="Capture target")).to_be_disabled()
         before = http.get(f"{server.url}/api/view/state").json()
-        drag(page, slider_thumb(page, "LShoulderPitch"), -20, 10, 30)  # refused: put back, a note says why
-        expect(page.get_by_text("Following the robot")).to_be_visible()
+        thumb = slider_thumb(page, "LShoulderPitch")
+        drag(page, thumb, -20, 10, 30)  # refused: the slider is put back where the robot's joint is
+        twin = before["posture"]["LShoulderPitch"]
+        until(lambda: abs(float(thumb.get_attribute("aria-valuenow")) - twin) < 2e-3, "the slider put back")
         state = http.get(f"{server.url}/api/view/state").json()
-        assert (
-            not state["moving"]["left"] and state["moved_by"] == before["moved_by"] == "the connected robot (the twin)"
-        )
+        assert not state["moving"]["left"] and state["moved_by"] == before["moved_by"]  # no tab moved the arm
+        assert state["posture"]["LShoulderPitch"] == pytest.approx(twin, abs=1e-4)
         http.delete(f"{server.url}/api/link")
         expect(record).to_be_enabled()
         expect(page.get_by_text("Locked:")).to_be_hidden()
