@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 import asyncio
+import math
 import re
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import httpx
 import torch
 import viser
 from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
 from fastapi.exception_handlers import http_exception_handler
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy import func, select
@@ -160,6 +163,20 @@ class ApiMethods:
         await self.app(scope, receive, send)
 
 
+def json_safe(value: Any) -> Any:
+    """``value`` (JSON-shaped) with what a JSON text cannot hold written as text: non-finite
+    numbers as their names, strings with lone surrogates with those escaped."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, str):
+        return value.encode("utf-8", "backslashreplace").decode("utf-8")
+    if isinstance(value, dict):
+        return {json_safe(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    return value
+
+
 def add_error_handlers(app: FastAPI) -> None:
     """Domain refusals → 404/409/412/422 with the message as ``detail`` and what kind of refusal
     as ``code`` (a client acts on the code, never on the wording); a 405 names every method the
@@ -178,6 +195,12 @@ def add_error_handlers(app: FastAPI) -> None:
             return JSONResponse({"detail": str(exc), "code": getattr(exc, "code", None)}, status)
 
         app.add_exception_handler(error, handler)
+
+    @app.exception_handler(RequestValidationError)
+    async def invalid_request(request: Request, exc: RequestValidationError) -> JSONResponse:
+        # A refusal names what it refused: the input it echoes may be what JSON cannot carry (a
+        # NaN or an infinity Python's JSON reads, a lone surrogate), so it is echoed as text.
+        return JSONResponse({"detail": json_safe(jsonable_encoder(exc.errors()))}, 422)
 
     @app.exception_handler(LinkError)
     async def link_refused(request: Request, exc: LinkError) -> JSONResponse:  # its status says which

@@ -10,6 +10,7 @@ from pydantic import BaseModel, Field
 
 from server.api.deps import ERRORS, ArtifactsDep, ErrorPublic, SessionDep, SessionRoute
 from server.api.schemas import JointValues, PredictRequest
+from server.core.records import validate_joint_array
 from server.domain.predict import predict
 from server.robot import workbench as wb
 from server.view import actions
@@ -148,8 +149,9 @@ def move_arm(body: ArmGoalRequest, request: Request) -> ViewStatePublic:
     there at NAOqi's joint speeds, with bounded acceleration and jerk. 409 ``twin_following``
     while the view follows a connected robot."""
     view = _view(request)
+    goal = validate_joint_array(body.arm, [body.joints], "joints")[0]  # a goal past the arm's limits is refused
     view.check_teachable()
-    view.move_arm_towards(body.arm, np.array(body.joints))
+    view.move_arm_towards(body.arm, goal)
     return _state(view)
 
 

@@ -115,3 +115,38 @@ def test_a_robot_connected_while_the_view_records_ends_the_recording_with_what_w
     samples = np.array(http.get(f"{url}/api/demos/{demo['id']}").json()["samples"])
     np.testing.assert_allclose(samples[-1], goal, atol=1e-6)  # what was taught, not the twin's posture
     http.delete(f"{url}/api/link")
+
+
+@pytest.mark.parametrize(
+    ("path", "body", "field"),
+    [
+        ("/api/view/arm", '{"arm": "left", "joints": [NaN, 0, 0, 0, 0]}', "joints"),  # Python's JSON reads NaN
+        ("/api/view/arm", '{"arm": "left", "joints": [1e999, 0, 0, 0, 0]}', "joints"),
+        ("/api/view/arm", '{"arm": "left", "joints": [9223372036854775808, 0.1, -1.2, -0.5, 0]}', "joints"),
+        ("/api/view/arm", '{"arm": "left", "joints": [true, true, true, true, true]}', "joints"),
+        ("/api/view/arm", '{"arm": "l\\ud800", "joints": [1.5, 0.1, -1.2, -0.5, 0]}', "arm"),
+        ("/api/view/recording", '{"arm": "left\\u0000"}', "arm"),
+        ("/api/view/capture", '{"arm": "left", "allow_duplicate": 1}', "allow_duplicate"),
+        ("/api/recordings/1/samples", '{"seq": 0, "samples": [[1.5, 0.1, -1.2, -0.5, 0]],"times": [NaN]}', "times"),
+        ("/api/recordings/1/samples", '{"seq": 0, "samples": [[1.5, 0.1, -1.2, -0.5, 0]],"times": [true]}', "times"),
+        (
+            "/api/recordings/1/samples",
+            '{"seq": 0, "samples": [[1.5, 0.1, -1.2, -0.5, 0]],"times": ["\\ud800"]}',
+            "times",
+        ),
+    ],
+)
+def test_hostile_values_for_teaching_are_refused_naming_the_field(view_server, path, body, field):
+    url = view_server.url
+    http.post(f"{url}/api/recordings", json={"arm": "left"}).raise_for_status()
+    before = http.get(f"{url}/api/view/state").json()
+    refused = http.post(f"{url}{path}", content=body, headers={"content-type": "application/json"})
+    assert refused.status_code == 422, refused.text
+    assert (
+        "joints" in refused.text
+        or "arm" in refused.text
+        or "times" in refused.text
+        or "allow_duplicate" in refused.text
+    )
+    after = http.get(f"{url}/api/view/state").json()
+    assert after == before and http.get(f"{url}/api/recordings/1").json()["samples"] == 0  # nothing changed
