@@ -94,3 +94,14 @@ def train_served_models(url: str) -> None:
         for params in ({"model": "svm"}, {"model": "mdc", "arm": "both", "rows": 200, "synthesise": 0.0}):
             job = api.post("/api/jobs", json={"kind": "train", "params": params}).json()
             assert wait_for(api, job["id"])["status"] == "succeeded"
+
+
+def left_arm_before_the_cube(motion, hand) -> None:
+    """The robot as the served models' plans expect it: the left arm stiff at rest, the cube on
+    placement 20 and the head turned to see its mark."""
+    from server.robot.kinematics import arm_joint_names, rest_posture
+
+    motion.setStiffnesses("LArm", 1.0)
+    motion.angleInterpolationWithSpeed(arm_joint_names("left"), rest_posture("left").tolist(), 1.0)  # blocks
+    hand.placeCube(20)
+    hand.turnHead(0.137, 0.397)

@@ -232,9 +232,12 @@ def test_a_stall_is_reported_as_gaps_and_resampled_over_its_real_duration(rig):
     # 150 ms late, less the 20 ms period the sample was due in: 6 ticks (130 ms) went unsampled.
     assert stats.gaps == 6
     demo = http.get(f"{server.url}/api/demos/{stats.demo_id}").json()
-    # The server sees the samples' times: two of them 150 ms (7.5 periods) apart, 7 missing between.
-    assert "gaps" in demo["tags"] and "7 samples missed in 1 gaps" in demo["notes"]
-    assert demo["timing"]["clock"] == "resampled" and demo["timing"]["missing"] == 7
+    # The server sees the samples' times: two of them 150 ms apart, 7.5 periods: 6 or 7 samples
+    # missing between them, as the sums of the sampler's float clock round; the stored demo lasts
+    # the real span either way (below).
+    assert "gaps" in demo["tags"] and demo["timing"]["gaps"] == 1 and demo["timing"]["missing"] in (6, 7)
+    assert f"{demo['timing']['missing']} samples missed in 1 gaps" in demo["notes"]
+    assert demo["timing"]["clock"] == "resampled"
     assert_real_duration(demo, stats)
     assert demo["sample_count"] == stats.samples + 6  # the stalled 130 ms as motion, not as nothing
 

@@ -15,7 +15,7 @@ import pytest
 from server.bridge import BridgeError, RecordingStats, connect_robot
 from server.robot.kinematics import arm_joint_names, rest_posture
 from server.robot_link import LinkWorker
-from tests.live import LiveServer, free_port, train_served_models, virtual_pepper
+from tests.live import LiveServer, free_port, left_arm_before_the_cube, train_served_models, virtual_pepper
 from tests.waits import HANG_S, http, until
 
 
@@ -186,10 +186,7 @@ def test_a_plan_runs_on_the_robot_only_when_confirmed_and_stop_ends_it_where_it_
     motion, hand = session.service("ALMotion"), session.service("VirtualPepperHand")
     try:
         train_served_models(server.url)
-        motion.setStiffnesses("LArm", 1.0)
-        motion.angleInterpolationWithSpeed(arm_joint_names("left"), rest_posture("left").tolist(), 1.0)
-        hand.placeCube(20)
-        hand.turnHead(0.137, 0.397)
+        left_arm_before_the_cube(motion, hand)
         http.post(f"{server.url}/api/link", json={"url": robot_url}).raise_for_status()
         plan = http.post(f"{server.url}/api/link/predict").json()
         assert plan["arm"] == "left" and plan["safety"]["accepted"] and len(plan["trajectory"]) == 25

@@ -5,9 +5,8 @@ from __future__ import annotations
 import httpx
 
 from server.bridge import connect_robot
-from server.robot.kinematics import arm_joint_names, rest_posture
 from tests.api.test_jobs import wait_for
-from tests.live import LiveServer, train_served_models
+from tests.live import LiveServer, left_arm_before_the_cube, train_served_models
 from tests.waits import HANG_S, http, until
 
 
@@ -18,10 +17,7 @@ def test_a_plan_names_its_models_and_a_stale_one_is_refused(robot_url, tmp_path)
     url = server.url
     try:
         train_served_models(url)
-        motion.setStiffnesses("LArm", 1.0)
-        motion.angleInterpolationWithSpeed(arm_joint_names("left"), rest_posture("left").tolist(), 1.0)
-        hand.placeCube(20)
-        hand.turnHead(0.137, 0.397)
+        left_arm_before_the_cube(motion, hand)
         http.post(f"{url}/api/link", json={"url": robot_url}).raise_for_status()
         plan = http.post(f"{url}/api/link/predict").json()
         generator = http.get(f"{url}/api/models/{plan['generator_id']}").json()

@@ -66,7 +66,7 @@ def test_teaching_moves_sent_unevenly_record_the_smooth_motion_of_an_arm(view_se
     samples = np.array(demo["samples"])
     shape = motion_shape("left", samples, demo["rate_hz"])
     assert demo["source"] == "sim" and shape.moving_pairs > 100 and arm_like(shape), (load, shape)
-    np.testing.assert_allclose(samples[-1], goal, atol=1e-9)  # where it was sent, and still there
+    np.testing.assert_allclose(samples[-1], goal, rtol=0, atol=1e-6)  # where it was sent (float32), and still there
     assert np.all(np.diff(samples[-5:], axis=0) == 0)
 
 

@@ -67,6 +67,20 @@ def drag(page: Page, thumb, dx: float, moves: int, pause_ms: int) -> None:
     page.mouse.up()
 
 
+def stop_and_store(page: Page, url: str, machine: str) -> np.ndarray:
+    """Record half a second of the arm at rest, press Record to stop, and check the stored demo
+    is an arm's motion; its samples ``(T,5)``."""
+    held_from = recorded(url)
+    until(lambda: recorded(url) > held_from + 25, "half a second at rest recorded")
+    page.get_by_text("Record (50 Hz)").click()
+    expect(page.get_by_text("saved demo")).to_be_visible()
+    (demo,) = http.get(f"{url}/api/demos").json()["data"]
+    samples = np.array(http.get(f"{url}/api/demos/{demo['id']}").json()["samples"])
+    shape = motion_shape("left", samples, demo["rate_hz"])
+    assert demo["source"] == "sim" and shape.moving_pairs > 50 and arm_like(shape), (machine, shape)
+    return samples
+
+
 def test_a_slider_dragged_with_the_mouse_records_the_motion_of_an_arm(view_server, load):  # noqa: F811
     server, port = view_server
     with browser_page(webgl=True) as page:
@@ -78,16 +92,7 @@ def test_a_slider_dragged_with_the_mouse_records_the_motion_of_an_arm(view_serve
         drag(page, slider_thumb(page, "LElbowRoll"), 12, 20, 60)
         drag(page, slider_thumb(page, "LShoulderPitch"), 10, 15, 30)
         until(lambda: at_rest(server.url), "the arm arriving where the sliders were left")
-        held_from = http.get(f"{server.url}/api/view/state").json()["recording"]["samples"]
-        until(
-            lambda: http.get(f"{server.url}/api/view/state").json()["recording"]["samples"] > held_from + 25, "a hold"
-        )
-        page.get_by_text("Record (50 Hz)").click()
-        expect(page.get_by_text("saved demo")).to_be_visible()
-    demo = http.get(f"{server.url}/api/demos", params={"limit": 1}).json()["data"][0]
-    samples = np.array(http.get(f"{server.url}/api/demos/{demo['id']}").json()["samples"])
-    shape = motion_shape("left", samples, demo["rate_hz"])
-    assert demo["source"] == "sim" and shape.moving_pairs > 50 and arm_like(shape), (load, shape)
+        samples = stop_and_store(page, server.url, load)
     assert np.ptp(samples[:, 0]) > 0.2  # the drag moved the shoulder
 
 
@@ -131,14 +136,7 @@ def test_the_hand_gizmo_dragged_with_the_mouse_records_the_motion_of_an_arm(view
             drag_gizmo_arrow(page, client.camera, canvas, hand_now(server.url), np.array(axis), 20)
             until(lambda: at_rest(server.url), "the arm arriving where the hand was dragged")
         assert http.get(f"{server.url}/api/view/state").json()["moved_by"].startswith("tab ")
-        held_from = recorded(server.url)
-        until(lambda: recorded(server.url) > held_from + 25, "half a second at rest recorded")
-        page.get_by_text("Record (50 Hz)").click()
-        expect(page.get_by_text("saved demo")).to_be_visible()
-    demo = http.get(f"{server.url}/api/demos", params={"limit": 1}).json()["data"][0]
-    samples = np.array(http.get(f"{server.url}/api/demos/{demo['id']}").json()["samples"])
-    shape = motion_shape("left", samples, demo["rate_hz"])
-    assert demo["source"] == "sim" and shape.moving_pairs > 50 and arm_like(shape), (load, shape)
+        samples = stop_and_store(page, server.url, load)
     path = grasp_path("left", samples)
     assert np.ptp(path[:, 2]) > 0.04  # the hand went up with the gizmo
 
