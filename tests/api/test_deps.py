@@ -2,6 +2,7 @@ import importlib
 import pkgutil
 
 from fastapi import APIRouter
+from sqlalchemy import event
 from fastapi.testclient import TestClient
 
 import server.api
@@ -13,9 +14,11 @@ def test_every_session_a_request_opens_is_closed_before_its_answer_is_sent(clien
     """A read, a write in a worker thread, a domain refusal raised in the route and a body that
     fails validation: each request's session is closed before the answer starts to go out (a
     refused edit's transaction must end before another request can wait for its lock), and its
-    connection is back in the pool by the time the client has it."""
+    connection is back in the pool by the time the client has it. Only the requests' own
+    connections are watched: the app's background work (compaction at start-up, the job sweep)
+    may hold one of the pool's at any moment."""
     make_session = client.app.state.sessions
-    opened, closed = [], []
+    opened, closed, connections = [], [], []
 
     def tracked_session():
         session = make_session()
@@ -26,11 +29,11 @@ def test_every_session_a_request_opens_is_closed_before_its_answer_is_sent(clien
             close()
 
         session.close = close_and_note
+        event.listen(session, "after_begin", lambda _session, _transaction, connection: connections.append(connection))
         opened.append(session)
         return session
 
     client.app.state.sessions = tracked_session
-    pool = make_session.kw["bind"].pool
     closed_when_answered = []
 
     async def watched_app(scope, receive, send):
@@ -52,7 +55,7 @@ def test_every_session_a_request_opens_is_closed_before_its_answer_is_sent(clien
         answers.append(watched.request(method, path, json=body).status_code)
         assert len(opened) == len(answers), path  # one session for each request
         assert closed_when_answered == [True] * len(answers), path
-        assert pool.checkedout() == 0, path
+        assert connections and all(connection.closed for connection in connections), path
     assert answers == [200, 201, 404, 422]
 
 
