@@ -5,13 +5,19 @@ thread, so they must be)."""
 from __future__ import annotations
 
 import tempfile
-import time
 
 from server.core.records import load_data_dir
-from server.jobs.params import validate_params
-from server.jobs.study import ArmBench, Configuration, configurations, run_configurations, run_on_ray
+from server.evaluation.executor import HERE, Where
+from server.evaluation.method_study import (
+    ArmBench,
+    ConfigurationTask,
+    configurations,
+    method_table,
+    results_by_method,
+    run_configurations,
+)
+from server.jobs.kinds import validate_params
 from server.learning.dataset import arm_data
-from server.learning.study import method_table, results_by_method
 from server.robot.kinematics import ARMS
 from server.sim.example_data import BUNDLED_EXAMPLE_DIR
 
@@ -25,21 +31,17 @@ def serial_vs_ray() -> list[tuple[str, str]]:
 
     loaded = load_data_dir(BUNDLED_EXAMPLE_DIR)
     datas = {arm: ArmBench(arm_data(loaded, arm)) for arm in ARMS}  # the generator alone: no loop
-    todo = configurations(KINDS, ARMS, FOLDS, 1)
     params = validate_params("study", SIZE)
-
-    def settings(c):
-        return params.training_settings(c.method, c.fold, c.seed)
-
-    serial, serial_s = run_configurations(datas, todo, settings, None, lambda row: None, lambda: None)
+    todo = [
+        ConfigurationTask(c, *params.training_settings(c.method, c.fold, c.seed))
+        for c in configurations(KINDS, ARMS, FOLDS, 1)
+    ]
+    serial, serial_s = run_configurations(datas, todo, HERE)
     ray.init(num_cpus=2, _temp_dir=tempfile.mkdtemp(prefix="ray", dir="/tmp"), include_dashboard=False)
     try:
-        started = time.perf_counter()
-        parallel = run_on_ray(None, datas, todo, settings, lambda row: None, lambda: None)
-        ray_s = time.perf_counter() - started
+        parallel, ray_s = run_configurations(datas, todo, Where(ray_address=ray.get_runtime_context().gcs_address))
     finally:
         ray.shutdown()
-    parallel.sort(key=lambda r: todo.index(Configuration(r["method"], r["arm"], r["fold"], r["seed"])))
     scores = [k for k in serial[0] if k.endswith("_mm") or k == "jerk_ratio"]
     gaps = [abs(a[k] - b[k]) for a, b in zip(serial, parallel, strict=True) for k in scores]
     return [

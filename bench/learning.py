@@ -11,22 +11,23 @@ from pathlib import Path
 import numpy as np
 
 from server.core.records import load_data_dir
-from server.jobs.params import validate_params
-from server.jobs.study import run_study
+from server.evaluation.closed_loop import rate_table
+from server.evaluation.evaluate import evaluate_model
+from server.evaluation.executor import HERE, Where
+from server.evaluation.method_study import run_study
+from server.evaluation.models import SELECTOR_FILE, evaluate_models, load_directory
+from server.jobs.kinds import validate_params
 from server.learning.checkpoint import save_generator, save_hand_selector
 from server.learning.dataset import arm_data, training_set
-from server.learning.evaluate import rate_table
 from server.learning.generators import default_config
 from server.learning.methods import METHODS
 from server.learning.pipeline import (
-    evaluate_model,
     held_out_folds,
     train_arm_generator,
     train_selector,
 )
 from server.learning.segmentation import SegmentedDemo, boundaries, fit_segmenter, teacher_segments, window_labels
 from server.learning.specs import THESIS_ROWS_PER_ARM, GeneratorJob
-from server.learning.study import SELECTOR_FILE, evaluate_models, load_directory
 from server.learning.template import average_template
 from server.learning.train import TrainConfig, train_generator
 from server.learning.transform import augment
@@ -208,19 +209,20 @@ def training_throughput(rows: int = 20_000) -> list[tuple[str, str]]:
 def data_efficiency(
     method: str = "promp", robot_seed: int = 2, draws: int = 10, processes: int = 2, off_grid: int = 24
 ) -> list[tuple[str, str]]:
-    """``teachbench study --curve``: the example data taught on a robot with errors (``robot_seed``),
+    """``teachbench curve``: the example data taught on a robot with errors (``robot_seed``),
     ``method`` (teachbench preset) after teaching 2–12 targets per arm chosen by each strategy,
     scored on that robot; the table it prints, the wall time and where the full result went."""
     from server.config import Settings
-    from server.jobs.study import run_curve_study
+    from server.evaluation.curve import run_curve_study
     from server.robot.robot_model import robot_errors
     from server.sim.example_data import example_dir
 
     out = Path(tempfile.mkdtemp(prefix="teachbench-curve-"))
     pool = load_data_dir(example_dir(Settings(data_dir=out, robot_errors=str(robot_seed))))
     datas = {arm: arm_data(pool, arm) for arm in ("left", "right")}
-    params = validate_params("study", {"curve": True, "methods": [method], "draws": draws, "off_grid": off_grid})
-    result = run_curve_study(datas, params, robot_errors(robot_seed), processes, lambda point: None, lambda: None)
+    params = validate_params("curve", {"methods": [method], "draws": draws, "off_grid": off_grid})
+    where = Where(processes)
+    result = run_curve_study(datas, params, robot_errors(robot_seed), where, lambda point: None, lambda: None)
     (out / "curve.json").write_text(json.dumps(result))
     return [
         *((line, "") for line in result["table"]),
@@ -282,14 +284,14 @@ def method_study(folds: int = 2, seeds: int = 1, off_grid: int = 24, ray_cpus: i
     def on_row(row: dict) -> None:
         timed.append(row.get("configuration_seconds", 0.0))
 
-    address = None
+    where = HERE
     if ray_cpus:
         import ray
 
         ray.init(num_cpus=ray_cpus, _temp_dir=tempfile.mkdtemp(prefix="ray", dir="/tmp"), include_dashboard=False)
-        address = ray.get_runtime_context().gcs_address
+        where = Where(ray_address=ray.get_runtime_context().gcs_address)
     try:
-        result = run_study(datas, params, address, on_row, lambda: None)
+        result = run_study(datas, params, where, on_row, lambda: None)
     finally:
         if ray_cpus:
             ray.shutdown()

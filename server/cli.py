@@ -174,10 +174,12 @@ def _arm_datas(data_dir: Path | None, arms: tuple[Arm, ...]) -> dict:
 
 def job_options(kind: str, leave_out: tuple[str, ...] = ()) -> Callable:
     """The decorated command takes each parameter of a ``kind`` job as an option (its name, help,
-    and the job's default and checks: server.jobs.params) and gets them validated as ``params``."""
-    from server.jobs.params import PARAMS, PRESETS
+    and the job's default and checks: its params model in the registry) and gets them validated as
+    ``params``."""
+    from server.jobs.kinds import job_kind
+    from server.jobs.params import PRESETS
 
-    model = PARAMS[kind]
+    model = job_kind(kind).params
     names = [name for name in model.model_fields if name not in leave_out]
 
     def option(name: str) -> inspect.Parameter:
@@ -235,7 +237,8 @@ def job_options(kind: str, leave_out: tuple[str, ...] = ()) -> Callable:
 def _job_params(kind: str, given: dict):
     """A job kind's validated parameters from the options given (None: not given, the job's
     default); a bad one is a usage error naming the option."""
-    from server.jobs.params import InvalidParams, validate_params
+    from server.jobs.kinds import validate_params
+    from server.jobs.params import InvalidParams
 
     try:
         return validate_params(kind, {k: v for k, v in given.items() if v is not None})
@@ -244,12 +247,13 @@ def _job_params(kind: str, given: dict):
         raise typer.BadParameter(message) from error
 
 
-def _check_folds(params, datas: dict) -> None:
-    from server.jobs.kinds import check_folds
+def _check_data(kind: str, params, datas: dict) -> None:
+    """The kind's own check against the data (usage errors naming the option)."""
+    from server.jobs.kinds import job_kind
     from server.jobs.params import InvalidParams
 
     try:
-        check_folds(params, {arm: len(data.targets) for arm, data in datas.items()})
+        job_kind(kind).check(params, {arm: len(data.targets) for arm, data in datas.items()})
     except InvalidParams as error:
         raise typer.BadParameter(str(error).replace("params.", "--")) from error
 
@@ -276,7 +280,7 @@ def augment(
     """Build the transform-model training set: random starts (±0.2 rad) × every (J_T, observation),
     with an augment job's parameters (the same defaults and checks, the same files)."""
     from server.core.files import atomic_write
-    from server.jobs.kinds import augmented_npz
+    from server.jobs.kinds.augment import augmented_npz
 
     for arm, data in _arm_datas(data_dir, _arms(params.arm)).items():
         rows, contents = augmented_npz(data, params)
@@ -296,10 +300,10 @@ def train(
     same model here as from the web UI or the API."""
     from tqdm import tqdm
 
-    from server.jobs.kinds import generator_file
+    from server.evaluation.models import SELECTOR_FILE
+    from server.jobs.kinds.train import generator_file
     from server.learning.checkpoint import save_generator, save_hand_selector, state_fingerprint
-    from server.learning.pipeline import train_arm_generator, train_selector
-    from server.learning.study import SELECTOR_FILE
+    from server.learning.pipeline import train_arm_generators, train_selector
 
     svm = params.model == "svm"
     datas = _arm_datas(data_dir, _arms("both" if svm else params.arm))
@@ -310,16 +314,21 @@ def train(
             f"hand selector: {100 * selector.best_accuracy:.1f}% at C={selector.best_c:g}, γ={selector.best_gamma:g}"
         )
         return
-    _check_folds(params, datas)
+    _check_data("train", params, datas)
     job, config = params.training_settings(params.model, params.fold)
-    for name, data in datas.items():
-        with tqdm(total=config.max_epochs, desc=f"{name} {params.model}", unit="epoch") as bar:
+    bars: dict = {}
 
-            def show(report, bar=bar) -> None:
-                bar.update(1)
-                bar.set_postfix(train=f"{report.train_loss:.4f}", val=f"{report.validation_loss:.4f}")
+    def start(_: int, arm: str) -> None:
+        bars[arm] = tqdm(total=config.max_epochs, desc=f"{arm} {params.model}", unit="epoch")
 
-            generator, meta = train_arm_generator(data, job, config, show)
+    def show(arm: str, report) -> None:
+        bars[arm].update(1)
+        bars[arm].set_postfix(train=f"{report.train_loss:.4f}", val=f"{report.validation_loss:.4f}")
+
+    trained = train_arm_generators(datas, job, config, show, before_each=start)
+    for bar in bars.values():
+        bar.close()
+    for name, (generator, meta) in trained.items():
         path = out / generator_file(name, job)
         save_generator(path, generator, meta)
         typer.echo(
@@ -339,8 +348,8 @@ def evaluate(
     """Held-out errors, robustness, smoothness, limits, model comparisons and the simulated closed loop."""
     from tqdm import tqdm
 
-    from server.learning.report import write_report
-    from server.learning.study import evaluate_models, load_directory
+    from server.evaluation.models import evaluate_models, load_directory
+    from server.evaluation.report import write_report
 
     datas = _arm_datas(data_dir, _arms("both"))
     with tqdm(desc="evaluate", unit="step") as bar:
@@ -359,29 +368,18 @@ def evaluate(
     typer.echo(f"wrote {out / 'report.json'} and {len(list(out.glob('*.png')))} figures")
 
 
-@app.command()
-@job_options("study")
-def study(
-    params: Any,
-    data_dir: DataDirOption = None,
-    ray: Annotated[
-        str | None,
-        typer.Option(
-            envvar="TEACHBENCH_RAY_ADDRESS",
-            help="Run each configuration as a task on this Ray cluster ('auto': the local one).",
-        ),
-    ] = None,
-    robot_errors: RobotErrorsOption = "none",
-    processes: Annotated[int, typer.Option(min=1, help="Processes the curve's teaching orders run in.")] = 1,
-) -> None:
-    """Every generator method in --methods on the same data and held-out folds, each configuration
-    (method × arm × fold × seed) trained and scored on its own, as a study job runs it: one table per
-    arm (held-out error, between placements, robustness, jerk, closed loop, time) with intervals and
-    significance groups. With --curve: each method's error and closed loop after teaching --counts
-    targets per arm, chosen by each of --strategies, on the simulated robot --robot-errors (the
-    example data is then taught on that robot)."""
-    from server.jobs.study import run_curve_study, run_study
+RayOption = Annotated[
+    str | None,
+    typer.Option(
+        envvar="TEACHBENCH_RAY_ADDRESS", help="Run each piece as a task on this Ray cluster ('auto': the local one)."
+    ),
+]
+ProcessesOption = Annotated[int, typer.Option(min=1, help="Worker processes on this machine (without --ray).")]
 
+
+def _study_datas(data_dir: Path | None, robot_errors: str):
+    """Both arms' data and the simulated robot scores are measured on; without ``data_dir`` the
+    example data, taught on that robot."""
     truth = _robot_truth(robot_errors)
     if data_dir is None and not truth.is_urdf:
         from server.config import Settings
@@ -390,13 +388,27 @@ def study(
         data_dir = example_dir(
             Settings(data_dir=Path(tempfile.mkdtemp(prefix="teachbench-")), robot_errors=robot_errors)
         )
-    datas = _arm_datas(data_dir, _arms("both"))
-    if params.curve:
-        result = run_curve_study(datas, params, truth, processes, _show_point, lambda: None)
-        typer.echo("\n".join(result["table"]))
-        typer.echo(f"{len(result['points'])} points in {result['wall_seconds']:.0f} s")
-        return
-    _check_folds(params, datas)
+    return _arm_datas(data_dir, _arms("both")), truth
+
+
+@app.command()
+@job_options("study")
+def study(
+    params: Any,
+    data_dir: DataDirOption = None,
+    ray: RayOption = None,
+    processes: ProcessesOption = 1,
+    robot_errors: RobotErrorsOption = "none",
+) -> None:
+    """Every generator method in --methods on the same data and held-out folds, each configuration
+    (method × arm × fold × seed) trained and scored on its own, as a study job runs it: one table per
+    arm (held-out error, between placements, robustness, jerk, closed loop, time) with intervals and
+    significance groups, on the simulated robot --robot-errors."""
+    from server.evaluation.executor import Where
+    from server.evaluation.method_study import run_study
+
+    datas, truth = _study_datas(data_dir, robot_errors)
+    _check_data("study", params, datas)
 
     def show(row: dict) -> None:
         outcome = (
@@ -404,9 +416,31 @@ def study(
         )
         typer.echo(f"{row['method']} {row['arm']} fold {row['fold']} seed {row['seed']}: {outcome}")
 
-    result = run_study(datas, params, ray, show, lambda: None, truth)
+    result = run_study(datas, params, Where(processes, ray), show, lambda: None, truth)
     typer.echo("\n".join(result["table"]))
     typer.echo(f"{result['configurations']} configurations {result['executor']} in {result['wall_seconds']:.0f} s")
+
+
+@app.command()
+@job_options("curve")
+def curve(
+    params: Any,
+    data_dir: DataDirOption = None,
+    ray: RayOption = None,
+    processes: ProcessesOption = 1,
+    robot_errors: RobotErrorsOption = "none",
+) -> None:
+    """Data efficiency, as a curve job runs it: each method's error and closed loop after teaching
+    --counts targets per arm, chosen by each of --strategies, on the simulated robot --robot-errors
+    (the example data is then taught on that robot)."""
+    from server.evaluation.curve import run_curve_study
+    from server.evaluation.executor import Where
+
+    datas, truth = _study_datas(data_dir, robot_errors)
+    _check_data("curve", params, datas)
+    result = run_curve_study(datas, params, truth, Where(processes, ray), _show_point, lambda: None)
+    typer.echo("\n".join(result["table"]))
+    typer.echo(f"{len(result['points'])} points {result['executor']} in {result['wall_seconds']:.0f} s")
 
 
 @app.command()
@@ -423,9 +457,9 @@ def compare(
     exact McNemar test separates them (each look at α / looks) or the budget is spent; each
     directory's primary generator per arm acts, one hand selector (the first's, else trained on
     the data) picks the arm."""
+    from server.evaluation.models import acting_policies, load_directory
+    from server.evaluation.sequential import SequentialPlan, compare_until_separated
     from server.learning.pipeline import train_selector
-    from server.learning.sequential import SequentialPlan, compare_until_separated
-    from server.learning.study import acting_policies, load_directory
 
     try:
         plan = SequentialPlan(batch, budget)

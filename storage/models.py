@@ -7,7 +7,7 @@ from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import JSON, BigInteger, DateTime, ForeignKey, LargeBinary, Row, String, Text, TypeDecorator
+from sqlalchemy import JSON, BigInteger, DateTime, ForeignKey, LargeBinary, Row, Select, String, Text, TypeDecorator, select
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 from storage.arrays import decode_array, encode_array
@@ -136,6 +136,13 @@ class Demo(Base):
         return kept
 
 
+def usable_demos(arm: str | None = None) -> Select[Demo]:
+    """The demos that templates, training and the checks learn from (of ``arm``, or of both): all
+    but the rejected ones, by id."""
+    query = select(Demo).where(Demo.status != "rejected")
+    return (query if arm is None else query.where(Demo.arm == arm)).order_by(Demo.id)
+
+
 def used_span(demo: Demo | Row) -> tuple[int, int]:
     """The first and one-past-last index of the samples ``demo``'s trim keeps (a Demo, or a row
     of its columns)."""
@@ -220,6 +227,11 @@ class Observation(Base):
     image: Mapped[str | None] = mapped_column(String(255))  # artefact path
     image_sha256: Mapped[str | None] = mapped_column(String(64))
     target: Mapped[Target] = relationship(back_populates="observations")
+
+    @property
+    def row(self) -> list[float]:
+        """``[cx, cy, head_pitch, head_yaw]``: the observation as the learning library reads it."""
+        return [self.cx, self.cy, self.head_pitch, self.head_yaw]
 
 
 class Template(ArrayColumns, Base):

@@ -9,9 +9,9 @@ from fastapi import APIRouter
 from server.api.deps import SessionRoute
 from server.api.schemas import ExportFormatPublic, FactsPublic, FigurePublic
 from server.core.records import SOURCES, STATUSES
+from server.evaluation.report import FIGURES
 from server.exchange.files import EXPORT_FORMATS, IMPORT_SUFFIXES
 from server.jobs.runner import ACTIVE, JOB_STATUSES
-from server.learning.report import FIGURES
 from server.robot.kinematics import ARM_JOINTS, ARMS, arm_joint_names
 
 router = APIRouter(prefix="/api/facts", tags=["facts"], route_class=SessionRoute)

@@ -12,8 +12,8 @@ from server.api.deps import ERRORS, SessionDep, SessionRoute
 from server.api.schemas import JobCreate, JobDetail, JobPublic, JobsPublic
 from server.domain import jobs
 from server.domain.errors import get_or_raise
-from server.jobs.kinds import check_against_data, estimate_seconds
-from server.jobs.params import PARAMS, OneOf, describe, validate_params
+from server.jobs.kinds import KINDS, check_against_data, describe, estimate_seconds, validate_params
+from server.jobs.params import OneOf
 from server.jobs.runner import JOB_STATUSES
 from storage.models import Job
 
@@ -31,8 +31,8 @@ def estimate_job(body: JobCreate, session: SessionDep) -> dict:
     """How long the job would take on this kind of machine (seconds per stage and in total),
     without starting it: for the UI to warn before a long one (and refuse what the data cannot give)."""
     params = validate_params(body.kind, body.params)
-    check_against_data(session, params)
-    return estimate_seconds(params)
+    check_against_data(session, body.kind, params)
+    return estimate_seconds(body.kind, params)
 
 
 @router.get("/kinds")
@@ -40,7 +40,7 @@ def job_kinds() -> dict:
     """Each job kind as its params model describes it: title, what it does, each parameter's type,
     default, choices or range and help, and the presets (values that replace the defaults when a
     job names the preset). The web UI's job forms are built from this."""
-    return {kind: describe(kind) for kind in PARAMS}
+    return {kind: describe(kind) for kind in KINDS}
 
 
 @router.get("", response_model=JobsPublic)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import AliasChoices, BaseModel, ConfigDict, Field, field_validator
+from pydantic import AfterValidator, AliasChoices, BaseModel, ConfigDict, Field, field_validator
 
 from server.core.records import (
     MAX_DEMO_SECONDS,
@@ -18,7 +18,8 @@ from server.core.records import (
     MIN_RATE_HZ,
     SOURCES,
 )
-from server.jobs.params import PARAMS, OneOf
+from server.jobs.kinds import KINDS
+from server.jobs.params import OneOf
 from storage.models import MAX_ID
 
 ArmName = Literal["left", "right"]
@@ -309,8 +310,18 @@ class TemplatePublic(BaseModel):
     spread: list[list[float]]
 
 
+def _registered_kind(kind: str) -> str:
+    if kind not in KINDS:  # read at each request: a kind registered after start-up is one too
+        raise ValueError(f"{kind!r:.100} is not a job kind (known: {', '.join(sorted(KINDS))})")
+    return kind
+
+
 class JobCreate(BaseModel):
-    kind: Annotated[str, OneOf(tuple(PARAMS))]
+    kind: Annotated[
+        str,
+        AfterValidator(_registered_kind),
+        Field(max_length=64, json_schema_extra=lambda schema: schema.update(enum=sorted(KINDS))),
+    ]
     params: dict[str, Any] = {}
 
 

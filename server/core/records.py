@@ -126,6 +126,11 @@ class ObservationRecord:
     image: str | None = None  # path relative to the target file
     detected: bool = True
 
+    @property
+    def row(self) -> list[float]:
+        """``[cx, cy, head_pitch, head_yaw]``: the observation as the learning library reads it."""
+        return [self.cx, self.cy, self.head_pitch, self.head_yaw]
+
 
 @dataclass
 class TargetRecord:

@@ -9,7 +9,7 @@ from sqlalchemy.orm import Session
 
 from server.domain.coverage import report_entry
 from server.domain.errors import Conflict, Invalid, get_or_raise
-from server.learning.statistics import (
+from server.evaluation.statistics import (
     compare_independent_errors,
     compare_independent_rates,
     compare_paired_errors,

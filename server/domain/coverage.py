@@ -10,8 +10,8 @@ from pathlib import Path
 from sqlalchemy.orm import Session
 
 from server.domain.errors import Conflict
-from server.jobs.kinds import arm_data_from_db
-from server.learning.coverage import BenchMap, teach_next
+from server.evaluation.coverage import BenchMap, teach_next
+from server.jobs.data import arm_data_from_db
 from server.learning.dataset import target_marks
 from server.robot.kinematics import Arm
 from server.serving import serving_row

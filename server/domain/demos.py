@@ -39,6 +39,7 @@ from storage.models import (
     Target,
     demo_content_sha256,
     storable_id,
+    usable_demos,
     used_samples,
 )
 
@@ -371,7 +372,7 @@ def score_suspicions(session: Session) -> dict:
     scores and reasons stored on the demos. Returns how many were scored and flagged."""
     scored = flagged = 0
     for arm in ARMS:
-        demos = session.scalars(select(Demo).where(Demo.arm == arm, Demo.status != "rejected").order_by(Demo.id)).all()
+        demos = session.scalars(usable_demos(arm)).all()
         if len(demos) < 3:
             continue
         arrays = [d.used for d in demos]
@@ -391,9 +392,7 @@ def score_suspicions(session: Session) -> dict:
 def demos_of_target(session: Session, target: Target) -> list[Demo]:
     """The arm's non-rejected demos that grasp ``target``: those whose final posture is nearer its
     J_T than any other target's of the arm."""
-    demos = session.scalars(
-        select(Demo).where(Demo.arm == target.arm, Demo.status != "rejected").order_by(Demo.id)
-    ).all()
+    demos = session.scalars(usable_demos(target.arm)).all()
     return [
         d
         for d, grasped in zip(demos, grasped_targets(session, list(demos)), strict=True)

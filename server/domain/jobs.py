@@ -9,8 +9,7 @@ from datetime import UTC, datetime
 from sqlalchemy.orm import Session
 
 from server.domain.errors import Conflict, NotFound
-from server.jobs.kinds import check_against_data
-from server.jobs.params import validate_params
+from server.jobs.kinds import check_against_data, validate_params
 from server.jobs.runner import TERMINAL
 from storage.db import lock_rows
 from storage.models import Job, storable_id
@@ -22,7 +21,7 @@ def submit(session: Session, kind: str, params: dict) -> Job:
     """A queued job with its params checked and defaults filled in (InvalidParams names every bad
     one); refused before it waits in the queue when the data cannot give what it asks for."""
     checked = validate_params(kind, params)
-    check_against_data(session, checked)
+    check_against_data(session, kind, checked)
     job = Job(kind=kind, params=checked.model_dump(), log=[f"queued {kind}"])
     session.add(job)
     session.commit()

@@ -96,7 +96,7 @@ def generated_trajectories(session: Session, artifacts: ArtifactStore, model: Mo
         raise Conflict(f"the {model.arm} arm has no targets with camera observations to generate for")
     generator, meta = generator_of(model, artifacts)
     policy = policy_from_meta(generator, meta)
-    rows = np.array([[o.cx, o.cy, o.head_pitch, o.head_yaw] for _, o in sightings])
+    rows = np.array([o.row for _, o in sightings])
     starts = np.tile(rest_posture(as_arm(model.arm)), (len(rows), 1))
     out = []
     for (target, seen), planned in zip(sightings, policy.plan(rows, starts, CameraModel()), strict=True):

@@ -9,7 +9,7 @@ from sqlalchemy.orm import Session
 from server.domain.demos import apply_labels
 from server.domain.errors import Conflict, NotFound
 from server.learning.segmentation import SegmentedDemo, fit_segmenter, held_out_scores
-from storage.models import Demo
+from storage.models import Demo, usable_demos
 
 MAX_PROPOSALS = 2000  # demos proposed for in one request: a few seconds of work
 PROPOSER = "segment proposer"  # who a proposal's entry in a demo's history names
@@ -18,7 +18,7 @@ PROPOSER = "segment proposer"  # who a proposal's entry in a demo's history name
 def propose(session: Session, demo_ids: list[int] | None) -> dict:
     """Fit on every non-rejected demo with segments; propose for ``demo_ids`` (default: every demo
     without segments, at most MAX_PROPOSALS). Conflict with fewer than two labelled demos."""
-    labelled_rows = session.scalars(select(Demo).where(Demo.status != "rejected").order_by(Demo.id)).all()
+    labelled_rows = session.scalars(usable_demos()).all()
     labelled = [SegmentedDemo(d.array, d.rate_hz, d.segments) for d in labelled_rows if d.segments]
     try:
         segmenter = fit_segmenter(labelled)

@@ -14,14 +14,14 @@ from sqlalchemy.orm import Session
 
 from server.core.records import validate_joint_array, validate_observation
 from server.domain.errors import Conflict, Invalid, NotFound, get_or_raise
-from server.jobs.kinds import newest_robot_model
+from server.jobs.data import newest_robot_model
 from server.learning.dataset import nearest_targets
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, pixel_to_plane
 from server.robot.kinematics import Arm, arm_fk
 from server.robot.vision import decode_image, detect_mark
 from storage.artifacts import ArtifactStore
-from storage.models import Demo, Observation, Target
+from storage.models import Observation, Target, usable_demos
 
 
 @dataclass
@@ -204,8 +204,7 @@ def _what_it_would_change(session: Session, candidate: Target) -> list[str]:
                 f"target {taught[nearest].id} of the {candidate.arm} arm already grasps here "
                 f"(its grasp point {gaps_mm[nearest]:.0f} mm from this one)"
             )
-    of_arm = select(Demo).where(Demo.arm == candidate.arm, Demo.status != "rejected").order_by(Demo.id)
-    demos = list(session.scalars(of_arm))
+    demos = list(session.scalars(usable_demos(candidate.arm)))
     moved: dict[int, list[int]] = {}
     if demos and taught:
         ends = np.stack([d.used[-1] for d in demos])  # each demo decoded once, for both questions
@@ -230,7 +229,7 @@ def sighting_offsets_mm(observations: list[Observation]) -> list[float | None]:
     compare with or a ray misses the bench. The mouth camera's model is the URDF's."""
     if len(observations) < 2:
         return [None] * len(observations)
-    rows = np.array([[o.cx, o.cy, o.head_pitch, o.head_yaw] for o in observations], float)
+    rows = np.array([o.row for o in observations], float)
     points, valid = pixel_to_plane(CameraModel(), rows[:, :2], rows[:, 2], rows[:, 3], wb.CUBE_TOP_Z)
     offsets: list[float | None] = []
     for i in range(len(observations)):

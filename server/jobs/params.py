@@ -1,9 +1,10 @@
-"""What each job kind takes: one pydantic model per kind, with its presets.
+"""What the job kinds' params models are made of: the strict base model, the parameter types they
+share, the training settings with their presets, and refusals in a user's words.
 
-The API validates a job's params with these models, ``GET /api/jobs/kinds`` describes them (the
-web UI's forms are built from that), and the CLI's ``augment``, ``train``, ``evaluate`` and
-``study`` options are generated from them: one definition of every parameter, its default, its
-range and its help text, so the same options give the same model wherever a job is started.
+Each kind's own model lives in its module (``server/jobs/kinds/``). The API validates a job's
+params with it, ``GET /api/jobs/kinds`` describes it (the web UI's forms are built from that), and
+the CLI's options are generated from it: one definition of every parameter, its default, its range
+and its help text, so the same options give the same model wherever a job is started.
 """
 
 from __future__ import annotations
@@ -11,10 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated, Any, ClassVar
 
-from pydantic import BaseModel, ConfigDict, Field, GetCoreSchemaHandler, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, GetCoreSchemaHandler, model_validator
 from pydantic_core import core_schema
 
-from server.learning.curve import COUNTS, STRATEGIES
 from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES
 from server.learning.methods import METHODS
 from server.learning.specs import THESIS_ROWS_PER_ARM, GeneratorJob
@@ -49,8 +49,6 @@ Template = Annotated[str, OneOf(TEMPLATE_METHODS)]
 Source = Annotated[str, OneOf(TRAINING_SOURCES)]
 Method = Annotated[str, OneOf(tuple(METHODS))]
 Seed = Annotated[int, Field(ge=0, le=2**32 - 1, description="Random seed (splits, starts, initial weights).")]
-Strategy = Annotated[str, OneOf(STRATEGIES)]
-TargetCount = Annotated[int, Field(ge=2, le=100)]
 OffGrid = Annotated[
     int, Field(ge=0, le=1_000, description="Closed-loop trials off the grid (every grid placement runs once).")
 ]
@@ -89,17 +87,6 @@ class JobParams(BaseModel):
             return values
         counts = {name for name, field in cls.model_fields.items() if field.annotation is int}
         return {k: int(v) if k in counts and isinstance(v, float) and v.is_integer() else v for k, v in values.items()}
-
-
-class AugmentParams(JobParams):
-    """The transform model's training set: random starts × every (J_T, observation)."""
-
-    title: ClassVar[str] = "Augment"
-    arm: Arm = Field("both", description="left, right or both.")
-    rows: int = Field(THESIS_ROWS_PER_ARM, ge=100, le=2_000_000, description="Trajectory sets per arm.")
-    template: Template = Field("mean", description="Template: mean (resample + average) or dtw (align first).")
-    input_mode: InputMode = Field("pixel", description="Observation inputs: pixel (Cx, Cy, Hp, Hy) or bench (x, y).")
-    seed: Seed = 0
 
 
 class TrainingParams(JobParams):
@@ -183,110 +170,7 @@ class TrainingParams(JobParams):
         return values
 
 
-class TrainParams(TrainingParams):
-    """A generator per arm, or the hand selector (``model`` svm: 10-fold CV over C and γ)."""
-
-    title: ClassVar[str] = "Train"
-    model: Annotated[str, OneOf((*METHODS, "svm"))] = Field(
-        "gru", description="A generator method (gru: the thesis's one-to-many GRU) or svm (the hand selector)."
-    )
-    arm: Arm = Field("both", description="left, right or both.")
-    source: Source = Field("augmented", description="augmented (transform model) or original (the demos only).")
-    fold: int = Field(0, ge=0, le=99, description="Which rotating 10% of the targets to hold out for testing.")
-
-
-class EvaluateParams(JobParams):
-    """Held-out errors, robustness, smoothness, limits, comparisons and the simulated closed loop."""
-
-    title: ClassVar[str] = "Evaluate"
-    model_ids: list[Annotated[int, Field(gt=0, lt=2**63)]] = Field(
-        default_factory=list, max_length=MAX_MODEL_IDS, description="The models to evaluate together."
-    )
-    off_grid: OffGrid = 24
-    closed_loop: bool = Field(True, description="Run the closed loop in simulation (needs the SVM).")
-    seed: Seed = 0
-
-
-class CalibrateParams(JobParams):
-    """The robot's joint offsets, link lengths and camera mount fitted from the taught targets."""
-
-    title: ClassVar[str] = "Calibrate the robot from its taught targets"
-    leave_one_out: bool = Field(True, description="Also refit without each target in turn (its honest residual).")
-
-
-class PipelineParams(TrainingParams):
-    """Template → augment → a generator per arm + the SVM → evaluation, as one job."""
-
-    title: ClassVar[str] = "Whole pipeline (template → augment → GRU per arm + SVM → evaluate)"
-    model: Method = Field("gru", description="The generator method (the pipeline always trains the SVM as well).")
-    off_grid: OffGrid = 48
-
-
-class StudyParams(TrainingParams):
-    """Every configuration (method × arm × held-out fold × seed) trained and evaluated on its own."""
-
-    title: ClassVar[str] = (
-        "Study (every method × arm × held-out fold × seed, on the Ray cluster when the workers have one)"
-    )
-    methods: list[Method] = Field(
-        default_factory=lambda: ["gru", "gmr", "promp"], min_length=1, description="The generator methods to compare."
-    )
-    arm: Arm = Field("both", description="left, right or both.")
-    folds: int = Field(2, ge=1, le=99, description="How many of the rotating held-out folds.")
-    seeds: int = Field(1, ge=1, le=100, description="Training seeds per configuration (seed, seed + 1, …).")
-    source: Source = Field("augmented", description="augmented (transform model) or original (the demos only).")
-    off_grid: int = Field(
-        24,
-        ge=-1,
-        le=1_000,
-        description="Closed-loop trials off the grid per configuration, besides every grid placement (-1: no loop).",
-    )
-
-    curve: bool = Field(
-        False,
-        description="Data efficiency instead: each method after teaching `counts` targets per arm, chosen by each "
-        "of `strategies` (both arms; folds and seeds are not used).",
-    )
-    strategies: list[Strategy] = Field(
-        default_factory=lambda: list(STRATEGIES), min_length=1, description="How the curve chooses where to teach."
-    )
-    counts: list[TargetCount] = Field(
-        default_factory=lambda: list(COUNTS), min_length=1, description="Targets taught per arm at each curve point."
-    )
-    draws: int = Field(10, ge=1, le=100, description="Random orders of teaching the curve draws.")
-
-    @model_validator(mode="after")
-    def _distinct_methods(self) -> StudyParams:
-        if len(set(self.methods)) != len(self.methods):
-            raise ValueError("methods: each method once")
-        if len(set(self.counts)) != len(self.counts):
-            raise ValueError("counts: each count once")
-        if self.curve and self.arm != "both":
-            raise ValueError("arm: a curve teaches both arms (the closed loop chooses between them): both")
-        return self
-
-
-PARAMS: dict[str, type[JobParams]] = {
-    "augment": AugmentParams,
-    "train": TrainParams,
-    "evaluate": EvaluateParams,
-    "pipeline": PipelineParams,
-    "study": StudyParams,
-    "calibrate": CalibrateParams,
-}
-
-
-def validate_params(kind: str, params: dict[str, Any]) -> JobParams:
-    """The job's parameters with the preset's values and the defaults filled in; InvalidParams
-    names every bad one."""
-    model = PARAMS[kind]
-    try:
-        return model.model_validate(params)
-    except ValidationError as error:
-        raise InvalidParams("; ".join(_problem(kind, model, e) for e in error.errors())) from None
-
-
-def _problem(kind: str, model: type[JobParams], error: Any) -> str:
+def problem(kind: str, model: type[JobParams], error: Any) -> str:
     """One validation error as ``params.NAME: problem`` in a user's words."""
     names = [part for part in error["loc"] if isinstance(part, str)]
     name = names[0] if names else error["msg"].split(":")[0].removeprefix("Value error, ")
@@ -314,27 +198,3 @@ def _bounds(field: Any) -> tuple[float, float]:
         low = getattr(rule, "ge", low)
         high = getattr(rule, "le", high)
     return low, high
-
-
-def describe(kind: str) -> dict[str, Any]:
-    """A job kind as ``GET /api/jobs/kinds`` gives it: its title, what it does, the preset values
-    (for kinds that take a preset) and each field's type, default, choices, range and help."""
-    model = PARAMS[kind]
-    schema = model.model_json_schema()
-    fields = {}
-    for name, field in model.model_fields.items():
-        spec = schema["properties"][name]
-        default = field.get_default(call_default_factory=True)
-        entry: dict[str, Any] = {"default": default, "description": field.description or ""}
-        if "enum" in spec or "const" in spec:
-            entry |= {"type": "choice", "choices": spec.get("enum", [spec.get("const")])}
-        elif spec.get("type") == "array":
-            items = spec["items"]
-            entry |= {"type": "list", "choices": items.get("enum"), "items": items.get("type", "string")}
-        else:
-            entry["type"] = spec["type"]  # integer, number, boolean
-            if "minimum" in spec:
-                entry["bounds"] = [spec["minimum"], spec["maximum"]]
-        fields[name] = entry
-    presets = PRESETS if issubclass(model, TrainingParams) else {}
-    return {"title": model.title, "description": (model.__doc__ or "").strip(), "presets": presets, "fields": fields}

@@ -27,8 +27,8 @@ from pathlib import Path
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
-from server.jobs.kinds import RUNNERS, Workspace
-from server.jobs.params import PARAMS
+from server.jobs.data import Workspace, targets_per_arm
+from server.jobs.kinds import job_kind
 from server.serving import serve_new_models
 from storage.artifacts import ArtifactStore, open_storage
 from storage.db import make_engine
@@ -158,7 +158,10 @@ def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
         progress = JobReporter(progress_session, job)
 
         try:
-            result = RUNNERS[job.kind](work_session, workspace, PARAMS[job.kind].model_validate(job.params), progress)
+            kind = job_kind(job.kind)
+            params = kind.params.model_validate(job.params)
+            kind.check(params, targets_per_arm(work_session))  # the data may have changed since it was queued
+            result = kind.run(work_session, workspace, params, progress)
             for table, key in ((Model, "model_ids"), (Dataset, "dataset_ids"), (Calibration, "calibration_ids")):
                 for row_id in result.get(key, []):
                     work_session.get(table, row_id).job_id = job.id

@@ -131,11 +131,7 @@ def arm_data(data: DataDir, arm: Arm, camera: CameraModel | None = None) -> ArmD
     return arm_data_from_records(
         arm,
         [(d.samples, d.rate_hz) for d in data.demos if d.arm == arm and d.meta.get("status") != "rejected"],
-        [
-            (t.joints, [[o.cx, o.cy, o.head_pitch, o.head_yaw] for o in t.observations])
-            for t in data.targets
-            if t.arm == arm
-        ],
+        [(t.joints, [o.row for o in t.observations]) for t in data.targets if t.arm == arm],
         camera,
     )
 

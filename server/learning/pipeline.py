@@ -1,4 +1,5 @@
-"""The stages put together: template → training set → generator / hand selector → evaluation.
+"""The stages put together: template → training set → generator / hand selector (evaluation is
+``server.evaluation``'s).
 
 These are the functions the CLI and the background jobs call; each takes arrays (``ArmData``)
 and returns models with self-describing metadata.
@@ -7,7 +8,6 @@ and returns models with self-describing metadata.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
 
 import numpy as np
 
@@ -21,13 +21,6 @@ from server.learning.dataset import (
     training_set,
     with_synthesised_targets,
 )
-from server.learning.evaluate import (
-    GraspTrial,
-    ModelEvaluation,
-    evaluate_generator,
-    grasp_once,
-    off_grid_placements,
-)
 from server.learning.hand_selector import ARM_LABEL, HandSelector, fit_hand_selector
 from server.learning.methods import METHODS, FitContext, TrajectoryGenerator
 from server.learning.methods.base import play_duration_s
@@ -35,11 +28,8 @@ from server.learning.policy import ArmPolicy
 from server.learning.refine import TaughtCorrections, taught_corrections
 from server.learning.specs import GeneratorJob, GeneratorMeta, TemplateMeta
 from server.learning.template import Template, average_template
-from server.learning.train import Heartbeat, Progress, TrainConfig
-from server.robot import workbench as wb
-from server.robot.camera import CameraModel
-from server.robot.robot_model import URDF_MODEL, RobotModel
-from server.sim.scene import Scene
+from server.learning.train import EpochReport, Heartbeat, Progress, TrainConfig
+from server.robot.robot_model import RobotModel
 
 
 def held_out_folds(data: ArmData, test_fraction: float = 0.1, seed: int = 0) -> list[np.ndarray]:
@@ -108,6 +98,29 @@ def train_arm_generator(
     return generator, meta
 
 
+def train_arm_generators(
+    datas: dict[str, ArmData],
+    job: GeneratorJob,
+    config: TrainConfig,
+    on_epoch: Callable[[str, EpochReport], None] = lambda arm, epoch: None,
+    heartbeat: Heartbeat | None = None,
+    calibration_id: int | None = None,
+    before_each: Callable[[int, str], None] = lambda index, arm: None,
+) -> dict[str, tuple[TrajectoryGenerator, GeneratorMeta]]:
+    """``train_arm_generator`` for each arm of ``datas`` in turn, as a train job, a pipeline and
+    ``teachbench train`` do it: ``before_each(index, arm)`` before an arm starts, its epochs to
+    ``on_epoch(arm, epoch)``."""
+    trained = {}
+    for index, (arm, data) in enumerate(datas.items()):
+        before_each(index, arm)
+
+        def progress(epoch: EpochReport, arm: str = arm) -> None:
+            on_epoch(arm, epoch)
+
+        trained[arm] = train_arm_generator(data, job, config, progress, heartbeat, calibration_id=calibration_id)
+    return trained
+
+
 def training_grasp_offset(data: ArmData, held_out: np.ndarray) -> np.ndarray:
     """``(3,)`` the median offset from mark to taught grasp point over the training targets."""
     training = np.setdiff1d(np.arange(len(data.targets)), held_out)
@@ -147,50 +160,6 @@ def held_out_indices(data: ArmData, meta: GeneratorMeta) -> np.ndarray:
     if len(wanted) == 0 or distance.min(axis=1).max() > 1e-4:
         raise ValueError(f"the {data.arm}-arm model's held-out targets are not in this data set")
     return distance.argmin(axis=1)
-
-
-def evaluate_model(
-    generator: TrajectoryGenerator,
-    meta: GeneratorMeta,
-    data: ArmData,
-    seed: int = 0,
-    truth: RobotModel = URDF_MODEL,
-) -> ModelEvaluation:
-    """``evaluate_generator`` for a checkpoint, on the simulated robot ``truth``; refined rows for a
-    model that refines."""
-    refines = meta.job.refine and meta.grasp_offset is not None
-    data = replace(data, robot=RobotModel.from_dict(meta.robot))  # the bench map in the model's robot
-    return evaluate_generator(
-        policy_from_meta(generator, meta, refine=False),
-        data,
-        np.asarray(meta.template.mean),
-        held_out_indices(data, meta),
-        np.random.default_rng(seed),
-        policy_from_meta(generator, meta, refine=True) if refines else None,
-        truth=truth,
-    )
-
-
-def closed_loop(
-    selector: HandSelector,
-    policies: dict[str, ArmPolicy],
-    camera: CameraModel,
-    off_grid: int,
-    seed: int = 0,
-    on_each: Callable[[int, int], None] | None = None,
-    truth: RobotModel = URDF_MODEL,
-) -> list[GraspTrial]:
-    """Every grid placement once, then ``off_grid`` random placements inside the grid's hull, on
-    the simulated robot whose truth is ``truth`` (the policies plan with their own model of it)."""
-    rng = np.random.default_rng(seed)
-    placements = [(xy, True) for xy in wb.PLACEMENTS] + [(xy, False) for xy in off_grid_placements(off_grid, rng)]
-    trials = []
-    with Scene(truth) as scene:
-        for i, (xy, on_grid) in enumerate(placements):
-            trials.append(grasp_once(scene, camera, selector, policies, xy, on_grid, rng))
-            if on_each is not None:
-                on_each(i + 1, len(placements))
-    return trials
 
 
 def policy_from_meta(generator: TrajectoryGenerator, meta: GeneratorMeta, refine: bool | None = None) -> ArmPolicy:

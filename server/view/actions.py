@@ -20,9 +20,9 @@ from server.domain.demos import motion_samples
 from server.domain.errors import Conflict, Invalid, get_or_raise
 from server.domain.recordings import save_samples_as_demo
 from server.domain.targets import Sighting, create_target
-from server.jobs.kinds import arm_data_from_db, arm_target_ids
+from server.evaluation.closed_loop import EXECUTION_RATE_HZ, grasp_once, off_grid_placements
+from server.jobs.data import arm_data_from_db, arm_target_ids
 from server.learning.dataset import observation_features
-from server.learning.evaluate import EXECUTION_RATE_HZ, grasp_once, off_grid_placements
 from server.learning.pipeline import held_out_indices
 from server.learning.policy import ArmPolicy
 from server.learning.safety import speed_limits, timed

@@ -13,8 +13,8 @@ import numpy as np
 import viser
 
 from server.domain.errors import Conflict
-from server.learning.coverage import BenchMap
-from server.learning.evaluate import end_effector_errors_mm
+from server.evaluation.coverage import BenchMap
+from server.evaluation.evaluate import end_effector_errors_mm
 from server.learning.hand_selector import HandSelector
 from server.learning.safety import speed_limits
 from server.robot import workbench as wb

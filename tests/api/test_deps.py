@@ -2,8 +2,8 @@ import importlib
 import pkgutil
 
 from fastapi import APIRouter
-from sqlalchemy import event
 from fastapi.testclient import TestClient
+from sqlalchemy import event
 
 import server.api
 from server.api.deps import SessionRoute

@@ -58,7 +58,7 @@ def test_job_params_are_validated_at_submission(client):
     assert (epochs["type"], epochs["bounds"], epochs["default"]) == ("integer", [1, 10_000], 12)
     methods = kinds["study"]["fields"]["methods"]
     assert methods["type"] == "list" and "promp" in methods["choices"]
-    counts = kinds["study"]["fields"]["counts"]  # a list of whole numbers: the form sends numbers
+    counts = kinds["curve"]["fields"]["counts"]  # a list of whole numbers: the form sends numbers
     assert (counts["type"], counts["items"], counts["default"]) == ("list", "integer", [2, 3, 4, 6, 8, 12])
     assert kinds["train"]["fields"]["learning_rate"]["type"] == "number"
     client.post(f"/api/jobs/{thesis['id']}/cancel")

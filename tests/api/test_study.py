@@ -50,11 +50,11 @@ def test_study_params_are_checked_and_a_cancel_stops_it(tmp_path):
         assert wait_for(client, job["id"])["status"] == "cancelled"
 
 
-def test_a_curve_study_job_teaches_more_targets_at_each_point_and_tables_them(tmp_path):
-    curve = {"curve": True, "methods": ["mdc"], "counts": [3, 2], "strategies": ["grid", "random"], "draws": 2}
+def test_a_curve_job_teaches_more_targets_at_each_point_and_tables_them(tmp_path):
+    curve = {"methods": ["mdc"], "counts": [3, 2], "strategies": ["grid", "random"], "draws": 2}
     params = {**curve, "rows": 300, "epochs": 1, "off_grid": 0}
     with make_client(tmp_path, workers=1, example=True) as client:
-        job = wait_for(client, client.post("/api/jobs", json={"kind": "study", "params": params}).json()["id"])
+        job = wait_for(client, client.post("/api/jobs", json={"kind": "curve", "params": params}).json()["id"])
         assert job["status"] == "succeeded", job["log"]
         result = job["result"]
         done = sorted((p["strategy"], p["draw"], p["count"]) for p in result["points"])

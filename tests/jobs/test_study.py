@@ -1,6 +1,6 @@
-"""The study executors: here one after another, or as tasks on a local Ray instance started by the
-test (``ray.init(num_cpus=2)`` in a temp dir; never ``ray stop``, which would stop every Ray
-process on the machine)."""
+"""The executor the study and the curve share: here one after another, in worker processes, or as
+tasks on a local Ray instance started by the test (``ray.init(num_cpus=2)`` in a temp dir; never
+``ray stop``, which would stop every Ray process on the machine)."""
 
 import os
 import tempfile
@@ -9,13 +9,20 @@ from pathlib import Path
 
 import pytest
 
-from server.jobs.params import validate_params
-from server.jobs.study import ArmBench, Configuration, configurations, run_configurations, run_locally, run_on_ray
+from server.evaluation.executor import HERE, Where, run_all
+from server.evaluation.method_study import (
+    ArmBench,
+    Configuration,
+    ConfigurationTask,
+    configurations,
+    run_configurations,
+)
+from server.jobs.kinds import validate_params
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-def scripted_task(marker_dir, configuration, _config, _heartbeat=None):
+def scripted_task(marker_dir, configuration, _check=None):
     """A stand-in for training: fold 1 raises the first time it runs; fold 2 kills its process
     every time; fold 3 kills it the first time only. Attempts are counted in files, across processes."""
     marker = Path(marker_dir) / f"{configuration.method}-{configuration.fold}"
@@ -26,10 +33,6 @@ def scripted_task(marker_dir, configuration, _config, _heartbeat=None):
     if configuration.fold == 2 or (configuration.fold == 3 and attempt == 0):
         os._exit(1)  # the process dies, as with an out-of-memory kill
     return {"held_out_median_mm": 10.0 + configuration.fold, "attempt": attempt + 1}
-
-
-def as_job(c: Configuration):
-    return c, None  # the scripted task takes the configuration itself
 
 
 @pytest.fixture(scope="module")
@@ -51,31 +54,46 @@ def ray_instance():
         ray.shutdown()
 
 
+def on_ray(ray_instance) -> Where:
+    return Where(ray_address=ray_instance.get_runtime_context().gcs_address)
+
+
 def test_the_grid_is_every_combination_method_first():
     grid = configurations(["gru", "gmr"], ("left", "right"), 2, 3, first_seed=5)
     assert len(grid) == 24 and grid[0] == Configuration("gru", "left", 0, 5) and grid[-1].method == "gmr"
     assert {c.seed for c in grid} == {5, 6, 7}
 
 
-def test_locally_a_failing_configuration_is_retried_once_and_the_others_are_kept(tmp_path):
+def test_here_a_failing_item_is_retried_once_and_the_others_are_kept(tmp_path):
     todo = [Configuration("x", "left", fold, 0) for fold in (0, 1)]
     seen = []
-    rows = run_locally({"left": str(tmp_path)}, todo, as_job, seen.append, lambda: None, scripted_task)
-    assert [(r["fold"], r["status"], r["attempts"]) for r in rows] == [(0, "succeeded", 1), (1, "succeeded", 2)]
-    assert seen == rows  # progress per configuration
+    outcomes, _ = run_all(scripted_task, str(tmp_path), todo, HERE, seen.append)
+    assert [(o.item.fold, o.succeeded, o.attempts) for o in outcomes] == [(0, True, 1), (1, True, 2)]
+    assert seen == outcomes  # each outcome as it ends
+
+
+def test_in_processes_a_raise_is_retried_and_only_a_process_s_own_deaths_count_against_it(tmp_path):
+    todo = [Configuration("x", "left", fold, 0) for fold in (0, 1, 2, 3)]
+    outcomes, _ = run_all(scripted_task, str(tmp_path), todo, Where(processes=2))
+    assert [o.item.fold for o in outcomes] == [0, 1, 2, 3]  # in the items' order
+    assert [o.succeeded for o in outcomes] == [True, True, False, True]
+    assert outcomes[0].result["held_out_median_mm"] == 10.0
+    assert outcomes[1].attempts == 2  # its raise, then its success
+    assert "BrokenProcessPool" in outcomes[2].error and outcomes[2].attempts == 2  # died alone twice
+    assert outcomes[3].result["held_out_median_mm"] == 13.0  # died once, then ran
 
 
 def test_on_ray_a_dying_task_is_retried_once_then_failed_and_the_others_are_kept(tmp_path, ray_instance):
     todo = [Configuration("x", "left", fold, 0) for fold in (0, 1, 2, 3)]
-    rows = run_on_ray(None, {"left": str(tmp_path)}, todo, as_job, lambda row: None, lambda: None, scripted_task)
-    by_fold = {r["fold"]: r for r in rows}
-    assert {f: r["status"] for f, r in by_fold.items()} == {0: "succeeded", 1: "succeeded", 2: "failed", 3: "succeeded"}
-    assert by_fold[1]["attempt"] == 2 and by_fold[3]["attempt"] == 2  # a raise and a death, each retried once
+    outcomes, _ = run_all(scripted_task, str(tmp_path), todo, on_ray(ray_instance))
+    by_fold = {o.item.fold: o for o in outcomes}
+    assert {f: o.succeeded for f, o in by_fold.items()} == {0: True, 1: True, 2: False, 3: True}
+    assert by_fold[1].result["attempt"] == 2 and by_fold[3].result["attempt"] == 2  # a raise and a death
     assert (tmp_path / "x-2").read_text() == "xx"  # tried twice, then given up
-    assert by_fold[0]["held_out_median_mm"] == 10.0
+    assert by_fold[0].result["held_out_median_mm"] == 10.0
 
 
-def blocking_task(_marker_dir, configuration, _config, _heartbeat=None):
+def blocking_task(_marker_dir, configuration, _check=None):
     """Seed 0 finishes at once; every other seed would hold its CPU for ten minutes."""
     if configuration.seed:
         time.sleep(600)
@@ -98,28 +116,24 @@ def test_on_ray_cancel_stops_the_tasks_still_running_or_to_run(tmp_path, ray_ins
             raise Cancelled
 
     with pytest.raises(Cancelled):
-        run_on_ray(None, {"left": str(tmp_path)}, todo, as_job, finished.append, check, blocking_task)
-    assert [r["seed"] for r in finished] == [0]
+        run_all(blocking_task, str(tmp_path), todo, on_ray(ray_instance), finished.append, check)
+    assert [o.item.seed for o in finished] == [0]
     # A task needing both CPUs can only start once the cancelled ones gave theirs back.
     whole = ray_instance.remote(num_cpus=2)(both_cpus_free)
     assert ray_instance.get(whole.remote(), timeout=120) == "free"
 
 
-def test_a_real_configuration_scores_the_same_here_and_on_ray(ray_instance):
+def test_a_real_configuration_scores_the_same_here_in_processes_and_on_ray(ray_instance):
     from server.core.records import load_data_dir
     from server.learning.dataset import arm_data
     from server.sim.example_data import BUNDLED_EXAMPLE_DIR
 
     benches = {"left": ArmBench(arm_data(load_data_dir(BUNDLED_EXAMPLE_DIR), "left"))}
-    todo = [Configuration("gru", "left", fold, 0) for fold in (0, 1)]  # torch and BLAS both in play
     params = validate_params("study", {"rows": 400, "epochs": 1})
-
-    def settings(c):
-        return params.training_settings(c.method, c.fold, c.seed)
-
-    here, _ = run_configurations(benches, todo, settings, None, lambda row: None, lambda: None)
-    there = run_on_ray(None, benches, todo, settings, lambda row: None, lambda: None)
-    there.sort(key=lambda r: r["fold"])
+    todo = [  # torch and BLAS both in play
+        ConfigurationTask(c, *params.training_settings(c.method, c.fold, c.seed))
+        for c in (Configuration("gru", "left", fold, 0) for fold in (0, 1))
+    ]
     scores = (
         "held_out_median_mm",
         "held_out_p90_mm",
@@ -128,7 +142,9 @@ def test_a_real_configuration_scores_the_same_here_and_on_ray(ray_instance):
         "jerk_ratio",
         "state_sha256",
     )
-    assert [[r[k] for k in scores] for r in here] == [[r[k] for k in scores] for r in there]
+    runs = [run_configurations(benches, todo, where)[0] for where in (HERE, Where(processes=2), on_ray(ray_instance))]
+    here, *elsewhere = [[[row[k] for k in scores] for row in rows] for rows in runs]
+    assert elsewhere == [here, here]
 
 
 def test_a_study_job_with_a_ray_address_runs_its_configurations_on_the_cluster(tmp_path, ray_instance, monkeypatch):

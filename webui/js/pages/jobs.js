@@ -94,6 +94,7 @@ function drawJob(job) {
       ${raw(job.status !== "running" ? `<button id="delete-job" class="danger">Delete job</button>` : "")}
       ${raw(models.map((m) => `<a href="#/models/${m}">model ${m}</a>`).join(" "))}</div>
     ${raw(job.result?.table?.length ? html`<h3>${studyHeading(job.result)}</h3><pre class="mono study-table">${job.result.table.join("\n")}</pre>` : "")}
+    ${raw(job.result?.looks ? sequentialResult(job.result) : "")}
     <div id="loss"></div><details open><summary>parameters</summary><pre class="mono">${JSON.stringify(job.params, null, 1)}</pre></details>
     <h3>Log</h3><pre class="log mono">${(job.log ?? []).join("\n")}</pre>`;
   const metrics = job.metrics ?? [];
@@ -112,6 +113,17 @@ function drawJob(job) {
     try { await api(`/api/jobs/${job.id}`, { method: "DELETE" }); location.hash = "#/jobs"; await loadList(); } catch (error) { toast(error.message, "error"); }
   });
   $("#retry")?.addEventListener("click", async () => { try { const j = await api(`/api/jobs/${job.id}/retry`, { method: "POST" }); location.hash = `#/jobs/${j.id}`; } catch (error) { toast(error.message, "error"); } });
+}
+
+// A sequential A/B's verdict and each look at the data (the stopping rule: p ≤ α / looks).
+function sequentialResult(result) {
+  const [a, b] = [result.first_ids.join(", "), result.second_ids.join(", ")];
+  const winner = result.better === "first" ? `#${a}` : `#${b}`;
+  const verdict = result.separated ? `${winner} is better after ${result.trials.length} trials` : `not separated within ${result.plan.budget} trials`;
+  const rows = result.looks.map((l) => html`<tr><td>${l.trials}</td><td>${l.first_successes}</td><td>${l.second_successes}</td><td>${l.only_first} / ${l.only_second}</td><td>${l.p.toPrecision(3)}</td></tr>`);
+  return html`<h3 class="verdict">${verdict}</h3>
+    <p class="hint">Each look stops the trials when p ≤ ${result.plan.alpha_per_look.toPrecision(3)} (α ${result.plan.alpha} over ${Math.ceil(result.plan.budget / result.plan.batch)} planned looks). Success: #${a} ${result.first.successes}/${result.first.trials}, #${b} ${result.second.successes}/${result.second.trials}.</p>
+    <table class="metrics"><thead><tr><th>trials</th><th>#${a} grasped</th><th>#${b} grasped</th><th>only one</th><th>p (exact McNemar)</th></tr></thead><tbody>${raw(rows.join(""))}</tbody></table>`;
 }
 
 // A study's results heading: a method study's configurations, or a data-efficiency curve's points.

@@ -96,8 +96,32 @@ async function showModel(id, pane) {
     $(".reject", pane).onclick = () => decide("rejected");
     $(".withdraw", pane).onclick = () => decide(null);
     if (m.arm && m.report) await showTeachNext(m, $(".teach-next", pane));
+    $("#sequential")?.addEventListener("submit", (e) => startSequential(e, models));
   } catch (error) {
     pane.innerHTML = html`<p class="error">${error.message}</p>`;
+  }
+}
+
+// A sequential A/B (the "sequential" job kind): paired closed-loop trials in batches until an exact
+// McNemar test separates the two models or the budget is spent; each look tests at α / looks.
+function sequentialForm([a, b]) {
+  return html`<form id="sequential" class="job"><h3>Run trials until separated</h3>
+    <p class="hint">#${a.id} and #${b.id} meet the same simulated trials on the ${a.arm} side of the bench (the serving hand selector picks the arm), a batch at a time. After each batch an exact McNemar test looks at the trials only one of them grasped; it stops once p ≤ α / looks (α = 0.05, Bonferroni over the planned looks, so stopping early keeps the false-separation chance at α) or when the budget is spent.</p>
+    <label>batch <input name="batch" type="number" min="1" max="1000" step="1" value="12" required></label>
+    <label>budget <input name="budget" type="number" min="1" max="10000" step="1" value="120" required></label>
+    <div class="buttons"><button class="primary">Start the A/B</button><span class="msg"></span></div></form>`;
+}
+
+async function startSequential(e, [a, b]) {
+  e.preventDefault();
+  const form = e.target;
+  const params = { first: [a.id], second: [b.id], batch: Number(form.batch.value), budget: Number(form.budget.value) };
+  try {
+    const job = await api("/api/jobs", { method: "POST", body: { kind: "sequential", params } });
+    toast(`job ${job.id} queued`);
+    location.hash = `#/jobs/${job.id}`;
+  } catch (error) {
+    $(".msg", form).textContent = error.message;
   }
 }
 
@@ -258,6 +282,7 @@ async function compare() {
         return c.title ? html`<td title="${c.title}">${raw(inner)}</td>` : html`<td>${raw(inner)}</td>`;
       }).join(""))}</tr>`).join(""))}</tbody></table>
       ${raw(stats ? differences(stats) : "")}
+      ${raw(models.length === 2 && models.every((m) => m.arm) ? sequentialForm(models) : "")}
       <div class="compare">${raw(models.filter((m) => m.figures.includes("bench_error_map.png")).map((m) => html`<figure><figcaption>#${m.id} ${m.kind}: bench map</figcaption><img class="figure" src="/api/models/${m.id}/report/bench_error_map.png" alt="bench map of model ${m.id}"></figure>`).join(""))}</div></article>`;
   } catch (error) {
     pane.innerHTML = html`<p class="error">${error.message}</p>`;

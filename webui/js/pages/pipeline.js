@@ -2,8 +2,6 @@
 import { $, $$, api, facts, html, raw, showIn3d, toast } from "../api.js";
 import { linePlot } from "../plot.js";
 
-const FORMS = ["pipeline", "train", "augment", "study"]; // evaluate: from the Models page, on the models chosen there
-
 export async function render(root) {
   root.innerHTML = html`<section class="wide">
     <h2>Template</h2>
@@ -15,9 +13,11 @@ export async function render(root) {
     <h2>Jobs</h2><div class="forms"></div>
     </section>`;
   $("#t-build").onclick = buildTemplate;
-  // The forms come from the server's own job definitions (its params models): fields, presets, help.
+  // The forms come from the server's job-kind registry (each kind's params model): fields, presets,
+  // help, in the registry's order; kinds started from another page (evaluate, calibrate) are not here.
   const kinds = await api("/api/jobs/kinds");
-  $(".forms").innerHTML = FORMS.map((kind) => jobForm(kind, kinds[kind])).join("");
+  const forms = Object.keys(kinds).filter((kind) => kinds[kind].form === "pipeline");
+  $(".forms").innerHTML = forms.map((kind) => jobForm(kind, kinds[kind])).join("");
   $$("form.job").forEach((form) => {
     const spec = kinds[form.dataset.kind];
     const defaults = Object.fromEntries(Object.entries(spec.fields).map(([name, f]) => [name, f.default]));

@@ -1,136 +1,41 @@
-"""Evaluating trained models together (the report behind ``evaluate``), and scoring and tabulating
-the configurations of a method study (``server.jobs.study`` runs them)."""
+"""A method study: many configurations (method × arm × held-out fold × seed), each trained and
+evaluated on its own (``server.evaluation.executor`` runs them here, in processes or on Ray), and
+the methods compared on what they share.
+
+A configuration always trains on one thread, so its scores are the same wherever it runs; the
+speed-up comes from running configurations side by side.
+"""
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
-from pathlib import Path
+from dataclasses import asdict, dataclass
+from typing import Any, Protocol
 
 import numpy as np
 
-from server.learning.checkpoint import load_generator, load_hand_selector
-from server.learning.dataset import ArmData
-from server.learning.evaluate import rate_table
-from server.learning.hand_selector import HandSelector
-from server.learning.methods import TrajectoryGenerator
-from server.learning.pipeline import closed_loop, evaluate_model, policy_from_meta, selector_rows, train_arm_generator
-from server.learning.policy import ArmPolicy
-from server.learning.report import EvaluatedModel, Report
-from server.learning.specs import GeneratorJob, GeneratorMeta
-from server.learning.statistics import (
+from server.evaluation.closed_loop import closed_loop
+from server.evaluation.evaluate import evaluate_model
+from server.evaluation.executor import Outcome, Task, Where, run_all
+from server.evaluation.statistics import (
     compare_paired_errors,
     compare_paired_successes,
     median_interval,
     significance_groups,
     success_rate,
 )
+from server.learning.checkpoint import state_fingerprint
+from server.learning.dataset import ArmData
+from server.learning.hand_selector import HandSelector
+from server.learning.methods import TrajectoryGenerator
+from server.learning.pipeline import policy_from_meta, train_arm_generator, train_selector
+from server.learning.policy import ArmPolicy
+from server.learning.specs import GeneratorJob, GeneratorMeta
 from server.learning.train import TrainConfig
-from server.robot import workbench as wb
+from server.robot.kinematics import ARMS
 from server.robot.robot_model import URDF_MODEL, RobotModel
-
-SELECTOR_FILE = "hand-selector.npz"
-
-
-def _primary_rank(job: GeneratorJob) -> tuple[bool, bool, bool]:
-    """Which generator of an arm the report's closed loop uses first: the thesis's one-to-many GRU
-    on augmented data, preferring its raw pixel inputs; failing that, whatever there is."""
-    return job.kind != "gru", job.source != "augmented", job.input_mode != "pixel"
-
-
-def load_directory(
-    models_dir: Path,
-) -> tuple[list[tuple[str, TrajectoryGenerator, GeneratorMeta]], HandSelector | None]:
-    """The ``*.pt`` generators in ``models_dir`` (named by file stem) and its hand selector, if any,
-    as ``evaluate_models`` takes them."""
-    paths = sorted(models_dir.glob("*.pt"))
-    selector_path = models_dir / SELECTOR_FILE
-    if not paths and not selector_path.exists():
-        raise ValueError(f"{models_dir}: no model files (*.pt, {SELECTOR_FILE})")
-    generators = [(path.stem, *load_generator(path)) for path in paths]
-    return generators, load_hand_selector(selector_path)[0] if selector_path.exists() else None
-
-
-def acting_policies(generators: list[tuple[str, TrajectoryGenerator, GeneratorMeta]]) -> dict[str, ArmPolicy]:
-    """Per arm, how the generator the closed loop uses first (``_primary_rank``) acts."""
-    acting: dict[str, ArmPolicy] = {}
-    for _, generator, meta in sorted(generators, key=lambda g: _primary_rank(g[2].job)):
-        acting.setdefault(meta.arm, policy_from_meta(generator, meta))
-    return acting
-
-
-def evaluate_models(
-    generators: list[tuple[str, TrajectoryGenerator, GeneratorMeta]],
-    selector: HandSelector | None,
-    datas: dict[str, ArmData],
-    run_closed_loop: bool = True,
-    off_grid: int = 24,
-    seed: int = 0,
-    progress: Callable[[int, int], None] | None = None,
-    truth: RobotModel = URDF_MODEL,
-) -> Report:
-    """Every generator, each ``(name, generator, meta)`` (the name is its entry's in the report),
-    on its arm's held-out grasps, the hand selector's CV table, and (with the selector) the closed
-    loop in simulation: of each generator as it acts and, where it refines its final posture onto
-    the seen mark, of the generator alone (which refinement would hide). Each arm's primary
-    generators share loops (the selector picks the arm); every other generator gets its own, with
-    the primary one on the other arm. ``truth``: the simulated robot the bench errors and the loop
-    run on (the generators plan with their own model of it)."""
-    loaded = []
-    for name, generator, meta in generators:
-        if meta.arm not in datas:
-            raise ValueError(f"{name}: no {meta.arm}-arm data to evaluate it on")
-        loaded.append((name, generator, meta, policy_from_meta(generator, meta)))
-    primary: dict[str, str] = {}
-    for name, _, meta, _ in sorted(loaded, key=lambda m: _primary_rank(m[2].job)):
-        primary.setdefault(meta.arm, name)
-    acting = {meta.arm: policy for name, _, meta, policy in loaded if primary[meta.arm] == name}
-    loops = 0
-    if run_closed_loop and selector is not None:
-        others = [policy for name, _, meta, policy in loaded if primary[meta.arm] != name]
-        refining = any(p.grasp_offset is not None for p in acting.values())
-        loops = 1 + refining + sum(1 + (p.grasp_offset is not None) for p in others)
-    per_loop = len(wb.PLACEMENTS) + off_grid
-    total = len(loaded) + per_loop * loops
-
-    evaluated = []
-    for i, (name, generator, meta, _) in enumerate(loaded):
-        evaluated.append(EvaluatedModel(name, meta, evaluate_model(generator, meta, datas[meta.arm], seed, truth)))
-        if progress is not None:
-            progress(i + 1, total)
-    report = Report(evaluated, selector, selector_rows(list(datas.values())) if selector else None)
-    if not loops or selector is None:
-        return report
-    camera = next(iter(datas.values())).camera
-    finished = [0]
-
-    def run(policies: dict[str, ArmPolicy]) -> list:
-        before = len(loaded) + finished[0] * per_loop
-        step = None if progress is None else (lambda done, _: progress(before + done, total))
-        trials = closed_loop(selector, policies, camera, off_grid, seed, step, truth)
-        finished[0] += 1
-        return trials
-
-    report.trials = run(acting)
-    alone = None
-    if any(p.grasp_offset is not None for p in acting.values()):
-        alone = run({arm: replace(p, grasp_offset=None) for arm, p in acting.items()})
-    for (name, _, meta, policy), model in zip(loaded, evaluated, strict=True):
-        arm = meta.arm
-        if primary[arm] == name:
-            mine, mine_alone = report.trials, alone if policy.grasp_offset is not None else None
-        else:
-            mine = run({**acting, arm: policy})
-            mine_alone = None
-            if policy.grasp_offset is not None:
-                mine_alone = run({**acting, arm: replace(policy, grasp_offset=None)})
-        report.loops[model.name] = {
-            "as_trained": rate_table(mine),
-            "generator_alone": None if mine_alone is None else rate_table(mine_alone),
-        }
-    return report
-
 
 SCORES = ("held_out_median_mm", "held_out_p90_mm", "between_median_mm", "robustness_growth_mm", "jerk_ratio")
 # What each configuration's row keeps case by case, so that methods can be compared pair by pair:
@@ -299,3 +204,164 @@ def method_table(results: list[MethodResult]) -> list[str]:
             "robust +, jerk ×, train s: median over configurations"
         )
     return lines
+
+
+@dataclass(frozen=True)
+class Configuration:
+    method: str
+    arm: str
+    fold: int
+    seed: int
+
+    def __str__(self) -> str:
+        return f"{self.method} {self.arm} fold {self.fold} seed {self.seed}"
+
+
+def configurations(
+    methods: list[str], arms: tuple[str, ...], folds: int, seeds: int, first_seed: int = 0
+) -> list[Configuration]:
+    """Every combination, method-major (a study's table fills method by method); seeds
+    ``first_seed``, ``first_seed + 1``, …"""
+    grid = itertools.product(methods, arms, range(folds), range(first_seed, first_seed + seeds))
+    return [Configuration(method, arm, fold, seed) for method, arm, fold, seed in grid]
+
+
+@dataclass(frozen=True)
+class ArmBench:
+    """What each configuration of one arm is scored on: the arm's data and, for the closed loop,
+    the study's hand selector and how many placements off the grid (no selector: no loop)."""
+
+    data: ArmData
+    selector: HandSelector | None = None
+    off_grid: int = 24
+    truth: RobotModel = URDF_MODEL  # the simulated robot scores are measured on
+
+
+@dataclass(frozen=True)
+class ConfigurationTask:
+    """What one configuration trains with: its job (method, fold, seed) and optimiser settings."""
+
+    configuration: Configuration
+    job: GeneratorJob
+    config: TrainConfig
+
+
+class StudyDesign(Protocol):
+    """What a study is asked to run (a study job's params are one)."""
+
+    @property
+    def methods(self) -> list[str]: ...
+
+    @property
+    def arm(self) -> str:
+        """left, right or both."""
+
+    @property
+    def folds(self) -> int: ...
+
+    @property
+    def seeds(self) -> int: ...
+
+    @property
+    def seed(self) -> int:
+        """the first seed; also the hand selector's."""
+
+    @property
+    def off_grid(self) -> int:
+        """closed-loop trials off the grid per configuration (-1: no loop)."""
+
+    def training_settings(
+        self, model: str, fold: int = 0, seed: int | None = None
+    ) -> tuple[GeneratorJob, TrainConfig]: ...
+
+
+def score_configuration(
+    benches: dict[str, ArmBench], task: ConfigurationTask, check: Callable[[], None] | None = None
+) -> dict[str, Any]:
+    """One configuration's scores (``train_and_score``'s, the trained state's fingerprint and, with
+    a selector, the arm's closed-loop successes and trials on and off the grid), computed on one
+    thread (see the module's docstring): torch's and the BLAS libraries' (numpy, scikit-learn),
+    whose summation order otherwise follows the thread count a machine or a Ray worker gives them."""
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    bench, job = benches[task.configuration.arm], task.job
+    started = time.perf_counter()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with threadpool_limits(1):
+            scores, generator, meta = train_and_score(bench.data, job, task.config, check, bench.truth)
+            scores["state_sha256"] = state_fingerprint(generator)
+            if bench.selector is not None:
+                arm = bench.data.arm
+                policies: dict[str, ArmPolicy] = {arm: policy_from_meta(generator, meta)}
+                trials = closed_loop(
+                    bench.selector, policies, bench.data.camera, bench.off_grid, job.seed, truth=bench.truth
+                )
+                scores["loop_trials"] = [
+                    {"on_grid": t.on_grid, "success": t.success, "distance_mm": t.distance_mm}
+                    for t in trials
+                    if t.expected_arm == arm
+                ]
+            scores["configuration_seconds"] = time.perf_counter() - started  # training, evaluation and loop
+            return scores
+    finally:
+        torch.set_num_threads(threads)
+
+
+def study_row(outcome: Outcome) -> dict[str, Any]:
+    """A configuration's result row: what it is, succeeded or failed, its scores or its error."""
+    row: dict[str, Any] = {**asdict(outcome.item.configuration)}
+    row["status"] = "succeeded" if outcome.succeeded else "failed"
+    if outcome.attempts is not None:
+        row["attempts"] = outcome.attempts
+    return {**row, **(outcome.result or {"error": outcome.error})}
+
+
+def run_configurations(
+    benches: dict[str, ArmBench],
+    todo: list[ConfigurationTask],
+    where: Where,
+    on_row: Callable[[dict], None] = lambda row: None,
+    check: Callable[[], None] = lambda: None,
+    task: Task = score_configuration,
+) -> tuple[list[dict], float]:
+    """The configurations' result rows (in ``todo``'s order) and the wall time."""
+    outcomes, seconds = run_all(task, benches, todo, where, lambda outcome: on_row(study_row(outcome)), check)
+    return [study_row(outcome) for outcome in outcomes], seconds
+
+
+def run_study(
+    datas: dict[str, ArmData],
+    design: StudyDesign,
+    where: Where,
+    on_row: Callable[[dict], None],
+    check: Callable[[], None],
+    truth: RobotModel = URDF_MODEL,
+) -> dict[str, Any]:
+    """Every configuration of ``design`` (method × arm × held-out fold × seed) trained and scored on
+    its own (with ``design.off_grid`` ≥ 0 also in the closed loop, one hand selector trained on
+    both arms' ``datas`` for all); the result rows, the table per arm and method, counts and the
+    wall time."""
+    arms = ARMS if design.arm == "both" else (design.arm,)
+    selector = train_selector([datas[arm] for arm in ARMS], seed=design.seed)[0] if design.off_grid >= 0 else None
+    benches = {arm: ArmBench(datas[arm], selector, design.off_grid, truth) for arm in arms}
+    todo = [
+        ConfigurationTask(c, *design.training_settings(c.method, c.fold, c.seed))
+        for c in configurations(design.methods, arms, design.folds, design.seeds, design.seed)
+    ]
+    rows, wall_seconds = run_configurations(benches, todo, where, on_row, check)
+    succeeded = [r for r in rows if r["status"] == "succeeded"]
+    results = results_by_method(rows)
+    return {
+        "configurations": len(todo),
+        "succeeded": len(succeeded),
+        "failed": len(rows) - len(succeeded),
+        "executor": str(where),
+        "wall_seconds": wall_seconds,
+        "table": method_table(results) if succeeded else [],
+        "methods": [r.summary() for r in results],
+        "comparisons": compare_methods(results) if succeeded else {},
+        "rows": rows,
+    }

@@ -1,31 +1,28 @@
 """Evaluation of trained models (thesis chapter 5): errors, robustness, smoothness, closed loop.
 
-Pure functions compute each measure from arrays; ``closed_loop`` drives the pybullet scene;
+Pure functions compute each measure from arrays; ``closed_loop.py`` drives the pybullet scene;
 ``report.py`` puts them together into the JSON report and its plots.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from server.learning.coverage import BenchMap, measure_bench_map, teach_next
+from server.evaluation.closed_loop import off_grid_placements
+from server.evaluation.coverage import BenchMap, measure_bench_map, teach_next
 from server.learning.dataset import ArmData, observation_features
-from server.learning.hand_selector import HandSelector
+from server.learning.methods import TrajectoryGenerator
+from server.learning.pipeline import held_out_indices, policy_from_meta
 from server.learning.policy import ArmPolicy
-from server.learning.safety import check_trajectory, timed
+from server.learning.specs import GeneratorMeta
 from server.learning.transform import START_SPREAD, transform_to_endpoints
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, project
-from server.robot.kinematics import ARMS, Arm, arm_fk, arm_limits
+from server.robot.kinematics import Arm, arm_fk, arm_limits
 from server.robot.robot_model import URDF_MODEL, RobotModel
-from server.robot.vision import detect_mark
 from server.sim.demonstrator import sample_head_angles, varied_rest
-from server.sim.scene import Scene
-
-SUCCESS_DISTANCE_M = 0.02  # a grasp is reached when the grasp point ends within 2 cm of the mark
-EXECUTION_RATE_HZ = 50.0
 
 
 def end_effector_errors_mm(arm: Arm, final: np.ndarray, taught: np.ndarray) -> np.ndarray:
@@ -255,86 +252,23 @@ def bench_errors(
     return BenchErrors(repeated, errors(repeated), inside, errors(inside))
 
 
-@dataclass
-class GraspTrial:
-    cube_xy: list[float]
-    on_grid: bool
-    expected_arm: str  # the arm whose side of the bench the cube is on
-    chosen_arm: str | None
-    detected: bool
-    distance_mm: float | None
-    hit_bench: bool
-    success: bool
-    note: str = ""
-    waypoints: list[list[float]] | None = None  # (S,5) what was executed, after the safety filter
-    duration_s: float | None = None
-
-
-def grasp_once(
-    scene: Scene,
-    camera: CameraModel,
-    selector: HandSelector,
-    policies: dict[str, ArmPolicy],
-    cube_xy: np.ndarray,
-    on_grid: bool,
-    rng: np.random.Generator,
-) -> GraspTrial:
-    """One closed-loop attempt: place → render → detect → choose arm → generate → filter → execute."""
-    cube_xy = np.asarray(cube_xy, float)
-    expected = wb.arm_for_side(cube_xy[1])
-    trial = GraspTrial(cube_xy.tolist(), on_grid, expected, None, False, None, False, False)
-    scene.place_cube(cube_xy)
-    scene.rest_arms()
-    pitch, yaw = sample_head_angles(rng, cube_xy, camera, scene.truth)
-    found = detect_mark(scene.render_camera(pitch, yaw, camera))
-    if not found.found:
-        trial.note = f"mark not detected: {found.reason}"
-        return trial
-    trial.detected = True
-    observation = np.array([[found.cx, found.cy, pitch, yaw]])
-    arm: Arm = ARMS[int(selector.predict(observation)[0])]
-    trial.chosen_arm = arm
-    if arm not in policies:
-        trial.note = f"no generator for the {arm} arm"
-        return trial
-    policy = policies[arm]
-    waypoints = policy.plan(observation, varied_rest(rng, arm)[None], camera)[0]
-    safe, report = check_trajectory(arm, waypoints, policy.duration_s)
-    if not report.accepted:
-        trial.note = "refused by the safety filter: " + "; ".join(report.reasons)
-        return trial
-    trial.waypoints, trial.duration_s = safe.tolist(), report.duration_s
-    result = scene.execute(arm, timed(safe, report.duration_s, EXECUTION_RATE_HZ), EXECUTION_RATE_HZ)
-    trial.distance_mm = result.distance_to_target * 1000.0
-    trial.hit_bench = result.hit_bench
-    trial.success = result.distance_to_target <= SUCCESS_DISTANCE_M and not result.hit_bench
-    return trial
-
-
-def off_grid_placements(count: int, rng: np.random.Generator, min_gap: float = 0.01) -> np.ndarray:
-    """``(count,2)`` cube positions inside the grid's hull, at least ``min_gap`` from every grid point."""
-    xs, ys = wb.PLACEMENTS[:, 0], wb.PLACEMENTS[:, 1]
-    out: list[np.ndarray] = []
-    while len(out) < count:
-        xy = np.array([rng.uniform(xs.min(), xs.max()), rng.uniform(ys.min(), ys.max())])
-        if np.linalg.norm(wb.PLACEMENTS - xy, axis=1).min() >= min_gap:
-            out.append(xy)
-    return np.array(out)
-
-
-def rate_table(trials: list[GraspTrial]) -> dict:
-    """Success counts and rates per expected arm and overall, on and off the grid."""
-    table: dict = {}
-    for where, on in (("on_grid", True), ("off_grid", False)):
-        group = [t for t in trials if t.on_grid == on]
-        row = {}
-        for arm in (*ARMS, "overall"):
-            mine = [t for t in group if arm in ("overall", t.expected_arm)]
-            hits = sum(t.success for t in mine)
-            row[arm] = {"trials": len(mine), "successes": hits, "rate": hits / len(mine) if mine else None}
-        table[where] = row
-    return table
-
-
-def trial_dicts(trials: list[GraspTrial]) -> list[dict]:
-    return [asdict(t) for t in trials]
+def evaluate_model(
+    generator: TrajectoryGenerator,
+    meta: GeneratorMeta,
+    data: ArmData,
+    seed: int = 0,
+    truth: RobotModel = URDF_MODEL,
+) -> ModelEvaluation:
+    """``evaluate_generator`` for a checkpoint, on the simulated robot ``truth``; refined rows for a
+    model that refines."""
+    refines = meta.job.refine and meta.grasp_offset is not None
+    data = replace(data, robot=RobotModel.from_dict(meta.robot))  # the bench map in the model's robot
+    return evaluate_generator(
+        policy_from_meta(generator, meta, refine=False),
+        data,
+        np.asarray(meta.template.mean),
+        held_out_indices(data, meta),
+        np.random.default_rng(seed),
+        policy_from_meta(generator, meta, refine=True) if refines else None,
+        truth=truth,
+    )

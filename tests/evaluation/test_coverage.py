@@ -3,7 +3,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from server.learning.coverage import (
+from server.evaluation.coverage import (
     GAP_SLACK_M,
     SUGGESTION_GAP_M,
     BenchMap,

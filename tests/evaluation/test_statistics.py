@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from server.learning.statistics import (
+from server.evaluation.statistics import (
     Comparison,
     compare_independent_rates,
     compare_paired_errors,

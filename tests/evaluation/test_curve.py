@@ -7,9 +7,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from server.jobs.params import validate_params
-from server.learning.coverage import measure_bench_map
-from server.learning.curve import (
+from server.evaluation.coverage import measure_bench_map
+from server.evaluation.curve import (
     VARIANCE_LENGTH_M,
     CurveSetup,
     least_certain,
@@ -19,6 +18,7 @@ from server.learning.curve import (
     taught_subset,
     train_taught,
 )
+from server.jobs.kinds import validate_params
 from tests.learning.factories import example_arm
 
 placements = arrays(float, st.tuples(st.integers(2, 15), st.just(2)), elements=st.floats(0.0, 0.3), unique=True)
@@ -64,7 +64,7 @@ def test_a_taught_subset_keeps_those_targets_with_their_views_and_demos_only():
 
 
 def _setup(off_grid: int = 2) -> CurveSetup:
-    params = validate_params("study", {"curve": True, "methods": ["mdc"], "rows": 300, "epochs": 1})
+    params = validate_params("curve", {"methods": ["mdc"], "rows": 300, "epochs": 1})
     job, config = params.training_settings("mdc", 0, 0)
     pools = {arm: example_arm(arm) for arm in ("left", "right")}
     return CurveSetup(pools, job, config, off_grid=off_grid)

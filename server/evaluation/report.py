@@ -16,8 +16,9 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from server.core.files import atomic_write  # noqa: E402
-from server.learning.coverage import teach_next  # noqa: E402
-from server.learning.evaluate import BenchErrors, GraspTrial, ModelEvaluation, rate_table, trial_dicts  # noqa: E402
+from server.evaluation.closed_loop import GraspTrial, rate_table, trial_dicts  # noqa: E402
+from server.evaluation.coverage import teach_next  # noqa: E402
+from server.evaluation.evaluate import BenchErrors, ModelEvaluation  # noqa: E402
 from server.learning.hand_selector import FEATURES, HandSelector, decision_grid  # noqa: E402
 from server.learning.specs import GeneratorMeta  # noqa: E402
 from server.robot import workbench as wb  # noqa: E402

@@ -23,22 +23,23 @@ from __future__ import annotations
 import contextlib
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass, replace
-from multiprocessing import get_context
+from dataclasses import dataclass, field, replace
+from typing import Any, Protocol
 
 import numpy as np
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF
 
+from server.evaluation.closed_loop import closed_loop
+from server.evaluation.coverage import measure_bench_map, teach_next
+from server.evaluation.evaluate import bench_errors
+from server.evaluation.executor import HERE, Outcome, Where, run_all
+from server.evaluation.statistics import Median, Rate, median_interval, paired_error_p, success_rate
 from server.learning.calibration import MIN_TARGETS_PER_ARM, ArmTargets, CalibrationError, calibrate
-from server.learning.coverage import measure_bench_map, teach_next
 from server.learning.dataset import ArmData, target_marks
-from server.learning.evaluate import bench_errors
-from server.learning.pipeline import closed_loop, policy_from_meta, train_arm_generator, train_selector
+from server.learning.pipeline import policy_from_meta, train_arm_generator, train_selector
 from server.learning.policy import ArmPolicy
 from server.learning.specs import GeneratorJob
-from server.learning.statistics import Median, Rate, median_interval, paired_error_p, success_rate
 from server.learning.train import TrainConfig
 from server.robot.kinematics import ARMS
 from server.robot.robot_model import URDF_MODEL, RobotModel
@@ -198,14 +199,17 @@ def run_chain(
     counts: Sequence[int],
     on_point: Callable[[dict], None] = lambda point: None,
     check: Callable[[], None] = lambda: None,
+    done: dict | None = None,
 ) -> list[dict]:
     """One strategy (one random ``draw``) taught up to ``max(counts)`` per arm; a scored point at each
     of ``counts`` (each also to ``on_point``; ``check`` runs before each training). The first two
-    taught are the same spread-out pair for every strategy but random."""
+    taught are the same spread-out pair for every strategy but random. ``done`` keeps what was
+    trained and scored, by the sets taught, for the next chains run in this process."""
     import torch
     from threadpoolctl import threadpool_limits
 
     torch.set_num_threads(1)  # the same scores in a worker process as here
+    done = {} if done is None else done
     rng = np.random.default_rng(1000 + draw)
     # A count past the pool's size is the whole pool (a robot may not reach every placement).
     limit = min(max(counts), *(len(p.targets) for p in setup.pools.values()))
@@ -223,7 +227,7 @@ def run_chain(
                 continue
             check()
             started = time.perf_counter()
-            taught, scored = _trained_and_scored(setup, chosen, count in counts)
+            taught, scored = _trained_and_scored(setup, chosen, count in counts, done)
             if scored is not None:
                 point = {"strategy": strategy, "draw": draw, "count": count, **scored}
                 points.append({**point, "seconds": round(time.perf_counter() - started, 1)})
@@ -231,23 +235,18 @@ def run_chain(
     return points
 
 
-# What a process has trained and scored, by the sets taught: every strategy starts from the same
-# spread-out pair and ends with the whole pool, so those points are computed once.
-_DONE: dict[tuple, tuple[Taught, dict | None]] = {}
-
-
-def _trained_and_scored(setup: CurveSetup, chosen: dict[str, list[int]], scoring: bool) -> tuple[Taught, dict | None]:
-    truth = tuple(sorted(setup.truth.as_dict().items()))
-    key = (
-        repr((setup.job, setup.config, setup.off_grid, setup.seed, truth)),
-        *(tuple(sorted(chosen[a])) for a in ARMS),
-    )
-    taught, scored = _DONE.get(key, (None, None))
+def _trained_and_scored(
+    setup: CurveSetup, chosen: dict[str, list[int]], scoring: bool, done: dict
+) -> tuple[Taught, dict | None]:
+    """Every strategy starts from the same spread-out pair and ends with the whole pool, so those
+    points are trained and scored once (``done``)."""
+    key = tuple(tuple(sorted(chosen[a])) for a in ARMS)
+    taught, scored = done.get(key, (None, None))
     if taught is None:
         taught = train_taught(setup, {arm: list(c) for arm, c in chosen.items()})
     if scoring and scored is None:
         scored = score(setup, taught)
-    _DONE[key] = (taught, scored)
+    done[key] = (taught, scored)
     taught = replace(taught, chosen={arm: list(c) for arm, c in chosen.items()})
     return taught, None if scored is None else _in_teaching_order(scored, taught.chosen)
 
@@ -256,44 +255,128 @@ def _in_teaching_order(scored: dict, chosen: dict[str, list[int]]) -> dict:
     return {**scored, "arms": {arm: {**a, "taught": list(chosen[arm])} for arm, a in scored["arms"].items()}}
 
 
+@dataclass(frozen=True)
+class Chain:
+    """One teaching order: a strategy, and which random draw."""
+
+    strategy: str
+    draw: int
+
+
+@dataclass
+class CurveWork:
+    """What every chain of one curve shares. ``done`` is the chains' cache of trained sets: each
+    process (each Ray task) holds its own copy. ``on_point`` hears each point as it is scored
+    (here only: elsewhere points arrive with their chain)."""
+
+    setup: CurveSetup
+    counts: tuple[int, ...]
+    done: dict = field(default_factory=dict)
+    on_point: Callable[[dict], None] | None = None
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "on_point": None, "done": {}}
+
+
+def chain_points(work: CurveWork, chain: Chain, check: Callable[[], None] | None) -> dict:
+    """A chain as the executor runs it."""
+    on_point = work.on_point or (lambda point: None)
+    return {
+        "points": run_chain(
+            work.setup, chain.strategy, chain.draw, work.counts, on_point, check or (lambda: None), work.done
+        )
+    }
+
+
 def run_curve(
     setup: CurveSetup,
     strategies: Sequence[str] = STRATEGIES,
     counts: Sequence[int] = COUNTS,
     draws: int = 10,
-    workers: int = 1,
+    where: Where = HERE,
     on_point: Callable[[dict], None] = lambda point: None,
     check: Callable[[], None] = lambda: None,
 ) -> dict:
-    """Every strategy's chain (``draws`` of random) in ``workers`` processes (1: here, ``check``
-    raising to cancel between points; else between chains); the points and their summary."""
-    chains = [(s, d) for s in strategies for d in (range(draws) if s == "random" else (0,))]
-    started = time.perf_counter()
+    """Every strategy's chain (``draws`` of random) run ``where`` (here: ``check`` raising cancels
+    between points; elsewhere between chains); the points and their summary. A chain that fails
+    twice fails the curve: a curve with a hole would compare strategies on different points."""
+    chains = [Chain(s, d) for s in strategies for d in (range(draws) if s == "random" else (0,))]
+    here = not where.ray_address and where.processes == 1
+    work = CurveWork(setup, tuple(counts), on_point=on_point if here else None)
     points: list[dict] = []
 
-    def keep(point: dict) -> None:
-        points.append(point)
-        on_point(point)
+    def keep(outcome: Outcome) -> None:
+        if outcome.succeeded and not here:
+            for point in outcome.result["points"]:  # type: ignore[index]
+                on_point(point)
 
-    if workers <= 1:
-        try:
-            for strategy, draw in chains:
-                run_chain(setup, strategy, draw, counts, keep, check)
-        finally:
-            _DONE.clear()
-    else:
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-            futures = [pool.submit(run_chain, setup, s, d, counts) for s, d in chains]
-            try:
-                for future in futures:
-                    for point in future.result():
-                        keep(point)
-                    check()
-            except BaseException:
-                for future in futures:
-                    future.cancel()
-                raise
-    return {"points": points, "summary": summarise_curve(points), "wall_seconds": time.perf_counter() - started}
+    outcomes, seconds = run_all(chain_points, work, chains, where, keep, check)
+    failed = [f"{o.item.strategy} draw {o.item.draw}: {o.error}" for o in outcomes if not o.succeeded]
+    if failed:
+        raise RuntimeError("curve chains failed: " + "; ".join(failed))
+    for outcome in outcomes:
+        points += outcome.result["points"]  # type: ignore[index]
+    return {"points": points, "summary": summarise_curve(points), "wall_seconds": seconds}
+
+
+class CurveDesign(Protocol):
+    """What a curve is asked to run (a curve job's params are one)."""
+
+    @property
+    def methods(self) -> list[str]: ...
+
+    @property
+    def strategies(self) -> list[str]: ...
+
+    @property
+    def counts(self) -> list[int]: ...
+
+    @property
+    def draws(self) -> int: ...
+
+    @property
+    def off_grid(self) -> int:
+        """-1: no closed loop."""
+
+    @property
+    def seed(self) -> int: ...
+
+    def training_settings(
+        self, model: str, fold: int = 0, seed: int | None = None
+    ) -> tuple[GeneratorJob, TrainConfig]: ...
+
+
+def run_curve_study(
+    datas: dict[str, ArmData],
+    design: CurveDesign,
+    truth: RobotModel,
+    where: Where,
+    on_point: Callable[[dict], None],
+    check: Callable[[], None],
+) -> dict[str, Any]:
+    """The data-efficiency curve of each of ``design.methods``, the pool being every target in
+    ``datas``, scored on the simulated robot ``truth``."""
+    started = time.perf_counter()
+    points, summaries, table = [], {}, []
+    for method in design.methods:
+
+        def tagged(point: dict, method: str = method) -> None:
+            on_point({"method": method, **point})
+
+        job, config = design.training_settings(method, 0, design.seed)
+        setup = CurveSetup(datas, job, config, truth, max(design.off_grid, -1), design.seed)
+        curve = run_curve(setup, design.strategies, sorted(design.counts), design.draws, where, tagged, check)
+        points += [{"method": method, **point} for point in curve["points"]]
+        summaries[method] = curve["summary"]
+        table += curve_table(method, curve["summary"])
+    return {
+        "curve": True,
+        "points": points,
+        "summaries": summaries,
+        "table": table,
+        "executor": str(where),
+        "wall_seconds": time.perf_counter() - started,
+    }
 
 
 def summarise_curve(points: list[dict]) -> dict:

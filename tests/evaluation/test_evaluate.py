@@ -2,21 +2,16 @@ import json
 
 import numpy as np
 import pytest
+from server.evaluation.scoring import SELECTOR_FILE, evaluate_models, load_directory
 
+from server.evaluation.closed_loop import grasp_once, off_grid_placements, rate_table
+from server.evaluation.evaluate import end_effector_errors_mm, mean_squared_jerk
+from server.evaluation.report import FIGURES, REPORT_SECTIONS, write_report
 from server.learning.checkpoint import save_generator, save_hand_selector
-from server.learning.evaluate import (
-    end_effector_errors_mm,
-    grasp_once,
-    mean_squared_jerk,
-    off_grid_placements,
-    rate_table,
-)
 from server.learning.pipeline import train_arm_generator, train_selector
 from server.learning.policy import ArmPolicy
 from server.learning.refine import taught_corrections
-from server.learning.report import FIGURES, REPORT_SECTIONS, write_report
 from server.learning.specs import GeneratorJob
-from server.learning.study import SELECTOR_FILE, evaluate_models, load_directory
 from server.learning.template import average_template
 from server.learning.train import TrainConfig
 from server.learning.transform import transform_to_endpoints

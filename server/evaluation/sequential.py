@@ -16,10 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from server.learning.evaluate import grasp_once, off_grid_placements
+from server.evaluation.closed_loop import grasp_once, off_grid_placements
+from server.evaluation.statistics import ALPHA, paired_success_p, success_rate
 from server.learning.hand_selector import HandSelector
 from server.learning.policy import ArmPolicy
-from server.learning.statistics import ALPHA, paired_success_p, success_rate
+from server.robot import workbench as wb
 from server.robot.camera import CameraModel
 from server.robot.robot_model import URDF_MODEL, RobotModel
 from server.sim.scene import Scene
@@ -58,7 +59,11 @@ def compare_until_separated(
 ) -> dict:
     """Paired closed-loop trials of two policies (per arm, the hand selector choosing) in batches
     until the McNemar test separates them at ``plan.alpha_per_look`` or ``plan.budget`` trials
-    are run; each look's counts and p to ``on_look``; the outcomes, the looks and the verdict."""
+    are run; each look's counts and p to ``on_look``; the outcomes, the looks and the verdict.
+    The cube is placed only on the sides of the bench whose arm both have a policy for."""
+    arms = set(first) & set(second)
+    if not arms:
+        raise ValueError("the two sides of a comparison share no arm to compare on")
     outcomes: list[tuple[bool, bool]] = []
     placements: list[list[float]] = []
     looks: list[dict] = []
@@ -67,6 +72,8 @@ def compare_until_separated(
             for i in range(len(outcomes), min(plan.budget, len(outcomes) + plan.batch)):
                 rng = np.random.default_rng([seed, i])
                 xy = off_grid_placements(1, rng)[0]
+                while wb.arm_for_side(xy[1]) not in arms:
+                    xy = off_grid_placements(1, rng)[0]
                 state = rng.bit_generator.state
                 a = grasp_once(scene, camera, selector, first, xy, False, rng)
                 rng.bit_generator.state = state  # the second policy meets the same views and start

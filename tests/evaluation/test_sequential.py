@@ -2,9 +2,9 @@
 
 import pytest
 
-from server.jobs.params import validate_params
+from server.evaluation.sequential import SequentialPlan, compare_until_separated
+from server.jobs.kinds import validate_params
 from server.learning.pipeline import policy_from_meta, train_arm_generator, train_selector
-from server.learning.sequential import SequentialPlan, compare_until_separated
 from tests.learning.factories import example_arm
 
 

@@ -1,0 +1,137 @@
+"""What every job kind shares: the database's data as the learning library reads it, the job's
+artefact directory, its progress reporter, the checks against the stored data and the rough costs.
+"""
+
+from __future__ import annotations
+
+import shutil
+from typing import Any, Protocol
+
+import numpy as np
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from server.config import Settings
+from server.jobs.params import InvalidParams, TrainingParams
+from server.learning.dataset import ArmData, arm_data_from_records, target_folds
+from server.learning.specs import GeneratorJob
+from server.learning.train import EpochReport
+from server.robot.kinematics import ARMS
+from server.robot.robot_model import URDF_MODEL, RobotModel, robot_errors
+from storage.artifacts import ArtifactStore
+from storage.models import Calibration, Target, usable_demos
+
+# Rough costs on a 2-core machine like the one the bench ran on (``make bench``): the GRU trains
+# at ~20,000 rows per second per epoch (batch 512, 2 threads); the one-pass methods take 10-50 s
+# per arm; evaluating one generator ~25 s; one closed-loop trial ~0.3 s.
+RECURRENT_ROWS_PER_S = 20_000
+ONE_PASS_S = 45.0
+EVALUATION_S = 25.0
+TRIAL_S = 0.3
+
+
+def training_seconds(params: TrainingParams, rows_per_s: float = RECURRENT_ROWS_PER_S) -> float:
+    """One recurrent training's rough seconds, which ``max_minutes`` stops."""
+    return min(params.rows * params.epochs / rows_per_s, 60 * params.max_minutes)
+
+
+class JobProgress(Protocol):
+    """Progress 0..1, a message and (for training) an epoch's metrics; ``check`` raises on cancel."""
+
+    def __call__(self, fraction: float, message: str, epoch: EpochReport | None, series: str = "") -> None:
+        """``series`` names the curve an epoch belongs to (one per trained model)."""
+
+    def check(self) -> None: ...
+
+
+class Workspace:
+    """A job's artefact directory: kept when the job succeeds, removed otherwise. ``relative`` must
+    already be recorded on the job's row, so a worker killed right after the directory appears
+    still leaves a name to clean up."""
+
+    def __init__(self, artifacts: ArtifactStore, relative: str) -> None:
+        self.artifacts, self.relative = artifacts, relative
+        self.path = artifacts.path(relative)
+        self.path.mkdir(parents=True, exist_ok=True)
+
+    def discard(self) -> None:
+        shutil.rmtree(self.path, ignore_errors=True)
+
+
+def arms_of(params: Any) -> tuple[str, ...]:
+    """The arms a job's ``arm`` names (``both``, or no ``arm`` at all: both)."""
+    arm = getattr(params, "arm", "both")
+    return ARMS if arm == "both" else (arm,)
+
+
+def usable_targets(session: Session, arm: str) -> list[Target]:
+    """The arm's targets that learning uses: those with at least one observation, by id."""
+    return [t for t in session.scalars(select(Target).where(Target.arm == arm).order_by(Target.id)) if t.observations]
+
+
+def arm_target_ids(session: Session, arm: str) -> list[int]:
+    """The database ids of ``arm_data_from_db``'s targets, by their index there."""
+    return [t.id for t in usable_targets(session, arm)]
+
+
+def targets_per_arm(session: Session) -> dict[str, int]:
+    """How many usable targets each arm has (what the data checks look at)."""
+    counts: dict[str, int] = {}
+    for arm in ARMS:
+        query = select(func.count(Target.id)).where(Target.arm == arm, Target.observations.any())
+        counts[arm] = session.scalar(query) or 0
+    return counts
+
+
+def arm_data_from_db(session: Session, arm: str, robot: RobotModel = URDF_MODEL) -> ArmData:
+    """One arm's usable data: demos not rejected, targets with at least one observation; ``robot``
+    the planner's model of the robot."""
+    return arm_data_from_records(
+        arm,  # type: ignore[arg-type]
+        [(d.used, d.rate_hz) for d in session.scalars(usable_demos(arm))],
+        [(t.array, [o.row for o in t.observations]) for t in usable_targets(session, arm)],
+        robot=robot,
+    )
+
+
+def planner_robot(session: Session, params: TrainingParams) -> tuple[RobotModel, int | None]:
+    """The robot model training plans with and the calibration it comes from: the newest
+    calibration with ``robot_model`` calibrated (the URDF while there is none), else the URDF."""
+    return (URDF_MODEL, None) if params.robot_model == "urdf" else newest_robot_model(session)
+
+
+def newest_robot_model(session: Session) -> tuple[RobotModel, int | None]:
+    """The newest calibration's robot model and its id; the URDF (None) while there is none."""
+    newest = session.scalars(select(Calibration).order_by(Calibration.id.desc()).limit(1)).first()
+    if newest is None:
+        return URDF_MODEL, None
+    return RobotModel.from_dict(newest.deviations), newest.id
+
+
+def simulated_truth() -> RobotModel:
+    """The simulated robot evaluations run on (TEACHBENCH_ROBOT_ERRORS)."""
+    return robot_errors(Settings().robot_errors)
+
+
+def check_both_arms_taught(key: str, targets_per_arm: dict[str, int], why: str = "") -> None:
+    """InvalidParams when an arm has no usable targets: the hand selector learns from both arms."""
+    missing = [arm for arm in ARMS if not targets_per_arm.get(arm)]
+    if missing:
+        raise InvalidParams(
+            f"params.{key}: the hand selector learns from both arms, and the {missing[0]} arm has no "
+            f"targets with observations{why}"
+        )
+
+
+def check_fold_count(key: str, wanted: int, arms: tuple[str, ...], targets_per_arm: dict[str, int]) -> None:
+    """InvalidParams when an arm's usable targets make fewer than ``wanted`` held-out folds (the
+    rotating 10 % that ``GeneratorJob.test_fraction`` holds out)."""
+    for arm in arms:
+        targets = targets_per_arm.get(arm, 0)
+        available = len(target_folds(targets, GeneratorJob.test_fraction, np.random.default_rng(0)))
+        if wanted > available:
+            asked = f"fold {wanted - 1}" if key == "fold" else f"{wanted} folds"
+            raise InvalidParams(
+                f"params.{key}: the {arm} arm's {targets} targets make {available} held-out folds "
+                f"(0–{available - 1}), not {asked}"
+            )
