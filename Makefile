@@ -13,13 +13,13 @@ SYSTEM_PACKAGES := chromium:/usr/bin/chromium
 test: SYSTEM_PACKAGES += postgresql:/usr/lib/postgresql/*/bin/initdb
 lint: SYSTEM_PACKAGES += npm:/usr/bin/npm
 
-.PHONY: run test test-all lint format bench bench-load screenshots example-data system-packages
+.PHONY: run test test-all lint docs format bench bench-load screenshots example-data system-packages
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv .venv
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[dev,postgres,cluster]'
+	$(PY) -m pip install --quiet -e '.[dev,postgres,cluster,docs]'
 	touch $(STAMP)
 
 # ESLint for the web UI, from npm at the versions webui/package-lock.json pins (lint only: the UI
@@ -52,6 +52,12 @@ lint: system-packages $(STAMP) $(ESLINT)
 	.venv/bin/lint-imports
 	.venv/bin/mypy
 	cd webui && npx --no-install eslint js
+	$(MAKE) --no-print-directory docs
+
+# The documentation site, into site/: strict, so a broken link, a page missing from the nav or an
+# unknown marker of docs/hooks.py fails it (and with it `make lint`).
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 .venv/bin/mkdocs build --strict --quiet --site-dir site
 
 format: $(STAMP)
 	.venv/bin/ruff check --fix .

@@ -15,7 +15,6 @@ taught placements (new views and starts) and between them, and the closed loop.
 from __future__ import annotations
 
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -150,15 +149,3 @@ def served(seed: int = 2, off_grid: int = 48) -> list[tuple[str, str]]:
             server.stop()
             del os.environ["TEACHBENCH_ROBOT_ERRORS"]
     return rows
-
-
-if __name__ == "__main__":
-    from bench.__main__ import print_table
-
-    which = sys.argv[1] if len(sys.argv) > 1 else "recovery"
-    if which == "recovery":
-        print_table("Calibration: 20 random robot truths", recovery())
-    else:
-        print_table(
-            "Served model on a robot with errors (public API)", served(int(sys.argv[2]) if len(sys.argv) > 2 else 2)
-        )

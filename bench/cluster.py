@@ -13,6 +13,7 @@ from server.evaluation.method_study import (
     ConfigurationTask,
     configurations,
     method_table,
+    on_one_thread,
     results_by_method,
     run_configurations,
 )
@@ -33,7 +34,7 @@ def serial_vs_ray() -> list[tuple[str, str]]:
     datas = {arm: ArmBench(arm_data(loaded, arm)) for arm in ARMS}  # the generator alone: no loop
     params = validate_params("study", SIZE)
     todo = [
-        ConfigurationTask(c, *params.training_settings(c.method, c.fold, c.seed))
+        ConfigurationTask(c, *on_one_thread(params.training_settings(c.method, c.fold, c.seed)))
         for c in configurations(KINDS, ARMS, FOLDS, 1)
     ]
     serial, serial_s = run_configurations(datas, todo, HERE)

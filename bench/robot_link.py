@@ -111,9 +111,3 @@ def link_figures() -> list[tuple[str, str]]:
             robot.close()
             server.stop()
     return rows
-
-
-if __name__ == "__main__":
-    from bench.__main__ import print_table
-
-    print_table("Robot link (virtual Pepper over libqi, public API)", link_figures())

@@ -7,7 +7,19 @@ from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
-from sqlalchemy import JSON, BigInteger, DateTime, ForeignKey, LargeBinary, Row, Select, String, Text, TypeDecorator, select
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    DateTime,
+    ForeignKey,
+    LargeBinary,
+    Row,
+    Select,
+    String,
+    Text,
+    TypeDecorator,
+    select,
+)
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
 from storage.arrays import decode_array, encode_array

@@ -34,6 +34,7 @@ from server.evaluation.closed_loop import closed_loop
 from server.evaluation.coverage import measure_bench_map, teach_next
 from server.evaluation.evaluate import bench_errors
 from server.evaluation.executor import HERE, Outcome, Where, run_all
+from server.evaluation.method_study import on_one_thread
 from server.evaluation.statistics import Median, Rate, median_interval, paired_error_p, success_rate
 from server.learning.calibration import MIN_TARGETS_PER_ARM, ArmTargets, CalibrationError, calibrate
 from server.learning.dataset import ArmData, target_marks
@@ -363,7 +364,7 @@ def run_curve_study(
         def tagged(point: dict, method: str = method) -> None:
             on_point({"method": method, **point})
 
-        job, config = design.training_settings(method, 0, design.seed)
+        job, config = on_one_thread(design.training_settings(method, 0, design.seed))
         setup = CurveSetup(datas, job, config, truth, max(design.off_grid, -1), design.seed)
         curve = run_curve(setup, design.strategies, sorted(design.counts), design.draws, where, tagged, check)
         points += [{"method": method, **point} for point in curve["points"]]

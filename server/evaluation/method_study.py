@@ -11,7 +11,7 @@ from __future__ import annotations
 import itertools
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -275,6 +275,12 @@ class StudyDesign(Protocol):
     ) -> tuple[GeneratorJob, TrainConfig]: ...
 
 
+def on_one_thread(settings: tuple[GeneratorJob, TrainConfig]) -> tuple[GeneratorJob, TrainConfig]:
+    """A configuration's training settings, on one thread (see the module's docstring)."""
+    job, config = settings
+    return job, replace(config, threads=1)
+
+
 def score_configuration(
     benches: dict[str, ArmBench], task: ConfigurationTask, check: Callable[[], None] | None = None
 ) -> dict[str, Any]:
@@ -348,7 +354,7 @@ def run_study(
     selector = train_selector([datas[arm] for arm in ARMS], seed=design.seed)[0] if design.off_grid >= 0 else None
     benches = {arm: ArmBench(datas[arm], selector, design.off_grid, truth) for arm in arms}
     todo = [
-        ConfigurationTask(c, *design.training_settings(c.method, c.fold, c.seed))
+        ConfigurationTask(c, *on_one_thread(design.training_settings(c.method, c.fold, c.seed)))
         for c in configurations(design.methods, arms, design.folds, design.seeds, design.seed)
     ]
     rows, wall_seconds = run_configurations(benches, todo, where, on_row, check)

@@ -60,10 +60,11 @@ def compare_until_separated(
     """Paired closed-loop trials of two policies (per arm, the hand selector choosing) in batches
     until the McNemar test separates them at ``plan.alpha_per_look`` or ``plan.budget`` trials
     are run; each look's counts and p to ``on_look``; the outcomes, the looks and the verdict.
-    The cube is placed only on the sides of the bench whose arm both have a policy for."""
-    arms = set(first) & set(second)
+    The cube is placed only on the sides of the bench whose arm either has a policy for (one
+    arm's models are compared on that arm's side)."""
+    arms = set(first) | set(second)
     if not arms:
-        raise ValueError("the two sides of a comparison share no arm to compare on")
+        raise ValueError("neither side of the comparison has a policy")
     outcomes: list[tuple[bool, bool]] = []
     placements: list[list[float]] = []
     looks: list[dict] = []

@@ -19,7 +19,7 @@ from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES
 from server.learning.methods import METHODS
 from server.learning.specs import THESIS_ROWS_PER_ARM, GeneratorJob
 from server.learning.template import TEMPLATE_METHODS
-from server.learning.train import DEVICES, TrainConfig
+from server.learning.train import DEFAULT_TRAINING, DEVICES, TrainConfig
 from server.robot.kinematics import ARMS
 
 MAX_MODEL_IDS = 100
@@ -94,8 +94,9 @@ class TrainingParams(JobParams):
 
     preset: Annotated[str, OneOf(tuple(PRESETS))] = Field(
         "teachbench",
-        description="The values the job starts from: teachbench (bench inputs, grasps synthesised every 10 mm, "
-        "refined final posture, 30,000 rows, 12 epochs) or thesis (Gao's method as published).",
+        description="The values the job starts from: teachbench (bench inputs, grasps synthesised every "
+        f"{DEFAULT['synthesise']:g} mm, refined final posture, {DEFAULT['rows']:,} rows, "
+        f"{DEFAULT_TRAINING.max_epochs} epochs) or thesis (Gao's method as published).",
     )
     input_mode: InputMode = Field(
         DEFAULT["input_mode"], description="Observation inputs: pixel (Cx, Cy, Hp, Hy) or bench (x, y)."
@@ -117,15 +118,29 @@ class TrainingParams(JobParams):
         description="The robot the planner side (grasp synthesis, refinement, bench inputs) assumes: calibrated "
         "(the newest calibration; the URDF while there is none) or urdf.",
     )
-    epochs: int = Field(12, ge=1, le=10_000, description="Most epochs (early stopping may end sooner).")
-    batch_size: int = Field(512, ge=1, le=65_536, description="Mini-batch size.")
-    learning_rate: float = Field(1e-3, ge=1e-7, le=1.0, description="Adam's learning rate.")
-    patience: int = Field(4, ge=1, le=10_000, description="Epochs without validation improvement before stopping.")
+    epochs: int = Field(
+        DEFAULT_TRAINING.max_epochs, ge=1, le=10_000, description="Most epochs (early stopping may end sooner)."
+    )
+    batch_size: int = Field(DEFAULT_TRAINING.batch_size, ge=1, le=65_536, description="Mini-batch size.")
+    learning_rate: float = Field(DEFAULT_TRAINING.learning_rate, ge=1e-7, le=1.0, description="Adam's learning rate.")
+    patience: int = Field(
+        DEFAULT_TRAINING.patience, ge=1, le=10_000, description="Epochs without validation improvement before stopping."
+    )
     max_minutes: float = Field(
-        30.0, ge=0.05, le=24 * 60, description="A safety net: stop after this long, keeping the best epoch."
+        DEFAULT_TRAINING.max_seconds / 60,
+        ge=0.05,
+        le=24 * 60,
+        description="A safety net: stop after this long, keeping the best epoch.",
+    )
+    threads: int = Field(
+        DEFAULT_TRAINING.threads,
+        ge=1,
+        le=256,
+        description="CPU threads a training uses (a study's and a curve's configurations always train on one, so "
+        "their scores do not depend on where they run).",
     )
     device: Annotated[str, OneOf(DEVICES)] = Field(
-        "auto",
+        DEFAULT_TRAINING.device,
         description="Where networks train: auto (the worker's CUDA GPU when it has one, else the CPU), cpu or cuda.",
     )
     seed: Seed = 0
@@ -154,6 +169,7 @@ class TrainingParams(JobParams):
             self.patience,
             max_seconds=60 * self.max_minutes,
             seed=seed,
+            threads=self.threads,
             device=self.device,
         )
         return job, config

@@ -15,17 +15,21 @@ from server.learning.generators import JOINTS, Generator, GeneratorConfig, Norma
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Optimisation settings; the thesis used Adam with lr 1e-3."""
+    """Optimisation settings; the thesis used Adam with lr 1e-3. These defaults are the product's:
+    the job params (``server.jobs.params.TrainingParams``) take theirs from here."""
 
     learning_rate: float = 1e-3
     batch_size: int = 512
-    max_epochs: int = 60
-    patience: int = 8  # epochs without a better validation loss before stopping
+    max_epochs: int = 12
+    patience: int = 4  # epochs without a better validation loss before stopping
     validation_fraction: float = 0.1
-    max_seconds: float = 600.0
+    max_seconds: float = 1800.0  # a safety net: the best epoch so far is kept
     seed: int = 0
-    threads: int = 2
+    threads: int = 2  # torch's CPU threads while training
     device: str = "auto"  # where networks train: auto (CUDA when there is one), cpu or cuda
+
+
+DEFAULT_TRAINING = TrainConfig()
 
 
 DEVICES = ("auto", "cpu", "cuda")

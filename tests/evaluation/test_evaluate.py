@@ -2,10 +2,10 @@ import json
 
 import numpy as np
 import pytest
-from server.evaluation.scoring import SELECTOR_FILE, evaluate_models, load_directory
 
 from server.evaluation.closed_loop import grasp_once, off_grid_placements, rate_table
 from server.evaluation.evaluate import end_effector_errors_mm, mean_squared_jerk
+from server.evaluation.models import SELECTOR_FILE, evaluate_models, load_directory
 from server.evaluation.report import FIGURES, REPORT_SECTIONS, write_report
 from server.learning.checkpoint import save_generator, save_hand_selector
 from server.learning.pipeline import train_arm_generator, train_selector

@@ -1,5 +1,6 @@
 """One definition of a training: the same params and seed give bit-identical weights whether the
-model is trained by ``teachbench train``, by a train job or as a study's configuration."""
+model is trained by ``teachbench train``, by a train job or as a study's configuration (which
+always trains on one thread: the others are asked for one here)."""
 
 from typer.testing import CliRunner
 
@@ -8,11 +9,11 @@ from server.learning.checkpoint import load_generator, state_fingerprint
 from tests.api.conftest import make_client
 from tests.api.test_jobs import wait_for
 
-PARAMS = {"model": "gru", "arm": "left", "rows": 600, "epochs": 2, "seed": 3}
+PARAMS = {"model": "gru", "arm": "left", "rows": 600, "epochs": 2, "seed": 3, "threads": 1}
 
 
 def test_the_cli_a_train_job_and_a_study_configuration_make_the_same_model(tmp_path):
-    options = ["--model", "gru", "--arm", "left", "--rows", "600", "--epochs", "2", "--seed", "3"]
+    options = ["--model", "gru", "--arm", "left", "--rows", "600", "--epochs", "2", "--seed", "3", "--threads", "1"]
     result = CliRunner().invoke(app, ["train", "--out", str(tmp_path / "cli"), *options])
     assert result.exit_code == 0, result.output
     (path,) = (tmp_path / "cli").iterdir()

@@ -5,6 +5,7 @@ tasks on a local Ray instance started by the test (``ray.init(num_cpus=2)`` in a
 import os
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -15,9 +16,12 @@ from server.evaluation.method_study import (
     Configuration,
     ConfigurationTask,
     configurations,
+    on_one_thread,
     run_configurations,
 )
 from server.jobs.kinds import validate_params
+from server.learning.checkpoint import state_fingerprint
+from server.learning.pipeline import train_arm_generator
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -131,7 +135,7 @@ def test_a_real_configuration_scores_the_same_here_in_processes_and_on_ray(ray_i
     benches = {"left": ArmBench(arm_data(load_data_dir(BUNDLED_EXAMPLE_DIR), "left"))}
     params = validate_params("study", {"rows": 400, "epochs": 1})
     todo = [  # torch and BLAS both in play
-        ConfigurationTask(c, *params.training_settings(c.method, c.fold, c.seed))
+        ConfigurationTask(c, *on_one_thread(params.training_settings(c.method, c.fold, c.seed)))
         for c in (Configuration("gru", "left", fold, 0) for fold in (0, 1))
     ]
     scores = (
@@ -145,6 +149,10 @@ def test_a_real_configuration_scores_the_same_here_in_processes_and_on_ray(ray_i
     runs = [run_configurations(benches, todo, where)[0] for where in (HERE, Where(processes=2), on_ray(ray_instance))]
     here, *elsewhere = [[[row[k] for k in scores] for row in rows] for rows in runs]
     assert elsewhere == [here, here]
+    # The same weights as a train job with those settings on one thread (a study's promise).
+    job, config = params.training_settings("gru", 0, 0)
+    alone, _ = train_arm_generator(benches["left"].data, job, replace(config, threads=1))
+    assert todo[0].config.threads == 1 and state_fingerprint(alone) == runs[0][0]["state_sha256"]
 
 
 def test_a_study_job_with_a_ray_address_runs_its_configurations_on_the_cluster(tmp_path, ray_instance, monkeypatch):

@@ -96,7 +96,6 @@ async function showModel(id, pane) {
     $(".reject", pane).onclick = () => decide("rejected");
     $(".withdraw", pane).onclick = () => decide(null);
     if (m.arm && m.report) await showTeachNext(m, $(".teach-next", pane));
-    $("#sequential")?.addEventListener("submit", (e) => startSequential(e, models));
   } catch (error) {
     pane.innerHTML = html`<p class="error">${error.message}</p>`;
   }
@@ -284,6 +283,7 @@ async function compare() {
       ${raw(stats ? differences(stats) : "")}
       ${raw(models.length === 2 && models.every((m) => m.arm) ? sequentialForm(models) : "")}
       <div class="compare">${raw(models.filter((m) => m.figures.includes("bench_error_map.png")).map((m) => html`<figure><figcaption>#${m.id} ${m.kind}: bench map</figcaption><img class="figure" src="/api/models/${m.id}/report/bench_error_map.png" alt="bench map of model ${m.id}"></figure>`).join(""))}</div></article>`;
+    $("#sequential")?.addEventListener("submit", (e) => startSequential(e, models));
   } catch (error) {
     pane.innerHTML = html`<p class="error">${error.message}</p>`;
   }
