@@ -45,13 +45,13 @@ from server.api.job_events import JobWatcher
 from server.config import Settings
 from server.core.records import FormatError
 from server.domain.data_dirs import import_data_dir
-from server.domain.errors import Conflict, Invalid, NotFound, Stale
+from server.domain.errors import Conflict, Invalid, NotFound, RobotFailed, Stale
 from server.jobs.params import InvalidParams
 from server.jobs.runner import JobRunner, mark_interrupted
 from server.learning import generators
 from server.robot import camera, kinematics
 from server.robot.robot_model import robot_errors
-from server.robot_link import LinkError, RobotLink
+from server.robot_link import RobotLink
 from server.serving import NoModel
 from server.sim.example_data import example_dir
 from server.sim.scene import SceneHolder
@@ -189,6 +189,7 @@ def add_error_handlers(app: FastAPI) -> None:
         (FormatError, 422),
         (InvalidParams, 422),
         (Invalid, 422),
+        (RobotFailed, 424),
     ):
         # async: Starlette runs a sync handler in a worker thread, a hop per refusal for one JSONResponse
         async def handler(request: Request, exc: Exception, status: int = status) -> JSONResponse:
@@ -201,10 +202,6 @@ def add_error_handlers(app: FastAPI) -> None:
         # A refusal names what it refused: the input it echoes may be what JSON cannot carry (a
         # NaN or an infinity Python's JSON reads, a lone surrogate), so it is echoed as text.
         return JSONResponse({"detail": json_safe(jsonable_encoder(exc.errors()))}, 422)
-
-    @app.exception_handler(LinkError)
-    async def link_refused(request: Request, exc: LinkError) -> JSONResponse:  # its status says which
-        return JSONResponse({"detail": str(exc), "code": exc.code}, exc.status)
 
     @app.exception_handler(StarletteHTTPException)
     async def _(request: Request, exc: StarletteHTTPException):

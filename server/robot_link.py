@@ -30,6 +30,34 @@ from typing import Any
 import numpy as np
 
 from server.bridge import Bridge, BridgeError, RecordingStats, connect_robot
+from server.core.errors import Conflict, Refused, RobotFailed
+from server.link_protocol import (
+    ERRORS,
+    AddView,
+    Call,
+    CaptureTarget,
+    Close,
+    Command,
+    Connect,
+    Connected,
+    Failed,
+    Lost,
+    Predict,
+    Ran,
+    Recorded,
+    Refusal,
+    RefusalKind,
+    Reply,
+    Run,
+    SetCompliance,
+    SetTeaching,
+    Sight,
+    StartRecording,
+    State,
+    StopMotion,
+    StopRecording,
+    refusal_of_server_status,
+)
 from server.robot.kinematics import ARMS, Arm
 from server.robot.naoqi import RobotLogin
 
@@ -42,20 +70,19 @@ CALL_S = 60.0  # the longest command: finishing a recording waits for its last c
 # answers, which the bridge waits up to 300 s for): the link process is not ended while it may
 # still be storing them.
 CLOSE_S = 330.0
-# The robot is unreachable, failed or did not answer: the request depended on it (424), not a
-# failure of this server (a 5xx).
-ROBOT_FAILED = 424
+# A connect the request must change (the login, the certificate, the address's protocol): the
+# request's fault (invalid); every other failure to connect is the robot's (robot_failed).
 REQUEST_FAULTS = {"robot_login_refused", "robot_login_needed", "robot_certificate_unchecked", "not_a_naoqi_endpoint"}
+KIND_OF_ERROR: dict[type[Exception], RefusalKind] = {error: kind for kind, error in ERRORS.items()}
 
 
-class LinkError(RuntimeError):
-    """A refusal or failure to show the user; ``status``: the HTTP status that says which, and
-    ``code`` what kind of refusal it is (the server's, where the server refused)."""
-
-    def __init__(self, message: str, status: int = 409, code: str | None = None) -> None:
-        super().__init__(message)
-        self.status = status
-        self.code = code
+def refusal_of(error: Exception) -> Refusal:
+    """What the link answers for an error raised while answering a command."""
+    if isinstance(error, BridgeError):  # the server's own API refused, or the bridge did
+        return refusal_of_server_status(error.detail, error.status, error.code)
+    if isinstance(error, Refused):
+        return Refusal(str(error), KIND_OF_ERROR[type(error)], error.code)
+    return Refusal(f"the robot: {error}", "robot_failed")  # libqi: the robot refused the call or is gone
 
 
 # --- the link process ---------------------------------------------------------------------------
@@ -65,21 +92,21 @@ def serve_link(conn: Connection, server_url: str, token: str | None, outbox: str
     """The link process's body: wait for the robot's address, connect, say what was reached (or
     why not), then serve commands."""
     try:
-        _, robot_url, login, insecure = conn.recv()
+        asked: Connect = conn.recv()
     except (EOFError, OSError):  # a standby the server no longer needs
         return
     send_lock = threading.Lock()
 
-    def send(*message: Any) -> None:
+    def send(message: Any) -> None:
         with send_lock:
             conn.send(message)
 
     try:
-        robot = connect_robot(robot_url, attempts=2, first_wait_s=0.2, login=login, insecure=insecure)
+        robot = connect_robot(asked.url, attempts=2, first_wait_s=0.2, login=asked.login, insecure=asked.insecure)
         bridge = Bridge(robot, server_url, token, Path(outbox))
     except BridgeError as error:
-        # A login or certificate the request must change is its own fault (422); the rest, the robot's.
-        send("failed", str(error), 422 if error.code in REQUEST_FAULTS else ROBOT_FAILED)
+        kind: RefusalKind = "invalid" if error.code in REQUEST_FAULTS else "robot_failed"
+        send(Failed(Refusal(str(error), kind, error.code)))
         return
     try:
         facts = bridge.facts()
@@ -87,14 +114,14 @@ def serve_link(conn: Connection, server_url: str, token: str | None, outbox: str
         names = [str(n) for n in bridge.motion.getBodyNames("Body")]
         condition = bridge.condition()
     except BridgeError as error:
-        send("failed", str(error), 422)
+        send(Failed(Refusal(str(error), "invalid", error.code)))
         bridge.close()
         return
     except RuntimeError as error:  # a NAOqi without the services teachbench needs
-        send("failed", f"{robot_url} answered, but not as a Pepper's NAOqi does: {error}", 422)
+        send(Failed(Refusal(f"{asked.url} answered, but not as a Pepper's NAOqi does: {error}", "invalid")))
         bridge.close()
         return
-    send("connected", {"facts": asdict(facts), "condition": condition, "joint_names": names})
+    send(Connected(asdict(facts), condition, names))
     LinkWorker(bridge, send, names).serve(conn)
 
 
@@ -113,7 +140,10 @@ def recording_summary(stats: RecordingStats, arm: Arm | None) -> dict:
 
 
 class LinkWorker:
-    def __init__(self, bridge: Bridge, send: Callable[..., None], names: list[str]) -> None:
+    """The link process's side: each command to its handler, answered on a thread of its own (a
+    recording being finished must not hold a Stop up)."""
+
+    def __init__(self, bridge: Bridge, send: Callable[[Any], None], names: list[str]) -> None:
         self.bridge = bridge
         self.send = send
         self.names = names
@@ -123,21 +153,34 @@ class LinkWorker:
         self.ending = threading.Event()  # the link is ending the recording itself: not a lost robot
         self.answering: list[threading.Thread] = []
         self.lost: str | None = None
+        self.handlers: dict[type[Command], Callable[[int, Any], Any]] = {
+            SetCompliance: self.do_compliance,
+            SetTeaching: self.do_teaching,
+            StartRecording: self.do_record,
+            StopRecording: self.do_stop_recording,
+            CaptureTarget: self.do_capture,
+            AddView: self.do_add_view,
+            Sight: self.do_sight,
+            Predict: self.do_predict,
+            Run: self.do_run,
+            StopMotion: self.do_stop,
+            Close: self.do_close,
+        }
 
     def serve(self, conn: Connection) -> None:
         threading.Thread(target=self._publish, daemon=True).start()
         self.bridge.record_on_touch(
-            lambda _: None, lambda stats, arm: self.send("recorded", recording_summary(stats, arm))
+            lambda _: None, lambda stats, arm: self.send(Recorded(recording_summary(stats, arm)))
         )
         while not self.closing.is_set():
             try:
                 if not conn.poll(0.2):
                     continue
-                _, call_id, command, kwargs = conn.recv()
+                call: Call = conn.recv()
             except (EOFError, OSError):  # the server went away: keep what was recorded
                 self._shut_down("the server's link closed")
                 break
-            answer = threading.Thread(target=self._answer, args=(call_id, command, kwargs), daemon=True)
+            answer = threading.Thread(target=self._answer, args=(call,), daemon=True)
             answer.start()
             self.answering = [t for t in self.answering if t.is_alive()] + [answer]
         # A command still being answered (a recording being finished) ends before the process
@@ -148,19 +191,14 @@ class LinkWorker:
             self._end_recording("the link closed while recording")
         self.bridge.close()
 
-    def _answer(self, call_id: int, command: str, kwargs: dict) -> None:
+    def _answer(self, call: Call) -> None:
         try:
-            result = getattr(self, f"do_{command}")(call_id=call_id, **kwargs)
-        except BridgeError as error:
-            refusal = {"detail": error.detail, "code": error.code}
-            self.send("reply", call_id, False, refusal, error.status if error.status in range(400, 500) else 409)
-        except LinkError as error:
-            self.send("reply", call_id, False, {"detail": str(error), "code": error.code}, error.status)
-        except RuntimeError as error:  # libqi: the robot refused the call or is gone
-            self.send("reply", call_id, False, {"detail": f"the robot: {error}", "code": None}, ROBOT_FAILED)
+            result = self.handlers[type(call.command)](call.call_id, call.command)
+        except (BridgeError, Refused, RuntimeError) as error:
+            self.send(Reply(call.call_id, refusal=refusal_of(error)))
         else:
             if result is not NotImplemented:  # NotImplemented: the command answers by itself
-                self.send("reply", call_id, True, result, 200)
+                self.send(Reply(call.call_id, result))
 
     def _publish(self) -> None:
         period, next_condition = 1.0 / STATE_HZ, 0.0
@@ -169,17 +207,16 @@ class LinkWorker:
             try:
                 angles = self.bridge.motion.getAngles("Body", True)
                 joints = dict(zip(self.names, map(float, angles), strict=True))
-                state: dict[str, Any] = {"t": time.time(), "joints": joints}
+                condition = None
                 if began >= next_condition:
-                    state["condition"] = self.bridge.condition()
+                    condition = self.bridge.condition()
                     next_condition = began + CONDITION_S
             except RuntimeError as error:
                 self._robot_lost(str(error))
                 return
             stats = self.bridge.stats if self.bridge.recording else None
-            state["recording"] = None if stats is None else recording_summary(stats, self.bridge.recording_arm)
-            state["motion"] = self.running is not None
-            self.send("state", state)
+            recording = None if stats is None else recording_summary(stats, self.bridge.recording_arm)
+            self.send(State(time.time(), joints, recording, self.running is not None, condition))
             if stats is not None and stats.interrupted and not self.ending.is_set():  # the sampler saw the robot go
                 self._robot_lost(stats.interrupted)
                 return
@@ -188,7 +225,7 @@ class LinkWorker:
     def _robot_lost(self, why: str) -> None:
         self.lost = f"the robot was lost: {why}"
         self._end_recording(self.lost)
-        self.send("lost", self.lost)
+        self.send(Lost(self.lost))
         self.closing.set()
 
     def _shut_down(self, why: str) -> None:
@@ -196,7 +233,7 @@ class LinkWorker:
         finished into a demo that says ``why``."""
         if self.running is not None:
             with contextlib.suppress(RuntimeError):  # a robot already gone has stopped too
-                self.do_stop(call_id=0)
+                self.do_stop(0, StopMotion())
         self._end_recording(why)
 
     def _end_recording(self, why: str) -> None:
@@ -205,46 +242,48 @@ class LinkWorker:
         arm = self.bridge.recording_arm
         try:
             stats = self.bridge.stop_recording(self.bridge.tags, flush_timeout_s=30.0, interrupted=why)
-            self.send("recorded", recording_summary(stats, arm))
+            self.send(Recorded(recording_summary(stats, arm)))
         except BridgeError as error:
             if error.code != "not_recording":  # not recording, or a stop that came first has it
-                self.send("recorded", {"error": f"the recording could not be finished: {error}"})
+                self.send(Recorded({"error": f"the recording could not be finished: {error}"}))
 
-    # --- commands: do_<name>(call_id, **kwargs) -> answer ----------------------------------------
+    # --- commands: do_<name>(call_id, command) -> answer -------------------------------------------
 
-    def do_compliance(self, call_id: int, arm: Arm, compliant: bool) -> dict:
-        if not compliant and self.bridge.recording_arm == arm:
-            raise LinkError(f"the {arm} arm is being recorded: stop the recording first")
-        self.bridge.set_compliant(arm, compliant)
+    def do_compliance(self, call_id: int, command: SetCompliance) -> dict:
+        arm = command.arm
+        if not command.compliant and self.bridge.recording_arm == arm:
+            raise Conflict(f"the {arm} arm is being recorded: stop the recording first")
+        self.bridge.set_compliant(arm, command.compliant)
         return {"arm": arm, "compliant": self.bridge.is_compliant(arm)}
 
-    def do_teaching(self, call_id: int, task: str, tags: list[str]) -> dict:
+    def do_teaching(self, call_id: int, command: SetTeaching) -> dict:
         """What the next demos get, recorded from the page or by touching a hand's back."""
-        self.bridge.task, self.bridge.tags = task, tags
-        return {"task": task, "tags": tags}
+        self.bridge.task, self.bridge.tags = command.task, command.tags
+        return {"task": command.task, "tags": command.tags}
 
-    def do_record(self, call_id: int, arm: Arm) -> dict:
+    def do_record(self, call_id: int, command: StartRecording) -> dict:
+        arm = command.arm
         if self.ending.is_set():
-            raise LinkError("the link is closing: connect again to record")
+            raise Conflict("the link is closing: connect again to record")
         if self.running is not None:
-            raise LinkError("a motion is running on the robot: stop it first")
+            raise Conflict("a motion is running on the robot: stop it first")
         if not self.bridge.is_compliant(arm):
-            raise LinkError(f"the {arm} arm is stiff: make it compliant first, then guide it")
+            raise Conflict(f"the {arm} arm is stiff: make it compliant first, then guide it")
         stats = self.bridge.start_recording(arm, self.bridge.task)
         return recording_summary(stats, arm)
 
-    def do_stop_recording(self, call_id: int) -> dict:
+    def do_stop_recording(self, call_id: int, command: StopRecording) -> dict:
         arm = self.bridge.recording_arm
         stats = self.bridge.stop_recording(self.bridge.tags)
         return recording_summary(stats, arm)
 
-    def do_capture(self, call_id: int, arm: Arm, allow_duplicate: bool) -> dict:
-        return self.bridge.capture_target(arm, allow_duplicate)
+    def do_capture(self, call_id: int, command: CaptureTarget) -> dict:
+        return self.bridge.capture_target(command.arm, command.allow_duplicate)
 
-    def do_add_view(self, call_id: int, target_id: int) -> dict:
-        return self.bridge.add_view(target_id)
+    def do_add_view(self, call_id: int, command: AddView) -> dict:
+        return self.bridge.add_view(command.target_id)
 
-    def do_sight(self, call_id: int) -> dict:
+    def do_sight(self, call_id: int, command: Sight) -> dict:
         """The mouth camera's picture (PNG) with the head angles and both arms' joints it goes with."""
         from server.robot.vision import encode_png
 
@@ -252,23 +291,24 @@ class LinkWorker:
         arms = {arm: self.bridge.arm_angles(arm).tolist() for arm in ARMS}
         return {"png": encode_png(self.bridge.camera_image()), "head": [pitch, yaw], "arms": arms}
 
-    def do_predict(self, call_id: int) -> dict:
+    def do_predict(self, call_id: int, command: Predict) -> dict:
         return self.bridge.predict()
 
-    def do_run(self, call_id: int, plan: dict) -> Any:
+    def do_run(self, call_id: int, command: Run) -> Any:
         """Play the plan; the answer comes once the motion has started (or was refused), and
-        ``ran`` reports the trial when it ends."""
+        ``Ran`` reports the trial when it ends."""
+        plan = command.plan
         if self.running is not None:
-            raise LinkError("a motion is already running on the robot")
+            raise Conflict("a motion is already running on the robot")
         if self.bridge.recording:
-            raise LinkError("a demo is being recorded: stop it first")
+            raise Conflict("a demo is being recorded: stop it first")
         self.running = plan
         self.stop_motion.clear()
         started = threading.Event()
 
         def on_start() -> None:
             started.set()
-            self.send("reply", call_id, True, {"started": True}, 200)
+            self.send(Reply(call_id, {"started": True}))
 
         try:
             result = self.bridge.replay(
@@ -277,24 +317,24 @@ class LinkWorker:
             outcome = "stopped" if result["stopped"] else "completed"
             try:
                 run = self.bridge.report_run(plan, outcome)
-                self.send("ran", {"outcome": outcome, "run": run})
+                self.send(Ran({"outcome": outcome, "run": run}))
             except BridgeError as error:
-                self.send("ran", {"outcome": outcome, "error": f"the trial could not be stored: {error}"})
+                self.send(Ran({"outcome": outcome, "error": f"the trial could not be stored: {error}"}))
         except (BridgeError, RuntimeError):
             if not started.is_set():
                 raise  # refused before it moved: the caller hears why
-            self.send("ran", {"outcome": "failed", "error": "the motion failed on the robot"})
+            self.send(Ran({"outcome": "failed", "error": "the motion failed on the robot"}))
         finally:
             self.running = None
         return NotImplemented
 
-    def do_stop(self, call_id: int) -> dict:
+    def do_stop(self, call_id: int, command: StopMotion) -> dict:
         """Stop at once: every motion on the arms and head is killed where it is."""
         self.stop_motion.set()
         self.bridge.stop_motion()
         return {"stopped": True}
 
-    def do_close(self, call_id: int) -> dict:
+    def do_close(self, call_id: int, command: Close) -> dict:
         self._shut_down("disconnected while recording")
         self.closing.set()
         return {"closed": True}
@@ -336,7 +376,7 @@ class RobotLink:
         self.listeners: list[Callable[[dict[str, float]], None]] = []  # each state's joints
         self.process: subprocess.Popen | None = None
         self.conn: Connection | None = None
-        self.pending: dict[int, tuple[threading.Event, list]] = {}
+        self.pending: dict[int, tuple[threading.Event, list[Reply]]] = {}
         self.ids = itertools.count(1)
         self.plans = itertools.count(1)
         self.teaching: dict[str, Any] = {"arm": "left", "task": "grasp-cube", "tags": []}
@@ -395,31 +435,30 @@ class RobotLink:
             }
 
     def connect(self, url: str, login: RobotLogin | None = None, insecure: bool = False) -> dict:
-        """Start the link process and wait until it says what it reached; LinkError (nothing
-        kept) when the robot is unreachable (424), not a Pepper, refuses the login or has a
-        certificate nobody vouches for without ``insecure`` (422). The password is not kept."""
+        """Start the link process and wait until it says what it reached; refused (nothing kept)
+        when the robot is unreachable (RobotFailed), not a Pepper, refuses the login or has a
+        certificate nobody vouches for without ``insecure`` (Invalid). The password is not kept."""
         with self.lock:
             if self.connected:
-                raise LinkError(f"already connected to {self.url}: disconnect first")
+                raise Conflict(f"already connected to {self.url}: disconnect first")
             self._reset(error=None)
             process, parent = self.standby()
             self.spare = None
-            parent.send(("connect", url, login, insecure))
+            parent.send(Connect(url, login, insecure))
             if not parent.poll(CONNECT_S):
                 process.terminate()
-                raise LinkError(f"no answer from {url} within {CONNECT_S:.0f} s", ROBOT_FAILED)
+                raise RobotFailed(f"no answer from {url} within {CONNECT_S:.0f} s")
             try:
-                message = parent.recv()
+                message: Connected | Failed = parent.recv()
             except EOFError:
-                raise LinkError(f"the link to {url} ended before it connected", ROBOT_FAILED) from None
-            if message[0] == "failed":
+                raise RobotFailed(f"the link to {url} ended before it connected") from None
+            if isinstance(message, Failed):
                 ended(process, 5)
-                raise LinkError(message[1], message[2])
+                raise message.refusal.error()
             self.process, self.conn, self.url = process, parent, url
-            self.facts, self.condition = message[1]["facts"], message[1]["condition"]
-            self.joint_names = message[1]["joint_names"]
+            self.facts, self.condition, self.joint_names = message.facts, message.condition, message.joint_names
             threading.Thread(target=self._read, args=(parent, process), daemon=True).start()
-        self.call("teaching", task=self.teaching["task"], tags=self.teaching["tags"])
+        self.call(SetTeaching(self.teaching["task"], self.teaching["tags"]))
         return self.status()
 
     def disconnect(self) -> dict:
@@ -427,9 +466,9 @@ class RobotLink:
         with self.lock:
             process = self.process
             if process is None or not self.connected:
-                raise LinkError("not connected to a robot")
-        with contextlib.suppress(LinkError):  # gone already: what it had sent is kept
-            self.call("close", timeout_s=CLOSE_S)
+                raise Conflict("not connected to a robot")
+        with contextlib.suppress(Refused):  # gone already: what it had sent is kept
+            self.call(Close(), timeout_s=CLOSE_S)
         ended(process, CLOSE_S)  # it ends once what it was answering is stored (a stopped trial)
         with self.lock:
             last_demo = self.last_demo
@@ -440,8 +479,8 @@ class RobotLink:
 
     def _forget_process(self) -> None:
         self.process, self.conn = None, None
-        for done, slot in self.pending.values():
-            slot.append((False, {"detail": "the link to the robot closed", "code": None}, ROBOT_FAILED))
+        for call_id, (done, slot) in self.pending.items():
+            slot.append(Reply(call_id, refusal=Refusal("the link to the robot closed", "robot_failed")))
             done.set()
         self.pending.clear()
 
@@ -454,23 +493,24 @@ class RobotLink:
                 ended(self.spare[0], 5)
                 self.spare = None
 
-    def call(self, command: str, timeout_s: float = CALL_S, **kwargs: Any) -> Any:
-        """Send a command to the link process and wait for its answer; LinkError when it refuses."""
+    def call(self, command: Command, timeout_s: float = CALL_S) -> Any:
+        """Send a command to the link process and wait for its answer; the refusal's domain error
+        when it refuses."""
         with self.lock:
             if not self.connected or self.conn is None:
-                raise LinkError("not connected to a robot: connect first")
+                raise Conflict("not connected to a robot: connect first")
             call_id = next(self.ids)
-            done, slot = threading.Event(), list[tuple]()
+            done, slot = threading.Event(), list[Reply]()
             self.pending[call_id] = (done, slot)
-            self.conn.send(("call", call_id, command, kwargs))
+            self.conn.send(Call(call_id, command))
         if not done.wait(timeout_s):
             with self.lock:
                 self.pending.pop(call_id, None)
-            raise LinkError(f"the robot did not answer {command} within {timeout_s:.0f} s", ROBOT_FAILED)
-        ok, payload, status = slot[0]
-        if not ok:
-            raise LinkError(payload["detail"], status, payload["code"])
-        return payload
+            raise RobotFailed(f"the robot did not answer {type(command).__name__} within {timeout_s:.0f} s")
+        reply = slot[0]
+        if reply.refusal is not None:
+            raise reply.refusal.error()
+        return reply.result
 
     def _read(self, conn: Connection, process: subprocess.Popen) -> None:
         while True:
@@ -485,36 +525,31 @@ class RobotLink:
                 return
             self._take(message)
 
-    def _take(self, message: tuple) -> None:
-        kind = message[0]
-        if kind == "reply":
-            _, call_id, ok, payload, status = message
+    def _take(self, message: Reply | State | Recorded | Ran | Lost) -> None:
+        if isinstance(message, Reply):
             with self.lock:
-                waiting = self.pending.pop(call_id, None)
+                waiting = self.pending.pop(message.call_id, None)
             if waiting is not None:
-                waiting[1].append((ok, payload, status))
+                waiting[1].append(message)
                 waiting[0].set()
             return
         with self.lock:
-            if kind == "state":
-                state = message[1]
-                self.joints, self.state_at, self.states = state["joints"], state["t"], self.states + 1
-                self.recording, self.motion = state["recording"], state["motion"]
-                self.condition = state.get("condition", self.condition)
-                if "condition" in state:
-                    stiffness = state["condition"]["stiffness"]
+            if isinstance(message, State):
+                self.joints, self.state_at, self.states = message.joints, message.t, self.states + 1
+                self.recording, self.motion = message.recording, message.motion
+                if message.condition is not None:
+                    self.condition = message.condition
+                    stiffness = message.condition["stiffness"]
                     self.compliant = {arm: stiffness[c] < 0.05 for arm, c in (("left", "LArm"), ("right", "RArm"))}
                 listeners, joints = list(self.listeners), self.joints
-            elif kind == "recorded":
-                self.last_demo, self.recording = message[1], None
+            elif isinstance(message, Recorded):
+                self.last_demo, self.recording = message.summary, None
                 return
-            elif kind == "ran":
-                self.last_run, self.motion = message[1], False
-                return
-            elif kind == "lost":
-                self.error = message[1]
+            elif isinstance(message, Ran):
+                self.last_run, self.motion = message.result, False
                 return
             else:
+                self.error = message.why
                 return
         for listener in listeners:
             listener(joints)
@@ -523,19 +558,19 @@ class RobotLink:
 
     def set_teaching(self, arm: Arm, task: str, tags: list[str]) -> dict:
         if self.connected:
-            self.call("teaching", task=task, tags=tags)
+            self.call(SetTeaching(task, tags))
         with self.lock:
             self.teaching = {"arm": arm, "task": task, "tags": tags}
             return self.teaching
 
     def set_compliance(self, arm: Arm, compliant: bool) -> dict:
-        answer = self.call("compliance", arm=arm, compliant=compliant)
+        answer = self.call(SetCompliance(arm, compliant))
         with self.lock:
             self.compliant[arm] = answer["compliant"]
         return answer
 
     def start_recording(self, arm: Arm) -> dict:
-        answer = self.call("record", arm=arm)
+        answer = self.call(StartRecording(arm))
         with self.lock:
             self.recording = answer
         return answer
@@ -543,8 +578,8 @@ class RobotLink:
     def stop_recording(self) -> dict:
         with self.lock:
             if self.recording is None:
-                raise LinkError("not recording")
-        answer = self.call("stop_recording")
+                raise Conflict("not recording", code="not_recording")
+        answer = self.call(StopRecording())
         with self.lock:
             self.last_demo, self.recording = answer, None
         return answer
@@ -552,38 +587,48 @@ class RobotLink:
     def forget_last_demo(self) -> int:
         with self.lock:
             if self.last_demo is None or self.last_demo.get("demo_id") is None:
-                raise LinkError("no demo recorded on the robot since connecting")
+                raise Conflict("no demo recorded on the robot since connecting")
             demo_id = self.last_demo["demo_id"]
             self.last_demo = None
             return demo_id
 
     def predict(self) -> dict:
         """A plan from what the robot sees now, kept until it is run or replaced."""
-        plan = self.call("predict")
+        plan = self.call(Predict())
         with self.lock:
             self.plan = {**plan, "id": next(self.plans)}
             return self.plan
 
     def plan_to_run(self, plan_id: int) -> dict:
-        """The kept plan ``plan_id`` if it may run; LinkError when it is not the latest or the
+        """The kept plan ``plan_id`` if it may run; Conflict when it is not the latest or the
         safety filter refused it."""
         with self.lock:
             plan = self.plan
             if plan is None or plan["id"] != plan_id:
-                raise LinkError(f"plan {plan_id} is not the latest prediction: predict again", 409)
+                raise Conflict(f"plan {plan_id} is not the latest prediction: predict again")
             if not plan["safety"].get("accepted", False):
-                raise LinkError("the safety filter refused this plan: " + "; ".join(plan["safety"].get("reasons", [])))
+                raise Conflict("the safety filter refused this plan: " + "; ".join(plan["safety"].get("reasons", [])))
             return plan
 
     def run(self, plan_id: int) -> dict:
         """Play the kept plan on the robot (the caller has had the user confirm it)."""
-        answer = self.call("run", plan=self.plan_to_run(plan_id))
+        answer = self.call(Run(self.plan_to_run(plan_id)))
         with self.lock:
             self.motion, self.plan, self.last_run = True, None, None
         return answer
 
     def stop_motion(self) -> dict:
-        return self.call("stop", timeout_s=5.0)
+        return self.call(StopMotion(), timeout_s=5.0)
+
+    def sight(self) -> dict:
+        """The mouth camera's picture now (PNG bytes), the head angles and both arms' joints."""
+        return self.call(Sight(), timeout_s=10.0)
+
+    def capture_target(self, arm: Arm, allow_duplicate: bool) -> dict:
+        return self.call(CaptureTarget(arm, allow_duplicate))
+
+    def add_view(self, target_id: int) -> dict:
+        return self.call(AddView(target_id))
 
 
 if __name__ == "__main__":  # the link process: FD SERVER_URL OUTBOX (start_link_process)

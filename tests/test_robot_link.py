@@ -13,6 +13,7 @@ from multiprocessing.connection import Connection
 import pytest
 
 from server.bridge import BridgeError, RecordingStats, connect_robot
+from server.link_protocol import Call, Close, Recorded, Refusal, Reply, StartRecording, State, StopRecording
 from server.robot.kinematics import arm_joint_names, rest_posture
 from server.robot_link import LinkWorker
 from tests.live import LiveServer, free_port, left_arm_before_the_cube, train_served_models, virtual_pepper
@@ -256,7 +257,7 @@ class StopHeldBridge:
         self.stats = RecordingStats(7, samples=40)
         self.motion = self
         self.lock, self.stopping, self.let_go = threading.Lock(), threading.Event(), threading.Event()
-        self.events: list[tuple] = []
+        self.events: list = []
 
     def getAngles(self, names: str, sensors: bool) -> list[float]:  # noqa: N802 (NAOqi's name)
         return [0.0]
@@ -286,12 +287,12 @@ class StopHeldBridge:
             return self.stats
 
     def close(self) -> None:
-        self.events.append(("bridge closed",))
+        self.events.append("bridge closed")
 
 
 def serve_link_on(bridge: StopHeldBridge) -> tuple[Connection, threading.Thread]:
     """A LinkWorker serving ``bridge`` on a thread: the server's end of its pipe, and the thread."""
-    worker = LinkWorker(bridge, lambda *message: bridge.events.append(message), ["HeadYaw"])  # type: ignore[arg-type]
+    worker = LinkWorker(bridge, bridge.events.append, ["HeadYaw"])  # type: ignore[arg-type]
     server_end, link_end = Pipe()
     serving = threading.Thread(target=worker.serve, args=(link_end,))
     serving.start()
@@ -301,26 +302,29 @@ def serve_link_on(bridge: StopHeldBridge) -> tuple[Connection, threading.Thread]
 def test_the_link_process_ends_only_after_the_stop_it_was_answering_has_stored_the_demo():
     bridge = StopHeldBridge()
     server_end, serving = serve_link_on(bridge)
-    server_end.send(("call", 1, "stop_recording", {}))  # the page's Stop ...
+    server_end.send(Call(1, StopRecording()))  # the page's Stop ...
     assert bridge.stopping.wait(HANG_S)
     server_end.close()  # ... and the server goes away while the demo is being finished
     bridge.let_go.set()
     serving.join()
-    told = [e for e in bridge.events if e[0] != "state"]
-    assert [e[0] for e in told] == ["reply", "bridge closed"]  # no 'lost', no second 'recorded'
-    assert told[0][:3] == ("reply", 1, True) and told[0][3]["demo_id"] == 11 and told[0][3]["interrupted"] is None
+    told = [e for e in bridge.events if not isinstance(e, State)]
+    assert [type(e).__name__ for e in told] == ["Reply", "str"] and told[1] == "bridge closed"  # no Lost, no Recorded
+    (reply,) = told[:1]
+    assert (reply.call_id, reply.refusal) == (1, None)
+    assert reply.result["demo_id"] == 11 and reply.result["interrupted"] is None
 
 
 def test_a_record_asked_while_the_link_closes_is_refused_and_no_recording_outlives_the_link():
     bridge = StopHeldBridge()
     server_end, serving = serve_link_on(bridge)
-    server_end.send(("call", 1, "close", {}))  # Disconnect, finishing the recording ...
+    server_end.send(Call(1, Close()))  # Disconnect, finishing the recording ...
     assert bridge.stopping.wait(HANG_S)
-    server_end.send(("call", 2, "record", {"arm": "left"}))  # ... and Record, clicked beside it
-    until(lambda: any(e[:2] == ("reply", 2) for e in bridge.events), "the record answered")
+    server_end.send(Call(2, StartRecording("left")))  # ... and Record, clicked beside it
+    until(lambda: any(isinstance(e, Reply) and e.call_id == 2 for e in bridge.events), "the record answered")
     bridge.let_go.set()
     serving.join()
-    replies = {e[1]: e for e in bridge.events if e[0] == "reply"}
-    assert replies[2][2:] == (False, {"detail": "the link is closing: connect again to record", "code": None}, 409)
-    assert replies[1][2] is True and not bridge.recording
-    assert [e[1]["interrupted"] for e in bridge.events if e[0] == "recorded"] == ["disconnected while recording"]
+    replies = {e.call_id: e for e in bridge.events if isinstance(e, Reply)}
+    assert replies[2].refusal == Refusal("the link is closing: connect again to record", "conflict", "conflict")
+    assert replies[1].refusal is None and not bridge.recording
+    recorded = [e.summary["interrupted"] for e in bridge.events if isinstance(e, Recorded)]
+    assert recorded == ["disconnected while recording"]

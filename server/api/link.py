@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, SecretStr
 from sqlalchemy import select
 
 from server.api.deps import ERRORS, ErrorPublic, SessionDep, SessionRoute
-from server.api.schemas import Tag, Task
+from server.api.schemas import ObservationPublic, Tag, Task
 from server.domain.demos import delete_demos
 from server.domain.errors import Conflict
 from server.domain.predict import stale_plan
@@ -93,49 +93,133 @@ class RunRequest(BaseModel):
     confirm: Literal[True] = Field(description="the user confirmed the motion on the robot")
 
 
-@router.get("")
+class TeachingPublic(BaseModel):
+    arm: Arm
+    task: str
+    tags: list[str]
+
+
+class RecordingSummary(BaseModel):
+    """A recording on the robot, running or ended: its samples, gaps, length and achieved rate,
+    the demo it became, and why it ended early or lost samples, if it did."""
+
+    recording_id: int | None = None
+    arm: Arm | None = None
+    samples: int = 0
+    gaps: int = 0
+    seconds: float = 0.0
+    achieved_hz: float = 0.0
+    demo_id: int | None = None
+    interrupted: str | None = None
+    truncated: str | None = None
+    error: str | None = Field(None, description="why a recording cut short could not be finished")
+
+
+class LinkStatus(BaseModel):
+    connected: bool
+    url: str | None
+    facts: dict[str, Any] | None = Field(description="what was reached: name, NAOqi version, body type")
+    condition: dict[str, Any] | None = Field(description="awake, autonomous life, stiffness per chain, battery")
+    joints: dict[str, float]
+    state_age_s: float | None
+    states: int
+    recording: RecordingSummary | None
+    motion: bool
+    compliant: dict[str, bool]
+    plan: dict[str, Any] | None = Field(description="the latest prediction, without its trajectory")
+    last_demo: RecordingSummary | None
+    last_run: dict[str, Any] | None = Field(description="how the last motion ended, and its stored trial")
+    error: str | None
+    teaching: TeachingPublic
+
+
+class ComplianceState(BaseModel):
+    arm: Arm
+    compliant: bool
+
+
+class DemoDeleted(BaseModel):
+    deleted: int
+
+
+class MarkSeen(BaseModel):
+    found: bool
+    reason: str
+    cx: float | None
+    cy: float | None
+
+
+class NearestTarget(BaseModel):
+    id: int
+    arm: Arm
+    distance_mm: float
+
+
+class SightPublic(BaseModel):
+    image: str = Field(description="the mouth camera's picture as a PNG data URL")
+    head: dict[str, float]
+    mark: MarkSeen
+    mark_point: list[float] | None = Field(description="where the mark is on the cube-top plane, torso frame (m)")
+    hand_to_mark_mm: dict[str, float] | None
+    nearest_target: NearestTarget | None
+
+
+class TargetCaptured(BaseModel):
+    target: int = Field(description="the new target's id")
+    observation: ObservationPublic
+
+
+class RunStarted(BaseModel):
+    started: bool
+
+
+class MotionStopped(BaseModel):
+    stopped: bool
+
+
+@router.get("", response_model=LinkStatus)
 def link_status(link: LinkDep) -> dict:
     """Connected or not, what was reached, its condition and joints, the recording, the motion."""
     return link.status()
 
 
-@router.post("")
+@router.post("", response_model=LinkStatus)
 def connect(body: ConnectRequest, link: LinkDep) -> dict:
     """Connect to the robot at ``url``: 424 unreachable, 422 not a Pepper, 409 already connected."""
     return link.connect(body.url, body.login(), body.insecure)
 
 
-@router.delete("")
+@router.delete("", response_model=LinkStatus)
 def disconnect(link: LinkDep) -> dict:
     """Disconnect; a recording in progress keeps its samples as a demo tagged interrupted."""
     return link.disconnect()
 
 
-@router.put("/teaching")
+@router.put("/teaching", response_model=TeachingPublic)
 def set_teaching(body: TeachingRequest, link: LinkDep) -> dict:
     """The arm, task and tags that the next demos of this teaching session get."""
     return link.set_teaching(body.arm, body.task, body.tags)
 
 
-@router.post("/compliance")
+@router.post("/compliance", response_model=ComplianceState)
 def set_compliance(body: ComplianceRequest, link: LinkDep) -> dict:
     """Make an arm compliant (a hand guides it) or stiff; 409 when the robot keeps it stiff."""
     return link.set_compliance(body.arm, body.compliant)
 
 
-@router.post("/recording")
+@router.post("/recording", response_model=RecordingSummary)
 def start_recording(body: RecordRequest, link: LinkDep) -> dict:
     """Start recording the (compliant) arm at 50 Hz."""
     return link.start_recording(body.arm)
 
 
-@router.post("/recording/stop")
+@router.post("/recording/stop", response_model=RecordingSummary)
 def stop_recording(link: LinkDep) -> dict:
     """Stop and store the demo (with the session's task and tags): its id, samples, rate and gaps."""
     return link.stop_recording()
 
 
-@router.delete("/last-demo")
+@router.delete("/last-demo", response_model=DemoDeleted)
 def discard_last_demo(link: LinkDep, session: SessionDep) -> dict:
     """Delete the demo recorded last on the robot."""
     demo_id = link.forget_last_demo()
@@ -143,11 +227,11 @@ def discard_last_demo(link: LinkDep, session: SessionDep) -> dict:
     return {"deleted": demo_id}
 
 
-@router.get("/sight")
+@router.get("/sight", response_model=SightPublic)
 def sight(link: LinkDep, session: SessionDep) -> dict:
     """The mouth camera now (a PNG data URL), the mark it sees, where that puts the mark on the
     bench, how far each hand is from it and the nearest taught target's grasp point."""
-    seen = link.call("sight", timeout_s=10.0)
+    seen = link.sight()
     found = detect_mark(decode_image(seen["png"]))
     pitch, yaw = seen["head"]
     answer: dict[str, Any] = {
@@ -180,20 +264,20 @@ def sight(link: LinkDep, session: SessionDep) -> dict:
     return answer
 
 
-@router.post("/targets")
+@router.post("/targets", response_model=TargetCaptured)
 def capture_target(body: CaptureRequest, link: LinkDep) -> dict:
     """A target from the robot's posture and what its camera sees: 422 when no mark is seen or
     the hand is not on it, 409 where the arm already has a target there (``allow_duplicate``)."""
-    return link.call("capture", arm=body.arm, allow_duplicate=body.allow_duplicate)
+    return link.capture_target(body.arm, body.allow_duplicate)
 
 
-@router.post("/targets/{target_id}/views")
+@router.post("/targets/{target_id}/views", response_model=ObservationPublic)
 def add_view(target_id: int, link: LinkDep) -> dict:
     """One more sighting of the target's mark from where the head looks now (turn it, tap)."""
-    return link.call("add_view", target_id=target_id)
+    return link.add_view(target_id)
 
 
-@router.post("/predict")
+@router.post("/predict", response_model=dict[str, Any])
 def predict_on_robot(request: Request, link: LinkDep) -> dict:
     """A trajectory from what the robot sees and its posture now, with the safety filter's
     verdict; the 3D view's twin plays it first. Nothing moves until it is run."""
@@ -208,7 +292,7 @@ def predict_on_robot(request: Request, link: LinkDep) -> dict:
     return plan
 
 
-@router.post("/run")
+@router.post("/run", response_model=RunStarted)
 def run_on_robot(body: RunRequest, request: Request, link: LinkDep, session: SessionDep) -> dict:
     """Play the latest plan on the robot: only with ``confirm``, only what the safety filter
     accepted and only while the models that made it serve (409 ``stale_plan`` naming them);
@@ -223,7 +307,7 @@ def run_on_robot(body: RunRequest, request: Request, link: LinkDep, session: Ses
     return started
 
 
-@router.post("/stop")
+@router.post("/stop", response_model=MotionStopped)
 def stop_motion(link: LinkDep) -> dict:
     """Kill every motion of the arms and head where they are (killTasksUsingResources)."""
     return link.stop_motion()

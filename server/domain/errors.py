@@ -1,4 +1,4 @@
-"""The refusals a domain operation can answer with (the API maps each to one status code)."""
+"""Looking rows up, refused with NotFound; the refusals themselves are ``server.core.errors``'."""
 
 from __future__ import annotations
 
@@ -6,43 +6,13 @@ from typing import TypeVar
 
 from sqlalchemy.orm import Session
 
+from server.core.errors import Conflict, Invalid, NotFound, RobotFailed, Stale
 from storage.models import storable_id
 
 T = TypeVar("T")
 R = TypeVar("R")
 
-
-class NotFound(LookupError):
-    """No row with that id (404)."""
-
-    code = "not_found"
-
-
-class Conflict(RuntimeError):
-    """The request is well-formed but clashes with the stored state (409). ``code`` says which
-    clash, for a client to act on without reading the message (``duplicate_motion``,
-    ``duplicate_target``; ``conflict`` for the others)."""
-
-    code = "conflict"
-
-    def __init__(self, message: str, code: str | None = None) -> None:
-        super().__init__(message)
-        if code is not None:
-            self.code = code
-
-
-class Invalid(ValueError):
-    """The request asks for what cannot be done as things are (422): a cube off the bench, a
-    mark the camera does not see, a recording in which the arm did not move. (A malformed file or
-    value is a FormatError.)"""
-
-    code = "invalid"
-
-
-class Stale(RuntimeError):
-    """The request was made against a version of a row that has changed since (412)."""
-
-    code = "stale"
+__all__ = ["Conflict", "Invalid", "NotFound", "RobotFailed", "Stale", "get_or_raise", "row_or_raise"]
 
 
 def get_or_raise(session: Session, table: type[T], item_id: int) -> T:
