@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import json
 import re
 import tempfile
 from collections.abc import Callable, Iterable
@@ -199,6 +200,8 @@ def job_options(kind: str, leave_out: tuple[str, ...] = ()) -> Callable:
         kind_of = field.annotation if field.annotation in (int, float) else str
         if get_origin(field.annotation) is list:
             help = f"{field.description} Comma-separated, or 'all'. [{default}]"
+        elif get_origin(field.annotation) is dict:
+            help = f"{field.description} As JSON. [{json.dumps(default)}]"
         info = typer.Option(help=help, show_default=False)
         return inspect.Parameter(
             name, inspect.Parameter.KEYWORD_ONLY, default=None, annotation=Annotated[kind_of | None, info]
@@ -206,6 +209,11 @@ def job_options(kind: str, leave_out: tuple[str, ...] = ()) -> Callable:
 
     def parse(name: str, value: Any) -> Any:
         field = model.model_fields[name]
+        if value is not None and get_origin(field.annotation) is dict:
+            try:
+                return json.loads(value)
+            except json.JSONDecodeError as error:
+                raise typer.BadParameter(f"--{name.replace('_', '-')}: not JSON ({error})") from None
         if value is None or get_origin(field.annotation) is not list:
             return value
         items = model.model_json_schema()["properties"][name]["items"]

@@ -9,10 +9,10 @@ and its help text, so the same options give the same model wherever a job is sta
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Annotated, Any, ClassVar
 
-from pydantic import BaseModel, ConfigDict, Field, GetCoreSchemaHandler, model_validator
+from pydantic import BaseModel, ConfigDict, Field, GetCoreSchemaHandler, ValidationError, model_validator
 from pydantic_core import core_schema
 
 from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES
@@ -70,6 +70,11 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 DEFAULT = PRESETS["teachbench"]
 ROBOT_MODELS = ("calibrated", "urdf")
+
+
+def _settings_help(settings: type) -> str:
+    """A method's settings and their defaults, for the help text."""
+    return ", ".join(f"{f.name} {f.default}" for f in fields(settings))
 
 
 class JobParams(BaseModel):
@@ -139,11 +144,36 @@ class TrainingParams(JobParams):
         description="CPU threads a training uses (a study's and a curve's configurations always train on one, so "
         "their scores do not depend on where they run).",
     )
+    method_settings: dict[str, dict[str, Any]] = Field(
+        default_factory=dict,
+        description='Per method, its own settings over its defaults, e.g. {"act": {"width": 128, "heads": 8}}: '
+        + "; ".join(f"{name}: {_settings_help(method.settings)}" for name, method in METHODS.items() if method.settings)
+        + ".",
+    )
     device: Annotated[str, OneOf(DEVICES)] = Field(
         DEFAULT_TRAINING.device,
         description="Where networks train: auto (the worker's CUDA GPU when it has one, else the CPU), cpu or cuda.",
     )
     seed: Seed = 0
+
+    @model_validator(mode="after")
+    def _known_method_settings(self) -> TrainingParams:
+        for name, values in self.method_settings.items():
+            settings = METHODS[name].settings if name in METHODS else None
+            if settings is None:
+                having = ", ".join(n for n, m in METHODS.items() if m.settings)
+                raise ValueError(
+                    f"method_settings: {name!r:.100} has no settings a job may change (those that do: {having})"
+                )
+            try:
+                settings(**values)
+            except ValidationError as error:
+                problems = "; ".join(
+                    ": ".join(filter(None, (".".join(map(str, e["loc"])), e["msg"].removeprefix("Value error, "))))
+                    for e in error.errors()
+                )
+                raise ValueError(f"method_settings: {name}: {problems}") from None
+        return self
 
     def training_settings(self, model: str, fold: int = 0, seed: int | None = None) -> tuple[GeneratorJob, TrainConfig]:
         """One generator's training settings (the learning library's job and optimiser settings):
@@ -161,6 +191,7 @@ class TrainingParams(JobParams):
             synthesise_mm=self.synthesise,
             refine=self.refine,
             local_templates=self.local_templates,
+            settings=dict(self.method_settings.get(model, {})),
         )
         config = TrainConfig(
             self.learning_rate,

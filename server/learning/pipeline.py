@@ -75,7 +75,7 @@ def train_arm_generator(
         training = np.setdiff1d(np.arange(len(data.targets)), held_out)
         marks = target_marks(data)[training, :2]
         taught = taught_corrections(data.arm, data.targets[training], marks, offset, data.robot)
-    context = FitContext(template, config, progress, heartbeat)
+    context = FitContext(template, config, progress, heartbeat, dict(job.settings))
     generator, history = METHODS[job.kind].fit(rows.inputs, rows.trajectories, context)
     meta = GeneratorMeta(
         arm=data.arm,

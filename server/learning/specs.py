@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict
@@ -30,6 +30,7 @@ class GeneratorJob:
     synthesise_mm: float = 0.0  # grid spacing of grasps synthesised between the taught (0: the thesis's data only)
     refine: bool = False  # pull the final posture onto the seen mark (not in the thesis)
     local_templates: bool = False  # each grasp's trajectories shaped by its own demos (thesis: one template)
+    settings: dict[str, Any] = field(default_factory=dict)  # the method's own settings (Method.settings)
 
 
 class TemplateMeta(BaseModel):

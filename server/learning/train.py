@@ -65,6 +65,34 @@ def validation_split(rows: int, config: TrainConfig) -> tuple[np.ndarray, np.nda
     return order[n_val:], order[:n_val]
 
 
+@dataclass(frozen=True)
+class TrainingTensors:
+    """A training set ready for ``fit_network``: the split, the normaliser fitted on the training
+    rows, and inputs ``(N,F)`` and trajectories ``(N,S,5)`` normalised, on the training device."""
+
+    train_rows: np.ndarray
+    val_rows: np.ndarray
+    normaliser: Normaliser
+    device: torch.device
+    x: torch.Tensor
+    y: torch.Tensor
+
+
+def training_tensors(inputs: np.ndarray, trajectories: np.ndarray, config: TrainConfig) -> TrainingTensors:
+    """What every torch method does before its first epoch: refuse fewer than two rows, seed torch,
+    split, fit the normaliser on the training rows, convert everything once (an epoch only
+    indexes these tensors)."""
+    if len(inputs) < 2:
+        raise ValueError("training needs at least two rows")
+    torch.manual_seed(config.seed)
+    train_rows, val_rows = validation_split(len(inputs), config)
+    normaliser = Normaliser.fit(inputs[train_rows], trajectories[train_rows])
+    device = resolve_device(config.device)
+    x = torch.from_numpy(normaliser.inputs(inputs)).to(device)
+    y = torch.from_numpy(normaliser.outputs(trajectories)).to(device)
+    return TrainingTensors(train_rows, val_rows, normaliser, device, x, y)
+
+
 def train_generator(
     architecture: GeneratorConfig,
     inputs: np.ndarray,
@@ -78,16 +106,9 @@ def train_generator(
     Losses are mean squared errors in normalised units (``fit_network`` says how it trains).
     """
     config = config or TrainConfig()
-    if len(inputs) < 2:
-        raise ValueError("training needs at least two rows")
-    torch.manual_seed(config.seed)
-    train_rows, val_rows = validation_split(len(inputs), config)
-    normaliser = Normaliser.fit(inputs[train_rows], trajectories[train_rows])
-    device = resolve_device(config.device)
-    # Everything is converted once; an epoch only indexes these tensors.
-    x = torch.from_numpy(normaliser.inputs(inputs)).to(device)
-    y = torch.from_numpy(normaliser.outputs(trajectories)).to(device)
-    first = torch.from_numpy(normaliser.first_step(inputs[:, -JOINTS:])).to(device)
+    prepared = training_tensors(inputs, trajectories, config)
+    normaliser, x, y = prepared.normaliser, prepared.x, prepared.y
+    first = torch.from_numpy(normaliser.first_step(inputs[:, -JOINTS:])).to(prepared.device)
     network = build_network(architecture)
     teacher_forced = architecture.kind == "gru-m2m"
 
@@ -98,7 +119,9 @@ def train_generator(
     def validation_loss(rows: torch.Tensor) -> float:
         return _validation_loss(network, x, y, first, rows)
 
-    history = fit_network(network, batch_loss, validation_loss, train_rows, val_rows, config, progress, heartbeat)
+    history = fit_network(
+        network, batch_loss, validation_loss, prepared.train_rows, prepared.val_rows, config, progress, heartbeat
+    )
     return Generator(architecture, network, normaliser), history
 
 

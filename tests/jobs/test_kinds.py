@@ -135,3 +135,24 @@ def test_the_job_row_keeps_only_what_its_kind_validated(tmp_path, count_kind):
         with client.app.state.sessions() as session:
             (row,) = session.scalars(select(Job).where(Job.id == job["id"])).all()
             assert row.params == {"arm": "both", "at_least": 3}
+
+
+def test_a_job_s_method_settings_are_checked_against_the_method_and_reach_its_training():
+    params = validate_params("train", {"model": "act", "method_settings": {"act": {"width": 128, "heads": 8}}})
+    job, _ = params.training_settings("act")
+    assert job.settings == {"width": 128, "heads": 8}
+    assert params.training_settings("gmr")[0].settings == {}  # another method trains on its defaults
+    refusals = {
+        "unknown method": ({"transformer": {}}, "'transformer' has no settings a job may change"),
+        "a method without settings": ({"gru": {"hidden": 3}}, "'gru' has no settings"),
+        "an unknown setting": ({"act": {"colour": 1}}, "act: colour: Unexpected keyword argument"),
+        "a switch as a number": ({"act": {"width": True}}, "act: width: Input should be a valid integer"),
+        "text as a number": ({"gmr": {"components": "24"}}, "gmr: components: Input should be a valid integer"),
+        "out of range": ({"act": {"width": 4096}}, "act: width: Input should be less than or equal to 1024"),
+        "a rule across two": ({"act": {"width": 10}}, "act: width 10 is not a multiple of heads 4"),
+        "not an object": ({"act": 3}, "params.method_settings"),
+    }
+    for case, (settings, message) in refusals.items():
+        with pytest.raises(InvalidParams, match="params.method_settings") as refused:
+            validate_params("study", {"methods": ["act"], "method_settings": settings})
+        assert message in str(refused.value), case

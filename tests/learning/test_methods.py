@@ -109,3 +109,32 @@ def test_a_modern_policy_learns_and_gives_a_row_the_same_trajectory_in_any_batch
     together = generator.generate(probe)
     alone = np.concatenate([generator.generate(row[None]) for row in probe])
     np.testing.assert_allclose(alone, together, atol=1e-6)  # sampling noise does not depend on the batch
+
+
+@pytest.mark.parametrize(
+    ("kind", "settings", "read"),
+    [("act", {"width": 32, "heads": 2}, "width"), ("gmr", {"components": 4}, "components")],
+)
+def test_a_method_s_own_settings_reach_its_model_and_its_file(kind, settings, read, tmp_path):
+    template, built = example_rows()
+    generator, _ = METHODS[kind].fit(built.inputs, built.trajectories, FitContext(template, FAST, settings=settings))
+    assert getattr(generator.config, read) == settings[read]
+    default, _ = METHODS[kind].fit(built.inputs, built.trajectories, FitContext(template, FAST))
+    assert getattr(default.config, read) == getattr(METHODS[kind].settings(), read) != settings[read]
+    path = tmp_path / f"{kind}.pt"
+    save_generator(path, generator, generator_meta(kind))
+    assert getattr(load_generator(path)[0].config, read) == settings[read]
+
+
+def test_every_method_with_settings_says_each_one_with_its_default_and_its_range():
+    from pydantic import TypeAdapter
+
+    having = {name for name, method in METHODS.items() if method.settings}
+    assert {"act", "diffusion", "gmr", "nsp", "mlff", "promp", "dmp"} <= having
+    for name in having:
+        schema = TypeAdapter(METHODS[name].settings).json_schema()
+        for field, spec in schema["properties"].items():
+            assert spec.get("description") and "default" in spec, (name, field)
+            if spec.get("type") in ("integer", "number"):
+                low = spec.get("minimum", spec.get("exclusiveMinimum"))
+                assert low is not None and "maximum" in spec, (name, field)

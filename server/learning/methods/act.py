@@ -10,9 +10,11 @@ images: there is no image backbone, and the conditioning is one token instead of
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Annotated
 
 import torch
+from pydantic import ConfigDict, Field
+from pydantic.dataclasses import dataclass
 from torch import nn
 
 from server.learning.generators import JOINTS
@@ -20,15 +22,21 @@ from server.learning.methods.base import FitContext, Method, register
 from server.learning.methods.network import NetworkPolicy, fit_policy, policy_from_state
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=ConfigDict(extra="forbid", strict=True))
 class ACTConfig:
-    width: int = 64  # the transformer's model dimension (ACT: 512, for image features)
-    heads: int = 4
-    layers: int = 1  # decoder layers, and CVAE encoder layers (ACT: 7 and 4)
-    feedforward: int = 128  # the layers' feed-forward width (ACT: 3200)
-    latent: int = 16  # the style variable z (ACT: 32)
-    kl_weight: float = 10.0  # β, ACT's default
-    dropout: float = 0.1  # ACT's
+    """ACT's settings: a job's ``method_settings.act`` overrides these."""
+
+    width: Annotated[int, Field(ge=8, le=1024, description="The model dimension (ACT: 512, for images).")] = 64
+    heads: Annotated[int, Field(ge=1, le=32, description="Attention heads; they divide the width.")] = 4
+    layers: Annotated[int, Field(ge=1, le=12, description="Decoder and CVAE encoder layers (ACT: 7, 4).")] = 1
+    feedforward: Annotated[int, Field(ge=8, le=8192, description="Feed-forward width (ACT: 3200).")] = 128
+    latent: Annotated[int, Field(ge=1, le=256, description="The style variable z's size (ACT: 32).")] = 16
+    kl_weight: Annotated[float, Field(ge=0.0, le=1000.0, description="β on the KL term (ACT's: 10).")] = 10.0
+    dropout: Annotated[float, Field(ge=0.0, le=0.9, description="Dropout (ACT's: 0.1).")] = 0.1
+
+    def __post_init__(self) -> None:
+        if self.width % self.heads:
+            raise ValueError(f"width {self.width} is not a multiple of heads {self.heads}")
 
 
 class ActionChunker(nn.Module):
@@ -81,7 +89,7 @@ def _build(config: ACTConfig, input_size: int, steps: int) -> nn.Module:
 
 
 def _fit(inputs, trajectories, context: FitContext) -> tuple[NetworkPolicy, list]:
-    return fit_policy("act", ACTConfig(), _build, inputs, trajectories, context)
+    return fit_policy("act", ACTConfig(**context.settings), _build, inputs, trajectories, context)
 
 
 register(
@@ -91,5 +99,6 @@ register(
         "Zhao et al. 2023 (ACT)",
         _fit,
         lambda state: policy_from_state("act", state, ACTConfig, _build),
+        settings=ACTConfig,
     )
 )

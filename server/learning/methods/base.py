@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -49,6 +49,7 @@ class FitContext:
     config: TrainConfig  # seed and validation split for all; epochs, batch size… for networks
     progress: Progress | None = None
     heartbeat: Heartbeat | None = None
+    settings: dict[str, Any] = field(default_factory=dict)  # the method's own (its ``Method.settings``)
 
 
 Fit = Callable[[np.ndarray, np.ndarray, FitContext], tuple[TrajectoryGenerator, list[EpochReport]]]
@@ -62,6 +63,9 @@ class Method:
     fit: Fit  # training rows inputs (N,F+5), trajectories (N,S,5) → generator, per-epoch history
     load: Callable[[dict[str, Any]], TrajectoryGenerator]
     goal_from: str | None = None  # what supplies its final posture for a new observation, if anything
+    # Its own settings, a pydantic dataclass whose defaults are the method's (None: it has none a
+    # job may change); validated where a job's params name them.
+    settings: type | None = None
 
     def describe(self) -> dict[str, str | None]:
         return {"name": self.name, "summary": self.summary, "source": self.source, "goal_from": self.goal_from}

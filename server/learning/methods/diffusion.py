@@ -16,9 +16,11 @@ on its inputs only: predict, the metrics and the bench map see the same one.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import Annotated, Literal
 
 import torch
+from pydantic import ConfigDict, Field
+from pydantic.dataclasses import dataclass
 from torch import nn
 
 from server.learning.generators import JOINTS
@@ -26,16 +28,26 @@ from server.learning.methods.base import FitContext, Method, register
 from server.learning.methods.network import NetworkPolicy, fit_policy, policy_from_state
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, config=ConfigDict(extra="forbid", strict=True))
 class DiffusionConfig:
-    hidden: int = 256  # the denoiser's width
-    layers: int = 3  # hidden layers
-    time_embedding: int = 32  # sinusoidal embedding of the diffusion step
-    train_timesteps: int = 100  # Diffusion Policy's DDPM uses 100
-    inference_steps: int = 10  # DDIM steps at inference (Diffusion Policy: 10-16)
-    noise_seed: int = 0  # the starting noise every trajectory is denoised from
-    clip_range: float = 4.0  # the denoised estimate is clipped to ± this many spreads of the data
-    prediction: str = "sample"  # what the denoiser predicts: sample (the clean trajectory) or epsilon
+    """The diffusion policy's settings: a job's ``method_settings.diffusion`` overrides these."""
+
+    hidden: Annotated[int, Field(ge=8, le=4096, description="The denoiser's width.")] = 256
+    layers: Annotated[int, Field(ge=1, le=16, description="Hidden layers.")] = 3
+    time_embedding: Annotated[int, Field(ge=2, le=512, description="The diffusion step's embedding size (even).")] = 32
+    train_timesteps: Annotated[int, Field(ge=2, le=10_000, description="DDPM steps (Diffusion Policy: 100).")] = 100
+    inference_steps: Annotated[int, Field(ge=1, le=1000, description="DDIM steps at inference (DP: 10-16).")] = 10
+    noise_seed: Annotated[int, Field(ge=0, le=2**32 - 1, description="The starting noise every row shares.")] = 0
+    clip_range: Annotated[float, Field(gt=0.0, le=100.0, description="Clip to ± this many spreads.")] = 4.0
+    prediction: Annotated[
+        Literal["sample", "epsilon"], Field(description="What the denoiser predicts: sample or epsilon (noise).")
+    ] = "sample"
+
+    def __post_init__(self) -> None:
+        if self.time_embedding % 2:
+            raise ValueError(f"time_embedding {self.time_embedding} is not even")
+        if self.inference_steps > self.train_timesteps:
+            raise ValueError(f"inference_steps {self.inference_steps} exceed train_timesteps {self.train_timesteps}")
 
 
 def _schedulers(config: DiffusionConfig):
@@ -97,7 +109,7 @@ def _build(config: DiffusionConfig, input_size: int, steps: int) -> nn.Module:
 
 
 def _fit(inputs, trajectories, context: FitContext) -> tuple[NetworkPolicy, list]:
-    return fit_policy("diffusion", DiffusionConfig(), _build, inputs, trajectories, context)
+    return fit_policy("diffusion", DiffusionConfig(**context.settings), _build, inputs, trajectories, context)
 
 
 register(
@@ -107,5 +119,6 @@ register(
         "Chi et al. 2023 (Diffusion Policy); schedules from diffusers",
         _fit,
         lambda state: policy_from_state("diffusion", state, DiffusionConfig, _build),
+        settings=DiffusionConfig,
     )
 )

@@ -9,19 +9,25 @@ and the transform model put every row on the same time base, which is what DTW d
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Annotated
 
 import numpy as np
 from gmr import GMM
+from pydantic import ConfigDict, Field
+from pydantic.dataclasses import dataclass as settings_dataclass
 
 from server.learning.generators import JOINTS
 from server.learning.methods.base import FitContext, Method, as_array, fit_in_one_pass, register, subsample
 
 
-@dataclass(frozen=True)
+@settings_dataclass(frozen=True, config=ConfigDict(extra="forbid", strict=True))
 class GMRConfig:
-    components: int = 24  # our choice: about two per taught grasp (the paper does not say)
-    max_rows: int = 480  # trajectories used for EM (× steps points), for speed on 2 cores
-    em_iterations: int = 100
+    """GMR's settings: a job's ``method_settings.gmr`` overrides these."""
+
+    # Our choice: about two per taught grasp (the paper does not say).
+    components: Annotated[int, Field(ge=1, le=500, description="Gaussian components.")] = 24
+    max_rows: Annotated[int, Field(ge=10, le=100000, description="Trajectories EM fits (× steps points).")] = 480
+    em_iterations: Annotated[int, Field(ge=1, le=10000, description="EM iterations at most.")] = 100
 
 
 @dataclass
@@ -68,7 +74,8 @@ def _with_time(inputs: np.ndarray, steps: int) -> np.ndarray:
     return np.concatenate([t, np.repeat(inputs, steps, axis=0)], axis=1)
 
 
-def build(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: GMRConfig = GMRConfig()):
+def build(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: GMRConfig | None = None):
+    config = config or GMRConfig(**context.settings)
     rows = subsample(len(inputs), config.max_rows, context.config.seed)
     steps = trajectories.shape[1]
     samples = np.concatenate(
@@ -88,5 +95,6 @@ register(
         "Lin et al. 2017, §III-C",
         lambda inputs, trajectories, context: fit_in_one_pass(build, inputs, trajectories, context),
         MixtureRegression.from_state,
+        settings=GMRConfig,
     )
 )

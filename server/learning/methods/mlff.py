@@ -10,8 +10,11 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import asdict, dataclass
+from typing import Annotated
 
 import numpy as np
+from pydantic import ConfigDict, Field
+from pydantic.dataclasses import dataclass as settings_dataclass
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.neural_network import MLPRegressor
 
@@ -19,12 +22,14 @@ from server.learning.generators import JOINTS
 from server.learning.methods.base import FitContext, Method, as_array, fit_in_one_pass, register, subsample
 
 
-@dataclass(frozen=True)
+@settings_dataclass(frozen=True, config=ConfigDict(extra="forbid", strict=True))
 class MLFFConfig:
-    hidden: int = 4  # paper: fixed to 4 by the SSE on test data
-    ensemble: int = 3  # networks per joint, one per seed (our choice: the paper does not say)
-    max_rows: int = 6000  # rows used to train (our choice, for speed on 2 cores)
-    max_iter: int = 300
+    """MLFF's settings: a job's ``method_settings.mlff`` overrides these."""
+
+    hidden: Annotated[int, Field(ge=1, le=1024, description="Hidden units (paper: 4).")] = 4
+    ensemble: Annotated[int, Field(ge=1, le=100, description="Networks per joint, one per seed.")] = 3
+    max_rows: Annotated[int, Field(ge=10, le=1000000, description="Rows trained on at most.")] = 6000
+    max_iter: Annotated[int, Field(ge=1, le=100000, description="Optimiser iterations at most.")] = 300
 
 
 @dataclass
@@ -71,7 +76,8 @@ class MLFFEnsemble:
         )
 
 
-def build(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: MLFFConfig = MLFFConfig()):
+def build(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: MLFFConfig | None = None):
+    config = config or MLFFConfig(**context.settings)
     rows = subsample(len(inputs), config.max_rows, context.config.seed)
     x, y = inputs[rows].astype(float), trajectories[rows].astype(float)
     input_mean, input_std = x.mean(axis=0), np.maximum(x.std(axis=0), 1e-6)
@@ -104,5 +110,6 @@ register(
         "Skoglund & Duckett, §4.3",
         lambda inputs, trajectories, context: fit_in_one_pass(build, inputs, trajectories, context),
         MLFFEnsemble.from_state,
+        settings=MLFFConfig,
     )
 )

@@ -15,7 +15,7 @@ from torch import nn
 
 from server.learning.generators import JOINTS, Normaliser
 from server.learning.methods.base import FitContext
-from server.learning.train import EpochReport, fit_network, resolve_device, validation_split
+from server.learning.train import EpochReport, fit_network, training_tensors
 
 ConfigT = TypeVar("ConfigT")
 
@@ -70,15 +70,8 @@ def fit_policy(
 ) -> tuple[NetworkPolicy[ConfigT], list[EpochReport]]:
     """Train ``build(config, F, S)`` on inputs ``(N,F)`` → trajectories ``(N,S,5)`` with the
     generators' loop and validation split; validated on what ``infer`` makes (MSE, normalised)."""
-    settings = context.config
-    if len(inputs) < 2:
-        raise ValueError("training needs at least two rows")
-    torch.manual_seed(settings.seed)
-    train_rows, val_rows = validation_split(len(inputs), settings)
-    normaliser = Normaliser.fit(inputs[train_rows], trajectories[train_rows])
-    device = resolve_device(settings.device)
-    x = torch.from_numpy(normaliser.inputs(inputs)).to(device)
-    y = torch.from_numpy(normaliser.outputs(trajectories)).to(device)
+    prepared = training_tensors(inputs, trajectories, context.config)
+    x, y = prepared.x, prepared.y
     network = build(config, inputs.shape[1], trajectories.shape[1])
 
     def batch_loss(batch: torch.Tensor) -> torch.Tensor:
@@ -92,9 +85,16 @@ def fit_policy(
         return total / (len(rows) * y.shape[1] * y.shape[2])
 
     history = fit_network(
-        network, batch_loss, validation_loss, train_rows, val_rows, settings, context.progress, context.heartbeat
+        network,
+        batch_loss,
+        validation_loss,
+        prepared.train_rows,
+        prepared.val_rows,
+        context.config,
+        context.progress,
+        context.heartbeat,
     )
-    return NetworkPolicy(kind, config, inputs.shape[1], trajectories.shape[1], network, normaliser), history
+    return NetworkPolicy(kind, config, inputs.shape[1], trajectories.shape[1], network, prepared.normaliser), history
 
 
 def policy_from_state(

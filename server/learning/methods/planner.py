@@ -12,8 +12,11 @@ The goal posture q_g comes from the shared observation → final-posture regress
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Annotated
 
 import numpy as np
+from pydantic import ConfigDict, Field
+from pydantic.dataclasses import dataclass as settings_dataclass
 
 from server.learning.generators import JOINTS
 from server.learning.methods import final_posture
@@ -25,15 +28,21 @@ from server.learning.transform import transform_to_endpoints
 SPREAD_ROWS = 2000  # trajectories the demonstrations' spread is measured on
 
 
-@dataclass(frozen=True)
+@settings_dataclass(frozen=True, config=ConfigDict(extra="forbid", strict=True))
 class NSPConfig:
-    alpha: float = 8.0  # paper: α_pos = 8
-    beta: float = 0.0  # paper: β = 0, the demonstration already ends at the goal
-    gamma_scale: float = 0.3  # paper: γ_pos = 0.3 / √Var
-    dt: float = 0.01  # paper: dt = 0.01
+    """The next-state planner's settings (the paper's): a job's ``method_settings.nsp`` overrides these."""
+
+    alpha: Annotated[float, Field(gt=0.0, le=1000.0, description="α, the velocity gain (paper: 8).")] = 8.0
+    beta: Annotated[float, Field(ge=0.0, le=1000.0, description="β, the pull to the goal (paper: 0).")] = 0.0
+    gamma_scale: Annotated[
+        float, Field(ge=0.0, le=100.0, description="γ = this / √Var, the pull to the demonstration (paper: 0.3).")
+    ] = 0.3
+    dt: Annotated[float, Field(gt=0.0, le=1.0, description="The integration step, s (paper: 0.01).")] = 0.01
     # Our choice: the paper runs the planner until the hand is at the target; we run it, after the
     # demonstration's end, until the slowest joint's remaining lag has decayed to this fraction.
-    settle_fraction: float = 1e-3
+    settle_fraction: Annotated[
+        float, Field(gt=0.0, le=1.0, description="Run on until the lag has decayed to this fraction.")
+    ] = 0.001
 
 
 def tracking_gains(spread: np.ndarray, config: NSPConfig) -> np.ndarray:
@@ -123,7 +132,8 @@ def shape_spread(trajectories: np.ndarray, template: np.ndarray) -> np.ndarray:
     return aligned.std(axis=0)
 
 
-def build(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: NSPConfig = NSPConfig()):
+def build(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: NSPConfig | None = None):
+    config = config or NSPConfig(**context.settings)
     template = context.template.mean.astype(float)
     rows = subsample(len(trajectories), SPREAD_ROWS, context.config.seed)
     return NextStatePlanner(
@@ -143,5 +153,6 @@ register(
         lambda inputs, trajectories, context: fit_in_one_pass(build, inputs, trajectories, context),
         NextStatePlanner.from_state,
         goal_from=final_posture.NAME,
+        settings=NSPConfig,
     )
 )

@@ -5,10 +5,13 @@ from the shared observation → final-posture regressor."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Annotated
 
 import numpy as np
 from movement_primitives.dmp import DMP
 from movement_primitives.promp import ProMP
+from pydantic import ConfigDict, Field
+from pydantic.dataclasses import dataclass as settings_dataclass
 
 from server.learning.generators import JOINTS
 from server.learning.methods import final_posture
@@ -19,11 +22,17 @@ from server.learning.template import resample
 WEIGHTS_PER_JOINT = 10  # the library's default basis size
 
 
-@dataclass(frozen=True)
+@settings_dataclass(frozen=True, config=ConfigDict(extra="forbid", strict=True))
 class ProMPConfig:
-    weights_per_joint: int = WEIGHTS_PER_JOINT
-    max_rows: int = 600  # trajectories the weight distribution is fitted on (our choice)
-    via_point_variance: float = 1e-6  # rad²: how hard the start and end are pinned
+    """ProMP's settings: a job's ``method_settings.promp`` overrides these."""
+
+    weights_per_joint: Annotated[int, Field(ge=2, le=200, description="Basis functions per joint.")] = WEIGHTS_PER_JOINT
+    max_rows: Annotated[
+        int, Field(ge=10, le=100000, description="Trajectories the weight distribution is fitted on.")
+    ] = 600
+    via_point_variance: Annotated[
+        float, Field(gt=0.0, le=1.0, description="How hard the start and end are pinned, rad².")
+    ] = 1e-06
 
 
 @dataclass
@@ -70,7 +79,8 @@ class ConditionedProMP:
         )
 
 
-def build_promp(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: ProMPConfig = ProMPConfig()):
+def build_promp(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: ProMPConfig | None = None):
+    config = config or ProMPConfig(**context.settings)
     rows = subsample(len(inputs), config.max_rows, context.config.seed)
     steps = trajectories.shape[1]
     promp = ProMP(JOINTS, config.weights_per_joint)
@@ -80,10 +90,14 @@ def build_promp(inputs: np.ndarray, trajectories: np.ndarray, context: FitContex
     )
 
 
-@dataclass(frozen=True)
+@settings_dataclass(frozen=True, config=ConfigDict(extra="forbid", strict=True))
 class DMPConfig:
-    weights_per_joint: int = WEIGHTS_PER_JOINT
-    integration_steps: int = 100  # steps of the open-loop rollout over the template's duration
+    """The DMP's settings: a job's ``method_settings.dmp`` overrides these."""
+
+    weights_per_joint: Annotated[int, Field(ge=2, le=200, description="Basis functions per joint.")] = WEIGHTS_PER_JOINT
+    integration_steps: Annotated[
+        int, Field(ge=2, le=100000, description="Steps of the rollout over the template's duration.")
+    ] = 100
 
 
 @dataclass
@@ -127,7 +141,8 @@ class GoalDMP:
         )
 
 
-def build_dmp(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: DMPConfig = DMPConfig()):
+def build_dmp(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: DMPConfig | None = None):
+    config = config or DMPConfig(**context.settings)
     template = context.template
     return GoalDMP(
         config, template.mean.astype(float), template.duration_s, FinalPostureRegressor.fit(inputs, trajectories)
@@ -142,6 +157,7 @@ register(
         lambda inputs, trajectories, context: fit_in_one_pass(build_promp, inputs, trajectories, context),
         ConditionedProMP.from_state,
         goal_from=final_posture.NAME,
+        settings=ProMPConfig,
     )
 )
 register(
@@ -152,5 +168,6 @@ register(
         lambda inputs, trajectories, context: fit_in_one_pass(build_dmp, inputs, trajectories, context),
         GoalDMP.from_state,
         goal_from=final_posture.NAME,
+        settings=DMPConfig,
     )
 )

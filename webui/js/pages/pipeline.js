@@ -33,6 +33,7 @@ function field(name, spec) {
   const error = html`<span class="field-error" data-for="${name}"></span>`;
   if (type === "list") return html`<label title="${help} Comma-separated${choices ? `: ${choices.join(", ")}` : ""}.">${name} <input name="${name}" data-type="list" data-items="${spec.items ?? "string"}" value="${value.join(", ")}" required>${raw(error)}</label>`;
   if (type === "choice") return html`<label title="${help}">${name} <select name="${name}">${raw(choices.map((v) => html`<option ${v === value ? "selected" : ""}>${v}</option>`).join(""))}</select></label>`;
+  if (type === "object") return html`<label class="wide-field" title="${help}">${name} <textarea name="${name}" data-type="json" rows="2">${JSON.stringify(value)}</textarea>${raw(error)}</label>`;
   if (type === "boolean") return html`<label title="${help}">${name} <select name="${name}" data-type="boolean"><option ${value ? "selected" : ""}>true</option><option ${value ? "" : "selected"}>false</option></select></label>`;
   const [lo, hi] = spec.bounds ?? ["", ""];
   return html`<label title="${help}">${name} <input name="${name}" type="number" step="${type === "integer" ? 1 : "any"}" min="${lo}" max="${hi}" value="${value}" required>${raw(error)}</label>`;
@@ -55,7 +56,8 @@ async function submit(e, form) {
     const input = form[name];
     const type = input.type === "number" ? "number" : input.dataset.type;
     const list = () => value.split(",").map((v) => v.trim()).filter(Boolean).map((v) => (input.dataset.items === "integer" ? Number(v) : v));
-    params[name] = type === "number" ? Number(value) : type === "boolean" ? value === "true" : type === "list" ? list() : value;
+    const json = () => { try { return JSON.parse(value); } catch { return value; } }; // the server names what is not JSON
+    params[name] = type === "number" ? Number(value) : type === "boolean" ? value === "true" : type === "list" ? list() : type === "json" ? json() : value;
   }
   $$(".field-error", form).forEach((span) => (span.textContent = ""));
   try {
