@@ -120,7 +120,16 @@ def test_a_researchers_first_session(live_server, tmp_path):
         expect(between.first).to_have_text(re.compile(r"^\d+\.\d \[\d+\.\d–\d+\.\d\] a$"))
         expect(between.last).to_have_text(re.compile(r" a$"))
         expect(page.locator(".differences")).to_contain_text("not separated (p = 1.0 Holm-adjusted")
-        page.reload()  # the address still names the accepted model: its report again
+        # Two of one arm can meet the same closed-loop trials until separated: the same files never are.
+        trials = page.locator("form#sequential")
+        trials.locator("input[name=batch]").fill("3")
+        trials.locator("input[name=budget]").fill("6")
+        trials.locator("button").click()
+        page.wait_for_url("**/#/jobs/*")
+        expect(page.locator("#job-detail .status")).to_have_text("succeeded", timeout=HANG_S * 1000)
+        expect(page.locator("#job-detail .verdict")).to_have_text("not separated within 6 trials")
+        expect(page.locator("#job-detail table.metrics tbody tr")).to_have_count(2)  # a look every 3 trials
+        page.goto(f"{base}/#/models/{accepted}")  # the accepted model's report again
 
         # Show the model's test set in 3D: the viewer opens with it loaded.
         page.click("button.show3d")
