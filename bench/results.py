@@ -109,16 +109,20 @@ def machine() -> dict:
 
 
 def run(bench: Bench) -> dict:
-    """Measure ``bench`` and record it in ``bench/results/<name>.json``."""
+    """Measure ``bench`` and record it in ``bench/results/<name>.json``, with the code it measured
+    (the commit and whether the work tree differed from it, read before it starts)."""
+    commit = _git("rev-parse", "--short=12", "HEAD")
+    changed = bool(_git("status", "--porcelain", "--untracked-files=no", "--", "server", "storage", "bench"))
+    began = datetime.now(UTC)
     started = time.perf_counter()
     rows = bench.measure()
     result = {
         "name": bench.name,
         "title": bench.title,
         "command": f"python -m bench {bench.name}",
-        "commit": _git("rev-parse", "--short=12", "HEAD"),
-        "uncommitted_changes": bool(_git("status", "--porcelain", "--untracked-files=no")),
-        "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "commit": commit,
+        "uncommitted_changes": changed,
+        "date": began.strftime("%Y-%m-%d %H:%M UTC"),
         "machine": machine(),
         "seconds": round(time.perf_counter() - started, 1),
         "rows": [list(row) for row in rows],

@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, SecretStr
 from sqlalchemy import select
 
 from server.api.deps import ERRORS, ErrorPublic, SessionDep, SessionRoute
-from server.api.schemas import ObservationPublic, Tag, Task
+from server.api.schemas import ObservationPublic, PredictResponse, Tag, Task
 from server.domain.demos import delete_demos
 from server.domain.errors import Conflict
 from server.domain.predict import stale_plan
@@ -169,6 +169,12 @@ class TargetCaptured(BaseModel):
     observation: ObservationPublic
 
 
+class RobotPlan(PredictResponse):
+    """A prediction from what the robot sees now, kept until it is run or replaced."""
+
+    id: int = Field(description="the plan's number, which ``POST /api/link/run`` names")
+
+
 class RunStarted(BaseModel):
     started: bool
 
@@ -277,7 +283,7 @@ def add_view(target_id: int, link: LinkDep) -> dict:
     return link.add_view(target_id)
 
 
-@router.post("/predict", response_model=dict[str, Any])
+@router.post("/predict", response_model=RobotPlan)
 def predict_on_robot(request: Request, link: LinkDep) -> dict:
     """A trajectory from what the robot sees and its posture now, with the safety filter's
     verdict; the 3D view's twin plays it first. Nothing moves until it is run."""
