@@ -112,7 +112,18 @@ def run(bench: Bench) -> dict:
     """Measure ``bench`` and record it in ``bench/results/<name>.json``, with the code it measured
     (the commit and whether the work tree differed from it, read before it starts)."""
     commit = _git("rev-parse", "--short=12", "HEAD")
-    changed = bool(_git("status", "--porcelain", "--untracked-files=no", "--", "server", "storage", "bench"))
+    changed = bool(
+        _git(
+            "status",
+            "--porcelain",
+            "--untracked-files=no",
+            "--",
+            "server",
+            "storage",
+            "bench",
+            ":(exclude)bench/results",
+        )
+    )
     began = datetime.now(UTC)
     started = time.perf_counter()
     rows = bench.measure()
