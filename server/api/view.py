@@ -33,6 +33,38 @@ class ShowRequest(BaseModel):
     prediction: PredictRequest | None = None
 
 
+class ShownTrack(BaseModel):
+    arm: Literal["left", "right"]
+    label: str
+    samples: int
+
+
+class ShownPublic(BaseModel):
+    """What the view now replays."""
+
+    title: str
+    rate_hz: float
+    tracks: list[ShownTrack]
+
+
+class RegionsPublic(BaseModel):
+    """The serving hand selector's regions on the bench, and the training points shown on it."""
+
+    model_id: int
+    visible_points: int = Field(description="training sightings whose mark the bench shows")
+    left: int
+    right: int
+
+
+class MessagePublic(BaseModel):
+    message: str
+
+
+class CubePlaced(BaseModel):
+    x: float
+    y: float
+
+
 def _view(request: Request) -> TeachView:
     view = request.app.state.view
     if view is None:
@@ -40,7 +72,7 @@ def _view(request: Request) -> TeachView:
     return view
 
 
-@router.post("/show")
+@router.post("/show", response_model=ShownPublic)
 def show(body: ShowRequest, request: Request, session: SessionDep, artifacts: ArtifactsDep) -> dict:
     view = _view(request)
     if body.what != "prediction" and body.id is None:
@@ -64,7 +96,7 @@ def show(body: ShowRequest, request: Request, session: SessionDep, artifacts: Ar
     return view.show(shown)
 
 
-@router.post("/regions")
+@router.post("/regions", response_model=RegionsPublic)
 def regions(request: Request, session: SessionDep, artifacts: ArtifactsDep) -> dict:
     return actions.show_regions(_view(request), session, artifacts)
 
@@ -73,7 +105,7 @@ class BenchMapRequest(BaseModel):
     arm: Literal["left", "right"]
 
 
-@router.post("/bench-map")
+@router.post("/bench-map", response_model=MessagePublic)
 def bench_map(body: BenchMapRequest, request: Request, session: SessionDep, artifacts: ArtifactsDep) -> dict:
     """The bench map of the generator predict serves for the arm on the 3D bench, with its "teach here next" flags."""
     return {"message": actions.show_bench_map(_view(request), session, artifacts, body.arm)}
@@ -89,7 +121,7 @@ class CubeRequest(BaseModel):
     y: float = Field(ge=wb.BENCH_Y_RANGE[0] + HALF_CUBE, le=wb.BENCH_Y_RANGE[1] - HALF_CUBE, allow_inf_nan=False)
 
 
-@router.post("/cube")
+@router.post("/cube", response_model=CubePlaced)
 def cube(body: CubeRequest, request: Request) -> dict:
     """Put the simulated cube somewhere on the bench, e.g. at a "teach here next" placement."""
     return actions.move_cube(_view(request), body.x, body.y)
