@@ -71,7 +71,11 @@ def api_figures() -> list[tuple[str, str]]:
             ]
             began = time.perf_counter()
             for batch in range(0, 1000, 100):
-                client.post("/api/demos/import", files=files[batch : batch + 100]).raise_for_status()
+                # 100 lengths of one sweep: a motion repeats every 100 files, and is kept each time.
+                imported = client.post(
+                    "/api/demos/import", files=files[batch : batch + 100], params={"allow_duplicates": "true"}
+                )
+                imported.raise_for_status()
             rows.append(
                 (
                     "import 1,000 demo files (CSV, 150–249 samples each, 10 requests)",
