@@ -120,24 +120,25 @@ def _recorders(client: httpx.Client, tmp: Path, robots: int, seconds: float) -> 
         recording = http.post("/api/recordings", json={"arm": "left", "rate_hz": RATE_HZ}).json()["id"]
         recordings.append(recording)
 
-        def post(recording_id: int, seq: int, samples: list) -> None:
-            response = http.post(f"/api/recordings/{recording_id}/samples", json={"seq": seq, "samples": samples})
-            response.raise_for_status()
+        def post(recording_id: int, seq: int, samples: list, times: list | None) -> None:
+            chunk = {"seq": seq, "samples": samples, "times": times}
+            http.post(f"/api/recordings/{recording_id}/samples", json=chunk).raise_for_status()
 
         outbox = ChunkOutbox(tmp / f"outbox{index}", post)
         path = _sweep("left", int(seconds * RATE_HZ))
         next_tick = time.monotonic()
-        chunk, seq = [], 0
+        chunk, times, seq = [], [], 0
         for sample in path:
             chunk.append(sample.tolist())
+            times.append(next_tick)  # stamped on the sampling clock's tick, as the bridge does
             sent[index] += 1
             if len(chunk) == CHUNK_SAMPLES:
-                outbox.put(recording, seq, chunk)
-                chunk, seq = [], seq + 1
+                outbox.put(recording, seq, chunk, times)
+                chunk, times, seq = [], [], seq + 1
             next_tick += 1 / RATE_HZ
             time.sleep(max(0.0, next_tick - time.monotonic()))
         if chunk:
-            outbox.put(recording, seq, chunk)
+            outbox.put(recording, seq, chunk, times)
         outbox.flush(60)
         outbox.close()
         http.close()
