@@ -126,11 +126,11 @@ def _recorders(client: httpx.Client, tmp: Path, robots: int, seconds: float) -> 
 
         outbox = ChunkOutbox(tmp / f"outbox{index}", post)
         path = _sweep("left", int(seconds * RATE_HZ))
-        next_tick = time.monotonic()
+        next_tick = began = time.monotonic()
         chunk, times, seq = [], [], 0
         for sample in path:
             chunk.append(sample.tolist())
-            times.append(next_tick)  # stamped on the sampling clock's tick, as the bridge does
+            times.append(next_tick - began)  # seconds from the start on the sampling clock, as the bridge stamps
             sent[index] += 1
             if len(chunk) == CHUNK_SAMPLES:
                 outbox.put(recording, seq, chunk, times)
