@@ -9,6 +9,8 @@ import tempfile
 from server.core.records import load_data_dir
 from server.evaluation.executor import HERE, Where
 from server.evaluation.method_study import (
+    CASES,
+    SCORES,
     ArmBench,
     ConfigurationTask,
     configurations,
@@ -43,17 +45,15 @@ def serial_vs_ray() -> list[tuple[str, str]]:
         parallel, ray_s = run_configurations(datas, todo, Where(ray_address=ray.get_runtime_context().gcs_address))
     finally:
         ray.shutdown()
-    scores = [k for k in serial[0] if k.endswith("_mm") or k == "jerk_ratio"]
-    gaps = [abs(a[k] - b[k]) for a, b in zip(serial, parallel, strict=True) for k in scores]
+    compared = (*SCORES, *CASES, "state_sha256")  # every score, every case and the weights themselves
+    differing = sorted({k for a, b in zip(serial, parallel, strict=True) for k in compared if a[k] != b[k]})
     return [
         (f"{len(todo)} configurations ({', '.join(KINDS)} × both arms × {FOLDS} folds, {SIZE})", ""),
         ("one after another (1 thread each)", f"{serial_s:.0f} s"),
         ("local Ray, 2 CPUs", f"{ray_s:.0f} s ({serial_s / ray_s:.2f}× faster)"),
-        ("every configuration's scores identical", "yes" if max(gaps) == 0 else f"NO: up to {max(gaps):.3g}"),
+        (
+            "every configuration's scores, cases and weights identical",
+            "yes" if not differing else f"NO: {', '.join(differing)} differ",
+        ),
         *((f"  {line}", "") for line in method_table(results_by_method(serial))),
     ]
-
-
-if __name__ == "__main__":
-    for name, value in serial_vs_ray():
-        print(f"{name:<40} {value}")
