@@ -49,6 +49,11 @@ Template = Annotated[str, OneOf(TEMPLATE_METHODS)]
 Source = Annotated[str, OneOf(TRAINING_SOURCES)]
 Method = Annotated[str, OneOf(tuple(METHODS))]
 Seed = Annotated[int, Field(ge=0, le=2**32 - 1, description="Random seed (splits, starts, initial weights).")]
+# Closed-loop trials off the grid besides every grid placement, for each configuration or curve point.
+LoopOrNone = Annotated[
+    int,
+    Field(ge=-1, le=1_000, description="Closed-loop trials off the grid, besides every grid placement (-1: no loop)."),
+]
 OffGrid = Annotated[
     int, Field(ge=0, le=1_000, description="Closed-loop trials off the grid (every grid placement runs once).")
 ]

@@ -156,3 +156,11 @@ def test_a_job_s_method_settings_are_checked_against_the_method_and_reach_its_tr
         with pytest.raises(InvalidParams, match="params.method_settings") as refused:
             validate_params("study", {"methods": ["act"], "method_settings": settings})
         assert message in str(refused.value), case
+
+
+def test_model_ids_past_what_a_database_holds_are_refused_naming_the_field():
+    for kind, key in (("sequential", "first"), ("evaluate", "model_ids")):
+        params = {"first": [1], "second": [2]} if kind == "sequential" else {}
+        for hostile in (2**31, 2**63 - 1, 0, True):
+            with pytest.raises(InvalidParams, match=f"params.{key}"):
+                validate_params(kind, {**params, key: [hostile]})

@@ -25,7 +25,7 @@ from server.jobs.data import (
 )
 from server.jobs.kind import JobKind, register
 from server.jobs.kinds.train import generator_training_s
-from server.jobs.params import InvalidParams, Method, OneOf, Source, TrainingParams
+from server.jobs.params import InvalidParams, LoopOrNone, Method, OneOf, Source, TrainingParams
 from server.learning.dataset import ArmData
 from server.robot import workbench as wb
 from server.robot.kinematics import ARMS
@@ -44,12 +44,7 @@ class CurveParams(TrainingParams):
         description="The generator methods to draw curves of.",
     )
     source: Source = Field("augmented", description="augmented (transform model) or original (the demos only).")
-    off_grid: int = Field(
-        24,
-        ge=-1,
-        le=1_000,
-        description="Closed-loop trials off the grid at each point, besides every grid placement (-1: no loop).",
-    )
+    off_grid: LoopOrNone = 24
     strategies: list[Strategy] = Field(
         default_factory=lambda: list(STRATEGIES), min_length=1, description="How the curve chooses where to teach."
     )

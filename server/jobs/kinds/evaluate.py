@@ -16,9 +16,9 @@ from server.jobs.params import MAX_MODEL_IDS, JobParams, OffGrid, Seed
 from server.learning.checkpoint import load_generator, load_hand_selector
 from server.robot import workbench as wb
 from server.robot.kinematics import ARMS
-from storage.models import Model
+from storage.models import MAX_ID, Model
 
-ModelId = Annotated[int, Field(gt=0, lt=2**63)]
+ModelId = Annotated[int, Field(gt=0, le=MAX_ID)]  # an id every database can hold
 
 
 class EvaluateParams(JobParams):

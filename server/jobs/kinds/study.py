@@ -28,7 +28,7 @@ from server.jobs.data import (
 )
 from server.jobs.kind import JobKind, register
 from server.jobs.kinds.train import generator_training_s
-from server.jobs.params import Arm, Method, Source, TrainingParams
+from server.jobs.params import Arm, LoopOrNone, Method, Source, TrainingParams
 from server.robot import workbench as wb
 from server.robot.kinematics import ARMS
 
@@ -48,12 +48,7 @@ class StudyParams(TrainingParams):
     folds: int = Field(2, ge=1, le=99, description="How many of the rotating held-out folds.")
     seeds: int = Field(1, ge=1, le=100, description="Training seeds per configuration (seed, seed + 1, …).")
     source: Source = Field("augmented", description="augmented (transform model) or original (the demos only).")
-    off_grid: int = Field(
-        24,
-        ge=-1,
-        le=1_000,
-        description="Closed-loop trials off the grid per configuration, besides every grid placement (-1: no loop).",
-    )
+    off_grid: LoopOrNone = 24
 
     @model_validator(mode="after")
     def _distinct_methods(self) -> StudyParams:
