@@ -173,6 +173,32 @@ def _arm_datas(data_dir: Path | None, arms: tuple[Arm, ...]) -> dict:
         raise typer.BadParameter(str(error)) from error
 
 
+def _planned_datas(data_dir: Path | None, arms: tuple[Arm, ...], params: Any) -> dict:
+    """The arms' data with the robot model training plans with, as a job chooses it: with
+    ``robot_model`` calibrated, a calibration fitted to the directory's targets (every arm with
+    enough of them); the URDF when there are too few, or with ``robot_model`` urdf."""
+    from dataclasses import replace
+
+    from server.learning.calibration import MIN_TARGETS_PER_ARM, ArmTargets, calibrate
+    from server.robot.kinematics import ARMS
+
+    datas = _arm_datas(data_dir, arms)
+    if params.robot_model == "urdf":
+        return datas
+    taught = {**datas, **_arm_datas(data_dir, tuple(a for a in ARMS if a not in datas))}
+    sets = [
+        ArmTargets(d.arm, d.targets, d.observations, d.observation_target)
+        for d in taught.values()
+        if len(d.targets) >= MIN_TARGETS_PER_ARM
+    ]
+    if not sets:
+        typer.echo(f"planning with the URDF: no arm has {MIN_TARGETS_PER_ARM} targets to calibrate from")
+        return datas
+    robot = calibrate(sets, leave_one_out=False).robot
+    typer.echo(f"planning with a calibration from {sum(len(s.joints) for s in sets)} targets")
+    return {arm: replace(d, robot=robot) for arm, d in datas.items()}
+
+
 def job_options(kind: str, leave_out: tuple[str, ...] = ()) -> Callable:
     """The decorated command takes each parameter of a ``kind`` job as an option (its name, help,
     and the job's default and checks: its params model in the registry) and gets them validated as
@@ -314,9 +340,9 @@ def train(
     from server.learning.pipeline import train_arm_generators, train_selector
 
     svm = params.model == "svm"
-    datas = _arm_datas(data_dir, _arms("both" if svm else params.arm))
+    datas = _planned_datas(data_dir, _arms("both" if svm else params.arm), params)
     if svm:
-        selector, selector_meta = train_selector(list(datas.values()), seed=params.seed)
+        selector, selector_meta = train_selector(list(datas.values()), seed=params.seed, inputs=params.input_mode)
         save_hand_selector(out / SELECTOR_FILE, selector, selector_meta)
         typer.echo(
             f"hand selector: {100 * selector.best_accuracy:.1f}% at C={selector.best_c:g}, γ={selector.best_gamma:g}"

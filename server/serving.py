@@ -17,7 +17,7 @@ from server.learning.policy import ArmPolicy
 from server.robot.kinematics import ARMS
 from storage.artifacts import ArtifactStore
 from storage.db import kept_until_commit, read_rows
-from storage.models import Model, ServingChange
+from storage.models import Calibration, Model, ServingChange
 
 T = TypeVar("T")
 
@@ -153,12 +153,33 @@ def serving_row(session: Session, arm: str | None) -> Model:
 
 def serve_new_models(session: Session, models: list[Model], job_id: int) -> None:
     """Models a job has just stored: each serves its role if none of the role is accepted (the
-    newest then serves, as before), and that is recorded with why; an accepted one keeps serving."""
+    newest then serves, as before), and that is recorded with why; an accepted one keeps serving.
+    A model that plans with the URDF while the robot has a calibration does not serve unless the
+    user accepts it: it would undo the calibration silently. Why is kept on its metrics."""
     for model in models:
         accepted = of_role(select(Model.id), model.arm).where(Model.decision == "accepted", Model.id != model.id)
-        if session.scalars(accepted.limit(1)).first() is None:
-            reason = f"trained by job {job_id}: the newest {_what(model.arm)}, and none is accepted"
-            session.add(ServingChange(role=role_of(model.arm), model_id=model.id, reason=reason))
+        if session.scalars(accepted.limit(1)).first() is not None:
+            continue
+        held = urdf_while_calibrated(session, model)
+        if held:
+            model.metrics = {**model.metrics, "held_back": held}
+            continue
+        reason = f"trained by job {job_id}: the newest {_what(model.arm)}, and none is accepted"
+        session.add(ServingChange(role=role_of(model.arm), model_id=model.id, reason=reason))
+
+
+def urdf_while_calibrated(session: Session, model: Model) -> str | None:
+    """Why ``model`` should not serve unasked: it plans with the URDF although the robot has a
+    calibration (None: it plans with a calibration, or needs no robot model, or there is none)."""
+    if "calibration_id" not in model.metrics or model.metrics["calibration_id"] is not None:
+        return None
+    newest = session.scalars(select(Calibration.id).order_by(Calibration.id.desc()).limit(1)).first()
+    if newest is None:
+        return None
+    return (
+        f"model {model.id} plans with the URDF while calibration {newest} exists: it serves only when "
+        "accepted, with the reason in the decision's note"
+    )
 
 
 def serve_after_decision(session: Session, model: Model, served_before: Model | None) -> None:
@@ -206,5 +227,5 @@ def serving_policy(
     return _load(row, artifacts, _policy), row
 
 
-def generator_of(row: Model, artifacts: ArtifactStore):
+def generator_of(row: Model | Served, artifacts: ArtifactStore):
     return _load(row, artifacts, _generator)

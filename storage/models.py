@@ -309,6 +309,17 @@ class Model(Base):
     decision_note: Mapped[str] = mapped_column(Text, default="")
     decided_at: Mapped[datetime | None] = mapped_column()
 
+    @property
+    def planned_with(self) -> str | None:
+        """The robot model it plans with, in words (None: one that needs none, such as a hand
+        selector on the thesis's pixel features, or one from before this was recorded)."""
+        if "robot_model" in self.metrics:
+            return self.metrics["robot_model"]
+        if "calibration_id" not in self.metrics:
+            return None
+        calibration = self.metrics["calibration_id"]
+        return "the URDF" if calibration is None else f"calibration {calibration}"
+
 
 class Calibration(Base):
     """One fit of the robot's deviations from its URDF (server.learning.calibration): versioned by
@@ -319,6 +330,9 @@ class Calibration(Base):
     deviations: Mapped[dict[str, Any]] = mapped_column()  # {parameter: value}, RobotModel.as_dict()
     summary: Mapped[dict[str, Any]] = mapped_column()  # Calibration.summary(): estimates, uncertainty, residuals
     target_ids: Mapped[list[Any]] = mapped_column()  # the target records it was fitted from
+    # What it was fitted from (server.jobs.data.calibration_inputs): equal to the data's now exactly
+    # when no target or observation changed since; None for calibrations from before 2026-12-24.
+    inputs_sha256: Mapped[str | None] = mapped_column(String(64), default=None)
     job_id: Mapped[int | None] = mapped_column(ForeignKey("job.id", ondelete="SET NULL"))
     created_at: Mapped[datetime] = mapped_column(default=now)
 

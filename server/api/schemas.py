@@ -364,6 +364,7 @@ class ModelPublic(BaseModel):
     decision_note: str
     decided_at: datetime | None
     serving: bool = False  # what predict uses now for its arm (or as the hand selector)
+    planned_with: str | None  # the robot model it plans with: "calibration 3 (24 targets)", "the URDF: …"
 
 
 class ModelUpdate(BaseModel):
@@ -423,6 +424,8 @@ class PredictResponse(BaseModel):
     selector_id: int
     generator_name: str  # "gru #12 (left)": the model that made the trajectory
     selector_name: str  # the hand selector that chose the arm
+    planned_with: str  # the robot model the generator plans with: "calibration 3", "the URDF"
+    coverage_note: str | None  # set when the chosen arm's targets do not cover the mark
 
 
 class DatasetPublic(BaseModel):

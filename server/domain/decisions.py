@@ -9,9 +9,17 @@ from typing import Any, Literal
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
-from server.domain.errors import get_or_raise
+from server.domain.errors import Invalid, get_or_raise
 from server.robot.kinematics import ARMS
-from server.serving import NoModel, of_role, role_of, serve_after_decision, serving_change, serving_row
+from server.serving import (
+    NoModel,
+    of_role,
+    role_of,
+    serve_after_decision,
+    serving_change,
+    serving_row,
+    urdf_while_calibrated,
+)
 from storage.db import lock_rows
 from storage.models import Model
 
@@ -23,6 +31,9 @@ def decide(session: Session, model_id: int, decision: Decision | None, note: str
     after it and why. At most one model is accepted per arm (and one hand selector): accepting one
     withdraws the acceptance of the one before."""
     model = get_or_raise(session, Model, model_id)
+    held = urdf_while_calibrated(session, model) if decision == "accepted" else None
+    if held and not note.strip():
+        raise Invalid(f"decision_note: {held}")
     # Two verdicts on one role at once run one after the other, each recording what serves after it.
     lock_rows(session, Model, list(session.scalars(of_role(select(Model.id), model.arm))))
     session.refresh(model)

@@ -34,6 +34,8 @@ class Prediction:
     selector_id: int
     generator_name: str  # what the Robot page shows: "gru #12 (left)"
     selector_name: str
+    planned_with: str  # the robot model the generator plans with: "calibration 3", "the URDF"
+    coverage_note: str | None  # why the chosen arm's targets do not cover the mark (None: they do)
 
 
 def model_name(row: Model | Served, arm: str | None) -> str:
@@ -68,10 +70,12 @@ def predict(
     row = np.array([[seen.cx, seen.cy, seen.head_pitch, seen.head_yaw]])
     recorded = serving_records(session)
     selector, selector_row = serving_selector(session, artifacts, recorded)
-    arm: Arm = ARMS[int(selector.predict(row)[0])]
+    label = int(selector.predict(row)[0])
+    arm: Arm = ARMS[label]
     policy, generator_row = serving_policy(session, artifacts, arm, recorded)
     waypoints = policy.plan(row, current[arm][None], CameraModel())[0]
     safe, report = check_trajectory(arm, waypoints, policy.duration_s)
+    calibration = generator_of(generator_row, artifacts)[1].calibration_id
     return Prediction(
         arm,
         safe,
@@ -81,6 +85,8 @@ def predict(
         selector_row.id,
         model_name(generator_row, arm),
         model_name(selector_row, None),
+        "the URDF" if calibration is None else f"calibration {calibration}",
+        selector.uncovered(row, label),
     )
 
 

@@ -89,7 +89,7 @@ def evaluate_models(
         evaluated.append(EvaluatedModel(name, meta, evaluate_model(generator, meta, datas[meta.arm], seed, truth)))
         if progress is not None:
             progress(i + 1, total)
-    report = Report(evaluated, selector, selector_rows(list(datas.values())) if selector else None)
+    report = Report(evaluated, selector, selector_rows(list(datas.values()))[:2] if selector else None)
     if not loops or selector is None:
         return report
     camera = next(iter(datas.values())).camera

@@ -4,7 +4,9 @@ artefact directory, its progress reporter, the checks against the stored data an
 
 from __future__ import annotations
 
+import hashlib
 import shutil
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -13,6 +15,7 @@ from sqlalchemy.orm import Session
 
 from server.config import Settings
 from server.jobs.params import InvalidParams, TrainingParams
+from server.learning.calibration import MIN_TARGETS_PER_ARM, ArmTargets, calibrate
 from server.learning.dataset import ArmData, arm_data_from_records, target_folds
 from server.learning.specs import GeneratorJob
 from server.learning.train import EpochReport
@@ -94,15 +97,126 @@ def arm_data_from_db(session: Session, arm: str, robot: RobotModel = URDF_MODEL)
     )
 
 
-def planner_robot(session: Session, params: TrainingParams) -> tuple[RobotModel, int | None]:
-    """The robot model training plans with and the calibration it comes from: the newest
-    calibration with ``robot_model`` calibrated (the URDF while there is none), else the URDF."""
-    return (URDF_MODEL, None) if params.robot_model == "urdf" else newest_robot_model(session)
+@dataclass(frozen=True)
+class CalibrationInputs:
+    """What a calibration is fitted from now: each arm with enough usable targets, those left out
+    and why, and a fingerprint of all of it (equal exactly when the targets and their observations
+    are)."""
+
+    sets: list[ArmTargets]
+    skipped: list[str]
+    fingerprint: str
+
+    @property
+    def target_count(self) -> int:
+        return sum(len(s.joints) for s in self.sets)
+
+
+def calibration_inputs(session: Session) -> CalibrationInputs:
+    """The usable targets of each arm as calibration reads them (an arm with fewer than the
+    minimum is left out, and said so)."""
+    sets, skipped, digest = [], [], hashlib.sha256()
+    for arm in ARMS:
+        targets = usable_targets(session, arm)
+        rows = [[o.row for o in t.observations] for t in targets]
+        for target, observations in zip(targets, rows, strict=True):
+            digest.update(f"{arm}:{target.id}:".encode())
+            digest.update(np.asarray(target.array, np.float64).tobytes())
+            digest.update(np.asarray(observations, np.float64).tobytes())
+        if len(targets) < MIN_TARGETS_PER_ARM:
+            skipped.append(f"{arm} arm: {len(targets)} targets with observations")
+            continue
+        sets.append(
+            ArmTargets(
+                arm,
+                np.stack([np.asarray(t.array, float) for t in targets]),
+                np.array([r for obs in rows for r in obs], float),
+                np.concatenate([np.full(len(obs), k) for k, obs in enumerate(rows)]),
+                tuple(t.id for t in targets),
+            )
+        )
+    return CalibrationInputs(sets, skipped, digest.hexdigest())
+
+
+def fit_calibration(inputs: CalibrationInputs, leave_one_out: bool = True) -> Calibration:
+    """A new (not yet added) Calibration row fitted to ``inputs``, which must have an arm."""
+    result = calibrate(inputs.sets, leave_one_out=leave_one_out)
+    return Calibration(
+        deviations=result.robot.as_dict(),
+        summary={**result.summary(), "skipped": inputs.skipped},
+        target_ids=[i for s in inputs.sets for i in s.ids],
+        inputs_sha256=inputs.fingerprint,
+    )
+
+
+def calibration_name(row: Calibration) -> str:
+    """How a model's page names the robot model it plans with: ``calibration 3 (24 targets)``."""
+    return f"calibration {row.id} ({len(row.target_ids)} targets)"
+
+
+@dataclass
+class PlannerRobot:
+    """The robot model a training plans with, the calibration row it comes from (None: the URDF;
+    a row without an id: fitted by this job, to be added with its models) and why, in words."""
+
+    robot: RobotModel
+    calibration: Calibration | None
+    why: str
+
+    @property
+    def calibration_id(self) -> int | None:
+        return None if self.calibration is None else self.calibration.id
+
+
+def planner_robot(session: Session, params: TrainingParams, progress: JobProgress | None = None) -> PlannerRobot:
+    """The robot model training plans with. ``robot_model`` urdf: the URDF. calibrated: the newest
+    calibration when it was fitted from the targets and observations there are now; else a
+    calibration fitted here (when an arm has enough targets); else the newest one, though the
+    targets changed since; the URDF only when there is no calibration and none can be fitted."""
+    if params.robot_model == "urdf":
+        return PlannerRobot(URDF_MODEL, None, "the URDF (robot_model urdf)")
+    newest = newest_calibration(session)
+    inputs = calibration_inputs(session)
+    if newest is not None and newest.inputs_sha256 == inputs.fingerprint:
+        return PlannerRobot(RobotModel.from_dict(newest.deviations), newest, calibration_name(newest))
+    if inputs.sets:
+        since = "there was none" if newest is None else f"the targets changed since calibration {newest.id}"
+        if progress is not None:
+            progress.check()
+            progress(0.0, f"calibrating from {inputs.target_count} targets first ({since})", None)
+        row = fit_calibration(inputs)
+        after = ", ".join(f"{arm} {v['after']['median_mm']:.2f} mm" for arm, v in row.summary["arms"].items())
+        why = f"calibrated by this job from {inputs.target_count} targets ({since}; hand to mark {after})"
+        return PlannerRobot(RobotModel.from_dict(row.deviations), row, why)
+    impossible = "; ".join(inputs.skipped)
+    if newest is not None:
+        why = f"{calibration_name(newest)}, though the targets changed since and cannot refit it ({impossible})"
+        return PlannerRobot(RobotModel.from_dict(newest.deviations), newest, why)
+    need = f"at least {MIN_TARGETS_PER_ARM} targets with observations on an arm"
+    return PlannerRobot(URDF_MODEL, None, f"the URDF: calibration impossible ({impossible}; it needs {need})")
+
+
+def add_planner_calibration(session: Session, planner: PlannerRobot, models: list[Any]) -> list[int]:
+    """Add the calibration a job fitted (if it did), and name the robot model on its models'
+    metrics; the ids of calibrations this job made (for its result)."""
+    made: list[int] = []
+    if planner.calibration is not None and planner.calibration.id is None:
+        session.add(planner.calibration)
+        session.flush()
+        made.append(planner.calibration.id)
+        planner.why = planner.why.replace("calibrated by this job", f"calibration {planner.calibration.id}", 1)
+    for model in models:
+        model.metrics = {**model.metrics, "calibration_id": planner.calibration_id, "robot_model": planner.why}
+    return made
+
+
+def newest_calibration(session: Session) -> Calibration | None:
+    return session.scalars(select(Calibration).order_by(Calibration.id.desc()).limit(1)).first()
 
 
 def newest_robot_model(session: Session) -> tuple[RobotModel, int | None]:
     """The newest calibration's robot model and its id; the URDF (None) while there is none."""
-    newest = session.scalars(select(Calibration).order_by(Calibration.id.desc()).limit(1)).first()
+    newest = newest_calibration(session)
     if newest is None:
         return URDF_MODEL, None
     return RobotModel.from_dict(newest.deviations), newest.id

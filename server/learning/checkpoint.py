@@ -27,7 +27,9 @@ from server.learning.methods import METHODS, TrajectoryGenerator
 from server.learning.specs import GeneratorMeta
 
 GENERATOR_FORMAT = "teachbench-generator/2"
-SELECTOR_FORMAT = "teachbench-hand-selector/2"
+SELECTOR_FORMAT = "teachbench-hand-selector/3"
+# /2 (before 2026-12-24) learnt on the pixel features only and has none of /3's added fields.
+SELECTOR_FORMATS = ("teachbench-hand-selector/2", SELECTOR_FORMAT)
 
 
 def _tensors(value):
@@ -65,12 +67,19 @@ def load_generator(path: Path) -> tuple[TrajectoryGenerator, GeneratorMeta]:
     return METHODS[payload["kind"]].load(payload["state"]), meta
 
 
+# The selector's plain values, kept in the file's JSON header (the rest are arrays).
+SELECTOR_HEADER = (
+    "intercept", "c_values", "gamma_values", "best_c", "best_gamma", "best_accuracy",
+    "inputs", "robot", "new_views_accuracy", "new_placements_accuracy",
+)  # fmt: skip
+
+
 def save_hand_selector(path: Path, selector: HandSelector, meta: dict[str, Any]) -> str:
     """Write the fitted selector's arrays and CV table with ``meta`` (JSON-like) as an ``.npz``;
     returns the file's sha256."""
     arrays = {f.name: getattr(selector, f.name) for f in fields(HandSelector)}
     header = {"format": SELECTOR_FORMAT, "meta": meta}
-    for name in ("intercept", "c_values", "gamma_values", "best_c", "best_gamma", "best_accuracy"):
+    for name in SELECTOR_HEADER:
         header[name] = arrays.pop(name)
     buffer = io.BytesIO()
     np.savez(buffer, header=np.array(json.dumps(header)), **arrays)
@@ -90,7 +99,7 @@ def load_hand_selector(path: Path) -> tuple[HandSelector, dict[str, Any]]:
             arrays = {name: stored[name] for name in stored.files if name != "header"}
     except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:
         raise ValueError(f"{path.name}: not a teachbench hand-selector file ({SELECTOR_FORMAT})") from error
-    if header.get("format") != SELECTOR_FORMAT:
+    if header.get("format") not in SELECTOR_FORMATS:
         raise ValueError(f"{path.name}: not a teachbench hand-selector file ({SELECTOR_FORMAT})")
     meta = header.pop("meta")
     del header["format"]

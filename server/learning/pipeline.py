@@ -14,6 +14,7 @@ import numpy as np
 from server.learning.dataset import (
     INPUT_NAMES,
     ArmData,
+    InputMode,
     grasp_offsets,
     local_templates,
     target_folds,
@@ -138,18 +139,27 @@ def template_meta(template: Template) -> TemplateMeta:
     )
 
 
-def selector_rows(datas: list[ArmData]) -> tuple[np.ndarray, np.ndarray]:
-    """Features ``(N,4)`` (Cx, Cy, Hp, Hy) and arm labels ``(N,)`` from both arms' observations."""
-    features = np.concatenate([d.observations for d in datas])
+def selector_rows(datas: list[ArmData]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Observation rows ``(N,4)`` (Cx, Cy, Hp, Hy), arm labels ``(N,)`` and the placement each
+    row sees ``(N,)`` (a number per arm's target, unique across arms) from both arms' observations."""
+    observations = np.concatenate([d.observations for d in datas])
     labels = np.concatenate([np.full(len(d.observations), ARM_LABEL[d.arm]) for d in datas])
     if len(set(labels.tolist())) < 2:
         raise ValueError("the hand selector needs observations of both arms' targets")
-    return features, labels
+    first = np.cumsum([0, *(len(d.targets) for d in datas[:-1])])
+    placements = np.concatenate([d.observation_target + start for d, start in zip(datas, first, strict=True)])
+    return observations, labels, placements
 
 
-def train_selector(datas: list[ArmData], folds: int = 10, seed: int = 0) -> tuple[HandSelector, dict]:
-    features, labels = selector_rows(datas)
-    selector = fit_hand_selector(features, labels, folds=folds, seed=seed)
+def train_selector(
+    datas: list[ArmData], folds: int = 10, seed: int = 0, inputs: InputMode = "bench"
+) -> tuple[HandSelector, dict]:
+    """The hand selector on both arms' observations, learning on ``inputs`` (bench: through the
+    planner's model of the camera, ``datas``' robot)."""
+    observations, labels, placements = selector_rows(datas)
+    selector = fit_hand_selector(
+        observations, labels, inputs, datas[0].robot, folds=folds, seed=seed, placements=placements
+    )
     return selector, {"rows": int(len(labels)), "folds": folds, "seed": seed, **selector.summary()}
 
 

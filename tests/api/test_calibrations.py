@@ -35,3 +35,71 @@ def test_calibrate_job_stores_a_calibration_that_training_then_plans_with(tmp_pa
             assert trained["status"] == "succeeded", trained["message"]
             (model_id,) = trained["result"]["model_ids"]
             assert client.get(f"/api/models/{model_id}").json()["metrics"]["calibration_id"] == expected
+
+
+QUICK = {"model": "mdc", "arm": "left", "rows": 200, "synthesise": 0.0, "refine": False}
+
+
+def _train(client, **params) -> dict:
+    job = wait_for(client, client.post("/api/jobs", json={"kind": "train", "params": {**QUICK, **params}}).json()["id"])
+    assert job["status"] == "succeeded", job["message"]
+    return job
+
+
+def _model(client, job: dict) -> dict:
+    (model_id,) = job["result"]["model_ids"]
+    return client.get(f"/api/models/{model_id}").json()
+
+
+def test_training_calibrates_first_when_the_targets_changed_and_reuses_a_current_calibration(tmp_path):
+    with make_client(tmp_path, workers=1, example=True) as client:
+        first = _train(client)
+        (made,) = first["result"]["calibration_ids"]
+        assert client.get(f"/api/calibrations/{made}").json()["job_id"] == first["id"]
+        model = _model(client, first)
+        assert model["metrics"]["calibration_id"] == made and model["serving"]
+        assert model["planned_with"].startswith(f"calibration {made} from 24 targets (there was none; hand to mark")
+
+        again = _train(client)
+        assert again["result"]["calibration_ids"] == []
+        assert _model(client, again)["planned_with"] == f"calibration {made} (24 targets)"
+
+        target = client.get("/api/targets").json()["data"][0]
+        client.delete(f"/api/targets/{target['id']}/observations/{target['observations'][0]['id']}").raise_for_status()
+        changed = _train(client)
+        (refitted,) = changed["result"]["calibration_ids"]
+        assert refitted != made
+        assert f"the targets changed since calibration {made}" in _model(client, changed)["planned_with"]
+        assert client.get("/api/calibrations").json()["count"] == 2
+
+
+def test_a_model_planned_with_the_urdf_serves_only_when_accepted_with_a_reason(tmp_path):
+    with make_client(tmp_path, workers=1, example=True) as client:
+        calibrated = _model(client, _train(client))
+        urdf = _model(client, _train(client, robot_model="urdf"))
+        assert urdf["planned_with"] == "the URDF (robot_model urdf)" and not urdf["serving"]
+        assert "plans with the URDF while calibration" in urdf["metrics"]["held_back"]
+        assert client.get(f"/api/models/{calibrated['id']}").json()["serving"]
+
+        silent = client.patch(f"/api/models/{urdf['id']}", json={"decision": "accepted", "decision_note": " "})
+        assert silent.status_code == 422 and "decision_note" in silent.json()["detail"]
+        assert not client.get(f"/api/models/{urdf['id']}").json()["serving"]
+        chosen = client.patch(
+            f"/api/models/{urdf['id']}", json={"decision": "accepted", "decision_note": "the URDF for a baseline"}
+        )
+        assert chosen.status_code == 200 and chosen.json()["serving"]
+        (left,) = [s for s in client.get("/api/serving").json()["data"] if s["role"] == "left"]
+        assert left["model_id"] == urdf["id"] and "the URDF for a baseline" in left["reason"]
+
+
+def test_without_enough_targets_to_calibrate_training_plans_with_the_urdf_and_says_why(tmp_path):
+    with make_client(tmp_path, workers=1, example=True) as client:
+        for arm in ("left", "right"):
+            for target in client.get("/api/targets", params={"arm": arm}).json()["data"][3:]:
+                client.delete(f"/api/targets/{target['id']}").raise_for_status()
+        job = _train(client)
+        assert job["result"]["calibration_ids"] == []
+        model = _model(client, job)
+        assert model["metrics"]["calibration_id"] is None and model["serving"]
+        assert model["planned_with"].startswith("the URDF: calibration impossible (left arm: 3 targets")
+        assert "it needs at least 4 targets with observations on an arm" in job["result"]["robot_model"]

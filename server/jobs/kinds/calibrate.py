@@ -5,17 +5,15 @@ from __future__ import annotations
 import json
 from typing import ClassVar
 
-import numpy as np
 from pydantic import Field
 from sqlalchemy.orm import Session
 
 from server.core.files import atomic_write
-from server.jobs.data import JobProgress, Workspace, usable_targets
+from server.jobs.data import JobProgress, Workspace, calibration_inputs, fit_calibration
 from server.jobs.kind import JobKind, register
 from server.jobs.params import InvalidParams, JobParams
-from server.learning.calibration import MIN_TARGETS_PER_ARM, ArmTargets, CalibrationError, calibrate
+from server.learning.calibration import MIN_TARGETS_PER_ARM, CalibrationError
 from server.robot.kinematics import ARMS
-from storage.models import Calibration
 
 CALIBRATION_S = 5.0  # one fit to both arms' targets on the bench's 2-core machine
 
@@ -30,38 +28,20 @@ class CalibrateParams(JobParams):
 def run_calibrate(session: Session, work: Workspace, params: CalibrateParams, progress: JobProgress) -> dict:
     """Fit the robot's deviations from every usable target of both arms (an arm with fewer than
     the minimum is left out and said so); the result is stored as a new Calibration."""
-    sets, skipped = [], []
-    for arm in ARMS:
-        targets = usable_targets(session, arm)
-        if len(targets) < MIN_TARGETS_PER_ARM:
-            skipped.append(f"{arm} arm: {len(targets)} targets with observations")
-            continue
-        rows = [[o.row for o in t.observations] for t in targets]
-        sets.append(
-            ArmTargets(
-                arm,
-                np.stack([np.asarray(t.array, float) for t in targets]),
-                np.array([r for obs in rows for r in obs], float),
-                np.concatenate([np.full(len(obs), k) for k, obs in enumerate(rows)]),
-                tuple(t.id for t in targets),
-            )
-        )
-    if not sets:
+    inputs = calibration_inputs(session)
+    if not inputs.sets:
         raise CalibrationError(
             f"calibration needs at least {MIN_TARGETS_PER_ARM} targets with observations on an arm: "
-            + "; ".join(skipped)
+            + "; ".join(inputs.skipped)
         )
-    left_out = f" ({'; '.join(skipped)}: left out)" if skipped else ""
-    progress(0.05, f"fitting {sum(len(s.joints) for s in sets)} targets{left_out}", None)
+    left_out = f" ({'; '.join(inputs.skipped)}: left out)" if inputs.skipped else ""
+    progress(0.05, f"fitting {inputs.target_count} targets{left_out}", None)
     progress.check()
-    result = calibrate(sets, leave_one_out=params.leave_one_out)
-    summary = {**result.summary(), "skipped": skipped}
-    atomic_write(work.path / "calibration.json", json.dumps(summary, indent=1).encode())
-    after = ", ".join(f"{arm} {v['after']['median_mm']:.2f} mm" for arm, v in summary["arms"].items())
-    progress(1.0, f"hand-to-mark median {after}; {len(summary['held'])} parameters held", None)
+    row = fit_calibration(inputs, leave_one_out=params.leave_one_out)
+    atomic_write(work.path / "calibration.json", json.dumps(row.summary, indent=1).encode())
+    after = ", ".join(f"{arm} {v['after']['median_mm']:.2f} mm" for arm, v in row.summary["arms"].items())
+    progress(1.0, f"hand-to-mark median {after}; {len(row.summary['held'])} parameters held", None)
     # The row last: a write held open across progress reports would lock SQLite against them.
-    ids = [i for s in sets for i in s.ids]
-    row = Calibration(deviations=result.robot.as_dict(), summary=summary, target_ids=ids)
     session.add(row)
     session.flush()
     return {"calibration_ids": [row.id], "report": work.relative}

@@ -19,6 +19,7 @@ from server.jobs.data import (
     TRIAL_S,
     JobProgress,
     Workspace,
+    add_planner_calibration,
     arm_data_from_db,
     planner_robot,
     simulated_truth,
@@ -67,7 +68,8 @@ class CurveParams(TrainingParams):
 
 def run_curve_job(session: Session, work: Workspace, params: CurveParams, progress: JobProgress) -> dict:
     """The curve; its result, also in ``results.json``."""
-    robot, _ = planner_robot(session, params)
+    planner = planner_robot(session, params, progress)  # calibrates first when the targets changed
+    robot = planner.robot
     datas: dict[str, ArmData] = {arm: arm_data_from_db(session, arm, robot) for arm in ARMS}
     expected = len(params.methods) * params.chains * len(params.counts)
     points: list[dict] = []
@@ -84,7 +86,8 @@ def run_curve_job(session: Session, work: Workspace, params: CurveParams, progre
     progress(0.0, f"{params.chains} teaching orders per method on {where}", None)
     result = run_curve_study(datas, params, simulated_truth(), where, on_point, progress.check)
     atomic_write(work.path / "results.json", json.dumps(result, indent=1).encode())
-    return {**result, "report": work.relative}
+    made = add_planner_calibration(session, planner, [])
+    return {**result, "report": work.relative, "calibration_ids": made, "robot_model": planner.why}
 
 
 def check(params: CurveParams, targets_per_arm: dict[str, int]) -> None:

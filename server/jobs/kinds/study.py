@@ -19,6 +19,7 @@ from server.jobs.data import (
     TRIAL_S,
     JobProgress,
     Workspace,
+    add_planner_calibration,
     arm_data_from_db,
     arms_of,
     check_both_arms_taught,
@@ -60,7 +61,8 @@ class StudyParams(TrainingParams):
 def run_study_job(session: Session, work: Workspace, params: StudyParams, progress: JobProgress) -> dict:
     """The study; its result, also in ``results.json``."""
     # The closed loop's hand selector learns from both arms, whichever arms the study trains.
-    robot, _ = planner_robot(session, params)
+    planner = planner_robot(session, params, progress)  # calibrates first when the targets changed
+    robot = planner.robot
     datas = {arm: arm_data_from_db(session, arm, robot) for arm in (ARMS if params.off_grid >= 0 else arms_of(params))}
     total = len(params.methods) * len(arms_of(params)) * params.folds * params.seeds
     finished: list[dict] = []
@@ -77,7 +79,8 @@ def run_study_job(session: Session, work: Workspace, params: StudyParams, progre
     progress(0.0, f"{total} configurations on {where}", None)
     result = run_study(datas, params, where, on_row, progress.check, simulated_truth())
     atomic_write(work.path / "results.json", json.dumps(result, indent=1).encode())
-    return {**result, "report": work.relative}
+    made = add_planner_calibration(session, planner, [])
+    return {**result, "report": work.relative, "calibration_ids": made, "robot_model": planner.why}
 
 
 def check(params: StudyParams, targets_per_arm: dict[str, int]) -> None:

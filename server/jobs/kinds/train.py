@@ -12,7 +12,9 @@ from server.jobs.data import (
     ONE_PASS_S,
     RECURRENT_ROWS_PER_S,
     JobProgress,
+    PlannerRobot,
     Workspace,
+    add_planner_calibration,
     arm_data_from_db,
     arms_of,
     check_both_arms_taught,
@@ -29,6 +31,7 @@ from server.learning.pipeline import train_arm_generators, train_selector
 from server.learning.specs import GeneratorJob
 from server.learning.train import EpochReport
 from server.robot.kinematics import ARMS
+from server.robot.robot_model import URDF_MODEL
 from storage.models import Model
 
 
@@ -50,20 +53,37 @@ def generator_file(arm: str, job: GeneratorJob) -> str:
 
 
 def train_models(
-    session: Session, work: Workspace, params: TrainParams, progress: JobProgress, span=(0.0, 1.0)
+    session: Session,
+    work: Workspace,
+    params: TrainParams,
+    planner: PlannerRobot,
+    progress: JobProgress,
+    span=(0.0, 1.0),
 ) -> list[Model]:
-    """The models ``params`` asks for, their files in ``work`` and their rows not yet added."""
+    """The models ``params`` asks for, planning with ``planner``, their files in ``work`` and
+    their rows not yet added."""
     lo, hi = span
+    robot = planner.robot
     if params.model == "svm":
-        selector, selector_meta = train_selector([arm_data_from_db(session, arm) for arm in ARMS], seed=params.seed)
+        both = [arm_data_from_db(session, arm, robot) for arm in ARMS]
+        selector, selector_meta = train_selector(both, seed=params.seed, inputs=params.input_mode)  # type: ignore[arg-type]
         relative = f"{work.relative}/{SELECTOR_FILE}"
         sha = save_hand_selector(work.artifacts.path(relative), selector, selector_meta)
-        progress(hi, f"hand selector: {100 * selector.best_accuracy:.1f}% 10-fold accuracy", None)
-        cv = {"cv_accuracy": selector.best_accuracy, "best_c": selector.best_c, "best_gamma": selector.best_gamma}
+        new_views = (
+            "" if selector.new_views_accuracy is None else f", {100 * selector.new_views_accuracy:.1f}% on new views"
+        )
+        progress(hi, f"hand selector: {100 * selector.best_accuracy:.1f}% 10-fold accuracy{new_views}", None)
+        cv = {
+            "cv_accuracy": selector.best_accuracy,
+            "best_c": selector.best_c,
+            "best_gamma": selector.best_gamma,
+            "inputs": selector.inputs,
+            "new_views_accuracy": selector.new_views_accuracy,
+            "new_placements_accuracy": selector.new_placements_accuracy,
+        }
         return [Model(kind="svm", arm=None, params=params.model_dump(), metrics=cv, artifact=relative, sha256=sha)]
     job, config = params.training_settings(params.model, params.fold)
     arms = arms_of(params)
-    robot, calibration_id = planner_robot(session, params)
 
     def before_each(i: int, arm: str) -> None:
         what = f"grasps synthesised every {job.synthesise_mm:g} mm, " if job.synthesise_mm else ""
@@ -75,7 +95,7 @@ def train_models(
         progress(lo + (hi - lo) * share, message, epoch, series=f"{arm} {job.kind}")
 
     datas = {arm: arm_data_from_db(session, arm, robot) for arm in arms}
-    trained = train_arm_generators(datas, job, config, on_epoch, progress.check, calibration_id, before_each)
+    trained = train_arm_generators(datas, job, config, on_epoch, progress.check, planner.calibration_id, before_each)
     made = []
     for arm, (generator, meta) in trained.items():
         relative = f"{work.relative}/{generator_file(arm, job)}"
@@ -88,7 +108,6 @@ def train_models(
             "train_seconds": last.elapsed_s,
             "training_rows": meta.training_rows,
             "state_sha256": state_fingerprint(generator),  # equal exactly when the weights are
-            "calibration_id": calibration_id,  # the robot model it plans with (None: the URDF)
         }
         made.append(
             Model(kind=job.kind, arm=arm, params=params.model_dump(), artifact=relative, sha256=sha, metrics=metrics)
@@ -97,10 +116,24 @@ def train_models(
 
 
 def run_train(session: Session, work: Workspace, params: TrainParams, progress: JobProgress) -> dict:
-    made = train_models(session, work, params, progress)
+    planner = planner_for(session, params, progress)
+    made = train_models(session, work, params, planner, progress)
+    return store_models(session, planner, made)
+
+
+def planner_for(session: Session, params: TrainParams, progress: JobProgress) -> PlannerRobot:
+    """What a train job plans with: a hand selector on pixel features plans with no robot model."""
+    if params.model == "svm" and params.input_mode == "pixel":
+        return PlannerRobot(URDF_MODEL, None, "")
+    return planner_robot(session, params, progress)
+
+
+def store_models(session: Session, planner: PlannerRobot, made: list[Model]) -> dict:
+    """Add a job's models (and the calibration it fitted, first): its result's ids."""
+    calibrations = add_planner_calibration(session, planner, [m for m in made if planner.why])
     session.add_all(made)
     session.flush()
-    return {"model_ids": [m.id for m in made]}
+    return {"model_ids": [m.id for m in made], "calibration_ids": calibrations, "robot_model": planner.why}
 
 
 def check(params: TrainParams, targets_per_arm: dict[str, int]) -> None:

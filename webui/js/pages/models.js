@@ -4,7 +4,7 @@ import { $, $$, api, drawServing, facts, html, raw, showIn3d, toast } from "../a
 
 export async function render(root, modelId) {
   root.innerHTML = html`<section class="wide"><h2>Models</h2>
-    <table id="models"><thead><tr><th>compare</th><th>#</th><th>kind</th><th>arm</th><th>inputs</th><th>rows</th><th>median mm</th><th>p90 mm</th><th>epochs</th><th>SVM CV</th><th>closed loop (grid / off)</th><th>decision</th><th></th></tr></thead><tbody></tbody></table>
+    <table id="models"><thead><tr><th>compare</th><th>#</th><th>kind</th><th>arm</th><th>inputs</th><th>robot model</th><th>rows</th><th>median mm</th><th>p90 mm</th><th>epochs</th><th>SVM CV</th><th>closed loop (grid / off)</th><th>decision</th><th></th></tr></thead><tbody></tbody></table>
     <div class="buttons"><button id="compare">Compare the ticked models</button></div>
     <div id="model-detail"></div></section>`;
   await loadList();
@@ -27,6 +27,13 @@ function loop(m, key = "closed_loop") {
   return `${count(rates.on_grid[who])} / ${count(rates.off_grid[who])}`;
 }
 
+// The robot model it plans with, short: "calibration 3", "URDF" (the whole sentence on its page).
+function robotModel(m) {
+  if (!m.planned_with) return "";
+  const calibration = m.planned_with.match(/calibration \d+/);
+  return calibration ? calibration[0] : "URDF";
+}
+
 const mm = (v) => (typeof v === "number" ? `${v.toFixed(1)} mm` : "–");
 
 // What a researcher reads first, per model: what it learnt from and how well it does, with units.
@@ -36,12 +43,17 @@ function cards(m) {
   const x = m.metrics ?? {};
   const card = (title, rows) => html`<div class="card"><h4>${title}</h4><table>${raw(rows.map(([k, v]) => html`<tr><th>${k}</th><td>${v ?? "–"}</td></tr>`).join(""))}</table></div>`;
   if (!m.arm) {
-    return card("Hand selector (RBF SVM)", [["10-fold accuracy", x.cv_accuracy ? `${(100 * x.cv_accuracy).toFixed(1)}%` : null], ["C", x.best_c], ["γ", x.best_gamma], ["closed loop (grid / between)", loop(m)]]);
+    const pct = (v) => (typeof v === "number" ? `${(100 * v).toFixed(1)}%` : null);
+    return card("Hand selector (RBF SVM)", [
+      ["learns on", x.inputs === "pixel" ? "the camera's pixel and head angles (the thesis's features)" : "the mark's bench point through the camera model"],
+      ["planned with", m.planned_with], ["10-fold accuracy", pct(x.cv_accuracy)], ["on head angles not trained on", pct(x.new_views_accuracy)],
+      ["at placements not trained on", pct(x.new_placements_accuracy)], ["C", x.best_c], ["γ", x.best_gamma], ["closed loop (grid / between)", loop(m)],
+    ]);
   }
   return [
     card("Trained on", [
       ["method", e.method ? `${e.method.summary} (${e.method.source})` : m.kind],
-      ["inputs", p.input_mode], ["preset", p.preset], ["rows", x.training_rows?.toLocaleString()],
+      ["inputs", p.input_mode], ["preset", p.preset], ["robot model", m.planned_with], ["rows", x.training_rows?.toLocaleString()],
       ["grasps synthesised", p.synthesise ? `every ${p.synthesise} mm` : "none"], ["local templates", p.local_templates ? "yes" : "no"],
       ["template", p.template], ["epochs", x.one_pass ? "one pass (fitted at once)" : x.epochs], ["training time", x.train_seconds ? `${Math.round(x.train_seconds)} s` : null],
       ["job", m.job_id ? html`#${m.job_id}` : null],
@@ -65,11 +77,11 @@ async function loadList() {
     const models = (await api("/api/models")).data;
     $("#models tbody").innerHTML = models.length ? models.map((m) => {
       const e = m.metrics.end_effector_mm ?? {};
-      return html`<tr data-id="${m.id}"><td><input type="checkbox" class="pick" aria-label="compare model ${m.id}"></td><td>${m.id}</td><td>${m.kind}</td><td>${m.arm ?? "both"}</td><td>${m.params.input_mode ?? ""}</td><td>${m.metrics.training_rows?.toLocaleString() ?? ""}</td>
+      return html`<tr data-id="${m.id}"><td><input type="checkbox" class="pick" aria-label="compare model ${m.id}"></td><td>${m.id}</td><td>${m.kind}</td><td>${m.arm ?? "both"}</td><td>${m.params.input_mode ?? ""}</td><td>${robotModel(m)}</td><td>${m.metrics.training_rows?.toLocaleString() ?? ""}</td>
         <td>${e.median?.toFixed(1) ?? ""}</td><td>${e.p90?.toFixed(1) ?? ""}</td><td>${m.metrics.one_pass ? "one pass" : m.metrics.epochs ?? ""}</td>
         <td>${m.metrics.cv_accuracy ? `${(100 * m.metrics.cv_accuracy).toFixed(1)}%` : ""}</td><td>${loop(m)}</td>
         <td>${verdict(m)}</td><td><a href="#/models/${m.id}">report</a> · <a href="/api/models/${m.id}/download">download</a>${raw(m.arm ? html` · <a href="/api/models/${m.id}/trajectories.mcap" title="its trajectories for every target sighting, for Foxglove">MCAP</a>` : "")}</td></tr>`;
-    }).join("") : `<tr><td colspan="13" class="empty">No models yet: launch the pipeline from the Pipeline page.</td></tr>`;
+    }).join("") : `<tr><td colspan="14" class="empty">No models yet: launch the pipeline from the Pipeline page.</td></tr>`;
   } catch (error) {
     toast(error.message, "error");
   }
@@ -82,6 +94,7 @@ async function showModel(id, pane) {
     pane.innerHTML = html`<article class="report"><h2>Model ${m.id} <small>${m.kind} · ${m.arm ?? "hand selector"}</small>
       ${raw(m.arm ? `<button class="show3d" data-id="${m.id}">Show test set in 3D</button>` : "")}</h2>
       <div class="decide"><p>Decision: <strong class="verdict">${verdict(m) || "none yet"}</strong>${m.decision_note ? ` — ${m.decision_note}` : ""}</p>
+        ${raw(m.metrics.held_back && !m.serving ? html`<p class="warning held-back">Not serving: ${m.metrics.held_back}.</p>` : "")}
         <input class="note" placeholder="note (why)" aria-label="decision note" value="${m.decision_note}">
         <button class="accept">Accept (predict uses it)</button> <button class="reject">Reject</button> <button class="withdraw">Withdraw verdict</button></div>
       <div class="teach-next"></div>
@@ -259,6 +272,7 @@ async function compare() {
       ["final posture from", plain(models.map((m) => m.evaluation?.method?.goal_from ?? "the model itself"))],
       ["held out", plain(models.map((m) => (m.evaluation ? heldOut(m.evaluation) : "–")))],
       ["preset · training rows", plain(models.map((m) => `${m.params?.preset ?? "–"} · ${cell(m.metrics.training_rows)}`))],
+      ["robot model", models.map((m) => ({ v: robotModel(m) || "–", title: m.planned_with ?? "not recorded" }))],
       ...MEASURES.map(([name, pick, best, define]) => {
         const values = models.map((m) => pick(m.evaluation));
         const scored = values.map((v) => (typeof v === "number" && (best !== "one" || v > 0) ? distance[best](v) : null));

@@ -231,7 +231,8 @@ async function predict() {
   $("#predict-again").hidden = true;
   plan = await act("#plan-msg", () => api("/api/link/predict", { method: "POST" }), (p) => {
     const verdict = p.safety.accepted ? "the safety filter accepts it" : `the safety filter refuses it: ${p.safety.reasons.join("; ")}`;
-    return `plan ${p.id} by ${p.generator_name}, the arm chosen by ${p.selector_name}: ${p.arm} arm, ${p.duration_s.toFixed(1)} s; ${verdict}. The 3D view's twin is playing it.`;
+    const covered = p.coverage_note ? ` Note: ${p.coverage_note}.` : "";
+    return `plan ${p.id} by ${p.generator_name} (planned with ${p.planned_with}), the arm chosen by ${p.selector_name}: ${p.arm} arm, ${p.duration_s.toFixed(1)} s; ${verdict}.${covered} The 3D view's twin is playing it.`;
   });
   showRunnable();
 }
