@@ -5,11 +5,12 @@
 five head angles each, 0.3 px detection noise), calibrated; per parameter kind, how far the
 fitted estimates are from the truth.
 
-``served``: through the public API of a live server whose simulated robot has errors (``serve
---example --robot-errors SEED``: the example data taught on that robot), a calibrate job, then a
-pipeline job each with the planner on the URDF, on the calibration, and the thesis preset (pixel
-inputs, no IK anywhere); for each, the served model's grasp-point error on that robot at the
-taught placements (new views and starts) and between them, and the closed loop.
+``served``: through the public API of live servers whose simulated robot has errors (``serve
+--example --robot-errors SEED``: the example data taught on that robot): the default pipeline (no
+calibrate job: it calibrates itself), the planner pinned to the URDF, and the default pipeline
+again with every other target (and its demos) deleted; for each, the served model's grasp-point
+error on that robot at the taught placements (new views and starts) and between them, the closed
+loop and the hand selector's wrong arms.
 """
 
 from __future__ import annotations
@@ -96,56 +97,69 @@ def _served(evaluation: dict) -> dict:
     return evaluation["refined"] or {"bench": evaluation["bench"], "end_effector_mm": evaluation["end_effector_mm"]}
 
 
-def served(seed: int = 2, off_grid: int = 48) -> list[tuple[str, str]]:
-    rows: list[tuple[str, str]] = []
-    os.environ["TEACHBENCH_ROBOT_ERRORS"] = str(seed)  # the worker processes simulate the same robot
-    truth = RobotModel.random(seed)
-    rows.append((f"robot truth (seed {seed})", ", ".join(f"{k} {v:+.4f}" for k, v in truth.as_dict().items())))
-    with tempfile.TemporaryDirectory() as tmp:
-        server = LiveServer(Path(tmp), example=True, workers=1, view=False, robot_errors=str(seed)).start()
-        client = httpx.Client(base_url=server.url, timeout=120)
-        try:
-            calibration = _job(client, "calibrate", {})
-            cal = client.get(f"/api/calibrations/{calibration['result']['calibration_ids'][0]}").json()["summary"]
-            for arm, figures in cal["arms"].items():
+def _pipeline_rows(client: httpx.Client, label: str, params: dict) -> list[tuple[str, str]]:
+    """One pipeline job's served figures: per arm at the taught placements and between them, the
+    closed loop and the hand selector's wrong arms."""
+    job = _job(client, "pipeline", params)
+    rows = [(f"{label}: robot model", job["result"]["robot_model"])]
+    for model_id in job["result"]["model_ids"]:
+        model = client.get(f"/api/models/{model_id}").json()
+        if model["arm"] is None:
+            loop = model["metrics"].get("closed_loop")
+            if loop:
+                on, off = loop["on_grid"]["overall"], loop["off_grid"]["overall"]
                 rows.append(
                     (
-                        f"calibration, {arm} hand-to-mark median",
-                        f"URDF {figures['before']['median_mm']:.2f} mm → {figures['after']['median_mm']:.2f} mm, "
-                        f"leave one out {figures['leave_one_out']['median_mm']:.2f} mm",
+                        f"{label}: closed loop",
+                        f"grid {on['successes']}/{on['trials']}, between {off['successes']}/{off['trials']}; wrong "
+                        f"arm {on['wrong_arm']} + {off['wrong_arm']}",
                     )
                 )
-            for label, params in (
-                ("planner on the URDF", {"robot_model": "urdf", "off_grid": off_grid}),
-                ("planner on the calibration", {"robot_model": "calibrated", "off_grid": off_grid}),
-                ("thesis preset (no IK)", {"preset": "thesis", "off_grid": off_grid}),
-            ):
-                job = _job(client, "pipeline", params)
-                loop = None
-                for model_id in job["result"]["model_ids"]:
-                    model = client.get(f"/api/models/{model_id}").json()
-                    if model["arm"] is None:
-                        continue
-                    acting = _served(model["evaluation"])
-                    grid, between = acting["bench"]["grid_mm"], acting["bench"]["between_mm"]
-                    rows.append(
-                        (
-                            f"{label}, {model['arm']} arm",
-                            f"taught placements {grid['median']:.2f} / {grid['p90']:.2f} mm, between "
-                            f"{between['median']:.2f} / {between['p90']:.2f} mm (median / p90)",
-                        )
-                    )
-                    loop = model["metrics"].get("closed_loop")
-                if loop:
-                    on, off = loop["on_grid"]["overall"], loop["off_grid"]["overall"]
-                    rows.append(
-                        (
-                            f"{label}, closed loop",
-                            f"grid {on['successes']}/{on['trials']}, between {off['successes']}/{off['trials']}",
-                        )
-                    )
-        finally:
-            client.close()
-            server.stop()
-            del os.environ["TEACHBENCH_ROBOT_ERRORS"]
+            continue
+        acting = _served(model["evaluation"])
+        grid, between = acting["bench"]["grid_mm"], acting["bench"]["between_mm"]
+        rows.append(
+            (
+                f"{label}: {model['arm']} arm",
+                f"taught placements {grid['median']:.2f} / {grid['p90']:.2f} mm, between "
+                f"{between['median']:.2f} / {between['p90']:.2f} mm (median / p90)",
+            )
+        )
+    return rows
+
+
+def _keep_every_other_target(client: httpx.Client) -> int:
+    """Delete every other taught target of each arm (in the order they were taught) and the demos
+    that grasp it: a lab that taught half the placements. Returns the targets left per arm."""
+    left = 0
+    for arm in ("left", "right"):
+        targets = client.get("/api/targets", params={"arm": arm}).json()["data"]
+        for target in targets[1::2]:
+            for demo in client.get(f"/api/targets/{target['id']}/demos").json()["data"]:
+                client.delete(f"/api/demos/{demo['id']}").raise_for_status()
+            client.delete(f"/api/targets/{target['id']}").raise_for_status()
+        left = len(targets[0::2])
+    return left
+
+
+def served(seeds: tuple[int, ...] = (2, 5), off_grid: int = 48) -> list[tuple[str, str]]:
+    """For each robot truth: the default pipeline (no calibrate job), the planner pinned to the
+    URDF, then the default pipeline again after deleting every other target."""
+    rows: list[tuple[str, str]] = []
+    for seed in seeds:
+        os.environ["TEACHBENCH_ROBOT_ERRORS"] = str(seed)  # the worker processes simulate the same robot
+        with tempfile.TemporaryDirectory() as tmp:
+            server = LiveServer(Path(tmp), example=True, workers=1, view=False, robot_errors=str(seed)).start()
+            client = httpx.Client(base_url=server.url, timeout=120)
+            try:
+                rows += _pipeline_rows(client, f"robot {seed}, default pipeline", {"off_grid": off_grid})
+                urdf = {"robot_model": "urdf", "off_grid": off_grid}
+                rows += _pipeline_rows(client, f"robot {seed}, planner on the URDF", urdf)
+                per_arm = _keep_every_other_target(client)
+                label = f"robot {seed}, default pipeline, {per_arm} targets per arm"
+                rows += _pipeline_rows(client, label, {"off_grid": off_grid})
+            finally:
+                client.close()
+                server.stop()
+                del os.environ["TEACHBENCH_ROBOT_ERRORS"]
     return rows

@@ -51,7 +51,7 @@ def _benches() -> list[Bench]:
         ),
         Bench("calibration", "Calibration: 20 random robot truths", calibration.recovery),
         Bench(
-            "served_on_robot", "Served model on a robot with errors (seed 2, public API)", lambda: calibration.served(2)
+            "served_on_robot", "Served model on robots with errors (seeds 2 and 5, public API)", calibration.served
         ),
         Bench(
             "pipeline",

@@ -100,6 +100,8 @@ def rate_table(trials: list[GraspTrial]) -> dict:
             mine = [t for t in group if arm in ("overall", t.expected_arm)]
             hits = sum(t.success for t in mine)
             row[arm] = {"trials": len(mine), "successes": hits, "rate": hits / len(mine) if mine else None}
+        # The hand selector's mistakes: the arm chosen is not the one on the cube's side of the bench.
+        row["overall"]["wrong_arm"] = sum(t.chosen_arm not in (None, t.expected_arm) for t in group)
         table[where] = row
     return table
 

@@ -76,7 +76,7 @@ def test_closed_loop_perceives_chooses_the_arm_and_reaches_the_cube(grasp_postur
     assert all(t.detected and t.distance_mm is not None for t in trials)
     assert all(t.success for t in trials), trials
     table = rate_table(trials)
-    assert table["on_grid"]["overall"] == {"trials": 3, "successes": 3, "rate": 1.0}
+    assert table["on_grid"]["overall"] == {"trials": 3, "successes": 3, "rate": 1.0, "wrong_arm": 0}
 
 
 @pytest.fixture(scope="module")
