@@ -36,6 +36,7 @@ def recovery(truths: int = 20) -> list[tuple[str, str]]:
     held: dict[str, int] = {}
     identified: list[float] = []  # joint offsets whose stated uncertainty is ≤ 0.005 rad
     residuals = {"before": [], "after": [], "leave one out": []}
+    covered: dict[str, list[bool]] = {}  # per parameter: the truth within the stated 95 % interval
     started = time.perf_counter()
     for seed in range(truths):
         truth = RobotModel.random(1000 + seed)
@@ -48,6 +49,7 @@ def recovery(truths: int = 20) -> list[tuple[str, str]]:
             kind = {"rad": "camera mount" if p.group == "camera" else "joint offset", "m": "link length"}
             error = abs(result.robot.value(p.name) - truth.value(p.name))
             errors[kind.get(p.unit, "focal")].append(error)
+            covered.setdefault(p.name, []).append(error <= result.interval(p.name))
             if p.group != "camera" and p.unit == "rad" and np.hypot(result.std[p.name], result.bias[p.name]) <= 0.005:
                 identified.append(error)
         for arm in made:
@@ -72,6 +74,15 @@ def recovery(truths: int = 20) -> list[tuple[str, str]]:
                 f"max {np.max(identified):.4f} rad",
             )
         )
+    everything = [c for cs in covered.values() for c in cs]
+    worst = min(covered, key=lambda name: np.mean(covered[name]))
+    rows.append(
+        (
+            "truth within the stated 95 % interval (std and held-parameter bias)",
+            f"{np.mean(everything):.1%} of {len(everything)} estimates; the worst parameter {worst} "
+            f"{sum(covered[worst])}/{len(covered[worst])}",
+        )
+    )
     rows.append((f"held at zero (of {truths} truths)", ", ".join(f"{k} {v}" for k, v in sorted(held.items()))))
     for name, values in residuals.items():
         rows.append(

@@ -642,6 +642,7 @@ class Bridge:
             "final_joints": self.arm_angles(arm).tolist(),
             "head_pitch": pitch,
             "head_yaw": yaw,
+            "seen_before": plan.get("observation"),
         }
         image = encode_png(self.camera_image())  # bytes, so a retry sends them again
         return self._with_retry(

@@ -381,4 +381,8 @@ class RobotRun(Base):
     error_mm: Mapped[float | None] = mapped_column()  # hand end to mark; None when the mark was not seen
     detail: Mapped[str] = mapped_column(Text, default="")
     image: Mapped[str | None] = mapped_column(String(255))  # artefact: the camera's picture after the motion
+    # The mark as the camera saw it (Cx, Cy, Hp, Hy) for the plan and after the motion: one mark seen
+    # from two head angles, which calibration adds to the taught targets' views (None: not seen)
+    seen_before: Mapped[list[Any] | None] = mapped_column(default=None)
+    seen_after: Mapped[list[Any] | None] = mapped_column(default=None)
     created_at: Mapped[datetime] = mapped_column(default=now)

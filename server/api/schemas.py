@@ -406,6 +406,16 @@ class BenchMapPublic(BaseModel):
     taught_xy: list[list[float]]
 
 
+class Sighting(BaseModel):
+    """The mark as the mouth camera saw it: its centre in the image and the head angles."""
+
+    model_config = ConfigDict(extra="forbid")
+    cx: ImageFraction
+    cy: ImageFraction
+    head_pitch: Angle
+    head_yaw: Angle
+
+
 class PredictRequest(BaseModel):
     cx: ImageFraction
     cy: ImageFraction
@@ -426,6 +436,7 @@ class PredictResponse(BaseModel):
     selector_name: str  # the hand selector that chose the arm
     planned_with: str  # the robot model the generator plans with: "calibration 3", "the URDF"
     coverage_note: str | None  # set when the chosen arm's targets do not cover the mark
+    observation: Sighting  # what it was made from
 
 
 class DatasetPublic(BaseModel):
@@ -479,6 +490,7 @@ class RobotRunCreate(BaseModel):
     head_pitch: Angle
     head_yaw: Angle
     robot: str = Field("", max_length=128)
+    seen_before: Sighting | None = None  # what the plan was made from (the predict's observation)
 
 
 class RobotRunPublic(BaseModel):
@@ -496,6 +508,8 @@ class RobotRunPublic(BaseModel):
     mark: list[float] | None
     error_mm: float | None
     detail: str
+    seen_before: list[float] | None  # (Cx, Cy, Hp, Hy) the mark for the plan
+    seen_after: list[float] | None  # … after the motion
     created_at: datetime
 
 

@@ -36,6 +36,7 @@ class Prediction:
     selector_name: str
     planned_with: str  # the robot model the generator plans with: "calibration 3", "the URDF"
     coverage_note: str | None  # why the chosen arm's targets do not cover the mark (None: they do)
+    observation: dict[str, float]  # what it was made from: cx, cy, head_pitch, head_yaw
 
 
 def model_name(row: Model | Served, arm: str | None) -> str:
@@ -87,6 +88,7 @@ def predict(
         model_name(selector_row, None),
         "the URDF" if calibration is None else f"calibration {calibration}",
         selector.uncovered(row, label),
+        {"cx": seen.cx, "cy": seen.cy, "head_pitch": seen.head_pitch, "head_yaw": seen.head_yaw},
     )
 
 

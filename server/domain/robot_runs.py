@@ -20,6 +20,8 @@ from server.robot.vision import decode_image, detect_mark
 from storage.artifacts import ArtifactStore
 from storage.models import Model, RobotRun
 
+SIGHTING = ("cx", "cy", "head_pitch", "head_yaw")
+
 
 @dataclass
 class RanPlan:
@@ -36,6 +38,7 @@ class RanPlan:
     head_pitch: float
     head_yaw: float
     robot: str = ""
+    seen_before: dict[str, float] | None = None  # the observation the plan was made from
 
 
 def record_run(session: Session, artifacts: ArtifactStore, ran: RanPlan, image: bytes | None) -> RobotRun:
@@ -50,7 +53,7 @@ def record_run(session: Session, artifacts: ArtifactStore, ran: RanPlan, image: 
         if model_id is not None and session.get(Model, model_id) is None:
             raise Invalid(f"{name}: there is no model {model_id}")
     hand = hand_point(session, ran.arm, final)
-    mark, detail = None, "no picture after the motion"
+    mark, detail, seen_after = None, "no picture after the motion", None
     if image is not None:
         try:
             found = detect_mark(decode_image(image))
@@ -59,6 +62,7 @@ def record_run(session: Session, artifacts: ArtifactStore, ran: RanPlan, image: 
         detail = "" if found.found else f"the camera did not see the mark after the motion: {found.reason}"
         if found.found:
             mark = mark_on_bench(*found.centre(), ran.head_pitch, ran.head_yaw, session)
+            seen_after = [*found.centre(), ran.head_pitch, ran.head_yaw]
     run = RobotRun(
         arm=ran.arm,
         robot=ran.robot[:128],
@@ -73,6 +77,8 @@ def record_run(session: Session, artifacts: ArtifactStore, ran: RanPlan, image: 
         mark=None if mark is None else mark.round(5).tolist(),
         error_mm=None if mark is None else round(float(np.linalg.norm(hand - mark)) * 1000, 2),
         detail=detail,
+        seen_before=None if ran.seen_before is None else [ran.seen_before[k] for k in SIGHTING],
+        seen_after=None if seen_after is None else [float(v) for v in seen_after],
     )
     if image is not None:
         run.image = f"robot-runs/{uuid.uuid4().hex}.png"

@@ -17,12 +17,14 @@ from server.config import Settings
 from server.jobs.params import InvalidParams, TrainingParams
 from server.learning.calibration import MIN_TARGETS_PER_ARM, ArmTargets, calibrate
 from server.learning.dataset import ArmData, arm_data_from_records, target_folds
+from server.learning.observability import observability
 from server.learning.specs import GeneratorJob
 from server.learning.train import EpochReport
+from server.robot.camera import CameraModel
 from server.robot.kinematics import ARMS
 from server.robot.robot_model import URDF_MODEL, RobotModel, robot_errors
 from storage.artifacts import ArtifactStore
-from storage.models import Calibration, Target, usable_demos
+from storage.models import Calibration, RobotRun, Target, usable_demos
 
 # Rough costs on a 2-core machine like the one the bench ran on (``make bench``): the GRU trains
 # at ~20,000 rows per second per epoch (batch 512, 2 threads); the one-pass methods take 10-50 s
@@ -106,6 +108,7 @@ class CalibrationInputs:
     sets: list[ArmTargets]
     skipped: list[str]
     fingerprint: str
+    runs: list[ArmTargets]  # per arm, the robot runs whose mark was seen before and after the motion
 
     @property
     def target_count(self) -> int:
@@ -135,15 +138,39 @@ def calibration_inputs(session: Session) -> CalibrationInputs:
                 tuple(t.id for t in targets),
             )
         )
-    return CalibrationInputs(sets, skipped, digest.hexdigest())
+    runs = []
+    for arm in ARMS:
+        seen = list(
+            session.scalars(
+                select(RobotRun)
+                .where(RobotRun.arm == arm, RobotRun.seen_before.is_not(None), RobotRun.seen_after.is_not(None))
+                .order_by(RobotRun.id)
+            )
+        )
+        for run in seen:
+            digest.update(f"run {arm}:{run.id}:".encode())
+            digest.update(np.asarray([*run.final_joints, *run.seen_before, *run.seen_after], np.float64).tobytes())
+        if seen:
+            runs.append(
+                ArmTargets(
+                    arm,
+                    np.array([r.final_joints for r in seen], float),
+                    np.array([row for r in seen for row in (r.seen_before, r.seen_after)], float),
+                    np.repeat(np.arange(len(seen)), 2),
+                    tuple(r.id for r in seen),
+                    hand_weight=0.0,
+                )
+            )
+    return CalibrationInputs(sets, skipped, digest.hexdigest(), runs)
 
 
 def fit_calibration(inputs: CalibrationInputs, leave_one_out: bool = True) -> Calibration:
     """A new (not yet added) Calibration row fitted to ``inputs``, which must have an arm."""
-    result = calibrate(inputs.sets, leave_one_out=leave_one_out)
+    result = calibrate(inputs.sets, leave_one_out=leave_one_out, runs=inputs.runs)
+    seen = observability(inputs.sets, CameraModel(), result.free, result.robot, result.marks)
     return Calibration(
         deviations=result.robot.as_dict(),
-        summary={**result.summary(), "skipped": inputs.skipped},
+        summary={**result.summary(), "observability": seen, "skipped": inputs.skipped},
         target_ids=[i for s in inputs.sets for i in s.ids],
         inputs_sha256=inputs.fingerprint,
     )

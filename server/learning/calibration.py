@@ -34,7 +34,16 @@ PIXEL_SIGMA = 0.5  # px: a mark centroid's detection noise
 HAND_SIGMA_M = 0.001  # how exactly a teacher puts the hand on the mark
 IDENTIFIABLE_FRACTION = 1 / 3  # a parameter is fitted when the data pin it to this share of its size
 MIN_TARGETS_PER_ARM = 4
+Z_95 = 1.959964  # the normal distribution's two-sided 95 % point
 ROBUST_SCALE = 3.0  # residuals (in σ) beyond which soft-L1 treats them as outliers
+
+
+def interval95(std: float, held_bias: float) -> float:
+    """Half-width of a parameter's 95 % interval: its standard error and the spread that holding the
+    others at zero may have moved it by (``held_bias``, an RMS over plausible robots), combined as
+    independent errors. Over 20 random robots it holds the truth for 98.9 % of the fitted
+    estimates (``python -m bench calibration``)."""
+    return Z_95 * float(np.hypot(std, held_bias))
 
 
 class CalibrationError(ValueError):
@@ -51,6 +60,10 @@ class ArmTargets:
     observations: np.ndarray
     owner: np.ndarray
     ids: tuple[int, ...] = ()  # the targets' record ids, for reports (empty: their order)
+    # 1: the hand is on the mark (a taught target). 0: it need not be (a run on the robot, whose
+    # mark seen before and after the motion tells the camera's mount, and whose hand-to-mark
+    # distance is the run's error, not a fact about the robot)
+    hand_weight: float = 1.0
 
 
 @dataclass
@@ -65,6 +78,12 @@ class Calibration:
     marks: dict[str, np.ndarray]  # per arm (K,2): the marks' bench positions the fit found
     pixel_rms: float  # image residual after the fit (px)
     targets: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    # per arm, the robot runs fitted with the targets: their ids and hand-to-mark (mm) on the fit
+    runs: dict[str, tuple[tuple[int, ...], np.ndarray]] = field(default_factory=dict)
+
+    def interval(self, name: str) -> float | None:
+        """Half-width of a fitted parameter's 95 % interval (None: held)."""
+        return interval95(self.std[name], self.bias[name]) if name in self.free else None
 
     def summary(self) -> dict:
         """JSON-ready: the parameters with estimate and uncertainty, the residuals per arm."""
@@ -83,6 +102,7 @@ class Calibration:
                     "estimate": self.robot.value(p.name),
                     "std": self.std.get(p.name),
                     "held_bias": self.bias.get(p.name),
+                    "interval95": self.interval(p.name),
                     "fitted": p.name in self.free,
                 }
                 for p in PARAMETERS
@@ -101,6 +121,10 @@ class Calibration:
                     "leave_one_out": None if loo is None else stats(loo[arm]),
                 }
                 for arm in self.residuals_before_mm
+            },
+            "runs": {
+                arm: {"ids": list(ids), "after_mm": after.round(3).tolist(), "after": stats(after)}
+                for arm, (ids, after) in self.runs.items()
             },
         }
 
@@ -131,7 +155,7 @@ def _name(s: ArmTargets, k: int) -> str:
     return str(s.ids[k]) if s.ids else str(k)
 
 
-class _Problem:
+class CalibrationProblem:
     """The stacked unknowns: the free deviations (scaled by their sizes), then every target's mark
     (x, y). Residuals: image (px / PIXEL_SIGMA) and hand − mark (m / HAND_SIGMA_M)."""
 
@@ -162,7 +186,7 @@ class _Problem:
             pixels = (uv - s.observations[:, :2]) * np.array([self.camera.width, self.camera.height])
             parts.append(pixels.ravel() / PIXEL_SIGMA)
             hand = arm_fk(s.arm, s.joints, robot)[0]
-            parts.append((hand - marks).ravel() / HAND_SIGMA_M)
+            parts.append(s.hand_weight * (hand - marks).ravel() / HAND_SIGMA_M)
         return np.concatenate(parts)
 
     def sparsity(self) -> lil_matrix:
@@ -228,7 +252,7 @@ def held_bias(sets: list[ArmTargets], camera: CameraModel, free: list[str], robo
     held = [p.name for p in PARAMETERS if p.group in groups and p.name not in free]
     if not held:
         return dict.fromkeys(free, 0.0)
-    everything = _Problem(sets, camera, [*free, *held])
+    everything = CalibrationProblem(sets, camera, [*free, *held])
     jac = everything.jacobian(everything.start(robot))
     columns = np.r_[0 : len(free), len(free) + len(held) : everything.size]  # free deviations, then marks
     fitted, pushed = jac[:, columns], jac[:, len(free) : len(free) + len(held)]
@@ -264,7 +288,7 @@ def identifiable(sets: list[ArmTargets], camera: CameraModel) -> list[str]:
     free = [p.name for p in PARAMETERS if p.group in groups]
     size = {p.name: p.size for p in PARAMETERS}
     while free:
-        problem = _Problem(sets, camera, free)
+        problem = CalibrationProblem(sets, camera, free)
         ratio = dict(zip(free, problem.free_std(problem.start()) / [size[n] for n in free], strict=True))
         worst = max(ratio, key=ratio.__getitem__)
         if ratio[worst] <= IDENTIFIABLE_FRACTION:
@@ -273,40 +297,62 @@ def identifiable(sets: list[ArmTargets], camera: CameraModel) -> list[str]:
     return free
 
 
-def calibrate(sets: list[ArmTargets], camera: CameraModel | None = None, leave_one_out: bool = True) -> Calibration:
-    """Fit the robot's deviations from its taught targets (``ArmTargets`` of one or both arms)."""
+def calibrate(
+    sets: list[ArmTargets],
+    camera: CameraModel | None = None,
+    leave_one_out: bool = True,
+    runs: list[ArmTargets] | None = None,
+) -> Calibration:
+    """Fit the robot's deviations from its taught targets (``ArmTargets`` of one or both arms)
+    and the marks robot runs saw (``runs``: per arm, each run's mark seen before and after its
+    motion, with ``hand_weight`` 0)."""
     camera = camera or CameraModel()
     _check(sets)
-    free = identifiable(sets, camera)
-    problem = _Problem(sets, camera, free)
+    runs = [r for r in runs or [] if len(r.joints)]
+    if any(r.hand_weight != 0 for r in runs):
+        raise CalibrationError("a robot run's hand need not be on the mark: runs are fitted with hand_weight 0")
+    everything = [*sets, *runs]
+    free = identifiable(everything, camera)
+    problem = CalibrationProblem(everything, camera, free)
     x = problem.solve(problem.start())
     robot = problem.robot(x)
     residual = problem.residuals(x)
     dof = max(1, len(residual) - problem.size)
     noise_scale = float(np.sqrt(np.sum(residual**2) / dof))
     std = dict(zip(free, problem.free_std(x, noise_scale).tolist(), strict=True))
-    image_rows = sum(2 * len(s.observations) for s in sets)
+    image_rows = sum(2 * len(s.observations) for s in everything)
     pixel_rms = float(
         np.sqrt(np.mean(np.concatenate(_image_parts(problem, residual)) ** 2)) * PIXEL_SIGMA if image_rows else 0.0
     )
     loo: dict[str, np.ndarray] | None = None
     if leave_one_out:
-        loo = {s.arm: _leave_one_out(sets, i, camera, free, robot) for i, s in enumerate(sets)}
+        loo = {s.arm: _leave_one_out(sets, i, camera, free, robot, runs) for i, s in enumerate(sets)}
     return Calibration(
         robot=robot,
         free=free,
         std=std,
-        bias=held_bias(sets, camera, free, robot),
+        bias=held_bias(everything, camera, free, robot),
         residuals_before_mm={s.arm: hand_to_mark_mm(s, camera, URDF_MODEL) for s in sets},
         residuals_after_mm={s.arm: hand_to_mark_mm(s, camera, robot) for s in sets},
         leave_one_out_mm=loo,
         marks={s.arm: problem.marks(x, i) for i, s in enumerate(sets)},
         pixel_rms=pixel_rms,
         targets={s.arm: s.ids for s in sets},
+        runs={
+            r.arm: (r.ids, _hand_to_fitted_mark_mm(r, problem.marks(x, len(sets) + i), robot))
+            for i, r in enumerate(runs)
+        },
     )
 
 
-def _image_parts(problem: _Problem, residual: np.ndarray) -> list[np.ndarray]:
+def _hand_to_fitted_mark_mm(s: ArmTargets, marks_xy: np.ndarray, robot: RobotModel) -> np.ndarray:
+    """``(K,)`` each record's grasp point to its mark where the fit put it (for a run: its error)."""
+    hand = arm_fk(s.arm, s.joints, robot)[0]
+    marks = np.column_stack([marks_xy, np.full(len(marks_xy), wb.CUBE_TOP_Z)])
+    return 1000.0 * np.linalg.norm(hand - marks, axis=1)
+
+
+def _image_parts(problem: CalibrationProblem, residual: np.ndarray) -> list[np.ndarray]:
     parts, row = [], 0
     for s in problem.sets:
         parts.append(residual[row : row + 2 * len(s.observations)])
@@ -315,7 +361,7 @@ def _image_parts(problem: _Problem, residual: np.ndarray) -> list[np.ndarray]:
 
 
 def _leave_one_out(
-    sets: list[ArmTargets], i: int, camera: CameraModel, free: list[str], fitted: RobotModel
+    sets: list[ArmTargets], i: int, camera: CameraModel, free: list[str], fitted: RobotModel, runs: list[ArmTargets]
 ) -> np.ndarray:
     """``(K,)`` for each target of ``sets[i]``: its hand-to-mark distance on a calibration fitted
     without it (started from the full fit, so each refit is a few iterations)."""
@@ -327,7 +373,7 @@ def _leave_one_out(
         remap = np.full(len(s.joints), -1)
         remap[keep] = np.arange(len(keep))
         without = ArmTargets(s.arm, s.joints[keep], s.observations[rows], remap[s.owner[rows]])
-        problem = _Problem([*sets[:i], without, *sets[i + 1 :]], camera, free)
+        problem = CalibrationProblem([*sets[:i], without, *sets[i + 1 :], *runs], camera, free)
         robot = problem.robot(problem.solve(problem.start(fitted)))
         seen = s.owner == k
         alone = ArmTargets(s.arm, s.joints[k : k + 1], s.observations[seen], np.zeros(int(seen.sum()), int))

@@ -91,3 +91,33 @@ def test_a_real_robot_trial_keeps_where_the_hand_ended_against_the_mark_seen_aft
         assert post_trial(client, bad, picture_of_p20).status_code == 422
     assert client.post("/api/robot-runs", data={"run": "{not json"}).status_code == 422
     assert [r["outcome"] for r in client.get("/api/robot-runs").json()["data"]] == ["completed", "stopped"]
+
+
+def test_a_run_s_mark_seen_before_and_after_joins_the_next_calibration(tmp_path, grasp_postures, scene):
+    """A run tells the camera's mount (one mark from two head angles), not the arm (its hand need
+    not be on the mark): the next calibration fits it beside the taught targets and reports the
+    run's hand-to-mark on the fit, and a training after the run calibrates again."""
+    from server.robot.vision import detect_mark
+    from tests.api.conftest import make_client
+    from tests.api.test_calibrations import QUICK
+    from tests.api.test_jobs import wait_for
+
+    scene.rest_arms()
+    scene.place_cube_at(20)
+    before_head = (0.2, 0.3)
+    found = detect_mark(scene.render_camera(*before_head))
+    after = encode_png(scene.render_camera(*HEAD))
+    seen_before = {"cx": found.cx, "cy": found.cy, "head_pitch": before_head[0], "head_yaw": before_head[1]}
+    with make_client(tmp_path, workers=1, example=True) as client:
+        first = wait_for(client, client.post("/api/jobs", json={"kind": "train", "params": QUICK}).json()["id"])
+        assert first["status"] == "succeeded" and len(first["result"]["calibration_ids"]) == 1
+        run = post_trial(client, trial(grasp_postures["left"][20], seen_before=seen_before), after).json()
+        assert run["seen_before"] == [found.cx, found.cy, *before_head]
+        assert run["seen_after"][2:] == list(HEAD) and 0 < run["seen_after"][0] < 1
+        assert post_trial(client, trial(grasp_postures["left"][20], seen_before={"cx": 2}), after).status_code == 422
+
+        again = wait_for(client, client.post("/api/jobs", json={"kind": "train", "params": QUICK}).json()["id"])
+        (refitted,) = again["result"]["calibration_ids"]  # the run changed what calibration sees
+        runs = client.get(f"/api/calibrations/{refitted}").json()["summary"]["runs"]
+        assert list(runs) == ["left"] and runs["left"]["ids"] == [run["id"]]
+        assert runs["left"]["after_mm"][0] < 3.0  # the grasp posture is on the mark

@@ -74,3 +74,43 @@ def test_values_that_are_not_numbers_are_a_clear_error():
     joints[1, 2] = np.nan
     with pytest.raises(CalibrationError, match="finite"):
         calibrate([ArmTargets("left", joints, sets[0].observations, sets[0].owner)])
+
+
+def test_the_stated_95_percent_interval_holds_the_truth():
+    """Standard error and the bias bound from held parameters together: over a few robots, at
+    least 90 % of the fitted estimates lie within their stated 95 % interval (the bench measures
+    it over 20: 98.9 %), where the standard error alone holds far fewer."""
+    inside, alone, total = 0, 0, 0
+    for seed in range(4):
+        truth = RobotModel.random(1000 + seed)
+        result = calibrate(target_sets(truth, seed, noise=0.3), leave_one_out=False)
+        for name in result.free:
+            error = abs(result.robot.value(name) - truth.value(name))
+            inside += error <= result.interval(name)
+            alone += error <= 1.96 * result.std[name]
+            total += 1
+        assert {p["name"]: p["interval95"] for p in result.summary()["parameters"] if p["fitted"]} == {
+            name: result.interval(name) for name in result.free
+        }
+    assert inside >= 0.9 * total and alone < inside
+
+
+def test_observability_says_why_a_parameter_is_held_and_what_target_would_pin_it():
+    from server.learning.observability import observability
+    from server.robot.camera import CameraModel
+
+    sets = target_sets(RobotModel.random(2), 2)
+    result = calibrate(sets, leave_one_out=False)
+    report = observability(sets, CameraModel(), result.free, result.robot, result.marks)
+    assert set(report) == {"left", "right", "camera"}
+    named = {e["name"]: e for entries in report.values() for e in entries}
+    assert set(named) == {p.name for p in PARAMETERS}
+    assert {n for n, e in named.items() if e["determined"]} == set(result.free)
+    for name in {p.name for p in PARAMETERS} - set(result.free):
+        entry = named[name]
+        assert "the targets pin it to ±" in entry["why"] and "moves the grasp point by up to" in entry["why"]
+        add = entry["add"]
+        assert add["arm"] == ("left" if name.startswith(("L", "left")) else "right")
+        assert add["std_after"] < entry["std_now"]  # one more target there pins it better
+        taught = result.marks[add["arm"]]
+        assert np.min(np.linalg.norm(taught - [add["x"], add["y"]], axis=1)) >= 0.024  # not where one is

@@ -1,4 +1,5 @@
-"""A calibration keeps a fingerprint of the targets and observations it was fitted from
+"""A calibration keeps a fingerprint of what it was fitted from; a robot run keeps the mark as
+the camera saw it for the plan and after the motion
 
 Revision ID: 0011
 Revises: 0010
@@ -16,8 +17,14 @@ depends_on = None
 def upgrade() -> None:
     with op.batch_alter_table("calibration") as batch:
         batch.add_column(sa.Column("inputs_sha256", sa.String(64), nullable=True))
+    with op.batch_alter_table("robot_run") as batch:
+        batch.add_column(sa.Column("seen_before", sa.JSON(), nullable=True))
+        batch.add_column(sa.Column("seen_after", sa.JSON(), nullable=True))
 
 
 def downgrade() -> None:
+    with op.batch_alter_table("robot_run") as batch:
+        batch.drop_column("seen_after")
+        batch.drop_column("seen_before")
     with op.batch_alter_table("calibration") as batch:
         batch.drop_column("inputs_sha256")

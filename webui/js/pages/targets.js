@@ -52,17 +52,39 @@ async function loadCalibration() {
     const c = page.data[0];
     const shown = (p, value) => (value == null ? "" : (value * UNITS[p.unit][1]).toFixed(2));
     const rows = c.summary.parameters.map((p) => html`<tr class="${p.fitted ? "" : "held"}"><td>${p.name}</td><td class="mono">${p.fitted ? shown(p, p.estimate) : "held at 0"}</td>
-      <td class="mono">${p.fitted ? "± " + shown(p, p.std) : ""}</td><td class="mono">${p.fitted && p.held_bias ? "± " + shown(p, p.held_bias) : ""}</td><td>${UNITS[p.unit][0]}</td><td>${p.description}</td></tr>`);
+      <td class="mono">${p.fitted ? "± " + shown(p, p.std) : ""}</td><td class="mono">${p.fitted && p.held_bias ? "± " + shown(p, p.held_bias) : ""}</td><td class="mono">${p.interval95 != null ? "± " + shown(p, p.interval95) : ""}</td><td>${UNITS[p.unit][0]}</td><td>${p.description}</td></tr>`);
     const arms = Object.entries(c.summary.arms).map(([arm, a]) => html`<tr><td>${arm}</td><td class="mono">${a.before.median_mm.toFixed(2)} / ${a.before.p90_mm.toFixed(2)}</td>
       <td class="mono">${a.after.median_mm.toFixed(2)} / ${a.after.p90_mm.toFixed(2)}</td><td class="mono">${a.leave_one_out ? `${a.leave_one_out.median_mm.toFixed(2)} / ${a.leave_one_out.p90_mm.toFixed(2)}` : "not run"}</td><td>${a.targets.length}</td></tr>`);
+    // Runs on the robot join the fit for the camera only (their hand need not be on the mark): their
+    // hand-to-mark on the fit is how far those runs ended from the mark.
+    const runs = Object.entries(c.summary.runs ?? {}).map(([arm, r]) => html`<tr class="runs"><td>${arm}, robot runs</td><td>–</td>
+      <td class="mono">${r.after.median_mm.toFixed(2)} / ${r.after.p90_mm.toFixed(2)}</td><td>camera only</td><td>${r.ids.length} runs</td></tr>`);
     box.innerHTML = html`<p>Calibration ${c.id} (${new Date(c.created_at).toLocaleString()}, job ${c.job_id ?? "–"}, ${c.target_ids.length} targets)${c.in_use ? " · in use" : ""}. Image residual ${c.summary.pixel_rms.toFixed(2)} px.</p>
-      <table class="calibration-residuals"><tr><th>arm</th><th>hand ↔ mark on the URDF (median / p90 mm)</th><th>calibrated</th><th>leave one target out</th><th>targets</th></tr>${raw(arms.join(""))}</table>
+      <table class="calibration-residuals"><tr><th>arm</th><th>hand ↔ mark on the URDF (median / p90 mm)</th><th>calibrated</th><th>leave one target out</th><th>targets</th></tr>${raw(arms.join(""))}${raw(runs.join(""))}</table>
       ${raw(residualMap(c.summary.arms))}
+      ${raw(observabilityReport(c.summary.observability))}
       <details><summary>Parameters (${c.summary.parameters.length - c.summary.held.length} fitted, ${c.summary.held.length} held: the targets cannot tell them apart)</summary>
-      <table class="calibration-parameters"><tr><th>parameter</th><th>estimate</th><th>± std</th><th>± from held ones</th><th>unit</th><th></th></tr>${raw(rows.join(""))}</table></details>`;
+      <table class="calibration-parameters"><tr><th>parameter</th><th>estimate</th><th>± std</th><th>± from held ones</th><th>95 % interval</th><th>unit</th><th></th></tr>${raw(rows.join(""))}</table></details>`;
+    $$(".cube-here", box).forEach((b) => (b.onclick = () => api("/api/view/cube", { method: "POST", body: { x: Number(b.dataset.x), y: Number(b.dataset.y) } })
+      .then(() => toast("the cube is there in the 3D view")).catch((error) => toast(error.message, "error"))));
   } catch (error) {
     box.innerHTML = html`<p class="error">${error.message}</p>`;
   }
+}
+
+// What the targets cannot determine, why, and the one target (and head angles) that would pin
+// each best: a button puts the cube there in the 3D view, to teach it.
+function observabilityReport(groups) {
+  if (!groups) return "";
+  const open = Object.entries(groups).flatMap(([group, entries]) => entries.filter((e) => !e.determined).map((e) => ({ group, ...e })));
+  if (!open.length) return `<p class="observability">The targets and views determine every parameter.</p>`;
+  const items = open.map((e) => {
+    const add = e.add
+      ? html` <span class="teach-target">Teach a ${e.add.arm}-arm target at x ${e.add.x}, y ${e.add.y} m, seen with head yaw ${e.add.head_yaw[0]}…${e.add.head_yaw[1]} rad: it would then be ${e.add.determined_after ? "determined" : "pinned better"} (± ${e.add.std_after.toPrecision(2)}).</span> <button class="cube-here" data-x="${e.add.x}" data-y="${e.add.y}">Put the cube there in 3D</button>`
+      : "";
+    return html`<li><strong>${e.name}</strong> (${e.group}): ${e.why}.${raw(add)}</li>`;
+  });
+  return html`<div class="observability"><h3>What the targets cannot determine</h3><ul>${raw(items.join(""))}</ul></div>`;
 }
 
 // The taught marks on the bench seen from above (x forward up the page, y left to the left), each
