@@ -46,6 +46,15 @@ TOUCH_EVENTS = {"left": "HandLeftBackTouched", "right": "HandRightBackTouched"} 
 BODY_TYPE_KEY = "RobotConfig/Body/Type"
 PEPPER_BODY = "juliette"  # what NAOqi calls Pepper's body
 COMPLIANT_BELOW = 0.05  # a read-back stiffness under this is an arm a hand can guide
+TEMPERATURE_KEY = "Device/SubDeviceList/{}/Temperature/Sensor/Value"  # °C
+# NAOqi's own protection cuts a motor's stiffness as it nears 70-75 °C; a run that starts hotter
+# than this may lose the arm halfway, so the bridge refuses it.
+MAX_RUN_TEMPERATURE_C = 60.0
+MAX_RUN_EVENTS = 200  # a trial keeps the first ones: a motion clipped at every tick says it early
+RUN_EVENTS = (  # what NAOqi raises while a motion runs that a trial must keep
+    "ALMotion/Safety/ChainVelocityClipped",  # a chain asked to go faster than allowed was slowed
+    "ALMotion/MoveFailed",  # a motion refused or stopped (collision protection, fall manager)
+)
 
 
 class Clock(Protocol):
@@ -286,6 +295,24 @@ class RobotFacts:
 SERVER_TIMEOUT = httpx.Timeout(10.0, read=300.0)
 
 
+def _event(key: str, value: object, began: float) -> dict:
+    """One event heard during a motion, as a trial keeps it: seconds into the motion, its key and
+    value (as JSON can hold it)."""
+    try:
+        json.dumps(value)
+    except (TypeError, ValueError):
+        value = repr(value)[:500]
+    return {"at_s": round(time.monotonic() - began, 3), "event": key, "value": value}
+
+
+def _setting(read: Callable[[], object]) -> bool | None:
+    """A reflex setting as the robot reports it; None where its NAOqi has no such call."""
+    try:
+        return bool(read())
+    except RuntimeError:
+        return None
+
+
 class Bridge:
     """One robot, one teachbench server."""
 
@@ -345,15 +372,39 @@ class Bridge:
         return RobotFacts(str(system.robotName()), str(system.systemVersion()), str(self.memory.getData(BODY_TYPE_KEY)))
 
     def condition(self) -> dict:
-        """Awake or resting, autonomous life, stiffness per chain (mean), battery (percent)."""
+        """What a lab checks before it trusts a demo or a run: awake or resting, autonomous life,
+        stiffness per chain (mean), the safety reflexes (None where this NAOqi has no such
+        setting), the arms' motor temperatures (°C) and the battery (percent)."""
+        motion = self.motion
+        joints = [*arm_joint_names("left"), *arm_joint_names("right")]
+        temperatures = self.memory.getListData([TEMPERATURE_KEY.format(j) for j in joints])
         return {
-            "awake": bool(self.motion.robotIsWakeUp()),
+            "awake": bool(motion.robotIsWakeUp()),
             "autonomous_life": str(self.robot.service("ALAutonomousLife").getState()),
             "stiffness": {
-                chain: round(float(np.mean(self.motion.getStiffnesses(chain))), 3) for chain in ("Head", "LArm", "RArm")
+                chain: round(float(np.mean(motion.getStiffnesses(chain))), 3) for chain in ("Head", "LArm", "RArm")
             },
+            "reflexes": {
+                "collision_protection_left_arm": _setting(lambda: motion.getExternalCollisionProtectionEnabled("LArm")),
+                "collision_protection_right_arm": _setting(
+                    lambda: motion.getExternalCollisionProtectionEnabled("RArm")
+                ),
+                "smart_stiffness": _setting(motion.getSmartStiffnessEnabled),
+                "fall_manager": _setting(motion.getFallManagerEnabled),
+            },
+            "temperatures": {j: round(float(t), 1) for j, t in zip(joints, temperatures, strict=True)},
             "battery": int(self.robot.service("ALBattery").getBatteryCharge()),
         }
+
+    def check_temperatures(self, arm: Arm, condition: dict) -> None:
+        """BridgeError when a motor of ``arm`` is too hot to run (``condition`` as read just now)."""
+        hot = {j: t for j, t in condition["temperatures"].items() if j in arm_joint_names(arm)}
+        worst = max(hot, key=hot.__getitem__)
+        if hot[worst] > MAX_RUN_TEMPERATURE_C:
+            raise BridgeError(
+                f"{worst} is at {hot[worst]:.0f} °C: runs stop above {MAX_RUN_TEMPERATURE_C:.0f} °C (NAOqi cuts a "
+                "hot motor's stiffness); let the robot rest (stiffness off) until it cools"
+            )
 
     def set_compliant(self, arm: Arm, compliant: bool) -> None:
         """Stiffness 0 (a hand guides the arm) or 1; asking for 0 reads it back, since a robot
@@ -401,9 +452,8 @@ class Bridge:
     def _start_recording(self, arm: Arm, task: str) -> RecordingStats:
         if self._recording is not None:
             raise BridgeError("already recording")
-        created = self._with_retry(
-            "POST", "/api/recordings", json={"arm": arm, "rate_hz": RATE_HZ, "source": "robot", "task": task}
-        )
+        body = {"arm": arm, "rate_hz": RATE_HZ, "source": "robot", "task": task, "condition": self.condition()}
+        created = self._with_retry("POST", "/api/recordings", json=body)
         self.stats = RecordingStats(created["id"])
         self.recording_arm = arm
         self._stop_recording.clear()
@@ -603,30 +653,48 @@ class Bridge:
         start_error = np.abs(self.arm_angles(arm) - safe[0]).max()
         if start_error > 0.2:
             raise BridgeError(f"the arm is {start_error:.2f} rad away from the trajectory's start; move it there first")
+        condition = self.condition()
+        self.check_temperatures(arm, condition)
         self.set_compliant(arm, False)
         names = arm_joint_names(arm)
         times = np.linspace(0.0, report.duration_s, len(safe))[1:]
-        future = self.motion.angleInterpolation(names, safe[1:].T.tolist(), [times.tolist()] * 5, True, _async=True)
-        if on_start is not None:
-            on_start()
-        stopped = False
-        while not future.isFinished():
-            if stop is not None and stop.wait(0.02):
-                self.stop_motion(arm)
-                stopped = True
-                break
-            if stop is None:
-                time.sleep(0.02)
-        return {**report.as_dict(), "stopped": stopped}
+        events: list[dict] = []
+        began = time.monotonic()
+        listening = self._listen(RUN_EVENTS, lambda key, value: events.append(_event(key, value, began)))
+        try:
+            future = self.motion.angleInterpolation(names, safe[1:].T.tolist(), [times.tolist()] * 5, True, _async=True)
+            if on_start is not None:
+                on_start()
+            stopped = False
+            while not future.isFinished():
+                if stop is not None and stop.wait(0.02):
+                    self.stop_motion(arm)
+                    stopped = True
+                    break
+                if stop is None:
+                    time.sleep(0.02)
+        finally:
+            for subscriber, link in listening:
+                subscriber.signal.disconnect(link)
+        return {**report.as_dict(), "stopped": stopped, "condition": condition, "events": list(events)}
+
+    def _listen(self, keys: tuple[str, ...], heard: Callable[[str, object], None]) -> list:
+        """Subscribe ``heard`` to ALMemory events ``keys``; the (subscriber, link) pairs to undo it."""
+        pairs = []
+        for key in keys:
+            subscriber = self.memory.subscriber(key)
+            pairs.append((subscriber, subscriber.signal.connect(lambda value, key=key: heard(key, value))))
+        return pairs
 
     def stop_motion(self, arm: Arm | None = None) -> None:
         """Kill every motion on the arm (both arms and the head without one) where it is."""
         names = arm_joint_names(arm) if arm else ["LArm", "RArm", "Head"]
         self.motion.killTasksUsingResources(names)
 
-    def report_run(self, plan: dict, outcome: str) -> dict:
+    def report_run(self, plan: dict, outcome: str, played: dict) -> dict:
         """Store a replay on the robot as a real-robot trial: the plan, how it ended, where the hand
-        is now and the camera's picture of the mark after it (``outcome``: completed|stopped)."""
+        is now, the camera's picture of the mark after it, the robot's condition before it and the
+        events during it (``outcome``: completed|stopped; ``played``: what ``replay`` returned)."""
         arm = plan["arm"]
         pitch, yaw = self.head_angles()
         facts = self.facts()
@@ -643,6 +711,8 @@ class Bridge:
             "head_pitch": pitch,
             "head_yaw": yaw,
             "seen_before": plan.get("observation"),
+            "condition": played["condition"],
+            "events": played["events"][:MAX_RUN_EVENTS],
         }
         image = encode_png(self.camera_image())  # bytes, so a retry sends them again
         return self._with_retry(

@@ -316,7 +316,7 @@ class LinkWorker:
             )
             outcome = "stopped" if result["stopped"] else "completed"
             try:
-                run = self.bridge.report_run(plan, outcome)
+                run = self.bridge.report_run(plan, outcome, result)
                 self.send(Ran({"outcome": outcome, "run": run}))
             except BridgeError as error:
                 self.send(Ran({"outcome": outcome, "error": f"the trial could not be stored: {error}"}))

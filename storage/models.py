@@ -200,6 +200,7 @@ class Recording(Base):
     # Counted as chunks arrive, so an append or a listing never loads the chunks themselves.
     chunk_count: Mapped[int] = mapped_column(default=0)
     sample_count: Mapped[int] = mapped_column(default=0)
+    condition: Mapped[dict[str, Any] | None] = mapped_column(default=None)  # the robot's as it began
 
 
 class RecordingChunk(ArrayColumns, Base):
@@ -385,4 +386,6 @@ class RobotRun(Base):
     # from two head angles, which calibration adds to the taught targets' views (None: not seen)
     seen_before: Mapped[list[Any] | None] = mapped_column(default=None)
     seen_after: Mapped[list[Any] | None] = mapped_column(default=None)
+    condition: Mapped[dict[str, Any] | None] = mapped_column(default=None)  # the robot as the run began
+    events: Mapped[list[Any]] = mapped_column(default=list)  # what NAOqi raised during the motion
     created_at: Mapped[datetime] = mapped_column(default=now)

@@ -262,3 +262,58 @@ def test_touching_a_hand_s_back_starts_and_stops_a_recording(rig):
     assert -0.01 <= lag <= GAP_PERIODS + 0.01 and stats.last_sample - stats.started > guided - 2 / RATE_HZ
     assert_real_duration(http.get(f"{server.url}/api/demos/{demo['id']}").json(), stats)
     assert heard[0] == "touch: recording the right arm" and heard[1].startswith(f"touch: demo {demo['id']}")
+
+
+def test_the_robot_s_condition_names_its_reflexes_motor_temperatures_and_battery(rig):
+    bridge, hand, server = rig
+    condition = bridge.condition()
+    assert condition["reflexes"] == {
+        "collision_protection_left_arm": True,
+        "collision_protection_right_arm": True,
+        "smart_stiffness": True,
+        "fall_manager": True,
+    }
+    assert set(condition["temperatures"]) == {*CHAIN_NAMES["left"], *CHAIN_NAMES["right"]}
+    assert 0 <= condition["battery"] <= 100 and condition["stiffness"]["LArm"] == 1.0
+    bridge.set_compliant("left", True)
+    stats = bridge.start_recording("left")
+    hand.guide("left", 20)
+    stats = bridge.stop_recording()
+    kept = http.get(f"{server.url}/api/demos/{stats.demo_id}").json()["robot_condition"]
+    assert kept["reflexes"] == condition["reflexes"] and kept["stiffness"]["LArm"] == 0.0  # as it began
+
+
+def test_a_hot_arm_is_not_run_and_a_run_keeps_the_condition_and_the_events_nao_raised(rig):
+    bridge, hand, _ = rig
+    start = bridge.arm_angles("left")
+    waypoints = np.linspace(start, start + np.array([-0.3, 0.2, 0.1, -0.1, 0.2]), 25)
+    hand.setTemperature("LElbowRoll", 71.0)
+    try:
+        with pytest.raises(BridgeError, match="LElbowRoll is at 71 °C: runs stop above 60 °C"):
+            bridge.replay("left", waypoints, 1.0)
+        np.testing.assert_array_equal(bridge.arm_angles("left"), start)
+    finally:
+        hand.setTemperature("LElbowRoll", 34.0)
+    clipped = ["LArm", "LElbowRoll", 3.2, 2.0]
+    report = bridge.replay(
+        "left", waypoints, 1.0, on_start=lambda: bridge.memory.raiseEvent("ALMotion/Safety/ChainVelocityClipped", clipped)
+    )
+    assert report["condition"]["temperatures"]["LElbowRoll"] == 34.0
+    (event,) = report["events"]
+    assert event["event"] == "ALMotion/Safety/ChainVelocityClipped" and event["value"] == clipped
+
+
+def test_the_virtual_pepper_clips_a_motion_faster_than_its_joints_and_says_so(rig):
+    bridge, _, _ = rig
+    heard = threading.Event()
+    values = []
+    subscriber = bridge.memory.subscriber("ALMotion/Safety/ChainVelocityClipped")
+    link = subscriber.signal.connect(lambda value: (values.append(value), heard.set()))
+    try:
+        start = bridge.arm_angles("left")
+        target = (start + np.array([0.0, 0.0, 0.0, 0.0, 1.0])).tolist()
+        bridge.motion.angleInterpolation(CHAIN_NAMES["left"], [[a] for a in target], [[0.05]] * 5, True)
+        assert heard.wait(HANG_S)
+    finally:
+        subscriber.signal.disconnect(link)
+    assert values[0][:2] == ["LArm", "LWristYaw"] and values[0][2] > values[0][3]

@@ -198,6 +198,7 @@ async def get_demo(
 def render_demo(session: Session, demo: Row, max_points: int | None, span: str) -> Response:
     detail = public_demo(demo._mapping)
     detail["timing"] = (demo.meta or {}).get("timing")
+    detail["robot_condition"] = (demo.meta or {}).get("robot_condition")
     samples = read_demo_samples(session, demo.id)
     detail["samples"] = downsampled(samples if span == "all" else motion_samples(demo, samples), max_points)
     return json_response(detail, headers={"ETag": label_etag(demo._mapping)})

@@ -155,6 +155,7 @@ class DemoPublic(BaseModel):
 
 class DemoDetail(DemoPublic):
     timing: dict[str, Any] | None = None  # how the samples arrived (server.core.timing), where they had times
+    robot_condition: dict[str, Any] | None = None  # the robot's as the recording began (RobotCondition)
     samples: list[list[float]]
 
 
@@ -194,11 +195,31 @@ class LabelChangesPublic(BaseModel):
     count: int
 
 
+JointName = Annotated[str, Field(pattern=r"^[A-Z][A-Za-z]{1,30}$")]
+
+
+class RobotCondition(BaseModel):
+    """The robot as the bridge read it (``Bridge.condition``): what a lab checks before trusting a
+    demo or a run."""
+
+    model_config = ConfigDict(extra="forbid")
+    awake: bool
+    autonomous_life: str = Field(max_length=32)
+    stiffness: dict[Literal["Head", "LArm", "RArm"], Annotated[float, Field(ge=0, le=1)]]
+    reflexes: dict[
+        Literal["collision_protection_left_arm", "collision_protection_right_arm", "smart_stiffness", "fall_manager"],
+        bool | None,
+    ]
+    temperatures: dict[JointName, Annotated[float, Field(ge=-40, le=200)]] = Field(max_length=40)  # °C
+    battery: int = Field(ge=0, le=100)
+
+
 class RecordingCreate(BaseModel):
     arm: ArmName
     rate_hz: RateHz = 50.0
     source: DemoSource = "robot"
     task: Task = "grasp-cube"
+    condition: RobotCondition | None = None  # the robot's as the recording began (the bridge sends it)
 
 
 SampleTimes = Annotated[
@@ -475,6 +496,15 @@ class FactsPublic(BaseModel):
     figures: list[FigurePublic]
 
 
+class RunEvent(BaseModel):
+    """Something NAOqi raised while the motion ran (velocity clipped, a move that failed)."""
+
+    model_config = ConfigDict(extra="forbid")
+    at_s: float = Field(ge=0, le=3600, allow_inf_nan=False)
+    event: str = Field(max_length=100)
+    value: Any = None
+
+
 class RobotRunCreate(BaseModel):
     """A replay on a robot as the bridge reports it (``RanPlan``)."""
 
@@ -491,6 +521,8 @@ class RobotRunCreate(BaseModel):
     head_yaw: Angle
     robot: str = Field("", max_length=128)
     seen_before: Sighting | None = None  # what the plan was made from (the predict's observation)
+    condition: RobotCondition | None = None  # the robot as the run began
+    events: list[RunEvent] = Field(default_factory=list, max_length=200)
 
 
 class RobotRunPublic(BaseModel):
@@ -510,6 +542,8 @@ class RobotRunPublic(BaseModel):
     detail: str
     seen_before: list[float] | None  # (Cx, Cy, Hp, Hy) the mark for the plan
     seen_after: list[float] | None  # … after the motion
+    condition: dict[str, Any] | None  # the robot as the run began (RobotCondition)
+    events: list[dict[str, Any]]  # what NAOqi raised during it (RunEvent)
     created_at: datetime
 
 

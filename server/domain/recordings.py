@@ -19,8 +19,14 @@ from storage.db import lock_rows
 from storage.models import Demo, Recording, RecordingChunk
 
 
-def start_recording(session: Session, arm: str, rate_hz: float, source: str, task: str = "grasp-cube") -> Recording:
-    recording = Recording(arm=arm, rate_hz=validate_rate(rate_hz, "rate_hz"), source=source, task=task)
+def start_recording(
+    session: Session, arm: str, rate_hz: float, source: str, task: str = "grasp-cube", condition: dict | None = None
+) -> Recording:
+    """An open recording; ``condition``: the robot's as it began (the bridge reads it), kept with
+    the demo it becomes."""
+    recording = Recording(
+        arm=arm, rate_hz=validate_rate(rate_hz, "rate_hz"), source=source, task=task, condition=condition
+    )
     session.add(recording)
     session.commit()
     return recording
@@ -89,7 +95,8 @@ def finish_recording(session: Session, recording_id: int, tags: list[str] | None
         task=recording.task,
         tags=list(tags or []),
         notes=notes,
-        meta={"recording_id": recording.id},
+        meta={"recording_id": recording.id}
+        | ({} if recording.condition is None else {"robot_condition": recording.condition}),
     )
     session.add(demo)
     session.flush()

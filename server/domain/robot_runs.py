@@ -5,7 +5,7 @@ beside the simulated ones."""
 from __future__ import annotations
 
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -39,6 +39,8 @@ class RanPlan:
     head_yaw: float
     robot: str = ""
     seen_before: dict[str, float] | None = None  # the observation the plan was made from
+    condition: dict[str, Any] | None = None  # the robot as the run began (the bridge's condition)
+    events: list[dict[str, Any]] = field(default_factory=list)  # what NAOqi raised during the motion
 
 
 def record_run(session: Session, artifacts: ArtifactStore, ran: RanPlan, image: bytes | None) -> RobotRun:
@@ -79,6 +81,8 @@ def record_run(session: Session, artifacts: ArtifactStore, ran: RanPlan, image: 
         detail=detail,
         seen_before=None if ran.seen_before is None else [ran.seen_before[k] for k in SIGHTING],
         seen_after=None if seen_after is None else [float(v) for v in seen_after],
+        condition=ran.condition,
+        events=ran.events,
     )
     if image is not None:
         run.image = f"robot-runs/{uuid.uuid4().hex}.png"

@@ -98,6 +98,9 @@ SENSOR_KEY = "Device/SubDeviceList/{}/Position/Sensor/Value"
 ACTUATOR_KEY = "Device/SubDeviceList/{}/Position/Actuator/Value"
 STIFFNESS_KEY = "Device/SubDeviceList/{}/Stiffness/Actuator/Value"
 BODY_TYPE_KEY = "RobotConfig/Body/Type"
+TEMPERATURE_KEY = "Device/SubDeviceList/{}/Temperature/Sensor/Value"  # °C
+VELOCITY_CLIPPED_EVENT = "ALMotion/Safety/ChainVelocityClipped"
+RESTING_TEMPERATURE_C = 34.0  # a motor idle in a room
 NAOQI_VERSION = "2.5.10.7"  # the last NAOqi 2.5 release Pepper shipped with
 NAOQI_29_VERSION = "2.9.5.172"  # an Android Pepper's NAOqi, played on tcps:// with a login
 TOUCH_EVENTS = {"left": "HandLeftBackTouched", "right": "HandRightBackTouched"}
@@ -175,6 +178,12 @@ class RobotState:
         self.speeds = {name: LIMITS[name][2] for name in BODY}  # rad/s toward the command
         self.started = dict.fromkeys(BODY, 0.0)  # when a joint at rest was last set moving
         self.stiffness = dict.fromkeys(BODY, 1.0)
+        self.temperatures = dict.fromkeys(BODY, RESTING_TEMPERATURE_C)  # °C, set by the hand's setTemperature
+        # NAOqi's reflexes, all on as a robot boots: external collision protection per arm, smart
+        # stiffness, the fall manager
+        self.collision_protection = {"LArm": True, "RArm": True}
+        self.smart_stiffness = True
+        self.fall_manager = True
         self.held: set[str] = set()  # joints a hand holds still: the controller cannot move them
         self.tasks: dict[int, Task] = {}
         self.ids = itertools.count(1)
@@ -345,6 +354,7 @@ class ALMotion:
             ([0.0, *t], [s, *(clamp(j, v if isAbsolute else s + v) for v in a)])
             for j, s, a, t in zip(joints, start, angles, times, strict=True)
         ]
+        self._clipped(joints, knots)
         motion_id, task = self.state.start_task("angleInterpolation", joints)
         try:
             began, end = time.monotonic(), max(t[-1] for t, _ in knots)
@@ -358,6 +368,47 @@ class ALMotion:
             self._wait(task, joints)
         finally:
             self.state.end_task(motion_id)
+
+    def _clipped(self, joints: list[str], knots: list[tuple[list[float], list[float]]]) -> None:
+        """As NAOqi's safety does: a chain asked to move faster than its joints can is clipped, and
+        ChainVelocityClipped says which (the chain and the joint that asked for too much)."""
+        for joint, (t, a) in zip(joints, knots, strict=True):
+            asked = float(np.max(np.abs(np.diff(a) / np.diff(t))))
+            if asked > LIMITS[joint][2]:
+                chain = next(name for name, members in CHAINS.items() if joint in members)
+                self.state.raise_event(VELOCITY_CLIPPED_EVENT, [chain, joint, asked, LIMITS[joint][2]])
+
+    # --- reflexes ------------------------------------------------------------------------------
+
+    @qi.bind(qi.Bool, (qi.String,))
+    def getExternalCollisionProtectionEnabled(self, pChainName):  # noqa: N802, N803
+        with self.state.lock:
+            if pChainName not in self.state.collision_protection:
+                raise RuntimeError(f"ALMotion: external collision protection has no chain {pChainName!r}")
+            return self.state.collision_protection[pChainName]
+
+    @qi.bind(qi.Void, (qi.String, qi.Bool))
+    def setExternalCollisionProtectionEnabled(self, pChainName, pEnable):  # noqa: N802, N803
+        with self.state.lock:
+            if pChainName not in self.state.collision_protection:
+                raise RuntimeError(f"ALMotion: external collision protection has no chain {pChainName!r}")
+            self.state.collision_protection[pChainName] = bool(pEnable)
+
+    @qi.bind(qi.Bool, ())
+    def getSmartStiffnessEnabled(self):  # noqa: N802
+        return self.state.smart_stiffness
+
+    @qi.bind(qi.Void, (qi.Bool,))
+    def setSmartStiffnessEnabled(self, pEnable):  # noqa: N802, N803
+        self.state.smart_stiffness = bool(pEnable)
+
+    @qi.bind(qi.Bool, ())
+    def getFallManagerEnabled(self):  # noqa: N802
+        return self.state.fall_manager
+
+    @qi.bind(qi.Void, (qi.Bool,))
+    def setFallManagerEnabled(self, pEnable):  # noqa: N802, N803
+        self.state.fall_manager = bool(pEnable)
 
     def _wait(self, task: Task, joints: list[str]) -> None:
         while not task.killed.is_set() and not self.state.arrived(joints):
@@ -521,6 +572,9 @@ class ALMemory:
             if key == STIFFNESS_KEY.format(name):
                 with self.state.lock:
                     return self.state.stiffness[name]
+            if key == TEMPERATURE_KEY.format(name):
+                with self.state.lock:
+                    return self.state.temperatures[name]
         if key in self.state.memory:
             return self.state.memory[key]
         raise RuntimeError(f"ALMemory::getData: there is no data for key {key!r}")
@@ -682,6 +736,14 @@ class VirtualPepperHand:
         with self.state.lock:
             joints = set(CHAINS[ARM_CHAIN[arm]])
             self.state.held = self.state.held | joints if hold else self.state.held - joints
+
+    @qi.bind(qi.Void, (qi.String, qi.Float))
+    def setTemperature(self, joint, celsius):  # noqa: N802
+        """What a motor's sensor reads (°C): one that has worked hard runs hot."""
+        if joint not in BODY:
+            raise RuntimeError(f"no joint {joint!r}")
+        with self.state.lock:
+            self.state.temperatures[joint] = float(celsius)
 
     @qi.bind(qi.Void, (qi.String,))
     def touchHandBack(self, arm):  # noqa: N802

@@ -1,5 +1,6 @@
 """A calibration keeps a fingerprint of what it was fitted from; a robot run keeps the mark as
-the camera saw it for the plan and after the motion
+the camera saw it for the plan and after the motion, the robot's condition and the events during
+the motion; a recording keeps the robot's condition as it began
 
 Revision ID: 0011
 Revises: 0010
@@ -20,10 +21,18 @@ def upgrade() -> None:
     with op.batch_alter_table("robot_run") as batch:
         batch.add_column(sa.Column("seen_before", sa.JSON(), nullable=True))
         batch.add_column(sa.Column("seen_after", sa.JSON(), nullable=True))
+        batch.add_column(sa.Column("condition", sa.JSON(), nullable=True))
+        batch.add_column(sa.Column("events", sa.JSON(), nullable=False, server_default="[]"))
+    with op.batch_alter_table("recording") as batch:
+        batch.add_column(sa.Column("condition", sa.JSON(), nullable=True))
 
 
 def downgrade() -> None:
+    with op.batch_alter_table("recording") as batch:
+        batch.drop_column("condition")
     with op.batch_alter_table("robot_run") as batch:
+        batch.drop_column("events")
+        batch.drop_column("condition")
         batch.drop_column("seen_after")
         batch.drop_column("seen_before")
     with op.batch_alter_table("calibration") as batch:

@@ -330,6 +330,21 @@ function drawRun(ran) {
   say("#plan-msg", `trial ${run?.id ?? "not stored"} ${ran.outcome}: ${where}`, ran.outcome === "completed" ? "ok" : "");
 }
 
+// NAOqi's safety reflexes as the robot reports them (a setting its NAOqi lacks: "n/a").
+function reflexes(r) {
+  if (!r) return "–";
+  const names = { collision_protection_left_arm: "collision protection L", collision_protection_right_arm: "collision protection R", smart_stiffness: "smart stiffness", fall_manager: "fall manager" };
+  return Object.entries(names).map(([k, label]) => `${label} ${r[k] == null ? "n/a" : r[k] ? "on" : "off"}`).join(" · ");
+}
+
+// The hottest arm motors: runs are refused above 60 °C (NAOqi cuts a hot motor's stiffness).
+function hottest(t) {
+  if (!t) return "–";
+  const sorted = Object.entries(t).sort((a, b) => b[1] - a[1]);
+  const [joint, top] = sorted[0];
+  return `hottest ${joint} ${top.toFixed(0)} °C${top > 60 ? " — too hot to run: let it rest" : ""} · ${sorted.slice(1, 3).map(([j, v]) => `${j} ${v.toFixed(0)} °C`).join(" · ")}`;
+}
+
 function drawFacts() {
   const table = $("#robot-facts");
   if (!status.connected) {
@@ -343,6 +358,7 @@ function drawFacts() {
     <tr><th>NAOqi</th><td>${status.facts.naoqi}</td></tr><tr><th>body</th><td>${status.facts.body_type}</td></tr>
     <tr><th>state</th><td>${c.awake ? "awake" : "resting"} · autonomous life ${c.autonomous_life} · battery ${c.battery} %</td></tr>
     <tr><th>stiffness</th><td>${stiffness}</td></tr><tr><th>arms</th><td>${compliant}${status.motion ? " · a motion is running" : ""}</td></tr>
+    <tr><th>reflexes</th><td class="reflexes">${reflexes(c.reflexes)}</td></tr><tr><th>motors</th><td class="temperatures">${hottest(c.temperatures)}</td></tr>
     <tr><th>updates</th><td>${status.states} · last ${status.state_age_s == null ? "–" : `${(1000 * status.state_age_s).toFixed(0)} ms ago`}</td></tr>`;
 }
 
