@@ -50,9 +50,7 @@ def _benches() -> list[Bench]:
             "segmentation", "Automatic segmentation (Lin et al.): SVM over sliding windows", learning.segmentation_study
         ),
         Bench("calibration", "Calibration: 20 random robot truths", calibration.recovery),
-        Bench(
-            "served_on_robot", "Served model on robots with errors (seeds 2 and 5, public API)", calibration.served
-        ),
+        Bench("served_on_robot", "Served model on robots with errors (seeds 2 and 5, public API)", calibration.served),
         Bench(
             "pipeline",
             "Learning pipeline on the example data (train, evaluate, closed loop)",

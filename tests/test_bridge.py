@@ -296,7 +296,10 @@ def test_a_hot_arm_is_not_run_and_a_run_keeps_the_condition_and_the_events_nao_r
         hand.setTemperature("LElbowRoll", 34.0)
     clipped = ["LArm", "LElbowRoll", 3.2, 2.0]
     report = bridge.replay(
-        "left", waypoints, 1.0, on_start=lambda: bridge.memory.raiseEvent("ALMotion/Safety/ChainVelocityClipped", clipped)
+        "left",
+        waypoints,
+        1.0,
+        on_start=lambda: bridge.memory.raiseEvent("ALMotion/Safety/ChainVelocityClipped", clipped),
     )
     assert report["condition"]["temperatures"]["LElbowRoll"] == 34.0
     (event,) = report["events"]
