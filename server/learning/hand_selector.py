@@ -31,6 +31,7 @@ DEFAULT_GAMMA = (0.001, 0.01, 0.1, 1.0, 10.0)
 # A bench point farther than this from every taught target of the chosen arm is one its targets do
 # not cover: the taught grid's spacing is 4-6 cm, so this is beyond the middle of any gap in it.
 COVERED_M = 0.06
+MIRROR_WEIGHT = 0.3  # a bench point mirrored to the other arm, against 1 for a taught one (_fit)
 
 
 @dataclass
@@ -146,14 +147,16 @@ def fit_hand_selector(
         refit=_best_of_ties,
     )
     search.fit(features, labels, groups=placements if grouped else None)
-    scaler, svm = search.best_estimator_["scale"], search.best_estimator_["svm"]
+    mirror = inputs == "bench"
+    best = search.best_params_
+    fitted = _fit(features, labels, best, mirror)
+    scaler, svm = fitted["scale"], fitted["svm"]
     table = np.zeros((len(c_values), len(gamma_values)))
     for params, score in zip(search.cv_results_["params"], search.cv_results_["mean_test_score"], strict=True):
         table[c_values.index(params["svm__C"]), gamma_values.index(params["svm__gamma"])] = score
-    best = search.best_params_
     best_score = float(search.cv_results_["mean_test_score"][search.best_index_])
-    held_views = _held_out_accuracy(features, labels, _view_groups(observations), best)
-    held_places = None if placements is None else _held_out_accuracy(features, labels, placements, best)
+    held_views = _held_out_accuracy(features, labels, _view_groups(observations), best, mirror)
+    held_places = None if placements is None else _held_out_accuracy(features, labels, placements, best, mirror)
     return HandSelector(
         feature_mean=scaler.mean_,
         feature_scale=scaler.scale_,
@@ -197,15 +200,34 @@ def _view_groups(observations: np.ndarray, bins: int = 4) -> np.ndarray:
     return np.searchsorted(edges, yaw, side="right")
 
 
-def _held_out_accuracy(features: np.ndarray, labels: np.ndarray, groups: np.ndarray, best: dict) -> float | None:
-    """The share of rows classified right by a fit (at the chosen C, γ) that saw none of their
-    group; None when a group's absence leaves one arm only."""
+def _fit(features: np.ndarray, labels: np.ndarray, best: dict, mirror: bool) -> Pipeline:
+    """The SVM at the chosen C, γ on ``features`` ``(N,F)``; ``mirror`` (bench points): with each
+    row mirrored about the body's midline as the other arm's, at MIRROR_WEIGHT.
+
+    Pepper's arms mirror each other: what the left arm grasps at (x, y) the right grasps at (x, −y).
+    Where the taught grids leave the midline open (half the placements taught, the innermost on
+    one side only), the boundary of an SVM on the taught rows alone falls wherever the two arms'
+    nearest targets happen to be, and a cube on one side goes to the other arm; the mirrored rows
+    put it on the midline there, and weigh less than a taught row where the lab taught otherwise."""
+    weights = np.ones(len(labels))
+    if mirror:
+        features = np.vstack([features, features * np.array([1.0, -1.0])])
+        labels = np.concatenate([labels, 1 - labels])
+        weights = np.concatenate([weights, np.full(len(weights), MIRROR_WEIGHT)])
+    return _svm().set_params(**best).fit(features, labels, svm__sample_weight=weights)
+
+
+def _held_out_accuracy(
+    features: np.ndarray, labels: np.ndarray, groups: np.ndarray, best: dict, mirror: bool
+) -> float | None:
+    """The share of rows classified right by a fit (at the chosen C, γ, as ``_fit`` fits) that saw
+    none of their group; None when a group's absence leaves one arm only."""
     right = 0
     for group in np.unique(groups):
         held = groups == group
         if len(set(labels[~held].tolist())) < 2:
             return None
-        fit = _svm().set_params(**best).fit(features[~held], labels[~held])
+        fit = _fit(features[~held], labels[~held], best, mirror)
         right += int((fit.predict(features[held]) == labels[held]).sum())
     return right / len(labels)
 

@@ -92,3 +92,27 @@ def test_the_bench_selector_learns_where_the_mark_is_and_says_what_its_targets_d
 
 
 from server.robot.workbench import CUBE_TOP_Z as _CUBE_TOP  # noqa: E402
+
+
+def test_with_half_the_placements_taught_the_bench_selector_keeps_each_side_to_its_arm():
+    """Every other target of each arm taught (the left's innermost at y 0.025, the right's at
+    −0.075): on its taught rows alone the boundary falls between those, so a cube at y −0.025
+    went to the left arm; each arm's rows mirrored as the other's keep it on the body's midline."""
+    from server.robot import workbench as wb
+    from server.robot.camera import CameraModel, project
+
+    data = load_data_dir(BUNDLED_EXAMPLE_DIR)
+    kept = [t for arm in ("left", "right") for t in [t for t in data.targets if t.arm == arm][0::2]]
+    rows = np.array(
+        [(o.cx, o.cy, o.head_pitch, o.head_yaw, ARM_LABEL[t.arm], k) for k, t in enumerate(kept) for o in t.observations]
+    )
+    selector = fit_hand_selector(rows[:, :4], rows[:, 4].astype(int), "bench", placements=rows[:, 5].astype(int))
+    chosen, expected = [], []
+    for xy in wb.PLACEMENTS:
+        for turn in (-0.3, 0.0, 0.3):
+            yaw = float(np.arctan2(xy[1], xy[0] + 0.038)) + turn
+            uv, depth = project(CameraModel(), wb.mark_centre(xy)[None], 0.3, yaw)
+            if depth[0] > 0 and np.all((uv > 0) & (uv < 1)):
+                chosen.append(int(selector.predict(np.array([[*uv[0], 0.3, yaw]]))[0]))
+                expected.append(ARM_LABEL[wb.arm_for_side(xy[1])])
+    assert len(chosen) >= 40 and chosen == expected
