@@ -445,14 +445,17 @@ class Bridge:
     def recording(self) -> bool:
         return self._recording is not None
 
-    def start_recording(self, arm: Arm, task: str = "grasp-cube") -> RecordingStats:
+    def start_recording(self, arm: Arm, task: str = "grasp-cube", correcting: int | None = None) -> RecordingStats:
+        """Record ``arm``; ``correcting``: the robot run the teacher corrects by hand with it."""
         with self._recording_lock:  # two taps at once (page and touch) start one recording
-            return self._start_recording(arm, task)
+            return self._start_recording(arm, task, correcting)
 
-    def _start_recording(self, arm: Arm, task: str) -> RecordingStats:
+    def _start_recording(self, arm: Arm, task: str, correcting: int | None = None) -> RecordingStats:
         if self._recording is not None:
             raise BridgeError("already recording")
         body = {"arm": arm, "rate_hz": RATE_HZ, "source": "robot", "task": task, "condition": self.condition()}
+        if correcting is not None:
+            body["correcting"] = correcting
         created = self._with_retry("POST", "/api/recordings", json=body)
         self.stats = RecordingStats(created["id"])
         self.recording_arm = arm

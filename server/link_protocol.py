@@ -73,6 +73,7 @@ class SetCompliance(Command):
 @dataclass(frozen=True)
 class StartRecording(Command):
     arm: Arm
+    correcting: int | None = None  # the robot run this recording corrects by hand
 
 
 @dataclass(frozen=True)

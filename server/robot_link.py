@@ -269,7 +269,7 @@ class LinkWorker:
             raise Conflict("a motion is running on the robot: stop it first")
         if not self.bridge.is_compliant(arm):
             raise Conflict(f"the {arm} arm is stiff: make it compliant first, then guide it")
-        stats = self.bridge.start_recording(arm, self.bridge.task)
+        stats = self.bridge.start_recording(arm, self.bridge.task, command.correcting)
         return recording_summary(stats, arm)
 
     def do_stop_recording(self, call_id: int, command: StopRecording) -> dict:
@@ -569,8 +569,8 @@ class RobotLink:
             self.compliant[arm] = answer["compliant"]
         return answer
 
-    def start_recording(self, arm: Arm) -> dict:
-        answer = self.call(StartRecording(arm))
+    def start_recording(self, arm: Arm, correcting: int | None = None) -> dict:
+        answer = self.call(StartRecording(arm, correcting))
         with self.lock:
             self.recording = answer
         return answer

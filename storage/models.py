@@ -201,6 +201,8 @@ class Recording(Base):
     chunk_count: Mapped[int] = mapped_column(default=0)
     sample_count: Mapped[int] = mapped_column(default=0)
     condition: Mapped[dict[str, Any] | None] = mapped_column(default=None)  # the robot's as it began
+    # the robot run whose end the teacher corrects by hand in this recording (its demo: a correction)
+    correcting: Mapped[int | None] = mapped_column(ForeignKey("robot_run.id", ondelete="SET NULL"), default=None)
 
 
 class RecordingChunk(ArrayColumns, Base):
@@ -388,4 +390,6 @@ class RobotRun(Base):
     seen_after: Mapped[list[Any] | None] = mapped_column(default=None)
     condition: Mapped[dict[str, Any] | None] = mapped_column(default=None)  # the robot as the run began
     events: Mapped[list[Any]] = mapped_column(default=list)  # what NAOqi raised during the motion
+    # the demo in which the teacher moved the hand from where the run left it onto the mark
+    correction_demo_id: Mapped[int | None] = mapped_column(ForeignKey("demo.id", ondelete="SET NULL"), default=None)
     created_at: Mapped[datetime] = mapped_column(default=now)

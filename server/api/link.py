@@ -79,6 +79,9 @@ class ComplianceRequest(BaseModel):
 class RecordRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     arm: Arm
+    correcting: int | None = Field(
+        None, gt=0, lt=2**63, description="a robot run this demo corrects by hand (its arm; tagged correction)"
+    )
 
 
 class CaptureRequest(BaseModel):
@@ -215,8 +218,9 @@ def set_compliance(body: ComplianceRequest, link: LinkDep) -> dict:
 
 @router.post("/recording", response_model=RecordingSummary)
 def start_recording(body: RecordRequest, link: LinkDep) -> dict:
-    """Start recording the (compliant) arm at 50 Hz."""
-    return link.start_recording(body.arm)
+    """Start recording the (compliant) arm at 50 Hz; ``correcting`` a run: the teacher moves the
+    hand from where that run left it onto the mark, and the demo is kept as its correction."""
+    return link.start_recording(body.arm, body.correcting)
 
 
 @router.post("/recording/stop", response_model=RecordingSummary)

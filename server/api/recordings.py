@@ -22,7 +22,9 @@ router = APIRouter(prefix="/api/recordings", tags=["recordings"], responses=ERRO
 @router.post("", response_model=RecordingPublic, status_code=201)
 def start_recording(body: RecordingCreate, session: SessionDep) -> Recording:
     condition = None if body.condition is None else body.condition.model_dump()
-    return recordings.start_recording(session, body.arm, body.rate_hz, body.source, body.task, condition)
+    return recordings.start_recording(
+        session, body.arm, body.rate_hz, body.source, body.task, condition, body.correcting
+    )
 
 
 @router.get("", response_model=list[RecordingPublic])

@@ -220,6 +220,7 @@ class RecordingCreate(BaseModel):
     source: DemoSource = "robot"
     task: Task = "grasp-cube"
     condition: RobotCondition | None = None  # the robot's as the recording began (the bridge sends it)
+    correcting: int | None = Field(None, gt=0, lt=2**63)  # the robot run this recording corrects by hand
 
 
 SampleTimes = Annotated[
@@ -544,6 +545,7 @@ class RobotRunPublic(BaseModel):
     seen_after: list[float] | None  # … after the motion
     condition: dict[str, Any] | None  # the robot as the run began (RobotCondition)
     events: list[dict[str, Any]]  # what NAOqi raised during it (RunEvent)
+    correction_demo_id: int | None  # the demo in which the teacher corrected it by hand
     created_at: datetime
 
 

@@ -14,18 +14,39 @@ from sqlalchemy.orm import Session
 from server.core.records import MAX_DEMO_SECONDS, FormatError, validate_joint_array, validate_rate
 from server.core.timing import check_times
 from server.domain.demos import timed_demo
-from server.domain.errors import Conflict, get_or_raise
+from server.domain.errors import Conflict, Invalid, get_or_raise
+from server.domain.targets import target_from_correction
+from server.jobs.data import CORRECTION_TAG
 from storage.db import lock_rows
-from storage.models import Demo, Recording, RecordingChunk
+from storage.models import Demo, Recording, RecordingChunk, RobotRun
 
 
 def start_recording(
-    session: Session, arm: str, rate_hz: float, source: str, task: str = "grasp-cube", condition: dict | None = None
+    session: Session,
+    arm: str,
+    rate_hz: float,
+    source: str,
+    task: str = "grasp-cube",
+    condition: dict | None = None,
+    correcting: int | None = None,
 ) -> Recording:
     """An open recording; ``condition``: the robot's as it began (the bridge reads it), kept with
-    the demo it becomes."""
+    the demo it becomes; ``correcting``: the robot run of the same arm it corrects by hand."""
+    if correcting is not None:
+        run = session.get(RobotRun, correcting)
+        if run is None:
+            raise Invalid(f"correcting: there is no robot run {correcting}")
+        if run.arm != arm:
+            raise Invalid(f"correcting: run {correcting} moved the {run.arm} arm, not the {arm}")
+        if run.correction_demo_id is not None:
+            raise Conflict(f"run {correcting} is already corrected by demo {run.correction_demo_id}")
     recording = Recording(
-        arm=arm, rate_hz=validate_rate(rate_hz, "rate_hz"), source=source, task=task, condition=condition
+        arm=arm,
+        rate_hz=validate_rate(rate_hz, "rate_hz"),
+        source=source,
+        task=task,
+        condition=condition,
+        correcting=correcting,
     )
     session.add(recording)
     session.commit()
@@ -93,14 +114,23 @@ def finish_recording(session: Session, recording_id: int, tags: list[str] | None
         "samples",
         source=recording.source,
         task=recording.task,
-        tags=list(tags or []),
-        notes=notes,
+        tags=list(tags or []) + ([CORRECTION_TAG] if recording.correcting else []),
+        notes="; ".join(
+            filter(None, (notes, f"corrects robot run {recording.correcting}" if recording.correcting else ""))
+        ),
         meta={"recording_id": recording.id}
-        | ({} if recording.condition is None else {"robot_condition": recording.condition}),
+        | ({} if recording.condition is None else {"robot_condition": recording.condition})
+        | ({} if recording.correcting is None else {"correction_of": recording.correcting}),
     )
     session.add(demo)
     session.flush()
     recording.status, recording.demo_id = "finished", demo.id
+    if recording.correcting is not None:
+        run = session.get(RobotRun, recording.correcting)
+        if run is not None and run.correction_demo_id is None:
+            run.correction_demo_id = demo.id
+            made = target_from_correction(session, run, samples[-1], demo.id)
+            demo.notes = "; ".join(filter(None, (demo.notes, made)))
     _drop_chunks(session, recording)
     session.commit()
     return demo

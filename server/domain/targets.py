@@ -21,7 +21,7 @@ from server.robot.camera import CameraModel, pixel_to_plane
 from server.robot.kinematics import Arm, arm_fk
 from server.robot.vision import decode_image, detect_mark
 from storage.artifacts import ArtifactStore
-from storage.models import Observation, Target, usable_demos
+from storage.models import Observation, RobotRun, Target, usable_demos
 
 
 @dataclass
@@ -134,6 +134,32 @@ def capture_target(
     return create_target(
         session, artifacts, arm, q, [sighting], "captured on the robot", allow_duplicate=allow_duplicate
     )
+
+
+def target_from_correction(session: Session, run: RobotRun, joints: np.ndarray, demo_id: int) -> str:
+    """The end of a correction is a taught target: the teacher's hand put the grasp point on the
+    mark the run saw (before the plan and after the motion; the cube has not moved since). Added,
+    not committed, when the run saw the mark and the hand ended within ROBOT_CAPTURE_TOLERANCE_M
+    of it; what became of it, in words (for the demo's notes)."""
+    rows = [row for row in (run.seen_after, run.seen_before) if row is not None]
+    if not rows:
+        return "no target from it: the run saw no mark"
+    mark = mark_on_bench(*rows[0], session)
+    if mark is None:
+        return "no target from it: the mark the run saw is above the horizon"
+    miss = float(np.linalg.norm(hand_point(session, run.arm, joints) - mark))  # type: ignore[arg-type]
+    if miss > ROBOT_CAPTURE_TOLERANCE_M:
+        return f"no target from it: the hand ended {1000 * miss:.0f} mm from the mark the run saw"
+    target = Target(
+        arm=run.arm,
+        notes=f"the end of demo {demo_id}, correcting robot run {run.id}",
+        meta={"correction_of": run.id, "demo_id": demo_id},
+    )
+    target.array = np.asarray(joints, np.float32)
+    target.observations = [Observation(cx=r[0], cy=r[1], head_pitch=r[2], head_yaw=r[3], detected=True) for r in rows]
+    session.add(target)
+    session.flush()
+    return f"its end is target {target.id}"
 
 
 def add_sighting(session: Session, artifacts: ArtifactStore, target_id: int, sighting: Sighting) -> Observation:

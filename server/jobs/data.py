@@ -30,6 +30,7 @@ from storage.models import Calibration, RobotRun, Target, usable_demos
 # at ~20,000 rows per second per epoch (batch 512, 2 threads); the one-pass methods take 10-50 s
 # per arm; evaluating one generator ~25 s; one closed-loop trial ~0.3 s.
 RECURRENT_ROWS_PER_S = 20_000
+CORRECTION_TAG = "correction"  # a demo correcting a robot run by hand (server.domain.recordings)
 ONE_PASS_S = 45.0
 EVALUATION_S = 25.0
 TRIAL_S = 0.3
@@ -90,10 +91,15 @@ def targets_per_arm(session: Session) -> dict[str, int]:
 
 def arm_data_from_db(session: Session, arm: str, robot: RobotModel = URDF_MODEL) -> ArmData:
     """One arm's usable data: demos not rejected, targets with at least one observation; ``robot``
-    the planner's model of the robot."""
+    the planner's model of the robot.
+
+    How training weighs a correction (a demo in which the teacher moved the hand from where a run
+    left it onto the mark): its end is a target like a taught one (``target_from_correction``),
+    and its motion is left out of the templates and the augmentation, which shape reaches from
+    the rest posture (a correction starts near the goal, wherever the run stopped)."""
     return arm_data_from_records(
         arm,  # type: ignore[arg-type]
-        [(d.used, d.rate_hz) for d in session.scalars(usable_demos(arm))],
+        [(d.used, d.rate_hz) for d in session.scalars(usable_demos(arm)) if CORRECTION_TAG not in d.tags],
         [(t.array, [o.row for o in t.observations]) for t in usable_targets(session, arm)],
         robot=robot,
     )

@@ -121,3 +121,30 @@ def test_a_run_s_mark_seen_before_and_after_joins_the_next_calibration(tmp_path,
         runs = client.get(f"/api/calibrations/{refitted}").json()["summary"]["runs"]
         assert list(runs) == ["left"] and runs["left"]["ids"] == [run["id"]]
         assert runs["left"]["after_mm"][0] < 3.0  # the grasp posture is on the mark
+
+
+def test_a_correction_by_hand_is_a_demo_of_the_run_and_its_end_a_new_target(client, grasp_postures, picture_of_p20):
+    """The teacher moves the hand from where a run left it onto the mark: the recording names the
+    run; the demo is tagged correction and linked both ways, and its end (the hand on the mark the
+    run saw) becomes a target; a run is corrected once, by its own arm."""
+    grasp = grasp_postures["left"][20]
+    seen_before = {"cx": 0.5, "cy": 0.6, "head_pitch": HEAD[0], "head_yaw": HEAD[1]}
+    missed = grasp + np.array([0.05, -0.04, 0.0, 0.03, 0.0])  # the run stopped a few cm off
+    run = post_trial(client, trial(grasp, final_joints=missed.tolist(), seen_before=seen_before), picture_of_p20)
+    run = run.json()
+    assert run["error_mm"] > 10 and run["correction_demo_id"] is None
+    for refused, code in (({"correcting": 999}, 422), ({"arm": "right", "correcting": run["id"]}, 422)):
+        assert client.post("/api/recordings", json={"arm": "left", **refused}).status_code == code
+    recording = client.post("/api/recordings", json={"arm": "left", "correcting": run["id"]}).json()
+    path = np.linspace(missed, grasp, 40).tolist()
+    client.post(f"/api/recordings/{recording['id']}/samples", json={"seq": 0, "samples": path}).raise_for_status()
+    demo = client.post(f"/api/recordings/{recording['id']}/finish").json()
+    assert "correction" in demo["tags"] and f"corrects robot run {run['id']}" in demo["notes"]
+    (stored,) = [r for r in client.get("/api/robot-runs").json()["data"] if r["id"] == run["id"]]
+    assert stored["correction_demo_id"] == demo["id"]
+    (target,) = client.get("/api/targets").json()["data"]
+    assert f"its end is target {target['id']}" in demo["notes"]
+    assert target["arm"] == "left" and len(target["observations"]) == 2
+    np.testing.assert_allclose(target["joints"], grasp, atol=1e-6)
+    again = client.post("/api/recordings", json={"arm": "left", "correcting": run["id"]})
+    assert again.status_code == 409 and f"already corrected by demo {demo['id']}" in again.json()["detail"]

@@ -94,8 +94,38 @@ def test_connect_record_capture_predict_run_and_stop_from_the_robot_page(robot_u
             assert run["outcome"] == "stopped" and motion.getTaskList() == []
             assert http.get(f"{server.url}/api/robot-runs").json()["count"] == 1
             hand.holdArm("left", False)
+
+            # The run stopped short: the teacher corrects it by hand, and it becomes a demo of the run.
+            page.goto(f"{server.url}/#/robot")
+            expect(page.locator("#robot-facts .reflexes")).to_contain_text("collision protection L on")
+            expect(page.locator("#robot-facts .temperatures")).to_contain_text("°C")
+            expect(page.locator("#correct")).to_be_visible()
+            answers.append(True)  # "hold the arm": yes
+            page.click("#correct")
+            expect(page.locator("#record-msg")).to_contain_text(f"recording the correction of trial {run['run']['id']}")
+            hand.guide("left", 20)
+            page.click("#record")
+            expect(page.locator("#record-msg")).to_contain_text("stored")
+            (trial,) = http.get(f"{server.url}/api/robot-runs").json()["data"]
+            expect(page.locator("#last-demo")).to_contain_text(f"demo {trial['correction_demo_id']}")
+            correction = http.get(f"{server.url}/api/demos/{trial['correction_demo_id']}").json()
+            assert "correction" in correction["tags"] and correction["robot_condition"]["stiffness"]["LArm"] == 0.0
+            targets = http.get(f"{server.url}/api/targets", params={"limit": 1000}).json()["data"]
+            made = [t for t in targets if t["notes"].endswith(f"correcting robot run {trial['id']}")]
+            assert len(made) == 1 and f"its end is target {made[0]['id']}" in correction["notes"]
+            page.click("#stiff")
+
+            # A motor too hot: the run is refused before anything moves, and the page says why.
+            hand.setTemperature("LShoulderPitch", 68.0)
+            page.click("#predict")
+            expect(page.locator("#plan-msg")).to_contain_text("the safety filter accepts it")
+            answers.append(True)
+            page.click("#run")
+            expect(page.locator("#plan-msg")).to_contain_text("LShoulderPitch is at 68 °C")
+            assert http.get(f"{server.url}/api/robot-runs").json()["count"] == 1
             assert errors == []
     finally:
+        hand.setTemperature("LShoulderPitch", 34.0)
         http.delete(f"{server.url}/api/link")
         session.close()
         server.stop()

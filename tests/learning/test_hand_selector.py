@@ -104,7 +104,11 @@ def test_with_half_the_placements_taught_the_bench_selector_keeps_each_side_to_i
     data = load_data_dir(BUNDLED_EXAMPLE_DIR)
     kept = [t for arm in ("left", "right") for t in [t for t in data.targets if t.arm == arm][0::2]]
     rows = np.array(
-        [(o.cx, o.cy, o.head_pitch, o.head_yaw, ARM_LABEL[t.arm], k) for k, t in enumerate(kept) for o in t.observations]
+        [
+            (o.cx, o.cy, o.head_pitch, o.head_yaw, ARM_LABEL[t.arm], k)
+            for k, t in enumerate(kept)
+            for o in t.observations
+        ]
     )
     selector = fit_hand_selector(rows[:, :4], rows[:, 4].astype(int), "bench", placements=rows[:, 5].astype(int))
     chosen, expected = [], []

@@ -157,9 +157,10 @@ function robotTrials(runs) {
   const hottest = (c) => (c?.temperatures ? `${Math.max(...Object.values(c.temperatures)).toFixed(0)} °C hottest motor, battery ${c.battery} %` : "–");
   const events = (r) => (r.events?.length ? r.events.map((e) => `${e.at_s.toFixed(1)} s ${e.event.split("/").pop()}`).join("; ") : "none");
   const rows = runs.map((r) => html`<tr><td>${r.id}</td><td>${new Date(r.created_at).toLocaleString()}</td><td>${r.robot}</td><td>${r.outcome}</td>
-    <td class="mono">${r.error_mm == null ? r.detail || "–" : `${r.error_mm.toFixed(1)} mm`}</td><td>${hottest(r.condition)}</td><td>${events(r)}</td></tr>`);
+    <td class="mono">${r.error_mm == null ? r.detail || "–" : `${r.error_mm.toFixed(1)} mm`}</td><td>${hottest(r.condition)}</td><td>${events(r)}</td>
+    <td>${raw(r.correction_demo_id ? html`<a href="#/demos/${r.correction_demo_id}">demo ${r.correction_demo_id}</a>` : "–")}</td></tr>`);
   return html`<section class="robot-trials"><h3>On the real robot</h3><p>${trialSummary(runs)}</p>
-    ${raw(runs.length ? html`<table class="metrics"><tr><th>trial</th><th>when</th><th>robot</th><th>outcome</th><th>hand end to the mark seen after</th><th>robot as it began</th><th>events during it</th></tr>${raw(rows.join(""))}</table>` : `<p class="hint">Run this model from the Robot page: each run is kept here.</p>`)}</section>`;
+    ${raw(runs.length ? html`<table class="metrics"><tr><th>trial</th><th>when</th><th>robot</th><th>outcome</th><th>hand end to the mark seen after</th><th>robot as it began</th><th>events during it</th><th>corrected by hand</th></tr>${raw(rows.join(""))}</table>` : `<p class="hint">Run this model from the Robot page: each run is kept here.</p>`)}</section>`;
 }
 
 // "Teach here next": where this generator's bench map is worst, with buttons for the 3D view.

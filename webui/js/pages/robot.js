@@ -46,7 +46,8 @@ export async function render(root, id, query, signal) {
         <span id="capture-msg" class="msg" role="status"></span></div></section>
     <section class="wide"><h3>Try the model</h3>
       <div class="buttons"><button id="predict" type="button">Predict from the live picture</button>
-        <button id="run" type="button" disabled title="predict a plan first">Run on robot…</button> <button id="predict-again" type="button" hidden>Predict again</button> <button id="stop" type="button" class="stop">STOP</button></div>
+        <button id="run" type="button" disabled title="predict a plan first">Run on robot…</button> <button id="predict-again" type="button" hidden>Predict again</button> <button id="stop" type="button" class="stop">STOP</button>
+        <button id="correct" type="button" hidden>Correct it by hand…</button></div>
       <p id="plan-msg" class="msg" role="status"></p></section>`;
   history = [];
   plan = null;
@@ -131,17 +132,25 @@ async function setTeaching() {
   await act("#record-msg", () => api("/api/link/teaching", { method: "PUT", body }), (t) => `next demos: ${t.arm} arm, task ${t.task}${t.tags.length ? `, tags ${t.tags.join(", ")}` : ""}`);
 }
 
-async function makeCompliant() {
-  const which = arm();
-  if (!confirm(`Hold the ${which} arm now: ${COUNTDOWN_S} s after OK it goes limp and only your hand holds it.`)) return;
-  const button = $("#compliant");
+// True once the arm is compliant: after the user confirms they hold it and a countdown.
+async function makeCompliant(which = arm(), button = $("#compliant"), then = "guide it, then Record") {
+  if (!confirm(`Hold the ${which} arm now: ${COUNTDOWN_S} s after OK it goes limp and only your hand holds it.`)) return false;
   button.disabled = true;
   for (let left = COUNTDOWN_S; left > 0; left--) {
     say("#record-msg", `the ${which} arm goes limp in ${left} s: hold it`);
     await new Promise((resolve) => setTimeout(resolve, 1000));
   }
   button.disabled = false;
-  await act("#record-msg", () => api("/api/link/compliance", { method: "POST", body: { arm: which, compliant: true } }), `the ${which} arm is compliant: guide it, then Record`);
+  return Boolean(await act("#record-msg", () => api("/api/link/compliance", { method: "POST", body: { arm: which, compliant: true } }), `the ${which} arm is compliant: ${then}`));
+}
+
+// After a run: the teacher holds the arm where the run left it and moves the hand onto the mark;
+// the motion is stored as a demo tagged correction, linked to the trial (its end a new target).
+async function correctRun(run) {
+  const button = $("#correct");
+  if (!(await makeCompliant(run.arm, button, "move the hand onto the mark"))) return;
+  const started = await act("#record-msg", () => api("/api/link/recording", { method: "POST", body: { arm: run.arm, correcting: run.id } }), `recording the correction of trial ${run.id}: move the hand onto the mark, then Stop`);
+  if (started) button.hidden = true;
 }
 
 async function toggleRecording() {
@@ -328,6 +337,9 @@ function drawRun(ran) {
   const run = ran.run;
   const where = run?.error_mm != null ? `the hand ended ${run.error_mm.toFixed(1)} mm from the mark the camera sees` : run?.detail ?? ran.error ?? "";
   say("#plan-msg", `trial ${run?.id ?? "not stored"} ${ran.outcome}: ${where}`, ran.outcome === "completed" ? "ok" : "");
+  const button = $("#correct");
+  button.hidden = !run?.id || run.correction_demo_id != null;
+  if (run?.id) button.onclick = () => correctRun(run);
 }
 
 // NAOqi's safety reflexes as the robot reports them (a setting its NAOqi lacks: "n/a").
