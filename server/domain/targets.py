@@ -144,7 +144,8 @@ def target_from_correction(session: Session, run: RobotRun, joints: np.ndarray, 
     rows = [row for row in (run.seen_after, run.seen_before) if row is not None]
     if not rows:
         return "no target from it: the run saw no mark"
-    mark = mark_on_bench(*rows[0], session)
+    cx, cy, pitch, yaw = rows[0]
+    mark = mark_on_bench(cx, cy, pitch, yaw, session)
     if mark is None:
         return "no target from it: the mark the run saw is above the horizon"
     miss = float(np.linalg.norm(hand_point(session, run.arm, joints) - mark))  # type: ignore[arg-type]

@@ -155,7 +155,8 @@ def calibration_inputs(session: Session) -> CalibrationInputs:
         )
         for run in seen:
             digest.update(f"run {arm}:{run.id}:".encode())
-            digest.update(np.asarray([*run.final_joints, *run.seen_before, *run.seen_after], np.float64).tobytes())
+            rows = [run.final_joints, run.seen_before or [], run.seen_after or []]
+            digest.update(np.concatenate([np.asarray(r, np.float64) for r in rows]).tobytes())
         if seen:
             runs.append(
                 ArmTargets(

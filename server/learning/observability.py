@@ -162,8 +162,8 @@ def _grasp_point_motion_mm(s: ArmTargets, name: str, robot: RobotModel) -> float
     the grasp point."""
     shifted = robot.vector
     shifted[[p.name for p in PARAMETERS].index(name)] += _SIZE[name].size
-    here = arm_fk(s.arm, s.joints, robot)[0]  # type: ignore[arg-type]
-    there = arm_fk(s.arm, s.joints, RobotModel.from_vector(shifted))[0]  # type: ignore[arg-type]
+    here = arm_fk(s.arm, s.joints, robot)[0]
+    there = arm_fk(s.arm, s.joints, RobotModel.from_vector(shifted))[0]
     return float(1000 * np.linalg.norm(there - here, axis=1).max())
 
 
@@ -173,10 +173,10 @@ def _candidates(s: ArmTargets, camera: CameraModel, robot: RobotModel, taught_xy
     xs = np.arange(wb.GRID_ROWS_X[0] - wb.GRID_SPACING / 2, 0.33, wb.GRID_SPACING / 2)
     ys = np.arange(wb.BENCH_Y_RANGE[0], wb.BENCH_Y_RANGE[1] + 1e-9, wb.GRID_SPACING / 2)
     grid = np.array([(x, y) for x in xs for y in ys])
-    grid = grid[wb.on_arm_side(grid, s.arm)]  # type: ignore[arg-type]
+    grid = grid[wb.on_arm_side(grid, s.arm)]
     away = np.min(np.linalg.norm(grid[:, None] - taught_xy[None], axis=2), axis=1)
     grid, away = grid[away >= wb.GRID_SPACING / 2 - 1e-9], away[away >= wb.GRID_SPACING / 2 - 1e-9]
-    approach, hand_up = wb.grasp_style(s.arm)  # type: ignore[arg-type]
+    approach, hand_up = wb.grasp_style(s.arm)
     lower, upper = head_limits()
     out: list[Candidate] = []
     for xy in grid[np.argsort(-away)]:
@@ -184,7 +184,7 @@ def _candidates(s: ArmTargets, camera: CameraModel, robot: RobotModel, taught_xy
             break
         nearest = s.joints[np.argmin(np.linalg.norm(taught_xy - xy, axis=1))]
         goal = wb.mark_centre(xy)
-        solved = solve_grasp_ik(s.arm, goal, approach, hand_up, nearest, approach_tol=0.35, robot=robot)  # type: ignore[arg-type]
+        solved = solve_grasp_ik(s.arm, goal, approach, hand_up, nearest, approach_tol=0.35, robot=robot)
         if not solved.success:
             continue
         aim = float(np.arctan2(xy[1], xy[0] + 0.038))
