@@ -49,6 +49,11 @@ def _benches() -> list[Bench]:
         Bench(
             "segmentation", "Automatic segmentation (Lin et al.): SVM over sliding windows", learning.segmentation_study
         ),
+        Bench(
+            "execution_learning",
+            "Runs teach the arm's execution errors (virtual Pepper, sag and backlash, public API)",
+            robot_link.execution_learning,
+        ),
         Bench("calibration", "Calibration: 20 random robot truths", calibration.recovery),
         Bench("served_on_robot", "Served model on robots with errors (seeds 2 and 5, public API)", calibration.served),
         Bench(

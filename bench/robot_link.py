@@ -111,3 +111,66 @@ def link_figures() -> list[tuple[str, str]]:
             robot.close()
             server.stop()
     return rows
+
+
+EXECUTION_SEEDS = (101, 202)  # robots the tests never use (they use 7)
+EXECUTION_RUNS = 10
+
+
+def _run_once(api: httpx.Client, hand, motion, placement: int, rng: np.random.Generator) -> tuple[float, dict]:
+    """One run on the left arm from rest at ``placement``: the truth's hand-to-mark (mm) once the
+    arm settled, and the plan (with the correction it carried)."""
+    from server.robot import workbench as wb
+    from server.robot.camera import CameraModel
+    from server.sim.demonstrator import sample_head_angles
+
+    motion.angleInterpolationWithSpeed(arm_joint_names("left"), rest_posture("left").tolist(), 1.0)
+    hand.placeCube(placement)
+    hand.turnHead(*sample_head_angles(rng, wb.PLACEMENTS[placement], CameraModel()))
+    plan = api.post("/api/link/predict").json()
+    before = (api.get("/api/link").json()["last_run"] or {}).get("run", {}).get("id")
+    api.post("/api/link/run", json={"plan_id": plan["id"], "confirm": True}).raise_for_status()
+    until(lambda: ((api.get("/api/link").json()["last_run"] or {}).get("run") or {}).get("id") not in (None, before))
+    return float(hand.graspErrorMm("left")), plan
+
+
+def execution_learning() -> list[tuple[str, str]]:
+    """Per execution-error seed: 10 runs of the left arm, each at a grid placement not run before,
+    through the public API (predict and run on the Robot page's link); the truth's hand-to-mark
+    after each, as the feed-forward correction learns from the runs before it."""
+    from server.robot import workbench as wb
+
+    rows = []
+    placements = wb.side_placements("left")[:EXECUTION_RUNS]
+    for seed in EXECUTION_SEEDS:
+        with tempfile.TemporaryDirectory() as tmp, virtual_pepper("--execution-errors", str(seed)) as (url, _):
+            server = LiveServer(Path(tmp) / "data", example=True, workers=1, view=False).start()
+            api = httpx.Client(base_url=server.url, timeout=600)
+            robot = connect_robot(url)
+            motion, hand = robot.service("ALMotion"), robot.service("VirtualPepperHand")
+            try:
+                train_served_models(server.url)
+                api.post("/api/link", json={"url": url}).raise_for_status()
+                rng = np.random.default_rng(seed)
+                errors, corrections = [], []
+                for placement in placements:
+                    error, plan = _run_once(api, hand, motion, placement, rng)
+                    errors.append(error)
+                    corrections.append(plan["execution_correction"])
+                curve = " → ".join(f"{e:.2f}" for e in errors)
+                rows.append((f"robot {seed}: truth hand-to-mark per run (mm)", curve))
+                last = corrections[-1]
+                shoulder = f"{last['correction_mrad'][0]:+.1f} ± {last['std_mrad'][0]:.1f}"
+                rows.append(
+                    (
+                        f"robot {seed}: first run, median of runs 8–10",
+                        f"{errors[0]:.2f} mm, {np.median(errors[-3:]):.2f} mm (the 10th run's ShoulderPitch "
+                        f"correction {shoulder} mrad from {last['runs']} runs)",
+                    )
+                )
+            finally:
+                api.delete("/api/link")
+                api.close()
+                robot.close()
+                server.stop()
+    return rows

@@ -662,6 +662,13 @@ def virtual_pepper(
         bool, typer.Option(help="Keep the arms stiff whatever is asked (a NAOqi 2.9 robot's safety reflexes).")
     ] = False,
     body_type: Annotated[str, typer.Option(help="RobotConfig/Body/Type: juliette (Pepper), or nao.")] = "juliette",
+    execution_errors: Annotated[
+        str,
+        typer.Option(
+            help="How its stiff arms miss their commands: none, or a seed drawing sag under gravity, backlash "
+            "and a reflex speed limit (the robot's truth: what runs on it can learn)."
+        ),
+    ] = "none",
 ) -> None:
     """A simulated Pepper serving ALMotion, ALMemory and ALVideoDevice over libqi (for the bridge)."""
     import os
@@ -678,7 +685,15 @@ def virtual_pepper(
         )
     password = os.environ.get(ROBOT_PASSWORD_ENV, "nao")
     login = RobotLogin(user, password) if naoqi == "2.9" else None
-    session, state, hand = serve(listen, refuse_compliance=refuse_compliance, body_type=body_type, login=login)
+    from server.sim.execution import execution_errors as draw_execution_errors
+
+    try:
+        execution = draw_execution_errors(execution_errors)
+    except ValueError as error:
+        raise typer.BadParameter(str(error), param_hint="--execution-errors") from None
+    session, state, hand = serve(
+        listen, refuse_compliance=refuse_compliance, body_type=body_type, login=login, execution=execution
+    )
     stop = threading.Event()
     if teacher:
         threading.Thread(target=guide_when_compliant, args=(state, hand, stop), daemon=True).start()

@@ -459,6 +459,8 @@ class PredictResponse(BaseModel):
     planned_with: str  # the robot model the generator plans with: "calibration 3", "the URDF"
     coverage_note: str | None  # set when the chosen arm's targets do not cover the mark
     observation: Sighting  # what it was made from
+    # the feed-forward correction learnt from the arm's runs, applied to the trajectory (None: no runs)
+    execution_correction: dict[str, Any] | None
 
 
 class DatasetPublic(BaseModel):

@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session
 from server.core.records import DemoRecord, LabelledDemo, validate_joint_array, validate_observation
 from server.domain.demos import target_label
 from server.domain.errors import Conflict
+from server.domain.robot_runs import execution_correction
 from server.learning.pipeline import policy_from_meta
 from server.learning.safety import check_trajectory
 from server.robot.camera import CameraModel
@@ -37,6 +38,8 @@ class Prediction:
     planned_with: str  # the robot model the generator plans with: "calibration 3", "the URDF"
     coverage_note: str | None  # why the chosen arm's targets do not cover the mark (None: they do)
     observation: dict[str, float]  # what it was made from: cx, cy, head_pitch, head_yaw
+    # the feed-forward correction learnt from the arm's runs (ExecutionCorrection.summary; None: no runs)
+    execution_correction: dict[str, Any] | None
 
 
 def model_name(row: Model | Served, arm: str | None) -> str:
@@ -75,6 +78,10 @@ def predict(
     arm: Arm = ARMS[label]
     policy, generator_row = serving_policy(session, artifacts, arm, recorded)
     waypoints = policy.plan(row, current[arm][None], CameraModel())[0]
+    correction = execution_correction(session, arm)
+    if correction is not None:
+        corrected, summary = correction.corrected(waypoints)[0], correction.summary(waypoints)
+        waypoints = corrected
     safe, report = check_trajectory(arm, waypoints, policy.duration_s)
     calibration = generator_of(generator_row, artifacts)[1].calibration_id
     return Prediction(
@@ -89,6 +96,7 @@ def predict(
         "the URDF" if calibration is None else f"calibration {calibration}",
         selector.uncovered(row, label),
         {"cx": seen.cx, "cy": seen.cy, "head_pitch": seen.head_pitch, "head_yaw": seen.head_yaw},
+        None if correction is None else summary,
     )
 
 

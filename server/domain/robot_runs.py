@@ -9,13 +9,14 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from server.core.records import validate_joint_array
 from server.domain.errors import Invalid
 from server.domain.targets import hand_point, mark_on_bench
-from server.robot.kinematics import Arm
+from server.learning.execution import ExecutionCorrection, end_direction, fit_execution_correction
+from server.robot.kinematics import Arm, as_arm
 from server.robot.vision import decode_image, detect_mark
 from storage.artifacts import ArtifactStore
 from storage.models import Model, RobotRun
@@ -90,6 +91,30 @@ def record_run(session: Session, artifacts: ArtifactStore, ran: RanPlan, image: 
     session.add(run)
     session.commit()
     return run
+
+
+_CORRECTIONS: dict[tuple, ExecutionCorrection | None] = {}  # fitted once per set of runs
+
+
+def execution_correction(session: Session, arm: str) -> ExecutionCorrection | None:
+    """The arm's execution correction learnt from its completed runs (None before any), fitted
+    again only when a run has been added or deleted since (predict asks on every call)."""
+    completed = (RobotRun.arm == arm, RobotRun.outcome == "completed")
+    count, newest = session.execute(select(func.count(RobotRun.id), func.max(RobotRun.id)).where(*completed)).one()
+    if not count:
+        return None
+    key = (str(session.get_bind().engine.url), arm, count, newest)
+    if key not in _CORRECTIONS:
+        rows = session.execute(select(RobotRun.trajectory, RobotRun.final_joints).where(*completed)).all()
+        sent = [np.asarray(trajectory, float) for trajectory, _ in rows]
+        _CORRECTIONS.clear()  # one database's newest fit per arm is what predict needs
+        _CORRECTIONS[key] = fit_execution_correction(
+            as_arm(arm),
+            np.array([t[-1] for t in sent]),
+            np.array([final for _, final in rows], float),
+            np.array([end_direction(t) for t in sent]),
+        )
+    return _CORRECTIONS[key]
 
 
 def runs_of(session: Session, generator_id: int | None = None) -> list[RobotRun]:

@@ -31,9 +31,10 @@ import qi
 
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel
-from server.robot.kinematics import ARMS, arm_chain, arm_joint_names, head_chain, rest_posture
+from server.robot.kinematics import ARMS, arm_chain, arm_fk, arm_joint_names, head_chain, rest_posture
 from server.robot.naoqi import RobotLogin, parse_endpoint
 from server.sim.demonstrator import DEMO_RATE_HZ, kinesthetic_demo, solve_grasp_postures
+from server.sim.execution import ExecutionErrors
 from server.sim.naoqi_login import LoginFront
 from server.sim.scene import Scene
 
@@ -168,13 +169,18 @@ class RobotState:
     """Joint angles, commands and stiffnesses; a 100 Hz controller moves stiff joints toward their
     commands no faster than allowed. The scene renders the camera."""
 
-    def __init__(self, cube_placement: int = 20, refuse_compliance: bool = False) -> None:
+    def __init__(
+        self, cube_placement: int = 20, refuse_compliance: bool = False, execution: ExecutionErrors | None = None
+    ) -> None:
         self.lock = threading.RLock()
+        self.execution = execution  # how its stiff arms miss their commands (sag, backlash, reflexes)
         # As a NAOqi 2.9 robot whose safety reflexes stay on: its arms never go below this stiffness.
         self.arm_stiffness_floor = COMPLIANCE_FLOOR if refuse_compliance else 0.0
         self.angles = dict(POSTURES["StandInit"])
         self.angles["HeadPitch"] = 0.2
         self.commands = dict(self.angles)
+        self.targets = dict(self.angles)  # where each joint comes to rest for its command (execution errors)
+        self.direction = dict.fromkeys(BODY, 0.0)  # the sign of each joint's last commanded motion
         self.speeds = {name: LIMITS[name][2] for name in BODY}  # rad/s toward the command
         self.started = dict.fromkeys(BODY, 0.0)  # when a joint at rest was last set moving
         self.stiffness = dict.fromkeys(BODY, 1.0)
@@ -192,6 +198,7 @@ class RobotState:
         self.scene = Scene()
         self.cube_xy = wb.PLACEMENTS[cube_placement].copy()
         self.scene.place_cube(self.cube_xy)
+        self._retarget(list(ARM_JOINTS))
         self.stop = threading.Event()
         threading.Thread(target=self._control, daemon=True).start()
 
@@ -205,17 +212,43 @@ class RobotState:
         now = time.monotonic()
         with self.lock:
             for name, angle, speed in zip(names, angles, speeds, strict=True):
-                if self.angles[name] == self.commands[name]:
+                if self.angles[name] == self.targets[name]:
                     self.started[name] = now  # a joint at rest moves from now, not from the last tick
-                self.commands[name] = clamp(name, angle)
-                self.speeds[name] = min(max(speed, 0.0), LIMITS[name][2])
+                new = clamp(name, angle)
+                if new != self.commands[name]:
+                    self.direction[name] = float(np.sign(new - self.commands[name]))
+                self.commands[name] = new
+                self.speeds[name] = min(max(speed, 0.0), self.top_speed(name))
+            self._retarget(names)
+
+    def top_speed(self, name: str) -> float:
+        """The fastest a joint moves (rad/s): its limit, or its reflex limit with execution errors."""
+        if self.execution is not None and name in ARM_JOINTS:
+            return LIMITS[name][2] * self.execution.reflex_speed
+        return LIMITS[name][2]
+
+    def _retarget(self, names: list[str]) -> None:
+        """Where the joints of the arms among ``names`` come to rest for their commands: the
+        command itself, or (with execution errors, stiff) short of it by sag and backlash."""
+        for name in names:
+            self.targets[name] = self.commands[name]
+        for arm in ARMS:
+            joints = arm_joint_names(arm)
+            if self.execution is None or not set(joints) & set(names):
+                continue
+            stiffness = min(self.stiffness[j] for j in joints)
+            command = np.array([self.commands[j] for j in joints])
+            direction = np.array([self.direction[j] for j in joints])
+            settled = self.execution.settled(arm, command, direction, stiffness)
+            for joint, value in zip(joints, settled, strict=True):
+                self.targets[joint] = clamp(joint, float(value))
 
     def guide(self, names: list[str], values) -> None:
         """The teacher's hand moves compliant joints (stiff ones resist it)."""
         with self.lock:
             for name, value in zip(names, values, strict=True):
                 if self.stiffness[name] == 0.0:
-                    self.angles[name] = self.commands[name] = clamp(name, value)
+                    self.angles[name] = self.commands[name] = self.targets[name] = clamp(name, value)
 
     def set_stiffness(self, names: list[str], values: list[float]) -> None:
         with self.lock:
@@ -224,6 +257,7 @@ class RobotState:
                     self.commands[name] = self.angles[name]  # a joint stiffened holds where it is
                 floor = self.arm_stiffness_floor if name in ARM_JOINTS else 0.0
                 self.stiffness[name] = min(1.0, max(floor, float(value)))
+            self._retarget(names)
 
     def start_task(self, name: str, joints: list[str]) -> tuple[int, Task]:
         """Register a motion; the tasks it takes joints from end."""
@@ -246,11 +280,11 @@ class RobotState:
         """Stop where they are (a killed motion)."""
         with self.lock:
             for name in joints:
-                self.commands[name] = self.angles[name]
+                self.commands[name] = self.targets[name] = self.angles[name]
 
     def arrived(self, joints: list[str]) -> bool:
         with self.lock:
-            return all(self.stiffness[n] == 0.0 or abs(self.angles[n] - self.commands[n]) < 1e-6 for n in joints)
+            return all(self.stiffness[n] == 0.0 or abs(self.angles[n] - self.targets[n]) < 1e-6 for n in joints)
 
     def raise_event(self, key: str, value) -> None:
         self.memory[key] = value
@@ -266,11 +300,11 @@ class RobotState:
                 for name in BODY:
                     if self.stiffness[name] == 0.0 or name in self.held:
                         continue
-                    gap = self.commands[name] - self.angles[name]
+                    gap = self.targets[name] - self.angles[name]
                     # Never faster than allowed: a joint covers at most speed × the time it has moved.
                     step = self.speeds[name] * (now - max(last, self.started[name]))
                     self.angles[name] = (
-                        self.commands[name] if abs(gap) <= step else self.angles[name] + step * np.sign(gap)
+                        self.targets[name] if abs(gap) <= step else self.angles[name] + step * np.sign(gap)
                     )
                 last = now
 
@@ -373,10 +407,10 @@ class ALMotion:
         """As NAOqi's safety does: a chain asked to move faster than its joints can is clipped, and
         ChainVelocityClipped says which (the chain and the joint that asked for too much)."""
         for joint, (t, a) in zip(joints, knots, strict=True):
-            asked = float(np.max(np.abs(np.diff(a) / np.diff(t))))
-            if asked > LIMITS[joint][2]:
+            asked, limit = float(np.max(np.abs(np.diff(a) / np.diff(t)))), self.state.top_speed(joint)
+            if asked > limit:
                 chain = next(name for name, members in CHAINS.items() if joint in members)
-                self.state.raise_event(VELOCITY_CLIPPED_EVENT, [chain, joint, asked, LIMITS[joint][2]])
+                self.state.raise_event(VELOCITY_CLIPPED_EVENT, [chain, joint, asked, limit])
 
     # --- reflexes ------------------------------------------------------------------------------
 
@@ -728,7 +762,7 @@ class VirtualPepperHand:
         """Set the head where it looks (as if the head were turned by hand), within its limits."""
         with self.state.lock:
             for name, value in (("HeadPitch", pitch), ("HeadYaw", yaw)):
-                self.state.angles[name] = self.state.commands[name] = clamp(name, value)
+                self.state.angles[name] = self.state.commands[name] = self.state.targets[name] = clamp(name, value)
 
     @qi.bind(qi.Void, (qi.String, qi.Bool))
     def holdArm(self, arm, hold):  # noqa: N802
@@ -736,6 +770,14 @@ class VirtualPepperHand:
         with self.state.lock:
             joints = set(CHAINS[ARM_CHAIN[arm]])
             self.state.held = self.state.held | joints if hold else self.state.held - joints
+
+    @qi.bind(qi.Float, (qi.String,))
+    def graspErrorMm(self, arm):  # noqa: N802
+        """The simulated world's truth: how far (mm) the arm's grasp point is from the mark's
+        centre now (a bench's measure; nothing the bridge or the server can read)."""
+        joints = np.array(self.state.get(arm_joint_names(arm)))
+        hand = arm_fk(arm, joints[None], self.state.scene.truth)[0][0]
+        return float(1000 * np.linalg.norm(hand - wb.mark_centre(self.state.cube_xy)))
 
     @qi.bind(qi.Void, (qi.String, qi.Float))
     def setTemperature(self, joint, celsius):  # noqa: N802
@@ -781,13 +823,14 @@ def serve(
     refuse_compliance: bool = False,
     body_type: str = "juliette",
     login: RobotLogin | None = None,
+    execution: ExecutionErrors | None = None,
 ) -> tuple[qi.Session, RobotState, VirtualPepperHand]:
     """Start the services on ``url``; returns the session (close it to stop), the state and the hand.
     ``refuse_compliance``: the arms stay stiff (COMPLIANCE_FLOOR) whatever is asked, as on a NAOqi 2.9
     robot whose safety reflexes stay on; ``body_type``: what ALMemory's RobotConfig/Body/Type says
     (Pepper is "juliette"; "nao" plays the wrong robot). A ``tcps://`` url plays NAOqi 2.9: TLS with
     a self-signed certificate and ``login`` the one account, in front of services on loopback."""
-    state = RobotState(refuse_compliance=refuse_compliance)
+    state = RobotState(refuse_compliance=refuse_compliance, execution=execution)
     state.memory[BODY_TYPE_KEY] = body_type
     hand = VirtualPepperHand(state)
     motion = ALMotion(state)

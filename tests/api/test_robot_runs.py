@@ -148,3 +148,31 @@ def test_a_correction_by_hand_is_a_demo_of_the_run_and_its_end_a_new_target(clie
     np.testing.assert_allclose(target["joints"], grasp, atol=1e-6)
     again = client.post("/api/recordings", json={"arm": "left", "correcting": run["id"]})
     assert again.status_code == 409 and f"already corrected by demo {demo['id']}" in again.json()["detail"]
+
+
+def test_predict_sends_the_command_that_lands_where_the_plan_meant_once_runs_show_the_arm_sag(tmp_path):
+    """Runs whose arm settled a few mrad off its command teach predict the feed-forward
+    correction: the next plan's end moves the other way by about as much, its start stays, and
+    the plan says from how many runs."""
+    from tests.api.conftest import make_client
+    from tests.api.factories import prediction_body
+    from tests.api.test_jobs import wait_for
+
+    sag = np.array([0.004, 0.0, 0.0, -0.003, 0.0])
+    with make_client(tmp_path, workers=1, example=True) as client:
+        for params in ({"model": "svm"}, {"model": "mdc", "arm": "both", "rows": 200, "synthesise": 0.0}):
+            job = client.post("/api/jobs", json={"kind": "train", "params": params}).json()
+            assert wait_for(client, job["id"])["status"] == "succeeded"
+        first = client.post("/api/predict", json=prediction_body()).json()
+        assert first["execution_correction"] is None
+        sent = np.array(first["trajectory"])
+        for _ in range(4):
+            run = trial(sent[-1], arm=first["arm"], trajectory=sent.tolist(), final_joints=(sent[-1] + sag).tolist())
+            assert post_trial(client, run, None).status_code == 201
+        again = client.post("/api/predict", json=prediction_body()).json()
+        correction = again["execution_correction"]
+        assert correction["runs"] == 4 and correction["joints"][0].endswith("ShoulderPitch")
+        np.testing.assert_allclose(correction["correction_mrad"], -1000 * sag, atol=0.5)
+        corrected = np.array(again["trajectory"])
+        np.testing.assert_allclose(corrected[-1] - sent[-1], -sag, atol=5e-4)
+        np.testing.assert_allclose(corrected[0], sent[0], atol=1e-9)

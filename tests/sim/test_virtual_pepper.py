@@ -226,3 +226,36 @@ def test_touch_events_reach_a_memory_subscriber(robot):
     while len(seen) < 2 and time.monotonic() < deadline:
         time.sleep(0.02)
     assert sorted(seen) == [0.0, 1.0]  # touch and release (libqi may deliver the two in any order)
+
+
+def test_with_execution_errors_a_stiff_arm_settles_short_of_its_command_as_the_truth_says():
+    """--execution-errors: the encoders read where the arm settled (sag and play), the actuator
+    value stays the command, and a limp arm the hand guides has none of it."""
+    import numpy as np
+
+    from server.robot.kinematics import arm_joint_names, rest_posture
+    from server.sim.execution import ExecutionErrors
+
+    truth = ExecutionErrors.random(7)
+    url = f"tcp://127.0.0.1:{free_port()}"
+    server, state, _ = serve(url, execution=truth)
+    client = qi.Session()
+    client.connect(url)
+    try:
+        motion = client.service("ALMotion")
+        names = arm_joint_names("left")
+        start = np.array(motion.getAngles(names, False))
+        goal = rest_posture("left") + np.array([-0.4, 0.2, 0.1, -0.3, 0.2])
+        motion.angleInterpolation(names, [[a] for a in goal.tolist()], [[1.5]] * 5, True)  # blocks until settled
+        read = np.array(motion.getAngles(names, True))
+        np.testing.assert_allclose(motion.getAngles(names, False), goal, atol=1e-6)
+        expected = truth.settled("left", goal, np.sign(goal - start))
+        np.testing.assert_allclose(read, expected, atol=1e-6)
+        assert 0.001 < np.abs(read - goal).max() < 0.02
+        motion.setStiffnesses("LArm", 0.0)
+        state.guide(names, goal.tolist())
+        np.testing.assert_allclose(motion.getAngles(names, True), goal, atol=1e-6)
+    finally:
+        client.close()
+        state.stop.set()
+        server.close()

@@ -241,7 +241,9 @@ async function predict() {
   plan = await act("#plan-msg", () => api("/api/link/predict", { method: "POST" }), (p) => {
     const verdict = p.safety.accepted ? "the safety filter accepts it" : `the safety filter refuses it: ${p.safety.reasons.join("; ")}`;
     const covered = p.coverage_note ? ` Note: ${p.coverage_note}.` : "";
-    return `plan ${p.id} by ${p.generator_name} (planned with ${p.planned_with}), the arm chosen by ${p.selector_name}: ${p.arm} arm, ${p.duration_s.toFixed(1)} s; ${verdict}.${covered} The 3D view's twin is playing it.`;
+    const fed = p.execution_correction;
+    const corrected = fed ? ` Corrected for how this arm settles, from ${fed.runs} runs: ${fed.joints.map((j, i) => `${j} ${fed.correction_mrad[i] > 0 ? "+" : ""}${fed.correction_mrad[i].toFixed(1)} ± ${fed.std_mrad[i].toFixed(1)}`).join(", ")} mrad.` : "";
+    return `plan ${p.id} by ${p.generator_name} (planned with ${p.planned_with}), the arm chosen by ${p.selector_name}: ${p.arm} arm, ${p.duration_s.toFixed(1)} s; ${verdict}.${covered}${corrected} The 3D view's twin is playing it.`;
   });
   showRunnable();
 }
