@@ -137,7 +137,12 @@ def fit_hand_selector(
     features = selector_features(observations, inputs, robot)
     # Views of one target are near copies of each other: on bench inputs (where the placement is
     # what the SVM sees) the folds hold out whole targets, so the score is one at untaught places.
+    # Each fold must leave every arm some targets to learn from: with fewer targets per arm than
+    # folds, fewer folds; with one an arm, views are split instead (the most there is to measure).
     grouped = inputs == "bench" and placements is not None
+    if grouped:
+        per_arm = min(len(set(placements[labels == label].tolist())) for label in set(labels.tolist()))  # type: ignore[index]
+        grouped, folds = per_arm >= 2, min(folds, per_arm) if per_arm >= 2 else folds
     splitter = StratifiedGroupKFold if grouped else StratifiedKFold
     search = GridSearchCV(
         _svm(),

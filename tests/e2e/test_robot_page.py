@@ -65,6 +65,7 @@ def test_connect_record_capture_predict_run_and_stop_from_the_robot_page(robot_u
             expect(page.locator("#plan-msg")).to_contain_text("the safety filter accepts it")
             plan = http.get(f"{server.url}/api/link").json()["plan"]
             expect(page.locator("#plan-msg")).to_contain_text(f"by mdc #{plan['generator_id']} (left)")
+            expect(page.locator("#plan-msg")).to_contain_text("(planned with calibration ")
             expect(page.locator("#plan-msg")).to_contain_text(f"chosen by svm #{plan['selector_id']}")
             # A newer generator serves before the plan is run: the page refuses it and offers to predict again.
             params = {"model": "mdc", "arm": "left", "rows": 200, "synthesise": 0.0}
@@ -92,6 +93,8 @@ def test_connect_record_capture_predict_run_and_stop_from_the_robot_page(robot_u
             expect(page.locator("#robot-stop")).to_be_hidden()
             run = until(lambda: http.get(f"{server.url}/api/link").json()["last_run"], "the trial")
             assert run["outcome"] == "stopped" and motion.getTaskList() == []
+            assert run["run"]["seen_before"] == [plan["observation"][k] for k in ("cx", "cy", "head_pitch", "head_yaw")]
+            assert run["run"]["condition"]["reflexes"]["fall_manager"] is True
             assert http.get(f"{server.url}/api/robot-runs").json()["count"] == 1
             hand.holdArm("left", False)
 
