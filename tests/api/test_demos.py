@@ -26,8 +26,9 @@ def test_create_list_label_delete(client):
     assert client.get("/api/demos", params={"status": "accepted"}).json()["count"] == 1
     assert client.get("/api/demos", params={"sort": "-id", "limit": 1}).json()["data"][0]["arm"] == "right"
     detail = client.get(f"/api/demos/{created['id']}").json()
-    assert {k: v for k, v in detail.items() if k not in ("samples", "timing")} == updated
+    assert {k: v for k, v in detail.items() if k not in ("samples", "timing", "robot_condition")} == updated
     assert detail["timing"] is None  # posted without its samples' times
+    assert detail["robot_condition"] is None  # not recorded on a robot
     assert DemoPublic.model_validate(updated).model_dump(mode="json") == updated  # rendered as pydantic would
     assert len(detail["samples"]) == 50 and len(detail["samples"][0]) == 5
     assert client.delete(f"/api/demos/{created['id']}").status_code == 204
