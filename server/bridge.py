@@ -12,6 +12,8 @@ demo with missed ticks ``gaps``, saying how many and the rate they came at.
 from __future__ import annotations
 
 import json
+import math
+import re
 import socket
 import ssl
 import threading
@@ -297,12 +299,22 @@ SERVER_TIMEOUT = httpx.Timeout(10.0, read=300.0)
 
 def _event(key: str, value: object, began: float) -> dict:
     """One event heard during a motion, as a trial keeps it: seconds into the motion, its key and
-    value (as JSON can hold it)."""
-    try:
-        json.dumps(value)
-    except (TypeError, ValueError):
-        value = repr(value)[:500]
-    return {"at_s": round(time.monotonic() - began, 3), "event": key, "value": value}
+    value (``event_value``)."""
+    return {"at_s": round(time.monotonic() - began, 3), "event": key, "value": event_value(value)}
+
+
+def event_value(value: object) -> object:
+    """An ALMemory event's value as the server takes it (``RunEvent``): finite numbers and switches
+    kept, anything else as short printable ASCII text; a list flattened to its first 20 items."""
+
+    def scalar(item: object) -> object:
+        if isinstance(item, bool) or (isinstance(item, int | float) and math.isfinite(item)):
+            return item
+        return re.sub(r"[^\x20-\x7e]", "?", str(item))[:200]
+
+    if isinstance(value, list | tuple):
+        return [scalar(item) for item in value[:20]]
+    return None if value is None else scalar(value)
 
 
 def _setting(read: Callable[[], object]) -> bool | None:

@@ -80,7 +80,11 @@ class RecordRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     arm: Arm
     correcting: int | None = Field(
-        None, gt=0, lt=2**63, description="a robot run this demo corrects by hand (its arm; tagged correction)"
+        None,
+        strict=True,
+        gt=0,
+        lt=2**63,
+        description="a robot run this demo corrects by hand (its arm; tagged correction)",
     )
 
 

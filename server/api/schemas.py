@@ -204,7 +204,7 @@ class RobotCondition(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     awake: bool
-    autonomous_life: str = Field(max_length=32)
+    autonomous_life: str = Field(pattern=r"^[A-Za-z_-]{1,32}$")  # solitary, interactive, disabled, safeguard
     stiffness: dict[Literal["Head", "LArm", "RArm"], Annotated[float, Field(ge=0, le=1)]]
     reflexes: dict[
         Literal["collision_protection_left_arm", "collision_protection_right_arm", "smart_stiffness", "fall_manager"],
@@ -220,7 +220,7 @@ class RecordingCreate(BaseModel):
     source: DemoSource = "robot"
     task: Task = "grasp-cube"
     condition: RobotCondition | None = None  # the robot's as the recording began (the bridge sends it)
-    correcting: int | None = Field(None, gt=0, lt=2**63)  # the robot run this recording corrects by hand
+    correcting: int | None = Field(None, strict=True, gt=0, lt=2**63)  # the robot run this recording corrects by hand
 
 
 SampleTimes = Annotated[
@@ -499,13 +499,22 @@ class FactsPublic(BaseModel):
     figures: list[FigurePublic]
 
 
+# What an event's value may hold (the bridge makes it so, ``server.bridge.event_value``): finite
+# numbers, switches and short printable ASCII text, alone or in a short flat list.
+EventScalar = (
+    Annotated[float, Field(strict=True, allow_inf_nan=False)]
+    | bool
+    | Annotated[str, Field(pattern=r"^[\x20-\x7e]{0,200}$")]
+)
+
+
 class RunEvent(BaseModel):
     """Something NAOqi raised while the motion ran (velocity clipped, a move that failed)."""
 
     model_config = ConfigDict(extra="forbid")
-    at_s: float = Field(ge=0, le=3600, allow_inf_nan=False)
-    event: str = Field(max_length=100)
-    value: Any = None
+    at_s: float = Field(strict=True, ge=0, le=3600, allow_inf_nan=False)
+    event: str = Field(pattern=r"^[A-Za-z0-9/_.-]{1,100}$")  # an ALMemory key
+    value: EventScalar | Annotated[list[EventScalar], Field(max_length=20)] | None = None
 
 
 class RobotRunCreate(BaseModel):

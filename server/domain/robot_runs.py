@@ -93,7 +93,9 @@ def record_run(session: Session, artifacts: ArtifactStore, ran: RanPlan, image: 
     return run
 
 
-_CORRECTIONS: dict[tuple, ExecutionCorrection | None] = {}  # fitted once per set of runs
+# Per database and arm: the runs it was fitted from (count, newest id) and the fit; kept per arm,
+# so predicts that alternate between the arms do not refit.
+_CORRECTIONS: dict[tuple[str, str], tuple[tuple[int, int], ExecutionCorrection | None]] = {}
 
 
 def execution_correction(session: Session, arm: str) -> ExecutionCorrection | None:
@@ -103,18 +105,19 @@ def execution_correction(session: Session, arm: str) -> ExecutionCorrection | No
     count, newest = session.execute(select(func.count(RobotRun.id), func.max(RobotRun.id)).where(*completed)).one()
     if not count:
         return None
-    key = (str(session.get_bind().engine.url), arm, count, newest)
-    if key not in _CORRECTIONS:
+    where, runs = (str(session.get_bind().engine.url), arm), (count, newest)
+    kept = _CORRECTIONS.get(where)
+    if kept is None or kept[0] != runs:
         rows = session.execute(select(RobotRun.trajectory, RobotRun.final_joints).where(*completed)).all()
         sent = [np.asarray(trajectory, float) for trajectory, _ in rows]
-        _CORRECTIONS.clear()  # one database's newest fit per arm is what predict needs
-        _CORRECTIONS[key] = fit_execution_correction(
+        fitted = fit_execution_correction(
             as_arm(arm),
             np.array([t[-1] for t in sent]),
             np.array([final for _, final in rows], float),
             np.array([end_direction(t) for t in sent]),
         )
-    return _CORRECTIONS[key]
+        kept = _CORRECTIONS[where] = (runs, fitted)
+    return kept[1]
 
 
 def runs_of(session: Session, generator_id: int | None = None) -> list[RobotRun]:

@@ -128,15 +128,22 @@ class RobotModel:
 URDF_MODEL = RobotModel()
 
 
-def robot_errors(choice: str | int | None) -> RobotModel:
-    """What ``--robot-errors`` means: ``none`` (or None) the URDF-exact robot, a number a random
-    robot drawn with that seed (``RobotModel.random``)."""
+def seed_or_none(choice: str | int | None, what: str) -> int | None:
+    """An option that is ``none`` (or None) or a seed ≥ 0 (``--robot-errors``,
+    ``--execution-errors``); ValueError naming ``what`` otherwise."""
     if choice is None or str(choice).strip().lower() == "none":
-        return URDF_MODEL
+        return None
     try:
         seed = int(choice)
     except ValueError:
-        raise ValueError(f"robot errors must be 'none' or a seed (a whole number), got {choice!r}") from None
+        raise ValueError(f"{what} must be 'none' or a seed (a whole number), got {choice!r}") from None
     if seed < 0:
-        raise ValueError(f"a robot errors seed is ≥ 0, got {seed}")
-    return RobotModel.random(seed)
+        raise ValueError(f"a {what} seed is ≥ 0, got {seed}")
+    return seed
+
+
+def robot_errors(choice: str | int | None) -> RobotModel:
+    """What ``--robot-errors`` means: ``none`` (or None) the URDF-exact robot, a number a random
+    robot drawn with that seed (``RobotModel.random``)."""
+    seed = seed_or_none(choice, "robot errors")
+    return URDF_MODEL if seed is None else RobotModel.random(seed)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from server.robot.kinematics import ARMS, Arm
+from server.robot.robot_model import seed_or_none
 
 JOINTS = ("ShoulderPitch", "ShoulderRoll", "ElbowYaw", "ElbowRoll", "WristYaw")
 # The largest sag (rad, at stiffness 1) of each joint under the arm's own weight, and the largest
@@ -67,12 +68,5 @@ class ExecutionErrors:
 def execution_errors(choice: str | int | None) -> ExecutionErrors | None:
     """What ``--execution-errors`` means: ``none`` (or None) an arm that reaches its command
     exactly, a number a robot drawn with that seed."""
-    if choice is None or str(choice).strip().lower() == "none":
-        return None
-    try:
-        seed = int(choice)
-    except ValueError:
-        raise ValueError(f"execution errors must be 'none' or a seed (a whole number), got {choice!r}") from None
-    if seed < 0:
-        raise ValueError(f"an execution errors seed is ≥ 0, got {seed}")
-    return ExecutionErrors.random(seed)
+    seed = seed_or_none(choice, "execution errors")
+    return None if seed is None else ExecutionErrors.random(seed)

@@ -417,16 +417,12 @@ class ALMotion:
     @qi.bind(qi.Bool, (qi.String,))
     def getExternalCollisionProtectionEnabled(self, pChainName):  # noqa: N802, N803
         with self.state.lock:
-            if pChainName not in self.state.collision_protection:
-                raise RuntimeError(f"ALMotion: external collision protection has no chain {pChainName!r}")
-            return self.state.collision_protection[pChainName]
+            return self.state.collision_protection[_protected(pChainName)]
 
     @qi.bind(qi.Void, (qi.String, qi.Bool))
     def setExternalCollisionProtectionEnabled(self, pChainName, pEnable):  # noqa: N802, N803
         with self.state.lock:
-            if pChainName not in self.state.collision_protection:
-                raise RuntimeError(f"ALMotion: external collision protection has no chain {pChainName!r}")
-            self.state.collision_protection[pChainName] = bool(pEnable)
+            self.state.collision_protection[_protected(pChainName)] = bool(pEnable)
 
     @qi.bind(qi.Bool, ())
     def getSmartStiffnessEnabled(self):  # noqa: N802
@@ -540,6 +536,13 @@ class ALMotion:
                 )
             lines += ["", "Tasks"] + [f"  {t.name} (id {i})" for i, t in self.state.tasks.items()]
         return "\n".join(lines)
+
+
+def _protected(chain: str) -> str:
+    """A chain external collision protection covers (the arms); RuntimeError, as NAOqi, otherwise."""
+    if chain not in ("LArm", "RArm"):
+        raise RuntimeError(f"ALMotion: external collision protection has no chain {chain!r}")
+    return chain
 
 
 def _knots(joints: list[str], values, what: str, shared: bool = False) -> list[list[float]]:

@@ -176,3 +176,39 @@ def test_predict_sends_the_command_that_lands_where_the_plan_meant_once_runs_sho
         corrected = np.array(again["trajectory"])
         np.testing.assert_allclose(corrected[-1] - sent[-1], -sag, atol=5e-4)
         np.testing.assert_allclose(corrected[0], sent[0], atol=1e-9)
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        '"events": [{"at_s": 1, "event": "ALMotion/MoveFailed", "value": NaN}]',
+        '"events": [{"at_s": 1, "event": "a\\u0000b", "value": 1}]',
+        '"events": [{"at_s": 1, "event": "ALMotion/MoveFailed", "value": "\\ud800"}]',
+        '"events": [{"at_s": true, "event": "ALMotion/MoveFailed"}]',
+        '"events": [{"at_s": 1, "event": "ALMotion/MoveFailed", "value": [[[1]]]}]',
+        '"seen_before": {"cx": true, "cy": 0.5, "head_pitch": 0, "head_yaw": 0}',
+        '"condition": {"awake": true, "autonomous_life": "solitary", "stiffness": {"LArm": NaN}, '
+        '"reflexes": {}, "temperatures": {}, "battery": 50}',
+        '"condition": {"awake": true, "autonomous_life": "a\\u202eb", "stiffness": {}, "reflexes": {}, '
+        '"temperatures": {}, "battery": 50}',
+    ],
+)
+def test_a_run_s_new_fields_refuse_hostile_values_and_store_nothing(client, grasp_postures, extra):
+    body = json.dumps(trial(grasp_postures["left"][20]))[:-1] + ", " + extra + "}"
+    assert client.post("/api/robot-runs", data={"run": body}).status_code == 422
+    assert client.get("/api/robot-runs").json()["count"] == 0
+
+
+@pytest.mark.parametrize("correcting", ["true", "1.5", "9223372036854775808", "0"])
+def test_a_recording_s_correcting_is_a_run_id_not_a_switch(client, correcting):
+    body = '{"arm": "left", "correcting": ' + correcting + "}"
+    assert client.post("/api/recordings", content=body, headers={"content-type": "application/json"}).status_code == 422
+    assert client.get("/api/recordings").json() == []
+
+
+def test_the_bridge_keeps_an_event_s_value_as_the_server_takes_it():
+    from server.bridge import event_value
+
+    assert event_value(["LArm", "LWristYaw", 3.2, 2.0]) == ["LArm", "LWristYaw", 3.2, 2.0]
+    assert event_value([float("nan"), "a\u202eb\x00", {"k": 1}]) == ["nan", "a?b?", "{'k': 1}"]
+    assert event_value(list(range(30))) == list(range(20)) and event_value(None) is None
