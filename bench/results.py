@@ -36,6 +36,7 @@ def _benches() -> list[Bench]:
         Bench("camera", "Mouth camera: render + detect (median per observation)", robot.render_and_detect),
         Bench("augmentation", "Transform-model augmentation (thesis size)", learning.augmentation),
         Bench("robot_link", "Robot link (virtual Pepper over libqi, public API)", robot_link.link_figures),
+        Bench("port_scan", "The robot link as a port scanner (public API, default deadline)", robot_link.port_scan),
         Bench("api", "HTTP API (live server, this machine)", api.api_figures),
         Bench("hostile_uploads", "Hostile uploads (server process, from outside)", hardening.hostile_uploads),
         Bench("recordings", "Long recordings and huge demos", hardening.recording_and_listing),

@@ -14,7 +14,7 @@ import numpy as np
 
 from server.bridge import connect_robot
 from server.robot.kinematics import arm_joint_names, rest_posture
-from tests.live import LiveServer, free_port, train_served_models, virtual_pepper
+from tests.live import LiveServer, free_port, listener, train_served_models, virtual_pepper
 
 CONNECTS = 10
 TWIN_MOVES = 100
@@ -173,4 +173,51 @@ def execution_learning() -> list[tuple[str, str]]:
                 api.close()
                 robot.close()
                 server.stop()
+    return rows
+
+
+def port_scan() -> list[tuple[str, str]]:
+    """POST /api/link from outside, to what a scanner would probe: a closed port, a silent
+    listener, one that answers garbage, a private address the list does not have, a public one,
+    a numeric disguise of loopback. The server's default allow-list and deadline; every answer's
+    time, whether any two bodies differ, and how many failed connects a client gets before it
+    is made to wait."""
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp, listener(None) as silent, listener(b"\x00garbage\xff" * 64) as garbage:
+        # The default list, but with the two listeners' ports allowed: they stand for what could
+        # answer on a robot's port.
+        closed = free_port()
+        addresses = ["127.0.0.1:9559,9503", f"127.0.0.1:{silent},{garbage},{closed}", "10.0.0.0/8"]
+        server = LiveServer(Path(tmp) / "data", workers=0, view=False, robot_addresses=addresses).start()
+        api = httpx.Client(base_url=server.url, timeout=600)
+        cases = {
+            "closed port": f"tcp://127.0.0.1:{closed}",
+            "silent listener": f"tcp://127.0.0.1:{silent}",
+            "garbage listener": f"tcp://127.0.0.1:{garbage}",
+            "private host not on the list": "tcp://192.168.77.1:9559",
+            "public host": "tcp://8.8.8.8:9559",
+            "loopback as 0x7f000001": "tcp://0x7f000001:9559",
+        }
+        try:
+            times: dict[str, float] = {}
+            bodies = set()
+            for case, url in cases.items():
+                started = time.perf_counter()
+                response = api.post("/api/link", json={"url": url})
+                times[case] = time.perf_counter() - started
+                bodies.add((response.status_code, response.text))
+            answered = len(cases)
+            while (response := api.post("/api/link", json={"url": cases["closed port"]})).status_code == 424:
+                answered += 1
+        finally:
+            server.stop()
+    for case, taken in times.items():
+        rows.append((f"answer for a {case}", f"{taken:.3f} s"))
+    spread = max(times.values()) - min(times.values())
+    rows.append(("spread of the answers' times", f"{spread:.3f} s (max − min)"))
+    rows.append(("distinct answers (status and body)", str(len(bodies))))
+    wait = response.headers.get("retry-after")
+    rows.append(
+        ("failed connects before the client waits", f"{answered} (then {response.status_code}, Retry-After {wait} s)")
+    )
     return rows

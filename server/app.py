@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import re
+import tempfile
 from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from functools import lru_cache
@@ -44,12 +46,14 @@ from server.api.guard import Guard, respond
 from server.api.job_events import JobWatcher
 from server.config import Settings
 from server.core.records import FormatError
+from server.core.throttle import Backoff
 from server.domain.data_dirs import import_data_dir
-from server.domain.errors import Conflict, Invalid, NotFound, RobotFailed, Stale
+from server.domain.errors import Conflict, Invalid, NotFound, RobotFailed, Stale, Throttled
 from server.jobs.params import InvalidParams
 from server.jobs.runner import JobRunner, mark_interrupted
 from server.learning import generators
 from server.robot import camera, kinematics
+from server.robot.addresses import parse_allowed
 from server.robot.robot_model import robot_errors
 from server.robot_link import RobotLink
 from server.serving import NoModel
@@ -160,7 +164,28 @@ class ApiMethods:
                 detail = f"{scope['method']} is not allowed here (allowed: {', '.join(methods)})"
                 await respond(send, 405, detail, {"allow": ", ".join(methods)})
                 return
+            if scope["method"] == "HEAD":
+                with contextlib.suppress(HeadAnswered):
+                    await self.app({**scope, "method": "GET"}, receive, headers_only(send))
+                return
         await self.app(scope, receive, send)
+
+
+class HeadAnswered(Exception):
+    """Raised from a HEAD's ``send`` at the GET's first body: the answer is complete, and a
+    stream (a job's events) need not run on for a client that reads none of it."""
+
+
+def headers_only(send):
+    """A ``send`` that answers HEAD as the GET would, headers (its length too) without the body."""
+
+    async def send_headers(message) -> None:
+        if message["type"] == "http.response.body":
+            await send({"type": "http.response.body", "body": b""})
+            raise HeadAnswered
+        await send(message)
+
+    return send_headers
 
 
 def json_safe(value: Any) -> Any:
@@ -177,6 +202,15 @@ def json_safe(value: Any) -> Any:
     return value
 
 
+def without_server_paths(message: str, data_dir: Path) -> str:
+    """``message`` with the server's own paths (its temp and data folders, where uploads are
+    unpacked and kept) left out: a refusal tells a client what was wrong with its request, not
+    where the server keeps things. (A library's error, a parquet reader's, may name the file.)"""
+    roots = sorted({tempfile.gettempdir(), "/tmp", str(data_dir.resolve())}, key=len, reverse=True)
+    pattern = "|".join(re.escape(root.rstrip("/")) for root in roots)
+    return re.sub(f"(?:{pattern})(?![^/\\s'\",;)])(?:/[^\\s'\",;)]*)?", "<server>", message)
+
+
 def add_error_handlers(app: FastAPI) -> None:
     """Domain refusals → 404/409/412/422 with the message as ``detail`` and what kind of refusal
     as ``code`` (a client acts on the code, never on the wording); a 405 names every method the
@@ -190,10 +224,14 @@ def add_error_handlers(app: FastAPI) -> None:
         (InvalidParams, 422),
         (Invalid, 422),
         (RobotFailed, 424),
+        (Throttled, 429),
     ):
         # async: Starlette runs a sync handler in a worker thread, a hop per refusal for one JSONResponse
         async def handler(request: Request, exc: Exception, status: int = status) -> JSONResponse:
-            return JSONResponse({"detail": str(exc), "code": getattr(exc, "code", None)}, status)
+            detail = without_server_paths(str(exc), request.app.state.settings.data_dir)
+            wait = getattr(exc, "retry_after_s", None)
+            headers = None if wait is None else {"Retry-After": str(math.ceil(wait))}
+            return JSONResponse({"detail": detail, "code": getattr(exc, "code", None)}, status, headers=headers)
 
         app.add_exception_handler(error, handler)
 
@@ -313,7 +351,13 @@ def create_app(
         runner = JobRunner(settings.db_url, str(settings.artifacts_dir), settings.artifact_store, settings.workers)
         runner.start()
         app.state.view = start_view(settings, app.state.sessions, app.state.artifacts, app.state.scene)
-        app.state.link = RobotLink(own_url(settings), settings.token, settings.data_dir / "robot-outbox")
+        app.state.link = RobotLink(
+            own_url(settings),
+            settings.token,
+            settings.data_dir / "robot-outbox",
+            parse_allowed(settings.robot_addresses),
+            settings.robot_connect_s,
+        )
         if app.state.view is not None:
             app.state.link.listeners.append(app.state.view.follow)  # the twin
             link_now = app.state.link
@@ -348,7 +392,8 @@ def create_app(
     app.add_middleware(ApiMethods, api=app)
     if primary is not None:
         app.add_middleware(ForwardToPrimary, primary=primary)
-    app.add_middleware(Guard, settings=settings)  # added last: runs first
+    app.state.wrong_tokens = Backoff("wrong tokens")  # the guard's, per client address
+    app.add_middleware(Guard, settings=settings, wrong_tokens=app.state.wrong_tokens)  # added last: runs first
     add_error_handlers(app)
 
     @app.get("/api/health", tags=["health"])

@@ -297,6 +297,45 @@ class RobotFacts:
 SERVER_TIMEOUT = httpx.Timeout(10.0, read=300.0)
 
 
+class ServerApi:
+    """teachbench's API as the bridge (and the link, finishing what a dead bridge left) calls it:
+    a refusal is a BridgeError with the status and the server's code."""
+
+    def __init__(self, server_url: str, token: str | None) -> None:
+        headers = {"Authorization": f"Bearer {token}"} if token else {}
+        self.http = httpx.Client(base_url=server_url, headers=headers, timeout=SERVER_TIMEOUT)
+
+    def request(self, method: str, path: str, **kwargs) -> dict:
+        response = self.http.request(method, path, **kwargs)
+        if response.status_code >= 400:
+            answer = response.json() if "json" in response.headers.get("content-type", "") else {}
+            detail = answer.get("detail", response.text)
+            if isinstance(detail, list):  # field errors
+                detail = "; ".join(f"{'.'.join(map(str, d['loc']))}: {d['msg']}" for d in detail)
+            message = f"{method} {path}: {response.status_code} {detail}"
+            raise BridgeError(message, response.status_code, str(detail), answer.get("code"))
+        return response.json() if response.content else {}
+
+    def post_chunk(self, recording_id: int, seq: int, samples: list[list[float]], times: list[float] | None) -> None:
+        body = {"seq": seq, "samples": samples, "times": times}
+        self.request("POST", f"/api/recordings/{recording_id}/samples", json=body)
+
+    def with_retry(self, method: str, path: str, attempts: int = 30, **kwargs) -> dict:
+        wait = 0.2
+        for attempt in range(attempts):
+            try:
+                return self.request(method, path, **kwargs)
+            except httpx.HTTPError:
+                if attempt == attempts - 1:
+                    raise
+                time.sleep(wait)
+                wait = min(wait * 2, 5.0)
+        raise AssertionError("unreachable")
+
+    def close(self) -> None:
+        self.http.close()
+
+
 def _event(key: str, value: object, began: float) -> dict:
     """One event heard during a motion, as a trial keeps it: seconds into the motion, its key and
     value (``event_value``)."""
@@ -335,9 +374,8 @@ class Bridge:
         self.motion = robot.service("ALMotion")
         self.memory = robot.service("ALMemory")
         self.video = robot.service("ALVideoDevice")
-        headers = {"Authorization": f"Bearer {token}"} if token else {}
-        self.http = httpx.Client(base_url=server_url, headers=headers, timeout=SERVER_TIMEOUT)
-        self.outbox = ChunkOutbox(outbox_dir, self._post_chunk)
+        self.server = ServerApi(server_url, token)
+        self.outbox = ChunkOutbox(outbox_dir, self.server.post_chunk)
         self._recording: threading.Thread | None = None
         self._stop_recording = threading.Event()
         self.stats: RecordingStats | None = None
@@ -347,35 +385,6 @@ class Bridge:
         self.task, self.tags = "grasp-cube", list[str]()  # what a demo recorded by touch gets
         self._touch_lock = threading.Lock()
         self._recording_lock = threading.Lock()  # one start or stop at a time: page, touch, link
-
-    # --- server ------------------------------------------------------------------------------------
-
-    def _request(self, method: str, path: str, **kwargs) -> dict:
-        response = self.http.request(method, path, **kwargs)
-        if response.status_code >= 400:
-            answer = response.json() if "json" in response.headers.get("content-type", "") else {}
-            detail = answer.get("detail", response.text)
-            if isinstance(detail, list):  # field errors
-                detail = "; ".join(f"{'.'.join(map(str, d['loc']))}: {d['msg']}" for d in detail)
-            message = f"{method} {path}: {response.status_code} {detail}"
-            raise BridgeError(message, response.status_code, str(detail), answer.get("code"))
-        return response.json() if response.content else {}
-
-    def _post_chunk(self, recording_id: int, seq: int, samples: list[list[float]], times: list[float] | None) -> None:
-        body = {"seq": seq, "samples": samples, "times": times}
-        self._request("POST", f"/api/recordings/{recording_id}/samples", json=body)
-
-    def _with_retry(self, method: str, path: str, attempts: int = 30, **kwargs) -> dict:
-        wait = 0.2
-        for attempt in range(attempts):
-            try:
-                return self._request(method, path, **kwargs)
-            except httpx.HTTPError:
-                if attempt == attempts - 1:
-                    raise
-                time.sleep(wait)
-                wait = min(wait * 2, 5.0)
-        raise AssertionError("unreachable")
 
     # --- robot ---------------------------------------------------------------------------------------
 
@@ -468,7 +477,7 @@ class Bridge:
         body = {"arm": arm, "rate_hz": RATE_HZ, "source": "robot", "task": task, "condition": self.condition()}
         if correcting is not None:
             body["correcting"] = correcting
-        created = self._with_retry("POST", "/api/recordings", json=body)
+        created = self.server.with_retry("POST", "/api/recordings", json=body)
         self.stats = RecordingStats(created["id"])
         self.recording_arm = arm
         self._stop_recording.clear()
@@ -542,8 +551,17 @@ class Bridge:
             raise BridgeError(f"{self.outbox.pending()} chunks still unsent; they stay in the outbox")
         refused = self.outbox.refusals.pop(stats.recording_id, None)
         kept = f"its samples from there on are kept in {self.outbox.refused_dir}"
+        # What the demo is labelled is known before it exists, so it is stored with it, in the
+        # finishing commit: a link that dies here leaves a demo with its session's tags, or none.
+        notes = [why for why in (stats.truncated, refused and f"the server refused {refused}; {kept}") if why]
+        if stats.truncated or refused:
+            tags.append("truncated")
+        if stats.interrupted:
+            tags.append("interrupted")
+            notes.append(stats.interrupted)
+        labels = {"tags": list(dict.fromkeys(tags)), "notes": "; ".join(notes)}
         try:
-            demo = self._with_retry("POST", f"/api/recordings/{stats.recording_id}/finish")
+            demo = self.server.with_retry("POST", f"/api/recordings/{stats.recording_id}/finish", json=labels)
         except BridgeError as error:
             if refused is None:
                 raise
@@ -554,17 +572,6 @@ class Bridge:
                 code=error.code,
             ) from None
         stats.demo_id = demo["id"]
-        # The demo holds what was kept, and the server took: up to a chunk refused or never kept.
-        notes = [why for why in (stats.truncated, refused and f"the server refused {refused}; {kept}") if why]
-        if notes:
-            tags.append("truncated")
-        if stats.interrupted:
-            tags.append("interrupted")
-            notes.append(stats.interrupted)
-        if tags or notes:  # beside what the server said of the demo (its gaps)
-            notes = [n for n in (*notes, demo.get("notes", "")) if n]
-            labels = {"tags": list(dict.fromkeys([*demo.get("tags", []), *tags])), "notes": "; ".join(notes)}
-            self._with_retry("PATCH", f"/api/demos/{demo['id']}", json=labels)
         return stats
 
     def record_on_touch(
@@ -615,7 +622,7 @@ class Bridge:
         pitch, yaw = self.head_angles()
         fields = {"arm": arm, "joints": [str(v) for v in self.arm_angles(arm)], "head_pitch": str(pitch)}
         fields["head_yaw"] = str(yaw)
-        target = self._request(
+        target = self.server.request(
             "POST",
             "/api/targets/capture",
             params={"allow_duplicate": allow_duplicate},
@@ -627,7 +634,7 @@ class Bridge:
     def add_view(self, target_id: int) -> dict:
         """One more sighting of a target's mark, from where the head looks now."""
         pitch, yaw = self.head_angles()
-        return self._request(
+        return self.server.request(
             "POST",
             f"/api/targets/{target_id}/observations",
             data={"head_pitch": str(pitch), "head_yaw": str(yaw)},
@@ -639,7 +646,7 @@ class Bridge:
     def predict(self) -> dict:
         """Ask the server for a trajectory from what the robot sees now."""
         image = encode_png(self.camera_image())
-        mark = self._request("POST", "/api/robot/detect", files={"image": ("mouth.png", image, "image/png")})
+        mark = self.server.request("POST", "/api/robot/detect", files={"image": ("mouth.png", image, "image/png")})
         pitch, yaw = self.head_angles()
         body = {
             "cx": mark["cx"],
@@ -649,7 +656,7 @@ class Bridge:
             "left_joints": self.arm_angles("left").tolist(),
             "right_joints": self.arm_angles("right").tolist(),
         }
-        return self._request("POST", "/api/predict", json=body)
+        return self.server.request("POST", "/api/predict", json=body)
 
     def replay(
         self,
@@ -730,11 +737,11 @@ class Bridge:
             "events": played["events"][:MAX_RUN_EVENTS],
         }
         image = encode_png(self.camera_image())  # bytes, so a retry sends them again
-        return self._with_retry(
+        return self.server.with_retry(
             "POST", "/api/robot-runs", data={"run": json.dumps(run)}, files={"image": ("after.png", image, "image/png")}
         )
 
     def close(self) -> None:
         self.outbox.close()
-        self.http.close()
+        self.server.close()
         self.robot.close()

@@ -8,6 +8,19 @@ from urllib.parse import urlsplit
 
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+# Where a lab's robot is: loopback, the private ranges (RFC 1918, IPv6 unique local) and link-local,
+# on NAOqi's ports (server.robot.addresses reads the entries).
+DEFAULT_ROBOT_ADDRESSES = (
+    "127.0.0.0/8",
+    "::1",
+    "10.0.0.0/8",
+    "172.16.0.0/12",
+    "192.168.0.0/16",
+    "169.254.0.0/16",
+    "fc00::/7",
+    "fe80::/10",
+)
+
 
 class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="TEACHBENCH_")
@@ -31,6 +44,10 @@ class Settings(BaseSettings):
     # or a seed drawing how this Pepper differs from it. The sim, the example data, the closed loop
     # and the bench errors use it; planners and learners never see it.
     robot_errors: str = "none"
+    # The addresses the robot link may reach: hosts, addresses or networks, with ports after a colon
+    # (default NAOqi's 9559 and 9503; * any). JSON in the environment: '["192.168.1.0/24", "pepper.local"]'.
+    robot_addresses: list[str] = list(DEFAULT_ROBOT_ADDRESSES)
+    robot_connect_s: float = 10.0  # every failure to reach a robot is answered after this long, the same way
     view: bool = True  # run the viser 3D view
     viser_host: str = "127.0.0.1"  # the view's own address: loopback unless asked otherwise
     viser_port: int = 8080

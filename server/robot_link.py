@@ -27,10 +27,13 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
+import httpx
 import numpy as np
 
-from server.bridge import Bridge, BridgeError, RecordingStats, connect_robot
-from server.core.errors import Conflict, Refused, RobotFailed
+from server.bridge import Bridge, BridgeError, ChunkOutbox, RecordingStats, ServerApi, connect_robot
+from server.config import DEFAULT_ROBOT_ADDRESSES
+from server.core.errors import Conflict, Refused, RobotFailed, Throttled
+from server.core.throttle import Backoff
 from server.link_protocol import (
     ERRORS,
     AddView,
@@ -58,13 +61,14 @@ from server.link_protocol import (
     StopRecording,
     refusal_of_server_status,
 )
+from server.robot.addresses import AllowedAddresses, parse_allowed, resolve_allowed
 from server.robot.kinematics import ARMS, Arm
-from server.robot.naoqi import RobotLogin
+from server.robot.naoqi import RobotLogin, parse_endpoint
 
 STATE_HZ = 25.0  # the twin's update rate
 CONDITION_S = 1.0  # stiffness, battery, awake: these change slowly and cost four calls
 LINK_TOKEN_ENV = "TEACHBENCH_LINK_TOKEN"
-CONNECT_S = 20.0  # a robot that has not answered by then is unreachable
+CONNECT_S = 10.0  # a robot that has not answered by then is unreachable (Settings.robot_connect_s)
 CALL_S = 60.0  # the longest command: finishing a recording waits for its last chunks
 # Closing finishes a cut-short recording and reports a stopped trial (a flush, then the server's
 # answers, which the bridge waits up to 300 s for): the link process is not ended while it may
@@ -73,6 +77,7 @@ CLOSE_S = 330.0
 # A connect the request must change (the login, the certificate, the address's protocol): the
 # request's fault (invalid); every other failure to connect is the robot's (robot_failed).
 REQUEST_FAULTS = {"robot_login_refused", "robot_login_needed", "robot_certificate_unchecked", "not_a_naoqi_endpoint"}
+UNREACHED = "robot_unreachable"
 KIND_OF_ERROR: dict[type[Exception], RefusalKind] = {error: kind for kind, error in ERRORS.items()}
 
 
@@ -356,6 +361,15 @@ def start_link_process(server_url: str, token: str | None, outbox: Path) -> tupl
     return process, Connection(ours.detach())
 
 
+def _resolved_within(host: str, port: int, allowed: AllowedAddresses, deadline: float):
+    """``resolve_allowed``, given up at ``deadline`` (a name server that does not answer)."""
+    found: list = []
+    lookup = threading.Thread(target=lambda: found.append(resolve_allowed(host, port, allowed)), daemon=True)
+    lookup.start()
+    lookup.join(max(0.0, deadline - time.monotonic()))
+    return found[0] if found else None
+
+
 def ended(process: subprocess.Popen, wait_s: float) -> None:
     """Give the process ``wait_s`` to end on its own, then end it."""
     try:
@@ -368,10 +382,20 @@ def ended(process: subprocess.Popen, wait_s: float) -> None:
 class RobotLink:
     """One robot per server: its link process, the latest state and the teaching session."""
 
-    def __init__(self, server_url: str, token: str | None, outbox: Path) -> None:
+    def __init__(
+        self,
+        server_url: str,
+        token: str | None,
+        outbox: Path,
+        allowed: AllowedAddresses | None = None,
+        connect_s: float = CONNECT_S,
+    ) -> None:
         self.server_url = server_url
         self.token = token
         self.outbox = outbox
+        self.allowed = allowed if allowed is not None else parse_allowed(DEFAULT_ROBOT_ADDRESSES)
+        self.connect_s = connect_s
+        self.connects = Backoff("robot connects")
         self.lock = threading.RLock()
         self.listeners: list[Callable[[dict[str, float]], None]] = []  # each state's joints
         self.process: subprocess.Popen | None = None
@@ -398,6 +422,9 @@ class RobotLink:
         self.last_demo: dict | None = None
         self.last_run: dict | None = None
         self.error = error
+        self.died: dict[str, Any] | None = None  # how the last link process died, what was done about it
+        self.login: RobotLogin | None = None  # in memory only while connected: a dead link's safety reconnect needs it
+        self.insecure = False
 
     @property
     def connected(self) -> bool:
@@ -431,35 +458,74 @@ class RobotLink:
                 "last_demo": self.last_demo,
                 "last_run": self.last_run,
                 "error": self.error,
+                "died": self.died,
                 "teaching": self.teaching,
             }
 
-    def connect(self, url: str, login: RobotLogin | None = None, insecure: bool = False) -> dict:
+    def connect(
+        self, url: str, login: RobotLogin | None = None, insecure: bool = False, client: str = "unknown"
+    ) -> dict:
         """Start the link process and wait until it says what it reached; refused (nothing kept)
         when the robot is unreachable (RobotFailed), not a Pepper, refuses the login or has a
-        certificate nobody vouches for without ``insecure`` (Invalid). The password is not kept."""
+        certificate nobody vouches for without ``insecure`` (Invalid). The password is not kept.
+
+        The server's network is not the client's to map: only an address the allow-list has is
+        reached (``server.robot.addresses``), and every failure to reach a NAOqi robot, whether
+        the address is not allowed, unknown, closed, silent or speaks something else, is the same
+        answer after the same ``connect_s``. Each client's failed connects back off as wrong
+        tokens do."""
+        wait = self.connects.wait_s(client)
+        if wait > 0:
+            raise Throttled(f"too many robot connects from {client}: try again in {wait:.0f} s", wait)
+        started = time.monotonic()
         with self.lock:
             if self.connected:
                 raise Conflict(f"already connected to {self.url}: disconnect first")
             self._reset(error=None)
-            process, parent = self.standby()
-            self.spare = None
-            parent.send(Connect(url, login, insecure))
-            if not parent.poll(CONNECT_S):
-                process.terminate()
-                raise RobotFailed(f"no answer from {url} within {CONNECT_S:.0f} s")
-            try:
-                message: Connected | Failed = parent.recv()
-            except EOFError:
-                raise RobotFailed(f"the link to {url} ended before it connected") from None
-            if isinstance(message, Failed):
-                ended(process, 5)
-                raise message.refusal.error()
-            self.process, self.conn, self.url = process, parent, url
+            reached = self._reach(url, login, insecure, started + self.connect_s)
+            if reached is None:
+                self.connects.failed(client)
+                time.sleep(max(0.0, started + self.connect_s - time.monotonic()))
+                raise RobotFailed(
+                    # Not even the address: the answer for every address it could be is this one.
+                    f"no NAOqi robot answered within {self.connect_s:g} s: check the address, that the robot is "
+                    "on, and that the server's TEACHBENCH_ROBOT_ADDRESSES allows it",
+                    UNREACHED,
+                )
+            process, parent, message = reached
+            self.connects.succeeded(client)
+            self.process, self.conn, self.url, self.login, self.insecure = process, parent, url, login, insecure
             self.facts, self.condition, self.joint_names = message.facts, message.condition, message.joint_names
             threading.Thread(target=self._read, args=(parent, process), daemon=True).start()
         self.call(SetTeaching(self.teaching["task"], self.teaching["tags"]))
         return self.status()
+
+    def _reach(
+        self, url: str, login: RobotLogin | None, insecure: bool, deadline: float
+    ) -> tuple[subprocess.Popen, Connection, Connected] | None:
+        """The link process connected to the robot at ``url``'s allowed address, or None for every
+        way of not reaching a NAOqi robot; a NAOqi that refuses (the login, the certificate) or is
+        no Pepper raises its refusal."""
+        secure, host, port = parse_endpoint(url)
+        address = _resolved_within(host, port, self.allowed, deadline)
+        if address is None:
+            return None
+        written = f"[{address}]" if address.version == 6 else str(address)
+        target = f"{'tcps' if secure else 'tcp'}://{written}:{port}"
+        process, parent = self.standby()
+        self.spare = None
+        parent.send(Connect(target, login, insecure))
+        message: Connected | Failed | None = None
+        if parent.poll(max(0.0, deadline - time.monotonic())):
+            with contextlib.suppress(EOFError, OSError):
+                message = parent.recv()
+        if isinstance(message, Connected):
+            return process, parent, message
+        # Ended off the request's time: how long a process takes to end must not tell anything.
+        threading.Thread(target=ended, args=(process, 0 if message is None else 5), daemon=True).start()
+        if isinstance(message, Failed) and message.refusal.kind != "robot_failed":
+            raise message.refusal.error()
+        return None
 
     def disconnect(self) -> dict:
         """Stop the link; a recording in progress is finished into a demo tagged interrupted."""
@@ -518,12 +584,77 @@ class RobotLink:
                 message = conn.recv()
             except (EOFError, OSError):
                 with self.lock:
-                    if self.process is process:  # not a disconnect asked for
-                        self._forget_process()
-                        self.facts = None
-                        self.error = self.error or "the link process ended"
+                    if self.process is not process:  # a disconnect asked for
+                        return
+                    recording, url, login, insecure = self.recording, self.url, self.login, self.insecure
+                    limp = [arm for arm, compliant in self.compliant.items() if compliant]
+                    self._forget_process()
+                    self.facts, self.recording, self.motion = None, None, False
+                    why = f"the link process died (exit code {process.wait()})"
+                    self.error = self.error or why
+                    self.died = {"why": why, "at": time.time(), "compliant": limp, "recording": recording}
+                    self.died["safety"] = (
+                        f"hold the {' and '.join(limp)} arm: teachbench is reconnecting to stiffen it where it is"
+                        if limp
+                        else None
+                    )
+                threading.Thread(target=self._after_death, args=(url, login, insecure), daemon=True).start()
                 return
             self._take(message)
+
+    def _after_death(self, url: str | None, login: RobotLogin | None, insecure: bool) -> None:
+        """What a link that died leaves is put right, by the documented rule (README, "Security").
+
+        1. The recording it was taking ends as a demo tagged ``interrupted``, with the teaching
+           session's tags and why: the chunks it had written to the outbox are sent first, then the
+           recording is finished with its labels in one commit. No samples: it is discarded.
+        2. An arm it left compliant is stiffened where it is, over a new link, if the robot can be
+           reached; if it cannot, the state says so, and to hold the arm."""
+        died = self.died
+        if died is None:
+            return
+        server = ServerApi(self.server_url, self.token)
+        try:
+            outbox = ChunkOutbox(self.outbox, server.post_chunk)
+            flushed = outbox.flush(30.0)
+            outbox.close()
+            if died["recording"] is not None:
+                recording = server.request("GET", f"/api/recordings/{died['recording']['recording_id']}")
+                if recording["status"] == "open":
+                    died["demo"] = self._finish_interrupted(server, recording, died["why"], flushed)
+        except (BridgeError, httpx.HTTPError) as error:
+            died["demo"] = f"the open recording could not be finished ({error}): finish or discard it on the Robot page"
+        finally:
+            server.close()
+        if died["compliant"] and url is not None:
+            arms = " and ".join(died["compliant"])
+            try:
+                self.connect(url, login, insecure, client="teachbench (a dead link's safety reconnect)")
+                for arm in died["compliant"]:
+                    self.call(SetCompliance(arm, False))
+                died["safety"] = f"the {arms} arm was stiffened where it was, over a new link"
+            except Refused as error:
+                died["safety"] = (
+                    f"the robot could not be reached to stiffen the {arms} arm ({error}): "
+                    "hold it, and stiffen it on the robot (or connect again)"
+                )
+            with self.lock:
+                self.died = died  # a connect starts a fresh state; what the last link's death left stays said
+
+    def _finish_interrupted(self, server: ServerApi, recording: dict, why: str, flushed: bool) -> str:
+        path = f"/api/recordings/{recording['id']}"
+        if not recording["samples"]:
+            server.request("POST", f"{path}/discard")
+            return f"recording {recording['id']} had no samples: discarded"
+        unsent = "" if flushed else "; chunks still in the outbox were not sent"
+        labels = {
+            "tags": list(dict.fromkeys([*self.teaching["tags"], "interrupted"])),
+            "notes": f"{why} while recording{unsent}",
+        }
+        demo = server.request("POST", f"{path}/finish", json=labels)
+        with self.lock:
+            self.last_demo = {**(self.died or {}).get("recording", {}), "demo_id": demo["id"], "interrupted": why}
+        return f"kept as demo {demo['id']}, tagged interrupted"
 
     def _take(self, message: Reply | State | Recorded | Ran | Lost) -> None:
         if isinstance(message, Reply):

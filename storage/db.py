@@ -21,9 +21,11 @@ from typing import Any, TypeVar
 import orjson
 from alembic import command
 from alembic.config import Config
-from sqlalchemy import Engine, Executable, Result, create_engine, event, select, text
+from sqlalchemy import Engine, Executable, Result, create_engine, event, inspect, select, text
 from sqlalchemy.orm import Session, sessionmaker
 
+from server.core.errors import Invalid
+from server.core.values import value_problem
 from storage.models import storable_id
 
 MIGRATIONS = Path(__file__).parent / "migrations"
@@ -258,7 +260,26 @@ def kept_until_commit(session: Session, read: Callable[[Session], T]) -> T:
 
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:
-    return sessionmaker(engine, expire_on_commit=False)
+    factory = sessionmaker(engine, expire_on_commit=False)
+    event.listen(factory, "before_flush", _refuse_unkeepable_values)
+    return factory
+
+
+def _refuse_unkeepable_values(session: Session, _context, _instances) -> None:
+    """The last line behind the API's guard, for what reaches the tables another way (a file's
+    text, the 3D view, the bridge): a value ``server.core.values`` does not keep is refused with
+    the column's name, before the insert could fail on it (a lone surrogate, a NUL on
+    PostgreSQL, an integer past 64 bits)."""
+    for row in (*session.new, *session.dirty):
+        state = inspect(row)
+        for attribute in state.mapper.column_attrs:
+            value = state.dict.get(attribute.key)  # what was loaded or set: nothing is read here
+            if value is None or isinstance(value, bytes | float | bool):
+                continue
+            refused = value_problem(value, finite=False)
+            if refused is not None:
+                where = ".".join(map(str, (state.mapper.persist_selectable.name, attribute.key, *refused.loc)))
+                raise Invalid(f"{where} {refused.problem}", code="value_refused")
 
 
 def compact(engine: Engine, free_fraction: float = 0.25) -> dict[str, int]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from hypothesis import settings
@@ -10,6 +12,11 @@ from server.robot import workbench as wb
 from server.robot.kinematics import ARMS
 from server.sim.demonstrator import solve_grasp_postures
 from server.sim.scene import Scene
+
+# The virtual robots the tests start listen on free ports of loopback, not NAOqi's: the servers the
+# tests start (and the ones they start in processes, which inherit this) may reach them. A test of
+# the allow-list itself sets its own.
+os.environ.setdefault("TEACHBENCH_ROBOT_ADDRESSES", '["127.0.0.1:*"]')
 
 # The same examples on every run and machine: a property test never passes today and fails tomorrow.
 settings.register_profile("teachbench", derandomize=True, database=None, deadline=None)

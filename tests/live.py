@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import subprocess
@@ -105,3 +106,26 @@ def left_arm_before_the_cube(motion, hand) -> None:
     motion.angleInterpolationWithSpeed(arm_joint_names("left"), rest_posture("left").tolist(), 1.0)  # blocks
     hand.placeCube(20)
     hand.turnHead(0.137, 0.397)
+
+
+@contextmanager
+def listener(answer: bytes | None):
+    """A port on loopback that accepts and then says ``answer`` (garbage), or nothing (silent)."""
+    sock = socket.create_server(("127.0.0.1", 0))
+    held: list[socket.socket] = []
+
+    def serve() -> None:
+        with contextlib.suppress(OSError):
+            while True:
+                connection, _ = sock.accept()
+                held.append(connection)
+                if answer is not None:
+                    connection.sendall(answer)
+
+    threading.Thread(target=serve, daemon=True).start()
+    try:
+        yield sock.getsockname()[1]
+    finally:
+        sock.close()
+        for connection in held:
+            connection.close()

@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import signal
 import threading
+import time
 from multiprocessing import Pipe
 from multiprocessing.connection import Connection
 
@@ -16,7 +17,7 @@ from server.bridge import BridgeError, RecordingStats, connect_robot
 from server.link_protocol import Call, Close, Recorded, Refusal, Reply, StartRecording, State, StopRecording
 from server.robot.kinematics import arm_joint_names, rest_posture
 from server.robot_link import LinkWorker
-from tests.live import LiveServer, free_port, left_arm_before_the_cube, train_served_models, virtual_pepper
+from tests.live import LiveServer, free_port, left_arm_before_the_cube, listener, train_served_models, virtual_pepper
 from tests.waits import HANG_S, http, until
 
 
@@ -39,7 +40,7 @@ def rig(robot_url, tmp_path):
 def test_connect_says_what_it_reached_and_follows_the_robot(rig, robot_url):
     server, hand = rig
     unreachable = http.post(f"{server.url}/api/link", json={"url": f"tcp://127.0.0.1:{free_port()}"})
-    assert unreachable.status_code == 424 and "cannot reach the robot" in unreachable.json()["detail"]
+    assert unreachable.status_code == 424 and "no NAOqi robot answered" in unreachable.json()["detail"]
     assert http.post(f"{server.url}/api/link", json={"url": "http://x"}).status_code == 422
     connected = http.post(f"{server.url}/api/link", json={"url": robot_url}).json()
     assert connected["connected"] and connected["facts"] == {
@@ -328,3 +329,62 @@ def test_a_record_asked_while_the_link_closes_is_refused_and_no_recording_outliv
     assert replies[1].refusal is None and not bridge.recording
     recorded = [e.summary["interrupted"] for e in bridge.events if isinstance(e, Recorded)]
     assert recorded == ["disconnected while recording"]
+
+
+def test_every_failure_to_reach_a_naoqi_robot_is_the_same_answer_after_the_same_wait(tmp_path):
+    """No port-state oracle: a closed port, a silent listener, one speaking something else and an
+    address the allow-list does not have are answered alike (the timing's spread is measured by
+    bench/robot_link.py's port_scan; here, only that none is answered before the wait)."""
+    server = LiveServer(
+        tmp_path / "data", workers=0, view=False, robot_connect_s=3.0, robot_addresses=["127.0.0.1:*"]
+    ).start()
+    try:
+        with listener(None) as silent, listener(b"HTTP/1.1 400 Bad Request\r\n\r\n\x00\xff" * 50) as garbage:
+            urls = [
+                f"tcp://127.0.0.1:{free_port()}",
+                f"tcp://127.0.0.1:{silent}",
+                f"tcp://127.0.0.1:{garbage}",
+                "tcp://192.168.77.1:9559",  # private, but not on this server's list
+                "tcp://0x7f000001:9559",
+            ]
+            answers = []
+            for url in urls:
+                started = time.monotonic()
+                response = http.post(f"{server.url}/api/link", json={"url": url})
+                answers.append((response.status_code, response.text, time.monotonic() - started))
+        assert {(status, body) for status, body, _ in answers} == {(424, answers[0][1])}, answers
+        assert "no NAOqi robot answered within 3 s" in answers[0][1]
+        assert all(waited >= 3.0 for *_, waited in answers)
+    finally:
+        server.stop()
+
+
+def test_a_link_killed_mid_recording_leaves_a_labelled_demo_a_true_state_and_the_arm_stiffened(rig, robot_url):
+    server, hand = rig
+    http.post(f"{server.url}/api/link", json={"url": robot_url}).raise_for_status()
+    teaching = {"arm": "left", "task": "grasp-cube", "tags": ["lab-day"]}
+    http.put(f"{server.url}/api/link/teaching", json=teaching).raise_for_status()
+    http.post(f"{server.url}/api/link/compliance", json={"arm": "left", "compliant": True}).raise_for_status()
+    http.post(f"{server.url}/api/link/recording", json={"arm": "left"}).raise_for_status()
+    hand.guide("left", 20)
+    until(lambda: (http.get(f"{server.url}/api/link").json()["recording"] or {}).get("samples", 0) > 10, "samples")
+    os.kill(server.app.state.link.process.pid, signal.SIGKILL)
+    status = until(
+        lambda: (
+            (s := http.get(f"{server.url}/api/link").json())["died"]
+            and "stiffened" in (s["died"]["safety"] or "")
+            and s
+        ),
+        "the recording kept and the arm stiffened over a new link",
+    )
+    died = status["died"]
+    assert "the link process died (exit code -9)" in died["why"] and died["compliant"] == ["left"]
+    assert "tagged interrupted" in died["demo"] and status["recording"] is None and status["connected"]
+    demo = http.get(f"{server.url}/api/demos/{status['last_demo']['demo_id']}").json()
+    assert {"interrupted", "lab-day"} <= set(demo["tags"]) and "the link process died" in demo["notes"]
+    assert demo["sample_count"] > 10
+    robot = connect_robot(robot_url)
+    try:
+        assert robot.service("ALMotion").getStiffnesses("LArm")[0] == pytest.approx(1.0)
+    finally:
+        robot.close()

@@ -42,6 +42,7 @@ ERRORS: dict[int | str, dict[str, Any]] = {
         (409, "Conflicts with the stored state"),
         (413, "Too large"),
         (422, "Invalid input; detail names the field and the problem"),
+        (429, "Too many wrong tokens or robot connects from this address: Retry-After says when to try again"),
     )
 }
 

@@ -3,19 +3,28 @@
 - the Host header names this server (a DNS-rebinding page cannot reach it by another name);
 - a write from a browser comes from the app's own origin (no cross-site form posts or fetches);
 - a write carries the bearer token when one is configured, checked before the body is read;
-- the body is no larger than the limit, checked on the declared length and again as it streams.
+  after 10 wrong ones from a client address, that address waits (1 s, then twice as long each
+  time: ``server.core.throttle``) before its next token is looked at, a 429 with Retry-After;
+- the body is no larger than the limit, checked on the declared length and again as it streams;
+- the path, the query and a JSON body hold only values ``server.core.values`` keeps (text without
+  NUL, lone surrogates or bidi controls; integers in 64 bits; no NaN, no key twice), else a 422
+  naming where, before any route reads them: what no route may keep is refused in one place.
 """
 
 from __future__ import annotations
 
 import hmac
 import json
-from urllib.parse import urlsplit
+import math
+from typing import Any
+from urllib.parse import parse_qsl, urlsplit
 
 from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from server.config import Settings, host_name
+from server.core.throttle import Backoff
+from server.core.values import ValueRefused, load_json, text_problem
 
 READ_METHODS = ("GET", "HEAD", "OPTIONS")
 
@@ -25,20 +34,21 @@ class BodyTooLarge(Exception):
 
 
 class Guard:
-    def __init__(self, app: ASGIApp, settings: Settings) -> None:
+    def __init__(self, app: ASGIApp, settings: Settings, wrong_tokens: Backoff | None = None) -> None:
         self.app = app
         self.settings = settings
         self.hosts = {h.lower() for h in settings.allowed_hosts}
         if settings.host not in ("0.0.0.0", "::", ""):
             self.hosts.add(settings.host.lower())
         self.token = settings.token
+        self.wrong_tokens = wrong_tokens or Backoff("wrong tokens")
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
         headers = Headers(scope=scope)
-        refusal = self.refusal(scope["method"], headers)
+        refusal = self.refusal(scope["method"], headers, client_address(scope))
         if refusal is not None:
             await respond(send, *refusal)
             return
@@ -46,6 +56,20 @@ class Guard:
         declared = headers.get("content-length", "")
         if declared.isdigit() and int(declared) > limit:
             await respond(send, 413, f"the request body is larger than the {limit / 2**20:g} MB limit")
+            return
+        refused = address_problem(scope)
+        if refused is None and is_json(headers) and scope["method"] not in READ_METHODS:
+            body, too_long = await read_body(receive, limit)
+            if too_long:
+                await respond(send, 413, f"the request body is larger than the {limit / 2**20:g} MB limit")
+                return
+            try:
+                load_json(body) if body else None
+            except ValueRefused as error:
+                refused = error
+            receive = replay(body, receive)
+        if refused is not None:
+            await respond_refused(send, refused)
             return
         received, started, too_large = 0, False, False
         too_large_detail = f"the request body is larger than the {limit / 2**20:g} MB limit"
@@ -78,7 +102,7 @@ class Guard:
             if not started:
                 await respond(send, 413, too_large_detail)
 
-    def refusal(self, method: str, headers: Headers) -> tuple[int, str, dict[str, str]] | None:
+    def refusal(self, method: str, headers: Headers, client: str) -> tuple[int, str, dict[str, str]] | None:
         if host_name(headers.get("host", "")).lower() not in self.hosts:
             return 403, f"host {headers.get('host', '')!r} is not this server (TEACHBENCH_ALLOWED_HOSTS)", {}
         if method in READ_METHODS:
@@ -89,13 +113,19 @@ class Guard:
         if headers.get("sec-fetch-site") in ("cross-site", "same-site"):
             return 403, "writes from another site are refused", {}
         if self.token:
+            wait = self.wrong_tokens.wait_s(client)
+            if wait > 0:
+                detail = f"too many wrong tokens from {client}: try again in {math.ceil(wait)} s"
+                return 429, detail, {"retry-after": str(math.ceil(wait))}
             scheme, _, given = headers.get("authorization", "").partition(" ")
             if scheme.lower() != "bearer" or not hmac.compare_digest(given.strip().encode(), self.token.encode()):
+                self.wrong_tokens.failed(client)
                 return (
                     401,
                     "this server needs 'Authorization: Bearer <token>' for writes",
                     {"www-authenticate": "Bearer"},
                 )
+            self.wrong_tokens.succeeded(client)
         return None
 
     def body_limit(self, headers: Headers) -> int:
@@ -104,8 +134,71 @@ class Guard:
         return int((self.settings.max_request_mb if multipart else self.settings.max_upload_mb) * 2**20)
 
 
-async def respond(send: Send, status: int, detail: str, extra: dict[str, str] | None = None) -> None:
-    body = json.dumps({"detail": detail}).encode()
+def client_address(scope: Scope) -> str:
+    client = scope.get("client")
+    return str(client[0]) if client else "unknown"
+
+
+def is_json(headers: Headers) -> bool:
+    """Whether FastAPI will read the body as JSON (it does when there is no content type)."""
+    kind = headers.get("content-type", "").split(";")[0].strip().lower()
+    return kind in ("", "application/json") or (kind.startswith("application/") and kind.endswith("+json"))
+
+
+def address_problem(scope: Scope) -> ValueRefused | None:
+    """The first path segment, query name or query value whose text breaks the text rule."""
+    for segment in scope["path"].split("/"):
+        if (problem := text_problem(segment)) is not None:
+            return ValueRefused(("path",), problem)
+    query = scope.get("query_string", b"").decode("latin-1")
+    for name, value in parse_qsl(query, keep_blank_values=True):  # as Starlette decodes it
+        for text in (name, value):
+            if (problem := text_problem(text)) is not None:
+                return ValueRefused(("query", name if text is value else "(a name)"), problem)
+    return None
+
+
+async def read_body(receive: Receive, limit: int) -> tuple[bytes, bool]:
+    """The whole body (a JSON body is parsed in memory anyway), and whether it passed ``limit``."""
+    chunks, size = [], 0
+    while True:
+        message = await receive()
+        if message["type"] != "http.request":
+            break
+        chunk = message.get("body", b"")
+        size += len(chunk)
+        if size > limit:
+            return b"", True
+        chunks.append(chunk)
+        if not message.get("more_body"):
+            break
+    return b"".join(chunks), False
+
+
+def replay(body: bytes, receive: Receive) -> Receive:
+    """A ``receive`` that hands the app the body already read, then listens to the client's."""
+    sent = False
+
+    async def replayed() -> Message:
+        nonlocal sent
+        if not sent:
+            sent = True
+            return {"type": "http.request", "body": body, "more_body": False}
+        return await receive()
+
+    return replayed
+
+
+async def respond_refused(send: Send, refused: ValueRefused) -> None:
+    """A 422 shaped as FastAPI's validation errors, naming where and why, never echoing the value."""
+    error = {"loc": list(refused.loc), "msg": refused.problem, "type": "value_refused"}
+    await respond(send, 422, [error], code="value_refused")
+
+
+async def respond(
+    send: Send, status: int, detail: Any, extra: dict[str, str] | None = None, code: str | None = None
+) -> None:
+    body = json.dumps({"detail": detail, "code": code}).encode()
     headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]
     headers += [(k.encode(), v.encode()) for k, v in (extra or {}).items()]
     await send({"type": "http.response.start", "status": status, "headers": headers})

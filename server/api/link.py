@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, SecretStr
 from sqlalchemy import select
 
 from server.api.deps import ERRORS, ErrorPublic, SessionDep, SessionRoute
-from server.api.schemas import ObservationPublic, PredictResponse, Tag, Task
+from server.api.schemas import Body, ObservationPublic, PredictResponse, Tag, Task
 from server.domain.demos import delete_demos
 from server.domain.errors import Conflict
 from server.domain.predict import stale_plan
@@ -44,7 +44,7 @@ async def get_link(request: Request) -> RobotLink:
 LinkDep = Annotated[RobotLink, Depends(get_link)]
 
 
-class ConnectRequest(BaseModel):
+class ConnectRequest(Body):
     model_config = ConfigDict(extra="forbid")
     url: str = Field(
         "tcp://127.0.0.1:9559",
@@ -63,20 +63,20 @@ class ConnectRequest(BaseModel):
         return RobotLogin(self.user, self.password.get_secret_value() if self.password else "")
 
 
-class TeachingRequest(BaseModel):
+class TeachingRequest(Body):
     model_config = ConfigDict(extra="forbid")
     arm: Arm = "left"
     task: Task = "grasp-cube"
     tags: list[Tag] = Field(default_factory=list, max_length=100)
 
 
-class ComplianceRequest(BaseModel):
+class ComplianceRequest(Body):
     model_config = ConfigDict(extra="forbid")
     arm: Arm
     compliant: bool
 
 
-class RecordRequest(BaseModel):
+class RecordRequest(Body):
     model_config = ConfigDict(extra="forbid")
     arm: Arm
     correcting: int | None = Field(
@@ -88,13 +88,13 @@ class RecordRequest(BaseModel):
     )
 
 
-class CaptureRequest(BaseModel):
+class CaptureRequest(Body):
     model_config = ConfigDict(extra="forbid")
     arm: Arm
     allow_duplicate: bool = False
 
 
-class RunRequest(BaseModel):
+class RunRequest(Body):
     model_config = ConfigDict(extra="forbid")
     plan_id: int = Field(ge=1)
     confirm: Literal[True] = Field(description="the user confirmed the motion on the robot")
@@ -122,6 +122,17 @@ class RecordingSummary(BaseModel):
     error: str | None = Field(None, description="why a recording cut short could not be finished")
 
 
+class LinkDeath(BaseModel):
+    """How the last link process died, and what was done about it (``RobotLink._after_death``)."""
+
+    why: str
+    at: float  # s since the epoch
+    compliant: list[str]  # the arms it left compliant
+    recording: RecordingSummary | None  # what it was recording
+    demo: str | None = None  # what became of that recording
+    safety: str | None = None  # what the teacher must do, or what was done for the arms
+
+
 class LinkStatus(BaseModel):
     connected: bool
     url: str | None
@@ -137,6 +148,7 @@ class LinkStatus(BaseModel):
     last_demo: RecordingSummary | None
     last_run: dict[str, Any] | None = Field(description="how the last motion ended, and its stored trial")
     error: str | None
+    died: LinkDeath | None = None
     teaching: TeachingPublic
 
 
@@ -197,9 +209,11 @@ def link_status(link: LinkDep) -> dict:
 
 
 @router.post("", response_model=LinkStatus)
-def connect(body: ConnectRequest, link: LinkDep) -> dict:
-    """Connect to the robot at ``url``: 424 unreachable, 422 not a Pepper, 409 already connected."""
-    return link.connect(body.url, body.login(), body.insecure)
+def connect(body: ConnectRequest, link: LinkDep, request: Request) -> dict:
+    """Connect to the robot at ``url``: 424 not reached (one answer for an address the server's
+    TEACHBENCH_ROBOT_ADDRESSES does not allow, a closed port, a silent or a foreign listener),
+    422 not a Pepper or a login refused, 409 already connected, 429 too many failed connects."""
+    return link.connect(body.url, body.login(), body.insecure, request.client.host if request.client else "unknown")
 
 
 @router.delete("", response_model=LinkStatus)

@@ -11,7 +11,7 @@ from fastapi import APIRouter
 from sqlalchemy import select
 
 from server.api.deps import ERRORS, SessionDep, SessionRoute
-from server.api.schemas import DemoPublic, RecordingChunkIn, RecordingCreate, RecordingPublic
+from server.api.schemas import DemoPublic, RecordingChunkIn, RecordingCreate, RecordingFinish, RecordingPublic
 from server.domain import recordings
 from server.domain.errors import get_or_raise
 from storage.models import Demo, Recording
@@ -46,8 +46,11 @@ def append_samples(recording_id: int, body: RecordingChunkIn, session: SessionDe
 
 
 @router.post("/{recording_id}/finish", response_model=DemoPublic, status_code=201)
-def finish_recording(recording_id: int, session: SessionDep) -> Demo:
-    return recordings.finish_recording(session, recording_id)
+def finish_recording(recording_id: int, session: SessionDep, labels: RecordingFinish | None = None) -> Demo:
+    """The recording as a demo, with ``labels`` stored in the same commit (the bridge's session
+    tags, ``interrupted`` and why)."""
+    labels = labels or RecordingFinish()
+    return recordings.finish_recording(session, recording_id, labels.tags, labels.notes)
 
 
 @router.post("/{recording_id}/discard", response_model=RecordingPublic)

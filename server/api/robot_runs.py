@@ -10,6 +10,7 @@ from pydantic import ValidationError
 
 from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SessionRoute, SettingsDep, read_upload
 from server.api.schemas import RobotRunCreate, RobotRunPublic, RobotRunsPublic
+from server.core.values import ValueRefused, load_json
 from server.domain.robot_runs import RanPlan, record_run, runs_of
 from storage.models import MAX_ID
 
@@ -26,7 +27,9 @@ def create_run(
 ) -> RobotRunPublic:
     """A replay on the robot with the mouth camera's picture after it (the bridge sends both)."""
     try:
-        body = RobotRunCreate.model_validate_json(run)
+        body = RobotRunCreate.model_validate(load_json(run, ("body", "run")))
+    except ValueRefused as refused:
+        raise RequestValidationError([{"loc": refused.loc, "msg": refused.problem, "type": "value_refused"}]) from None
     except ValidationError as error:
         errors = error.errors(include_url=False, include_context=False)
         raise RequestValidationError([{**e, "loc": ("body", "run", *e["loc"])} for e in errors]) from None

@@ -27,7 +27,16 @@ DemoStatus = Literal["new", "accepted", "rejected"]
 DemoSource = Annotated[str, OneOf(SOURCES)]
 
 
-class Segment(BaseModel):
+class Body(BaseModel):
+    """A request body, or a part of one. Strict: a JSON true is not a number nor 1 a text (lax mode
+    would read them as 1.0 and "1"), numbers are finite, and a field the body does not have is
+    refused, not dropped (a misspelt "nots" would lose the notes). What text and integers may
+    hold is the guard's rule (``server.core.values``), met before any body is parsed."""
+
+    model_config = ConfigDict(strict=True, allow_inf_nan=False, extra="forbid")
+
+
+class Segment(Body):
     name: str = Field(min_length=1, max_length=MAX_TAG_CHARS)
     start_s: float = Field(ge=0)
     end_s: float = Field(ge=0)
@@ -51,7 +60,7 @@ RateHz = Annotated[float, Field(strict=True, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)]
 ImageFraction = Annotated[float, Field(strict=True, ge=0, le=1)]  # a pixel coordinate over the image size
 
 
-class DemoCreate(BaseModel):
+class DemoCreate(Body):
     arm: ArmName
     rate_hz: RateHz = 50.0
     samples: list[JointValues] = Field(min_length=2)
@@ -62,7 +71,7 @@ class DemoCreate(BaseModel):
     tags: list[Tag] = Field([], max_length=MAX_TAGS)
 
 
-class DemoUpdate(BaseModel):
+class DemoUpdate(Body):
     status: DemoStatus | None = None
     arm: ArmName | None = None
     task: Task | None = None
@@ -78,7 +87,7 @@ class DemoUpdate(BaseModel):
 RowId = Annotated[int, Field(ge=1, le=MAX_ID)]  # what the database's integer ids can hold
 
 
-class DemosBulkUpdate(BaseModel):
+class DemosBulkUpdate(Body):
     """One change to many demos at once, all or nothing: tags are added and removed (never
     replaced), so demos on other pages keep the tags they had."""
 
@@ -92,7 +101,7 @@ class DemosBulkResult(BaseModel):
     updated: int
 
 
-class DemosBulkDelete(BaseModel):
+class DemosBulkDelete(Body):
     """Many demos deleted in one transaction: all of them, or (an unknown id) none."""
 
     ids: list[RowId] = Field(min_length=1, max_length=10_000)
@@ -102,7 +111,7 @@ class DemosDeleted(BaseModel):
     deleted: int
 
 
-class ExportCreate(BaseModel):
+class ExportCreate(Body):
     """The demos with ``ids``, or every demo the Demos page's filters show (all of them, by name:
     an unknown filter is refused rather than ignored)."""
 
@@ -121,7 +130,7 @@ class SuspicionsPublic(BaseModel):
     flagged: int  # demos with at least one measure far from their arm's others
 
 
-class SegmentProposalsRequest(BaseModel):
+class SegmentProposalsRequest(Body):
     demo_ids: list[RowId] | None = Field(None, max_length=2000)  # default: every demo without segments
 
 
@@ -198,7 +207,7 @@ class LabelChangesPublic(BaseModel):
 JointName = Annotated[str, Field(pattern=r"^[A-Z][A-Za-z]{1,30}$")]
 
 
-class RobotCondition(BaseModel):
+class RobotCondition(Body):
     """The robot as the bridge read it (``Bridge.condition``): what a lab checks before trusting a
     demo or a run."""
 
@@ -214,13 +223,20 @@ class RobotCondition(BaseModel):
     battery: int = Field(ge=0, le=100)
 
 
-class RecordingCreate(BaseModel):
+class RecordingCreate(Body):
     arm: ArmName
     rate_hz: RateHz = 50.0
     source: DemoSource = "robot"
     task: Task = "grasp-cube"
     condition: RobotCondition | None = None  # the robot's as the recording began (the bridge sends it)
     correcting: int | None = Field(None, strict=True, gt=0, lt=2**63)  # the robot run this recording corrects by hand
+
+
+class RecordingFinish(Body):
+    """The labels a finished recording's demo is stored with."""
+
+    tags: list[Tag] = Field(default_factory=list, max_length=MAX_TAGS)
+    notes: Notes = ""
 
 
 SampleTimes = Annotated[
@@ -233,8 +249,8 @@ SampleTimes = Annotated[
 ]
 
 
-class RecordingChunkIn(BaseModel):
-    seq: int = Field(ge=0, strict=True)
+class RecordingChunkIn(Body):
+    seq: int = Field(ge=0, le=MAX_ID)
     samples: list[JointValues] = Field(min_length=1)
     times: SampleTimes = None
 
@@ -251,7 +267,7 @@ class RecordingPublic(BaseModel):
     demo_id: int | None
 
 
-class ObservationCreate(BaseModel):
+class ObservationCreate(Body):
     cx: ImageFraction
     cy: ImageFraction
     head_pitch: Angle
@@ -272,14 +288,14 @@ class ObservationPublic(BaseModel):
     warning: str | None = None
 
 
-class TargetCreate(BaseModel):
+class TargetCreate(Body):
     arm: ArmName
     joints: JointValues
     notes: Notes = ""
     observations: list[ObservationCreate] = []
 
 
-class TargetUpdate(BaseModel):
+class TargetUpdate(Body):
     notes: Notes | None = None
 
 
@@ -316,7 +332,7 @@ class CalibrationsPublic(BaseModel):
     count: int
 
 
-class TemplateCreate(BaseModel):
+class TemplateCreate(Body):
     demo_ids: list[Annotated[int, Field(gt=0, lt=2**63)]] = Field(min_length=1, max_length=10_000)
     method: Literal["mean", "dtw"] = "mean"
 
@@ -338,7 +354,7 @@ def _registered_kind(kind: str) -> str:
     return kind
 
 
-class JobCreate(BaseModel):
+class JobCreate(Body):
     kind: Annotated[
         str,
         AfterValidator(_registered_kind),
@@ -389,7 +405,7 @@ class ModelPublic(BaseModel):
     planned_with: str | None  # the robot model it plans with: "calibration 3 (24 targets)", "the URDF: …"
 
 
-class ModelUpdate(BaseModel):
+class ModelUpdate(Body):
     decision: Literal["accepted", "rejected"] | None  # None withdraws the verdict
     decision_note: str = Field("", max_length=2000)
 
@@ -428,7 +444,7 @@ class BenchMapPublic(BaseModel):
     taught_xy: list[list[float]]
 
 
-class Sighting(BaseModel):
+class Sighting(Body):
     """The mark as the mouth camera saw it: its centre in the image and the head angles."""
 
     model_config = ConfigDict(extra="forbid")
@@ -438,7 +454,7 @@ class Sighting(BaseModel):
     head_yaw: Angle
 
 
-class PredictRequest(BaseModel):
+class PredictRequest(Body):
     cx: ImageFraction
     cy: ImageFraction
     head_pitch: Angle
@@ -508,7 +524,7 @@ EventScalar = (
 )
 
 
-class RunEvent(BaseModel):
+class RunEvent(Body):
     """Something NAOqi raised while the motion ran (velocity clipped, a move that failed)."""
 
     model_config = ConfigDict(extra="forbid")
@@ -517,7 +533,7 @@ class RunEvent(BaseModel):
     value: EventScalar | Annotated[list[EventScalar], Field(max_length=20)] | None = None
 
 
-class RobotRunCreate(BaseModel):
+class RobotRunCreate(Body):
     """A replay on a robot as the bridge reports it (``RanPlan``)."""
 
     model_config = ConfigDict(extra="forbid")

@@ -9,7 +9,7 @@ from fastapi import APIRouter, HTTPException, Request
 from pydantic import BaseModel, Field
 
 from server.api.deps import ERRORS, ArtifactsDep, ErrorPublic, SessionDep, SessionRoute
-from server.api.schemas import JointValues, PredictRequest
+from server.api.schemas import Body, JointValues, PredictRequest
 from server.core.records import validate_joint_array
 from server.domain.predict import predict
 from server.robot import workbench as wb
@@ -25,7 +25,7 @@ router = APIRouter(
 )
 
 
-class ShowRequest(BaseModel):
+class ShowRequest(Body):
     what: Literal["demo", "template", "dataset", "prediction", "model"]
     id: int | None = None
     rows: list[int] = Field(default_factory=lambda: [0])  # dataset rows to overlay
@@ -101,7 +101,7 @@ def regions(request: Request, session: SessionDep, artifacts: ArtifactsDep) -> d
     return actions.show_regions(_view(request), session, artifacts)
 
 
-class BenchMapRequest(BaseModel):
+class BenchMapRequest(Body):
     arm: Literal["left", "right"]
 
 
@@ -114,7 +114,7 @@ def bench_map(body: BenchMapRequest, request: Request, session: SessionDep, arti
 HALF_CUBE = wb.CUBE_SIZE / 2
 
 
-class CubeRequest(BaseModel):
+class CubeRequest(Body):
     """The cube's centre on the bench (torso frame, m): the whole cube on the bench top."""
 
     x: float = Field(ge=wb.BENCH_X_RANGE[0] + HALF_CUBE, le=wb.BENCH_X_RANGE[1] - HALF_CUBE, allow_inf_nan=False)
@@ -170,7 +170,7 @@ def state(request: Request) -> ViewStatePublic:
     return _state(_view(request))
 
 
-class ArmGoalRequest(BaseModel):
+class ArmGoalRequest(Body):
     arm: Literal["left", "right"]
     joints: JointValues  # the goal, rad (clipped to the arm's limits)
 
@@ -187,7 +187,7 @@ def move_arm(body: ArmGoalRequest, request: Request) -> ViewStatePublic:
     return _state(view)
 
 
-class ViewRecordRequest(BaseModel):
+class ViewRecordRequest(Body):
     arm: Literal["left", "right"]
 
 
@@ -216,7 +216,7 @@ def stop_recording(request: Request, session: SessionDep) -> ViewRecordingSaved:
     return ViewRecordingSaved(demo_id=demo_id, samples=demo.sample_count if demo is not None else 0)
 
 
-class ViewCaptureRequest(BaseModel):
+class ViewCaptureRequest(Body):
     arm: Literal["left", "right"]
     allow_duplicate: bool = Field(False, strict=True)
 

@@ -45,3 +45,13 @@ class RobotFailed(Refused, RuntimeError):
     it; not a failure of this server."""
 
     code = "robot_failed"
+
+
+class Throttled(Refused, RuntimeError):
+    """Too many tries from one client address lately (429); ``retry_after_s`` says when to try again."""
+
+    code = "throttled"
+
+    def __init__(self, message: str, retry_after_s: float) -> None:
+        super().__init__(message)
+        self.retry_after_s = retry_after_s

@@ -8,6 +8,7 @@ limits and never trusted."""
 from __future__ import annotations
 
 import io
+import stat
 import tempfile
 import zipfile
 from collections.abc import Callable
@@ -27,6 +28,7 @@ from server.core.records import (
     validate_demo,
     validate_labels,
 )
+from server.core.values import text_problem
 from server.exchange.lerobot import Episode, read_lerobot, write_lerobot
 from server.exchange.mcap_log import read_mcap, write_mcap
 from server.exchange.robomimic import read_robomimic, write_robomimic
@@ -137,13 +139,8 @@ def _read_zip(data: bytes, where: str, budget: ImportBudget) -> list[LabelledDem
     except zipfile.BadZipFile:
         raise FormatError(f"{where}: not a zip archive") from None
     with archive:
-        members = [m for m in archive.infolist() if not m.is_dir()]
-        if len(members) > MAX_MEMBERS:
-            raise FormatError(f"{where}: more than {MAX_MEMBERS} files")
+        members = plain_members(archive, where)
         for member in members:
-            path = PurePosixPath(member.filename)
-            if path.is_absolute() or ".." in path.parts:
-                raise FormatError(f"{where}: {member.filename!r} would land outside the dataset")
             budget.take_member(member, f"{where}/{member.filename}")
         roots = {str(PurePosixPath(m.filename).parent.parent) for m in members if m.filename.endswith("meta/info.json")}
         if len(roots) > 1:
@@ -171,6 +168,42 @@ def _read_zip(data: bytes, where: str, budget: ImportBudget) -> list[LabelledDem
         if not out:
             raise FormatError(f"{where}: the zip holds no demo files")
         return out
+
+
+def plain_members(archive: zipfile.ZipFile, where: str) -> list[zipfile.ZipInfo]:
+    """The archive's files, each a plain file with a name of its own, checked before anything is
+    written: refused by name are a link, a device or any other special entry (its Unix mode says
+    so), a name with a character the text rule refuses, one that lands outside (absolute, ``..``),
+    and names that collide once unpacked (the same path twice, or a file where another entry
+    needs a folder: ``meta`` beside ``meta/info.json``)."""
+    infos = archive.infolist()
+    if len(infos) > MAX_MEMBERS:
+        raise FormatError(f"{where}: more than {MAX_MEMBERS} files")
+    files: dict[PurePosixPath, str] = {}
+    folders: dict[PurePosixPath, str] = {}
+    for member in infos:
+        name = member.filename
+        if (problem := text_problem(name)) is not None:
+            raise FormatError(f"{where}: an entry's name {problem}")
+        path = PurePosixPath(name)
+        if path.is_absolute() or ".." in path.parts or not path.parts:
+            raise FormatError(f"{where}: {name!r} would land outside the dataset")
+        kind = stat.S_IFMT(member.external_attr >> 16)
+        if member.is_dir() and kind in (0, stat.S_IFDIR):
+            folders.setdefault(path, name)
+            continue
+        if kind not in (0, stat.S_IFREG):  # 0: made where entries have no Unix mode (Windows)
+            what = "a symbolic link" if kind == stat.S_IFLNK else "not a plain file (a device, a pipe or a folder)"
+            raise FormatError(f"{where}: {name!r} is {what}; only plain files are read")
+        if path in files:
+            raise FormatError(f"{where}: {name!r} is in the archive twice (as {files[path]!r})")
+        files[path] = name
+        for parent in path.parents:
+            folders.setdefault(parent, name)
+    for path, name in files.items():
+        if path in folders:
+            raise FormatError(f"{where}: {name!r} is a file, but {folders[path]!r} needs it to be a folder")
+    return [m for m in infos if not m.is_dir()]
 
 
 def _member_bytes(archive: zipfile.ZipFile, member: zipfile.ZipInfo, where: str) -> bytes:

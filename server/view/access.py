@@ -9,16 +9,15 @@ from __future__ import annotations
 
 import hmac
 import time
-from collections import deque
 from collections.abc import Callable
 from urllib.parse import urlsplit
 
 import viser
+from viser import _messages
+from viser.infra import ClientId
 
 from server.config import host_name
-
-GUESSES_PER_WINDOW = 5  # wrong tokens, from all tabs together, before guessing pauses
-GUESS_WINDOW_S = 60.0
+from server.core.throttle import Backoff
 
 
 class WriteAccess:
@@ -33,8 +32,8 @@ class WriteAccess:
         self.hosts = {h.lower() for h in allowed_hosts} if allowed_hosts is not None else None
         self.allowed: set[int] = set()
         self.refused: set[int] = set()
-        self.clock = clock
-        self.wrong_guesses: deque[float] = deque()
+        self.wrong_tokens = Backoff("wrong tokens in the 3D view", clock=clock)
+        self.addresses: dict[int, str] = {}  # each tab's client address, from its handshake
         self.server = server
         # viser's own connect callbacks run after the client's first camera message, later than a
         # hostile page's first GUI message could arrive; its websocket server's run before any.
@@ -42,6 +41,7 @@ class WriteAccess:
         server._websock_server.on_client_disconnect(self._forget)
         if token:
             server.on_client_connect(self._ask_for_token)
+        self._gate_shared_controls()
 
     def may_write(self, client_id: int | None) -> bool:
         """Whether ``client_id`` may move the robot or save (None: the server itself, putting a
@@ -55,28 +55,56 @@ class WriteAccess:
     def handshake_refusal(self, headers) -> str | None:
         """Why a websocket handshake with these headers is refused (None: accepted): a Host that
         is not this server (DNS rebinding), an Origin that is another site's page."""
-        host = headers.get("Host", "")
+        hosts, origins = _all(headers, "Host"), _all(headers, "Origin")
+        if len(hosts) != 1 or len(origins) > 1:  # which one would be believed? (a proxy and we could differ)
+            return "a handshake has one Host header and at most one Origin"
+        host, origin = hosts[0], origins[0] if origins else None
         if self.hosts is not None and host_name(host).lower() not in self.hosts:
             return f"host {host!r} is not this server"
-        origin = headers.get("Origin")
         if origin is not None and urlsplit(origin).netloc.lower() != host.lower():
             return f"a page from another origin ({origin}) may not use the 3D view"
         return None
 
     def unlock(self, client_id: int, given: str) -> str | None:
         """Let ``client_id`` write if ``given`` is the token; None when it did, else why not (a
-        wrong token, or too many wrong tokens lately: guessing pauses, whoever guesses)."""
-        now = self.clock()
-        while self.wrong_guesses and now - self.wrong_guesses[0] > GUESS_WINDOW_S:
-            self.wrong_guesses.popleft()
-        if len(self.wrong_guesses) >= GUESSES_PER_WINDOW:
-            wait = GUESS_WINDOW_S - (now - self.wrong_guesses[0])
+        wrong token, or too many from the tab's address lately: that address waits, growing, as
+        the API's guard makes it wait; other addresses do not)."""
+        address = self.addresses.get(client_id, "unknown")
+        wait = self.wrong_tokens.wait_s(address)
+        if wait > 0:
             return f"too many wrong tokens: try again in {wait:.0f} s"
         if self.token and hmac.compare_digest(given.encode(), self.token.encode()):
+            self.wrong_tokens.succeeded(address)
             self.allowed.add(client_id)
             return None
-        self.wrong_guesses.append(now)
+        self.wrong_tokens.failed(address)
         return "wrong token"
+
+    def _gate_shared_controls(self) -> None:
+        """A change to a shared control (the sliders, the gizmo, every button of the panel) from a
+        tab that may not write is dropped before viser applies it, and that tab gets the value
+        back: viser sends a tab's change to every other tab before any callback runs, so a
+        callback's refusal would come after the others had seen it. (Each tab's own controls,
+        its Access panel, are the tab's: viser handles those apart.)"""
+        interface = self.server._websock_server
+        apply_update = self.server.gui._handle_gui_updates
+        interface.unregister_handler(_messages.GuiUpdateMessage, apply_update)
+
+        async def gated(client_id: ClientId, message: _messages.GuiUpdateMessage) -> None:
+            if self.may_write(client_id):
+                await apply_update(client_id, message)
+                return
+            handle = self.server.gui._gui_input_handle_from_uuid.get(message.uuid)
+            if handle is None:
+                return
+            client = self.server.get_clients().get(client_id)
+            if client is not None and not handle._impl.is_button:
+                client._websock_connection.queue_message(
+                    _messages.GuiUpdateMessage(message.uuid, {"value": handle._impl.value})
+                )
+            self.refuse(viser.GuiEvent(client, client_id, handle))
+
+        interface.register_handler(_messages.GuiUpdateMessage, gated)
 
     def denies(self, event) -> bool:
         """Whether the tab behind a GUI ``event`` may not make its change; if so, it is told why."""
@@ -99,6 +127,8 @@ class WriteAccess:
         # viser passes callbacks no handshake; its server keeps each client's websockets connection.
         connection = self.server._websock_server._live_connections.get(client.client_id)
         request = getattr(connection, "request", None)
+        remote = getattr(connection, "remote_address", None)
+        self.addresses[client.client_id] = str(remote[0]) if remote else "unknown"
         reason = self.handshake_refusal(request.headers) if request is not None else "no handshake"
         if reason is not None:
             self.refused.add(client.client_id)
@@ -106,6 +136,7 @@ class WriteAccess:
                 await connection.close(1008, reason[:120])
 
     def _forget(self, client) -> None:
+        self.addresses.pop(client.client_id, None)
         self.allowed.discard(client.client_id)
         self.refused.discard(client.client_id)
 
@@ -124,3 +155,10 @@ class WriteAccess:
                 client.add_notification("Unlocked", "this tab may move the robot and save", auto_close_seconds=4)
             else:
                 client.add_notification(problem.capitalize(), "nothing is moved or saved from this tab", color="red")
+
+
+def _all(headers, name: str) -> list[str]:
+    """Every value of header ``name`` (websockets' Headers holds repeats; a dict holds one)."""
+    if hasattr(headers, "get_all"):
+        return list(headers.get_all(name))
+    return [headers[name]] if name in headers else []

@@ -183,7 +183,7 @@ def test_job_params_are_checked_deeply_and_jobs_can_be_deleted(client):
         {"off_grid": 10**9},
     ):
         response = client.post("/api/jobs", json={"kind": "evaluate", "params": params})
-        assert response.status_code == 422 and "params." in response.json()["detail"]
+        assert response.status_code == 422 and "params" in str(response.json()["detail"])
     for params in ({"max_minutes": 1e9}, {"rows": 10**12}, {"epochs": 2.5}, {"learning_rate": 0}, {"model": ["gru"]}):
         assert client.post("/api/jobs", json={"kind": "train", "params": params}).status_code == 422
     assert client.get("/api/jobs").json()["count"] == 0

@@ -268,3 +268,34 @@ def mcap_with_chunk(declared: int, payload: bytes) -> bytes:
 def test_an_mcap_chunk_is_charged_before_it_inflates_with_or_without_indexes():
     assert "unpacks to more than the 128 MB" in refusal("huge.mcap", mcap_with_chunk(2**40, b"x"))
     assert "inflates past the 1024 bytes it declares" in refusal("liar.mcap", mcap_with_chunk(1024, bytes(10**7)))
+
+
+def with_entry(data: bytes, name: str, mode: int, content: bytes = b"") -> bytes:
+    """``data`` (a zip) with one more entry ``name`` whose Unix mode is ``mode``."""
+    buffer = io.BytesIO(data)
+    with zipfile.ZipFile(buffer, "a") as archive:
+        entry = zipfile.ZipInfo(name)
+        entry.external_attr = mode << 16
+        archive.writestr(entry, content)
+    return buffer.getvalue()
+
+
+@pytest.mark.filterwarnings("ignore:Duplicate name")
+@pytest.mark.parametrize(
+    ("name", "mode", "problem"),
+    [
+        ("pepper/meta", 0o120777, "'pepper/meta' is a symbolic link"),  # beside pepper/meta/info.json
+        ("pepper/data/link.parquet", 0o120777, "is a symbolic link"),
+        ("pepper/dev", 0o020666, "not a plain file"),  # a character device
+        ("pepper/meta/info.json", 0o100644, "is in the archive twice"),
+        ("pepper/meta/info.json/x", 0o100644, "needs it to be a folder"),
+        ("pepper/bad\u202ename", 0o100644, "bidirectional control"),
+    ],
+)
+def test_archive_entries_that_are_links_devices_or_collide_are_refused_by_name_before_any_is_written(
+    name, mode, problem, tmp_path, monkeypatch
+):
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # where an unpack would write
+    message = refusal("pepper.zip", with_entry(lerobot_zip(lambda _: None), name, mode, b"/etc/passwd"))
+    assert problem in message and str(tmp_path) not in message
+    assert not list(tmp_path.iterdir())

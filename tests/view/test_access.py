@@ -1,15 +1,20 @@
 """Who may act on the 3D view (issue: the 3D view takes writes from any web page)."""
 
+import threading
 from types import SimpleNamespace
 
+import msgspec
 import pytest
 import viser
+import websockets.datastructures
+from viser import _messages
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from server.view.access import GUESS_WINDOW_S, GUESSES_PER_WINDOW, WriteAccess
+from server.view.access import WriteAccess
 from server.view.view import TeachView
 from tests.live import free_port
+from tests.waits import HANG_S
 
 
 @pytest.fixture
@@ -26,15 +31,16 @@ def test_with_a_token_only_tabs_that_gave_it_may_write(server):
     assert guarded.unlock(7, "s3cret") is None and guarded.may_write(7) and not guarded.may_write(8)
 
 
-def test_token_guesses_pause_after_a_few_wrong_ones_whoever_guesses(server):
+def test_wrong_tokens_back_off_per_address_and_other_addresses_are_not_held(server):
     now = [0.0]
     access = WriteAccess(server, "s3cret", clock=lambda: now[0])
-    for tab in range(GUESSES_PER_WINDOW):
-        assert access.unlock(tab, f"guess {tab}") == "wrong token"
-    assert "too many wrong tokens" in access.unlock(99, "s3cret")  # even the right one, for now
-    assert not access.may_write(99)
-    now[0] = GUESS_WINDOW_S + 1
-    assert access.unlock(99, "s3cret") is None and access.may_write(99)
+    access.addresses = {1: "10.0.0.9", 2: "10.0.0.9", 3: "10.0.0.20"}
+    for guess in range(access.wrong_tokens.free + 1):
+        assert access.unlock(1 + guess % 2, f"guess {guess}") == "wrong token"  # two tabs, one address
+    assert "too many wrong tokens" in access.unlock(2, "s3cret")  # that address waits, even with the right one
+    assert access.unlock(3, "s3cret") is None and access.may_write(3)  # another address does not
+    now[0] = 2.0
+    assert access.unlock(2, "s3cret") is None and access.may_write(2)
 
 
 def test_a_handshake_from_another_sites_page_or_another_host_name_is_refused(server):
@@ -77,3 +83,30 @@ def test_a_tab_without_the_token_cannot_move_the_robot(server):
         view.step(k / 50)
     assert view.posture["LShoulderPitch"] == pytest.approx(before + 0.3)
     assert view.moved_by == "tab 5"
+
+
+def test_a_control_moved_by_a_tab_without_the_token_is_put_back_and_no_other_tab_ever_sees_it(server):
+    """viser sends a tab's change to every other tab before any callback: the refusal is made
+    before viser applies the change (issue: every 500 is a bug, 6)."""
+    view = TeachView(server, run_clock=False, access=WriteAccess(server, "s3cret"))
+    handle = view.gui_joints["LShoulderPitch"]
+    before = handle.value
+    synced: list[dict] = []
+    sync = handle._impl.sync_cb
+    handle._impl.sync_cb = lambda client_id, updates: (synced.append(updates), sync(client_id, updates))
+    refused = threading.Event()
+    tell = view.access.refuse
+    view.access.refuse = lambda event: (tell(event), refused.set())
+    protocol = [f"viser-v{viser.__version__}"]
+    with connect(f"ws://127.0.0.1:{server.get_port()}", subprotocols=protocol) as tab:
+        moved = _messages.GuiUpdateMessage(handle._impl.uuid, {"value": before + 0.3})
+        tab.send(msgspec.msgpack.encode(moved.as_serializable_dict()))
+        assert refused.wait(HANG_S)
+    assert handle.value == before and synced == []  # never applied, never sent to another tab
+    assert view.posture["LShoulderPitch"] == before
+
+
+def test_a_handshake_with_two_host_headers_is_refused_without_a_traceback(server):
+    access = WriteAccess(server, None, allowed_hosts=["127.0.0.1"])
+    headers = websockets.datastructures.Headers([("Host", "127.0.0.1:8080"), ("Host", "evil.example")])
+    assert "one Host header" in access.handshake_refusal(headers)

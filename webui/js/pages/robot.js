@@ -312,7 +312,11 @@ async function refresh() {
   if (on && document.activeElement !== $("#robot-url")) $("#robot-url").value = status.url; // what it is connected to
   $("#record").textContent = status.recording ? `Stop (${status.recording.samples} samples)` : "Record";
   $("#record").classList.toggle("recording", Boolean(status.recording));
-  if (!on && status.error) say("#link-msg", status.error, "error");
+  if (status.died) {
+    // The link died: say why, what became of the recording, and what the teacher must do for the arm.
+    const { why, demo, safety } = status.died;
+    say("#link-msg", [why, demo, safety].filter(Boolean).join(" · "), safety?.startsWith("hold") ? "error" : "");
+  } else if (!on && status.error) say("#link-msg", status.error, "error");
   if (status.last_run && !status.motion) drawRun(status.last_run);
   // Each poll's answer is a new object: a demo or trial is drawn once, when it is a new one.
   // A demo the link ended is drawn too, and so is a recording it could not finish (no demo_id).
