@@ -32,7 +32,7 @@ import numpy as np
 
 from server.bridge import Bridge, BridgeError, ChunkOutbox, RecordingStats, ServerApi, connect_robot
 from server.config import DEFAULT_ROBOT_ADDRESSES
-from server.core.errors import Conflict, Refused, RobotFailed, Throttled
+from server.core.errors import Conflict, Invalid, Refused, RobotFailed, Throttled
 from server.core.throttle import Backoff
 from server.link_protocol import (
     ERRORS,
@@ -364,7 +364,14 @@ def start_link_process(server_url: str, token: str | None, outbox: Path) -> tupl
 def _resolved_within(host: str, port: int, allowed: AllowedAddresses, deadline: float):
     """``resolve_allowed``, given up at ``deadline`` (a name server that does not answer)."""
     found: list = []
-    lookup = threading.Thread(target=lambda: found.append(resolve_allowed(host, port, allowed)), daemon=True)
+
+    def look_up() -> None:
+        try:
+            found.append(resolve_allowed(host, port, allowed))
+        except Exception:  # whatever a resolver raises is one more way of not reaching a robot
+            found.append(None)
+
+    lookup = threading.Thread(target=look_up, daemon=True)
     lookup.start()
     lookup.join(max(0.0, deadline - time.monotonic()))
     return found[0] if found else None
@@ -506,7 +513,10 @@ class RobotLink:
         """The link process connected to the robot at ``url``'s allowed address, or None for every
         way of not reaching a NAOqi robot; a NAOqi that refuses (the login, the certificate) or is
         no Pepper raises its refusal."""
-        secure, host, port = parse_endpoint(url)
+        try:
+            secure, host, port = parse_endpoint(url)
+        except ValueError as error:  # the request's shape: said at once, no address was tried
+            raise Invalid(str(error), "not_a_naoqi_endpoint") from None
         address = _resolved_within(host, port, self.allowed, deadline)
         if address is None:
             return None
@@ -514,9 +524,13 @@ class RobotLink:
         target = f"{'tcps' if secure else 'tcp'}://{written}:{port}"
         process, parent = self.standby()
         self.spare = None
-        parent.send(Connect(target, login, insecure))
         message: Connected | Failed | None = None
-        if parent.poll(max(0.0, deadline - time.monotonic())):
+        try:
+            parent.send(Connect(target, login, insecure))
+            answered = parent.poll(max(0.0, deadline - time.monotonic()))
+        except OSError:  # the standby ended before it was asked (its pipe is closed)
+            answered = False
+        if answered:
             with contextlib.suppress(EOFError, OSError):
                 message = parent.recv()
         if isinstance(message, Connected):
@@ -628,6 +642,7 @@ class RobotLink:
             server.close()
         if died["compliant"] and url is not None:
             arms = " and ".join(died["compliant"])
+            last_demo = self.last_demo
             try:
                 self.connect(url, login, insecure, client="teachbench (a dead link's safety reconnect)")
                 for arm in died["compliant"]:
@@ -638,8 +653,8 @@ class RobotLink:
                     f"the robot could not be reached to stiffen the {arms} arm ({error}): "
                     "hold it, and stiffen it on the robot (or connect again)"
                 )
-            with self.lock:
-                self.died = died  # a connect starts a fresh state; what the last link's death left stays said
+            with self.lock:  # a connect starts a fresh state; what the last link's death left stays said
+                self.died, self.last_demo = died, last_demo
 
     def _finish_interrupted(self, server: ServerApi, recording: dict, why: str, flushed: bool) -> str:
         path = f"/api/recordings/{recording['id']}"

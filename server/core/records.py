@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from server.core.values import ValueRefused, load_json
 from server.robot.kinematics import ARMS, Arm, arm_joint_names, arm_limits, head_limits
 
 DEMO_FORMAT = "teachbench-demo/1"
@@ -230,6 +231,8 @@ def check_joint_limits(
 
 
 def validate_rate(value: Any, where: str) -> float:
+    if isinstance(value, bool):  # float(True) is 1.0: a 1 Hz demo nobody meant
+        raise FormatError(f"{where}: rate_hz must be a number, got {json.dumps(value)}")
     try:
         rate = float(value)
     except (TypeError, ValueError):
@@ -242,6 +245,8 @@ def validate_rate(value: Any, where: str) -> float:
 def validate_observation(obs: dict[str, Any], where: str) -> ObservationRecord:
     values = {}
     for key in ("cx", "cy", "head_pitch", "head_yaw"):
+        if isinstance(obs.get(key), bool):
+            raise FormatError(f"{where}: {key} must be a number, got {json.dumps(obs[key])}")
         try:
             values[key] = float(obs[key])
         except KeyError:
@@ -302,6 +307,8 @@ def _demo_from_fields(
     lines: Sequence[int] | None = None,
 ) -> DemoRecord:
     arm = validate_arm(fields.get("arm"), where)
+    if isinstance(samples, list) and any(isinstance(v, bool) for row in samples if isinstance(row, list) for v in row):
+        raise FormatError(f"{where}: samples hold true or false where angles go")
     if joints is not None and (not isinstance(joints, list) or joints != arm_joint_names(arm)):
         raise FormatError(f"{where}: joints must be the list {arm_joint_names(arm)}, got {joints!r:.200}")
     rate = validate_rate(fields.get("rate_hz"), where)
@@ -391,12 +398,12 @@ def _segment(value: Any, duration_s: float, where: str) -> dict[str, Any]:
 
 
 def _load_json(text: str, where: str) -> Any:
+    """A file's JSON, held to the API's rules for values (``server.core.values``)."""
     try:
-        return json.loads(text)
-    except RecursionError:
-        raise FormatError(f"{where}: JSON nested too deeply") from None
-    except ValueError as exc:  # JSONDecodeError, or an integer of thousands of digits
-        raise FormatError(f"{where}: not valid JSON ({exc})") from None
+        return load_json(text, ())
+    except ValueRefused as refused:
+        place = ".".join(map(str, refused.loc))
+        raise FormatError(f"{where}: {place + ': ' if place else ''}{refused.problem}") from None
 
 
 def _json_or_text(value: str) -> Any:

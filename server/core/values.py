@@ -133,7 +133,7 @@ def load_json(text: bytes | str, loc: tuple[str | int, ...] = ("body",)) -> Any:
     except RecursionError:
         raise ValueRefused(loc, f"nested deeper than {MAX_DEPTH} levels") from None
     except json.JSONDecodeError as error:
-        raise ValueRefused(loc, f"is not JSON ({error.msg} at character {error.pos})") from None
+        raise ValueRefused(loc, f"is not valid JSON ({error.msg} at character {error.pos})") from None
     refused = value_problem(value, loc)
     if refused is not None:
         raise refused

@@ -33,6 +33,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from server.core.records import FormatError, ImportBudget, validate_rate, validate_samples
+from server.core.values import ValueRefused, load_json
 from server.robot.kinematics import ARMS, Arm, arm_joint_names
 
 VERSIONS = ("v3.1", "v3.0")  # what we write and read; v3.1 is the default
@@ -449,10 +450,13 @@ def _success_column(data: pa.Table, where: str) -> np.ndarray:
 
 
 def _json_file(directory: Path, where: str, name: str, problem: str):
+    """A dataset's JSON file, held to the API's rules for values (``server.core.values``)."""
     try:
-        return json.loads((directory / name).read_text())
-    except (OSError, ValueError, RecursionError) as error:
-        raise FormatError(f"{where}: {problem} ({name}: {error})") from None
+        return load_json((directory / name).read_bytes(), (name,))
+    except OSError as error:
+        raise FormatError(f"{where}: {problem} ({name}: {error.strerror})") from None
+    except ValueRefused as refused:
+        raise FormatError(f"{where}: {problem} ({refused})") from None
 
 
 def _extras(directory: Path, where: str) -> list[dict]:

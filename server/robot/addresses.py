@@ -102,8 +102,11 @@ def resolve_allowed(host: str, port: int, allowed: AllowedAddresses) -> Address 
     except (OSError, UnicodeError):
         return None
     for info in infos:
-        address = _checked(ipaddress.ip_address(str(info[4][0]).split("%")[0]), port, allowed)
-        if address is not None:
+        try:
+            resolved = ipaddress.ip_address(str(info[4][0]).split("%")[0])
+        except ValueError:  # a resolver's answer that is no address this check knows: not reached
+            continue
+        if (address := _checked(resolved, port, allowed)) is not None:
             return address
     return None
 

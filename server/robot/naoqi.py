@@ -20,11 +20,11 @@ class RobotLogin:
 def parse_endpoint(url: str) -> tuple[bool, str, int]:
     """``tcp://HOST:PORT`` (NAOqi 2.5) or ``tcps://HOST:PORT`` (2.9) → (secure, host, port);
     ValueError naming the two forms for anything else."""
-    parsed = urlsplit(url)
     try:
+        parsed = urlsplit(url)
         port = parsed.port
-    except ValueError:
-        port = None
+    except ValueError:  # a port past 65535, a bracketed host that is no IPv6 address
+        parsed, port = urlsplit(""), None
     if parsed.scheme not in ("tcp", "tcps") or not parsed.hostname or port is None:
         raise ValueError(f"{url!r} is not a NAOqi endpoint: tcp://HOST:9559 (NAOqi 2.5) or tcps://HOST:9503 (2.9)")
     return parsed.scheme == "tcps", parsed.hostname, port

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hmac
 import time
+import weakref
 from collections.abc import Callable
 from urllib.parse import urlsplit
 
@@ -18,6 +19,8 @@ from viser.infra import ClientId
 
 from server.config import host_name
 from server.core.throttle import Backoff
+
+_GATES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # server → the gate on its GUI updates
 
 
 class WriteAccess:
@@ -88,7 +91,8 @@ class WriteAccess:
         its Access panel, are the tab's: viser handles those apart.)"""
         interface = self.server._websock_server
         apply_update = self.server.gui._handle_gui_updates
-        interface.unregister_handler(_messages.GuiUpdateMessage, apply_update)
+        # One gate per server, the newest access's: viser's own handler, or the gate before this one.
+        interface.unregister_handler(_messages.GuiUpdateMessage, _GATES.pop(self.server, apply_update))
 
         async def gated(client_id: ClientId, message: _messages.GuiUpdateMessage) -> None:
             if self.may_write(client_id):
@@ -105,6 +109,7 @@ class WriteAccess:
             self.refuse(viser.GuiEvent(client, client_id, handle))
 
         interface.register_handler(_messages.GuiUpdateMessage, gated)
+        _GATES[self.server] = gated
 
     def denies(self, event) -> bool:
         """Whether the tab behind a GUI ``event`` may not make its change; if so, it is told why."""

@@ -20,7 +20,13 @@ CHECKS = [check for check in ALL_CHECKS.get_all() if check.__name__ != "positive
 
 def test_no_request_makes_the_server_fail_or_answer_off_schema(tmp_path):
     with make_client(
-        tmp_path, workers=0, example=True, view=True, viser_port=free_port(), allowed_hosts=["testserver"]
+        tmp_path,
+        workers=0,
+        example=True,
+        view=True,
+        viser_port=free_port(),
+        allowed_hosts=["testserver"],
+        robot_connect_s=0.5,  # each connect to a made-up robot waits this long
     ) as client:
         schema = schemathesis.openapi.from_asgi("/openapi.json", client.app)
         checked, failures = 0, []

@@ -59,10 +59,13 @@ BAD_FILES = {
     "joints-int.json": (json.dumps({**demo_body(), "joints": 5}).encode(), "joints must be the list"),
     "huge-number.json": (
         json.dumps({**demo_body(), "samples": [[1, 2, 3, 4, 5]]}).replace("[1, 2", "[" + "1" * 400 + ", 2").encode(),
-        "not",
+        "samples.0.0: an integer of 400 digits is outside the 64-bit integers",
     ),
-    "overflow.json": (b'{"arm": "left", "rate_hz": 50, "samples": [[1e400, 0, 0, 0, 0]]}', "not finite"),
-    "deep.json": (b"[" * 100_000 + b"]" * 100_000, "nested too deeply"),
+    "overflow.json": (
+        b'{"arm": "left", "rate_hz": 50, "samples": [[1e400, 0, 0, 0, 0]]}',
+        "samples.0.0: inf is not a finite",
+    ),
+    "deep.json": (b"[" * 100_000 + b"]" * 100_000, "nested deeper than"),
     "bomb.npz": (
         npz_bytes(samples=np.zeros((10_000_000, 5)), arm=np.array("left"), rate_hz=np.array(50.0)),
         "decompression bomb",

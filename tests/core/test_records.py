@@ -47,7 +47,7 @@ def test_demo_round_trips_through_csv_json_and_npz(arm):
     ("mutate", "message"),
     [
         (lambda d: d.update(samples=[[0.1] * 4] * 3), "has 4 joint values, expected 5"),
-        (lambda d: d["samples"][2].__setitem__(1, float("nan")), "not finite"),
+        (lambda d: d["samples"][2].__setitem__(1, float("nan")), "NaN is not a JSON number"),
         (lambda d: d["samples"][1].__setitem__(0, 3.0), "LShoulderPitch = 3.0000 rad at sample 1 is outside"),
         (lambda d: d.update(rate_hz=0), "rate_hz must lie in 1..500 Hz"),
         (lambda d: d.update(arm="middle"), "arm must be 'left' or 'right'"),

@@ -53,7 +53,7 @@ def test_printable_utf8_text_passes(text):
         ("[" * (MAX_DEPTH + 2) + "]" * (MAX_DEPTH + 2), "nested deeper"),
         ("[" * 100_000 + "]" * 100_000, "nested deeper"),
         (b'{"a": "\xff"}', "not UTF-8"),
-        ('{"a": ', "not JSON"),
+        ('{"a": ', "not valid JSON"),
     ],
 )
 def test_a_body_is_refused_naming_where_and_why(body, says):

@@ -8,17 +8,21 @@ import zipfile
 import h5py
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.writer import IndexType, Writer
 
 from server.core.records import MAX_SEGMENTS, MAX_TAG_CHARS, DemoRecord, FormatError
+from server.core.values import text_problem
 from server.exchange.files import EXPORT_FORMATS, export_file, read_demo_file
 from server.exchange.mcap_log import CAMERA_TOPIC, JOINT_STATES, OBSERVATION_TOPIC, SEGMENTS_TOPIC, TARGET_TOPIC
 from server.robot.kinematics import ARMS, arm_joint_names, arm_limits, rest_posture
 
-TEXT = st.text(st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=40)
+# Any text the text rule keeps (server.core.values): what it refuses never gets into a demo.
+TEXT = st.text(st.characters(codec="utf-8", exclude_categories=("Cs",)), max_size=40).filter(
+    lambda text: text_problem(text) is None
+)
 NAMES = st.text("abcdefghijklmnopqrstuvwxyz-_ ", min_size=1, max_size=20).map(str.strip).filter(bool)
 
 
@@ -56,12 +60,8 @@ def assert_round_trip(written, read, *, float32=False):
 PROPERTY = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-NUL_NOTES = [(DemoRecord("left", 1.0, np.tile(rest_posture("left"), (2, 1)), "_", "upload", "\x00", {}), {})]
-
-
 @PROPERTY
 @given(st.lists(labelled_demos(), min_size=1, max_size=4), st.sampled_from(["mcap", "csv", "json", "npz"]))
-@example(NUL_NOTES, "npz")  # numpy's unicode arrays drop trailing NULs: found by this test
 def test_formats_for_any_demos_read_back_identical(demos, format):
     data = export_file(format, demos)
     assert_round_trip(demos, read_demo_file(f"export.{EXPORT_FORMATS[format].suffix}", data))

@@ -183,12 +183,15 @@ def unknown_task(directory: Path) -> None:
     ("change", "problem"),
     [
         (edit_info(fps=0), "fps"),
-        (edit_info(fps=float("nan")), "fps"),
+        (edit_info(fps=float("nan")), "NaN is not a JSON number"),
         (edit_info(fps=None), "fps"),
         (edit_info(fps="fifty"), "fps"),
         (edit_info(fps=-5), "fps"),
         (edit_info(fps=1e9), "fps"),
-        (write_file("meta/info.json", b'{"codebase_version": "v3.0", "fps": 1e400, "features": {}}'), "not a Pepper"),
+        (
+            write_file("meta/info.json", b'{"codebase_version": "v3.0", "fps": 1e400, "features": {}}'),
+            "fps: inf is not a finite",
+        ),
         (write_file("meta/info.json", b"[1, 2]"), "must be an object"),
         (edit_info(features=[1, 2]), "not a Pepper arm"),
         (lambda d: (d / "data/chunk-000/file-000.parquet").unlink(), "not a readable parquet"),
@@ -299,3 +302,28 @@ def test_archive_entries_that_are_links_devices_or_collide_are_refused_by_name_b
     message = refusal("pepper.zip", with_entry(lerobot_zip(lambda _: None), name, mode, b"/etc/passwd"))
     assert problem in message and str(tmp_path) not in message
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(
+    ("change", "problem"),
+    [
+        (edit_info(fps=True), "rate_hz must be a number, got true"),
+        (edit_info(robot_type="pepper\x00"), "holds U+0000"),
+    ],
+)
+def test_a_datasets_json_is_held_to_the_apis_rules_for_values(change, problem):
+    assert problem in refusal("pepper.zip", lerobot_zip(change))
+
+
+@pytest.mark.parametrize(
+    ("fields", "problem"),
+    [
+        ({"notes": "a\ud800b"}, "notes: holds U+D800"),
+        ({"task": "\u202egrasp"}, "task: holds U+202E"),
+        ({"rate_hz": True}, "got true"),
+        ({"samples": [[True, 0, 0, 0, 0]] * 3}, "true or false where angles go"),
+    ],
+)
+def test_a_json_demo_file_is_held_to_the_apis_rules_for_values(fields, problem):
+    demo = {"arm": "left", "rate_hz": 50, "samples": np.tile(rest_posture("left"), (5, 1)).tolist(), **fields}
+    assert problem in refusal("demo.json", json.dumps(demo).encode())
