@@ -412,6 +412,7 @@ class RobotLink:
         self.plans = itertools.count(1)
         self.teaching: dict[str, Any] = {"arm": "left", "task": "grasp-cube", "tags": []}
         self.spare: tuple[subprocess.Popen, Connection] | None = None
+        self.ending_process: subprocess.Popen | None = None  # the link process a disconnect is ending
         self._reset(error=None)
 
     def _reset(self, error: str | None) -> None:
@@ -547,6 +548,7 @@ class RobotLink:
             process = self.process
             if process is None or not self.connected:
                 raise Conflict("not connected to a robot")
+            self.ending_process = process  # its end, when it comes, was asked for: not a death to put right
         with contextlib.suppress(Refused):  # gone already: what it had sent is kept
             self.call(Close(), timeout_s=CLOSE_S)
         ended(process, CLOSE_S)  # it ends once what it was answering is stored (a stopped trial)
@@ -598,7 +600,10 @@ class RobotLink:
                 message = conn.recv()
             except (EOFError, OSError):
                 with self.lock:
-                    if self.process is not process:  # a disconnect asked for
+                    if self.process is not process:
+                        return
+                    if self.ending_process is process:  # a disconnect asked for: its Close hears the end
+                        self._forget_process()
                         return
                     recording, url, login, insecure = self.recording, self.url, self.login, self.insecure
                     limp = [arm for arm, compliant in self.compliant.items() if compliant]
