@@ -266,17 +266,17 @@ def session_factory(engine: Engine) -> sessionmaker[Session]:
 
 
 def _refuse_unkeepable_values(session: Session, _context, _instances) -> None:
-    """The last line behind the API's guard, for what reaches the tables another way (a file's
-    text, the 3D view, the bridge): a value ``server.core.values`` does not keep is refused with
-    the column's name, before the insert could fail on it (a lone surrogate, a NUL on
-    PostgreSQL, an integer past 64 bits)."""
+    """The last line behind the API's guard and the file readers, for what reaches the tables
+    another way (a parquet's strings, the 3D view, the bridge): what no database can store (a
+    lone surrogate, a NUL, an integer past 64 bits) is refused with the column's name, before
+    the insert could fail on it. (The full text rule is the boundary's: ``server.core.values``.)"""
     for row in (*session.new, *session.dirty):
         state = inspect(row)
         for attribute in state.mapper.column_attrs:
             value = state.dict.get(attribute.key)  # what was loaded or set: nothing is read here
             if value is None or isinstance(value, bytes | float | bool):
                 continue
-            refused = value_problem(value, finite=False)
+            refused = value_problem(value, finite=False, storable_only=True)
             if refused is not None:
                 where = ".".join(map(str, (state.mapper.persist_selectable.name, attribute.key, *refused.loc)))
                 raise Invalid(f"{where} {refused.problem}", code="value_refused")

@@ -31,9 +31,15 @@ _FORBIDDEN = re.compile(
 )
 
 
-def text_problem(text: str) -> str | None:
-    """Why ``text`` may not be kept ("holds U+202E, a bidirectional control"), or None."""
-    found = _FORBIDDEN.search(text)
+# What no database can store at all: the storage's last line (``storage.db``) refuses only this,
+# so that a library's message with a control character in it still lands in a failed job's log.
+_UNSTORABLE = re.compile("[\x00\ud800-\udfff]")
+
+
+def text_problem(text: str, storable_only: bool = False) -> str | None:
+    """Why ``text`` may not be kept ("holds U+202E, a bidirectional control"), or None;
+    ``storable_only``: only what a database cannot store (NUL, a lone surrogate)."""
+    found = (_UNSTORABLE if storable_only else _FORBIDDEN).search(text)
     if found is None:
         return None
     char = found.group()
@@ -66,18 +72,21 @@ class ValueRefused(ValueError):
         self.loc, self.problem = loc, problem
 
 
-def value_problem(value: Any, loc: tuple[str | int, ...] = (), finite: bool = True) -> ValueRefused | None:
+def value_problem(
+    value: Any, loc: tuple[str | int, ...] = (), finite: bool = True, storable_only: bool = False
+) -> ValueRefused | None:
     """The first place in ``value`` (decoded JSON: dicts, lists, scalars) that breaks a rule: a
     text, a key or an integer outside its rule, a float that is not finite (unless not
     ``finite``: a stored metric may be NaN), nesting past MAX_DEPTH. Iterative: a nesting the
-    parser allowed cannot exhaust the stack here."""
+    parser allowed cannot exhaust the stack here. ``storable_only``: the text rule's NUL and lone
+    surrogates only (``text_problem``)."""
     stack: list[tuple[Any, tuple[str | int, ...]]] = [(value, loc)]
     while stack:
         item, where = stack.pop()
         if len(where) - len(loc) > MAX_DEPTH:
             return ValueRefused(where[: len(loc) + 3], f"nested deeper than {MAX_DEPTH} levels")
         if isinstance(item, str):
-            problem = text_problem(item)
+            problem = text_problem(item, storable_only)
         elif isinstance(item, bool) or item is None:
             problem = None
         elif isinstance(item, int):
@@ -86,7 +95,7 @@ def value_problem(value: Any, loc: tuple[str | int, ...] = (), finite: bool = Tr
             problem = None if math.isfinite(item) or not finite else f"{item} is not a finite number"
         elif isinstance(item, dict):
             for key, sub in item.items():
-                if (key_problem := text_problem(key)) is not None:
+                if (key_problem := text_problem(key, storable_only)) is not None:
                     return ValueRefused(where, f"a key {key_problem}")
                 stack.append((sub, (*where, key)))
             continue

@@ -28,7 +28,7 @@ from server.core.records import (
     validate_demo,
     validate_labels,
 )
-from server.core.values import text_problem
+from server.core.values import text_problem, value_problem
 from server.exchange.lerobot import Episode, read_lerobot, write_lerobot
 from server.exchange.mcap_log import read_mcap, write_mcap
 from server.exchange.robomimic import read_robomimic, write_robomimic
@@ -121,7 +121,13 @@ def _checked(demos: list[LabelledDemo], where: str, budget: ImportBudget, binary
         budget.take_samples(len(demo.samples), here)
         demo = validate_demo(demo, here, show_values=not binary)
         duration = (len(demo.samples) - 1) / demo.rate_hz
-        out.append((demo, validate_labels(labels, duration, here)))
+        labels = validate_labels(labels, duration, here)
+        # Whatever the format carried the text in (a parquet's strings, HDF5 attributes), the
+        # API's text rule holds for it as for a typed field.
+        refused = value_problem({"task": demo.task, "notes": demo.notes, "meta": demo.meta, **labels})
+        if refused is not None:
+            raise FormatError(f"{here}: {refused}")
+        out.append((demo, labels))
     return out
 
 
