@@ -26,6 +26,7 @@ from sqlalchemy import func, select
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server.api import (
+    accounts,
     calibrations,
     datasets,
     demos,
@@ -38,24 +39,27 @@ from server.api import (
     robot,
     robot_runs,
     serving,
+    snapshots,
     targets,
     templates,
     view,
 )
+from server.api.deps import declare_roles
 from server.api.guard import Guard, respond
 from server.api.job_events import JobWatcher
 from server.config import Settings
 from server.core.records import FormatError
+from server.core.roles import EXAMPLE_USER
 from server.core.throttle import Backoff
+from server.domain.accounts import accounts_exist
 from server.domain.data_dirs import import_data_dir
-from server.domain.errors import Conflict, Invalid, NotFound, RobotFailed, Stale, Throttled
+from server.domain.errors import Conflict, Forbidden, Invalid, NotFound, RobotFailed, Stale, Throttled, Unauthenticated
 from server.jobs.params import InvalidParams
 from server.jobs.runner import JobRunner, mark_interrupted
 from server.learning import generators
 from server.robot import camera, kinematics
-from server.robot.addresses import parse_allowed
 from server.robot.robot_model import robot_errors
-from server.robot_link import RobotLink
+from server.robot_link import RobotLink, allowed_entries
 from server.serving import NoModel
 from server.sim.example_data import example_dir
 from server.sim.scene import SceneHolder
@@ -92,7 +96,12 @@ def start_view(settings: Settings, sessions, artifacts, holder) -> TeachView | N
     if server.get_port() != settings.viser_port:  # viser takes the next free port when ours is taken
         print(f"teachbench: port {settings.viser_port} is taken; the 3D view is on {server.get_port()}", flush=True)
     hosts = [*settings.allowed_hosts, settings.viser_host]
-    view = TeachView(server, access=WriteAccess(server, settings.token, allowed_hosts=hosts))
+
+    def logins_on() -> bool:
+        with sessions() as session:
+            return accounts_exist(session)
+
+    view = TeachView(server, access=WriteAccess(server, settings.token, allowed_hosts=hosts, logins_on=logins_on))
     add_teaching_gui(view, sessions, artifacts, holder)
     return view
 
@@ -216,6 +225,8 @@ def add_error_handlers(app: FastAPI) -> None:
     as ``code`` (a client acts on the code, never on the wording); a 405 names every method the
     path takes (Starlette's names only those of the first route that matched)."""
     for error, status in (
+        (Unauthenticated, 401),
+        (Forbidden, 403),
         (NotFound, 404),
         (NoModel, 409),
         (Conflict, 409),
@@ -347,15 +358,14 @@ def create_app(
                 select(func.count()).select_from(Target)
             )
             if settings.example and empty:
-                import_data_dir(session, app.state.artifacts, example_dir(settings), source="sim")
+                import_data_dir(session, app.state.artifacts, example_dir(settings), EXAMPLE_USER, source="sim")
         runner = JobRunner(settings.db_url, str(settings.artifacts_dir), settings.artifact_store, settings.workers)
         runner.start()
         app.state.view = start_view(settings, app.state.sessions, app.state.artifacts, app.state.scene)
         app.state.link = RobotLink(
             own_url(settings),
-            settings.token,
             settings.data_dir / "robot-outbox",
-            parse_allowed(settings.robot_addresses),
+            allowed_entries(settings.data_dir, settings.robot_addresses),
             settings.robot_connect_s,
         )
         if app.state.view is not None:
@@ -408,7 +418,7 @@ def create_app(
 
     # FastAPI matches a request against every route of every router before it, in order (some
     # 13 µs a router): the routes a lab's browsers call most come first. The prefixes are disjoint.
-    app.include_router(models.predict_router)
+    app.include_router(declare_roles(models.predict_router))
     for module in (
         demos,
         facts,
@@ -425,7 +435,9 @@ def create_app(
         view,
         link,
         robot_runs,
+        accounts,
+        snapshots,
     ):
-        app.include_router(module.router)
+        app.include_router(declare_roles(module.router))
     app.mount("/", StaticFiles(directory=WEBUI_DIR, html=True), name="webui")
     return app

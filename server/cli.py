@@ -612,6 +612,7 @@ def import_command(
     import zipfile
 
     from server.core.records import FormatError
+    from server.core.roles import LOCAL_USER
     from server.domain.data_dirs import import_data_dir, is_data_dir
     from server.domain.demos import import_demo_files
     from server.domain.errors import Conflict
@@ -620,7 +621,7 @@ def import_command(
         sessions, artifacts = _server(data_dir)
         with sessions() as session:
             try:
-                demos, targets = import_data_dir(session, artifacts, path, allow_duplicates)
+                demos, targets = import_data_dir(session, artifacts, path, LOCAL_USER, allow_duplicates)
             except (FormatError, Conflict) as error:
                 raise typer.BadParameter(str(error)) from error
         observations = sum(len(t.observations) for t in targets)
@@ -637,7 +638,7 @@ def import_command(
         name, data = path.name, path.read_bytes()
     with _server(data_dir)[0]() as session:
         try:
-            rows = import_demo_files(session, [(name, data)], allow_duplicates)
+            rows = import_demo_files(session, [(name, data)], LOCAL_USER, allow_duplicates)  # the machine's own user
         except (FormatError, Conflict) as error:
             raise typer.BadParameter(str(error)) from error
     typer.echo(f"imported {len(rows)} demos (ids {rows[0].id}–{rows[-1].id})")

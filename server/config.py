@@ -36,7 +36,11 @@ class Settings(BaseSettings):
     # Where artefacts live: "database" lets workers on other machines share them without a shared
     # disk; "auto" is "database" on PostgreSQL and "directory" (<data_dir>/artifacts) on SQLite.
     artifact_store: Literal["auto", "directory", "database"] = "auto"
-    token: str | None = None  # when set, every write needs "Authorization: Bearer <token>"
+    # Without accounts: when set, every write needs "Authorization: Bearer <token>". With them: an
+    # admin's credentials (named "bootstrap"), to create the first account or recover a lab's.
+    token: str | None = None
+    session_idle_minutes: float = 480.0  # a browser session unused this long ends
+    session_max_hours: float = 168.0  # and none lasts longer than this
     workers: int = 1  # job worker processes
     worker_silent_s: float = 600.0  # a running job whose remote worker said nothing this long is interrupted
     ray_address: str | None = None  # a Ray cluster for study jobs' configurations; none: run them in turn

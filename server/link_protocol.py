@@ -52,6 +52,7 @@ class Connect:
     url: str
     login: RobotLogin | None = None
     insecure: bool = False
+    token: str | None = None  # the API credential the link acts with: its operator's (over the socket, not in ps)
 
 
 class Command:

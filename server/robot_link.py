@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-import os
+import json
 import socket
 import subprocess
 import sys
@@ -32,7 +32,9 @@ import numpy as np
 
 from server.bridge import Bridge, BridgeError, ChunkOutbox, RecordingStats, ServerApi, connect_robot
 from server.config import DEFAULT_ROBOT_ADDRESSES
-from server.core.errors import Conflict, Invalid, Refused, RobotFailed, Throttled
+from server.core.errors import Conflict, Forbidden, Invalid, Refused, RobotFailed, Throttled
+from server.core.files import atomic_write
+from server.core.roles import Principal, Role
 from server.core.throttle import Backoff
 from server.link_protocol import (
     ERRORS,
@@ -66,8 +68,8 @@ from server.robot.kinematics import ARMS, Arm
 from server.robot.naoqi import RobotLogin, parse_endpoint
 
 STATE_HZ = 25.0  # the twin's update rate
+ALLOWED_FILE = "robot-addresses.json"  # the admin's allow-list, in the data folder: it wins over the setting
 CONDITION_S = 1.0  # stiffness, battery, awake: these change slowly and cost four calls
-LINK_TOKEN_ENV = "TEACHBENCH_LINK_TOKEN"
 CONNECT_S = 10.0  # a robot that has not answered by then is unreachable (Settings.robot_connect_s)
 CALL_S = 60.0  # the longest command: finishing a recording waits for its last chunks
 # Closing finishes a cut-short recording and reports a stopped trial (a flush, then the server's
@@ -93,7 +95,7 @@ def refusal_of(error: Exception) -> Refusal:
 # --- the link process ---------------------------------------------------------------------------
 
 
-def serve_link(conn: Connection, server_url: str, token: str | None, outbox: str) -> None:
+def serve_link(conn: Connection, server_url: str, outbox: str) -> None:
     """The link process's body: wait for the robot's address, connect, say what was reached (or
     why not), then serve commands."""
     try:
@@ -108,7 +110,7 @@ def serve_link(conn: Connection, server_url: str, token: str | None, outbox: str
 
     try:
         robot = connect_robot(asked.url, attempts=2, first_wait_s=0.2, login=asked.login, insecure=asked.insecure)
-        bridge = Bridge(robot, server_url, token, Path(outbox))
+        bridge = Bridge(robot, server_url, asked.token, Path(outbox))
     except BridgeError as error:
         kind: RefusalKind = "invalid" if error.code in REQUEST_FAULTS else "robot_failed"
         send(Failed(Refusal(str(error), kind, error.code)))
@@ -348,15 +350,14 @@ class LinkWorker:
 # --- the server side --------------------------------------------------------------------------
 
 
-def start_link_process(server_url: str, token: str | None, outbox: Path) -> tuple[subprocess.Popen, Connection]:
+def start_link_process(server_url: str, outbox: Path) -> tuple[subprocess.Popen, Connection]:
     """``python -m server.robot_link`` on one end of a socket pair, waiting for an address: a
     process of its own that imports only what the bridge needs (a multiprocessing child would
     import the server's main module again), and ends when the server's end closes, whether the
-    server stops or is killed. The token goes in its environment, never in the process list."""
+    server stops or is killed. Its credentials come with the address it is sent, over the socket."""
     ours, theirs = socket.socketpair()
-    env = {**os.environ, LINK_TOKEN_ENV: token or ""}
     command = [sys.executable, "-m", "server.robot_link", str(theirs.fileno()), server_url, str(outbox)]
-    process = subprocess.Popen(command, pass_fds=[theirs.fileno()], env=env)
+    process = subprocess.Popen(command, pass_fds=[theirs.fileno()])
     theirs.close()
     return process, Connection(ours.detach())
 
@@ -377,6 +378,13 @@ def _resolved_within(host: str, port: int, allowed: AllowedAddresses, deadline: 
     return found[0] if found else None
 
 
+def allowed_entries(data_dir: Path, configured: list[str]) -> list[str]:
+    """The addresses the link may reach: the admin's list if one was set (``RobotLink.set_allowed``),
+    else ``configured`` (TEACHBENCH_ROBOT_ADDRESSES)."""
+    written = data_dir / ALLOWED_FILE
+    return json.loads(written.read_text()) if written.is_file() else list(configured)
+
+
 def ended(process: subprocess.Popen, wait_s: float) -> None:
     """Give the process ``wait_s`` to end on its own, then end it."""
     try:
@@ -392,15 +400,14 @@ class RobotLink:
     def __init__(
         self,
         server_url: str,
-        token: str | None,
         outbox: Path,
-        allowed: AllowedAddresses | None = None,
+        allowed: list[str] | None = None,
         connect_s: float = CONNECT_S,
     ) -> None:
         self.server_url = server_url
-        self.token = token
         self.outbox = outbox
-        self.allowed = allowed if allowed is not None else parse_allowed(DEFAULT_ROBOT_ADDRESSES)
+        self.allowed_entries = list(DEFAULT_ROBOT_ADDRESSES) if allowed is None else list(allowed)
+        self.allowed = parse_allowed(self.allowed_entries)
         self.connect_s = connect_s
         self.connects = Backoff("robot connects")
         self.lock = threading.RLock()
@@ -433,6 +440,9 @@ class RobotLink:
         self.died: dict[str, Any] | None = None  # how the last link process died, what was done about it
         self.login: RobotLogin | None = None  # in memory only while connected: a dead link's safety reconnect needs it
         self.insecure = False
+        # Who connected: the link's recordings, targets and runs are theirs, stored with ``credential``.
+        self.operator: Principal | None = None
+        self.credential: str | None = None
 
     @property
     def connected(self) -> bool:
@@ -444,7 +454,7 @@ class RobotLink:
         only has to reach the robot."""
         with self.lock:
             if self.spare is None or self.spare[0].poll() is not None:
-                self.spare = start_link_process(self.server_url, self.token, self.outbox)
+                self.spare = start_link_process(self.server_url, self.outbox)
             return self.spare
 
     def status(self) -> dict:
@@ -468,14 +478,23 @@ class RobotLink:
                 "error": self.error,
                 "died": self.died,
                 "teaching": self.teaching,
+                "operator": None if self.operator is None else self.operator.name,
             }
 
     def connect(
-        self, url: str, login: RobotLogin | None = None, insecure: bool = False, client: str = "unknown"
+        self,
+        url: str,
+        operator: Principal,
+        credential: str | None,
+        login: RobotLogin | None = None,
+        insecure: bool = False,
+        client: str = "unknown",
     ) -> dict:
         """Start the link process and wait until it says what it reached; refused (nothing kept)
         when the robot is unreachable (RobotFailed), not a Pepper, refuses the login or has a
         certificate nobody vouches for without ``insecure`` (Invalid). The password is not kept.
+        The link acts for ``operator``: what it stores is theirs, sent with ``credential`` (their
+        bearer token for the API; None where the API needs none).
 
         The server's network is not the client's to map: only an address the allow-list has is
         reached (``server.robot.addresses``), and every failure to reach a NAOqi robot, whether
@@ -490,7 +509,7 @@ class RobotLink:
             if self.connected:
                 raise Conflict(f"already connected to {self.url}: disconnect first")
             self._reset(error=None)
-            reached = self._reach(url, login, insecure, started + self.connect_s)
+            reached = self._reach(url, login, insecure, credential, started + self.connect_s)
             if reached is None:
                 self.connects.failed(client)
                 time.sleep(max(0.0, started + self.connect_s - time.monotonic()))
@@ -503,13 +522,14 @@ class RobotLink:
             process, parent, message = reached
             self.connects.succeeded(client)
             self.process, self.conn, self.url, self.login, self.insecure = process, parent, url, login, insecure
+            self.operator, self.credential = operator, credential
             self.facts, self.condition, self.joint_names = message.facts, message.condition, message.joint_names
             threading.Thread(target=self._read, args=(parent, process), daemon=True).start()
         self.call(SetTeaching(self.teaching["task"], self.teaching["tags"]))
         return self.status()
 
     def _reach(
-        self, url: str, login: RobotLogin | None, insecure: bool, deadline: float
+        self, url: str, login: RobotLogin | None, insecure: bool, credential: str | None, deadline: float
     ) -> tuple[subprocess.Popen, Connection, Connected] | None:
         """The link process connected to the robot at ``url``'s allowed address, or None for every
         way of not reaching a NAOqi robot; a NAOqi that refuses (the login, the certificate) or is
@@ -527,7 +547,7 @@ class RobotLink:
         self.spare = None
         message: Connected | Failed | None = None
         try:
-            parent.send(Connect(target, login, insecure))
+            parent.send(Connect(target, login, insecure, credential))
             answered = parent.poll(max(0.0, deadline - time.monotonic()))
         except OSError:  # the standby ended before it was asked (its pipe is closed)
             answered = False
@@ -541,6 +561,27 @@ class RobotLink:
         if isinstance(message, Failed) and message.refusal.kind != "robot_failed":
             raise message.refusal.error()
         return None
+
+    def set_allowed(self, entries: list[str]) -> None:
+        """Replace the addresses the link may reach (ValueError naming an entry that is none);
+        written beside the data, so a restart keeps the admin's list over the setting's."""
+        allowed = parse_allowed(entries)
+        written = self.outbox.parent / ALLOWED_FILE
+        atomic_write(written, json.dumps(entries, indent=1).encode())
+        with self.lock:
+            self.allowed, self.allowed_entries = allowed, list(entries)
+
+    def check_operator(self, by: Principal, admin_too: bool = False) -> None:
+        """Forbidden unless ``by`` connected the link (or, ``admin_too``, is an admin): what the
+        link records, captures and runs is kept as its operator's."""
+        with self.lock:
+            operator = self.operator
+        if operator is None or operator.name == by.name or (admin_too and by.may(Role.admin)):
+            return
+        raise Forbidden(
+            f"the robot link is {operator.name}'s: what it records is kept as theirs; "
+            "they disconnect, then you connect as yourself"
+        )
 
     def disconnect(self) -> dict:
         """Stop the link; a recording in progress is finished into a demo tagged interrupted."""
@@ -605,7 +646,8 @@ class RobotLink:
                     if self.ending_process is process:  # a disconnect asked for: its Close hears the end
                         self._forget_process()
                         return
-                    recording, url, login, insecure = self.recording, self.url, self.login, self.insecure
+                    recording = self.recording
+                    again = (self.url, self.operator, self.credential, self.login, self.insecure)
                     limp = [arm for arm, compliant in self.compliant.items() if compliant]
                     self._forget_process()
                     self.facts, self.recording, self.motion = None, None, False
@@ -617,11 +659,18 @@ class RobotLink:
                         if limp
                         else None
                     )
-                threading.Thread(target=self._after_death, args=(url, login, insecure), daemon=True).start()
+                threading.Thread(target=self._after_death, args=again, daemon=True).start()
                 return
             self._take(message)
 
-    def _after_death(self, url: str | None, login: RobotLogin | None, insecure: bool) -> None:
+    def _after_death(
+        self,
+        url: str | None,
+        operator: Principal | None,
+        credential: str | None,
+        login: RobotLogin | None,
+        insecure: bool,
+    ) -> None:
         """What a link that died leaves is put right, by the documented rule (README, "Security").
 
         1. The recording it was taking ends as a demo tagged ``interrupted``, with the teaching
@@ -632,7 +681,7 @@ class RobotLink:
         died = self.died
         if died is None:
             return
-        server = ServerApi(self.server_url, self.token)
+        server = ServerApi(self.server_url, credential)
         try:
             outbox = ChunkOutbox(self.outbox, server.post_chunk)
             flushed = outbox.flush(30.0)
@@ -645,11 +694,13 @@ class RobotLink:
             died["demo"] = f"the open recording could not be finished ({error}): finish or discard it on the Robot page"
         finally:
             server.close()
-        if died["compliant"] and url is not None:
+        if died["compliant"] and url is not None and operator is not None:
             arms = " and ".join(died["compliant"])
             last_demo = self.last_demo
             try:
-                self.connect(url, login, insecure, client="teachbench (a dead link's safety reconnect)")
+                self.connect(
+                    url, operator, credential, login, insecure, client="teachbench (a dead link's safety reconnect)"
+                )
                 for arm in died["compliant"]:
                     self.call(SetCompliance(arm, False))
                 died["safety"] = f"the {arms} arm was stiffened where it was, over a new link"
@@ -783,4 +834,4 @@ class RobotLink:
 
 
 if __name__ == "__main__":  # the link process: FD SERVER_URL OUTBOX (start_link_process)
-    serve_link(Connection(int(sys.argv[1])), sys.argv[2], os.environ.get(LINK_TOKEN_ENV) or None, sys.argv[3])
+    serve_link(Connection(int(sys.argv[1])), sys.argv[2], sys.argv[3])

@@ -165,7 +165,7 @@ def serve_new_models(session: Session, models: list[Model], job_id: int) -> None
             model.metrics = {**model.metrics, "held_back": held}
             continue
         reason = f"trained by job {job_id}: the newest {_what(model.arm)}, and none is accepted"
-        session.add(ServingChange(role=role_of(model.arm), model_id=model.id, reason=reason))
+        session.add(ServingChange(role=role_of(model.arm), model_id=model.id, reason=reason, by=model.created_by))
 
 
 def urdf_while_calibrated(session: Session, model: Model) -> str | None:
@@ -187,10 +187,10 @@ def serve_after_decision(session: Session, model: Model, served_before: Model | 
     committed); ``served_before``: what served for its role before the decision. Accepted: it
     serves. Rejected or withdrawn while it served: the model that served before it does, else the
     newest not rejected."""
-    role = role_of(model.arm)
+    role, by = role_of(model.arm), model.decided_by
     if model.decision == "accepted":
         note = f": {model.decision_note}" if model.decision_note else ""
-        session.add(ServingChange(role=role, model_id=model.id, reason=f"accepted by the user{note}"))
+        session.add(ServingChange(role=role, model_id=model.id, reason=f"accepted by {by or 'the user'}{note}", by=by))
         return
     if served_before is None or served_before.id != model.id:
         return  # a verdict on a model that was not serving changes nothing predict does
@@ -204,12 +204,12 @@ def serve_after_decision(session: Session, model: Model, served_before: Model | 
     why = f"model {model.id} rejected" if model.decision == "rejected" else f"acceptance of model {model.id} withdrawn"
     if earlier is not None:
         reason = f"{why}: back to the {_what(model.arm)} that served before it"
-        session.add(ServingChange(role=role, model_id=earlier, reason=reason))
+        session.add(ServingChange(role=role, model_id=earlier, reason=reason, by=by))
         return
     newest = session.scalars(of_role(select(Model.id), model.arm).where(NOT_REJECTED).order_by(Model.id.desc())).first()
     if newest is not None:
         reason = f"{why}: none served before it, so the newest {_what(model.arm)} not rejected"
-        session.add(ServingChange(role=role, model_id=newest, reason=reason))
+        session.add(ServingChange(role=role, model_id=newest, reason=reason, by=by))
 
 
 def serving_selector(

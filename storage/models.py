@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import hashlib
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from sqlalchemy import (
@@ -101,6 +101,7 @@ class Demo(Base):
     suspicion_reasons: Mapped[list[Any]] = mapped_column(default=list)
     meta: Mapped[dict[str, Any]] = mapped_column(default=dict)
     created_at: Mapped[datetime] = mapped_column(default=now)
+    created_by: Mapped[str] = mapped_column(String(64), index=True, default="")  # who recorded or imported it
     # Kept beside the samples so that listing never decodes them.
     sample_count: Mapped[int] = mapped_column(default=0)
     duration_s: Mapped[float] = mapped_column(default=0.0)
@@ -155,7 +156,20 @@ def usable_demos(arm: str | None = None) -> Select[Demo]:
     return (query if arm is None else query.where(Demo.arm == arm)).order_by(Demo.id)
 
 
-def used_span(demo: Demo | Row) -> tuple[int, int]:
+class Spanned(Protocol):
+    """What a trim is read from: a Demo, a row of its columns, a snapshot's entry."""
+
+    @property
+    def rate_hz(self) -> float: ...
+    @property
+    def sample_count(self) -> int: ...
+    @property
+    def trim_start_s(self) -> float | None: ...
+    @property
+    def trim_end_s(self) -> float | None: ...
+
+
+def used_span(demo: Spanned | Row) -> tuple[int, int]:
     """The first and one-past-last index of the samples ``demo``'s trim keeps (a Demo, or a row
     of its columns)."""
     if demo.trim_start_s is None or demo.trim_end_s is None:
@@ -164,7 +178,7 @@ def used_span(demo: Demo | Row) -> tuple[int, int]:
     return first, min(demo.sample_count, round(demo.trim_end_s * demo.rate_hz) + 1)
 
 
-def used_samples(demo: Demo | Row, samples: np.ndarray) -> np.ndarray:
+def used_samples(demo: Spanned | Row, samples: np.ndarray) -> np.ndarray:
     """Of ``demo``'s samples ``(T,5)``, those ``(T',5)`` inside its trim."""
     first, end = used_span(demo)
     return samples[first:end]
@@ -197,6 +211,7 @@ class Recording(Base):
     status: Mapped[str] = mapped_column(String(16), default="open")  # open|finished|discarded
     demo_id: Mapped[int | None] = mapped_column(ForeignKey("demo.id", ondelete="SET NULL"))
     created_at: Mapped[datetime] = mapped_column(default=now)
+    created_by: Mapped[str] = mapped_column(String(64), default="")
     # Counted as chunks arrive, so an append or a listing never loads the chunks themselves.
     chunk_count: Mapped[int] = mapped_column(default=0)
     sample_count: Mapped[int] = mapped_column(default=0)
@@ -225,6 +240,7 @@ class Target(ArrayColumns, Base):
     notes: Mapped[str] = mapped_column(Text, default="")
     meta: Mapped[dict[str, Any]] = mapped_column(default=dict)
     created_at: Mapped[datetime] = mapped_column(default=now)
+    created_by: Mapped[str] = mapped_column(String(64), default="")
     observations: Mapped[list[Observation]] = relationship(
         back_populates="target", cascade="all, delete-orphan", order_by="Observation.id"
     )
@@ -273,6 +289,8 @@ class Job(Base):
     log: Mapped[list[Any]] = mapped_column(default=list)
     result: Mapped[dict[str, Any]] = mapped_column(default=dict)  # ids of what it made
     cancel_requested: Mapped[bool] = mapped_column(default=False)
+    created_by: Mapped[str] = mapped_column(String(64), default="")  # who launched it
+    snapshot_id: Mapped[int | None] = mapped_column(ForeignKey("dataset_snapshot.id", ondelete="SET NULL"))
     worker_pid: Mapped[int | None]
     worker_host: Mapped[str | None] = mapped_column(String(255))  # workers may run on other machines
     heartbeat_at: Mapped[datetime | None]  # the worker's last sign of life while it runs the job
@@ -305,12 +323,16 @@ class Model(Base):
     sha256: Mapped[str] = mapped_column(String(64))
     report: Mapped[str | None] = mapped_column(String(255))  # artefact directory of its evaluation
     job_id: Mapped[int | None] = mapped_column(ForeignKey("job.id", ondelete="SET NULL"))
+    # The data it learned from, exactly as it was when its job began.
+    snapshot_id: Mapped[int | None] = mapped_column(ForeignKey("dataset_snapshot.id", ondelete="SET NULL"))
     created_at: Mapped[datetime] = mapped_column(default=now)
+    created_by: Mapped[str] = mapped_column(String(64), default="")
     # The user's verdict after trying it (Skoglund & Duckett's train → recall → decide): what
     # predict serves follows it, kept as ServingChange rows.
     decision: Mapped[str | None] = mapped_column(String(16))  # accepted|rejected
     decision_note: Mapped[str] = mapped_column(Text, default="")
     decided_at: Mapped[datetime | None] = mapped_column()
+    decided_by: Mapped[str] = mapped_column(String(64), default="")
 
     @property
     def planned_with(self) -> str | None:
@@ -338,6 +360,7 @@ class Calibration(Base):
     inputs_sha256: Mapped[str | None] = mapped_column(String(64), default=None)
     job_id: Mapped[int | None] = mapped_column(ForeignKey("job.id", ondelete="SET NULL"))
     created_at: Mapped[datetime] = mapped_column(default=now)
+    created_by: Mapped[str] = mapped_column(String(64), default="")
 
 
 class ServingChange(Base):
@@ -350,6 +373,7 @@ class ServingChange(Base):
     model_id: Mapped[int] = mapped_column(ForeignKey("model.id", ondelete="CASCADE"))
     at: Mapped[datetime] = mapped_column(default=now)
     reason: Mapped[str] = mapped_column(Text)
+    by: Mapped[str] = mapped_column(String(64), default="")
 
 
 class Artifact(Base):
@@ -393,3 +417,73 @@ class RobotRun(Base):
     # the demo in which the teacher moved the hand from where the run left it onto the mark
     correction_demo_id: Mapped[int | None] = mapped_column(ForeignKey("demo.id", ondelete="SET NULL"), default=None)
     created_at: Mapped[datetime] = mapped_column(default=now)
+    created_by: Mapped[str] = mapped_column(String(64), default="")
+
+
+class Account(Base):
+    """A person who signs in: a name (unique, never reused for another), a role, and the argon2
+    hash of their password (``server.domain.accounts``)."""
+
+    __tablename__ = "account"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(String(64), unique=True)
+    role: Mapped[str] = mapped_column(String(16))  # viewer|teacher|reviewer|admin
+    password_hash: Mapped[str] = mapped_column(String(255))
+    disabled: Mapped[bool] = mapped_column(default=False)
+    created_at: Mapped[datetime] = mapped_column(default=now)
+    created_by: Mapped[str] = mapped_column(String(64), default="")
+
+
+class ApiToken(Base):
+    """A personal API token (for the CLI, the bridge, scripts): only its SHA-256 is kept, and it
+    acts with its own role, never above its owner's."""
+
+    __tablename__ = "api_token"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    account_id: Mapped[int] = mapped_column(ForeignKey("account.id", ondelete="CASCADE"), index=True)
+    name: Mapped[str] = mapped_column(String(64))
+    role: Mapped[str] = mapped_column(String(16))
+    secret_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    created_at: Mapped[datetime] = mapped_column(default=now)
+    last_used_at: Mapped[datetime | None] = mapped_column(default=None)
+    revoked_at: Mapped[datetime | None] = mapped_column(default=None)
+    expires_at: Mapped[datetime | None] = mapped_column(default=None)  # None: until revoked
+    account: Mapped[Account] = relationship()
+
+
+class LoginSession(Base):
+    """A browser's signed-in session: the cookie's SHA-256, the CSRF token its writes must carry,
+    and when it was last used (it ends after ``session_idle_minutes`` unused)."""
+
+    __tablename__ = "login_session"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    account_id: Mapped[int] = mapped_column(ForeignKey("account.id", ondelete="CASCADE"), index=True)
+    secret_sha256: Mapped[str] = mapped_column(String(64), unique=True)
+    csrf: Mapped[str] = mapped_column(String(64))
+    created_at: Mapped[datetime] = mapped_column(default=now)
+    last_seen_at: Mapped[datetime] = mapped_column(default=now)
+    account: Mapped[Account] = relationship()
+
+
+class DatasetSnapshot(Base):
+    """What a training job learned from, frozen as it began (``server.domain.snapshots``): every
+    demo of the arms with its content hash, labels and trim; the targets with their observations;
+    the robot runs and the calibration planning reads. Samples are not copied: a demo's stay in
+    ``demo_samples`` while it lives, and are copied to ``kept_samples`` when a
+    demo is deleted while snapshots exist."""
+
+    __tablename__ = "dataset_snapshot"
+    id: Mapped[int] = mapped_column(primary_key=True)
+    arms: Mapped[list[Any]] = mapped_column()
+    content: Mapped[dict[str, Any]] = mapped_column()
+    sha256: Mapped[str] = mapped_column(String(64), index=True)  # of ``content``: equal exactly when the data is
+    created_at: Mapped[datetime] = mapped_column(default=now)
+    created_by: Mapped[str] = mapped_column(String(64), default="")
+
+
+class KeptSamples(ArrayColumns, Base):
+    """A deleted demo's samples that a snapshot may still name, by the demo's (never reused) id."""
+
+    __tablename__ = "kept_samples"
+    __table_args__ = {}
+    demo_id: Mapped[int] = mapped_column(primary_key=True, autoincrement=False)

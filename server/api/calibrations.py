@@ -22,6 +22,7 @@ def calibration_public(row: Calibration, newest: int | None) -> CalibrationPubli
     return CalibrationPublic(
         id=row.id,
         created_at=row.created_at,
+        created_by=row.created_by,
         job_id=row.job_id,
         target_ids=row.target_ids,
         deviations=row.deviations,

@@ -11,7 +11,17 @@ from fastapi.concurrency import run_in_threadpool
 from sqlalchemy import Row, bindparam, func, select
 from sqlalchemy.orm import Session
 
-from server.api.deps import ERRORS, ReviewerDep, SessionDep, SessionRoute, SettingsDep, json_response, read_upload
+from server.api.deps import (
+    ERRORS,
+    AdminDep,
+    ReviewerDep,
+    SessionDep,
+    SessionRoute,
+    SettingsDep,
+    TeacherDep,
+    json_response,
+    read_upload,
+)
 from server.api.schemas import (
     DemoCreate,
     DemoDetail,
@@ -72,7 +82,7 @@ def public_demo(demo: Mapping[Any, Any]) -> dict:
 
 
 @router.post("", response_model=DemoPublic, status_code=201)
-def create_demo(body: DemoCreate, session: SessionDep) -> Demo:
+def create_demo(body: DemoCreate, session: SessionDep, who: TeacherDep) -> Demo:
     demo = timed_demo(
         body.arm,
         body.rate_hz,
@@ -83,6 +93,7 @@ def create_demo(body: DemoCreate, session: SessionDep) -> Demo:
         source=body.source,
         notes=body.notes,
         tags=body.tags,
+        created_by=who.name,
     )
     session.add(demo)
     session.commit()
@@ -90,20 +101,21 @@ def create_demo(body: DemoCreate, session: SessionDep) -> Demo:
 
 
 @router.post("/bulk", response_model=DemosBulkResult)
-def bulk_update_demos(body: DemosBulkUpdate, session: SessionDep, reviewer: ReviewerDep) -> DemosBulkResult:
-    """Status and tags for many demos at once (tags added and removed, never replaced); all or nothing."""
-    updated = bulk_update(session, body.ids, body.status, body.add_tags, body.remove_tags, reviewer)
+def bulk_update_demos(body: DemosBulkUpdate, session: SessionDep, who: TeacherDep) -> DemosBulkResult:
+    """Status and tags for many demos at once (tags added and removed, never replaced); all or
+    nothing. A teacher tags only the demos they recorded; a status takes a reviewer."""
+    updated = bulk_update(session, body.ids, body.status, body.add_tags, body.remove_tags, who)
     return DemosBulkResult(updated=updated)
 
 
 @router.post("/bulk-delete", response_model=DemosDeleted)
-def bulk_delete_demos(body: DemosBulkDelete, session: SessionDep) -> DemosDeleted:
+def bulk_delete_demos(body: DemosBulkDelete, session: SessionDep, _: AdminDep) -> DemosDeleted:
     """Delete many demos in one request: all of them, or (an unknown id: 404) none."""
     return DemosDeleted(deleted=delete_demos(session, body.ids))
 
 
 @router.post("/suspicions", response_model=SuspicionsPublic)
-def score_demo_suspicions(session: SessionDep) -> SuspicionsPublic:
+def score_demo_suspicions(session: SessionDep, _: ReviewerDep) -> SuspicionsPublic:
     """Score every non-rejected demo against its arm's others (path by DTW to its grasp's other
     demos, duration, peak speed, start posture); list with ``sort=-suspicion`` to review the odd
     ones first."""
@@ -111,7 +123,7 @@ def score_demo_suspicions(session: SessionDep) -> SuspicionsPublic:
 
 
 @router.post("/segment-proposals", response_model=SegmentProposalsPublic)
-def propose_segments(body: SegmentProposalsRequest, session: SessionDep) -> SegmentProposalsPublic:
+def propose_segments(body: SegmentProposalsRequest, session: SessionDep, _: ReviewerDep) -> SegmentProposalsPublic:
     """Train the segmenter (an SVM over sliding windows, Lin et al.) on every demo with labelled
     segments and store its proposals on the others (or on ``demo_ids``) for the user to accept,
     edit or reject; also says how well it does on the labelled demos, each left out in turn."""
@@ -120,14 +132,18 @@ def propose_segments(body: SegmentProposalsRequest, session: SessionDep) -> Segm
 
 @router.post("/import", response_model=DemosPublic, status_code=201)
 def import_demos(
-    files: list[UploadFile], session: SessionDep, settings: SettingsDep, allow_duplicates: bool = False
+    files: list[UploadFile],
+    session: SessionDep,
+    settings: SettingsDep,
+    who: TeacherDep,
+    allow_duplicates: bool = False,
 ) -> DemosPublic:
     """CSV / JSON / NPZ files as written by ``teachbench example-data``; all or nothing. A file whose
     motion is already stored (same arm, rate and samples) is refused with 409 naming the demo,
     unless ``allow_duplicates``."""
     names = [upload.filename or "upload" for upload in files]
     uploads = [(name, read_upload(upload, settings, name)) for name, upload in zip(names, files, strict=True)]
-    rows = import_demo_files(session, uploads, allow_duplicates)
+    rows = import_demo_files(session, uploads, who.name, allow_duplicates)
     return DemosPublic(data=[DemoPublic.model_validate(d) for d in rows], count=len(rows))
 
 
@@ -141,11 +157,12 @@ async def list_demos(
     task: str | None = Query(None, max_length=64, description="the demos whose task contains this text, any case"),
     source: DemoSource | None = None,
     tag: str | None = None,
+    recorded_by: str | None = Query(None, max_length=64, description="the demos this user recorded or imported"),
     sort: Annotated[str, Query(pattern=SORT_PATTERN, description="a column; prefix - for descending")] = "id",
     offset: int = Query(0, ge=0, le=10**9),
     limit: int = Query(50, ge=1, le=500),
 ) -> Response:
-    values = filter_values(session, arm=arm, status=status, task=task, source=source, tag=tag)
+    values = filter_values(session, arm=arm, status=status, task=task, source=source, tag=tag, recorded_by=recorded_by)
     page = read_rows(session, page_query(tuple(values), sort), values | {"offset": offset, "limit": limit})
     rows = page.mappings().all()  # a mapping's keys read six times faster than a Row's attributes
     if rows:
@@ -226,17 +243,17 @@ async def update_demo(
     demo_id: int,
     body: DemoUpdate,
     session: SessionDep,
-    reviewer: ReviewerDep,
+    who: TeacherDep,
     if_match: Annotated[str | None, Header(description="the ETag the edit was made on: 412 if it changed")] = None,
 ) -> Response:
-    """Change labels; with ``If-Match``, only if nobody changed them since (412 otherwise)."""
+    """Change labels; with ``If-Match``, only if nobody changed them since (412 otherwise). A
+    teacher changes the labels (not the status) of the demos they recorded; a reviewer any."""
     changes = body.model_dump(exclude_unset=True, exclude_none=True)  # null means "leave as is"
     await writer_turn(session)
-    demo = edit_labels(session, demo_id, changes, if_match, reviewer)
+    demo = edit_labels(session, demo_id, changes, if_match, who)
     return json_response(public_demo(demo), headers={"ETag": label_etag(demo)})
 
 
 @router.delete("/{demo_id}", status_code=204)
-def delete_demo(demo_id: int, session: SessionDep) -> None:
-    session.delete(get_or_raise(session, Demo, demo_id))
-    session.commit()
+def delete_demo(demo_id: int, session: SessionDep, _: AdminDep) -> None:
+    delete_demos(session, [demo_id])

@@ -10,15 +10,18 @@ from __future__ import annotations
 
 from collections.abc import Callable, Coroutine, Iterator
 from typing import Annotated, Any
-from urllib.parse import unquote
 
 import orjson
-from fastapi import Depends, Header, HTTPException, Request, Response, UploadFile
+from fastapi import APIRouter, Depends, HTTPException, Request, Response, UploadFile
+from fastapi.dependencies.models import Dependant
 from fastapi.routing import APIRoute
 from pydantic import BaseModel
 from sqlalchemy.orm import Session
 
+from server.api.guard import PRINCIPAL
 from server.config import Settings
+from server.core.errors import Forbidden, Unauthenticated
+from server.core.roles import Principal, Role
 from server.sim.scene import Scene, SceneHolder
 from storage.artifacts import ArtifactStore
 
@@ -36,8 +39,8 @@ ERRORS: dict[int | str, dict[str, Any]] = {
     code: {"model": ErrorPublic, "description": text}
     for code, text in (
         (400, "Bad request"),
-        (401, "A write without the configured bearer token"),
-        (403, "A write from another origin, or a request for another host"),
+        (401, "No valid credentials: sign in, or send a bearer token"),
+        (403, "A role that may not do this, a write without its CSRF token, from another origin, or for another host"),
         (404, "No such item"),
         (409, "Conflicts with the stored state"),
         (413, "Too large"),
@@ -104,28 +107,58 @@ def get_scene(request: Request) -> Iterator[Scene]:
         yield holder.scene
 
 
-MAX_REVIEWER_CHARS = 64  # the history's column
+class Needs:
+    """A route's dependency on the requester's role: who is asking (``server.api.guard`` put them
+    in the request's state) if their role is ``role`` or above, else 403 naming the role needed.
+    Every write route takes one (``declare_roles`` checks it and writes it in the OpenAPI
+    document as ``x-role``)."""
+
+    def __init__(self, role: Role) -> None:
+        self.role = role
+
+    async def __call__(self, request: Request) -> Principal:
+        principal = request.scope.get("state", {}).get(PRINCIPAL)
+        if principal is None:
+            raise Unauthenticated("sign in first (or send 'Authorization: Bearer <token>')")
+        if not principal.may(self.role):
+            raise Forbidden(f"this needs the {self.role.name} role; {principal.name} is a {principal.role.name}")
+        return principal
 
 
-async def get_reviewer(
-    x_reviewer: Annotated[
-        str | None,
-        Header(max_length=200, description="who makes the change, for the demo's history (UTF-8, percent-encoded)"),
-    ] = None,
-) -> str:
-    """The name a label change is kept under: the ``X-Reviewer`` header (the web UI sends the name
-    given in its header bar), ``api`` when there is none."""
-    name = unquote(x_reviewer or "").strip()
-    if len(name) > MAX_REVIEWER_CHARS or not name.isprintable():
-        raise HTTPException(422, f"X-Reviewer: a printable name of at most {MAX_REVIEWER_CHARS} characters")
-    return name or "api"
+def role_checks(dependant: Dependant) -> Iterator[Needs]:
+    """The ``Needs`` among a route's dependencies, however deep."""
+    for dependency in dependant.dependencies:
+        if isinstance(dependency.call, Needs):
+            yield dependency.call
+        yield from role_checks(dependency)
+
+
+PUBLIC = {"x-role": "public"}  # a route's openapi_extra where anyone, signed in or not, may write (sign in)
+
+
+def declare_roles(router: APIRouter) -> APIRouter:
+    """Write each route's role into its OpenAPI operation (``x-role``: reads are ``viewer``); a
+    write route without a ``Needs`` (and not ``PUBLIC``) is a programming error, found when the
+    app is made. Before the router is included: FastAPI copies the routes' fields then."""
+    for route in router.routes:
+        if not isinstance(route, APIRoute) or (route.openapi_extra or {}).get("x-role") == "public":
+            continue
+        needs = list(role_checks(route.dependant))
+        if not needs and set(route.methods or ()) - {"GET", "HEAD"}:
+            raise RuntimeError(f"{route.path} {sorted(route.methods or ())}: a write route must depend on Needs(role)")
+        role = max((n.role for n in needs), default=Role.viewer)
+        route.openapi_extra = {**(route.openapi_extra or {}), "x-role": role.name}
+    return router
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 SessionDep = Annotated[Session, Depends(get_db)]
 ArtifactsDep = Annotated[ArtifactStore, Depends(get_artifacts)]
 SceneDep = Annotated[Scene, Depends(get_scene)]
-ReviewerDep = Annotated[str, Depends(get_reviewer)]
+ViewerDep = Annotated[Principal, Depends(Needs(Role.viewer))]
+TeacherDep = Annotated[Principal, Depends(Needs(Role.teacher))]
+ReviewerDep = Annotated[Principal, Depends(Needs(Role.reviewer))]
+AdminDep = Annotated[Principal, Depends(Needs(Role.admin))]
 
 
 def json_response(content: dict, headers: dict[str, str] | None = None) -> Response:

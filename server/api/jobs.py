@@ -8,7 +8,7 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import StreamingResponse
 from sqlalchemy import func, select
 
-from server.api.deps import ERRORS, SessionDep, SessionRoute
+from server.api.deps import ERRORS, AdminDep, ReviewerDep, SessionDep, SessionRoute, ViewerDep
 from server.api.schemas import JobCreate, JobDetail, JobPublic, JobsPublic
 from server.domain import jobs
 from server.domain.errors import get_or_raise
@@ -22,12 +22,12 @@ JobStatus = Annotated[str, OneOf(JOB_STATUSES)]
 
 
 @router.post("", response_model=JobDetail, status_code=201)
-def submit_job(body: JobCreate, session: SessionDep) -> Job:
-    return jobs.submit(session, body.kind, body.params)
+def submit_job(body: JobCreate, session: SessionDep, who: ReviewerDep) -> Job:
+    return jobs.submit(session, body.kind, body.params, who.name)
 
 
 @router.post("/estimate")
-def estimate_job(body: JobCreate, session: SessionDep) -> dict:
+def estimate_job(body: JobCreate, session: SessionDep, _: ViewerDep) -> dict:
     """How long the job would take on this kind of machine (seconds per stage and in total),
     without starting it: for the UI to warn before a long one (and refuse what the data cannot give)."""
     params = validate_params(body.kind, body.params)
@@ -62,18 +62,18 @@ def get_job(job_id: int, session: SessionDep) -> Job:
 
 
 @router.post("/{job_id}/cancel", response_model=JobDetail)
-def cancel_job(job_id: int, session: SessionDep) -> Job:
+def cancel_job(job_id: int, session: SessionDep, _: ReviewerDep) -> Job:
     """A queued job is cancelled at once; a running one stops at its next progress report."""
     return jobs.cancel(session, job_id)
 
 
 @router.post("/{job_id}/retry", response_model=JobDetail, status_code=201)
-def retry_job(job_id: int, session: SessionDep) -> Job:
-    return jobs.retry(session, job_id)
+def retry_job(job_id: int, session: SessionDep, who: ReviewerDep) -> Job:
+    return jobs.retry(session, job_id, who.name)
 
 
 @router.delete("/{job_id}", status_code=204)
-def delete_job(job_id: int, session: SessionDep) -> None:
+def delete_job(job_id: int, session: SessionDep, _: AdminDep) -> None:
     """Forget a job that is not running (what it made stays: models and datasets keep no link)."""
     jobs.delete(session, job_id)
 

@@ -1,5 +1,7 @@
 """The robot link: connect this server to a Pepper, follow it, record, capture targets, and try a
-model on it. One robot per server; every write needs the token when one is set (the guard)."""
+model on it. One robot per server, operated by whoever connected it: what the link records,
+captures and runs is kept as theirs (it stores it with a token of theirs, revoked when it
+disconnects); anyone signed in may stop a motion."""
 
 from __future__ import annotations
 
@@ -11,10 +13,20 @@ from fastapi import APIRouter, Depends, Request
 from pydantic import BaseModel, ConfigDict, Field, SecretStr
 from sqlalchemy import select
 
-from server.api.deps import ERRORS, ErrorPublic, SessionDep, SessionRoute
+from server.api.deps import (
+    ERRORS,
+    AdminDep,
+    ErrorPublic,
+    SessionDep,
+    SessionRoute,
+    SettingsDep,
+    TeacherDep,
+    ViewerDep,
+)
 from server.api.schemas import Body, ObservationPublic, PredictResponse, Tag, Task
+from server.domain.accounts import link_credential, revoke_secret
 from server.domain.demos import delete_demos
-from server.domain.errors import Conflict
+from server.domain.errors import Conflict, Invalid
 from server.domain.predict import stale_plan
 from server.domain.targets import hand_point, mark_on_bench
 from server.robot.kinematics import ARMS
@@ -150,6 +162,7 @@ class LinkStatus(BaseModel):
     error: str | None
     died: LinkDeath | None = None
     teaching: TeachingPublic
+    operator: str | None = Field(None, description="who connected the link: what it stores is theirs")
 
 
 class ComplianceState(BaseModel):
@@ -209,47 +222,68 @@ def link_status(link: LinkDep) -> dict:
 
 
 @router.post("", response_model=LinkStatus)
-def connect(body: ConnectRequest, link: LinkDep, request: Request) -> dict:
-    """Connect to the robot at ``url``: 424 not reached (one answer for an address the server's
-    TEACHBENCH_ROBOT_ADDRESSES does not allow, a closed port, a silent or a foreign listener),
-    422 not a Pepper or a login refused, 409 already connected, 429 too many failed connects."""
-    return link.connect(body.url, body.login(), body.insecure, request.client.host if request.client else "unknown")
+def connect(
+    body: ConnectRequest, link: LinkDep, request: Request, session: SessionDep, settings: SettingsDep, who: TeacherDep
+) -> dict:
+    """Connect to the robot at ``url``, as the requester (its operator): 424 not reached (one
+    answer for an address the server's TEACHBENCH_ROBOT_ADDRESSES does not allow, a closed port,
+    a silent or a foreign listener), 422 not a Pepper or a login refused, 409 already connected,
+    429 too many failed connects."""
+    credential = link_credential(session, who, settings.token)
+    client = request.client.host if request.client else "unknown"
+    try:
+        return link.connect(body.url, who, credential, body.login(), body.insecure, client)
+    except BaseException:
+        if credential != settings.token:
+            revoke_secret(session, credential)
+        raise
 
 
 @router.delete("", response_model=LinkStatus)
-def disconnect(link: LinkDep) -> dict:
-    """Disconnect; a recording in progress keeps its samples as a demo tagged interrupted."""
-    return link.disconnect()
+def disconnect(link: LinkDep, session: SessionDep, settings: SettingsDep, who: TeacherDep) -> dict:
+    """Disconnect (its operator, or an admin); a recording in progress keeps its samples as a
+    demo tagged interrupted. The link's token is revoked."""
+    link.check_operator(who, admin_too=True)
+    credential = link.credential
+    status = link.disconnect()
+    if credential != settings.token:
+        revoke_secret(session, credential)
+    return status
 
 
 @router.put("/teaching", response_model=TeachingPublic)
-def set_teaching(body: TeachingRequest, link: LinkDep) -> dict:
+def set_teaching(body: TeachingRequest, link: LinkDep, who: TeacherDep) -> dict:
     """The arm, task and tags that the next demos of this teaching session get."""
+    link.check_operator(who)
     return link.set_teaching(body.arm, body.task, body.tags)
 
 
 @router.post("/compliance", response_model=ComplianceState)
-def set_compliance(body: ComplianceRequest, link: LinkDep) -> dict:
+def set_compliance(body: ComplianceRequest, link: LinkDep, who: TeacherDep) -> dict:
     """Make an arm compliant (a hand guides it) or stiff; 409 when the robot keeps it stiff."""
+    link.check_operator(who)
     return link.set_compliance(body.arm, body.compliant)
 
 
 @router.post("/recording", response_model=RecordingSummary)
-def start_recording(body: RecordRequest, link: LinkDep) -> dict:
+def start_recording(body: RecordRequest, link: LinkDep, who: TeacherDep) -> dict:
     """Start recording the (compliant) arm at 50 Hz; ``correcting`` a run: the teacher moves the
     hand from where that run left it onto the mark, and the demo is kept as its correction."""
+    link.check_operator(who)
     return link.start_recording(body.arm, body.correcting)
 
 
 @router.post("/recording/stop", response_model=RecordingSummary)
-def stop_recording(link: LinkDep) -> dict:
+def stop_recording(link: LinkDep, who: TeacherDep) -> dict:
     """Stop and store the demo (with the session's task and tags): its id, samples, rate and gaps."""
+    link.check_operator(who)
     return link.stop_recording()
 
 
 @router.delete("/last-demo", response_model=DemoDeleted)
-def discard_last_demo(link: LinkDep, session: SessionDep) -> dict:
-    """Delete the demo recorded last on the robot."""
+def discard_last_demo(link: LinkDep, session: SessionDep, who: TeacherDep) -> dict:
+    """Delete the demo recorded last on the robot (its operator's undo)."""
+    link.check_operator(who)
     demo_id = link.forget_last_demo()
     delete_demos(session, [demo_id])
     return {"deleted": demo_id}
@@ -293,22 +327,25 @@ def sight(link: LinkDep, session: SessionDep) -> dict:
 
 
 @router.post("/targets", response_model=TargetCaptured)
-def capture_target(body: CaptureRequest, link: LinkDep) -> dict:
+def capture_target(body: CaptureRequest, link: LinkDep, who: TeacherDep) -> dict:
     """A target from the robot's posture and what its camera sees: 422 when no mark is seen or
     the hand is not on it, 409 where the arm already has a target there (``allow_duplicate``)."""
+    link.check_operator(who)
     return link.capture_target(body.arm, body.allow_duplicate)
 
 
 @router.post("/targets/{target_id}/views", response_model=ObservationPublic)
-def add_view(target_id: int, link: LinkDep) -> dict:
+def add_view(target_id: int, link: LinkDep, who: TeacherDep) -> dict:
     """One more sighting of the target's mark from where the head looks now (turn it, tap)."""
+    link.check_operator(who)
     return link.add_view(target_id)
 
 
 @router.post("/predict", response_model=RobotPlan)
-def predict_on_robot(request: Request, link: LinkDep) -> dict:
+def predict_on_robot(request: Request, link: LinkDep, who: TeacherDep) -> dict:
     """A trajectory from what the robot sees and its posture now, with the safety filter's
     verdict; the 3D view's twin plays it first. Nothing moves until it is run."""
+    link.check_operator(who)
     plan = link.predict()
     view: TeachView | None = request.app.state.view
     if view is not None:
@@ -321,10 +358,11 @@ def predict_on_robot(request: Request, link: LinkDep) -> dict:
 
 
 @router.post("/run", response_model=RunStarted)
-def run_on_robot(body: RunRequest, request: Request, link: LinkDep, session: SessionDep) -> dict:
+def run_on_robot(body: RunRequest, request: Request, link: LinkDep, session: SessionDep, who: TeacherDep) -> dict:
     """Play the latest plan on the robot: only with ``confirm``, only what the safety filter
     accepted and only while the models that made it serve (409 ``stale_plan`` naming them);
     answers once the motion has started. ``POST /api/link/stop`` ends it."""
+    link.check_operator(who)
     stale = stale_plan(session, link.plan_to_run(body.plan_id))
     if stale is not None:
         raise Conflict(stale, code="stale_plan")
@@ -335,7 +373,32 @@ def run_on_robot(body: RunRequest, request: Request, link: LinkDep, session: Ses
     return started
 
 
+class AllowedAddresses(Body):
+    """Hosts, addresses or networks, each with its ports after a colon (NAOqi's 9559 and 9503 when
+    none; ``*`` any): ``192.168.1.0/24``, ``pepper.local:9559``, ``10.0.0.7:*``."""
+
+    entries: list[Annotated[str, Field(min_length=1, max_length=255)]] = Field(max_length=256)
+
+
+@router.get("/addresses", response_model=AllowedAddresses)
+def allowed_addresses(link: LinkDep) -> dict:
+    """The addresses the robot link may reach."""
+    return {"entries": link.allowed_entries}
+
+
+@router.put("/addresses", response_model=AllowedAddresses)
+def set_allowed_addresses(body: AllowedAddresses, link: LinkDep, _: AdminDep) -> dict:
+    """Replace the addresses the robot link may reach (an admin's; kept over restarts, over
+    TEACHBENCH_ROBOT_ADDRESSES). 422 naming an entry that is no network, address or known host."""
+    try:
+        link.set_allowed(body.entries)
+    except ValueError as error:
+        raise Invalid(f"entries: {error}") from None
+    return {"entries": link.allowed_entries}
+
+
 @router.post("/stop", response_model=MotionStopped)
-def stop_motion(link: LinkDep) -> dict:
-    """Kill every motion of the arms and head where they are (killTasksUsingResources)."""
+def stop_motion(link: LinkDep, _: ViewerDep) -> dict:
+    """Kill every motion of the arms and head where they are (killTasksUsingResources): anyone
+    signed in may, as anyone in the room may press the robot's own button."""
     return link.stop_motion()

@@ -4,13 +4,23 @@ download, report files, delete; and predict."""
 from __future__ import annotations
 
 import json
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, HTTPException, Query
 from fastapi.responses import FileResponse, Response
+from pydantic import BaseModel
 from sqlalchemy import func, select
 
-from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SessionRoute, json_response
+from server.api.deps import (
+    ERRORS,
+    AdminDep,
+    ArtifactsDep,
+    ReviewerDep,
+    SessionDep,
+    SessionRoute,
+    ViewerDep,
+    json_response,
+)
 from server.api.schemas import (
     BenchMapPublic,
     ModelPublic,
@@ -20,7 +30,7 @@ from server.api.schemas import (
     PredictResponse,
     SuggestionsPublic,
 )
-from server.domain import comparisons, coverage, decisions
+from server.domain import comparisons, coverage, decisions, snapshots
 from server.domain import predict as prediction
 from server.domain.errors import get_or_raise
 from server.exchange.mcap_log import write_mcap
@@ -48,10 +58,10 @@ def public(model: Model, serving: set[int]) -> ModelPublic:
 
 
 @router.patch("/{model_id}", response_model=ModelPublic)
-def update_model(model_id: int, body: ModelUpdate, session: SessionDep) -> ModelPublic:
+def update_model(model_id: int, body: ModelUpdate, session: SessionDep, who: ReviewerDep) -> ModelPublic:
     """Accept a model (predict and the 3D view's closed loop then use it for its arm) or reject it
     with a note; ``decision: null`` withdraws the verdict."""
-    model = decisions.decide(session, model_id, body.decision, body.decision_note)
+    model = decisions.decide(session, model_id, body.decision, body.decision_note, who.name)
     return public(model, decisions.serving_ids(session))
 
 
@@ -66,6 +76,24 @@ def teach_next_for_arm(
     arm (accepted, else newest) is worst on its bench map, spread apart."""
     model, suggestions = coverage.suggest_for_arm(session, artifacts, arm, count)
     return SuggestionsPublic(model_id=model.id, arm=arm, count=len(suggestions["data"]), **suggestions)
+
+
+class ModelData(BaseModel):
+    """What a model learned from (its snapshot) and what changed since, in a sentence and exactly."""
+
+    model_id: int
+    snapshot_id: int | None
+    arms: dict[str, dict[str, int]]  # per arm: demos, used, rejected, corrections, targets
+    changed_since: int | None  # demos added, removed or changed since (None: not known)
+    diff: dict[str, Any] | None
+    sentence: str
+
+
+@router.get("/{model_id}/data", response_model=ModelData)
+def model_data(model_id: int, session: SessionDep) -> dict:
+    """ "trained on 92 of 96 demos of the left arm (4 rejected) · snapshot 14 · 3 demos changed
+    since", with the diff from the snapshot to the data now."""
+    return snapshots.model_data(session, model_id)
 
 
 @router.get("/compare")
@@ -139,7 +167,7 @@ def report_file(model_id: int, name: str, session: SessionDep, artifacts: Artifa
 
 
 @router.delete("/{model_id}", status_code=204)
-def delete_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep) -> None:
+def delete_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep, _: AdminDep) -> None:
     model = get_or_raise(session, Model, model_id)
     artifact = model.artifact
     session.delete(model)
@@ -150,7 +178,7 @@ def delete_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep) ->
 # On the event loop: one trajectory is a few milliseconds of work that holds the GIL throughout,
 # so a worker thread would only add its hop.
 @predict_router.post("", response_model=PredictResponse)
-async def predict(body: PredictRequest, session: SessionDep, artifacts: ArtifactsDep) -> Response:
+async def predict(body: PredictRequest, session: SessionDep, artifacts: ArtifactsDep, _: ViewerDep) -> Response:
     """The serving SVM chooses the arm; that arm's serving generator makes the trajectory; the
     safety filter checks it."""
     observation = body.model_dump(include={"cx", "cy", "head_pitch", "head_yaw"})

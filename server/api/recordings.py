@@ -10,7 +10,7 @@ from typing import Literal
 from fastapi import APIRouter
 from sqlalchemy import select
 
-from server.api.deps import ERRORS, SessionDep, SessionRoute
+from server.api.deps import ERRORS, SessionDep, SessionRoute, TeacherDep
 from server.api.schemas import DemoPublic, RecordingChunkIn, RecordingCreate, RecordingFinish, RecordingPublic
 from server.domain import recordings
 from server.domain.errors import get_or_raise
@@ -20,10 +20,10 @@ router = APIRouter(prefix="/api/recordings", tags=["recordings"], responses=ERRO
 
 
 @router.post("", response_model=RecordingPublic, status_code=201)
-def start_recording(body: RecordingCreate, session: SessionDep) -> Recording:
+def start_recording(body: RecordingCreate, session: SessionDep, who: TeacherDep) -> Recording:
     condition = None if body.condition is None else body.condition.model_dump()
     return recordings.start_recording(
-        session, body.arm, body.rate_hz, body.source, body.task, condition, body.correcting
+        session, body.arm, body.rate_hz, body.source, who.name, body.task, condition, body.correcting
     )
 
 
@@ -41,18 +41,20 @@ def get_recording(recording_id: int, session: SessionDep) -> Recording:
 
 
 @router.post("/{recording_id}/samples", response_model=RecordingPublic)
-def append_samples(recording_id: int, body: RecordingChunkIn, session: SessionDep) -> Recording:
-    return recordings.append_samples(session, recording_id, body.seq, body.samples, body.times)
+def append_samples(recording_id: int, body: RecordingChunkIn, session: SessionDep, who: TeacherDep) -> Recording:
+    return recordings.append_samples(session, recording_id, who, body.seq, body.samples, body.times)
 
 
 @router.post("/{recording_id}/finish", response_model=DemoPublic, status_code=201)
-def finish_recording(recording_id: int, session: SessionDep, labels: RecordingFinish | None = None) -> Demo:
+def finish_recording(
+    recording_id: int, session: SessionDep, who: TeacherDep, labels: RecordingFinish | None = None
+) -> Demo:
     """The recording as a demo, with ``labels`` stored in the same commit (the bridge's session
     tags, ``interrupted`` and why)."""
     labels = labels or RecordingFinish()
-    return recordings.finish_recording(session, recording_id, labels.tags, labels.notes)
+    return recordings.finish_recording(session, recording_id, who, labels.tags, labels.notes)
 
 
 @router.post("/{recording_id}/discard", response_model=RecordingPublic)
-def discard_recording(recording_id: int, session: SessionDep) -> Recording:
-    return recordings.discard_recording(session, recording_id)
+def discard_recording(recording_id: int, session: SessionDep, who: TeacherDep) -> Recording:
+    return recordings.discard_recording(session, recording_id, who)

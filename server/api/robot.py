@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query, Response, UploadFile
 from pydantic import BaseModel
 
-from server.api.deps import ERRORS, SceneDep, SessionRoute, SettingsDep, read_upload
+from server.api.deps import ERRORS, SceneDep, SessionRoute, SettingsDep, ViewerDep, read_upload
 from server.robot import workbench as wb
 from server.robot.camera import RESOLUTIONS, CameraModel
 from server.robot.kinematics import ARMS, arm_joint_names, arm_limits, head_limits
@@ -79,7 +79,7 @@ def render_camera(
 
 
 @router.post("/detect", response_model=MarkPublic)
-def detect(image: UploadFile, settings: SettingsDep, missing_ok: bool = False) -> MarkPublic:
+def detect(image: UploadFile, settings: SettingsDep, _: ViewerDep, missing_ok: bool = False) -> MarkPublic:
     """Detect the red mark in an uploaded PNG/JPEG; 422 with the reason if there is none, or
     (``missing_ok``, for live previews where no mark is an ordinary answer) 200 with
     ``found: false`` and the reason. An unreadable image is 422 either way."""

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Form, Query, UploadFile
 from fastapi.exceptions import RequestValidationError
 from pydantic import ValidationError
 
-from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SessionRoute, SettingsDep, read_upload
+from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SessionRoute, SettingsDep, TeacherDep, read_upload
 from server.api.schemas import RobotRunCreate, RobotRunPublic, RobotRunsPublic
 from server.core.values import ValueRefused, load_json
 from server.domain.robot_runs import RanPlan, record_run, runs_of
@@ -22,6 +22,7 @@ def create_run(
     session: SessionDep,
     settings: SettingsDep,
     artifacts: ArtifactsDep,
+    who: TeacherDep,
     run: Annotated[str, Form(description="the replay as JSON (RobotRunCreate)", max_length=2_000_000)],
     image: UploadFile | None = None,
 ) -> RobotRunPublic:
@@ -34,7 +35,7 @@ def create_run(
         errors = error.errors(include_url=False, include_context=False)
         raise RequestValidationError([{**e, "loc": ("body", "run", *e["loc"])} for e in errors]) from None
     data = None if image is None else read_upload(image, settings, "image")
-    return RobotRunPublic.model_validate(record_run(session, artifacts, RanPlan(**body.model_dump()), data))
+    return RobotRunPublic.model_validate(record_run(session, artifacts, RanPlan(**body.model_dump()), data, who.name))
 
 
 @router.get("", response_model=RobotRunsPublic)

@@ -123,6 +123,9 @@ class ExportCreate(Body):
     task: Task | None = None
     source: DemoSource | None = None
     tag: Tag | None = None
+    recorded_by: str | None = Field(None, max_length=64)
+    # A dataset snapshot's demos as they were (a model's data), filtered by arm and status only.
+    snapshot: RowId | None = None
 
 
 class SuspicionsPublic(BaseModel):
@@ -158,6 +161,7 @@ class DemoPublic(BaseModel):
     trim_start_s: float | None
     trim_end_s: float | None
     created_at: datetime
+    created_by: str  # who recorded or imported it ("" before accounts)
     sample_count: int
     duration_s: float
 
@@ -182,6 +186,7 @@ class ServingPublic(BaseModel):
     kind: str | None
     since: datetime | None
     reason: str
+    by: str = ""  # who made the change (a decision's maker, a job's launcher)
 
 
 class ServingsPublic(BaseModel):
@@ -265,6 +270,7 @@ class RecordingPublic(BaseModel):
     chunks: int = Field(validation_alias=AliasChoices("chunks", "chunk_count"))
     samples: int = Field(validation_alias=AliasChoices("samples", "sample_count"))
     demo_id: int | None
+    created_by: str
 
 
 class ObservationCreate(Body):
@@ -308,6 +314,7 @@ class TargetPublic(BaseModel):
     cube_xy: list[float] | None  # where the cube was, when the target was captured in the 3D view
     notes: str
     observations: list[ObservationPublic]
+    created_by: str
 
 
 class TargetsPublic(BaseModel):
@@ -318,6 +325,7 @@ class TargetsPublic(BaseModel):
 class CalibrationPublic(BaseModel):
     id: int
     created_at: datetime
+    created_by: str
     job_id: int | None
     target_ids: list[int]
     deviations: dict[str, float]  # {parameter: fitted deviation from the URDF}; held ones are 0
@@ -374,6 +382,8 @@ class JobPublic(BaseModel):
     metrics: list[Any]
     result: dict[str, Any]
     created_at: datetime
+    created_by: str  # who launched it
+    snapshot_id: int | None  # the data it learned from (server.jobs.snapshot)
     started_at: datetime | None
     finished_at: datetime | None
 
@@ -397,10 +407,13 @@ class ModelPublic(BaseModel):
     sha256: str
     report: str | None
     job_id: int | None
+    snapshot_id: int | None  # the data it learned from, exactly (GET /api/snapshots/{id})
     created_at: datetime
+    created_by: str  # who launched the job that trained it
     decision: str | None
     decision_note: str
     decided_at: datetime | None
+    decided_by: str
     serving: bool = False  # what predict uses now for its arm (or as the hand selector)
     planned_with: str | None  # the robot model it plans with: "calibration 3 (24 targets)", "the URDF: …"
 
@@ -574,6 +587,7 @@ class RobotRunPublic(BaseModel):
     events: list[dict[str, Any]]  # what NAOqi raised during it (RunEvent)
     correction_demo_id: int | None  # the demo in which the teacher corrected it by hand
     created_at: datetime
+    created_by: str  # whose link ran it
 
 
 class RobotRunsPublic(BaseModel):

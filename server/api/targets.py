@@ -8,7 +8,16 @@ from fastapi import APIRouter, Form, HTTPException, Query, UploadFile
 from fastapi.responses import FileResponse
 from sqlalchemy import func, select
 
-from server.api.deps import ERRORS, ArtifactsDep, SessionDep, SessionRoute, SettingsDep, read_upload
+from server.api.deps import (
+    ERRORS,
+    AdminDep,
+    ArtifactsDep,
+    SessionDep,
+    SessionRoute,
+    SettingsDep,
+    TeacherDep,
+    read_upload,
+)
 from server.api.robot import mark_in_image
 from server.api.schemas import (
     DemoPublic,
@@ -19,6 +28,7 @@ from server.api.schemas import (
     TargetsPublic,
     TargetUpdate,
 )
+from server.core.roles import check_owner
 from server.domain import targets
 from server.domain.demos import demos_of_target
 from server.domain.errors import Conflict, get_or_raise
@@ -39,6 +49,7 @@ def target_public(target: Target) -> TargetPublic:
         grasp_point=arm_fk(target.arm, joints[None])[0][0].round(4).tolist(),  # type: ignore[arg-type]
         cube_xy=target.meta.get("cube_xy"),
         notes=target.notes,
+        created_by=target.created_by,
         observations=observations_public(target.observations),
     )
 
@@ -56,6 +67,7 @@ def create_target(
     body: TargetCreate,
     session: SessionDep,
     artifacts: ArtifactsDep,
+    who: TeacherDep,
     allow_duplicate: bool = Query(
         False, description="store it even where the arm already has a target, or when it takes another's demos"
     ),
@@ -65,7 +77,14 @@ def create_target(
     sightings = [Sighting(**o.model_dump()) for o in body.observations]
     try:
         target = targets.create_target(
-            session, artifacts, body.arm, body.joints, sightings, body.notes, allow_duplicate=allow_duplicate
+            session,
+            artifacts,
+            body.arm,
+            body.joints,
+            sightings,
+            body.notes,
+            allow_duplicate=allow_duplicate,
+            by=who.name,
         )
     except Conflict as error:
         raise Conflict(f"{error} (?allow_duplicate=true)", code=error.code) from None
@@ -77,6 +96,7 @@ def capture_target(
     session: SessionDep,
     settings: SettingsDep,
     artifacts: ArtifactsDep,
+    who: TeacherDep,
     arm: Annotated[Literal["left", "right"], Form()],
     joints: Annotated[list[float], Form(min_length=5, max_length=5)],
     head_pitch: Annotated[float, Form()],
@@ -90,7 +110,7 @@ def capture_target(
     data = read_upload(image, settings, "image")
     try:
         target = targets.capture_target(
-            session, artifacts, arm, joints, head_pitch, head_yaw, data, allow_duplicate=allow_duplicate
+            session, artifacts, arm, joints, head_pitch, head_yaw, data, allow_duplicate=allow_duplicate, by=who.name
         )
     except Conflict as error:
         raise Conflict(f"{error} (?allow_duplicate=true)", code=error.code) from None
@@ -123,8 +143,9 @@ def target_demos(target_id: int, session: SessionDep) -> DemosPublic:
 
 
 @router.patch("/{target_id}", response_model=TargetPublic)
-def update_target(target_id: int, body: TargetUpdate, session: SessionDep) -> TargetPublic:
+def update_target(target_id: int, body: TargetUpdate, session: SessionDep, who: TeacherDep) -> TargetPublic:
     target = get_or_raise(session, Target, target_id)
+    check_owner(who, target.created_by, f"target {target_id}")
     if body.notes is not None:
         target.notes = body.notes
     session.commit()
@@ -132,7 +153,7 @@ def update_target(target_id: int, body: TargetUpdate, session: SessionDep) -> Ta
 
 
 @router.delete("/{target_id}", status_code=204)
-def delete_target(target_id: int, session: SessionDep, artifacts: ArtifactsDep) -> None:
+def delete_target(target_id: int, session: SessionDep, artifacts: ArtifactsDep, _: AdminDep) -> None:
     targets.delete_target(session, artifacts, target_id)
 
 
@@ -142,6 +163,7 @@ def add_observation(
     session: SessionDep,
     settings: SettingsDep,
     artifacts: ArtifactsDep,
+    who: TeacherDep,
     head_pitch: float = Form(),
     head_yaw: float = Form(),
     cx: float | None = Form(None),
@@ -158,12 +180,14 @@ def add_observation(
         data = read_upload(image, settings, "image")
         found = mark_in_image(data)
         sighting = Sighting(*found.centre(), head_pitch, head_yaw, image=data, detected=True)
-    observation = targets.add_sighting(session, artifacts, target_id, sighting)
+    observation = targets.add_sighting(session, artifacts, target_id, sighting, who)
     return observations_public(observation.target.observations)[-1]  # with how it agrees with the others
 
 
 @router.delete("/{target_id}/observations/{observation_id}", status_code=204)
-def delete_observation(target_id: int, observation_id: int, session: SessionDep, artifacts: ArtifactsDep) -> None:
+def delete_observation(
+    target_id: int, observation_id: int, session: SessionDep, artifacts: ArtifactsDep, _: AdminDep
+) -> None:
     targets.delete_sighting(session, artifacts, target_id, observation_id)
 
 

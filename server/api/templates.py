@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, HTTPException
 
-from server.api.deps import ERRORS, SessionDep, SessionRoute
+from server.api.deps import ERRORS, ReviewerDep, SessionDep, SessionRoute
 from server.api.schemas import TemplateCreate, TemplatePublic
 from server.domain.errors import get_or_raise
 from server.learning.template import average_template
@@ -27,7 +27,7 @@ def template_public(t: Template) -> TemplatePublic:
 
 
 @router.post("", response_model=TemplatePublic, status_code=201)
-def create_template(body: TemplateCreate, session: SessionDep) -> TemplatePublic:
+def create_template(body: TemplateCreate, session: SessionDep, _: ReviewerDep) -> TemplatePublic:
     demos = [get_or_raise(session, Demo, i) for i in body.demo_ids]
     arms = {d.arm for d in demos}
     if len(arms) > 1:

@@ -8,13 +8,16 @@ import numpy as np
 from fastapi import APIRouter, HTTPException, Request
 from pydantic import BaseModel, Field
 
-from server.api.deps import ERRORS, ArtifactsDep, ErrorPublic, SessionDep, SessionRoute
+from server.api.deps import ERRORS, ArtifactsDep, ErrorPublic, SessionDep, SessionRoute, TeacherDep, ViewerDep
+from server.api.guard import PRINCIPAL
 from server.api.schemas import Body, JointValues, PredictRequest
 from server.core.records import validate_joint_array
+from server.domain.errors import Unauthenticated
 from server.domain.predict import predict
 from server.robot import workbench as wb
 from server.view import actions
-from server.view.view import API_OWNER, RECORD_RATE_HZ, Shown, TeachView, Track
+from server.view.access import TICKET_S
+from server.view.view import RECORD_RATE_HZ, Shown, TeachView, Track, api_owner
 from storage.models import Demo
 
 router = APIRouter(
@@ -72,8 +75,23 @@ def _view(request: Request) -> TeachView:
     return view
 
 
+class ViewTicket(BaseModel):
+    ticket: str  # for the view's websocket URL: ?websocket=ws://host:port/?ticket=…
+    expires_s: float
+
+
+@router.get("/ticket", response_model=ViewTicket)
+def ticket(request: Request) -> ViewTicket:
+    """A ticket naming the requester (signed by the view, valid a minute) that opens the 3D view
+    as them: its teaching controls then follow their role."""
+    principal = request.scope.get("state", {}).get(PRINCIPAL)
+    if principal is None:
+        raise Unauthenticated("sign in first")
+    return ViewTicket(ticket=_view(request).access.issue_ticket(principal), expires_s=TICKET_S)
+
+
 @router.post("/show", response_model=ShownPublic)
-def show(body: ShowRequest, request: Request, session: SessionDep, artifacts: ArtifactsDep) -> dict:
+def show(body: ShowRequest, request: Request, session: SessionDep, artifacts: ArtifactsDep, _: ViewerDep) -> dict:
     view = _view(request)
     if body.what != "prediction" and body.id is None:
         raise HTTPException(422, f"id: showing a {body.what} needs its id")
@@ -97,7 +115,7 @@ def show(body: ShowRequest, request: Request, session: SessionDep, artifacts: Ar
 
 
 @router.post("/regions", response_model=RegionsPublic)
-def regions(request: Request, session: SessionDep, artifacts: ArtifactsDep) -> dict:
+def regions(request: Request, session: SessionDep, artifacts: ArtifactsDep, _: ViewerDep) -> dict:
     return actions.show_regions(_view(request), session, artifacts)
 
 
@@ -106,7 +124,9 @@ class BenchMapRequest(Body):
 
 
 @router.post("/bench-map", response_model=MessagePublic)
-def bench_map(body: BenchMapRequest, request: Request, session: SessionDep, artifacts: ArtifactsDep) -> dict:
+def bench_map(
+    body: BenchMapRequest, request: Request, session: SessionDep, artifacts: ArtifactsDep, _: ViewerDep
+) -> dict:
     """The bench map of the generator predict serves for the arm on the 3D bench, with its "teach here next" flags."""
     return {"message": actions.show_bench_map(_view(request), session, artifacts, body.arm)}
 
@@ -122,7 +142,7 @@ class CubeRequest(Body):
 
 
 @router.post("/cube", response_model=CubePlaced)
-def cube(body: CubeRequest, request: Request) -> dict:
+def cube(body: CubeRequest, request: Request, _: TeacherDep) -> dict:
     """Put the simulated cube somewhere on the bench, e.g. at a "teach here next" placement."""
     return actions.move_cube(_view(request), body.x, body.y)
 
@@ -176,7 +196,7 @@ class ArmGoalRequest(Body):
 
 
 @router.post("/arm", response_model=ViewStatePublic)
-def move_arm(body: ArmGoalRequest, request: Request) -> ViewStatePublic:
+def move_arm(body: ArmGoalRequest, request: Request, _: TeacherDep) -> ViewStatePublic:
     """Send the simulated arm towards ``joints``, as a drag of the hand or a slider does: it moves
     there at NAOqi's joint speeds, with bounded acceleration and jerk. 409 ``twin_following``
     while the view follows a connected robot."""
@@ -192,11 +212,11 @@ class ViewRecordRequest(Body):
 
 
 @router.post("/recording", response_model=ViewStatePublic)
-def start_recording(body: ViewRecordRequest, request: Request) -> ViewStatePublic:
-    """Record the simulated arm at 50 Hz for the API. 409 ``recording_in_progress`` while a tab or
-    the API records, ``twin_following`` while the view follows a connected robot."""
+def start_recording(body: ViewRecordRequest, request: Request, who: TeacherDep) -> ViewStatePublic:
+    """Record the simulated arm at 50 Hz for the requester. 409 ``recording_in_progress`` while a
+    tab or the API records, ``twin_following`` while the view follows a connected robot."""
     view = _view(request)
-    view.start_recording(body.arm, API_OWNER)
+    view.start_recording(body.arm, api_owner(who.name), who)
     return _state(view)
 
 
@@ -206,12 +226,13 @@ class ViewRecordingSaved(BaseModel):
 
 
 @router.post("/recording/stop", response_model=ViewRecordingSaved)
-def stop_recording(request: Request, session: SessionDep) -> ViewRecordingSaved:
-    """End the API's recording into a demo (source ``sim``). 409 ``not_recording``, or
-    ``recording_not_yours`` when a tab's recording runs; 422 when the arm did not move."""
-    recording = _view(request).stop_recording(API_OWNER)
+def stop_recording(request: Request, session: SessionDep, who: TeacherDep) -> ViewRecordingSaved:
+    """End the requester's recording into a demo (source ``sim``). 409 ``not_recording``, or
+    ``recording_not_yours`` when a tab's or another user's recording runs; 422 when the arm did
+    not move."""
+    recording = _view(request).stop_recording(api_owner(who.name))
     samples = np.array(recording.samples).reshape(-1, 5)
-    demo_id = actions.save_recording(session, recording.arm, samples, RECORD_RATE_HZ)
+    demo_id = actions.save_recording(session, recording.arm, samples, RECORD_RATE_HZ, recording.by)
     demo = session.get(Demo, demo_id)
     return ViewRecordingSaved(demo_id=demo_id, samples=demo.sample_count if demo is not None else 0)
 
@@ -226,10 +247,12 @@ class ViewCaptured(BaseModel):
 
 
 @router.post("/capture", response_model=ViewCaptured)
-def capture(body: ViewCaptureRequest, request: Request, session: SessionDep, artifacts: ArtifactsDep) -> ViewCaptured:
+def capture(
+    body: ViewCaptureRequest, request: Request, session: SessionDep, artifacts: ArtifactsDep, who: TeacherDep
+) -> ViewCaptured:
     """The arm's posture as a target, with what the mouth camera sees of the mark, as the panel's
     Capture does. 422 unless the hand is on the mark; 409 ``duplicate_target`` or ``twin_following``."""
     target_id = actions.capture_target(
-        _view(request), session, artifacts, request.app.state.scene, body.arm, body.allow_duplicate
+        _view(request), session, artifacts, request.app.state.scene, body.arm, who, body.allow_duplicate
     )
     return ViewCaptured(target_id=target_id)

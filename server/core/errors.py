@@ -34,6 +34,19 @@ class Invalid(Refused, ValueError):
     code = "invalid"
 
 
+class Forbidden(Refused, PermissionError):
+    """The requester's role does not allow this (403): a teacher deciding a model, a viewer
+    recording. Nothing is changed."""
+
+    code = "forbidden"
+
+
+class Unauthenticated(Refused, PermissionError):
+    """No valid credentials where they are needed (401): a wrong password, an expired session."""
+
+    code = "unauthenticated"
+
+
 class Stale(Refused, RuntimeError):
     """The request was made against a version of a row that has changed since (412)."""
 

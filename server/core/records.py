@@ -375,6 +375,8 @@ def validate_labels(labels: Any, duration_s: float, where: str) -> dict[str, Any
         if not isinstance(tags, list) or len(tags) > MAX_TAGS:
             raise FormatError(f"{where}: tags must be a list of at most {MAX_TAGS}")
         out["tags"] = [validate_text(t, where, "a tag", MAX_TAG_CHARS) for t in tags]
+    if "recorded_by" in labels:  # who recorded it where it was exported: kept in the new demo's meta
+        out["recorded_by"] = validate_text(labels["recorded_by"], where, "recorded_by", 64)
     if "segments" in labels:
         segments = labels["segments"]
         if not isinstance(segments, list) or len(segments) > MAX_SEGMENTS:

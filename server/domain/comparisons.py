@@ -9,6 +9,7 @@ from sqlalchemy.orm import Session
 
 from server.domain.coverage import report_entry
 from server.domain.errors import Conflict, Invalid, get_or_raise
+from server.domain.snapshots import same_data
 from server.evaluation.statistics import (
     compare_independent_errors,
     compare_independent_rates,
@@ -47,6 +48,7 @@ def compare_models(session: Session, artifacts: ArtifactStore, ids: list[int]) -
     by_error = sorted(errors, key=lambda name: float(np.median(errors[name])))
     out: dict = {
         "arm": models[0].arm,
+        "data": same_data(session, models),
         "models": [],
         "between_mm": {
             "test": "Wilcoxon signed-rank on the same placements"

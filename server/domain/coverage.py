@@ -11,7 +11,7 @@ from sqlalchemy.orm import Session
 
 from server.domain.errors import Conflict
 from server.evaluation.coverage import BenchMap, teach_next
-from server.jobs.data import arm_data_from_db
+from server.jobs.snapshot import learned_from
 from server.learning.dataset import target_marks
 from server.robot.kinematics import Arm
 from server.serving import serving_row
@@ -49,7 +49,7 @@ def suggest_for_model(session: Session, artifacts: ArtifactStore, model: Model, 
     ``data``: the suggestions; ``trained_on_grasps`` of ``taught_grasps``: how many it learnt from."""
     bench_map = bench_map_of(artifacts, model)
     # Where the mark of each of the arm's targets is, as the bench map places the ones it trained on.
-    taught = target_marks(arm_data_from_db(session, model.arm))[:, :2]  # type: ignore[arg-type]
+    taught = target_marks(learned_from(session, model).arm_data(model.arm))[:, :2]  # type: ignore[arg-type]
     return {
         "data": teach_next(bench_map, count, avoid_xy=taught),
         "trained_on_grasps": len(bench_map.taught_xy),

@@ -27,16 +27,29 @@ def is_data_dir(root: Path) -> bool:
 
 
 def import_data_dir(
-    session: Session, artifacts: ArtifactStore, root: Path, allow_duplicates: bool = False, source: str = "upload"
+    session: Session,
+    artifacts: ArtifactStore,
+    root: Path,
+    by: str,
+    allow_duplicates: bool = False,
+    source: str = "upload",
 ) -> tuple[list[Demo], list[TargetRow]]:
-    """Every demo and target (with its observations' images) under ``root`` → stored rows, the demos
-    with ``source`` (demo files do not say where they came from).
+    """Every demo and target (with its observations' images) under ``root`` → stored rows, made
+    ``by``, the demos with ``source`` (demo files do not say where they came from).
     FormatError names the first bad file, Conflict a motion or target posture already stored (unless
     ``allow_duplicates``); either way nothing is stored."""
     data = load_data_dir(root)
     demos: list[Demo] = []
     for demo in data.demos:
-        row = Demo(arm=demo.arm, rate_hz=demo.rate_hz, task=demo.task, source=source, notes=demo.notes, meta=demo.meta)
+        row = Demo(
+            arm=demo.arm,
+            rate_hz=demo.rate_hz,
+            task=demo.task,
+            source=source,
+            notes=demo.notes,
+            meta=demo.meta,
+            created_by=by,
+        )
         row.array = demo.samples
         demos.append(row)
     images = [_observation_images(root, target, i) for i, target in enumerate(data.targets)]
@@ -47,7 +60,7 @@ def import_data_dir(
     try:
         targets: list[TargetRow] = []
         for target, target_images in zip(data.targets, images, strict=True):
-            target_row = TargetRow(arm=target.arm, notes=target.notes, meta=target.meta)
+            target_row = TargetRow(arm=target.arm, notes=target.notes, meta=target.meta, created_by=by)
             target_row.array = target.joints
             for record, image in zip(target.observations, target_images, strict=True):
                 observation = Observation(

@@ -26,9 +26,9 @@ from storage.models import Model
 Decision = Literal["accepted", "rejected"]
 
 
-def decide(session: Session, model_id: int, decision: Decision | None, note: str) -> Model:
+def decide(session: Session, model_id: int, decision: Decision | None, note: str, by: str) -> Model:
     """Accept or reject a model (``None`` withdraws the verdict), and record what predict serves
-    after it and why. At most one model is accepted per arm (and one hand selector): accepting one
+    after it, why and who (``by``). At most one model is accepted per arm (and one hand selector): accepting one
     withdraws the acceptance of the one before."""
     model = get_or_raise(session, Model, model_id)
     held = urdf_while_calibrated(session, model) if decision == "accepted" else None
@@ -48,7 +48,7 @@ def decide(session: Session, model_id: int, decision: Decision | None, note: str
             .values(decision=None, decided_at=datetime.now(UTC))
         )
     model.decision, model.decision_note = decision, note
-    model.decided_at = datetime.now(UTC)
+    model.decided_at, model.decided_by = datetime.now(UTC), by
     session.flush()
     serve_after_decision(session, model, served_before)
     session.commit()
@@ -67,12 +67,15 @@ def serving_now(session: Session) -> list[dict]:
             continue
         change = serving_change(session, arm)
         if change is not None and change.model_id == model.id:
-            since, reason = change.at, change.reason
+            since, reason, by = change.at, change.reason, change.by
         elif model.decision == "accepted":
-            since, reason = model.decided_at or model.created_at, "accepted by the user"
+            since, by = model.decided_at or model.created_at, model.decided_by
+            reason = f"accepted by {by or 'the user'}"
         else:
-            since, reason = model.created_at, "the newest not rejected, and none is accepted"
-        out.append({"role": role_of(arm), "model_id": model.id, "kind": model.kind, "since": since, "reason": reason})
+            since, reason, by = model.created_at, "the newest not rejected, and none is accepted", model.created_by
+        out.append(
+            {"role": role_of(arm), "model_id": model.id, "kind": model.kind, "since": since, "reason": reason, "by": by}
+        )
     return out
 
 

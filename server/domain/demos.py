@@ -21,13 +21,15 @@ from server.core.records import (
     validate_rate,
     validate_samples,
 )
+from server.core.roles import Principal, Role, check_owner
 from server.core.timing import check_times, on_nominal_clock
-from server.domain.errors import Conflict, Invalid, NotFound, Stale, row_or_raise
+from server.domain.errors import Conflict, Forbidden, Invalid, NotFound, Stale, row_or_raise
 from server.exchange.files import export_file, read_demo_file
+from server.jobs.snapshot import keep_samples
 from server.learning.dataset import nearest_targets
 from server.learning.outliers import suspicions
 from server.learning.template import motion_span
-from server.robot.kinematics import ARMS
+from server.robot.kinematics import ARMS, as_arm
 from storage.arrays import decode_array
 from storage.artifacts import ArtifactStore
 from storage.db import lock_rows, read_rows
@@ -73,12 +75,13 @@ LABELS = ("status", "tags", "segments")  # what an export carries besides the mo
 
 
 def import_demo_files(
-    session: Session, files: Iterable[tuple[str, bytes]], allow_duplicates: bool = False
+    session: Session, files: Iterable[tuple[str, bytes]], by: str, allow_duplicates: bool = False
 ) -> list[Demo]:
     """Demo files (name, bytes: teachbench CSV/JSON/NPZ, robomimic HDF5, MCAP, or a zip of a LeRobot
     dataset or of such files) → stored demos with the labels they carry; the first bad file refuses
     them all, and so does a motion already stored or given twice (Conflict naming both), unless
-    ``allow_duplicates``."""
+    ``allow_duplicates``. The demos are ``by``'s (who recorded them first stays in their meta,
+    where the file says)."""
     rows = []
     files = list(files)
     budget = ImportBudget()  # one for the whole request: many small files cannot add up to a bomb
@@ -93,8 +96,10 @@ def import_demo_files(
                 rate_hz=demo_file.rate_hz,
                 task=demo_file.task,
                 source="upload",
+                created_by=by,
                 notes=demo_file.notes,
-                meta={"file": name if len(parsed) == 1 else f"{name}#{i}", **demo_file.meta},
+                meta={"file": name if len(parsed) == 1 else f"{name}#{i}", **demo_file.meta}
+                | ({"recorded_by": labels["recorded_by"]} if labels.get("recorded_by") else {}),
                 **{k: labels[k] for k in LABELS if k in labels},
             )
             demo.array = demo_file.samples
@@ -109,8 +114,11 @@ def import_demo_files(
 def filter_values(session: Session, **filters: str | None) -> dict[str, Any]:
     """The Demos page's filters that are given, as the values ``narrowed`` binds: arm, status and
     source as they are, the task as a pattern for the text anywhere in it (any case), a tag as
-    the ids of the demos that carry it; what the list shows, an export takes."""
+    the ids of the demos that carry it, ``recorded_by`` the demos of that teacher; what the list
+    shows, an export takes."""
     values: dict[str, Any] = {key: filters[key] for key in ("arm", "status", "source") if filters.get(key) is not None}
+    if filters.get("recorded_by") is not None:
+        values["created_by"] = filters["recorded_by"]
     task = filters.get("task")
     if task:
         literal = task.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")  # the text, not a pattern
@@ -150,14 +158,19 @@ def export_demos(
     if ids is not None:
         query = query.where(Demo.id.in_(ids))
     values = filter_values(session, **filters)
-    demos = list(session.scalars(narrowed(query, values), values))
+    return export_rows(session, format, list(session.scalars(narrowed(query, values), values)), artifacts)
+
+
+def export_rows(session: Session, format: str, demos: list[Demo], artifacts: ArtifactStore | None) -> bytes:
+    """``demos`` (stored, or a snapshot's as they were) as one file in ``format``."""
     labelled = []
     for demo, target in zip(demos, grasped_targets(session, demos), strict=True):
         labels = {"demo_id": demo.id, "notes": demo.notes, **{k: getattr(demo, k) for k in LABELS}}
+        labels["recorded_by"] = demo.created_by
         labels["segments"] = demo.used_segments  # the samples go out trimmed: their segments with them
         if target is not None:
             labels["target"] = target_label(target, target.observations, artifacts if format == "mcap" else None)
-        file = DemoRecord(demo.arm, demo.rate_hz, demo.used, demo.task, demo.source, demo.notes, demo.meta)
+        file = DemoRecord(as_arm(demo.arm), demo.rate_hz, demo.used, demo.task, demo.source, demo.notes, demo.meta)
         labelled.append((file, labels))
     try:
         return export_file(format, labelled)
@@ -217,13 +230,14 @@ def refuse_duplicates(session: Session, rows: list[Demo]) -> None:
 
 
 def bulk_update(
-    session: Session, ids: list[int], status: str | None, add_tags: list[str], remove_tags: list[str], by: str
+    session: Session, ids: list[int], status: str | None, add_tags: list[str], remove_tags: list[str], by: Principal
 ) -> int:
     """Set ``status`` and add / remove tags on every demo in ``ids`` in one transaction, each change
-    in the demo's history as made ``by``; NotFound for an unknown id, and then nothing changes."""
+    in the demo's history as made ``by``; NotFound for an unknown id, Forbidden for a demo ``by``
+    may not label (``check_may_label``), and then nothing changes."""
     wanted = list(dict.fromkeys(ids))
     lock_rows(session, Demo, wanted)  # concurrent tag changes add up instead of overwriting each other
-    query = select(Demo.id, Demo.tags, Demo.status).where(Demo.id.in_(wanted))
+    query = select(Demo.id, Demo.tags, Demo.status, Demo.created_by).where(Demo.id.in_(wanted))
     demos = {row.id: row._mapping for row in read_rows(session, query)}
     missing = [i for i in wanted if i not in demos]
     if missing:
@@ -235,14 +249,26 @@ def bulk_update(
         changes: dict[str, Any] = {"tags": kept + [t for t in dict.fromkeys(add_tags) if t not in kept]}
         if status is not None:
             changes["status"] = status
-        apply_labels(session, demo_id, demo, changes, by)
+        check_may_label(by, demo_id, demo, changes)
+        apply_labels(session, demo_id, demo, changes, by.name)
     session.commit()
     return len(demos)
 
 
+def check_may_label(by: Principal, demo_id: int, demo: Mapping[Any, Any], changes: dict) -> None:
+    """Forbidden unless ``by`` may make ``changes`` to the demo (its columns ``demo``): a reviewer
+    any change; a teacher any but its status, on the demos they recorded."""
+    if by.may(Role.reviewer):
+        return
+    if "status" in changes and changes["status"] != demo["status"]:
+        raise Forbidden(f"accepting or rejecting a demo needs the reviewer role; {by.name} is a {by.role.name}")
+    check_owner(by, demo["created_by"], f"demo {demo_id}")
+
+
 def delete_demos(session: Session, ids: list[int]) -> int:
     """Delete every demo in ``ids`` in one transaction (their label history with them); NotFound
-    naming an unknown id, and then none is deleted."""
+    naming an unknown id, and then none is deleted. The samples of one a dataset snapshot may name
+    are kept (``server.domain.snapshots.keep_samples``)."""
     wanted = list(dict.fromkeys(ids))
     lock_rows(session, Demo, wanted)
     found = set(session.scalars(select(Demo.id).where(Demo.id.in_(wanted))))
@@ -251,6 +277,7 @@ def delete_demos(session: Session, ids: list[int]) -> int:
         raise NotFound(
             f"no demo with id {missing[0]}" + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
         )
+    keep_samples(session, wanted)
     for demo in session.scalars(select(Demo).where(Demo.id.in_(wanted))):
         session.delete(demo)
     session.commit()
@@ -312,7 +339,7 @@ def checked_label_changes(session: Session, demo: Mapping[Any, Any], changes: di
     return changes
 
 
-def edit_labels(session: Session, demo_id: int, changes: dict, if_match: str | None, by: str) -> dict[str, Any]:
+def edit_labels(session: Session, demo_id: int, changes: dict, if_match: str | None, by: Principal) -> dict[str, Any]:
     """Apply ``changes`` (``checked_label_changes``) to the demo's labels under its lock, kept in
     its history as made ``by``; with ``if_match``, only if nobody changed them since that entity
     tag was read (Stale otherwise), so an edit made elsewhere is never overwritten unseen. The
@@ -320,9 +347,10 @@ def edit_labels(session: Session, demo_id: int, changes: dict, if_match: str | N
     lock_rows(session, Demo, [demo_id])
     demo = read_demo_row(session, demo_id)._mapping
     changes = checked_label_changes(session, demo, changes)
+    check_may_label(by, demo_id, demo, changes)
     if if_match is not None and if_match != "*" and label_etag(demo) not in [t.strip() for t in if_match.split(",")]:
         raise Stale(f"demo {demo_id}'s labels changed since you loaded them (elsewhere); reload to see them")
-    apply_labels(session, demo_id, demo, changes, by)
+    apply_labels(session, demo_id, demo, changes, by.name)
     edited = {**demo, **changes}
     # The content hash names the arm: the same samples on the other arm are another motion.
     if edited["arm"] != demo["arm"]:

@@ -6,13 +6,24 @@ from typing import TypeVar
 
 from sqlalchemy.orm import Session
 
-from server.core.errors import Conflict, Invalid, NotFound, RobotFailed, Stale, Throttled
+from server.core.errors import Conflict, Forbidden, Invalid, NotFound, RobotFailed, Stale, Throttled, Unauthenticated
 from storage.models import storable_id
 
 T = TypeVar("T")
 R = TypeVar("R")
 
-__all__ = ["Conflict", "Invalid", "NotFound", "RobotFailed", "Stale", "Throttled", "get_or_raise", "row_or_raise"]
+__all__ = [
+    "Conflict",
+    "Forbidden",
+    "Invalid",
+    "NotFound",
+    "RobotFailed",
+    "Stale",
+    "Throttled",
+    "Unauthenticated",
+    "get_or_raise",
+    "row_or_raise",
+]
 
 
 def get_or_raise(session: Session, table: type[T], item_id: int) -> T:

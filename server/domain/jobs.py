@@ -17,12 +17,12 @@ from storage.models import Job, storable_id
 RETRYABLE = ("failed", "cancelled", "interrupted")
 
 
-def submit(session: Session, kind: str, params: dict) -> Job:
+def submit(session: Session, kind: str, params: dict, by: str) -> Job:
     """A queued job with its params checked and defaults filled in (InvalidParams names every bad
     one); refused before it waits in the queue when the data cannot give what it asks for."""
     checked = validate_params(kind, params)
     check_against_data(session, kind, checked)
-    job = Job(kind=kind, params=checked.model_dump(), log=[f"queued {kind}"])
+    job = Job(kind=kind, params=checked.model_dump(), log=[f"queued {kind} by {by}"], created_by=by)
     session.add(job)
     session.commit()
     return job
@@ -50,12 +50,12 @@ def cancel(session: Session, job_id: int) -> Job:
     return job
 
 
-def retry(session: Session, job_id: int) -> Job:
+def retry(session: Session, job_id: int, by: str) -> Job:
     """A new job with the same kind and params as a failed, cancelled or interrupted one."""
     old = _locked(session, job_id)
     if old.status not in RETRYABLE:
         raise Conflict(f"job {job_id} is {old.status}: only failed, cancelled or interrupted jobs retry")
-    job = Job(kind=old.kind, params=old.params, log=[f"retry of job {old.id}"])
+    job = Job(kind=old.kind, params=old.params, log=[f"retry of job {old.id} by {by}"], created_by=by)
     session.add(job)
     session.commit()
     return job

@@ -12,11 +12,12 @@ from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from server.core.records import MAX_DEMO_SECONDS, FormatError, validate_joint_array, validate_rate
+from server.core.roles import Principal, check_owner
 from server.core.timing import check_times
 from server.domain.demos import timed_demo
 from server.domain.errors import Conflict, Invalid, get_or_raise
 from server.domain.targets import target_from_correction
-from server.jobs.data import CORRECTION_TAG
+from server.jobs.snapshot import CORRECTION_TAG
 from storage.db import lock_rows
 from storage.models import Demo, Recording, RecordingChunk, RobotRun
 
@@ -26,12 +27,13 @@ def start_recording(
     arm: str,
     rate_hz: float,
     source: str,
+    by: str,
     task: str = "grasp-cube",
     condition: dict | None = None,
     correcting: int | None = None,
 ) -> Recording:
-    """An open recording; ``condition``: the robot's as it began (the bridge reads it), kept with
-    the demo it becomes; ``correcting``: the robot run of the same arm it corrects by hand."""
+    """An open recording, ``by``'s; ``condition``: the robot's as it began (the bridge reads it),
+    kept with the demo it becomes; ``correcting``: the robot run of the same arm it corrects by hand."""
     if correcting is not None:
         run = session.get(RobotRun, correcting)
         if run is None:
@@ -47,27 +49,30 @@ def start_recording(
         task=task,
         condition=condition,
         correcting=correcting,
+        created_by=by,
     )
     session.add(recording)
     session.commit()
     return recording
 
 
-def _open(session: Session, recording_id: int) -> Recording:
+def _open(session: Session, recording_id: int, by: Principal) -> Recording:
     """The open recording, locked until the caller commits: appends, finish and discard of one
-    recording run one at a time, so none of them acts on a count another is changing."""
+    recording run one at a time, so none of them acts on a count another is changing. Only the
+    one who started it (or a reviewer) may add to it, finish it or discard it."""
     lock_rows(session, Recording, [recording_id])
     recording = get_or_raise(session, Recording, recording_id)
     session.refresh(recording)  # what the lock's holder before us committed
+    check_owner(by, recording.created_by, f"recording {recording_id}")
     if recording.status != "open":
         raise Conflict(f"recording {recording_id} is {recording.status}")
     return recording
 
 
-def append_samples(session: Session, recording_id: int, seq: int, samples, times=None) -> Recording:
+def append_samples(session: Session, recording_id: int, by: Principal, seq: int, samples, times=None) -> Recording:
     """Chunk ``seq`` of samples ``(n,5)``, with ``times`` ``(n,)`` s when each was taken (all of a
     recording's chunks carry times, or none does)."""
-    recording = _open(session, recording_id)
+    recording = _open(session, recording_id, by)
     array = validate_joint_array(recording.arm, samples, f"chunk {seq}")  # type: ignore[arg-type]
     if seq < recording.chunk_count:
         stored = session.get(RecordingChunk, (recording_id, seq))
@@ -95,10 +100,12 @@ def append_samples(session: Session, recording_id: int, seq: int, samples, times
     return recording
 
 
-def finish_recording(session: Session, recording_id: int, tags: list[str] | None = None, notes: str = "") -> Demo:
+def finish_recording(
+    session: Session, recording_id: int, by: Principal, tags: list[str] | None = None, notes: str = ""
+) -> Demo:
     """The recording's samples as a demo, with ``tags`` and ``notes`` from the start (one commit:
-    nobody sees the demo without them)."""
-    recording = _open(session, recording_id)
+    nobody sees the demo without them); the demo is its recorder's."""
+    recording = _open(session, recording_id, by)
     if not recording.chunk_count:
         raise Conflict(f"recording {recording_id} has no samples")
     chunks = session.scalars(
@@ -114,6 +121,7 @@ def finish_recording(session: Session, recording_id: int, tags: list[str] | None
         "samples",
         source=recording.source,
         task=recording.task,
+        created_by=recording.created_by,
         tags=list(tags or []) + ([CORRECTION_TAG] if recording.correcting else []),
         notes="; ".join(
             filter(None, (notes, f"corrects robot run {recording.correcting}" if recording.correcting else ""))
@@ -129,15 +137,15 @@ def finish_recording(session: Session, recording_id: int, tags: list[str] | None
         run = session.get(RobotRun, recording.correcting)
         if run is not None and run.correction_demo_id is None:
             run.correction_demo_id = demo.id
-            made = target_from_correction(session, run, samples[-1], demo.id)
+            made = target_from_correction(session, run, samples[-1], demo.id, recording.created_by)
             demo.notes = "; ".join(filter(None, (demo.notes, made)))
     _drop_chunks(session, recording)
     session.commit()
     return demo
 
 
-def discard_recording(session: Session, recording_id: int) -> Recording:
-    recording = _open(session, recording_id)
+def discard_recording(session: Session, recording_id: int, by: Principal) -> Recording:
+    recording = _open(session, recording_id, by)
     recording.status = "discarded"
     _drop_chunks(session, recording)
     session.commit()
@@ -154,12 +162,13 @@ def save_samples_as_demo(
     samples: np.ndarray,
     rate_hz: float,
     source: str,
+    by: Principal,
     tags: list[str] | None = None,
     notes: str = "",
 ) -> Demo:
     """Samples ``(T,5)`` captured in one go (the 3D view) through the same path as a live recording."""
-    recording = start_recording(session, arm, rate_hz, source)
+    recording = start_recording(session, arm, rate_hz, source, by.name)
     chunk = max(1, round(rate_hz))  # one second per chunk
     for seq, start in enumerate(range(0, len(samples), chunk)):
-        append_samples(session, recording.id, seq, samples[start : start + chunk])
-    return finish_recording(session, recording.id, tags, notes)
+        append_samples(session, recording.id, by, seq, samples[start : start + chunk])
+    return finish_recording(session, recording.id, by, tags, notes)

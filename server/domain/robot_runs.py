@@ -44,7 +44,7 @@ class RanPlan:
     events: list[dict[str, Any]] = field(default_factory=list)  # what NAOqi raised during the motion
 
 
-def record_run(session: Session, artifacts: ArtifactStore, ran: RanPlan, image: bytes | None) -> RobotRun:
+def record_run(session: Session, artifacts: ArtifactStore, ran: RanPlan, image: bytes | None, by: str) -> RobotRun:
     """Store one trial; the error is the hand's grasp point (FK of the joints read back) to the mark
     in ``image`` (None when no mark is seen), both through the robot model in use."""
     if ran.outcome not in ("completed", "stopped"):
@@ -67,6 +67,7 @@ def record_run(session: Session, artifacts: ArtifactStore, ran: RanPlan, image: 
             mark = mark_on_bench(*found.centre(), ran.head_pitch, ran.head_yaw, session)
             seen_after = [*found.centre(), ran.head_pitch, ran.head_yaw]
     run = RobotRun(
+        created_by=by,
         arm=ran.arm,
         robot=ran.robot[:128],
         generator_id=ran.generator_id,

@@ -13,6 +13,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.core.records import validate_joint_array, validate_observation
+from server.core.roles import Principal, check_owner
 from server.domain.errors import Conflict, Invalid, NotFound, get_or_raise
 from server.jobs.data import newest_robot_model
 from server.learning.dataset import nearest_targets
@@ -61,12 +62,14 @@ def create_target(
     notes: str = "",
     meta: dict | None = None,
     allow_duplicate: bool = False,
+    *,
+    by: str,
 ) -> Target:
-    """A target record stored with its sightings (and their pictures), all or nothing: J_T and
+    """A target record (``by``'s) stored with its sightings (and their pictures), all or nothing: J_T and
     every sighting validated first (FormatError), then refused where the user would not mean it
     (``refuse_unmeant_target``) unless ``allow_duplicate``. The API, the 3D view and the bridge
     (through the API) all make targets here."""
-    target = Target(arm=arm, notes=notes, meta=meta or {})
+    target = Target(arm=arm, notes=notes, meta=meta or {}, created_by=by)
     target.array = validate_joint_array(arm, [joints], "joints")[0]  # type: ignore[arg-type]
     observations = [_observation(s, f"observations[{i}]") for i, s in enumerate(sightings)]
     if not allow_duplicate:
@@ -109,6 +112,8 @@ def capture_target(
     head_yaw: float,
     image: bytes,
     allow_duplicate: bool = False,
+    *,
+    by: str,
 ) -> Target:
     """A target captured on a robot: its posture J_T, head angles and the mouth camera's picture.
     Invalid (nothing stored) when the picture is unreadable, shows no mark, or the hand's grasp
@@ -132,11 +137,11 @@ def capture_target(
         )
     sighting = Sighting(cx, cy, head_pitch, head_yaw, image=image, detected=True)
     return create_target(
-        session, artifacts, arm, q, [sighting], "captured on the robot", allow_duplicate=allow_duplicate
+        session, artifacts, arm, q, [sighting], "captured on the robot", allow_duplicate=allow_duplicate, by=by
     )
 
 
-def target_from_correction(session: Session, run: RobotRun, joints: np.ndarray, demo_id: int) -> str:
+def target_from_correction(session: Session, run: RobotRun, joints: np.ndarray, demo_id: int, by: str) -> str:
     """The end of a correction is a taught target: the teacher's hand put the grasp point on the
     mark the run saw (before the plan and after the motion; the cube has not moved since). Added,
     not committed, when the run saw the mark and the hand ended within ROBOT_CAPTURE_TOLERANCE_M
@@ -155,6 +160,7 @@ def target_from_correction(session: Session, run: RobotRun, joints: np.ndarray, 
         arm=run.arm,
         notes=f"the end of demo {demo_id}, correcting robot run {run.id}",
         meta={"correction_of": run.id, "demo_id": demo_id},
+        created_by=by,
     )
     target.array = np.asarray(joints, np.float32)
     target.observations = [Observation(cx=r[0], cy=r[1], head_pitch=r[2], head_yaw=r[3], detected=True) for r in rows]
@@ -163,9 +169,12 @@ def target_from_correction(session: Session, run: RobotRun, joints: np.ndarray, 
     return f"its end is target {target.id}"
 
 
-def add_sighting(session: Session, artifacts: ArtifactStore, target_id: int, sighting: Sighting) -> Observation:
-    """Another sighting of a stored target (with its picture, if any)."""
+def add_sighting(
+    session: Session, artifacts: ArtifactStore, target_id: int, sighting: Sighting, by: Principal
+) -> Observation:
+    """Another sighting of a stored target (with its picture, if any): its teacher's, or a reviewer's."""
     target = get_or_raise(session, Target, target_id)
+    check_owner(by, target.created_by, f"target {target_id}")
     observation = _observation(sighting, "observation")
     if sighting.image is not None:
         _store_image(artifacts, target, observation, sighting.image)

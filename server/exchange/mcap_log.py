@@ -201,6 +201,7 @@ def write_mcap(demos: list[LabelledDemo]) -> bytes:
             "meta": json.dumps(demo.meta),
             "labels": json.dumps({k: v for k, v in labels.items() if k != "target"}),
             "status": str(labels.get("status") or ""),
+            "recorded_by": str(labels.get("recorded_by") or ""),
             "tags": ", ".join(labels.get("tags") or []),
         }
         writer.add_metadata(EPISODE_RECORD, episode)

@@ -15,8 +15,9 @@ from sqlalchemy.orm import Session
 
 from server.config import Settings
 from server.jobs.params import InvalidParams, TrainingParams
+from server.jobs.snapshot import DataSnapshot
 from server.learning.calibration import MIN_TARGETS_PER_ARM, ArmTargets, calibrate
-from server.learning.dataset import ArmData, arm_data_from_records, target_folds
+from server.learning.dataset import target_folds
 from server.learning.observability import observability
 from server.learning.specs import GeneratorJob
 from server.learning.train import EpochReport
@@ -24,13 +25,12 @@ from server.robot.camera import CameraModel
 from server.robot.kinematics import ARMS
 from server.robot.robot_model import URDF_MODEL, RobotModel, robot_errors
 from storage.artifacts import ArtifactStore
-from storage.models import Calibration, RobotRun, Target, usable_demos
+from storage.models import Calibration, Target
 
 # Rough costs on a 2-core machine like the one the bench ran on (``make bench``): the GRU trains
 # at ~20,000 rows per second per epoch (batch 512, 2 threads); the one-pass methods take 10-50 s
 # per arm; evaluating one generator ~25 s; one closed-loop trial ~0.3 s.
 RECURRENT_ROWS_PER_S = 20_000
-CORRECTION_TAG = "correction"  # a demo correcting a robot run by hand (server.domain.recordings)
 ONE_PASS_S = 45.0
 EVALUATION_S = 25.0
 TRIAL_S = 0.3
@@ -70,16 +70,6 @@ def arms_of(params: Any) -> tuple[str, ...]:
     return ARMS if arm == "both" else (arm,)
 
 
-def usable_targets(session: Session, arm: str) -> list[Target]:
-    """The arm's targets that learning uses: those with at least one observation, by id."""
-    return [t for t in session.scalars(select(Target).where(Target.arm == arm).order_by(Target.id)) if t.observations]
-
-
-def arm_target_ids(session: Session, arm: str) -> list[int]:
-    """The database ids of ``arm_data_from_db``'s targets, by their index there."""
-    return [t.id for t in usable_targets(session, arm)]
-
-
 def targets_per_arm(session: Session) -> dict[str, int]:
     """How many usable targets each arm has (what the data checks look at)."""
     counts: dict[str, int] = {}
@@ -87,22 +77,6 @@ def targets_per_arm(session: Session) -> dict[str, int]:
         query = select(func.count(Target.id)).where(Target.arm == arm, Target.observations.any())
         counts[arm] = session.scalar(query) or 0
     return counts
-
-
-def arm_data_from_db(session: Session, arm: str, robot: RobotModel = URDF_MODEL) -> ArmData:
-    """One arm's usable data: demos not rejected, targets with at least one observation; ``robot``
-    the planner's model of the robot.
-
-    How training weighs a correction (a demo in which the teacher moved the hand from where a run
-    left it onto the mark): its end is a target like a taught one (``target_from_correction``),
-    and its motion is left out of the templates and the augmentation, which shape reaches from
-    the rest posture (a correction starts near the goal, wherever the run stopped)."""
-    return arm_data_from_records(
-        arm,  # type: ignore[arg-type]
-        [(d.used, d.rate_hz) for d in session.scalars(usable_demos(arm)) if CORRECTION_TAG not in d.tags],
-        [(t.array, [o.row for o in t.observations]) for t in usable_targets(session, arm)],
-        robot=robot,
-    )
 
 
 @dataclass(frozen=True)
@@ -121,50 +95,43 @@ class CalibrationInputs:
         return sum(len(s.joints) for s in self.sets)
 
 
-def calibration_inputs(session: Session) -> CalibrationInputs:
+def calibration_inputs(data: DataSnapshot) -> CalibrationInputs:
     """The usable targets of each arm as calibration reads them (an arm with fewer than the
     minimum is left out, and said so)."""
     sets, skipped, digest = [], [], hashlib.sha256()
     for arm in ARMS:
-        targets = usable_targets(session, arm)
-        rows = [[o.row for o in t.observations] for t in targets]
-        for target, observations in zip(targets, rows, strict=True):
-            digest.update(f"{arm}:{target.id}:".encode())
-            digest.update(np.asarray(target.array, np.float64).tobytes())
-            digest.update(np.asarray(observations, np.float64).tobytes())
+        targets = data.usable_targets(arm)
+        for target in targets:
+            digest.update(f"{arm}:{target['id']}:".encode())
+            digest.update(np.asarray(np.asarray(target["joints"], np.float32), np.float64).tobytes())
+            digest.update(np.asarray(target["observations"], np.float64).tobytes())
         if len(targets) < MIN_TARGETS_PER_ARM:
             skipped.append(f"{arm} arm: {len(targets)} targets with observations")
             continue
         sets.append(
             ArmTargets(
                 arm,
-                np.stack([np.asarray(t.array, float) for t in targets]),
-                np.array([r for obs in rows for r in obs], float),
-                np.concatenate([np.full(len(obs), k) for k, obs in enumerate(rows)]),
-                tuple(t.id for t in targets),
+                np.stack([np.asarray(np.asarray(t["joints"], np.float32), float) for t in targets]),
+                np.array([r for t in targets for r in t["observations"]], float),
+                np.concatenate([np.full(len(t["observations"]), k) for k, t in enumerate(targets)]),
+                tuple(t["id"] for t in targets),
             )
         )
     runs = []
     for arm in ARMS:
-        seen = list(
-            session.scalars(
-                select(RobotRun)
-                .where(RobotRun.arm == arm, RobotRun.seen_before.is_not(None), RobotRun.seen_after.is_not(None))
-                .order_by(RobotRun.id)
-            )
-        )
+        seen = data.runs(arm)
         for run in seen:
-            digest.update(f"run {arm}:{run.id}:".encode())
-            rows = [run.final_joints, run.seen_before or [], run.seen_after or []]
+            digest.update(f"run {arm}:{run['id']}:".encode())
+            rows = [run["final_joints"], run["seen_before"] or [], run["seen_after"] or []]
             digest.update(np.concatenate([np.asarray(r, np.float64) for r in rows]).tobytes())
         if seen:
             runs.append(
                 ArmTargets(
                     arm,
-                    np.array([r.final_joints for r in seen], float),
-                    np.array([row for r in seen for row in (r.seen_before, r.seen_after)], float),
+                    np.array([r["final_joints"] for r in seen], float),
+                    np.array([row for r in seen for row in (r["seen_before"], r["seen_after"])], float),
                     np.repeat(np.arange(len(seen)), 2),
-                    tuple(r.id for r in seen),
+                    tuple(r["id"] for r in seen),
                     hand_weight=0.0,
                 )
             )
@@ -202,15 +169,15 @@ class PlannerRobot:
         return None if self.calibration is None else self.calibration.id
 
 
-def planner_robot(session: Session, params: TrainingParams, progress: JobProgress | None = None) -> PlannerRobot:
+def planner_robot(data: DataSnapshot, params: TrainingParams, progress: JobProgress | None = None) -> PlannerRobot:
     """The robot model training plans with. ``robot_model`` urdf: the URDF. calibrated: the newest
     calibration when it was fitted from the targets and observations there are now; else a
     calibration fitted here (when an arm has enough targets); else the newest one, though the
     targets changed since; the URDF only when there is no calibration and none can be fitted."""
     if params.robot_model == "urdf":
         return PlannerRobot(URDF_MODEL, None, "the URDF (robot_model urdf)")
-    newest = newest_calibration(session)
-    inputs = calibration_inputs(session)
+    newest = None if data.calibration is None else Calibration(**data.calibration)  # as it was, not added
+    inputs = calibration_inputs(data)
     if newest is not None and newest.inputs_sha256 == inputs.fingerprint:
         return PlannerRobot(RobotModel.from_dict(newest.deviations), newest, calibration_name(newest))
     if inputs.sets:

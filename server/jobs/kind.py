@@ -16,8 +16,11 @@ from sqlalchemy.orm import Session
 
 from server.jobs.data import JobProgress, Workspace
 from server.jobs.params import JobParams
+from server.jobs.snapshot import DataSnapshot
 
-Runner = Callable[[Session, Workspace, Any, JobProgress], dict]
+# The session, the job's workspace, its params, its progress, and the data it learns from (its
+# snapshot: every kind reads the demos, targets and calibration from it, never from the session).
+Runner = Callable[[Session, Workspace, Any, JobProgress, DataSnapshot], dict]
 # A job's params and the number of usable targets per arm → None, or InvalidParams naming what the
 # data cannot give (checked when the job is submitted, not minutes later in a worker).
 DataCheck = Callable[[Any, dict[str, int]], None]

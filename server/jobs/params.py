@@ -89,6 +89,13 @@ class JobParams(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
     title: ClassVar[str]
 
+    snapshot: int = Field(
+        0,
+        ge=0,
+        le=2**31 - 1,
+        description="Learn from this dataset snapshot (a model's data, exactly as it was) instead of the data now (0).",
+    )
+
     @model_validator(mode="before")
     @classmethod
     def _whole_floats_count(cls, values: Any) -> Any:

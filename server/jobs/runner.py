@@ -27,12 +27,14 @@ from pathlib import Path
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
-from server.jobs.data import Workspace, targets_per_arm
+from server.jobs.data import Workspace
 from server.jobs.kinds import job_kind
+from server.jobs.params import InvalidParams, JobParams
+from server.jobs.snapshot import DataSnapshot, save_snapshot
 from server.serving import serve_new_models
 from storage.artifacts import ArtifactStore, open_storage
 from storage.db import make_engine
-from storage.models import Calibration, Dataset, Job, Model
+from storage.models import Calibration, Dataset, DatasetSnapshot, Job, Model
 
 POLL_S = 0.5
 HEARTBEAT_S = 10.0  # how often a running job's row says its worker is alive
@@ -146,6 +148,23 @@ class JobReporter:
         self.session.commit()
 
 
+def job_data(session: Session, job: Job, params: JobParams) -> DataSnapshot:
+    """What the job learns from: the snapshot its params name, or the data now, stored as a
+    snapshot (or found among the stored ones, when nothing changed since) and named on the job."""
+    if params.snapshot:
+        row = session.get(DatasetSnapshot, params.snapshot)
+        if row is None:
+            raise InvalidParams(f"params.snapshot: no dataset snapshot {params.snapshot}")
+        data = DataSnapshot.stored(session, row)
+    else:
+        data = DataSnapshot.now(session)
+        save_snapshot(session, data, job.created_by)
+    # Committed now: the snapshot stays named on the job, whatever becomes of the job.
+    session.execute(update(Job).where(Job.id == job.id).values(snapshot_id=data.id))
+    session.commit()
+    return data
+
+
 def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
     """Run one claimed job to its end state."""
     with sessions() as progress_session, sessions() as work_session:
@@ -160,11 +179,15 @@ def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
         try:
             kind = job_kind(job.kind)
             params = kind.params.model_validate(job.params)
-            kind.check(params, targets_per_arm(work_session))  # the data may have changed since it was queued
-            result = kind.run(work_session, workspace, params, progress)
+            data = job_data(work_session, job, params)
+            kind.check(params, data.targets_per_arm())  # the data may have changed since it was queued
+            result = kind.run(work_session, workspace, params, progress, data)
             for table, key in ((Model, "model_ids"), (Dataset, "dataset_ids"), (Calibration, "calibration_ids")):
                 for row_id in result.get(key, []):
-                    work_session.get(table, row_id).job_id = job.id
+                    row = work_session.get(table, row_id)
+                    row.job_id, row.created_by = job.id, job.created_by
+                    if table is Model:
+                        row.snapshot_id = data.id
             made = [work_session.get(Model, i) for i in result.get("model_ids", [])]
             serve_new_models(work_session, made, job.id)
             artifacts.publish(work_session, relative)  # the files become artefacts with the rows

@@ -1,5 +1,11 @@
-"""Who may act on the 3D view: every browser tab the view's own page opened, and, when a token is
-configured, only the tabs that typed it into their own Access panel may move the robot or save.
+"""Who may act on the 3D view, tab by tab, by the same roles as the API (``server.core.roles``).
+
+With accounts, a tab is whoever the web UI's signed-in user is: the UI asks the API for a
+ticket (``issue_ticket``: their name and role, signed, valid for a minute), which the view's URL
+hands to the websocket's handshake. A handshake without a valid ticket is refused. A tab moves
+the robot or saves only with a teacher's role or above; a viewer's tab only watches. Without
+accounts, every tab is the local user. When a token is configured, a tab may write only once its
+Access panel was given the token.
 
 viser's websocket checks neither Origin nor Host, so a page on another site could connect to the
 view's port from a researcher's browser and record demos; each connection's handshake is checked
@@ -7,20 +13,27 @@ here as the API's guard checks a request, and a refused one is closed before its
 
 from __future__ import annotations
 
+import base64
 import hmac
+import json
+import secrets
 import time
 import weakref
 from collections.abc import Callable
-from urllib.parse import urlsplit
+from urllib.parse import parse_qs, urlsplit
 
 import viser
 from viser import _messages
 from viser.infra import ClientId
 
 from server.config import host_name
+from server.core.roles import BOOTSTRAP, Principal, Role, local_principal
 from server.core.throttle import Backoff
 
 _GATES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # server → the gate on its GUI updates
+
+
+TICKET_S = 60.0  # how long a ticket may wait for its tab's handshake
 
 
 class WriteAccess:
@@ -30,10 +43,14 @@ class WriteAccess:
         token: str | None,
         allowed_hosts: list[str] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        logins_on: Callable[[], bool] = lambda: False,
     ) -> None:
         self.token = token
         self.hosts = {h.lower() for h in allowed_hosts} if allowed_hosts is not None else None
-        self.allowed: set[int] = set()
+        self.logins_on = logins_on
+        self.clock = clock
+        self.key = secrets.token_bytes(32)  # tickets are this process's: it issues and checks them
+        self.principals: dict[int, Principal] = {}  # each tab's, from its handshake (or its Access panel)
         self.refused: set[int] = set()
         self.wrong_tokens = Backoff("wrong tokens in the 3D view", clock=clock)
         self.addresses: dict[int, str] = {}  # each tab's client address, from its handshake
@@ -46,14 +63,39 @@ class WriteAccess:
             server.on_client_connect(self._ask_for_token)
         self._gate_shared_controls()
 
+    def principal_of(self, client_id: int) -> Principal:
+        """Who the tab is (a tab the handshake did not name: the local user without accounts)."""
+        return self.principals.get(client_id) or local_principal(writes_need_token=bool(self.token))
+
     def may_write(self, client_id: int | None) -> bool:
         """Whether ``client_id`` may move the robot or save (None: the server itself, putting a
-        control back)."""
+        control back): a teacher or above."""
         if client_id is None:
             return True
         if client_id in self.refused:
             return False
-        return not self.token or client_id in self.allowed
+        return self.principal_of(client_id).may(Role.teacher)
+
+    def issue_ticket(self, principal: Principal) -> str:
+        """A ticket for a tab of ``principal``'s: their name and role, signed, valid TICKET_S."""
+        body = json.dumps({"name": principal.name, "role": principal.role.name, "until": self.clock() + TICKET_S})
+        payload = base64.urlsafe_b64encode(body.encode()).decode()
+        return f"{payload}.{self._signature(payload)}"
+
+    def ticket_principal(self, ticket: str) -> Principal | None:
+        """Who a ticket names, if this view signed it and it has not run out."""
+        payload, _, signature = ticket.partition(".")
+        if not hmac.compare_digest(signature.encode(), self._signature(payload).encode()):
+            return None
+        try:
+            body = json.loads(base64.urlsafe_b64decode(payload.encode()))
+            role, until, name = Role[body["role"]], float(body["until"]), str(body["name"])
+        except (ValueError, KeyError, TypeError):
+            return None
+        return Principal(name, role, "session") if until >= self.clock() else None
+
+    def _signature(self, payload: str) -> str:
+        return hmac.new(self.key, payload.encode(), "sha256").hexdigest()
 
     def handshake_refusal(self, headers) -> str | None:
         """Why a websocket handshake with these headers is refused (None: accepted): a Host that
@@ -78,7 +120,7 @@ class WriteAccess:
             return f"too many wrong tokens: try again in {wait:.0f} s"
         if self.token and hmac.compare_digest(given.encode(), self.token.encode()):
             self.wrong_tokens.succeeded(address)
-            self.allowed.add(client_id)
+            self.principals[client_id] = BOOTSTRAP
             return None
         self.wrong_tokens.failed(address)
         return "wrong token"
@@ -120,13 +162,14 @@ class WriteAccess:
 
     def refuse(self, event) -> None:
         """Tell the tab whose change was not made why."""
-        if event.client is not None and event.client_id not in self.refused:
-            event.client.add_notification(
-                "Token needed",
-                "type the server's token in the Access panel to move the robot or save",
-                color="red",
-                auto_close_seconds=6,
-            )
+        if event.client is None or event.client_id in self.refused:
+            return
+        if event.client_id in self.principals or not self.token:
+            who = self.principal_of(event.client_id)
+            title, why = "Teacher role needed", f"{who.name} is a {who.role.name}: this tab only watches"
+        else:
+            title, why = "Token needed", "type the server's token in the Access panel to move the robot or save"
+        event.client.add_notification(title, why, color="red", auto_close_seconds=6)
 
     async def _check_handshake(self, client) -> None:
         # viser passes callbacks no handshake; its server keeps each client's websockets connection.
@@ -135,17 +178,31 @@ class WriteAccess:
         remote = getattr(connection, "remote_address", None)
         self.addresses[client.client_id] = str(remote[0]) if remote else "unknown"
         reason = self.handshake_refusal(request.headers) if request is not None else "no handshake"
+        if reason is None and request is not None:
+            reason = self._take_ticket(client.client_id, request.path)
         if reason is not None:
             self.refused.add(client.client_id)
             if connection is not None:
                 await connection.close(1008, reason[:120])
 
+    def _take_ticket(self, client_id: int, path: str) -> str | None:
+        """Name the tab by the ticket its websocket's URL carries; why it is refused, where
+        logins are on and it carries no valid one."""
+        given = parse_qs(urlsplit(path).query).get("ticket", [""])[0]
+        principal = self.ticket_principal(given) if given else None
+        if principal is not None:
+            self.principals[client_id] = principal
+            return None
+        return "sign in on the web UI and open the 3D view from there" if self.logins_on() else None
+
     def _forget(self, client) -> None:
         self.addresses.pop(client.client_id, None)
-        self.allowed.discard(client.client_id)
+        self.principals.pop(client.client_id, None)
         self.refused.discard(client.client_id)
 
     def _ask_for_token(self, client: viser.ClientHandle) -> None:
+        if client.client_id in self.principals or self.logins_on():  # its ticket named it
+            return
         with client.gui.add_folder("Access", order=-1):
             gui_token = client.gui.add_text(
                 "Token", "", hint="the server's TEACHBENCH_TOKEN: needed to move the robot or save"

@@ -15,13 +15,14 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.core.records import FormatError
+from server.core.roles import Principal
 from server.domain import coverage
 from server.domain.demos import motion_samples
 from server.domain.errors import Conflict, Invalid, get_or_raise
 from server.domain.recordings import save_samples_as_demo
 from server.domain.targets import Sighting, create_target
 from server.evaluation.closed_loop import EXECUTION_RATE_HZ, grasp_once, off_grid_placements
-from server.jobs.data import arm_data_from_db, arm_target_ids
+from server.jobs.snapshot import DataSnapshot, learned_from
 from server.learning.dataset import observation_features
 from server.learning.pipeline import held_out_indices
 from server.learning.policy import ArmPolicy
@@ -57,19 +58,19 @@ def save_view_recording(session: Session, recording: ViewRecording, interrupted:
     short (``interrupted`` says why) is tagged so, or dropped (None) when under a second or still."""
     samples = np.array(recording.samples).reshape(-1, 5)
     if interrupted is None:
-        return save_recording(session, recording.arm, samples, RECORD_RATE_HZ)
+        return save_recording(session, recording.arm, samples, RECORD_RATE_HZ, recording.by)
     if len(samples) < SHORTEST_INTERRUPTED_S * RECORD_RATE_HZ:
         return None
     try:
-        return save_recording(session, recording.arm, samples, RECORD_RATE_HZ, interrupted)
+        return save_recording(session, recording.arm, samples, RECORD_RATE_HZ, recording.by, interrupted)
     except Invalid:  # the arm never moved: nothing was taught
         return None
 
 
 def save_recording(
-    session: Session, arm: Arm, samples: np.ndarray, rate_hz: float, interrupted: str | None = None
+    session: Session, arm: Arm, samples: np.ndarray, rate_hz: float, by: Principal, interrupted: str | None = None
 ) -> int:
-    """Store samples ``(T,5)`` captured in the view as a demo (source ``sim``); returns its id.
+    """Store samples ``(T,5)`` captured in the view as a demo (source ``sim``, ``by``'s); returns its id.
 
     The holds before the arm starts and after it stops are trimmed to HOLD_KEPT_S; a motion faster
     than the safety filter's joint speeds is kept but tagged ``too-fast``, with the joint named; a
@@ -86,7 +87,7 @@ def save_recording(
     tags = ["too-fast"] * bool(len(over)) + ["interrupted"] * (interrupted is not None)
     notes = [f"{names[j]} reached {speeds[j]:.2f} rad/s (limit {limits[j]:.2f})" for j in over]
     notes += [interrupted] if interrupted else []
-    return save_samples_as_demo(session, arm, samples, rate_hz, "sim", tags, "; ".join(notes)).id
+    return save_samples_as_demo(session, arm, samples, rate_hz, "sim", by, tags, "; ".join(notes)).id
 
 
 CAPTURE_TOLERANCE_M = 0.005  # a target is a grasp: the hand on the mark, within this
@@ -98,9 +99,10 @@ def capture_target(
     artifacts: ArtifactStore,
     holder: SceneHolder,
     arm: Arm,
+    by: Principal,
     allow_duplicate: bool = False,
 ) -> int:
-    """The arm's current posture as J_T, with the mouth camera's view of the mark as an observation.
+    """The arm's current posture (``by``'s target) as J_T, with the mouth camera's view of the mark as an observation.
     A running replay stops first; Invalid (nothing stored) unless the hand's grasp point is
     within CAPTURE_TOLERANCE_M of the mark and the camera sees the mark from the head angles stored;
     Conflict (nothing stored) where the arm already grasps there or it would take another target's
@@ -131,6 +133,7 @@ def capture_target(
         "captured in the 3D view",
         meta={"cube_xy": view.cube_xy.tolist()},
         allow_duplicate=allow_duplicate,
+        by=by.name,
     )
     return target.id
 
@@ -221,7 +224,8 @@ def model_shown(session: Session, artifacts: ArtifactStore, model_id: int, count
     if model.arm is None:
         raise Conflict(f"model {model_id} is a hand selector: show it with the decision regions")
     generator, meta = generator_of(model, artifacts)
-    data = arm_data_from_db(session, model.arm, RobotModel.from_dict(meta.robot))  # the model's robot
+    learned = learned_from(session, model)  # its held-out grasps are of the data it learned from
+    data = learned.arm_data(model.arm, RobotModel.from_dict(meta.robot))  # the model's robot
     held_out = held_out_indices(data, meta)
     row = int(np.flatnonzero(np.isin(data.observation_target, held_out))[0])
     template = np.asarray(meta.template.mean)
@@ -231,7 +235,7 @@ def model_shown(session: Session, artifacts: ArtifactStore, model_id: int, count
     rate = (len(template) - 1) / meta.template.duration_s
     tracks = [Track(model.arm, g, f"start {i}", PALETTE[i % len(PALETTE)]) for i, g in enumerate(generated)]  # type: ignore[arg-type]
     taught = data.targets[data.observation_target[row]]
-    target_id = arm_target_ids(session, model.arm)[data.observation_target[row]]  # as the Targets page numbers it
+    target_id = learned.target_ids(model.arm)[data.observation_target[row]]  # as the Targets page numbers it
     return Shown(
         f"model {model.id}: {count} starts for held-out target {target_id}",
         rate,
@@ -379,7 +383,7 @@ def add_teaching_panel(
             return
         if gui_record.value:
             try:
-                view.start_recording(gui_arm.value, me)
+                view.start_recording(gui_arm.value, me, access.principal_of(client.client_id))
             except Conflict as error:
                 say(str(error))
                 refresh()
@@ -412,7 +416,8 @@ def add_teaching_panel(
 
     def capture(arm: Arm, allow_duplicate: bool = False) -> None:
         with sessions() as session:
-            say(f"saved target {capture_target(view, session, artifacts, holder, arm, allow_duplicate)}")
+            by = access.principal_of(client.client_id)
+            say(f"saved target {capture_target(view, session, artifacts, holder, arm, by, allow_duplicate)}")
 
     def ask_before_duplicate(arm: Arm, reason: str) -> None:
         with client.gui.add_modal("Make another target here?") as modal:
@@ -591,7 +596,8 @@ def show_regions(view: TeachView, session: Session, artifacts: ArtifactStore) ->
     """The serving SVM's regions on the bench for the current head angles, with its training points."""
     selector, row = serving_selector(session, artifacts)
     counts = view.show_decision_regions(selector)
-    datas = [arm_data_from_db(session, arm) for arm in ARMS]
+    now = DataSnapshot.now(session)
+    datas = [now.arm_data(arm) for arm in ARMS]
     points = np.concatenate([observation_features(d.observations, "bench", d.camera) for d in datas])
     labels = np.concatenate([np.full(len(d.observations), i) for i, d in enumerate(datas)])
     view.show_training_points(points, labels)

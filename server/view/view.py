@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import viser
 
+from server.core.roles import Principal
 from server.domain.errors import Conflict
 from server.evaluation.coverage import BenchMap
 from server.evaluation.evaluate import end_effector_errors_mm
@@ -71,13 +72,19 @@ def tab_owner(client_id: int) -> str:
     return f"tab {client_id}"
 
 
+def api_owner(name: str) -> str:
+    """Whose a recording started over the API is: the user's (another user's Stop is refused)."""
+    return f"{API_OWNER} ({name})"
+
+
 @dataclass
 class ViewRecording:
     """A recording in the 3D view: one sample ``(5,)`` of ``arm`` a tick, for the one ``owner``
-    (a tab, or the API) that started it and alone may stop it."""
+    (a tab, or the API) that started it and alone may stop it; ``by``, who its demo will be of."""
 
     arm: Arm
     owner: str
+    by: Principal
     samples: list[np.ndarray] = field(default_factory=list)
 
 
@@ -207,8 +214,9 @@ class TeachView:
         if reason is not None:
             raise Conflict(reason, code="twin_following")
 
-    def start_recording(self, arm: Arm, owner: str) -> None:
-        """Record ``arm`` for ``owner``; Conflict while another recording runs or the twin follows."""
+    def start_recording(self, arm: Arm, owner: str, by: Principal) -> None:
+        """Record ``arm`` for ``owner`` (``by``: who signed in there); Conflict while another
+        recording runs or the twin follows."""
         with self.lock:
             self.check_teachable()
             if self.recording is not None:
@@ -217,7 +225,7 @@ class TeachView:
                     code="recording_in_progress",
                 )
             self.set_playing(False)
-            self.recording = ViewRecording(arm, owner)
+            self.recording = ViewRecording(arm, owner, by)
         self._changed()
 
     def stop_recording(self, owner: str) -> ViewRecording:

@@ -3,6 +3,11 @@ from fastapi.testclient import TestClient
 
 from server.app import create_app
 from server.config import Settings
+from server.core.roles import Principal, Role
+from server.domain import accounts
+
+PASSWORD = "correct horse battery"
+ROLES = ("viewer", "teacher", "reviewer", "admin")
 
 
 def make_client(tmp_path, raise_server_exceptions=True, **settings):
@@ -22,3 +27,22 @@ def _on_both_databases(database):
 def client(tmp_path):
     with make_client(tmp_path, workers=0) as c:
         yield c
+
+
+def add_account(client, name: str, role: str) -> dict[str, str]:
+    """A new account with ``role`` (the first one made must be an admin) and the headers of a
+    personal token of it."""
+    with client.app.state.sessions() as session:
+        account = accounts.create_account(session, name, PASSWORD, Role[role], "test")
+        made = accounts.create_token(session, Principal(name, Role[role], "token", account.id), "test")
+        session.commit()
+    return {"Authorization": f"Bearer {made.secret}"}
+
+
+@pytest.fixture
+def lab(client) -> dict[str, dict[str, str]]:
+    """Logins on, with one account of each role: their token headers by role (and "admin")."""
+    headers = {"admin": add_account(client, "ada", "admin")}
+    for role, name in (("viewer", "vera"), ("teacher", "theo"), ("reviewer", "rita")):
+        headers[role] = add_account(client, name, role)
+    return headers

@@ -5,6 +5,7 @@ import numpy as np
 
 from server.api.schemas import DemoPublic
 from server.core.records import DemoRecord, demo_to_csv, demo_to_json
+from tests.api.conftest import add_account
 from tests.api.factories import demo_body
 
 
@@ -128,7 +129,7 @@ def test_import_many_files_all_or_nothing(client):
 
 
 def test_uploads_over_the_limit_are_413(tmp_path):
-    from tests.api.conftest import make_client
+    from tests.api.conftest import add_account, make_client
 
     with make_client(tmp_path, workers=0, max_upload_mb=0.001) as client:
         response = client.post("/api/demos/import", files=[("files", ("big.csv", b"x" * 5000, "text/csv"))])
@@ -321,29 +322,30 @@ def test_a_demo_on_the_templates_clock_is_its_motion_inside_the_trim(client):
     assert client.get(f"/api/demos/{demo['id']}", params={"span": "trimmed"}).status_code == 422
 
 
-def test_every_label_change_is_kept_with_who_when_and_what(client):
-    demo = client.post("/api/demos", json=demo_body(tags=["first"])).json()
+def test_every_label_change_is_kept_with_who_when_and_what(client, lab):
+    """Who made a change is the signed-in account (never a header a client sets)."""
+    jurgen = add_account(client, "Jürgen", "reviewer")
+    demo = client.post("/api/demos", json=demo_body(tags=["first"]), headers=lab["teacher"]).json()
     history = f"/api/demos/{demo['id']}/history"
-    assert client.get(history).json() == {"data": [], "count": 0}
-    headers = {"X-Reviewer": "J%C3%BCrgen"}  # percent-encoded UTF-8, as the web UI sends it
-    client.patch(f"/api/demos/{demo['id']}", json={"status": "accepted", "task": "grasp-cube"}, headers=headers)
-    client.patch(f"/api/demos/{demo['id']}", json={"status": "accepted"}, headers=headers)  # changes nothing
-    client.post("/api/demos/bulk", json={"ids": [demo["id"]], "status": "rejected", "add_tags": ["shaky"]})
-    changes = client.get(history).json()
+    assert client.get(history, headers=lab["viewer"]).json() == {"data": [], "count": 0}
+    spoofed = {**jurgen, "X-Reviewer": "someone-else"}  # no longer read
+    client.patch(f"/api/demos/{demo['id']}", json={"status": "accepted", "task": "grasp-cube"}, headers=spoofed)
+    client.patch(f"/api/demos/{demo['id']}", json={"status": "accepted"}, headers=jurgen)  # changes nothing
+    bulk = {"ids": [demo["id"]], "status": "rejected", "add_tags": ["shaky"]}
+    client.post("/api/demos/bulk", json=bulk, headers=lab["reviewer"])
+    changes = client.get(history, headers=lab["viewer"]).json()
     assert changes["count"] == 2
     newest, first = changes["data"]
     assert first["by"] == "Jürgen" and first["changes"] == {"status": ["new", "accepted"]}  # the task was already so
-    assert newest["by"] == "api" and newest["changes"] == {
+    assert newest["by"] == "rita" and newest["changes"] == {
         "tags": [["first"], ["first", "shaky"]],
         "status": ["accepted", "rejected"],
     }
     assert first["at"] <= newest["at"]
-    bad = client.patch(f"/api/demos/{demo['id']}", json={"notes": "x"}, headers={"X-Reviewer": "a%0Ab"})
-    assert bad.status_code == 422 and "X-Reviewer" in bad.json()["detail"]
-    assert client.get(history).json()["count"] == 2  # a refused edit leaves no entry
-    unknown = client.get("/api/demos/999999/history")
+    unknown = client.get("/api/demos/999999/history", headers=lab["viewer"])
     assert unknown.status_code == 404 and unknown.json()["code"] == "not_found"
-    client.delete(f"/api/demos/{demo['id']}")
+    assert client.delete(f"/api/demos/{demo['id']}", headers=lab["reviewer"]).status_code == 403  # an admin's
+    assert client.delete(f"/api/demos/{demo['id']}", headers=lab["admin"]).status_code == 204
     from storage.models import LabelChange
 
     with client.app.state.sessions() as session:

@@ -48,7 +48,7 @@ def counts(sessions) -> tuple[int, int, int]:
 def test_the_folder_comes_in_with_its_targets_images_and_labels(store, folder):
     sessions, artifacts = store
     with sessions() as session:
-        demos, targets = import_data_dir(session, artifacts, folder)
+        demos, targets = import_data_dir(session, artifacts, folder, "local")
         first = json.loads(sorted((folder / "targets").glob("*.json"))[0].read_text())
         stored = targets[0]
         assert np.array_equal(stored.array, np.float32(first["joint_values"])) and stored.meta == first["meta"]
@@ -62,14 +62,14 @@ def test_the_folder_comes_in_with_its_targets_images_and_labels(store, folder):
 def test_the_same_folder_twice_is_refused_and_stores_nothing_more(store, folder):
     sessions, artifacts = store
     with sessions() as session:
-        import_data_dir(session, artifacts, folder)
+        import_data_dir(session, artifacts, folder, "local")
     for demo in (folder / "demos").glob("*"):
         demo.unlink()  # only the targets are repeated now
     with sessions() as session, pytest.raises(Conflict, match="same grasp posture as target 1"):
-        import_data_dir(session, artifacts, folder)
+        import_data_dir(session, artifacts, folder, "local")
     assert counts(sessions) == (3, 2, 10)
     with sessions() as session:
-        import_data_dir(session, artifacts, folder, allow_duplicates=True)
+        import_data_dir(session, artifacts, folder, "local", allow_duplicates=True)
     assert counts(sessions) == (3, 4, 20)
 
 
@@ -88,7 +88,7 @@ def test_an_observation_image_that_is_not_one_of_the_folders_pictures_refuses_ev
     doc["observations"][-1]["image"] = image
     last.write_text(json.dumps(doc))
     with sessions() as session, pytest.raises(FormatError, match=problem):
-        import_data_dir(session, artifacts, folder)
+        import_data_dir(session, artifacts, folder, "local")
     assert counts(sessions) == (0, 0, 0)
     assert not list(artifacts.root.rglob("*.png"))  # no image of the refused import was kept
 
@@ -97,5 +97,5 @@ def test_a_bad_demo_file_refuses_the_targets_too(store, folder):
     sessions, artifacts = store
     (folder / "demos" / "broken.csv").write_text("LShoulderPitch\nnot a number\n")
     with sessions() as session, pytest.raises(FormatError, match="broken.csv"):
-        import_data_dir(session, artifacts, folder)
+        import_data_dir(session, artifacts, folder, "local")
     assert counts(sessions) == (0, 0, 0)

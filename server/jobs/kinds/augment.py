@@ -10,9 +10,10 @@ from pydantic import Field
 from sqlalchemy.orm import Session
 
 from server.core.files import atomic_write
-from server.jobs.data import JobProgress, Workspace, arm_data_from_db, arms_of
+from server.jobs.data import JobProgress, Workspace, arms_of
 from server.jobs.kind import JobKind, register
 from server.jobs.params import Arm, InputMode, JobParams, Seed, Template
+from server.jobs.snapshot import DataSnapshot
 from server.learning.dataset import ArmData, training_set
 from server.learning.specs import THESIS_ROWS_PER_ARM
 from server.learning.template import average_template
@@ -57,11 +58,13 @@ def augmented_npz(data: ArmData, params: AugmentParams) -> tuple[int, bytes]:
     return len(rows.inputs), buffer.getvalue()
 
 
-def run_augment(session: Session, work: Workspace, params: AugmentParams, progress: JobProgress) -> dict:
+def run_augment(
+    session: Session, work: Workspace, params: AugmentParams, progress: JobProgress, data: DataSnapshot
+) -> dict:
     made = []
     arms = arms_of(params)
     for i, arm in enumerate(arms):
-        rows, contents = augmented_npz(arm_data_from_db(session, arm), params)
+        rows, contents = augmented_npz(data.arm_data(arm), params)
         relative = f"{work.relative}/{arm}.npz"
         sha = atomic_write(work.path / f"{arm}.npz", contents)  # an artefact once published
         made.append(Dataset(arm=arm, params=params.model_dump(), rows=rows, artifact=relative, sha256=sha))

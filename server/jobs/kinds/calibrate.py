@@ -12,6 +12,7 @@ from server.core.files import atomic_write
 from server.jobs.data import JobProgress, Workspace, calibration_inputs, fit_calibration
 from server.jobs.kind import JobKind, register
 from server.jobs.params import InvalidParams, JobParams
+from server.jobs.snapshot import DataSnapshot
 from server.learning.calibration import MIN_TARGETS_PER_ARM, CalibrationError
 from server.robot.kinematics import ARMS
 
@@ -25,10 +26,12 @@ class CalibrateParams(JobParams):
     leave_one_out: bool = Field(True, description="Also refit without each target in turn (its honest residual).")
 
 
-def run_calibrate(session: Session, work: Workspace, params: CalibrateParams, progress: JobProgress) -> dict:
+def run_calibrate(
+    session: Session, work: Workspace, params: CalibrateParams, progress: JobProgress, data: DataSnapshot
+) -> dict:
     """Fit the robot's deviations from every usable target of both arms (an arm with fewer than
     the minimum is left out and said so); the result is stored as a new Calibration."""
-    inputs = calibration_inputs(session)
+    inputs = calibration_inputs(data)
     if not inputs.sets:
         raise CalibrationError(
             f"calibration needs at least {MIN_TARGETS_PER_ARM} targets with observations on an arm: "

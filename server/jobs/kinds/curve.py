@@ -20,13 +20,13 @@ from server.jobs.data import (
     JobProgress,
     Workspace,
     add_planner_calibration,
-    arm_data_from_db,
     planner_robot,
     simulated_truth,
 )
 from server.jobs.kind import JobKind, register
 from server.jobs.kinds.train import generator_training_s
 from server.jobs.params import InvalidParams, LoopOrNone, Method, OneOf, Source, TrainingParams
+from server.jobs.snapshot import DataSnapshot
 from server.learning.dataset import ArmData
 from server.robot import workbench as wb
 from server.robot.kinematics import ARMS
@@ -66,11 +66,13 @@ class CurveParams(TrainingParams):
         return sum(self.draws if s == "random" else 1 for s in self.strategies)
 
 
-def run_curve_job(session: Session, work: Workspace, params: CurveParams, progress: JobProgress) -> dict:
+def run_curve_job(
+    session: Session, work: Workspace, params: CurveParams, progress: JobProgress, data: DataSnapshot
+) -> dict:
     """The curve; its result, also in ``results.json``."""
-    planner = planner_robot(session, params, progress)  # calibrates first when the targets changed
+    planner = planner_robot(data, params, progress)  # calibrates first when the targets changed
     robot = planner.robot
-    datas: dict[str, ArmData] = {arm: arm_data_from_db(session, arm, robot) for arm in ARMS}
+    datas: dict[str, ArmData] = {arm: data.arm_data(arm, robot) for arm in ARMS}
     expected = len(params.methods) * params.chains * len(params.counts)
     points: list[dict] = []
 

@@ -10,9 +10,10 @@ from sqlalchemy.orm import Session
 
 from server.evaluation.models import evaluate_models
 from server.evaluation.report import write_report
-from server.jobs.data import EVALUATION_S, TRIAL_S, JobProgress, Workspace, arm_data_from_db, simulated_truth
+from server.jobs.data import EVALUATION_S, TRIAL_S, JobProgress, Workspace, simulated_truth
 from server.jobs.kind import JobKind, register
 from server.jobs.params import MAX_MODEL_IDS, JobParams, OffGrid, Seed
+from server.jobs.snapshot import DataSnapshot
 from server.learning.checkpoint import load_generator, load_hand_selector
 from server.robot import workbench as wb
 from server.robot.kinematics import ARMS
@@ -34,7 +35,7 @@ class EvaluateParams(JobParams):
 
 
 def evaluate_into_report(
-    session: Session,
+    data: DataSnapshot,
     work: Workspace,
     models: list[Model],
     params: EvaluateParams,
@@ -48,7 +49,7 @@ def evaluate_into_report(
     generators = [(m.artifact, *load_generator(work.artifacts.path(m.artifact))) for m in models if m.arm]
     selectors = [load_hand_selector(work.artifacts.path(m.artifact))[0] for m in models if m.arm is None]
     arms = sorted({m.arm for m in models if m.arm} or set(ARMS))
-    datas = {arm: arm_data_from_db(session, arm) for arm in arms}
+    datas = {arm: data.arm_data(arm) for arm in arms}
     lo, hi = span
 
     def step(done: int, total: int) -> None:
@@ -82,12 +83,14 @@ def evaluate_into_report(
     return {"report": work.relative}
 
 
-def run_evaluate(session: Session, work: Workspace, params: EvaluateParams, progress: JobProgress) -> dict:
+def run_evaluate(
+    session: Session, work: Workspace, params: EvaluateParams, progress: JobProgress, data: DataSnapshot
+) -> dict:
     models = [session.get(Model, i) for i in params.model_ids]
     missing = [i for i, m in zip(params.model_ids, models, strict=True) if m is None]
     if missing or not models:
         raise ValueError(f"params.model_ids: unknown models {missing}" if missing else "params.model_ids: empty")
-    return evaluate_into_report(session, work, models, params, progress)  # type: ignore[arg-type]
+    return evaluate_into_report(data, work, models, params, progress)  # type: ignore[arg-type]
 
 
 def evaluation_estimate(generators: int, arms: int, closed_loop: bool, refines: bool, off_grid: int) -> dict:

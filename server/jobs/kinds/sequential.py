@@ -16,6 +16,7 @@ from server.jobs.data import TRIAL_S, JobProgress, Workspace, simulated_truth
 from server.jobs.kind import JobKind, register
 from server.jobs.kinds.evaluate import ModelId
 from server.jobs.params import JobParams, Seed
+from server.jobs.snapshot import DataSnapshot
 from server.learning.pipeline import policy_from_meta
 from server.learning.policy import ArmPolicy
 from server.robot.camera import CameraModel
@@ -56,7 +57,11 @@ def side_policies(session: Session, artifacts: ArtifactStore, ids: list[int], ke
     return policies
 
 
-def run_sequential(session: Session, work: Workspace, params: SequentialParams, progress: JobProgress) -> dict:
+def run_sequential(
+    session: Session, work: Workspace, params: SequentialParams, progress: JobProgress, data: DataSnapshot
+) -> dict:
+    """Plays the served and the given models in the simulation: its trials learn nothing from
+    ``data`` (kept on the job all the same, as every job's is)."""
     first = side_policies(session, work.artifacts, params.first, "first")
     second = side_policies(session, work.artifacts, params.second, "second")
     if not set(first) & set(second):

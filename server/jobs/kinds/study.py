@@ -20,7 +20,6 @@ from server.jobs.data import (
     JobProgress,
     Workspace,
     add_planner_calibration,
-    arm_data_from_db,
     arms_of,
     check_both_arms_taught,
     check_fold_count,
@@ -30,6 +29,7 @@ from server.jobs.data import (
 from server.jobs.kind import JobKind, register
 from server.jobs.kinds.train import generator_training_s
 from server.jobs.params import Arm, LoopOrNone, Method, Source, TrainingParams
+from server.jobs.snapshot import DataSnapshot
 from server.robot import workbench as wb
 from server.robot.kinematics import ARMS
 
@@ -58,12 +58,14 @@ class StudyParams(TrainingParams):
         return self
 
 
-def run_study_job(session: Session, work: Workspace, params: StudyParams, progress: JobProgress) -> dict:
+def run_study_job(
+    session: Session, work: Workspace, params: StudyParams, progress: JobProgress, data: DataSnapshot
+) -> dict:
     """The study; its result, also in ``results.json``."""
     # The closed loop's hand selector learns from both arms, whichever arms the study trains.
-    planner = planner_robot(session, params, progress)  # calibrates first when the targets changed
+    planner = planner_robot(data, params, progress)  # calibrates first when the targets changed
     robot = planner.robot
-    datas = {arm: arm_data_from_db(session, arm, robot) for arm in (ARMS if params.off_grid >= 0 else arms_of(params))}
+    datas = {arm: data.arm_data(arm, robot) for arm in (ARMS if params.off_grid >= 0 else arms_of(params))}
     total = len(params.methods) * len(arms_of(params)) * params.folds * params.seeds
     finished: list[dict] = []
 

@@ -15,7 +15,6 @@ from server.jobs.data import (
     PlannerRobot,
     Workspace,
     add_planner_calibration,
-    arm_data_from_db,
     arms_of,
     check_both_arms_taught,
     check_fold_count,
@@ -24,6 +23,7 @@ from server.jobs.data import (
 )
 from server.jobs.kind import JobKind, register
 from server.jobs.params import Arm, OneOf, Source, TrainingParams
+from server.jobs.snapshot import DataSnapshot
 from server.learning.checkpoint import save_generator, save_hand_selector, state_fingerprint
 from server.learning.generators import RECURRENT_KINDS
 from server.learning.methods import METHODS
@@ -53,7 +53,7 @@ def generator_file(arm: str, job: GeneratorJob) -> str:
 
 
 def train_models(
-    session: Session,
+    data: DataSnapshot,
     work: Workspace,
     params: TrainParams,
     planner: PlannerRobot,
@@ -65,7 +65,7 @@ def train_models(
     lo, hi = span
     robot = planner.robot
     if params.model == "svm":
-        both = [arm_data_from_db(session, arm, robot) for arm in ARMS]
+        both = [data.arm_data(arm, robot) for arm in ARMS]
         selector, selector_meta = train_selector(both, seed=params.seed, inputs=params.input_mode)  # type: ignore[arg-type]
         relative = f"{work.relative}/{SELECTOR_FILE}"
         sha = save_hand_selector(work.artifacts.path(relative), selector, selector_meta)
@@ -94,7 +94,7 @@ def train_models(
         message = f"{arm} {job.kind}: epoch {epoch.epoch}, val {epoch.validation_loss:.4f}"
         progress(lo + (hi - lo) * share, message, epoch, series=f"{arm} {job.kind}")
 
-    datas = {arm: arm_data_from_db(session, arm, robot) for arm in arms}
+    datas = {arm: data.arm_data(arm, robot) for arm in arms}
     trained = train_arm_generators(datas, job, config, on_epoch, progress.check, planner.calibration_id, before_each)
     made = []
     for arm, (generator, meta) in trained.items():
@@ -115,17 +115,19 @@ def train_models(
     return made
 
 
-def run_train(session: Session, work: Workspace, params: TrainParams, progress: JobProgress) -> dict:
-    planner = planner_for(session, params, progress)
-    made = train_models(session, work, params, planner, progress)
+def run_train(
+    session: Session, work: Workspace, params: TrainParams, progress: JobProgress, data: DataSnapshot
+) -> dict:
+    planner = planner_for(data, params, progress)
+    made = train_models(data, work, params, planner, progress)
     return store_models(session, planner, made)
 
 
-def planner_for(session: Session, params: TrainParams, progress: JobProgress) -> PlannerRobot:
+def planner_for(data: DataSnapshot, params: TrainParams, progress: JobProgress) -> PlannerRobot:
     """What a train job plans with: a hand selector on pixel features plans with no robot model."""
     if params.model == "svm" and params.input_mode == "pixel":
         return PlannerRobot(URDF_MODEL, None, "")
-    return planner_robot(session, params, progress)
+    return planner_robot(data, params, progress)
 
 
 def store_models(session: Session, planner: PlannerRobot, made: list[Model]) -> dict:
