@@ -198,6 +198,7 @@ class RecordingStats:
     demo_id: int | None = None
     interrupted: str | None = None  # why sampling ended before it was stopped (the robot was lost)
     truncated: str | None = None  # why samples taken were not kept (the outbox could not hold them)
+    practice: bool = False  # a rehearsal: sampled and counted, sent nowhere, stored nowhere
 
     @property
     def achieved_hz(self) -> float:
@@ -466,19 +467,25 @@ class Bridge:
     def recording(self) -> bool:
         return self._recording is not None
 
-    def start_recording(self, arm: Arm, task: str = "grasp-cube", correcting: int | None = None) -> RecordingStats:
-        """Record ``arm``; ``correcting``: the robot run the teacher corrects by hand with it."""
+    def start_recording(
+        self, arm: Arm, task: str = "grasp-cube", correcting: int | None = None, practice: bool = False
+    ) -> RecordingStats:
+        """Record ``arm``; ``correcting``: the robot run the teacher corrects by hand with it;
+        ``practice``: a rehearsal, sampled as a recording is but sent to no server."""
         with self._recording_lock:  # two taps at once (page and touch) start one recording
-            return self._start_recording(arm, task, correcting)
+            return self._start_recording(arm, task, correcting, practice)
 
-    def _start_recording(self, arm: Arm, task: str, correcting: int | None = None) -> RecordingStats:
+    def _start_recording(self, arm: Arm, task: str, correcting: int | None, practice: bool) -> RecordingStats:
         if self._recording is not None:
             raise BridgeError("already recording")
-        body = {"arm": arm, "rate_hz": RATE_HZ, "source": "robot", "task": task, "condition": self.condition()}
-        if correcting is not None:
-            body["correcting"] = correcting
-        created = self.server.with_retry("POST", "/api/recordings", json=body)
-        self.stats = RecordingStats(created["id"])
+        if practice:
+            self.stats = RecordingStats(0, practice=True)
+        else:
+            body = {"arm": arm, "rate_hz": RATE_HZ, "source": "robot", "task": task, "condition": self.condition()}
+            if correcting is not None:
+                body["correcting"] = correcting
+            created = self.server.with_retry("POST", "/api/recordings", json=body)
+            self.stats = RecordingStats(created["id"])
         self.recording_arm = arm
         self._stop_recording.clear()
         self._recording = threading.Thread(target=self._sample, args=(arm, self.stats), daemon=True)
@@ -518,7 +525,10 @@ class Bridge:
 
     def _keep(self, stats: RecordingStats, seq: int, chunk: list[list[float]], times: list[float]) -> bool:
         """Put a chunk in the outbox. One it cannot keep (it is full, or its disk is) ends the
-        sampling, and ``stats.truncated`` says so: the demo is then what was kept, and says why."""
+        sampling, and ``stats.truncated`` says so: the demo is then what was kept, and says why.
+        A rehearsal's chunks go nowhere."""
+        if stats.practice:
+            return True
         try:
             self.outbox.put(stats.recording_id, seq, chunk, times)
             return True
@@ -547,6 +557,8 @@ class Bridge:
         stats = self.stats
         # Only now: while sampling, ``interrupted`` is the sampler's own word that the robot went.
         stats.interrupted = stats.interrupted or interrupted
+        if stats.practice:
+            return stats  # nothing was sent, nothing is stored
         if not self.outbox.flush(flush_timeout_s):
             raise BridgeError(f"{self.outbox.pending()} chunks still unsent; they stay in the outbox")
         refused = self.outbox.refusals.pop(stats.recording_id, None)

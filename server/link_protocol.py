@@ -75,6 +75,7 @@ class SetCompliance(Command):
 class StartRecording(Command):
     arm: Arm
     correcting: int | None = None  # the robot run this recording corrects by hand
+    practice: bool = False  # a rehearsal: nothing is stored
 
 
 @dataclass(frozen=True)

@@ -143,6 +143,7 @@ def recording_summary(stats: RecordingStats, arm: Arm | None) -> dict:
         "demo_id": stats.demo_id,
         "interrupted": stats.interrupted,
         "truncated": stats.truncated,
+        "practice": stats.practice,
     }
 
 
@@ -276,7 +277,7 @@ class LinkWorker:
             raise Conflict("a motion is running on the robot: stop it first")
         if not self.bridge.is_compliant(arm):
             raise Conflict(f"the {arm} arm is stiff: make it compliant first, then guide it")
-        stats = self.bridge.start_recording(arm, self.bridge.task, command.correcting)
+        stats = self.bridge.start_recording(arm, self.bridge.task, command.correcting, command.practice)
         return recording_summary(stats, arm)
 
     def do_stop_recording(self, call_id: int, command: StopRecording) -> dict:
@@ -686,7 +687,7 @@ class RobotLink:
             outbox = ChunkOutbox(self.outbox, server.post_chunk)
             flushed = outbox.flush(30.0)
             outbox.close()
-            if died["recording"] is not None:
+            if died["recording"] is not None and not died["recording"].get("practice"):  # a rehearsal left nothing
                 recording = server.request("GET", f"/api/recordings/{died['recording']['recording_id']}")
                 if recording["status"] == "open":
                     died["demo"] = self._finish_interrupted(server, recording, died["why"], flushed)
@@ -771,8 +772,8 @@ class RobotLink:
             self.compliant[arm] = answer["compliant"]
         return answer
 
-    def start_recording(self, arm: Arm, correcting: int | None = None) -> dict:
-        answer = self.call(StartRecording(arm, correcting))
+    def start_recording(self, arm: Arm, correcting: int | None = None, practice: bool = False) -> dict:
+        answer = self.call(StartRecording(arm, correcting, practice))
         with self.lock:
             self.recording = answer
         return answer

@@ -98,6 +98,7 @@ class RecordRequest(Body):
         lt=2**63,
         description="a robot run this demo corrects by hand (its arm; tagged correction)",
     )
+    practice: bool = Field(False, description="rehearse: the arm is sampled as it is guided, and nothing is stored")
 
 
 class CaptureRequest(Body):
@@ -132,6 +133,7 @@ class RecordingSummary(BaseModel):
     interrupted: str | None = None
     truncated: str | None = None
     error: str | None = Field(None, description="why a recording cut short could not be finished")
+    practice: bool = Field(False, description="a rehearsal: nothing was sent or stored")
 
 
 class LinkDeath(BaseModel):
@@ -270,7 +272,9 @@ def start_recording(body: RecordRequest, link: LinkDep, who: TeacherDep) -> dict
     """Start recording the (compliant) arm at 50 Hz; ``correcting`` a run: the teacher moves the
     hand from where that run left it onto the mark, and the demo is kept as its correction."""
     link.check_operator(who)
-    return link.start_recording(body.arm, body.correcting)
+    if body.practice and body.correcting is not None:
+        raise Invalid("practice: a correction is kept with its run; rehearse without correcting")
+    return link.start_recording(body.arm, body.correcting, body.practice)
 
 
 @router.post("/recording/stop", response_model=RecordingSummary)

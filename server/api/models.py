@@ -86,6 +86,7 @@ class ModelData(BaseModel):
     arms: dict[str, dict[str, int]]  # per arm: demos, used, rejected, corrections, targets
     changed_since: int | None  # demos added, removed or changed since (None: not known)
     diff: dict[str, Any] | None
+    data_sha256: str | None  # what it learned from, fingerprinted: equal for two models exactly when their data is
     sentence: str
 
 

@@ -58,6 +58,7 @@ def model_data(session: Session, model_id: int) -> dict[str, Any]:
             "arms": {},
             "changed_since": None,
             "diff": None,
+            "data_sha256": None,
             "sentence": "trained before its data was kept: what it learned from is not known exactly",
         }
     arms = model_arms(model)
@@ -80,6 +81,7 @@ def model_data(session: Session, model_id: int) -> dict[str, Any]:
         "arms": counts,
         "changed_since": changed,
         "diff": diff,
+        "data_sha256": arm_sha256(data, arms),
         "sentence": f"trained on {' and '.join(parts)} · snapshot {data.id} · {since}",
     }
 

@@ -67,6 +67,21 @@ def save_view_recording(session: Session, recording: ViewRecording, interrupted:
         return None
 
 
+def rehearsed(view: TeachView, recording: ViewRecording) -> str:
+    """A practice recording, replayed in the view and described; nothing of it is stored."""
+    samples = np.array(recording.samples).reshape(-1, 5)
+    if len(samples) < 2:
+        return "practice: nothing was recorded; nothing stored"
+    seconds = (len(samples) - 1) / RECORD_RATE_HZ
+    view.show(
+        Shown(
+            f"practice ({recording.arm} arm, not stored)", RECORD_RATE_HZ, [Track(recording.arm, samples, "practice")]
+        )
+    )
+    view.set_playing(True)
+    return f"practice: {len(samples)} samples over {seconds:.1f} s, replayed here; nothing stored"
+
+
 def save_recording(
     session: Session, arm: Arm, samples: np.ndarray, rate_hz: float, by: Principal, interrupted: str | None = None
 ) -> int:
@@ -93,20 +108,11 @@ def save_recording(
 CAPTURE_TOLERANCE_M = 0.005  # a target is a grasp: the hand on the mark, within this
 
 
-def capture_target(
-    view: TeachView,
-    session: Session,
-    artifacts: ArtifactStore,
-    holder: SceneHolder,
-    arm: Arm,
-    by: Principal,
-    allow_duplicate: bool = False,
-) -> int:
-    """The arm's current posture (``by``'s target) as J_T, with the mouth camera's view of the mark as an observation.
-    A running replay stops first; Invalid (nothing stored) unless the hand's grasp point is
-    within CAPTURE_TOLERANCE_M of the mark and the camera sees the mark from the head angles stored;
-    Conflict (nothing stored) where the arm already grasps there or it would take another target's
-    demos, unless ``allow_duplicate``; Conflict ``twin_following`` while the view follows a robot."""
+def capture_sighting(view: TeachView, holder: SceneHolder, arm: Arm) -> tuple[np.ndarray, Sighting]:
+    """The arm's current posture ``(5,)`` and the mouth camera's view of the mark, as a capture
+    keeps them. A running replay stops first; Invalid unless the hand's grasp point is within
+    CAPTURE_TOLERANCE_M of the mark and the camera sees the mark from the head angles now;
+    Conflict ``twin_following`` while the view follows a robot."""
     view.check_teachable()
     view.set_playing(False)
     posture = view.arm_posture(arm)
@@ -123,7 +129,22 @@ def capture_target(
     found = detect_mark(image)
     if not found.found:
         raise Invalid(f"the mouth camera does not see the mark: {found.reason}; turn the head towards the cube")
-    sighting = Sighting(*found.centre(), pitch, yaw, image=encode_png(image), detected=True)
+    return posture, Sighting(*found.centre(), pitch, yaw, image=encode_png(image), detected=True)
+
+
+def capture_target(
+    view: TeachView,
+    session: Session,
+    artifacts: ArtifactStore,
+    holder: SceneHolder,
+    arm: Arm,
+    by: Principal,
+    allow_duplicate: bool = False,
+) -> int:
+    """``capture_sighting`` stored as ``by``'s target: J_T with the sighting as its observation.
+    Conflict (nothing stored) where the arm already grasps there or it would take another
+    target's demos, unless ``allow_duplicate``."""
+    posture, sighting = capture_sighting(view, holder, arm)
     target = create_target(
         session,
         artifacts,
@@ -304,6 +325,11 @@ def add_teaching_panel(
         gui_lock = gui.add_markdown("")
         gui_arm = gui.add_dropdown("Arm", list(ARMS), initial_value="left")
         gui_record = gui.add_checkbox("Record (50 Hz)", False)
+        gui_practice = gui.add_checkbox(
+            "Practice (nothing is stored)",
+            False,
+            hint="rehearse: Record and Capture show what they would keep, and keep nothing",
+        )
         gui_hand = gui.add_button("Hand to the cube")
         gui_capture = gui.add_button("Capture target")
         gui_cube = gui.add_button("Cube at random")
@@ -392,6 +418,9 @@ def add_teaching_panel(
             return
         try:
             recording = view.stop_recording(me)
+            if gui_practice.value:
+                say(rehearsed(view, recording))
+                return
             with sessions() as session:
                 demo_id = save_view_recording(session, recording)
                 demo = session.get(Demo, demo_id)
@@ -417,6 +446,10 @@ def add_teaching_panel(
     def capture(arm: Arm, allow_duplicate: bool = False) -> None:
         with sessions() as session:
             by = access.principal_of(client.client_id)
+            if gui_practice.value:
+                capture_sighting(view, holder, arm)
+                say("practice: the hand is on the mark and the camera sees it; a capture would keep a target here")
+                return
             say(f"saved target {capture_target(view, session, artifacts, holder, arm, by, allow_duplicate)}")
 
     def ask_before_duplicate(arm: Arm, reason: str) -> None:

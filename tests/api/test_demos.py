@@ -129,7 +129,7 @@ def test_import_many_files_all_or_nothing(client):
 
 
 def test_uploads_over_the_limit_are_413(tmp_path):
-    from tests.api.conftest import add_account, make_client
+    from tests.api.conftest import make_client
 
     with make_client(tmp_path, workers=0, max_upload_mb=0.001) as client:
         response = client.post("/api/demos/import", files=[("files", ("big.csv", b"x" * 5000, "text/csv"))])

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 
+from server.core.roles import local_principal
 from server.robot.kinematics import rest_posture
 from tests.live import LiveServer, free_port
 from tests.view.motion import arm_like, motion_shape
@@ -51,7 +52,8 @@ def recorded(url: str) -> int:
 
 def test_teaching_moves_sent_unevenly_record_the_smooth_motion_of_an_arm(view_server, load):
     url = view_server.url
-    assert http.post(f"{url}/api/view/recording", json={"arm": "left"}).json()["recording"]["owner"] == "the API"
+    started = http.post(f"{url}/api/view/recording", json={"arm": "left"}).json()
+    assert started["recording"]["owner"] == "the API (local)"
     rng = np.random.default_rng(11)
     goal = rest_posture("left").copy()
     for _ in range(25):  # small steps at 3 to 20 a second, as a slider dragged by hand sends them
@@ -74,7 +76,7 @@ def test_a_recording_belongs_to_whoever_started_it(view_server):
     url = view_server.url
     assert http.post(f"{url}/api/view/recording/stop").json()["code"] == "not_recording"
     view = view_server.app.state.view
-    view.start_recording("right", "tab 7")  # as tab 7's Record box does
+    view.start_recording("right", "tab 7", local_principal(writes_need_token=False))  # as tab 7's Record box does
     taken = http.post(f"{url}/api/view/recording", json={"arm": "left"})
     assert taken.status_code == 409 and taken.json()["code"] == "recording_in_progress"
     assert "tab 7" in taken.json()["detail"]

@@ -27,8 +27,8 @@ class CountParams(JobParams):
     at_least: int = Field(1, ge=0, le=1_000, description="Fewer than this on an arm refuses the job.")
 
 
-def run_count(session, work, params: CountParams, progress) -> dict:
-    counts = {arm: len(session.scalars(usable_demos(arm)).all()) for arm in arms_of(params)}
+def run_count(session, work, params: CountParams, progress, data) -> dict:
+    counts = {arm: len(data.usable_demos(arm)) for arm in arms_of(params)}  # read from the job's snapshot
     atomic_write(work.path / "counts.json", json.dumps(counts).encode())
     progress(1.0, f"counted {sum(counts.values())} demos", None)
     return {"counts": counts, "report": work.relative}

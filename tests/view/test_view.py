@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import viser
 
+from server.core.roles import local_principal
 from server.robot.kinematics import arm_limits
 from server.view.actions import demo_shown, save_recording
 from server.view.view import TeachView
@@ -10,6 +11,8 @@ from tests.api.factories import prediction_body
 from tests.api.test_jobs import wait_for
 from tests.live import free_port
 from tests.view.motion import arm_like, motion_shape
+
+LOCAL = local_principal(writes_need_token=False)  # a server without accounts: its one user
 
 
 @pytest.fixture(scope="module")
@@ -96,7 +99,7 @@ def demo_samples(client, demo) -> list:
 def test_recording_in_the_view_lands_as_a_demo_at_50_hz(trained, stepped_view):
     client, _ = trained
     view = stepped_view
-    view.start_recording("left", "tab 1")
+    view.start_recording("left", "tab 1", LOCAL)
     start = view.arm_posture("left")
     for k, now in enumerate(STEPS[:64]):  # offset so that no step falls on a 20 ms tick
         view.set_arm("left", start + 0.001 * k)
@@ -104,7 +107,7 @@ def test_recording_in_the_view_lands_as_a_demo_at_50_hz(trained, stepped_view):
     samples = np.array(view.stop_recording("tab 1").samples)
     assert len(samples) == 50
     with client.app.state.sessions() as session:
-        demo_id = save_recording(session, "left", samples, 50.0)
+        demo_id = save_recording(session, "left", samples, 50.0, LOCAL)
     demo = client.get(f"/api/demos/{demo_id}").json()
     assert demo["source"] == "sim" and demo["rate_hz"] == 50 and demo["sample_count"] == len(samples)
 
@@ -213,7 +216,7 @@ def test_dragging_the_hand_records_a_smooth_motion_with_its_holds_trimmed(traine
     view = stepped_view
     rest = view.arm_posture("left")
     far = rest + np.array([-0.6, 0.3, 0.0, -0.4, 0.2])
-    view.start_recording("left", "tab 1")
+    view.start_recording("left", "tab 1", LOCAL)
     ticks = [k / 50 for k in range(251)]  # 5 s of the 50 Hz clock
     for now in ticks:
         if now == 1.0:
@@ -225,7 +228,7 @@ def test_dragging_the_hand_records_a_smooth_motion_with_its_holds_trimmed(traine
     assert arm_like(motion_shape("left", samples)), motion_shape("left", samples)
     np.testing.assert_array_equal(samples[-1], np.clip(far, *arm_limits("left")))  # there, exactly
     with client.app.state.sessions() as session:
-        demo_id = save_recording(session, "left", samples, 50.0)
+        demo_id = save_recording(session, "left", samples, 50.0, LOCAL)
     demo = client.get(f"/api/demos/{demo_id}").json()
     assert "too-fast" not in demo["tags"]
     # 1 s of stillness before the drag and ~2 s after it: 0.2 s of each kept
@@ -239,7 +242,7 @@ def test_a_jump_in_a_recording_is_kept_but_tagged_too_fast(trained):
     samples = np.tile(np.array([1.5, 0.15, -1.2, -0.5, 0.0]), (100, 1))
     samples[50:] += np.array([0.0, 0.3, 0.0, 0.4, 0.0])  # two joints jumped in one tick
     with client.app.state.sessions() as session:
-        demo_id = save_recording(session, "left", samples, 50.0)
+        demo_id = save_recording(session, "left", samples, 50.0, LOCAL)
     demo = client.get(f"/api/demos/{demo_id}").json()
     assert "too-fast" in demo["tags"] and "LShoulderRoll" in demo["notes"] and "LElbowRoll" in demo["notes"]
 
@@ -249,7 +252,7 @@ def test_a_stalled_clock_or_a_dragged_slider_never_makes_a_jump_in_a_recording(s
 
     view = stepped_view
     rest = view.arm_posture("left")
-    view.start_recording("left", "tab 1")
+    view.start_recording("left", "tab 1", LOCAL)
     view.move_arm_towards("left", rest + np.array([-0.6, 0.3, 0.0, -0.4, 0.2]))
     # 50 Hz, but the machine stalls for half a second twice; then a slider is dragged far.
     ticks = [k / 50 for k in range(50)] + [1.5 + k / 50 for k in range(50)] + [3.0 + k / 50 for k in range(150)]
@@ -322,7 +325,7 @@ def test_a_staircase_of_goals_records_the_smooth_motion_of_an_arm(stepped_view):
     view = stepped_view
     rng = np.random.default_rng(7)
     goal = view.arm_posture("left")
-    view.start_recording("left", "tab 1")
+    view.start_recording("left", "tab 1", LOCAL)
     updates = np.cumsum(rng.uniform(0.05, 0.35, 30))  # 30 updates over ~6 s, 3 to 20 a second
     ticks = [k / 50 for k in range(int(updates[-1] * 50) + 150)]  # then 3 s at rest
     pending = list(updates)
@@ -342,9 +345,9 @@ def test_a_recording_has_one_owner(stepped_view):
     from server.domain.errors import Conflict
 
     view = stepped_view
-    view.start_recording("left", "tab 1")
+    view.start_recording("left", "tab 1", LOCAL)
     with pytest.raises(Conflict) as taken:
-        view.start_recording("right", "tab 2")
+        view.start_recording("right", "tab 2", LOCAL)
     assert taken.value.code == "recording_in_progress" and "tab 1" in str(taken.value)
     with pytest.raises(Conflict) as stopped:
         view.stop_recording("tab 2")
@@ -361,7 +364,7 @@ def test_the_view_cannot_be_taught_while_it_follows_a_robot(stepped_view):
     view = stepped_view
     view.twin = lambda: "tcp://pepper.local:9559"
     for teach in (
-        lambda: view.start_recording("left", "tab 1"),
+        lambda: view.start_recording("left", "tab 1", LOCAL),
         lambda: move_cube(view, 0.3, 0.1),
         view.check_teachable,
     ):

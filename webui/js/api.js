@@ -1,6 +1,9 @@
-// The API client: JSON in and out, errors as plain-language messages, the token asked for once.
+// The API client: JSON in and out, errors as plain-language messages; a signed-in browser's writes
+// carry its CSRF token, and a server without accounts that guards writes asks for its token once.
 const TOKEN_KEY = "teachbench.token";
-export const REVIEWER_KEY = "teachbench.reviewer"; // the name a demo's history keeps a change under
+let csrf = null; // the signed-in session's (GET /api/auth/state); its cookie is HttpOnly, out of reach
+let signInNeeded = () => {}; // what to do when the server says to sign in (app.js shows the sign-in page)
+export const onSignInNeeded = (fn) => (signInNeeded = fn);
 
 // `code`: what kind of refusal the server says it is (e.g. "duplicate_motion"), to act on instead of the wording.
 export class ApiError extends Error {
@@ -18,7 +21,7 @@ export async function api(path, { method = "GET", body, form, blob = false, ifMa
   if (ifMatch) headers["If-Match"] = ifMatch;
   const token = localStorage.getItem(TOKEN_KEY);
   if (token) headers.Authorization = `Bearer ${token}`;
-  if (method !== "GET") headers["X-Reviewer"] = encodeURIComponent(localStorage.getItem(REVIEWER_KEY) || "web UI");
+  if (method !== "GET" && csrf) headers["X-CSRF-Token"] = csrf;
   let payload;
   if (form) payload = form;
   else if (body !== undefined) {
@@ -26,11 +29,17 @@ export async function api(path, { method = "GET", body, form, blob = false, ifMa
     payload = JSON.stringify(body);
   }
   const response = await fetch(path, { method, headers, body: payload });
-  if (response.status === 401 && method !== "GET") {
-    const given = prompt("This server needs an access token for changes. Token:");
-    if (given) {
-      localStorage.setItem(TOKEN_KEY, given);
-      return api(path, { method, body, form, blob, ifMatch });
+  if (response.status === 401) {
+    const state = await (await fetch("/api/auth/state")).json();
+    if (state.logins) {
+      if (token) localStorage.removeItem(TOKEN_KEY); // a server token from before its accounts
+      signInNeeded();
+    } else if (method !== "GET") {
+      const given = prompt("This server needs an access token for changes. Token:");
+      if (given) {
+        localStorage.setItem(TOKEN_KEY, given);
+        return api(path, { method, body, form, blob, ifMatch });
+      }
     }
   }
   if (response.status === 204) return null;
@@ -50,6 +59,28 @@ function describe(data, response) {
     return detail.map((d) => `${d.loc.filter((l) => l !== "body").join(".")}: ${d.msg}`).join("; ");
   }
   return detail ?? `${response.status} ${response.statusText}`;
+}
+
+// Who this tab is (GET /api/auth/state: whether logins are on, the user and role, the CSRF token),
+// asked once per page load and again after signing in or out.
+let authOnce = null;
+export function auth() {
+  authOnce ??= api("/api/auth/state").then((state) => {
+    csrf = state.csrf;
+    return state;
+  });
+  return authOnce;
+}
+export function forgetAuth() {
+  authOnce = null;
+  csrf = null;
+}
+const RANKS = { viewer: 0, teacher: 1, reviewer: 2, admin: 3 };
+// Whether the signed-in user's role is ``role`` or above (the server checks it again: this only
+// keeps the UI from offering what would be refused).
+export async function may(role) {
+  const { user } = await auth();
+  return Boolean(user) && RANKS[user.role] >= RANKS[role];
 }
 
 // What the server knows that the UI would otherwise copy (GET /api/facts: the arms' joints, the

@@ -1,5 +1,6 @@
 // teachbench web UI: a hash router over the pages.
-import { $, $$, api, drawServing, html, REVIEWER_KEY } from "./api.js";
+import { $, $$, api, auth, drawServing, forgetAuth, html, onSignInNeeded, toast } from "./api.js";
+import * as accounts from "./pages/accounts.js";
 import * as camera from "./pages/camera.js";
 import * as demos from "./pages/demos.js";
 import * as jobs from "./pages/jobs.js";
@@ -22,6 +23,7 @@ const PAGES = [
   ["robot", "Robot", robot],
   ["3d", "3D view", view3d],
   ["camera", "Camera", camera],
+  ["accounts", "Accounts", accounts],
 ];
 const BY_ROUTE = Object.fromEntries(PAGES.map(([route, title, page]) => [route, { title, page }]));
 $("#nav").innerHTML = PAGES.map(([route, title]) => html`<a href="#/${route}" data-page="${route}">${title}</a>`).join("");
@@ -47,6 +49,12 @@ async function route() {
     if (a.dataset.page === name) a.setAttribute("aria-current", "page");
     else a.removeAttribute("aria-current");
   });
+  const state = await auth().catch(() => null);
+  if (state?.logins && !state.user) {
+    showSignIn();
+    return;
+  }
+  drawUser(state);
   drawServing();
   try {
     await page.render($("#page"), id, new URLSearchParams(query ?? ""), current.left.signal);
@@ -88,8 +96,43 @@ async function motion() {
 setInterval(motion, MOTION_EVERY_MS);
 $("#robot-stop").onclick = () => robot.stopMotion();
 
-$("#reviewer").value = localStorage.getItem(REVIEWER_KEY) ?? "";
-$("#reviewer").onchange = (e) => localStorage.setItem(REVIEWER_KEY, e.target.value.trim());
+// Who is signed in, in the header, with Sign out; nothing without accounts (one local user).
+function drawUser(state) {
+  const box = $("#user");
+  box.hidden = !state?.logins;
+  if (!state?.user) return;
+  $("#user-name").textContent = `${state.user.name} · ${state.user.role}`;
+}
+
+$("#sign-out").onclick = async () => {
+  await api("/api/auth/logout", { method: "POST" }).catch(() => null);
+  forgetAuth();
+  showSignIn();
+};
+
+// The sign-in page: the rest of the app is not drawn until the server knows who this is.
+function showSignIn() {
+  forgetAuth();
+  $("#user").hidden = true;
+  $("#page").innerHTML = html`<section class="signin"><h2>Sign in</h2>
+    <p class="hint">This teachbench has accounts: sign in to see and teach. (Ask the lab's admin for one.)</p>
+    <form id="signin-form"><label>name <input name="name" autocomplete="username" required maxlength="64"></label>
+    <label>password <input name="password" type="password" autocomplete="current-password" required></label>
+    <button class="primary">Sign in</button> <span class="msg" role="alert"></span></form></section>`;
+  $("#signin-form").onsubmit = async (e) => {
+    e.preventDefault();
+    const form = e.target;
+    try {
+      await api("/api/auth/login", { method: "POST", body: { name: form.name.value, password: form.password.value } });
+      forgetAuth();
+      toast(`signed in as ${form.name.value}`);
+      await route();
+    } catch (error) {
+      $(".msg", form).textContent = error.message;
+    }
+  };
+}
+onSignInNeeded(showSignIn);
 
 window.addEventListener("hashchange", route);
 health();

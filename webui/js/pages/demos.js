@@ -9,7 +9,7 @@ const PAGE = 25;
 // selected: demo id → the page offset it was ticked on, so the selection can say where it is.
 const state = { filters: {}, sort: "id", offset: 0, rows: [], count: 0, current: null, selected: new Map() };
 
-const FILTERS = ["arm", "status", "source", "task", "tag"];
+const FILTERS = ["arm", "status", "source", "task", "tag", "recorded_by"];
 
 let known = null; // the server's facts: joints, statuses, sources, export formats
 
@@ -30,7 +30,7 @@ export async function render(root, _id, query = new URLSearchParams(), signal) {
         <select id="f-arm" aria-label="arm"><option value="">any arm</option>${options(known.arms)}</select>
         <select id="f-status" aria-label="status"><option value="">any status</option>${options(known.demo_statuses)}</select>
         <select id="f-source" aria-label="source"><option value="">any source</option>${options(known.demo_sources)}</select>
-        <input id="f-task" placeholder="task contains" size="10" aria-label="task contains (any case)"><input id="f-tag" placeholder="tag" size="8" aria-label="tag">
+        <input id="f-task" placeholder="task contains" size="10" aria-label="task contains (any case)"><input id="f-tag" placeholder="tag" size="8" aria-label="tag"><input id="f-recorded_by" placeholder="recorded by" size="9" aria-label="recorded by (a teacher's name)">
         <select id="f-sort" aria-label="sort"><option value="id">oldest first</option><option value="-id">newest first</option><option value="arm">arm</option><option value="status">status</option><option value="task">task</option><option value="-suspicion">most suspicious first</option></select>
         <button id="suspicions" title="path (DTW to its grasp's other demos), duration, peak speed and start, against the arm's other demos">Find odd demos</button>
         <select id="export-format" aria-label="export format">${raw(known.export_formats.map((f) => html`<option value="${f.name}">${f.label}</option>`).join(""))}</select>
@@ -44,7 +44,7 @@ export async function render(root, _id, query = new URLSearchParams(), signal) {
       </div>
       <div id="drop" class="drop">Drop demo files (CSV, JSON, NPZ, robomimic HDF5, MCAP, or a zip of them or of a LeRobot dataset) here to import them, or <button type="button" id="choose" class="link">choose files</button><input id="files" type="file" multiple hidden accept="${known.import_suffixes.join(",")}" aria-label="demo files">.</div>
       <div class="split">
-        <div><table id="demos"><thead><tr><th><input type="checkbox" id="all" aria-label="select all"></th><th>#</th><th>arm</th><th>status</th><th>task</th><th>source</th><th>samples</th><th>tags</th><th>odd?</th></tr></thead><tbody></tbody></table>
+        <div><table id="demos"><thead><tr><th><input type="checkbox" id="all" aria-label="select all"></th><th>#</th><th>arm</th><th>status</th><th>task</th><th>source</th><th>recorded by</th><th>samples</th><th>tags</th><th>odd?</th></tr></thead><tbody></tbody></table>
           <div class="pager"><button id="prev">‹ previous</button><span id="range"></span><button id="next">next ›</button></div>
           <p class="hint">Keys: <kbd>j</kbd>/<kbd>k</kbd> next/previous · <kbd>a</kbd> accept · <kbd>r</kbd> reject</p>
         </div>
@@ -132,12 +132,12 @@ function drawTable() {
   if (!state.rows.length) {
     const filtered = Object.values(state.filters).some(Boolean);
     body.innerHTML = filtered
-      ? `<tr><td colspan="9" class="empty">No demos match these filters.</td></tr>`
-      : `<tr><td colspan="9" class="empty">No demos yet: import files, record in 3D, or start the server with the example data (make run).</td></tr>`;
+      ? `<tr><td colspan="10" class="empty">No demos match these filters.</td></tr>`
+      : `<tr><td colspan="10" class="empty">No demos yet: import files, record in 3D, or start the server with the example data (make run).</td></tr>`;
   } else {
     body.innerHTML = state.rows.map((d) => html`<tr data-id="${d.id}" tabindex="0" class="${d.id === state.current?.id ? "current" : ""}">
       <td><input type="checkbox" class="pick" ${raw(state.selected.has(d.id) ? "checked" : "")} aria-label="select demo ${d.id}"></td>
-      <td>${d.id}</td><td>${d.arm}</td><td><span class="status ${d.status}">${d.status}</span></td><td>${d.task}</td><td>${d.source}</td>
+      <td>${d.id}</td><td>${d.arm}</td><td><span class="status ${d.status}">${d.status}</span></td><td>${d.task}</td><td>${d.source}</td><td>${d.created_by || "–"}</td>
       <td>${d.sample_count}</td><td>${d.tags.join(", ")}</td>
       <td>${raw(d.suspicion_reasons.length ? html`<span class="badge warn" title="${d.suspicion_reasons.join("; ")}">⚠ ${d.suspicion.toFixed(1)}</span>` : "")}</td></tr>`).join("");
   }
@@ -202,7 +202,7 @@ function drawDetail(demo) {
   const t = demo.samples.map((_, i) => i * step);
   const speed = demo.samples.map((q, i) => (i === 0 ? 0 : Math.hypot(...q.map((v, j) => v - demo.samples[i - 1][j])) / step));
   pane.innerHTML = html`
-    <h2>Demo ${demo.id} <small>${demo.arm} arm · ${demo.sample_count} samples at ${demo.rate_hz} Hz · ${demo.duration_s.toFixed(2)} s</small></h2>
+    <h2>Demo ${demo.id} <small>${demo.arm} arm · ${demo.sample_count} samples at ${demo.rate_hz} Hz · ${demo.duration_s.toFixed(2)} s${demo.created_by ? ` · recorded by ${demo.created_by}` : ""}</small></h2>
     ${raw(timingLine(demo.timing))}
     <div id="joints-plot"></div><div id="speed-plot"></div>
     <form id="labels" class="labels">
@@ -287,7 +287,7 @@ function drawDetail(demo) {
   $("#show3d").onclick = () => showIn3d({ what: "demo", id: demo.id }).catch((error) => toast(error.message, "error"));
 }
 
-// Who changed what and when, newest first (the reviewer's name is the header bar's).
+// Who changed what and when, newest first (who: the signed-in account that made the change).
 async function drawHistory(id) {
   try {
     const history = await api(`/api/demos/${id}/history?limit=50`);

@@ -1,5 +1,5 @@
 // Models: metrics table, the evaluation report's figures, side-by-side comparison, download, 3D.
-import { $, $$, api, drawServing, facts, html, raw, showIn3d, toast } from "../api.js";
+import { $, $$, api, drawServing, facts, html, may, raw, showIn3d, toast } from "../api.js";
 
 
 export async function render(root, modelId) {
@@ -97,6 +97,7 @@ async function showModel(id, pane) {
         ${raw(m.metrics.held_back && !m.serving ? html`<p class="warning held-back">Not serving: ${m.metrics.held_back}.</p>` : "")}
         <input class="note" placeholder="note (why)" aria-label="decision note" value="${m.decision_note}">
         <button class="accept">Accept (predict uses it)</button> <button class="reject">Reject</button> <button class="withdraw">Withdraw verdict</button></div>
+      <div class="learned"></div>
       <div class="teach-next"></div>
       <div class="cards">${raw(cards(m))}</div>
       ${raw(m.arm ? robotTrials(await trialsOf(m.id)) : "")}
@@ -108,10 +109,53 @@ async function showModel(id, pane) {
     $(".accept", pane).onclick = () => decide("accepted");
     $(".reject", pane).onclick = () => decide("rejected");
     $(".withdraw", pane).onclick = () => decide(null);
+    const reviewer = await may("reviewer");
+    for (const button of $$(".decide button", pane)) {
+      button.disabled = !reviewer;
+      if (!reviewer) button.title = "deciding on a model needs the reviewer role";
+    }
+    await showLearned(m, $(".learned", pane), reviewer);
     if (m.arm && m.report) await showTeachNext(m, $(".teach-next", pane));
   } catch (error) {
     pane.innerHTML = html`<p class="error">${error.message}</p>`;
   }
+}
+
+// What the model learned from, in a sentence, with what changed since one click away, and a
+// retrain on exactly that data (same seed: the same model, to the bit).
+async function showLearned(m, box, reviewer) {
+  const data = await api(`/api/models/${m.id}/data`);
+  const by = m.created_by ? ` · trained for ${m.created_by}` : "";
+  const decided = m.decided_by ? ` · decided by ${m.decided_by}` : "";
+  box.innerHTML = html`<p class="snapshot-sentence">${data.sentence}${by}${decided}</p>
+    ${raw(data.diff && data.changed_since + data.diff.targets.added.length + data.diff.targets.removed.length + data.diff.targets.changed.length ? html`<details class="snapshot-diff"><summary>what changed since</summary>${raw(diffList(data.diff))}</details>` : "")}
+    ${raw(data.snapshot_id && reviewer ? `<button class="retrain" title="a train job on snapshot ${data.snapshot_id}, with this model's settings and seed">Train again on this data</button>` : "")}`;
+  $(".retrain", box)?.addEventListener("click", async () => {
+    try {
+      const job = await api("/api/jobs", { method: "POST", body: { kind: "train", params: { ...trainParams(m), snapshot: data.snapshot_id } } });
+      toast(`job ${job.id} queued on snapshot ${data.snapshot_id}`);
+      location.hash = `#/jobs/${job.id}`;
+    } catch (error) {
+      toast(error.message, "error");
+    }
+  });
+}
+
+// A model's stored params (its train job's, or its pipeline's train step's), for its arm alone.
+const trainParams = (m) => ({ ...m.params, ...(m.arm ? { arm: m.arm } : {}) });
+
+function diffList(diff) {
+  const fields = (f) => Object.entries(f).map(([name, [then, now]]) => `${name}: ${JSON.stringify(then)} → ${JSON.stringify(now)}`).join("; ");
+  const items = [
+    ...diff.demos.added.map((id) => html`<li>demo <a href="#/demos/${id}">${id}</a> added</li>`),
+    ...diff.demos.removed.map((id) => html`<li>demo ${id} deleted</li>`),
+    ...diff.demos.changed.map((c) => html`<li>demo <a href="#/demos/${c.id}">${c.id}</a>: ${fields(c.fields)}</li>`),
+    ...diff.targets.added.map((id) => html`<li>target ${id} added</li>`),
+    ...diff.targets.removed.map((id) => html`<li>target ${id} deleted</li>`),
+    ...diff.targets.changed.map((c) => html`<li>target ${c.id}: ${Object.keys(c.fields).join(", ")} changed</li>`),
+    ...(diff.calibration.changed ? [html`<li>calibration ${diff.calibration.then ?? "none"} → ${diff.calibration.now ?? "none"}</li>`] : []),
+  ];
+  return `<ul class="history">${items.join("")}</ul>`;
 }
 
 // A sequential A/B (the "sequential" job kind): paired closed-loop trials in batches until an exact
@@ -253,6 +297,13 @@ function differences(stats) {
   return html`<h3>Which differences are significant (α = 0.05)</h3><ul class="differences">${raw(lines.map((l) => html`<li>${l}</li>`).join(""))}</ul>`;
 }
 
+// Whether the compared models learned from the same data (their snapshots' fingerprints).
+function sameData(data) {
+  if (data.some((d) => !d.data_sha256)) return "Data: not known for every model (trained before snapshots were kept).";
+  if (new Set(data.map((d) => d.data_sha256)).size === 1) return "Same data: every one learned from the same demos, labels, targets and calibration.";
+  return "Different data: these models learned from different demos or labels (see each model's snapshot and what changed).";
+}
+
 async function compare() {
   const ids = $$("#models .pick").filter((c) => c.checked).map((c) => Number(c.closest("tr").dataset.id));
   if (ids.length < 2) return toast("tick two or more models to compare", "error");
@@ -267,6 +318,7 @@ async function compare() {
       return toast(`compare models of one arm at a time (${which.join("; ")})`, "error");
     }
     const stats = models.every((m) => m.arm && m.evaluation) ? await api(`/api/models/compare?${ids.map((id) => `ids=${id}`).join("&")}`) : null;
+    const data = await Promise.all(models.map((m) => api(`/api/models/${m.id}/data`)));
     const cell = (v) => (typeof v === "number" ? +v.toFixed(2) : v ?? "–");
     const plain = (values) => values.map((v) => ({ v }));
     const rows = [
@@ -276,6 +328,7 @@ async function compare() {
       ["held out", plain(models.map((m) => (m.evaluation ? heldOut(m.evaluation) : "–")))],
       ["preset · training rows", plain(models.map((m) => `${m.params?.preset ?? "–"} · ${cell(m.metrics.training_rows)}`))],
       ["robot model", models.map((m) => ({ v: robotModel(m) || "–", title: m.planned_with ?? "not recorded" }))],
+      ["learned from", data.map((d) => ({ v: d.snapshot_id ? `snapshot ${d.snapshot_id}` : "not kept", title: d.sentence }))],
       ...MEASURES.map(([name, pick, best, define]) => {
         const values = models.map((m) => pick(m.evaluation));
         const scored = values.map((v) => (typeof v === "number" && (best !== "one" || v > 0) ? distance[best](v) : null));
@@ -292,6 +345,7 @@ async function compare() {
     ];
     pane.innerHTML = html`<article class="report"><h2>Comparison (${arms[0]})</h2>
       <p class="hint">Hover a figure for what it measures and over how many cases; the best of a row is in bold. Brackets: 95 % intervals; letters: significance groups (models sharing a letter are not separated by the data).</p>
+      <p class="same-data">${sameData(data)}</p>
       <table class="metrics compare-table"><thead><tr><th></th>${raw(models.map((m) => html`<th>#${m.id} ${m.kind}</th>`).join(""))}</tr></thead>
       <tbody>${raw(rows.map(([name, cells]) => html`<tr><th>${name}</th>${raw(cells.map((c) => {
         const inner = c.best ? html`<strong>${c.v}</strong>` : html`${c.v}`;

@@ -35,7 +35,11 @@ export async function render(root, id, query, signal) {
         <label>Tags <input id="teach-tags" size="22" placeholder="e.g. session-3, ada"></label>
         <button id="set-teaching">Use for the next demos</button></form>
       <div class="buttons"><button id="compliant" type="button">Make compliant</button> <button id="stiff" type="button">Make stiff</button>
-        <button id="record" type="button" class="primary big">Record</button> <span id="record-msg" class="msg" role="status"></span></div>
+        <button id="record" type="button" class="primary big">Record</button>
+        <label title="rehearse a demo: the arm is sampled as you guide it, and nothing is stored"><input id="practice" type="checkbox"> Practice</label>
+        <span id="record-msg" class="msg" role="status"></span></div>
+      <p id="practice-note" class="practice-note" hidden>Practice: what you record now is not stored. Untick Practice to teach for real.</p>
+      <p id="operator" class="hint"></p>
       <p id="last-demo"></p>
       <div id="unfinished" hidden><h4>Unfinished recordings</h4>
         <p class="hint">Samples the server keeps from recordings not finished into a demo: a link or bridge that ended first (or a command-line bridge recording now). Finish one into a demo, or discard it.</p>
@@ -60,6 +64,7 @@ export async function render(root, id, query, signal) {
   $("#compliant").onclick = () => makeCompliant();
   $("#stiff").onclick = () => act("#record-msg", () => api("/api/link/compliance", { method: "POST", body: { arm: arm(), compliant: false } }), "stiff");
   $("#record").onclick = () => toggleRecording();
+  $("#practice").onchange = (e) => ($("#practice-note").hidden = !e.target.checked);
   $("#capture").onclick = () => capture(false);
   $("#add-view").onclick = () => addView();
   $("#predict").onclick = () => predict();
@@ -155,13 +160,14 @@ async function correctRun(run) {
 
 async function toggleRecording() {
   if (status?.recording) {
-    const recorded = await act("#record-msg", () => api("/api/link/recording/stop", { method: "POST" }), (r) => `demo ${r.demo_id} stored`);
+    const recorded = await act("#record-msg", () => api("/api/link/recording/stop", { method: "POST" }), (r) => (r.practice ? `practice: ${r.samples} samples over ${r.seconds.toFixed(2)} s, nothing stored` : `demo ${r.demo_id} stored`));
     if (recorded) drawLastDemo(recorded);
     // A poll that ran while the stop finished the recording may have listed it as unfinished.
     await drawUnfinished().catch((error) => say("#unfinished-msg", error.message, "error"));
     return;
   }
-  await act("#record-msg", () => api("/api/link/recording", { method: "POST", body: { arm: arm() } }), "recording: guide the arm, then Stop");
+  const practice = $("#practice").checked;
+  await act("#record-msg", () => api("/api/link/recording", { method: "POST", body: { arm: arm(), practice } }), practice ? "practising (nothing is stored): guide the arm, then Stop" : "recording: guide the arm, then Stop");
 }
 
 let shownDemo = null;
@@ -169,6 +175,10 @@ let shownDemo = null;
 function drawLastDemo(demo) {
   shownDemo = demo;
   const box = $("#last-demo");
+  if (demo?.practice) {
+    box.textContent = `practice: ${demo.samples} samples, ${demo.seconds.toFixed(2)} s at ${demo.achieved_hz.toFixed(2)} Hz; nothing was stored`;
+    return;
+  }
   if (!demo?.demo_id) {
     box.textContent = demo?.error ?? "";
     return;
@@ -310,7 +320,8 @@ async function refresh() {
     say("#record-msg", on ? "the recording ended" : "the link closed: the recording ended (see Unfinished recordings or the last demo)");
   }
   if (on && document.activeElement !== $("#robot-url")) $("#robot-url").value = status.url; // what it is connected to
-  $("#record").textContent = status.recording ? `Stop (${status.recording.samples} samples)` : "Record";
+  $("#record").textContent = status.recording ? `Stop (${status.recording.samples} samples${status.recording.practice ? ", practice" : ""})` : "Record";
+  $("#operator").textContent = status.operator ? `connected by ${status.operator}: what the link records is kept as theirs` : "";
   $("#record").classList.toggle("recording", Boolean(status.recording));
   if (status.died) {
     // The link died: say why, what became of the recording, and what the teacher must do for the arm.
