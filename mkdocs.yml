@@ -46,6 +46,7 @@ nav:
       - Models and comparisons: guide/models.md
       - The 3D view: guide/view3d.md
       - Recording with the bridge: guide/bridge.md
+      - Accounts, roles and snapshots: guide/accounts.md
   - How it works:
       - The robot and the simulation: robot-model.md
       - The method and the learning library: learning.md

@@ -102,6 +102,7 @@ def test_each_refusal_answers_its_status_and_code_on_the_event_loop():
     from fastapi import FastAPI
 
     from server.app import add_error_handlers
+    from server.config import Settings
     from server.core.records import FormatError
     from server.domain.errors import Conflict, Invalid, NotFound, Stale
     from server.jobs.params import InvalidParams
@@ -117,6 +118,7 @@ def test_each_refusal_answers_its_status_and_code_on_the_event_loop():
         "invalid": (Invalid("the cube is off the bench"), 422, "invalid"),
     }
     app = FastAPI()
+    app.state.settings = Settings()  # the handlers keep its data folder's paths out of messages
     add_error_handlers(app)
 
     @app.get("/{name}")

@@ -91,6 +91,8 @@ def value_problem(
             problem = None
         elif isinstance(item, int):
             problem = int_problem(item)
+        elif isinstance(item, _Constant):
+            problem = f"{item.name} is not a JSON number"
         elif isinstance(item, float):
             problem = None if math.isfinite(item) or not finite else f"{item} is not a finite number"
         elif isinstance(item, dict):
@@ -123,8 +125,17 @@ def _no_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return result
 
 
-def _no_constant(name: str) -> Any:
-    raise ValueRefused(("body",), f"{name} is not a JSON number")
+class _Constant(float):
+    """NaN or ±Infinity as Python's JSON reads them: kept where it stands in the body, for
+    ``value_problem`` to refuse naming that place (JSON has no such numbers)."""
+
+    name = ""
+
+
+def _constant(name: str) -> _Constant:
+    constant = _Constant(name)
+    constant.name = name
+    return constant
 
 
 def load_json(text: bytes | str, loc: tuple[str | int, ...] = ("body",)) -> Any:
@@ -136,7 +147,7 @@ def load_json(text: bytes | str, loc: tuple[str | int, ...] = ("body",)) -> Any:
     except UnicodeDecodeError as error:
         raise ValueRefused(loc, f"is not UTF-8 (byte {error.start})") from None
     try:
-        value = json.loads(decoded, object_pairs_hook=_no_duplicate_keys, parse_constant=_no_constant)
+        value = json.loads(decoded, object_pairs_hook=_no_duplicate_keys, parse_constant=_constant)
     except ValueRefused as parse_refusal:
         raise ValueRefused(loc, parse_refusal.problem) from None
     except RecursionError:

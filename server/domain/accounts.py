@@ -19,7 +19,7 @@ from datetime import timedelta
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
 from sqlalchemy import delete, select, update
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, joinedload
 
 from server.core.errors import Conflict, Forbidden, Invalid, NotFound, Unauthenticated
 from server.core.roles import RESERVED_NAMES, Principal, Role
@@ -168,7 +168,8 @@ def session_principal(session: Session, secret: str, limits: SessionLimits) -> t
     """Who a session cookie is, and whether its last use is old enough to be written again; None
     when it is unknown, expired (idle too long, or older than the longest a session lasts; then
     it is deleted) or its account is disabled."""
-    row = session.scalar(select(LoginSession).where(LoginSession.secret_sha256 == sha256(secret)))
+    query = select(LoginSession).options(joinedload(LoginSession.account))  # one query a request, not two
+    row = session.scalar(query.where(LoginSession.secret_sha256 == sha256(secret)))
     if row is None:
         return None
     at = now()
@@ -236,7 +237,8 @@ def token_principal(session: Session, secret: str) -> tuple[Principal, bool] | N
     """Who a personal token is (with the lower of its role and its owner's, so lowering an
     account's role lowers its tokens at once), and whether its last use should be written; None
     when it is unknown, revoked or its account is disabled."""
-    row = session.scalar(select(ApiToken).where(ApiToken.secret_sha256 == sha256(secret)))
+    query = select(ApiToken).options(joinedload(ApiToken.account))
+    row = session.scalar(query.where(ApiToken.secret_sha256 == sha256(secret)))
     if row is None or row.revoked_at is not None or row.account.disabled:
         return None
     if row.expires_at is not None and row.expires_at <= now():

@@ -53,7 +53,8 @@ def test_every_session_a_request_opens_is_closed_before_its_answer_is_sent(clien
         ("POST", "/api/demos", {**demo_body(), "samples": [[0.0] * 4]}),
     ):
         answers.append(watched.request(method, path, json=body).status_code)
-        assert len(opened) == len(answers), path  # one session for each request
+        # The guard's look-up of who is asking (it closes at once), then the route's own session.
+        assert len(opened) == 2 * len(answers), path
         assert closed_when_answered == [True] * len(answers), path
         assert connections and all(connection.closed for connection in connections), path
     assert answers == [200, 201, 404, 422]

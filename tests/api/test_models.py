@@ -68,7 +68,7 @@ def test_what_serves_never_changes_unsaid_and_a_withdrawal_goes_back_to_what_ser
     assert (now()["left"]["model_id"], now()["left"]["kind"]) == (gru, "gru")
     assert now()["left"]["reason"] == "trained by job 1: the newest left-arm generator, and none is accepted"
     client.patch(f"/api/models/{gru}", json={"decision": "accepted", "decision_note": "smooth"})
-    assert now()["left"]["reason"] == "accepted by the user: smooth"
+    assert now()["left"]["reason"] == "accepted by local: smooth"
     mdc = stored_by_a_job(client, "mdc", "left", 2)  # a new pipeline finishes: the accepted one keeps serving
     assert now()["left"]["model_id"] == gru
     client.patch(f"/api/models/{mdc}", json={"decision": "accepted"})

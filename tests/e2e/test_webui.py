@@ -94,7 +94,7 @@ def test_a_researchers_first_session(live_server, tmp_path):
         # Every page's header says what predict serves, since when and why.
         accepted = int(page.url.rsplit("/", 1)[1])
         serving = page.locator(f'#serving a[href="#/models/{accepted}"]')
-        expect(serving).to_have_attribute("title", re.compile(r"since .*: accepted by the user: first try"))
+        expect(serving).to_have_attribute("title", re.compile(r"since .*: accepted by local: first try"))
 
         # Compare: never across arms; within one, every figure says what it is and over how many.
         arms = {m["id"]: m["arm"] for m in http.get(f"{base}/api/models").json()["data"]}

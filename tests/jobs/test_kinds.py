@@ -78,7 +78,8 @@ def test_a_registered_kind_is_offered_validated_estimated_queued_and_run(tmp_pat
         body = {"kind": "count", "params": {"arm": "left"}}
         assert client.post("/api/jobs/estimate", json=body).json() == {"counting": 0.5, "total": 0.5}
         job = client.post("/api/jobs", json=body).json()
-        assert (job["status"], job["params"]) == ("queued", {"arm": "left", "at_least": 1})
+        # Every kind takes ``snapshot``: the data it learns from (0: as it is when the job begins).
+        assert (job["status"], job["params"]) == ("queued", {"snapshot": 0, "arm": "left", "at_least": 1})
 
         run_job(client.app.state.sessions, client.app.state.artifacts, job["id"])
 
@@ -105,8 +106,8 @@ def test_the_cli_takes_a_registered_kind_s_params_as_options(count_kind):
 
     seen = []
     command = job_options("count")(lambda params: seen.append(params))
-    assert [p.name for p in inspect.signature(command).parameters.values()] == ["arm", "at_least"]
-    command(arm="right", at_least=None)
+    assert [p.name for p in inspect.signature(command).parameters.values()] == ["snapshot", "arm", "at_least"]
+    command(snapshot=None, arm="right", at_least=None)
     assert seen == [CountParams(arm="right", at_least=1)]
 
 
@@ -134,7 +135,7 @@ def test_the_job_row_keeps_only_what_its_kind_validated(tmp_path, count_kind):
         job = client.post("/api/jobs", json={"kind": "count", "params": {"at_least": 3.0}}).json()
         with client.app.state.sessions() as session:
             (row,) = session.scalars(select(Job).where(Job.id == job["id"])).all()
-            assert row.params == {"arm": "both", "at_least": 3}
+            assert row.params == {"snapshot": 0, "arm": "both", "at_least": 3}
 
 
 def test_a_job_s_method_settings_are_checked_against_the_method_and_reach_its_training():

@@ -11,6 +11,7 @@ from alembic.config import Config
 from hypothesis import given
 from hypothesis import strategies as st
 
+from server.core.errors import Invalid
 from storage.db import MIGRATIONS, make_engine, read_json, session_factory, upgrade
 from storage.models import Demo, DemoSamples, Observation, Recording, Target
 
@@ -92,18 +93,27 @@ def test_a_stored_json_value_reads_back_as_the_stdlib_reads_it(value):
 
 def test_json_columns_written_with_nan_infinity_or_huge_integers_stay_readable(tmp_path, database):
     """The stdlib writes NaN and Infinity (SQLite keeps them; PostgreSQL's json refuses them),
-    which orjson refuses, and integers beyond 64 bits, which orjson would read as floats."""
+    which orjson refuses, and integers beyond 64 bits, which orjson would read as floats. No row
+    is written with such an integer now (the storage refuses it), but one from before, or from
+    another program, reads back as it was."""
     engine = make_engine(database or f"sqlite:///{tmp_path / 'json.db'}")
     upgrade(engine)
     meta = {"huge": 2**70 + 1, "text": "ü", "values": [0.1, -0.0]}  # 2**70 + 1: no float equals it
     if engine.dialect.name == "sqlite":
         meta |= {"nan": float("nan"), "inf": float("inf")}
     with session_factory(engine)() as session:
-        demo = Demo(arm="left", rate_hz=50.0, meta=meta)
+        demo = Demo(arm="left", rate_hz=50.0, meta={})
         demo.array = np.zeros((3, 5), "<f4")
         session.add(demo)
         session.commit()
         demo_id = demo.id
+        demo.meta = meta
+        with pytest.raises(Invalid, match="demo.meta.huge"):
+            session.commit()
+        session.rollback()
+        update = sa.text("UPDATE demo SET meta = :meta WHERE id = :id")
+        session.execute(update, {"meta": json.dumps(meta), "id": demo_id})
+        session.commit()
     with session_factory(engine)() as session:
         read = session.get(Demo, demo_id).meta
     assert {k: v for k, v in read.items() if k != "nan"} == {k: v for k, v in meta.items() if k != "nan"}

@@ -1,5 +1,7 @@
 """Who may act on the 3D view (issue: the 3D view takes writes from any web page)."""
 
+import base64
+import json
 import threading
 from types import SimpleNamespace
 
@@ -11,6 +13,7 @@ from viser import _messages
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
+from server.core.roles import Principal, Role
 from server.view.access import WriteAccess
 from server.view.view import TeachView
 from tests.live import free_port
@@ -110,3 +113,63 @@ def test_a_handshake_with_two_host_headers_is_refused_without_a_traceback(server
     access = WriteAccess(server, None, allowed_hosts=["127.0.0.1"])
     headers = websockets.datastructures.Headers([("Host", "127.0.0.1:8080"), ("Host", "evil.example")])
     assert "one Host header" in access.handshake_refusal(headers)
+
+
+def test_a_ticket_names_its_user_and_role_and_cannot_be_forged_or_kept(server):
+    now = [0.0]
+    access = WriteAccess(server, None, clock=lambda: now[0])
+    ticket = access.issue_ticket(Principal("theo", Role.teacher, "session"))
+    named = access.ticket_principal(ticket)
+    assert (named.name, named.role) == ("theo", Role.teacher)
+    payload, _, signature = ticket.partition(".")
+    forged = base64.urlsafe_b64encode(json.dumps({"name": "theo", "role": "admin", "until": 99}).encode()).decode()
+    assert access.ticket_principal(f"{forged}.{signature}") is None
+    assert WriteAccess(server, None).ticket_principal(ticket) is None  # another view's key
+    now[0] = 61.0
+    assert access.ticket_principal(ticket) is None  # a minute to open the view with it
+
+
+def test_with_logins_a_tab_is_its_tickets_user_and_a_viewers_tab_moves_nothing(server):
+    """Every shared control of the view (the joint sliders, the teaching panel's buttons, the
+    gizmo) is gated by the tab's role: a viewer's change is put back, a teacher's is made."""
+    access = WriteAccess(server, None, allowed_hosts=["127.0.0.1"], logins_on=lambda: True)
+    view = TeachView(server, run_clock=False, access=access)
+    url = f"ws://127.0.0.1:{server.get_port()}"
+    protocol = [f"viser-v{viser.__version__}"]
+    with connect(url, subprotocols=protocol) as anonymous:  # no ticket: refused before any message
+        with pytest.raises(ConnectionClosed) as closed:
+            while True:
+                anonymous.recv(timeout=60)
+        assert closed.value.rcvd.code == 1008 and "sign in" in closed.value.rcvd.reason
+    controls = dict(server.gui._gui_input_handle_from_uuid)
+    before = {uuid: handle._impl.value for uuid, handle in controls.items()}
+    every_one_refused = threading.Event()
+    tell = access.refuse
+    refusals: list = []
+
+    def refuse(event) -> None:
+        tell(event)
+        refusals.append(event)
+        if len(refusals) == len(controls):
+            every_one_refused.set()
+
+    access.refuse = refuse
+    viewer = access.issue_ticket(Principal("vera", Role.viewer, "session"))
+    with connect(f"{url}/?ticket={viewer}", subprotocols=protocol) as tab:
+        tab.recv(timeout=60)
+        for uuid, handle in controls.items():
+            value = not handle._impl.value if isinstance(handle._impl.value, bool) else handle._impl.value
+            moved = _messages.GuiUpdateMessage(uuid, {"value": value if handle._impl.is_button else _nudged(value)})
+            tab.send(msgspec.msgpack.encode(moved.as_serializable_dict()))
+        assert every_one_refused.wait(HANG_S)
+    assert {uuid: handle._impl.value for uuid, handle in controls.items()} == before
+    teacher = access.issue_ticket(Principal("theo", Role.teacher, "session"))
+    assert view.access is access
+    with connect(f"{url}/?ticket={teacher}", subprotocols=protocol) as tab:
+        tab.recv(timeout=60)
+        [tab_id] = [i for i, p in access.principals.items() if p.name == "theo"]
+        assert access.may_write(tab_id) and access.principal_of(tab_id).role is Role.teacher
+
+
+def _nudged(value):
+    return value + 0.01 if isinstance(value, float) else value
