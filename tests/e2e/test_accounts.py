@@ -86,6 +86,7 @@ def test_a_teacher_cannot_decide_a_model_and_the_models_page_says_what_it_learne
         refused = http.patch(f"{base}/api/models/{model_id}", json={"decision": "accepted"}, headers=token["theo"])
         assert refused.status_code == 403
         page.click("#sign-out")
+        expect(page.locator("#signin-form")).to_be_visible()  # signed out before anyone signs in again
 
         left = http.get(f"{base}/api/demos", params={"arm": "left", "limit": 2}, headers=token["ada"]).json()["data"]
         for demo in left:

@@ -29,7 +29,8 @@ export async function api(path, { method = "GET", body, form, blob = false, ifMa
     payload = JSON.stringify(body);
   }
   const response = await fetch(path, { method, headers, body: payload });
-  if (response.status === 401) {
+  if (response.status === 401 && !path.startsWith("/api/auth/")) {
+    // A wrong password is the sign-in form's to say; any other 401 means this tab must sign in.
     const state = await (await fetch("/api/auth/state")).json();
     if (state.logins) {
       if (token) localStorage.removeItem(TOKEN_KEY); // a server token from before its accounts
