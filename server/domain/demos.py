@@ -270,6 +270,8 @@ def delete_demos(session: Session, ids: list[int]) -> int:
     naming an unknown id, and then none is deleted. The samples of one a dataset snapshot may name
     are kept (``server.domain.snapshots.keep_samples``)."""
     wanted = list(dict.fromkeys(ids))
+    if not all(map(storable_id, wanted)):  # no row has such an id (and no database compares one)
+        raise NotFound(f"no demo with id {next(i for i in wanted if not storable_id(i))}")
     lock_rows(session, Demo, wanted)
     found = set(session.scalars(select(Demo.id).where(Demo.id.in_(wanted))))
     missing = [i for i in wanted if i not in found]
