@@ -49,6 +49,20 @@ def test_a_guided_demo_is_stored_as_sampled_with_every_tick_accounted_for(rig):
     assert np.ptp(np.array(demo["samples"])[:, 0]) > 0.3  # the hand really moved the arm
 
 
+def test_a_practice_recording_is_sampled_and_stored_nowhere(rig):
+    """Practice (issue: a lab of people): the arm is sampled as it is guided, and the server is
+    never told: no recording, no demo."""
+    bridge, hand, server = rig
+    bridge.set_compliant("left", True)
+    bridge.start_recording("left", practice=True)
+    hand.guide("left", 20)
+    stats = bridge.stop_recording()
+    assert stats.practice and stats.samples > 1 and stats.demo_id is None
+    assert http.get(f"{server.url}/api/recordings").json() == []
+    assert http.get(f"{server.url}/api/demos").json()["count"] == 0
+    assert bridge.outbox.pending() == 0
+
+
 def test_target_capture_detects_the_rendered_cube(rig):
     bridge, hand, server = rig
     hand.placeCube(20)

@@ -4,7 +4,7 @@ import viser
 
 from server.core.roles import local_principal
 from server.robot.kinematics import arm_limits
-from server.view.actions import demo_shown, save_recording
+from server.view.actions import demo_shown, rehearsed, save_recording
 from server.view.view import TeachView
 from tests.api.conftest import make_client
 from tests.api.factories import prediction_body
@@ -110,6 +110,19 @@ def test_recording_in_the_view_lands_as_a_demo_at_50_hz(trained, stepped_view):
         demo_id = save_recording(session, "left", samples, 50.0, LOCAL)
     demo = client.get(f"/api/demos/{demo_id}").json()
     assert demo["source"] == "sim" and demo["rate_hz"] == 50 and demo["sample_count"] == len(samples)
+
+
+def test_a_practice_recording_in_the_view_is_replayed_and_stored_nowhere(stepped_view):
+    """Practice (issue: a lab of people): what was rehearsed is shown, nothing is kept."""
+    view = stepped_view
+    view.start_recording("left", "tab 1", LOCAL)
+    start = view.arm_posture("left")
+    for k, now in enumerate(STEPS[:64]):
+        view.set_arm("left", start + 0.001 * k)
+        view.step(0.003 + now)
+    said = rehearsed(view, view.stop_recording("tab 1"))
+    assert said == "practice: 50 samples over 1.0 s, replayed here; nothing stored"
+    assert view.shown is not None and view.shown.title == "practice (left arm, not stored)"
 
 
 def test_the_show_dropdowns_are_fed_from_the_database(trained):
