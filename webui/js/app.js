@@ -114,6 +114,7 @@ $("#sign-out").onclick = async () => {
 function showSignIn() {
   forgetAuth();
   $("#user").hidden = true;
+  if ($("#signin-form")) return; // already asked (the header's polls hear 401s too): what is typed stays
   $("#page").innerHTML = html`<section class="signin"><h2>Sign in</h2>
     <p class="hint">This teachbench has accounts: sign in to see and teach. (Ask the lab's admin for one.)</p>
     <form id="signin-form"><label>name <input name="name" autocomplete="username" required maxlength="64"></label>
