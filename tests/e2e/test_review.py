@@ -9,7 +9,7 @@ from server.exchange.files import read_demo_file
 from tests.e2e.browser import browser_page
 from tests.waits import http
 
-TAGS = 7  # the tags column of the demo table
+TAGS = 8  # the tags column of the demo table (after "recorded by")
 
 
 def test_bulk_tagging_across_pages_adds_and_removes_tags(live_server):
@@ -174,8 +174,6 @@ def test_shortcuts_fire_only_as_plain_keys_outside_controls_and_can_be_undone(li
         writes = []
         page.on("request", lambda r: r.method == "PATCH" and writes.append(r.url))
         page.goto(f"{base}/#/demos")
-        page.fill("#reviewer", "Ada")  # the name the history keeps this review's changes under
-        page.locator("#reviewer").blur()
         page.locator('#demos tr[data-id="20"]').click()
         expect(page.locator("#detail h2")).to_contain_text("Demo 20 ")
         page.keyboard.press("Control+a")
@@ -194,8 +192,8 @@ def test_shortcuts_fire_only_as_plain_keys_outside_controls_and_can_be_undone(li
         expect(page.locator("#toast")).to_contain_text("demo 21 back to new")
         assert http.get(f"{base}/api/demos/21").json()["status"] == "new"
         page.click("details.history summary")
-        expect(page.locator("#history li").first).to_contain_text("Ada · status: accepted → new")
-        expect(page.locator("#history li").nth(1)).to_contain_text("Ada · status: new → accepted")
+        expect(page.locator("#history li").first).to_contain_text("local · status: accepted → new")
+        expect(page.locator("#history li").nth(1)).to_contain_text("local · status: new → accepted")
 
 
 def test_reviewing_a_filtered_list_shows_every_demo_in_turn(live_server):
