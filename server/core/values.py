@@ -97,7 +97,8 @@ def value_problem(
             problem = None if math.isfinite(item) or not finite else f"{item} is not a finite number"
         elif isinstance(item, dict):
             for key, sub in item.items():
-                if (key_problem := text_problem(key, storable_only)) is not None:
+                # JSON writes a number's key as its digits: only text keys can break the rule
+                if isinstance(key, str) and (key_problem := text_problem(key, storable_only)) is not None:
                     return ValueRefused(where, f"a key {key_problem}")
                 stack.append((sub, (*where, key)))
             continue

@@ -203,12 +203,21 @@ def run_job(sessions, artifacts: ArtifactStore, job_id: int) -> None:
             workspace.discard()
             status, message, result = "failed", f"{type(error).__name__}: {error}", {}
             trace = traceback.format_exc(limit=5)
-        progress_session.refresh(job)
-        job.status, job.message, job.result = status, message, result
-        job.progress = 1.0 if status == "succeeded" else job.progress
-        job.finished_at = datetime.now(UTC)
-        job.log = [*job.log, *([trace] if trace else []), f"{datetime.now(UTC):%H:%M:%S} {status}: {message}"]
-        progress_session.commit()
+        try:
+            finish(progress_session, job, status, message, result, trace)
+        except Exception as error:  # the end state itself refused: the job still ends, failed, and says why
+            progress_session.rollback()
+            why = f"its end state could not be stored: {type(error).__name__}: {error}"
+            finish(progress_session, job, "failed", why, {}, "")
+
+
+def finish(session: Session, job: Job, status: str, message: str, result: dict, trace: str) -> None:
+    session.refresh(job)
+    job.status, job.message, job.result = status, message, result
+    job.progress = 1.0 if status == "succeeded" else job.progress
+    job.finished_at = datetime.now(UTC)
+    job.log = [*job.log, *([trace] if trace else []), f"{datetime.now(UTC):%H:%M:%S} {status}: {message}"]
+    session.commit()
 
 
 def die_with_parent(parent_pid: int, every_s: float = 1.0) -> None:

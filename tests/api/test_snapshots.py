@@ -10,7 +10,8 @@ import zipfile
 
 from sqlalchemy import func, select
 
-from storage.models import DatasetSnapshot, KeptSamples
+from server.domain.snapshots import same_data
+from storage.models import DatasetSnapshot, KeptSamples, Model
 from tests.api.conftest import make_client
 from tests.api.factories import demo_body
 from tests.api.test_jobs import wait_for
@@ -57,9 +58,12 @@ def test_a_model_trained_again_from_its_snapshot_is_the_same_to_the_bit(tmp_path
         assert now["snapshot_id"] != first["snapshot_id"]
         assert now["metrics"]["state_sha256"] != first["metrics"]["state_sha256"]
 
-        compared = client.get("/api/models/compare", params={"ids": [first["id"], again["id"]]})
-        if compared.status_code == 200:  # evaluated models only; the data check is the same either way
-            assert compared.json()["data"]["same"] is True
+        # What Compare says of the data (its figures need evaluated models; this part does not).
+        with client.app.state.sessions() as session:
+            rows = {m["id"]: session.get(Model, m["id"]) for m in (first, again, now)}
+            assert same_data(session, [rows[first["id"]], rows[again["id"]]])["same"] is True
+            differ = same_data(session, [rows[first["id"]], rows[now["id"]]])
+        assert differ["same"] is False and differ["why"].startswith("different data: 6 demos differ"), differ["why"]
 
 
 def test_jobs_on_unchanged_data_share_one_snapshot_and_a_snapshot_exports_as_it_was(tmp_path):

@@ -39,3 +39,38 @@ def test_a_worker_exits_when_its_server_is_killed(tmp_path):
     os.kill(parent.pid, signal.SIGKILL)
     parent.wait()
     until(lambda: not alive(worker), "the worker exiting after its server was killed")
+
+
+def run_with_result(tmp_path, monkeypatch, result: dict):
+    """A job of a kind whose run returns ``result``, run to its end in this process: the job."""
+    from server.jobs import runner
+    from server.jobs.kind import JobKind
+    from server.jobs.params import JobParams
+    from storage.artifacts import open_storage
+    from storage.models import Job
+
+    kind = JobKind(name="returns", params=JobParams, run=lambda session, work, params, progress, data: result)
+    monkeypatch.setattr(runner, "job_kind", lambda name: kind)
+    storage = open_storage(f"sqlite:///{tmp_path / 'teachbench.db'}", "directory", tmp_path / "artifacts")
+    with storage.sessions() as session:
+        job = Job(kind="returns", params={}, status="running", created_by="local")
+        session.add(job)
+        session.commit()
+        job_id = job.id
+    runner.run_job(storage.sessions, storage.artifacts, job_id)
+    with storage.sessions() as session:
+        job = session.get(Job, job_id)
+        return job.status, job.message, job.result
+
+
+def test_a_result_keyed_by_numbers_is_stored_as_json_keys_them(tmp_path, monkeypatch):
+    # The curve's tables are keyed by the number of targets taught: json writes the keys as text.
+    status, message, result = run_with_result(tmp_path, monkeypatch, {"table": {3: {"served_mm": 4.5}}})
+    assert (status, message, result) == ("succeeded", "done", {"table": {"3": {"served_mm": 4.5}}})
+
+
+def test_a_job_whose_result_cannot_be_stored_ends_failed_and_says_why(tmp_path, monkeypatch):
+    # Before: the worker died in the last commit and the job stayed "running" for ever.
+    status, message, result = run_with_result(tmp_path, monkeypatch, {"note": "a\x00b"})
+    assert status == "failed" and result == {}
+    assert message.startswith("its end state could not be stored") and "NUL" in message, message

@@ -204,7 +204,7 @@ def test_capture_target_needs_the_hand_on_the_mark_and_stores_the_head_the_slide
     view.set_playing(True)
     targets_before = client.get("/api/targets").json()["count"]
     with state.sessions() as session, pytest.raises(Invalid, match="mm from the mark"):
-        capture_target(view, session, state.artifacts, state.scene, "left")  # the arm at rest
+        capture_target(view, session, state.artifacts, state.scene, "left", LOCAL)  # the arm at rest
     assert not view.playback.playing and client.get("/api/targets").json()["count"] == targets_before
 
     assert hand_to_cube(view, "left") < 0.001
@@ -212,10 +212,10 @@ def test_capture_target_needs_the_hand_on_the_mark_and_stores_the_head_the_slide
     view.gui_joints["HeadYaw"].value = 0.3
     # The example data teaches this placement already: a second target here asks first.
     with state.sessions() as session, pytest.raises(Conflict, match=r"target \d+ of the left arm already grasps here"):
-        capture_target(view, session, state.artifacts, state.scene, "left")
+        capture_target(view, session, state.artifacts, state.scene, "left", LOCAL)
     assert client.get("/api/targets").json()["count"] == targets_before
     with state.sessions() as session:
-        target_id = capture_target(view, session, state.artifacts, state.scene, "left", allow_duplicate=True)
+        target_id = capture_target(view, session, state.artifacts, state.scene, "left", LOCAL, allow_duplicate=True)
     target = client.get(f"/api/targets/{target_id}").json()
     (observation,) = target["observations"]
     assert (observation["head_pitch"], observation["head_yaw"]) == (0.4, 0.3)

@@ -50,6 +50,7 @@ async function route() {
     else a.removeAttribute("aria-current");
   });
   const state = await auth().catch(() => null);
+  if (mine !== routes) return; // a later navigation (a hash change during sign-in) draws the page
   if (state?.logins && !state.user) {
     showSignIn();
     return;

@@ -8,8 +8,8 @@ export async function render(root, modelId) {
     <div class="buttons"><button id="compare">Compare the ticked models</button></div>
     <div id="model-detail"></div></section>`;
   await loadList();
-  $("#compare").onclick = compare;
-  if (modelId) await showModel(Number(modelId), $("#model-detail"));
+  $("#compare", root).onclick = compare;
+  if (modelId) await showModel(Number(modelId), $("#model-detail", root));
 }
 
 function verdict(m) {
