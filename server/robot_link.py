@@ -697,7 +697,7 @@ class RobotLink:
             server.close()
         if died["compliant"] and url is not None and operator is not None:
             arms = " and ".join(died["compliant"])
-            last_demo = self.last_demo
+            last_demo, ended_why = self.last_demo, self.error
             try:
                 self.connect(
                     url, operator, credential, login, insecure, client="teachbench (a dead link's safety reconnect)"
@@ -712,6 +712,8 @@ class RobotLink:
                 )
             with self.lock:  # a connect starts a fresh state; what the last link's death left stays said
                 self.died, self.last_demo = died, last_demo
+                if not self.connected:  # and, with no new link, why the last one ended
+                    self.error = ended_why
 
     def _finish_interrupted(self, server: ServerApi, recording: dict, why: str, flushed: bool) -> str:
         path = f"/api/recordings/{recording['id']}"

@@ -148,12 +148,17 @@ def test_a_robot_lost_mid_recording_leaves_the_samples_taken_as_an_interrupted_d
                 "samples",
             )
             os.kill(robot.pid, signal.SIGKILL)  # the robot's power, or its network, goes
-            status = until(
-                lambda: (s := http.get(f"{server.url}/api/link").json())["last_demo"] and not s["connected"] and s,
-                "the demo kept, the link ended",
+            status = until(  # the end state: the demo kept, and the arm left limp said (the robot is gone)
+                lambda: (
+                    (s := http.get(f"{server.url}/api/link").json())["last_demo"]
+                    and "could not be reached" in ((s["died"] or {}).get("safety") or "")
+                    and s
+                ),
+                "the demo kept, the link ended, the limp arm said",
             )
         recorded = status["last_demo"]
         assert not status["connected"] and "the robot was lost" in status["error"]
+        assert "hold it" in status["died"]["safety"]
         demo = http.get(f"{server.url}/api/demos/{recorded['demo_id']}").json()
         assert demo["timing"]["arrived"] == recorded["samples"] > 30 and "interrupted" in demo["tags"]
         assert "the robot was lost" in demo["notes"]
