@@ -13,7 +13,7 @@ SYSTEM_PACKAGES := chromium:/usr/bin/chromium
 test: SYSTEM_PACKAGES += postgresql:/usr/lib/postgresql/*/bin/initdb
 lint: SYSTEM_PACKAGES += npm:/usr/bin/npm
 
-.PHONY: run test test-all lint docs format bench bench-load screenshots example-data system-packages
+.PHONY: run test test-fast lint docs format bench bench-load screenshots example-data system-packages
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || python3 -m venv .venv
@@ -45,6 +45,11 @@ run: system-packages $(STAMP)
 test: system-packages $(STAMP)
 	$(PY) -m pytest -q -n 2 -m "not slow"
 	$(PY) -m pytest -q -m slow || [ $$? -eq 5 ]
+
+# The inner loop, while thinking: no browser, no PostgreSQL, nothing trained (the tests' marks,
+# tests/conftest.py). CI runs the whole suite (make test).
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -n 2 -m "not slow and not browser and not postgres and not trains"
 
 lint: system-packages $(STAMP) $(ESLINT)
 	.venv/bin/ruff check .

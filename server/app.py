@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import math
 import re
@@ -11,18 +10,15 @@ from contextlib import asynccontextmanager
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any
 
 import httpx
-import torch
-import viser
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
-from sqlalchemy import func, select
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server.api import (
@@ -49,29 +45,16 @@ from server.api.guard import Guard, respond
 from server.api.job_events import JobWatcher
 from server.config import Settings
 from server.core.records import FormatError
-from server.core.roles import EXAMPLE_USER
 from server.core.throttle import Backoff
-from server.domain.accounts import accounts_exist
-from server.domain.data_dirs import import_data_dir
 from server.domain.errors import Conflict, Forbidden, Invalid, NotFound, RobotFailed, Stale, Throttled, Unauthenticated
 from server.jobs.params import InvalidParams
-from server.jobs.runner import JobRunner, mark_interrupted
 from server.learning import generators
 from server.robot import camera, kinematics
-from server.robot.robot_model import robot_errors
-from server.robot_link import RobotLink, allowed_entries
 from server.serving import NoModel
-from server.sim.example_data import example_dir
-from server.sim.scene import SceneHolder
-from server.view.access import WriteAccess
-from server.view.actions import add_teaching_gui
-from server.view.view import TeachView
 from storage.artifacts import open_storage
-from storage.db import compact
-from storage.models import Demo, Target
 
-COMPACT_EVERY_S = 15 * 60  # WAL checkpoint, and a VACUUM when much of the file is free pages
-SWEEP_EVERY_S = 60  # look for running jobs whose worker is gone
+if TYPE_CHECKING:
+    from server.primary import Companions
 
 WEBUI_DIR = Path(__file__).resolve().parent.parent / "webui"
 
@@ -81,48 +64,6 @@ def load_compiled_code() -> None:
     before it answers, not in the first request that needs it (the Docker image at build)."""
     for compiled in (kinematics, camera, generators):
         compiled.load_compiled()
-
-
-def own_url(settings: Settings) -> str:
-    """This server's address as a process beside it reaches it (the robot link posts there)."""
-    host = "127.0.0.1" if settings.host in ("0.0.0.0", "::", "") else settings.host
-    return f"http://{host}:{settings.port}"
-
-
-def start_view(settings: Settings, sessions, artifacts, holder) -> TeachView | None:
-    if not settings.view:
-        return None
-    server = viser.ViserServer(host=settings.viser_host, port=settings.viser_port, label="teachbench", verbose=False)
-    if server.get_port() != settings.viser_port:  # viser takes the next free port when ours is taken
-        print(f"teachbench: port {settings.viser_port} is taken; the 3D view is on {server.get_port()}", flush=True)
-    hosts = [*settings.allowed_hosts, settings.viser_host]
-
-    def logins_on() -> bool:
-        with sessions() as session:
-            return accounts_exist(session)
-
-    view = TeachView(server, access=WriteAccess(server, settings.token, allowed_hosts=hosts, logins_on=logins_on))
-    add_teaching_gui(view, sessions, artifacts, holder)
-    return view
-
-
-async def keep_compact(engine) -> None:
-    while True:
-        await asyncio.to_thread(compact, engine)
-        await asyncio.sleep(COMPACT_EVERY_S)
-
-
-async def keep_jobs_honest(sessions, artifacts, silent_after_s: float) -> None:
-    """Every minute: a job whose worker died (here) or went silent (elsewhere) becomes interrupted,
-    not running for ever."""
-
-    def sweep() -> None:
-        with sessions() as session:
-            mark_interrupted(session, artifacts, silent_after_s)
-
-    while True:
-        await asyncio.sleep(SWEEP_EVERY_S)
-        await asyncio.to_thread(sweep)
 
 
 METHODS = ("GET", "POST", "PUT", "PATCH", "DELETE")
@@ -314,13 +255,6 @@ class ForwardToPrimary:
             await response.aclose()
 
 
-class Companions(Protocol):
-    """What the primary starts once it serves and stops before it shuts down (``server.processes``)."""
-
-    def start(self, view_port: int | None) -> None: ...
-    def stop(self) -> None: ...
-
-
 def create_app(
     settings: Settings | None = None, primary: Primary | None = None, companions: Companions | None = None
 ) -> FastAPI:
@@ -331,10 +265,6 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        # A request's forward pass is a few small matrices: intra-op threads would only spin on the
-        # cores the other requests need (predict cost twice the CPU with torch's default of one
-        # thread per core). Training runs in job workers, which choose their own.
-        torch.set_num_threads(1)
         load_compiled_code()
         # The methods table comes from the OpenAPI document, which takes most of a second to make:
         # made now, before the process answers, not in its first API request.
@@ -342,60 +272,22 @@ def create_app(
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         storage = open_storage(settings.db_url, settings.artifact_store, settings.artifacts_dir)
         engine, app.state.sessions, app.state.artifacts = storage.engine, storage.sessions, storage.artifacts
-        app.state.scene = SceneHolder(robot_errors(settings.robot_errors))
         app.state.job_watcher = JobWatcher(app.state.sessions)
         app.state.job_watcher.start()
-        if primary is not None:
-            app.state.view, app.state.link, app.state.view_port = None, None, primary.view_port
-            yield
+        try:
+            if primary is not None:
+                app.state.view, app.state.link, app.state.view_port = None, None, primary.view_port
+                yield
+            else:
+                # Imported here, not above: an API process never loads the primary's torch,
+                # pybullet and viser (tests/test_processes.py reads its modules).
+                from server.primary import primary_services
+
+                async with primary_services(app, settings, engine, companions):
+                    yield
+        finally:
             await app.state.job_watcher.close()
-            app.state.scene.scene.close()
             engine.dispose()
-            return
-        with app.state.sessions() as session:
-            mark_interrupted(session, app.state.artifacts, settings.worker_silent_s)
-            empty = not session.scalar(select(func.count()).select_from(Demo)) and not session.scalar(
-                select(func.count()).select_from(Target)
-            )
-            if settings.example and empty:
-                import_data_dir(session, app.state.artifacts, example_dir(settings), EXAMPLE_USER, source="sim")
-        runner = JobRunner(settings.db_url, str(settings.artifacts_dir), settings.artifact_store, settings.workers)
-        runner.start()
-        app.state.view = start_view(settings, app.state.sessions, app.state.artifacts, app.state.scene)
-        app.state.link = RobotLink(
-            own_url(settings),
-            settings.data_dir / "robot-outbox",
-            allowed_entries(settings.data_dir, settings.robot_addresses),
-            settings.robot_connect_s,
-        )
-        if app.state.view is not None:
-            app.state.link.listeners.append(app.state.view.follow)  # the twin
-            link_now = app.state.link
-            app.state.view.twin = lambda: link_now.url if link_now.connected else None
-        # The port the view really listens on, which is not the configured one when that was taken.
-        app.state.view_port = app.state.view.server.get_port() if app.state.view is not None else None
-        compacting = asyncio.create_task(keep_compact(engine))
-        sweeping = asyncio.create_task(
-            keep_jobs_honest(app.state.sessions, app.state.artifacts, settings.worker_silent_s)
-        )
-        if companions is not None:
-            companions.start(app.state.view_port)
-        yield
-        if companions is not None:
-            companions.stop()
-        compacting.cancel()
-        sweeping.cancel()
-        await app.state.job_watcher.close()
-        # On the loop itself: asyncio.to_thread here hung the shutdown once uvicorn had cut open
-        # event streams (the server then ignored SIGTERM: tests/api/test_streams.py). Nothing is
-        # served any more; it waits only while a recording in progress is finished into a demo.
-        app.state.link.close()
-        if app.state.view is not None:
-            app.state.view.close()
-            app.state.view.server.stop()
-        runner.stop()
-        app.state.scene.scene.close()
-        engine.dispose()
 
     app = FastAPI(title="teachbench", version="0.1.0", lifespan=lifespan)
     app.state.settings = settings

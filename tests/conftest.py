@@ -58,6 +58,20 @@ def postgres():
     stop_postgres(home)
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The marks ``make test-fast`` leaves out, from what a test needs: ``browser`` for the ones
+    in tests/e2e, ``postgres`` for those on a PostgreSQL server (the ``postgres`` fixture, or the
+    ``database`` fixture's PostgreSQL half). ``trains`` a test module sets itself."""
+    for item in items:
+        if "e2e" in item.path.parts:
+            item.add_marker(pytest.mark.browser)
+        params = getattr(item, "callspec", None)
+        if "postgres" in getattr(item, "fixturenames", ()) or (
+            params is not None and params.params.get("database") == "postgresql"
+        ):
+            item.add_marker(pytest.mark.postgres)
+
+
 @pytest.fixture(params=["sqlite", "postgresql"])
 def database(request, monkeypatch):
     """The database a test's server uses: its data dir's SQLite file, or a fresh PostgreSQL

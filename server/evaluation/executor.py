@@ -54,6 +54,7 @@ class Outcome:
     result: dict[str, Any] | None
     error: str | None = None
     attempts: int | None = None  # None on Ray, which retries on its own
+    node: str | None = None  # on Ray, the id of the node that ran it (None: on this machine)
 
     @property
     def succeeded(self) -> bool:
@@ -156,9 +157,11 @@ def _on_ray(address: str, task: Task, shared: Any, items: Sequence[Any], on_outc
 
     if not ray.is_initialized():
         ray.init(address=address, log_to_driver=False)
-    remote = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=True)(task)
+    # Spread over the nodes: every item is minutes of one CPU, and a cluster's machines are there
+    # to share them (packed, one machine's CPUs fill first while another's stay idle).
+    remote = ray.remote(num_cpus=1, max_retries=RETRIES, retry_exceptions=True, scheduling_strategy="SPREAD")(_on_node)
     shared_ref = ray.put(shared)  # sent to the cluster once
-    pending = {remote.remote(shared_ref, item, None): item for item in items}
+    pending = {remote.remote(task, shared_ref, item): item for item in items}
     outcomes = []
     try:
         while pending:
@@ -167,7 +170,8 @@ def _on_ray(address: str, task: Task, shared: Any, items: Sequence[Any], on_outc
             for ref in done:
                 item = pending.pop(ref)
                 try:
-                    outcome = Outcome(item, ray.get(ref))
+                    result, node = ray.get(ref)
+                    outcome = Outcome(item, result, node=node)
                 except RayError as error:  # raised or died twice
                     cause = str(error).strip().splitlines()[-1][:300]
                     outcome = Outcome(item, None, f"{type(error).__name__}: {cause}")
@@ -177,6 +181,13 @@ def _on_ray(address: str, task: Task, shared: Any, items: Sequence[Any], on_outc
         _cancel_until_ended(list(pending))
         raise
     return outcomes
+
+
+def _on_node(task: Task, shared: Any, item: Any) -> tuple[dict[str, Any], str]:
+    """``task``'s result on a Ray worker, and the id of the node it ran on."""
+    import ray
+
+    return task(shared, item, None), ray.get_runtime_context().get_node_id()
 
 
 def _cancel_until_ended(refs: list, seconds: int = 60) -> None:

@@ -322,6 +322,8 @@ def study_row(outcome: Outcome) -> dict[str, Any]:
     row["status"] = "succeeded" if outcome.succeeded else "failed"
     if outcome.attempts is not None:
         row["attempts"] = outcome.attempts
+    if outcome.node is not None:
+        row["node"] = outcome.node
     return {**row, **(outcome.result or {"error": outcome.error})}
 
 
@@ -365,6 +367,7 @@ def run_study(
         "succeeded": len(succeeded),
         "failed": len(rows) - len(succeeded),
         "executor": str(where),
+        "nodes": len({r["node"] for r in rows if "node" in r}) or 1,  # the cluster's machines it used
         "wall_seconds": wall_seconds,
         "table": method_table(results) if succeeded else [],
         "methods": [r.summary() for r in results],

@@ -2,6 +2,7 @@
 tasks on a local Ray instance started by the test (``ray.init(num_cpus=2)`` in a temp dir; never
 ``ray stop``, which would stop every Ray process on the machine)."""
 
+import json
 import os
 import tempfile
 import time
@@ -166,3 +167,46 @@ def test_a_study_job_with_a_ray_address_runs_its_configurations_on_the_cluster(t
         job = wait_for(client, client.post("/api/jobs", json={"kind": "study", "params": params}).json()["id"])
     assert job["status"] == "succeeded", job["log"]
     assert job["result"]["executor"] == f"Ray at {address}" and job["result"]["succeeded"] == 2
+
+
+@pytest.fixture
+def two_ray_nodes():
+    """A Ray cluster of two nodes on this machine, one CPU each, as two machines would be: a head
+    and a node that joins it (``ray.cluster_utils.Cluster``; shut down node by node, never by
+    ``ray stop``)."""
+    pytest.importorskip("ray")
+    from ray.cluster_utils import Cluster
+
+    temp = Path(tempfile.mkdtemp(prefix="ray", dir="/tmp")) / "ray"
+    temp.mkdir()
+    with pytest.MonkeyPatch.context() as env:
+        env.setenv("RAY_worker_niceness", "0")  # as in ray_instance
+        env.setenv("RAY_TMPDIR", str(temp.parent))  # where the cluster notes its address: not /tmp/ray
+        node = {"num_cpus": 1, "temp_dir": str(temp), "include_dashboard": False}
+        cluster = Cluster(initialize_head=True, head_node_args=node, enable_token_auth=False)
+        try:
+            cluster.add_node(**node)
+            cluster.wait_for_nodes()
+            yield cluster
+        finally:
+            cluster.shutdown()
+
+
+@pytest.mark.trains
+def test_a_study_on_two_ray_nodes_uses_both_and_its_rows_and_progress_come_back(tmp_path, two_ray_nodes, monkeypatch):
+    from tests.api.conftest import make_client
+    from tests.api.test_jobs import wait_for
+
+    monkeypatch.setenv("TEACHBENCH_RAY_ADDRESS", two_ray_nodes.address)
+    params = {"methods": ["mdc"], "arm": "left", "folds": 1, "seeds": 2, "rows": 300, "epochs": 1}
+    with make_client(tmp_path, workers=1, example=True) as client:
+        job = wait_for(client, client.post("/api/jobs", json={"kind": "study", "params": params}).json()["id"])
+        assert job["status"] == "succeeded", job["log"]
+        result = job["result"]
+        stored = json.loads((client.app.state.artifacts.path(result["report"]) / "results.json").read_text())
+    nodes = {row["node"] for row in result["rows"]}
+    assert result["succeeded"] == 2 and result["nodes"] == 2 and len(nodes) == 2  # one configuration on each
+    assert stored["rows"] == result["rows"]  # the study's file, written from what came back
+    # Each configuration's progress line, as it came back from its node.
+    lines = [line for line in job["log"] if "mdc left fold 0 seed" in line]
+    assert len(lines) == 2 and all("(Ray node " in line for line in lines), job["log"]

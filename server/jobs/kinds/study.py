@@ -75,7 +75,8 @@ def run_study_job(
         outcome = (
             f"held-out median {row['held_out_median_mm']:.1f} mm" if row["status"] == "succeeded" else row["error"]
         )
-        progress(len(finished) / total, f"{len(finished)}/{total} {what}: {outcome}", None)
+        where_run = f" (Ray node {row['node'][:8]})" if "node" in row else ""
+        progress(len(finished) / total, f"{len(finished)}/{total} {what}{where_run}: {outcome}", None)
 
     where = Where(ray_address=Settings().ray_address)
     progress(0.0, f"{total} configurations on {where}", None)
