@@ -46,10 +46,10 @@ test: system-packages $(STAMP)
 	$(PY) -m pytest -q -n 2 -m "not slow"
 	$(PY) -m pytest -q -m slow || [ $$? -eq 5 ]
 
-# The inner loop, while thinking: no browser, no PostgreSQL, nothing trained (the tests' marks,
-# tests/conftest.py). CI runs the whole suite (make test).
+# The inner loop, while thinking: no browser, no PostgreSQL, nothing trained, no robots or servers
+# in processes of their own, no fuzzing (the tests' marks: pyproject.toml). CI runs them all (make test).
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -n 2 -m "not slow and not browser and not postgres and not trains"
+	$(PY) -m pytest -q -n 2 -m "not slow and not browser and not postgres and not trains and not live and not fuzz"
 
 lint: system-packages $(STAMP) $(ESLINT)
 	.venv/bin/ruff check .

@@ -61,7 +61,8 @@ def postgres():
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """The marks ``make test-fast`` leaves out, from what a test needs: ``browser`` for the ones
     in tests/e2e, ``postgres`` for those on a PostgreSQL server (the ``postgres`` fixture, or the
-    ``database`` fixture's PostgreSQL half). ``trains`` a test module sets itself."""
+    ``database`` fixture's PostgreSQL half). ``trains``, ``live`` and ``fuzz`` a test or its module
+    sets itself."""
     for item in items:
         if "e2e" in item.path.parts:
             item.add_marker(pytest.mark.browser)

@@ -13,6 +13,9 @@ from server.robot.kinematics import arm_joint_names, arm_limits, rest_posture
 from tests.live import LiveServer
 from tests.waits import HANG_S, http, until
 
+# Starts robots, servers or workers as processes of their own: make test-fast leaves it out.
+pytestmark = pytest.mark.live
+
 CHAIN_NAMES = {arm: arm_joint_names(arm) for arm in ("left", "right")}
 
 

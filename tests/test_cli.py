@@ -59,6 +59,7 @@ def test_example_data_on_a_robot_with_errors_says_which_robot_taught_it(tmp_path
     assert refused.exit_code != 0 and "seed" in refused.output
 
 
+@pytest.mark.trains
 def test_augment_train_evaluate_from_the_command_line(tmp_path):
     runner = CliRunner()
     result = runner.invoke(app, ["augment", "--out", str(tmp_path / "set"), "--rows", "600", "--arm", "left"])

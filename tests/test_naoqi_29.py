@@ -19,6 +19,9 @@ from server.robot.naoqi import ROBOT_PASSWORD_ENV, RobotLogin
 from tests.live import NAOQI_29_LOGIN, LiveServer, virtual_pepper
 from tests.waits import http
 
+# Starts robots, servers or workers as processes of their own: make test-fast leaves it out.
+pytestmark = pytest.mark.live
+
 WRONG = RobotLogin(NAOQI_29_LOGIN.user, "not-the-password")
 
 

@@ -17,6 +17,9 @@ from server.processes import settings_environment
 from tests.live import LiveServer, free_port
 from tests.waits import HANG_S, until
 
+# Starts robots, servers or workers as processes of their own: make test-fast leaves it out.
+pytestmark = pytest.mark.live
+
 
 def api_processes(pid: int) -> list[int]:
     """The API processes the primary ``pid`` started (their command names server.processes)."""

@@ -20,6 +20,9 @@ from server.robot_link import LinkWorker
 from tests.live import LiveServer, free_port, left_arm_before_the_cube, listener, train_served_models, virtual_pepper
 from tests.waits import HANG_S, http, until
 
+# Starts robots, servers or workers as processes of their own: make test-fast leaves it out.
+pytestmark = pytest.mark.live
+
 
 @pytest.fixture
 def rig(robot_url, tmp_path):

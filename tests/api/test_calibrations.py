@@ -1,5 +1,10 @@
+import pytest
+
 from tests.api.conftest import make_client
 from tests.api.test_jobs import wait_for
+
+# Trains models: make test-fast leaves it out.
+pytestmark = pytest.mark.trains
 
 
 def test_a_calibration_needs_targets_and_says_so(client):

@@ -2,6 +2,7 @@
 answer is one the schema declares (status code, content type, headers, body), and what the schema
 rules out is refused."""
 
+import pytest
 import schemathesis
 from hypothesis import HealthCheck, given, settings
 from schemathesis import GenerationMode
@@ -9,6 +10,9 @@ from schemathesis.checks import CHECKS as ALL_CHECKS
 
 from tests.api.conftest import make_client
 from tests.live import free_port
+
+# Hundreds to thousands of requests per database: make test-fast leaves it out.
+pytestmark = pytest.mark.fuzz
 
 SKIP = {("GET", "/api/jobs/{job_id}/events")}  # a stream that stays open while its job runs
 # Every check schemathesis has but one: "a request the schema allows is accepted" cannot hold for

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from typing import Any
 from urllib.parse import quote
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from sqlalchemy import select
@@ -27,6 +28,9 @@ from storage.models import Base
 from tests.api.conftest import make_client
 from tests.api.factories import add_model, demo_body, prediction_body
 from tests.live import free_port
+
+# Hundreds to thousands of requests per database: make test-fast leaves it out.
+pytestmark = pytest.mark.fuzz
 
 SKIP = {("GET", "/api/jobs/{job_id}/events")}  # a stream that stays open while its job runs
 

@@ -3,6 +3,7 @@ import json
 import math
 import time
 
+import pytest
 from mcap.reader import make_reader
 
 from server.api.schemas import PredictResponse
@@ -10,6 +11,9 @@ from server.exchange.files import read_demo_file
 from tests.api.conftest import make_client
 from tests.api.factories import prediction_body
 from tests.waits import HANG_S
+
+# Trains models: make test-fast leaves it out.
+pytestmark = pytest.mark.trains
 
 
 def wait_for(client, job_id, timeout=HANG_S):

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import httpx
+import pytest
 
 from server.bridge import connect_robot
 from tests.api.test_jobs import wait_for
 from tests.live import LiveServer, left_arm_before_the_cube, train_served_models
 from tests.waits import HANG_S, http, until
+
+# Trains models: make test-fast leaves it out.
+pytestmark = pytest.mark.trains
 
 
 def test_a_plan_names_its_models_and_a_stale_one_is_refused(robot_url, tmp_path):

@@ -8,6 +8,9 @@ import pytest
 
 from server.robot.vision import encode_png
 
+# Trains models: make test-fast leaves it out.
+pytestmark = pytest.mark.trains
+
 HEAD = (0.137, 0.397)  # the mouth camera sees placement 20's mark from here
 
 

@@ -6,12 +6,16 @@ from __future__ import annotations
 
 import hashlib
 
+import pytest
 from sqlalchemy import select
 
 from server.core.roles import Role
 from storage.models import ApiToken, Base, LoginSession
 from tests.api.conftest import ROLES, add_account
 from tests.api.factories import demo_body
+
+# Hundreds to thousands of requests per database: make test-fast leaves it out.
+pytestmark = pytest.mark.fuzz
 
 # The lists, route by route: the lowest role that may make the request. A role may do
 # everything the one below it may.

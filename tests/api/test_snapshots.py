@@ -8,6 +8,7 @@ import io
 import json
 import zipfile
 
+import pytest
 from sqlalchemy import func, select
 
 from server.domain.snapshots import same_data
@@ -15,6 +16,9 @@ from storage.models import DatasetSnapshot, KeptSamples, Model
 from tests.api.conftest import make_client
 from tests.api.factories import demo_body
 from tests.api.test_jobs import wait_for
+
+# Trains models: make test-fast leaves it out.
+pytestmark = pytest.mark.trains
 
 TRAIN = {"model": "gru", "arm": "left", "rows": 600, "epochs": 2, "seed": 3}
 

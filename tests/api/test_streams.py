@@ -15,6 +15,9 @@ from tests.api.factories import demo_body
 from tests.live import free_port
 from tests.waits import http, until, until_answering
 
+# Starts robots, servers or workers as processes of their own: make test-fast leaves it out.
+pytestmark = pytest.mark.live
+
 
 def resources(pid: int) -> tuple[int, int]:
     """(threads, open file descriptors) of a process."""

@@ -1,8 +1,13 @@
 """A study job through the API: many configurations, progress per configuration, the results table."""
 
+import pytest
+
 from server.robot.workbench import PLACEMENTS, arm_for_side
 from tests.api.conftest import make_client
 from tests.api.test_jobs import wait_for, wait_running
+
+# Trains models: make test-fast leaves it out.
+pytestmark = pytest.mark.trains
 
 SMALL = {"methods": ["gru", "mdc"], "arm": "left", "folds": 1, "seeds": 1, "rows": 300, "epochs": 1, "off_grid": 4}
 

@@ -85,6 +85,7 @@ def test_a_recording_belongs_to_whoever_started_it(view_server):
     assert http.get(f"{url}/api/view/state").json()["recording"]["owner"] == "tab 7"
 
 
+@pytest.mark.live  # the virtual Pepper
 def test_while_the_view_follows_a_robot_it_cannot_be_taught(view_server, robot_url):
     url = view_server.url
     assert http.post(f"{url}/api/link", json={"url": robot_url}).json()["connected"]

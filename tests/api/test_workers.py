@@ -17,6 +17,9 @@ from tests.api.conftest import make_client
 from tests.api.factories import prediction_body
 from tests.api.test_jobs import wait_for, wait_running
 
+# Trains models: make test-fast leaves it out.
+pytestmark = pytest.mark.trains
+
 
 def claim_until_empty(db_url: str, claimed) -> None:
     """One worker's loop without the work: claim, record, finish, until no job is queued."""

@@ -21,6 +21,9 @@ from server.evaluation.curve import (
 from server.jobs.kinds import validate_params
 from tests.learning.factories import example_arm
 
+# Trains models: make test-fast leaves it out.
+pytestmark = pytest.mark.trains
+
 placements = arrays(float, st.tuples(st.integers(2, 15), st.just(2)), elements=st.floats(0.0, 0.3), unique=True)
 
 

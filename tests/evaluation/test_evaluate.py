@@ -24,6 +24,9 @@ from server.sim.scene import Scene
 from tests.conftest import side_placements
 from tests.learning.factories import example_arm
 
+# Trains models: make test-fast leaves it out.
+pytestmark = pytest.mark.trains
+
 
 def test_end_effector_error_is_zero_for_the_taught_posture_and_grows_with_distance():
     q = np.tile(rest_posture("left"), (3, 1))

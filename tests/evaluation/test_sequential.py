@@ -7,6 +7,9 @@ from server.jobs.kinds import validate_params
 from server.learning.pipeline import policy_from_meta, train_arm_generator, train_selector
 from tests.learning.factories import example_arm
 
+# Trains models: make test-fast leaves it out.
+pytestmark = pytest.mark.trains
+
 
 @pytest.fixture(scope="module")
 def served():

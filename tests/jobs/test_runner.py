@@ -6,7 +6,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from tests.waits import until
+
+# Starts robots, servers or workers as processes of their own: make test-fast leaves it out.
+pytestmark = pytest.mark.live
 
 PARENT = """
 import sys, time

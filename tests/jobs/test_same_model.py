@@ -2,12 +2,16 @@
 model is trained by ``teachbench train``, by a train job or as a study's configuration (which
 always trains on one thread: the others are asked for one here)."""
 
+import pytest
 from typer.testing import CliRunner
 
 from server.cli import app
 from server.learning.checkpoint import load_generator, state_fingerprint
 from tests.api.conftest import make_client
 from tests.api.test_jobs import wait_for
+
+# Trains models: make test-fast leaves it out.
+pytestmark = pytest.mark.trains
 
 PARAMS = {"model": "gru", "arm": "left", "rows": 600, "epochs": 2, "seed": 3, "threads": 1}
 

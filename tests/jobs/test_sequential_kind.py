@@ -1,9 +1,14 @@
 """The sequential A/B as a job: two real generators of one arm on the same simulated trials until
 they are separated or the budget is spent."""
 
+import pytest
+
 from server.robot.workbench import arm_for_side
 from tests.api.conftest import make_client
 from tests.api.test_jobs import wait_for
+
+# Trains models: make test-fast leaves it out.
+pytestmark = pytest.mark.trains
 
 QUICK = {"rows": 300, "epochs": 1, "arm": "left"}
 

@@ -24,6 +24,9 @@ from server.jobs.kinds import validate_params
 from server.learning.checkpoint import state_fingerprint
 from server.learning.pipeline import train_arm_generator
 
+# Trains models: make test-fast leaves it out.
+pytestmark = pytest.mark.trains
+
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -192,7 +195,6 @@ def two_ray_nodes():
             cluster.shutdown()
 
 
-@pytest.mark.trains
 def test_a_study_on_two_ray_nodes_uses_both_and_its_rows_and_progress_come_back(tmp_path, two_ray_nodes, monkeypatch):
     from tests.api.conftest import make_client
     from tests.api.test_jobs import wait_for

@@ -16,6 +16,9 @@ from server.learning.transform import transform_to_endpoints
 from server.robot.kinematics import arm_limits
 from tests.learning.factories import example_arm, generator_meta
 
+# Trains models: make test-fast leaves it out.
+pytestmark = pytest.mark.trains
+
 FAST = TrainConfig(max_epochs=1, batch_size=256)
 
 

@@ -12,6 +12,9 @@ from tests.api.test_jobs import wait_for
 from tests.live import free_port
 from tests.view.motion import arm_like, motion_shape
 
+# Trains models (its module's fixture): make test-fast leaves it out.
+pytestmark = pytest.mark.trains
+
 LOCAL = local_principal(writes_need_token=False)  # a server without accounts: its one user
 
 
