@@ -57,8 +57,12 @@ async function route() {
   }
   drawUser(state);
   drawServing();
+  // Each navigation draws into a root of its own: a slower render of a page already left then
+  // writes into a detached element, never over the page the user is on now.
+  const root = document.createElement("div");
+  $("#page").replaceChildren(root);
   try {
-    await page.render($("#page"), id, new URLSearchParams(query ?? ""), current.left.signal);
+    await page.render(root, id, new URLSearchParams(query ?? ""), current.left.signal);
   } catch (error) {
     if (mine !== routes) return; // the user has moved on; this page's half-finished render is moot
     $("#page").innerHTML = "";

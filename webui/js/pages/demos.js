@@ -95,6 +95,7 @@ export function leave() {
 }
 
 function remember() {
+  if (!location.hash.startsWith("#/demos") && location.hash) return; // a slow load of a page already left
   const query = new URLSearchParams();
   for (const [k, v] of Object.entries(state.filters)) if (v) query.set(k, v);
   if (state.sort !== "id") query.set("sort", state.sort);
