@@ -205,7 +205,9 @@ def add_error_handlers(app: FastAPI) -> None:
         return JSONResponse({"detail": detail}, 405, headers={"Allow": ", ".join(methods)})
 
 
-FORWARDED = ("/api/view", "/api/link")  # what lives in the primary process alone: the 3D view, the robot link
+# What lives in the primary process alone: the 3D view, the robot link, the simulated scene (the
+# mouth camera's renders).
+FORWARDED = ("/api/view", "/api/link", "/api/robot/camera.png")
 HOP_BY_HOP = {b"connection", b"keep-alive", b"transfer-encoding", b"te", b"trailer", b"upgrade", b"host"}
 
 
@@ -279,8 +281,8 @@ def create_app(
                 app.state.view, app.state.link, app.state.view_port = None, None, primary.view_port
                 yield
             else:
-                # Imported here, not above: an API process never loads the primary's torch,
-                # pybullet and viser (tests/test_processes.py reads its modules).
+                # Imported here, not above: an API process has no use for what the primary holds
+                # (torch, pybullet and viser come in with it).
                 from server.primary import primary_services
 
                 async with primary_services(app, settings, engine, companions):

@@ -4,10 +4,10 @@ One Python process spends most of a request in FastAPI, pydantic and SQLAlchemy,
 so it serves about one core's worth of requests however many cores there are. Here every API
 process listens on the same port (SO_REUSEPORT: the kernel spreads the connections over them),
 and all begin to answer together, once each is ready.
-The primary holds what exists once (the 3D view, the robot link, the job runner and the
-housekeeping) and listens on loopback only; the API processes answer from the database and
-forward the view's and the link's requests to it. ``teachbench serve`` starts them all and stops
-them together.
+The primary holds what exists once (the 3D view, the robot link, the simulated scene, the job
+runner and the housekeeping) and listens on loopback only; the API processes answer from the
+database and forward the view's, the link's and the camera's requests to it. ``teachbench serve``
+starts them all and stops them together.
 """
 
 from __future__ import annotations

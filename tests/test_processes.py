@@ -127,6 +127,12 @@ def test_an_api_process_forwards_the_view_and_the_link_to_the_primary(tmp_path):
             assert refused.status_code == 422 and "needs its id" in refused.json()["detail"]
             missing = api.post("/api/view/show", json={"what": "demo", "id": 999})
             assert missing.status_code == 404 and missing.json()["code"] == "not_found"
+            # The mouth camera's render needs the simulated scene, which the primary alone holds.
+            image = api.get("/api/robot/camera.png", params={"placement": 3})
+            assert (
+                image.status_code == 200
+                and image.content == httpx.get(f"{primary.url}/api/robot/camera.png", params={"placement": 3}).content
+            )
             assert api.get("/api/demos").json() == {"data": [], "count": 0}  # the rest it answers itself
     finally:
         primary.stop()
