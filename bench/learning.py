@@ -21,6 +21,7 @@ from server.learning.checkpoint import save_generator, save_hand_selector
 from server.learning.dataset import arm_data, training_set
 from server.learning.generators import default_config
 from server.learning.methods import METHODS
+from server.learning.networks.training import train_generator
 from server.learning.pipeline import (
     held_out_folds,
     train_arm_generator,
@@ -29,7 +30,7 @@ from server.learning.pipeline import (
 from server.learning.segmentation import SegmentedDemo, boundaries, fit_segmenter, teacher_segments, window_labels
 from server.learning.specs import THESIS_ROWS_PER_ARM, GeneratorJob
 from server.learning.template import average_template
-from server.learning.train import TrainConfig, train_generator
+from server.learning.training import TrainConfig
 from server.learning.transform import augment
 from server.robot.kinematics import arm_limits
 from server.sim.example_data import BUNDLED_EXAMPLE_DIR

@@ -29,7 +29,7 @@ class Bench:
 
 
 def _benches() -> list[Bench]:
-    from bench import api, calibration, cluster, formats, hardening, learning, robot, robot_link
+    from bench import api, calibration, cluster, formats, hardening, learning, memory, robot, robot_link
 
     return [
         Bench("fk", "Forward kinematics", robot.fk_throughput),
@@ -38,6 +38,7 @@ def _benches() -> list[Bench]:
         Bench("robot_link", "Robot link (virtual Pepper over libqi, public API)", robot_link.link_figures),
         Bench("port_scan", "The robot link as a port scanner (public API, default deadline)", robot_link.port_scan),
         Bench("api", "HTTP API (live server, this machine)", api.api_figures),
+        Bench("memory", "Server memory at rest and over a soak (PSS, from outside)", memory.memory_figures),
         Bench("hostile_uploads", "Hostile uploads (server process, from outside)", hardening.hostile_uploads),
         Bench("recordings", "Long recordings and huge demos", hardening.recording_and_listing),
         Bench("races", "Races (server process, from outside)", hardening.races),

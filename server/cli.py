@@ -325,7 +325,7 @@ def augment(
 @app.command()
 @job_options("train")
 def train(
-    out: Annotated[Path, typer.Option(help="Directory for the model files ({arm}-{model}-{source}-{inputs}.pt).")],
+    out: Annotated[Path, typer.Option(help="Directory for the model files ({arm}-{model}-{source}-{inputs}.npz).")],
     params: Any,
     data_dir: DataDirOption = None,
 ) -> None:

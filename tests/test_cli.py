@@ -72,7 +72,7 @@ def test_augment_train_evaluate_from_the_command_line(tmp_path):
         app, ["train", "--out", str(models), "--rows", "500", "--epochs", "1", "--input-mode", "bench"]
     )
     assert result.exit_code == 0, result.output
-    assert sorted(p.name for p in models.iterdir()) == ["left-gru-augmented-bench.pt", "right-gru-augmented-bench.pt"]
+    assert sorted(p.name for p in models.iterdir()) == ["left-gru-augmented-bench.npz", "right-gru-augmented-bench.npz"]
     result = runner.invoke(
         app, ["evaluate", "--models", str(models), "--out", str(tmp_path / "report"), "--no-closed-loop"]
     )

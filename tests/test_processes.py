@@ -1,6 +1,7 @@
 """The API from several processes on one port: they start and stop together with the primary, an
 API process answers from the database and forwards the 3D view and the robot link to the primary."""
 
+import json
 import os
 import signal
 import subprocess
@@ -157,3 +158,71 @@ def test_the_primary_refuses_to_start_when_its_api_process_cannot(tmp_path, monk
     companions = processes.ApiProcesses(Settings(data_dir=tmp_path), 1, "http://127.0.0.1:1")
     with pytest.raises(RuntimeError, match="did not start"):
         companions.start(None)
+
+
+# What an API process must never import: training, the simulator and the 3D view live in the
+# primary and the workers (each of these costs an API process tens to hundreds of MB).
+PRIMARY_ONLY = ("torch", "pybullet", "viser", "trimesh", "yourdfpy", "diffusers", "matplotlib")
+
+# Run in a fresh interpreter as an API process (``server.processes`` builds its app so): the
+# lab's mix of requests and a few more, then the modules it imported, as JSON on stdout.
+API_PROCESS_WORKLOAD = """
+import json, sys
+from fastapi.testclient import TestClient
+from server.app import Primary, create_app
+from server.config import Settings
+
+body = json.loads(sys.argv[1])
+app = create_app(Settings(), primary=Primary("http://127.0.0.1:9", None))
+answers = {}
+with TestClient(app, base_url="http://127.0.0.1") as client:
+    demo = client.get("/api/demos", params={"limit": 5}).json()["data"][0]
+    for name, method, path, payload in [
+        ("health", "GET", "/api/health", None),
+        ("list demos", "GET", "/api/demos?limit=25&sort=-created_at&arm=left", None),
+        ("get demo", "GET", f"/api/demos/{demo['id']}", None),
+        ("PATCH labels", "PATCH", f"/api/demos/{demo['id']}", {"notes": "checked from an API process"}),
+        ("predict", "POST", "/api/predict", body),
+        ("models", "GET", "/api/models", None),
+        ("serving", "GET", "/api/serving", None),
+        ("targets", "GET", "/api/targets", None),
+        ("job kinds", "GET", "/api/jobs/kinds", None),
+        ("submit a job", "POST", "/api/jobs", {"kind": "train", "params": {"model": "promp", "arm": "left"}}),
+        ("jobs", "GET", "/api/jobs", None),
+        ("openapi", "GET", "/openapi.json", None),
+    ]:
+        answer = client.request(method, path, json=payload)
+        answers[name] = [answer.status_code, answer.json() if name == "predict" else None]
+print(json.dumps({"answers": answers, "modules": sorted(sys.modules)}))
+"""
+
+
+@pytest.mark.trains
+def test_an_api_process_serves_and_predicts_without_torch_pybullet_or_the_view(tmp_path):
+    """A GRU and the hand selector trained (in this process, by a job worker), then an API
+    process answers the lab's mix, predict included, with what it imports: none of
+    PRIMARY_ONLY, and the same plan as the primary makes."""
+    from tests.api.factories import prediction_body
+    from tests.api.test_jobs import wait_for
+
+    settings = Settings(data_dir=tmp_path / "data", view=False, workers=1, example=True)
+    with TestClient(create_app(settings), base_url="http://127.0.0.1") as client:
+        for params in ({"model": "svm"}, {"model": "gru", "arm": "both", "rows": 600, "epochs": 2}):
+            job = client.post("/api/jobs", json={"kind": "train", "params": params}).json()
+            assert wait_for(client, job["id"])["status"] == "succeeded"
+        primary_plan = client.post("/api/predict", json=prediction_body()).json()
+    env = {**os.environ, **settings_environment(settings), "PYTHONPATH": str(Path.cwd())}
+    done = subprocess.run(
+        [sys.executable, "-c", API_PROCESS_WORKLOAD, json.dumps(prediction_body())],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=HANG_S,
+        check=True,
+    )
+    result = json.loads(done.stdout.splitlines()[-1])
+    statuses = {name: status for name, (status, _) in result["answers"].items()}
+    assert statuses == {name: 201 if name == "submit a job" else 200 for name in statuses}, statuses
+    assert result["answers"]["predict"][1] == primary_plan  # served on numpy and numba, the same plan
+    imported = {name.split(".")[0] for name in result["modules"]}
+    assert imported.isdisjoint(PRIMARY_ONLY), sorted(imported & set(PRIMARY_ONLY))

@@ -9,7 +9,7 @@ before any route runs (``server.api.guard``).
 from __future__ import annotations
 
 from collections.abc import Callable, Coroutine, Iterator
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import orjson
 from fastapi import APIRouter, Depends, HTTPException, Request, Response, UploadFile
@@ -22,8 +22,10 @@ from server.api.guard import PRINCIPAL
 from server.config import Settings
 from server.core.errors import Forbidden, Unauthenticated
 from server.core.roles import Principal, Role
-from server.sim.scene import Scene, SceneHolder
 from storage.artifacts import ArtifactStore
+
+if TYPE_CHECKING:  # the scene (pybullet) lives in the primary alone
+    from server.sim.scene import Scene, SceneHolder
 
 
 class ErrorPublic(BaseModel):
@@ -154,7 +156,7 @@ def declare_roles(router: APIRouter) -> APIRouter:
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 SessionDep = Annotated[Session, Depends(get_db)]
 ArtifactsDep = Annotated[ArtifactStore, Depends(get_artifacts)]
-SceneDep = Annotated[Scene, Depends(get_scene)]
+SceneDep = Annotated["Scene", Depends(get_scene)]
 ViewerDep = Annotated[Principal, Depends(Needs(Role.viewer))]
 TeacherDep = Annotated[Principal, Depends(Needs(Role.teacher))]
 ReviewerDep = Annotated[Principal, Depends(Needs(Role.reviewer))]

@@ -6,7 +6,7 @@ disconnects); anyone signed in may stop a motion."""
 from __future__ import annotations
 
 import base64
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, Depends, Request
@@ -32,9 +32,12 @@ from server.domain.targets import hand_point, mark_on_bench
 from server.robot.kinematics import ARMS
 from server.robot.naoqi import RobotLogin
 from server.robot.vision import decode_image, detect_mark
-from server.robot_link import RobotLink
-from server.view.view import Shown, TeachView, Track
+from server.view.shown import Shown, Track
 from storage.models import Target
+
+if TYPE_CHECKING:  # the link and the view run in the primary alone; an API process forwards to it
+    from server.robot_link import RobotLink
+    from server.view.view import TeachView
 
 router = APIRouter(
     prefix="/api/link",
@@ -53,7 +56,7 @@ async def get_link(request: Request) -> RobotLink:
     return request.app.state.link
 
 
-LinkDep = Annotated[RobotLink, Depends(get_link)]
+LinkDep = Annotated["RobotLink", Depends(get_link)]
 
 
 class ConnectRequest(Body):

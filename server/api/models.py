@@ -33,7 +33,6 @@ from server.api.schemas import (
 from server.domain import comparisons, coverage, decisions, snapshots
 from server.domain import predict as prediction
 from server.domain.errors import get_or_raise
-from server.exchange.mcap_log import write_mcap
 from storage.models import Model
 
 router = APIRouter(prefix="/api/models", tags=["models"], responses=ERRORS, route_class=SessionRoute)
@@ -151,6 +150,8 @@ def download_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep) 
 def trajectories_mcap(model_id: int, session: SessionDep, artifacts: ArtifactsDep) -> Response:
     """An MCAP log (for Foxglove) of what the generator makes for each camera sighting of its arm's
     targets: ``/joint_states`` per trajectory, with the target and the sighting it was made for."""
+    from server.exchange.mcap_log import write_mcap  # mcap: imported where a file is written
+
     model = get_or_raise(session, Model, model_id)
     data = write_mcap(prediction.generated_trajectories(session, artifacts, model))
     name = f"model{model.id}-trajectories.mcap"

@@ -12,7 +12,6 @@ from server.robot import workbench as wb
 from server.robot.camera import RESOLUTIONS, CameraModel
 from server.robot.kinematics import ARMS, arm_joint_names, arm_limits, head_limits
 from server.robot.vision import MarkDetection, decode_image, detect_mark, encode_png
-from server.sim.scene import AWAY
 
 HEAD_LOWER, HEAD_UPPER = (tuple(float(v) for v in bound) for bound in head_limits())
 
@@ -71,7 +70,7 @@ def render_camera(
     """The mouth camera's image with the cube at a placement (or no cube), as PNG."""
     scene.rest_arms()
     if placement is None:
-        scene.place_cube(AWAY)
+        scene.remove_cube()
     else:
         scene.place_cube_at(placement)
     image = scene.render_camera(head_pitch, head_yaw, CameraModel(*RESOLUTIONS[resolution]))

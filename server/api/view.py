@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Request
@@ -15,10 +15,12 @@ from server.core.records import validate_joint_array
 from server.domain.errors import Unauthenticated
 from server.domain.predict import predict
 from server.robot import workbench as wb
-from server.view import actions
-from server.view.access import TICKET_S
-from server.view.view import RECORD_RATE_HZ, Shown, TeachView, Track, api_owner
+from server.view.shown import RECORD_RATE_HZ, Shown, Track, api_owner
 from storage.models import Demo
+
+if TYPE_CHECKING:  # the view runs in the primary alone; an API process forwards its routes there
+    from server.view.view import TeachView
+
 
 router = APIRouter(
     prefix="/api/view",
@@ -87,11 +89,15 @@ def ticket(request: Request) -> ViewTicket:
     principal = request.scope.get("state", {}).get(PRINCIPAL)
     if principal is None:
         raise Unauthenticated("sign in first")
+    from server.view.access import TICKET_S  # viser: in the primary alone
+
     return ViewTicket(ticket=_view(request).access.issue_ticket(principal), expires_s=TICKET_S)
 
 
 @router.post("/show", response_model=ShownPublic)
 def show(body: ShowRequest, request: Request, session: SessionDep, artifacts: ArtifactsDep, _: ViewerDep) -> dict:
+    from server.view import actions  # the view (viser, pybullet): in the primary alone
+
     view = _view(request)
     if body.what != "prediction" and body.id is None:
         raise HTTPException(422, f"id: showing a {body.what} needs its id")
@@ -116,6 +122,8 @@ def show(body: ShowRequest, request: Request, session: SessionDep, artifacts: Ar
 
 @router.post("/regions", response_model=RegionsPublic)
 def regions(request: Request, session: SessionDep, artifacts: ArtifactsDep, _: ViewerDep) -> dict:
+    from server.view import actions  # the view (viser, pybullet): in the primary alone
+
     return actions.show_regions(_view(request), session, artifacts)
 
 
@@ -128,6 +136,8 @@ def bench_map(
     body: BenchMapRequest, request: Request, session: SessionDep, artifacts: ArtifactsDep, _: ViewerDep
 ) -> dict:
     """The bench map of the generator predict serves for the arm on the 3D bench, with its "teach here next" flags."""
+    from server.view import actions  # the view (viser, pybullet): in the primary alone
+
     return {"message": actions.show_bench_map(_view(request), session, artifacts, body.arm)}
 
 
@@ -144,6 +154,8 @@ class CubeRequest(Body):
 @router.post("/cube", response_model=CubePlaced)
 def cube(body: CubeRequest, request: Request, _: TeacherDep) -> dict:
     """Put the simulated cube somewhere on the bench, e.g. at a "teach here next" placement."""
+    from server.view import actions  # the view (viser, pybullet): in the primary alone
+
     return actions.move_cube(_view(request), body.x, body.y)
 
 
@@ -230,6 +242,8 @@ def stop_recording(request: Request, session: SessionDep, who: TeacherDep) -> Vi
     """End the requester's recording into a demo (source ``sim``). 409 ``not_recording``, or
     ``recording_not_yours`` when a tab's or another user's recording runs; 422 when the arm did
     not move."""
+    from server.view import actions  # the view (viser, pybullet): in the primary alone
+
     recording = _view(request).stop_recording(api_owner(who.name))
     samples = np.array(recording.samples).reshape(-1, 5)
     demo_id = actions.save_recording(session, recording.arm, samples, RECORD_RATE_HZ, recording.by)
@@ -252,6 +266,8 @@ def capture(
 ) -> ViewCaptured:
     """The arm's posture as a target, with what the mouth camera sees of the mark, as the panel's
     Capture does. 422 unless the hand is on the mark; 409 ``duplicate_target`` or ``twin_following``."""
+    from server.view import actions  # the view (viser, pybullet): in the primary alone
+
     target_id = actions.capture_target(
         _view(request), session, artifacts, request.app.state.scene, body.arm, who, body.allow_duplicate
     )

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,8 +17,9 @@ from server.robot.camera import CameraModel
 from server.robot.kinematics import ARMS, Arm
 from server.robot.robot_model import URDF_MODEL, RobotModel
 from server.robot.vision import detect_mark
-from server.sim.demonstrator import sample_head_angles, varied_rest
-from server.sim.scene import Scene
+
+if TYPE_CHECKING:  # the simulator (pybullet) is imported where a loop runs, not where results are read
+    from server.sim.scene import Scene
 
 SUCCESS_DISTANCE_M = 0.02  # a grasp is reached when the grasp point ends within 2 cm of the mark
 EXECUTION_RATE_HZ = 50.0
@@ -51,6 +53,8 @@ def grasp_once(
     cube_xy = np.asarray(cube_xy, float)
     expected = wb.arm_for_side(cube_xy[1])
     trial = GraspTrial(cube_xy.tolist(), on_grid, expected, None, False, None, False, False)
+    from server.sim.demonstrator import sample_head_angles, varied_rest
+
     scene.place_cube(cube_xy)
     scene.rest_arms()
     pitch, yaw = sample_head_angles(rng, cube_xy, camera, scene.truth)
@@ -124,6 +128,8 @@ def closed_loop(
     rng = np.random.default_rng(seed)
     placements = [(xy, True) for xy in wb.PLACEMENTS] + [(xy, False) for xy in off_grid_placements(off_grid, rng)]
     trials = []
+    from server.sim.scene import Scene
+
     with Scene(truth) as scene:
         for i, (xy, on_grid) in enumerate(placements):
             trials.append(grasp_once(scene, camera, selector, policies, xy, on_grid, rng))

@@ -27,8 +27,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
-from sklearn.gaussian_process import GaussianProcessRegressor
-from sklearn.gaussian_process.kernels import RBF
 
 from server.evaluation.closed_loop import closed_loop
 from server.evaluation.coverage import measure_bench_map, teach_next
@@ -41,7 +39,7 @@ from server.learning.dataset import ArmData, target_marks
 from server.learning.pipeline import policy_from_meta, train_arm_generator, train_selector
 from server.learning.policy import ArmPolicy
 from server.learning.specs import GeneratorJob
-from server.learning.train import TrainConfig
+from server.learning.training import TrainConfig
 from server.robot.kinematics import ARMS
 from server.robot.robot_model import URDF_MODEL, RobotModel
 
@@ -88,6 +86,9 @@ def least_certain(xy: np.ndarray, taught: list[int]) -> int:
     """The untaught placement (index into ``xy`` ``(K,2)``) where a Gaussian process fitted at the
     taught ones has the largest predictive standard deviation (fixed RBF kernel: the variance does
     not depend on what was measured there, only on where)."""
+    from sklearn.gaussian_process import GaussianProcessRegressor  # on use: an API process has no use for it
+    from sklearn.gaussian_process.kernels import RBF
+
     process = GaussianProcessRegressor(RBF(VARIANCE_LENGTH_M), alpha=1e-6, optimizer=None)
     process.fit(xy[taught], np.zeros(len(taught)))
     _, std = process.predict(xy, return_std=True)

@@ -33,7 +33,7 @@ from server.learning.methods import TrajectoryGenerator
 from server.learning.pipeline import policy_from_meta, train_arm_generator, train_selector
 from server.learning.policy import ArmPolicy
 from server.learning.specs import GeneratorJob, GeneratorMeta
-from server.learning.train import TrainConfig
+from server.learning.training import TrainConfig
 from server.robot.kinematics import ARMS
 from server.robot.robot_model import URDF_MODEL, RobotModel
 

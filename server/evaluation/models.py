@@ -32,12 +32,12 @@ def _primary_rank(job: GeneratorJob) -> tuple[bool, bool, bool]:
 def load_directory(
     models_dir: Path,
 ) -> tuple[list[tuple[str, TrajectoryGenerator, GeneratorMeta]], HandSelector | None]:
-    """The ``*.pt`` generators in ``models_dir`` (named by file stem) and its hand selector, if any,
-    as ``evaluate_models`` takes them."""
-    paths = sorted(models_dir.glob("*.pt"))
+    """The generators in ``models_dir`` (``*.npz``; ``*.pt``, written before 2026-12-25; named by
+    file stem) and its hand selector, if any, as ``evaluate_models`` takes them."""
     selector_path = models_dir / SELECTOR_FILE
+    paths = sorted(p for p in [*models_dir.glob("*.npz"), *models_dir.glob("*.pt")] if p != selector_path)
     if not paths and not selector_path.exists():
-        raise ValueError(f"{models_dir}: no model files (*.pt, {SELECTOR_FILE})")
+        raise ValueError(f"{models_dir}: no model files (*.npz, {SELECTOR_FILE})")
     generators = [(path.stem, *load_generator(path)) for path in paths]
     return generators, load_hand_selector(selector_path)[0] if selector_path.exists() else None
 

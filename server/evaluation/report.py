@@ -7,25 +7,35 @@ import json
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")  # headless: workers and CI have no display
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from server.core.files import atomic_write  # noqa: E402
-from server.evaluation.closed_loop import GraspTrial, rate_table, trial_dicts  # noqa: E402
-from server.evaluation.coverage import teach_next  # noqa: E402
-from server.evaluation.evaluate import BenchErrors, ModelEvaluation  # noqa: E402
-from server.learning.hand_selector import FEATURES, HandSelector, decision_grid  # noqa: E402
-from server.learning.specs import GeneratorMeta  # noqa: E402
-from server.robot import workbench as wb  # noqa: E402
-from server.robot.camera import CameraModel, pixel_to_plane, project  # noqa: E402
-from server.robot.kinematics import arm_joint_names, as_arm  # noqa: E402
+from server.core.files import atomic_write
+from server.evaluation.closed_loop import GraspTrial, rate_table, trial_dicts
+from server.evaluation.coverage import teach_next
+from server.evaluation.evaluate import BenchErrors, ModelEvaluation
+from server.learning.hand_selector import FEATURES, HandSelector, decision_grid
+from server.learning.specs import GeneratorMeta
+from server.robot import workbench as wb
+from server.robot.camera import CameraModel, pixel_to_plane, project
+from server.robot.kinematics import arm_joint_names, as_arm
 
 REPORT_SECTIONS = ("models", "comparisons", "hand_selector", "closed_loop")
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+
+def _pyplot():
+    """matplotlib's pyplot, headless (workers and CI have no display), imported where a figure is
+    drawn: a process that only reads reports (an API process) has no use for it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot
+
+    return matplotlib.pyplot
 
 
 @dataclass
@@ -104,7 +114,7 @@ def write_report(report: Report, out_dir: Path) -> dict[str, str]:
             continue
         buffer = io.BytesIO()
         figure.savefig(buffer, format="png", dpi=90, bbox_inches="tight")
-        plt.close(figure)
+        _pyplot().close(figure)
         written[f"{name}.png"] = atomic_write(out_dir / f"{name}.png", buffer.getvalue())
     return written
 
@@ -120,7 +130,7 @@ def _per_arm(grouped: dict[str, list[EvaluatedModel]], draw, title: str, **label
     """One panel per arm: ``draw(ax, models)`` then a title and axis labels; None if no models."""
     if not grouped:
         return None
-    fig, axes = plt.subplots(1, len(grouped), figsize=(5 * len(grouped), 3.5), squeeze=False)
+    fig, axes = _pyplot().subplots(1, len(grouped), figsize=(5 * len(grouped), 3.5), squeeze=False)
     for ax, (arm, models) in zip(axes[0], grouped.items(), strict=True):
         draw(ax, models)
         ax.set(title=f"{arm} arm: {title}", **labels)
@@ -174,7 +184,7 @@ def _figure_generated_trajectories(report: Report):
     firsts = list({m.arm: m for m in reversed(report.models)}.values())
     if not firsts:
         return None
-    fig, axes = plt.subplots(len(firsts), 5, figsize=(15, 2.6 * len(firsts)), squeeze=False)
+    fig, axes = _pyplot().subplots(len(firsts), 5, figsize=(15, 2.6 * len(firsts)), squeeze=False)
     for row, m in zip(axes, firsts, strict=True):
         steps = np.arange(m.evaluation.example.shape[1])
         for j, ax in enumerate(row):
@@ -196,7 +206,9 @@ def _figure_bench_error_map(report: Report):
     panels: list[tuple[EvaluatedModel, BenchErrors | None]] = [(m, None) for m in firsts]
     panels += [(m, m.evaluation.refined_bench) for m in firsts if m.evaluation.refined_bench]
     # Laid out by matplotlib, titles on two lines: side by side, one-line titles ran into each other.
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.9), squeeze=False, layout="constrained")
+    fig, axes = _pyplot().subplots(
+        1, len(panels), figsize=(4.5 * len(panels), 3.9), squeeze=False, layout="constrained"
+    )
     for ax, (m, refined) in zip(axes[0], panels, strict=True):
         if refined is None:
             bench_map = m.evaluation.bench_map
@@ -225,7 +237,7 @@ def _figure_svm_cv_grid(report: Report):
     s = report.selector
     if s is None:
         return None
-    fig, ax = plt.subplots(figsize=(5, 4))
+    fig, ax = _pyplot().subplots(figsize=(5, 4))
     image = ax.imshow(s.cv_accuracy, cmap="viridis", vmin=0.5, vmax=1.0)
     ax.set_xticks(range(len(s.gamma_values)), [f"{g:g}" for g in s.gamma_values])
     ax.set_yticks(range(len(s.c_values)), [f"{c:g}" for c in s.c_values])
@@ -244,7 +256,7 @@ def _figure_svm_regions(report: Report):
     xs, ys, values = decision_grid(
         report.selector, 0, 2, (0.0, 1.0), (features[:, 2].min() - 0.05, features[:, 2].max() + 0.05), fixed
     )
-    fig, (ax, bench) = plt.subplots(1, 2, figsize=(10, 4))
+    fig, (ax, bench) = _pyplot().subplots(1, 2, figsize=(10, 4))
     ax.contourf(xs, ys, values > 0, levels=[-0.5, 0.5, 1.5], colors=["#9ecae1", "#fdae6b"], alpha=0.6)
     ax.contour(xs, ys, values, levels=[0.0], colors="k")
     for label, colour, name in ((0, "tab:blue", "left"), (1, "tab:orange", "right")):
@@ -291,7 +303,7 @@ def _draw_regions_on_bench(ax, selector: HandSelector, features: np.ndarray, lab
 def _figure_closed_loop(report: Report):
     if not report.trials:
         return None
-    fig, ax = plt.subplots(figsize=(7, 3))
+    fig, ax = _pyplot().subplots(figsize=(7, 3))
     for on_grid, marker, where in ((True, "o", "grid"), (False, "^", "between")):
         for success, colour, outcome in ((True, "tab:green", "reached"), (False, "tab:red", "missed")):
             xy = np.array([t.cube_xy for t in report.trials if t.on_grid == on_grid and t.success == success])

@@ -23,7 +23,6 @@ from server.learning.policy import ArmPolicy
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel
 from server.robot.robot_model import URDF_MODEL, RobotModel
-from server.sim.scene import Scene
 
 
 @dataclass(frozen=True)
@@ -68,6 +67,8 @@ def compare_until_separated(
     outcomes: list[tuple[bool, bool]] = []
     placements: list[list[float]] = []
     looks: list[dict] = []
+    from server.sim.scene import Scene  # pybullet: where the loop runs, not where the plan is read
+
     with Scene(truth) as scene:
         while len(outcomes) < plan.budget:
             for i in range(len(outcomes), min(plan.budget, len(outcomes) + plan.batch)):

@@ -29,9 +29,6 @@ from server.core.records import (
     validate_labels,
 )
 from server.core.values import text_problem, value_problem
-from server.exchange.lerobot import Episode, read_lerobot, write_lerobot
-from server.exchange.mcap_log import read_mcap, write_mcap
-from server.exchange.robomimic import read_robomimic, write_robomimic
 
 
 class ExportFormat(NamedTuple):
@@ -66,6 +63,11 @@ ZIP_MAGIC = b"PK\x03\x04"
 def export_file(format: str, demos: list[LabelledDemo]) -> bytes:
     """``demos`` (each with its labels: status, tags, segments, demo_id…) as one file in ``format``
     (see ``EXPORT_FORMATS`` for its suffix). ValueError when they cannot go together."""
+    # Each format's library (pyarrow, h5py, mcap) loads where a file of its format is made or read.
+    from server.exchange.lerobot import Episode, write_lerobot
+    from server.exchange.mcap_log import write_mcap  # their libraries: where a file is read
+    from server.exchange.robomimic import write_robomimic
+
     if not demos:
         raise ValueError("nothing to export: no demos match")
     if format == "robomimic":
@@ -100,6 +102,9 @@ def read_demo_file(name: str, data: bytes, budget: ImportBudget | None = None) -
     LeRobot dataset or such files), the format told by its first bytes, each demo and its labels
     checked by the same rules whatever the format; FormatError naming the file and the problem.
     ``budget`` is what the whole request may still unpack and store (one per request)."""
+    from server.exchange.mcap_log import read_mcap  # their libraries: where a file is read
+    from server.exchange.robomimic import read_robomimic
+
     budget = ImportBudget() if budget is None else budget
     if name.lower().endswith(".npz"):  # an NPZ is a zip too: its suffix decides
         return _checked([_with_labels(parse_demo(name, data, budget))], name, budget, binary=True)
@@ -140,6 +145,8 @@ def _read_zip(data: bytes, where: str, budget: ImportBudget) -> list[LabelledDem
     """A zipped LeRobot dataset (at the top or in one folder), or a zip of demo files (one level: an
     archive inside is refused); every member's size charged to the budget before anything is
     inflated."""
+    from server.exchange.lerobot import read_lerobot
+
     try:
         archive = zipfile.ZipFile(io.BytesIO(data))
     except zipfile.BadZipFile:

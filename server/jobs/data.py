@@ -20,7 +20,7 @@ from server.learning.calibration import MIN_TARGETS_PER_ARM, ArmTargets, calibra
 from server.learning.dataset import target_folds
 from server.learning.observability import observability
 from server.learning.specs import GeneratorJob
-from server.learning.train import EpochReport
+from server.learning.training import EpochReport
 from server.robot.camera import CameraModel
 from server.robot.kinematics import ARMS
 from server.robot.robot_model import URDF_MODEL, RobotModel, robot_errors

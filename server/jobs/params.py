@@ -19,7 +19,7 @@ from server.learning.dataset import INPUT_MODES, TRAINING_SOURCES
 from server.learning.methods import METHODS
 from server.learning.specs import THESIS_ROWS_PER_ARM, GeneratorJob
 from server.learning.template import TEMPLATE_METHODS
-from server.learning.train import DEFAULT_TRAINING, DEVICES, TrainConfig
+from server.learning.training import DEFAULT_TRAINING, DEVICES, TrainConfig
 from server.robot.kinematics import ARMS
 
 MAX_MODEL_IDS = 100

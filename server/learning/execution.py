@@ -16,11 +16,14 @@ posterior gives each correction its uncertainty). Predict then sends ``plan + co
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from sklearn.linear_model import BayesianRidge
 
 from server.robot.kinematics import Arm, arm_joint_names
+
+if TYPE_CHECKING:
+    from sklearn.linear_model import BayesianRidge
 
 
 def execution_features(command: np.ndarray, direction: np.ndarray) -> np.ndarray:
@@ -83,6 +86,8 @@ def fit_execution_correction(
     """The arm's correction from ``R`` runs: commanded end postures ``(R,5)``, the postures read
     back once the arm settled ``(R,5)`` and the direction each joint last moved ``(R,5)``; None
     without runs."""
+    from sklearn.linear_model import BayesianRidge  # scikit-learn: where a correction is fitted
+
     commanded, reached = np.asarray(commanded, float), np.asarray(reached, float)
     if len(commanded) == 0:
         return None

@@ -1,7 +1,9 @@
 """Trajectory generators (thesis §3.3, §4.3): recurrent networks, input (observation, J₀) → (S,5).
 
 The networks map normalised inputs ``(B,F)`` to normalised trajectories ``(B,S,5)``;
-``Generator`` pairs one with its ``Normaliser`` and works in radians. Training is in ``train.py``.
+``Generator`` pairs one's weights with its ``Normaliser`` and works in radians. The networks
+(torch) are in ``networks/recurrent.py`` and are built only when a batch needs them: a predict's
+few rows of a one-to-many GRU run here, in numpy and numba. Training is in ``networks/training.py``.
 """
 
 from __future__ import annotations
@@ -11,9 +13,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Literal
 
 import numpy as np
-import torch
 from numba import njit
-from torch import nn
 
 RecurrentKind = Literal["gru", "gru-m2m", "lstm"]
 RECURRENT_KINDS: tuple[RecurrentKind, ...] = ("gru", "gru-m2m", "lstm")
@@ -33,53 +33,6 @@ class GeneratorConfig:
 
 def default_config(kind: RecurrentKind, input_size: int, steps: int) -> GeneratorConfig:
     return GeneratorConfig(kind=kind, input_size=input_size, steps=steps, layers=3 if kind == "lstm" else 2)
-
-
-class OneToMany(nn.Module):
-    """The input is given once (repeated at every step); the recurrent stack emits the trajectory."""
-
-    def __init__(self, config: GeneratorConfig) -> None:
-        super().__init__()
-        self.steps = config.steps
-        rnn = nn.LSTM if config.kind == "lstm" else nn.GRU
-        self.rnn = rnn(config.input_size, config.hidden, config.layers, batch_first=True)
-        self.head = nn.Linear(config.hidden, JOINTS)  # no output activation: joint values are unbounded
-
-    def forward(self, inputs: torch.Tensor, first: torch.Tensor, teacher: torch.Tensor | None = None) -> torch.Tensor:
-        """``(B,F)`` → ``(B,S,5)``; ``first`` and ``teacher`` are unused (one signature for all)."""
-        hidden, _ = self.rnn(inputs[:, None, :].expand(-1, self.steps, -1))
-        return self.head(hidden)
-
-
-class ManyToMany(nn.Module):
-    """Each step sees the input and the previous step's joints (the sequence shifted by one).
-
-    Trained with teacher forcing (the previous step is the true one); at inference its own output
-    is fed back, so errors can build up towards the last steps — why the thesis prefers
-    one-to-many.
-    """
-
-    def __init__(self, config: GeneratorConfig) -> None:
-        super().__init__()
-        self.steps = config.steps
-        self.rnn = nn.GRU(config.input_size + JOINTS, config.hidden, config.layers, batch_first=True)
-        self.head = nn.Linear(config.hidden, JOINTS)
-
-    def forward(self, inputs: torch.Tensor, first: torch.Tensor, teacher: torch.Tensor | None = None) -> torch.Tensor:
-        """``(B,F)`` → ``(B,S,5)``. ``first`` ``(B,5)`` is step 0's "previous" (J₀ in output units);
-        ``teacher`` ``(B,S,5)`` the true trajectory when teacher forcing, else a free rollout."""
-        if teacher is not None:
-            previous = torch.cat([first[:, None], teacher[:, :-1]], dim=1)
-            hidden, _ = self.rnn(torch.cat([inputs[:, None, :].expand(-1, self.steps, -1), previous], dim=2))
-            return self.head(hidden)
-        state = None
-        previous_step = first
-        outputs = []
-        for _ in range(self.steps):
-            hidden, state = self.rnn(torch.cat([inputs, previous_step], dim=1)[:, None], state)
-            previous_step = self.head(hidden[:, 0])
-            outputs.append(previous_step)
-        return torch.stack(outputs, dim=1)
 
 
 @dataclass(frozen=True)
@@ -104,24 +57,24 @@ class FewRowsGRU:
     steps: int
 
     @classmethod
-    def of(cls, network: OneToMany) -> FewRowsGRU:
-        rnn = network.rnn
-        layers, hidden = rnn.num_layers, rnn.hidden_size
+    def of(cls, weights: dict[str, np.ndarray], config: GeneratorConfig) -> FewRowsGRU:
+        """From a one-to-many GRU's weights (``nn.GRU``'s and the head's, by their state-dict names)."""
+        layers, hidden = config.layers, config.hidden
         width = layers * hidden
 
         def weight(name: str) -> np.ndarray:
-            return getattr(rnn, name).detach().cpu().numpy().astype(np.float32)
+            return np.asarray(weights[name], np.float32)
 
         def gate(kind: int, layer: int) -> slice:  # kind: 0 r, 1 z, 2 n from input, 3 n from state
             return slice(kind * width + layer * hidden, kind * width + (layer + 1) * hidden)
 
         mixing = np.zeros((width, 4 * width), np.float32)
-        from_input = np.zeros((rnn.input_size, 4 * width), np.float32)
+        from_input = np.zeros((config.input_size, 4 * width), np.float32)
         bias = np.zeros(4 * width, np.float32)
         for layer in range(layers):
             # nn.GRU stacks each weight's rows as (r, z, n), hidden rows each
-            w_ih, w_hh = weight(f"weight_ih_l{layer}"), weight(f"weight_hh_l{layer}")
-            b_ih, b_hh = weight(f"bias_ih_l{layer}"), weight(f"bias_hh_l{layer}")
+            w_ih, w_hh = weight(f"rnn.weight_ih_l{layer}"), weight(f"rnn.weight_hh_l{layer}")
+            b_ih, b_hh = weight(f"rnn.bias_ih_l{layer}"), weight(f"rnn.bias_hh_l{layer}")
             own = slice(layer * hidden, (layer + 1) * hidden)
             below = slice((layer - 1) * hidden, layer * hidden)
             for kind in range(3):
@@ -134,17 +87,8 @@ class FewRowsGRU:
                     mixing[below, gate(kind, layer)] += w_ih[rows].T
                 bias[gate(kind, layer)] += b_ih[rows]
                 bias[gate(state_kind, layer)] += b_hh[rows]
-        head = network.head
-        return cls(
-            mixing,
-            from_input,
-            bias,
-            head.weight.detach().cpu().numpy().T.astype(np.float32),
-            head.bias.detach().cpu().numpy().astype(np.float32),
-            layers,
-            hidden,
-            network.steps,
-        )
+        head_weight, head_bias = weight("head.weight").T, weight("head.bias")
+        return cls(mixing, from_input, bias, head_weight, head_bias, layers, hidden, config.steps)
 
     def __call__(self, inputs: np.ndarray) -> np.ndarray:
         """Normalised inputs ``(B,F)`` → normalised trajectories ``(B,S,5)``, as ``OneToMany``."""
@@ -185,10 +129,6 @@ def load_compiled() -> None:
     """Compile ``FewRowsGRU``'s wavefront, or load it from numba's cache on disk (seconds the first
     time on a machine), before a server answers its first predict."""
     _top_layer_states(np.zeros((1, 4), np.float32), np.zeros((1, 4), np.float32), 1, 1, 1)
-
-
-def build_network(config: GeneratorConfig) -> nn.Module:
-    return ManyToMany(config) if config.kind == "gru-m2m" else OneToMany(config)
 
 
 @dataclass(frozen=True)
@@ -237,55 +177,57 @@ FEW_ROWS = 16  # up to this many rows, FewRowsGRU is faster than torch's nn.GRU
 
 @dataclass
 class Generator:
-    """A trained network with its normalisation: raw inputs (observation features, J₀) → radians."""
+    """A trained network's weights with its normalisation: raw inputs (observation features, J₀) →
+    radians. The torch network is built from the weights the first time a batch needs it."""
 
     config: GeneratorConfig
-    network: nn.Module
+    weights: dict[str, np.ndarray]  # the network's state dict, as arrays
     normaliser: Normaliser
-    # The network's weights as they are when the Generator is made (after training).
     few_rows: FewRowsGRU | None = field(init=False, repr=False, compare=False)
+    _network: object = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        network = self.network
-        self.few_rows = None
-        if isinstance(network, OneToMany) and isinstance(network.rnn, nn.GRU):
-            self.few_rows = FewRowsGRU.of(network)
+        self.few_rows = FewRowsGRU.of(self.weights, self.config) if self.config.kind == "gru" else None
+
+    @classmethod
+    def of_network(cls, config: GeneratorConfig, network, normaliser: Normaliser) -> Generator:
+        """From a trained ``nn.Module`` (``networks/recurrent.py``), which it keeps."""
+        weights = {k: v.detach().cpu().numpy().copy() for k, v in network.state_dict().items()}
+        generator = cls(config, weights, normaliser)
+        generator._network = network
+        return generator
 
     @property
     def kind(self) -> str:
         return self.config.kind
 
+    @property
+    def network(self):
+        """The torch network (built and loaded on first use)."""
+        if self._network is None:
+            from server.learning.networks.recurrent import network_from_weights
+
+            self._network = network_from_weights(self.config, self.weights)
+        return self._network
+
     def state(self) -> dict:
-        weights = {k: v.detach().cpu() for k, v in self.network.state_dict().items()}
         return {
             "config": asdict(self.config),
-            "shapes": {k: list(v.shape) for k, v in weights.items()},
+            "shapes": {k: list(v.shape) for k, v in self.weights.items()},
             "normalisation": self.normaliser.as_dict(),
-            "state_dict": weights,
+            "state_dict": self.weights,
         }
 
     @classmethod
     def from_state(cls, state: dict) -> Generator:
-        config = GeneratorConfig(**state["config"])
-        network = build_network(config)
-        network.load_state_dict(state["state_dict"])
-        network.eval()
-        return cls(config, network, Normaliser.from_dict(state["normalisation"]))
+        weights = {k: np.asarray(v, np.float32) for k, v in state["state_dict"].items()}
+        return cls(GeneratorConfig(**state["config"]), weights, Normaliser.from_dict(state["normalisation"]))
 
     def generate(self, inputs: np.ndarray, batch: int = 8192) -> np.ndarray:
         """Inputs ``(N,F)`` (J₀ in the last five columns) → trajectories ``(N,S,5)`` in radians."""
         inputs = np.atleast_2d(np.asarray(inputs, np.float32))
         if self.few_rows is not None and len(inputs) <= FEW_ROWS:
             return self.normaliser.restore(self.few_rows(self.normaliser.inputs(inputs)))
-        return self._generate_with_torch(inputs, batch)
+        from server.learning.networks.recurrent import generate_in_batches
 
-    @torch.inference_mode()  # no autograd bookkeeping at all
-    def _generate_with_torch(self, inputs: np.ndarray, batch: int) -> np.ndarray:
-        self.network.eval()
-        out = []
-        for i in range(0, len(inputs), batch):
-            chunk = inputs[i : i + batch]
-            x = torch.from_numpy(self.normaliser.inputs(chunk))
-            first = torch.from_numpy(self.normaliser.first_step(chunk[:, -JOINTS:]))
-            out.append(self.network(x, first).numpy())
-        return self.normaliser.restore(np.concatenate(out)) if out else np.zeros((0, self.config.steps, JOINTS))
+        return generate_in_batches(self.network, self.normaliser, inputs, batch, self.config.steps)

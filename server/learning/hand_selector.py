@@ -11,17 +11,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial.distance import cdist
-from sklearn.model_selection import GridSearchCV, StratifiedGroupKFold, StratifiedKFold
-from sklearn.pipeline import Pipeline
-from sklearn.preprocessing import StandardScaler
-from sklearn.svm import SVC
 
 from server.learning.dataset import INPUT_NAMES, InputMode, observation_features
 from server.robot.camera import CameraModel
 from server.robot.robot_model import URDF_MODEL, RobotModel
+
+if TYPE_CHECKING:  # scikit-learn is imported where a selector is fitted: serving one needs numpy alone
+    from sklearn.pipeline import Pipeline
 
 FEATURES = INPUT_NAMES["pixel"]
 ARM_LABEL = {"left": 0, "right": 1}
@@ -133,6 +133,8 @@ def fit_hand_selector(
     target each row sees (to measure the accuracy at untaught placements; None: not measured).
     Features are standardised inside the pipeline, so γ means the same whatever their units.
     """
+    from sklearn.model_selection import GridSearchCV, StratifiedGroupKFold, StratifiedKFold
+
     observations = np.asarray(observations, float)
     features = selector_features(observations, inputs, robot)
     # Views of one target are near copies of each other: on bench inputs (where the placement is
@@ -194,6 +196,10 @@ def _best_of_ties(results: dict) -> int:
 
 
 def _svm() -> Pipeline:
+    from sklearn.pipeline import Pipeline
+    from sklearn.preprocessing import StandardScaler
+    from sklearn.svm import SVC
+
     return Pipeline([("scale", StandardScaler()), ("svm", SVC(kernel="rbf"))])
 
 

@@ -29,7 +29,7 @@ from server.learning.policy import ArmPolicy
 from server.learning.refine import TaughtCorrections, taught_corrections
 from server.learning.specs import GeneratorJob, GeneratorMeta, TemplateMeta
 from server.learning.template import Template, average_template
-from server.learning.train import EpochReport, Heartbeat, Progress, TrainConfig
+from server.learning.training import EpochReport, Heartbeat, Progress, TrainConfig
 from server.robot.robot_model import RobotModel
 
 

@@ -12,14 +12,15 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from sklearn.pipeline import Pipeline, make_pipeline
-from sklearn.preprocessing import StandardScaler
-from sklearn.svm import SVC
 
 from server.learning.template import motion_span, resample
 from server.robot.kinematics import Arm, arm_fk
+
+if TYPE_CHECKING:
+    from sklearn.pipeline import Pipeline
 
 WINDOW_S = 0.4  # our choice: the paper leaves the width to the user
 HOP_S = 0.1
@@ -131,6 +132,10 @@ def monotone_path(scores: np.ndarray) -> np.ndarray:
 
 def fit_segmenter(demos: list[SegmentedDemo], c: float = 10.0) -> Segmenter:
     """From labelled demos (each with at least one segment); ValueError with fewer than two."""
+    from sklearn.pipeline import make_pipeline  # scikit-learn: where a segmenter is fitted
+    from sklearn.preprocessing import StandardScaler
+    from sklearn.svm import SVC
+
     labelled = [d for d in demos if d.segments]
     if len(labelled) < 2:
         raise ValueError(f"segmenting needs at least two demos with labelled segments, got {len(labelled)}")

@@ -10,7 +10,7 @@ from pydantic import BaseModel, ConfigDict
 
 from server.learning.dataset import InputMode, TrainingSource
 from server.learning.template import TemplateMethod
-from server.learning.train import EpochReport, TrainConfig
+from server.learning.training import EpochReport, TrainConfig
 
 THESIS_ROWS_PER_ARM = 150_528  # the thesis's augmented set: 49 observations × 3,072 starts
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 # Red wraps around hue 0 in OpenCV's 0-179 hue scale, so it takes two ranges.
@@ -31,6 +30,8 @@ class MarkDetection:
 
 def red_mask(image_rgb: np.ndarray) -> np.ndarray:
     """Binary mask ``(H,W)`` uint8 of red pixels in an RGB image ``(H,W,3)`` uint8."""
+    import cv2  # OpenCV: where an image is decoded or searched
+
     hsv = cv2.cvtColor(image_rgb, cv2.COLOR_RGB2HSV)
     mask = np.zeros(hsv.shape[:2], np.uint8)
     for lo, hi in RED_HUE_RANGES:
@@ -47,6 +48,8 @@ def detect_mark(image_rgb: np.ndarray) -> MarkDetection:
     Coordinates follow the camera model's convention: pixel i spans [i, i+1), so its centre is
     i + 0.5.
     """
+    import cv2  # OpenCV: where an image is decoded or searched
+
     if image_rgb.ndim != 3 or image_rgb.shape[2] != 3 or image_rgb.dtype != np.uint8:
         raise ValueError(f"expected an RGB uint8 image (H, W, 3), got {image_rgb.dtype} {image_rgb.shape}")
     height, width = image_rgb.shape[:2]
@@ -90,6 +93,8 @@ def decode_image(data: bytes) -> np.ndarray:
     """PNG/JPEG bytes → RGB uint8 ``(H,W,3)``; raises ValueError naming the problem.
 
     The declared size is checked before decoding, so a small file cannot claim gigabytes."""
+    import cv2  # OpenCV: where an image is decoded or searched
+
     width, height = image_size(data)
     if width * height > MAX_IMAGE_PIXELS:
         raise ValueError(f"{width}×{height} pixels is more than the {MAX_IMAGE_PIXELS:,} accepted")
@@ -101,6 +106,8 @@ def decode_image(data: bytes) -> np.ndarray:
 
 
 def encode_png(image_rgb: np.ndarray) -> bytes:
+    import cv2  # OpenCV: where an image is decoded or searched
+
     ok, buf = cv2.imencode(".png", cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR))
     if not ok:
         raise ValueError("PNG encoding failed")

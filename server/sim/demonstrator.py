@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -25,7 +26,9 @@ from server.robot.kinematics import (
 )
 from server.robot.robot_model import URDF_MODEL, RobotModel
 from server.robot.vision import detect_mark
-from server.sim.scene import Scene
+
+if TYPE_CHECKING:  # the scene (pybullet) is imported where demos are made, not where poses are drawn
+    from server.sim.scene import Scene
 
 DEMO_RATE_HZ = 50.0
 BENCH_CLEARANCE_M = 0.01  # every arm link stays this far above the bench along every demo
@@ -202,6 +205,8 @@ def generate_example_data(
     rng = np.random.default_rng(seed)
     demos: list[tuple[Arm, int, np.ndarray]] = []
     targets: list[TargetRecord] = []
+    from server.sim.scene import Scene
+
     with Scene(robot) as scene:
         for arm in ARMS:
             mine = wb.side_placements(arm)

@@ -146,6 +146,10 @@ class Scene:
         pb.resetBasePositionAndOrientation(self.cube, [xy[0], xy[1], z], [0, 0, 0, 1], **self._pb)
         self.cube_xy = xy
 
+    def remove_cube(self) -> None:
+        """Out of the camera's sight (far off the bench)."""
+        self.place_cube(AWAY)
+
     def place_cube_at(self, placement: int) -> None:
         """Put the cube on one of the 24 marked placements (index into ``workbench.PLACEMENTS``)."""
         self.place_cube(wb.PLACEMENTS[placement])

@@ -36,16 +36,8 @@ from server.serving import NoModel, generator_of, serving_policy, serving_row, s
 from server.sim.demonstrator import APPROACH_TOL
 from server.sim.scene import SceneHolder
 from server.view.scene import TORSO, place_cube
-from server.view.view import (
-    PALETTE,
-    RECORD_RATE_HZ,
-    Shown,
-    TeachView,
-    Track,
-    ViewRecording,
-    grasp_path,
-    tab_owner,
-)
+from server.view.shown import PALETTE, RECORD_RATE_HZ, Shown, Track
+from server.view.view import TeachView, ViewRecording, grasp_path, tab_owner
 from storage.artifacts import ArtifactStore
 from storage.models import Dataset, Demo, Model, Template
 

@@ -33,12 +33,11 @@ from server.view.scene import (
     place_cube,
     set_initial_camera,
 )
+from server.view.shown import API_OWNER, RECORD_RATE_HZ, Shown
 
 log = logging.getLogger(__name__)
 
-PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
 FRAME_S = 1 / 30
-RECORD_RATE_HZ = 50.0  # the thesis's rate; the simulated arm moves on the same clock
 TICK_S = 1 / RECORD_RATE_HZ
 # A stall of the server's clock up to this long is caught up tick by tick (the recording keeps the
 # real duration); after a longer one the arm's time resumes from now rather than burst through it.
@@ -52,7 +51,6 @@ JERK_TIME_S = 0.2
 # rounding (~6e-8 rad) alone moves a speed change at full acceleration ~1e-4 past the limit.
 PLANNING_MARGIN = 0.99
 SLIDER_DECIMALS = 3  # what the joint sliders show: a milliradian
-API_OWNER = "the API"
 
 
 def teaching_limits(arm: Arm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -72,11 +70,6 @@ def tab_owner(client_id: int) -> str:
     return f"tab {client_id}"
 
 
-def api_owner(name: str) -> str:
-    """Whose a recording started over the API is: the user's (another user's Stop is refused)."""
-    return f"{API_OWNER} ({name})"
-
-
 @dataclass
 class ViewRecording:
     """A recording in the 3D view: one sample ``(5,)`` of ``arm`` a tick, for the one ``owner``
@@ -86,29 +79,6 @@ class ViewRecording:
     owner: str
     by: Principal
     samples: list[np.ndarray] = field(default_factory=list)
-
-
-@dataclass
-class Track:
-    arm: Arm
-    samples: np.ndarray  # (T,5)
-    label: str
-    colour: tuple[int, int, int] = PALETTE[0]
-
-
-@dataclass
-class Shown:
-    title: str
-    rate_hz: float
-    tracks: list[Track]
-    taught: dict[str, np.ndarray] = field(default_factory=dict)  # arm → J_T (5,) shown as a ghost
-
-    def summary(self) -> dict:
-        return {
-            "title": self.title,
-            "rate_hz": self.rate_hz,
-            "tracks": [{"arm": t.arm, "label": t.label, "samples": len(t.samples)} for t in self.tracks],
-        }
 
 
 def grasp_path(arm: Arm, samples: np.ndarray) -> np.ndarray:

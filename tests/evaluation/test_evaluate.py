@@ -13,7 +13,7 @@ from server.learning.policy import ArmPolicy
 from server.learning.refine import taught_corrections
 from server.learning.specs import GeneratorJob
 from server.learning.template import average_template
-from server.learning.train import TrainConfig
+from server.learning.training import TrainConfig
 from server.learning.transform import transform_to_endpoints
 from server.robot import workbench as wb
 from server.robot.camera import pixel_to_plane, project

@@ -9,7 +9,7 @@ import numpy as np
 from server.core.records import load_data_dir
 from server.learning.dataset import ArmData, arm_data
 from server.learning.specs import GeneratorJob, GeneratorMeta, TemplateMeta
-from server.learning.train import TrainConfig
+from server.learning.training import TrainConfig
 from server.sim.example_data import BUNDLED_EXAMPLE_DIR
 
 

@@ -1,20 +1,17 @@
+import json
+
 import numpy as np
 import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from server.learning import train
-from server.learning.checkpoint import load_generator, save_generator
-from server.learning.generators import (
-    FEW_ROWS,
-    RECURRENT_KINDS,
-    FewRowsGRU,
-    GeneratorConfig,
-    build_network,
-    default_config,
-)
-from server.learning.train import TrainConfig, train_generator
+from server.learning.checkpoint import TORCH_GENERATOR_FORMAT, load_generator, save_generator
+from server.learning.generators import FEW_ROWS, RECURRENT_KINDS, FewRowsGRU, GeneratorConfig, default_config
+from server.learning.networks import training as train
+from server.learning.networks.recurrent import build_network
+from server.learning.networks.training import train_generator
+from server.learning.training import TrainConfig
 from tests.learning.factories import generator_meta, tiny_regression
 
 
@@ -74,20 +71,48 @@ def test_a_cancel_raised_from_the_progress_callback_stops_training():
 def test_checkpoint_round_trip_gives_identical_outputs(tmp_path, kind):
     inputs, trajectories = tiny_regression()
     generator, _ = train_generator(default_config(kind, 9, 6), inputs, trajectories, TrainConfig(max_epochs=2))
-    save_generator(tmp_path / "m.pt", generator, generator_meta(kind=kind))
-    payload = torch.load(tmp_path / "m.pt", weights_only=True)
-    state = payload["state"]
-    assert payload["kind"] == state["config"]["kind"] == kind
+    save_generator(tmp_path / "m.npz", generator, generator_meta(kind=kind))
+    with np.load(tmp_path / "m.npz", allow_pickle=False) as stored:  # arrays and JSON: nothing in it runs
+        header = json.loads(str(stored["header"]))
+    state = header["state"]
+    assert header["kind"] == state["config"]["kind"] == kind
     assert state["shapes"] and state["normalisation"]["output_std"]
-    loaded, meta = load_generator(tmp_path / "m.pt")
+    loaded, meta = load_generator(tmp_path / "m.npz")
     assert meta == generator_meta(kind=kind)
+    np.testing.assert_array_equal(loaded.generate(inputs), generator.generate(inputs))
+    for name, weights in generator.network.state_dict().items():
+        assert torch.equal(loaded.network.state_dict()[name], weights), name
+
+
+def test_a_generator_file_of_the_torch_format_still_loads(tmp_path):
+    """Files written before the format left torch (``torch.save`` of tensors) load as they were."""
+    inputs, trajectories = tiny_regression()
+    generator, _ = train_generator(default_config("gru", 9, 6), inputs, trajectories, TrainConfig(max_epochs=2))
+    state = generator.state() | {"state_dict": {k: torch.from_numpy(v) for k, v in generator.weights.items()}}
+    payload = {"format": TORCH_GENERATOR_FORMAT, "kind": "gru", "state": state, "meta": generator_meta().model_dump()}
+    torch.save(payload, tmp_path / "old.pt")
+    loaded, meta = load_generator(tmp_path / "old.pt")
+    assert meta == generator_meta()
     np.testing.assert_array_equal(loaded.generate(inputs), generator.generate(inputs))
 
 
-def test_a_file_that_is_not_a_checkpoint_is_refused(tmp_path):
-    torch.save({"format": "something-else"}, tmp_path / "x.pt")
+@pytest.mark.parametrize(
+    "content",
+    [b"", b"not a zip", None],  # None: a torch file of another format
+)
+def test_a_file_that_is_not_a_checkpoint_is_refused(tmp_path, content):
+    if content is None:
+        torch.save({"format": "something-else"}, tmp_path / "x.pt")
+    else:
+        (tmp_path / "x.pt").write_bytes(content)
     with pytest.raises(ValueError, match="not a teachbench generator"):
         load_generator(tmp_path / "x.pt")
+
+
+def test_a_generator_file_whose_header_is_not_ours_is_refused(tmp_path):
+    np.savez(tmp_path / "x.npz", header=np.array(json.dumps({"format": "something-else"})))
+    with pytest.raises(ValueError, match="not a teachbench generator"):
+        load_generator(tmp_path / "x.npz")
 
 
 def test_many_to_many_rolls_out_from_its_own_predictions():
@@ -117,7 +142,8 @@ def test_the_few_rows_gru_is_the_networks_forward_pass(layers, hidden, features,
     inputs = torch.randn(rows, features) * 2
     with torch.inference_mode():
         expected = network(inputs, torch.zeros(rows, 5)).numpy()
-    np.testing.assert_allclose(FewRowsGRU.of(network)(inputs.numpy()), expected, atol=1e-5)
+    weights = {k: v.numpy() for k, v in network.state_dict().items()}
+    np.testing.assert_allclose(FewRowsGRU.of(weights, config)(inputs.numpy()), expected, atol=1e-5)
 
 
 def test_a_predicts_few_rows_get_the_trajectories_a_large_batch_gets():

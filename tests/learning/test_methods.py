@@ -11,7 +11,7 @@ from server.learning.methods.mixture import GMRConfig
 from server.learning.methods.mixture import build as build_gmr
 from server.learning.methods.planner import NSPConfig, plan, tracking_gains
 from server.learning.template import average_template
-from server.learning.train import TrainConfig
+from server.learning.training import TrainConfig
 from server.learning.transform import transform_to_endpoints
 from server.robot.kinematics import arm_limits
 from tests.learning.factories import example_arm, generator_meta

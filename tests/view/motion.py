@@ -6,7 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from server.view.view import RECORD_RATE_HZ, teaching_limits
+from server.view.shown import RECORD_RATE_HZ
+from server.view.view import teaching_limits
 
 MOVING_RAD_S = 0.05  # a joint faster than this is moving
 

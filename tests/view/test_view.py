@@ -284,7 +284,7 @@ def test_a_stalled_clock_or_a_dragged_slider_never_makes_a_jump_in_a_recording(s
 
 def test_the_twin_follows_the_robots_joints_except_while_a_plan_plays(stepped_view):
     from server.robot.kinematics import arm_joint_names, rest_posture
-    from server.view.view import Shown, Track
+    from server.view.shown import Shown, Track
 
     left = dict(zip(arm_joint_names("left"), [0.5, 0.3, -1.0, -0.8, 0.1], strict=True))
     robot = {"HeadPitch": 0.3, "HeadYaw": -0.2, **left}

@@ -44,7 +44,7 @@ def evaluate_into_report(
 ) -> dict:
     """Evaluate ``models`` together (generators on held-out grasps, SVM, closed loop) into one
     report, read from their artefacts; each report entry is named by its model's artefact path
-    (unique, unlike file names: two jobs both write ``left-gru-augmented-bench.pt``). The models'
+    (unique, unlike file names: two jobs both write ``left-gru-augmented-bench.npz``). The models'
     metrics gain what the report measured of them."""
     generators = [(m.artifact, *load_generator(work.artifacts.path(m.artifact))) for m in models if m.arm]
     selectors = [load_hand_selector(work.artifacts.path(m.artifact))[0] for m in models if m.arm is None]

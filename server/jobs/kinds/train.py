@@ -29,7 +29,7 @@ from server.learning.generators import RECURRENT_KINDS
 from server.learning.methods import METHODS
 from server.learning.pipeline import train_arm_generators, train_selector
 from server.learning.specs import GeneratorJob
-from server.learning.train import EpochReport
+from server.learning.training import EpochReport
 from server.robot.kinematics import ARMS
 from server.robot.robot_model import URDF_MODEL
 from storage.models import Model
@@ -49,7 +49,7 @@ class TrainParams(TrainingParams):
 
 def generator_file(arm: str, job: GeneratorJob) -> str:
     """The file name of an arm's generator, as jobs and ``teachbench train`` write it."""
-    return f"{arm}-{job.kind}-{job.source}-{job.input_mode}.pt"
+    return f"{arm}-{job.kind}-{job.source}-{job.input_mode}.npz"
 
 
 def train_models(

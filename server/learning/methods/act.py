@@ -6,20 +6,17 @@ token) and a style latent z. As in ACT, z comes from a CVAE encoder that reads t
 while training (L1 reconstruction plus a KL term weighted by β) and is zero at inference, so the
 same inputs always give the same trajectory. The observation here is four numbers, not camera
 images: there is no image backbone, and the conditioning is one token instead of a feature map.
+The network is in ``networks/act.py``.
 """
 
 from __future__ import annotations
 
 from typing import Annotated
 
-import torch
 from pydantic import ConfigDict, Field
 from pydantic.dataclasses import dataclass
-from torch import nn
 
-from server.learning.generators import JOINTS
 from server.learning.methods.base import FitContext, Method, register
-from server.learning.methods.network import NetworkPolicy, fit_policy, policy_from_state
 
 
 @dataclass(frozen=True, config=ConfigDict(extra="forbid", strict=True))
@@ -39,57 +36,16 @@ class ACTConfig:
             raise ValueError(f"width {self.width} is not a multiple of heads {self.heads}")
 
 
-class ActionChunker(nn.Module):
-    def __init__(self, config: ACTConfig, input_size: int, steps: int) -> None:
-        super().__init__()
-        self.config, self.steps = config, steps
-        width = config.width
-        self.condition = nn.Linear(input_size, width)
-        self.from_latent = nn.Linear(config.latent, width)
-        self.memory_position = nn.Parameter(torch.randn(2, width) * 0.02)  # conditioning, z
-        self.queries = nn.Parameter(torch.randn(steps, width) * 0.02)  # one per step of the chunk
+def _fit(inputs, trajectories, context: FitContext):
+    from server.learning.networks import act  # torch: imported where the method trains or loads
 
-        def layer(kind):
-            return kind(width, config.heads, config.feedforward, config.dropout, batch_first=True)
-
-        self.decoder = nn.TransformerDecoder(layer(nn.TransformerDecoderLayer), config.layers)
-        self.head = nn.Linear(width, JOINTS)
-        # The CVAE encoder: [CLS, conditioning, the chunk's steps] → z's mean and log-variance.
-        self.cls = nn.Parameter(torch.randn(1, width) * 0.02)
-        self.from_step = nn.Linear(JOINTS, width)
-        self.encoder_position = nn.Parameter(torch.randn(steps + 2, width) * 0.02)
-        self.encoder = nn.TransformerEncoder(
-            layer(nn.TransformerEncoderLayer), config.layers, enable_nested_tensor=False
-        )
-        self.to_latent = nn.Linear(width, 2 * config.latent)
-
-    def decode(self, inputs: torch.Tensor, latent: torch.Tensor) -> torch.Tensor:
-        """Inputs ``(B,F)`` and z ``(B,L)`` → the chunk ``(B,S,5)``."""
-        memory = torch.stack([self.condition(inputs), self.from_latent(latent)], dim=1) + self.memory_position
-        hidden = self.decoder(self.queries.expand(len(inputs), -1, -1), memory)
-        return self.head(hidden)
-
-    def training_loss(self, inputs: torch.Tensor, trajectories: torch.Tensor) -> torch.Tensor:
-        batch = len(inputs)
-        tokens = torch.cat(
-            [self.cls.expand(batch, -1, -1), self.condition(inputs)[:, None], self.from_step(trajectories)], dim=1
-        )
-        mean, log_variance = self.to_latent(self.encoder(tokens + self.encoder_position)[:, 0]).chunk(2, dim=1)
-        latent = mean + torch.randn_like(mean) * torch.exp(0.5 * log_variance)
-        reconstruction = nn.functional.l1_loss(self.decode(inputs, latent), trajectories)
-        kl = -0.5 * torch.mean(torch.sum(1 + log_variance - mean**2 - log_variance.exp(), dim=1))
-        return reconstruction + self.config.kl_weight * kl
-
-    def infer(self, inputs: torch.Tensor) -> torch.Tensor:
-        return self.decode(inputs, torch.zeros(len(inputs), self.config.latent, device=inputs.device))
+    return act.fit(inputs, trajectories, context)
 
 
-def _build(config: ACTConfig, input_size: int, steps: int) -> nn.Module:
-    return ActionChunker(config, input_size, steps)
+def _load(state):
+    from server.learning.networks import act
 
-
-def _fit(inputs, trajectories, context: FitContext) -> tuple[NetworkPolicy, list]:
-    return fit_policy("act", ACTConfig(**context.settings), _build, inputs, trajectories, context)
+    return act.load(state)
 
 
 register(
@@ -98,7 +54,7 @@ register(
         "ACT-style transformer: the whole trajectory as one action chunk, CVAE style latent (zero at inference)",
         "Zhao et al. 2023 (ACT)",
         _fit,
-        lambda state: policy_from_state("act", state, ACTConfig, _build),
+        _load,
         settings=ACTConfig,
     )
 )

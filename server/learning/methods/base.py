@@ -15,7 +15,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from server.learning.template import Template
-from server.learning.train import EpochReport, Heartbeat, Progress, TrainConfig, validation_split
+from server.learning.training import EpochReport, Heartbeat, Progress, TrainConfig, validation_split
 
 SCORED_ROWS = 1000
 

@@ -11,21 +11,18 @@ where the sampler starts. The noise schedule (squared-cosine, as Diffusion Polic
 samplers come from ``diffusers``:
 DDPM's forward process noises the training samples, DDIM's deterministic sampler (η = 0) denoises
 in a few steps at inference. Every row starts from the same seeded noise, so a trajectory depends
-on its inputs only: predict, the metrics and the bench map see the same one.
+on its inputs only: predict, the metrics and the bench map see the same one. The network is in
+``networks/diffusion.py``.
 """
 
 from __future__ import annotations
 
 from typing import Annotated, Literal
 
-import torch
 from pydantic import ConfigDict, Field
 from pydantic.dataclasses import dataclass
-from torch import nn
 
-from server.learning.generators import JOINTS
 from server.learning.methods.base import FitContext, Method, register
-from server.learning.methods.network import NetworkPolicy, fit_policy, policy_from_state
 
 
 @dataclass(frozen=True, config=ConfigDict(extra="forbid", strict=True))
@@ -50,66 +47,16 @@ class DiffusionConfig:
             raise ValueError(f"inference_steps {self.inference_steps} exceed train_timesteps {self.train_timesteps}")
 
 
-def _schedulers(config: DiffusionConfig):
-    from diffusers import DDIMScheduler, DDPMScheduler  # imported on use: it takes seconds
+def _fit(inputs, trajectories, context: FitContext):
+    from server.learning.networks import diffusion  # torch: imported where the method trains or loads
 
-    settings = {
-        "num_train_timesteps": config.train_timesteps,
-        "beta_schedule": "squaredcos_cap_v2",
-        "clip_sample": True,
-        "clip_sample_range": config.clip_range,
-        "prediction_type": config.prediction,
-    }
-    return DDPMScheduler(**settings), DDIMScheduler(**settings)
+    return diffusion.fit(inputs, trajectories, context)
 
 
-class Denoiser(nn.Module):
-    """Denoises normalised trajectories, with the schedules that train and sample it."""
+def _load(state):
+    from server.learning.networks import diffusion
 
-    def __init__(self, config: DiffusionConfig, input_size: int, steps: int) -> None:
-        super().__init__()
-        self.config, self.steps = config, steps
-        size = steps * JOINTS
-        layers: list[nn.Module] = [nn.Linear(size + input_size + config.time_embedding, config.hidden), nn.Mish()]
-        for _ in range(config.layers - 1):
-            layers += [nn.Linear(config.hidden, config.hidden), nn.Mish()]
-        layers.append(nn.Linear(config.hidden, size))
-        self.net = nn.Sequential(*layers)
-        self.noising, self.sampler = _schedulers(config)
-
-    def forward(self, noisy: torch.Tensor, timesteps: torch.Tensor, inputs: torch.Tensor) -> torch.Tensor:
-        """Noisy ``(B,S·5)`` at steps ``(B,)`` given inputs ``(B,F)`` → the prediction ``(B,S·5)``
-        (the clean trajectory or the noise, as ``config.prediction`` says)."""
-        from diffusers.models.embeddings import get_timestep_embedding
-
-        embedding = get_timestep_embedding(timesteps, self.config.time_embedding).to(noisy.dtype)
-        return self.net(torch.cat([noisy, inputs, embedding], dim=1))
-
-    def training_loss(self, inputs: torch.Tensor, trajectories: torch.Tensor) -> torch.Tensor:
-        clean = trajectories.flatten(1)
-        noise = torch.randn_like(clean)
-        timesteps = torch.randint(0, self.config.train_timesteps, (len(clean),), device=clean.device)
-        noisy = self.noising.add_noise(clean, noise, timesteps)
-        return nn.functional.mse_loss(
-            self(noisy, timesteps, inputs), noise if self.config.prediction == "epsilon" else clean
-        )
-
-    def infer(self, inputs: torch.Tensor) -> torch.Tensor:
-        start = torch.randn(self.steps * JOINTS, generator=torch.Generator().manual_seed(self.config.noise_seed))
-        sample = start.to(inputs.device).expand(len(inputs), -1).clone()
-        self.sampler.set_timesteps(self.config.inference_steps, device=inputs.device)
-        for timestep in self.sampler.timesteps:
-            noise = self(sample, timestep.expand(len(inputs)), inputs)
-            sample = self.sampler.step(noise, timestep, sample, eta=0.0).prev_sample
-        return sample.reshape(len(inputs), self.steps, JOINTS)
-
-
-def _build(config: DiffusionConfig, input_size: int, steps: int) -> nn.Module:
-    return Denoiser(config, input_size, steps)
-
-
-def _fit(inputs, trajectories, context: FitContext) -> tuple[NetworkPolicy, list]:
-    return fit_policy("diffusion", DiffusionConfig(**context.settings), _build, inputs, trajectories, context)
+    return diffusion.load(state)
 
 
 register(
@@ -118,7 +65,7 @@ register(
         "diffusion policy: DDPM-trained MLP denoiser of the whole trajectory, DDIM sampling (10 steps)",
         "Chi et al. 2023 (Diffusion Policy); schedules from diffusers",
         _fit,
-        lambda state: policy_from_state("diffusion", state, DiffusionConfig, _build),
+        _load,
         settings=DiffusionConfig,
     )
 )

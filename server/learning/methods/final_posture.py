@@ -9,7 +9,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from sklearn.neighbors import KNeighborsRegressor
 
 from server.learning.generators import JOINTS
 from server.learning.methods.base import as_array
@@ -26,6 +25,8 @@ class FinalPostureRegressor:
     std: np.ndarray  # (F,)
 
     def __post_init__(self) -> None:
+        from sklearn.neighbors import KNeighborsRegressor  # on use: an API process lists methods without it
+
         self.model = KNeighborsRegressor(n_neighbors=min(NEIGHBOURS, len(self.features)), weights="distance")
         self.model.fit((self.features - self.mean) / self.std, self.postures)
 

@@ -12,7 +12,6 @@ from dataclasses import asdict, dataclass
 from typing import Annotated
 
 import numpy as np
-from gmr import GMM
 from pydantic import ConfigDict, Field
 from pydantic.dataclasses import dataclass as settings_dataclass
 
@@ -42,6 +41,8 @@ class MixtureRegression:
     kind: str = "gmr"
 
     def __post_init__(self) -> None:
+        from gmr import GMM  # on use: an API process lists methods without it
+
         self.gmm = GMM(len(self.priors), self.priors, self.means, self.covariances)
 
     def generate(self, inputs: np.ndarray) -> np.ndarray:
@@ -75,6 +76,8 @@ def _with_time(inputs: np.ndarray, steps: int) -> np.ndarray:
 
 
 def build(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: GMRConfig | None = None):
+    from gmr import GMM  # on use: an API process lists methods without it
+
     config = config or GMRConfig(**context.settings)
     rows = subsample(len(inputs), config.max_rows, context.config.seed)
     steps = trajectories.shape[1]

@@ -15,8 +15,6 @@ from typing import Annotated
 import numpy as np
 from pydantic import ConfigDict, Field
 from pydantic.dataclasses import dataclass as settings_dataclass
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.neural_network import MLPRegressor
 
 from server.learning.generators import JOINTS
 from server.learning.methods.base import FitContext, Method, as_array, fit_in_one_pass, register, subsample
@@ -77,6 +75,9 @@ class MLFFEnsemble:
 
 
 def build(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: MLFFConfig | None = None):
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.neural_network import MLPRegressor  # on use: an API process lists methods without it
+
     config = config or MLFFConfig(**context.settings)
     rows = subsample(len(inputs), config.max_rows, context.config.seed)
     x, y = inputs[rows].astype(float), trajectories[rows].astype(float)

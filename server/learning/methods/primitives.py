@@ -8,8 +8,6 @@ from dataclasses import asdict, dataclass
 from typing import Annotated
 
 import numpy as np
-from movement_primitives.dmp import DMP
-from movement_primitives.promp import ProMP
 from pydantic import ConfigDict, Field
 from pydantic.dataclasses import dataclass as settings_dataclass
 
@@ -45,6 +43,8 @@ class ConditionedProMP:
     kind: str = "promp"
 
     def __post_init__(self) -> None:
+        from movement_primitives.promp import ProMP  # on use: an API process lists methods without it
+
         self.promp = ProMP(JOINTS, self.config.weights_per_joint)
         self.promp.from_weight_distribution(self.weight_mean, self.weight_cov)
 
@@ -80,6 +80,8 @@ class ConditionedProMP:
 
 
 def build_promp(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext, config: ProMPConfig | None = None):
+    from movement_primitives.promp import ProMP  # on use: an API process lists methods without it
+
     config = config or ProMPConfig(**context.settings)
     rows = subsample(len(inputs), config.max_rows, context.config.seed)
     steps = trajectories.shape[1]
@@ -109,6 +111,8 @@ class GoalDMP:
     kind: str = "dmp"
 
     def __post_init__(self) -> None:
+        from movement_primitives.dmp import DMP  # on use: an API process lists methods without it
+
         dt = self.duration_s / self.config.integration_steps
         self.dmp = DMP(JOINTS, execution_time=self.duration_s, dt=dt, n_weights_per_dim=self.config.weights_per_joint)
         self.dmp.imitate(np.linspace(0.0, self.duration_s, len(self.template)), self.template)

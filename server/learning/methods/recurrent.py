@@ -1,5 +1,5 @@
 """Gao's recurrent generators (thesis §3.3, §4.3): the one-to-many GRU, its many-to-many variant
-and the LSTM, trained by ``train.py``."""
+and the LSTM, trained by ``networks/training.py``."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ import numpy as np
 
 from server.learning.generators import RECURRENT_KINDS, Generator, default_config
 from server.learning.methods.base import FitContext, Method, register
-from server.learning.train import train_generator
 
 SUMMARIES = {
     "gru": "one-to-many GRU, 2×40 (the thesis's generator)",
@@ -18,6 +17,8 @@ SUMMARIES = {
 
 def _fit(kind: str):
     def fit(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext):
+        from server.learning.networks.training import train_generator  # torch: only where it trains
+
         architecture = default_config(kind, inputs.shape[1], trajectories.shape[1])  # type: ignore[arg-type]
         return train_generator(architecture, inputs, trajectories, context.config, context.progress, context.heartbeat)
 

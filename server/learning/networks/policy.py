@@ -15,7 +15,8 @@ from torch import nn
 
 from server.learning.generators import JOINTS, Normaliser
 from server.learning.methods.base import FitContext
-from server.learning.train import EpochReport, fit_network, training_tensors
+from server.learning.networks.training import fit_network, training_tensors
+from server.learning.training import EpochReport
 
 ConfigT = TypeVar("ConfigT")
 
@@ -54,7 +55,7 @@ class NetworkPolicy(Generic[ConfigT]):
         return self.normaliser.restore(np.concatenate(out)) if out else np.zeros((0, self.steps, JOINTS))
 
     def state(self) -> dict[str, Any]:
-        weights = {k: v.detach().cpu() for k, v in self.network.state_dict().items()}
+        weights = {k: v.detach().cpu().numpy().copy() for k, v in self.network.state_dict().items()}
         return {
             "config": asdict(self.config),  # type: ignore[call-overload]
             "input_size": self.input_size,
@@ -104,6 +105,6 @@ def policy_from_state(
     config = config_type(**state["config"])
     input_size, steps = int(state["input_size"]), int(state["steps"])
     network = build(config, input_size, steps)
-    network.load_state_dict(state["state_dict"])
+    network.load_state_dict({k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in state["state_dict"].items()})
     network.eval()
     return NetworkPolicy(kind, config, input_size, steps, network, Normaliser.from_dict(state["normalisation"]))

@@ -1,4 +1,5 @@
-"""Training a trajectory generator: Adam, mini-batches, a validation split, early stopping."""
+"""Training a network: Adam, mini-batches, a validation split, early stopping; and the recurrent
+generators' training on it."""
 
 from __future__ import annotations
 
@@ -10,29 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from server.learning.generators import JOINTS, Generator, GeneratorConfig, Normaliser, build_network
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Optimisation settings; the thesis used Adam with lr 1e-3. These defaults are the product's:
-    the job params (``server.jobs.params.TrainingParams``) take theirs from here."""
-
-    learning_rate: float = 1e-3
-    batch_size: int = 512
-    max_epochs: int = 12
-    patience: int = 4  # epochs without a better validation loss before stopping
-    validation_fraction: float = 0.1
-    max_seconds: float = 1800.0  # a safety net: the best epoch so far is kept
-    seed: int = 0
-    threads: int = 2  # torch's CPU threads while training
-    device: str = "auto"  # where networks train: auto (CUDA when there is one), cpu or cuda
-
-
-DEFAULT_TRAINING = TrainConfig()
-
-
-DEVICES = ("auto", "cpu", "cuda")
+from server.learning.generators import JOINTS, Generator, GeneratorConfig, Normaliser
+from server.learning.networks.recurrent import build_network
+from server.learning.training import HEARTBEAT_BATCHES, EpochReport, Heartbeat, Progress, TrainConfig, validation_split
 
 
 def resolve_device(name: str) -> torch.device:
@@ -42,27 +23,6 @@ def resolve_device(name: str) -> torch.device:
     if name == "cuda" and not torch.cuda.is_available():
         raise ValueError("device 'cuda' asked for, but this worker has no CUDA GPU")
     return torch.device(name)
-
-
-@dataclass(frozen=True)
-class EpochReport:
-    epoch: int
-    max_epochs: int
-    train_loss: float
-    validation_loss: float
-    elapsed_s: float
-
-
-Progress = Callable[[EpochReport], None]
-Heartbeat = Callable[[], None]  # called every HEARTBEAT_BATCHES; raise from it to stop at once
-HEARTBEAT_BATCHES = 20
-
-
-def validation_split(rows: int, config: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Training and validation row indices: a seeded shuffle, ``validation_fraction`` held back."""
-    order = np.random.default_rng(config.seed).permutation(rows)
-    n_val = max(1, round(config.validation_fraction * rows))
-    return order[n_val:], order[:n_val]
 
 
 @dataclass(frozen=True)
@@ -122,7 +82,7 @@ def train_generator(
     history = fit_network(
         network, batch_loss, validation_loss, prepared.train_rows, prepared.val_rows, config, progress, heartbeat
     )
-    return Generator(architecture, network, normaliser), history
+    return Generator.of_network(architecture, network, normaliser), history
 
 
 def fit_network(
