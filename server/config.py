@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Literal
 from urllib.parse import urlsplit
 
+from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 # Where a lab's robot is: loopback, the private ranges (RFC 1918, IPv6 unique local) and link-local,
@@ -42,6 +43,8 @@ class Settings(BaseSettings):
     session_idle_minutes: float = 480.0  # a browser session unused this long ends
     session_max_hours: float = 168.0  # and none lasts longer than this
     workers: int = 1  # job worker processes
+    # A worker idle this long after a job makes way for a fresh one, which holds no training libraries.
+    worker_rest_s: float = Field(60.0, gt=0)
     worker_silent_s: float = 600.0  # a running job whose remote worker said nothing this long is interrupted
     ray_address: str | None = None  # a Ray cluster for study jobs' configurations; none: run them in turn
     # The simulated robot's truth (server.robot.robot_model.robot_errors): none, the URDF exactly,

@@ -105,8 +105,11 @@ async def primary_services(
         )
         if settings.example and empty:
             import_data_dir(session, artifacts, example_dir(settings), EXAMPLE_USER, source="sim")
-    runner = JobRunner(settings.db_url, str(settings.artifacts_dir), settings.artifact_store, settings.workers)
+    runner = JobRunner(
+        settings.db_url, str(settings.artifacts_dir), settings.artifact_store, settings.workers, settings.worker_rest_s
+    )
     runner.start()
+    app.state.job_runner = runner
     app.state.view = start_view(settings, sessions, artifacts, app.state.scene)
     app.state.link = RobotLink(
         own_url(settings),

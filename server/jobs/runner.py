@@ -15,6 +15,7 @@ interrupts only the jobs of this host's workers that are gone.
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.connection
 import os
 import socket
 import threading
@@ -37,6 +38,10 @@ from storage.db import make_engine
 from storage.models import Calibration, Dataset, DatasetSnapshot, Job, Model
 
 POLL_S = 0.5
+# A worker that has run a job and then waited this long for the next one makes way for a fresh
+# one: training leaves torch and its libraries in a process (hundreds of MB), and a fresh worker
+# holds none of it until it takes a job.
+REST_AFTER_S = 60.0
 HEARTBEAT_S = 10.0  # how often a running job's row says its worker is alive
 ACTIVE = ("queued", "running")
 TERMINAL = ("succeeded", "failed", "cancelled", "interrupted")
@@ -232,47 +237,97 @@ def die_with_parent(parent_pid: int, every_s: float = 1.0) -> None:
     threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
-def worker_main(db_url: str, artifacts_dir: str, store: str = "auto", parent_pid: int | None = None) -> None:
-    """Claim and run jobs until killed (or until ``parent_pid``, the server, is gone)."""
+def worker_main(
+    db_url: str,
+    artifacts_dir: str,
+    store: str = "auto",
+    parent_pid: int | None = None,
+    rest_after_s: float = REST_AFTER_S,
+) -> None:
+    """Claim and run jobs until killed (or until ``parent_pid``, the server, is gone); return once
+    ``rest_after_s`` have passed since its last job without another (``JobRunner`` starts a fresh
+    worker in its place)."""
     if parent_pid is not None:
         die_with_parent(parent_pid)
-    import torch
-
-    torch.set_num_threads(max(1, (os.cpu_count() or 2)))
     storage = open_storage(db_url, store, Path(artifacts_dir), migrate=False)
     sessions, artifacts = storage.sessions, storage.artifacts
     print(f"worker {os.getpid()} on {HOST}: ready", flush=True)
+    last_job_ended: float | None = None
     while True:
         with sessions() as session:
             job = claim_next(session)
         if job is None:
+            if last_job_ended is not None and time.monotonic() - last_job_ended > rest_after_s:
+                storage.engine.dispose()
+                return
             time.sleep(POLL_S)
             continue
+        import torch  # the job's, imported with it: a worker at rest holds none of it
+
+        torch.set_num_threads(max(1, (os.cpu_count() or 2)))
         run_job(sessions, artifacts, job.id)
+        last_job_ended = time.monotonic()
 
 
 class JobRunner:
-    """Starts and stops the worker processes of one server."""
+    """Starts the worker processes of one server, starts a fresh one in the place of each that
+    ends (one at rest after a job, one that crashed), and stops them."""
 
-    def __init__(self, db_url: str, artifacts_dir: str, store: str, workers: int) -> None:
+    def __init__(
+        self, db_url: str, artifacts_dir: str, store: str, workers: int, rest_after_s: float = REST_AFTER_S
+    ) -> None:
         self.db_url, self.artifacts_dir, self.store, self.workers = db_url, artifacts_dir, store, workers
+        self.rest_after_s = rest_after_s
         self.processes: list[BaseProcess] = []
+        self.lock = threading.Lock()
+        self.stopping = threading.Event()
+        self.changed_read, self.changed = multiprocessing.Pipe(duplex=False)  # wakes the keeper on stop
+        self.keeper: threading.Thread | None = None
+
+    def _start_one(self) -> BaseProcess:
+        context = multiprocessing.get_context("spawn")  # no forked copies of the server's threads
+        arguments = (self.db_url, self.artifacts_dir, self.store, os.getpid(), self.rest_after_s)
+        process = context.Process(target=worker_main, args=arguments, daemon=True)
+        process.start()
+        return process
 
     def start(self) -> None:
-        context = multiprocessing.get_context("spawn")  # no forked copies of the server's threads
-        for _ in range(self.workers):
-            process = context.Process(
-                target=worker_main, args=(self.db_url, self.artifacts_dir, self.store, os.getpid()), daemon=True
-            )
-            process.start()
-            self.processes.append(process)
+        with self.lock:
+            self.processes = [self._start_one() for _ in range(self.workers)]
+        self.keeper = threading.Thread(target=self._keep_running, name="job-workers", daemon=True)
+        self.keeper.start()
+
+    def _keep_running(self) -> None:
+        while not self.stopping.is_set():
+            with self.lock:
+                sentinels = {process.sentinel: process for process in self.processes}
+            ended = multiprocessing.connection.wait([*sentinels, self.changed_read])
+            with self.lock:
+                if self.stopping.is_set():
+                    return
+                for sentinel in ended:
+                    if sentinel in sentinels:
+                        sentinels[sentinel].join()
+                        index = self.processes.index(sentinels[sentinel])
+                        self.processes[index] = self._start_one()
+
+    def pids(self) -> list[int | None]:
+        with self.lock:
+            return [process.pid for process in self.processes]
 
     def stop(self) -> None:
-        for process in self.processes:
+        with self.lock:
+            self.stopping.set()
+            self.changed.send(b"")
+            processes = list(self.processes)
+        for process in processes:
             process.terminate()
-        for process in self.processes:
+        for process in processes:
             process.join(timeout=5)
-        self.processes.clear()
+        if self.keeper is not None:
+            self.keeper.join(timeout=5)
+        with self.lock:
+            self.processes.clear()
 
 
 def run_workers(db_url: str, artifacts_dir: str, store: str, count: int, silent_after_s: float = 600.0) -> None:
@@ -300,7 +355,7 @@ def run_workers(db_url: str, artifacts_dir: str, store: str, count: int, silent_
     runner.start()
     print(f"{count} worker(s) on {HOST} taking jobs from the database", flush=True)
     try:
-        for process in runner.processes:
-            process.join()
+        assert runner.keeper is not None
+        runner.keeper.join()  # until SIGTERM or Ctrl-C: the keeper replaces workers that end
     finally:
         runner.stop()

@@ -79,3 +79,33 @@ def test_a_job_whose_result_cannot_be_stored_ends_failed_and_says_why(tmp_path, 
     status, message, result = run_with_result(tmp_path, monkeypatch, {"note": "a\x00b"})
     assert status == "failed" and result == {}
     assert message.startswith("its end state could not be stored") and "NUL" in message, message
+
+
+def maps_torch(pid: int) -> bool:
+    """Whether the process has torch's library mapped (it was imported there)."""
+    return "libtorch" in Path(f"/proc/{pid}/maps").read_text()
+
+
+@pytest.mark.trains
+def test_a_worker_at_rest_after_a_job_makes_way_for_a_fresh_one_without_torch(tmp_path, capfd):
+    from tests.api.conftest import make_client
+    from tests.api.test_jobs import wait_for
+
+    printed: list[str] = []
+
+    def says_ready(pid: int) -> bool:  # what a worker prints once it polls for jobs
+        printed.append(capfd.readouterr().out)
+        return f"worker {pid} on " in "".join(printed)
+
+    train = {"kind": "train", "params": {"model": "mdc", "arm": "left", "rows": 600, "robot_model": "urdf"}}
+    with make_client(tmp_path, workers=1, example=True, worker_rest_s=1.0) as client:
+        runner = client.app.state.job_runner
+        [first] = runner.pids()
+        assert wait_for(client, client.post("/api/jobs", json=train).json()["id"])["status"] == "succeeded"
+        assert maps_torch(first)  # a job's worker imports torch with it
+        until(lambda: runner.pids() != [first], "the worker that ran a job making way for a fresh one")
+        [fresh] = runner.pids()
+        until(lambda: says_ready(fresh), "the fresh worker polling for jobs")
+        assert not alive(first) and not maps_torch(fresh)
+        job = wait_for(client, client.post("/api/jobs", json=train).json()["id"])  # the fresh one takes jobs
+        assert job["status"] == "succeeded" and maps_torch(fresh)
