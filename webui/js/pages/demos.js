@@ -16,7 +16,12 @@ let known = null; // the server's facts: joints, statuses, sources, export forma
 const options = (values) => raw(values.map((v) => html`<option>${v}</option>`).join(""));
 
 export async function render(root, _id, query = new URLSearchParams(), signal) {
+  // This page's state and its `$` lookups are the document's, not the root's: a render whose page
+  // was left (signal aborted) stops at its next await, and a pick still loading from it is dropped,
+  // or it would draw its demo over the newer render's form (under the user's hand).
+  state.selecting = null;
   known = await facts();
+  if (signal?.aborted) return;
   // The address holds the filters, sort, page and open demo: back, reload and links keep them.
   state.filters = Object.fromEntries(FILTERS.map((k) => [k, query.get(k) ?? ""]));
   state.sort = query.get("sort") ?? "id";
@@ -77,6 +82,7 @@ export async function render(root, _id, query = new URLSearchParams(), signal) {
   document.addEventListener("keydown", keys, { signal });
   window.addEventListener("beforeunload", (e) => (state.dirty ? e.preventDefault() : undefined), { signal });
   await load();
+  if (signal?.aborted) return;
   if (wanted) await select(wanted);
   else await followList();
 }
