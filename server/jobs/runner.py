@@ -42,6 +42,7 @@ POLL_S = 0.5
 # one: training leaves torch and its libraries in a process (hundreds of MB), and a fresh worker
 # holds none of it until it takes a job.
 REST_AFTER_S = 60.0
+RESTART_AFTER_CRASH_S = 2.0  # a worker that crashes at once (no database) is not restarted in a tight loop
 HEARTBEAT_S = 10.0  # how often a running job's row says its worker is alive
 ACTIVE = ("queued", "running")
 TERMINAL = ("succeeded", "failed", "cancelled", "interrupted")
@@ -281,7 +282,7 @@ class JobRunner:
         self.processes: list[BaseProcess] = []
         self.lock = threading.Lock()
         self.stopping = threading.Event()
-        self.changed_read, self.changed = multiprocessing.Pipe(duplex=False)  # wakes the keeper on stop
+        self.wake_read, self.wake = multiprocessing.Pipe(duplex=False)  # wakes the keeper on stop
         self.keeper: threading.Thread | None = None
 
     def _start_one(self) -> BaseProcess:
@@ -301,15 +302,18 @@ class JobRunner:
         while not self.stopping.is_set():
             with self.lock:
                 sentinels = {process.sentinel: process for process in self.processes}
-            ended = multiprocessing.connection.wait([*sentinels, self.changed_read])
+            ended = [
+                sentinels[s] for s in multiprocessing.connection.wait([*sentinels, self.wake_read]) if s in sentinels
+            ]
+            for process in ended:
+                process.join()
+            if any(process.exitcode != 0 for process in ended):
+                self.stopping.wait(RESTART_AFTER_CRASH_S)  # a worker at rest exits 0; a crash waits
             with self.lock:
                 if self.stopping.is_set():
                     return
-                for sentinel in ended:
-                    if sentinel in sentinels:
-                        sentinels[sentinel].join()
-                        index = self.processes.index(sentinels[sentinel])
-                        self.processes[index] = self._start_one()
+                for process in ended:
+                    self.processes[self.processes.index(process)] = self._start_one()
 
     def pids(self) -> list[int | None]:
         with self.lock:
@@ -318,7 +322,7 @@ class JobRunner:
     def stop(self) -> None:
         with self.lock:
             self.stopping.set()
-            self.changed.send(b"")
+            self.wake.send(b"")
             processes = list(self.processes)
         for process in processes:
             process.terminate()

@@ -90,7 +90,7 @@ def _read_generator_file(path: Path) -> dict[str, Any]:
         if not isinstance(header, dict) or header.get("format") != GENERATOR_FORMAT:
             raise ValueError(header.get("format") if isinstance(header, dict) else None)
         return header | {"state": _join(header["state"], arrays)}
-    except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as error:
+    except (OSError, ValueError, KeyError, TypeError, RecursionError, zipfile.BadZipFile) as error:
         raise ValueError(f"{path.name}: not a teachbench generator checkpoint ({GENERATOR_FORMAT})") from error
 
 

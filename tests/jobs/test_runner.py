@@ -109,3 +109,22 @@ def test_a_worker_at_rest_after_a_job_makes_way_for_a_fresh_one_without_torch(tm
         assert not alive(first) and not maps_torch(fresh)
         job = wait_for(client, client.post("/api/jobs", json=train).json()["id"])  # the fresh one takes jobs
         assert job["status"] == "succeeded" and maps_torch(fresh)
+
+
+def test_a_crashed_worker_is_replaced(tmp_path):
+    from server.jobs.runner import JobRunner
+    from storage.db import make_engine, upgrade
+
+    db = f"sqlite:///{tmp_path / 'teachbench.db'}"
+    upgrade(make_engine(db))
+    runner = JobRunner(db, str(tmp_path / "artifacts"), "directory", 2)
+    runner.start()
+    try:
+        first, second = runner.pids()
+        os.kill(first, signal.SIGKILL)
+        until(lambda: runner.pids()[0] != first, "a fresh worker in the killed one's place")
+        fresh, kept = runner.pids()
+        assert kept == second and alive(fresh) and not alive(first)
+    finally:
+        runner.stop()
+    assert not alive(fresh) and not alive(second)  # stopping ends the replacement too

@@ -16,7 +16,7 @@ from typing import Annotated
 from pydantic import ConfigDict, Field
 from pydantic.dataclasses import dataclass
 
-from server.learning.methods.base import FitContext, Method, register
+from server.learning.methods.base import Method, network_module_functions, register
 
 
 @dataclass(frozen=True, config=ConfigDict(extra="forbid", strict=True))
@@ -36,25 +36,12 @@ class ACTConfig:
             raise ValueError(f"width {self.width} is not a multiple of heads {self.heads}")
 
 
-def _fit(inputs, trajectories, context: FitContext):
-    from server.learning.networks import act  # torch: imported where the method trains or loads
-
-    return act.fit(inputs, trajectories, context)
-
-
-def _load(state):
-    from server.learning.networks import act
-
-    return act.load(state)
-
-
 register(
     Method(
         "act",
         "ACT-style transformer: the whole trajectory as one action chunk, CVAE style latent (zero at inference)",
         "Zhao et al. 2023 (ACT)",
-        _fit,
-        _load,
+        *network_module_functions("server.learning.networks.act"),
         settings=ACTConfig,
     )
 )

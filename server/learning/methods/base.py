@@ -7,6 +7,7 @@ checkpoint needs to rebuild it without pickled code.
 
 from __future__ import annotations
 
+import importlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -72,6 +73,20 @@ class Method:
 
 
 METHODS: dict[str, Method] = {}
+
+
+def network_module_functions(module: str) -> tuple[Fit, Callable[[dict[str, Any]], TrajectoryGenerator]]:
+    """A torch method's ``fit`` and ``load``: those of ``module`` (in ``server.learning.networks``),
+    imported where the method trains or loads, so that a process which only lists methods or
+    serves others (an API process) never imports torch."""
+
+    def fit(inputs: np.ndarray, trajectories: np.ndarray, context: FitContext):
+        return importlib.import_module(module).fit(inputs, trajectories, context)
+
+    def load(state: dict[str, Any]) -> TrajectoryGenerator:
+        return importlib.import_module(module).load(state)
+
+    return fit, load
 
 
 def register(method: Method) -> Method:

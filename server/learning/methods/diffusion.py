@@ -22,7 +22,7 @@ from typing import Annotated, Literal
 from pydantic import ConfigDict, Field
 from pydantic.dataclasses import dataclass
 
-from server.learning.methods.base import FitContext, Method, register
+from server.learning.methods.base import Method, network_module_functions, register
 
 
 @dataclass(frozen=True, config=ConfigDict(extra="forbid", strict=True))
@@ -47,25 +47,12 @@ class DiffusionConfig:
             raise ValueError(f"inference_steps {self.inference_steps} exceed train_timesteps {self.train_timesteps}")
 
 
-def _fit(inputs, trajectories, context: FitContext):
-    from server.learning.networks import diffusion  # torch: imported where the method trains or loads
-
-    return diffusion.fit(inputs, trajectories, context)
-
-
-def _load(state):
-    from server.learning.networks import diffusion
-
-    return diffusion.load(state)
-
-
 register(
     Method(
         "diffusion",
         "diffusion policy: DDPM-trained MLP denoiser of the whole trajectory, DDIM sampling (10 steps)",
         "Chi et al. 2023 (Diffusion Policy); schedules from diffusers",
-        _fit,
-        _load,
+        *network_module_functions("server.learning.networks.diffusion"),
         settings=DiffusionConfig,
     )
 )
