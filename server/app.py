@@ -18,6 +18,7 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from fastapi.routing import APIRoute, iter_route_contexts
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
@@ -70,13 +71,18 @@ METHODS = ("GET", "POST", "PUT", "PATCH", "DELETE")
 
 
 def allowed_methods(app: FastAPI, path: str) -> list[str]:
-    """The methods the API takes at ``path``, from its OpenAPI document (the contract clients
-    read). A path of its own wins over one with a parameter: "/api/demos/bulk" is not a demo id."""
+    """The methods the API takes at ``path``: its routes', the operations its OpenAPI document (the
+    contract clients read) lists. A path of its own wins over one with a parameter:
+    "/api/demos/bulk" is not a demo id."""
     if not hasattr(app.state, "allowed_methods"):  # asked on every API request: the table is built once
-        paths = app.openapi()["paths"]
+        # From the routes, not from the document: making the document takes most of a second.
+        paths: dict[str, set[str]] = {}
+        for route in iter_route_contexts(app.routes):  # as the document's maker walks them
+            if isinstance(route.original_route, APIRoute) and route.include_in_schema and route.path_format:
+                paths.setdefault(route.path_format, set()).update(route.methods or ())
 
-        def methods(*operations: dict) -> list[str]:
-            return [m for m in METHODS if any(m.lower() in ops for ops in operations)]
+        def methods(*operations: set[str]) -> list[str]:
+            return [m for m in METHODS if any(m in ops for ops in operations)]
 
         literal = {template: methods(ops) for template, ops in paths.items() if "{" not in template}
         parametrised = [
@@ -268,9 +274,7 @@ def create_app(
     @asynccontextmanager
     async def lifespan(app: FastAPI):
         load_compiled_code()
-        # The methods table comes from the OpenAPI document, which takes most of a second to make:
-        # made now, before the process answers, not in its first API request.
-        allowed_methods(app, "/api/health")
+        allowed_methods(app, "/api/health")  # the methods table: made before the first request, not in it
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         storage = open_storage(settings.db_url, settings.artifact_store, settings.artifacts_dir)
         engine, app.state.sessions, app.state.artifacts = storage.engine, storage.sessions, storage.artifacts

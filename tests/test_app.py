@@ -1,10 +1,11 @@
 import io
+import re
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from server.app import create_app
+from server.app import METHODS, allowed_methods, create_app
 from server.config import Settings
 from server.robot.vision import decode_image
 
@@ -71,8 +72,11 @@ def test_a_method_a_path_does_not_take_is_a_405_naming_those_it_does(tmp_path):
     from tests.api.conftest import make_client
 
     with make_client(tmp_path, workers=0) as client:
-        # Made at start (it takes most of a second), before the first API request, not in it.
-        assert client.app.openapi_schema is not None and client.app.state.remembered_methods.cache_info().currsize == 1
+        # Made at start, before the first API request, not in it.
+        assert client.app.state.remembered_methods.cache_info().currsize == 1
+        for template, operations in client.get("/openapi.json").json()["paths"].items():  # the contract's methods
+            example = re.sub(r"\{[^}/]+\}", "1", template)
+            assert allowed_methods(client.app, example) == [m for m in METHODS if m.lower() in operations], template
         for method, path, allowed in (
             ("PATCH", "/api/demos/bulk", "POST"),
             ("GET", "/api/exports", "POST"),
