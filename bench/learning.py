@@ -272,19 +272,15 @@ def determinism_under_load(busy_processes: int = 2) -> list[tuple[str, str]]:
     ]
 
 
-def method_study(folds: int = 2, seeds: int = 1, off_grid: int = 24, ray_cpus: int = 2) -> list[tuple[str, str]]:
-    """Every generator method with the teachbench preset's data on the first ``folds`` held-out
-    folds and ``seeds`` seeds, on a local Ray instance of ``ray_cpus`` CPUs (0: one after
-    another): the table ``teachbench study`` prints, the wall time, and what the full study (3
-    folds × 3 seeds) would take here from the configurations' own times."""
+def method_study(folds: int = 3, seeds: int = 3, off_grid: int = 24, ray_cpus: int = 2) -> list[tuple[str, str]]:
+    """Every generator method with the teachbench preset's data on ``folds`` held-out folds and
+    ``seeds`` seeds (by default the full study: 3 × 3), on a local Ray instance of ``ray_cpus``
+    CPUs (0: one after another): the table ``teachbench study`` prints, the wall time, each
+    method's share of the configurations' time, and what the full study would take here from the
+    configurations' own times."""
     data = load_data_dir(BUNDLED_EXAMPLE_DIR)
     datas = {arm: arm_data(data, arm) for arm in ("left", "right")}
     params = validate_params("study", {"methods": list(METHODS), "folds": folds, "seeds": seeds, "off_grid": off_grid})
-    timed: list[float] = []
-
-    def on_row(row: dict) -> None:
-        timed.append(row.get("configuration_seconds", 0.0))
-
     where = HERE
     if ray_cpus:
         import ray
@@ -292,17 +288,24 @@ def method_study(folds: int = 2, seeds: int = 1, off_grid: int = 24, ray_cpus: i
         ray.init(num_cpus=ray_cpus, _temp_dir=tempfile.mkdtemp(prefix="ray", dir="/tmp"), include_dashboard=False)
         where = Where(ray_address=ray.get_runtime_context().gcs_address)
     try:
-        result = run_study(datas, params, where, on_row, lambda: None)
+        result = run_study(datas, params, where, lambda row: None, lambda: None)
     finally:
         if ray_cpus:
             ray.shutdown()
     configurations = result["configurations"]
-    cpu_seconds = sum(timed)
+    by_method: dict[str, float] = {}
+    for row in result["rows"]:
+        by_method[row["method"]] = by_method.get(row["method"], 0.0) + row.get("configuration_seconds", 0.0)
+    cpu_seconds = sum(by_method.values())
     full = cpu_seconds / configurations * len(METHODS) * 2 * 3 * 3 / max(1, ray_cpus)
     (Path(tempfile.gettempdir()) / "method-study.json").write_text(json.dumps(result))
+    shares = ", ".join(
+        f"{method} {seconds / cpu_seconds:.0%}" for method, seconds in sorted(by_method.items(), key=lambda m: -m[1])
+    )
     return [
         *((line, "") for line in result["table"]),
         (f"{configurations} configurations on {result['executor']}", f"{result['wall_seconds']:.0f} s"),
+        (f"configurations' time, one core each: {cpu_seconds:,.0f} s, by method", shares),
         (
             "the full study (every method, 2 arms, 3 folds, 3 seeds) at these configurations' times",
             f"{full / 60:.0f} min",
