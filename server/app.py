@@ -17,7 +17,7 @@ from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from fastapi.routing import APIRoute, iter_route_contexts
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
@@ -41,7 +41,7 @@ from server.api import (
     templates,
     view,
 )
-from server.api.deps import declare_roles
+from server.api.deps import READS_ONLY_KEY, declare_roles
 from server.api.guard import Guard, respond
 from server.api.job_events import JobWatcher
 from server.config import Settings
@@ -50,6 +50,7 @@ from server.core.throttle import Backoff
 from server.domain.errors import Conflict, Forbidden, Invalid, NotFound, RobotFailed, Stale, Throttled, Unauthenticated
 from server.jobs.params import InvalidParams
 from server.learning import generators
+from server.primary_only import NeedsPrimary
 from server.robot import camera, kinematics
 from server.serving import NoModel
 from storage.artifacts import open_storage
@@ -193,6 +194,15 @@ def add_error_handlers(app: FastAPI) -> None:
 
         app.add_exception_handler(error, handler)
 
+    @app.exception_handler(NeedsPrimary)
+    async def from_primary(request: Request, exc: NeedsPrimary) -> Response:
+        # Raised only in an API process (server.processes keeps the primary's libraries out of it).
+        client = getattr(request.app.state, "primary_client", None)
+        if client is None or not repeatable(request):
+            detail = f"{request.method} {request.url.path}: {exc}, and a write is not repeated there"
+            return JSONResponse({"detail": detail, "code": exc.code}, 503)
+        return AnswerFromPrimary(client, await request.body())
+
     @app.exception_handler(RequestValidationError)
     async def invalid_request(request: Request, exc: RequestValidationError) -> JSONResponse:
         # A refusal names what it refused: the input it echoes may be what JSON cannot carry (a
@@ -226,13 +236,33 @@ class Primary:
     view_port: int | None
 
 
+async def relay(client: httpx.AsyncClient, scope, body: bytes, send) -> None:
+    """The request of ``scope`` (with ``body``) sent to the primary, and its answer sent back on
+    ``send`` as it comes (a stream stays one)."""
+    target = scope["raw_path"].decode() + (f"?{scope['query_string'].decode()}" if scope["query_string"] else "")
+    headers = [(k, v) for k, v in scope["headers"] if k.lower() not in HOP_BY_HOP - {b"host"}]
+    request = client.build_request(scope["method"], target, headers=headers, content=body)
+    try:
+        response = await client.send(request, stream=True)
+    except httpx.TransportError as error:
+        await respond(send, 503, f"the primary process does not answer ({type(error).__name__})")
+        return
+    try:
+        kept = [(k, v) for k, v in response.headers.raw if k.lower() not in HOP_BY_HOP]
+        await send({"type": "http.response.start", "status": response.status_code, "headers": kept})
+        async for chunk in response.aiter_raw():
+            await send({"type": "http.response.body", "body": chunk, "more_body": True})
+        await send({"type": "http.response.body", "body": b""})
+    finally:
+        await response.aclose()
+
+
 class ForwardToPrimary:
     """In an API process: requests for the 3D view and the robot link go to the primary, which
     holds them, and its answer comes back as it is."""
 
-    def __init__(self, app, primary: Primary) -> None:
-        self.app = app
-        self.client = httpx.AsyncClient(base_url=primary.url, timeout=None)
+    def __init__(self, app, client: httpx.AsyncClient) -> None:
+        self.app, self.client = app, client
 
     async def __call__(self, scope, receive, send) -> None:
         path = scope.get("path", "")
@@ -245,22 +275,26 @@ class ForwardToPrimary:
             body += message.get("body", b"")
             if not message.get("more_body"):
                 break
-        target = scope["raw_path"].decode() + (f"?{scope['query_string'].decode()}" if scope["query_string"] else "")
-        headers = [(k, v) for k, v in scope["headers"] if k.lower() not in HOP_BY_HOP - {b"host"}]
-        request = self.client.build_request(scope["method"], target, headers=headers, content=body)
-        try:
-            response = await self.client.send(request, stream=True)
-        except httpx.TransportError as error:
-            await respond(send, 503, f"the primary process does not answer ({type(error).__name__})")
-            return
-        try:
-            kept = [(k, v) for k, v in response.headers.raw if k.lower() not in HOP_BY_HOP]
-            await send({"type": "http.response.start", "status": response.status_code, "headers": kept})
-            async for chunk in response.aiter_raw():
-                await send({"type": "http.response.body", "body": chunk, "more_body": True})
-            await send({"type": "http.response.body", "body": b""})
-        finally:
-            await response.aclose()
+        await relay(self.client, scope, body, send)
+
+
+class AnswerFromPrimary(Response):
+    """The primary's answer to the request this process began (its body already read)."""
+
+    def __init__(self, client: httpx.AsyncClient, body: bytes) -> None:
+        super().__init__()
+        self.client, self.request_body = client, body
+
+    async def __call__(self, scope, receive, send) -> None:
+        await relay(self.client, scope, self.request_body, send)
+
+
+def repeatable(request: Request) -> bool:
+    """Whether the primary may answer ``request`` again from the start: a read (GET, HEAD, or a
+    route marked ``READS_ONLY``). A write may have committed before it needed the primary."""
+    route = request.scope.get("route")
+    marked = isinstance(route, APIRoute) and (route.openapi_extra or {}).get(READS_ONLY_KEY) is True
+    return request.method in ("GET", "HEAD") or marked
 
 
 def create_app(
@@ -292,6 +326,8 @@ def create_app(
                 async with primary_services(app, settings, engine, companions):
                     yield
         finally:
+            if primary is not None:
+                await app.state.primary_client.aclose()
             await app.state.job_watcher.close()
             engine.dispose()
 
@@ -299,7 +335,8 @@ def create_app(
     app.state.settings = settings
     app.add_middleware(ApiMethods, api=app)
     if primary is not None:
-        app.add_middleware(ForwardToPrimary, primary=primary)
+        app.state.primary_client = httpx.AsyncClient(base_url=primary.url, timeout=None)
+        app.add_middleware(ForwardToPrimary, client=app.state.primary_client)
     app.state.wrong_tokens = Backoff("wrong tokens")  # the guard's, per client address
     app.add_middleware(Guard, settings=settings, wrong_tokens=app.state.wrong_tokens)  # added last: runs first
     add_error_handlers(app)

@@ -23,9 +23,11 @@ from pathlib import Path
 from typing import BinaryIO
 
 import uvicorn
+from fastapi import FastAPI
 
 from server.app import Primary, create_app
 from server.config import Settings
+from server.primary_only import keep_primary_only_out
 
 PARENT_CHECK_S = 1.0  # how soon an API process notices that its primary is gone
 READY = b"ready"  # what an API process tells the primary once it listens
@@ -120,6 +122,13 @@ def serve_in_processes(settings: Settings, processes: int, access_log: bool) -> 
     uvicorn.Server(config).run(sockets=[internal])
 
 
+def api_process_app(settings: Settings, primary: Primary) -> FastAPI:
+    """An API process's app: the primary's libraries kept out of this process from here on (a
+    request that needs one is answered by ``primary``)."""
+    keep_primary_only_out()
+    return create_app(settings, primary=primary)
+
+
 def run_api_process(
     primary_url: str, view_port: int | None, ready_fd: int, go_fd: int, primary_pid: int, access_log: bool
 ) -> None:
@@ -127,7 +136,7 @@ def run_api_process(
     listens, writes READY to ``ready_fd``, answers once GO comes on ``go_fd`` (connections queue
     on its socket meanwhile), and ends when the primary does, however that ends."""
     settings = Settings()
-    app = create_app(settings, primary=Primary(primary_url, view_port))
+    app = api_process_app(settings, Primary(primary_url, view_port))
     log_level = "info" if access_log else "warning"
     server = uvicorn.Server(
         uvicorn.Config(app, timeout_graceful_shutdown=3, access_log=access_log, log_level=log_level)

@@ -14,6 +14,7 @@ from fastapi.testclient import TestClient
 
 from server.app import Primary, create_app
 from server.config import Settings
+from server.primary_only import PRIMARY_ONLY
 from server.processes import settings_environment
 from tests.live import LiveServer, free_port
 from tests.waits import HANG_S, until
@@ -160,20 +161,17 @@ def test_the_primary_refuses_to_start_when_its_api_process_cannot(tmp_path, monk
         companions.start(None)
 
 
-# What an API process must never import: training, the simulator and the 3D view live in the
-# primary and the workers (each of these costs an API process tens to hundreds of MB).
-PRIMARY_ONLY = ("torch", "pybullet", "viser", "trimesh", "yourdfpy", "diffusers", "matplotlib")
-
 # Run in a fresh interpreter as an API process (``server.processes`` builds its app so): the
 # lab's mix of requests and a few more, then the modules it imported, as JSON on stdout.
 API_PROCESS_WORKLOAD = """
 import json, sys
 from fastapi.testclient import TestClient
-from server.app import Primary, create_app
+from server.app import Primary
 from server.config import Settings
+from server.processes import api_process_app
 
-body = json.loads(sys.argv[1])
-app = create_app(Settings(), primary=Primary("http://127.0.0.1:9", None))
+body, primary_url = json.loads(sys.argv[1]), sys.argv[2]
+app = api_process_app(Settings(), Primary(primary_url, None))
 answers = {}
 with TestClient(app, base_url="http://127.0.0.1") as client:
     demo = client.get("/api/demos", params={"limit": 5}).json()["data"][0]
@@ -197,23 +195,13 @@ print(json.dumps({"answers": answers, "modules": sorted(sys.modules)}))
 """
 
 
-@pytest.mark.trains
-def test_an_api_process_serves_and_predicts_without_torch_pybullet_or_the_view(tmp_path):
-    """A GRU and the hand selector trained (in this process, by a job worker), then an API
-    process answers the lab's mix, predict included, with what it imports: none of
-    PRIMARY_ONLY, and the same plan as the primary makes."""
-    from tests.api.factories import prediction_body
-    from tests.api.test_jobs import wait_for
-
-    settings = Settings(data_dir=tmp_path / "data", view=False, workers=1, example=True)
-    with TestClient(create_app(settings), base_url="http://127.0.0.1") as client:
-        for params in ({"model": "svm"}, {"model": "gru", "arm": "both", "rows": 600, "epochs": 2}):
-            job = client.post("/api/jobs", json={"kind": "train", "params": params}).json()
-            assert wait_for(client, job["id"])["status"] == "succeeded"
-        primary_plan = client.post("/api/predict", json=prediction_body()).json()
+def run_as_api_process(settings: Settings, body: dict, primary_url: str) -> dict:
+    """API_PROCESS_WORKLOAD in a fresh interpreter on ``settings``' data, beside the primary at
+    ``primary_url``: its answers by name ([status, the predict's JSON]) and the top-level modules
+    it imported."""
     env = {**os.environ, **settings_environment(settings), "PYTHONPATH": str(Path.cwd())}
     done = subprocess.run(
-        [sys.executable, "-c", API_PROCESS_WORKLOAD, json.dumps(prediction_body())],
+        [sys.executable, "-c", API_PROCESS_WORKLOAD, json.dumps(body), primary_url],
         env=env,
         capture_output=True,
         text=True,
@@ -223,6 +211,104 @@ def test_an_api_process_serves_and_predicts_without_torch_pybullet_or_the_view(t
     result = json.loads(done.stdout.splitlines()[-1])
     statuses = {name: status for name, (status, _) in result["answers"].items()}
     assert statuses == {name: 201 if name == "submit a job" else 200 for name in statuses}, statuses
-    assert result["answers"]["predict"][1] == primary_plan  # served on numpy and numba, the same plan
-    imported = {name.split(".")[0] for name in result["modules"]}
-    assert imported.isdisjoint(PRIMARY_ONLY), sorted(imported & set(PRIMARY_ONLY))
+    return {"predict": result["answers"]["predict"][1], "imported": {name.split(".")[0] for name in result["modules"]}}
+
+
+@pytest.mark.trains
+def test_an_api_process_serves_and_predicts_without_torch_pybullet_or_the_view(tmp_path):
+    """A GRU and the hand selector trained (in this process, by a job worker), then an API
+    process answers the lab's mix, predict included, with what it imports: none of
+    PRIMARY_ONLY, and the same plan as the primary makes (itself: no primary answers)."""
+    from tests.api.factories import prediction_body
+    from tests.api.test_jobs import wait_for
+
+    settings = Settings(data_dir=tmp_path / "data", view=False, workers=1, example=True)
+    with TestClient(create_app(settings), base_url="http://127.0.0.1") as client:
+        for params in ({"model": "svm"}, {"model": "gru", "arm": "both", "rows": 600, "epochs": 2}):
+            job = client.post("/api/jobs", json={"kind": "train", "params": params}).json()
+            assert wait_for(client, job["id"])["status"] == "succeeded"
+        primary_plan = client.post("/api/predict", json=prediction_body()).json()
+    answered = run_as_api_process(settings, prediction_body(), "http://127.0.0.1:9")  # nothing listens there
+    assert answered["predict"] == primary_plan  # served on numpy and numba, the same plan
+    assert answered["imported"].isdisjoint(PRIMARY_ONLY), sorted(answered["imported"] & set(PRIMARY_ONLY))
+
+
+@pytest.mark.trains
+def test_an_api_process_has_the_primary_answer_a_predict_that_needs_torch(tmp_path):
+    """An LSTM serves (its generation runs on torch): the API process hands that predict to the
+    primary, answers the rest itself, and still imports none of PRIMARY_ONLY."""
+    from tests.api.factories import prediction_body
+    from tests.api.test_jobs import wait_for
+
+    primary = LiveServer(tmp_path / "data", view=False, workers=1, example=True).start()
+    try:
+        with httpx.Client(base_url=primary.url, timeout=HANG_S) as api:
+            for params in ({"model": "svm"}, {"model": "lstm", "arm": "both", "rows": 300, "epochs": 1}):
+                job = api.post("/api/jobs", json={"kind": "train", "params": params}).json()
+                assert wait_for(api, job["id"])["status"] == "succeeded"
+            primary_plan = api.post("/api/predict", json=prediction_body()).json()
+        assert primary_plan["generator_name"].startswith("lstm")
+        answered = run_as_api_process(primary.settings, prediction_body(), primary.url)
+    finally:
+        primary.stop()
+    assert answered["predict"] == primary_plan
+    assert answered["imported"].isdisjoint(PRIMARY_ONLY), sorted(answered["imported"] & set(PRIMARY_ONLY))
+
+
+def test_an_api_process_sends_a_read_that_needs_the_primary_on_but_never_a_write(tmp_path, monkeypatch):
+    """A route that reaches a primary-only library in an API process: a read goes to the primary
+    (none answers at this address: the relay's 503 says so), a write is a 503 naming what it
+    needed, not repeated there (it may have committed before it got that far) and changing nothing."""
+    from server.primary_only import NeedsPrimary
+
+    def needs_torch(*args, **kwargs):
+        raise NeedsPrimary("this needs torch, which only the primary process holds", name="torch")
+
+    settings = Settings(data_dir=tmp_path / "data", view=False, workers=0)
+    app = create_app(settings, primary=Primary("http://127.0.0.1:9", None))  # nothing listens on port 9
+    with TestClient(app, base_url="http://127.0.0.1") as api:
+        target = api.post("/api/targets", json={"arm": "left", "joints": [1.0, 0.2, -1.0, -0.5, 0.0]}).json()
+        monkeypatch.setattr("server.api.targets.targets.create_target", needs_torch)
+        refused = api.post("/api/targets", json={"arm": "left", "joints": [1.0, 0.2, -1.0, -0.5, 0.0]})
+        assert (refused.status_code, refused.json()["code"]) == (503, "needs_primary")
+        assert refused.json()["detail"] == (
+            "POST /api/targets: this needs torch, which only the primary process holds, "
+            "and a write is not repeated there"
+        )
+        monkeypatch.setattr("server.api.targets.target_public", needs_torch)
+        sent_on = api.get(f"/api/targets/{target['id']}")
+        assert sent_on.status_code == 503 and sent_on.json()["detail"].startswith("the primary process does not answer")
+        monkeypatch.undo()
+        assert api.get("/api/targets").json()["count"] == 1
+
+
+def test_an_api_process_keeps_the_primarys_libraries_out():
+    """Once kept out, importing one raises NeedsPrimary (an ImportError: a library that only tries
+    it takes it as absent); other imports and those made before are untouched."""
+    script = """
+import sys
+from server.primary_only import NeedsPrimary, PRIMARY_ONLY, keep_primary_only_out
+import yourdfpy
+keep_primary_only_out()
+import yourdfpy, json, sqlite3  # already imported, or not primary-only: as ever
+refused = []
+for name in ("torch", "matplotlib.pyplot", "pybullet", "viser"):
+    try:
+        __import__(name)
+    except NeedsPrimary as error:
+        refused.append((name, str(error), isinstance(error, ImportError)))
+print(refused, sorted(set(PRIMARY_ONLY) & set(sys.modules) - {"yourdfpy", "trimesh"}))
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=HANG_S, check=True)
+    assert (
+        done.stdout.strip()
+        == str(
+            [
+                ("torch", "this needs torch, which only the primary process holds", True),
+                ("matplotlib.pyplot", "this needs matplotlib, which only the primary process holds", True),
+                ("pybullet", "this needs pybullet, which only the primary process holds", True),
+                ("viser", "this needs viser, which only the primary process holds", True),
+            ]
+        )
+        + " []"
+    )

@@ -138,6 +138,12 @@ def role_checks(dependant: Dependant) -> Iterator[Needs]:
 PUBLIC = {"x-role": "public"}  # a route's openapi_extra where anyone, signed in or not, may write (sign in)
 
 
+# A POST route that changes nothing (predict): in its OpenAPI operation, so clients know they may
+# repeat it, and so an API process may have the primary answer it again (``server.app.repeatable``).
+READS_ONLY_KEY = "x-reads-only"
+READS_ONLY = {READS_ONLY_KEY: True}
+
+
 def declare_roles(router: APIRouter) -> APIRouter:
     """Write each route's role into its OpenAPI operation (``x-role``: reads are ``viewer``); a
     write route without a ``Needs`` (and not ``PUBLIC``) is a programming error, found when the

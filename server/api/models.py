@@ -13,6 +13,7 @@ from sqlalchemy import func, select
 
 from server.api.deps import (
     ERRORS,
+    READS_ONLY,
     AdminDep,
     ArtifactsDep,
     ReviewerDep,
@@ -179,7 +180,7 @@ def delete_model(model_id: int, session: SessionDep, artifacts: ArtifactsDep, _:
 
 # On the event loop: one trajectory is a few milliseconds of work that holds the GIL throughout,
 # so a worker thread would only add its hop.
-@predict_router.post("", response_model=PredictResponse)
+@predict_router.post("", response_model=PredictResponse, openapi_extra=READS_ONLY)
 async def predict(body: PredictRequest, session: SessionDep, artifacts: ArtifactsDep, _: ViewerDep) -> Response:
     """The serving SVM chooses the arm; that arm's serving generator makes the trajectory; the
     safety filter checks it."""
