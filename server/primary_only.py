@@ -12,9 +12,10 @@ from importlib.abc import MetaPathFinder
 PRIMARY_ONLY = ("torch", "pybullet", "viser", "trimesh", "yourdfpy", "diffusers", "matplotlib")
 
 
-class NeedsPrimary(ImportError):
-    """Raised in an API process where a primary-only library would be imported. An ImportError,
-    so a library that merely tries one (``try: import matplotlib``) takes it as absent."""
+class NeedsPrimary(ModuleNotFoundError):
+    """Raised in an API process where a primary-only library would be imported. A
+    ModuleNotFoundError, so a library that merely tries one (``try: import matplotlib``) takes it
+    as absent."""
 
     code = "needs_primary"
 
