@@ -250,6 +250,9 @@ def worker_main(
     worker in its place)."""
     if parent_pid is not None:
         die_with_parent(parent_pid)
+    # torch's threads, read when a job first imports it (a job that trains no network, an SVM's or
+    # a lookup's, never does): every core, whatever torch would count as one.
+    os.environ.setdefault("OMP_NUM_THREADS", str(os.cpu_count() or 2))
     storage = open_storage(db_url, store, Path(artifacts_dir), migrate=False)
     sessions, artifacts = storage.sessions, storage.artifacts
     print(f"worker {os.getpid()} on {HOST}: ready", flush=True)
@@ -263,9 +266,6 @@ def worker_main(
                 return
             time.sleep(POLL_S)
             continue
-        import torch  # the job's, imported with it: a worker at rest holds none of it
-
-        torch.set_num_threads(max(1, (os.cpu_count() or 2)))
         run_job(sessions, artifacts, job.id)
         last_job_ended = time.monotonic()
 

@@ -97,18 +97,29 @@ def test_a_worker_at_rest_after_a_job_makes_way_for_a_fresh_one_without_torch(tm
         printed.append(capfd.readouterr().out)
         return f"worker {pid} on " in "".join(printed)
 
-    train = {"kind": "train", "params": {"model": "mdc", "arm": "left", "rows": 600, "robot_model": "urdf"}}
+    train = {"kind": "train", "params": {"arm": "left", "rows": 300, "epochs": 1, "robot_model": "urdf"}}  # a GRU
     with make_client(tmp_path, workers=1, example=True, worker_rest_s=1.0) as client:
         runner = client.app.state.job_runner
         [first] = runner.pids()
         assert wait_for(client, client.post("/api/jobs", json=train).json()["id"])["status"] == "succeeded"
-        assert maps_torch(first)  # a job's worker imports torch with it
+        assert maps_torch(first)  # a job that trains a network imports torch with it
         until(lambda: runner.pids() != [first], "the worker that ran a job making way for a fresh one")
         [fresh] = runner.pids()
         until(lambda: says_ready(fresh), "the fresh worker polling for jobs")
         assert not alive(first) and not maps_torch(fresh)
         job = wait_for(client, client.post("/api/jobs", json=train).json()["id"])  # the fresh one takes jobs
         assert job["status"] == "succeeded" and maps_torch(fresh)
+
+
+def test_a_job_that_trains_no_network_leaves_its_worker_without_torch(tmp_path):
+    from tests.api.conftest import make_client
+    from tests.api.test_jobs import wait_for
+
+    lookup = {"kind": "train", "params": {"model": "mdc", "arm": "left", "rows": 600, "robot_model": "urdf"}}
+    with make_client(tmp_path, workers=1, example=True) as client:
+        [worker] = client.app.state.job_runner.pids()
+        assert wait_for(client, client.post("/api/jobs", json=lookup).json()["id"])["status"] == "succeeded"
+        assert alive(worker) and not maps_torch(worker)  # at rest only after 60 s: the same worker
 
 
 def test_a_crashed_worker_is_replaced(tmp_path):
