@@ -43,7 +43,7 @@ run: system-packages $(STAMP)
 	.venv/bin/teachbench serve --example --data-dir $(DATA_DIR)
 
 test: system-packages $(STAMP)
-	$(PY) -m pytest -q -n 2 -m "not slow"
+	$(PY) -m pytest -q -n 2 -m "not slow" --durations=25
 	$(PY) -m pytest -q -m slow || [ $$? -eq 5 ]
 
 # The inner loop, while thinking: no browser, no PostgreSQL, nothing trained, no robots or servers
