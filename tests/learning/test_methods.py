@@ -98,6 +98,31 @@ def test_primitives_pass_through_the_start_and_the_regressed_final_posture():
         np.testing.assert_allclose(out[:, -1], goals, atol=0.02)
 
 
+def test_the_dmp_gives_every_row_the_rollout_the_library_integrates_for_its_start_and_goal():
+    """The DMP's generate (three rollouts, combined) against the library's own rollout of each row's
+    start and predicted goal, on starts across the arm's range."""
+    from movement_primitives.dmp import DMP
+
+    from server.learning.template import resample
+
+    template, built = example_rows()
+    generator, _ = METHODS["dmp"].fit(built.inputs, built.trajectories, FitContext(template, FAST))
+    lower, upper = arm_limits("left")
+    probe = built.inputs[:6].astype(float)
+    probe[:, -5:] = np.random.default_rng(3).uniform(lower, upper, (6, 5))
+    goals = generator.goals.predict(probe[:, :-5])
+    config, duration = generator.config, generator.duration_s
+    dmp = DMP(
+        5, execution_time=duration, dt=duration / config.integration_steps, n_weights_per_dim=config.weights_per_joint
+    )
+    dmp.imitate(np.linspace(0.0, duration, len(generator.template)), generator.template)
+    integrated = []
+    for start, goal in zip(probe[:, -5:], goals, strict=True):
+        dmp.configure(start_y=start, goal_y=goal)
+        integrated.append(resample(dmp.open_loop()[1], len(generator.template)))
+    np.testing.assert_allclose(generator.generate(probe), np.array(integrated), rtol=0, atol=1e-9)
+
+
 @pytest.mark.parametrize("kind", ["diffusion", "act"])
 def test_a_modern_policy_learns_and_gives_a_row_the_same_trajectory_in_any_batch(kind):
     template, built = example_rows(16)

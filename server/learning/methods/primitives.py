@@ -114,18 +114,29 @@ class GoalDMP:
         from movement_primitives.dmp import DMP  # on use: an API process lists methods without it
 
         dt = self.duration_s / self.config.integration_steps
-        self.dmp = DMP(JOINTS, execution_time=self.duration_s, dt=dt, n_weights_per_dim=self.config.weights_per_joint)
-        self.dmp.imitate(np.linspace(0.0, self.duration_s, len(self.template)), self.template)
+        dmp = DMP(JOINTS, execution_time=self.duration_s, dt=dt, n_weights_per_dim=self.config.weights_per_joint)
+        dmp.imitate(np.linspace(0.0, self.duration_s, len(self.template)), self.template)
+        steps = len(self.template)
+
+        def rollout(start: float, goal: float) -> np.ndarray:
+            dmp.configure(start_y=np.full(JOINTS, start), goal_y=np.full(JOINTS, goal))
+            return resample(dmp.open_loop()[1], steps)
+
+        # A DMP's transformation system is linear in its state, driven by the goal, the start
+        # (through the forcing term's scaling) and a forcing term that depends on the phase alone:
+        # each joint's rollout is affine in its start and goal, and so is the resampling. Three
+        # rollouts give it for every start and goal (one per row took a configuration's
+        # evaluation 30 s: the library integrates in Python, at 1 ms steps).
+        self.offset = rollout(0.0, 0.0)  # (S,5)
+        self.per_start = rollout(1.0, 0.0) - self.offset  # (S,5): the path's change per radian of start
+        self.per_goal = rollout(0.0, 1.0) - self.offset  # (S,5): and per radian of goal
 
     def generate(self, inputs: np.ndarray) -> np.ndarray:
+        """``(N,F+5)`` → ``(N,S,5)``: each row's DMP from its start (J₀) to its predicted final posture."""
         inputs = np.atleast_2d(np.asarray(inputs, float))
-        goals = self.goals.predict(inputs[:, :-JOINTS])
-        out = np.empty((len(inputs), len(self.template), JOINTS))
-        for i, (start, goal) in enumerate(zip(inputs[:, -JOINTS:], goals, strict=True)):
-            self.dmp.configure(start_y=start, goal_y=goal)
-            _, path = self.dmp.open_loop()
-            out[i] = resample(path, len(self.template))
-        return out
+        goals = self.goals.predict(inputs[:, :-JOINTS])  # (N,5)
+        starts = inputs[:, -JOINTS:]  # (N,5)
+        return self.offset + starts[:, None] * self.per_start + goals[:, None] * self.per_goal
 
     def state(self) -> dict:
         return {
