@@ -58,6 +58,9 @@ class Settings(BaseSettings):
     view: bool = True  # run the viser 3D view
     viser_host: str = "127.0.0.1"  # the view's own address: loopback unless asked otherwise
     viser_port: int = 8080
+    # plain: the view's scene without shadows or an environment map, for browsers that draw in
+    # software (no GPU: a VM, a remote desktop, CI), where those make each frame half a second.
+    view_lighting: Literal["full", "plain"] = "full"
 
     @property
     def db_url(self) -> str:

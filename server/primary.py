@@ -62,7 +62,8 @@ def start_view(settings: Settings, sessions, artifacts, holder: SceneHolder) -> 
         with sessions() as session:
             return accounts_exist(session)
 
-    view = TeachView(server, access=WriteAccess(server, settings.token, allowed_hosts=hosts, logins_on=logins_on))
+    access = WriteAccess(server, settings.token, allowed_hosts=hosts, logins_on=logins_on)
+    view = TeachView(server, access=access, lighting=settings.view_lighting)
     add_teaching_gui(view, sessions, artifacts, holder)
     return view
 

@@ -75,7 +75,8 @@ def draw_ghost_arm(server: viser.ViserServer, name: str, arm: str, q: np.ndarray
         server.scene.add_icosphere(f"{name}/joint{k}", radius=0.014, color=colour, position=point, opacity=0.5)
 
 
-def add_workbench(server: viser.ViserServer) -> None:
+def add_workbench(server: viser.ViserServer, lighting: str = "full") -> None:
+    """The bench, its placements, the floor and the lights (``plain``: no shadows, no environment map)."""
     top = TORSO[2] + wb.BENCH_TOP_Z
     size = np.array([wb.BENCH_X_RANGE[1] - wb.BENCH_X_RANGE[0], 2 * wb.BENCH_Y_RANGE[1], 0.03])
     centre = np.array([(wb.BENCH_X_RANGE[0] + wb.BENCH_X_RANGE[1]) / 2, 0.0, top - size[2] / 2])
@@ -85,6 +86,9 @@ def add_workbench(server: viser.ViserServer) -> None:
     server.scene.add_grid("/floor", width=4.0, height=4.0, cell_size=0.25)
     server.scene.add_light_hemisphere("/lights/sky", intensity=1.2)
     server.scene.add_light_directional("/lights/sun", intensity=1.5, position=(1.0, 1.0, 3.0))
+    if lighting == "plain":
+        server.scene.configure_default_lights(cast_shadow=False)
+        server.scene.configure_environment_map(None)
 
 
 def place_cube(server: viser.ViserServer, xy: np.ndarray) -> None:

@@ -108,14 +108,16 @@ class TeachView:
         camera: CameraModel | None = None,
         run_clock: bool = True,
         access: WriteAccess | None = None,
+        lighting: str = "full",
     ) -> None:
         """``run_clock=False`` leaves time to the caller: nothing moves until ``step`` is called.
-        ``access`` says which tabs may move the robot (default: any tab of the view's own page)."""
+        ``access`` says which tabs may move the robot (default: any tab of the view's own page);
+        ``lighting``: ``Settings.view_lighting``."""
         self.server = server
         self.access = access or WriteAccess(server, None)
         self.camera = camera or CameraModel()
         self.lock = threading.RLock()
-        add_workbench(server)
+        add_workbench(server, lighting)
         set_initial_camera(server)
         self.robot = add_robot(server)
         self.joint_names = list(self.robot.get_actuated_joint_names())

@@ -9,7 +9,8 @@ from tests.waits import PAGE_S
 def live_server(tmp_path):
     """The whole app (example data, one worker, the 3D view) on free ports; yields its URL."""
     viser_port = free_port()
-    server = LiveServer(tmp_path, example=True, workers=1, viser_port=viser_port).start()
+    # plain lighting: Chromium draws the 3D view in software here (see Settings.view_lighting)
+    server = LiveServer(tmp_path, example=True, workers=1, viser_port=viser_port, view_lighting="plain").start()
     yield server.url, viser_port
     server.stop()
 

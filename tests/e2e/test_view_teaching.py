@@ -21,7 +21,9 @@ from tests.waits import PAGE_S, http, until
 @pytest.fixture
 def view_server(tmp_path):
     port = free_port()
-    server = LiveServer(tmp_path / "data", workers=0, view=True, viser_port=port).start()
+    # Chromium draws in software here: without shadows and an environment map, a frame takes a
+    # fifth of the time, and every drag waits on frames.
+    server = LiveServer(tmp_path / "data", workers=0, view=True, viser_port=port, view_lighting="plain").start()
     yield server, port
     server.stop()
 
