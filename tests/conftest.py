@@ -61,11 +61,14 @@ def postgres():
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """The marks ``make test-fast`` leaves out, from what a test needs: ``browser`` for the ones
     in tests/e2e, ``postgres`` for those on a PostgreSQL server (the ``postgres`` fixture, or the
-    ``database`` fixture's PostgreSQL half). ``trains``, ``live`` and ``fuzz`` a test or its module
-    sets itself."""
+    ``database`` fixture's PostgreSQL half), ``live`` for those on the virtual Pepper (``robot_url``:
+    a robot in a process of its own). ``trains``, ``fuzz`` and any other ``live`` a test or its
+    module sets itself."""
     for item in items:
         if "e2e" in item.path.parts:
             item.add_marker(pytest.mark.browser)
+        if "robot_url" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.live)
         params = getattr(item, "callspec", None)
         if "postgres" in getattr(item, "fixturenames", ()) or (
             params is not None and params.params.get("database") == "postgresql"

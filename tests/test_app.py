@@ -90,7 +90,7 @@ def test_a_method_a_path_does_not_take_is_a_405_naming_those_it_does(tmp_path):
             assert (answer.status_code, answer.headers["allow"]) == (405, allowed), (method, path)
         assert client.get("/api/no-such-thing").status_code == 404
         remembered = client.app.state.remembered_methods
-        for demo_id in range(2000):  # paths a client makes up fill no more than the bound
+        for demo_id in range(1100):  # paths a client makes up fill no more than the bound (1024)
             assert client.put(f"/api/demos/{demo_id}").status_code == 405
         assert remembered.cache_info().currsize == 1024
         before = remembered.cache_info()
@@ -136,6 +136,7 @@ def test_each_refusal_answers_its_status_and_code_on_the_event_loop():
             assert (answer.status_code, answer.json()) == (status, {"detail": str(error), "code": code}), name
 
 
+@pytest.mark.live  # a server in a process of its own: not in make test-fast
 def test_a_server_has_its_compiled_code_before_it_answers(tmp_path):
     """In a fresh process (where nothing has called them yet), starting the app compiles or loads
     each numba function predict uses, in the one version a request's arrays take."""

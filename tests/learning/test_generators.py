@@ -15,6 +15,7 @@ from server.learning.training import TrainConfig
 from tests.learning.factories import generator_meta, tiny_regression
 
 
+@pytest.mark.trains  # 150 epochs: seconds each, so not in make test-fast (the other tests here take two or three)
 @pytest.mark.parametrize("kind", RECURRENT_KINDS)
 def test_a_tiny_generator_overfits_a_tiny_set(kind):
     inputs, trajectories = tiny_regression()
