@@ -8,6 +8,9 @@ statistics; this module only decides which test fits which measure).
   pairs of one table;
 - significance groups: methods the data cannot separate share a letter (the maximal cliques of
   the "not significantly different" graph, lettered best first).
+
+scipy.stats and networkx are imported where a statistic is computed: every API process imports
+this module (the job kinds name the study's designs) and computes none (38 MB with them).
 """
 
 from __future__ import annotations
@@ -17,9 +20,7 @@ from dataclasses import dataclass
 from itertools import combinations
 from typing import Any
 
-import networkx as nx
 import numpy as np
-from scipy import stats
 
 CONFIDENCE = 0.95
 ALPHA = 0.05
@@ -53,6 +54,8 @@ def rate_of(successes: int, trials: int) -> Rate:
 
 def success_rate(outcomes: Sequence[bool] | np.ndarray) -> Rate:
     """``outcomes`` ``(N,)`` as a rate with its Wilson interval."""
+    from scipy import stats
+
     successes, trials = int(np.sum(outcomes)), len(outcomes)
     if not trials:
         return Rate(0, 0, None, None)
@@ -81,6 +84,8 @@ class Median:
 def median_interval(values: Sequence[float] | np.ndarray, seed: int = 0) -> Median:
     """The median of ``values`` ``(N,)`` with a percentile-bootstrap interval (``seed`` fixes the
     resamples, so a table is reproducible)."""
+    from scipy import stats
+
     values = np.asarray(values, float)
     if not len(values):
         return Median(None, None, None, 0)
@@ -101,6 +106,8 @@ def median_interval(values: Sequence[float] | np.ndarray, seed: int = 0) -> Medi
 def paired_success_p(a: np.ndarray, b: np.ndarray) -> float:
     """Exact McNemar: two methods' outcomes ``(N,)`` on the same trials; only the discordant
     trials say anything (1.0 when there are none)."""
+    from scipy import stats
+
     a, b = np.asarray(a, bool), np.asarray(b, bool)
     only_a, only_b = int(np.sum(a & ~b)), int(np.sum(~a & b))
     if only_a + only_b == 0:
@@ -111,6 +118,8 @@ def paired_success_p(a: np.ndarray, b: np.ndarray) -> float:
 def paired_error_p(a: np.ndarray, b: np.ndarray) -> float:
     """Wilcoxon signed-rank on two methods' errors ``(N,)`` on the same cases (1.0 when every
     difference is zero)."""
+    from scipy import stats
+
     differences = np.asarray(a, float) - np.asarray(b, float)
     if not np.any(differences):
         return 1.0
@@ -180,6 +189,8 @@ def compare_paired_successes(outcomes: dict[str, np.ndarray]) -> list[Comparison
 
 def compare_independent_errors(errors: dict[str, np.ndarray]) -> list[Comparison]:
     """Errors of each method on cases of its own: Mann–Whitney U."""
+    from scipy import stats
+
     return compare_all(
         errors,
         lambda a, b: float(stats.mannwhitneyu(a, b).pvalue),
@@ -189,6 +200,7 @@ def compare_independent_errors(errors: dict[str, np.ndarray]) -> list[Comparison
 
 def compare_independent_rates(counts: dict[str, tuple[int, int]]) -> list[Comparison]:
     """(successes, trials) of each method on trials of its own: Fisher's exact test."""
+    from scipy import stats
 
     def test(a: tuple[int, int], b: tuple[int, int]) -> float:
         return float(stats.fisher_exact([[a[0], a[1] - a[0]], [b[0], b[1] - b[0]]]).pvalue)
@@ -199,6 +211,8 @@ def compare_independent_rates(counts: dict[str, tuple[int, int]]) -> list[Compar
 def _lower_ranks(a: np.ndarray, b: np.ndarray) -> bool:
     """Whether ``a``'s errors are the lower ones in the Wilcoxon test's sense: the signed ranks of
     ``a - b`` lean negative."""
+    from scipy import stats
+
     differences = np.asarray(a, float) - np.asarray(b, float)
     ranks = stats.rankdata(np.abs(differences))
     return bool(ranks[differences < 0].sum() > ranks[differences > 0].sum())
@@ -208,6 +222,8 @@ def significance_groups(ranked: list[str], comparisons: list[Comparison]) -> dic
     """A compact letter display: ``ranked`` names best first; two methods share a letter unless
     their comparison separated them. Letters go to the maximal groups of mutually inseparable
     methods, ``a`` to the group holding the best one."""
+    import networkx as nx
+
     graph = nx.Graph()
     graph.add_nodes_from(ranked)
     separated = {frozenset((c.a, c.b)) for c in comparisons if c.better is not None}

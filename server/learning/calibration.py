@@ -20,10 +20,9 @@ systematic grasp offset would be taken for joint offsets.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
 
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, pixel_to_plane, project
@@ -36,6 +35,9 @@ IDENTIFIABLE_FRACTION = 1 / 3  # a parameter is fitted when the data pin it to t
 MIN_TARGETS_PER_ARM = 4
 Z_95 = 1.959964  # the normal distribution's two-sided 95 % point
 ROBUST_SCALE = 3.0  # residuals (in σ) beyond which soft-L1 treats them as outliers
+
+if TYPE_CHECKING:
+    from scipy.sparse import lil_matrix
 
 
 def interval95(std: float, held_bias: float) -> float:
@@ -191,6 +193,8 @@ class CalibrationProblem:
 
     def sparsity(self) -> lil_matrix:
         """Which unknowns each residual depends on: deviations all, a mark only its own rows."""
+        from scipy.sparse import lil_matrix  # where a calibration is fitted (not in an API process)
+
         rows = sum(2 * len(s.observations) + 3 * len(s.joints) for s in self.sets)
         pattern = lil_matrix((rows, self.size), dtype=int)
         pattern[:, : len(self.free)] = 1
@@ -215,6 +219,8 @@ class CalibrationProblem:
         return x
 
     def solve(self, x0: np.ndarray) -> np.ndarray:
+        from scipy.optimize import least_squares  # where a calibration is fitted (not in an API process)
+
         fit = least_squares(
             self.residuals,
             x0,

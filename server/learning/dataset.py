@@ -10,7 +10,6 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial import Delaunay
 
 from server.core.records import DataDir
 from server.learning.template import TemplateMethod, average_template, motion_span, resample
@@ -157,6 +156,8 @@ def grasp_offsets(arm: Arm, targets: np.ndarray, marks: np.ndarray, robot: Robot
 def synthesised_placements(marks: np.ndarray, spacing_m: float) -> np.ndarray:
     """``(P,2)`` points ``spacing_m`` apart inside the hull of the marks ``(K,2+)``, none within
     half a spacing of a mark (those are taught)."""
+    from scipy.spatial import Delaunay  # scipy.spatial: only where grasps are synthesised (not in an API process)
+
     xy = marks[:, :2]
     lo, hi = xy.min(axis=0), xy.max(axis=0)
     grid = np.stack(

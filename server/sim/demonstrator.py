@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from server.robot import workbench as wb
 from server.robot.camera import CameraModel, project
@@ -162,6 +161,10 @@ def _guided_motion(
     short holds before and after, an arc that lifts the hand (shoulder raised, elbow bent) before
     it comes down onto the cube, demo-to-demo variation in timing and path, and encoder noise.
     """
+    from scipy.interpolate import (
+        CubicSpline,  # scipy.interpolate: only where a demonstration is planned (not in an API process)
+    )
+
     duration = rng.uniform(2.0, 4.0)
     hold_before, hold_after = rng.uniform(0.1, 0.35, 2)
     t = np.arange(0.0, hold_before + duration + hold_after + 1e-9, 1.0 / rate_hz)
