@@ -14,7 +14,6 @@ from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial.distance import cdist
 
 from server.learning.dataset import INPUT_NAMES, InputMode, observation_features
 from server.robot.camera import CameraModel
@@ -90,9 +89,15 @@ class HandSelector:
         return self._decide(self.features(observations))
 
     def _decide(self, features: np.ndarray) -> np.ndarray:
-        scaled = (features - self.feature_mean) / self.feature_scale
-        squared = cdist(scaled, self.support_vectors, "sqeuclidean")
-        return np.exp(-self.best_gamma * squared) @ self.dual_coef + self.intercept
+        scaled = (features - self.feature_mean) / self.feature_scale  # (N,F)
+        # |z - sv|² expanded, as scikit-learn's RBF kernel computes it: numpy alone (scipy.spatial
+        # would add 19 MB to every API process), and no (N,S,F) array for a view's grid of points.
+        squared = (
+            np.sum(scaled**2, axis=1)[:, None]
+            + np.sum(self.support_vectors**2, axis=1)[None, :]
+            - 2.0 * scaled @ self.support_vectors.T
+        )  # (N,S)
+        return np.exp(-self.best_gamma * np.maximum(squared, 0.0)) @ self.dual_coef + self.intercept
 
     def predict(self, observations: np.ndarray) -> np.ndarray:
         """Arm labels ``(N,)`` (0 left, 1 right) for observation rows ``(N,4)``."""
