@@ -35,7 +35,13 @@ def end_effector_errors_mm(arm: Arm, final: np.ndarray, taught: np.ndarray) -> n
 def summarise(errors: np.ndarray, bins: int = 20) -> dict:
     """Mean, median, p90, max and a histogram of ``errors`` ``(N,)``."""
     errors = np.asarray(errors, float)
-    counts, edges = np.histogram(errors, bins=bins)
+    low, high = (float(errors.min()), float(errors.max())) if len(errors) else (0.0, 1.0)
+    # Errors that differ by less than a few floating-point steps (a lookup's, replaying a taught
+    # demo) cannot be cut into ``bins`` distinct bins, and numpy refuses: such a spread is none,
+    # so they get the unit-wide range numpy gives equal values.
+    if high - low <= 1e-9 * max(1.0, abs(high)):
+        low, high = low - 0.5, high + 0.5
+    counts, edges = np.histogram(errors, bins=bins, range=(low, high))
     return {
         "count": int(len(errors)),
         "mean": float(errors.mean()),

@@ -2,9 +2,11 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from server.evaluation.closed_loop import grasp_once, off_grid_placements, rate_table
-from server.evaluation.evaluate import end_effector_errors_mm, mean_squared_jerk
+from server.evaluation.evaluate import end_effector_errors_mm, mean_squared_jerk, summarise
 from server.evaluation.models import SELECTOR_FILE, evaluate_models, load_directory
 from server.evaluation.report import FIGURES, REPORT_SECTIONS, write_report
 from server.learning.checkpoint import save_generator, save_hand_selector
@@ -35,6 +37,20 @@ def test_end_effector_error_is_zero_for_the_taught_posture_and_grows_with_distan
     moved[2, 0] += 0.1
     errors = end_effector_errors_mm("left", moved, q)
     assert errors[0] == 0 and 0 < errors[1] < errors[2]
+
+
+@given(
+    st.floats(0.0, 1e4),
+    st.lists(st.integers(0, 8), min_size=1, max_size=40),
+    st.sampled_from([0.0, 1e-16, 1e-13, 1e-9, 1e-3, 1.0]),
+)
+def test_any_errors_summarise_with_every_one_in_a_bin(base, steps, spacing):
+    """Equal, nearly equal (a few floating-point steps apart: numpy cannot bin those) or spread."""
+    errors = base + spacing * np.array(steps, float)
+    summary = summarise(errors)
+    counts, edges = summary["histogram"]["counts"], summary["histogram"]["edges"]
+    assert sum(counts) == len(errors) and len(counts) == 20 and np.all(np.diff(edges) > 0)
+    assert edges[0] <= errors.min() and errors.max() <= edges[-1] and summary["max"] == errors.max()
 
 
 def test_jerk_of_a_straight_line_is_zero():
