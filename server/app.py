@@ -198,10 +198,11 @@ def add_error_handlers(app: FastAPI) -> None:
     async def from_primary(request: Request, exc: NeedsPrimary) -> Response:
         # Raised only in an API process (server.processes keeps the primary's libraries out of it).
         client = getattr(request.app.state, "primary_client", None)
-        if client is None or not repeatable(request):
-            detail = f"{request.method} {request.url.path}: {exc}, and a write is not repeated there"
-            return JSONResponse({"detail": detail, "code": exc.code}, 503)
-        return AnswerFromPrimary(client, await request.body())
+        if client is not None and repeatable(request):
+            return AnswerFromPrimary(client, await request.body())
+        why = "this process has no primary" if client is None else "a write is not repeated there"
+        detail = f"{request.method} {request.url.path}: {exc}, and {why}"
+        return JSONResponse({"detail": detail, "code": exc.code}, 503)
 
     @app.exception_handler(RequestValidationError)
     async def invalid_request(request: Request, exc: RequestValidationError) -> JSONResponse:

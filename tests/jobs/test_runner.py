@@ -116,10 +116,10 @@ def test_a_job_that_trains_no_network_leaves_its_worker_without_torch(tmp_path):
     from tests.api.test_jobs import wait_for
 
     lookup = {"kind": "train", "params": {"model": "mdc", "arm": "left", "rows": 600, "robot_model": "urdf"}}
-    with make_client(tmp_path, workers=1, example=True) as client:
+    with make_client(tmp_path, workers=1, example=True, worker_rest_s=3600.0) as client:  # it stays: the same worker
         [worker] = client.app.state.job_runner.pids()
         assert wait_for(client, client.post("/api/jobs", json=lookup).json()["id"])["status"] == "succeeded"
-        assert alive(worker) and not maps_torch(worker)  # at rest only after 60 s: the same worker
+        assert alive(worker) and not maps_torch(worker)
 
 
 def test_a_crashed_worker_is_replaced(tmp_path):
